@@ -1,0 +1,334 @@
+/*
+ * sim_driver.c -- fixed-step closed-loop time loop, run entirely in C.
+ *
+ * This is the hand-written half of a compiled simulator built by codegen/simulator.py.
+ * It is not compiled on its own: the Python side writes one translation unit made of
+ *
+ *   1. a configuration block (#define RLED_SIM_NX ... , which functions exist),
+ *   2. the CasADi-generated C for the problem's functions, renamed rled_sim_f_<role>
+ *      and made static so that the library exports only the rled_sim_* entry points below,
+ *   3. this file,
+ *
+ * and compiles it with -std=c99 -Wall -Wextra -Werror -pedantic.
+ *
+ * Schemes (see the Python module docstring for the reasoning):
+ *   continuous: s = hold(t, x) once per step, then classical RK4 on dx = rhs(t, x, s)
+ *               with s frozen over the four stages.
+ *   sampled:    every sample_every steps (u, dxc) = controller(t, xp, xc), u held,
+ *               xc <- xc + Ts*dxc (explicit Euler over Ts = sample_every*dt); between
+ *               samples RK4 on dxp = plant(t, xp, u) with step dt.
+ * After every step the new state is checked: any NaN/Inf or |x_i| > bound_i stops the run
+ * with RLED_SIM_DIVERGED, x keeps the last good state and x_fail receives the bad one.
+ *
+ * Memory: no allocation here. The caller passes the state, the log arrays (already sized
+ * for the rows this call may write) and one work array of rled_sim_info()[RLED_SIM_INFO_SZ_W]
+ * reals and one of [RLED_SIM_INFO_SZ_IW] integers. No static mutable data: calls on distinct
+ * buffers may run concurrently.
+ */
+
+#include <math.h>
+#include <string.h>
+
+#define RLED_SIM_ABI_VERSION 1
+
+/* Status codes returned by rled_sim_run. */
+#define RLED_SIM_OK 0
+#define RLED_SIM_DIVERGED 1
+#define RLED_SIM_EVAL_FAILED 2
+#define RLED_SIM_BAD_CALL 3
+
+/* Modes. */
+#define RLED_SIM_CONTINUOUS 0
+#define RLED_SIM_SAMPLED 1
+
+/* Function ids reported in info[1] when a CasADi function returns non-zero. */
+#define RLED_SIM_FN_NONE 0
+#define RLED_SIM_FN_RHS 1
+#define RLED_SIM_FN_HOLD 2
+#define RLED_SIM_FN_PLANT 3
+#define RLED_SIM_FN_CONTROLLER 4
+#define RLED_SIM_FN_OUTPUTS 5
+
+/* Layout of the array written by rled_sim_info. */
+#define RLED_SIM_INFO_ABI 0
+#define RLED_SIM_INFO_NX 1
+#define RLED_SIM_INFO_NS 2
+#define RLED_SIM_INFO_NXP 3
+#define RLED_SIM_INFO_NXC 4
+#define RLED_SIM_INFO_NU 5
+#define RLED_SIM_INFO_NY 6
+#define RLED_SIM_INFO_SZ_W 7
+#define RLED_SIM_INFO_SZ_IW 8
+#define RLED_SIM_INFO_INT_SIZE 9
+#define RLED_SIM_INFO_REAL_SIZE 10
+#define RLED_SIM_INFO_MODES 11
+#define RLED_SIM_INFO_LEN 12
+
+/* Scratch reals used by the loop, placed in front of the CasADi work vector. */
+#define RLED_SIM_SCRATCH (6 * RLED_SIM_NX + RLED_SIM_NS + RLED_SIM_NXC)
+
+typedef int (*rled_sim_fn)(const casadi_real **arg, casadi_real **res, casadi_int *iw,
+                           casadi_real *w, int mem);
+
+/* RLED_SIM_SZ_ARG >= 3 and RLED_SIM_SZ_RES >= 2 are guaranteed by the configuration. */
+typedef struct {
+  const casadi_real *arg[RLED_SIM_SZ_ARG];
+  casadi_real *res[RLED_SIM_SZ_RES];
+  casadi_int *iw;
+  casadi_real *w;
+  casadi_real *k1, *k2, *k3, *k4, *xt, *xn, *s, *dxc;
+  int mem_rhs, mem_hold, mem_plant, mem_controller, mem_outputs;
+} rled_sim_work;
+
+/* Evaluate f(a0, a1, a2) -> (r0, r1) with memory slot mem; f ignores arguments it lacks. */
+static int rled_sim_call(rled_sim_fn f, int mem, rled_sim_work *ws, const casadi_real *a0,
+                         const casadi_real *a1, const casadi_real *a2, casadi_real *r0,
+                         casadi_real *r1) {
+  ws->arg[0] = a0;
+  ws->arg[1] = a1;
+  ws->arg[2] = a2;
+  ws->res[0] = r0;
+  ws->res[1] = r1;
+  return f(ws->arg, ws->res, ws->iw, ws->w, mem);
+}
+
+/* One classical RK4 step of dx = f(t, x, p) of size n, p held; result in xn (not aliasing x). */
+static int rled_sim_rk4(rled_sim_fn f, int mem, rled_sim_work *ws, casadi_int n, casadi_real t,
+                        casadi_real dt, const casadi_real *x, const casadi_real *p,
+                        casadi_real *xn) {
+  casadi_int j;
+  casadi_real half = 0.5 * dt, sixth = dt / 6.0;
+  casadi_real tm = t + half, te = t + dt;
+  if (rled_sim_call(f, mem, ws, &t, x, p, ws->k1, 0)) return 1;
+  for (j = 0; j < n; ++j) ws->xt[j] = x[j] + half * ws->k1[j];
+  if (rled_sim_call(f, mem, ws, &tm, ws->xt, p, ws->k2, 0)) return 1;
+  for (j = 0; j < n; ++j) ws->xt[j] = x[j] + half * ws->k2[j];
+  if (rled_sim_call(f, mem, ws, &tm, ws->xt, p, ws->k3, 0)) return 1;
+  for (j = 0; j < n; ++j) ws->xt[j] = x[j] + dt * ws->k3[j];
+  if (rled_sim_call(f, mem, ws, &te, ws->xt, p, ws->k4, 0)) return 1;
+  for (j = 0; j < n; ++j)
+    xn[j] = x[j] + sixth * (ws->k1[j] + 2.0 * ws->k2[j] + 2.0 * ws->k3[j] + ws->k4[j]);
+  return 0;
+}
+
+/* 1 if some component is NaN/Inf or exceeds its bound. */
+static int rled_sim_out_of_bounds(const casadi_real *x, const casadi_real *bound) {
+  casadi_int j;
+  for (j = 0; j < RLED_SIM_NX; ++j) {
+    if (!isfinite(x[j]) || fabs(x[j]) > bound[j]) return 1;
+  }
+  return 0;
+}
+
+/* Append one log row (t, x, outputs(t, x)); returns a status code. */
+static int rled_sim_log(rled_sim_work *ws, casadi_real t, const casadi_real *x,
+                        casadi_real *log_t, casadi_real *log_x, casadi_real *log_y,
+                        casadi_int log_capacity, casadi_int *n_logged, casadi_int *info) {
+  casadi_int row = *n_logged;
+  if (row >= log_capacity) return RLED_SIM_BAD_CALL;
+  log_t[row] = t;
+  memcpy(log_x + row * RLED_SIM_NX, x, sizeof(casadi_real) * RLED_SIM_NX);
+#if RLED_SIM_HAS_OUTPUTS
+  if (rled_sim_call(rled_sim_f_outputs, ws->mem_outputs, ws, &t, x, 0, log_y + row * RLED_SIM_NY, 0)) {
+    info[1] = RLED_SIM_FN_OUTPUTS;
+    return RLED_SIM_EVAL_FAILED;
+  }
+#else
+  (void)ws;
+  (void)log_y;
+  (void)info;
+#endif
+  *n_logged = row + 1;
+  return RLED_SIM_OK;
+}
+
+/* Sizes and capabilities of this library; see RLED_SIM_INFO_*. */
+void rled_sim_info(casadi_int *out) {
+  out[RLED_SIM_INFO_ABI] = RLED_SIM_ABI_VERSION;
+  out[RLED_SIM_INFO_NX] = RLED_SIM_NX;
+  out[RLED_SIM_INFO_NS] = RLED_SIM_NS;
+  out[RLED_SIM_INFO_NXP] = RLED_SIM_NXP;
+  out[RLED_SIM_INFO_NXC] = RLED_SIM_NXC;
+  out[RLED_SIM_INFO_NU] = RLED_SIM_NU;
+  out[RLED_SIM_INFO_NY] = RLED_SIM_NY;
+  out[RLED_SIM_INFO_SZ_W] = RLED_SIM_SCRATCH + RLED_SIM_SZ_W;
+  out[RLED_SIM_INFO_SZ_IW] = RLED_SIM_SZ_IW;
+  out[RLED_SIM_INFO_INT_SIZE] = (casadi_int)sizeof(casadi_int);
+  out[RLED_SIM_INFO_REAL_SIZE] = (casadi_int)sizeof(casadi_real);
+  out[RLED_SIM_INFO_MODES] = RLED_SIM_HAS_CONTINUOUS + 2 * RLED_SIM_HAS_SAMPLED;
+}
+
+/* The time loop proper; see rled_sim_run. */
+static int rled_sim_loop(rled_sim_work *ws, int mode, casadi_int k0, casadi_int n,
+                         casadi_int log_every, casadi_int sample_every, casadi_real t0,
+                         casadi_real dt, int log_initial, casadi_real *x, casadi_real *u,
+                         const casadi_real *bound, casadi_real *log_t, casadi_real *log_x,
+                         casadi_real *log_y, casadi_int log_capacity, casadi_int *n_logged,
+                         casadi_real *x_fail, casadi_int *info) {
+  casadi_int i, k;
+  casadi_real t;
+  int status;
+
+  if (log_initial) {
+    status = rled_sim_log(ws, t0 + (casadi_real)k0 * dt, x, log_t, log_x, log_y,
+                          log_capacity, n_logged, info);
+    if (status) return status;
+  }
+
+  if (mode == RLED_SIM_CONTINUOUS) {
+#if RLED_SIM_HAS_CONTINUOUS
+    (void)u;
+    for (i = 0; i < n; ++i) {
+      k = k0 + i;
+      t = t0 + (casadi_real)k * dt;
+#if RLED_SIM_HAS_HOLD
+      if (rled_sim_call(rled_sim_f_hold, ws->mem_hold, ws, &t, x, 0, ws->s, 0)) {
+        info[1] = RLED_SIM_FN_HOLD;
+        return RLED_SIM_EVAL_FAILED;
+      }
+#endif
+      if (rled_sim_rk4(rled_sim_f_rhs, ws->mem_rhs, ws, RLED_SIM_NX, t, dt, x, ws->s, ws->xn)) {
+        info[1] = RLED_SIM_FN_RHS;
+        return RLED_SIM_EVAL_FAILED;
+      }
+      if (rled_sim_out_of_bounds(ws->xn, bound)) {
+        memcpy(x_fail, ws->xn, sizeof(casadi_real) * RLED_SIM_NX);
+        info[0] = k + 1;
+        return RLED_SIM_DIVERGED;
+      }
+      memcpy(x, ws->xn, sizeof(casadi_real) * RLED_SIM_NX);
+      info[0] = k + 1;
+      if ((k + 1) % log_every == 0) {
+        status = rled_sim_log(ws, t0 + (casadi_real)(k + 1) * dt, x, log_t, log_x, log_y,
+                              log_capacity, n_logged, info);
+        if (status) return status;
+      }
+    }
+    return RLED_SIM_OK;
+#else
+    return RLED_SIM_BAD_CALL;
+#endif
+  }
+
+  if (mode == RLED_SIM_SAMPLED) {
+#if RLED_SIM_HAS_SAMPLED
+    casadi_int j;
+    casadi_real ts = (casadi_real)sample_every * dt;
+    casadi_real *xc = x + RLED_SIM_NXP;
+    casadi_real *xcn = ws->xn + RLED_SIM_NXP;
+    for (i = 0; i < n; ++i) {
+      k = k0 + i;
+      t = t0 + (casadi_real)k * dt;
+      if (k % sample_every == 0) {
+        if (rled_sim_call(rled_sim_f_controller, ws->mem_controller, ws, &t, x, xc, u, ws->dxc)) {
+          info[1] = RLED_SIM_FN_CONTROLLER;
+          return RLED_SIM_EVAL_FAILED;
+        }
+        for (j = 0; j < RLED_SIM_NXC; ++j) xcn[j] = xc[j] + ts * ws->dxc[j];
+      } else {
+        for (j = 0; j < RLED_SIM_NXC; ++j) xcn[j] = xc[j];
+      }
+      if (rled_sim_rk4(rled_sim_f_plant, ws->mem_plant, ws, RLED_SIM_NXP, t, dt, x, u, ws->xn)) {
+        info[1] = RLED_SIM_FN_PLANT;
+        return RLED_SIM_EVAL_FAILED;
+      }
+      if (rled_sim_out_of_bounds(ws->xn, bound)) {
+        memcpy(x_fail, ws->xn, sizeof(casadi_real) * RLED_SIM_NX);
+        info[0] = k + 1;
+        return RLED_SIM_DIVERGED;
+      }
+      memcpy(x, ws->xn, sizeof(casadi_real) * RLED_SIM_NX);
+      info[0] = k + 1;
+      if ((k + 1) % log_every == 0) {
+        status = rled_sim_log(ws, t0 + (casadi_real)(k + 1) * dt, x, log_t, log_x, log_y,
+                              log_capacity, n_logged, info);
+        if (status) return status;
+      }
+    }
+    return RLED_SIM_OK;
+#else
+    return RLED_SIM_BAD_CALL;
+#endif
+  }
+  return RLED_SIM_BAD_CALL;
+}
+
+#define RLED_SIM_CHECKOUT(F, SLOT) \
+  do {                            \
+    F##_incref();                 \
+    ws.SLOT = F##_checkout();     \
+  } while (0)
+#define RLED_SIM_RELEASE(F, SLOT) \
+  do {                            \
+    F##_release(ws.SLOT);         \
+    F##_decref();                 \
+  } while (0)
+
+/*
+ * Advance n steps from global step index k0 (time t0 + k0*dt, t0 = the run's start time).
+ *   mode         RLED_SIM_CONTINUOUS or RLED_SIM_SAMPLED
+ *   x[NX]        in: state at step k0; out: state at the last good step
+ *   u[NU]        in/out: the held control (sampled mode; carried across calls)
+ *   bound[NX]    divergence bound per component (may be +Inf)
+ *   log_*        log arrays with log_capacity rows; rows are written at index *n_logged
+ *                onwards, after every step k+1 with (k+1) % log_every == 0, plus the state
+ *                at k0 first if log_initial
+ *   x_fail[NX]   out: the offending state when RLED_SIM_DIVERGED is returned
+ *   info[2]      out: [0] steps completed since the run start (global index of x on return,
+ *                or of x_fail on divergence); [1] id of a failing function
+ *   w, iw        work arrays sized by rled_sim_info
+ * Returns RLED_SIM_OK, RLED_SIM_DIVERGED, RLED_SIM_EVAL_FAILED or RLED_SIM_BAD_CALL.
+ */
+int rled_sim_run(int mode, casadi_int k0, casadi_int n, casadi_int log_every,
+                 casadi_int sample_every, casadi_real t0, casadi_real dt, int log_initial,
+                 casadi_real *x, casadi_real *u, const casadi_real *bound, casadi_real *log_t,
+                 casadi_real *log_x, casadi_real *log_y, casadi_int log_capacity,
+                 casadi_int *n_logged, casadi_real *x_fail, casadi_int *info, casadi_real *w,
+                 casadi_int *iw) {
+  rled_sim_work ws;
+  int status;
+
+  info[0] = k0;
+  info[1] = RLED_SIM_FN_NONE;
+  if (n < 0 || log_every < 1 || sample_every < 1 || !(dt > 0.0)) return RLED_SIM_BAD_CALL;
+  memset(&ws, 0, sizeof ws);
+  ws.iw = iw;
+  ws.k1 = w;
+  ws.k2 = ws.k1 + RLED_SIM_NX;
+  ws.k3 = ws.k2 + RLED_SIM_NX;
+  ws.k4 = ws.k3 + RLED_SIM_NX;
+  ws.xt = ws.k4 + RLED_SIM_NX;
+  ws.xn = ws.xt + RLED_SIM_NX;
+  ws.s = ws.xn + RLED_SIM_NX;
+  ws.dxc = ws.s + RLED_SIM_NS;
+  ws.w = w + RLED_SIM_SCRATCH;
+#if RLED_SIM_HAS_CONTINUOUS
+  RLED_SIM_CHECKOUT(rled_sim_f_rhs, mem_rhs);
+#endif
+#if RLED_SIM_HAS_HOLD
+  RLED_SIM_CHECKOUT(rled_sim_f_hold, mem_hold);
+#endif
+#if RLED_SIM_HAS_SAMPLED
+  RLED_SIM_CHECKOUT(rled_sim_f_plant, mem_plant);
+  RLED_SIM_CHECKOUT(rled_sim_f_controller, mem_controller);
+#endif
+#if RLED_SIM_HAS_OUTPUTS
+  RLED_SIM_CHECKOUT(rled_sim_f_outputs, mem_outputs);
+#endif
+  status = rled_sim_loop(&ws, mode, k0, n, log_every, sample_every, t0, dt, log_initial, x, u,
+                         bound, log_t, log_x, log_y, log_capacity, n_logged, x_fail, info);
+#if RLED_SIM_HAS_OUTPUTS
+  RLED_SIM_RELEASE(rled_sim_f_outputs, mem_outputs);
+#endif
+#if RLED_SIM_HAS_SAMPLED
+  RLED_SIM_RELEASE(rled_sim_f_controller, mem_controller);
+  RLED_SIM_RELEASE(rled_sim_f_plant, mem_plant);
+#endif
+#if RLED_SIM_HAS_HOLD
+  RLED_SIM_RELEASE(rled_sim_f_hold, mem_hold);
+#endif
+#if RLED_SIM_HAS_CONTINUOUS
+  RLED_SIM_RELEASE(rled_sim_f_rhs, mem_rhs);
+#endif
+  return status;
+}

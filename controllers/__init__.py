@@ -1,0 +1,39 @@
+"""The paper's control laws as CasADi functions with explicit controller state."""
+
+from .closed_loop import OUTPUT_LAYOUT, ClosedLoop, closed_loop, plant_rhs
+from .gains import PAPER_ALPHA_HAT0, Gains
+from .laws import (
+    LAW_NAMES,
+    OUTPUT_NAMES,
+    TORQUE_LEVEL_VOLTAGES,
+    ControlLaw,
+    build_law,
+    full,
+    simplified,
+    torque_level,
+)
+from .manipulator_loop import ControllerSymbols, ManipulatorLoop, manipulator_loop
+from .reference import Reference, paper_reference, sinusoid_reference
+
+__all__ = [
+    "ClosedLoop",
+    "ControlLaw",
+    "ControllerSymbols",
+    "Gains",
+    "LAW_NAMES",
+    "ManipulatorLoop",
+    "OUTPUT_LAYOUT",
+    "OUTPUT_NAMES",
+    "PAPER_ALPHA_HAT0",
+    "Reference",
+    "TORQUE_LEVEL_VOLTAGES",
+    "build_law",
+    "closed_loop",
+    "full",
+    "manipulator_loop",
+    "paper_reference",
+    "plant_rhs",
+    "simplified",
+    "sinusoid_reference",
+    "torque_level",
+]

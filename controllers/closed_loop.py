@@ -1,0 +1,116 @@
+"""The closed loop: the plant (1)-(2) with the TRUE parameters driven by a control law."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from robot_models import Actuators, Dynamics
+
+from .laws import ControlLaw
+from .reference import Reference
+
+OUTPUT_LAYOUT = ("u", "Id", "Itilde", "dId", "qd", "dqd")
+
+
+@dataclass(frozen=True, eq=False)
+class ClosedLoop:
+    """Closed-loop functions over the state x = [q, dq, I, xc].
+
+    ``rhs(t, x) -> dx``; ``rhs_switched(t, x, s) -> dx`` with the law's switching vector as input
+    and ``switching(t, x) -> s``; for sampled control ``plant(t, xp, u) -> dxp`` (xp = [q, dq, I])
+    and ``controller(t, xp, xc) -> (u, dxc)``; ``outputs(t, x) -> y`` with y = [u, Id, I~, dId, qd, dqd].
+    """
+
+    law: ControlLaw
+    reference: Reference
+    actuators: Actuators
+    n: int
+    nx: int
+    rhs: ca.Function
+    rhs_switched: ca.Function
+    switching: ca.Function
+    plant: ca.Function
+    controller: ca.Function
+    outputs: ca.Function
+
+    @property
+    def n_plant(self) -> int:
+        """Size of the plant state [q, dq, I]."""
+        return 3 * self.n
+
+    def initial_state(self, q0: np.ndarray, dq0: np.ndarray | None = None, I0: np.ndarray | None = None) -> np.ndarray:
+        """x(0) for the given plant state; the controller starts with w(0) = 0."""
+        n = self.n
+        q0 = np.asarray(q0, dtype=float).reshape(-1)
+        if q0.size != n or not np.all(np.isfinite(q0)):
+            raise ValueError(f"q0 must be {n} finite values, got {q0.tolist()}")
+        dq0 = np.zeros(n) if dq0 is None else np.asarray(dq0, dtype=float).reshape(-1)
+        I0 = np.zeros(n) if I0 is None else np.asarray(I0, dtype=float).reshape(-1)
+        qd0 = self.reference(0.0)[0]
+        return np.concatenate([q0, dq0, I0, self.law.initial_state(q0, qd0)])
+
+    def split(self, x: np.ndarray) -> dict[str, np.ndarray]:
+        """Named parts of state rows (works on a single state or a log of states)."""
+        n = self.n
+        x = np.asarray(x)
+        parts = {"q": x[..., :n], "dq": x[..., n : 2 * n], "I": x[..., 2 * n : 3 * n]}
+        for name, start, stop in self.law.state_layout:
+            parts[name] = x[..., 3 * n + start : 3 * n + stop]
+        return parts
+
+
+def plant_rhs(dynamics: Dynamics, actuators: Actuators, xp: ca.SX, u: ca.SX) -> ca.SX:
+    """(1)-(2): M(q) q'' + B q' + G = K_N I and L I' + R I + K_e q' = u, with the given (true) motors."""
+    n = dynamics.n
+    q, dq, current = xp[:n], xp[n : 2 * n], xp[2 * n : 3 * n]
+    ddq = dynamics.forward_dynamics(q, dq, ca.DM(actuators.KN) * current)
+    dI = (u - ca.DM(actuators.R) * current - ca.DM(actuators.Ke) * dq) / ca.DM(actuators.L)
+    return ca.vertcat(dq, ddq, dI)
+
+
+def closed_loop(
+    dynamics: Dynamics, law: ControlLaw, reference: Reference, actuators: Actuators | None = None
+) -> ClosedLoop:
+    """Connect ``law`` to the plant with the robot's TRUE motors (``dynamics.robot.actuators`` unless given)."""
+    n = dynamics.n
+    if law.n != n or reference.n != n:
+        raise ValueError(f"law has n={law.n}, reference n={reference.n}, robot n={n}; they must agree")
+    actuators = actuators or dynamics.robot.actuators
+    nxc = law.nxc
+    t = ca.SX.sym("t")
+    xp = ca.SX.sym("xp", 3 * n)
+    xc = ca.SX.sym("xc", nxc)
+    u_in = ca.SX.sym("u", n)
+    s = ca.SX.sym("s", n)
+    q, dq, current = xp[:n], xp[n : 2 * n], xp[2 * n :]
+    ref = reference.function(t)
+    args = [q, dq, current, *ref, xc]
+    u_sw, dxc_sw, Id, dId, Itilde = law.step_switched(*args, s)
+    switch = law.switching(*args)
+    u, dxc = (ca.substitute(e, s, switch) for e in (u_sw, dxc_sw))
+    x = ca.vertcat(xp, xc)
+    dxp_law = ca.substitute(plant_rhs(dynamics, actuators, xp, u_in), u_in, u)
+    dxp_sw = ca.substitute(plant_rhs(dynamics, actuators, xp, u_in), u_in, u_sw)
+    y = ca.vertcat(u, Id, Itilde, dId, ref[0], ref[1])
+    name = f"{dynamics.robot_name}_{law.name}"
+    return ClosedLoop(
+        law=law,
+        reference=reference,
+        actuators=actuators,
+        n=n,
+        nx=3 * n + nxc,
+        rhs=ca.Function(f"{name}_rhs", [t, x], [ca.vertcat(dxp_law, dxc)], ["t", "x"], ["dx"]),
+        rhs_switched=ca.Function(
+            f"{name}_rhs_switched", [t, x, s], [ca.vertcat(dxp_sw, dxc_sw)], ["t", "x", "s"], ["dx"]
+        ),
+        switching=ca.Function(f"{name}_switching", [t, x], [switch], ["t", "x"], ["s"]),
+        plant=ca.Function(
+            f"{dynamics.robot_name}_plant", [t, xp, u_in], [plant_rhs(dynamics, actuators, xp, u_in)],
+            ["t", "xp", "u"], ["dxp"],
+        ),
+        controller=ca.Function(f"{name}_controller", [t, xp, xc], [u, dxc], ["t", "xp", "xc"], ["u", "dxc"]),
+        outputs=ca.Function(f"{name}_outputs", [t, x], [y], ["t", "x"], ["y"]),
+    )

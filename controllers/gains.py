@@ -1,0 +1,119 @@
+"""Controller gains of (6)-(9) and (15)-(18), validated."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+# Section IV: alpha_hat_ak(0), paper's alpha_1..alpha_6 for joint 1 then joint 2.
+PAPER_ALPHA_HAT0 = (1.0657, 0.3575, 0.1888, 0.1051, 2.1869, 2.2911, 1.2297, 0.4125, 0.2179, 0.1213, 2.5234, 2.6434)
+
+
+def _positive(name: str, value: object) -> float:
+    try:
+        x = float(value)  # type: ignore[arg-type]
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"Gains.{name} must be a number, got {value!r}") from exc
+    if not math.isfinite(x) or x <= 0:
+        raise ValueError(f"Gains.{name} must be positive and finite, got {value!r}")
+    return x
+
+
+def _vector(name: str, value: object, size: int | None, positive: bool) -> np.ndarray:
+    try:
+        array = np.array(value, dtype=float).reshape(-1)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"Gains.{name} must be numeric, got {value!r}") from exc
+    if size is not None and array.size != size:
+        raise ValueError(f"Gains.{name} must have {size} entries, got {array.size}: {array.tolist()}")
+    if array.size == 0:
+        raise ValueError(f"Gains.{name} is empty")
+    if not np.all(np.isfinite(array)):
+        raise ValueError(f"Gains.{name} must be finite, got {array.tolist()}")
+    if positive and np.any(array <= 0):
+        raise ValueError(f"Gains.{name} must be positive, got {array.tolist()}")
+    if not positive and np.any(array < 0):
+        raise ValueError(f"Gains.{name} must be non-negative, got {array.tolist()}")
+    array.setflags(write=False)
+    return array
+
+
+@dataclass(frozen=True, eq=False)
+class Gains:
+    """Gains of the hybrid adaptive/robust law.
+
+    ``kappa``, ``gamma`` (the paper prints gamma^2), ``Gamma`` (diagonal, one entry per joint),
+    ``sigma`` adaptation gain of (8), ``eta`` rates of (16)-(18), ``epsilon`` the boundary-layer
+    width of Remark 4 (None for the pure sgn law), ``delta_hat0`` = delta_hat(0) and
+    ``alpha_hat0`` = alpha_hat_ak(0) (None: the nominal alpha_ak, see ``controllers.full``).
+    Gains that make P or Q of (11)-(12) indefinite are accepted; ``rled verify`` checks them.
+    """
+
+    kappa: float
+    gamma: float
+    Gamma: np.ndarray
+    sigma: float
+    eta: np.ndarray
+    delta_hat0: np.ndarray
+    epsilon: float | None = None
+    alpha_hat0: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        for name in ("kappa", "gamma", "sigma"):
+            object.__setattr__(self, name, _positive(name, getattr(self, name)))
+        object.__setattr__(self, "Gamma", _vector("Gamma", self.Gamma, None, positive=True))
+        object.__setattr__(self, "eta", _vector("eta", self.eta, 3, positive=True))
+        object.__setattr__(self, "delta_hat0", _vector("delta_hat0", self.delta_hat0, 3, positive=False))
+        if self.epsilon is not None:
+            object.__setattr__(self, "epsilon", _positive("epsilon", self.epsilon))
+        if self.alpha_hat0 is not None:
+            object.__setattr__(self, "alpha_hat0", _vector("alpha_hat0", self.alpha_hat0, None, positive=False))
+
+    @classmethod
+    def paper(cls, epsilon: float | None = None) -> "Gains":
+        """Section IV: kappa = 8, gamma^2 = 10, Gamma = 15 I, sigma = 0.2, eta = (1e-11, 1e-6, 1e-6)."""
+        return cls(
+            kappa=8.0,
+            gamma=math.sqrt(10.0),
+            Gamma=np.full(2, 15.0),
+            sigma=0.2,
+            eta=np.array([1e-11, 1e-6, 1e-6]),
+            delta_hat0=np.array([8e-5, 1.0, 10.0]),
+            epsilon=epsilon,
+            alpha_hat0=np.array(PAPER_ALPHA_HAT0),
+        )
+
+    @classmethod
+    def default(cls, n: int, epsilon: float | None = None) -> "Gains":
+        """The paper's scalar gains for an n-joint robot, alpha_hat0 from the nominal model."""
+        paper = cls.paper(epsilon)
+        return dataclasses.replace(paper, Gamma=np.full(n, 15.0), alpha_hat0=None)
+
+    def replace(self, **changes: object) -> "Gains":
+        """A copy with fields replaced (validated again)."""
+        return dataclasses.replace(self, **changes)
+
+    def check_sizes(self, n: int, m: int) -> None:
+        """Raise if Gamma or alpha_hat0 do not fit a robot with n joints and m base parameters."""
+        if self.Gamma.size != n:
+            raise ValueError(f"Gains.Gamma has {self.Gamma.size} entries but the robot has {n} joints")
+        if self.alpha_hat0 is not None and self.alpha_hat0.size != n * m:
+            raise ValueError(
+                f"Gains.alpha_hat0 has {self.alpha_hat0.size} entries but alpha_ak has n*m = {n}*{m} = {n * m}"
+            )
+
+    def as_dict(self) -> dict[str, object]:
+        """Plain values, for JSON reports and gain files."""
+        return {
+            "kappa": self.kappa,
+            "gamma": self.gamma,
+            "Gamma": self.Gamma.tolist(),
+            "sigma": self.sigma,
+            "eta": self.eta.tolist(),
+            "delta_hat0": self.delta_hat0.tolist(),
+            "epsilon": self.epsilon,
+            "alpha_hat0": None if self.alpha_hat0 is None else self.alpha_hat0.tolist(),
+        }

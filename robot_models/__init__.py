@@ -1,0 +1,30 @@
+"""What a robot is: kinematic tree, link inertias, DC motors, and its symbolic dynamics."""
+
+from .actuators import ACTUATOR_FIELDS, Actuators
+from .catalogue import default_arm_actuators, from_urdf, list_robots, load_robot
+from .dynamics import Dynamics, derive
+from .properties import SkewSymmetryReport, check_skew_symmetry
+from .regressor import Regressor, alpha_ak, augment
+from .robot import STANDARD_PARAMETERS, ParameterDefinition, RLEDRobot, with_motors
+from .spatial import UnsupportedJointError
+
+__all__ = [
+    "ACTUATOR_FIELDS",
+    "Actuators",
+    "Dynamics",
+    "ParameterDefinition",
+    "RLEDRobot",
+    "Regressor",
+    "STANDARD_PARAMETERS",
+    "SkewSymmetryReport",
+    "UnsupportedJointError",
+    "alpha_ak",
+    "augment",
+    "check_skew_symmetry",
+    "default_arm_actuators",
+    "derive",
+    "from_urdf",
+    "list_robots",
+    "load_robot",
+    "with_motors",
+]

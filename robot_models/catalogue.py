@@ -1,0 +1,245 @@
+"""Built-in robots: the paper's two-link benchmark, example-robot-data arms, and URDF files."""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+from typing import Callable, Mapping
+
+import casadi as ca
+import numpy as np
+import pinocchio as pin
+
+from .actuators import Actuators
+from .robot import ParameterDefinition, RLEDRobot, with_motors
+from .spatial import joint_infos
+
+log = logging.getLogger(__name__)
+
+GRAVITY = 9.81
+
+# Section IV of the paper (PAPER_NOTES.md): inertias are about the joint axes.
+BENCHMARK = {
+    "l1": 0.45, "m1": 100.0, "lc1": 0.15, "I1": 6.25,
+    "l2": 0.20, "m2": 25.0, "lc2": 0.10, "I2": 0.61,
+    "lcl": 0.20, "Il": 7.68,
+}
+BENCHMARK_LOAD_MASS = 40.0
+BENCHMARK_NOMINAL_LOAD_MASS = 20.0
+BENCHMARK_ACTUATORS = dict(L=[8e-5, 8e-5], R=[1.5, 1.5], Ke=[25.05, 21.07], KN=[25.05, 21.07], J=[4.77, 3.58])
+BENCHMARK_NOMINAL_ACTUATORS = dict(L=[5e-5, 5e-5], R=[1.0, 1.0], Ke=[16.53, 14.54], KN=[16.53, 14.54], J=[4.77, 3.58])
+
+
+def _planar_body(mass: float, com: float, inertia_about_joint: float) -> pin.Inertia:
+    """A slender body along its x axis: the given inertia about the joint's z axis."""
+    izz_com = inertia_about_joint - mass * com**2
+    if izz_com <= 0:
+        raise ValueError(f"inertia {inertia_about_joint} about the joint is below m*c^2 = {mass * com**2}")
+    rotational = np.diag([1e-3 * izz_com, izz_com, izz_com])  # about the centre of mass
+    return pin.Inertia(mass, np.array([com, 0.0, 0.0]), rotational)
+
+
+def _benchmark_model(load_mass: float) -> pin.Model:
+    p = BENCHMARK
+    model = pin.Model()
+    model.name = "two_link_benchmark"
+    # The arm moves in the vertical x-y plane; q1 is measured from the horizontal x axis.
+    model.gravity = pin.Motion(np.array([0.0, -GRAVITY, 0.0]), np.zeros(3))
+    j1 = model.addJoint(0, pin.JointModelRZ(), pin.SE3.Identity(), "joint1")
+    model.appendBodyToJoint(j1, _planar_body(p["m1"], p["lc1"], p["I1"]), pin.SE3.Identity())
+    j2 = model.addJoint(j1, pin.JointModelRZ(), pin.SE3(np.eye(3), np.array([p["l1"], 0.0, 0.0])), "joint2")
+    model.appendBodyToJoint(j2, _planar_body(p["m2"], p["lc2"], p["I2"]), pin.SE3.Identity())
+    if load_mass > 0:
+        load_inertia = p["Il"] - load_mass * p["lcl"] ** 2
+        if load_inertia <= 0:
+            raise ValueError(
+                f"load_mass={load_mass} kg puts I_l={p['Il']} kg m^2 below m_l*l_cl^2; use load_mass < "
+                f"{p['Il'] / p['lcl'] ** 2:.1f}"
+            )
+        model.appendBodyToJoint(j2, _planar_body(load_mass, p["lcl"], p["Il"]), pin.SE3.Identity())
+    for joint in (j1, j2):
+        model.lowerPositionLimit[joint - 1] = -np.pi
+        model.upperPositionLimit[joint - 1] = np.pi
+    return model
+
+
+def _benchmark_alpha(s: Mapping[str, ca.SX]) -> list[ca.SX]:
+    """The paper's alpha_1..alpha_6 of (26) in terms of standard parameters (link 2 includes the load)."""
+    l1 = BENCHMARK["l1"]
+    zz1, zz2 = s["joint1.Izz"], s["joint2.Izz"]  # about the joint axes
+    return [
+        zz1 + zz2 + l1**2 * s["joint2.m"] + s["joint1.J"],
+        zz2 + s["joint2.J"],
+        zz2,
+        l1 * s["joint2.mx"],
+        s["joint1.mx"] + l1 * s["joint2.m"],
+        s["joint2.mx"],
+    ]
+
+
+BENCHMARK_PARAMETERS = ParameterDefinition(
+    names=("alpha1", "alpha2", "alpha3", "alpha4", "alpha5", "alpha6"),
+    expressions=_benchmark_alpha,
+    assumed_zero=("joint1.my", "joint2.my"),
+    reason="each link's centre of mass lies on the line through its joints",
+)
+
+
+def two_link_benchmark(
+    load_mass: float = BENCHMARK_LOAD_MASS,
+    nominal_load_mass: float = BENCHMARK_NOMINAL_LOAD_MASS,
+    actuators: Actuators | None = None,
+    nominal_actuators: Actuators | None = None,
+) -> RLEDRobot:
+    """The paper's Section IV arm: two revolute joints in a vertical plane with a load on link 2.
+
+    Links: l1 = 0.45 m, m1 = 100 kg, lc1 = 0.15 m, I1 = 6.25 kg m^2; l2 = 0.20 m, m2 = 25 kg,
+    lc2 = 0.10 m, I2 = 0.61 kg m^2; load m_l = 40 kg (nominal 20 kg) at l_cl = 0.20 m,
+    I_l = 7.68 kg m^2 (inertias about the joint axes). Motors: L = 8e-5 H, R = 1.5 Ohm,
+    K_e = K_N = (25.05, 21.07), J = (4.77, 3.58) kg m^2; nominal L0 = 5e-5 H, R0 = 1 Ohm,
+    K_e0 = (16.53, 14.54).
+    """
+    for label, mass in (("load_mass", load_mass), ("nominal_load_mass", nominal_load_mass)):
+        if not np.isfinite(mass) or mass < 0:
+            raise ValueError(f"{label} must be a finite non-negative mass in kg, got {mass!r}")
+    actuators = actuators or Actuators(**BENCHMARK_ACTUATORS)
+    nominal_actuators = nominal_actuators or Actuators(**BENCHMARK_NOMINAL_ACTUATORS)
+    return RLEDRobot(
+        name="two_link_benchmark",
+        model=with_motors(_benchmark_model(load_mass), actuators),
+        actuators=actuators,
+        nominal_actuators=nominal_actuators,
+        nominal_model=with_motors(_benchmark_model(nominal_load_mass), nominal_actuators),
+        parameter_definition=BENCHMARK_PARAMETERS,
+        description=f"paper Section IV two-link arm, load {load_mass} kg (nominal {nominal_load_mass} kg)",
+    )
+
+
+# Default joint-level DC-motor data (gearing included) for example-robot-data arms. They are
+# plausible for harmonic-drive servo joints of this size, not manufacturer data: large joints
+# L = 2e-4 H, R = 0.5 Ohm, K_e = K_N = 10 N m/A, J = 1.0 kg m^2; wrist joints L = 3e-4 H,
+# R = 1.0 Ohm, K_e = K_N = 4 N m/A, J = 0.2 kg m^2. Nominal values follow the paper's pattern of
+# uncertainty: L0 = 5/8 L, R0 = 2/3 R, K_e0 = 2/3 K_e.
+_LARGE = dict(L=2e-4, R=0.5, Ke=10.0, KN=10.0, J=1.0)
+_WRIST = dict(L=3e-4, R=1.0, Ke=4.0, KN=4.0, J=0.2)
+NOMINAL_FACTORS = dict(L=5 / 8, R=2 / 3, Ke=2 / 3)
+
+
+def default_arm_actuators(large_joints: int, wrist_joints: int) -> Actuators:
+    """Joint-level motor data for an arm: ``large_joints`` shoulder/elbow motors then wrist motors."""
+    fields = {
+        key: [_LARGE[key]] * large_joints + [_WRIST[key]] * wrist_joints for key in ("L", "R", "Ke", "KN", "J")
+    }
+    return Actuators(**fields)
+
+
+def _arm(
+    erd_name: str,
+    name: str,
+    large_joints: int,
+    locked: tuple[str, ...],
+    actuators: Actuators | None,
+    nominal_actuators: Actuators | None,
+) -> RLEDRobot:
+    import example_robot_data as erd
+
+    model = erd.load(erd_name).model
+    if locked:
+        ids = [model.getJointId(joint) for joint in locked]
+        model = pin.buildReducedModel(model, ids, pin.neutral(model))
+    n = model.nv
+    actuators = actuators or default_arm_actuators(large_joints, n - large_joints)
+    nominal_actuators = nominal_actuators or actuators.scaled(**NOMINAL_FACTORS)
+    model.name = name
+    joint_infos(model)
+    return RLEDRobot(
+        name=name,
+        model=with_motors(model, actuators),
+        actuators=actuators,
+        nominal_actuators=nominal_actuators,
+        description=f"example-robot-data {erd_name}, {n} joints" + (f", locked {', '.join(locked)}" if locked else ""),
+    )
+
+
+def ur5(actuators: Actuators | None = None, nominal_actuators: Actuators | None = None) -> RLEDRobot:
+    """Universal Robots UR5 (6 revolute joints); default motors: 3 large, 3 wrist (see module notes)."""
+    return _arm("ur5", "ur5", 3, (), actuators, nominal_actuators)
+
+
+def panda(actuators: Actuators | None = None, nominal_actuators: Actuators | None = None) -> RLEDRobot:
+    """Franka Emika Panda arm (7 revolute joints), fingers locked; default motors: 4 large, 3 wrist."""
+    return _arm("panda", "panda", 4, ("panda_finger_joint1", "panda_finger_joint2"), actuators, nominal_actuators)
+
+
+def from_urdf(
+    path: str | Path,
+    actuators: Actuators,
+    nominal_actuators: Actuators | None = None,
+    locked_joints: tuple[str, ...] = (),
+    name: str | None = None,
+) -> RLEDRobot:
+    """A fixed-base robot from a URDF file with caller-supplied motor data (nominal = true if omitted)."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"URDF file {str(path)!r} does not exist; give the path to a .urdf file")
+    if not isinstance(actuators, Actuators):
+        raise TypeError(
+            f"from_urdf needs motor data: pass actuators=robot_models.Actuators(L=..., R=..., Ke=..., KN=..., J=...), "
+            f"got {type(actuators).__name__}"
+        )
+    try:
+        model = pin.buildModelFromUrdf(str(path))
+    except (RuntimeError, ValueError) as exc:
+        raise ValueError(f"Pinocchio could not parse URDF {str(path)!r}: {exc}") from exc
+    if locked_joints:
+        missing = [j for j in locked_joints if not model.existJointName(j)]
+        if missing:
+            raise ValueError(f"locked joints {missing} are not in {path.name}; joints are {list(model.names)[1:]}")
+        model = pin.buildReducedModel(model, [model.getJointId(j) for j in locked_joints], pin.neutral(model))
+    joint_infos(model)
+    if actuators.n != model.nv:
+        raise ValueError(f"{path.name} has {model.nv} joints but {actuators.n} motors were given; give one per joint")
+    model.name = name or path.stem
+    return RLEDRobot(
+        name=model.name,
+        model=with_motors(model, actuators),
+        actuators=actuators,
+        nominal_actuators=nominal_actuators or actuators,
+        description=f"URDF {path}",
+    )
+
+
+_CATALOGUE: dict[str, Callable[..., RLEDRobot]] = {
+    "two_link_benchmark": two_link_benchmark,
+    "ur5": ur5,
+    "panda": panda,
+}
+
+
+def list_robots() -> list[str]:
+    """Names accepted by ``load_robot`` (a URDF path is accepted too)."""
+    return sorted(_CATALOGUE)
+
+
+def load_robot(name: str | Path, **overrides: object) -> RLEDRobot:
+    """Load a catalogue robot by name, or a URDF file by path (then ``actuators=`` is required).
+
+    Overrides are passed to the catalogue entry, e.g. ``load_robot("two_link_benchmark", load_mass=30)``
+    or ``load_robot("ur5", actuators=Actuators(...))``.
+    """
+    key = str(name)
+    if key in _CATALOGUE:
+        factory = _CATALOGUE[key]
+    elif key.endswith(".urdf") or Path(key).suffix == ".urdf":
+        if "actuators" not in overrides:
+            raise ValueError(f"loading URDF {key!r} needs motor data: pass actuators=robot_models.Actuators(...)")
+        return from_urdf(key, **overrides)  # type: ignore[arg-type]
+    else:
+        raise ValueError(f"unknown robot {key!r}; valid names are {list_robots()} or a path to a .urdf file")
+    try:
+        return factory(**overrides)
+    except TypeError as exc:
+        import inspect
+
+        valid = list(inspect.signature(factory).parameters)
+        raise ValueError(f"invalid override for {key!r}: {exc}; valid overrides are {valid}") from exc

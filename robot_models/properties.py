@@ -1,0 +1,65 @@
+"""Structural properties of the dynamics: skew-symmetry of D_dot - 2B, positivity of M = D + J."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .dynamics import Dynamics
+
+
+@dataclass(frozen=True)
+class SkewSymmetryReport:
+    """Largest residuals of the skew-symmetry of N = D_dot - 2B and the smallest eigenvalue of M."""
+
+    samples: int
+    max_symmetric_part: float  # max |N + N^T| entry
+    max_quadratic_form: float  # max |x^T N x| / |x|^2
+    relative_residual: float  # max_symmetric_part / max |N|
+    min_eigenvalue_M: float
+    positive_definite: bool
+
+    @property
+    def skew_symmetric(self) -> bool:
+        """True when the symmetric part vanishes to round-off."""
+        return self.relative_residual < 1e-10
+
+
+def check_skew_symmetry(
+    dynamics: Dynamics,
+    samples: int = 200,
+    seed: int = 0,
+    lower: np.ndarray | None = None,
+    upper: np.ndarray | None = None,
+    velocity_scale: float = 3.0,
+) -> SkewSymmetryReport:
+    """Sample random states: D_dot - 2B must be skew-symmetric and M positive definite.
+
+    D_dot is the exact directional derivative of D along dq (``dynamics.D_dot``).
+    """
+    if samples < 1:
+        raise ValueError(f"samples must be a positive integer, got {samples!r}")
+    n = dynamics.n
+    lower = -np.pi * np.ones(n) if lower is None else np.asarray(lower, dtype=float)
+    upper = np.pi * np.ones(n) if upper is None else np.asarray(upper, dtype=float)
+    rng = np.random.default_rng(seed)
+    sym_max = quad_max = scale = 0.0
+    eig_min = np.inf
+    for _ in range(samples):
+        q = rng.uniform(lower, upper)
+        dq = rng.uniform(-velocity_scale, velocity_scale, n)
+        N = np.array(dynamics.D_dot(q, dq)) - 2.0 * np.array(dynamics.B(q, dq))
+        sym_max = max(sym_max, float(np.abs(N + N.T).max()))
+        x = rng.standard_normal(n)
+        quad_max = max(quad_max, abs(float(x @ N @ x)) / float(x @ x))
+        scale = max(scale, float(np.abs(N).max()))
+        eig_min = min(eig_min, float(np.linalg.eigvalsh(np.array(dynamics.M(q))).min()))
+    return SkewSymmetryReport(
+        samples=samples,
+        max_symmetric_part=sym_max,
+        max_quadratic_form=quad_max,
+        relative_residual=sym_max / max(scale, np.finfo(float).tiny),
+        min_eigenvalue_M=eig_min,
+        positive_definite=bool(eig_min > 0.0),
+    )

@@ -1,0 +1,1 @@
+"""Scenarios, runs, metrics, figures, the reproduction report and the command-line interface."""
