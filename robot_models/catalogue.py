@@ -63,17 +63,21 @@ def _benchmark_model(load_mass: float) -> pin.Model:
     return model
 
 
-def _benchmark_alpha(s: Mapping[str, ca.SX]) -> list[ca.SX]:
-    """The paper's alpha_1..alpha_6 of (26) in terms of standard parameters (link 2 includes the load)."""
+def _benchmark_alpha(kinetic: Mapping[str, ca.SX], potential: Mapping[str, ca.SX]) -> list[ca.SX]:
+    """The paper's alpha_1..alpha_6 of (26) in terms of standard parameters (link 2 includes the load).
+
+    alpha_1..alpha_4 are the parameters of the kinetic energy, alpha_5 and alpha_6 of the potential.
+    """
     l1 = BENCHMARK["l1"]
-    zz1, zz2 = s["joint1.Izz"], s["joint2.Izz"]  # about the joint axes
+    k, p = kinetic, potential
+    zz1, zz2 = k["joint1.Izz"], k["joint2.Izz"]  # about the joint axes
     return [
-        zz1 + zz2 + l1**2 * s["joint2.m"] + s["joint1.J"],
-        zz2 + s["joint2.J"],
+        zz1 + zz2 + l1**2 * k["joint2.m"] + k["joint1.J"],
+        zz2 + k["joint2.J"],
         zz2,
-        l1 * s["joint2.mx"],
-        s["joint1.mx"] + l1 * s["joint2.m"],
-        s["joint2.mx"],
+        l1 * k["joint2.mx"],
+        p["joint1.mx"] + l1 * p["joint2.m"],
+        p["joint2.mx"],
     ]
 
 

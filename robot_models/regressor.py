@@ -115,12 +115,18 @@ def base_parameters_by_qr(Y_samples: np.ndarray) -> tuple[np.ndarray, np.ndarray
 def _definition_map(
     definition: ParameterDefinition, standard_names: tuple[str, ...], Y_samples: np.ndarray
 ) -> np.ndarray:
-    symbols = {name: ca.SX.sym(name) for name in standard_names}
-    unknown = [name for name in definition.assumed_zero if name not in symbols]
+    """The matrix S (m x 2p) with alpha = S [pi_kinetic; pi_potential], checked to determine Y.
+
+    ``Y_samples`` are stacked samples of [Y_kinetic, Y_potential]; Phi = Y S^+ is the unique
+    regressor when S has full row rank and Y (I - S^+ S) = 0 on the parameters not assumed zero.
+    """
+    kinetic = {name: ca.SX.sym(name) for name in standard_names}
+    potential = {name: ca.SX.sym(f"{name}@gravity") for name in standard_names}
+    unknown = [name for name in definition.assumed_zero if name not in kinetic]
     if unknown:
         raise ValueError(f"parameter definition assumes unknown standard parameters {unknown} are zero")
-    pi = ca.vertcat(*[symbols[name] for name in standard_names])
-    expressions = ca.vertcat(*definition.expressions(symbols))
+    pi = ca.vertcat(*[kinetic[name] for name in standard_names], *[potential[name] for name in standard_names])
+    expressions = ca.vertcat(*definition.expressions(kinetic, potential))
     if expressions.shape[0] != len(definition.names):
         raise ValueError(
             f"parameter definition gives {expressions.shape[0]} expressions for {len(definition.names)} names"
@@ -129,18 +135,23 @@ def _definition_map(
     if ca.depends_on(S_sym, pi):
         raise ValueError("parameter definition is not linear in the standard parameters")
     S = np.array(ca.evalf(S_sym))
-    keep = np.array([name not in definition.assumed_zero for name in standard_names])
-    # Y pi must be expressible through alpha = S pi for every pi with the assumed zeros held:
-    # Y_keep (I - S_keep^+ S_keep) = 0.
+    rank = np.linalg.matrix_rank(S)
+    if rank < S.shape[0]:
+        raise ValueError(
+            f"the parameters {definition.names} are linearly dependent (rank {rank} < {S.shape[0]}) even with "
+            "kinetic and potential parameters kept apart; Phi would not be determined: remove the redundant ones"
+        )
+    keep = np.array([name not in definition.assumed_zero for name in standard_names] * 2)
     S_keep = S[:, keep]
     projector = np.eye(S_keep.shape[1]) - np.linalg.pinv(S_keep) @ S_keep
-    residual = np.abs(Y_samples[:, keep] @ projector).max()
+    misfit = np.abs(Y_samples[:, keep] @ projector)
     scale = max(1.0, np.abs(Y_samples).max())
-    if residual > 1e-8 * scale:
-        worst = int(np.argmax(np.abs(Y_samples[:, keep] @ projector).max(axis=0)))
+    if misfit.max() > 1e-8 * scale:
+        worst = int(np.argmax(misfit.max(axis=0)))
+        labels = [f"{name} (kinetic)" for name in standard_names] + [f"{name} (gravity)" for name in standard_names]
         raise ValueError(
             f"the parameters {definition.names} do not determine the dynamics: the direction of "
-            f"{np.array(standard_names)[keep][worst]!r} is missing (residual {residual:.3g}); add it to the "
+            f"{np.array(labels)[keep][worst]!r} is missing (residual {misfit.max():.3g}); add it to the "
             "definition or to assumed_zero"
         )
     S[:, ~keep] = 0.0
@@ -171,12 +182,21 @@ def build_regressor(
         names = tuple(f"{standard_names[i]}*" if np.count_nonzero(base_map[k]) > 1 else standard_names[i]
                       for k, i in enumerate(independent))
     else:
-        base_map = _definition_map(definition, standard_names, Y_samples)
-        # Phi = Y S^+ on the kept columns; pinv entries below round-off are exact zeros.
-        pinv = np.linalg.pinv(base_map)
+        # Kinetic and gravity parts of the regressor, Y = Y(q, v, a) - Y(q, 0, 0) and Y(q, 0, 0).
+        zero = ca.DM.zeros(n, 1)
+        Y_gravity = ca.substitute(Y, ca.vertcat(v, a), ca.vertcat(zero, zero))
+        Y_split = ca.horzcat(Y - Y_gravity, Y_gravity)
+        Y_split_fn = ca.Function("Y_split", [q, v, a], [Y_split], ["q", "v", "a"], ["Y"])
+        S = _definition_map(
+            definition, standard_names, _sample_regressor(Y_split_fn, n, rng, samples=len(Y_samples) // n)
+        )
+        p = len(standard_names)
+        base_map = S[:, :p] + S[:, p:]  # both copies are the same physical parameters
+        # Phi = Y S^+ (unique: S has full row rank); pinv entries below round-off are exact zeros.
+        pinv = np.linalg.pinv(S)
         pinv[np.abs(pinv) < _CLEAN_TOL] = 0.0
         pinv = np.vectorize(lambda x: float(f"{x:.15g}"))(pinv)  # drop LAPACK's last-bit noise
-        Phi = ca.mtimes(Y, ca.DM(pinv))
+        Phi = ca.mtimes(Y_split, ca.DM(pinv))
         names = definition.names
     m = len(names)
     alpha = base_map @ true_parameters

@@ -22,14 +22,18 @@ ARMATURE_PARAMETER = "J"
 class ParameterDefinition:
     """A catalogue's own choice of base parameters, e.g. the paper's alpha_1..alpha_6 of (26).
 
-    ``expressions`` maps the standard-parameter symbols (by name, e.g. ``"joint1.Izz"``,
-    ``"joint2.J"``) to the list of base parameters; each must be linear in them.
+    ``expressions(kinetic, potential)`` gives the list of base parameters, each linear in the
+    standard-parameter symbols (by name, e.g. ``"joint1.Izz"``, ``"joint2.J"``). The symbols
+    come in two copies: ``kinetic`` as they enter the inertial terms M(q) a + B(q, v) v and
+    ``potential`` as they enter gravity G(q). Parameterisations such as the paper's keep the two
+    apart (alpha_4 = l_1 m_2 l_c2 multiplies inertial terms, alpha_6 = m_2 l_c2 gravity terms),
+    which is what fixes Phi uniquely although alpha_4 = l_1 alpha_6 for every physical body.
     ``assumed_zero`` names standard parameters that the model's construction fixes at zero
     (e.g. a planar link whose centre of mass lies on its centre line), with ``reason``.
     """
 
     names: tuple[str, ...]
-    expressions: Callable[[Mapping[str, ca.SX]], Sequence[ca.SX]]
+    expressions: Callable[[Mapping[str, ca.SX], Mapping[str, ca.SX]], Sequence[ca.SX]]
     assumed_zero: tuple[str, ...] = ()
     reason: str = ""
 

@@ -1,0 +1,90 @@
+"""``rled reproduce`` and ``rled simulate``."""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+from controllers import LAW_NAMES, TORQUE_LEVEL_VOLTAGES
+
+_ALL_LAWS = list(LAW_NAMES) + [f"torque_level_{v}" for v in TORQUE_LEVEL_VOLTAGES[1:]]
+
+
+def _add_run_options(p: argparse.ArgumentParser, default_out: str) -> None:
+    p.add_argument("--out", default=default_out, help=f"output directory (default {default_out})")
+    p.add_argument("--horizon", type=float, default=None, help="simulated time [s] (default 10)")
+    p.add_argument("--dt", type=float, default=None, help="integration step [s]")
+    p.add_argument("--laws", "--law", nargs="+", choices=_ALL_LAWS, default=None, help="laws to compare")
+    p.add_argument("--epsilon", type=float, default=None, help="boundary-layer width (Remark 4); default: pure sgn")
+    p.add_argument("--sampled", type=float, default=None, metavar="TS",
+                   help="simulate a digital controller with period TS [s] (zero-order hold)")
+    p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+
+
+def _scenario(args: argparse.Namespace, robot: str):
+    from .scenario import arm_scenario, paper_scenario
+
+    changes: dict[str, object] = {}
+    if args.horizon is not None:
+        changes["horizon"] = args.horizon
+    if args.dt is not None:
+        changes["dt"] = args.dt
+        changes["log_dt"] = max(args.dt, 1e-3)
+    if args.laws:
+        changes["laws"] = tuple(args.laws)
+    if args.sampled is not None:
+        changes["mode"] = "sampled"
+        changes["sample_dt"] = args.sampled
+    scenario = paper_scenario() if robot == "two_link_benchmark" else arm_scenario(robot)
+    if args.epsilon is not None:
+        import robot_models
+
+        n = robot_models.load_robot(robot).n
+        changes["gains"] = scenario.gains_for(n).replace(epsilon=args.epsilon)
+    return scenario.replace(**changes) if changes else scenario
+
+
+def _summary(reproduction) -> None:
+    metrics = reproduction.metrics
+    for law, m in metrics["laws"].items():
+        label = list(m["rms_error_deg"])[-1]
+        print(f"{law:14s} RMS error {label} s: {', '.join(f'{v:.4f}' for v in m['rms_error_deg'][label])} deg"
+              f"   max |u| {m['max_abs_voltage']:.3g} V   {m['steps']} steps in {m['wall_s']:.2f} s")
+    if "step_halving" in metrics:
+        h = metrics["step_halving"]
+        print(f"step halving: largest change {h['max_change_deg']:.2e} deg (tolerance {h['tolerance_deg']}): "
+              + ("ok" if h["holds"] else "EXCEEDED"))
+    print(f"wrote {len(reproduction.files)} files to {reproduction.out_dir} in {reproduction.wall_s:.2f} s")
+
+
+def _cmd_reproduce(args: argparse.Namespace) -> int:
+    from .reproduce import reproduce
+
+    scenario = _scenario(args, "two_link_benchmark")
+    result = reproduce(args.out, scenario, halving=not args.no_halving, progress=False if args.no_progress else None)
+    _summary(result)
+    return 0
+
+
+def _cmd_simulate(args: argparse.Namespace) -> int:
+    from .reproduce import reproduce
+
+    scenario = _scenario(args, args.robot)
+    result = reproduce(args.out, scenario, halving=False, progress=False if args.no_progress else None)
+    _summary(result)
+    if args.json:
+        print(json.dumps(result.metrics["laws"], indent=2))
+    return 0
+
+
+def register(sub: argparse._SubParsersAction, handlers: dict) -> None:
+    """Add the reproduce and simulate subcommands."""
+    p = sub.add_parser("reproduce", help="reproduce Section IV of the paper (the main job)")
+    _add_run_options(p, "rled-reproduce")
+    p.add_argument("--no-halving", action="store_true", help="skip the step-halving convergence check")
+    handlers["reproduce"] = _cmd_reproduce
+    p = sub.add_parser("simulate", help="simulate a robot under the laws (ur5, panda, ...)")
+    p.add_argument("--robot", required=True, help="robot name (rled robots lists them)")
+    _add_run_options(p, "rled-simulate")
+    p.add_argument("--json", action="store_true", help="also print the metrics as JSON")
+    handlers["simulate"] = _cmd_simulate

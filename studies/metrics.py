@@ -1,0 +1,63 @@
+"""Tracking and effort metrics of a run, as written to metrics.json."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .run import LawRun, ScenarioRun
+
+CURRENT_SETTLING_S = 0.05
+
+
+def windows(horizon: float) -> list[tuple[float, float]]:
+    """The metric windows: the whole run and its second half (0-10 and 5-10 s for the paper)."""
+    return [(0.0, horizon), (0.5 * horizon, horizon)]
+
+
+def window_label(window: tuple[float, float]) -> str:
+    """'0-10' style label of a window in seconds."""
+    return "-".join(f"{x:g}" for x in window)
+
+
+def tracking_error_deg(run: LawRun) -> np.ndarray:
+    """q - q_d of every joint in degrees, at the logged instants (K x n)."""
+    parts = run.loop.split(run.result.x)
+    n = run.loop.n
+    qd = run.result.y[:, 4 * n : 5 * n]
+    return np.rad2deg(parts["q"] - qd)
+
+
+def law_metrics(run: LawRun, horizon: float) -> dict[str, object]:
+    """The metrics of one law: window errors, final estimates, effort, cost."""
+    t = run.result.t
+    err = tracking_error_deg(run)
+    n = run.loop.n
+    y = run.result.y
+    parts = run.loop.split(run.result.x)
+    max_abs, rms = {}, {}
+    for window in windows(horizon):
+        mask = (t >= window[0] - 1e-12) & (t <= window[1] + 1e-12)
+        label = window_label(window)
+        max_abs[label] = np.abs(err[mask]).max(axis=0).tolist()
+        rms[label] = np.sqrt(np.mean(err[mask] ** 2, axis=0)).tolist()
+    settled = t > CURRENT_SETTLING_S
+    current_error = y[:, 2 * n : 3 * n]
+    return {
+        "max_abs_error_deg": max_abs,
+        "rms_error_deg": rms,
+        "final_alpha_hat": parts["alpha_hat"][-1].tolist(),
+        "final_delta_hat": parts["delta_hat"][-1].tolist() if "delta_hat" in parts else None,
+        "max_abs_voltage": float(np.abs(y[:, :n]).max()),
+        "max_abs_current_error_after_0.05s": float(np.abs(current_error[settled]).max()) if settled.any() else None,
+        "steps": int(run.result.steps),
+        "dt": float(run.result.dt),
+        "wall_s": float(run.result.wall_s),
+    }
+
+
+def scenario_metrics(run: ScenarioRun) -> dict[str, object]:
+    """``{"scenario": {...}, "laws": {name: metrics}}`` for metrics.json."""
+    return {
+        "scenario": run.scenario.as_dict(),
+        "laws": {name: law_metrics(r, run.scenario.horizon) for name, r in run.runs.items()},
+    }

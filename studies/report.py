@@ -1,0 +1,158 @@
+"""The reproduction report (report.md): scenario, figures, metrics, step halving, comparison."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Mapping
+
+import numpy as np
+
+from .metrics import tracking_error_deg, window_label, windows
+from .run import ScenarioRun
+
+HALVING_TOLERANCE_DEG = 0.005
+
+
+def step_halving(metrics: Mapping, metrics_half: Mapping, horizon: float) -> dict[str, object]:
+    """Change of the second-half window metrics when the step is halved, per law and overall."""
+    label = window_label(windows(horizon)[1])
+    per_law: dict[str, object] = {}
+    worst = 0.0
+    for law, m in metrics["laws"].items():
+        h = metrics_half["laws"][law]
+        d_max = np.abs(np.subtract(m["max_abs_error_deg"][label], h["max_abs_error_deg"][label]))
+        d_rms = np.abs(np.subtract(m["rms_error_deg"][label], h["rms_error_deg"][label]))
+        per_law[law] = {"max_abs_error_deg_change": d_max.tolist(), "rms_error_deg_change": d_rms.tolist()}
+        worst = max(worst, float(d_max.max()), float(d_rms.max()))
+    return {
+        "window": label,
+        "dt": metrics["laws"][next(iter(metrics["laws"]))]["dt"],
+        "dt_half": metrics_half["laws"][next(iter(metrics_half["laws"]))]["dt"],
+        "laws": per_law,
+        "max_change_deg": worst,
+        "tolerance_deg": HALVING_TOLERANCE_DEG,
+        "holds": worst < HALVING_TOLERANCE_DEG,
+    }
+
+
+def _fmt(values: list[float]) -> str:
+    return ", ".join(f"{v:.4f}" for v in values)
+
+
+def _comparison(run: ScenarioRun, metrics: Mapping) -> list[str]:
+    lines: list[str] = []
+    laws = metrics["laws"]
+    horizon = run.scenario.horizon
+    whole, late = (window_label(w) for w in windows(horizon))
+    if "full" in laws and "torque_level" in laws:
+        f, t = laws["full"], laws["torque_level"]
+        lines.append("**Claim (Figs. 3-4): the motor-aware law tracks better than the torque-level law.**")
+        for label in (whole, late):
+            fr, tr = np.array(f["rms_error_deg"][label]), np.array(t["rms_error_deg"][label])
+            fm, tm = np.array(f["max_abs_error_deg"][label]), np.array(t["max_abs_error_deg"][label])
+            better = bool(np.all(fr <= tr))
+            lines.append(
+                f"- window {label} s: RMS error full [{_fmt(fr.tolist())}] deg vs torque-level [{_fmt(tr.tolist())}] deg "
+                f"(ratio torque-level/full {_fmt((tr / np.maximum(fr, 1e-300)).tolist())}); max |error| full "
+                f"[{_fmt(fm.tolist())}] vs [{_fmt(tm.tolist())}] deg. "
+                + ("Confirmed in this window." if better else "**Not confirmed in this window.**")
+            )
+    if "full" in laws and "simplified" in laws:
+        ef, es = tracking_error_deg(run.runs["full"]), tracking_error_deg(run.runs["simplified"])
+        k = min(len(ef), len(es))
+        diff = np.abs(ef[:k] - es[:k]).max(axis=0)
+        peak = np.abs(ef[:k]).max(axis=0)
+        lines.append("")
+        lines.append("**Claim (Figs. 5-6): the simplified law has very similar transients to the full law.**")
+        lines.append(
+            f"- largest |e_full - e_simplified| over the run: [{_fmt(diff.tolist())}] deg, against a peak error of "
+            f"[{_fmt(peak.tolist())}] deg for the full law "
+            f"({_fmt((100 * diff / np.maximum(peak, 1e-300)).tolist())} % of the peak)."
+        )
+        sr = laws["simplified"]["rms_error_deg"][late]
+        fr = laws["full"]["rms_error_deg"][late]
+        lines.append(f"- RMS error {late} s: full [{_fmt(fr)}] deg, simplified [{_fmt(sr)}] deg.")
+    bounded = []
+    for name, r in run.runs.items():
+        alpha = r.loop.split(r.result.x)["alpha_hat"]
+        bounded.append(f"{name}: max |alpha_hat| {np.abs(alpha).max():.4g}, final finite {bool(np.all(np.isfinite(alpha[-1])))}")
+    lines.append("")
+    lines.append("**Claim: the estimated inertia parameters stay bounded.** " + "; ".join(bounded) + ".")
+    instructions = {name: r.loop.law.step.n_instructions() for name, r in run.runs.items()}
+    if "full" in instructions and "torque_level" in instructions:
+        lines.append("")
+        lines.append(
+            "**Claim: the motor-aware law costs about three times the torque-level law.** CasADi instructions of one "
+            "control step: " + ", ".join(f"{k} {v}" for k, v in instructions.items())
+            + f"; full / torque-level = {instructions['full'] / instructions['torque_level']:.2f}."
+        )
+    return lines
+
+
+def write_report(
+    path: Path,
+    run: ScenarioRun,
+    metrics: Mapping,
+    halving: Mapping | None,
+    figures: list[Path],
+    wall_s: float,
+) -> Path:
+    """Write report.md next to the figures."""
+    sc = run.scenario
+    out: list[str] = [f"# Reproduction: {run.dynamics.robot_name}, Section IV of the paper", ""]
+    out += [
+        "## Scenario",
+        "",
+        f"- robot: `{sc.robot}` ({run.dynamics.robot.description}); overrides {dict(sc.robot_overrides) or 'none'}",
+        f"- reference: {sc.reference}; q(0) = [{_fmt(np.rad2deg(sc.q0).tolist())}] deg, dq(0) = {sc.dq0 or 0}, I(0) = {sc.I0 or 0}, w(0) = 0",
+        f"- horizon {sc.horizon:g} s, step {sc.dt:g} s, logged every {sc.log_dt:g} s, mode {sc.mode}"
+        + (f" (controller every {sc.sample_dt:g} s, zero-order hold)" if sc.mode == "sampled" else ""),
+        f"- gains: {sc.gains_for(run.dynamics.n).as_dict()}",
+        f"- integration: classical RK4 with the switching vector sgn(I~) held over each step (codegen.simulator)",
+        f"- wall time of the whole reproduction: {wall_s:.2f} s",
+        "",
+        "## Figures",
+        "",
+    ]
+    out += [f"![{p.stem}]({p.name})" for p in figures]
+    out += ["", "## Metrics", ""]
+    labels = [window_label(w) for w in windows(sc.horizon)]
+    header = "| law | " + " | ".join(f"max abs err {l} s [deg]" for l in labels) + " | " + " | ".join(
+        f"RMS err {l} s [deg]" for l in labels
+    ) + " | max abs u [V] | max abs I~ after 0.05 s [A] | steps | wall [s] |"
+    out += [header, "|" + "---|" * (header.count("|") - 1)]
+    for law, m in metrics["laws"].items():
+        cells = [_fmt(m["max_abs_error_deg"][l]) for l in labels] + [_fmt(m["rms_error_deg"][l]) for l in labels]
+        ie = m["max_abs_current_error_after_0.05s"]
+        out.append(
+            f"| {law} | " + " | ".join(cells) + f" | {m['max_abs_voltage']:.4g} | {ie if ie is None else f'{ie:.4g}'} | "
+            f"{m['steps']} | {m['wall_s']:.2f} |"
+        )
+    out += ["", "## Step-halving check", ""]
+    if halving is None:
+        out.append("Skipped (run without --no-halving to include it).")
+    else:
+        out.append(
+            f"Each law was run again with dt = {halving['dt_half']:g} s. Change of the {halving['window']} s window metrics:"
+        )
+        out.append("")
+        out.append("| law | change of max abs error [deg] | change of RMS error [deg] |")
+        out.append("|---|---|---|")
+        for law, d in halving["laws"].items():
+            out.append(f"| {law} | {_fmt(d['max_abs_error_deg_change'])} | {_fmt(d['rms_error_deg_change'])} |")
+        out.append("")
+        verdict = "below" if halving["holds"] else "**above**"
+        out.append(
+            f"Largest change {halving['max_change_deg']:.2e} deg, {verdict} the tolerance of "
+            f"{halving['tolerance_deg']} deg."
+        )
+    out += ["", "## Comparison with the paper's claims", ""]
+    out += _comparison(run, metrics)
+    out += [
+        "",
+        "The paper gives no numbers, only the curves of Figs. 3-6 (lost in the text extraction), so the comparison is "
+        "with its stated conclusions. The torque-level law is read as u = R0 I_d + Ke0 q' (PAPER_NOTES).",
+        "",
+    ]
+    path.write_text("\n".join(out))
+    return path

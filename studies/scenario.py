@@ -1,0 +1,110 @@
+"""A simulation scenario: robot, reference, initial state, horizon, step, laws, nominal knowledge."""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Mapping
+
+import numpy as np
+
+from controllers import LAW_NAMES, Gains, Reference, paper_reference, sinusoid_reference
+
+DEFAULT_DT = 1e-5
+"""Default integration step [s]: 5-10 s window metrics change by < 0.005 deg when halved (see the report)."""
+
+DEFAULT_LOG_DT = 1e-3
+PAPER_LAWS = ("full", "simplified", "torque_level")
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """Everything a closed-loop comparison needs; ``paper_scenario()`` is Section IV.
+
+    ``q0``, ``dq0``, ``I0`` are the plant's initial state (radians, rad/s, A); the controller
+    starts with w(0) = 0. ``reference`` is "paper" or "sinusoid" (around ``q0`` by default);
+    ``mode`` "continuous" (controller evaluated with the plant) or "sampled" (``sample_dt``,
+    zero-order hold). ``robot_overrides`` go to ``robot_models.load_robot``.
+    """
+
+    robot: str = "two_link_benchmark"
+    robot_overrides: Mapping[str, object] = field(default_factory=dict)
+    reference: str = "paper"
+    q0: tuple[float, ...] = (float(np.deg2rad(-30.0)), float(np.deg2rad(-70.0)))
+    dq0: tuple[float, ...] | None = None
+    I0: tuple[float, ...] | None = None
+    horizon: float = 10.0
+    dt: float = DEFAULT_DT
+    log_dt: float = DEFAULT_LOG_DT
+    laws: tuple[str, ...] = PAPER_LAWS
+    gains: Gains | None = None
+    mode: str = "continuous"
+    sample_dt: float | None = None
+    bound: float = 1e6
+
+    def __post_init__(self) -> None:
+        for name in ("horizon", "dt", "log_dt"):
+            value = getattr(self, name)
+            if not np.isfinite(value) or value <= 0:
+                raise ValueError(f"Scenario.{name} must be positive and finite, got {value!r}")
+        if self.dt > self.log_dt:
+            raise ValueError(f"Scenario.dt={self.dt} exceeds log_dt={self.log_dt}; use a smaller step")
+        if self.mode not in ("continuous", "sampled"):
+            raise ValueError(f"Scenario.mode must be 'continuous' or 'sampled', got {self.mode!r}")
+        if self.mode == "sampled" and self.sample_dt is None:
+            raise ValueError("Scenario.mode='sampled' needs sample_dt (the controller period in s)")
+        if self.reference not in ("paper", "sinusoid"):
+            raise ValueError(f"Scenario.reference must be 'paper' or 'sinusoid', got {self.reference!r}")
+        if not self.laws:
+            raise ValueError("Scenario.laws is empty; name at least one of " + ", ".join(LAW_NAMES))
+
+    def replace(self, **changes: object) -> "Scenario":
+        """A copy with fields replaced (validated again)."""
+        return dataclasses.replace(self, **changes)
+
+    def gains_for(self, n: int) -> Gains:
+        """The scenario's gains, or the paper's (n = 2) / defaults with the paper's scalars."""
+        if self.gains is not None:
+            return self.gains
+        return Gains.paper() if self.robot == "two_link_benchmark" else Gains.default(n)
+
+    def build_reference(self, n: int) -> Reference:
+        """The reference trajectory for an n-joint robot."""
+        if self.reference == "paper":
+            return paper_reference(n)
+        return sinusoid_reference(np.asarray(self.q0, dtype=float), amplitude=0.3, frequency_hz=0.25)
+
+    def as_dict(self) -> dict[str, object]:
+        """Plain values for metrics.json and the report."""
+        return {
+            "robot": self.robot,
+            "robot_overrides": {k: (v if isinstance(v, (int, float, str)) else repr(v)) for k, v in self.robot_overrides.items()},
+            "reference": self.reference,
+            "q0_deg": np.rad2deg(self.q0).tolist(),
+            "dq0": None if self.dq0 is None else list(self.dq0),
+            "I0": None if self.I0 is None else list(self.I0),
+            "horizon": self.horizon,
+            "dt": self.dt,
+            "log_dt": self.log_dt,
+            "laws": list(self.laws),
+            "gains": None if self.gains is None else self.gains.as_dict(),
+            "mode": self.mode,
+            "sample_dt": self.sample_dt,
+            "bound": self.bound,
+        }
+
+
+def paper_scenario(**changes: object) -> Scenario:
+    """Section IV: the two-link benchmark, q(0) = (-30, -70) deg, the paper's reference, 10 s."""
+    return Scenario().replace(**changes) if changes else Scenario()
+
+
+def arm_scenario(robot: str, **changes: object) -> Scenario:
+    """A default study for another robot: q0 at the middle of its limits, a sinusoid reference."""
+    import robot_models
+
+    loaded = robot_models.load_robot(robot)
+    lower, upper = loaded.position_limits()
+    q0 = tuple(float(x) for x in np.clip(0.5 * (lower + upper), -1.0, 1.0))
+    base = Scenario(robot=robot, reference="sinusoid", q0=q0, laws=("full", "simplified", "torque_level"))
+    return base.replace(**changes) if changes else base
