@@ -39,10 +39,15 @@ class ScenarioRun:
 
 
 def problem_of(loop: ClosedLoop) -> ClosedLoopProblem:
-    """The simulator's description of a closed loop: the switching vector is held over each step."""
+    """The simulator's description of a closed loop.
+
+    The sgn laws hold their switching vector over each integration step; a boundary-layer law
+    is smooth and is integrated as it stands.
+    """
+    smooth = loop.law.gains.epsilon is not None or loop.law.name.startswith("torque_level")
     return ClosedLoopProblem(
-        rhs=loop.rhs_switched,
-        hold=loop.switching,
+        rhs=loop.rhs if smooth else loop.rhs_switched,
+        hold=None if smooth else loop.switching,
         plant=loop.plant,
         controller=loop.controller,
         outputs=loop.outputs,

@@ -1,0 +1,132 @@
+"""The main job end to end: closed-loop simulation against SciPy, the CLI through its entry point."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+import controllers
+from codegen.simulator import SimulationDiverged
+from studies.run import run_scenario
+from studies.scenario import paper_scenario
+
+REQUIRED_FILES = (
+    "fig3_joint1.png",
+    "fig4_joint2.png",
+    "fig5_joint1_simplified.png",
+    "fig6_joint2_simplified.png",
+    "metrics.json",
+    "report.md",
+)
+
+
+@pytest.fixture(autouse=True)
+def _cache_dir(tmp_path_factory, monkeypatch):
+    monkeypatch.setenv("RLED_CACHE_DIR", str(tmp_path_factory.getbasetemp() / "rled-cache"))
+
+
+def test_compiled_simulation_agrees_with_solve_ivp_on_the_boundary_layer_law(derived_robot):
+    """Independent integrator (LSODA, tight tolerances) on the same smooth closed-loop rhs."""
+    _, dyn = derived_robot("two_link_benchmark")
+    gains = controllers.Gains.paper(epsilon=200.0)
+    scenario = paper_scenario(horizon=0.05, dt=2e-6, log_dt=1e-3, laws=("full",), gains=gains)
+    run = run_scenario(scenario, dynamics=dyn, progress=False).runs["full"]
+    loop = run.loop
+    x0 = loop.initial_state(np.asarray(scenario.q0))
+    sol = solve_ivp(
+        lambda t, x: np.array(loop.rhs(t, x)).ravel(),
+        (0.0, scenario.horizon),
+        x0,
+        method="LSODA",
+        rtol=1e-10,
+        atol=1e-10,
+        t_eval=run.result.t,
+    )
+    assert sol.success, sol.message
+    q_c = run.result.x[:, : 2 * dyn.n]  # positions and velocities
+    q_ref = sol.y.T[:, : 2 * dyn.n]
+    scale = np.abs(q_ref).max(axis=0)
+    assert np.max(np.abs(q_c - q_ref) / scale) < 1e-6
+    currents_c, currents_ref = run.result.x[:, 2 * dyn.n : 3 * dyn.n], sol.y.T[:, 2 * dyn.n : 3 * dyn.n]
+    assert np.max(np.abs(currents_c - currents_ref)) < 1e-4 * np.abs(currents_ref).max()
+
+
+def test_diverging_configuration_names_time_and_state(derived_robot):
+    """A destabilising gain set diverges; the error names the time and the state, partial log kept."""
+    _, dyn = derived_robot("two_link_benchmark")
+    bad = controllers.Gains.paper().replace(sigma=1e9)  # adaptation so fast the explicit scheme blows up
+    scenario = paper_scenario(horizon=0.2, dt=1e-5, laws=("torque_level",), gains=bad, bound=1e5)
+    with pytest.raises(SimulationDiverged) as info:
+        run_scenario(scenario, dynamics=dyn, progress=False)
+    message = str(info.value)
+    assert "t=" in message or "time" in message
+    assert info.value.t > 0
+    assert info.value.result.t.size >= 1
+    assert np.all(np.isfinite(info.value.result.x))
+
+
+def _rled() -> list[str]:
+    exe = shutil.which("rled", path=os.path.dirname(sys.executable)) or shutil.which("rled")
+    assert exe, "the rled console script is not installed next to this Python"
+    return [exe]
+
+
+def test_cli_reproduce_end_to_end(tmp_path):
+    out = tmp_path / "repro"
+    proc = subprocess.run(
+        [*_rled(), "reproduce", "--out", str(out), "--horizon", "0.4", "--no-progress"],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert proc.returncode == 0, proc.stderr
+    for name in REQUIRED_FILES:
+        assert (out / name).is_file(), f"{name} missing; got {sorted(p.name for p in out.iterdir())}"
+    assert list(out.glob("*.npz")), "no time series written"
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert set(metrics) >= {"scenario", "laws"}
+    assert set(metrics["laws"]) >= {"full", "simplified", "torque_level"}
+    for law in metrics["laws"].values():
+        for key in ("max_abs_error_deg", "rms_error_deg"):
+            assert set(law[key]) == {"0-0.4", "0.2-0.4"}
+            assert all(len(v) == 2 and all(np.isfinite(v)) for v in law[key].values())
+        for key in ("final_alpha_hat", "final_delta_hat", "max_abs_voltage",
+                    "max_abs_current_error_after_0.05s", "steps", "dt", "wall_s"):
+            assert key in law
+    assert metrics["laws"]["full"]["steps"] == round(0.4 / metrics["laws"]["full"]["dt"])
+    report = (out / "report.md").read_text()
+    assert "Step-halving" in report and "fig3_joint1.png" in report
+    assert "step halving" in proc.stdout
+
+
+def test_cli_simulate_other_robot(tmp_path):
+    out = tmp_path / "ur5"
+    proc = subprocess.run(
+        [*_rled(), "simulate", "--robot", "ur5", "--laws", "simplified", "--horizon", "0.05", "--out", str(out),
+         "--no-progress", "--json"],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert (out / "metrics.json").is_file() and (out / "tracking_errors.png").is_file()
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert len(metrics["laws"]["simplified"]["rms_error_deg"]["0-0.05"]) == 6
+
+
+def test_cli_rejects_bad_input():
+    proc = subprocess.run([*_rled(), "simulate", "--robot", "no_such_robot", "--horizon", "0.01"],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode != 0
+    assert "no_such_robot" in proc.stderr and "two_link_benchmark" in proc.stderr
+    proc = subprocess.run([*_rled(), "reproduce", "--horizon", "-1", "--no-halving"],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode != 0 and "horizon" in proc.stderr
