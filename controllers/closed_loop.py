@@ -19,9 +19,10 @@ OUTPUT_LAYOUT = ("u", "Id", "Itilde", "dId", "qd", "dqd")
 class ClosedLoop:
     """Closed-loop functions over the state x = [q, dq, I, xc].
 
-    ``rhs(t, x) -> dx``; ``rhs_switched(t, x, s) -> dx`` with the law's switching vector as input
-    and ``switching(t, x) -> s``; for sampled control ``plant(t, xp, u) -> dxp`` (xp = [q, dq, I])
-    and ``controller(t, xp, xc) -> (u, dxc)``; ``outputs(t, x) -> y`` with y = [u, Id, I~, dId, qd, dqd].
+    ``rhs(t, x) -> dx``; ``rhs_switched(t, x, s) -> dx`` with the law's switching vector as input,
+    ``switching(t, x) -> s`` and the switching surface ``surface(t, x) -> I~`` (s = sgn(I~)); for sampled control ``plant(t, xp, u) -> dxp`` (xp = [q, dq, I])
+    and ``controller(t, xp, xc) -> (u, dxc)``; ``outputs(t, x) -> y`` with y = [u, Id, I~, dId, qd, dqd],
+    and ``outputs_switched(t, x, s)`` the same with the voltage for a given switching vector.
     """
 
     law: ControlLaw
@@ -32,9 +33,11 @@ class ClosedLoop:
     rhs: ca.Function
     rhs_switched: ca.Function
     switching: ca.Function
+    surface: ca.Function
     plant: ca.Function
     controller: ca.Function
     outputs: ca.Function
+    outputs_switched: ca.Function
 
     @property
     def n_plant(self) -> int:
@@ -95,6 +98,7 @@ def closed_loop(
     dxp_law = ca.substitute(plant_rhs(dynamics, actuators, xp, u_in), u_in, u)
     dxp_sw = ca.substitute(plant_rhs(dynamics, actuators, xp, u_in), u_in, u_sw)
     y = ca.vertcat(u, Id, Itilde, dId, ref[0], ref[1])
+    y_sw = ca.vertcat(u_sw, Id, Itilde, dId, ref[0], ref[1])
     name = f"{dynamics.robot_name}_{law.name}"
     return ClosedLoop(
         law=law,
@@ -107,10 +111,12 @@ def closed_loop(
             f"{name}_rhs_switched", [t, x, s], [ca.vertcat(dxp_sw, dxc_sw)], ["t", "x", "s"], ["dx"]
         ),
         switching=ca.Function(f"{name}_switching", [t, x], [switch], ["t", "x"], ["s"]),
+        surface=ca.Function(f"{name}_surface", [t, x], [Itilde], ["t", "x"], ["Itilde"]),
         plant=ca.Function(
             f"{dynamics.robot_name}_plant", [t, xp, u_in], [plant_rhs(dynamics, actuators, xp, u_in)],
             ["t", "xp", "u"], ["dxp"],
         ),
         controller=ca.Function(f"{name}_controller", [t, xp, xc], [u, dxc], ["t", "xp", "xc"], ["u", "dxc"]),
         outputs=ca.Function(f"{name}_outputs", [t, x], [y], ["t", "x"], ["y"]),
+        outputs_switched=ca.Function(f"{name}_outputs_switched", [t, x, s], [y_sw], ["t", "x", "s"], ["y"]),
     )

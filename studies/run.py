@@ -10,6 +10,7 @@ import numpy as np
 
 import robot_models
 from codegen.sim_problem import ClosedLoopProblem
+from codegen.sliding import implicit_switching_hold
 from codegen.simulator import SimulationResult, compile_simulator
 from controllers import ClosedLoop, build_law, closed_loop
 
@@ -38,20 +39,26 @@ class ScenarioRun:
     wall_s: float
 
 
-def problem_of(loop: ClosedLoop) -> ClosedLoopProblem:
+def problem_of(loop: ClosedLoop, switching: str = "implicit") -> ClosedLoopProblem:
     """The simulator's description of a closed loop.
 
-    The sgn laws hold their switching vector over each integration step; a boundary-layer law
-    is smooth and is integrated as it stands.
+    A boundary-layer or torque-level law is smooth and is integrated as it stands. The sgn laws
+    hold their switching vector over each step: ``switching="implicit"`` (default) takes the
+    step-ahead sign of ``codegen.sliding`` (Filippov's solution, no numerical chattering),
+    ``"held"`` the plain sgn(I~) at the step start (a discrete sliding mode that chatters).
     """
     smooth = loop.law.gains.epsilon is not None or loop.law.name.startswith("torque_level")
-    return ClosedLoopProblem(
-        rhs=loop.rhs if smooth else loop.rhs_switched,
-        hold=None if smooth else loop.switching,
-        plant=loop.plant,
-        controller=loop.controller,
-        outputs=loop.outputs,
-    )
+    if smooth:
+        rhs, hold, outputs = loop.rhs, None, loop.outputs
+    elif switching == "implicit":
+        rhs = loop.rhs_switched
+        hold = implicit_switching_hold(rhs, loop.surface, name=f"{loop.rhs.name()}_implicit_hold")
+        outputs = loop.outputs_switched
+    elif switching == "held":
+        rhs, hold, outputs = loop.rhs_switched, loop.switching, loop.outputs_switched
+    else:
+        raise ValueError(f"switching must be 'implicit' or 'held', got {switching!r}")
+    return ClosedLoopProblem(rhs=rhs, hold=hold, plant=loop.plant, controller=loop.controller, outputs=outputs)
 
 
 def run_scenario(
@@ -74,7 +81,7 @@ def run_scenario(
         t_build = time.perf_counter()
         law = build_law(name, dynamics, gains)
         loop = closed_loop(dynamics, law, reference)
-        simulator = compile_simulator(problem_of(loop), name=f"{dynamics.robot_name}_{law.name}_sim")
+        simulator = compile_simulator(problem_of(loop, scenario.switching), name=f"{dynamics.robot_name}_{law.name}_{scenario.switching}_sim")
         build_seconds = time.perf_counter() - t_build
         x0 = loop.initial_state(np.asarray(scenario.q0), scenario.dq0, scenario.I0)
         log.info("simulating %s on %s for %.3g s at dt=%.3g", law.name, dynamics.robot_name, scenario.horizon, scenario.dt)

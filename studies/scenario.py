@@ -24,7 +24,9 @@ class Scenario:
     ``q0``, ``dq0``, ``I0`` are the plant's initial state (radians, rad/s, A); the controller
     starts with w(0) = 0. ``reference`` is "paper" or "sinusoid" (around ``q0`` by default);
     ``mode`` "continuous" (controller evaluated with the plant) or "sampled" (``sample_dt``,
-    zero-order hold). ``robot_overrides`` go to ``robot_models.load_robot``.
+    zero-order hold). ``switching`` is how the continuous mode integrates sgn(I~): "implicit"
+    (step-ahead sign, Filippov's solution) or "held" (sgn at the step start, chattering).
+    ``robot_overrides`` go to ``robot_models.load_robot``.
     """
 
     robot: str = "two_link_benchmark"
@@ -41,6 +43,7 @@ class Scenario:
     mode: str = "continuous"
     sample_dt: float | None = None
     bound: float = 1e6
+    switching: str = "implicit"
 
     def __post_init__(self) -> None:
         for name in ("horizon", "dt", "log_dt"):
@@ -53,6 +56,8 @@ class Scenario:
             raise ValueError(f"Scenario.mode must be 'continuous' or 'sampled', got {self.mode!r}")
         if self.mode == "sampled" and self.sample_dt is None:
             raise ValueError("Scenario.mode='sampled' needs sample_dt (the controller period in s)")
+        if self.switching not in ("implicit", "held"):
+            raise ValueError(f"Scenario.switching must be 'implicit' or 'held', got {self.switching!r}")
         if self.reference not in ("paper", "sinusoid"):
             raise ValueError(f"Scenario.reference must be 'paper' or 'sinusoid', got {self.reference!r}")
         if not self.laws:
@@ -91,6 +96,7 @@ class Scenario:
             "mode": self.mode,
             "sample_dt": self.sample_dt,
             "bound": self.bound,
+            "switching": self.switching,
         }
 
 

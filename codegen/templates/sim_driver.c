@@ -12,7 +12,7 @@
  * and compiles it with -std=c99 -Wall -Wextra -Werror -pedantic.
  *
  * Schemes (see the Python module docstring for the reasoning):
- *   continuous: s = hold(t, x) once per step, then classical RK4 on dx = rhs(t, x, s)
+ *   continuous: s = hold(t, x, dt) once per step, then classical RK4 on dx = rhs(t, x, s)
  *               with s frozen over the four stages.
  *   sampled:    every sample_every steps (u, dxc) = controller(t, xp, xc), u held,
  *               xc <- xc + Ts*dxc (explicit Euler over Ts = sample_every*dt); between
@@ -120,21 +120,25 @@ static int rled_sim_out_of_bounds(const casadi_real *x, const casadi_real *bound
   return 0;
 }
 
-/* Append one log row (t, x, outputs(t, x)); returns a status code. */
+/* Append one log row (t, x, outputs(t, x, s)); s is the held vector the next step will use
+ * (0 when there is none); returns a status code. */
 static int rled_sim_log(rled_sim_work *ws, casadi_real t, const casadi_real *x,
-                        casadi_real *log_t, casadi_real *log_x, casadi_real *log_y,
-                        casadi_int log_capacity, casadi_int *n_logged, casadi_int *info) {
+                        const casadi_real *s, casadi_real *log_t, casadi_real *log_x,
+                        casadi_real *log_y, casadi_int log_capacity, casadi_int *n_logged,
+                        casadi_int *info) {
   casadi_int row = *n_logged;
   if (row >= log_capacity) return RLED_SIM_BAD_CALL;
   log_t[row] = t;
   memcpy(log_x + row * RLED_SIM_NX, x, sizeof(casadi_real) * RLED_SIM_NX);
 #if RLED_SIM_HAS_OUTPUTS
-  if (rled_sim_call(rled_sim_f_outputs, ws->mem_outputs, ws, &t, x, 0, log_y + row * RLED_SIM_NY, 0)) {
+  if (rled_sim_call(rled_sim_f_outputs, ws->mem_outputs, ws, &t, x, s,
+                    log_y + row * RLED_SIM_NY, 0)) {
     info[1] = RLED_SIM_FN_OUTPUTS;
     return RLED_SIM_EVAL_FAILED;
   }
 #else
   (void)ws;
+  (void)s;
   (void)log_y;
   (void)info;
 #endif
@@ -158,6 +162,31 @@ void rled_sim_info(casadi_int *out) {
   out[RLED_SIM_INFO_MODES] = RLED_SIM_HAS_CONTINUOUS + 2 * RLED_SIM_HAS_SAMPLED;
 }
 
+/* The held vector s at (t, x) for a log row of the continuous mode (what the next step holds),
+ * written to ws->s; 0 in the sampled mode or without hold. Sets *status on failure. */
+static const casadi_real *rled_sim_log_hold(rled_sim_work *ws, int mode, casadi_real t,
+                                            const casadi_real *x, casadi_real dt,
+                                            casadi_int *info, int *status) {
+  *status = RLED_SIM_OK;
+#if RLED_SIM_HAS_HOLD
+  if (mode == RLED_SIM_CONTINUOUS) {
+    if (rled_sim_call(rled_sim_f_hold, ws->mem_hold, ws, &t, x, &dt, ws->s, 0)) {
+      info[1] = RLED_SIM_FN_HOLD;
+      *status = RLED_SIM_EVAL_FAILED;
+    }
+    return ws->s;
+  }
+#else
+  (void)ws;
+  (void)t;
+  (void)x;
+  (void)dt;
+  (void)info;
+#endif
+  (void)mode;
+  return 0;
+}
+
 /* The time loop proper; see rled_sim_run. */
 static int rled_sim_loop(rled_sim_work *ws, int mode, casadi_int k0, casadi_int n,
                          casadi_int log_every, casadi_int sample_every, casadi_real t0,
@@ -167,11 +196,15 @@ static int rled_sim_loop(rled_sim_work *ws, int mode, casadi_int k0, casadi_int 
                          casadi_real *x_fail, casadi_int *info) {
   casadi_int i, k;
   casadi_real t;
+  const casadi_real *held;
   int status;
 
+  (void)sample_every; /* unused when the library has no sampled mode */
   if (log_initial) {
-    status = rled_sim_log(ws, t0 + (casadi_real)k0 * dt, x, log_t, log_x, log_y,
-                          log_capacity, n_logged, info);
+    t = t0 + (casadi_real)k0 * dt;
+    held = rled_sim_log_hold(ws, mode, t, x, dt, info, &status);
+    if (status) return status;
+    status = rled_sim_log(ws, t, x, held, log_t, log_x, log_y, log_capacity, n_logged, info);
     if (status) return status;
   }
 
@@ -182,7 +215,7 @@ static int rled_sim_loop(rled_sim_work *ws, int mode, casadi_int k0, casadi_int 
       k = k0 + i;
       t = t0 + (casadi_real)k * dt;
 #if RLED_SIM_HAS_HOLD
-      if (rled_sim_call(rled_sim_f_hold, ws->mem_hold, ws, &t, x, 0, ws->s, 0)) {
+      if (rled_sim_call(rled_sim_f_hold, ws->mem_hold, ws, &t, x, &dt, ws->s, 0)) {
         info[1] = RLED_SIM_FN_HOLD;
         return RLED_SIM_EVAL_FAILED;
       }
@@ -199,8 +232,10 @@ static int rled_sim_loop(rled_sim_work *ws, int mode, casadi_int k0, casadi_int 
       memcpy(x, ws->xn, sizeof(casadi_real) * RLED_SIM_NX);
       info[0] = k + 1;
       if ((k + 1) % log_every == 0) {
-        status = rled_sim_log(ws, t0 + (casadi_real)(k + 1) * dt, x, log_t, log_x, log_y,
-                              log_capacity, n_logged, info);
+        t = t0 + (casadi_real)(k + 1) * dt;
+        held = rled_sim_log_hold(ws, mode, t, x, dt, info, &status);
+        if (status) return status;
+        status = rled_sim_log(ws, t, x, held, log_t, log_x, log_y, log_capacity, n_logged, info);
         if (status) return status;
       }
     }
@@ -240,7 +275,7 @@ static int rled_sim_loop(rled_sim_work *ws, int mode, casadi_int k0, casadi_int 
       memcpy(x, ws->xn, sizeof(casadi_real) * RLED_SIM_NX);
       info[0] = k + 1;
       if ((k + 1) % log_every == 0) {
-        status = rled_sim_log(ws, t0 + (casadi_real)(k + 1) * dt, x, log_t, log_x, log_y,
+        status = rled_sim_log(ws, t0 + (casadi_real)(k + 1) * dt, x, 0, log_t, log_x, log_y,
                               log_capacity, n_logged, info);
         if (status) return status;
       }

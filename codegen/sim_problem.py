@@ -1,0 +1,346 @@
+"""The input of the compiled simulator: a closed loop described by CasADi functions.
+
+:class:`ClosedLoopProblem` bundles the functions of one closed loop in either (or both) of two
+forms, validates their signatures once, and derives the sizes. :func:`reference_step`
+evaluates one step of the simulator's scheme with the same functions through CasADi in Python,
+so tests can show that the C loop computes exactly that scheme. The scheme itself is described
+in :mod:`codegen.simulator`.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, field
+from typing import Sequence
+
+import casadi as ca
+import numpy as np
+
+log = logging.getLogger(__name__)
+
+MODES: tuple[str, ...] = ("continuous", "sampled")
+"""The integration modes of the simulator."""
+
+
+def _signature(f: ca.Function) -> str:
+    """``name:(in[n],...)->(out[n],...)`` of a CasADi function, for error messages."""
+    ins = ",".join(f"{f.name_in(i)}[{f.numel_in(i)}]" for i in range(f.n_in()))
+    outs = ",".join(f"{f.name_out(i)}[{f.numel_out(i)}]" for i in range(f.n_out()))
+    return f"{f.name()}:({ins})->({outs})"
+
+
+class _Signature:
+    """Shape checks on one function of the problem; every error names the function and a fix."""
+
+    def __init__(self, role: str, f: ca.Function, forms: Sequence[tuple[int, int]], form: str):
+        self.role, self.f = role, f
+        if (f.n_in(), f.n_out()) not in forms:
+            raise ValueError(f"{self._label()} must have the form {form}")
+        self.size_in(0, 1, "t is a scalar time")
+
+    def _label(self) -> str:
+        return f"{self.role} function {_signature(self.f)}"
+
+    def _size(self, kind: str, index: int, want: int | None, fix: str) -> int:
+        f = self.f
+        if index >= (f.n_in() if kind == "input" else f.n_out()):
+            return 0  # an omitted trailing argument is empty
+        sp = f.sparsity_in(index) if kind == "input" else f.sparsity_out(index)
+        name = f.name_in(index) if kind == "input" else f.name_out(index)
+        if sp.numel() > 0 and sp.size1() != 1 and sp.size2() != 1:
+            raise ValueError(
+                f"{self._label()}: {kind} {name!r} has shape {sp.shape}; every input and output "
+                "must be a vector (n x 1); reshape it with casadi.vec"
+            )
+        if kind == "input" and not sp.is_dense():
+            raise ValueError(
+                f"{self._label()}: input {name!r} is sparse ({sp.nnz()} of {sp.numel()} "
+                f"entries); declare it as a dense symbol, e.g. SX.sym({name!r}, {sp.numel()})"
+            )
+        size = int(sp.numel())
+        if want is not None and size != want:
+            raise ValueError(
+                f"{self._label()}: {kind} {index} ({name!r}) has size {size}, expected {want}; "
+                f"{fix}"
+            )
+        return size
+
+    def size_in(self, index: int, want: int | None = None, fix: str = "") -> int:
+        """Size of input ``index`` (0 if omitted), checked against ``want`` if given."""
+        return self._size("input", index, want, fix)
+
+    def size_out(self, index: int, want: int | None = None, fix: str = "") -> int:
+        """Size of output ``index`` (0 if omitted), checked against ``want`` if given."""
+        return self._size("output", index, want, fix)
+
+
+@dataclass(frozen=True)
+class ClosedLoopProblem:
+    """A closed loop for :func:`codegen.simulator.compile_simulator`, as CasADi functions.
+
+    Continuous mode (closed-loop right-hand side with quantities held over a step):
+
+    * ``rhs(t[1], x[nx], s[ns]) -> dx[nx]``; ``s`` may be omitted (``rhs(t, x)``) when ns = 0;
+    * ``hold(t[1], x[nx]) -> s[ns]`` or ``hold(t[1], x[nx], dt[1]) -> s[ns]`` (a hold that
+      looks one step ahead, see :mod:`codegen.sliding`), evaluated once at the start of every step; required
+      when ns > 0, absent otherwise.
+
+    Sampled mode (digital controller with zero-order hold), state ``x = [xp, xc]``:
+
+    * ``plant(t[1], xp[nxp], u[nu]) -> dxp[nxp]``;
+    * ``controller(t[1], xp[nxp], xc[nxc]) -> (u[nu], dxc[nxc])``; a static controller
+      (nxc = 0) may be written ``controller(t, xp) -> u``.
+
+    Either mode:
+
+    * ``outputs(t[1], x[nx]) -> y[ny]``, diagnostics logged with the state (optional).
+
+    Inputs and outputs are matched by position; their names are free. All must be dense
+    vectors without free variables. When both modes are given they must agree on nx.
+    """
+
+    rhs: ca.Function | None = None
+    hold: ca.Function | None = None
+    plant: ca.Function | None = None
+    controller: ca.Function | None = None
+    outputs: ca.Function | None = None
+    _sizes: dict[str, int] = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        for role in ("rhs", "hold", "plant", "controller", "outputs"):
+            f = getattr(self, role)
+            if f is not None and not isinstance(f, ca.Function):
+                raise TypeError(f"{role} must be a casadi.Function or None, got {type(f).__name__}")
+            if f is not None and f.has_free():
+                raise ValueError(
+                    f"{role} function {_signature(f)} has free variables {f.get_free()}; "
+                    "make them inputs or substitute their values before building the problem"
+                )
+        sizes: dict[str, int] = {"nx": -1, "ns": 0, "nxp": 0, "nxc": 0, "nu": 0, "ny": 0}
+        if self.rhs is not None:
+            self._check_continuous(self.rhs, self.hold, sizes)
+        elif self.hold is not None:
+            raise ValueError("hold is given without rhs; hold belongs to the continuous mode")
+        if (self.plant is None) != (self.controller is None):
+            given, missing = ("plant", "controller")
+            if self.plant is None:
+                given, missing = missing, given
+            raise ValueError(f"{given} is given without {missing}; the sampled mode needs both")
+        if self.plant is not None and self.controller is not None:
+            self._check_sampled(self.plant, self.controller, sizes)
+        if sizes["nx"] < 0:
+            raise ValueError(
+                "the problem has no mode: give rhs (continuous mode) or plant and controller "
+                "(sampled mode)"
+            )
+        if sizes["nx"] == 0:
+            raise ValueError("the state x is empty (nx = 0); there is nothing to simulate")
+        if self.outputs is not None:
+            out = _Signature("outputs", self.outputs, [(2, 1), (3, 1)],
+                             "outputs(t, x) -> y, or outputs(t, x, s) -> y with the held s")
+            out.size_in(1, sizes["nx"], "outputs takes the whole state x")
+            if self.outputs.n_in() == 3:
+                out.size_in(2, max(sizes["ns"], 0), "the third input of outputs is the held s of rhs")
+            sizes["ny"] = out.size_out(0)
+        object.__setattr__(self, "_sizes", sizes)
+
+    @staticmethod
+    def _check_continuous(f: ca.Function, h: ca.Function | None, sizes: dict[str, int]) -> None:
+        rhs = _Signature("rhs", f, [(3, 1), (2, 1)], "rhs(t, x, s) -> dx, or rhs(t, x) -> dx")
+        nx, ns = rhs.size_in(1), rhs.size_in(2)
+        rhs.size_out(0, nx, "dx must have the size of x")
+        if h is None and ns > 0:
+            raise ValueError(
+                f"rhs function {_signature(f)} takes held quantities s[{ns}] but no hold function "
+                "was given; pass hold(t, x) -> s"
+            )
+        if h is not None:
+            hold = _Signature("hold", h, [(2, 1), (3, 1)], "hold(t, x) -> s, or hold(t, x, dt) -> s")
+            hold.size_in(1, nx, "hold takes the state x of rhs")
+            if h.n_in() == 3:
+                hold.size_in(2, 1, "the third input of hold is the step dt")
+            hold.size_out(0, ns, "hold must return the s that rhs takes")
+        sizes["nx"], sizes["ns"] = nx, ns
+
+    @staticmethod
+    def _check_sampled(p: ca.Function, c: ca.Function, sizes: dict[str, int]) -> None:
+        plant = _Signature("plant", p, [(3, 1)], "plant(t, xp, u) -> dxp")
+        nxp, nu = plant.size_in(1), plant.size_in(2)
+        plant.size_out(0, nxp, "dxp must have the size of xp")
+        if nxp == 0:
+            raise ValueError(f"plant function {_signature(p)} has an empty state xp")
+        controller = _Signature(
+            "controller", c, [(3, 2), (2, 1), (2, 2)],
+            "controller(t, xp, xc) -> (u, dxc), or controller(t, xp) -> u if static",
+        )
+        controller.size_in(1, nxp, "the controller measures the plant state xp")
+        nxc = controller.size_in(2)
+        controller.size_out(0, nu, "u must have the size of the plant input")
+        controller.size_out(1, nxc, "dxc must have the size of xc")
+        nx = nxp + nxc
+        if sizes["nx"] >= 0 and sizes["nx"] != nx:
+            raise ValueError(
+                f"the continuous mode has nx = {sizes['nx']} but the sampled mode has "
+                f"nxp + nxc = {nxp} + {nxc} = {nx}; both modes must use the same state x = [xp, xc]"
+            )
+        sizes["nx"], sizes["nxp"], sizes["nxc"], sizes["nu"] = nx, nxp, nxc, nu
+
+    @property
+    def nx(self) -> int:
+        """Size of the state x."""
+        return self._sizes["nx"]
+
+    @property
+    def ns(self) -> int:
+        """Size of the held quantities s of the continuous mode (0 when there is no hold)."""
+        return self._sizes["ns"]
+
+    @property
+    def nxp(self) -> int:
+        """Size of the plant state xp of the sampled mode (0 without sampled mode)."""
+        return self._sizes["nxp"]
+
+    @property
+    def nxc(self) -> int:
+        """Size of the controller state xc of the sampled mode."""
+        return self._sizes["nxc"]
+
+    @property
+    def nu(self) -> int:
+        """Size of the held control u of the sampled mode."""
+        return self._sizes["nu"]
+
+    @property
+    def ny(self) -> int:
+        """Size of the logged outputs y (0 without outputs)."""
+        return self._sizes["ny"]
+
+    @property
+    def modes(self) -> tuple[str, ...]:
+        """The modes this problem supports, a subset of :data:`MODES`."""
+        found = []
+        if self.rhs is not None:
+            found.append("continuous")
+        if self.plant is not None:
+            found.append("sampled")
+        return tuple(found)
+
+    def c_functions(self, *, expand: bool = True) -> dict[str, ca.Function]:
+        """The functions in the uniform form the C driver calls, renamed ``rled_sim_f_<role>``.
+
+        rhs always takes (t, x, s) (s possibly empty), the controller always returns (u, dxc)
+        and takes (t, xp, xc); outputs are densified so the C side writes every entry. With
+        ``expand``, MX functions are expanded to SX where CasADi can (faster generated code:
+        scalar operations instead of MX's generic vector kernels).
+        """
+        nx, ns, nxp, nxc, nu = self.nx, self.ns, self.nxp, self.nxc, self.nu
+        t = ("t", 1)
+        layout = {  # role: (function, inputs, outputs) of the uniform form
+            "rhs": (self.rhs, [t, ("x", nx), ("s", ns)], [("dx", nx)]),
+            "hold": (self.hold, [t, ("x", nx), ("dt", 1)], [("s", ns)]),
+            "plant": (self.plant, [t, ("xp", nxp), ("u", nu)], [("dxp", nxp)]),
+            "controller": (
+                self.controller, [t, ("xp", nxp), ("xc", nxc)], [("u", nu), ("dxc", nxc)]
+            ),
+            "outputs": (self.outputs, [t, ("x", nx), ("s", ns)], [("y", self.ny)]),
+        }
+        out: dict[str, ca.Function] = {}
+        for role, (f, ins, outs) in layout.items():
+            if f is not None:
+                out[role] = _uniform(role, _expanded(role, f) if expand else f, ins, outs)
+        return out
+
+
+def _expanded(role: str, f: ca.Function) -> ca.Function:
+    """``f`` expanded to an SX function, or ``f`` itself if it is SX or cannot be expanded."""
+    if f.is_a("SXFunction"):
+        return f
+    try:
+        return f.expand()
+    except RuntimeError as exc:  # e.g. calls to external or non-expandable functions
+        reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        log.debug("%s function %s kept as MX (cannot expand: %s)", role, f.name(), reason)
+        return f
+
+
+def _uniform(
+    role: str, f: ca.Function, ins: Sequence[tuple[str, int]], outs: Sequence[tuple[str, int]]
+) -> ca.Function:
+    """``f`` as ``rled_sim_f_<role>`` with column-vector inputs ``ins`` and dense outputs ``outs``.
+
+    Extra trailing inputs of ``ins`` that ``f`` lacks are ignored, missing trailing outputs are
+    zeros. SX functions stay SX (the expression graph is replayed); MX functions are called.
+    """
+    sym = ca.SX.sym if f.is_a("SXFunction") else ca.MX.sym
+    zeros = ca.SX.zeros if f.is_a("SXFunction") else ca.MX.zeros
+    args = [sym(name, n, 1) for name, n in ins]
+    call_args = [ca.reshape(args[i], f.size_in(i)) for i in range(f.n_in())]
+    results = f.call(call_args)
+    res = [ca.densify(ca.vec(r)) for r in results]
+    res += [zeros(n, 1) for _, n in outs[len(res):]]
+    return ca.Function(
+        f"rled_sim_f_{role}", args, res, [name for name, _ in ins], [name for name, _ in outs]
+    )
+
+
+def _evaluate(f: ca.Function, *args: np.ndarray | float) -> list[np.ndarray]:
+    """Evaluate ``f`` numerically; every result as a flat float array."""
+    dm_args = [ca.DM(np.reshape(np.asarray(a, dtype=float), f.size_in(i), order="F"))
+               for i, a in enumerate(args)]
+    return [np.asarray(ca.densify(r).full(), dtype=float).ravel(order="F") for r in f.call(dm_args)]
+
+
+def _rk4(f: ca.Function, t: float, x: np.ndarray, p: np.ndarray, dt: float) -> np.ndarray:
+    """One classical RK4 step of dx = f(t, x, p) with p held; same operation order as the C."""
+    half, sixth = 0.5 * dt, dt / 6.0
+    tm, te = t + half, t + dt
+    k1 = _evaluate(f, t, x, p)[0]
+    k2 = _evaluate(f, tm, x + half * k1, p)[0]
+    k3 = _evaluate(f, tm, x + half * k2, p)[0]
+    k4 = _evaluate(f, te, x + dt * k3, p)[0]
+    return x + sixth * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+
+
+def reference_step(
+    problem: ClosedLoopProblem,
+    t: float,
+    x: Sequence[float] | np.ndarray,
+    dt: float,
+    *,
+    mode: str = "continuous",
+    sample_every: int = 1,
+) -> np.ndarray:
+    """The simulator's scheme evaluated in Python through CasADi, for testing the C loop.
+
+    ``mode="continuous"``: one step of size ``dt`` from ``(t, x)``: ``s = hold(t, x)``, then RK4
+    with ``s`` held. ``mode="sampled"``: one sample period ``Ts = sample_every*dt`` from a sample
+    instant ``t``: ``(u, dxc) = controller(t, xp, xc)``, ``xc + Ts*dxc``, and ``sample_every`` RK4
+    steps of the plant with ``u`` held. Slow (CasADi's virtual machine per stage); for tests.
+    """
+    if mode not in problem.modes:
+        raise ValueError(f"mode={mode!r} is not available; this problem supports {problem.modes}")
+    xv = np.asarray(x, dtype=float).ravel()
+    if xv.shape != (problem.nx,):
+        raise ValueError(f"x has {xv.size} entries, expected nx = {problem.nx}")
+    if mode == "continuous" and problem.rhs is not None:
+        if problem.hold is None:
+            s = np.zeros(0)
+        else:
+            s = _evaluate(problem.hold, t, xv, *([dt] if problem.hold.n_in() == 3 else []))[0]
+        rhs = problem.rhs if problem.rhs.n_in() == 3 else _uniform(
+            "rhs", problem.rhs, [("t", 1), ("x", problem.nx), ("s", 0)], [("dx", problem.nx)]
+        )
+        return _rk4(rhs, t, xv, s, dt)
+    plant, controller = problem.plant, problem.controller
+    if plant is None or controller is None:  # unreachable: mode is in problem.modes
+        raise ValueError(f"mode={mode!r} needs plant and controller")
+    if not isinstance(sample_every, (int, np.integer)) or sample_every < 1:
+        raise ValueError(f"sample_every={sample_every!r} must be a positive integer")
+    xp, xc = xv[: problem.nxp], xv[problem.nxp:]
+    c_out = _evaluate(controller, *([t, xp, xc] if controller.n_in() == 3 else [t, xp]))
+    u = c_out[0]
+    dxc = c_out[1] if len(c_out) > 1 else np.zeros(0)
+    xc_next = xc + (float(sample_every) * dt) * dxc
+    for j in range(int(sample_every)):
+        xp = _rk4(plant, t + j * dt, xp, u, dt)
+    return np.concatenate([xp, xc_next])

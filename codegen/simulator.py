@@ -1,0 +1,557 @@
+"""Compiled closed-loop simulator: the whole fixed-step time loop runs in C.
+
+A :class:`~codegen.sim_problem.ClosedLoopProblem` (CasADi functions) is turned into one C
+translation unit -- the CasADi-generated code for its functions plus the hand-written driver
+``templates/sim_driver.c`` -- compiled with strict warnings into a shared library (cached by
+content hash, see :mod:`codegen.compiler`) and driven through ctypes with NumPy buffers.
+Python only validates, allocates, and calls the C loop in chunks (about 100 per run) so that
+it can show a progress bar and let Ctrl-C through between chunks; all state is explicit and
+passed back in, so a run split into chunks is bit-identical to a run in one call.
+
+Schemes
+-------
+Time is ``t_k = t0 + k*dt`` with an integer step counter (no accumulated round-off).
+
+**Continuous mode** integrates ``dx = rhs(t, x, s)`` with the classical four-stage
+Runge-Kutta method (RK4). The quantities ``s = hold(t_k, x_k)`` are evaluated once at the
+start of each step and held over its four stages. This is meant for the sign vector of a
+switching robust term such as ``-rho*sgn(e)``: evaluated at the stage points, ``sgn`` would be
+sampled on both sides of the switching surface inside one step and RK4's error expansion,
+which assumes a smooth right-hand side, would no longer hold (the stage combination can even
+produce a switching pattern no physical solution has). With ``s`` held, every step integrates
+a smooth vector field, so the method is RK4 on smooth pieces: order 4 on smooth problems
+(ns = 0, or when the switching function keeps its sign), and on a sliding surface it behaves
+like a sampled sliding-mode controller, with chattering of amplitude O(dt) around the
+surface and hence a first-order-like error there. That is the regime of the paper's
+discontinuous robust term; a boundary layer (``sgn`` replaced by a saturation, inside
+``rhs`` with ns = 0) restores the smooth case. The stiff electrical loop (L/R ~ 5e-5 s) must
+be resolved by dt: RK4 is explicit and is stable for ``|lambda| dt`` below about 2.78 on a
+real eigenvalue, so dt <= ~1e-4 for L/R = 5e-5 s, in practice 1e-5 s.
+
+**Sampled mode** models a digital controller. The state is ``x = [xp, xc]``. At every sample
+instant ``t_k`` with ``k % sample_every == 0`` (so ``Ts = sample_every*dt``, counted from t0)
+the controller is evaluated once, ``(u, dxc) = controller(t_k, xp, xc)``, ``u`` is held until
+the next sample (zero-order hold) and the controller state is advanced by explicit Euler over
+the sample period, ``xc <- xc + Ts*dxc``, as firmware does. Between samples the plant
+``dxp = plant(t, xp, u)`` is integrated by RK4 with step ``dt``. The logged ``xc`` therefore
+jumps at sample instants. With ``sample_every = 1`` and ``nxc = 0`` this is exactly the
+continuous mode with ``hold = controller``.
+
+Logging and divergence
+----------------------
+Rows ``(t, x, y = outputs(t, x))`` are logged at ``k = 0, log_every, 2*log_every, ...``,
+``log_every = log_dt/dt``, into arrays preallocated once for the whole run, so memory is set
+by the number of rows, not of steps. The final state is always returned as ``x_final`` (also
+when the horizon is not a multiple of ``log_dt``, in which case it is not a log row).
+
+After every step the new state is checked: if any component is NaN or infinite, or
+``|x_i| > bound_i`` (``bound`` scalar or per component; ``inf`` disables a component), the
+run stops and :class:`SimulationDiverged` is raised; its message names the time, the step and
+the offending components with their values, and it carries the partial result logged until
+then (``x_final`` = last good state).
+
+Rounding
+--------
+``log_dt`` and ``sample_dt`` must be integer multiples of ``dt`` (ratio within 1e-9 relative
+of an integer). The horizon is rounded *up* to whole steps, a ratio within 1e-9 of an integer
+counting as that integer: ``horizon=1.0, dt=1e-5`` gives exactly 100000 steps, and the run
+ends at ``t_final = t0 + steps*dt >= t0 + horizon``.
+
+C notes
+-------
+The generated functions are renamed ``rled_sim_f_<role>`` and compiled ``static`` into the
+driver's translation unit (the library exports only ``rled_sim_info`` and ``rled_sim_run``,
+and the compiler may inline the functions into the loop). CasADi's generated code leaves
+``iw``, ``w`` and ``mem`` unused in simple functions and defines query functions the driver
+never calls, so ``-Wunused-parameter`` and ``-Wunused-function`` are silenced by a
+``#pragma GCC diagnostic`` around the generated block only; the driver itself compiles under
+the full :data:`~codegen.compiler.STRICT_FLAGS`. The loop allocates nothing; work arrays are
+allocated once per run by Python, and the library holds no mutable static data, so runs on
+separate threads are safe (ctypes releases the GIL during a call).
+"""
+
+from __future__ import annotations
+
+import ctypes
+import logging
+import math
+import re
+import shutil
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Sequence
+
+import casadi as ca
+import numpy as np
+from tqdm import tqdm
+
+from codegen.compiler import STRICT_FLAGS, build_shared
+from codegen.sim_problem import MODES, ClosedLoopProblem, reference_step
+
+__all__ = [
+    "ClosedLoopProblem",
+    "CompiledSimulator",
+    "SimulationDiverged",
+    "SimulationError",
+    "SimulationResult",
+    "compile_simulator",
+    "reference_step",
+]
+
+log = logging.getLogger(__name__)
+
+TEMPLATE = Path(__file__).with_name("templates") / "sim_driver.c"
+"""The hand-written C driver."""
+
+ABI_VERSION = 1
+"""Must match RLED_SIM_ABI_VERSION in the driver."""
+
+MAX_LOG_BYTES = 2 * 1024**3
+"""Largest log a run may preallocate; beyond it, a larger log_dt is requested."""
+
+RATIO_TOL = 1e-9
+"""Relative tolerance for 'integer multiple of dt'."""
+
+_STATUS_OK, _STATUS_DIVERGED, _STATUS_EVAL_FAILED, _STATUS_BAD_CALL = 0, 1, 2, 3
+_MODE_IDS = {"continuous": 0, "sampled": 1}
+_FUNCTION_NAMES = {1: "rhs", 2: "hold", 3: "plant", 4: "controller", 5: "outputs"}
+_INFO_FIELDS = (  # layout of rled_sim_info's output, see RLED_SIM_INFO_* in the driver
+    "abi", "nx", "ns", "nxp", "nxc", "nu", "ny", "sz_w", "sz_iw", "int_size", "real_size", "modes",
+)
+_NAME_RE = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
+
+
+class SimulationError(RuntimeError):
+    """A CasADi function failed inside the compiled loop."""
+
+
+@dataclass(frozen=True, eq=False)
+class SimulationResult:
+    """Logged trajectory of one run (arrays are read-only).
+
+    ``t[K]``, ``x[K, nx]`` and ``y[K, ny]`` are the log rows; ``x_final`` is the state at
+    ``t_final`` after ``steps`` steps (the last good state if the run diverged).
+    """
+
+    t: np.ndarray
+    x: np.ndarray
+    y: np.ndarray
+    x_final: np.ndarray
+    t_final: float
+    steps: int
+    dt: float
+    log_dt: float
+    sample_dt: float | None
+    mode: str
+    wall_s: float
+
+    @property
+    def ns_per_step(self) -> float:
+        """Wall time per step in nanoseconds (NaN if no step was taken)."""
+        return self.wall_s / self.steps * 1e9 if self.steps else math.nan
+
+
+class SimulationDiverged(RuntimeError):
+    """The state became non-finite or left its bound; carries the partial result.
+
+    Attributes: ``t`` and ``step`` of the offending state, ``state`` (that state),
+    ``components`` (indices that violated the rule), ``bound`` (per component) and
+    ``result`` (a :class:`SimulationResult` with the rows logged before it).
+    """
+
+    def __init__(
+        self,
+        message: str,
+        *,
+        t: float,
+        step: int,
+        state: np.ndarray,
+        components: tuple[int, ...],
+        bound: np.ndarray,
+        result: SimulationResult,
+    ) -> None:
+        super().__init__(message)
+        self.t = t
+        self.step = step
+        self.state = state
+        self.components = components
+        self.bound = bound
+        self.result = result
+
+    def __reduce__(self) -> tuple[object, tuple[object, ...]]:
+        """Picklable (e.g. raised in a worker process of a parameter sweep)."""
+        fields = {"t": self.t, "step": self.step, "state": self.state,
+                  "components": self.components, "bound": self.bound, "result": self.result}
+        return _restore_diverged, (str(self), fields)
+
+
+def _restore_diverged(message: str, fields: dict[str, object]) -> SimulationDiverged:
+    return SimulationDiverged(message, **fields)  # type: ignore[arg-type]
+
+
+def _offending(state: np.ndarray, bound: np.ndarray) -> tuple[int, ...]:
+    bad = ~np.isfinite(state) | (np.abs(state) > bound)
+    return tuple(int(i) for i in np.flatnonzero(bad))
+
+
+def _divergence_message(t: float, step: int, state: np.ndarray, bound: np.ndarray,
+                        components: tuple[int, ...], rows: int, t_last: float) -> str:
+    shown = components[:8]
+    parts = []
+    for i in shown:
+        v = state[i]
+        why = f" (|x[{i}]| > bound {bound[i]:.6g})" if np.isfinite(v) else ""
+        parts.append(f"x[{i}]={v:.6g}{why}")
+    more = f" and {len(components) - len(shown)} more" if len(components) > len(shown) else ""
+    return (
+        f"simulation diverged at t={t:.9g} s (step {step}): {', '.join(parts)}{more}; "
+        f"the partial result holds {rows} logged rows up to t={t_last:.9g} s. "
+        "Reduce dt (the explicit RK4 step must resolve the fastest loop), check the gains and "
+        "the initial state, or raise bound if these values are legitimate"
+    )
+
+
+def _is_real(value: object) -> bool:
+    """True for a finite real number (bool excluded)."""
+    return (
+        isinstance(value, (int, float, np.integer, np.floating))
+        and not isinstance(value, (bool, np.bool_))
+        and math.isfinite(value)
+    )
+
+
+def _ratio(name: str, value: float, dt: float) -> int:
+    """``value/dt`` as a positive integer, or ValueError naming the value and a fix."""
+    if not (_is_real(value) and value > 0):
+        raise ValueError(f"{name}={value!r} must be a positive finite number of seconds")
+    r = float(value) / dt
+    n = round(r)
+    if n < 1 or abs(r - n) > RATIO_TOL * max(1.0, r):
+        lo, hi = max(1, math.floor(r)), max(1, math.ceil(r))
+        raise ValueError(
+            f"{name}={value!r} is not an integer multiple of dt={dt!r} (ratio {r:.12g}); "
+            f"use {name}={lo * dt:.12g} or {name}={hi * dt:.12g}, or change dt"
+        )
+    return int(n)
+
+
+def _whole_steps(horizon: float, dt: float) -> int:
+    """Steps covering ``horizon``, rounded up; a ratio within RATIO_TOL of an integer snaps."""
+    if not (_is_real(horizon) and horizon > 0):
+        raise ValueError(f"horizon={horizon!r} must be a positive finite number of seconds")
+    r = float(horizon) / dt
+    n = round(r)
+    if abs(r - n) <= RATIO_TOL * max(1.0, r):
+        return max(1, int(n))
+    return int(math.ceil(r))
+
+
+@dataclass(frozen=True, eq=False)
+class CompiledSimulator:
+    """A closed loop compiled into a shared library; call :meth:`run` to simulate.
+
+    Build it with :func:`compile_simulator`. Holds no run state: every run allocates its own
+    buffers, so one simulator may serve several runs, also concurrently from threads.
+    """
+
+    problem: ClosedLoopProblem
+    name: str
+    library: Path
+    key: str
+    cached: bool
+    _lib: ctypes.CDLL = field(repr=False)
+    _info: dict[str, int] = field(repr=False)
+
+    @property
+    def modes(self) -> tuple[str, ...]:
+        """The modes compiled into this library."""
+        return self.problem.modes
+
+    def run(
+        self,
+        x0: Sequence[float] | np.ndarray,
+        *,
+        horizon: float,
+        dt: float,
+        t0: float = 0.0,
+        log_dt: float | None = None,
+        mode: str | None = None,
+        sample_dt: float | None = None,
+        bound: float | Sequence[float] | np.ndarray = 1e6,
+        progress: bool | None = None,
+        chunks: int = 100,
+    ) -> SimulationResult:
+        """Simulate from ``x0`` at ``t0`` over ``horizon`` seconds with fixed step ``dt``.
+
+        ``log_dt`` (default ``dt``) sets the log spacing, ``mode`` defaults to the problem's only
+        mode, ``sample_dt`` is the controller period of the sampled mode, ``bound`` the
+        divergence bound (scalar or per component), ``progress`` shows a tqdm bar (None: only
+        on a terminal), ``chunks`` is the number of C calls the horizon is split into.
+        Raises ValueError on bad arguments and :class:`SimulationDiverged` on divergence.
+        """
+        p = self.problem
+        nx, ny, nu = p.nx, p.ny, p.nu
+        if mode is None:
+            if len(p.modes) != 1:
+                raise ValueError(f"this problem supports {p.modes}; pass mode= one of them")
+            mode = p.modes[0]
+        if mode not in MODES:
+            raise ValueError(f"mode={mode!r} is unknown; use one of {MODES}")
+        if mode not in p.modes:
+            missing = "rhs" if mode == "continuous" else "plant and controller"
+            raise ValueError(
+                f"mode={mode!r} is not available: the problem has no {missing} "
+                f"(it supports {p.modes})"
+            )
+        if not (_is_real(dt) and dt > 0):
+            raise ValueError(f"dt={dt!r} must be a positive finite step in seconds")
+        dt = float(dt)
+        if not _is_real(t0):
+            raise ValueError(f"t0={t0!r} must be a finite time in seconds")
+        t0 = float(t0)
+        steps = _whole_steps(horizon, dt)
+        log_every = 1 if log_dt is None else _ratio("log_dt", log_dt, dt)
+        if mode == "sampled":
+            if sample_dt is None:
+                raise ValueError(
+                    "mode='sampled' needs sample_dt, the controller period (a multiple of dt)"
+                )
+            sample_every = _ratio("sample_dt", sample_dt, dt)
+        else:
+            if sample_dt is not None:
+                raise ValueError(
+                    f"sample_dt={sample_dt!r} is only meaningful with mode='sampled'; drop it or "
+                    "switch mode"
+                )
+            sample_every = 1
+        if isinstance(chunks, bool) or not isinstance(chunks, (int, np.integer)) or chunks < 1:
+            raise ValueError(f"chunks={chunks!r} must be a positive integer")
+
+        x = np.array(x0, dtype=float)  # a copy: the C loop writes the state in place
+        if x.ndim != 1 or x.shape[0] != nx:
+            raise ValueError(f"x0 has shape {np.shape(x0)}, expected ({nx},) (nx of the problem)")
+        if not np.all(np.isfinite(x)):
+            bad = np.flatnonzero(~np.isfinite(x)).tolist()
+            raise ValueError(f"x0 has non-finite entries at indices {bad}: {x}")
+        b = np.asarray(bound, dtype=float)
+        if b.ndim == 0:
+            b = np.full(nx, float(b))
+        if b.shape != (nx,):
+            raise ValueError(
+                f"bound has shape {b.shape}; give a scalar or one bound per state, shape ({nx},)"
+            )
+        if np.any(np.isnan(b)) or np.any(b <= 0):
+            raise ValueError(f"bound={b} must be positive (inf disables a component)")
+        b = np.ascontiguousarray(b)
+        outside = list(_offending(x, b))
+        if outside:
+            raise ValueError(
+                f"x0 violates the divergence bound at indices {outside}: values "
+                f"{x[outside].tolist()}, bounds {b[outside].tolist()}; raise bound"
+            )
+
+        rows = steps // log_every + 1
+        log_bytes = rows * (1 + nx + ny) * 8
+        if log_bytes > MAX_LOG_BYTES:
+            suggestion = math.ceil(log_bytes / MAX_LOG_BYTES) * log_every * dt
+            raise ValueError(
+                f"logging every {log_every * dt:.6g} s over {steps} steps needs {rows} rows "
+                f"({log_bytes / 1024**3:.1f} GiB); use log_dt >= {suggestion:.6g}"
+            )
+        log_t = np.zeros(rows)
+        log_x = np.zeros((rows, nx))
+        log_y = np.zeros((rows, max(ny, 0)))
+        u = np.zeros(max(nu, 1))
+        w = np.zeros(max(self._info["sz_w"], 1))
+        iw = np.zeros(max(self._info["sz_iw"], 1), dtype=np.int64)
+        x_fail = np.zeros(nx)
+        info = np.zeros(2, dtype=np.int64)
+        n_logged = np.zeros(1, dtype=np.int64)
+
+        chunk = max(1, math.ceil(steps / chunks))
+        run = self._lib.rled_sim_run
+        mode_id = _MODE_IDS[mode]
+        log.debug("%s: %d steps of %g s in %s mode, %d log rows, chunks of %d",
+                  self.name, steps, dt, mode, rows, chunk)
+        status, done = _STATUS_OK, 0
+        start = time.perf_counter()
+        with tqdm(total=steps, desc=self.name, unit="step", unit_scale=True, leave=False,
+                  disable=None if progress is None else not progress) as bar:
+            while done < steps:
+                n = min(chunk, steps - done)
+                status = run(mode_id, done, n, log_every, sample_every, t0, dt, int(done == 0),
+                             x, u, b, log_t, log_x, log_y, rows, n_logged, x_fail, info, w, iw)
+                if status != _STATUS_OK:
+                    break
+                done = int(info[0])
+                bar.update(n)
+        wall = time.perf_counter() - start
+
+        k = int(n_logged[0])
+
+        def result(n_steps: int) -> SimulationResult:
+            arrays = [np.array(a[:k]) for a in (log_t, log_x, log_y)]
+            final = x.copy()
+            for a in (*arrays, final):
+                a.setflags(write=False)
+            return SimulationResult(
+                t=arrays[0], x=arrays[1], y=arrays[2], x_final=final, t_final=t0 + n_steps * dt,
+                steps=n_steps, dt=dt, log_dt=log_every * dt,
+                sample_dt=sample_every * dt if mode == "sampled" else None, mode=mode, wall_s=wall,
+            )
+
+        if status == _STATUS_DIVERGED:
+            bad_step = int(info[0])
+            t_bad = t0 + bad_step * dt
+            state = x_fail.copy()
+            components = _offending(state, b)
+            partial = result(bad_step - 1)
+            t_last = float(partial.t[-1]) if k else t0
+            message = _divergence_message(t_bad, bad_step, state, b, components, k, t_last)
+            log.info(message)
+            raise SimulationDiverged(message, t=t_bad, step=bad_step, state=state,
+                                     components=components, bound=b, result=partial)
+        if status == _STATUS_EVAL_FAILED:
+            which = _FUNCTION_NAMES.get(int(info[1]), f"function #{int(info[1])}")
+            at = t0 + int(info[0]) * dt
+            raise SimulationError(
+                f"the {which} function returned an error at t={at:.9g} s (step {int(info[0])}), "
+                f"state {x.tolist()}; evaluate the problem's {which} there in Python to see why"
+            )
+        if status != _STATUS_OK or done != steps or k != rows:
+            raise RuntimeError(
+                f"internal error in {self.library}: status {status} after {done}/{steps} steps and "
+                f"{k}/{rows} log rows; rebuild with a clean cache (RLED_CACHE_DIR) and report this"
+            )
+        res = result(steps)
+        log.info("%s: %d steps in %.3f s (%.0f ns/step), %d rows",
+                 self.name, steps, wall, res.ns_per_step, rows)
+        return res
+
+
+def _config_block(problem: ClosedLoopProblem, functions: dict[str, ca.Function]) -> str:
+    """``#define`` lines telling the driver the sizes and which functions exist."""
+    fs = list(functions.values())
+    values = {
+        "NX": problem.nx,
+        "NS": problem.ns,
+        "NXP": problem.nxp,
+        "NXC": problem.nxc,
+        "NU": problem.nu,
+        "NY": problem.ny,
+        "HAS_CONTINUOUS": int("rhs" in functions),
+        "HAS_HOLD": int("hold" in functions),
+        "HAS_SAMPLED": int("plant" in functions),
+        "HAS_OUTPUTS": int("outputs" in functions),
+        "SZ_ARG": max([3, *(f.sz_arg() for f in fs)]),
+        "SZ_RES": max([2, *(f.sz_res() for f in fs)]),
+        "SZ_IW": max([0, *(f.sz_iw() for f in fs)]),
+        "SZ_W": max([0, *(f.sz_w() for f in fs)]),
+    }
+    return "\n".join(f"#define RLED_SIM_{k} {v}" for k, v in values.items())
+
+
+def _translation_unit(name: str, problem: ClosedLoopProblem, expand: bool) -> str:
+    """The complete C source of the simulator library."""
+    functions = problem.c_functions(expand=expand)
+    cg = ca.CodeGenerator(f"{name}_fn", {"casadi_real": "double", "casadi_int": "long long int"})
+    for f in functions.values():
+        cg.add(f)
+    signatures = "\n".join(f" *   {f}" for f in functions.values())
+    return "\n".join([
+        f"/* Compiled closed-loop simulator {name!r}, generated by codegen.simulator; do not edit.",
+        " * Functions:",
+        signatures,
+        " */",
+        _config_block(problem, functions),
+        "#define casadi_real double",
+        "#define casadi_int long long int",
+        "#define CASADI_SYMBOL_EXPORT static",
+        "#pragma GCC diagnostic push",
+        '#pragma GCC diagnostic ignored "-Wunused-parameter"',
+        '#pragma GCC diagnostic ignored "-Wunused-function"',
+        cg.dump(),
+        "#pragma GCC diagnostic pop",
+        "",
+        TEMPLATE.read_text(),
+    ])
+
+
+def compile_simulator(
+    problem: ClosedLoopProblem,
+    *,
+    name: str = "rled_sim",
+    cache_dir: Path | str | None = None,
+    expand: bool = True,
+) -> CompiledSimulator:
+    """Generate, compile (strict flags, cached by content hash) and load ``problem``'s simulator.
+
+    ``name`` (a C identifier) names the library; ``cache_dir`` overrides ``$RLED_CACHE_DIR``;
+    ``expand`` expands MX functions to SX where possible (faster C). The generated source is
+    kept next to the library for inspection.
+    """
+    if not isinstance(problem, ClosedLoopProblem):
+        raise TypeError(f"problem must be a ClosedLoopProblem, got {type(problem).__name__}")
+    if not isinstance(name, str) or not _NAME_RE.match(name):
+        raise ValueError(
+            f"name={name!r} must be a C identifier (letters, digits, underscores), e.g. 'arm_sim'"
+        )
+    source = _translation_unit(name, problem, expand)
+    with tempfile.TemporaryDirectory(prefix="rled_sim_") as tmp:
+        path = Path(tmp) / f"{name}.c"
+        path.write_text(source)
+        built = build_shared([path], name=name, flags=STRICT_FLAGS,
+                             cache_dir=Path(cache_dir) if cache_dir is not None else None)
+        kept = built.library.with_name(f"{name}.c")
+        if not kept.exists():
+            shutil.copyfile(path, kept)
+    lib = ctypes.CDLL(str(built.library))
+    info = _load_info(lib, built.library)
+    expected = {
+        "abi": ABI_VERSION, "nx": problem.nx, "ns": problem.ns, "nxp": problem.nxp,
+        "nxc": problem.nxc, "nu": problem.nu, "ny": problem.ny, "int_size": 8, "real_size": 8,
+    }
+    mismatch = {k: (info[k], v) for k, v in expected.items() if info[k] != v}
+    if mismatch:
+        raise RuntimeError(
+            f"{built.library} does not match the problem ({mismatch}, as (library, expected)); "
+            "delete that cached build and compile again"
+        )
+    _declare(lib)
+    log.info("simulator %s %s (%s)", name, "from cache" if built.cached else "compiled",
+             built.library)
+    return CompiledSimulator(problem=problem, name=name, library=built.library, key=built.key,
+                             cached=built.cached, _lib=lib, _info=info)
+
+
+def _load_info(lib: ctypes.CDLL, path: Path) -> dict[str, int]:
+    try:
+        fn = lib.rled_sim_info
+    except AttributeError as exc:
+        raise RuntimeError(f"{path} has no rled_sim_info; it is not a simulator library") from exc
+    out = (ctypes.c_longlong * len(_INFO_FIELDS))()
+    fn.argtypes = [ctypes.POINTER(ctypes.c_longlong)]
+    fn.restype = None
+    fn(out)
+    return dict(zip(_INFO_FIELDS, (int(v) for v in out)))
+
+
+def _declare(lib: ctypes.CDLL) -> None:
+    """Declare the ctypes signature of rled_sim_run."""
+    def real_array(ndim: int) -> type:
+        return np.ctypeslib.ndpointer(dtype=np.float64, ndim=ndim, flags="C_CONTIGUOUS,WRITEABLE")
+
+    int_array = np.ctypeslib.ndpointer(dtype=np.int64, ndim=1, flags="C_CONTIGUOUS,WRITEABLE")
+    const_real = np.ctypeslib.ndpointer(dtype=np.float64, ndim=1, flags="C_CONTIGUOUS")
+    ll, dbl = ctypes.c_longlong, ctypes.c_double
+    lib.rled_sim_run.restype = ctypes.c_int
+    lib.rled_sim_run.argtypes = [
+        ctypes.c_int, ll, ll, ll, ll,  # mode, k0, n, log_every, sample_every
+        dbl, dbl, ctypes.c_int,  # t0, dt, log_initial
+        real_array(1), real_array(1), const_real,  # x, u, bound
+        real_array(1), real_array(2), real_array(2),  # log_t, log_x, log_y
+        ll, int_array,  # log_capacity, n_logged
+        real_array(1), int_array, real_array(1), int_array,  # x_fail, info, w, iw
+    ]
