@@ -37,9 +37,26 @@ def find_compiler() -> str:
         path = shutil.which(candidate)
         if path:
             return path
+    hint = (
+        f"; CC is set to {os.environ['CC']!r}, which is not an executable: fix or unset CC"
+        if os.environ.get("CC")
+        else ""
+    )
     raise CompilerNotFoundError(
-        f"no C compiler found (looked for {', '.join(candidates)} on PATH); "
+        f"no C compiler found (looked for {', '.join(candidates)} on PATH){hint}; "
         "install one (e.g. `apt-get install gcc`) or set CC to its path"
+    )
+
+
+def find_tool(name: str, env_var: str) -> str:
+    """Return the binutils-style tool ``$<env_var>`` if set, else ``name`` found on PATH."""
+    candidate = os.environ.get(env_var) or name
+    path = shutil.which(candidate)
+    if path:
+        return path
+    raise CompilerNotFoundError(
+        f"{candidate!r} not found on PATH; install it (e.g. `apt-get install binutils`) "
+        f"or set {env_var} to its path"
     )
 
 
@@ -119,3 +136,60 @@ def build_shared(
         )
     os.replace(tmp, library)  # atomic, so a concurrent build never sees half a library
     return BuildResult(library=library, cached=False, key=key)
+
+
+def _run_compiler(cmd: list[str], what: str) -> None:
+    """Run one compiler command; raise CompilationError with its diagnostics on failure."""
+    log.info("compiling %s: %s", what, " ".join(cmd))
+    proc = subprocess.run(cmd, capture_output=True, text=True)
+    if proc.returncode != 0:
+        raise CompilationError(
+            f"{Path(cmd[0]).name} failed on {what} (exit {proc.returncode}):\n"
+            f"{proc.stderr.strip()}"
+        )
+
+
+def compile_object(
+    source: Path | str,
+    output: Path | str,
+    *,
+    flags: Sequence[str] = STRICT_FLAGS,
+    include_dirs: Sequence[Path | str] = (),
+) -> Path:
+    """Compile one C ``source`` to the object file ``output`` (``-c``, not cached)."""
+    src, out = Path(source), Path(output)
+    if not src.is_file():
+        raise FileNotFoundError(f"C source {src} does not exist; emit it before compiling")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    cmd = [find_compiler(), *flags, *[f"-I{inc}" for inc in include_dirs]]
+    cmd += ["-c", str(src), "-o", str(out)]
+    _run_compiler(cmd, src.name)
+    return out
+
+
+def build_executable(
+    sources: Sequence[Path | str],
+    output: Path | str,
+    *,
+    flags: Sequence[str] = STRICT_FLAGS,
+    include_dirs: Sequence[Path | str] = (),
+    libraries: Sequence[str] = ("m",),
+) -> Path:
+    """Compile and link C ``sources`` into the executable ``output`` (not cached)."""
+    paths = [Path(s) for s in sources]
+    for path in paths:
+        if not path.is_file():
+            raise FileNotFoundError(f"C source {path} does not exist; emit it before building")
+    out = Path(output)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    cmd = [
+        find_compiler(),
+        *flags,
+        *[f"-I{inc}" for inc in include_dirs],
+        *[str(p) for p in paths],
+        "-o",
+        str(out),
+        *[f"-l{lib}" for lib in libraries],
+    ]
+    _run_compiler(cmd, ", ".join(p.name for p in paths))
+    return out

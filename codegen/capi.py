@@ -1,0 +1,303 @@
+"""A firmware-facing C API around a control law, plus an example loop and its Makefile.
+
+:func:`emit_capi` takes a control law (duck-typed: ``name``, ``robot_name``, ``n``, ``nxc``,
+``step``, ``initial_state_fn``, ``state_layout``) and writes into one directory
+
+* ``<prefix>_casadi.c/.h``: the CasADi unit (:func:`codegen.emit.emit`) with the functions
+  ``<prefix>_law`` (inputs q, dq, I, qd, dqd, ddqd, dddqd, xc; outputs u, dxc, Id, dId, Itilde,
+  all dense) and ``<prefix>_initial_state`` (q0, qd0 -> xc0);
+* ``<prefix>.c/.h``: the C API: a fixed-size state struct, ``<prefix>_init``, ``<prefix>_step``
+  (evaluate, write u, advance xc by explicit Euler) and diagnostics accessors; no malloc;
+* ``example_main.c`` and ``Makefile``: a fixed-rate loop against a clearly labelled stub plant
+  (decoupled per-joint DC motor + inertia); ``make`` builds it, ``make run`` runs it.
+
+One law per directory (the example and Makefile have fixed names).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import numbers
+import re
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import casadi as ca
+
+from codegen.emit import EmittedUnit, check_identifier, check_real, emit, write_if_changed
+
+log = logging.getLogger(__name__)
+
+TEMPLATE_DIR = Path(__file__).parent / "templates"
+
+STEP_INPUTS: tuple[str, ...] = ("q", "dq", "I", "qd", "dqd", "ddqd", "dddqd", "xc")
+STEP_OUTPUTS: tuple[str, ...] = ("u", "dxc", "Id", "dId", "Itilde")
+INIT_INPUTS: tuple[str, ...] = ("q0", "qd0")
+INIT_OUTPUTS: tuple[str, ...] = ("xc0",)
+
+_PLACEHOLDER = re.compile(r"@([A-Z][A-Z0-9_]*)@")
+_PLANT_FIELDS: tuple[str, ...] = ("J", "b", "Kt", "Ke", "R", "L", "q0")
+
+
+@dataclass(frozen=True)
+class StubPlant:
+    """Parameters of the example's stub plant: per joint, a DC motor driving an inertia.
+
+    Each field is one value for all joints or a tuple with one value per joint.
+    """
+
+    J: float | tuple[float, ...] = 0.05
+    b: float | tuple[float, ...] = 0.01
+    Kt: float | tuple[float, ...] = 0.5
+    Ke: float | tuple[float, ...] = 0.5
+    R: float | tuple[float, ...] = 1.0
+    L: float | tuple[float, ...] = 0.005
+    q0: float | tuple[float, ...] = 0.05
+    substeps: int = 10
+    """Explicit-Euler sub-steps of the plant per control period (resolve L/R with them)."""
+
+    @classmethod
+    def from_motors(cls, motors: Any, inertia: Any, **overrides: Any) -> StubPlant:
+        """Stub plant with the motor constants of ``motors`` (any object with per-joint arrays
+        ``L``, ``R``, ``Ke`` and ``KN``, the torque constant) and the per-joint ``inertia``
+        (e.g. the diagonal of D(q0)); ``overrides`` replace any other field."""
+        values = {}
+        for field, attr in (("L", "L"), ("R", "R"), ("Ke", "Ke"), ("Kt", "KN")):
+            if not hasattr(motors, attr):
+                raise TypeError(f"motors has no attribute {attr!r} (needs L, R, Ke, KN)")
+            values[field] = tuple(float(v) for v in getattr(motors, attr))
+        values["J"] = tuple(float(v) for v in inertia)
+        values["b"] = 0.0
+        values.update(overrides)
+        return cls(**values)
+
+    def __post_init__(self) -> None:
+        for field in _PLANT_FIELDS:
+            value = getattr(self, field)
+            many = hasattr(value, "__len__")
+            values = tuple(value) if many else (value,)
+            for v in values:
+                if isinstance(v, bool) or not isinstance(v, numbers.Real) or not math.isfinite(v):
+                    raise ValueError(f"StubPlant.{field}={value!r} must hold finite numbers")
+                if (field in ("J", "Kt", "R", "L") and not v > 0) or (field == "b" and v < 0):
+                    raise ValueError(f"StubPlant.{field}={value!r} must be positive")
+            object.__setattr__(self, field, tuple(map(float, values)) if many else float(value))
+        steps = self.substeps
+        if isinstance(steps, bool) or not isinstance(steps, int) or steps < 1:
+            raise ValueError(f"StubPlant.substeps={steps!r} must be an int >= 1")
+
+    def per_joint(self, field: str, n: int) -> tuple[float, ...]:
+        """The values of ``field`` for ``n`` joints."""
+        value = getattr(self, field)
+        values = value if isinstance(value, tuple) else (value,) * n
+        if len(values) != n:
+            raise ValueError(f"StubPlant.{field} has {len(values)} values; the law has {n} joints")
+        return values
+
+
+@dataclass(frozen=True)
+class CapiUnit:
+    """The files of a law's C API, its CasADi unit and the sizes a caller needs."""
+
+    prefix: str
+    real: str
+    n: int
+    nxc: int
+    state_layout: tuple[tuple[str, int, int], ...]
+    unit: EmittedUnit
+    header: Path
+    source: Path
+    example: Path
+    makefile: Path
+
+    @property
+    def out_dir(self) -> Path:
+        """Directory holding all files."""
+        return self.source.parent
+
+    @property
+    def sources(self) -> tuple[Path, Path]:
+        """C sources of the library: the API and the CasADi unit."""
+        return (self.source, self.unit.source)
+
+
+def emit_capi(
+    law: Any,
+    out_dir: Path | str,
+    *,
+    real: str = "double",
+    prefix: str | None = None,
+    plant: StubPlant = StubPlant(),
+    dt: float = 1e-3,
+    steps: int = 2000,
+) -> CapiUnit:
+    """Write the C API, its CasADi unit, ``example_main.c`` and ``Makefile`` for ``law``.
+
+    ``prefix`` defaults to ``"<law.robot_name>_<law.name>"``. ``plant``, ``dt`` (control period
+    [s]) and ``steps`` only shape the example loop. Files are rewritten only when their bytes
+    change, and are identical whenever regenerated from the same arguments.
+    """
+    real = check_real(real)
+    if isinstance(dt, bool) or not isinstance(dt, (int, float)) or not 0 < dt < float("inf"):
+        raise ValueError(f"dt={dt!r} must be a finite control period > 0 [s]")
+    if isinstance(steps, bool) or not isinstance(steps, int) or steps < 1:
+        raise ValueError(f"steps={steps!r} must be an int >= 1")
+    if not isinstance(plant, StubPlant):
+        raise TypeError(f"plant must be a StubPlant, got {type(plant).__name__}")
+    n, nxc, layout = _check_law(law)
+    prefix = check_identifier(prefix or f"{law.robot_name}_{law.name}", "prefix")
+    plant_values = {f: plant.per_joint(f, n) for f in _PLANT_FIELDS}
+    law_fn = _canonical(law.step, "law", STEP_INPUTS, STEP_OUTPUTS, _io_sizes(n, nxc), "law.step")
+    init_fn = _canonical(
+        law.initial_state_fn, "initial_state", INIT_INPUTS, INIT_OUTPUTS,
+        {"q0": n, "qd0": n, "xc0": nxc}, "law.initial_state_fn",
+    )  # fmt: skip
+    out = Path(out_dir)
+    unit = emit([law_fn, init_fn], out, prefix=prefix, real=real, unit=f"{prefix}_casadi")
+    fns = unit.functions
+    upper = prefix.upper()
+    values = {
+        "PREFIX": prefix,
+        "UPREFIX": upper,
+        "GUARD": f"{upper}_H_INCLUDED",
+        "ROBOT": str(law.robot_name),
+        "LAW": str(law.name),
+        "REAL": real,
+        "REAL_SIZE": "4" if real == "float" else "8",
+        "N": str(n),
+        "NXC": str(nxc),
+        "NXC_ALLOC": str(max(1, nxc)),
+        "CASADI_UNIT": unit.name,
+        "LAW_FN": unit.function("law").name,
+        "INIT_FN": unit.function("initial_state").name,
+        "WORK_ARG": str(max(1, *(f.sz_arg for f in fns))),
+        "WORK_RES": str(max(1, *(f.sz_res for f in fns))),
+        "WORK_IW": str(max(1, *(f.sz_iw for f in fns))),
+        "WORK_W": str(max(1, *(f.sz_w for f in fns))),
+        "LAYOUT_DEFINES": _layout_defines(upper, layout),
+        "FLOAT_WARNINGS": " -Wdouble-promotion -Wfloat-conversion" if real == "float" else "",
+        "DT": repr(float(dt)),
+        "STEPS": str(steps),
+        "SUBSTEPS": str(plant.substeps),
+    }
+    for field, vals in plant_values.items():
+        values[f"PLANT_{field.upper()}"] = ", ".join(repr(v) for v in vals)
+    files = {
+        "header": (out / f"{prefix}.h", "capi_header.h.in"),
+        "source": (out / f"{prefix}.c", "capi_source.c.in"),
+        "example": (out / "example_main.c", "capi_example_main.c.in"),
+        "makefile": (out / "Makefile", "capi_Makefile.in"),
+    }
+    for path, template in files.values():
+        write_if_changed(path, render(template, values))
+    log.info("emitted C API %s (%s) in %s", prefix, real, out)
+    return CapiUnit(
+        prefix=prefix, real=real, n=n, nxc=nxc, state_layout=layout, unit=unit,
+        **{key: path for key, (path, _) in files.items()},
+    )  # fmt: skip
+
+
+def render(template: str, values: dict[str, str]) -> str:
+    """Fill the ``@NAME@`` placeholders of a template from ``codegen/templates``."""
+    text = (TEMPLATE_DIR / template).read_text()
+
+    def fill(m: re.Match[str]) -> str:
+        if m.group(1) not in values:
+            raise KeyError(f"template {template} uses @{m.group(1)}@, which capi does not provide")
+        return values[m.group(1)]
+
+    return _PLACEHOLDER.sub(fill, text)
+
+
+def _io_sizes(n: int, nxc: int) -> dict[str, int]:
+    sizes = {name: n for name in STEP_INPUTS + STEP_OUTPUTS}
+    sizes.update(xc=nxc, dxc=nxc)
+    return sizes
+
+
+def _check_law(law: Any) -> tuple[int, int, tuple[tuple[str, int, int], ...]]:
+    """Validate the duck-typed law; return (n, nxc, state_layout)."""
+    for attr in ("name", "robot_name", "n", "nxc", "step", "initial_state_fn", "state_layout"):
+        if not hasattr(law, attr):
+            raise TypeError(
+                f"{type(law).__name__} is not a control law: it has no attribute {attr!r} "
+                "(needs name, robot_name, n, nxc, step, initial_state_fn, state_layout)"
+            )
+    for attr, lowest in (("n", 1), ("nxc", 0)):
+        value = getattr(law, attr)
+        if isinstance(value, bool) or not isinstance(value, int) or value < lowest:
+            raise ValueError(f"law.{attr}={value!r} must be an int >= {lowest}")
+    for attr in ("step", "initial_state_fn"):
+        kind = type(getattr(law, attr)).__name__
+        if not isinstance(getattr(law, attr), ca.Function):
+            raise TypeError(f"law.{attr} is a {kind}, not a casadi.Function")
+    layout: list[tuple[str, int, int]] = []
+    owner: dict[int, str] = {}
+    seen: set[str] = set()
+    for entry in law.state_layout:
+        try:
+            name, start, stop = entry
+        except (TypeError, ValueError):
+            msg = f"law.state_layout entry {entry!r} is not (name, start, stop)"
+            raise ValueError(msg) from None
+        check_identifier(name, "law.state_layout name")
+        if not (isinstance(start, int) and isinstance(stop, int) and 0 <= start < stop <= law.nxc):
+            raise ValueError(
+                f"law.state_layout entry {entry!r} is not a slice "
+                f"0 <= start < stop <= nxc={law.nxc}"
+            )
+        if name.upper() in seen:
+            raise ValueError(f"law.state_layout names {name!r} twice (case-insensitively)")
+        seen.add(name.upper())
+        for k in range(start, stop):
+            if k in owner:
+                raise ValueError(
+                    f"law.state_layout slices {owner[k]!r} and {name!r} overlap at xc[{k}]"
+                )
+            owner[k] = name
+        layout.append((name, start, stop))
+    return law.n, law.nxc, tuple(layout)
+
+
+def _canonical(
+    f: ca.Function,
+    quantity: str,
+    inputs: tuple[str, ...],
+    outputs: tuple[str, ...],
+    sizes: dict[str, int],
+    where: str,
+) -> ca.Function:
+    """``f`` with exactly ``inputs``/``outputs`` (matched by name) as dense column vectors."""
+    if tuple(f.name_in()) != inputs:
+        raise ValueError(
+            f"{where} has inputs {f.name_in()}; the C API needs exactly {list(inputs)}"
+        )
+    missing = [o for o in outputs if o not in f.name_out()]
+    if missing:
+        raise ValueError(f"{where} has outputs {f.name_out()}; missing {missing}")
+    for name in (*inputs, *outputs):
+        sp = f.sparsity_in(name) if name in inputs else f.sparsity_out(name)
+        if sp.numel() != sizes[name] or min(sp.size1(), sp.size2()) > 1:
+            raise ValueError(
+                f"{where} {name!r} is {sp.size1()}x{sp.size2()}; the C API needs a vector of "
+                f"{sizes[name]}"
+            )
+    sym = ca.SX if f.is_a("SXFunction") else ca.MX
+    args = {name: sym.sym(name, sizes[name]) for name in inputs}
+    call_args = {
+        name: ca.reshape(args[name], f.sparsity_in(name).size1(), f.sparsity_in(name).size2())
+        for name in inputs
+    }
+    res = f.call(call_args) if sym is ca.SX else f.call(call_args, f.is_a("MXFunction"), False)
+    outs = [ca.densify(ca.vec(res[name])) for name in outputs]
+    return ca.Function(quantity, [args[name] for name in inputs], outs, list(inputs), list(outputs))
+
+
+def _layout_defines(upper: str, layout: tuple[tuple[str, int, int], ...]) -> str:
+    lines = []
+    for name, start, stop in layout:
+        lines.append(f"#define {upper}_XC_{name.upper()}_OFFSET {start}")
+        lines.append(f"#define {upper}_XC_{name.upper()}_SIZE {stop - start}")
+    return "\n".join(lines) if lines else "/* (no layout given) */"

@@ -1,0 +1,35 @@
+"""``rled codegen``: embedded C for a law, or the whole committed ``generated/`` tree."""
+
+from __future__ import annotations
+
+import argparse
+
+from controllers import LAW_NAMES
+
+
+def _cmd_codegen(args: argparse.Namespace) -> int:
+    from .generate import GENERATED_DIR, generate_all, generate_law
+
+    if args.all:
+        out = args.out or GENERATED_DIR
+        results = generate_all(out)
+        for r in results:
+            print(f"{r.unit.out_dir}: {r.law} ({r.real})")
+        return 0
+    if not args.robot or not args.law or not args.out:
+        raise ValueError("rled codegen needs --robot NAME --law LAW --out DIR (or --all)")
+    r = generate_law(args.robot, args.law, args.out, real=args.real)
+    print(f"wrote {r.unit.prefix} ({r.real}) to {r.unit.out_dir}: {r.unit.header.name}, {r.unit.source.name}, "
+          f"{r.unit.unit.source.name}, example_main.c, Makefile")
+    return 0
+
+
+def register(sub: argparse._SubParsersAction, handlers: dict) -> None:
+    """Add the codegen subcommand."""
+    p = sub.add_parser("codegen", help="generate embedded C for a control law")
+    p.add_argument("--robot", help="robot name (rled robots lists them)")
+    p.add_argument("--law", choices=list(LAW_NAMES), help="which law")
+    p.add_argument("--out", help="output directory (with --all: default generated/)")
+    p.add_argument("--real", choices=["double", "float"], default="double", help="casadi_real type")
+    p.add_argument("--all", action="store_true", help="regenerate the committed generated/ tree")
+    handlers["codegen"] = _cmd_codegen

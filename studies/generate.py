@@ -1,0 +1,114 @@
+"""Embedded C for a robot's control law, and the committed tree ``generated/``."""
+
+from __future__ import annotations
+
+import logging
+import shutil
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+import robot_models
+from codegen import CapiUnit, StubPlant, emit_capi
+from controllers import Gains, build_law
+
+log = logging.getLogger(__name__)
+
+GENERATED_DIR = Path(__file__).resolve().parent.parent / "generated"
+BENCHMARK_ROBOT = "two_link_benchmark"
+BENCHMARK_LAWS = ("full", "simplified", "torque_level")
+REALS = ("double", "float")
+CONTROL_PERIOD = 1e-3
+"""Control period of the example loop [s]."""
+EXAMPLE_SUBSTEPS = 1000
+"""Euler sub-steps of the stub plant per control period: the motors' L/R is 50 us."""
+
+
+@dataclass(frozen=True)
+class GeneratedLaw:
+    """One law's C API emitted into a directory."""
+
+    robot: str
+    law: str
+    real: str
+    unit: CapiUnit
+
+
+def default_gains(robot: robot_models.RLEDRobot) -> Gains:
+    """The paper's gains for the benchmark, the paper's scalar gains for other robots."""
+    return Gains.paper() if robot.name == BENCHMARK_ROBOT else Gains.default(robot.n)
+
+
+def generate_law(
+    robot_name: str,
+    law_name: str,
+    out_dir: str | Path,
+    real: str = "double",
+    gains: Gains | None = None,
+    dynamics: robot_models.Dynamics | None = None,
+) -> GeneratedLaw:
+    """Emit the C API, CasADi unit, example loop and Makefile of one law into ``out_dir``."""
+    dyn = dynamics or robot_models.derive(robot_models.load_robot(robot_name))
+    robot = dyn.robot
+    law = build_law(law_name, dyn, gains or default_gains(robot))
+    q0 = np.zeros(robot.n)
+    inertia = np.diag(np.array(dyn.M(q0)))
+    # The example's stub plant is a decoupled motor + inertia per joint with the TRUE motors.
+    plant = StubPlant.from_motors(robot.actuators, inertia, substeps=EXAMPLE_SUBSTEPS, q0=0.05)
+    unit = emit_capi(law, out_dir, real=real, plant=plant, dt=CONTROL_PERIOD, steps=2000)
+    log.info("generated %s %s (%s) in %s", robot.name, law.name, real, out_dir)
+    return GeneratedLaw(robot=robot.name, law=law.name, real=real, unit=unit)
+
+
+def generate_all(out_dir: str | Path = GENERATED_DIR) -> list[GeneratedLaw]:
+    """Regenerate the committed tree: the benchmark's three laws in double and float, and its README."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    dyn = robot_models.derive(robot_models.load_robot(BENCHMARK_ROBOT))
+    expected = set()
+    results = []
+    for law in BENCHMARK_LAWS:
+        for real in REALS:
+            name = f"{BENCHMARK_ROBOT}_{law}_{real}"
+            expected.add(name)
+            results.append(generate_law(BENCHMARK_ROBOT, law, out / name, real=real, dynamics=dyn))
+    for stale in out.iterdir():
+        if stale.is_dir() and stale.name not in expected:
+            shutil.rmtree(stale)  # the tree is generated: a folder no law produces is stale
+    (out / "README.md").write_text(_readme(results))
+    return results
+
+
+def _readme(results: list[GeneratedLaw]) -> str:
+    rows = "\n".join(
+        f"| `{r.unit.out_dir.name}/` | {r.law} | {r.real} | `{r.unit.prefix}.h` | {r.unit.nxc} |" for r in results
+    )
+    return f"""# generated/ — embedded C of the benchmark controllers
+
+Do not edit: every file here is produced by `rled codegen --all` (which calls
+`studies.generate.generate_all`), and the test suite regenerates the tree and fails on any
+difference. The controllers are the paper's laws for the two-link benchmark with the gains
+of Section IV (`controllers.Gains.paper()`) and the nominal motor data L0, R0, Ke0.
+
+| folder | law | real | API header | controller state size |
+|---|---|---|---|---|
+{rows}
+
+Each folder is self-contained, C99, with no dynamic allocation:
+
+- `<prefix>.h` / `<prefix>.c`: the firmware API. `<prefix>_init(&state, q0, qd0)` sets the
+  controller state (w(0) = 0, the gains' alpha_hat(0), delta_hat(0)); `<prefix>_step(&state,
+  &meas, &ref, dt, u)` evaluates the law from measurements (q, dq, I) and the reference (qd and
+  its first three derivatives), writes the voltages u and advances the controller state by
+  explicit Euler over dt, as a digital implementation does.
+- `<prefix>_casadi.h` / `<prefix>_casadi.c`: the CasADi-generated law and initial state, work
+  sizes as compile-time constants.
+- `example_main.c` and `Makefile`: a fixed-rate 1 kHz loop against a STUB plant (one decoupled
+  DC motor and inertia per joint, with the robot's true motor constants), for checking that the
+  code builds and runs on a host. `make` builds it with `-std=c99 -Wall -Wextra -Werror
+  -pedantic` (float builds add `-Wdouble-promotion -Wfloat-conversion`), `make run` runs it.
+
+To build for a target, compile `<prefix>.c` and `<prefix>_casadi.c` with your cross compiler and
+link with the maths library; `casadi_real` is `double` or `float` as the folder name says.
+"""
