@@ -9,6 +9,7 @@ hand-written C file calling malloc (so the heap audit can fail).
 
 from __future__ import annotations
 
+import importlib
 import logging
 import os
 import subprocess
@@ -20,7 +21,6 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from codegen import build as build_mod
 from codegen import compiler
 from codegen.build import (
     FLOAT_STRICT_FLAGS,
@@ -36,6 +36,8 @@ from codegen.compiler import (
     compile_object,
 )
 from codegen.emit import MATH_FUNCTIONS, emit, postprocess, void_unused_parameters
+
+build_mod = importlib.import_module("codegen.build")  # the package re-exports a function named build
 
 log = logging.getLogger(__name__)
 
