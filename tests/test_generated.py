@@ -72,3 +72,25 @@ def test_compiled_law_equals_symbolic(robot_name, law_name, derived_robot, tmp_p
                 scale = max(1.0, np.abs(e).max())
                 worst = max(worst, float(np.abs(e - g).max() / scale))
         assert worst <= tol, f"{real}: relative error {worst:.3g} > {tol}"
+
+
+@pytest.mark.parametrize("real", REALS)
+@pytest.mark.parametrize("law_name", BENCHMARK_LAWS)
+def test_benchmark_step_is_clean_under_asan_and_ubsan(law_name, real, derived_robot, tmp_path, monkeypatch):
+    """The real controller step with random, huge, zero and NaN inputs: no sanitizer report."""
+    from test_codegen_capi import FLOAT_STRICT_FLAGS, HARNESS, SANITIZE, STRICT_FLAGS, run_sanitized
+
+    from codegen import build_executable
+
+    monkeypatch.setenv("RLED_CACHE_DIR", str(tmp_path / "cache"))
+    _, dyn = derived_robot("two_link_benchmark")
+    capi = generate_law("two_link_benchmark", law_name, tmp_path / "gen", real=real, dynamics=dyn).unit
+    harness = tmp_path / "harness.c"
+    huge = "1e38" if real == "float" else "1e300"
+    harness.write_text(HARNESS.replace("@P@", capi.prefix).replace("@UP@", capi.prefix.upper()).replace("@HUGE@", huge))
+    flags = [*STRICT_FLAGS, *(FLOAT_STRICT_FLAGS if real == "float" else ()), *SANITIZE]
+    exe = build_executable([harness, *capi.sources], tmp_path / "harness", flags=flags, include_dirs=[capi.out_dir])
+    proc = run_sanitized([exe])
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert "runtime error" not in proc.stderr and "Sanitizer" not in proc.stderr, proc.stderr
+    assert "bad=0" in proc.stdout
