@@ -1,5 +1,6 @@
 """The paper's control laws as CasADi functions with explicit controller state."""
 
+from . import lyapunov
 from .closed_loop import OUTPUT_LAYOUT, ClosedLoop, closed_loop, plant_rhs
 from .gains import PAPER_ALPHA_HAT0, Gains
 from .laws import (
@@ -12,6 +13,7 @@ from .laws import (
     simplified,
     torque_level,
 )
+from .lyapunov import DesignCheck, check_design, matrix_A, matrix_C, matrix_P, matrix_Q, minimal_gamma, positivity
 from .manipulator_loop import ControllerSymbols, ManipulatorLoop, manipulator_loop
 from .reference import Reference, paper_reference, sinusoid_reference
 
@@ -19,6 +21,7 @@ __all__ = [
     "ClosedLoop",
     "ControlLaw",
     "ControllerSymbols",
+    "DesignCheck",
     "Gains",
     "LAW_NAMES",
     "ManipulatorLoop",
@@ -28,11 +31,19 @@ __all__ = [
     "Reference",
     "TORQUE_LEVEL_VOLTAGES",
     "build_law",
+    "check_design",
     "closed_loop",
     "full",
+    "lyapunov",
     "manipulator_loop",
+    "matrix_A",
+    "matrix_C",
+    "matrix_P",
+    "matrix_Q",
+    "minimal_gamma",
     "paper_reference",
     "plant_rhs",
+    "positivity",
     "simplified",
     "sinusoid_reference",
     "torque_level",

@@ -16,9 +16,10 @@ from __future__ import annotations
 
 import logging
 import math
-from dataclasses import dataclass, field
+import time
+from dataclasses import dataclass
 from fractions import Fraction
-from typing import Callable, Sequence
+from typing import Callable, Iterator, Sequence, Union
 
 import casadi as ca
 import numpy as np
@@ -26,6 +27,7 @@ import numpy as np
 from robot_models import Dynamics
 
 from .gains import Gains
+from .reference import Reference
 
 log = logging.getLogger(__name__)
 
@@ -88,16 +90,17 @@ def _pconst(a: _Poly) -> Fraction | None:
     return None
 
 
-@dataclass
 class _Expander:
-    """Turns SX scalars into (numerator, denominator) polynomials over atoms."""
+    """Turns SX scalars into (numerator, denominator) polynomials over atoms (a worker, not data)."""
 
-    max_terms: int = 200_000
-    atoms: list[str] = field(default_factory=list)
-    _atom_index: dict[object, int] = field(default_factory=dict)
-    _cos_to_sin: dict[int, int] = field(default_factory=dict)
-    _memo: dict[int, tuple[_Poly, _Poly]] = field(default_factory=dict)
-    _keep: list[ca.SX] = field(default_factory=list)  # keeps nodes alive so hashes stay unique
+    def __init__(self, max_terms: int = 200_000, deadline: float = math.inf) -> None:
+        self.max_terms = max_terms
+        self.deadline = deadline  # time.perf_counter() value after which expansion gives up
+        self.atoms: list[str] = []
+        self._atom_index: dict[object, int] = {}
+        self._cos_to_sin: dict[int, int] = {}
+        self._memo: dict[int, tuple[_Poly, _Poly]] = {}
+        self._keep: list[ca.SX] = []  # keeps nodes alive so their hashes stay unique
 
     def _atom(self, key: object, label: str) -> int:
         if key not in self._atom_index:
@@ -108,6 +111,8 @@ class _Expander:
     def _mul(self, a: _Poly, b: _Poly) -> _Poly:
         if len(a) * len(b) > self.max_terms:
             raise ExpressionTooLarge(f"product of {len(a)} x {len(b)} terms exceeds {self.max_terms}")
+        if len(a) * len(b) > 1000 and time.perf_counter() > self.deadline:
+            raise ExpressionTooLarge("time limit reached")
         out: dict[_Mono, Fraction] = {}
         for ma, x in a.items():
             for mb, y in b.items():
@@ -194,6 +199,8 @@ class _Expander:
         """(numerator, denominator) of a scalar SX expression."""
         stack = [e]
         while stack:
+            if len(self._memo) % 256 == 0 and time.perf_counter() > self.deadline:
+                raise ExpressionTooLarge("time limit reached")
             node = stack[-1]
             h = node.element_hash()
             if h in self._memo:
@@ -281,13 +288,17 @@ class ZeroCheck:
     nonzero_entries: tuple[tuple[int, int], ...]
     largest_coefficient: float
     atoms: int
-    status: str = "expanded"  # "expanded" or "too large"
+    status: str = "expanded"  # "expanded", or why the expansion gave up
 
 
-def exact_zero(expr: ca.SX, max_terms: int = 200_000) -> ZeroCheck:
-    """Decide exactly whether every entry of ``expr`` is identically zero (see module doc)."""
+def exact_zero(expr: ca.SX, max_terms: int = 200_000, time_limit: float = math.inf) -> ZeroCheck:
+    """Decide exactly whether every entry of ``expr`` is identically zero (see module doc).
+
+    Gives up (``status`` says why, ``zero`` False) past ``max_terms`` terms in one product or
+    ``time_limit`` seconds.
+    """
     expr = ca.SX(expr)
-    expander = _Expander(max_terms=max_terms)
+    expander = _Expander(max_terms=max_terms, deadline=time.perf_counter() + time_limit)
     nonzero: list[tuple[int, int]] = []
     largest = 0.0
     try:
@@ -301,7 +312,7 @@ def exact_zero(expr: ca.SX, max_terms: int = 200_000) -> ZeroCheck:
                     largest = max(largest, max(abs(float(c)) for c in num.values()))
     except ExpressionTooLarge as exc:
         log.info("exact_zero gave up: %s", exc)
-        return ZeroCheck(False, expr.numel(), (), math.nan, len(expander.atoms), status="too large")
+        return ZeroCheck(False, expr.numel(), (), math.nan, len(expander.atoms), status=f"gave up: {exc}")
     return ZeroCheck(not nonzero, expr.numel(), tuple(nonzero), largest, len(expander.atoms))
 
 
@@ -316,27 +327,33 @@ def normal_form(expr: ca.SX) -> str:
 # ---------------------------------------------------------------------------------------------
 
 
+Matrix = Union[ca.SX, ca.DM, np.ndarray]
+"""A CasADi matrix, or a NumPy matrix / stack of matrices (shape (..., n, n))."""
+Scalar = Union[ca.SX, float]
+Vector = Union[ca.SX, np.ndarray, Sequence[float]]
+
+
 def _is_casadi(x: object) -> bool:
     return isinstance(x, (ca.SX, ca.DM, ca.MX))
 
 
-def _inv(M):  # noqa: ANN001, ANN202 - CasADi or NumPy
+def _inv(M: Matrix) -> Matrix:
     return ca.inv(M) if _is_casadi(M) else np.linalg.inv(M)
 
 
-def _gain_matrix(M, v):  # noqa: ANN001, ANN202
+def _gain_matrix(M: Matrix, v: Vector) -> Matrix:
     """diag(v) shaped like M: SX for CasADi, broadcast to M's stack for NumPy."""
     if _is_casadi(M):
         return ca.diag(v if _is_casadi(v) else ca.DM(np.asarray(v, float)))
     return np.broadcast_to(np.diag(np.asarray(v, float).reshape(-1)), np.shape(M))
 
 
-def _eye(M):  # noqa: ANN001, ANN202
+def _eye(M: Matrix) -> Matrix:
     n = M.shape[-1]
     return ca.SX.eye(n) if _is_casadi(M) else np.broadcast_to(np.eye(n), np.shape(M))
 
 
-def _assemble(blocks):  # noqa: ANN001, ANN202
+def _assemble(blocks: list[list[Matrix]]) -> Matrix:
     if _is_casadi(blocks[0][0]):
         return ca.blockcat([[ca.SX(b) for b in row] for row in blocks])
     return np.block([[np.asarray(b, float) for b in row] for row in blocks])
@@ -390,7 +407,9 @@ Q_BLOCKS: dict[str, _Block] = {**PRINTED_Q_BLOCKS, "Q21": ("-M", lambda M, K, g,
 BLOCK_NAMES = tuple(f"{i}{j}" for i in (1, 2, 3) for j in (1, 2, 3))
 
 
-def _build(blocks: dict[str, _Block], prefix: str, M, kN, Gamma, gamma, kappa):  # noqa: ANN001, ANN202
+def _build(
+    blocks: dict[str, _Block], prefix: str, M: Matrix, kN: Vector, Gamma: Vector, gamma: Scalar, kappa: Scalar
+) -> Matrix:
     K = _gain_matrix(M, kN * Gamma if _is_casadi(kN) else np.asarray(kN, float) * np.asarray(Gamma, float))
     Mi = _inv(M) if prefix == "A" else None
     I = _eye(M)
@@ -398,12 +417,12 @@ def _build(blocks: dict[str, _Block], prefix: str, M, kN, Gamma, gamma, kappa): 
     return _assemble(grid)
 
 
-def matrix_A(M, kN, Gamma, gamma, kappa):  # noqa: ANN001, ANN201
+def matrix_A(M: Matrix, kN: Vector, Gamma: Vector, gamma: Scalar, kappa: Scalar) -> Matrix:
     """A of (11) for M = D + J, diag K_N = kN, diag Gamma, gamma, kappa (CasADi or NumPy stack)."""
     return _build(A_BLOCKS, "A", M, kN, Gamma, gamma, kappa)
 
 
-def matrix_C(M, kN):  # noqa: ANN001, ANN201
+def matrix_C(M: Matrix, kN: Vector) -> Matrix:
     """C of (11): [M^-1 K_N; 0; 0]."""
     top = _inv(M) @ _gain_matrix(M, kN)
     zero = 0 * M
@@ -412,22 +431,22 @@ def matrix_C(M, kN):  # noqa: ANN001, ANN201
     return np.concatenate([top, zero, zero], axis=-2)
 
 
-def matrix_P(M, kN, Gamma, gamma, kappa):  # noqa: ANN001, ANN201
+def matrix_P(M: Matrix, kN: Vector, Gamma: Vector, gamma: Scalar, kappa: Scalar) -> Matrix:
     """P after (11) (as printed)."""
     return _build(P_BLOCKS, "P", M, kN, Gamma, gamma, kappa)
 
 
-def matrix_Q(M, kN, Gamma, gamma, kappa):  # noqa: ANN001, ANN201
+def matrix_Q(M: Matrix, kN: Vector, Gamma: Vector, gamma: Scalar, kappa: Scalar) -> Matrix:
     """Q = 1/2 (P A + A^T P) in closed form (printed Q with Q21 = -M instead of -M/gamma)."""
     return _build(Q_BLOCKS, "Q", M, kN, Gamma, gamma, kappa)
 
 
-def matrix_Q_printed(M, kN, Gamma, gamma, kappa):  # noqa: ANN001, ANN201
+def matrix_Q_printed(M: Matrix, kN: Vector, Gamma: Vector, gamma: Scalar, kappa: Scalar) -> Matrix:
     """Q after (11) exactly as printed (not symmetric)."""
     return _build(PRINTED_Q_BLOCKS, "Q", M, kN, Gamma, gamma, kappa)
 
 
-def recompute_Q(A, P):  # noqa: ANN001, ANN201
+def recompute_Q(A: Matrix, P: Matrix) -> Matrix:
     """1/2 (P A + A^T P) of (11)-(12)."""
     At = A.T if _is_casadi(A) else np.swapaxes(A, -1, -2)
     return 0.5 * (P @ A + At @ P)
@@ -572,10 +591,11 @@ def check_design(n: int = 2) -> DesignCheck:
 # ---------------------------------------------------------------------------------------------
 
 
-def skew_symmetry_exact(dynamics: Dynamics, max_terms: int = 200_000) -> ZeroCheck:
+def skew_symmetry_exact(dynamics: Dynamics, max_terms: int = 200_000, time_limit: float = 15.0) -> ZeroCheck:
     """Exact normal form of N + N^T with N = D_dot - 2B on SX symbols (zero: proved skew).
 
-    Gives status "too large" when the expansion exceeds ``max_terms`` (large arms).
+    The two-link benchmark takes milliseconds, a 6-joint arm about a second; past
+    ``time_limit`` seconds (a 7-joint arm needs minutes) the status says it gave up.
     """
     n = dynamics.n
     q, v = ca.SX.sym("q", n), ca.SX.sym("v", n)
@@ -584,7 +604,10 @@ def skew_symmetry_exact(dynamics: Dynamics, max_terms: int = 200_000) -> ZeroChe
     simplified = ca.simplify(S)
     if all(simplified[i].is_zero() for i in range(simplified.numel())):
         return ZeroCheck(True, S.numel(), (), 0.0, 0, status="casadi simplify")
-    return exact_zero(S, max_terms=max_terms)
+    try:
+        return exact_zero(S, max_terms=max_terms, time_limit=time_limit)
+    except NotImplementedError as exc:
+        return ZeroCheck(False, S.numel(), (), math.nan, 0, status=f"gave up: {exc}")
 
 
 # ---------------------------------------------------------------------------------------------
@@ -659,7 +682,7 @@ def _evaluate(fn: ca.Function, *columns: np.ndarray) -> np.ndarray:
         if len(_MAPPED) > 64:
             _MAPPED.clear()
         _MAPPED[key] = (fn, fn.map(S))
-    out = np.array(_MAPPED[key][1](*[np.asarray(c, float).T for c in columns]))
+    out = _MAPPED[key][1](*[np.asarray(c, float).T for c in columns]).full()
     rows, cols = fn.size1_out(0), fn.size2_out(0)
     return out.reshape(rows, S, cols).transpose(1, 0, 2)
 
@@ -712,12 +735,15 @@ class GammaMin:
     """Smallest gamma (kappa, Gamma fixed) with P and Q positive definite at every sample.
 
     ``binding`` names the matrix that is indefinite at ``below`` (just under ``gamma_min``);
-    ``gamma_min`` is None when none up to ``gamma_max`` works.
+    ``gamma_min_P`` and ``gamma_min_Q`` are the thresholds of each matrix alone. A threshold is
+    None when no gamma up to ``gamma_max`` works.
     """
 
     gamma_min: float | None
     below: float | None
     binding: str | None
+    gamma_min_P: float | None
+    gamma_min_Q: float | None
     kappa: float
     gamma_max: float
 
@@ -726,6 +752,27 @@ def _definite(M: np.ndarray, kN: np.ndarray, Gamma: np.ndarray, gamma: float, ka
     p = bool(_min_eig(matrix_P(M, kN, Gamma, gamma, kappa)).min() > 0)
     q = bool(_min_eig(matrix_Q(M, kN, Gamma, gamma, kappa)).min() > 0)
     return p, q
+
+
+def _threshold(ok: Callable[[float], bool], rtol: float, gamma_max: float) -> tuple[float | None, float | None]:
+    """(smallest gamma with ok, a gamma just below it without), by doubling then bisection."""
+    hi = 1.0
+    while not ok(hi):
+        hi *= 2.0
+        if hi > gamma_max:
+            return None, None
+    lo = hi / 2.0
+    while ok(lo):
+        lo /= 2.0
+        if lo < 1e-12:
+            return 0.0, None
+    while hi - lo > rtol * hi:
+        mid = 0.5 * (lo + hi)
+        if ok(mid):
+            hi = mid
+        else:
+            lo = mid
+    return hi, lo
 
 
 def minimal_gamma(
@@ -738,26 +785,14 @@ def minimal_gamma(
     (gamma^2 - kappa) K_N Gamma > M), so bisection between an indefinite and a definite
     gamma finds the threshold.
     """
-    ok = lambda g: all(_definite(M, kN, Gamma, g, kappa))  # noqa: E731
-    hi = 1.0
-    while not ok(hi):
-        hi *= 2.0
-        if hi > gamma_max:
-            return GammaMin(None, None, None, float(kappa), gamma_max)
-    lo = hi / 2.0
-    while ok(lo):
-        lo /= 2.0
-        if lo < 1e-12:
-            return GammaMin(0.0, None, None, float(kappa), gamma_max)
-    while hi - lo > rtol * hi:
-        mid = 0.5 * (lo + hi)
-        if ok(mid):
-            hi = mid
-        else:
-            lo = mid
-    p, q = _definite(M, kN, Gamma, lo, kappa)
-    binding = "P and Q" if not (p or q) else ("P" if not p else "Q")
-    return GammaMin(hi, lo, binding, float(kappa), gamma_max)
+    g_both, below = _threshold(lambda g: all(_definite(M, kN, Gamma, g, kappa)), rtol, gamma_max)
+    g_P, _ = _threshold(lambda g: _definite(M, kN, Gamma, g, kappa)[0], rtol, gamma_max)
+    g_Q, _ = _threshold(lambda g: _definite(M, kN, Gamma, g, kappa)[1], rtol, gamma_max)
+    binding = None
+    if below is not None:
+        p, q = _definite(M, kN, Gamma, below, kappa)
+        binding = "P and Q" if not (p or q) else ("P" if not p else "Q")
+    return GammaMin(g_both, below, binding, g_P, g_Q, float(kappa), gamma_max)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -823,9 +858,54 @@ def _spectral(X: np.ndarray) -> np.ndarray:
     return np.sqrt(np.maximum(np.linalg.eigvalsh(G)[..., -1], 0.0))
 
 
+def _reference_rows(reference: Reference, times: np.ndarray) -> tuple[np.ndarray, ...]:
+    """(qd, dqd, ddqd, dddqd), each len(times) x n."""
+    out = _evaluate_many(reference.function, times[:, None])
+    return tuple(o[:, :, 0] for o in out)
+
+
+def _evaluate_many(fn: ca.Function, *columns: np.ndarray) -> list[np.ndarray]:
+    S = columns[0].shape[0]
+    outs = fn.map(S)(*[np.asarray(c, float).T for c in columns])
+    outs = outs if isinstance(outs, (tuple, list)) else [outs]
+    return [
+        np.asarray(o.full()).reshape(fn.size1_out(k), S, fn.size2_out(k)).transpose(1, 0, 2)
+        for k, o in enumerate(outs)
+    ]
+
+
+def _batches(
+    dynamics: Dynamics,
+    expression: Callable[[ca.SX], ca.SX],
+    reference: Reference,
+    horizon: float,
+    samples: int,
+    time_samples: int,
+    seed: int,
+) -> Iterator[tuple[np.ndarray, ...]]:
+    """Workspace x reference samples: the full product on grids, random (q, t) pairs otherwise.
+
+    On a grid (the quantity depends on at most two joints) every configuration meets every one
+    of ``time_samples`` instants. For random workspaces the product adds nothing over as many
+    random pairs, so max(1, time_samples // 25) batches of ``samples`` fresh (q, t) pairs are drawn.
+    """
+    ws = sample_workspace(dynamics, expression, samples, seed)
+    if len(ws.joints) <= 2:
+        times = np.linspace(0.0, horizon, time_samples)
+        rows = _reference_rows(reference, times)
+        for k in range(times.size):
+            yield (ws.q,) + tuple(np.repeat(r[k][None, :], ws.size, axis=0) for r in rows)
+        return
+    rng = np.random.default_rng(seed + 1)
+    for b in range(max(1, time_samples // 25)):
+        qs = ws.q if b == 0 else sample_workspace(dynamics, expression, samples, seed + 1000 + b).q
+        times = rng.uniform(0.0, horizon, qs.shape[0])
+        yield (qs,) + _reference_rows(reference, times)
+
+
 def trajectory_bounds(
     dynamics: Dynamics,
-    reference: Callable[[float], tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]],
+    reference: Reference,
     horizon: float = 10.0,
     samples: int = 721,
     time_samples: int = 201,
@@ -835,44 +915,41 @@ def trajectory_bounds(
     """Sample the suprema of ||qd'||, ||B_d||, vartheta, rho and varrho (see ``TrajectoryBounds``)."""
     if not (math.isfinite(horizon) and horizon > 0):
         raise ValueError(f"horizon must be a positive number of seconds, got {horizon!r}")
+    if time_samples < 2:
+        raise ValueError(f"time_samples must be at least 2, got {time_samples!r}")
     n = dynamics.n
-    times = np.linspace(0.0, horizon, time_samples)
-    dense = [reference(t) for t in np.linspace(0.0, horizon, max(2001, time_samples))]
-    sup_dqd = max(float(np.linalg.norm(r[1])) for r in dense)
-    refs = [reference(t) for t in times]
+    dense = _reference_rows(reference, np.linspace(0.0, horizon, max(2001, time_samples)))
+    sup_dqd = float(np.linalg.norm(dense[1], axis=1).max())
 
-    ws_B = sample_workspace(dynamics, lambda q: dynamics.B(q, ca.SX.sym("v", n)), samples, seed)
+    v_sym = ca.SX.sym("v", n)
+    coriolis = lambda q: dynamics.B(q, v_sym)  # noqa: E731
     Bd_fn = coriolis_difference(dynamics)
     sup_Bd = 0.0
-    for _, dqd, _, _ in refs:
-        Bd = _evaluate(Bd_fn, ws_B.q, np.repeat(dqd[None, :], ws_B.size, axis=0))
-        sup_Bd = max(sup_Bd, float(_spectral(Bd).max()))
+    for qs, _, dqd, _, _ in _batches(dynamics, coriolis, reference, horizon, samples, time_samples, seed):
+        sup_Bd = max(sup_Bd, float(_spectral(_evaluate(Bd_fn, qs, dqd)).max()))
 
     U = _directions(n, directions, seed)
-    S = ws_B.size
+    ws_B = sample_workspace(dynamics, coriolis, samples, seed)
+    q_s = ca.SX.sym("q", n)
+    diff = ca.Function("D_dot_minus_B", [q_s, v_sym], [dynamics.D_dot(q_s, v_sym) - dynamics.B(q_s, v_sym)])
     theta = 0.0
-    q_s, v_s = ca.SX.sym("q", n), ca.SX.sym("v", n)
-    diff = ca.Function("D_dot_minus_B", [q_s, v_s], [dynamics.D_dot(q_s, v_s) - dynamics.B(q_s, v_s)])
     for u in U:
-        X = _evaluate(diff, ws_B.q, np.repeat(u[None, :], S, axis=0))
+        X = _evaluate(diff, ws_B.q, np.repeat(u[None, :], ws_B.size, axis=0))
         theta = max(theta, float(_spectral(X).max()))
 
-    ws_Phi = sample_workspace(
-        dynamics, lambda q: dynamics.regressor.Phi(q, ca.SX.sym("v", n), ca.SX.sym("a", n)), samples, seed
-    )
     reg = dynamics.regressor
     rates = regressor_rates(dynamics)
     m = reg.m
+    a_sym = ca.SX.sym("a", n)
+    regressor = lambda q: reg.Phi(q, v_sym, a_sym)  # noqa: E731
     rho = varrho = rest = 0.0
-    Sp = ws_Phi.size
-    zeros = np.zeros((Sp, n))
-    for _, dqd, ddqd, dddqd in refs:
-        V, Acc, Jerk = (np.repeat(x[None, :], Sp, axis=0) for x in (dqd, ddqd, dddqd))
-        Phi = _evaluate(reg.Phi, ws_Phi.q, V, Acc)
-        rho = max(rho, float(np.linalg.norm(Phi, axis=2).max()))
-        R = _evaluate(rates, ws_Phi.q, V, Acc).reshape(Sp, n, m, n)
+    for qs, _, V, Acc, Jerk in _batches(dynamics, regressor, reference, horizon, samples, time_samples, seed):
+        S = qs.shape[0]
+        Phi = _evaluate(reg.Phi, qs, V, Acc)
+        rho = max(rho, float(np.linalg.norm(Phi, axis=2).max()))  # ||Phi_a|| = max_i ||phi_i||
+        R = _evaluate(rates, qs, V, Acc).reshape(S, n, m, n)
         varrho = max(varrho, float(_spectral(R).max()))
-        Phi_dot0 = _evaluate(reg.Phi_dot, ws_Phi.q, zeros, V, Acc, Jerk)
+        Phi_dot0 = _evaluate(reg.Phi_dot, qs, np.zeros((S, n)), V, Acc, Jerk)
         rest = max(rest, float(np.linalg.norm(Phi_dot0, axis=2).max()))
     return TrajectoryBounds(
         horizon=float(horizon),
