@@ -127,13 +127,7 @@ def build_shared(
         str(tmp),
         *[f"-l{lib}" for lib in libraries],
     ]
-    log.info("compiling %s: %s", name, " ".join(cmd))
-    proc = subprocess.run(cmd, capture_output=True, text=True)
-    if proc.returncode != 0:
-        raise CompilationError(
-            f"{Path(compiler).name} failed on {', '.join(p.name for p in source_paths)} "
-            f"(exit {proc.returncode}):\n{proc.stderr.strip()}"
-        )
+    _run_compiler(cmd, ", ".join(p.name for p in source_paths))
     os.replace(tmp, library)  # atomic, so a concurrent build never sees half a library
     return BuildResult(library=library, cached=False, key=key)
 

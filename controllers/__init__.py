@@ -1,6 +1,6 @@
 """The paper's control laws as CasADi functions with explicit controller state."""
 
-from . import lyapunov
+from . import certification, lyapunov
 from .closed_loop import OUTPUT_LAYOUT, ClosedLoop, closed_loop, plant_rhs
 from .gains import PAPER_ALPHA_HAT0, Gains
 from .laws import (
@@ -34,6 +34,7 @@ __all__ = [
     "check_design",
     "closed_loop",
     "full",
+    "certification",
     "lyapunov",
     "manipulator_loop",
     "matrix_A",

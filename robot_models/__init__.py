@@ -3,7 +3,7 @@
 from .actuators import ACTUATOR_FIELDS, Actuators
 from .catalogue import default_arm_actuators, from_urdf, list_robots, load_robot
 from .dynamics import Dynamics, derive
-from .properties import SkewSymmetryReport, check_skew_symmetry
+from .properties import SkewSymmetryReport, check_skew_symmetry, skew_symmetry_exact
 from .regressor import Regressor, alpha_ak, augment
 from .robot import STANDARD_PARAMETERS, ParameterDefinition, RLEDRobot, with_motors
 from .spatial import UnsupportedJointError
@@ -21,6 +21,7 @@ __all__ = [
     "alpha_ak",
     "augment",
     "check_skew_symmetry",
+    "skew_symmetry_exact",
     "default_arm_actuators",
     "derive",
     "from_urdf",

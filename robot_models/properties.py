@@ -4,9 +4,13 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import math
+
+import casadi as ca
 import numpy as np
 
 from .dynamics import Dynamics
+from .exact_algebra import ZeroCheck, exact_zero
 
 
 @dataclass(frozen=True)
@@ -63,3 +67,22 @@ def check_skew_symmetry(
         min_eigenvalue_M=eig_min,
         positive_definite=bool(eig_min > 0.0),
     )
+
+
+def skew_symmetry_exact(dynamics: Dynamics, max_terms: int = 200_000, time_limit: float = 15.0) -> ZeroCheck:
+    """Exact normal form of N + N^T with N = D_dot - 2B on SX symbols (zero: proved skew).
+
+    The two-link benchmark takes milliseconds, a 6-joint arm about a second; past
+    ``time_limit`` seconds (a 7-joint arm needs minutes) the status says it gave up.
+    """
+    n = dynamics.n
+    q, v = ca.SX.sym("q", n), ca.SX.sym("v", n)
+    N = dynamics.D_dot(q, v) - 2 * dynamics.B(q, v)
+    S = N + N.T
+    simplified = ca.simplify(S)
+    if all(simplified[i].is_zero() for i in range(simplified.numel())):
+        return ZeroCheck(True, S.numel(), (), 0.0, 0, status="casadi simplify")
+    try:
+        return exact_zero(S, max_terms=max_terms, time_limit=time_limit)
+    except NotImplementedError as exc:
+        return ZeroCheck(False, S.numel(), (), math.nan, 0, status=f"gave up: {exc}")

@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 import json
 import math
+
+import numpy as np
 from typing import Callable
 
 Command = Callable[[argparse.Namespace], int]
@@ -68,7 +70,7 @@ def run(args: argparse.Namespace) -> int:
     rows: list[tuple[str, object]] = [
         ("robot", f"{report.robot_name} (n={report.n})"),
         ("gains", f"kappa={report.gains.kappa:g}, gamma={report.gains.gamma:.6g} (gamma^2={report.gains.gamma ** 2:.6g})"),
-        ("scenario", report.scenario.name),
+        ("scenario", f"{report.scenario.reference} reference, q0 = {np.round(np.rad2deg(report.scenario.q0), 2).tolist()} deg"),
         ("workspace", report.workspace),
         ("D_dot - 2B skew (exact)", f"{report.skew_exact.zero} [{report.skew_exact.status}]"),
         ("max |N + N^T| (sampled)", data["skew_symmetry_max_residual"]),

@@ -2,8 +2,8 @@
 
 The scenario is the paper's Section IV for the two-link benchmark (q(0) = (-30, -70) deg,
 q'(0) = 0, w(0) = 0, I(0) = 0, reference q_d = -90 deg + 52.5 deg (1 - cos 1.26 t), horizon
-10 s); other robots get a sinusoid about the middle of their joint ranges, started 0.1 rad off.
-All mathematics lives in ``controllers.lyapunov``; this module chooses the scenario and
+10 s); other robots get ``studies.scenario.arm_scenario`` (a sinusoid about the joint-range centres).
+All mathematics lives in ``controllers.lyapunov`` and ``controllers.certification``; this module chooses the scenario and
 collects the results.
 
 Gain files (``load_gains``): JSON or TOML (by the suffix ``.json`` / ``.toml``), a flat
@@ -29,18 +29,19 @@ import numpy as np
 
 import controllers
 import robot_models
+from controllers import certification as cert
 from controllers import lyapunov as ly
 from controllers.gains import Gains
-from controllers.reference import Reference, paper_reference, sinusoid_reference
 from robot_models import Dynamics, SkewSymmetryReport
+from robot_models import exact_algebra as exact
+
+from .scenario import Scenario, arm_scenario, paper_scenario
 
 log = logging.getLogger(__name__)
 
 GAIN_KEYS: tuple[str, ...] = tuple(f.name for f in dataclasses.fields(Gains))
 _REQUIRED_GAIN_KEYS = ("kappa", "gamma", "Gamma", "sigma", "eta", "delta_hat0")
 
-DEG = math.pi / 180.0
-PAPER_Q0 = (-30.0 * DEG, -70.0 * DEG)
 I_D0_SOURCE = "I_d(0) from controllers.full(dyn, gains).step at t = 0 with I(0) = 0 (output Itilde = -I_d(0))"
 
 
@@ -89,28 +90,11 @@ def default_gains(robot: robot_models.RLEDRobot) -> Gains:
     return Gains.paper() if robot.name == "two_link_benchmark" else Gains.default(robot.n)
 
 
-@dataclass(frozen=True, eq=False)
-class VerificationScenario:
-    """Initial state and reference for the t = 0 evaluation of (13), (19), (25)."""
-
-    name: str
-    reference: Reference
-    q0: np.ndarray
-    dq0: np.ndarray
-    horizon: float
-
-
-def default_scenario(dynamics: Dynamics, horizon: float = 10.0) -> VerificationScenario:
-    """Section IV for the benchmark; a sinusoid about the joint-range centres otherwise."""
-    robot = dynamics.robot
-    n = dynamics.n
-    if robot.name == "two_link_benchmark":
-        return VerificationScenario("paper Section IV", paper_reference(n), np.array(PAPER_Q0), np.zeros(n), horizon)
-    lower, upper = robot.position_limits()
-    centre = 0.5 * (lower + upper)
-    reference = sinusoid_reference(centre, 0.3)
-    q0 = np.clip(centre + 0.1, lower, upper)
-    return VerificationScenario("sinusoid about the joint-range centres", reference, q0, np.zeros(n), horizon)
+def default_scenario(dynamics: Dynamics, horizon: float = 10.0) -> Scenario:
+    """Section IV for the benchmark; ``studies.scenario.arm_scenario`` for other robots."""
+    if dynamics.robot.name == "two_link_benchmark":
+        return paper_scenario(horizon=horizon)
+    return arm_scenario(dynamics.robot.name, horizon=horizon)
 
 
 @dataclass(frozen=True, eq=False)
@@ -120,24 +104,24 @@ class VerificationReport:
     robot_name: str
     n: int
     gains: Gains
-    scenario: VerificationScenario
+    scenario: Scenario
     design: ly.DesignCheck
     skew_sampled: SkewSymmetryReport
-    skew_exact: ly.ZeroCheck
+    skew_exact: exact.ZeroCheck
     workspace: str
     positivity: ly.Positivity
     gamma_min: ly.GammaMin
     assumption_holds: bool
     assumption_bound: float
-    bounds: ly.TrajectoryBounds
-    actuator: ly.ActuatorConstants
-    initial: ly.InitialValues
-    conditions: tuple[ly.Condition, ...]
+    bounds: cert.TrajectoryBounds
+    actuator: cert.ActuatorConstants
+    initial: cert.InitialValues
+    conditions: tuple[cert.Condition, ...]
     Id0: np.ndarray
     Id0_source: str
     notes: tuple[str, ...]
 
-    def condition(self, equation: str) -> ly.Condition:
+    def condition(self, equation: str) -> cert.Condition:
         """The condition (13), (19) or (25) by its equation number."""
         for c in self.conditions:
             if c.equation == equation:
@@ -151,12 +135,7 @@ class VerificationReport:
             "robot": self.robot_name,
             "n": self.n,
             "gains": self.gains.as_dict(),
-            "scenario": {
-                "name": self.scenario.name,
-                "q0": self.scenario.q0,
-                "dq0": self.scenario.dq0,
-                "horizon": self.scenario.horizon,
-            },
+            "scenario": self.scenario.as_dict(),
             "skew_symmetry_max_residual": self.skew_sampled.max_symmetric_part,
             "skew_symmetry_max_quadratic_form": self.skew_sampled.max_quadratic_form,
             "skew_symmetry_relative_residual": self.skew_sampled.relative_residual,
@@ -242,7 +221,7 @@ def verify(
     samples: int = 721,
     horizon: float = 10.0,
     time_samples: int = 201,
-    scenario: VerificationScenario | None = None,
+    scenario: Scenario | None = None,
     dynamics: Dynamics | None = None,
     seed: int = 0,
     progress: Callable[[str], None] | None = None,
@@ -264,36 +243,39 @@ def verify(
     step("skew symmetry")
     lower, upper = robot.position_limits()
     skew_sampled = robot_models.check_skew_symmetry(dyn, samples=samples, seed=seed, lower=lower, upper=upper)
-    skew_exact = ly.skew_symmetry_exact(dyn)
+    skew_exact = robot_models.skew_symmetry_exact(dyn)
 
     step("positivity of P and Q")
     ws = ly.sample_workspace(dyn, dyn.M, samples, seed)
     M = ly.mass_matrices(dyn, ws)
     pos = ly.positivity(ws, M, act.KN, gains.Gamma, gains.gamma, gains.kappa)
     gmin = ly.minimal_gamma(M, act.KN, gains.Gamma, gains.kappa)
-    holds, _, bound = ly.assumption_gamma(gains)
+    holds, _, bound = cert.assumption_gamma(gains)
 
     step("bounds along the reference")
-    bounds = ly.trajectory_bounds(dyn, scenario.reference, scenario.horizon, samples, time_samples, seed=seed)
+    reference = scenario.build_reference(n)
+    q0 = np.asarray(scenario.q0, dtype=float)
+    dq0 = np.zeros(n) if scenario.dq0 is None else np.asarray(scenario.dq0, dtype=float)
+    bounds = cert.trajectory_bounds(dyn, reference, scenario.horizon, samples, time_samples, seed=seed)
 
     step("Lyapunov functions at t = 0")
     law = controllers.full(dyn, gains)
-    qd0, dqd0, ddqd0, dddqd0 = scenario.reference(0.0)
-    xc0 = law.initial_state(scenario.q0, qd0)
-    out = law.step(scenario.q0, scenario.dq0, np.zeros(n), qd0, dqd0, ddqd0, dddqd0, xc0)
+    qd0, dqd0, ddqd0, dddqd0 = reference(0.0)
+    xc0 = law.initial_state(q0, qd0)
+    out = law.step(q0, dq0, np.zeros(n), qd0, dqd0, ddqd0, dddqd0, xc0)
     Id0 = np.array(out[2]).ravel()
     Itilde0 = np.array(out[4]).ravel()
     alpha_hat0 = xc0[law.state_slice("alpha_hat")]
     alpha_tilde0 = alpha_hat0 - dyn.regressor.alpha_ak(act.KN)
     w0 = np.zeros(n)
-    x0 = np.concatenate([scenario.dq0 - dqd0, w0, scenario.q0 - qd0])
-    M0 = np.array(dyn.M(scenario.q0))
+    x0 = np.concatenate([dq0 - dqd0, w0, q0 - qd0])
+    M0 = np.array(dyn.M(q0))
     P0 = ly.matrix_P(M0, act.KN, gains.Gamma, gains.gamma, gains.kappa)
     delta = np.array([np.max(np.abs(getattr(act, f) - getattr(nom, f))) for f in ("L", "R", "Ke")])
-    actuator = ly.actuator_constants(
+    actuator = cert.actuator_constants(
         act.R, act.Ke, act.L, gains.sigma, bounds.rho, bounds.varrho, float(np.linalg.norm(alpha_hat0))
     )
-    initial = ly.initial_values(
+    initial = cert.initial_values(
         P0, x0, alpha_tilde0, Itilde0, act.L, delta, gains.delta_hat0, gains.eta, gains.sigma, act.KN, actuator.zeta2
     )
     common = dict(
@@ -301,9 +283,9 @@ def verify(
         vartheta=bounds.vartheta, sup_dqd=bounds.sup_norm_dqd,
     )
     conditions = (
-        ly.stability_condition("13", lyapunov0=initial.L_a0, mu=0.0, **common),
-        ly.stability_condition("19", lyapunov0=initial.V0, mu=actuator.mu, **common),
-        ly.stability_condition("25", lyapunov0=initial.V0_simplified, mu=actuator.mu1, **common),
+        cert.stability_condition("13", lyapunov0=initial.L_a0, mu=0.0, **common),
+        cert.stability_condition("19", lyapunov0=initial.V0, mu=actuator.mu, **common),
+        cert.stability_condition("25", lyapunov0=initial.V0_simplified, mu=actuator.mu1, **common),
     )
     notes = _notes(design, bounds, pos)
     return VerificationReport(
@@ -314,7 +296,7 @@ def verify(
     )
 
 
-def _notes(design: ly.DesignCheck, bounds: ly.TrajectoryBounds, pos: ly.Positivity) -> tuple[str, ...]:
+def _notes(design: ly.DesignCheck, bounds: cert.TrajectoryBounds, pos: ly.Positivity) -> tuple[str, ...]:
     notes = []
     for d in design.printed_Q_differences:
         notes.append(f"printed {d.block} = {d.printed} but 1/2 (PA + A^T P) gives {d.recomputed}")
@@ -341,7 +323,6 @@ def _notes(design: ly.DesignCheck, bounds: ly.TrajectoryBounds, pos: ly.Positivi
 __all__ = [
     "GAIN_KEYS",
     "I_D0_SOURCE",
-    "VerificationScenario",
     "VerificationReport",
     "default_gains",
     "default_scenario",

@@ -15,7 +15,10 @@ import pytest
 from nbclient import NotebookClient
 
 from controllers import Gains
+import robot_models
+from controllers import certification as cert
 from controllers import lyapunov as ly
+from robot_models import exact_algebra as exact
 from studies.verify import load_gains, verify
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -67,8 +70,8 @@ def test_scalar_Q_by_hand():
     hand = ca.blockcat([[(g - k / g) * m, -m, 0], [-m, g * K, 0], [0, 0, k**2 * g * K]])
     A, P = ly.matrix_A(*s.args()), ly.matrix_P(*s.args())
     Q = ly.recompute_Q(A, P)
-    assert ly.exact_zero(P @ A - hand_PA).zero
-    assert ly.exact_zero(Q - hand).zero
+    assert exact.exact_zero(P @ A - hand_PA).zero
+    assert exact.exact_zero(Q - hand).zero
     # and numerically, independent of the exact normal form
     f = ca.Function("f", [s.M[0, 0], s.kN, s.Gamma, s.gamma, s.kappa], [Q - hand, P @ A - hand_PA])
     rng = np.random.default_rng(1)
@@ -78,8 +81,8 @@ def test_scalar_Q_by_hand():
             assert np.abs(np.array(out)).max() < 1e-12 * max(1.0, vals.max() ** 4)
     # the printed Q differs from this exactly in Q21 (printed -m/gamma)
     printed = ly.matrix_Q_printed(*s.args())
-    assert not ly.exact_zero(printed[1, 0] - hand[1, 0]).zero
-    assert ly.exact_zero(printed[1, 0] + m / g).zero
+    assert not exact.exact_zero(printed[1, 0] - hand[1, 0]).zero
+    assert exact.exact_zero(printed[1, 0] + m / g).zero
 
 
 @pytest.mark.parametrize("n", [1, 2, 3])
@@ -121,19 +124,19 @@ def test_A_C_from_error_dynamics_numerically():
 
 def test_exact_zero_decides():
     x, y = ca.SX.sym("x"), ca.SX.sym("y")
-    assert ly.exact_zero(ca.sin(x) * ca.sin(x) * y + y * ca.cos(x) * ca.cos(x) - y).zero
-    assert not ly.exact_zero(x - 1e-17 * y).zero
+    assert exact.exact_zero(ca.sin(x) * ca.sin(x) * y + y * ca.cos(x) * ca.cos(x) - y).zero
+    assert not exact.exact_zero(x - 1e-17 * y).zero
     s = ly.DesignSymbols.create(3)
-    assert ly.exact_zero(s.M @ ca.inv(s.M) - ca.SX.eye(3)).zero
+    assert exact.exact_zero(s.M @ ca.inv(s.M) - ca.SX.eye(3)).zero
     # CasADi alone cannot see it
     assert not all(e.is_zero() for e in ca.simplify(s.M @ ca.inv(s.M) - ca.SX.eye(3)).nonzeros())
 
 
 def test_skew_symmetry_exact(benchmark):
-    assert ly.skew_symmetry_exact(benchmark).zero
+    assert robot_models.skew_symmetry_exact(benchmark).zero
     q, v = ca.SX.sym("q", 2), ca.SX.sym("v", 2)
     not_skew = benchmark.D_dot(q, v) - benchmark.B(q, v)
-    assert not ly.exact_zero(not_skew + not_skew.T).zero
+    assert not exact.exact_zero(not_skew + not_skew.T).zero
 
 
 # --- 2. positivity, lambda_p, lambda_q, gamma_min ------------------------------------------------
@@ -200,7 +203,7 @@ def test_paper_conditions(report, benchmark):
     assert b.sup_norm_dqd == pytest.approx(np.sqrt(2) * np.radians(52.5) * 1.26, rel=1e-6)
     # B_d column k = B(q, e_k) qd' at an arbitrary point, against the definition
     q, dqd = np.array([0.3, -1.1]), np.array([0.7, -0.4])
-    Bd = np.array(ly.coriolis_difference(benchmark)(q, dqd))
+    Bd = np.array(cert.coriolis_difference(benchmark)(q, dqd))
     dq = np.array([0.2, 0.5])
     lhs = np.array(benchmark.B(q, dq + dqd)) @ dqd - np.array(benchmark.B(q, dqd)) @ dqd
     np.testing.assert_allclose(Bd @ dq, lhs, atol=1e-12)
