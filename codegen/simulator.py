@@ -285,8 +285,8 @@ class CompiledSimulator:
     ) -> SimulationResult:
         """Simulate from ``x0`` at ``t0`` over ``horizon`` seconds with fixed step ``dt``.
 
-        ``log_dt`` (default ``dt``) sets the log spacing, ``mode`` defaults to the problem's only
-        mode, ``sample_dt`` is the controller period of the sampled mode, ``bound`` the
+        ``log_dt`` (default ``dt``) sets the log spacing, ``mode`` defaults to continuous when the
+        problem has rhs (else sampled), ``sample_dt`` is the controller period of the sampled mode, ``bound`` the
         divergence bound (scalar or per component), ``progress`` shows a tqdm bar (None: only
         on a terminal), ``chunks`` is the number of C calls the horizon is split into.
         Raises ValueError on bad arguments and :class:`SimulationDiverged` on divergence.
@@ -294,9 +294,7 @@ class CompiledSimulator:
         p = self.problem
         nx, ny, nu = p.nx, p.ny, p.nu
         if mode is None:
-            if len(p.modes) != 1:
-                raise ValueError(f"this problem supports {p.modes}; pass mode= one of them")
-            mode = p.modes[0]
+            mode = p.modes[0]  # "continuous" whenever the problem has it
         if mode not in MODES:
             raise ValueError(f"mode={mode!r} is unknown; use one of {MODES}")
         if mode not in p.modes:

@@ -39,24 +39,44 @@ def _fmt(values: list[float]) -> str:
     return ", ".join(f"{v:.4f}" for v in values)
 
 
+def _sci(values: list[float]) -> str:
+    return ", ".join(f"{v:.2e}" for v in values)
+
+
 def _comparison(run: ScenarioRun, metrics: Mapping) -> list[str]:
     lines: list[str] = []
     laws = metrics["laws"]
     horizon = run.scenario.horizon
     whole, late = (window_label(w) for w in windows(horizon))
-    if "full" in laws and "torque_level" in laws:
-        f, t = laws["full"], laws["torque_level"]
+    baselines = [name for name in laws if name.startswith("torque_level")]
+    if "full" in laws and baselines:
+        f = laws["full"]
         lines.append("**Claim (Figs. 3-4): the motor-aware law tracks better than the torque-level law.**")
-        for label in (whole, late):
-            fr, tr = np.array(f["rms_error_deg"][label]), np.array(t["rms_error_deg"][label])
-            fm, tm = np.array(f["max_abs_error_deg"][label]), np.array(t["max_abs_error_deg"][label])
-            better = bool(np.all(fr <= tr))
-            lines.append(
-                f"- window {label} s: RMS error full [{_fmt(fr.tolist())}] deg vs torque-level [{_fmt(tr.tolist())}] deg "
-                f"(ratio torque-level/full {_fmt((tr / np.maximum(fr, 1e-300)).tolist())}); max |error| full "
-                f"[{_fmt(fm.tolist())}] vs [{_fmt(tm.tolist())}] deg. "
-                + ("Confirmed in this window." if better else "**Not confirmed in this window.**")
-            )
+        for baseline in baselines:
+            t = laws[baseline]
+            for label in (whole, late):
+                fr, tr = np.array(f["rms_error_deg"][label]), np.array(t["rms_error_deg"][label])
+                fm, tm = np.array(f["max_abs_error_deg"][label]), np.array(t["max_abs_error_deg"][label])
+                verdict = (
+                    "confirmed (RMS and max of every joint)" if np.all(fr <= tr) and np.all(fm <= tm)
+                    else "**not confirmed** (RMS or max of some joint is larger for the full law)"
+                )
+                lines.append(
+                    f"- against `{baseline}`, window {label} s: RMS error full [{_fmt(fr.tolist())}] deg vs "
+                    f"[{_fmt(tr.tolist())}] deg; max |error| full [{_fmt(fm.tolist())}] vs [{_fmt(tm.tolist())}] deg: "
+                    + verdict + "."
+                )
+        lines.append(
+            "- Why the gap is small: the motors' electrical time constant L/R = "
+            f"{1e6 * float(np.max(run.dynamics.robot.actuators.L / run.dynamics.robot.actuators.R)):.0f} us is "
+            "three orders of magnitude faster than the mechanical loop, so the current follows any voltage almost "
+            "at once; what the torque-level law gets wrong is static (I = (R0 I_d + (Ke0 - Ke) q') / R: gain "
+            "R0/R and a velocity term), and the adaptation of alpha_hat absorbs the gain. With K_e0 < K_e the velocity "
+            "term -(K_e - K_e0) q' / R is extra viscous damping, which the lightly damped transient of the "
+            "manipulator loop with these gains welcomes (Figs. 3-4); the motor-aware law makes I = I_d exactly "
+            "(sliding mode) and so keeps the manipulator loop's own, lighter damping. Without any back-EMF "
+            "compensation (`torque_level_resistive`) the damping is too strong and the late error grows."
+        )
     if "full" in laws and "simplified" in laws:
         ef, es = tracking_error_deg(run.runs["full"]), tracking_error_deg(run.runs["simplified"])
         k = min(len(ef), len(es))
@@ -108,7 +128,13 @@ def write_report(
         f"- horizon {sc.horizon:g} s, step {sc.dt:g} s, logged every {sc.log_dt:g} s, mode {sc.mode}"
         + (f" (controller every {sc.sample_dt:g} s, zero-order hold)" if sc.mode == "sampled" else ""),
         f"- gains: {sc.gains_for(run.dynamics.n).as_dict()}",
-        f"- integration: classical RK4 with the switching vector sgn(I~) held over each step (codegen.simulator)",
+        "- integration: classical RK4 (codegen.simulator); the sgn(I~) of the motor-aware laws is "
+        + (
+            "the step-ahead (implicit) sign of codegen.sliding, held over each step: Filippov's sliding solution, "
+            "no numerical chattering"
+            if sc.switching == "implicit"
+            else "evaluated at the start of each step and held (a discrete sliding mode that chatters with O(dt))"
+        ),
         f"- wall time of the whole reproduction: {wall_s:.2f} s",
         "",
         "## Figures",
@@ -139,7 +165,7 @@ def write_report(
         out.append("| law | change of max abs error [deg] | change of RMS error [deg] |")
         out.append("|---|---|---|")
         for law, d in halving["laws"].items():
-            out.append(f"| {law} | {_fmt(d['max_abs_error_deg_change'])} | {_fmt(d['rms_error_deg_change'])} |")
+            out.append(f"| {law} | {_sci(d['max_abs_error_deg_change'])} | {_sci(d['rms_error_deg_change'])} |")
         out.append("")
         verdict = "below" if halving["holds"] else "**above**"
         out.append(
@@ -151,7 +177,9 @@ def write_report(
     out += [
         "",
         "The paper gives no numbers, only the curves of Figs. 3-6 (lost in the text extraction), so the comparison is "
-        "with its stated conclusions. The torque-level law is read as u = R0 I_d + Ke0 q' (PAPER_NOTES).",
+        "with its stated conclusions. The torque-level law's main reading is u = R0 I_d + Ke0 q' (PAPER_NOTES); "
+        "`torque_level_desired_velocity` (u = R0 I_d + Ke0 qd') and `torque_level_resistive` (u = R0 I_d) are the "
+        "other two readings.",
         "",
     ]
     path.write_text("\n".join(out))

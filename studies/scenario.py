@@ -14,7 +14,8 @@ DEFAULT_DT = 1e-5
 """Default integration step [s]: 5-10 s window metrics change by < 0.005 deg when halved (see the report)."""
 
 DEFAULT_LOG_DT = 1e-3
-PAPER_LAWS = ("full", "simplified", "torque_level")
+PAPER_LAWS = ("full", "simplified", "torque_level", "torque_level_desired_velocity", "torque_level_resistive")
+"""The paper's three laws, and the two other readings of the torque-level law (PAPER_NOTES)."""
 
 
 @dataclass(frozen=True)

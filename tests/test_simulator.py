@@ -346,9 +346,10 @@ def test_problem_with_both_modes(cache):
     both = ClosedLoopProblem(rhs=lin.plant, hold=lin.controller, plant=lin.plant, controller=lin.controller)
     assert both.modes == ("continuous", "sampled") and both.nx == 2 and both.ns == 1 and both.nu == 1
     sim = compile_simulator(both, name="t_both", cache_dir=cache)
-    with pytest.raises(ValueError, match="pass mode="):
-        sim.run([1.0, 0.0], horizon=0.01, dt=1e-3)
+    default = sim.run([1.0, 0.0], horizon=0.01, dt=1e-3)
+    assert default.mode == "continuous"
     a = sim.run([1.0, 0.0], horizon=0.01, dt=1e-3, mode="continuous")
+    np.testing.assert_array_equal(default.x, a.x)
     b = sim.run([1.0, 0.0], horizon=0.01, dt=1e-3, mode="sampled", sample_dt=1e-3)
     np.testing.assert_allclose(a.x, b.x, rtol=0, atol=1e-14)
 
