@@ -59,7 +59,7 @@ def test_compiled_law_equals_symbolic(robot_name, law_name, derived_robot, tmp_p
         args = [rng.uniform(-1, 1, n) for _ in range(7)]
         args[2] = 20 * args[2]  # currents
         samples.append(args + [xc0 * (1 + 0.1 * rng.standard_normal(xc0.size))])
-    for real, tol in (("double", 1e-12), ("float", 2e-3)):
+    for real, tol in (("double", 1e-12), ("float", 1e-4)):
         generated = generate_law(robot_name, law_name, tmp_path / real, real=real, dynamics=dyn)
         unit = generated.unit.unit
         assert not {"malloc", "calloc", "realloc", "free"} & check_no_heap(unit)
