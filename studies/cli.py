@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import os
 import sys
 from typing import Callable, Sequence
 
@@ -12,13 +13,18 @@ log = logging.getLogger("rled")
 Command = Callable[[argparse.Namespace], int]
 
 
+def echo(text: str = "") -> None:
+    """Write one line of command output to stdout (all subcommands print through here)."""
+    sys.stdout.write(f"{text}\n")
+
+
 def _cmd_robots(args: argparse.Namespace) -> int:
     import robot_models
 
     for name in robot_models.list_robots():
         robot = robot_models.load_robot(name)
-        print(f"{name:20s} n={robot.n}  {robot.description}")
-    print("(or a path to a .urdf file, with motor data given in Python)")
+        echo(f"{name:20s} n={robot.n}  {robot.description}")
+    echo("(or a path to a .urdf file, with motor data given in Python)")
     return 0
 
 
@@ -63,8 +69,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
     try:
         return handlers[args.command](args)
+    except BrokenPipeError:  # the reader went away (e.g. `rled verify --json | head`)
+        sys.stdout = open(os.devnull, "w")  # noqa: SIM115 - keeps the interpreter's final flush quiet
+        return 0
     except (ValueError, FileNotFoundError, RuntimeError) as exc:
-        print(f"rled {args.command}: error: {exc}", file=sys.stderr)
+        sys.stderr.write(f"rled {args.command}: error: {exc}\n")
         return 2
 
 

@@ -6,6 +6,8 @@ import argparse
 
 from controllers import LAW_NAMES
 
+from .cli import echo
+
 
 def _cmd_codegen(args: argparse.Namespace) -> int:
     from .generate import GENERATED_DIR, generate_all, generate_law
@@ -14,12 +16,12 @@ def _cmd_codegen(args: argparse.Namespace) -> int:
         out = args.out or GENERATED_DIR
         results = generate_all(out)
         for r in results:
-            print(f"{r.unit.out_dir}: {r.law} ({r.real})")
+            echo(f"{r.unit.out_dir}: {r.law} ({r.real})")
         return 0
     if not args.robot or not args.law or not args.out:
         raise ValueError("rled codegen needs --robot NAME --law LAW --out DIR (or --all)")
     r = generate_law(args.robot, args.law, args.out, real=args.real)
-    print(f"wrote {r.unit.prefix} ({r.real}) to {r.unit.out_dir}: {r.unit.header.name}, {r.unit.source.name}, "
+    echo(f"wrote {r.unit.prefix} ({r.real}) to {r.unit.out_dir}: {r.unit.header.name}, {r.unit.source.name}, "
           f"{r.unit.unit.source.name}, example_main.c, Makefile")
     return 0
 

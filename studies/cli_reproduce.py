@@ -7,6 +7,8 @@ import json
 
 from controllers import LAW_NAMES, TORQUE_LEVEL_VOLTAGES
 
+from .cli import echo
+
 _ALL_LAWS = list(LAW_NAMES) + [f"torque_level_{v}" for v in TORQUE_LEVEL_VOLTAGES[1:]]
 
 
@@ -48,13 +50,13 @@ def _summary(reproduction) -> None:
     metrics = reproduction.metrics
     for law, m in metrics["laws"].items():
         label = list(m["rms_error_deg"])[-1]
-        print(f"{law:14s} RMS error {label} s: {', '.join(f'{v:.4f}' for v in m['rms_error_deg'][label])} deg"
+        echo(f"{law:14s} RMS error {label} s: {', '.join(f'{v:.4f}' for v in m['rms_error_deg'][label])} deg"
               f"   max |u| {m['max_abs_voltage']:.3g} V   {m['steps']} steps in {m['wall_s']:.2f} s")
     if "step_halving" in metrics:
         h = metrics["step_halving"]
-        print(f"step halving: largest change {h['max_change_deg']:.2e} deg (tolerance {h['tolerance_deg']}): "
+        echo(f"step halving: largest change {h['max_change_deg']:.2e} deg (tolerance {h['tolerance_deg']}): "
               + ("ok" if h["holds"] else "EXCEEDED"))
-    print(f"wrote {len(reproduction.files)} files to {reproduction.out_dir} in {reproduction.wall_s:.2f} s")
+    echo(f"wrote {len(reproduction.files)} files to {reproduction.out_dir} in {reproduction.wall_s:.2f} s")
 
 
 def _cmd_reproduce(args: argparse.Namespace) -> int:
@@ -73,7 +75,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     result = reproduce(args.out, scenario, halving=False, progress=False if args.no_progress else None)
     _summary(result)
     if args.json:
-        print(json.dumps(result.metrics["laws"], indent=2))
+        echo(json.dumps(result.metrics["laws"], indent=2))
     return 0
 
 

@@ -5,9 +5,11 @@ from __future__ import annotations
 import argparse
 import json
 import math
+from typing import Callable
 
 import numpy as np
-from typing import Callable
+
+from .cli import echo
 
 Command = Callable[[argparse.Namespace], int]
 
@@ -65,7 +67,7 @@ def run(args: argparse.Namespace) -> int:
     )
     data = report.to_json_dict()
     if args.json:
-        print(json.dumps(data, indent=2))
+        echo(json.dumps(data, indent=2))
         return 0
     rows: list[tuple[str, object]] = [
         ("robot", f"{report.robot_name} (n={report.n})"),
@@ -99,7 +101,7 @@ def run(args: argparse.Namespace) -> int:
         rows.append((f"({c.equation}) gamma lambda_q > rhs", f"{_fmt(c.lhs)} > {_fmt(c.rhs)}: {_fmt(c.holds)}"))
     width = max(len(k) for k, _ in rows)
     for key, value in rows:
-        print(f"{key:<{width}}  {_fmt(value)}")
+        echo(f"{key:<{width}}  {_fmt(value)}")
     for note in report.notes:
-        print(f"note: {note}")
+        echo(f"note: {note}")
     return 0
