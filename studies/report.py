@@ -172,6 +172,26 @@ def write_report(
             f"Largest change {halving['max_change_deg']:.2e} deg, {verdict} the tolerance of "
             f"{halving['tolerance_deg']} deg."
         )
+    convergence = metrics.get("convergence")
+    if convergence:
+        out += [
+            "",
+            f"Observed order of the scheme on the `{convergence['law']}` law over the first "
+            f"{convergence['horizon']:g} s (reaching phase included), from q and dq at that time:",
+            "",
+            "| step pair [s] | max difference | observed order |",
+            "|---|---|---|",
+        ]
+        orders = ["–"] + [f"{p:.2f}" for p in convergence["orders"]]
+        for k, diff in enumerate(convergence["differences"]):
+            dt_a, dt_b = convergence["steps"][k], convergence["steps"][k + 1]
+            out.append(f"| {dt_a:g} / {dt_b:g} | {diff:.3e} | {orders[k]} |")
+        out += [
+            "",
+            "RK4 is of order 4 on smooth problems (tests/test_simulator.py); the switching of sgn(I~) at the "
+            "onset of sliding and the norms in (16)-(18), which have a kink at zero, reduce the observed order "
+            "here; the window metrics above still change by far less than the tolerance.",
+        ]
     out += ["", "## Comparison with the paper's claims", ""]
     out += _comparison(run, metrics)
     out += [

@@ -8,6 +8,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from .convergence import convergence_order
 from .figures import diagnostic_figures, paper_figures, save_timeseries, tracking_figure
 from .metrics import scenario_metrics
 from .report import step_halving, write_report
@@ -45,6 +46,9 @@ def reproduce(
         half = run_scenario(scenario.replace(dt=scenario.dt / 2), dynamics=run.dynamics, progress=progress)
         halving_result = step_halving(metrics, scenario_metrics(half), scenario.horizon)
         metrics["step_halving"] = halving_result
+        law = "full" if "full" in scenario.laws else scenario.laws[0]
+        convergence = convergence_order(scenario, run.dynamics, law=law)
+        metrics["convergence"] = convergence.as_dict()
     figures = paper_figures(run, out) if scenario.robot == "two_link_benchmark" else [tracking_figure(run, out)]
     figures += diagnostic_figures(run, out)
     series = save_timeseries(run, out)

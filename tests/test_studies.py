@@ -103,7 +103,8 @@ def test_cli_reproduce_end_to_end(tmp_path):
             assert key in law
     assert metrics["laws"]["full"]["steps"] == round(0.4 / metrics["laws"]["full"]["dt"])
     report = (out / "report.md").read_text()
-    assert "Step-halving" in report and "fig3_joint1.png" in report
+    assert "Step-halving" in report and "fig3_joint1.png" in report and "observed order" in report
+    assert len(metrics["convergence"]["orders"]) == 2 and all(np.isfinite(metrics["convergence"]["orders"]))
     assert "step halving" in proc.stdout
 
 
