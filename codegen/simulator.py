@@ -22,9 +22,12 @@ produce a switching pattern no physical solution has). With ``s`` held, every st
 a smooth vector field, so the method is RK4 on smooth pieces: order 4 on smooth problems
 (ns = 0, or when the switching function keeps its sign), and on a sliding surface it behaves
 like a sampled sliding-mode controller, with chattering of amplitude O(dt) around the
-surface and hence a first-order-like error there. That is the regime of the paper's
-discontinuous robust term; a boundary layer (``sgn`` replaced by a saturation, inside
-``rhs`` with ns = 0) restores the smooth case. The stiff electrical loop (L/R ~ 5e-5 s) must
+surface and hence a first-order-like error there. A hold may also take the step,
+``hold(t_k, x_k, dt)``: :func:`codegen.sliding.implicit_switching_hold` uses that to choose the
+sign that lands on the surface at the end of the step (the implicit discretisation of sgn,
+Filippov's sliding solution without chattering), which is how the toolkit integrates the
+paper's discontinuous robust term by default; a boundary layer (``sgn`` replaced by a
+saturation, inside ``rhs`` with ns = 0) restores the smooth case. The stiff electrical loop (L/R ~ 5e-5 s) must
 be resolved by dt: RK4 is explicit and is stable for ``|lambda| dt`` below about 2.78 on a
 real eigenvalue, so dt <= ~1e-4 for L/R = 5e-5 s, in practice 1e-5 s.
 
