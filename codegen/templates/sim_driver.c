@@ -187,6 +187,30 @@ static const casadi_real *rled_sim_log_hold(rled_sim_work *ws, int mode, casadi_
   return 0;
 }
 
+/* Accept the step k -> k + 1 held in ws->xn: check the bound, copy it to x and log it on
+ * the log grid; returns a status code. */
+static int rled_sim_accept(rled_sim_work *ws, int mode, casadi_int k, casadi_int log_every,
+                           casadi_real t0, casadi_real dt, casadi_real *x,
+                           const casadi_real *bound, casadi_real *log_t, casadi_real *log_x,
+                           casadi_real *log_y, casadi_int log_capacity, casadi_int *n_logged,
+                           casadi_real *x_fail, casadi_int *info) {
+  casadi_real t;
+  const casadi_real *held;
+  int status;
+  if (rled_sim_out_of_bounds(ws->xn, bound)) {
+    memcpy(x_fail, ws->xn, sizeof(casadi_real) * RLED_SIM_NX);
+    info[0] = k + 1;
+    return RLED_SIM_DIVERGED;
+  }
+  memcpy(x, ws->xn, sizeof(casadi_real) * RLED_SIM_NX);
+  info[0] = k + 1;
+  if ((k + 1) % log_every != 0) return RLED_SIM_OK;
+  t = t0 + (casadi_real)(k + 1) * dt;
+  held = rled_sim_log_hold(ws, mode, t, x, dt, info, &status);
+  if (status) return status;
+  return rled_sim_log(ws, t, x, held, log_t, log_x, log_y, log_capacity, n_logged, info);
+}
+
 /* The time loop proper; see rled_sim_run. */
 static int rled_sim_loop(rled_sim_work *ws, int mode, casadi_int k0, casadi_int n,
                          casadi_int log_every, casadi_int sample_every, casadi_real t0,
@@ -224,20 +248,9 @@ static int rled_sim_loop(rled_sim_work *ws, int mode, casadi_int k0, casadi_int 
         info[1] = RLED_SIM_FN_RHS;
         return RLED_SIM_EVAL_FAILED;
       }
-      if (rled_sim_out_of_bounds(ws->xn, bound)) {
-        memcpy(x_fail, ws->xn, sizeof(casadi_real) * RLED_SIM_NX);
-        info[0] = k + 1;
-        return RLED_SIM_DIVERGED;
-      }
-      memcpy(x, ws->xn, sizeof(casadi_real) * RLED_SIM_NX);
-      info[0] = k + 1;
-      if ((k + 1) % log_every == 0) {
-        t = t0 + (casadi_real)(k + 1) * dt;
-        held = rled_sim_log_hold(ws, mode, t, x, dt, info, &status);
-        if (status) return status;
-        status = rled_sim_log(ws, t, x, held, log_t, log_x, log_y, log_capacity, n_logged, info);
-        if (status) return status;
-      }
+      status = rled_sim_accept(ws, mode, k, log_every, t0, dt, x, bound, log_t, log_x, log_y,
+                               log_capacity, n_logged, x_fail, info);
+      if (status) return status;
     }
     return RLED_SIM_OK;
 #else
@@ -267,18 +280,9 @@ static int rled_sim_loop(rled_sim_work *ws, int mode, casadi_int k0, casadi_int 
         info[1] = RLED_SIM_FN_PLANT;
         return RLED_SIM_EVAL_FAILED;
       }
-      if (rled_sim_out_of_bounds(ws->xn, bound)) {
-        memcpy(x_fail, ws->xn, sizeof(casadi_real) * RLED_SIM_NX);
-        info[0] = k + 1;
-        return RLED_SIM_DIVERGED;
-      }
-      memcpy(x, ws->xn, sizeof(casadi_real) * RLED_SIM_NX);
-      info[0] = k + 1;
-      if ((k + 1) % log_every == 0) {
-        status = rled_sim_log(ws, t0 + (casadi_real)(k + 1) * dt, x, 0, log_t, log_x, log_y,
-                              log_capacity, n_logged, info);
-        if (status) return status;
-      }
+      status = rled_sim_accept(ws, mode, k, log_every, t0, dt, x, bound, log_t, log_x, log_y,
+                               log_capacity, n_logged, x_fail, info);
+      if (status) return status;
     }
     return RLED_SIM_OK;
 #else
