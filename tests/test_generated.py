@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import os
 import shutil
 import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -11,7 +13,7 @@ import pytest
 
 from codegen import build, check_no_heap, load
 from controllers import Gains, build_law
-from studies.generate import BENCHMARK_LAWS, GENERATED_DIR, REALS, generate_all, generate_law
+from studies.generate import BENCHMARK_LAWS, GENERATED_DIR, REALS, generate_law
 
 
 def _tree(root: Path) -> dict[str, bytes]:
@@ -22,10 +24,17 @@ def _tree(root: Path) -> dict[str, bytes]:
     }
 
 
-def test_generated_tree_is_up_to_date(tmp_path, monkeypatch):
-    monkeypatch.setenv("RLED_CACHE_DIR", str(tmp_path / "cache"))
+def _rled(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess:
+    exe = shutil.which("rled", path=os.path.dirname(sys.executable)) or shutil.which("rled")
+    assert exe, "the rled console script is not installed next to this Python"
+    return subprocess.run([exe, *args], capture_output=True, text=True, timeout=600, cwd=cwd)
+
+
+def test_generated_tree_is_up_to_date(tmp_path):
+    """`rled codegen --all --out DIR` (the real entry point) writes exactly the committed tree."""
     fresh = tmp_path / "generated"
-    generate_all(fresh)
+    proc = _rled("codegen", "--all", "--out", str(fresh))
+    assert proc.returncode == 0, proc.stderr
     committed, regenerated = _tree(GENERATED_DIR), _tree(fresh)
     assert set(committed) == set(regenerated), "file sets differ: run `rled codegen --all`"
     stale = [name for name in committed if committed[name] != regenerated[name]]
@@ -94,3 +103,16 @@ def test_benchmark_step_is_clean_under_asan_and_ubsan(law_name, real, derived_ro
     assert proc.returncode == 0, proc.stdout + proc.stderr
     assert "runtime error" not in proc.stderr and "Sanitizer" not in proc.stderr, proc.stderr
     assert "bad=0" in proc.stdout
+
+
+def test_cli_codegen_one_law_for_another_robot(tmp_path):
+    if shutil.which("make") is None:
+        pytest.skip("make is not installed")
+    out = tmp_path / "ur5_simplified"
+    proc = _rled("codegen", "--robot", "ur5", "--law", "simplified", "--out", str(out), "--real", "float")
+    assert proc.returncode == 0, proc.stderr
+    assert (out / "ur5_simplified.h").is_file() and (out / "ur5_simplified_casadi.c").is_file()
+    built = subprocess.run(["make", "-s"], cwd=out, capture_output=True, text=True, timeout=300)
+    assert built.returncode == 0, built.stdout + built.stderr
+    proc = _rled("codegen", "--robot", "ur5")
+    assert proc.returncode != 0 and "--law" in proc.stderr
