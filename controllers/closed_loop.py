@@ -93,12 +93,12 @@ def closed_loop(
     args = [q, dq, current, *ref, xc]
     u_sw, dxc_sw, Id, dId, Itilde = law.step_switched(*args, s)
     switch = law.switching(*args)
-    u, dxc = (ca.substitute(e, s, switch) for e in (u_sw, dxc_sw))
     x = ca.vertcat(xp, xc)
-    dxp_law = ca.substitute(plant_rhs(dynamics, actuators, xp, u_in), u_in, u)
-    dxp_sw = ca.substitute(plant_rhs(dynamics, actuators, xp, u_in), u_in, u_sw)
-    y = ca.vertcat(u, Id, Itilde, dId, ref[0], ref[1])
+    dxp_of_u = plant_rhs(dynamics, actuators, xp, u_in)
+    dx_sw = ca.vertcat(ca.substitute(dxp_of_u, u_in, u_sw), dxc_sw)
     y_sw = ca.vertcat(u_sw, Id, Itilde, dId, ref[0], ref[1])
+    # The law as it stands: the switching vector is the law's own sgn(I~) (or boundary layer).
+    u, dxc, dx, y = ca.substitute([u_sw, dxc_sw, dx_sw, y_sw], [s], [switch])
     name = f"{dynamics.robot_name}_{law.name}"
     return ClosedLoop(
         law=law,
@@ -106,14 +106,12 @@ def closed_loop(
         actuators=actuators,
         n=n,
         nx=3 * n + nxc,
-        rhs=ca.Function(f"{name}_rhs", [t, x], [ca.vertcat(dxp_law, dxc)], ["t", "x"], ["dx"]),
-        rhs_switched=ca.Function(
-            f"{name}_rhs_switched", [t, x, s], [ca.vertcat(dxp_sw, dxc_sw)], ["t", "x", "s"], ["dx"]
-        ),
+        rhs=ca.Function(f"{name}_rhs", [t, x], [dx], ["t", "x"], ["dx"]),
+        rhs_switched=ca.Function(f"{name}_rhs_switched", [t, x, s], [dx_sw], ["t", "x", "s"], ["dx"]),
         switching=ca.Function(f"{name}_switching", [t, x], [switch], ["t", "x"], ["s"]),
         surface=ca.Function(f"{name}_surface", [t, x], [Itilde], ["t", "x"], ["Itilde"]),
         plant=ca.Function(
-            f"{dynamics.robot_name}_plant", [t, xp, u_in], [plant_rhs(dynamics, actuators, xp, u_in)],
+            f"{dynamics.robot_name}_plant", [t, xp, u_in], [dxp_of_u],
             ["t", "xp", "u"], ["dxp"],
         ),
         controller=ca.Function(f"{name}_controller", [t, xp, xc], [u, dxc], ["t", "xp", "xc"], ["u", "dxc"]),
