@@ -21,6 +21,13 @@ _LABEL = {
 }
 
 
+def _save(fig: plt.Figure, path: Path, dpi: int) -> Path:
+    fig.tight_layout()
+    fig.savefig(path, dpi=dpi)
+    plt.close(fig)
+    return path
+
+
 def _label(name: str) -> str:
     return _LABEL.get(name, name)
 
@@ -38,10 +45,7 @@ def _error_figure(run: ScenarioRun, laws: list[str], joint: int, title: str, pat
     ax.set_title(title)
     ax.grid(True, alpha=0.3)
     ax.legend()
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(fig, path, dpi=110)
 
 
 def paper_figures(run: ScenarioRun, out_dir: Path) -> list[Path]:
@@ -75,11 +79,7 @@ def tracking_figure(run: ScenarioRun, out_dir: Path) -> Path:
         axes[j, 0].grid(True, alpha=0.3)
     axes[0, 0].legend(fontsize=7)
     axes[-1, 0].set_xlabel("time [s]")
-    fig.tight_layout()
-    path = out_dir / "tracking_errors.png"
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
-    return path
+    return _save(fig, out_dir / "tracking_errors.png", dpi=100)
 
 
 def diagnostic_figures(run: ScenarioRun, out_dir: Path) -> list[Path]:
@@ -118,11 +118,7 @@ def diagnostic_figures(run: ScenarioRun, out_dir: Path) -> list[Path]:
             a.grid(True, alpha=0.3)
             a.set_xlabel("time [s]")
         fig.suptitle(f"{run.dynamics.robot_name}: {_label(law)}")
-        fig.tight_layout()
-        path = out_dir / f"diagnostics_{law}.png"
-        fig.savefig(path, dpi=90)
-        plt.close(fig)
-        paths.append(path)
+        paths.append(_save(fig, out_dir / f"diagnostics_{law}.png", dpi=90))
     return paths
 
 
