@@ -173,11 +173,11 @@ def build_regressor(
     n = q.shape[0]
     standard_names = standard_parameter_names(joint_names)
     Y = ca.jacobian(tau_of_parameters, parameters)  # exact: tau is linear in pi
-    Y_fn = ca.Function("Y", [q, v, a], [Y], ["q", "v", "a"], ["Y"])
     rng = np.random.default_rng(seed)
-    Y_samples = _sample_regressor(Y_fn, n, rng, samples=max(12, 4 * len(standard_names) // n))
+    samples = max(12, 4 * len(standard_names) // n)
     if definition is None:
-        independent, base_map = base_parameters_by_qr(Y_samples)
+        Y_fn = ca.Function("Y", [q, v, a], [Y], ["q", "v", "a"], ["Y"])
+        independent, base_map = base_parameters_by_qr(_sample_regressor(Y_fn, n, rng, samples))
         Phi = Y[:, [int(i) for i in independent]]
         names = tuple(f"{standard_names[i]}*" if np.count_nonzero(base_map[k]) > 1 else standard_names[i]
                       for k, i in enumerate(independent))
@@ -187,9 +187,7 @@ def build_regressor(
         Y_gravity = ca.substitute(Y, ca.vertcat(v, a), ca.vertcat(zero, zero))
         Y_split = ca.horzcat(Y - Y_gravity, Y_gravity)
         Y_split_fn = ca.Function("Y_split", [q, v, a], [Y_split], ["q", "v", "a"], ["Y"])
-        S = _definition_map(
-            definition, standard_names, _sample_regressor(Y_split_fn, n, rng, samples=len(Y_samples) // n)
-        )
+        S = _definition_map(definition, standard_names, _sample_regressor(Y_split_fn, n, rng, samples))
         p = len(standard_names)
         base_map = S[:, :p] + S[:, p:]  # both copies are the same physical parameters
         # Phi = Y S^+ (unique: S has full row rank); pinv entries below round-off are exact zeros.
