@@ -14,7 +14,7 @@ import numpy as np
 from robot_models import Dynamics
 
 from .gains import Gains
-from .lyapunov import evaluate_batch, sample_workspace
+from .lyapunov import evaluate_batch, evaluate_batch_outputs, sample_workspace
 from .reference import Reference
 
 log = logging.getLogger(__name__)
@@ -84,18 +84,8 @@ def _spectral(X: np.ndarray) -> np.ndarray:
 
 def _reference_rows(reference: Reference, times: np.ndarray) -> tuple[np.ndarray, ...]:
     """(qd, dqd, ddqd, dddqd), each len(times) x n."""
-    out = _evaluate_many(reference.function, times[:, None])
+    out = evaluate_batch_outputs(reference.function, times[:, None])
     return tuple(o[:, :, 0] for o in out)
-
-
-def _evaluate_many(fn: ca.Function, *columns: np.ndarray) -> list[np.ndarray]:
-    S = columns[0].shape[0]
-    outs = fn.map(S)(*[np.asarray(c, float).T for c in columns])
-    outs = outs if isinstance(outs, (tuple, list)) else [outs]
-    return [
-        np.asarray(o.full()).reshape(fn.size1_out(k), S, fn.size2_out(k)).transpose(1, 0, 2)
-        for k, o in enumerate(outs)
-    ]
 
 
 def _batches(

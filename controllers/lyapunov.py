@@ -354,17 +354,25 @@ def sample_workspace(
 _MAPPED: dict[tuple[int, int], tuple[ca.Function, ca.Function]] = {}
 
 
-def evaluate_batch(fn: ca.Function, *columns: np.ndarray) -> np.ndarray:
-    """Evaluate fn on S stacked inputs (each S x k); returns S x rows x cols."""
+def evaluate_batch_outputs(fn: ca.Function, *columns: np.ndarray) -> list[np.ndarray]:
+    """Evaluate fn on S stacked inputs (each S x k); every output as S x rows x cols."""
     S = columns[0].shape[0]
     key = (id(fn), S)
     if key not in _MAPPED or _MAPPED[key][0] is not fn:
         if len(_MAPPED) > 64:
             _MAPPED.clear()
         _MAPPED[key] = (fn, fn.map(S))
-    out = _MAPPED[key][1](*[np.asarray(c, float).T for c in columns]).full()
-    rows, cols = fn.size1_out(0), fn.size2_out(0)
-    return out.reshape(rows, S, cols).transpose(1, 0, 2)
+    outs = _MAPPED[key][1](*[np.asarray(c, float).T for c in columns])
+    outs = outs if isinstance(outs, (tuple, list)) else [outs]
+    return [
+        np.asarray(o.full()).reshape(fn.size1_out(k), S, fn.size2_out(k)).transpose(1, 0, 2)
+        for k, o in enumerate(outs)
+    ]
+
+
+def evaluate_batch(fn: ca.Function, *columns: np.ndarray) -> np.ndarray:
+    """The first output of ``evaluate_batch_outputs``."""
+    return evaluate_batch_outputs(fn, *columns)[0]
 
 
 def mass_matrices(dynamics: Dynamics, workspace: Workspace) -> np.ndarray:
