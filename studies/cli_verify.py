@@ -52,12 +52,13 @@ def run(args: argparse.Namespace) -> int:
     """Handler of ``rled verify``."""
     import robot_models
 
-    from .verify import default_gains, load_gains, verify
+    from .scenario import default_gains
+    from .verify import load_gains, verify
 
     if args.samples < 1:
         raise ValueError(f"--samples must be a positive integer, got {args.samples}")
     robot = robot_models.load_robot(args.robot)
-    gains = load_gains(args.gains, base=default_gains(robot)) if args.gains else None
+    gains = load_gains(args.gains, base=default_gains(robot.name, robot.n)) if args.gains else None
     report = verify(
         args.robot,
         gains=gains,

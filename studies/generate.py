@@ -13,6 +13,8 @@ import robot_models
 from codegen import CapiUnit, StubPlant, emit_capi
 from controllers import Gains, build_law
 
+from .scenario import default_gains
+
 log = logging.getLogger(__name__)
 
 GENERATED_DIR = Path(__file__).resolve().parent.parent / "generated"
@@ -35,11 +37,6 @@ class GeneratedLaw:
     unit: CapiUnit
 
 
-def default_gains(robot: robot_models.RLEDRobot) -> Gains:
-    """The paper's gains for the benchmark, the paper's scalar gains for other robots."""
-    return Gains.paper() if robot.name == BENCHMARK_ROBOT else Gains.default(robot.n)
-
-
 def generate_law(
     robot_name: str,
     law_name: str,
@@ -51,7 +48,7 @@ def generate_law(
     """Emit the C API, CasADi unit, example loop and Makefile of one law into ``out_dir``."""
     dyn = dynamics or robot_models.derive(robot_models.load_robot(robot_name))
     robot = dyn.robot
-    law = build_law(law_name, dyn, gains or default_gains(robot))
+    law = build_law(law_name, dyn, gains or default_gains(robot.name, robot.n))
     q0 = np.zeros(robot.n)
     inertia = np.diag(np.array(dyn.M(q0)))
     # The example's stub plant is a decoupled motor + inertia per joint with the TRUE motors.

@@ -18,6 +18,11 @@ PAPER_LAWS = ("full", "simplified", "torque_level", "torque_level_desired_veloci
 """The paper's three laws, and the two other readings of the torque-level law (PAPER_NOTES)."""
 
 
+def default_gains(robot_name: str, n: int) -> Gains:
+    """The paper's gains (Section IV) for the benchmark, ``Gains.default(n)`` for any other robot."""
+    return Gains.paper() if robot_name == "two_link_benchmark" else Gains.default(n)
+
+
 @dataclass(frozen=True)
 class Scenario:
     """Everything a closed-loop comparison needs; ``paper_scenario()`` is Section IV.
@@ -70,9 +75,7 @@ class Scenario:
 
     def gains_for(self, n: int) -> Gains:
         """The scenario's gains, or the paper's (n = 2) / defaults with the paper's scalars."""
-        if self.gains is not None:
-            return self.gains
-        return Gains.paper() if self.robot == "two_link_benchmark" else Gains.default(n)
+        return self.gains if self.gains is not None else default_gains(self.robot, n)
 
     def build_reference(self, n: int) -> Reference:
         """The reference trajectory for an n-joint robot."""

@@ -35,7 +35,7 @@ from controllers.gains import Gains
 from robot_models import Dynamics, SkewSymmetryReport
 from robot_models import exact_algebra as exact
 
-from .scenario import Scenario, arm_scenario, paper_scenario
+from .scenario import Scenario, arm_scenario, default_gains, paper_scenario
 
 log = logging.getLogger(__name__)
 
@@ -83,11 +83,6 @@ def load_gains(path: str | Path, base: Gains | None = None) -> Gains:
         return Gains(**values)
     except ValueError as exc:
         raise ValueError(f"{path}: {exc}") from exc
-
-
-def default_gains(robot: robot_models.RLEDRobot) -> Gains:
-    """The paper's gains for the benchmark, ``Gains.default(n)`` for any other robot."""
-    return Gains.paper() if robot.name == "two_link_benchmark" else Gains.default(robot.n)
 
 
 def default_scenario(dynamics: Dynamics, horizon: float = 10.0) -> Scenario:
@@ -233,7 +228,7 @@ def verify(
     dyn = dynamics or robot_models.derive(robot_models.load_robot(robot_name))
     robot, n = dyn.robot, dyn.n
     if gains is None:
-        gains = default_gains(robot)
+        gains = default_gains(robot.name, robot.n)
     gains.check_sizes(n, dyn.regressor.m)
     scenario = scenario or default_scenario(dyn, horizon)
     act, nom = robot.actuators, robot.nominal_actuators
@@ -324,7 +319,6 @@ __all__ = [
     "GAIN_KEYS",
     "I_D0_SOURCE",
     "VerificationReport",
-    "default_gains",
     "default_scenario",
     "load_gains",
     "verify",
