@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import time
 
-from .common import Context, fmt, fmt_range, gains_for, loglog_slope, object_size, summary, table
+from .common import Context, fmt, fmt_range, loglog_slope, object_size, summary, table
 
 LAWS = ("full", "simplified")
 REALS = ("double", "float")
@@ -26,6 +26,7 @@ def run(ctx: Context, done: dict) -> dict:
     import robot_models
     from codegen.build import build
     from codegen.emit import emit
+    from studies.scenario import default_gains
 
     st = ctx.settings
     root = st.work_dir / "growth"
@@ -45,7 +46,7 @@ def run(ctx: Context, done: dict) -> dict:
             t2 = time.perf_counter()
             add("load_s", t1 - t0)
             add("derive_s", t2 - t1)
-            gains = gains_for(robot_name, dyn.n)
+            gains = default_gains(robot)
             for law_name in LAWS:
                 t3 = time.perf_counter()
                 law = controllers.build_law(law_name, dyn, gains)

@@ -322,12 +322,6 @@ def max_rel_error(got: Sequence[np.ndarray], want: Sequence[np.ndarray]) -> floa
 # ---------------------------------------------------------------------------------- context
 
 
-def gains_for(robot_name: str, n: int):
-    import controllers
-
-    return controllers.Gains.paper() if robot_name == "two_link_benchmark" else controllers.Gains.default(n)
-
-
 @dataclass
 class Context:
     """Things several cases need, made once per run (first use is timed and recorded)."""
@@ -349,9 +343,10 @@ class Context:
         key = (robot, law)
         if key not in self._laws:
             import controllers
+            from studies.scenario import default_gains
 
             dyn = self.dynamics(robot)
-            self._laws[key] = controllers.build_law(law, dyn, gains_for(robot, dyn.n))
+            self._laws[key] = controllers.build_law(law, dyn, default_gains(dyn.robot))
         return self._laws[key]
 
     def unit(self, robot: str, name: str, real: str, functions: dict[str, object]):

@@ -11,8 +11,8 @@ paper's own may be); ``rled verify`` / ``controllers.lyapunov`` evaluate them.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
-from typing import Literal
+from dataclasses import dataclass, field
+from typing import Callable, Mapping
 
 import casadi as ca
 import numpy as np
@@ -20,10 +20,8 @@ import numpy as np
 from robot_models import Actuators, Dynamics, alpha_ak
 
 from .gains import Gains
-from .manipulator_loop import ControllerSymbols, manipulator_loop
+from .manipulator_loop import ControllerSymbols, ManipulatorLoop, manipulator_loop
 
-LAW_NAMES = ("full", "simplified", "torque_level")
-TORQUE_LEVEL_VOLTAGES = ("velocity", "desired_velocity", "resistive")
 OUTPUT_NAMES = ("u", "dxc", "Id", "dId", "Itilde")
 
 
@@ -49,7 +47,13 @@ class ControlLaw:
     switching: ca.Function
     initial_state_fn: ca.Function
     state_layout: tuple[tuple[str, int, int], ...]
+    spec: "LawSpec"
     build_seconds: float
+
+    @property
+    def discontinuous(self) -> bool:
+        """The voltage has sgn(I~) (a switching law without boundary layer): simulators must hold it."""
+        return self.spec.switches and self.gains.epsilon is None
 
     @property
     def nxc(self) -> int:
@@ -75,11 +79,177 @@ def _robust_switch(Itilde: ca.SX, epsilon: float | None) -> ca.SX:
     return ca.fmin(ca.fmax(Itilde / epsilon, -1.0), 1.0)
 
 
-def _layout(n: int, m: int, with_delta: bool) -> tuple[tuple[str, int, int], ...]:
-    parts = [("nu", 0, n), ("alpha_hat", n, n + n * m)]
-    if with_delta:
-        parts.append(("delta_hat", n + n * m, n + n * m + 3))
-    return tuple(parts)
+# ---------------------------------------------------------------------------------------------
+# What a law's own function is given and what it returns
+# ---------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True, eq=False)
+class LawInputs:
+    """The symbols a law's voltage function works on, all in terms of ``x`` (``ControllerSymbols``).
+
+    ``state``: the named parts of x_c (the law's state layout); ``loop``: the shared (6)-(9);
+    ``Itilde`` = I - I_d; ``s``: the switching vector standing for sgn(I~) (``step_switched``'s
+    input); ``L0``, ``R0``, ``Ke0``: the nominal motor matrices.
+    """
+
+    x: ControllerSymbols
+    state: Mapping[str, ca.SX]
+    loop: ManipulatorLoop
+    Itilde: ca.SX
+    s: ca.SX
+    L0: ca.DM
+    R0: ca.DM
+    Ke0: ca.DM
+    gains: Gains
+
+
+@dataclass(frozen=True, eq=False)
+class LawTerms:
+    """What a law's voltage function returns: the voltage u, the current derivative it uses
+    (zero when none) and the derivatives of its own state parts (beyond nu and alpha_hat)."""
+
+    u: ca.SX
+    dId: ca.SX
+    rates: Mapping[str, ca.SX] = field(default_factory=dict)
+
+
+def _robust_voltage(c: LawInputs, dId: ca.SX) -> LawTerms:
+    """u = L0 I_d' + R0 I_d + Ke0 qd' - delta_hat^T (||I_d'||, ||I_d||, ||qd'||) s, and delta_hat'."""
+    norms = ca.vertcat(ca.norm_2(dId), ca.norm_2(c.loop.Id), ca.norm_2(c.x.dqd))
+    robust_gain = ca.dot(c.state["delta_hat"], norms)
+    u = c.L0 @ dId + c.R0 @ c.loop.Id + c.Ke0 @ c.x.dqd - robust_gain * c.s  # (15) / (21)
+    ddelta = ca.DM(np.asarray(c.gains.eta)) * norms * ca.norm_2(c.Itilde)  # (16)-(18) / (22)-(24)
+    return LawTerms(u=u, dId=dId, rates={"delta_hat": ddelta})
+
+
+def full_voltage(c: LawInputs) -> LawTerms:
+    """(15)-(18): the exact I_d' = I_m' + d/dt(Phi_a alpha_hat)."""
+    return _robust_voltage(c, c.loop.dIm + c.loop.dId_feedforward)
+
+
+def simplified_voltage(c: LawInputs) -> LawTerms:
+    """(21)-(24): the feedback part I_m' of (20) replaces I_d'."""
+    return _robust_voltage(c, c.loop.dIm)
+
+
+def _torque_level_voltage(back_emf: Callable[[LawInputs], ca.SX]) -> Callable[[LawInputs], LawTerms]:
+    """u = R0 I_d + a back-EMF compensation: the motor as a static current source (PAPER_NOTES)."""
+
+    def voltage(c: LawInputs) -> LawTerms:
+        n = c.x.q.shape[0]
+        return LawTerms(u=c.R0 @ c.loop.Id + back_emf(c), dId=ca.DM.zeros(n, 1))  # no current derivative
+
+    return voltage
+
+
+_BACK_EMF: dict[str, Callable[[LawInputs], ca.SX]] = {
+    "velocity": lambda c: c.Ke0 @ c.x.dq,
+    "desired_velocity": lambda c: c.Ke0 @ c.x.dqd,
+    "resistive": lambda c: ca.DM.zeros(c.x.q.shape[0], 1),
+}
+"""The torque-level law's readings of its back-EMF term."""
+TORQUE_LEVEL_VOLTAGES = tuple(_BACK_EMF)
+
+
+# ---------------------------------------------------------------------------------------------
+# The registry: every consumer reads the laws and their properties from here
+# ---------------------------------------------------------------------------------------------
+
+SHARED_STATE = ("nu", "alpha_hat")
+"""Parts of x_c every law has: the filter state nu of (7) and alpha_hat of (8)."""
+
+
+@dataclass(frozen=True)
+class StatePart:
+    """A part of x_c a law may add after the shared ones: its size and its value at t = 0."""
+
+    size: int
+    initial: Callable[[Gains], np.ndarray]
+
+
+STATE_PARTS: dict[str, StatePart] = {
+    "delta_hat": StatePart(3, lambda gains: np.asarray(gains.delta_hat0)),
+}
+"""The law-specific parts of x_c, by name (the shared ones are ``SHARED_STATE``)."""
+
+
+@dataclass(frozen=True)
+class LawSpec:
+    """A control law's identity: its voltage function and the properties its consumers read.
+
+    ``state_parts``: the parts of x_c after ``SHARED_STATE`` (names in ``STATE_PARTS``);
+    ``switches``: u has the robust term with sgn(I~) (a boundary layer when ``gains.epsilon``
+    is set), which a simulator must treat; ``exact_dId``: u uses the exact I_d' (Phi_a_dot,
+    and so the reference's third derivative); ``paper``: one of the paper's laws or readings
+    (Section IV compares them all); ``main_reading``: False for an alternative reading of a
+    paper law (``generated/`` and the other robots' default studies hold main readings only).
+    """
+
+    name: str
+    voltage: Callable[[LawInputs], LawTerms]
+    label: str
+    state_parts: tuple[str, ...] = ()
+    switches: bool = False
+    exact_dId: bool = False
+    paper: bool = False
+    main_reading: bool = True
+
+    def __post_init__(self) -> None:
+        unknown = [p for p in self.state_parts if p not in STATE_PARTS]
+        if unknown:
+            raise ValueError(f"law {self.name!r}: unknown state parts {unknown}; known are {list(STATE_PARTS)}")
+
+
+LAWS: dict[str, LawSpec] = {}
+"""The registry: law name -> ``LawSpec``. Add a law with ``register_law``."""
+
+
+def register_law(spec: LawSpec) -> LawSpec:
+    """Add ``spec`` to the registry (names are unique)."""
+    if spec.name in LAWS:
+        raise ValueError(f"a law named {spec.name!r} is already registered")
+    LAWS[spec.name] = spec
+    return spec
+
+
+def law_spec(name: str) -> LawSpec:
+    """The registered law ``name``; ValueError naming the valid laws otherwise."""
+    try:
+        return LAWS[name]
+    except KeyError:
+        raise ValueError(f"unknown law {name!r}; valid laws are {list(law_names())}") from None
+
+
+def law_names(**properties: object) -> tuple[str, ...]:
+    """Names of the registered laws whose ``LawSpec`` fields equal ``properties`` (all when none)."""
+    return tuple(name for name, spec in LAWS.items() if all(getattr(spec, k) == v for k, v in properties.items()))
+
+
+register_law(LawSpec("full", full_voltage, "motor-aware law (15)-(18)", ("delta_hat",),
+                     switches=True, exact_dId=True, paper=True))
+register_law(LawSpec("simplified", simplified_voltage, "simplified law (20)-(24)", ("delta_hat",),
+                     switches=True, paper=True))
+register_law(LawSpec("torque_level", _torque_level_voltage(_BACK_EMF["velocity"]),
+                     "torque-level law (motors neglected)", paper=True))
+register_law(LawSpec("torque_level_desired_velocity", _torque_level_voltage(_BACK_EMF["desired_velocity"]),
+                     "torque-level law, u = R0 I_d + Ke0 qd'", paper=True, main_reading=False))
+register_law(LawSpec("torque_level_resistive", _torque_level_voltage(_BACK_EMF["resistive"]),
+                     "torque-level law, u = R0 I_d", paper=True, main_reading=False))
+
+
+# ---------------------------------------------------------------------------------------------
+# Building a registered law
+# ---------------------------------------------------------------------------------------------
+
+
+def _layout(parts: tuple[str, ...], n: int, m: int) -> tuple[tuple[str, int, int], ...]:
+    sizes = {"nu": n, "alpha_hat": n * m, **{p: STATE_PARTS[p].size for p in parts}}
+    layout, start = [], 0
+    for part in (*SHARED_STATE, *parts):
+        layout.append((part, start, start + sizes[part]))
+        start += sizes[part]
+    return tuple(layout)
 
 
 def _initial_alpha_hat(dynamics: Dynamics, gains: Gains, nominal: Actuators) -> np.ndarray:
@@ -97,14 +267,8 @@ def _initial_alpha_hat(dynamics: Dynamics, gains: Gains, nominal: Actuators) -> 
     return alpha_ak(nominal.KN, alpha)
 
 
-def _build(
-    name: str,
-    dynamics: Dynamics,
-    gains: Gains,
-    nominal: Actuators | None,
-    kind: Literal["full", "simplified", "torque_level"],
-    voltage: str = "velocity",
-) -> ControlLaw:
+def build(spec: LawSpec, dynamics: Dynamics, gains: Gains, nominal: Actuators | None = None) -> ControlLaw:
+    """The ``ControlLaw`` of a law description; ``nominal`` defaults to the robot's nominal motors."""
     start = time.perf_counter()
     n, m = dynamics.n, dynamics.regressor.m
     nominal = nominal or dynamics.robot.nominal_actuators
@@ -113,36 +277,22 @@ def _build(
     if nominal.n != n:
         raise ValueError(f"nominal actuators describe {nominal.n} joints, the robot has {n}")
     gains.check_sizes(n, m)
-    with_delta = kind != "torque_level"
-    layout = _layout(n, m, with_delta)
-    nxc = layout[-1][2]
-    x = ControllerSymbols.create(n, nxc)
-    nu = x.xc[0:n]
-    alpha_hat = x.xc[n : n + n * m]
-    loop = manipulator_loop(dynamics, gains, x, nu, alpha_hat, with_feedforward_derivative=(kind == "full"))
+    name = spec.name + ("_bl" if spec.switches and gains.epsilon is not None else "")
+    layout = _layout(spec.state_parts, n, m)
+    x = ControllerSymbols.create(n, layout[-1][2])
+    state = {part: x.xc[a:b] for part, a, b in layout}
+    loop = manipulator_loop(dynamics, gains, x, state["nu"], state["alpha_hat"], with_feedforward_derivative=spec.exact_dId)
     Itilde = x.I - loop.Id
     s = ca.SX.sym("s", n)
     L0, R0, Ke0 = (ca.diag(ca.DM(getattr(nominal, f))) for f in ("L", "R", "Ke"))
-    if kind == "torque_level":
-        # PAPER_NOTES: the motor as a static current source, inductance neglected.
-        back_emf = {"velocity": Ke0 @ x.dq, "desired_velocity": Ke0 @ x.dqd, "resistive": ca.DM.zeros(n, 1)}
-        if voltage not in back_emf:
-            raise ValueError(f"torque_level voltage must be one of {TORQUE_LEVEL_VOLTAGES}, got {voltage!r}")
-        u = R0 @ loop.Id + back_emf[voltage]
-        dId = ca.DM.zeros(n, 1)  # this law uses no current derivative
-        dxc = ca.vertcat(loop.dnu, loop.dalpha_hat)
-        switch = ca.SX.zeros(n, 1)
-    else:
-        delta_hat = x.xc[n + n * m : n + n * m + 3]
-        # (15) uses the exact I_d'; (21) its feedback part I_m' of (20).
-        dId = loop.dIm + loop.dId_feedforward if kind == "full" else loop.dIm
-        norms = ca.vertcat(ca.norm_2(dId), ca.norm_2(loop.Id), ca.norm_2(x.dqd))
-        robust_gain = ca.dot(delta_hat, norms)
-        u = L0 @ dId + R0 @ loop.Id + Ke0 @ x.dqd - robust_gain * s  # (15) / (21)
-        ddelta = ca.DM(np.asarray(gains.eta)) * norms * ca.norm_2(Itilde)  # (16)-(18) / (22)-(24)
-        dxc = ca.vertcat(loop.dnu, loop.dalpha_hat, ddelta)
-        switch = _robust_switch(Itilde, gains.epsilon)
-    outputs = [u, dxc, loop.Id, dId, Itilde]
+    terms = spec.voltage(LawInputs(x, state, loop, Itilde, s, L0, R0, Ke0, gains))
+    rates = {"nu": loop.dnu, "alpha_hat": loop.dalpha_hat, **terms.rates}
+    missing = [part for part, _, _ in layout if part not in rates]
+    if missing:
+        raise ValueError(f"law {spec.name!r} returns no rates for its state parts {missing}")
+    dxc = ca.vertcat(*(rates[part] for part, _, _ in layout))
+    switch = _robust_switch(Itilde, gains.epsilon) if spec.switches else ca.SX.zeros(n, 1)
+    outputs = [terms.u, dxc, loop.Id, terms.dId, Itilde]
     inputs = x.inputs()
     step_switched = ca.Function(
         f"{name}_step_switched", inputs + [s], outputs, list(ControllerSymbols.NAMES) + ["s"], list(OUTPUT_NAMES)
@@ -151,10 +301,9 @@ def _build(
     step_outputs = [ca.substitute(o, s, switch) for o in outputs]
     step = ca.Function(f"{name}_step", inputs, step_outputs, list(ControllerSymbols.NAMES), list(OUTPUT_NAMES))
     q0, qd0 = ca.SX.sym("q0", n), ca.SX.sym("qd0", n)
-    parts = [-(gains.gamma**2) * (q0 - qd0), ca.DM(_initial_alpha_hat(dynamics, gains, nominal))]
-    if with_delta:
-        parts.append(ca.DM(np.asarray(gains.delta_hat0)))
-    initial = ca.Function(f"{name}_initial_state", [q0, qd0], [ca.vertcat(*parts)], ["q0", "qd0"], ["xc0"])
+    initial_parts = [-(gains.gamma**2) * (q0 - qd0), ca.DM(_initial_alpha_hat(dynamics, gains, nominal))]
+    initial_parts += [ca.DM(STATE_PARTS[p].initial(gains)) for p in spec.state_parts]
+    initial = ca.Function(f"{name}_initial_state", [q0, qd0], [ca.vertcat(*initial_parts)], ["q0", "qd0"], ["xc0"])
     return ControlLaw(
         name=name,
         robot_name=dynamics.robot_name,
@@ -167,12 +316,14 @@ def _build(
         switching=switching,
         initial_state_fn=initial,
         state_layout=layout,
+        spec=spec,
         build_seconds=time.perf_counter() - start,
     )
 
 
-def _suffix(gains: Gains) -> str:
-    return "" if gains.epsilon is None else "_bl"
+def build_law(name: str, dynamics: Dynamics, gains: Gains, nominal: Actuators | None = None) -> ControlLaw:
+    """A registered law by name (``law_names()`` lists them)."""
+    return build(law_spec(name), dynamics, gains, nominal)
 
 
 def full(dynamics: Dynamics, gains: Gains, nominal: Actuators | None = None) -> ControlLaw:
@@ -181,7 +332,7 @@ def full(dynamics: Dynamics, gains: Gains, nominal: Actuators | None = None) -> 
     ``nominal`` carries L0, R0, Ke0 (the robot's nominal_actuators when omitted). Check P and Q
     of (11)-(12) for the gains with ``rled verify``: this law accepts gains that make them indefinite.
     """
-    return _build("full" + _suffix(gains), dynamics, gains, nominal, "full")
+    return build(LAWS["full"], dynamics, gains, nominal)
 
 
 def simplified(dynamics: Dynamics, gains: Gains, nominal: Actuators | None = None) -> ControlLaw:
@@ -189,7 +340,7 @@ def simplified(dynamics: Dynamics, gains: Gains, nominal: Actuators | None = Non
 
     Check P and Q of (11)-(12) for the gains with ``rled verify``.
     """
-    return _build("simplified" + _suffix(gains), dynamics, gains, nominal, "simplified")
+    return build(LAWS["simplified"], dynamics, gains, nominal)
 
 
 def torque_level(
@@ -200,20 +351,7 @@ def torque_level(
     ``voltage``: "velocity" u = R0 I_d + Ke0 q' (main reading), "desired_velocity" u = R0 I_d + Ke0 qd',
     "resistive" u = R0 I_d. epsilon and eta are unused.
     """
+    if voltage not in TORQUE_LEVEL_VOLTAGES:
+        raise ValueError(f"torque_level voltage must be one of {TORQUE_LEVEL_VOLTAGES}, got {voltage!r}")
     suffix = "" if voltage == "velocity" else f"_{voltage}"
-    return _build("torque_level" + suffix, dynamics, gains, nominal, "torque_level", voltage)
-
-
-def build_law(name: str, dynamics: Dynamics, gains: Gains, nominal: Actuators | None = None) -> ControlLaw:
-    """A law by name: "full", "simplified", "torque_level" (or "torque_level_<voltage>")."""
-    if name == "full":
-        return full(dynamics, gains, nominal)
-    if name == "simplified":
-        return simplified(dynamics, gains, nominal)
-    if name == "torque_level":
-        return torque_level(dynamics, gains, nominal)
-    for voltage in TORQUE_LEVEL_VOLTAGES:
-        if name == f"torque_level_{voltage}":
-            return torque_level(dynamics, gains, nominal, voltage)
-    valid = list(LAW_NAMES) + [f"torque_level_{v}" for v in TORQUE_LEVEL_VOLTAGES[1:]]
-    raise ValueError(f"unknown law {name!r}; valid laws are {valid}")
+    return build(LAWS["torque_level" + suffix], dynamics, gains, nominal)

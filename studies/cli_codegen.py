@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from controllers import LAW_NAMES
+from controllers import law_names
 
 from .cli import echo
 
@@ -20,7 +20,10 @@ def _cmd_codegen(args: argparse.Namespace) -> int:
         return 0
     if not args.robot or not args.law or not args.out:
         raise ValueError("rled codegen needs --robot NAME --law LAW --out DIR (or --all)")
-    r = generate_law(args.robot, args.law, args.out, real=args.real)
+    import robot_models
+
+    dynamics = robot_models.derive(robot_models.load_robot(args.robot))  # the robot, resolved once
+    r = generate_law(dynamics.robot_name, args.law, args.out, real=args.real, dynamics=dynamics)
     echo(f"wrote {r.unit.prefix} ({r.real}) to {r.unit.out_dir}: {r.unit.header.name}, {r.unit.source.name}, "
           f"{r.unit.unit.source.name}, example_main.c, Makefile")
     return 0
@@ -30,7 +33,7 @@ def register(sub: argparse._SubParsersAction, handlers: dict) -> None:
     """Add the codegen subcommand."""
     p = sub.add_parser("codegen", help="generate embedded C for a control law")
     p.add_argument("--robot", help="robot name (rled robots lists them)")
-    p.add_argument("--law", choices=list(LAW_NAMES), help="which law")
+    p.add_argument("--law", choices=law_names(), help="which law")
     p.add_argument("--out", help="output directory (with --all: default generated/)")
     p.add_argument("--real", choices=["double", "float"], default="double", help="casadi_real type")
     p.add_argument("--all", action="store_true", help="regenerate the committed generated/ tree")

@@ -5,27 +5,23 @@ from __future__ import annotations
 import argparse
 import json
 
-from controllers import LAW_NAMES, TORQUE_LEVEL_VOLTAGES
+from controllers import law_names
 
 from .cli import echo
-
-_ALL_LAWS = list(LAW_NAMES) + [f"torque_level_{v}" for v in TORQUE_LEVEL_VOLTAGES[1:]]
-
 
 def _add_run_options(p: argparse.ArgumentParser, default_out: str) -> None:
     p.add_argument("--out", default=default_out, help=f"output directory (default {default_out})")
     p.add_argument("--horizon", type=float, default=None, help="simulated time [s] (default 10)")
     p.add_argument("--dt", type=float, default=None, help="integration step [s]")
-    p.add_argument("--laws", "--law", nargs="+", choices=_ALL_LAWS, default=None, help="laws to compare")
+    p.add_argument("--laws", "--law", nargs="+", choices=law_names(), default=None, help="laws to compare")
     p.add_argument("--epsilon", type=float, default=None, help="boundary-layer width (Remark 4); default: pure sgn")
     p.add_argument("--sampled", type=float, default=None, metavar="TS",
                    help="simulate a digital controller with period TS [s] (zero-order hold)")
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
 
 
-def _scenario(args: argparse.Namespace, robot: str):
-    from .scenario import arm_scenario, paper_scenario
-
+def _scenario(args: argparse.Namespace, base):
+    """``base`` with the command-line changes."""
     changes: dict[str, object] = {}
     if args.horizon is not None:
         changes["horizon"] = args.horizon
@@ -37,13 +33,9 @@ def _scenario(args: argparse.Namespace, robot: str):
     if args.sampled is not None:
         changes["mode"] = "sampled"
         changes["sample_dt"] = args.sampled
-    scenario = paper_scenario() if robot == "two_link_benchmark" else arm_scenario(robot)
     if args.epsilon is not None:
-        import robot_models
-
-        n = robot_models.load_robot(robot).n
-        changes["gains"] = scenario.gains_for(n).replace(epsilon=args.epsilon)
-    return scenario.replace(**changes) if changes else scenario
+        changes["gains"] = base.gains.replace(epsilon=args.epsilon)
+    return base.replace(**changes) if changes else base
 
 
 def _summary(reproduction) -> None:
@@ -60,19 +52,29 @@ def _summary(reproduction) -> None:
 
 
 def _cmd_reproduce(args: argparse.Namespace) -> int:
-    from .reproduce import reproduce
+    import robot_models
 
-    scenario = _scenario(args, "two_link_benchmark")
-    result = reproduce(args.out, scenario, halving=not args.no_halving, progress=False if args.no_progress else None)
+    from .reproduce import reproduce
+    from .scenario import paper_scenario
+
+    scenario = _scenario(args, paper_scenario())
+    dynamics = robot_models.derive(robot_models.load_robot(scenario.robot))  # the robot, resolved once
+    result = reproduce(args.out, scenario, halving=not args.no_halving, progress=False if args.no_progress else None,
+                       dynamics=dynamics)
     _summary(result)
     return 0
 
 
 def _cmd_simulate(args: argparse.Namespace) -> int:
-    from .reproduce import reproduce
+    import robot_models
 
-    scenario = _scenario(args, args.robot)
-    result = reproduce(args.out, scenario, halving=False, progress=False if args.no_progress else None)
+    from .reproduce import reproduce
+    from .scenario import default_scenario
+
+    robot = robot_models.load_robot(args.robot)  # the robot, resolved once
+    scenario = _scenario(args, default_scenario(robot))
+    result = reproduce(args.out, scenario, halving=False, progress=False if args.no_progress else None,
+                       dynamics=robot_models.derive(robot))
     _summary(result)
     if args.json:
         echo(json.dumps(result.metrics["laws"], indent=2))

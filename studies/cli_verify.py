@@ -52,20 +52,15 @@ def run(args: argparse.Namespace) -> int:
     """Handler of ``rled verify``."""
     import robot_models
 
-    from .scenario import default_gains
+    from .scenario import default_scenario
     from .verify import load_gains, verify
 
     if args.samples < 1:
         raise ValueError(f"--samples must be a positive integer, got {args.samples}")
-    robot = robot_models.load_robot(args.robot)
-    gains = load_gains(args.gains, base=default_gains(robot.name, robot.n)) if args.gains else None
-    report = verify(
-        args.robot,
-        gains=gains,
-        samples=args.samples,
-        horizon=args.horizon,
-        dynamics=robot_models.derive(robot),
-    )
+    robot = robot_models.load_robot(args.robot)  # the robot, resolved once
+    scenario = default_scenario(robot, horizon=args.horizon)
+    gains = load_gains(args.gains, base=scenario.gains) if args.gains else scenario.gains
+    report = verify(robot_models.derive(robot), gains=gains, samples=args.samples, scenario=scenario)
     data = report.to_json_dict()
     if args.json:
         echo(json.dumps(data, indent=2))

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Callable
 
 import matplotlib
 
@@ -10,15 +11,11 @@ matplotlib.use("Agg")  # files only; no display is assumed
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from controllers import OUTPUT_LAYOUT, law_spec  # noqa: E402
+
 from .metrics import tracking_error_deg  # noqa: E402
 from .run import ScenarioRun  # noqa: E402
 
-_STYLE = {"full": "-", "simplified": "-", "torque_level": ":"}
-_LABEL = {
-    "full": "motor-aware law (15)-(18)",
-    "simplified": "simplified law (20)-(24)",
-    "torque_level": "torque-level law (motors neglected)",
-}
 
 
 def _save(fig: plt.Figure, path: Path, dpi: int) -> Path:
@@ -29,7 +26,12 @@ def _save(fig: plt.Figure, path: Path, dpi: int) -> Path:
 
 
 def _label(name: str) -> str:
-    return _LABEL.get(name, name)
+    return law_spec(name).label
+
+
+def _style(name: str) -> str:
+    """Solid for the laws with the robust current loop, dotted for those that neglect the motors."""
+    return "-" if law_spec(name).switches else ":"
 
 
 def _error_figure(run: ScenarioRun, laws: list[str], joint: int, title: str, path: Path) -> Path | None:
@@ -39,7 +41,7 @@ def _error_figure(run: ScenarioRun, laws: list[str], joint: int, title: str, pat
     fig, ax = plt.subplots(figsize=(7, 3.6))
     for law in present:
         r = run.runs[law]
-        ax.plot(r.result.t, tracking_error_deg(r)[:, joint], _STYLE.get(law, "-"), label=_label(law), lw=1.2)
+        ax.plot(r.result.t, tracking_error_deg(r)[:, joint], _style(law), label=_label(law), lw=1.2)
     ax.set_xlabel("time [s]")
     ax.set_ylabel(f"q{joint + 1} - q{joint + 1}d [deg]")
     ax.set_title(title)
@@ -73,7 +75,7 @@ def tracking_figure(run: ScenarioRun, out_dir: Path) -> Path:
     for law, r in run.runs.items():
         err = tracking_error_deg(r)
         for j in range(n):
-            axes[j, 0].plot(r.result.t, err[:, j], _STYLE.get(law, "-"), label=_label(law), lw=1.0)
+            axes[j, 0].plot(r.result.t, err[:, j], _style(law), label=_label(law), lw=1.0)
     for j in range(n):
         axes[j, 0].set_ylabel(f"e{j + 1} [deg]")
         axes[j, 0].grid(True, alpha=0.3)
@@ -134,7 +136,22 @@ def save_timeseries(run: ScenarioRun, out_dir: Path) -> list[Path]:
             y=r.result.y,
             error_deg=tracking_error_deg(r),
             state_layout=np.array([f"{k}:{a}:{b}" for k, a, b in r.loop.law.state_layout]),
-            output_layout=np.array(["u", "Id", "Itilde", "dId", "qd", "dqd"]),
+            output_layout=np.array(OUTPUT_LAYOUT),
         )
         paths.append(path)
     return paths
+
+
+FIGURE_SETS: dict[str, Callable[[ScenarioRun, Path], list[Path]]] = {
+    "paper": paper_figures,
+    "tracking": lambda run, out_dir: [tracking_figure(run, out_dir)],
+}
+"""Figure sets a ``Scenario.figures`` may name (the diagnostics are drawn for every scenario)."""
+
+
+def figure_set(name: str) -> Callable[[ScenarioRun, Path], list[Path]]:
+    """The figure set ``name``; ValueError naming the valid sets otherwise."""
+    try:
+        return FIGURE_SETS[name]
+    except KeyError:
+        raise ValueError(f"unknown figure set {name!r}; valid sets are {sorted(FIGURE_SETS)}") from None

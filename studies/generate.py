@@ -11,7 +11,7 @@ import numpy as np
 
 import robot_models
 from codegen import CapiUnit, StubPlant, emit_capi
-from controllers import Gains, build_law
+from controllers import Gains, build_law, law_names
 
 from .scenario import default_gains
 
@@ -19,7 +19,8 @@ log = logging.getLogger(__name__)
 
 GENERATED_DIR = Path(__file__).resolve().parent.parent / "generated"
 BENCHMARK_ROBOT = "two_link_benchmark"
-BENCHMARK_LAWS = ("full", "simplified", "torque_level")
+BENCHMARK_LAWS = law_names(paper=True, main_reading=True)
+"""The laws in ``generated/``: the main reading of each of the paper's laws."""
 REALS = ("double", "float")
 CONTROL_PERIOD = 1e-3
 """Control period of the example loop [s]."""
@@ -48,7 +49,7 @@ def generate_law(
     """Emit the C API, CasADi unit, example loop and Makefile of one law into ``out_dir``."""
     dyn = dynamics or robot_models.derive(robot_models.load_robot(robot_name))
     robot = dyn.robot
-    law = build_law(law_name, dyn, gains or default_gains(robot.name, robot.n))
+    law = build_law(law_name, dyn, gains or default_gains(robot))
     q0 = np.zeros(robot.n)
     inertia = np.diag(np.array(dyn.M(q0)))
     # The example's stub plant is a decoupled motor + inertia per joint with the TRUE motors.

@@ -7,6 +7,8 @@ from typing import Mapping
 
 import numpy as np
 
+from controllers import law_spec
+
 from .metrics import tracking_error_deg, window_label, windows
 from .run import ScenarioRun
 
@@ -43,14 +45,25 @@ def _sci(values: list[float]) -> str:
     return ", ".join(f"{v:.2e}" for v in values)
 
 
+def _roles(names: list[str]) -> tuple[str | None, str | None, list[str]]:
+    """The laws the paper's claims compare, by their registry properties: the law with the exact
+    I_d' (15)-(18), the switching law without it (20)-(24), and the laws without the robust current
+    loop (the torque-level readings)."""
+    specs = {name: law_spec(name) for name in names}
+    full = next((n for n, s in specs.items() if s.exact_dId), None)
+    simplified = next((n for n, s in specs.items() if s.switches and not s.exact_dId), None)
+    baselines = [n for n, s in specs.items() if not s.switches]
+    return full, simplified, baselines
+
+
 def _comparison(run: ScenarioRun, metrics: Mapping) -> list[str]:
     lines: list[str] = []
     laws = metrics["laws"]
     horizon = run.scenario.horizon
     whole, late = (window_label(w) for w in windows(horizon))
-    baselines = [name for name in laws if name.startswith("torque_level")]
-    if "full" in laws and baselines:
-        f = laws["full"]
+    full, simplified, baselines = _roles(list(laws))
+    if full and baselines:
+        f = laws[full]
         lines.append("**Claim (Figs. 3-4): the motor-aware law tracks better than the torque-level law.**")
         for baseline in baselines:
             t = laws[baseline]
@@ -59,11 +72,11 @@ def _comparison(run: ScenarioRun, metrics: Mapping) -> list[str]:
                 fm, tm = np.array(f["max_abs_error_deg"][label]), np.array(t["max_abs_error_deg"][label])
                 verdict = (
                     "confirmed (RMS and max of every joint)" if np.all(fr <= tr) and np.all(fm <= tm)
-                    else "**not confirmed** (RMS or max of some joint is larger for the full law)"
+                    else f"**not confirmed** (RMS or max of some joint is larger for the {full} law)"
                 )
                 lines.append(
-                    f"- against `{baseline}`, window {label} s: RMS error full [{_fmt(fr.tolist())}] deg vs "
-                    f"[{_fmt(tr.tolist())}] deg; max |error| full [{_fmt(fm.tolist())}] vs [{_fmt(tm.tolist())}] deg: "
+                    f"- against `{baseline}`, window {label} s: RMS error {full} [{_fmt(fr.tolist())}] deg vs "
+                    f"[{_fmt(tr.tolist())}] deg; max |error| {full} [{_fmt(fm.tolist())}] vs [{_fmt(tm.tolist())}] deg: "
                     + verdict + "."
                 )
         lines.append(
@@ -77,8 +90,8 @@ def _comparison(run: ScenarioRun, metrics: Mapping) -> list[str]:
             "(sliding mode) and so keeps the manipulator loop's own, lighter damping. Without any back-EMF "
             "compensation (`torque_level_resistive`) the damping is too strong and the late error grows."
         )
-    if "full" in laws and "simplified" in laws:
-        ef, es = tracking_error_deg(run.runs["full"]), tracking_error_deg(run.runs["simplified"])
+    if full and simplified:
+        ef, es = tracking_error_deg(run.runs[full]), tracking_error_deg(run.runs[simplified])
         k = min(len(ef), len(es))
         diff = np.abs(ef[:k] - es[:k]).max(axis=0)
         peak = np.abs(ef[:k]).max(axis=0)
@@ -89,9 +102,9 @@ def _comparison(run: ScenarioRun, metrics: Mapping) -> list[str]:
             f"[{_fmt(peak.tolist())}] deg for the full law "
             f"({_fmt((100 * diff / np.maximum(peak, 1e-300)).tolist())} % of the peak)."
         )
-        sr = laws["simplified"]["rms_error_deg"][late]
-        fr = laws["full"]["rms_error_deg"][late]
-        lines.append(f"- RMS error {late} s: full [{_fmt(fr)}] deg, simplified [{_fmt(sr)}] deg.")
+        sr = laws[simplified]["rms_error_deg"][late]
+        fr = laws[full]["rms_error_deg"][late]
+        lines.append(f"- RMS error {late} s: {full} [{_fmt(fr)}] deg, {simplified} [{_fmt(sr)}] deg.")
     bounded = []
     for name, r in run.runs.items():
         alpha = r.loop.split(r.result.x)["alpha_hat"]
@@ -99,12 +112,12 @@ def _comparison(run: ScenarioRun, metrics: Mapping) -> list[str]:
     lines.append("")
     lines.append("**Claim: the estimated inertia parameters stay bounded.** " + "; ".join(bounded) + ".")
     instructions = {name: r.loop.law.step.n_instructions() for name, r in run.runs.items()}
-    if "full" in instructions and "torque_level" in instructions:
+    if full and baselines:
         lines.append("")
         lines.append(
             "**Claim: the motor-aware law costs about three times the torque-level law.** CasADi instructions of one "
             "control step: " + ", ".join(f"{k} {v}" for k, v in instructions.items())
-            + f"; full / torque-level = {instructions['full'] / instructions['torque_level']:.2f}."
+            + f"; {full} / {baselines[0]} = {instructions[full] / instructions[baselines[0]]:.2f}."
         )
     return lines
 
@@ -127,7 +140,7 @@ def write_report(
         f"- reference: {sc.reference}; q(0) = [{_fmt(np.rad2deg(sc.q0).tolist())}] deg, dq(0) = {sc.dq0 or 0}, I(0) = {sc.I0 or 0}, w(0) = 0",
         f"- horizon {sc.horizon:g} s, step {sc.dt:g} s, logged every {sc.log_dt:g} s, mode {sc.mode}"
         + (f" (controller every {sc.sample_dt:g} s, zero-order hold)" if sc.mode == "sampled" else ""),
-        f"- gains: {sc.gains_for(run.dynamics.n).as_dict()}",
+        f"- gains: {sc.gains.as_dict()}",
         "- integration: classical RK4 (codegen.simulator); the sgn(I~) of the motor-aware laws is "
         + (
             "the step-ahead (implicit) sign of codegen.sliding, held over each step: Filippov's sliding solution, "

@@ -47,8 +47,7 @@ def problem_of(loop: ClosedLoop, switching: str = "implicit") -> ClosedLoopProbl
     step-ahead sign of ``codegen.sliding`` (Filippov's solution, no numerical chattering),
     ``"held"`` the plain sgn(I~) at the step start (a discrete sliding mode that chatters).
     """
-    smooth = loop.law.gains.epsilon is not None or loop.law.name.startswith("torque_level")
-    if smooth:
+    if not loop.law.discontinuous:
         rhs, hold, outputs = loop.rhs, None, loop.outputs
     elif switching == "implicit":
         rhs = loop.rhs_switched
@@ -74,7 +73,7 @@ def run_scenario(
     n = dynamics.n
     if len(scenario.q0) != n:
         raise ValueError(f"Scenario.q0 has {len(scenario.q0)} values, robot {dynamics.robot_name} has {n} joints")
-    gains = scenario.gains_for(n)
+    gains = scenario.gains
     reference = scenario.build_reference(n)
     runs: dict[str, LawRun] = {}
     for name in scenario.laws:

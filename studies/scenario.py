@@ -4,23 +4,21 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass, field
-from typing import Mapping
+from typing import TYPE_CHECKING, Callable, Mapping
 
 import numpy as np
 
-from controllers import LAW_NAMES, Gains, Reference, paper_reference, sinusoid_reference
+from controllers import Gains, Reference, law_names, paper_reference, sinusoid_reference
 
 DEFAULT_DT = 1e-5
 """Default integration step [s]: 5-10 s window metrics change by < 0.005 deg when halved (see the report)."""
 
 DEFAULT_LOG_DT = 1e-3
-PAPER_LAWS = ("full", "simplified", "torque_level", "torque_level_desired_velocity", "torque_level_resistive")
+PAPER_LAWS = law_names(paper=True)
 """The paper's three laws, and the two other readings of the torque-level law (PAPER_NOTES)."""
 
-
-def default_gains(robot_name: str, n: int) -> Gains:
-    """The paper's gains (Section IV) for the benchmark, ``Gains.default(n)`` for any other robot."""
-    return Gains.paper() if robot_name == "two_link_benchmark" else Gains.default(n)
+if TYPE_CHECKING:
+    from robot_models import RLEDRobot
 
 
 @dataclass(frozen=True)
@@ -32,7 +30,8 @@ class Scenario:
     ``mode`` "continuous" (controller evaluated with the plant) or "sampled" (``sample_dt``,
     zero-order hold). ``switching`` is how the continuous mode integrates sgn(I~): "implicit"
     (step-ahead sign, Filippov's solution) or "held" (sgn at the step start, chattering).
-    ``robot_overrides`` go to ``robot_models.load_robot``.
+    ``robot_overrides`` go to ``robot_models.load_robot``. ``gains`` are the controller's (the
+    paper's by default); ``figures`` names the figure set of ``studies.figures.FIGURE_SETS``.
     """
 
     robot: str = "two_link_benchmark"
@@ -45,7 +44,8 @@ class Scenario:
     dt: float = DEFAULT_DT
     log_dt: float = DEFAULT_LOG_DT
     laws: tuple[str, ...] = PAPER_LAWS
-    gains: Gains | None = None
+    gains: Gains = field(default_factory=Gains.paper)
+    figures: str = "paper"
     mode: str = "continuous"
     sample_dt: float | None = None
     bound: float = 1e6
@@ -67,15 +67,11 @@ class Scenario:
         if self.reference not in ("paper", "sinusoid"):
             raise ValueError(f"Scenario.reference must be 'paper' or 'sinusoid', got {self.reference!r}")
         if not self.laws:
-            raise ValueError("Scenario.laws is empty; name at least one of " + ", ".join(LAW_NAMES))
+            raise ValueError("Scenario.laws is empty; name at least one of " + ", ".join(law_names()))
 
     def replace(self, **changes: object) -> "Scenario":
         """A copy with fields replaced (validated again)."""
         return dataclasses.replace(self, **changes)
-
-    def gains_for(self, n: int) -> Gains:
-        """The scenario's gains, or the paper's (n = 2) / defaults with the paper's scalars."""
-        return self.gains if self.gains is not None else default_gains(self.robot, n)
 
     def build_reference(self, n: int) -> Reference:
         """The reference trajectory for an n-joint robot."""
@@ -96,7 +92,8 @@ class Scenario:
             "dt": self.dt,
             "log_dt": self.log_dt,
             "laws": list(self.laws),
-            "gains": None if self.gains is None else self.gains.as_dict(),
+            "gains": self.gains.as_dict(),
+            "figures": self.figures,
             "mode": self.mode,
             "sample_dt": self.sample_dt,
             "bound": self.bound,
@@ -105,16 +102,34 @@ class Scenario:
 
 
 def paper_scenario(**changes: object) -> Scenario:
-    """Section IV: the two-link benchmark, q(0) = (-30, -70) deg, the paper's reference, 10 s."""
+    """Section IV: the two-link benchmark, q(0) = (-30, -70) deg, the paper's reference and gains, 10 s."""
     return Scenario().replace(**changes) if changes else Scenario()
 
 
-def arm_scenario(robot: str, **changes: object) -> Scenario:
-    """A default study for another robot: q0 at the middle of its limits, a sinusoid reference."""
-    import robot_models
-
-    loaded = robot_models.load_robot(robot)
-    lower, upper = loaded.position_limits()
+def arm_scenario(robot: "RLEDRobot", **changes: object) -> Scenario:
+    """A default study for another robot: q0 at the middle of its limits, a sinusoid reference,
+    ``Gains.default(n)``, the main reading of each of the paper's laws, a tracking figure."""
+    lower, upper = robot.position_limits()
     q0 = tuple(float(x) for x in np.clip(0.5 * (lower + upper), -1.0, 1.0))
-    base = Scenario(robot=robot, reference="sinusoid", q0=q0, laws=("full", "simplified", "torque_level"))
+    base = Scenario(
+        robot=robot.name, reference="sinusoid", q0=q0, laws=law_names(paper=True, main_reading=True),
+        gains=Gains.default(robot.n), figures="tracking",
+    )
     return base.replace(**changes) if changes else base
+
+
+SCENARIOS: dict[str, Callable[["RLEDRobot"], Scenario]] = {
+    "two_link_benchmark": lambda robot: paper_scenario(),
+}
+"""The registry of studies written for one catalogue robot: robot name -> its scenario."""
+
+
+def default_scenario(robot: "RLEDRobot", **changes: object) -> Scenario:
+    """The study written for ``robot`` (``SCENARIOS``), else ``arm_scenario(robot)``; ``changes`` applied."""
+    base = SCENARIOS.get(robot.name, arm_scenario)(robot)
+    return base.replace(**changes) if changes else base
+
+
+def default_gains(robot: "RLEDRobot") -> Gains:
+    """The gains of ``default_scenario(robot)``: the paper's for the benchmark, ``Gains.default(n)`` otherwise."""
+    return default_scenario(robot).gains

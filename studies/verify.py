@@ -35,7 +35,7 @@ from controllers.gains import Gains
 from robot_models import Dynamics, SkewSymmetryReport
 from robot_models import exact_algebra as exact
 
-from .scenario import Scenario, arm_scenario, default_gains, paper_scenario
+from .scenario import Scenario, default_scenario
 
 log = logging.getLogger(__name__)
 
@@ -83,13 +83,6 @@ def load_gains(path: str | Path, base: Gains | None = None) -> Gains:
         return Gains(**values)
     except ValueError as exc:
         raise ValueError(f"{path}: {exc}") from exc
-
-
-def default_scenario(dynamics: Dynamics, horizon: float = 10.0) -> Scenario:
-    """Section IV for the benchmark; ``studies.scenario.arm_scenario`` for other robots."""
-    if dynamics.robot.name == "two_link_benchmark":
-        return paper_scenario(horizon=horizon)
-    return arm_scenario(dynamics.robot.name, horizon=horizon)
 
 
 @dataclass(frozen=True, eq=False)
@@ -211,26 +204,28 @@ def _plain(value: Any) -> Any:
 
 
 def verify(
-    robot_name: str = "two_link_benchmark",
+    dynamics: Dynamics,
     gains: Gains | None = None,
     samples: int = 721,
     horizon: float = 10.0,
     time_samples: int = 201,
     scenario: Scenario | None = None,
-    dynamics: Dynamics | None = None,
     seed: int = 0,
     progress: Callable[[str], None] | None = None,
 ) -> VerificationReport:
-    """Check the design (11)-(12) symbolically and certify ``gains`` (default: the paper's for the
-    benchmark, ``Gains.default(n)`` otherwise) for ``robot_name`` over ``samples`` workspace points.
+    """Check the design (11)-(12) symbolically and certify ``gains`` (default: the scenario's) for the
+    robot of ``dynamics`` over ``samples`` workspace points.
+
+    ``scenario`` defaults to ``studies.scenario.default_scenario(robot, horizon=horizon)`` (Section IV
+    for the benchmark); ``horizon`` is used only then.
     """
     step = progress or (lambda text: log.info("verify: %s", text))
-    dyn = dynamics or robot_models.derive(robot_models.load_robot(robot_name))
+    dyn = dynamics
     robot, n = dyn.robot, dyn.n
+    scenario = scenario or default_scenario(robot, horizon=horizon)
     if gains is None:
-        gains = default_gains(robot.name, robot.n)
+        gains = scenario.gains
     gains.check_sizes(n, dyn.regressor.m)
-    scenario = scenario or default_scenario(dyn, horizon)
     act, nom = robot.actuators, robot.nominal_actuators
 
     step("design matrices")
@@ -319,7 +314,6 @@ __all__ = [
     "GAIN_KEYS",
     "I_D0_SOURCE",
     "VerificationReport",
-    "default_scenario",
     "load_gains",
     "verify",
 ]

@@ -32,7 +32,7 @@ def benchmark(derived_robot):
 
 @pytest.fixture(scope="module")
 def report(benchmark):
-    return verify(BENCHMARK, samples=721, time_samples=101, dynamics=benchmark)
+    return verify(benchmark, samples=721, time_samples=101)
 
 
 # --- independent constructions (by hand, in NumPy) --------------------------------------------
@@ -185,7 +185,7 @@ def test_gamma_min_by_bisection(report, benchmark):
 
 def test_tiny_gamma_makes_P_indefinite(benchmark):
     gains = Gains.paper().replace(gamma=0.05)
-    r = verify(BENCHMARK, gains, samples=91, time_samples=11, dynamics=benchmark)
+    r = verify(benchmark, gains, samples=91, time_samples=11)
     assert not r.positivity.P_positive_definite
     assert not any(c.holds for c in r.conditions)
     d = r.to_json_dict()
