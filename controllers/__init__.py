@@ -1,6 +1,6 @@
 """The paper's control laws as CasADi functions with explicit controller state."""
 
-from . import certification, lyapunov
+from . import certification, lyapunov, sampling
 from .closed_loop import OUTPUT_LAYOUT, ClosedLoop, closed_loop, plant_rhs
 from .gains import PAPER_ALPHA_HAT0, Gains
 from .laws import (
@@ -56,6 +56,7 @@ __all__ = [
     "paper_reference",
     "plant_rhs",
     "positivity",
+    "sampling",
     "register_law",
     "simplified",
     "sinusoid_reference",

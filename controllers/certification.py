@@ -11,10 +11,10 @@ from typing import Callable, Iterator
 import casadi as ca
 import numpy as np
 
-from robot_models import Dynamics
+from robot_models import Actuators, Dynamics
 
 from .gains import Gains
-from .lyapunov import evaluate_batch, evaluate_batch_outputs, sample_workspace
+from .sampling import evaluate_batch, evaluate_batch_outputs, sample_workspace
 from .reference import Reference
 
 log = logging.getLogger(__name__)
@@ -183,6 +183,16 @@ def trajectory_bounds(
 # ---------------------------------------------------------------------------------------------
 
 
+def motor_mismatch(true: Actuators, nominal: Actuators) -> np.ndarray:
+    """delta of (14): ||L - L0||, ||R - R0||, ||K_e - K_e0|| (spectral norms of the diagonal matrices)."""
+    return np.array([np.max(np.abs(getattr(true, f) - getattr(nominal, f))) for f in ("L", "R", "Ke")])
+
+
+def parameter_error(dynamics: Dynamics, alpha_hat: np.ndarray, true: Actuators) -> np.ndarray:
+    """alpha~ = alpha_hat - alpha_ak: the estimate against the true parameters absorbed with the true K_N."""
+    return np.asarray(alpha_hat, float) - dynamics.regressor.alpha_ak(true.KN)
+
+
 @dataclass(frozen=True)
 class InitialValues:
     """L_a(0) of (28), V(0) of (33) and V(0) of (40) for an initial state.
@@ -307,43 +317,17 @@ def assumption_gamma(gains: Gains) -> tuple[bool, float, float]:
 
 
 __all__ = [
-    "A_BLOCKS",
     "ActuatorConstants",
-    "BLOCK_NAMES",
-    "BlockDifference",
     "Condition",
-    "DesignCheck",
-    "DesignSymbols",
-    "ExpressionTooLarge",
-    "GammaMin",
     "InitialValues",
-    "P_BLOCKS",
-    "PRINTED_Q_BLOCKS",
-    "Positivity",
-    "Q_BLOCKS",
     "TrajectoryBounds",
-    "Workspace",
-    "ZeroCheck",
     "actuator_constants",
     "assumption_gamma",
-    "check_design",
     "coriolis_difference",
-    "error_dynamics_rhs",
-    "exact_zero",
     "initial_values",
-    "mass_matrices",
-    "matrix_A",
-    "matrix_C",
-    "matrix_P",
-    "matrix_Q",
-    "matrix_Q_printed",
-    "minimal_gamma",
-    "normal_form",
-    "positivity",
-    "recompute_Q",
+    "motor_mismatch",
+    "parameter_error",
     "regressor_rates",
-    "sample_workspace",
-    "skew_symmetry_exact",
     "stability_condition",
     "trajectory_bounds",
 ]

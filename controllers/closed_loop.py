@@ -13,6 +13,7 @@ from .laws import ControlLaw
 from .reference import Reference
 
 OUTPUT_LAYOUT = ("u", "Id", "Itilde", "dId", "qd", "dqd")
+"""The parts of the output y, n values each, in order (``ClosedLoop.split_outputs`` names them)."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -64,6 +65,12 @@ class ClosedLoop:
             parts[name] = x[..., 3 * n + start : 3 * n + stop]
         return parts
 
+    def split_outputs(self, y: np.ndarray) -> dict[str, np.ndarray]:
+        """Named parts (``OUTPUT_LAYOUT``) of output rows (a single output or a log of outputs)."""
+        n = self.n
+        y = np.asarray(y)
+        return {name: y[..., k * n : (k + 1) * n] for k, name in enumerate(OUTPUT_LAYOUT)}
+
 
 def plant_rhs(dynamics: Dynamics, actuators: Actuators, xp: ca.SX, u: ca.SX) -> ca.SX:
     """(1)-(2): M(q) q'' + B q' + G = K_N I and L I' + R I + K_e q' = u, with the given (true) motors."""
@@ -96,7 +103,8 @@ def closed_loop(
     x = ca.vertcat(xp, xc)
     dxp_of_u = plant_rhs(dynamics, actuators, xp, u_in)
     dx_sw = ca.vertcat(ca.substitute(dxp_of_u, u_in, u_sw), dxc_sw)
-    y_sw = ca.vertcat(u_sw, Id, Itilde, dId, ref[0], ref[1])
+    named = {"u": u_sw, "Id": Id, "Itilde": Itilde, "dId": dId, "qd": ref[0], "dqd": ref[1]}
+    y_sw = ca.vertcat(*(named[part] for part in OUTPUT_LAYOUT))
     # The law as it stands: the switching vector is the law's own sgn(I~) (or boundary layer).
     u, dxc, dx, y = ca.substitute([u_sw, dxc_sw, dx_sw, y_sw], [s], [switch])
     name = f"{dynamics.robot_name}_{law.name}"

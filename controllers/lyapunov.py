@@ -13,15 +13,16 @@ along the reference and the conditions (13), (19), (25) are in ``controllers.cer
 from __future__ import annotations
 
 import logging
-import math
 from dataclasses import dataclass
 from typing import Callable, Sequence, Union
 
 import casadi as ca
 import numpy as np
 
-from robot_models import Dynamics
 from robot_models.exact_algebra import exact_zero, normal_form
+
+from .manipulator_loop import filter_rate, sliding_variable
+from .sampling import Workspace
 
 
 log = logging.getLogger(__name__)
@@ -63,67 +64,80 @@ def _assemble(blocks: list[list[Matrix]]) -> Matrix:
     return np.block([[np.asarray(b, float) for b in row] for row in blocks])
 
 
-# Each block: (text, f(M, K, gamma, kappa, Minv, I)) with K = K_N Gamma (diagonal).
-_Block = tuple[str, Callable]
+@dataclass(frozen=True)
+class BlockTable:
+    """A 3 x 3 block matrix of (11)-(12): the text of each block and ``grid(M, K, gamma, kappa, I)``
+    returning the blocks as a 3 x 3 list, with K = K_N Gamma (diagonal) and I the identity."""
 
-A_BLOCKS: dict[str, _Block] = {
-    "A11": ("0", lambda M, K, g, k, Mi, I: 0 * M),
-    "A12": ("gamma^2 M^-1 K_N Gamma", lambda M, K, g, k, Mi, I: g**2 * (Mi @ K)),
-    "A13": ("kappa gamma^2 M^-1 K_N Gamma", lambda M, K, g, k, Mi, I: k * g**2 * (Mi @ K)),
-    "A21": ("-gamma^2 I", lambda M, K, g, k, Mi, I: -(g**2) * I),
-    "A22": ("2 gamma I", lambda M, K, g, k, Mi, I: 2 * g * I),
-    "A23": ("0", lambda M, K, g, k, Mi, I: 0 * M),
-    "A31": ("-I", lambda M, K, g, k, Mi, I: -I),
-    "A32": ("0", lambda M, K, g, k, Mi, I: 0 * M),
-    "A33": ("0", lambda M, K, g, k, Mi, I: 0 * M),
-}
+    letter: str
+    texts: tuple[tuple[str, str, str], tuple[str, str, str], tuple[str, str, str]]
+    grid: Callable[[Matrix, Matrix, Scalar, Scalar, Matrix], list[list[Matrix]]]
+
+    def text(self, block: str) -> str:
+        """The text of a block named "A12" or "12"."""
+        return self.texts[int(block[-2]) - 1][int(block[-1]) - 1]
+
+
+def _A_grid(M: Matrix, K: Matrix, g: Scalar, k: Scalar, I: Matrix) -> list[list[Matrix]]:
+    Z, MiK = 0 * M, _inv(M) @ K
+    return [[Z, g**2 * MiK, k * g**2 * MiK], [-(g**2) * I, 2 * g * I, Z], [-I, Z, Z]]
+
+
+def _P_grid(M: Matrix, K: Matrix, g: Scalar, k: Scalar, I: Matrix) -> list[list[Matrix]]:
+    Z = 0 * M
+    return [[M, -M / g, (k / g) * M], [-M / g, K, Z], [(k / g) * M, Z, k * g**2 * K]]
+
+
+def _Q_grid(M: Matrix, K: Matrix, g: Scalar, k: Scalar, I: Matrix) -> list[list[Matrix]]:
+    Z = 0 * M
+    return [[(g - k / g) * M, -M, Z], [-M, g * K, Z], [Z, Z, k**2 * g * K]]
+
+
+def _printed_Q_grid(M: Matrix, K: Matrix, g: Scalar, k: Scalar, I: Matrix) -> list[list[Matrix]]:
+    grid = _Q_grid(M, K, g, k, I)
+    grid[1][0] = -M / g  # as printed
+    return grid
+
+
+A_TABLE = BlockTable(
+    "A",
+    (("0", "gamma^2 M^-1 K_N Gamma", "kappa gamma^2 M^-1 K_N Gamma"), ("-gamma^2 I", "2 gamma I", "0"), ("-I", "0", "0")),
+    _A_grid,
+)
 """A of (11), as printed."""
 
-P_BLOCKS: dict[str, _Block] = {
-    "P11": ("M", lambda M, K, g, k, Mi, I: M),
-    "P12": ("-M/gamma", lambda M, K, g, k, Mi, I: -M / g),
-    "P13": ("(kappa/gamma) M", lambda M, K, g, k, Mi, I: (k / g) * M),
-    "P21": ("-M/gamma", lambda M, K, g, k, Mi, I: -M / g),
-    "P22": ("K_N Gamma", lambda M, K, g, k, Mi, I: K),
-    "P23": ("0", lambda M, K, g, k, Mi, I: 0 * M),
-    "P31": ("(kappa/gamma) M", lambda M, K, g, k, Mi, I: (k / g) * M),
-    "P32": ("0", lambda M, K, g, k, Mi, I: 0 * M),
-    "P33": ("kappa gamma^2 K_N Gamma", lambda M, K, g, k, Mi, I: k * g**2 * K),
-}
+P_TABLE = BlockTable(
+    "P",
+    (("M", "-M/gamma", "(kappa/gamma) M"), ("-M/gamma", "K_N Gamma", "0"), ("(kappa/gamma) M", "0", "kappa gamma^2 K_N Gamma")),
+    _P_grid,
+)
 """P after (11), as printed."""
 
-PRINTED_Q_BLOCKS: dict[str, _Block] = {
-    "Q11": ("(gamma - kappa/gamma) M", lambda M, K, g, k, Mi, I: (g - k / g) * M),
-    "Q12": ("-M", lambda M, K, g, k, Mi, I: -M),
-    "Q13": ("0", lambda M, K, g, k, Mi, I: 0 * M),
-    "Q21": ("-M/gamma", lambda M, K, g, k, Mi, I: -M / g),
-    "Q22": ("gamma K_N Gamma", lambda M, K, g, k, Mi, I: g * K),
-    "Q23": ("0", lambda M, K, g, k, Mi, I: 0 * M),
-    "Q31": ("0", lambda M, K, g, k, Mi, I: 0 * M),
-    "Q32": ("0", lambda M, K, g, k, Mi, I: 0 * M),
-    "Q33": ("kappa^2 gamma K_N Gamma", lambda M, K, g, k, Mi, I: k**2 * g * K),
-}
+PRINTED_Q_TABLE = BlockTable(
+    "Q",
+    (("(gamma - kappa/gamma) M", "-M", "0"), ("-M/gamma", "gamma K_N Gamma", "0"), ("0", "0", "kappa^2 gamma K_N Gamma")),
+    _printed_Q_grid,
+)
 """Q after (11), as printed (data, not trusted)."""
 
-Q_BLOCKS: dict[str, _Block] = {**PRINTED_Q_BLOCKS, "Q21": ("-M", lambda M, K, g, k, Mi, I: -M)}
-"""Closed form of 1/2 (P A + A^T P); ``compare_printed_Q`` proves it equal to the recomputation."""
+Q_TABLE = BlockTable(
+    "Q",
+    (("(gamma - kappa/gamma) M", "-M", "0"), ("-M", "gamma K_N Gamma", "0"), ("0", "0", "kappa^2 gamma K_N Gamma")),
+    _Q_grid,
+)
+"""Closed form of 1/2 (P A + A^T P); ``check_design`` proves it equal to the recomputation."""
 
 BLOCK_NAMES = tuple(f"{i}{j}" for i in (1, 2, 3) for j in (1, 2, 3))
 
 
-def _build(
-    blocks: dict[str, _Block], prefix: str, M: Matrix, kN: Vector, Gamma: Vector, gamma: Scalar, kappa: Scalar
-) -> Matrix:
+def _build(table: BlockTable, M: Matrix, kN: Vector, Gamma: Vector, gamma: Scalar, kappa: Scalar) -> Matrix:
     K = _gain_matrix(M, kN * Gamma if _is_casadi(kN) else np.asarray(kN, float) * np.asarray(Gamma, float))
-    Mi = _inv(M) if prefix == "A" else None
-    I = _eye(M)
-    grid = [[blocks[f"{prefix}{r}{c}"][1](M, K, gamma, kappa, Mi, I) for c in (1, 2, 3)] for r in (1, 2, 3)]
-    return _assemble(grid)
+    return _assemble(table.grid(M, K, gamma, kappa, _eye(M)))
 
 
 def matrix_A(M: Matrix, kN: Vector, Gamma: Vector, gamma: Scalar, kappa: Scalar) -> Matrix:
     """A of (11) for M = D + J, diag K_N = kN, diag Gamma, gamma, kappa (CasADi or NumPy stack)."""
-    return _build(A_BLOCKS, "A", M, kN, Gamma, gamma, kappa)
+    return _build(A_TABLE, M, kN, Gamma, gamma, kappa)
 
 
 def matrix_C(M: Matrix, kN: Vector) -> Matrix:
@@ -137,17 +151,17 @@ def matrix_C(M: Matrix, kN: Vector) -> Matrix:
 
 def matrix_P(M: Matrix, kN: Vector, Gamma: Vector, gamma: Scalar, kappa: Scalar) -> Matrix:
     """P after (11) (as printed)."""
-    return _build(P_BLOCKS, "P", M, kN, Gamma, gamma, kappa)
+    return _build(P_TABLE, M, kN, Gamma, gamma, kappa)
 
 
 def matrix_Q(M: Matrix, kN: Vector, Gamma: Vector, gamma: Scalar, kappa: Scalar) -> Matrix:
     """Q = 1/2 (P A + A^T P) in closed form (printed Q with Q21 = -M instead of -M/gamma)."""
-    return _build(Q_BLOCKS, "Q", M, kN, Gamma, gamma, kappa)
+    return _build(Q_TABLE, M, kN, Gamma, gamma, kappa)
 
 
 def matrix_Q_printed(M: Matrix, kN: Vector, Gamma: Vector, gamma: Scalar, kappa: Scalar) -> Matrix:
     """Q after (11) exactly as printed (not symmetric)."""
-    return _build(PRINTED_Q_BLOCKS, "Q", M, kN, Gamma, gamma, kappa)
+    return _build(PRINTED_Q_TABLE, M, kN, Gamma, gamma, kappa)
 
 
 def recompute_Q(A: Matrix, P: Matrix) -> Matrix:
@@ -236,6 +250,13 @@ def _scalar_form(name: str, recomputed: bool) -> str:
     return normal_form(_block(Q, 1, name))
 
 
+def error_state(dq_err: Matrix, w: Matrix, q_err: Matrix) -> Matrix:
+    """The state x = [q~', w, q~] of (11) (CasADi columns or NumPy vectors)."""
+    if _is_casadi(dq_err):
+        return ca.vertcat(dq_err, w, q_err)
+    return np.concatenate([np.asarray(dq_err, float), np.asarray(w, float), np.asarray(q_err, float)])
+
+
 def error_dynamics_rhs(s: DesignSymbols, x: ca.SX, r: ca.SX) -> ca.SX:
     """x' of (10) with (7) for x = [q~', w, q~] and r the bracket of (11) (I~ - K_N^-1 B q~' ...)."""
     n = s.n
@@ -243,7 +264,7 @@ def error_dynamics_rhs(s: DesignSymbols, x: ca.SX, r: ca.SX) -> ca.SX:
     KN, Gamma = ca.diag(s.kN), ca.diag(s.Gamma)
     g, k = s.gamma, s.kappa
     ddq = ca.solve(s.M, KN @ (-(g**2) * Gamma @ w - k * g**2 * Gamma @ e + r))  # (10)
-    dw = -2 * g * w + g**2 * dq  # (7)
+    dw = filter_rate(w, dq, g)  # (7)
     return ca.vertcat(ddq, dw, dq)
 
 
@@ -261,8 +282,8 @@ def check_design(n: int = 2) -> DesignCheck:
             differences.append(
                 BlockDifference(
                     block=b,
-                    printed=PRINTED_Q_BLOCKS[b][0],
-                    recomputed=Q_BLOCKS[b][0],
+                    printed=PRINTED_Q_TABLE.text(b),
+                    recomputed=Q_TABLE.text(b),
                     printed_scalar=_scalar_form(b, recomputed=False),
                     recomputed_scalar=_scalar_form(b, recomputed=True),
                 )
@@ -274,7 +295,7 @@ def check_design(n: int = 2) -> DesignCheck:
     A_derived = -ca.jacobian(rhs, x)
     C_derived = ca.jacobian(rhs, r)
     dq, w, e = x[0:n], x[n : 2 * n], x[2 * n :]
-    z = dq - w / s.gamma + (s.kappa / s.gamma) * e  # (9)
+    z = sliding_variable(dq, w, e, s.gamma, s.kappa)  # (9)
     xPC = x.T @ P @ C
     result = DesignCheck(
         n=n,
@@ -291,93 +312,8 @@ def check_design(n: int = 2) -> DesignCheck:
 
 
 # ---------------------------------------------------------------------------------------------
-# Workspace sampling and positivity of P, Q
+# Positivity of P, Q over a sampled workspace
 # ---------------------------------------------------------------------------------------------
-
-
-def _joints_in(expr: ca.SX, q: ca.SX) -> list[int]:
-    return [i for i in range(q.shape[0]) if ca.depends_on(expr, q[i])]
-
-
-@dataclass(frozen=True, eq=False)
-class Workspace:
-    """Configurations q (S x n) covering the joints a quantity depends on, with ``description``."""
-
-    q: np.ndarray
-    joints: tuple[int, ...]
-    description: str
-
-    @property
-    def size(self) -> int:
-        """Number of configurations."""
-        return int(self.q.shape[0])
-
-
-def sample_workspace(
-    dynamics: Dynamics, expression: Callable[[ca.SX], ca.SX], samples: int = 721, seed: int = 0
-) -> Workspace:
-    """Configurations within ``robot.position_limits()`` for ``expression(q)``.
-
-    Only the joints the expression depends on are varied: one joint, a grid of ``samples``
-    points; two joints, a ceil(sqrt(samples))^2 grid; more, ``samples`` uniform random draws.
-    The others sit at 0 clipped into their limits.
-    """
-    if samples < 1:
-        raise ValueError(f"samples must be a positive integer, got {samples!r}")
-    n = dynamics.n
-    lower, upper = dynamics.robot.position_limits()
-    q_sym = ca.SX.sym("q", n)
-    joints = _joints_in(ca.SX(expression(q_sym)), q_sym)
-    base = np.clip(np.zeros(n), lower, upper)
-    names = dynamics.robot.joint_names
-    if not joints:
-        return Workspace(base[None, :], (), "one configuration (no dependence on q)")
-    if len(joints) == 1:
-        j = joints[0]
-        qs = np.repeat(base[None, :], samples, axis=0)
-        qs[:, j] = np.linspace(lower[j], upper[j], samples)
-        text = f"grid of {samples} points over {names[j]} in [{lower[j]:.4g}, {upper[j]:.4g}]"
-        return Workspace(qs, (j,), text)
-    if len(joints) == 2:
-        k = max(2, math.ceil(math.sqrt(samples)))
-        a, b = joints
-        ga, gb = np.meshgrid(np.linspace(lower[a], upper[a], k), np.linspace(lower[b], upper[b], k), indexing="ij")
-        qs = np.repeat(base[None, :], k * k, axis=0)
-        qs[:, a], qs[:, b] = ga.ravel(), gb.ravel()
-        return Workspace(qs, (a, b), f"{k} x {k} grid over {names[a]}, {names[b]} within the joint limits")
-    rng = np.random.default_rng(seed)
-    qs = np.repeat(base[None, :], samples, axis=0)
-    qs[:, joints] = rng.uniform(lower[joints], upper[joints], (samples, len(joints)))
-    return Workspace(qs, tuple(joints), f"{samples} uniform random configurations within the joint limits")
-
-
-_MAPPED: dict[tuple[int, int], tuple[ca.Function, ca.Function]] = {}
-
-
-def evaluate_batch_outputs(fn: ca.Function, *columns: np.ndarray) -> list[np.ndarray]:
-    """Evaluate fn on S stacked inputs (each S x k); every output as S x rows x cols."""
-    S = columns[0].shape[0]
-    key = (id(fn), S)
-    if key not in _MAPPED or _MAPPED[key][0] is not fn:
-        if len(_MAPPED) > 64:
-            _MAPPED.clear()
-        _MAPPED[key] = (fn, fn.map(S))
-    outs = _MAPPED[key][1](*[np.asarray(c, float).T for c in columns])
-    outs = outs if isinstance(outs, (tuple, list)) else [outs]
-    return [
-        np.asarray(o.full()).reshape(fn.size1_out(k), S, fn.size2_out(k)).transpose(1, 0, 2)
-        for k, o in enumerate(outs)
-    ]
-
-
-def evaluate_batch(fn: ca.Function, *columns: np.ndarray) -> np.ndarray:
-    """The first output of ``evaluate_batch_outputs``."""
-    return evaluate_batch_outputs(fn, *columns)[0]
-
-
-def mass_matrices(dynamics: Dynamics, workspace: Workspace) -> np.ndarray:
-    """M(q) = D(q) + J at every configuration, S x n x n."""
-    return evaluate_batch(dynamics.M, workspace.q)
 
 
 @dataclass(frozen=True)

@@ -7,6 +7,7 @@ through nu = w - gamma^2 q~, whose dynamics nu' = -2 gamma (nu + gamma^2 q~) fol
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Union
 
 import casadi as ca
 import numpy as np
@@ -14,6 +15,9 @@ import numpy as np
 from robot_models import Dynamics
 
 from .gains import Gains
+
+Value = Union[ca.SX, np.ndarray]
+"""A CasADi expression or a NumPy array."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -54,6 +58,16 @@ class ManipulatorLoop:
     dIm: ca.SX  # (20): -gamma^2 Gamma (w' + kappa q~')
 
 
+def filter_rate(w: Value, dq_err: Value, gamma: float | ca.SX) -> Value:
+    """w' = -2 gamma w + gamma^2 q~' of the lead filter (7) (CasADi or NumPy values)."""
+    return -2.0 * gamma * w + gamma**2 * dq_err
+
+
+def sliding_variable(dq_err: Value, w: Value, q_err: Value, gamma: float | ca.SX, kappa: float | ca.SX) -> Value:
+    """z = q~' - w / gamma + (kappa / gamma) q~ of (9) (CasADi or NumPy values)."""
+    return dq_err - w / gamma + (kappa / gamma) * q_err
+
+
 def manipulator_loop(
     dynamics: Dynamics,
     gains: Gains,
@@ -75,9 +89,9 @@ def manipulator_loop(
     w = nu + gamma**2 * q_err
     Phi_a = reg.Phi_a(x.q, x.dqd, x.ddqd)
     Id = Phi_a @ alpha_hat - gamma**2 * Gamma @ (w + kappa * q_err)
-    dw = -2.0 * gamma * w + gamma**2 * dq_err
+    dw = filter_rate(w, dq_err, gamma)
     dnu = -2.0 * gamma * (nu + gamma**2 * q_err)
-    z = dq_err - w / gamma + (kappa / gamma) * q_err
+    z = sliding_variable(dq_err, w, q_err, gamma, kappa)
     dalpha_hat = -sigma * (Phi_a.T @ z)
     dIm = -(gamma**2) * Gamma @ (dw + kappa * dq_err)
     if with_feedforward_derivative:

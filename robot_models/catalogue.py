@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import inspect
 import logging
 from pathlib import Path
 from typing import Callable, Mapping
@@ -240,10 +241,11 @@ def load_robot(name: str | Path, **overrides: object) -> RLEDRobot:
         return from_urdf(key, **overrides)  # type: ignore[arg-type]
     else:
         raise ValueError(f"unknown robot {key!r}; valid names are {list_robots()} or a path to a .urdf file")
+    signature = inspect.signature(factory)
     try:
-        return factory(**overrides)
+        signature.bind(**overrides)  # only the override names are checked here; the factory's own errors pass
     except TypeError as exc:
-        import inspect
-
-        valid = list(inspect.signature(factory).parameters)
-        raise ValueError(f"invalid override for {key!r}: {exc}; valid overrides are {valid}") from exc
+        raise ValueError(
+            f"invalid override for {key!r}: {exc}; valid overrides are {list(signature.parameters)}"
+        ) from exc
+    return factory(**overrides)

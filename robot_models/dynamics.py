@@ -20,7 +20,7 @@ log = logging.getLogger(__name__)
 class Dynamics:
     """CasADi functions of one robot's rigid-body dynamics, with named inputs and outputs.
 
-    ``D(q)`` link mass matrix, ``M(q) = D + J``, ``D_dot(q, dq)`` its exact time derivative,
+    ``D(q)`` link mass matrix, ``M(q) = D + J``, ``D_dot(q, v)`` its exact time derivative along q' = v,
     ``B(q, v)`` the Christoffel-consistent Coriolis matrix (D_dot - 2B skew-symmetric),
     ``G(q)``, ``inverse_dynamics(q, v, a) -> tau`` and ``forward_dynamics(q, v, tau) -> a``.
     """
@@ -87,7 +87,7 @@ def derive(robot: RLEDRobot, seed: int = 0) -> Dynamics:
         n=n,
         D=ca.Function("D", [q], [D], ["q"], ["D"]),
         M=ca.Function("M", [q], [M], ["q"], ["M"]),
-        D_dot=ca.Function("D_dot", [q, v], [D_dot], ["q", "dq"], ["D_dot"]),
+        D_dot=ca.Function("D_dot", [q, v], [D_dot], ["q", "v"], ["D_dot"]),
         B=ca.Function("B", [q, v], [B], ["q", "v"], ["B"]),
         G=ca.Function("G", [q], [G], ["q"], ["G"]),
         inverse_dynamics=ca.Function("inverse_dynamics", [q, v, a], [tau_id], ["q", "v", "a"], ["tau"]),

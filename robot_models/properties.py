@@ -40,7 +40,7 @@ def check_skew_symmetry(
 ) -> SkewSymmetryReport:
     """Sample random states: D_dot - 2B must be skew-symmetric and M positive definite.
 
-    D_dot is the exact directional derivative of D along dq (``dynamics.D_dot``).
+    D_dot is the exact directional derivative of D along q' (``dynamics.D_dot``).
     """
     if samples < 1:
         raise ValueError(f"samples must be a positive integer, got {samples!r}")

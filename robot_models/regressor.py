@@ -45,9 +45,9 @@ class Regressor:
     """
 
     Phi: ca.Function  # (q, v, a) -> Phi
-    Phi_dot: ca.Function  # (q, dq, v, a, j) -> Phi_dot, total time derivative
+    Phi_dot: ca.Function  # (q, dq, v, a, jerk) -> Phi_dot, total time derivative
     Phi_a: ca.Function  # (q, v, a) -> Phi_a
-    Phi_a_dot: ca.Function  # (q, dq, v, a, j) -> Phi_a_dot
+    Phi_a_dot: ca.Function  # (q, dq, v, a, jerk) -> Phi_a_dot
     alpha: np.ndarray
     names: tuple[str, ...]
     standard_names: tuple[str, ...]
@@ -199,11 +199,11 @@ def build_regressor(
     m = len(names)
     alpha = base_map @ true_parameters
     log.debug("regressor: %d standard parameters reduced to %d base parameters", len(standard_names), m)
-    dq, j = ca.SX.sym("dq", n), ca.SX.sym("j", n)
-    Phi_dot = ca.jtimes(Phi, ca.vertcat(q, v, a), ca.vertcat(dq, a, j))
+    dq, jerk = ca.SX.sym("dq", n), ca.SX.sym("jerk", n)
+    Phi_dot = ca.jtimes(Phi, ca.vertcat(q, v, a), ca.vertcat(dq, a, jerk))
     Phi_a, Phi_a_dot = augment(Phi), augment(Phi_dot)
     args, names_in = [q, v, a], ["q", "v", "a"]
-    dargs, dnames_in = [q, dq, v, a, j], ["q", "dq", "v", "a", "j"]
+    dargs, dnames_in = [q, dq, v, a, jerk], ["q", "dq", "v", "a", "jerk"]
     description = tuple(_describe(standard_names, row) for row in base_map)
     return Regressor(
         Phi=ca.Function("Phi", args, [Phi], names_in, ["Phi"]),

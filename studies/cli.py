@@ -48,17 +48,12 @@ _EXTRA_COMMANDS: list[Callable[[argparse._SubParsersAction, dict[str, Command]],
 
 
 def _load_extra_commands() -> None:
-    import importlib
+    # The subcommand modules import ``echo`` from here, so they are imported when the parser is built.
+    from . import cli_codegen, cli_reproduce, cli_verify
 
-    for module in ("studies.cli_codegen", "studies.cli_reproduce", "studies.cli_verify"):
-        try:
-            mod = importlib.import_module(module)
-        except ModuleNotFoundError as exc:
-            if exc.name != module:
-                raise
-            continue
-        if mod.register not in _EXTRA_COMMANDS:
-            _EXTRA_COMMANDS.append(mod.register)
+    for register in (cli_codegen.register, cli_reproduce.register, cli_verify.register):
+        if register not in _EXTRA_COMMANDS:
+            _EXTRA_COMMANDS.append(register)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -89,18 +89,18 @@ def diagnostic_figures(run: ScenarioRun, out_dir: Path) -> list[Path]:
     paths: list[Path] = []
     n = run.dynamics.n
     for law, r in run.runs.items():
-        t, y = r.result.t, r.result.y
+        t, y = r.result.t, r.loop.split_outputs(r.result.y)
         parts = r.loop.split(r.result.x)
         fig, axes = plt.subplots(2, 2, figsize=(11, 6.5))
         ax = axes[0, 0]
         for j in range(n):
             (line,) = ax.plot(t, parts["I"][:, j], lw=0.8, label=f"I{j + 1}")
-            ax.plot(t, y[:, n + j], "--", color=line.get_color(), lw=0.8, label=f"Id{j + 1}")
+            ax.plot(t, y["Id"][:, j], "--", color=line.get_color(), lw=0.8, label=f"Id{j + 1}")
         ax.set_title("armature currents I and fictitious currents I_d [A]")
         ax.legend(fontsize=7, ncol=2)
         ax = axes[0, 1]
         for j in range(n):
-            ax.plot(t, y[:, j], lw=0.6, label=f"u{j + 1}")
+            ax.plot(t, y["u"][:, j], lw=0.6, label=f"u{j + 1}")
         ax.set_title("voltages u [V]")
         ax.legend(fontsize=7)
         ax = axes[1, 0]

@@ -21,18 +21,15 @@ def window_label(window: tuple[float, float]) -> str:
 
 def tracking_error_deg(run: LawRun) -> np.ndarray:
     """q - q_d of every joint in degrees, at the logged instants (K x n)."""
-    parts = run.loop.split(run.result.x)
-    n = run.loop.n
-    qd = run.result.y[:, 4 * n : 5 * n]
-    return np.rad2deg(parts["q"] - qd)
+    qd = run.loop.split_outputs(run.result.y)["qd"]
+    return np.rad2deg(run.loop.split(run.result.x)["q"] - qd)
 
 
 def law_metrics(run: LawRun, horizon: float) -> dict[str, object]:
     """The metrics of one law: window errors, final estimates, effort, cost."""
     t = run.result.t
     err = tracking_error_deg(run)
-    n = run.loop.n
-    y = run.result.y
+    y = run.loop.split_outputs(run.result.y)
     parts = run.loop.split(run.result.x)
     max_abs, rms = {}, {}
     for window in windows(horizon):
@@ -41,13 +38,13 @@ def law_metrics(run: LawRun, horizon: float) -> dict[str, object]:
         max_abs[label] = np.abs(err[mask]).max(axis=0).tolist()
         rms[label] = np.sqrt(np.mean(err[mask] ** 2, axis=0)).tolist()
     settled = t > CURRENT_SETTLING_S
-    current_error = y[:, 2 * n : 3 * n]
+    current_error = y["Itilde"]
     return {
         "max_abs_error_deg": max_abs,
         "rms_error_deg": rms,
         "final_alpha_hat": parts["alpha_hat"][-1].tolist(),
         "final_delta_hat": parts["delta_hat"][-1].tolist() if "delta_hat" in parts else None,
-        "max_abs_voltage": float(np.abs(y[:, :n]).max()),
+        "max_abs_voltage": float(np.abs(y["u"]).max()),
         "max_abs_current_error_after_0.05s": float(np.abs(current_error[settled]).max()) if settled.any() else None,
         "steps": int(run.result.steps),
         "dt": float(run.result.dt),

@@ -31,6 +31,7 @@ import controllers
 import robot_models
 from controllers import certification as cert
 from controllers import lyapunov as ly
+from controllers import sampling
 from controllers.gains import Gains
 from robot_models import Dynamics, SkewSymmetryReport
 from robot_models import exact_algebra as exact
@@ -236,8 +237,8 @@ def verify(
     skew_exact = robot_models.skew_symmetry_exact(dyn)
 
     step("positivity of P and Q")
-    ws = ly.sample_workspace(dyn, dyn.M, samples, seed)
-    M = ly.mass_matrices(dyn, ws)
+    ws = sampling.sample_workspace(dyn, dyn.M, samples, seed)
+    M = sampling.mass_matrices(dyn, ws)
     pos = ly.positivity(ws, M, act.KN, gains.Gamma, gains.gamma, gains.kappa)
     gmin = ly.minimal_gamma(M, act.KN, gains.Gamma, gains.kappa)
     holds, _, bound = cert.assumption_gamma(gains)
@@ -256,12 +257,11 @@ def verify(
     Id0 = np.array(out[2]).ravel()
     Itilde0 = np.array(out[4]).ravel()
     alpha_hat0 = xc0[law.state_slice("alpha_hat")]
-    alpha_tilde0 = alpha_hat0 - dyn.regressor.alpha_ak(act.KN)
-    w0 = np.zeros(n)
-    x0 = np.concatenate([dq0 - dqd0, w0, q0 - qd0])
+    alpha_tilde0 = cert.parameter_error(dyn, alpha_hat0, act)
+    x0 = ly.error_state(dq0 - dqd0, np.zeros(n), q0 - qd0)  # w(0) = 0
     M0 = np.array(dyn.M(q0))
     P0 = ly.matrix_P(M0, act.KN, gains.Gamma, gains.gamma, gains.kappa)
-    delta = np.array([np.max(np.abs(getattr(act, f) - getattr(nom, f))) for f in ("L", "R", "Ke")])
+    delta = cert.motor_mismatch(act, nom)
     actuator = cert.actuator_constants(
         act.R, act.Ke, act.L, gains.sigma, bounds.rho, bounds.varrho, float(np.linalg.norm(alpha_hat0))
     )
