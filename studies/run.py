@@ -42,7 +42,8 @@ class ScenarioRun:
 def problem_of(loop: ClosedLoop, switching: str = "implicit") -> ClosedLoopProblem:
     """The simulator's description of a closed loop.
 
-    A boundary-layer or torque-level law is smooth and is integrated as it stands. The sgn laws
+    A law without sgn(I~) (``ControlLaw.discontinuous`` is False: a boundary layer, or no robust
+    term at all) is smooth and is integrated as it stands. The sgn laws
     hold their switching vector over each step: ``switching="implicit"`` (default) takes the
     step-ahead sign of ``codegen.sliding`` (Filippov's solution, no numerical chattering),
     ``"held"`` the plain sgn(I~) at the step start (a discrete sliding mode that chatters).

@@ -2,7 +2,7 @@
 
 The scenario is the paper's Section IV for the two-link benchmark (q(0) = (-30, -70) deg,
 q'(0) = 0, w(0) = 0, I(0) = 0, reference q_d = -90 deg + 52.5 deg (1 - cos 1.26 t), horizon
-10 s); other robots get ``studies.scenario.arm_scenario`` (a sinusoid about the joint-range centres).
+10 s); other robots get ``studies.scenario.default_scenario`` (a sinusoid about the joint-range centres).
 All mathematics lives in ``controllers.lyapunov`` and ``controllers.certification``; this module chooses the scenario and
 collects the results.
 

@@ -111,3 +111,23 @@ def test_velocity_like_inputs_share_names(derived_robot):
     assert dyn.D_dot.name_in() == dyn.B.name_in() == ["q", "v"]
     assert dyn.regressor.Phi_dot.name_in() == ["q", "dq", "v", "a", "jerk"]
     assert dyn.regressor.Phi_a_dot.name_in() == dyn.regressor.Phi_dot.name_in()
+
+
+def test_the_cli_resolves_a_robot_once(monkeypatch, tmp_path):
+    """``rled simulate --epsilon`` loads and derives its robot once and passes the Dynamics down."""
+    from studies.cli import main
+
+    monkeypatch.setenv("RLED_CACHE_DIR", str(tmp_path / "cache"))
+    calls = {"load_robot": 0, "derive": 0}
+    for name in calls:
+        original = getattr(robot_models, name)
+
+        def counted(*args, _original=original, _name=name, **kwargs):
+            calls[_name] += 1
+            return _original(*args, **kwargs)
+
+        monkeypatch.setattr(robot_models, name, counted)
+    rc = main(["simulate", "--robot", "two_link_benchmark", "--laws", "torque_level", "--epsilon", "200",
+               "--horizon", "0.002", "--out", str(tmp_path / "sim"), "--no-progress"])
+    assert rc == 0
+    assert calls == {"load_robot": 1, "derive": 1}
