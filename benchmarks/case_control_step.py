@@ -22,9 +22,13 @@ REALS = ("double", "float")
 
 def step_inputs(ctx: Context, robot: str, law_name: str) -> list[np.ndarray]:
     """Fixed, plausible inputs of ``law.step``: a state near the middle of the reference."""
+    return law_step_inputs(ctx.law(robot, law_name))
+
+
+def law_step_inputs(law) -> list[np.ndarray]:
+    """The inputs of ``step_inputs`` for a given law object."""
     import controllers
 
-    law = ctx.law(robot, law_name)
     n = law.n
     rng = np.random.default_rng(1234 + n)
     qd, dqd, ddqd, dddqd = controllers.paper_reference(n)(0.7)

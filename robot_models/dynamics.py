@@ -1,4 +1,28 @@
-"""Symbolic dynamics of (1): D(q), M(q) = D + J, B(q, v), G(q), forward dynamics, regressor."""
+"""Symbolic dynamics of (1): D(q), M(q) = D + J, B(q, v), G(q), forward dynamics, regressor.
+
+Which algorithm builds each quantity (all in local joint frames, on the cleaned placements of
+``spatial.clean_placement``; chosen by instruction count against Pinocchio's own algorithms on
+``casadi::SX``, see benchmarks/README.md, case 6):
+
+- ``D``, ``M``: the composite-rigid-body algorithm (``composite.crba``) on 10-parameter composite
+  bodies. (The Jacobian of the RNEA with respect to a, used before, is 1.9-2.8x larger on ur5/panda.)
+- ``G``: subtree first moments (``composite.gravity``): G_i = S_i^T (m^c a_i, h^c x a_i), a_i the
+  gravity acceleration in joint frame i. (The RNEA at v = a = 0 is 1.8-2.9x larger.)
+- ``D_dot``: forward-mode AD of D along dq (``jtimes``), exact.
+- ``B``: the Christoffel symbols of the first kind from D, B = 1/2 (D_dot + d(Dv)/dq - d(Dv)/dq^T),
+  which makes D_dot - 2B skew-symmetric by construction, exactly. The alternative
+  B = 1/2 dh/dv with h = RNEA(q, v, 0) without gravity (``coriolis_from_velocity_product``) is the
+  same matrix and kept as the independent second method of the tests; it is 45-60 % larger here
+  because the CRBA's D is small.
+- ``inverse_dynamics``: the RNEA (``spatial.rnea``).
+- ``forward_dynamics``: the articulated-body algorithm with symmetric articulated inertias
+  (``spatial.aba``).
+- ``regressor``: the Jacobian of the RNEA with symbolic parameters (``regressor.build_regressor``).
+
+Every output goes through CasADi's common-subexpression elimination (``ca.cse``), which changes no
+value (the same operations on the same operands) and carries over to every expression that calls
+these functions, such as the control laws.
+"""
 
 from __future__ import annotations
 
@@ -9,7 +33,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from . import spatial
+from . import composite, spatial
 from .regressor import Regressor, build_regressor, standard_parameter_names
 from .robot import RLEDRobot
 
@@ -54,17 +78,16 @@ def derive(robot: RLEDRobot, seed: int = 0) -> Dynamics:
     body_params = spatial.model_standard_parameters(model)
     armature = np.array(model.armature, dtype=float)
 
-    tau_id = spatial.rnea(joints, gravity, q, v, a, ca.DM(body_params), ca.DM(armature))
-    zero = ca.DM.zeros(n, 1)
-    G = ca.substitute(tau_id, ca.vertcat(v, a), ca.vertcat(zero, zero))
-    M = ca.jacobian(tau_id, a)  # exact: rnea is linear in a
-    M = ca.substitute(M, v, zero)
-    D = M - ca.diag(ca.DM(armature))
-    D_dot = ca.jtimes(D, q, v)
+    transforms = spatial.joint_transforms(joints, q)
+    tau_id = ca.cse(spatial.rnea(joints, gravity, q, v, a, ca.DM(body_params), ca.DM(armature)))
+    D = ca.cse(composite.crba(joints, transforms, body_params, np.zeros(n)))
+    M = D + ca.diag(ca.DM(armature))
+    G = ca.cse(composite.gravity(joints, transforms, body_params, gravity))
+    D_dot = ca.cse(ca.jtimes(D, q, v))
     # Christoffel symbols of the first kind: B = 1/2 (D_dot + d(Dv)/dq - d(Dv)/dq^T).
     dDv = ca.jacobian(D @ v, q)
-    B = 0.5 * (D_dot + dDv - dDv.T)
-    ddq = spatial.aba(joints, gravity, q, v, tau, body_params, armature)
+    B = ca.cse(0.5 * (D_dot + dDv - dDv.T))
+    ddq = ca.cse(spatial.aba(joints, gravity, q, v, tau, body_params, armature))
 
     symbolic = ca.SX.sym("pi", body_params.size)
     symbolic_armature = ca.SX.sym("J", n)
@@ -97,4 +120,19 @@ def derive(robot: RLEDRobot, seed: int = 0) -> Dynamics:
     )
 
 
-__all__ = ["Dynamics", "derive", "standard_parameter_names"]
+def coriolis_from_velocity_product(robot: RLEDRobot, q: ca.SX, v: ca.SX) -> ca.SX:
+    """B(q, v) = 1/2 dh/dv with h(q, v) = C(q, v) v the RNEA at zero acceleration without gravity.
+
+    Exact: h is quadratic in v with Christoffel symbols symmetric in their two velocity indices.
+    The second method for B (the tests compare it with ``Dynamics.B``).
+    """
+    model = robot.model
+    n = robot.n
+    zero = ca.DM.zeros(n, 1)
+    body_params = ca.DM(spatial.model_standard_parameters(model))
+    gravity = np.array(model.gravity.linear, dtype=float)
+    h = spatial.rnea(spatial.joint_infos(model), gravity, q, v, zero, body_params, zero, with_gravity=False)
+    return ca.jacobian(0.5 * h, v)
+
+
+__all__ = ["Dynamics", "coriolis_from_velocity_product", "derive", "standard_parameter_names"]

@@ -196,11 +196,12 @@ def build_regressor(
         pinv = np.vectorize(lambda x: float(f"{x:.15g}"))(pinv)  # drop LAPACK's last-bit noise
         Phi = ca.mtimes(Y_split, ca.DM(pinv))
         names = definition.names
+    Phi = ca.cse(Phi)  # same operations, shared once (also inside Phi_dot and the laws)
     m = len(names)
     alpha = base_map @ true_parameters
     log.debug("regressor: %d standard parameters reduced to %d base parameters", len(standard_names), m)
     dq, j = ca.SX.sym("dq", n), ca.SX.sym("j", n)
-    Phi_dot = ca.jtimes(Phi, ca.vertcat(q, v, a), ca.vertcat(dq, a, j))
+    Phi_dot = ca.cse(ca.jtimes(Phi, ca.vertcat(q, v, a), ca.vertcat(dq, a, j)))
     Phi_a, Phi_a_dot = augment(Phi), augment(Phi_dot)
     args, names_in = [q, v, a], ["q", "v", "a"]
     dargs, dnames_in = [q, dq, v, a, j], ["q", "dq", "v", "a", "j"]

@@ -4,6 +4,12 @@ Motions and forces use Pinocchio's ordering, linear part first: v = [v_lin; omeg
 f = [force; moment]. Each body's inertia enters through its 10 standard parameters
 pi = [m, m c, I_o] (I_o about the joint frame origin), so the same recursion serves the
 numeric model (pi constant) and the regressor (pi symbolic).
+
+Every quantity is expressed in the local frame of its joint (Pinocchio's LOCAL convention), and
+the expression graphs are kept lean by construction: joint placements are cleaned of round-off
+(``clean_placement``), a joint rotation about a coordinate axis is written with its exact zeros
+and ones, and symmetric 6 x 6 articulated inertias are computed on their upper triangle only.
+CasADi's SX drops products with exact 0 and 1 as they are built, so structure costs nothing.
 """
 
 from __future__ import annotations
@@ -17,6 +23,32 @@ import pinocchio as pin
 
 _REVOLUTE_AXES = {"JointModelRX": (1.0, 0.0, 0.0), "JointModelRY": (0.0, 1.0, 0.0), "JointModelRZ": (0.0, 0.0, 1.0)}
 _PRISMATIC_AXES = {"JointModelPX": (1.0, 0.0, 0.0), "JointModelPY": (0.0, 1.0, 0.0), "JointModelPZ": (0.0, 0.0, 1.0)}
+
+
+PLACEMENT_TOLERANCE = 1e-10
+"""Placement entries (rotation entries, translations in metres) closer than this to 0, +1 or -1 are
+taken as exactly that value: rpy = +-pi/2 in a URDF leaves cos(pi/2) = 6e-17 (or 4.9e-12 when the
+file writes pi/2 to 10 digits), which would stay in the graph as real multiplications. The change
+of the model is below 1e-10 per entry, far below the 1e-9 relative agreement with Pinocchio."""
+
+
+def clean_placement(rotation: np.ndarray, translation: np.ndarray, tol: float = PLACEMENT_TOLERANCE
+                    ) -> tuple[np.ndarray, np.ndarray]:
+    """The placement with entries within ``tol`` of 0, +1 or -1 set to that exact value.
+
+    The rotation is kept as given when the cleaned one would not be orthonormal to 1e-12 (a
+    rotation whose entries only look like a permutation).
+    """
+    def snap(values: np.ndarray) -> np.ndarray:
+        out = np.array(values, dtype=float, copy=True)
+        for target in (0.0, 1.0, -1.0):
+            out[np.abs(out - target) <= tol] = target
+        return out
+
+    R = snap(rotation)
+    if np.abs(R.T @ R - np.eye(3)).max() > 1e-12:
+        R = np.array(rotation, dtype=float)
+    return R, snap(translation)
 
 
 class UnsupportedJointError(ValueError):
@@ -33,8 +65,8 @@ class JointInfo:
     idx_v: int
     revolute: bool
     axis: np.ndarray
-    rotation: np.ndarray  # jointPlacements[i].rotation
-    translation: np.ndarray  # jointPlacements[i].translation
+    rotation: np.ndarray  # jointPlacements[i].rotation, cleaned (clean_placement)
+    translation: np.ndarray  # jointPlacements[i].translation, cleaned
 
 
 def joint_infos(model: pin.Model) -> list[JointInfo]:
@@ -70,6 +102,7 @@ def joint_infos(model: pin.Model) -> list[JointInfo]:
             raise UnsupportedJointError(f"joint {name!r} has nq={jmodel.nq}, nv={jmodel.nv}; expected 1-DoF")
         axis = axis / np.linalg.norm(axis)
         placement = model.jointPlacements[i]
+        rotation, translation = clean_placement(placement.rotation, placement.translation)
         infos.append(
             JointInfo(
                 name=name,
@@ -78,8 +111,8 @@ def joint_infos(model: pin.Model) -> list[JointInfo]:
                 idx_v=int(jmodel.idx_v),
                 revolute=revolute,
                 axis=axis,
-                rotation=np.array(placement.rotation),
-                translation=np.array(placement.translation),
+                rotation=rotation,
+                translation=translation,
             )
         )
     return infos
@@ -95,9 +128,10 @@ def skew(x: ca.SX) -> ca.SX:
 
 
 def _rodrigues(axis: np.ndarray, angle: ca.SX) -> ca.SX:
-    k = ca.DM(axis)
-    K = skew(k)
-    return ca.DM.eye(3) + ca.sin(angle) * K + (1 - ca.cos(angle)) * (K @ K)
+    # R = k k^T + cos (I - k k^T) + sin [k]x: for a coordinate axis k k^T and I - k k^T hold exact
+    # zeros and ones, so the rotation has its two trigonometric entries and nothing else.
+    kk = np.outer(axis, axis)
+    return ca.DM(kk) + ca.cos(angle) * ca.DM(np.eye(3) - kk) + ca.sin(angle) * skew(ca.DM(axis))
 
 
 def joint_transform(joint: JointInfo, qi: ca.SX) -> tuple[ca.SX, ca.SX]:
@@ -107,6 +141,11 @@ def joint_transform(joint: JointInfo, qi: ca.SX) -> tuple[ca.SX, ca.SX]:
     if joint.revolute:
         return R_p @ _rodrigues(joint.axis, qi), p_p
     return R_p, p_p + R_p @ (ca.DM(joint.axis) * qi)
+
+
+def joint_transforms(joints: Sequence[JointInfo], q: ca.SX) -> dict[int, tuple[ca.SX, ca.SX]]:
+    """(R, p) of every joint frame in its parent's frame, by Pinocchio joint id."""
+    return {jt.index: tuple(ca.SX(x) for x in joint_transform(jt, q[jt.idx_v])) for jt in joints}
 
 
 def motion_subspace(joint: JointInfo) -> ca.DM:
@@ -202,6 +241,48 @@ def rnea(
     return ca.vertcat(*tau)
 
 
+def symmetric(entry) -> ca.SX:
+    """The 6 x 6 symmetric matrix whose upper-triangle entries (r <= c) are ``entry(r, c)``."""
+    rows = [[None] * 6 for _ in range(6)]
+    for r in range(6):
+        for c in range(r, 6):
+            rows[r][c] = rows[c][r] = entry(r, c)
+    return ca.vertcat(*[ca.horzcat(*row) for row in rows])
+
+
+def inertia_to_parent(I: ca.SX, R: ca.SX, p: ca.SX) -> ca.SX:
+    """X^T I X for a symmetric 6 x 6 inertia I in the child frame, X = motion_transform_matrix(R, p).
+
+    By blocks, I = [[A, B], [B^T, C]]: rotate each (A' = R A R^T, ...), then shift by P = [p]x:
+    [[A', E], [E^T, C' + P B' - E^T P]] with E = B' - A' P. Symmetric blocks are built on their
+    upper triangle only (CasADi would otherwise compute both halves).
+    """
+    def rotate(block: ca.SX, sym: bool) -> ca.SX:
+        left = R @ block
+        out = [[None] * 3 for _ in range(3)]
+        for r in range(3):
+            for c in range(r if sym else 0, 3):
+                out[r][c] = ca.dot(left[r, :].T, R[c, :].T)
+                if sym:
+                    out[c][r] = out[r][c]
+        return ca.vertcat(*[ca.horzcat(*row) for row in out])
+
+    A, B, C = rotate(I[:3, :3], True), rotate(I[:3, 3:], False), rotate(I[3:, 3:], True)
+    P = skew(p)
+    E = B - A @ P
+    PB, EtP = P @ B, E.T @ P
+
+    def entry(r: int, c: int) -> ca.SX:
+        if c < 3:
+            return A[r, c]
+        if r < 3:
+            return E[r, c - 3]
+        r, c = r - 3, c - 3
+        return C[r, c] + PB[r, c] - EtP[r, c]
+
+    return symmetric(entry)
+
+
 def aba(
     joints: Sequence[JointInfo],
     gravity: np.ndarray,
@@ -211,36 +292,43 @@ def aba(
     body_parameters: np.ndarray,
     armature: np.ndarray,
 ) -> ca.SX:
-    """Articulated-body algorithm: accelerations for (q, v, tau), armature on each joint."""
+    """Articulated-body algorithm in local frames: accelerations for (q, v, tau), armature on each joint.
+
+    The articulated inertias are symmetric and are built on their upper triangle only
+    (``inertia_to_parent``, and the rank-one update I^a = I^A - U U^T / d).
+    """
     n = len(joints)
-    X, S, c, IA, pA, vel = {}, {}, {}, {}, {}, {0: ca.SX.zeros(6, 1)}
+    T, S, c, IA, pA, vel = {}, {}, {}, {}, {}, {0: ca.SX.zeros(6, 1)}
     for k, jt in enumerate(joints):
         i, j = jt.index, jt.idx_v
         R, p = joint_transform(jt, q[j])
-        X[i] = motion_transform_matrix(R, p)
+        T[i] = (ca.SX(R), ca.SX(p))
         S[i] = motion_subspace(jt)
         vj = S[i] * v[j]
-        vel[i] = X[i] @ vel[jt.parent] + vj
+        vel[i] = motion_inv(R, p, vel[jt.parent]) + vj
         c[i] = motion_cross(vel[i], vj)
-        I_i = inertia_matrix(body_parameters[10 * k : 10 * k + 10])
-        IA[i] = ca.SX(I_i)
-        pA[i] = force_cross(vel[i], I_i @ vel[i])
-    U, d, u = {}, {}, {}
+        pi = ca.DM(body_parameters[10 * k : 10 * k + 10])
+        IA[i] = ca.SX(inertia_matrix(pi))
+        pA[i] = force_cross(vel[i], inertia_times(pi, vel[i]))
+    U, inv_d, u = {}, {}, {}
     for jt in reversed(joints):
         i, j = jt.index, jt.idx_v
         U[i] = IA[i] @ S[i]
-        d[i] = ca.dot(S[i], U[i]) + float(armature[j])
+        inv_d[i] = 1 / (ca.dot(S[i], U[i]) + float(armature[j]))
         u[i] = tau[j] - ca.dot(S[i], pA[i])
         if jt.parent > 0:
-            Ia = IA[i] - (U[i] @ U[i].T) / d[i]
-            pa = pA[i] + Ia @ c[i] + U[i] * (u[i] / d[i])
-            IA[jt.parent] = IA[jt.parent] + X[i].T @ Ia @ X[i]
-            pA[jt.parent] = pA[jt.parent] + X[i].T @ pa
+            Ud = U[i] * inv_d[i]
+            Ia = symmetric(lambda r, col: IA[i][r, col] - U[i][r] * Ud[col])
+            pa = pA[i] + Ia @ c[i] + Ud * u[i]
+            R, p = T[i]
+            IA[jt.parent] = IA[jt.parent] + inertia_to_parent(Ia, R, p)
+            pA[jt.parent] = pA[jt.parent] + force_act(R, p, pa)
     acc = {0: ca.vertcat(-ca.DM(gravity), ca.DM.zeros(3, 1))}
     ddq = [None] * n
     for jt in joints:
         i, j = jt.index, jt.idx_v
-        a_prime = X[i] @ acc[jt.parent] + c[i]
-        ddq[j] = (u[i] - ca.dot(U[i], a_prime)) / d[i]
+        R, p = T[i]
+        a_prime = motion_inv(R, p, acc[jt.parent]) + c[i]
+        ddq[j] = (u[i] - ca.dot(U[i], a_prime)) * inv_d[i]
         acc[i] = a_prime + S[i] * ddq[j]
     return ca.vertcat(*ddq)

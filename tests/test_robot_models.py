@@ -18,6 +18,8 @@ import pinocchio as pin
 import pytest
 from scipy.linalg import block_diag
 
+from robot_models import spatial
+from robot_models.dynamics import coriolis_from_velocity_product
 from robot_models import (
     Actuators,
     UnsupportedJointError,
@@ -161,6 +163,63 @@ def test_dynamics_match_pinocchio(name, derived_robot):
         assert rel_err(num(dyn.forward_dynamics(q, v, tau)), oracle.aba(q, v, tau)) <= TOL
         # D_dot = C + C^T for the Christoffel-consistent C (J is constant, so also M_dot).
         assert rel_err(num(dyn.D_dot(q, v)), C_ref + C_ref.T) <= TOL
+
+
+@pytest.mark.parametrize("name", CATALOGUE_ROBOTS)
+def test_coriolis_matrix_equals_half_the_velocity_product_jacobian(name, derived_robot):
+    """Second method: B = 1/2 dh/dv with h the RNEA at zero acceleration and no gravity."""
+    robot, dyn = derived_robot(name)
+    q, v = ca.SX.sym("q", robot.n), ca.SX.sym("v", robot.n)
+    B_h = ca.Function("B_h", [q, v], [coriolis_from_velocity_product(robot, q, v)])
+    rng = np.random.default_rng(17)
+    for _ in range(8):
+        qs, vs, _ = random_state(rng, robot.n)
+        assert rel_err(num(dyn.B(qs, vs)), num(B_h(qs, vs))) <= 1e-12
+
+
+def test_clean_placement_snaps_round_off_only():
+    c = math.cos(math.pi / 2)  # 6.1e-17
+    R = np.array([[1.0, 0.0, 0.0], [0.0, c, -1.0 + 2.2e-16], [0.0, 1.0, c]])
+    R_clean, p_clean = spatial.clean_placement(R, np.array([2.2e-16, 0.316, -1.0 - 1e-13]))
+    np.testing.assert_array_equal(R_clean, [[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
+    np.testing.assert_array_equal(p_clean, [0.0, 0.316, -1.0])
+    # URDFs that write pi/2 to 12 digits (ur5: cos(1.570796326790) = 4.9e-12) are cleaned as well.
+    angle = 1.570796326790
+    Ry = np.array([[math.cos(angle), 0.0, math.sin(angle)], [0.0, 1.0, 0.0], [-math.sin(angle), 0.0, math.cos(angle)]])
+    np.testing.assert_array_equal(spatial.clean_placement(Ry, np.zeros(3))[0], [[0, 0, 1], [0, 1, 0], [-1, 0, 0]])
+    # Beyond the tolerance nothing changes, and a rotation that would stop being orthonormal is kept.
+    small = np.array([[1.0, 1e-8, 0.0], [-1e-8, 1.0, 0.0], [0.0, 0.0, 1.0]])
+    np.testing.assert_array_equal(spatial.clean_placement(small, np.array([1e-8, 0, 0]))[0], small)
+    theta = 1e-5  # cos = 1 - 5e-11 would snap to 1, and 1 with sin = 1e-5 is no longer a rotation
+    Rz = np.array([[math.cos(theta), -math.sin(theta), 0.0], [math.sin(theta), math.cos(theta), 0.0], [0.0, 0.0, 1.0]])
+    np.testing.assert_array_equal(spatial.clean_placement(Rz, np.zeros(3))[0], Rz)
+
+
+@pytest.mark.parametrize("name", ["ur5", "panda"])
+def test_cleaned_placements_stay_within_the_tolerance(name):
+    model = load_robot(name).model
+    joints = spatial.joint_infos(model)
+    changed = 0
+    for jt in joints:
+        placement = model.jointPlacements[jt.index]
+        assert np.abs(jt.rotation - placement.rotation).max() <= spatial.PLACEMENT_TOLERANCE
+        assert np.abs(jt.translation - placement.translation).max() <= spatial.PLACEMENT_TOLERANCE
+        np.testing.assert_allclose(jt.rotation.T @ jt.rotation, np.eye(3), atol=1e-15)
+        assert set(np.unique(np.abs(jt.rotation))) <= {0.0, 1.0}  # both arms: signed permutations
+        changed += int(np.any(jt.rotation != placement.rotation))
+    assert changed > 0  # both URDFs carry rpy = +-pi/2 round-off
+
+
+def test_inertia_to_parent_is_the_congruence_by_the_motion_transform():
+    rng = np.random.default_rng(18)
+    for _ in range(3):
+        A = rng.standard_normal((6, 6))
+        inertia = A @ A.T
+        R = np.linalg.qr(rng.standard_normal((3, 3)))[0]
+        p = rng.standard_normal(3)
+        X = np.array(ca.evalf(spatial.motion_transform_matrix(ca.SX(ca.DM(R)), ca.SX(ca.DM(p)))))
+        got = np.array(ca.evalf(spatial.inertia_to_parent(ca.SX(ca.DM(inertia)), ca.SX(ca.DM(R)), ca.SX(ca.DM(p)))))
+        np.testing.assert_allclose(got, X.T @ inertia @ X, rtol=0, atol=1e-12 * np.abs(inertia).max())
 
 
 # ----------------------------------------------------------------------------------------------

@@ -1,0 +1,132 @@
+"""Composite rigid bodies: the mass matrix by the CRBA and gravity from subtree first moments.
+
+Both work in local joint frames on the 10 standard parameters of each composite body
+(mass, first moment h = m c, inertia I_o about the joint origin), which stay linear under
+addition: the composite of a subtree is the plain sum of its bodies' parameters carried into
+the subtree root's frame, with no division by the composite mass (Pinocchio's ``Inertia``
+keeps the centre of mass and pays for it).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Sequence
+
+import casadi as ca
+import numpy as np
+
+from .spatial import JointInfo, force_act, inertia_times, motion_subspace, skew
+
+
+@dataclass(frozen=True)
+class Composite:
+    """One subtree's standard parameters in its root joint's frame."""
+
+    mass: float
+    first_moment: ca.SX  # h = sum of m_k c_k, 3 x 1
+    inertia: ca.SX | None  # I_o about the joint origin, 3 x 3 symmetric (None when only gravity is wanted)
+
+    def parameters(self) -> ca.SX:
+        """The 10 standard parameters [m, h, Ixx, Ixy, Iyy, Ixz, Iyz, Izz]."""
+        I = self.inertia
+        return ca.vertcat(self.mass, self.first_moment, I[0, 0], I[0, 1], I[1, 1], I[0, 2], I[1, 2], I[2, 2])
+
+
+def _carry(child: Composite, R: ca.SX, p: ca.SX, with_inertia: bool) -> tuple[ca.SX, ca.SX | None]:
+    """(h, I_o) of a child composite in its parent's frame, the child frame being (R, p) there.
+
+    h' = R h + m p;  I_o' = R I_o R^T - (p g^T + g p^T) + (2 g.p + m |p|^2) I - m p p^T, g = R h
+    (the parallel-axis theorem written on I_o, from [a]x[b]x = b a^T - (a.b) I). With a
+    constant p (revolute joints) the terms in p alone fold into constants as they are built.
+    """
+    g = R @ child.first_moment
+    h = g + child.mass * p
+    if not with_inertia:
+        return h, None
+    rotated = R @ child.inertia @ R.T
+    pg = p @ g.T
+    mpp = child.mass * (p @ p.T)
+    diagonal = 2 * ca.dot(g, p) + child.mass * ca.dot(p, p)
+    out = [[None] * 3 for _ in range(3)]
+    for r in range(3):
+        for c in range(r, 3):
+            entry = rotated[r, c] - (pg[r, c] + pg[c, r]) - mpp[r, c]
+            out[r][c] = out[c][r] = entry + diagonal if r == c else entry
+    return h, ca.vertcat(*[ca.horzcat(*row) for row in out])
+
+
+def composites(
+    joints: Sequence[JointInfo],
+    transforms: dict[int, tuple[ca.SX, ca.SX]],
+    body_parameters: np.ndarray,
+    with_inertia: bool = True,
+) -> dict[int, Composite]:
+    """The composite body of every joint's subtree, leaves first (numeric parameters)."""
+    acc: dict[int, Composite] = {}
+    for k, jt in enumerate(joints):
+        pi = np.asarray(body_parameters[10 * k : 10 * k + 10], dtype=float)
+        Io = np.array([[pi[4], pi[5], pi[7]], [pi[5], pi[6], pi[8]], [pi[7], pi[8], pi[9]]])
+        acc[jt.index] = Composite(float(pi[0]), ca.SX(ca.DM(pi[1:4])), ca.SX(ca.DM(Io)) if with_inertia else None)
+    for jt in reversed(joints):
+        if jt.parent > 0:
+            child, parent = acc[jt.index], acc[jt.parent]
+            R, p = transforms[jt.index]
+            h, I = _carry(child, R, p, with_inertia)
+            acc[jt.parent] = Composite(
+                parent.mass + child.mass,
+                parent.first_moment + h,
+                parent.inertia + I if with_inertia else None,
+            )
+    return acc
+
+
+def crba(
+    joints: Sequence[JointInfo],
+    transforms: dict[int, tuple[ca.SX, ca.SX]],
+    body_parameters: np.ndarray,
+    armature: np.ndarray,
+) -> ca.SX:
+    """Composite-rigid-body algorithm in local frames: M(q) = D(q) + diag(armature), symmetric.
+
+    Column i: F = I^c_i S_i, M_ii = S_i^T F + J_i, then F is carried to each ancestor j
+    (force transform) and M_ji = S_j^T F.
+    """
+    n = len(joints)
+    by_index = {jt.index: jt for jt in joints}
+    comp = composites(joints, transforms, body_parameters)
+    M = [[None] * n for _ in range(n)]
+    for jt in joints:
+        F = inertia_times(comp[jt.index].parameters(), motion_subspace(jt))
+        M[jt.idx_v][jt.idx_v] = ca.dot(motion_subspace(jt), F) + float(armature[jt.idx_v])
+        child = jt
+        while child.parent > 0:
+            R, p = transforms[child.index]
+            F = force_act(R, p, F)
+            child = by_index[child.parent]
+            M[child.idx_v][jt.idx_v] = M[jt.idx_v][child.idx_v] = ca.dot(motion_subspace(child), F)
+    zero = ca.SX(1, 1)
+    return ca.vertcat(*[ca.horzcat(*[zero if e is None else e for e in row]) for row in M])
+
+
+def gravity(
+    joints: Sequence[JointInfo],
+    transforms: dict[int, tuple[ca.SX, ca.SX]],
+    body_parameters: np.ndarray,
+    gravity_vector: np.ndarray,
+) -> ca.SX:
+    """G(q) from subtree first moments: G_i = S_i^T (m^c_i a_i, h^c_i x a_i).
+
+    a_i = R_i^T a_parent is the base's upward acceleration -g in joint i's frame; every body of
+    the subtree feels the same a_i, so its wrench on joint i is that of the composite body.
+    """
+    comp = composites(joints, transforms, body_parameters, with_inertia=False)
+    acc = {0: ca.SX(ca.DM(-np.asarray(gravity_vector, dtype=float)))}
+    G = [None] * len(joints)
+    for jt in joints:
+        R, _ = transforms[jt.index]
+        a = R.T @ acc[jt.parent]
+        acc[jt.index] = a
+        c = comp[jt.index]
+        wrench = ca.vertcat(c.mass * a, skew(c.first_moment) @ a)
+        G[jt.idx_v] = ca.dot(motion_subspace(jt), wrench)
+    return ca.vertcat(*G)
