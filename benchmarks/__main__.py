@@ -28,6 +28,7 @@ CASES = {
     "phi_dot": ("3. The exact regressor derivative Φ̇ against Φ", "case_phi_dot"),
     "cost_growth": ("4. Cost growth with n: derive, build, generate, compile", "case_cost_growth"),
     "memory": ("5. Peak memory of a long simulation (subprocess)", "case_memory"),
+    "pinocchio_sx": ("6. Symbolic dynamics against Pinocchio's algorithms on casadi::SX", "case_pinocchio_sx"),
 }
 
 
@@ -62,6 +63,11 @@ def _targets(results: dict) -> list[dict]:
                     "value": peak * 1024**2 / 1e6, "met": peak * 1024**2 / 1e6 < 300.0,
                     "detail": f"{peak:.1f} MiB peak ({peak * 1.048576:.1f} MB), baseline "
                               f"{mem['baseline_peak_bytes'] / 1024**2:.1f} MiB"})  # fmt: skip
+    pinsx = results.get("pinocchio_sx")
+    if pinsx and "robots" in pinsx:
+        from .case_pinocchio_sx import targets as pinsx_targets
+
+        out.extend(pinsx_targets(pinsx))
     return out
 
 

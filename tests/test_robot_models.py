@@ -222,6 +222,24 @@ def test_inertia_to_parent_is_the_congruence_by_the_motion_transform():
         np.testing.assert_allclose(got, X.T @ inertia @ X, rtol=0, atol=1e-12 * np.abs(inertia).max())
 
 
+# The instructions of Pinocchio's own algorithms on casadi::SX for the same models with placements
+# cleaned as spatial.clean_placement does (benchmarks/case_pinocchio_sx.py, README case 6):
+# M_local (CRBA), Cmat (computeCoriolisMatrix), G, aba_local, regressor (computeJointTorqueRegressor).
+PINOCCHIO_SX_CLEANED = {
+    "ur5": {"M": 405, "B": 3_418, "G": 150, "forward_dynamics": 1_469, "Phi": 2_126},
+    "panda": {"M": 888, "B": 4_603, "G": 259, "forward_dynamics": 2_391, "Phi": 2_667},
+}
+
+
+@pytest.mark.parametrize("name", ["ur5", "panda"])
+def test_instruction_counts_at_most_pinocchio_on_casadi_symbols(name, derived_robot):
+    _, dyn = derived_robot(name)
+    ours = {"M": dyn.M, "B": dyn.B, "G": dyn.G, "forward_dynamics": dyn.forward_dynamics, "Phi": dyn.regressor.Phi}
+    for quantity, reference in PINOCCHIO_SX_CLEANED[name].items():
+        assert ours[quantity].n_instructions() <= reference, quantity
+    assert dyn.regressor.Phi_dot.n_instructions() <= 2.5 * dyn.regressor.Phi.n_instructions()
+
+
 # ----------------------------------------------------------------------------------------------
 # regressor
 
