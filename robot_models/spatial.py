@@ -27,9 +27,9 @@ _PRISMATIC_AXES = {"JointModelPX": (1.0, 0.0, 0.0), "JointModelPY": (0.0, 1.0, 0
 
 PLACEMENT_TOLERANCE = 1e-10
 """Placement entries (rotation entries, translations in metres) closer than this to 0, +1 or -1 are
-taken as exactly that value: rpy = +-pi/2 in a URDF leaves cos(pi/2) = 6e-17 (or 4.9e-12 when the
-file writes pi/2 to 10 digits), which would stay in the graph as real multiplications. The change
-of the model is below 1e-10 per entry, far below the 1e-9 relative agreement with Pinocchio."""
+taken as exactly that value: rpy = +-pi/2 in a URDF leaves cos(pi/2) = 6e-17 (4.9e-12 in ur5's
+URDF, which writes pi/2 to 12 digits), which would stay in the graph as real multiplications. The
+change of the model is below 1e-10 per entry, far below the 1e-9 relative agreement with Pinocchio."""
 
 
 def clean_placement(rotation: np.ndarray, translation: np.ndarray, tol: float = PLACEMENT_TOLERANCE
