@@ -128,7 +128,12 @@ def load(unit: EmittedUnit, library: BuildResult | Path | str) -> dict[str, ca.F
     path = Path(library.library if isinstance(library, BuildResult) else library)
     if not path.is_file():
         raise FileNotFoundError(f"library {path} does not exist; build(unit) it first")
-    handle = ctypes.CDLL(str(path.resolve()))
+    try:
+        handle = ctypes.CDLL(str(path.resolve()))
+    except OSError as exc:
+        raise ValueError(
+            f"cannot load library {path}: {exc}; delete it (or its cache entry) and build(unit) again"
+        ) from exc
     if unit.real == "float":
         if not hasattr(handle, unit.name + HOST_INTERFACE_SUFFIX):
             raise ValueError(

@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import hashlib
+import json
 import logging
 import os
 import shutil
 import subprocess
+import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Sequence
@@ -60,14 +62,52 @@ def find_tool(name: str, env_var: str) -> str:
     )
 
 
-def cache_root() -> Path:
-    """Directory holding compiled libraries: ``$RLED_CACHE_DIR`` or ``~/.cache/rled``."""
-    root = os.environ.get("RLED_CACHE_DIR") or os.path.join(
+CACHE_ENV = "RLED_CACHE_DIR"
+RECORD_NAME = "rled-build.json"
+"""Beside each cached library: the hashes of its source and binary, the compiler and flags."""
+
+_fallback_roots: dict[str, Path] = {}
+
+
+def configured_cache_root() -> Path:
+    """The cache directory the environment asks for: ``$RLED_CACHE_DIR`` or ``~/.cache/rled``."""
+    root = os.environ.get(CACHE_ENV) or os.path.join(
         os.environ.get("XDG_CACHE_HOME") or os.path.expanduser("~/.cache"), "rled"
     )
-    path = Path(root)
-    path.mkdir(parents=True, exist_ok=True)
-    return path
+    return Path(root)
+
+
+def cache_root() -> Path:
+    """Directory holding compiled libraries: ``$RLED_CACHE_DIR`` or ``~/.cache/rled``.
+
+    A directory that cannot be created or written (a file in its place, read-only) is reported
+    once per process with a warning naming ``RLED_CACHE_DIR``, and a private temporary cache is
+    used instead, so the work goes on (only the reuse across runs is lost).
+    """
+    path = configured_cache_root()
+    problem = _unusable(path)
+    if problem is None:
+        return path
+    key = str(path)
+    if key not in _fallback_roots:
+        fallback = Path(tempfile.mkdtemp(prefix="rled-cache-"))
+        log.warning(
+            "the compiled-code cache %s is unusable (%s); set %s to a writable directory. "
+            "Using the private temporary cache %s for this run.", path, problem, CACHE_ENV, fallback,
+        )
+        _fallback_roots[key] = fallback
+    return _fallback_roots[key]
+
+
+def _unusable(path: Path) -> str | None:
+    """Why ``path`` cannot serve as a cache directory, or None if it can."""
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        with tempfile.NamedTemporaryFile(dir=path, prefix=".rled-probe-"):
+            pass
+    except OSError as exc:
+        return exc.strerror or type(exc).__name__
+    return None
 
 
 @dataclass(frozen=True)
@@ -91,7 +131,9 @@ def build_shared(
     """Compile C ``sources`` into a shared library named after ``name``, reusing a cached build.
 
     The cache key hashes the compiler path, the flags and the bytes of every source and of every
-    header in ``include_dirs``, so an unchanged function is never recompiled.
+    header in ``include_dirs``, so an unchanged function is never recompiled. A cached library is
+    reused only after :func:`verify_cached` matches it with its record; a damaged entry (truncated,
+    altered, another library under the key, record missing) is logged, removed and rebuilt once.
     """
     compiler = find_compiler()
     source_paths = [Path(s) for s in sources]
@@ -109,12 +151,19 @@ def build_shared(
         for header in sorted(Path(inc).glob("*.h")):
             digest.update(header.name.encode())
             digest.update(header.read_bytes())
-    key = digest.hexdigest()[:20]
+    source_hash = digest.hexdigest()
+    key = source_hash[:20]
     out_dir = (cache_dir or cache_root()) / f"{name}-{key}"
     library = out_dir / f"lib{name}.so"
-    if library.is_file():
-        log.debug("build cache hit for %s (%s)", name, key)
-        return BuildResult(library=library, cached=True, key=key)
+    record = {"name": name, "source_sha256": source_hash, "compiler": compiler,
+              "flags": all_flags, "libraries": list(libraries)}  # fmt: skip
+    if library.exists() or (out_dir / RECORD_NAME).exists():
+        damage = verify_cached(library, record)
+        if damage is None:
+            log.debug("build cache hit for %s (%s)", name, key)
+            return BuildResult(library=library, cached=True, key=key)
+        log.warning("cached build %s is damaged (%s); removing it and rebuilding", library, damage)
+        _remove_entry(library)
     out_dir.mkdir(parents=True, exist_ok=True)
     tmp = out_dir / f".lib{name}.{os.getpid()}.so"
     cmd = [
@@ -128,8 +177,61 @@ def build_shared(
         *[f"-l{lib}" for lib in libraries],
     ]
     _run_compiler(cmd, ", ".join(p.name for p in source_paths))
+    record["binary_sha256"] = file_sha256(tmp)
+    # The record goes in first: a reader that finds the library finds its record too.
+    _write_atomic(out_dir / RECORD_NAME, json.dumps(record, indent=2) + "\n")
     os.replace(tmp, library)  # atomic, so a concurrent build never sees half a library
     return BuildResult(library=library, cached=False, key=key)
+
+
+def verify_cached(library: Path, expected: dict) -> str | None:
+    """What is wrong with the cached ``library`` against its record and ``expected``, or None.
+
+    ``expected`` holds the source hash, compiler, flags and libraries of the build asked for;
+    the record beside the library must match them, and the library's bytes must hash to the
+    recorded ``binary_sha256`` (which catches truncation, flipped bytes and a foreign library).
+    """
+    record_path = library.parent / RECORD_NAME
+    if not library.is_file():
+        return "the library is missing"
+    try:
+        record = json.loads(record_path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        return f"no {RECORD_NAME} beside it"
+    except (OSError, ValueError) as exc:
+        return f"unreadable {RECORD_NAME}: {exc}"
+    if not isinstance(record, dict):
+        return f"{RECORD_NAME} is not an object"
+    for field, value in expected.items():
+        if record.get(field) != value:
+            return f"recorded {field} {record.get(field)!r} differs from {value!r}"
+    actual = file_sha256(library)
+    if record.get("binary_sha256") != actual:
+        return f"binary sha256 {actual[:16]}... differs from the recorded {str(record.get('binary_sha256'))[:16]}..."
+    return None
+
+
+def _remove_entry(library: Path) -> None:
+    for path in (library, library.parent / RECORD_NAME):
+        try:
+            path.unlink()
+        except FileNotFoundError:
+            pass
+
+
+def file_sha256(path: Path) -> str:
+    """SHA-256 of a file's bytes, read in blocks."""
+    digest = hashlib.sha256()
+    with open(path, "rb") as handle:
+        for block in iter(lambda: handle.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def _write_atomic(path: Path, text: str) -> None:
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    tmp.write_text(text, encoding="utf-8")
+    os.replace(tmp, path)
 
 
 def _run_compiler(cmd: list[str], what: str) -> None:
@@ -137,10 +239,10 @@ def _run_compiler(cmd: list[str], what: str) -> None:
     log.info("compiling %s: %s", what, " ".join(cmd))
     proc = subprocess.run(cmd, capture_output=True, text=True)
     if proc.returncode != 0:
-        raise CompilationError(
-            f"{Path(cmd[0]).name} failed on {what} (exit {proc.returncode}):\n"
-            f"{proc.stderr.strip()}"
-        )
+        diagnostics = (proc.stderr.strip() or proc.stdout.strip()
+                       or f"(no diagnostics printed; check that {cmd[0]} is a working C compiler, "
+                          "or set CC to one)")  # fmt: skip
+        raise CompilationError(f"{Path(cmd[0]).name} failed on {what} (exit {proc.returncode}):\n{diagnostics}")
 
 
 def compile_object(

@@ -358,8 +358,8 @@ class CompiledSimulator:
         if log_bytes > MAX_LOG_BYTES:
             suggestion = math.ceil(log_bytes / MAX_LOG_BYTES) * log_every * dt
             raise ValueError(
-                f"logging every {log_every * dt:.6g} s over {steps} steps needs {rows} rows "
-                f"({log_bytes / 1024**3:.1f} GiB); use log_dt >= {suggestion:.6g}"
+                f"logging every {log_every * dt:.6g} s over {float(steps):.6g} steps needs {float(rows):.6g} rows "
+                f"({log_bytes / 1024**3:.3g} GiB); use log_dt >= {suggestion:.6g} (rled: --log-dt) or a shorter horizon"
             )
         log_t = np.zeros(rows)
         log_x = np.zeros((rows, nx))

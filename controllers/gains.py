@@ -12,7 +12,15 @@ import numpy as np
 PAPER_ALPHA_HAT0 = (1.0657, 0.3575, 0.1888, 0.1051, 2.1869, 2.2911, 1.2297, 0.4125, 0.2179, 0.1213, 2.5234, 2.6434)
 
 
+def _reject_non_numbers(name: str, value: object) -> None:
+    """``float()`` takes True and "8"; a gain given as a bool or a string is a mistake."""
+    for x in np.asarray(value, dtype=object).reshape(-1):
+        if isinstance(x, (bool, np.bool_, str, bytes)):
+            raise ValueError(f"Gains.{name} must be a number, got {x!r} ({type(x).__name__}) in {value!r}")
+
+
 def _positive(name: str, value: object) -> float:
+    _reject_non_numbers(name, value)
     try:
         x = float(value)  # type: ignore[arg-type]
     except (TypeError, ValueError) as exc:
@@ -23,6 +31,7 @@ def _positive(name: str, value: object) -> float:
 
 
 def _vector(name: str, value: object, size: int | None, positive: bool) -> np.ndarray:
+    _reject_non_numbers(name, value)
     try:
         array = np.array(value, dtype=float).reshape(-1)
     except (TypeError, ValueError) as exc:
@@ -39,6 +48,20 @@ def _vector(name: str, value: object, size: int | None, positive: bool) -> np.nd
         raise ValueError(f"Gains.{name} must be non-negative, got {array.tolist()}")
     array.setflags(write=False)
     return array
+
+
+MAX_DESIGN_GAIN = 1e15
+"""Largest kappa, gamma, sigma or Gamma entry: the design matrices (11)-(12) multiply several of
+them (kappa gamma^2 K_N Gamma, ...), and beyond this their products overflow a double."""
+
+
+def _not_huge(name: str, value: float | np.ndarray) -> None:
+    largest = float(np.max(np.abs(value)))
+    if largest > MAX_DESIGN_GAIN:
+        raise ValueError(
+            f"Gains.{name}={largest:.6g} is beyond {MAX_DESIGN_GAIN:g}: products of the gains in P and Q of "
+            "(11)-(12) would overflow; use a realistic gain"
+        )
 
 
 @dataclass(frozen=True, eq=False)
@@ -65,6 +88,8 @@ class Gains:
         for name in ("kappa", "gamma", "sigma"):
             object.__setattr__(self, name, _positive(name, getattr(self, name)))
         object.__setattr__(self, "Gamma", _vector("Gamma", self.Gamma, None, positive=True))
+        for name in ("kappa", "gamma", "sigma", "Gamma"):
+            _not_huge(name, getattr(self, name))
         object.__setattr__(self, "eta", _vector("eta", self.eta, 3, positive=True))
         object.__setattr__(self, "delta_hat0", _vector("delta_hat0", self.delta_hat0, 3, positive=False))
         if self.epsilon is not None:

@@ -1,6 +1,7 @@
 """What a robot is: kinematic tree, link inertias, DC motors, and its symbolic dynamics."""
 
 from .actuators import ACTUATOR_FIELDS, Actuators
+from .consistency import InconsistentRobotError, check_model, check_robot
 from .catalogue import default_arm_actuators, from_urdf, list_robots, load_robot
 from .dynamics import Dynamics, derive
 from .properties import SkewSymmetryReport, check_skew_symmetry, skew_symmetry_exact
@@ -12,6 +13,7 @@ __all__ = [
     "ACTUATOR_FIELDS",
     "Actuators",
     "Dynamics",
+    "InconsistentRobotError",
     "ParameterDefinition",
     "RLEDRobot",
     "Regressor",
@@ -20,6 +22,8 @@ __all__ = [
     "UnsupportedJointError",
     "alpha_ak",
     "augment",
+    "check_model",
+    "check_robot",
     "check_skew_symmetry",
     "skew_symmetry_exact",
     "default_arm_actuators",

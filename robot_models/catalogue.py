@@ -11,6 +11,7 @@ import numpy as np
 import pinocchio as pin
 
 from .actuators import Actuators
+from .consistency import check_model, check_robot
 from .robot import ParameterDefinition, RLEDRobot, with_motors
 from .spatial import joint_infos
 
@@ -195,6 +196,7 @@ def from_urdf(
         model = pin.buildModelFromUrdf(str(path))
     except (RuntimeError, ValueError) as exc:
         raise ValueError(f"Pinocchio could not parse URDF {str(path)!r}: {exc}") from exc
+    check_model(model, f"URDF {path.name}")  # before the joint analysis, which a zero axis would upset
     if locked_joints:
         missing = [j for j in locked_joints if not model.existJointName(j)]
         if missing:
@@ -229,7 +231,9 @@ def load_robot(name: str | Path, **overrides: object) -> RLEDRobot:
     """Load a catalogue robot by name, or a URDF file by path (then ``actuators=`` is required).
 
     Overrides are passed to the catalogue entry, e.g. ``load_robot("two_link_benchmark", load_mass=30)``
-    or ``load_robot("ur5", actuators=Actuators(...))``.
+    or ``load_robot("ur5", actuators=Actuators(...))``. Every robot is checked for physical
+    consistency (``robot_models.consistency``): positive finite masses, positive-definite inertias
+    obeying the triangle inequality, non-zero joint axes.
     """
     key = str(name)
     if key in _CATALOGUE:
@@ -237,13 +241,16 @@ def load_robot(name: str | Path, **overrides: object) -> RLEDRobot:
     elif key.endswith(".urdf") or Path(key).suffix == ".urdf":
         if "actuators" not in overrides:
             raise ValueError(f"loading URDF {key!r} needs motor data: pass actuators=robot_models.Actuators(...)")
-        return from_urdf(key, **overrides)  # type: ignore[arg-type]
+        robot = from_urdf(key, **overrides)  # type: ignore[arg-type]
     else:
         raise ValueError(f"unknown robot {key!r}; valid names are {list_robots()} or a path to a .urdf file")
-    try:
-        return factory(**overrides)
-    except TypeError as exc:
-        import inspect
+    if key in _CATALOGUE:
+        try:
+            robot = factory(**overrides)
+        except TypeError as exc:
+            import inspect
 
-        valid = list(inspect.signature(factory).parameters)
-        raise ValueError(f"invalid override for {key!r}: {exc}; valid overrides are {valid}") from exc
+            valid = list(inspect.signature(factory).parameters)
+            raise ValueError(f"invalid override for {key!r}: {exc}; valid overrides are {valid}") from exc
+    check_robot(robot)  # every source: catalogue, overrides, URDF
+    return robot

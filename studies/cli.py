@@ -6,6 +6,7 @@ import argparse
 import logging
 import os
 import sys
+import traceback
 from typing import Callable, Sequence
 
 log = logging.getLogger("rled")
@@ -24,8 +25,41 @@ def _cmd_robots(args: argparse.Namespace) -> int:
     for name in robot_models.list_robots():
         robot = robot_models.load_robot(name)
         echo(f"{name:20s} n={robot.n}  {robot.description}")
-    echo("(or a path to a .urdf file, with motor data given in Python)")
+    echo("(or a path to a .urdf file, with --actuators FILE giving its motor data)")
     return 0
+
+
+def add_robot_options(p: argparse.ArgumentParser, required: bool = False, default: str | None = None) -> None:
+    """``--robot NAME|x.urdf`` and ``--actuators FILE`` (the motor data a URDF lacks)."""
+    p.add_argument("--robot", required=required, default=default, metavar="NAME|URDF",
+                   help="catalogue robot (rled robots lists them) or a .urdf file with --actuators"
+                   + (f" (default: {default})" if default else ""))  # fmt: skip
+    p.add_argument("--actuators", metavar="FILE",
+                   help="JSON or TOML motor data: L, R, Ke, KN, J (one value per joint) and an optional "
+                   "'nominal' table; required with a .urdf robot, replaces a catalogue robot's motors")  # fmt: skip
+
+
+def robot_overrides(args: argparse.Namespace) -> dict[str, object]:
+    """``load_robot`` overrides from ``--actuators``; a URDF without it is refused here."""
+    from .inputs import load_actuators
+
+    if getattr(args, "actuators", None) is None:
+        if str(args.robot).lower().endswith(".urdf"):
+            raise ValueError(f"--robot {args.robot} is a URDF, which holds no motor data: add --actuators FILE "
+                             "(JSON/TOML with L, R, Ke, KN, J per joint)")  # fmt: skip
+        return {}
+    true, nominal = load_actuators(args.actuators)
+    overrides: dict[str, object] = {"actuators": true}
+    if nominal is not None:
+        overrides["nominal_actuators"] = nominal
+    return overrides
+
+
+def load_cli_robot(args: argparse.Namespace):
+    """The robot of ``--robot`` with the motors of ``--actuators``."""
+    import robot_models
+
+    return robot_models.load_robot(args.robot, **robot_overrides(args))
 
 
 def build_parser() -> tuple[argparse.ArgumentParser, dict[str, Command]]:
@@ -33,13 +67,16 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict[str, Command]]:
     parser = argparse.ArgumentParser(
         prog="rled", description="Hybrid adaptive/robust control of robots driven by DC motors"
     )
-    parser.add_argument("-v", "--verbose", action="store_true", help="log progress details")
+    parser.add_argument("-v", "--verbose", action="store_true", help="log progress details and show tracebacks")
     sub = parser.add_subparsers(dest="command", required=True)
     handlers: dict[str, Command] = {}
     sub.add_parser("robots", help="list the built-in robots")
     handlers["robots"] = _cmd_robots
     for register in _EXTRA_COMMANDS:
         register(sub, handlers)
+    for command in sub.choices.values():  # -v after the subcommand too; SUPPRESS keeps the main flag's value
+        command.add_argument("-v", "--verbose", action="store_true", default=argparse.SUPPRESS,
+                             help="log progress details and show tracebacks")  # fmt: skip
     return parser, handlers
 
 
@@ -61,20 +98,62 @@ def _load_extra_commands() -> None:
             _EXTRA_COMMANDS.append(mod.register)
 
 
+EXPECTED_ERRORS: tuple[type[BaseException], ...] = (ValueError, TypeError, KeyError, OSError, RuntimeError, ArithmeticError)
+"""Failures the user can fix (bad input, paths, compiler, divergence): one line and exit code 2."""
+
+MAX_MESSAGE = 600
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of the ``rled`` console script."""
-    _load_extra_commands()
-    parser, handlers = build_parser()
-    args = parser.parse_args(argv)
+    """Entry point of the ``rled`` console script.
+
+    The error boundary: an expected failure prints one line ``rled CMD: error: ...`` and returns 2,
+    Ctrl-C returns 130, anything else is reported as an internal error (exit 1); ``-v`` adds the
+    traceback.
+    """
+    try:
+        _load_extra_commands()
+        parser, handlers = build_parser()
+        args = parser.parse_args(argv)
+    except KeyboardInterrupt:  # Ctrl-C while starting up
+        sys.stderr.write("rled: interrupted\n")
+        return 130
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
     try:
         return handlers[args.command](args)
     except BrokenPipeError:  # the reader went away (e.g. `rled verify --json | head`)
         sys.stdout = open(os.devnull, "w")  # noqa: SIM115 - keeps the interpreter's final flush quiet
         return 0
-    except (ValueError, FileNotFoundError, RuntimeError) as exc:
-        sys.stderr.write(f"rled {args.command}: error: {exc}\n")
+    except KeyboardInterrupt:
+        _report(args, "interrupted; nothing was written to the output directory (any previous result is kept)")
+        return 130
+    except EXPECTED_ERRORS as exc:
+        _report(args, f"error: {describe(exc)}")
         return 2
+    except Exception as exc:  # noqa: BLE001 - the boundary: no traceback unless asked for
+        _report(args, f"internal error: {type(exc).__name__}: {describe(exc)} (please report it; -v shows the traceback)")
+        return 1
+
+
+def describe(exc: BaseException) -> str:
+    """One line naming the problem: OSErrors as 'reason: path', others by their message."""
+    if isinstance(exc, OSError) and exc.strerror and not isinstance(exc, BrokenPipeError):
+        names = " -> ".join(str(f) for f in (exc.filename, exc.filename2) if f is not None)
+        text = f"{exc.strerror}: {names}" if names else exc.strerror
+    else:
+        text = str(exc) or type(exc).__name__
+        if isinstance(exc, KeyError):
+            text = f"missing key {text}"
+    text = " ".join(text.split())
+    if len(text) > MAX_MESSAGE:
+        text = text[:MAX_MESSAGE] + " ... (-v shows all)"
+    return text
+
+
+def _report(args: argparse.Namespace, line: str) -> None:
+    if getattr(args, "verbose", False):
+        traceback.print_exc(file=sys.stderr)
+    sys.stderr.write(f"rled {args.command}: {line}\n")
 
 
 if __name__ == "__main__":

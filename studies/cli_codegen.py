@@ -6,7 +6,7 @@ import argparse
 
 from controllers import LAW_NAMES
 
-from .cli import echo
+from .cli import add_robot_options, echo, load_cli_robot
 
 
 def _cmd_codegen(args: argparse.Namespace) -> int:
@@ -14,13 +14,16 @@ def _cmd_codegen(args: argparse.Namespace) -> int:
 
     if args.all:
         out = args.out or GENERATED_DIR
-        results = generate_all(out)
+        results = generate_all(out, force=args.force)
         for r in results:
             echo(f"{r.unit.out_dir}: {r.law} ({r.real})")
         return 0
     if not args.robot or not args.law or not args.out:
         raise ValueError("rled codegen needs --robot NAME --law LAW --out DIR (or --all)")
-    r = generate_law(args.robot, args.law, args.out, real=args.real)
+    import robot_models
+
+    dynamics = robot_models.derive(load_cli_robot(args))
+    r = generate_law(args.robot, args.law, args.out, real=args.real, dynamics=dynamics, force=args.force)
     echo(f"wrote {r.unit.prefix} ({r.real}) to {r.unit.out_dir}: {r.unit.header.name}, {r.unit.source.name}, "
           f"{r.unit.unit.source.name}, example_main.c, Makefile")
     return 0
@@ -29,9 +32,11 @@ def _cmd_codegen(args: argparse.Namespace) -> int:
 def register(sub: argparse._SubParsersAction, handlers: dict) -> None:
     """Add the codegen subcommand."""
     p = sub.add_parser("codegen", help="generate embedded C for a control law")
-    p.add_argument("--robot", help="robot name (rled robots lists them)")
+    add_robot_options(p)
     p.add_argument("--law", choices=list(LAW_NAMES), help="which law")
     p.add_argument("--out", help="output directory (with --all: default generated/)")
     p.add_argument("--real", choices=["double", "float"], default="double", help="casadi_real type")
     p.add_argument("--all", action="store_true", help="regenerate the committed generated/ tree")
+    p.add_argument("--force", action="store_true",
+                   help="write into an existing directory rled did not create (its other files are kept)")
     handlers["codegen"] = _cmd_codegen

@@ -7,7 +7,7 @@ import json
 
 from controllers import LAW_NAMES, TORQUE_LEVEL_VOLTAGES
 
-from .cli import echo
+from .cli import add_robot_options, echo, robot_overrides
 
 _ALL_LAWS = list(LAW_NAMES) + [f"torque_level_{v}" for v in TORQUE_LEVEL_VOLTAGES[1:]]
 
@@ -16,6 +16,10 @@ def _add_run_options(p: argparse.ArgumentParser, default_out: str) -> None:
     p.add_argument("--out", default=default_out, help=f"output directory (default {default_out})")
     p.add_argument("--horizon", type=float, default=None, help="simulated time [s] (default 10)")
     p.add_argument("--dt", type=float, default=None, help="integration step [s]")
+    p.add_argument("--log-dt", type=float, default=None, metavar="S",
+                   help="spacing of the logged samples [s] (default 1e-3, or --dt if larger)")
+    p.add_argument("--force", action="store_true",
+                   help="write into an existing directory rled did not create (its other files are kept)")
     p.add_argument("--laws", "--law", nargs="+", choices=_ALL_LAWS, default=None, help="laws to compare")
     p.add_argument("--epsilon", type=float, default=None, help="boundary-layer width (Remark 4); default: pure sgn")
     p.add_argument("--sampled", type=float, default=None, metavar="TS",
@@ -32,16 +36,19 @@ def _scenario(args: argparse.Namespace, robot: str):
     if args.dt is not None:
         changes["dt"] = args.dt
         changes["log_dt"] = max(args.dt, 1e-3)
+    if args.log_dt is not None:
+        changes["log_dt"] = args.log_dt
     if args.laws:
         changes["laws"] = tuple(args.laws)
     if args.sampled is not None:
         changes["mode"] = "sampled"
         changes["sample_dt"] = args.sampled
-    scenario = paper_scenario() if robot == "two_link_benchmark" else arm_scenario(robot)
+    overrides = robot_overrides(args) if robot != "two_link_benchmark" else {}
+    scenario = paper_scenario() if robot == "two_link_benchmark" else arm_scenario(robot, overrides)
     if args.epsilon is not None:
         import robot_models
 
-        n = robot_models.load_robot(robot).n
+        n = robot_models.load_robot(robot, **overrides).n
         changes["gains"] = scenario.gains_for(n).replace(epsilon=args.epsilon)
     return scenario.replace(**changes) if changes else scenario
 
@@ -63,7 +70,8 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     from .reproduce import reproduce
 
     scenario = _scenario(args, "two_link_benchmark")
-    result = reproduce(args.out, scenario, halving=not args.no_halving, progress=False if args.no_progress else None)
+    result = reproduce(args.out, scenario, halving=not args.no_halving, progress=False if args.no_progress else None,
+                       force=args.force, command="rled reproduce")
     _summary(result)
     return 0
 
@@ -72,7 +80,8 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     from .reproduce import reproduce
 
     scenario = _scenario(args, args.robot)
-    result = reproduce(args.out, scenario, halving=False, progress=False if args.no_progress else None)
+    result = reproduce(args.out, scenario, halving=False, progress=False if args.no_progress else None,
+                       force=args.force, command=f"rled simulate --robot {args.robot}")
     _summary(result)
     if args.json:
         echo(json.dumps(result.metrics["laws"], indent=2))
@@ -86,7 +95,7 @@ def register(sub: argparse._SubParsersAction, handlers: dict) -> None:
     p.add_argument("--no-halving", action="store_true", help="skip the step-halving convergence check")
     handlers["reproduce"] = _cmd_reproduce
     p = sub.add_parser("simulate", help="simulate a robot under the laws (ur5, panda, ...)")
-    p.add_argument("--robot", required=True, help="robot name (rled robots lists them)")
+    add_robot_options(p, required=True)
     _add_run_options(p, "rled-simulate")
     p.add_argument("--json", action="store_true", help="also print the metrics as JSON")
     handlers["simulate"] = _cmd_simulate

@@ -9,7 +9,7 @@ from typing import Callable
 
 import numpy as np
 
-from .cli import echo
+from .cli import add_robot_options, echo, load_cli_robot
 
 Command = Callable[[argparse.Namespace], int]
 
@@ -25,7 +25,7 @@ def register(subparsers: argparse._SubParsersAction, handlers: dict[str, Command
             "and evaluate the assumption gamma >= max{1, kappa} and the conditions (13), (19), (25) at t = 0."
         ),
     )
-    p.add_argument("--robot", default="two_link_benchmark", metavar="NAME", help="catalogue robot or URDF (default: %(default)s)")
+    add_robot_options(p, default="two_link_benchmark")
     p.add_argument(
         "--gains",
         metavar="FILE",
@@ -57,7 +57,7 @@ def run(args: argparse.Namespace) -> int:
 
     if args.samples < 1:
         raise ValueError(f"--samples must be a positive integer, got {args.samples}")
-    robot = robot_models.load_robot(args.robot)
+    robot = load_cli_robot(args)
     gains = load_gains(args.gains, base=default_gains(robot.name, robot.n)) if args.gains else None
     report = verify(
         args.robot,

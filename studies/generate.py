@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
 import logging
-import shutil
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -13,6 +13,7 @@ import robot_models
 from codegen import CapiUnit, StubPlant, emit_capi
 from controllers import Gains, build_law
 
+from .outputs import check_target, owned_output
 from .scenario import default_gains
 
 log = logging.getLogger(__name__)
@@ -44,9 +45,21 @@ def generate_law(
     real: str = "double",
     gains: Gains | None = None,
     dynamics: robot_models.Dynamics | None = None,
+    force: bool = False,
 ) -> GeneratedLaw:
-    """Emit the C API, CasADi unit, example loop and Makefile of one law into ``out_dir``."""
+    """Emit the C API, CasADi unit, example loop and Makefile of one law into ``out_dir``.
+
+    ``out_dir`` is an owned output directory (:mod:`studies.outputs`): a non-empty directory
+    rled did not create is refused unless ``force``, and no file rled did not write is replaced.
+    """
+    target = check_target(out_dir, force)
     dyn = dynamics or robot_models.derive(robot_models.load_robot(robot_name))
+    with owned_output(target, f"rled codegen --robot {dyn.robot.name} --law {law_name} --real {real}", force) as staging:
+        staged = _emit_law(dyn, law_name, staging, real, gains)
+    return _relocated(staged, staging, target)
+
+
+def _emit_law(dyn: robot_models.Dynamics, law_name: str, out_dir: Path, real: str, gains: Gains | None) -> GeneratedLaw:
     robot = dyn.robot
     law = build_law(law_name, dyn, gains or default_gains(robot.name, robot.n))
     q0 = np.zeros(robot.n)
@@ -54,27 +67,39 @@ def generate_law(
     # The example's stub plant is a decoupled motor + inertia per joint with the TRUE motors.
     plant = StubPlant.from_motors(robot.actuators, inertia, substeps=EXAMPLE_SUBSTEPS, q0=0.05)
     unit = emit_capi(law, out_dir, real=real, plant=plant, dt=CONTROL_PERIOD, steps=2000)
-    log.info("generated %s %s (%s) in %s", robot.name, law.name, real, out_dir)
+    log.info("generated %s %s (%s)", robot.name, law.name, real)
     return GeneratedLaw(robot=robot.name, law=law.name, real=real, unit=unit)
 
 
-def generate_all(out_dir: str | Path = GENERATED_DIR) -> list[GeneratedLaw]:
-    """Regenerate the committed tree: the benchmark's three laws in double and float, and its README."""
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+def _relocated(generated: GeneratedLaw, staging: Path, target: Path) -> GeneratedLaw:
+    """``generated`` with its file paths moved from ``staging`` to ``target``."""
+
+    def moved(path: Path) -> Path:
+        return target / path.relative_to(staging)
+
+    capi = generated.unit
+    unit = dataclasses.replace(capi.unit, source=moved(capi.unit.source), header=moved(capi.unit.header))
+    capi = dataclasses.replace(capi, unit=unit, header=moved(capi.header), source=moved(capi.source),
+                               example=moved(capi.example), makefile=moved(capi.makefile))  # fmt: skip
+    return dataclasses.replace(generated, unit=capi)
+
+
+def generate_all(out_dir: str | Path = GENERATED_DIR, force: bool = False) -> list[GeneratedLaw]:
+    """Regenerate the committed tree: the benchmark's three laws in double and float, and its README.
+
+    The tree is an owned output directory (:mod:`studies.outputs`): folders and files of the
+    previous tree's manifest are replaced, anything else in ``out_dir`` is kept.
+    """
+    target = check_target(out_dir, force)
     dyn = robot_models.derive(robot_models.load_robot(BENCHMARK_ROBOT))
-    expected = set()
-    results = []
-    for law in BENCHMARK_LAWS:
-        for real in REALS:
-            name = f"{BENCHMARK_ROBOT}_{law}_{real}"
-            expected.add(name)
-            results.append(generate_law(BENCHMARK_ROBOT, law, out / name, real=real, dynamics=dyn))
-    for stale in out.iterdir():
-        if stale.is_dir() and stale.name not in expected:
-            shutil.rmtree(stale)  # the tree is generated: a folder no law produces is stale
-    (out / "README.md").write_text(_readme(results))
-    return results
+    with owned_output(target, "rled codegen --all", force) as staging:
+        results = []
+        for law in BENCHMARK_LAWS:
+            for real in REALS:
+                name = f"{BENCHMARK_ROBOT}_{law}_{real}"
+                results.append(_emit_law(dyn, law, staging / name, real, None))
+        (staging / "README.md").write_text(_readme(results))
+    return [_relocated(r, staging, target) for r in results]
 
 
 def _readme(results: list[GeneratedLaw]) -> str:

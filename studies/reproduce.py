@@ -11,8 +11,9 @@ from pathlib import Path
 from .convergence import convergence_order
 from .figures import diagnostic_figures, paper_figures, save_timeseries, tracking_figure
 from .metrics import scenario_metrics
+from .outputs import check_target, owned_output
 from .report import step_halving, write_report
-from .run import ScenarioRun, run_scenario
+from .run import ScenarioDiverged, ScenarioRun, run_scenario
 from .scenario import Scenario, paper_scenario
 
 log = logging.getLogger(__name__)
@@ -33,12 +34,53 @@ def reproduce(
     scenario: Scenario | None = None,
     halving: bool = True,
     progress: bool | None = None,
+    force: bool = False,
+    command: str = "rled reproduce",
 ) -> Reproduction:
-    """Run ``scenario`` (Section IV by default) and write figures, metrics.json, report.md and .npz files."""
+    """Run ``scenario`` (Section IV by default) and write figures, metrics.json, report.md and .npz files.
+
+    ``out_dir`` is written as an owned output directory (:mod:`studies.outputs`): checked before
+    the run, assembled aside and moved into place complete, with ``rled-manifest.json``.
+    """
     start = time.perf_counter()
     scenario = scenario or paper_scenario()
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    target = check_target(out_dir, force)
+    diverged: ScenarioDiverged | None = None
+    with owned_output(target, command, force=force) as staging:
+        try:
+            metrics, files, wall = _run_and_write(scenario, staging, halving, progress, start)
+        except ScenarioDiverged as exc:
+            diverged = exc
+            files = _write_diverged(exc, staging)
+    if diverged is not None:
+        completed = list(diverged.completed.runs)
+        diverged.args = (
+            f"{diverged.args[0]}; wrote {'the completed law(s) ' + ', '.join(completed) + ' and ' if completed else ''}"
+            f"the partial log of {diverged.law!r} (timeseries_{diverged.law}_partial.npz, divergence.json) to {target}",
+        )
+        raise diverged
+    files = tuple(target / p.relative_to(staging) for p in files)
+    log.info("reproduction written to %s in %.2f s", target, wall)
+    return Reproduction(out_dir=target, metrics=metrics, files=files, wall_s=wall)
+
+
+def _write_diverged(exc: ScenarioDiverged, out: Path) -> list[Path]:
+    """What a diverged scenario still tells: the completed laws' metrics and logs, the partial log."""
+    files = save_timeseries(exc.completed, out)
+    partial = save_timeseries(ScenarioRun(exc.completed.scenario, exc.completed.dynamics, {exc.law: exc.partial}, 0.0), out)
+    for path in partial:
+        files.append(path.rename(path.with_name(f"{path.stem}_partial{path.suffix}")))
+    metrics = scenario_metrics(exc.completed)
+    metrics["diverged"] = {"law": exc.law, "t": float(exc.t), "step": int(exc.step), "message": str(exc),
+                           "completed_laws": list(exc.completed.runs), "logged_rows": int(exc.result.t.size)}  # fmt: skip
+    path = out / "divergence.json"
+    path.write_text(json.dumps(metrics, indent=2))
+    return [*files, path]
+
+
+def _run_and_write(
+    scenario: Scenario, out: Path, halving: bool, progress: bool | None, start: float
+) -> tuple[dict, list[Path], float]:
     run: ScenarioRun = run_scenario(scenario, progress=progress)
     metrics = scenario_metrics(run)
     halving_result = None
@@ -57,5 +99,4 @@ def reproduce(
     metrics_path = out / "metrics.json"
     metrics_path.write_text(json.dumps(metrics, indent=2))
     report = write_report(out / "report.md", run, metrics, halving_result, figures, wall)
-    log.info("reproduction written to %s in %.2f s", out, wall)
-    return Reproduction(out_dir=out, metrics=metrics, files=tuple([*figures, *series, metrics_path, report]), wall_s=wall)
+    return metrics, [*figures, *series, metrics_path, report], wall

@@ -11,7 +11,7 @@ import numpy as np
 import robot_models
 from codegen.sim_problem import ClosedLoopProblem
 from codegen.sliding import implicit_switching_hold
-from codegen.simulator import SimulationResult, compile_simulator
+from codegen.simulator import SimulationDiverged, SimulationResult, compile_simulator
 from controllers import ClosedLoop, build_law, closed_loop
 
 from .scenario import Scenario
@@ -37,6 +37,23 @@ class ScenarioRun:
     dynamics: robot_models.Dynamics
     runs: dict[str, LawRun]
     wall_s: float
+
+
+class ScenarioDiverged(SimulationDiverged):
+    """A law of a scenario diverged: names it, and carries the laws that completed and the partial run.
+
+    Besides the :class:`codegen.SimulationDiverged` attributes (``t``, ``step``, ``result``, ...):
+    ``law``, ``completed`` (a :class:`ScenarioRun` of the laws that finished before, possibly
+    none) and ``partial`` (the diverged law's :class:`LawRun` with the rows logged before).
+    Pickling keeps the message and the SimulationDiverged attributes only.
+    """
+
+    def __init__(self, law: str, cause: SimulationDiverged, completed: "ScenarioRun", partial: LawRun) -> None:
+        super().__init__(f"law {law!r} diverged: {cause}", t=cause.t, step=cause.step, state=cause.state,
+                         components=cause.components, bound=cause.bound, result=cause.result)  # fmt: skip
+        self.law = law
+        self.completed = completed
+        self.partial = partial
 
 
 def problem_of(loop: ClosedLoop, switching: str = "implicit") -> ClosedLoopProblem:
@@ -66,7 +83,8 @@ def run_scenario(
     dynamics: robot_models.Dynamics | None = None,
     progress: bool | None = None,
 ) -> ScenarioRun:
-    """Simulate every law of ``scenario``; raises ``codegen.SimulationDiverged`` on divergence."""
+    """Simulate every law of ``scenario``; raises :class:`ScenarioDiverged` (a ``RuntimeError``, naming
+    the law, with the completed laws and the partial log) on divergence."""
     start = time.perf_counter()
     if dynamics is None:
         robot = robot_models.load_robot(scenario.robot, **dict(scenario.robot_overrides))
@@ -85,15 +103,20 @@ def run_scenario(
         build_seconds = time.perf_counter() - t_build
         x0 = loop.initial_state(np.asarray(scenario.q0), scenario.dq0, scenario.I0)
         log.info("simulating %s on %s for %.3g s at dt=%.3g", law.name, dynamics.robot_name, scenario.horizon, scenario.dt)
-        result = simulator.run(
-            x0,
-            horizon=scenario.horizon,
-            dt=scenario.dt,
-            log_dt=scenario.log_dt,
-            mode=scenario.mode,
-            sample_dt=scenario.sample_dt,
-            bound=scenario.bound,
-            progress=progress,
-        )
+        try:
+            result = simulator.run(
+                x0,
+                horizon=scenario.horizon,
+                dt=scenario.dt,
+                log_dt=scenario.log_dt,
+                mode=scenario.mode,
+                sample_dt=scenario.sample_dt,
+                bound=scenario.bound,
+                progress=progress,
+            )
+        except SimulationDiverged as exc:
+            completed = ScenarioRun(scenario=scenario, dynamics=dynamics, runs=runs, wall_s=time.perf_counter() - start)
+            partial = LawRun(law=name, loop=loop, result=exc.result, build_seconds=build_seconds)
+            raise ScenarioDiverged(name, exc, completed, partial) from exc
         runs[name] = LawRun(law=name, loop=loop, result=result, build_seconds=build_seconds)
     return ScenarioRun(scenario=scenario, dynamics=dynamics, runs=runs, wall_s=time.perf_counter() - start)

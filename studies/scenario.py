@@ -56,6 +56,8 @@ class Scenario:
             value = getattr(self, name)
             if not np.isfinite(value) or value <= 0:
                 raise ValueError(f"Scenario.{name} must be positive and finite, got {value!r}")
+        if self.dt > self.horizon:
+            raise ValueError(f"Scenario.dt={self.dt} s exceeds the horizon {self.horizon} s; use a step below the horizon")
         if self.dt > self.log_dt:
             raise ValueError(f"Scenario.dt={self.dt} exceeds log_dt={self.log_dt}; use a smaller step")
         if self.mode not in ("continuous", "sampled"):
@@ -109,12 +111,17 @@ def paper_scenario(**changes: object) -> Scenario:
     return Scenario().replace(**changes) if changes else Scenario()
 
 
-def arm_scenario(robot: str, **changes: object) -> Scenario:
-    """A default study for another robot: q0 at the middle of its limits, a sinusoid reference."""
+def arm_scenario(robot: str, robot_overrides: Mapping[str, object] | None = None, **changes: object) -> Scenario:
+    """A default study for another robot: q0 at the middle of its limits, a sinusoid reference.
+
+    ``robot_overrides`` go to ``robot_models.load_robot`` (e.g. ``actuators=`` for a URDF path).
+    """
     import robot_models
 
-    loaded = robot_models.load_robot(robot)
+    overrides = dict(robot_overrides or {})
+    loaded = robot_models.load_robot(robot, **overrides)
     lower, upper = loaded.position_limits()
     q0 = tuple(float(x) for x in np.clip(0.5 * (lower + upper), -1.0, 1.0))
-    base = Scenario(robot=robot, reference="sinusoid", q0=q0, laws=("full", "simplified", "torque_level"))
+    base = Scenario(robot=robot, robot_overrides=overrides, reference="sinusoid", q0=q0,
+                    laws=("full", "simplified", "torque_level"))  # fmt: skip
     return base.replace(**changes) if changes else base

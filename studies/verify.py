@@ -17,10 +17,8 @@ gains on the command line).
 from __future__ import annotations
 
 import dataclasses
-import json
 import logging
 import math
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable
@@ -51,23 +49,10 @@ def load_gains(path: str | Path, base: Gains | None = None) -> Gains:
     Raises ValueError naming the line of a syntax error, an unknown or missing key, or the
     field that ``Gains`` rejects; FileNotFoundError for a missing file.
     """
+    from .inputs import read_table
+
     path = Path(path)
-    text = path.read_text(encoding="utf-8")
-    suffix = path.suffix.lower()
-    if suffix == ".json":
-        try:
-            data = json.loads(text)
-        except json.JSONDecodeError as exc:
-            raise ValueError(f"{path}: malformed JSON at line {exc.lineno}, column {exc.colno}: {exc.msg}") from exc
-    elif suffix == ".toml":
-        try:
-            data = tomllib.loads(text)
-        except tomllib.TOMLDecodeError as exc:
-            raise ValueError(f"{path}: malformed TOML: {exc}") from exc
-    else:
-        raise ValueError(f"{path}: gain files must end in .json or .toml, got {suffix or 'no suffix'!r}")
-    if not isinstance(data, dict):
-        raise ValueError(f"{path}: expected an object of gain keys at the top level, got {type(data).__name__}")
+    data = read_table(path, "gain")
     unknown = [key for key in data if key not in GAIN_KEYS]
     if unknown:
         raise ValueError(f"{path}: unknown gain key {unknown[0]!r}; valid keys are {', '.join(GAIN_KEYS)}")
