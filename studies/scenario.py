@@ -111,15 +111,19 @@ def paper_scenario(**changes: object) -> Scenario:
     return Scenario().replace(**changes) if changes else Scenario()
 
 
-def arm_scenario(robot: str, robot_overrides: Mapping[str, object] | None = None, **changes: object) -> Scenario:
+def arm_scenario(robot: "str | robot_models.RLEDRobot", robot_overrides: Mapping[str, object] | None = None, **changes: object) -> Scenario:
     """A default study for another robot: q0 at the middle of its limits, a sinusoid reference.
 
-    ``robot_overrides`` go to ``robot_models.load_robot`` (e.g. ``actuators=`` for a URDF path).
+    ``robot_overrides`` go to ``robot_models.load_robot`` (e.g. ``actuators=`` for a URDF path);
+    ``robot`` may also be a loaded ``RLEDRobot`` (then the scenario only describes the study).
     """
     import robot_models
 
     overrides = dict(robot_overrides or {})
-    loaded = robot_models.load_robot(robot, **overrides)
+    if isinstance(robot, robot_models.RLEDRobot):  # already loaded (e.g. a URDF with its motors)
+        loaded, robot = robot, robot.name
+    else:
+        loaded = robot_models.load_robot(robot, **overrides)
     lower, upper = loaded.position_limits()
     q0 = tuple(float(x) for x in np.clip(0.5 * (lower + upper), -1.0, 1.0))
     base = Scenario(robot=robot, robot_overrides=overrides, reference="sinusoid", q0=q0,

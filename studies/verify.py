@@ -74,7 +74,7 @@ def default_scenario(dynamics: Dynamics, horizon: float = 10.0) -> Scenario:
     """Section IV for the benchmark; ``studies.scenario.arm_scenario`` for other robots."""
     if dynamics.robot.name == "two_link_benchmark":
         return paper_scenario(horizon=horizon)
-    return arm_scenario(dynamics.robot.name, horizon=horizon)
+    return arm_scenario(dynamics.robot, horizon=horizon)
 
 
 @dataclass(frozen=True, eq=False)

@@ -1,0 +1,76 @@
+"""FRESH-INSTALL TEST (issue 10, defect 4): the README's install, without the test extra, runs.
+
+What it does: copies the package sources (pyproject.toml, README.md and the four packages, so
+the build leaves the checkout untouched) to a temporary directory, creates a new virtual
+environment without access to this one's packages, runs the README's ``python -m pip install .``
+there (dependencies resolved from pyproject.toml only; pip's download cache is reused, so a warm
+CI machine installs from cached wheels), checks that the test extra is absent, and runs the
+three commands a new user runs first:
+
+    rled simulate --robot ur5 --laws full --horizon 0.05
+    rled verify --robot ur5 --json
+    rled codegen --robot panda --law full --out DIR
+
+It is the slowest test of the suite (mostly unpacking wheels; ``--no-compile`` skips byte-compiling
+them, and the compiled-code cache of RLED_CACHE_DIR is shared, so the simulator is not rebuilt).
+It is marked ``fresh_install``: ``-m "not fresh_install"`` or RLED_SKIP_FRESH_INSTALL=1 skips it
+while iterating locally; CI runs it.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+import venv
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+
+pytestmark = [
+    pytest.mark.fresh_install,
+    pytest.mark.skipif(os.environ.get("RLED_SKIP_FRESH_INSTALL") == "1", reason="RLED_SKIP_FRESH_INSTALL=1 (CI runs it)"),
+]
+
+
+def _run(cmd: list[str], cwd: Path, env: dict[str, str], timeout: float = 1200) -> subprocess.CompletedProcess:
+    proc = subprocess.run(cmd, capture_output=True, text=True, cwd=cwd, env=env, timeout=timeout)
+    assert proc.returncode == 0, f"{' '.join(cmd)} failed (exit {proc.returncode}):\n{proc.stdout[-3000:]}\n{proc.stderr[-3000:]}"
+    return proc
+
+
+def test_plain_pip_install_runs_the_first_commands(tmp_path):
+    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "VIRTUAL_ENV", "PYTHONHOME")}
+    source = tmp_path / "source"
+    source.mkdir()
+    for name in ("pyproject.toml", "README.md"):
+        shutil.copy2(ROOT / name, source / name)
+    for package in ("robot_models", "controllers", "codegen", "studies"):
+        shutil.copytree(ROOT / package, source / package, ignore=shutil.ignore_patterns("__pycache__"))
+    env_dir = tmp_path / "venv"
+    venv.create(env_dir, with_pip=True, system_site_packages=False)
+    py = env_dir / "bin" / "python"
+    rled = env_dir / "bin" / "rled"
+    env["PATH"] = f"{env_dir / 'bin'}{os.pathsep}{env.get('PATH', '')}"
+    _run([str(py), "-m", "pip", "install", "-q", "--no-compile", "--disable-pip-version-check", "."], cwd=source, env=env)
+    probe = subprocess.run([str(py), "-c", "import pytest"], capture_output=True, text=True, env=env)
+    assert probe.returncode != 0, "the fresh environment has pytest: it is not the README's install"
+
+    work = tmp_path / "work"  # not the checkout: the installed package must not see the sources
+    work.mkdir()
+    sim = _run([str(rled), "simulate", "--robot", "ur5", "--laws", "full", "--horizon", "0.05", "--no-progress"], work, env)
+    assert "full" in sim.stdout and (work / "rled-simulate" / "metrics.json").is_file()
+    metrics = json.loads((work / "rled-simulate" / "metrics.json").read_text())
+    assert set(metrics["laws"]) == {"full"}
+    ver = _run([str(rled), "verify", "--robot", "ur5", "--json"], work, env)
+    report = json.loads(ver.stdout)
+    assert report["robot"] == "ur5"
+    gen = _run([str(rled), "codegen", "--robot", "panda", "--law", "full", "--out", "panda_full"], work, env)
+    assert "panda" in gen.stdout
+    names = {p.name for p in (work / "panda_full").iterdir()}
+    assert {"Makefile", "example_main.c", "rled-manifest.json"} <= names
+    assert any(n.endswith("_casadi.c") for n in names)
