@@ -9,7 +9,7 @@ from typing import Callable
 
 import numpy as np
 
-from .cli import echo
+from .cli import add_robot_options, echo, load_cli_robot
 
 Command = Callable[[argparse.Namespace], int]
 
@@ -25,7 +25,7 @@ def register(subparsers: argparse._SubParsersAction, handlers: dict[str, Command
             "and evaluate the assumption gamma >= max{1, kappa} and the conditions (13), (19), (25) at t = 0."
         ),
     )
-    p.add_argument("--robot", default="two_link_benchmark", metavar="NAME", help="catalogue robot or URDF (default: %(default)s)")
+    add_robot_options(p, default="two_link_benchmark")
     p.add_argument(
         "--gains",
         metavar="FILE",
@@ -57,7 +57,7 @@ def run(args: argparse.Namespace) -> int:
 
     if args.samples < 1:
         raise ValueError(f"--samples must be a positive integer, got {args.samples}")
-    robot = robot_models.load_robot(args.robot)  # the robot, resolved once
+    robot = load_cli_robot(args)  # the robot, resolved once
     scenario = default_scenario(robot, horizon=args.horizon)
     gains = load_gains(args.gains, base=scenario.gains) if args.gains else scenario.gains
     report = verify(robot_models.derive(robot), gains=gains, samples=args.samples, scenario=scenario)

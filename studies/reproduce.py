@@ -14,8 +14,9 @@ from controllers import law_spec
 from .convergence import convergence_order
 from .figures import diagnostic_figures, figure_set, save_timeseries
 from .metrics import scenario_metrics
+from .outputs import check_target, owned_output
 from .report import step_halving, write_report
-from .run import ScenarioRun, run_scenario
+from .run import ScenarioDiverged, ScenarioRun, run_scenario
 from .scenario import Scenario, paper_scenario
 
 log = logging.getLogger(__name__)
@@ -37,16 +38,61 @@ def reproduce(
     halving: bool = True,
     progress: bool | None = None,
     dynamics: robot_models.Dynamics | None = None,
+    force: bool = False,
+    command: str = "rled reproduce",
 ) -> Reproduction:
     """Run ``scenario`` (Section IV by default) and write figures, metrics.json, report.md and .npz files.
 
     ``dynamics``: the scenario's robot, already derived (derived here when omitted).
+
+    ``out_dir`` is written as an owned output directory (:mod:`studies.outputs`): checked before
+    the run, assembled aside and moved into place complete, with ``rled-manifest.json``.
     """
     start = time.perf_counter()
     scenario = scenario or paper_scenario()
+    target = check_target(out_dir, force)
+    diverged: ScenarioDiverged | None = None
+    with owned_output(target, command, force=force) as staging:
+        try:
+            metrics, files, wall = _run_and_write(scenario, dynamics, staging, halving, progress, start)
+        except ScenarioDiverged as exc:
+            diverged = exc
+            files = _write_diverged(exc, staging)
+    if diverged is not None:
+        completed = list(diverged.completed.runs)
+        diverged.args = (
+            f"{diverged.args[0]}; wrote {'the completed law(s) ' + ', '.join(completed) + ' and ' if completed else ''}"
+            f"the partial log of {diverged.law!r} (timeseries_{diverged.law}_partial.npz, divergence.json) to {target}",
+        )
+        raise diverged
+    files = tuple(target / p.relative_to(staging) for p in files)
+    log.info("reproduction written to %s in %.2f s", target, wall)
+    return Reproduction(out_dir=target, metrics=metrics, files=files, wall_s=wall)
+
+
+def _write_diverged(exc: ScenarioDiverged, out: Path) -> list[Path]:
+    """What a diverged scenario still tells: the completed laws' metrics and logs, the partial log."""
+    files = save_timeseries(exc.completed, out)
+    partial = save_timeseries(ScenarioRun(exc.completed.scenario, exc.completed.dynamics, {exc.law: exc.partial}, 0.0), out)
+    for path in partial:
+        files.append(path.rename(path.with_name(f"{path.stem}_partial{path.suffix}")))
+    metrics = scenario_metrics(exc.completed)
+    metrics["diverged"] = {"law": exc.law, "t": float(exc.t), "step": int(exc.step), "message": str(exc),
+                           "completed_laws": list(exc.completed.runs), "logged_rows": int(exc.result.t.size)}  # fmt: skip
+    path = out / "divergence.json"
+    path.write_text(json.dumps(metrics, indent=2))
+    return [*files, path]
+
+
+def _run_and_write(
+    scenario: Scenario,
+    dynamics: robot_models.Dynamics | None,
+    out: Path,
+    halving: bool,
+    progress: bool | None,
+    start: float,
+) -> tuple[dict, list[Path], float]:
     make_figures = figure_set(scenario.figures)
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
     run: ScenarioRun = run_scenario(scenario, dynamics=dynamics, progress=progress)
     metrics = scenario_metrics(run)
     halving_result = None
@@ -65,5 +111,4 @@ def reproduce(
     metrics_path = out / "metrics.json"
     metrics_path.write_text(json.dumps(metrics, indent=2))
     report = write_report(out / "report.md", run, metrics, halving_result, figures, wall)
-    log.info("reproduction written to %s in %.2f s", out, wall)
-    return Reproduction(out_dir=out, metrics=metrics, files=tuple([*figures, *series, metrics_path, report]), wall_s=wall)
+    return metrics, [*figures, *series, metrics_path, report], wall

@@ -56,6 +56,8 @@ class Scenario:
             value = getattr(self, name)
             if not np.isfinite(value) or value <= 0:
                 raise ValueError(f"Scenario.{name} must be positive and finite, got {value!r}")
+        if self.dt > self.horizon:
+            raise ValueError(f"Scenario.dt={self.dt} s exceeds the horizon {self.horizon} s; use a step below the horizon")
         if self.dt > self.log_dt:
             raise ValueError(f"Scenario.dt={self.dt} exceeds log_dt={self.log_dt}; use a smaller step")
         if self.mode not in ("continuous", "sampled"):
