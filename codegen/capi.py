@@ -4,10 +4,13 @@
 ``step``, ``initial_state_fn``, ``state_layout``) and writes into one directory
 
 * ``<prefix>_casadi.c/.h``: the CasADi unit (:func:`codegen.emit.emit`) with the functions
-  ``<prefix>_law`` (inputs q, dq, I, qd, dqd, ddqd, dddqd, xc; outputs u, dxc, Id, dId, Itilde,
-  all dense) and ``<prefix>_initial_state`` (q0, qd0 -> xc0);
+  ``<prefix>_law`` (inputs q, dq, I, qd, dqd, ddqd, dddqd, xc, dt; outputs u, xc_next, Id, dId,
+  Itilde, check, all dense: xc_next = xc + dt*dxc is the explicit Euler step and check the sum of
+  the measurements, references, u and xc_next, finite only if each is) and
+  ``<prefix>_initial_state`` (q0, qd0 -> xc0);
 * ``<prefix>.c/.h``: the C API: a fixed-size state struct, ``<prefix>_init``, ``<prefix>_step``
-  (evaluate, write u, advance xc by explicit Euler) and diagnostics accessors; no malloc;
+  (evaluate, write u, accept xc_next by flipping a double buffer when check is finite) and
+  diagnostics accessors; no malloc, no loop over the state;
 * ``example_main.c`` and ``Makefile``: a fixed-rate loop against a clearly labelled stub plant
   (decoupled per-joint DC motor + inertia); ``make`` builds it, ``make run`` runs it.
 
@@ -34,6 +37,8 @@ TEMPLATE_DIR = Path(__file__).parent / "templates"
 
 STEP_INPUTS: tuple[str, ...] = ("q", "dq", "I", "qd", "dqd", "ddqd", "dddqd", "xc")
 STEP_OUTPUTS: tuple[str, ...] = ("u", "dxc", "Id", "dId", "Itilde")
+API_INPUTS: tuple[str, ...] = (*STEP_INPUTS, "dt")
+API_OUTPUTS: tuple[str, ...] = ("u", "xc_next", "Id", "dId", "Itilde", "check")
 INIT_INPUTS: tuple[str, ...] = ("q0", "qd0")
 INIT_OUTPUTS: tuple[str, ...] = ("xc0",)
 
@@ -149,7 +154,7 @@ def emit_capi(
     n, nxc, layout = _check_law(law)
     prefix = check_identifier(prefix or f"{law.robot_name}_{law.name}", "prefix")
     plant_values = {f: plant.per_joint(f, n) for f in _PLANT_FIELDS}
-    law_fn = _canonical(law.step, "law", STEP_INPUTS, STEP_OUTPUTS, _io_sizes(n, nxc), "law.step")
+    law_fn = _api_step(_canonical(law.step, "law", STEP_INPUTS, STEP_OUTPUTS, _io_sizes(n, nxc), "law.step"))
     init_fn = _canonical(
         law.initial_state_fn, "initial_state", INIT_INPUTS, INIT_OUTPUTS,
         {"q0": n, "qd0": n, "xc0": nxc}, "law.initial_state_fn",
@@ -293,6 +298,23 @@ def _canonical(
     res = f.call(call_args) if sym is ca.SX else f.call(call_args, f.is_a("MXFunction"), False)
     outs = [ca.densify(ca.vec(res[name])) for name in outputs]
     return ca.Function(quantity, [args[name] for name in inputs], outs, list(inputs), list(outputs))
+
+
+def _api_step(step: ca.Function) -> ca.Function:
+    """The law as the C API evaluates it: ``step`` plus dt, the Euler step and the finite check.
+
+    ``check`` adds every measurement, reference, voltage and next-state entry: NaN or infinite
+    as soon as one of them is (or, conservatively, when the sum overflows), so one ``isfinite``
+    in C replaces a loop over all of them.
+    """
+    sym = ca.SX if step.is_a("SXFunction") else ca.MX
+    args = [sym.sym(name, step.sparsity_in(name).size1()) for name in STEP_INPUTS]
+    dt = sym.sym("dt")
+    u, dxc, i_d, di_d, i_tilde = step(*args)
+    xc_next = args[-1] + dt * dxc
+    check = sum(ca.sum1(a) for a in args[:-1]) + ca.sum1(u) + ca.sum1(xc_next)
+    return ca.Function(step.name(), [*args, dt], [u, xc_next, i_d, di_d, i_tilde, check],
+                       list(API_INPUTS), list(API_OUTPUTS))  # fmt: skip
 
 
 def _layout_defines(upper: str, layout: tuple[tuple[str, int, int], ...]) -> str:

@@ -74,9 +74,13 @@ def test_compiled_law_equals_symbolic(robot_name, law_name, derived_robot, tmp_p
         assert not {"malloc", "calloc", "realloc", "free"} & check_no_heap(unit)
         compiled = load(unit, build(unit))[unit.function("law").name]
         worst = 0.0
+        dt = 1e-3
         for args in samples:
-            expected = [np.array(o).ravel() for o in law.step(*args)]
-            got = [np.array(o).ravel() for o in compiled(*args)]
+            u, dxc, *diagnostics = [np.array(o).ravel() for o in law.step(*args)]
+            xc_next = args[-1] + dt * dxc  # the C API's unit also takes the Euler step and sums for its check
+            check = sum(np.sum(a) for a in args[:-1]) + np.sum(u) + np.sum(xc_next)
+            expected = [u, xc_next, *diagnostics, np.array([check])]
+            got = [np.array(o).ravel() for o in compiled(*args, dt)]
             for e, g in zip(expected, got):
                 scale = max(1.0, np.abs(e).max())
                 worst = max(worst, float(np.abs(e - g).max() / scale))

@@ -16,12 +16,16 @@
  * Discretisation. The control law is continuous time: u = k(x, xc), dxc/dt = f(x, xc).
  * two_link_benchmark_simplified_step evaluates both at the current sample and advances the controller state by
  * explicit (forward) Euler, xc[k+1] = xc[k] + dt * dxc[k], which is what a digital (sampled)
- * implementation of the law does. Choose dt small against the closed-loop time constants
+ * implementation of the law does. The generated function computes xc[k+1] itself, into the
+ * second half of a double buffer, so accepting a step is one index flip, not a copy. Choose dt small against the closed-loop time constants
  * (the electrical time constant L/R of the motors included).
  *
  * Errors. Every call returns TWO_LINK_BENCHMARK_SIMPLIFIED_OK (0) or a negative TWO_LINK_BENCHMARK_SIMPLIFIED_ERR_* code. On any error
  * of two_link_benchmark_simplified_step the controller state is not advanced and u is set to zero (de-energised
  * motors); the diagnostics (Id, dId, Itilde) then hold the values of the failed evaluation.
+ * Non-finite inputs and outputs are caught by one test: the generated function also returns
+ * the sum of every measurement, reference, voltage and next-state entry, which is finite only
+ * if all of them are (a sum that overflows is rejected too: it errs on the safe side).
  * Compiling with -ffast-math disables the non-finite checks; do not.
  */
 #ifndef TWO_LINK_BENCHMARK_SIMPLIFIED_H_INCLUDED
@@ -51,7 +55,7 @@ extern "C" {
 #define TWO_LINK_BENCHMARK_SIMPLIFIED_ERR_DT (-2)          /* dt is not a finite number > 0 */
 #define TWO_LINK_BENCHMARK_SIMPLIFIED_ERR_NOT_INIT (-3)    /* two_link_benchmark_simplified_init has not succeeded on this state */
 #define TWO_LINK_BENCHMARK_SIMPLIFIED_ERR_EVAL (-4)        /* the generated function reported a failure */
-#define TWO_LINK_BENCHMARK_SIMPLIFIED_ERR_NONFINITE (-5)   /* u or the next controller state is NaN or infinite */
+#define TWO_LINK_BENCHMARK_SIMPLIFIED_ERR_NONFINITE (-5)   /* an input, u or the next controller state is NaN or infinite */
 
 /* Measurements at one sample. */
 typedef struct {
@@ -72,17 +76,18 @@ typedef struct {
  * the accessors below. Fixed size, no pointers to the outside: copy it, or place it in
  * static storage. */
 typedef struct {
-  casadi_real xc[17];       /* controller state */
-  casadi_real dxc[17];      /* its derivative at the last evaluation */
+  casadi_real xc[2][17];    /* controller state xc[cur] and the candidate next state */
   casadi_real u[TWO_LINK_BENCHMARK_SIMPLIFIED_N];        /* voltage of the last evaluation */
   casadi_real Id[TWO_LINK_BENCHMARK_SIMPLIFIED_N];       /* fictitious (desired) current */
   casadi_real dId[TWO_LINK_BENCHMARK_SIMPLIFIED_N];      /* its time derivative */
   casadi_real Itilde[TWO_LINK_BENCHMARK_SIMPLIFIED_N];   /* current error I - Id */
+  casadi_real check;                 /* sum of the inputs and outputs of the last evaluation */
+  int cur;                           /* which half of xc holds the controller state */
   unsigned long steps;               /* successful steps since init */
   int initialised;
   /* CasADi work arrays, sized at generation time */
-  const casadi_real* arg[8];
-  casadi_real* res[5];
+  const casadi_real* arg[9];
+  casadi_real* res[6];
   casadi_int iw[1];
   casadi_real w[1];
 } two_link_benchmark_simplified_state;

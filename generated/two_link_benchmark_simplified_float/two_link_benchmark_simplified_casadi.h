@@ -40,8 +40,8 @@ const casadi_int* two_link_benchmark_simplified_law_sparsity_in(casadi_int i);
 const casadi_int* two_link_benchmark_simplified_law_sparsity_out(casadi_int i);
 int two_link_benchmark_simplified_law_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int two_link_benchmark_simplified_law_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define two_link_benchmark_simplified_law_SZ_ARG 8
-#define two_link_benchmark_simplified_law_SZ_RES 5
+#define two_link_benchmark_simplified_law_SZ_ARG 9
+#define two_link_benchmark_simplified_law_SZ_RES 6
 #define two_link_benchmark_simplified_law_SZ_IW 0
 #define two_link_benchmark_simplified_law_SZ_W 0
 int two_link_benchmark_simplified_initial_state(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -70,12 +70,12 @@ int two_link_benchmark_simplified_casadi_casadi_real_size(void);
 #endif
 
 /* Compile-time work-array sizes: allocate arg/res/iw/w statically. */
-#define TWO_LINK_BENCHMARK_SIMPLIFIED_LAW_SZ_ARG 8
-#define TWO_LINK_BENCHMARK_SIMPLIFIED_LAW_SZ_RES 5
+#define TWO_LINK_BENCHMARK_SIMPLIFIED_LAW_SZ_ARG 9
+#define TWO_LINK_BENCHMARK_SIMPLIFIED_LAW_SZ_RES 6
 #define TWO_LINK_BENCHMARK_SIMPLIFIED_LAW_SZ_IW 0
 #define TWO_LINK_BENCHMARK_SIMPLIFIED_LAW_SZ_W 0
-#define TWO_LINK_BENCHMARK_SIMPLIFIED_LAW_N_IN 8
-#define TWO_LINK_BENCHMARK_SIMPLIFIED_LAW_N_OUT 5
+#define TWO_LINK_BENCHMARK_SIMPLIFIED_LAW_N_IN 9
+#define TWO_LINK_BENCHMARK_SIMPLIFIED_LAW_N_OUT 6
 #define TWO_LINK_BENCHMARK_SIMPLIFIED_INITIAL_STATE_SZ_ARG 2
 #define TWO_LINK_BENCHMARK_SIMPLIFIED_INITIAL_STATE_SZ_RES 1
 #define TWO_LINK_BENCHMARK_SIMPLIFIED_INITIAL_STATE_SZ_IW 0

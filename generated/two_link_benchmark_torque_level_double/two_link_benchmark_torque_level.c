@@ -10,10 +10,11 @@ typedef char two_link_benchmark_torque_level_real_is_double[(sizeof(casadi_real)
 /* Input and output positions of the generated functions. */
 enum {
   TWO_LINK_BENCHMARK_TORQUE_LEVEL_IN_Q, TWO_LINK_BENCHMARK_TORQUE_LEVEL_IN_DQ, TWO_LINK_BENCHMARK_TORQUE_LEVEL_IN_I, TWO_LINK_BENCHMARK_TORQUE_LEVEL_IN_QD, TWO_LINK_BENCHMARK_TORQUE_LEVEL_IN_DQD,
-  TWO_LINK_BENCHMARK_TORQUE_LEVEL_IN_DDQD, TWO_LINK_BENCHMARK_TORQUE_LEVEL_IN_DDDQD, TWO_LINK_BENCHMARK_TORQUE_LEVEL_IN_XC
+  TWO_LINK_BENCHMARK_TORQUE_LEVEL_IN_DDQD, TWO_LINK_BENCHMARK_TORQUE_LEVEL_IN_DDDQD, TWO_LINK_BENCHMARK_TORQUE_LEVEL_IN_XC, TWO_LINK_BENCHMARK_TORQUE_LEVEL_IN_DT
 };
 enum {
-  TWO_LINK_BENCHMARK_TORQUE_LEVEL_OUT_U, TWO_LINK_BENCHMARK_TORQUE_LEVEL_OUT_DXC, TWO_LINK_BENCHMARK_TORQUE_LEVEL_OUT_ID, TWO_LINK_BENCHMARK_TORQUE_LEVEL_OUT_DID, TWO_LINK_BENCHMARK_TORQUE_LEVEL_OUT_ITILDE
+  TWO_LINK_BENCHMARK_TORQUE_LEVEL_OUT_U, TWO_LINK_BENCHMARK_TORQUE_LEVEL_OUT_XC_NEXT, TWO_LINK_BENCHMARK_TORQUE_LEVEL_OUT_ID, TWO_LINK_BENCHMARK_TORQUE_LEVEL_OUT_DID, TWO_LINK_BENCHMARK_TORQUE_LEVEL_OUT_ITILDE,
+  TWO_LINK_BENCHMARK_TORQUE_LEVEL_OUT_CHECK
 };
 
 static void two_link_benchmark_torque_level_zero(casadi_real* x, int n) {
@@ -27,8 +28,10 @@ int two_link_benchmark_torque_level_init(two_link_benchmark_torque_level_state* 
   if (!s) return TWO_LINK_BENCHMARK_TORQUE_LEVEL_ERR_NULL;
   s->initialised = 0;
   s->steps = 0;
-  two_link_benchmark_torque_level_zero(s->xc, 14);
-  two_link_benchmark_torque_level_zero(s->dxc, 14);
+  s->cur = 0;
+  s->check = 0;
+  two_link_benchmark_torque_level_zero(s->xc[0], 14);
+  two_link_benchmark_torque_level_zero(s->xc[1], 14);
   two_link_benchmark_torque_level_zero(s->u, TWO_LINK_BENCHMARK_TORQUE_LEVEL_N);
   two_link_benchmark_torque_level_zero(s->Id, TWO_LINK_BENCHMARK_TORQUE_LEVEL_N);
   two_link_benchmark_torque_level_zero(s->dId, TWO_LINK_BENCHMARK_TORQUE_LEVEL_N);
@@ -36,14 +39,14 @@ int two_link_benchmark_torque_level_init(two_link_benchmark_torque_level_state* 
   if (!q0 || !qd0) return TWO_LINK_BENCHMARK_TORQUE_LEVEL_ERR_NULL;
   s->arg[0] = q0;
   s->arg[1] = qd0;
-  s->res[0] = s->xc;
+  s->res[0] = s->xc[0];
   if (two_link_benchmark_torque_level_initial_state(s->arg, s->res, s->iw, s->w, 0)) {
-    two_link_benchmark_torque_level_zero(s->xc, 14);
+    two_link_benchmark_torque_level_zero(s->xc[0], 14);
     return TWO_LINK_BENCHMARK_TORQUE_LEVEL_ERR_EVAL;
   }
   for (i = 0; i < TWO_LINK_BENCHMARK_TORQUE_LEVEL_NXC; ++i) {
-    if (!isfinite(s->xc[i])) {
-      two_link_benchmark_torque_level_zero(s->xc, 14);
+    if (!isfinite(s->xc[0][i])) {
+      two_link_benchmark_torque_level_zero(s->xc[0], 14);
       return TWO_LINK_BENCHMARK_TORQUE_LEVEL_ERR_NONFINITE;
     }
   }
@@ -53,7 +56,7 @@ int two_link_benchmark_torque_level_init(two_link_benchmark_torque_level_state* 
 
 int two_link_benchmark_torque_level_step(two_link_benchmark_torque_level_state* s, const two_link_benchmark_torque_level_meas* m, const two_link_benchmark_torque_level_ref* r,
                   casadi_real dt, casadi_real* u_out) {
-  int i, ok;
+  int i;
   if (!u_out) return TWO_LINK_BENCHMARK_TORQUE_LEVEL_ERR_NULL;
   two_link_benchmark_torque_level_zero(u_out, TWO_LINK_BENCHMARK_TORQUE_LEVEL_N);
   if (!s || !m || !r) return TWO_LINK_BENCHMARK_TORQUE_LEVEL_ERR_NULL;
@@ -66,19 +69,17 @@ int two_link_benchmark_torque_level_step(two_link_benchmark_torque_level_state* 
   s->arg[TWO_LINK_BENCHMARK_TORQUE_LEVEL_IN_DQD] = r->dqd;
   s->arg[TWO_LINK_BENCHMARK_TORQUE_LEVEL_IN_DDQD] = r->ddqd;
   s->arg[TWO_LINK_BENCHMARK_TORQUE_LEVEL_IN_DDDQD] = r->dddqd;
-  s->arg[TWO_LINK_BENCHMARK_TORQUE_LEVEL_IN_XC] = s->xc;
+  s->arg[TWO_LINK_BENCHMARK_TORQUE_LEVEL_IN_XC] = s->xc[s->cur];
+  s->arg[TWO_LINK_BENCHMARK_TORQUE_LEVEL_IN_DT] = &dt;
   s->res[TWO_LINK_BENCHMARK_TORQUE_LEVEL_OUT_U] = s->u;
-  s->res[TWO_LINK_BENCHMARK_TORQUE_LEVEL_OUT_DXC] = s->dxc;
+  s->res[TWO_LINK_BENCHMARK_TORQUE_LEVEL_OUT_XC_NEXT] = s->xc[1 - s->cur]; /* explicit Euler, computed by the law */
   s->res[TWO_LINK_BENCHMARK_TORQUE_LEVEL_OUT_ID] = s->Id;
   s->res[TWO_LINK_BENCHMARK_TORQUE_LEVEL_OUT_DID] = s->dId;
   s->res[TWO_LINK_BENCHMARK_TORQUE_LEVEL_OUT_ITILDE] = s->Itilde;
+  s->res[TWO_LINK_BENCHMARK_TORQUE_LEVEL_OUT_CHECK] = &s->check;
   if (two_link_benchmark_torque_level_law(s->arg, s->res, s->iw, s->w, 0)) return TWO_LINK_BENCHMARK_TORQUE_LEVEL_ERR_EVAL;
-  ok = 1;
-  for (i = 0; i < TWO_LINK_BENCHMARK_TORQUE_LEVEL_N; ++i) ok = ok && isfinite(s->u[i]);
-  for (i = 0; i < TWO_LINK_BENCHMARK_TORQUE_LEVEL_NXC; ++i) ok = ok && isfinite(s->xc[i] + dt * s->dxc[i]);
-  if (!ok) return TWO_LINK_BENCHMARK_TORQUE_LEVEL_ERR_NONFINITE;
-  /* explicit Euler: the sampled-data update of the continuous-time controller state */
-  for (i = 0; i < TWO_LINK_BENCHMARK_TORQUE_LEVEL_NXC; ++i) s->xc[i] += dt * s->dxc[i];
+  if (!isfinite(s->check)) return TWO_LINK_BENCHMARK_TORQUE_LEVEL_ERR_NONFINITE; /* xc[cur] untouched */
+  s->cur = 1 - s->cur;
   for (i = 0; i < TWO_LINK_BENCHMARK_TORQUE_LEVEL_N; ++i) u_out[i] = s->u[i];
   s->steps++;
   return TWO_LINK_BENCHMARK_TORQUE_LEVEL_OK;
@@ -87,6 +88,6 @@ int two_link_benchmark_torque_level_step(two_link_benchmark_torque_level_state* 
 const casadi_real* two_link_benchmark_torque_level_Id(const two_link_benchmark_torque_level_state* s) { return s ? s->Id : 0; }
 const casadi_real* two_link_benchmark_torque_level_dId(const two_link_benchmark_torque_level_state* s) { return s ? s->dId : 0; }
 const casadi_real* two_link_benchmark_torque_level_Itilde(const two_link_benchmark_torque_level_state* s) { return s ? s->Itilde : 0; }
-const casadi_real* two_link_benchmark_torque_level_xc(const two_link_benchmark_torque_level_state* s) { return s ? s->xc : 0; }
+const casadi_real* two_link_benchmark_torque_level_xc(const two_link_benchmark_torque_level_state* s) { return s ? s->xc[s->cur] : 0; }
 
 size_t two_link_benchmark_torque_level_state_size(void) { return sizeof(two_link_benchmark_torque_level_state); }

@@ -38,6 +38,7 @@ extern "C" {
 #define casadi_f1 CASADI_PREFIX(f1)
 #define casadi_s0 CASADI_PREFIX(s0)
 #define casadi_s1 CASADI_PREFIX(s1)
+#define casadi_s2 CASADI_PREFIX(s2)
 
 /* Symbol visibility in DLLs */
 #ifndef CASADI_SYMBOL_EXPORT
@@ -65,14 +66,17 @@ CASADI_SYMBOL_EXPORT int two_link_benchmark_torque_level_casadi_casadi_real_size
 
 static const casadi_int casadi_s0[3] = {2, 1, 1};
 static const casadi_int casadi_s1[3] = {14, 1, 1};
+static const casadi_int casadi_s2[3] = {1, 1, 1};
 
-/* two_link_benchmark_torque_level_law:(q[2],dq[2],I[2],qd[2],dqd[2],ddqd[2],dddqd[2],xc[14])->(u[2],dxc[14],Id[2],dId[2],Itilde[2]) */
+/* two_link_benchmark_torque_level_law:(q[2],dq[2],I[2],qd[2],dqd[2],ddqd[2],dddqd[2],xc[14],dt)->(u[2],xc_next[14],Id[2],dId[2],Itilde[2],check) */
 static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)iw;
   (void)w;
   (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
+  casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
+  casadi_real a36, a37, a38, a39;
   a00=4.8995440361831200e-01;
   a01=arg[5]? arg[5][0] : 0;
   a02=(a00*a01);
@@ -137,156 +141,214 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a00=(a00*a01);
   a02=(a02+a00);
   a00=arg[7]? arg[7][2] : 0;
-  a00=(a02*a00);
-  a03=-4.8995440361830900e-01;
-  a04=(a03*a01);
-  a12=-9.9215766732707600e-02;
-  a12=(a12*a22);
-  a04=(a04+a12);
-  a12=9.9999999999999700e-01;
+  a03=(a02*a00);
+  a04=-4.8995440361830900e-01;
+  a12=(a04*a01);
+  a15=-9.9215766732707600e-02;
+  a15=(a15*a22);
+  a12=(a12+a15);
+  a15=9.9999999999999700e-01;
   a22=arg[5]? arg[5][1] : 0;
-  a15=(a01+a22);
-  a11=(a12*a15);
-  a04=(a04+a11);
-  a03=(a03*a01);
-  a04=(a04+a03);
-  a03=arg[7]? arg[7][4] : 0;
-  a03=(a04*a03);
-  a00=(a00+a03);
-  a03=2.2222222222222201e+00;
-  a21=(a15*a21);
+  a11=(a01+a22);
+  a18=(a15*a11);
+  a12=(a12+a18);
+  a04=(a04*a01);
+  a12=(a12+a04);
+  a04=arg[7]? arg[7][4] : 0;
+  a18=(a12*a04);
+  a03=(a03+a18);
+  a18=2.2222222222222201e+00;
+  a21=(a11*a21);
   a08=(a13*a08);
   a21=(a21+a08);
   a21=(a21+a14);
   a21=(a21-a07);
-  a21=(a03*a21);
+  a21=(a18*a21);
   a08=arg[7]? arg[7][5] : 0;
-  a08=(a21*a08);
-  a00=(a00+a08);
-  a08=8.1580041580041520e+00;
-  a08=(a08*a10);
+  a06=(a21*a08);
+  a03=(a03+a06);
+  a06=8.1580041580041520e+00;
+  a06=(a06*a10);
   a10=3.7422037422037402e-01;
   a10=(a10*a16);
-  a08=(a08+a10);
+  a06=(a06+a10);
   a10=arg[7]? arg[7][6] : 0;
-  a10=(a08*a10);
-  a00=(a00+a10);
-  a10=arg[7]? arg[7][7] : 0;
-  a10=(a07*a10);
-  a00=(a00+a10);
-  a10=1.5000000000000003e+02;
-  a16=arg[7]? arg[7][0] : 0;
-  a01=1.0000000000000002e+01;
-  a11=arg[3]? arg[3][0] : 0;
-  a09=(a09-a11);
-  a11=(a01*a09);
-  a11=(a16+a11);
-  a18=8.;
-  a06=(a18*a09);
-  a06=(a11+a06);
-  a06=(a10*a06);
-  a00=(a00-a06);
-  a06=1.6530000000000001e+01;
-  a23=arg[1]? arg[1][0] : 0;
-  a06=(a06*a23);
-  a06=(a00+a06);
-  if (res[0]!=0) res[0][0]=a06;
-  a06=arg[7]? arg[7][9] : 0;
-  a06=(a22*a06);
-  a12=(a12*a15);
-  a15=-1.0000000000000100e+00;
-  a15=(a15*a22);
-  a12=(a12+a15);
-  a15=arg[7]? arg[7][10] : 0;
-  a15=(a12*a15);
-  a06=(a06+a15);
+  a16=(a06*a10);
+  a03=(a03+a16);
+  a16=arg[7]? arg[7][7] : 0;
+  a23=(a07*a16);
+  a03=(a03+a23);
+  a23=1.5000000000000003e+02;
+  a24=arg[7]? arg[7][0] : 0;
+  a25=1.0000000000000002e+01;
+  a26=arg[3]? arg[3][0] : 0;
+  a27=(a09-a26);
+  a28=(a25*a27);
+  a28=(a24+a28);
+  a29=8.;
+  a30=(a29*a27);
+  a30=(a28+a30);
+  a30=(a23*a30);
+  a03=(a03-a30);
+  a30=1.6530000000000001e+01;
+  a31=arg[1]? arg[1][0] : 0;
+  a30=(a30*a31);
+  a30=(a03+a30);
+  if (res[0]!=0) res[0][0]=a30;
+  a32=arg[7]? arg[7][9] : 0;
+  a33=(a22*a32);
+  a15=(a15*a11);
+  a11=-1.0000000000000100e+00;
+  a11=(a11*a22);
+  a15=(a15+a11);
+  a11=arg[7]? arg[7][10] : 0;
+  a34=(a15*a11);
+  a33=(a33+a34);
   a13=(a13*a19);
   a13=(a13+a14);
   a13=(a13-a07);
-  a03=(a03*a13);
+  a18=(a18*a13);
   a13=arg[7]? arg[7][11] : 0;
-  a13=(a03*a13);
-  a06=(a06+a13);
-  a13=arg[7]? arg[7][13] : 0;
-  a13=(a07*a13);
-  a06=(a06+a13);
-  a13=arg[7]? arg[7][1] : 0;
-  a14=arg[3]? arg[3][1] : 0;
-  a05=(a05-a14);
-  a14=(a01*a05);
-  a14=(a13+a14);
-  a18=(a18*a05);
-  a18=(a14+a18);
-  a10=(a10*a18);
-  a06=(a06-a10);
-  a10=1.4539999999999999e+01;
-  a18=arg[1]? arg[1][1] : 0;
-  a10=(a10*a18);
-  a10=(a06+a10);
-  if (res[0]!=0) res[0][1]=a10;
-  a10=-6.3245553203367590e+00;
-  a19=(a01*a09);
-  a16=(a16+a19);
-  a16=(a10*a16);
-  if (res[1]!=0) res[1][0]=a16;
-  a01=(a01*a05);
-  a13=(a13+a01);
-  a10=(a10*a13);
-  if (res[1]!=0) res[1][1]=a10;
-  a10=-2.0000000000000001e-01;
-  a23=(a23-a17);
-  a17=3.1622776601683795e+00;
-  a11=(a11/a17);
-  a23=(a23-a11);
-  a11=2.5298221281347035e+00;
-  a09=(a11*a09);
-  a23=(a23+a09);
-  a02=(a02*a23);
-  a02=(a10*a02);
-  if (res[1]!=0) res[1][2]=a02;
-  a02=0.;
+  a14=(a18*a13);
+  a33=(a33+a14);
+  a14=arg[7]? arg[7][13] : 0;
+  a19=(a07*a14);
+  a33=(a33+a19);
+  a19=arg[7]? arg[7][1] : 0;
+  a34=arg[3]? arg[3][1] : 0;
+  a35=(a05-a34);
+  a36=(a25*a35);
+  a36=(a19+a36);
+  a29=(a29*a35);
+  a29=(a36+a29);
+  a23=(a23*a29);
+  a33=(a33-a23);
+  a23=1.4539999999999999e+01;
+  a29=arg[1]? arg[1][1] : 0;
+  a23=(a23*a29);
+  a23=(a33+a23);
+  if (res[0]!=0) res[0][1]=a23;
+  a37=arg[8]? arg[8][0] : 0;
+  a38=-6.3245553203367590e+00;
+  a39=(a25*a27);
+  a39=(a24+a39);
+  a39=(a38*a39);
+  a39=(a37*a39);
+  a24=(a24+a39);
+  if (res[1]!=0) res[1][0]=a24;
+  a25=(a25*a35);
+  a25=(a19+a25);
+  a38=(a38*a25);
+  a38=(a37*a38);
+  a19=(a19+a38);
+  if (res[1]!=0) res[1][1]=a19;
+  a38=-2.0000000000000001e-01;
+  a25=(a31-a17);
+  a39=3.1622776601683795e+00;
+  a28=(a28/a39);
+  a25=(a25-a28);
+  a28=2.5298221281347035e+00;
+  a27=(a28*a27);
+  a25=(a25+a27);
+  a02=(a02*a25);
+  a02=(a38*a02);
+  a02=(a37*a02);
+  a00=(a00+a02);
+  if (res[1]!=0) res[1][2]=a00;
+  a02=arg[7]? arg[7][3] : 0;
   if (res[1]!=0) res[1][3]=a02;
-  a04=(a04*a23);
-  a04=(a10*a04);
+  a12=(a12*a25);
+  a12=(a38*a12);
+  a12=(a37*a12);
+  a04=(a04+a12);
   if (res[1]!=0) res[1][4]=a04;
-  a21=(a21*a23);
-  a21=(a10*a21);
-  if (res[1]!=0) res[1][5]=a21;
-  a08=(a08*a23);
-  a08=(a10*a08);
-  if (res[1]!=0) res[1][6]=a08;
-  a23=(a07*a23);
-  a23=(a10*a23);
-  if (res[1]!=0) res[1][7]=a23;
-  if (res[1]!=0) res[1][8]=a02;
-  a18=(a18-a20);
-  a14=(a14/a17);
-  a18=(a18-a14);
-  a11=(a11*a05);
-  a18=(a18+a11);
-  a22=(a22*a18);
-  a22=(a10*a22);
-  if (res[1]!=0) res[1][9]=a22;
-  a12=(a12*a18);
-  a12=(a10*a12);
-  if (res[1]!=0) res[1][10]=a12;
-  a03=(a03*a18);
-  a03=(a10*a03);
-  if (res[1]!=0) res[1][11]=a03;
-  if (res[1]!=0) res[1][12]=a02;
-  a07=(a07*a18);
-  a10=(a10*a07);
-  if (res[1]!=0) res[1][13]=a10;
-  if (res[2]!=0) res[2][0]=a00;
-  if (res[2]!=0) res[2][1]=a06;
-  if (res[3]!=0) res[3][0]=a02;
-  if (res[3]!=0) res[3][1]=a02;
-  a02=arg[2]? arg[2][0] : 0;
-  a02=(a02-a00);
-  if (res[4]!=0) res[4][0]=a02;
-  a02=arg[2]? arg[2][1] : 0;
-  a02=(a02-a06);
-  if (res[4]!=0) res[4][1]=a02;
+  a21=(a21*a25);
+  a21=(a38*a21);
+  a21=(a37*a21);
+  a08=(a08+a21);
+  if (res[1]!=0) res[1][5]=a08;
+  a06=(a06*a25);
+  a06=(a38*a06);
+  a06=(a37*a06);
+  a10=(a10+a06);
+  if (res[1]!=0) res[1][6]=a10;
+  a25=(a07*a25);
+  a25=(a38*a25);
+  a25=(a37*a25);
+  a16=(a16+a25);
+  if (res[1]!=0) res[1][7]=a16;
+  a25=arg[7]? arg[7][8] : 0;
+  if (res[1]!=0) res[1][8]=a25;
+  a06=(a29-a20);
+  a36=(a36/a39);
+  a06=(a06-a36);
+  a28=(a28*a35);
+  a06=(a06+a28);
+  a28=(a22*a06);
+  a28=(a38*a28);
+  a28=(a37*a28);
+  a32=(a32+a28);
+  if (res[1]!=0) res[1][9]=a32;
+  a15=(a15*a06);
+  a15=(a38*a15);
+  a15=(a37*a15);
+  a11=(a11+a15);
+  if (res[1]!=0) res[1][10]=a11;
+  a18=(a18*a06);
+  a18=(a38*a18);
+  a18=(a37*a18);
+  a13=(a13+a18);
+  if (res[1]!=0) res[1][11]=a13;
+  a18=arg[7]? arg[7][12] : 0;
+  if (res[1]!=0) res[1][12]=a18;
+  a07=(a07*a06);
+  a38=(a38*a07);
+  a37=(a37*a38);
+  a14=(a14+a37);
+  if (res[1]!=0) res[1][13]=a14;
+  if (res[2]!=0) res[2][0]=a03;
+  if (res[2]!=0) res[2][1]=a33;
+  a37=0.;
+  if (res[3]!=0) res[3][0]=a37;
+  if (res[3]!=0) res[3][1]=a37;
+  a37=arg[2]? arg[2][0] : 0;
+  a03=(a37-a03);
+  if (res[4]!=0) res[4][0]=a03;
+  a03=arg[2]? arg[2][1] : 0;
+  a33=(a03-a33);
+  if (res[4]!=0) res[4][1]=a33;
+  a09=(a09+a05);
+  a31=(a31+a29);
+  a09=(a09+a31);
+  a37=(a37+a03);
+  a09=(a09+a37);
+  a26=(a26+a34);
+  a09=(a09+a26);
+  a17=(a17+a20);
+  a09=(a09+a17);
+  a01=(a01+a22);
+  a09=(a09+a01);
+  a01=arg[6]? arg[6][0] : 0;
+  a22=arg[6]? arg[6][1] : 0;
+  a01=(a01+a22);
+  a09=(a09+a01);
+  a30=(a30+a23);
+  a09=(a09+a30);
+  a24=(a24+a19);
+  a24=(a24+a00);
+  a24=(a24+a02);
+  a24=(a24+a04);
+  a24=(a24+a08);
+  a24=(a24+a10);
+  a24=(a24+a16);
+  a24=(a24+a25);
+  a24=(a24+a32);
+  a24=(a24+a11);
+  a24=(a24+a13);
+  a24=(a24+a18);
+  a24=(a24+a14);
+  a09=(a09+a24);
+  if (res[5]!=0) res[5][0]=a09;
   return 0;
 }
 
@@ -308,9 +370,9 @@ CASADI_SYMBOL_EXPORT void two_link_benchmark_torque_level_law_incref(void) {
 CASADI_SYMBOL_EXPORT void two_link_benchmark_torque_level_law_decref(void) {
 }
 
-CASADI_SYMBOL_EXPORT casadi_int two_link_benchmark_torque_level_law_n_in(void) { return 8;}
+CASADI_SYMBOL_EXPORT casadi_int two_link_benchmark_torque_level_law_n_in(void) { return 9;}
 
-CASADI_SYMBOL_EXPORT casadi_int two_link_benchmark_torque_level_law_n_out(void) { return 5;}
+CASADI_SYMBOL_EXPORT casadi_int two_link_benchmark_torque_level_law_n_out(void) { return 6;}
 
 CASADI_SYMBOL_EXPORT casadi_real two_link_benchmark_torque_level_law_default_in(casadi_int i) {
   switch (i) {
@@ -328,6 +390,7 @@ CASADI_SYMBOL_EXPORT const char* two_link_benchmark_torque_level_law_name_in(cas
     case 5: return "ddqd";
     case 6: return "dddqd";
     case 7: return "xc";
+    case 8: return "dt";
     default: return 0;
   }
 }
@@ -335,10 +398,11 @@ CASADI_SYMBOL_EXPORT const char* two_link_benchmark_torque_level_law_name_in(cas
 CASADI_SYMBOL_EXPORT const char* two_link_benchmark_torque_level_law_name_out(casadi_int i) {
   switch (i) {
     case 0: return "u";
-    case 1: return "dxc";
+    case 1: return "xc_next";
     case 2: return "Id";
     case 3: return "dId";
     case 4: return "Itilde";
+    case 5: return "check";
     default: return 0;
   }
 }
@@ -353,6 +417,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* two_link_benchmark_torque_level_law_spars
     case 5: return casadi_s0;
     case 6: return casadi_s0;
     case 7: return casadi_s1;
+    case 8: return casadi_s2;
     default: return 0;
   }
 }
@@ -364,21 +429,22 @@ CASADI_SYMBOL_EXPORT const casadi_int* two_link_benchmark_torque_level_law_spars
     case 2: return casadi_s0;
     case 3: return casadi_s0;
     case 4: return casadi_s0;
+    case 5: return casadi_s2;
     default: return 0;
   }
 }
 
 CASADI_SYMBOL_EXPORT int two_link_benchmark_torque_level_law_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
-  if (sz_arg) *sz_arg = 8;
-  if (sz_res) *sz_res = 5;
+  if (sz_arg) *sz_arg = 9;
+  if (sz_res) *sz_res = 6;
   if (sz_iw) *sz_iw = 0;
   if (sz_w) *sz_w = 0;
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int two_link_benchmark_torque_level_law_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
-  if (sz_arg) *sz_arg = 8*sizeof(const casadi_real*);
-  if (sz_res) *sz_res = 5*sizeof(casadi_real*);
+  if (sz_arg) *sz_arg = 9*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 6*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
   if (sz_w) *sz_w = 0*sizeof(casadi_real);
   return 0;

@@ -1,0 +1,90 @@
+"""``python -m benchmarks.target_resources``: firmware resources on the Cortex-M targets.
+
+For the two-link benchmark's three laws on the Cortex-M4F (float) and the ur5 and panda float
+laws on the Cortex-M7: .text of the law and of the image, static and measured stack, and the
+emulated instructions per step on the states of a host sampled-mode run (1 kHz). For the
+two-link laws also the bit-for-bit comparison of the emulated step with the host build of the
+same C on 1,000 random and extreme inputs (libm routed to the image's, and with glibc's).
+Prints a markdown table; not part of the test suite.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+import robot_models
+from codegen.target import Emulator, HostReference, build_elf, emit_firmware
+from controllers import build_law
+from studies.scenario import arm_scenario, default_gains, paper_scenario
+from studies.target import build_for_target
+
+BENCHMARK_LAWS = ("full", "simplified", "torque_level")
+
+
+def bit_for_bit(law_name: str, work: Path, inputs: int = 1000) -> dict:
+    """Emulated u against the host build, with the image's libm and with the host's."""
+    dyn = robot_models.derive(robot_models.load_robot("two_link_benchmark"))
+    law = build_law(law_name, dyn, default_gains("two_link_benchmark", 2))
+    fw = emit_firmware(law, work / f"bits_{law_name}", "cortex-m4f")
+    emu = Emulator(build_elf(fw))
+    routed, plain = HostReference(fw, libm=emu), HostReference(fw)
+    q0, qd0 = np.deg2rad([-30.0, -70.0]), np.zeros(2)
+    emu.init(q0, qd0), routed.init(q0, qd0), plain.init(q0, qd0)
+    base, reals = emu.state_bytes(), routed.reals()
+    rng = np.random.default_rng(2026)
+    differ = {"routed_libm": 0, "host_libm": 0}
+    for i in range(inputs):
+        v = rng.uniform(-3, 3, 14)
+        if i % 4 == 3:
+            v = v * 10.0 ** rng.integers(-3, 6, 14)
+        args = [v[2 * j : 2 * j + 2] for j in range(7)]
+        emu.set_state_bytes(base)
+        routed.set_reals(reals)
+        plain.set_reals(reals)
+        u = emu.step(*args, 1e-3)[1].tobytes()
+        differ["routed_libm"] += routed.step(*args, 1e-3)[1].tobytes() != u
+        differ["host_libm"] += plain.step(*args, 1e-3)[1].tobytes() != u
+    return {"inputs": inputs, **differ}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--horizon", type=float, default=10.0, help="two-link scenario horizon [s]")
+    parser.add_argument("--arm-horizon", type=float, default=2.0, help="ur5/panda scenario horizon [s]")
+    parser.add_argument("--json", default=None, help="also write the results here")
+    args = parser.parse_args()
+    rows = []
+    with tempfile.TemporaryDirectory(prefix="rled-target-") as tmp:
+        work = Path(tmp)
+        jobs = [("two_link_benchmark", law, "cortex-m4f", paper_scenario(horizon=args.horizon)) for law in BENCHMARK_LAWS]
+        for robot in ("ur5", "panda"):
+            jobs += [(robot, law, "cortex-m7", arm_scenario(robot, horizon=args.arm_horizon)) for law in BENCHMARK_LAWS]
+        for robot, law, target, scenario in jobs:
+            start = time.perf_counter()
+            built = build_for_target(robot, law, target, work / f"{robot}_{law}_{target}", scenario, real="float")
+            row = {"robot": robot, **built.report, "wall_s": time.perf_counter() - start}
+            if robot == "two_link_benchmark":
+                row["bit_for_bit"] = bit_for_bit(law, work)
+            rows.append(row)
+    print("| robot | law | target | .text law / image [B] | .data / .bss [B] | stack static / measured [B] "
+          "| instructions/step min / median / max | bit-for-bit differences (image libm / glibc) |")
+    print("|---|---|---|---|---|---|---|---|")
+    for r in rows:
+        ins, st, tx = r["instructions_per_step"], r["stack_bytes"], r["text_bytes"]
+        bits = r.get("bit_for_bit")
+        bits_cell = f"{bits['routed_libm']} / {bits['host_libm']} of {bits['inputs']}" if bits else "–"
+        print(f"| {r['robot']} | {r['law']} | {r['target']} | {tx['law']} / {tx['image']} | {r['data_bytes']} / "
+              f"{r['bss_bytes']} | {st['static']} / {st['measured']} | {ins['min']} / {ins['median']:g} / {ins['max']} "
+              f"| {bits_cell} |")
+    if args.json:
+        Path(args.json).write_text(json.dumps(rows, indent=2) + "\n")
+
+
+if __name__ == "__main__":
+    main()
