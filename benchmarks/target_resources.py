@@ -56,7 +56,7 @@ def bit_for_bit(law_name: str, work: Path, inputs: int = 1000) -> dict:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--horizon", type=float, default=10.0, help="two-link scenario horizon [s]")
-    parser.add_argument("--arm-horizon", type=float, default=2.0, help="ur5/panda scenario horizon [s]")
+    parser.add_argument("--arm-horizon", type=float, default=1.0, help="ur5/panda scenario horizon [s]")
     parser.add_argument("--json", default=None, help="also write the results here")
     args = parser.parse_args()
     rows = []

@@ -105,11 +105,12 @@ def test_double_is_refused_on_a_float_only_fpu_and_built_on_the_m7(laws, tmp_pat
     build = build_elf(emit_firmware(laws("torque_level"), tmp_path / "m7", "cortex-m7", real="double"))
     assert not [s for s in build.symbols if s.startswith("__aeabi_d")]  # the M7 FPU does double
     fw = emit_firmware(laws("torque_level"), tmp_path / "m7f", "cortex-m7")
-    build_elf(fw)  # newlib's float libm on the M7 computes in hardware double: allowed
+    emu = Emulator(build_elf(fw))  # the single-precision M7 configuration: float libm throughout
+    assert emu.init(Q0, QD0)[0] == 0 and emu.step(*random_inputs(np.random.default_rng(3), 1)[0], 1e-3)[0] == 0
     text = fw.capi.source.read_text()
     fw.capi.source.write_text(text.replace("  s->steps++;", "  u_out[0] = (casadi_real)sin((double)u_out[0]);\n  s->steps++;"))
     with pytest.raises(DoublePrecisionError, match="sin"):
-        build_elf(fw)  # but the law's own objects may not call double libm
+        build_elf(fw)  # and no double slips in
 
 
 def test_emulated_step_equals_host_build_bit_for_bit(laws, tmp_path):

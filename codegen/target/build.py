@@ -88,13 +88,13 @@ def build_elf(fw: Firmware) -> ElfBuild:
         objects.append(obj)
     elf = out / fw.elf_name
     map_file = build_dir / f"{Path(fw.elf_name).stem}.map"
-    link = [gcc, *fw.target.machine_flags, *LINK_FLAGS, f"-Wl,-Map={map_file}", *map(str, objects),
+    link = [gcc, *fw.target.machine_flags(fw.real), *LINK_FLAGS, f"-Wl,-Map={map_file}", *map(str, objects),
             "-lm", "-o", str(elf)]  # fmt: skip
     _run(link, fw.elf_name, out)
     symbols = read_symbols(elf)
     if fw.real == "float":
         used = set(symbols)
-        if fw.target.double_fpu:  # see Target.double_fpu: audit what the law's objects reference
+        if fw.target.double_fpu and not fw.target.fpu_float:  # see Target.double_fpu
             used = set().union(*(undefined_symbols(obj) for obj in objects))
         bad = sorted(name for name in used if _DOUBLE_SYMBOL.match(name))
         if bad:

@@ -76,7 +76,7 @@ class Firmware:
 
     @property
     def cflags(self) -> tuple[str, ...]:
-        return (*STRICT_TARGET_FLAGS, *CODE_FLAGS, *self.target.machine_flags)
+        return (*STRICT_TARGET_FLAGS, *CODE_FLAGS, *self.target.machine_flags(self.real))
 
 
 def emit_firmware(law: Any, out_dir: Path | str, target: Target | str, *, real: str = "float",

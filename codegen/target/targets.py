@@ -27,10 +27,14 @@ class Target:
     clock_hz: float = 168e6
     """Clock of the CPU load estimate (the STM32F4's 168 MHz; 216 MHz for an STM32F7)."""
 
-    @property
-    def machine_flags(self) -> tuple[str, ...]:
+    fpu_float: str | None = None
+    """FPU of float images when it differs (the M7's single-precision configuration: its libm
+    is then float code throughout, and the image runs on either M7 variant)."""
+
+    def machine_flags(self, real: str) -> tuple[str, ...]:
         """-mcpu/-mfpu/-mfloat-abi flags (hard-float ABI: floats travel in FPU registers)."""
-        return (f"-mcpu={self.cpu}", "-mthumb", f"-mfpu={self.fpu}", "-mfloat-abi=hard")
+        fpu = self.fpu_float if real == "float" and self.fpu_float else self.fpu
+        return (f"-mcpu={self.cpu}", "-mthumb", f"-mfpu={fpu}", "-mfloat-abi=hard")
 
     def check_real(self, real: str) -> str:
         """``real`` if this target's FPU runs it, else ValueError naming the alternatives."""
@@ -46,7 +50,7 @@ TARGETS: dict[str, Target] = {
     "cortex-m4f": Target("cortex-m4f", "cortex-m4", "fpv4-sp-d16", ("float",), "UC_CPU_ARM_CORTEX_M4"),
     "cortex-m7": Target(
         "cortex-m7", "cortex-m7", "fpv5-d16", ("float", "double"), "UC_CPU_ARM_CORTEX_M7",
-        ram_kb=256, clock_hz=216e6, double_fpu=True,
+        ram_kb=256, clock_hz=216e6, double_fpu=True, fpu_float="fpv5-sp-d16",
     ),  # fmt: skip
 }
 
