@@ -10,6 +10,7 @@ from .cli import add_robot_options, echo, load_cli_robot
 
 
 def _cmd_codegen(args: argparse.Namespace) -> int:
+    args.real = args.real_explicit or "double"
     from .generate import GENERATED_DIR, generate_all, generate_law
 
     if args.all:
@@ -20,6 +21,8 @@ def _cmd_codegen(args: argparse.Namespace) -> int:
         return 0
     if not args.robot or not args.law or not args.out:
         raise ValueError("rled codegen needs --robot NAME --law LAW --out DIR (or --all)")
+    if args.target:
+        return _cmd_target(args)
     import robot_models
 
     dynamics = robot_models.derive(load_cli_robot(args))  # the robot, resolved once
@@ -29,13 +32,40 @@ def _cmd_codegen(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_target(args: argparse.Namespace) -> int:
+    import robot_models
+
+    from .outputs import check_target, owned_output
+    from .scenario import default_scenario
+    from .target import build_for_target
+
+    target = check_target(args.out, args.force)  # refused before the cross build, not after it
+    robot = load_cli_robot(args)  # the robot, resolved once
+    scenario = default_scenario(robot)
+    if args.horizon is not None:
+        scenario = scenario.replace(horizon=args.horizon)
+    real = args.real_explicit or "float"
+    command = f"rled codegen --robot {args.robot} --law {args.law} --target {args.target} --real {real}"
+    with owned_output(target, command, force=args.force) as staging:
+        built = build_for_target(robot.name, args.law, args.target, staging, scenario, real=real,
+                                 dynamics=robot_models.derive(robot))  # fmt: skip
+    echo(built.table)
+    echo(f"wrote {target / 'target-report.json'}")
+    return 0
+
+
 def register(sub: argparse._SubParsersAction, handlers: dict) -> None:
     """Add the codegen subcommand."""
     p = sub.add_parser("codegen", help="generate embedded C for a control law")
     add_robot_options(p)
     p.add_argument("--law", choices=law_names(), help="which law")
     p.add_argument("--out", help="output directory (with --all: default generated/)")
-    p.add_argument("--real", choices=["double", "float"], default="double", help="casadi_real type")
+    p.add_argument("--real", choices=["double", "float"], default=None, dest="real_explicit",
+                   help="casadi_real type (default double; float with --target)")
+    p.add_argument("--target", choices=["cortex-m4f", "cortex-m7"], default=None,
+                   help="cross-build for a microcontroller and write target-report.json")
+    p.add_argument("--horizon", type=float, default=None,
+                   help="with --target: seconds of the scenario whose states the step is measured on (default 10)")
     p.add_argument("--all", action="store_true", help="regenerate the committed generated/ tree")
     p.add_argument("--force", action="store_true",
                    help="write into an existing directory rled did not create (its other files are kept)")

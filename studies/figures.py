@@ -11,10 +11,10 @@ matplotlib.use("Agg")  # files only; no display is assumed
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from controllers import OUTPUT_LAYOUT, law_spec  # noqa: E402
+from controllers import OUTPUT_LAYOUT  # noqa: E402
 
 from .metrics import tracking_error_deg  # noqa: E402
-from .run import ScenarioRun  # noqa: E402
+from .run import LawRun, ScenarioRun  # noqa: E402
 
 
 
@@ -25,13 +25,15 @@ def _save(fig: plt.Figure, path: Path, dpi: int) -> Path:
     return path
 
 
-def _label(name: str) -> str:
-    return law_spec(name).label
+def _label(key: str, law_run: LawRun) -> str:
+    """The registry's label of the run's law; a run logged under another key (e.g. ``pil``) says so."""
+    spec = law_run.loop.law.spec
+    return spec.label if key == spec.name else f"{spec.label} ({key})"
 
 
-def _style(name: str) -> str:
+def _style(law_run: LawRun) -> str:
     """Solid for the laws with the robust current loop, dotted for those that neglect the motors."""
-    return "-" if law_spec(name).switches else ":"
+    return "-" if law_run.loop.law.spec.switches else ":"
 
 
 def _error_figure(run: ScenarioRun, laws: list[str], joint: int, title: str, path: Path) -> Path | None:
@@ -41,7 +43,7 @@ def _error_figure(run: ScenarioRun, laws: list[str], joint: int, title: str, pat
     fig, ax = plt.subplots(figsize=(7, 3.6))
     for law in present:
         r = run.runs[law]
-        ax.plot(r.result.t, tracking_error_deg(r)[:, joint], _style(law), label=_label(law), lw=1.2)
+        ax.plot(r.result.t, tracking_error_deg(r)[:, joint], _style(r), label=_label(law, r), lw=1.2)
     ax.set_xlabel("time [s]")
     ax.set_ylabel(f"q{joint + 1} - q{joint + 1}d [deg]")
     ax.set_title(title)
@@ -75,7 +77,7 @@ def tracking_figure(run: ScenarioRun, out_dir: Path) -> Path:
     for law, r in run.runs.items():
         err = tracking_error_deg(r)
         for j in range(n):
-            axes[j, 0].plot(r.result.t, err[:, j], _style(law), label=_label(law), lw=1.0)
+            axes[j, 0].plot(r.result.t, err[:, j], _style(r), label=_label(law, r), lw=1.0)
     for j in range(n):
         axes[j, 0].set_ylabel(f"e{j + 1} [deg]")
         axes[j, 0].grid(True, alpha=0.3)
@@ -119,7 +121,7 @@ def diagnostic_figures(run: ScenarioRun, out_dir: Path) -> list[Path]:
         for a in axes.flat:
             a.grid(True, alpha=0.3)
             a.set_xlabel("time [s]")
-        fig.suptitle(f"{run.dynamics.robot_name}: {_label(law)}")
+        fig.suptitle(f"{run.dynamics.robot_name}: {_label(law, run.runs[law])}")
         paths.append(_save(fig, out_dir / f"diagnostics_{law}.png", dpi=90))
     return paths
 

@@ -81,7 +81,7 @@ def test_toy_law_through_codegen(toy_law, tmp_path, capsys):
     rng = np.random.default_rng(5)
     q, dq, current, qd, dqd, ddqd, dddqd = (rng.uniform(-1, 1, 2) for _ in range(7))
     xc = rng.uniform(-1, 1, compiled.size1_in(7))
-    u, _, Id, dId, Itilde = (np.array(o).ravel() for o in compiled(q, dq, 20 * current, qd, dqd, ddqd, dddqd, xc))
+    u, _, Id, dId, Itilde, _ = (np.array(o).ravel() for o in compiled(q, dq, 20 * current, qd, dqd, ddqd, dddqd, xc, 1e-3))
     nominal = load_robot("two_link_benchmark").nominal_actuators
     np.testing.assert_allclose(u, nominal.R * Id + 0.5 * nominal.Ke * (dq + dqd), rtol=1e-12)
     np.testing.assert_allclose(Itilde, 20 * current - Id, rtol=1e-12, atol=1e-12)

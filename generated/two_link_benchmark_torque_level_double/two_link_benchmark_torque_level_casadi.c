@@ -38,6 +38,7 @@ extern "C" {
 #define casadi_f1 CASADI_PREFIX(f1)
 #define casadi_s0 CASADI_PREFIX(s0)
 #define casadi_s1 CASADI_PREFIX(s1)
+#define casadi_s2 CASADI_PREFIX(s2)
 
 /* Symbol visibility in DLLs */
 #ifndef CASADI_SYMBOL_EXPORT
@@ -65,14 +66,17 @@ CASADI_SYMBOL_EXPORT int two_link_benchmark_torque_level_casadi_casadi_real_size
 
 static const casadi_int casadi_s0[3] = {2, 1, 1};
 static const casadi_int casadi_s1[3] = {14, 1, 1};
+static const casadi_int casadi_s2[3] = {1, 1, 1};
 
-/* two_link_benchmark_torque_level_law:(q[2],dq[2],I[2],qd[2],dqd[2],ddqd[2],dddqd[2],xc[14])->(u[2],dxc[14],Id[2],dId[2],Itilde[2]) */
+/* two_link_benchmark_torque_level_law:(q[2],dq[2],I[2],qd[2],dqd[2],ddqd[2],dddqd[2],xc[14],dt)->(u[2],xc_next[14],Id[2],dId[2],Itilde[2],check) */
 static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)iw;
   (void)w;
   (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
+  casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
+  casadi_real a36, a37, a38, a39;
   a00=4.8995440361831200e-01;
   a01=arg[5]? arg[5][0] : 0;
   a00=(a00*a01);
@@ -130,154 +134,212 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a02=(a00+a02);
   a02=(a02+a00);
   a00=arg[7]? arg[7][2] : 0;
-  a00=(a02*a00);
-  a05=-4.8995440361830900e-01;
-  a05=(a05*a01);
-  a09=-9.9215766732707600e-02;
-  a09=(a09*a19);
-  a09=(a05+a09);
+  a05=(a02*a00);
+  a09=-4.8995440361830900e-01;
+  a09=(a09*a01);
+  a12=-9.9215766732707600e-02;
+  a12=(a12*a19);
+  a12=(a09+a12);
   a19=9.9999999999999700e-01;
-  a12=arg[5]? arg[5][1] : 0;
-  a01=(a01+a12);
-  a19=(a19*a01);
-  a09=(a09+a19);
-  a09=(a09+a05);
-  a05=arg[7]? arg[7][4] : 0;
-  a05=(a09*a05);
-  a00=(a00+a05);
-  a05=2.2222222222222201e+00;
-  a01=(a01*a18);
+  a08=arg[5]? arg[5][1] : 0;
+  a15=(a01+a08);
+  a19=(a19*a15);
+  a12=(a12+a19);
+  a12=(a12+a09);
+  a09=arg[7]? arg[7][4] : 0;
+  a21=(a12*a09);
+  a05=(a05+a21);
+  a21=2.2222222222222201e+00;
+  a15=(a15*a18);
   a20=(a10*a20);
-  a01=(a01+a20);
-  a01=(a01+a11);
-  a01=(a01-a04);
-  a01=(a05*a01);
+  a15=(a15+a20);
+  a15=(a15+a11);
+  a15=(a15-a04);
+  a15=(a21*a15);
   a20=arg[7]? arg[7][5] : 0;
-  a20=(a01*a20);
-  a00=(a00+a20);
-  a20=8.1580041580041520e+00;
-  a20=(a20*a07);
+  a18=(a15*a20);
+  a05=(a05+a18);
+  a18=8.1580041580041520e+00;
+  a18=(a18*a07);
   a07=3.7422037422037402e-01;
   a07=(a07*a13);
-  a20=(a20+a07);
+  a18=(a18+a07);
   a07=arg[7]? arg[7][6] : 0;
-  a07=(a20*a07);
-  a00=(a00+a07);
-  a07=arg[7]? arg[7][7] : 0;
-  a07=(a04*a07);
-  a00=(a00+a07);
-  a07=1.5000000000000003e+02;
-  a13=arg[7]? arg[7][0] : 0;
-  a18=1.0000000000000002e+01;
-  a08=arg[3]? arg[3][0] : 0;
-  a06=(a06-a08);
-  a08=(a18*a06);
-  a08=(a13+a08);
-  a15=8.;
-  a21=(a15*a06);
-  a21=(a08+a21);
-  a21=(a07*a21);
-  a00=(a00-a21);
-  a21=1.6530000000000001e+01;
-  a22=arg[1]? arg[1][0] : 0;
-  a21=(a21*a22);
-  a21=(a00+a21);
-  if (res[0]!=0) res[0][0]=a21;
-  a21=arg[7]? arg[7][9] : 0;
-  a21=(a12*a21);
-  a23=-1.0000000000000100e+00;
-  a23=(a23*a12);
-  a19=(a19+a23);
-  a23=arg[7]? arg[7][10] : 0;
-  a23=(a19*a23);
-  a21=(a21+a23);
+  a13=(a18*a07);
+  a05=(a05+a13);
+  a13=arg[7]? arg[7][7] : 0;
+  a22=(a04*a13);
+  a05=(a05+a22);
+  a22=1.5000000000000003e+02;
+  a23=arg[7]? arg[7][0] : 0;
+  a24=1.0000000000000002e+01;
+  a25=arg[3]? arg[3][0] : 0;
+  a26=(a06-a25);
+  a27=(a24*a26);
+  a27=(a23+a27);
+  a28=8.;
+  a29=(a28*a26);
+  a29=(a27+a29);
+  a29=(a22*a29);
+  a05=(a05-a29);
+  a29=1.6530000000000001e+01;
+  a30=arg[1]? arg[1][0] : 0;
+  a29=(a29*a30);
+  a29=(a05+a29);
+  if (res[0]!=0) res[0][0]=a29;
+  a31=arg[7]? arg[7][9] : 0;
+  a32=(a08*a31);
+  a33=-1.0000000000000100e+00;
+  a33=(a33*a08);
+  a19=(a19+a33);
+  a33=arg[7]? arg[7][10] : 0;
+  a34=(a19*a33);
+  a32=(a32+a34);
   a10=(a10*a16);
   a10=(a10+a11);
   a10=(a10-a04);
-  a05=(a05*a10);
+  a21=(a21*a10);
   a10=arg[7]? arg[7][11] : 0;
-  a10=(a05*a10);
-  a21=(a21+a10);
-  a10=arg[7]? arg[7][13] : 0;
-  a10=(a04*a10);
-  a21=(a21+a10);
-  a10=arg[7]? arg[7][1] : 0;
-  a11=arg[3]? arg[3][1] : 0;
-  a03=(a03-a11);
-  a11=(a18*a03);
-  a11=(a10+a11);
-  a15=(a15*a03);
-  a15=(a11+a15);
-  a07=(a07*a15);
-  a21=(a21-a07);
-  a07=1.4539999999999999e+01;
-  a15=arg[1]? arg[1][1] : 0;
-  a07=(a07*a15);
-  a07=(a21+a07);
-  if (res[0]!=0) res[0][1]=a07;
-  a07=-6.3245553203367590e+00;
-  a16=(a18*a06);
-  a13=(a13+a16);
-  a13=(a07*a13);
-  if (res[1]!=0) res[1][0]=a13;
-  a18=(a18*a03);
-  a10=(a10+a18);
-  a07=(a07*a10);
-  if (res[1]!=0) res[1][1]=a07;
-  a07=-2.0000000000000001e-01;
-  a22=(a22-a14);
-  a14=3.1622776601683795e+00;
-  a08=(a08/a14);
-  a22=(a22-a08);
-  a08=2.5298221281347035e+00;
-  a06=(a08*a06);
-  a22=(a22+a06);
-  a02=(a02*a22);
-  a02=(a07*a02);
-  if (res[1]!=0) res[1][2]=a02;
-  a02=0.;
+  a11=(a21*a10);
+  a32=(a32+a11);
+  a11=arg[7]? arg[7][13] : 0;
+  a16=(a04*a11);
+  a32=(a32+a16);
+  a16=arg[7]? arg[7][1] : 0;
+  a34=arg[3]? arg[3][1] : 0;
+  a35=(a03-a34);
+  a36=(a24*a35);
+  a36=(a16+a36);
+  a28=(a28*a35);
+  a28=(a36+a28);
+  a22=(a22*a28);
+  a32=(a32-a22);
+  a22=1.4539999999999999e+01;
+  a28=arg[1]? arg[1][1] : 0;
+  a22=(a22*a28);
+  a22=(a32+a22);
+  if (res[0]!=0) res[0][1]=a22;
+  a37=arg[8]? arg[8][0] : 0;
+  a38=-6.3245553203367590e+00;
+  a39=(a24*a26);
+  a39=(a23+a39);
+  a39=(a38*a39);
+  a39=(a37*a39);
+  a23=(a23+a39);
+  if (res[1]!=0) res[1][0]=a23;
+  a24=(a24*a35);
+  a24=(a16+a24);
+  a38=(a38*a24);
+  a38=(a37*a38);
+  a16=(a16+a38);
+  if (res[1]!=0) res[1][1]=a16;
+  a38=-2.0000000000000001e-01;
+  a24=(a30-a14);
+  a39=3.1622776601683795e+00;
+  a27=(a27/a39);
+  a24=(a24-a27);
+  a27=2.5298221281347035e+00;
+  a26=(a27*a26);
+  a24=(a24+a26);
+  a02=(a02*a24);
+  a02=(a38*a02);
+  a02=(a37*a02);
+  a00=(a00+a02);
+  if (res[1]!=0) res[1][2]=a00;
+  a02=arg[7]? arg[7][3] : 0;
   if (res[1]!=0) res[1][3]=a02;
-  a09=(a09*a22);
-  a09=(a07*a09);
+  a12=(a12*a24);
+  a12=(a38*a12);
+  a12=(a37*a12);
+  a09=(a09+a12);
   if (res[1]!=0) res[1][4]=a09;
-  a01=(a01*a22);
-  a01=(a07*a01);
-  if (res[1]!=0) res[1][5]=a01;
-  a20=(a20*a22);
-  a20=(a07*a20);
-  if (res[1]!=0) res[1][6]=a20;
-  a22=(a04*a22);
-  a22=(a07*a22);
-  if (res[1]!=0) res[1][7]=a22;
-  if (res[1]!=0) res[1][8]=a02;
-  a15=(a15-a17);
-  a11=(a11/a14);
-  a15=(a15-a11);
-  a08=(a08*a03);
-  a15=(a15+a08);
-  a12=(a12*a15);
-  a12=(a07*a12);
-  if (res[1]!=0) res[1][9]=a12;
-  a19=(a19*a15);
-  a19=(a07*a19);
-  if (res[1]!=0) res[1][10]=a19;
-  a05=(a05*a15);
-  a05=(a07*a05);
-  if (res[1]!=0) res[1][11]=a05;
-  if (res[1]!=0) res[1][12]=a02;
-  a04=(a04*a15);
-  a07=(a07*a04);
-  if (res[1]!=0) res[1][13]=a07;
-  if (res[2]!=0) res[2][0]=a00;
-  if (res[2]!=0) res[2][1]=a21;
-  if (res[3]!=0) res[3][0]=a02;
-  if (res[3]!=0) res[3][1]=a02;
-  a02=arg[2]? arg[2][0] : 0;
-  a02=(a02-a00);
-  if (res[4]!=0) res[4][0]=a02;
-  a02=arg[2]? arg[2][1] : 0;
-  a02=(a02-a21);
-  if (res[4]!=0) res[4][1]=a02;
+  a15=(a15*a24);
+  a15=(a38*a15);
+  a15=(a37*a15);
+  a20=(a20+a15);
+  if (res[1]!=0) res[1][5]=a20;
+  a18=(a18*a24);
+  a18=(a38*a18);
+  a18=(a37*a18);
+  a07=(a07+a18);
+  if (res[1]!=0) res[1][6]=a07;
+  a24=(a04*a24);
+  a24=(a38*a24);
+  a24=(a37*a24);
+  a13=(a13+a24);
+  if (res[1]!=0) res[1][7]=a13;
+  a24=arg[7]? arg[7][8] : 0;
+  if (res[1]!=0) res[1][8]=a24;
+  a18=(a28-a17);
+  a36=(a36/a39);
+  a18=(a18-a36);
+  a27=(a27*a35);
+  a18=(a18+a27);
+  a27=(a08*a18);
+  a27=(a38*a27);
+  a27=(a37*a27);
+  a31=(a31+a27);
+  if (res[1]!=0) res[1][9]=a31;
+  a19=(a19*a18);
+  a19=(a38*a19);
+  a19=(a37*a19);
+  a33=(a33+a19);
+  if (res[1]!=0) res[1][10]=a33;
+  a21=(a21*a18);
+  a21=(a38*a21);
+  a21=(a37*a21);
+  a10=(a10+a21);
+  if (res[1]!=0) res[1][11]=a10;
+  a21=arg[7]? arg[7][12] : 0;
+  if (res[1]!=0) res[1][12]=a21;
+  a04=(a04*a18);
+  a38=(a38*a04);
+  a37=(a37*a38);
+  a11=(a11+a37);
+  if (res[1]!=0) res[1][13]=a11;
+  if (res[2]!=0) res[2][0]=a05;
+  if (res[2]!=0) res[2][1]=a32;
+  a37=0.;
+  if (res[3]!=0) res[3][0]=a37;
+  if (res[3]!=0) res[3][1]=a37;
+  a37=arg[2]? arg[2][0] : 0;
+  a05=(a37-a05);
+  if (res[4]!=0) res[4][0]=a05;
+  a05=arg[2]? arg[2][1] : 0;
+  a32=(a05-a32);
+  if (res[4]!=0) res[4][1]=a32;
+  a06=(a06+a03);
+  a30=(a30+a28);
+  a06=(a06+a30);
+  a37=(a37+a05);
+  a06=(a06+a37);
+  a25=(a25+a34);
+  a06=(a06+a25);
+  a14=(a14+a17);
+  a06=(a06+a14);
+  a01=(a01+a08);
+  a06=(a06+a01);
+  a01=arg[6]? arg[6][0] : 0;
+  a08=arg[6]? arg[6][1] : 0;
+  a01=(a01+a08);
+  a06=(a06+a01);
+  a29=(a29+a22);
+  a06=(a06+a29);
+  a23=(a23+a16);
+  a23=(a23+a00);
+  a23=(a23+a02);
+  a23=(a23+a09);
+  a23=(a23+a20);
+  a23=(a23+a07);
+  a23=(a23+a13);
+  a23=(a23+a24);
+  a23=(a23+a31);
+  a23=(a23+a33);
+  a23=(a23+a10);
+  a23=(a23+a21);
+  a23=(a23+a11);
+  a06=(a06+a23);
+  if (res[5]!=0) res[5][0]=a06;
   return 0;
 }
 
@@ -299,9 +361,9 @@ CASADI_SYMBOL_EXPORT void two_link_benchmark_torque_level_law_incref(void) {
 CASADI_SYMBOL_EXPORT void two_link_benchmark_torque_level_law_decref(void) {
 }
 
-CASADI_SYMBOL_EXPORT casadi_int two_link_benchmark_torque_level_law_n_in(void) { return 8;}
+CASADI_SYMBOL_EXPORT casadi_int two_link_benchmark_torque_level_law_n_in(void) { return 9;}
 
-CASADI_SYMBOL_EXPORT casadi_int two_link_benchmark_torque_level_law_n_out(void) { return 5;}
+CASADI_SYMBOL_EXPORT casadi_int two_link_benchmark_torque_level_law_n_out(void) { return 6;}
 
 CASADI_SYMBOL_EXPORT casadi_real two_link_benchmark_torque_level_law_default_in(casadi_int i) {
   switch (i) {
@@ -319,6 +381,7 @@ CASADI_SYMBOL_EXPORT const char* two_link_benchmark_torque_level_law_name_in(cas
     case 5: return "ddqd";
     case 6: return "dddqd";
     case 7: return "xc";
+    case 8: return "dt";
     default: return 0;
   }
 }
@@ -326,10 +389,11 @@ CASADI_SYMBOL_EXPORT const char* two_link_benchmark_torque_level_law_name_in(cas
 CASADI_SYMBOL_EXPORT const char* two_link_benchmark_torque_level_law_name_out(casadi_int i) {
   switch (i) {
     case 0: return "u";
-    case 1: return "dxc";
+    case 1: return "xc_next";
     case 2: return "Id";
     case 3: return "dId";
     case 4: return "Itilde";
+    case 5: return "check";
     default: return 0;
   }
 }
@@ -344,6 +408,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* two_link_benchmark_torque_level_law_spars
     case 5: return casadi_s0;
     case 6: return casadi_s0;
     case 7: return casadi_s1;
+    case 8: return casadi_s2;
     default: return 0;
   }
 }
@@ -355,21 +420,22 @@ CASADI_SYMBOL_EXPORT const casadi_int* two_link_benchmark_torque_level_law_spars
     case 2: return casadi_s0;
     case 3: return casadi_s0;
     case 4: return casadi_s0;
+    case 5: return casadi_s2;
     default: return 0;
   }
 }
 
 CASADI_SYMBOL_EXPORT int two_link_benchmark_torque_level_law_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
-  if (sz_arg) *sz_arg = 8;
-  if (sz_res) *sz_res = 5;
+  if (sz_arg) *sz_arg = 9;
+  if (sz_res) *sz_res = 6;
   if (sz_iw) *sz_iw = 0;
   if (sz_w) *sz_w = 0;
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int two_link_benchmark_torque_level_law_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
-  if (sz_arg) *sz_arg = 8*sizeof(const casadi_real*);
-  if (sz_res) *sz_res = 5*sizeof(casadi_real*);
+  if (sz_arg) *sz_arg = 9*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 6*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
   if (sz_w) *sz_w = 0*sizeof(casadi_real);
   return 0;
