@@ -139,7 +139,7 @@ def run(ctx: Context) -> dict:
         key = law_name if rule == "implicit" else f"{law_name} (held sgn)"
         law = ctx.law(ROBOT, law_name)
         loop = controllers.closed_loop(dyn, law, reference)
-        problem = problem_of(loop, rule)
+        problem = problem_of(loop, rule, "rk4")  # this case compares the RK4 scheme on three sides
         t0 = time.perf_counter()
         suffix = "" if rule == "implicit" else "_held"
         sim = compile_simulator(problem, name=f"bench_{ROBOT}_{law_name}{suffix}_sim")

@@ -16,6 +16,8 @@ from typing import Sequence
 import casadi as ca
 import numpy as np
 
+from .schemes import check_decay, coefficients, exponential_rk4_step
+
 log = logging.getLogger(__name__)
 
 MODES: tuple[str, ...] = ("continuous", "sampled")
@@ -93,7 +95,13 @@ class ClosedLoopProblem:
 
     Either mode:
 
-    * ``outputs(t[1], x[nx]) -> y[ny]``, diagnostics logged with the state (optional).
+    * ``outputs(t[1], x[nx]) -> y[ny]``, diagnostics logged with the state (optional);
+    * ``decay[nx]``: the diagonal rates ``lambda >= 0`` of a linear part ``dx = -lambda*x + N``
+      that the scheme integrates exactly (:mod:`codegen.schemes`; R/L on motor currents).
+      Omitted (zeros), the scheme is classical RK4. The sampled mode uses its first nxp entries;
+    * ``linear(t[1], x[nx], dt[1]) -> lambda[nx]`` (continuous mode, optional): rates taken at the start
+      of every step and frozen over it, in place of ``decay`` (an exponential Rosenbrock-like
+      choice for a state-dependent stiff part, e.g. a boundary layer's slope).
 
     Inputs and outputs are matched by position; their names are free. All must be dense
     vectors without free variables. When both modes are given they must agree on nx.
@@ -104,10 +112,12 @@ class ClosedLoopProblem:
     plant: ca.Function | None = None
     controller: ca.Function | None = None
     outputs: ca.Function | None = None
+    decay: np.ndarray | None = field(default=None, compare=False)
+    linear: ca.Function | None = None
     _sizes: dict[str, int] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
-        for role in ("rhs", "hold", "plant", "controller", "outputs"):
+        for role in ("rhs", "hold", "plant", "controller", "outputs", "linear"):
             f = getattr(self, role)
             if f is not None and not isinstance(f, ca.Function):
                 raise TypeError(f"{role} must be a casadi.Function or None, got {type(f).__name__}")
@@ -142,7 +152,15 @@ class ClosedLoopProblem:
             if self.outputs.n_in() == 3:
                 out.size_in(2, max(sizes["ns"], 0), "the third input of outputs is the held s of rhs")
             sizes["ny"] = out.size_out(0)
+        if self.linear is not None:
+            if self.rhs is None:
+                raise ValueError("linear is given without rhs; it belongs to the continuous mode")
+            lin = _Signature("linear", self.linear, [(3, 1)], "linear(t, x, dt) -> lambda")
+            lin.size_in(1, sizes["nx"], "linear takes the whole state x")
+            lin.size_in(2, 1, "the third input of linear is the step dt")
+            lin.size_out(0, sizes["nx"], "linear returns one rate per state")
         object.__setattr__(self, "_sizes", sizes)
+        object.__setattr__(self, "decay", check_decay(self.decay, sizes["nx"]))
 
     @staticmethod
     def _check_continuous(f: ca.Function, h: ca.Function | None, sizes: dict[str, int]) -> None:
@@ -243,6 +261,7 @@ class ClosedLoopProblem:
                 self.controller, [t, ("xp", nxp), ("xc", nxc)], [("u", nu), ("dxc", nxc)]
             ),
             "outputs": (self.outputs, [t, ("x", nx), ("s", ns)], [("y", self.ny)]),
+            "linear": (self.linear, [t, ("x", nx), ("dt", 1)], [("lam", nx)]),
         }
         out: dict[str, ca.Function] = {}
         for role, (f, ins, outs) in layout.items():
@@ -290,15 +309,12 @@ def _evaluate(f: ca.Function, *args: np.ndarray | float) -> list[np.ndarray]:
     return [np.asarray(ca.densify(r).full(), dtype=float).ravel(order="F") for r in f.call(dm_args)]
 
 
-def _rk4(f: ca.Function, t: float, x: np.ndarray, p: np.ndarray, dt: float) -> np.ndarray:
-    """One classical RK4 step of dx = f(t, x, p) with p held; same operation order as the C."""
-    half, sixth = 0.5 * dt, dt / 6.0
-    tm, te = t + half, t + dt
-    k1 = _evaluate(f, t, x, p)[0]
-    k2 = _evaluate(f, tm, x + half * k1, p)[0]
-    k3 = _evaluate(f, tm, x + half * k2, p)[0]
-    k4 = _evaluate(f, te, x + dt * k3, p)[0]
-    return x + sixth * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+def _step(f: ca.Function, t: float, x: np.ndarray, p: np.ndarray, dt: float,
+          decay: np.ndarray) -> np.ndarray:
+    """One step of the simulator's scheme (:mod:`codegen.schemes`) of dx = f(t, x, p), p held."""
+    coef = coefficients(decay, dt)
+    return exponential_rk4_step(lambda tt, xx, pp: _evaluate(f, tt, xx, pp)[0],
+                                t, x, p, dt, list(coef), decay)
 
 
 def reference_step(
@@ -312,9 +328,9 @@ def reference_step(
 ) -> np.ndarray:
     """The simulator's scheme evaluated in Python through CasADi, for testing the C loop.
 
-    ``mode="continuous"``: one step of size ``dt`` from ``(t, x)``: ``s = hold(t, x)``, then RK4
-    with ``s`` held. ``mode="sampled"``: one sample period ``Ts = sample_every*dt`` from a sample
-    instant ``t``: ``(u, dxc) = controller(t, xp, xc)``, ``xc + Ts*dxc``, and ``sample_every`` RK4
+    ``mode="continuous"``: one step of size ``dt`` from ``(t, x)``: ``s = hold(t, x)``, then the
+    scheme's step with ``s`` held (RK4 when the problem has no decay). ``mode="sampled"``: one sample period ``Ts = sample_every*dt`` from a sample
+    instant ``t``: ``(u, dxc) = controller(t, xp, xc)``, ``xc + Ts*dxc``, and ``sample_every``
     steps of the plant with ``u`` held. Slow (CasADi's virtual machine per stage); for tests.
     """
     if mode not in problem.modes:
@@ -330,7 +346,10 @@ def reference_step(
         rhs = problem.rhs if problem.rhs.n_in() == 3 else _uniform(
             "rhs", problem.rhs, [("t", 1), ("x", problem.nx), ("s", 0)], [("dx", problem.nx)]
         )
-        return _rk4(rhs, t, xv, s, dt)
+        decay = problem.decay
+        if problem.linear is not None:
+            decay = _evaluate(problem.linear, t, xv, dt)[0]
+        return _step(rhs, t, xv, s, dt, decay)
     plant, controller = problem.plant, problem.controller
     if plant is None or controller is None:  # unreachable: mode is in problem.modes
         raise ValueError(f"mode={mode!r} needs plant and controller")
@@ -342,5 +361,5 @@ def reference_step(
     dxc = c_out[1] if len(c_out) > 1 else np.zeros(0)
     xc_next = xc + (float(sample_every) * dt) * dxc
     for j in range(int(sample_every)):
-        xp = _rk4(plant, t + j * dt, xp, u, dt)
+        xp = _step(plant, t + j * dt, xp, u, dt, problem.decay[: problem.nxp])
     return np.concatenate([xp, xc_next])

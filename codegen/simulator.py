@@ -62,13 +62,11 @@ ends at ``t_final = t0 + steps*dt >= t0 + horizon``.
 
 C notes
 -------
-The generated functions are renamed ``rled_sim_f_<role>`` and compiled ``static`` into the
-driver's translation unit (the library exports only ``rled_sim_info`` and ``rled_sim_run``,
-and the compiler may inline the functions into the loop). CasADi's generated code leaves
-``iw``, ``w`` and ``mem`` unused in simple functions and defines query functions the driver
-never calls, so ``-Wunused-parameter`` and ``-Wunused-function`` are silenced by a
-``#pragma GCC diagnostic`` around the generated block only; the driver itself compiles under
-the full :data:`~codegen.compiler.STRICT_FLAGS`. The loop allocates nothing; work arrays are
+The generated functions are renamed ``rled_sim_f_<role>`` and generated into the driver's
+translation unit (so the compiler may inline them into the loop). The unit goes through the same
+emission and build path as the law units: :func:`codegen.emit.postprocess` (unused work-array
+parameters cast to ``void``) and :func:`codegen.build.build` (the full strict flags, a content
+hash cache); no warning is silenced. The loop allocates nothing; work arrays are
 allocated once per run by Python, and the library holds no mutable static data, so runs on
 separate threads are safe (ctypes releases the GIL during a call).
 """
@@ -90,7 +88,9 @@ import casadi as ca
 import numpy as np
 from tqdm import tqdm
 
-from codegen.compiler import STRICT_FLAGS, build_shared
+from codegen.build import build
+from codegen.emit import postprocess
+from codegen.schemes import coefficients
 from codegen.sim_problem import MODES, ClosedLoopProblem, reference_step
 
 __all__ = [
@@ -108,7 +108,7 @@ log = logging.getLogger(__name__)
 TEMPLATE = Path(__file__).with_name("templates") / "sim_driver.c"
 """The hand-written C driver."""
 
-ABI_VERSION = 1
+ABI_VERSION = 2
 """Must match RLED_SIM_ABI_VERSION in the driver."""
 
 MAX_LOG_BYTES = 2 * 1024**3
@@ -119,7 +119,7 @@ RATIO_TOL = 1e-9
 
 _STATUS_OK, _STATUS_DIVERGED, _STATUS_EVAL_FAILED, _STATUS_BAD_CALL = 0, 1, 2, 3
 _MODE_IDS = {"continuous": 0, "sampled": 1}
-_FUNCTION_NAMES = {1: "rhs", 2: "hold", 3: "plant", 4: "controller", 5: "outputs"}
+_FUNCTION_NAMES = {1: "rhs", 2: "hold", 3: "plant", 4: "controller", 5: "outputs", 6: "linear"}
 _INFO_FIELDS = (  # layout of rled_sim_info's output, see RLED_SIM_INFO_* in the driver
     "abi", "nx", "ns", "nxp", "nxc", "nu", "ny", "sz_w", "sz_iw", "int_size", "real_size", "modes",
 )
@@ -294,142 +294,202 @@ class CompiledSimulator:
         on a terminal), ``chunks`` is the number of C calls the horizon is split into.
         Raises ValueError on bad arguments and :class:`SimulationDiverged` on divergence.
         """
-        p = self.problem
-        nx, ny, nu = p.nx, p.ny, p.nu
-        if mode is None:
-            mode = p.modes[0]  # "continuous" whenever the problem has it
-        if mode not in MODES:
-            raise ValueError(f"mode={mode!r} is unknown; use one of {MODES}")
-        if mode not in p.modes:
-            missing = "rhs" if mode == "continuous" else "plant and controller"
-            raise ValueError(
-                f"mode={mode!r} is not available: the problem has no {missing} "
-                f"(it supports {p.modes})"
-            )
-        if not (_is_real(dt) and dt > 0):
-            raise ValueError(f"dt={dt!r} must be a positive finite step in seconds")
-        dt = float(dt)
-        if not _is_real(t0):
-            raise ValueError(f"t0={t0!r} must be a finite time in seconds")
-        t0 = float(t0)
-        steps = _whole_steps(horizon, dt)
-        log_every = 1 if log_dt is None else _ratio("log_dt", log_dt, dt)
-        if mode == "sampled":
-            if sample_dt is None:
-                raise ValueError(
-                    "mode='sampled' needs sample_dt, the controller period (a multiple of dt)"
-                )
-            sample_every = _ratio("sample_dt", sample_dt, dt)
-        else:
-            if sample_dt is not None:
-                raise ValueError(
-                    f"sample_dt={sample_dt!r} is only meaningful with mode='sampled'; drop it or "
-                    "switch mode"
-                )
-            sample_every = 1
-        if isinstance(chunks, bool) or not isinstance(chunks, (int, np.integer)) or chunks < 1:
-            raise ValueError(f"chunks={chunks!r} must be a positive integer")
-
-        x = np.array(x0, dtype=float)  # a copy: the C loop writes the state in place
-        if x.ndim != 1 or x.shape[0] != nx:
-            raise ValueError(f"x0 has shape {np.shape(x0)}, expected ({nx},) (nx of the problem)")
-        if not np.all(np.isfinite(x)):
-            bad = np.flatnonzero(~np.isfinite(x)).tolist()
-            raise ValueError(f"x0 has non-finite entries at indices {bad}: {x}")
-        b = np.asarray(bound, dtype=float)
-        if b.ndim == 0:
-            b = np.full(nx, float(b))
-        if b.shape != (nx,):
-            raise ValueError(
-                f"bound has shape {b.shape}; give a scalar or one bound per state, shape ({nx},)"
-            )
-        if np.any(np.isnan(b)) or np.any(b <= 0):
-            raise ValueError(f"bound={b} must be positive (inf disables a component)")
-        b = np.ascontiguousarray(b)
-        outside = list(_offending(x, b))
-        if outside:
-            raise ValueError(
-                f"x0 violates the divergence bound at indices {outside}: values "
-                f"{x[outside].tolist()}, bounds {b[outside].tolist()}; raise bound"
-            )
-
-        rows = steps // log_every + 1
-        log_bytes = rows * (1 + nx + ny) * 8
-        if log_bytes > MAX_LOG_BYTES:
-            suggestion = math.ceil(log_bytes / MAX_LOG_BYTES) * log_every * dt
-            raise ValueError(
-                f"logging every {log_every * dt:.6g} s over {steps} steps needs {rows} rows "
-                f"({log_bytes / 1024**3:.1f} GiB); use log_dt >= {suggestion:.6g}"
-            )
-        log_t = np.zeros(rows)
-        log_x = np.zeros((rows, nx))
-        log_y = np.zeros((rows, max(ny, 0)))
-        u = np.zeros(max(nu, 1))
-        w = np.zeros(max(self._info["sz_w"], 1))
-        iw = np.zeros(max(self._info["sz_iw"], 1), dtype=np.int64)
-        x_fail = np.zeros(nx)
-        info = np.zeros(2, dtype=np.int64)
-        n_logged = np.zeros(1, dtype=np.int64)
-
-        chunk = max(1, math.ceil(steps / chunks))
-        run = self._lib.rled_sim_run
-        mode_id = _MODE_IDS[mode]
+        plan = _plan(self.problem, x0, horizon=horizon, dt=dt, t0=t0, log_dt=log_dt, mode=mode,
+                     sample_dt=sample_dt, bound=bound, chunks=chunks)
+        buffers = _Buffers.allocate(self.problem, plan, self._info)
         log.debug("%s: %d steps of %g s in %s mode, %d log rows, chunks of %d",
-                  self.name, steps, dt, mode, rows, chunk)
+                  self.name, plan.steps, plan.dt, plan.mode, plan.rows, plan.chunk)
+        status, done, wall = self._loop(plan, buffers, progress)
+        res = _outcome(plan, buffers, status, done, wall, self.library)
+        log.info("%s: %d steps in %.3f s (%.0f ns/step), %d rows",
+                 self.name, plan.steps, wall, res.ns_per_step, plan.rows)
+        return res
+
+    def _loop(self, plan: "_RunPlan", b: "_Buffers", progress: bool | None) -> tuple[int, int, float]:
+        """Call the C loop in chunks; (status, steps done, wall seconds)."""
+        run = self._lib.rled_sim_run
+        mode_id = _MODE_IDS[plan.mode]
         status, done = _STATUS_OK, 0
         start = time.perf_counter()
-        with tqdm(total=steps, desc=self.name, unit="step", unit_scale=True, leave=False,
+        with tqdm(total=plan.steps, desc=self.name, unit="step", unit_scale=True, leave=False,
                   disable=None if progress is None else not progress) as bar:
-            while done < steps:
-                n = min(chunk, steps - done)
-                status = run(mode_id, done, n, log_every, sample_every, t0, dt, int(done == 0),
-                             x, u, b, log_t, log_x, log_y, rows, n_logged, x_fail, info, w, iw)
+            while done < plan.steps:
+                n = min(plan.chunk, plan.steps - done)
+                status = run(mode_id, done, n, plan.log_every, plan.sample_every, plan.t0, plan.dt,
+                             int(done == 0), b.x, b.u, plan.bound, plan.coef, plan.decay,
+                             b.log_t, b.log_x, b.log_y, plan.rows, b.n_logged, b.x_fail, b.info,
+                             b.w, b.iw)
                 if status != _STATUS_OK:
                     break
-                done = int(info[0])
+                done = int(b.info[0])
                 bar.update(n)
-        wall = time.perf_counter() - start
+        return status, done, time.perf_counter() - start
 
-        k = int(n_logged[0])
 
-        def result(n_steps: int) -> SimulationResult:
-            arrays = [np.array(a[:k]) for a in (log_t, log_x, log_y)]
-            final = x.copy()
-            for a in (*arrays, final):
-                a.setflags(write=False)
-            return SimulationResult(
-                t=arrays[0], x=arrays[1], y=arrays[2], x_final=final, t_final=t0 + n_steps * dt,
-                steps=n_steps, dt=dt, log_dt=log_every * dt,
-                sample_dt=sample_every * dt if mode == "sampled" else None, mode=mode, wall_s=wall,
-            )
+@dataclass(frozen=True, eq=False)
+class _RunPlan:
+    """A validated run: the step grid, the scheme's coefficients and the log size."""
 
-        if status == _STATUS_DIVERGED:
-            bad_step = int(info[0])
-            t_bad = t0 + bad_step * dt
-            state = x_fail.copy()
-            components = _offending(state, b)
-            partial = result(bad_step - 1)
-            t_last = float(partial.t[-1]) if k else t0
-            message = _divergence_message(t_bad, bad_step, state, b, components, k, t_last)
-            log.info(message)
-            raise SimulationDiverged(message, t=t_bad, step=bad_step, state=state,
-                                     components=components, bound=b, result=partial)
-        if status == _STATUS_EVAL_FAILED:
-            which = _FUNCTION_NAMES.get(int(info[1]), f"function #{int(info[1])}")
-            at = t0 + int(info[0]) * dt
-            raise SimulationError(
-                f"the {which} function returned an error at t={at:.9g} s (step {int(info[0])}), "
-                f"state {x.tolist()}; evaluate the problem's {which} there in Python to see why"
+    mode: str
+    dt: float
+    t0: float
+    steps: int
+    log_every: int
+    sample_every: int
+    chunk: int
+    rows: int
+    x0: np.ndarray
+    bound: np.ndarray
+    coef: np.ndarray
+    decay: np.ndarray
+
+
+def _plan(
+    p: ClosedLoopProblem, x0: Sequence[float] | np.ndarray, *, horizon: float, dt: float,
+    t0: float, log_dt: float | None, mode: str | None, sample_dt: float | None,
+    bound: float | Sequence[float] | np.ndarray, chunks: int,
+) -> _RunPlan:
+    """Validate the arguments of :meth:`CompiledSimulator.run`; every error names a fix."""
+    nx, ny = p.nx, p.ny
+    if mode is None:
+        mode = p.modes[0]  # "continuous" whenever the problem has it
+    if mode not in MODES:
+        raise ValueError(f"mode={mode!r} is unknown; use one of {MODES}")
+    if mode not in p.modes:
+        missing = "rhs" if mode == "continuous" else "plant and controller"
+        raise ValueError(
+            f"mode={mode!r} is not available: the problem has no {missing} "
+            f"(it supports {p.modes})"
+        )
+    if not (_is_real(dt) and dt > 0):
+        raise ValueError(f"dt={dt!r} must be a positive finite step in seconds")
+    dt = float(dt)
+    if not _is_real(t0):
+        raise ValueError(f"t0={t0!r} must be a finite time in seconds")
+    steps = _whole_steps(horizon, dt)
+    log_every = 1 if log_dt is None else _ratio("log_dt", log_dt, dt)
+    if mode == "sampled":
+        if sample_dt is None:
+            raise ValueError(
+                "mode='sampled' needs sample_dt, the controller period (a multiple of dt)"
             )
-        if status != _STATUS_OK or done != steps or k != rows:
-            raise RuntimeError(
-                f"internal error in {self.library}: status {status} after {done}/{steps} steps and "
-                f"{k}/{rows} log rows; rebuild with a clean cache (RLED_CACHE_DIR) and report this"
+        sample_every = _ratio("sample_dt", sample_dt, dt)
+    else:
+        if sample_dt is not None:
+            raise ValueError(
+                f"sample_dt={sample_dt!r} is only meaningful with mode='sampled'; drop it or "
+                "switch mode"
             )
-        res = result(steps)
-        log.info("%s: %d steps in %.3f s (%.0f ns/step), %d rows",
-                 self.name, steps, wall, res.ns_per_step, rows)
-        return res
+        sample_every = 1
+    if isinstance(chunks, bool) or not isinstance(chunks, (int, np.integer)) or chunks < 1:
+        raise ValueError(f"chunks={chunks!r} must be a positive integer")
+
+    x = np.array(x0, dtype=float)  # a copy: the C loop writes the state in place
+    if x.ndim != 1 or x.shape[0] != nx:
+        raise ValueError(f"x0 has shape {np.shape(x0)}, expected ({nx},) (nx of the problem)")
+    if not np.all(np.isfinite(x)):
+        bad = np.flatnonzero(~np.isfinite(x)).tolist()
+        raise ValueError(f"x0 has non-finite entries at indices {bad}: {x}")
+    b = np.asarray(bound, dtype=float)
+    if b.ndim == 0:
+        b = np.full(nx, float(b))
+    if b.shape != (nx,):
+        raise ValueError(
+            f"bound has shape {b.shape}; give a scalar or one bound per state, shape ({nx},)"
+        )
+    if np.any(np.isnan(b)) or np.any(b <= 0):
+        raise ValueError(f"bound={b} must be positive (inf disables a component)")
+    b = np.ascontiguousarray(b)
+    outside = list(_offending(x, b))
+    if outside:
+        raise ValueError(
+            f"x0 violates the divergence bound at indices {outside}: values "
+            f"{x[outside].tolist()}, bounds {b[outside].tolist()}; raise bound"
+        )
+    rows = steps // log_every + 1
+    log_bytes = rows * (1 + nx + ny) * 8
+    if log_bytes > MAX_LOG_BYTES:
+        suggestion = math.ceil(log_bytes / MAX_LOG_BYTES) * log_every * dt
+        raise ValueError(
+            f"logging every {log_every * dt:.6g} s over {steps} steps needs {rows} rows "
+            f"({log_bytes / 1024**3:.1f} GiB); use log_dt >= {suggestion:.6g}"
+        )
+    decay = np.ascontiguousarray(p.decay, dtype=float)
+    return _RunPlan(
+        mode=mode, dt=dt, t0=float(t0), steps=steps, log_every=log_every,
+        sample_every=sample_every, chunk=max(1, math.ceil(steps / chunks)), rows=rows, x0=x,
+        bound=b, coef=np.ascontiguousarray(coefficients(decay, dt)).ravel(), decay=decay,
+    )
+
+
+@dataclass(frozen=True, eq=False)
+class _Buffers:
+    """The arrays one run hands to C: state, held control, log, work and status."""
+
+    x: np.ndarray
+    u: np.ndarray
+    log_t: np.ndarray
+    log_x: np.ndarray
+    log_y: np.ndarray
+    x_fail: np.ndarray
+    info: np.ndarray
+    n_logged: np.ndarray
+    w: np.ndarray
+    iw: np.ndarray
+
+    @classmethod
+    def allocate(cls, p: ClosedLoopProblem, plan: _RunPlan, info: dict[str, int]) -> "_Buffers":
+        return cls(
+            x=plan.x0.copy(), u=np.zeros(max(p.nu, 1)), log_t=np.zeros(plan.rows),
+            log_x=np.zeros((plan.rows, p.nx)), log_y=np.zeros((plan.rows, max(p.ny, 0))),
+            x_fail=np.zeros(p.nx), info=np.zeros(2, dtype=np.int64),
+            n_logged=np.zeros(1, dtype=np.int64), w=np.zeros(max(info["sz_w"], 1)),
+            iw=np.zeros(max(info["sz_iw"], 1), dtype=np.int64),
+        )
+
+
+def _outcome(plan: _RunPlan, b: _Buffers, status: int, done: int, wall: float,
+             library: Path) -> SimulationResult:
+    """Decode the C loop's status: the result, or the exception that says what happened."""
+    k = int(b.n_logged[0])
+    t0, dt = plan.t0, plan.dt
+
+    def result(n_steps: int) -> SimulationResult:
+        arrays = [np.array(a[:k]) for a in (b.log_t, b.log_x, b.log_y)]
+        final = b.x.copy()
+        for a in (*arrays, final):
+            a.setflags(write=False)
+        return SimulationResult(
+            t=arrays[0], x=arrays[1], y=arrays[2], x_final=final, t_final=t0 + n_steps * dt,
+            steps=n_steps, dt=dt, log_dt=plan.log_every * dt,
+            sample_dt=plan.sample_every * dt if plan.mode == "sampled" else None,
+            mode=plan.mode, wall_s=wall,
+        )
+
+    if status == _STATUS_DIVERGED:
+        bad_step = int(b.info[0])
+        t_bad = t0 + bad_step * dt
+        state = b.x_fail.copy()
+        components = _offending(state, plan.bound)
+        partial = result(bad_step - 1)
+        t_last = float(partial.t[-1]) if k else t0
+        message = _divergence_message(t_bad, bad_step, state, plan.bound, components, k, t_last)
+        log.info(message)
+        raise SimulationDiverged(message, t=t_bad, step=bad_step, state=state,
+                                 components=components, bound=plan.bound, result=partial)
+    if status == _STATUS_EVAL_FAILED:
+        which = _FUNCTION_NAMES.get(int(b.info[1]), f"function #{int(b.info[1])}")
+        at = t0 + int(b.info[0]) * dt
+        raise SimulationError(
+            f"the {which} function returned an error at t={at:.9g} s (step {int(b.info[0])}), "
+            f"state {b.x.tolist()}; evaluate the problem's {which} there in Python to see why"
+        )
+    if status != _STATUS_OK or done != plan.steps or k != plan.rows:
+        raise RuntimeError(
+            f"internal error in {library}: status {status} after {done}/{plan.steps} steps and "
+            f"{k}/{plan.rows} log rows; rebuild with a clean cache (RLED_CACHE_DIR) and report this"
+        )
+    return result(plan.steps)
 
 
 def _config_block(problem: ClosedLoopProblem, functions: dict[str, ca.Function]) -> str:
@@ -444,6 +504,7 @@ def _config_block(problem: ClosedLoopProblem, functions: dict[str, ca.Function])
         "NY": problem.ny,
         "HAS_CONTINUOUS": int("rhs" in functions),
         "HAS_HOLD": int("hold" in functions),
+        "HAS_LINEAR": int("linear" in functions),
         "HAS_SAMPLED": int("plant" in functions),
         "HAS_OUTPUTS": int("outputs" in functions),
         "SZ_ARG": max([3, *(f.sz_arg() for f in fs)]),
@@ -469,12 +530,7 @@ def _translation_unit(name: str, problem: ClosedLoopProblem, expand: bool) -> st
         _config_block(problem, functions),
         "#define casadi_real double",
         "#define casadi_int long long int",
-        "#define CASADI_SYMBOL_EXPORT static",
-        "#pragma GCC diagnostic push",
-        '#pragma GCC diagnostic ignored "-Wunused-parameter"',
-        '#pragma GCC diagnostic ignored "-Wunused-function"',
-        cg.dump(),
-        "#pragma GCC diagnostic pop",
+        postprocess(cg.dump(), "double"),
         "",
         TEMPLATE.read_text(),
     ])
@@ -503,8 +559,8 @@ def compile_simulator(
     with tempfile.TemporaryDirectory(prefix="rled_sim_") as tmp:
         path = Path(tmp) / f"{name}.c"
         path.write_text(source)
-        built = build_shared([path], name=name, flags=STRICT_FLAGS,
-                             cache_dir=Path(cache_dir) if cache_dir is not None else None)
+        built = build([path], name=name, real="double",
+                      cache_dir=Path(cache_dir) if cache_dir is not None else None)
         kept = built.library.with_name(f"{name}.c")
         if not kept.exists():
             shutil.copyfile(path, kept)
@@ -552,6 +608,7 @@ def _declare(lib: ctypes.CDLL) -> None:
         ctypes.c_int, ll, ll, ll, ll,  # mode, k0, n, log_every, sample_every
         dbl, dbl, ctypes.c_int,  # t0, dt, log_initial
         real_array(1), real_array(1), const_real,  # x, u, bound
+        const_real, const_real,  # coef, decay
         real_array(1), real_array(2), real_array(2),  # log_t, log_x, log_y
         ll, int_array,  # log_capacity, n_logged
         real_array(1), int_array, real_array(1), int_array,  # x_fail, info, w, iw

@@ -16,16 +16,43 @@ diagonal term: ``s_i = clip(-sigma_i(0) / (d sigma_i / d s_i), -1, 1)``.
 from __future__ import annotations
 
 import casadi as ca
+import numpy as np
+
+from .schemes import check_decay, exponential_rk4_step
+
+
+def _check_surface(rhs: ca.Function, surface: ca.Function) -> tuple[int, int]:
+    """(nx, ns) of ``rhs(t, x, s)``, after checking that ``surface`` maps x to a sigma like s."""
+    nx, ns = rhs.size1_in(1), rhs.size1_in(2)
+    if surface.size1_out(0) != ns or surface.size1_in(1) != nx:
+        raise ValueError(
+            f"surface {surface.name()} maps x[{surface.size1_in(1)}] to sigma[{surface.size1_out(0)}]; "
+            f"rhs {rhs.name()} needs x[{nx}] and s[{ns}]"
+        )
+    return nx, ns
+
+
+def _phi1(z: ca.SX) -> ca.SX:
+    """phi1(z) = expm1(z)/z, 1 at z = 0 (a rate of exactly zero: plain Euler on that row)."""
+    nonzero = ca.fabs(z) > 0
+    return ca.if_else(nonzero, ca.expm1(z) / ca.if_else(nonzero, z, 1.0), 1.0)
+
+
+def _step_ahead_sign(name: str, t: ca.SX, x: ca.SX, dt: ca.SX, sigma_now: ca.SX,
+                     sigma0: ca.SX, sensitivity: ca.SX) -> ca.Function:
+    """``hold(t, x, dt)``: clip(-sigma0/sensitivity, -1, 1), sgn(sigma) where it is unreachable."""
+    tiny = 1e-300
+    reachable = ca.fabs(sensitivity) > tiny
+    s_eq = -sigma0 / ca.if_else(reachable, sensitivity, 1.0)
+    held = ca.if_else(reachable, ca.fmin(ca.fmax(s_eq, -1.0), 1.0), ca.sign(sigma_now))
+    return ca.Function(name, [t, x, dt], [held], ["t", "x", "dt"], ["s"])
 
 
 def rk4_step(rhs: ca.Function, t: ca.SX, x: ca.SX, s: ca.SX, dt: ca.SX) -> ca.SX:
     """One classical RK4 step of dx = rhs(t, x, s) with s held, as an expression."""
-    half = 0.5 * dt
-    k1 = rhs(t, x, s)
-    k2 = rhs(t + half, x + half * k1, s)
-    k3 = rhs(t + half, x + half * k2, s)
-    k4 = rhs(t + dt, x + dt * k3, s)
-    return x + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+    zero = ca.DM.zeros(x.shape[0], 1)
+    coef = (1.0, 1.0, 0.5 * dt, dt / 6.0, dt / 3.0, dt / 6.0)  # schemes.coefficients at decay 0
+    return exponential_rk4_step(lambda tt, xx, ss: rhs(tt, xx, ss), t, x, s, dt, coef, zero)
 
 
 def implicit_switching_hold(rhs: ca.Function, surface: ca.Function, name: str = "implicit_hold") -> ca.Function:
@@ -36,12 +63,7 @@ def implicit_switching_hold(rhs: ca.Function, surface: ca.Function, name: str = 
     size of ``s``. Where the predicted sensitivity vanishes (rho = 0: the term is off), ``s`` is
     sgn(sigma(t, x)), which then has no effect.
     """
-    nx, ns = rhs.size1_in(1), rhs.size1_in(2)
-    if surface.size1_out(0) != ns or surface.size1_in(1) != nx:
-        raise ValueError(
-            f"surface {surface.name()} maps x[{surface.size1_in(1)}] to sigma[{surface.size1_out(0)}]; "
-            f"rhs {rhs.name()} needs x[{nx}] and s[{ns}]"
-        )
+    nx, ns = _check_surface(rhs, surface)
     t, dt = ca.SX.sym("t"), ca.SX.sym("dt")
     x, s = ca.SX.sym("x", nx), ca.SX.sym("s", ns)
     sigma_next = surface(t + dt, rk4_step(rhs, t, x, s, dt))
@@ -49,8 +71,99 @@ def implicit_switching_hold(rhs: ca.Function, surface: ca.Function, name: str = 
     sigma0 = ca.substitute(sigma_next, s, zero)
     sensitivity = ca.substitute(ca.diag(ca.jacobian(sigma_next, s)), s, zero)
     sigma_now = surface(t, x)
-    tiny = 1e-300
-    reachable = ca.fabs(sensitivity) > tiny
-    s_eq = -sigma0 / ca.if_else(reachable, sensitivity, 1.0)
-    held = ca.if_else(reachable, ca.fmin(ca.fmax(s_eq, -1.0), 1.0), ca.sign(sigma_now))
-    return ca.Function(name, [t, x, dt], [held], ["t", "x", "dt"], ["s"])
+    return _step_ahead_sign(name, t, x, dt, sigma_now, sigma0, sensitivity)
+
+
+def exponential_switching_hold(
+    rhs: ca.Function, surface: ca.Function, decay: np.ndarray, name: str = "exponential_hold"
+) -> ca.Function:
+    """``hold(t, x, dt) -> s``: the step-ahead sign for the exponential scheme of :mod:`codegen.schemes`.
+
+    The surface at the end of the step is predicted by the exponential Euler step
+    ``x(dt) ~ x + dt*phi1(-lambda*dt)*rhs(t, x, s)`` (exact on the linear current dynamics)
+    and the first-order change of ``sigma`` along it: ``sigma(dt) ~ sigma + dt*d_t sigma
+    + J_sigma (x(dt) - x)``. Since ``rhs`` is affine in ``s`` (the switching term enters the
+    voltage linearly and the current equation is linear in the voltage), ``sigma(dt)`` is
+    affine in ``s``; its sensitivity is taken from the structure, one directional derivative
+    along ``rhs(t, x, 1) - rhs(t, x, 0)``, which is the diagonal of ``d sigma(dt)/d s`` when
+    ``s_i`` moves only ``sigma_i`` within one step (it does for (15)/(21): ``s_i`` enters
+    ``u_i``, which drives ``I_i`` alone, and ``I~ = I - I_d`` with ``I_d`` independent of I).
+    Each component is then ``clip(-sigma_i(dt; s=0) / sensitivity_i, -1, 1)``, or
+    ``sgn(sigma_i)`` where the sensitivity vanishes (the term is off). The cost is two
+    evaluations of ``rhs`` and two directional derivatives of ``surface``: it does not grow
+    with the number of switching components.
+    """
+    nx, ns = _check_surface(rhs, surface)
+    lam = ca.DM(check_decay(decay, nx))
+    t, dt = ca.SX.sym("t"), ca.SX.sym("dt")
+    x = ca.SX.sym("x", nx)
+    phi1 = _phi1(-lam * dt)
+    sv = ca.SX.sym("s", ns)
+    dx_of_s = rhs(t, x, sv)
+    zero = ca.DM.zeros(ns, 1)
+    dx0 = ca.substitute(dx_of_s, sv, zero)
+    b = ca.substitute(ca.jtimes(dx_of_s, sv, ca.DM.ones(ns, 1)), sv, zero)  # exact: affine in s
+    sigma_now = surface(t, x)
+    seeds = ca.horzcat(dt * phi1 * dx0, dt * phi1 * b)
+    jx = ca.jtimes(sigma_now, x, seeds)  # J_sigma @ [x(dt) - x at s = 0, its change per unit s]
+    jt = ca.jtimes(sigma_now, t, ca.DM.ones(1, 1))
+    sigma0 = sigma_now + dt * jt + jx[:, 0]
+    sensitivity = jx[:, 1]
+    return _step_ahead_sign(name, t, x, dt, sigma_now, sigma0, sensitivity)
+
+
+def switching_rates(
+    rhs: ca.Function, switching: ca.Function, surface: ca.Function, decay: np.ndarray,
+    rows: np.ndarray | list[int], name: str = "switching_rates",
+) -> ca.Function:
+    """``linear(t, x) -> lambda``: ``decay`` plus the stiffness of a smooth switching term.
+
+    A boundary layer ``s = sat(sigma/epsilon)`` fed back through ``rhs(t, x, s)`` adds to row
+    ``rows[i]`` (the state ``s_i`` drives, the current ``I_i``) the rate
+    ``-(d rhs_rows[i] / d s_i) * (d s_i / d sigma_i)``: for the paper's law
+    ``(rho / L_i) / epsilon`` inside the layer, 0 outside. Frozen over a step, it must already
+    be on in a step that enters the layer (a step that jumps from outside into it would
+    otherwise meet the whole layer's stiffness explicitly), so the surface at the end of the
+    step is predicted by the exponential Euler step (as :func:`exponential_switching_hold`
+    does) and where the segment from ``sigma(t)`` to the prediction touches the layer (a sign
+    change, or a non-zero slope at either end) the slope is taken at the layer's middle,
+    ``sigma = 0``. The structure is the hold's: ``rhs`` affine in ``s``, ``s_i`` and
+    ``sigma_i`` depending on the rows through row ``i`` alone with ``d sigma_i/d x_rows[i]
+    = 1`` (``I~ = I - I_d``). Negative products (a destabilising feedback) count as 0.
+    """
+    nx, ns = rhs.size1_in(1), rhs.size1_in(2)
+    rows = [int(r) for r in rows]
+    if len(rows) != ns or switching.size1_out(0) != ns or surface.size1_out(0) != ns:
+        raise ValueError(f"rows has {len(rows)} entries, switching {switching.size1_out(0)} and "
+                         f"surface {surface.size1_out(0)} outputs; all must match the {ns} "
+                         f"switching inputs of {rhs.name()}")
+    base = check_decay(decay, nx)
+    lam0 = ca.DM(base)
+    t, x, dt = ca.SX.sym("t"), ca.SX.sym("x", nx), ca.SX.sym("dt")
+    sv = ca.SX.sym("s", ns)
+    dx_of_s = rhs(t, x, sv)
+    b = ca.jtimes(dx_of_s, sv, ca.DM.ones(ns, 1))  # exact: rhs is affine in s
+    seed = ca.DM.zeros(nx, 1)
+    seed[rows] = 1.0
+
+    tangent = ca.jtimes(switching(t, x), x, seed)  # d s_i / d sigma_i at (t, x)
+
+    def slope(at: ca.SX) -> ca.SX:
+        return ca.substitute(tangent, x, at)
+
+    sigma0 = surface(t, x)
+    phi1 = _phi1(-lam0 * dt)
+    s_now = switching(t, x)
+    dx = ca.substitute(dx_of_s, sv, s_now)
+    b = ca.substitute(b, sv, s_now)
+    sigma1 = sigma0 + dt * ca.jtimes(sigma0, t, ca.DM.ones(1, 1)) + ca.jtimes(sigma0, x, dt * phi1 * dx)
+    centre = ca.SX(x)
+    centre[rows] = x[rows] - sigma0
+    k0, kc = slope(x), slope(centre)
+    # the segment touches the layer: inside at the start, a sign change, or inside at the end
+    # (|sigma1| below the layer's half-width 1/kc for a saturation)
+    touches = ca.logic_or(ca.logic_or(k0 > 0, sigma0 * sigma1 <= 0), kc * ca.fabs(sigma1) < 1.0)
+    extra = ca.fmax(-b[rows] * ca.if_else(touches, ca.fmax(kc, k0), 0.0), 0.0)
+    lam = ca.SX(lam0)
+    lam[rows] = lam[rows] + extra
+    return ca.Function(name, [t, x, dt], [lam], ["t", "x", "dt"], ["lam"])

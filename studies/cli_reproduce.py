@@ -20,6 +20,8 @@ def _add_run_options(p: argparse.ArgumentParser, default_out: str) -> None:
     p.add_argument("--epsilon", type=float, default=None, help="boundary-layer width (Remark 4); default: pure sgn")
     p.add_argument("--sampled", type=float, default=None, metavar="TS",
                    help="simulate a digital controller with period TS [s] (zero-order hold)")
+    p.add_argument("--scheme", choices=("exponential", "rk4"), default=None,
+                   help="integration scheme: exponential (the currents' R/L exact, default) or rk4")
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
 
 
@@ -34,6 +36,8 @@ def _scenario(args: argparse.Namespace, robot: str):
         changes["log_dt"] = max(args.dt, 1e-3)
     if args.laws:
         changes["laws"] = tuple(args.laws)
+    if args.scheme is not None:
+        changes["scheme"] = args.scheme
     if args.sampled is not None:
         changes["mode"] = "sampled"
         changes["sample_dt"] = args.sampled
@@ -63,7 +67,7 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     from .reproduce import reproduce
 
     scenario = _scenario(args, "two_link_benchmark")
-    result = reproduce(args.out, scenario, halving=not args.no_halving, progress=False if args.no_progress else None)
+    result = reproduce(args.out, scenario, halving=args.check_step or not args.no_halving, progress=False if args.no_progress else None)
     _summary(result)
     return 0
 
@@ -72,7 +76,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     from .reproduce import reproduce
 
     scenario = _scenario(args, args.robot)
-    result = reproduce(args.out, scenario, halving=False, progress=False if args.no_progress else None)
+    result = reproduce(args.out, scenario, halving=args.check_step, progress=False if args.no_progress else None)
     _summary(result)
     if args.json:
         echo(json.dumps(result.metrics["laws"], indent=2))
@@ -84,9 +88,13 @@ def register(sub: argparse._SubParsersAction, handlers: dict) -> None:
     p = sub.add_parser("reproduce", help="reproduce Section IV of the paper (the main job)")
     _add_run_options(p, "rled-reproduce")
     p.add_argument("--no-halving", action="store_true", help="skip the step-halving convergence check")
+    p.add_argument("--check-step", action="store_true",
+                   help="validate the step by halving (the default here; overrides --no-halving)")
     handlers["reproduce"] = _cmd_reproduce
     p = sub.add_parser("simulate", help="simulate a robot under the laws (ur5, panda, ...)")
     p.add_argument("--robot", required=True, help="robot name (rled robots lists them)")
     _add_run_options(p, "rled-simulate")
     p.add_argument("--json", action="store_true", help="also print the metrics as JSON")
+    p.add_argument("--check-step", action="store_true",
+                   help="validate the step: run again at dt/2 and report the change per law")
     handlers["simulate"] = _cmd_simulate

@@ -22,8 +22,10 @@ def step_halving(metrics: Mapping, metrics_half: Mapping, horizon: float) -> dic
         h = metrics_half["laws"][law]
         d_max = np.abs(np.subtract(m["max_abs_error_deg"][label], h["max_abs_error_deg"][label]))
         d_rms = np.abs(np.subtract(m["rms_error_deg"][label], h["rms_error_deg"][label]))
-        per_law[law] = {"max_abs_error_deg_change": d_max.tolist(), "rms_error_deg_change": d_rms.tolist()}
-        worst = max(worst, float(d_max.max()), float(d_rms.max()))
+        change = max(float(d_max.max()), float(d_rms.max()))
+        per_law[law] = {"max_abs_error_deg_change": d_max.tolist(), "rms_error_deg_change": d_rms.tolist(),
+                        "dt": m["dt"], "dt_half": h["dt"], "holds": change < HALVING_TOLERANCE_DEG}
+        worst = max(worst, change)
     return {
         "window": label,
         "dt": metrics["laws"][next(iter(metrics["laws"]))]["dt"],
@@ -128,7 +130,10 @@ def write_report(
         f"- horizon {sc.horizon:g} s, step {sc.dt:g} s, logged every {sc.log_dt:g} s, mode {sc.mode}"
         + (f" (controller every {sc.sample_dt:g} s, zero-order hold)" if sc.mode == "sampled" else ""),
         f"- gains: {sc.gains_for(run.dynamics.n).as_dict()}",
-        "- integration: classical RK4 (codegen.simulator); the sgn(I~) of the motor-aware laws is "
+        "- integration: "
+        + ("exponential RK4 (codegen.schemes: the motors' R/L, and a boundary layer's slope, integrated exactly)"
+           if sc.scheme == "exponential" else "classical RK4")
+        + " (codegen.simulator); the sgn(I~) of the motor-aware laws is "
         + (
             "the step-ahead (implicit) sign of codegen.sliding, held over each step: Filippov's sliding solution, "
             "no numerical chattering"
@@ -156,16 +161,17 @@ def write_report(
         )
     out += ["", "## Step-halving check", ""]
     if halving is None:
-        out.append("Skipped (run without --no-halving to include it).")
+        out.append("Skipped: the step of each law was not validated in this run (use --check-step).")
     else:
         out.append(
             f"Each law was run again with dt = {halving['dt_half']:g} s. Change of the {halving['window']} s window metrics:"
         )
         out.append("")
-        out.append("| law | change of max abs error [deg] | change of RMS error [deg] |")
-        out.append("|---|---|---|")
+        out.append("| law | step validated | change of max abs error [deg] | change of RMS error [deg] |")
+        out.append("|---|---|---|---|")
         for law, d in halving["laws"].items():
-            out.append(f"| {law} | {_sci(d['max_abs_error_deg_change'])} | {_sci(d['rms_error_deg_change'])} |")
+            how = f"{d['dt']:g} s vs {d['dt_half']:g} s: " + ("holds" if d["holds"] else "**exceeds**")
+            out.append(f"| {law} | {how} | {_sci(d['max_abs_error_deg_change'])} | {_sci(d['rms_error_deg_change'])} |")
         out.append("")
         verdict = "below" if halving["holds"] else "**above**"
         out.append(

@@ -10,7 +10,8 @@ import numpy as np
 
 import robot_models
 from codegen.sim_problem import ClosedLoopProblem
-from codegen.sliding import implicit_switching_hold
+from codegen.sliding import exponential_switching_hold, implicit_switching_hold, switching_rates
+from codegen.schemes import SCHEMES
 from codegen.simulator import SimulationResult, compile_simulator
 from controllers import ClosedLoop, build_law, closed_loop
 
@@ -39,26 +40,49 @@ class ScenarioRun:
     wall_s: float
 
 
-def problem_of(loop: ClosedLoop, switching: str = "implicit") -> ClosedLoopProblem:
+def current_decay(loop: ClosedLoop) -> np.ndarray:
+    """R/L of the true motors on the current rows of x = [q, dq, I, xc], 0 elsewhere."""
+    decay = np.zeros(loop.nx)
+    decay[2 * loop.n : 3 * loop.n] = loop.actuators.R / loop.actuators.L
+    return decay
+
+
+def problem_of(loop: ClosedLoop, switching: str = "implicit", scheme: str = "exponential") -> ClosedLoopProblem:
     """The simulator's description of a closed loop.
 
     A boundary-layer or torque-level law is smooth and is integrated as it stands. The sgn laws
     hold their switching vector over each step: ``switching="implicit"`` (default) takes the
     step-ahead sign of ``codegen.sliding`` (Filippov's solution, no numerical chattering),
     ``"held"`` the plain sgn(I~) at the step start (a discrete sliding mode that chatters).
+    ``scheme="exponential"`` integrates the currents' R/L exactly (``codegen.schemes``) and
+    takes the step-ahead sign through that step; ``"rk4"`` is classical RK4 with the sign
+    predicted through the RK4 step.
     """
+    if scheme not in SCHEMES:
+        raise ValueError(f"scheme must be one of {SCHEMES}, got {scheme!r}")
+    decay = current_decay(loop) if scheme == "exponential" else None
     smooth = loop.law.gains.epsilon is not None or loop.law.name.startswith("torque_level")
+    linear = None
     if smooth:
         rhs, hold, outputs = loop.rhs, None, loop.outputs
+        if decay is not None and loop.law.gains.epsilon is not None:
+            rows = range(2 * loop.n, 3 * loop.n)
+            linear = switching_rates(loop.rhs_switched, loop.switching, loop.surface, decay, list(rows),
+                                     name=f"{loop.rhs.name()}_rates")
     elif switching == "implicit":
         rhs = loop.rhs_switched
-        hold = implicit_switching_hold(rhs, loop.surface, name=f"{loop.rhs.name()}_implicit_hold")
+        name = f"{loop.rhs.name()}_implicit_hold"
+        if decay is None:
+            hold = implicit_switching_hold(rhs, loop.surface, name=name)
+        else:
+            hold = exponential_switching_hold(rhs, loop.surface, decay, name=name)
         outputs = loop.outputs_switched
     elif switching == "held":
         rhs, hold, outputs = loop.rhs_switched, loop.switching, loop.outputs_switched
     else:
         raise ValueError(f"switching must be 'implicit' or 'held', got {switching!r}")
-    return ClosedLoopProblem(rhs=rhs, hold=hold, plant=loop.plant, controller=loop.controller, outputs=outputs)
+    return ClosedLoopProblem(rhs=rhs, hold=hold, plant=loop.plant, controller=loop.controller,
+                             outputs=outputs, decay=decay, linear=linear)
 
 
 def run_scenario(
@@ -81,7 +105,10 @@ def run_scenario(
         t_build = time.perf_counter()
         law = build_law(name, dynamics, gains)
         loop = closed_loop(dynamics, law, reference)
-        simulator = compile_simulator(problem_of(loop, scenario.switching), name=f"{dynamics.robot_name}_{law.name}_{scenario.switching}_sim")
+        simulator = compile_simulator(
+            problem_of(loop, scenario.switching, scenario.scheme),
+            name=f"{dynamics.robot_name}_{law.name}_{scenario.switching}_{scenario.scheme}_sim",
+        )
         build_seconds = time.perf_counter() - t_build
         x0 = loop.initial_state(np.asarray(scenario.q0), scenario.dq0, scenario.I0)
         log.info("simulating %s on %s for %.3g s at dt=%.3g", law.name, dynamics.robot_name, scenario.horizon, scenario.dt)

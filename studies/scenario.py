@@ -10,8 +10,27 @@ import numpy as np
 
 from controllers import LAW_NAMES, Gains, Reference, paper_reference, sinusoid_reference
 
-DEFAULT_DT = 1e-5
-"""Default integration step [s]: 5-10 s window metrics change by < 0.005 deg when halved (see the report)."""
+DEFAULT_DT = 5e-5
+"""Default step [s] of the default (exponential) scheme for the sgn and torque-level laws."""
+
+SCHEMES = ("exponential", "rk4")
+"""Integration schemes (``codegen.schemes``): exponential RK4 on the currents (default), classical RK4."""
+
+
+def default_dt(scheme: str, epsilon: float | None) -> float:
+    """The default step of a scheme for a law with (epsilon given) or without a boundary layer.
+
+    Chosen by accuracy on the two-link benchmark (benchmarks/README.md, case scheme_accuracy):
+    exponential, sgn and torque-level laws at 5e-5 s: 10 s window metrics within 0.0016 deg of
+    RK4 at 5e-6 s; boundary layer (epsilon = 50 A) at 2e-5 s: within 0.001 deg of Radau
+    (rtol 1e-10) over 0.5 s. RK4 keeps its 1e-5 s, which does not resolve the boundary layer
+    (0.16 deg off Radau); rled reproduce --check-step states the check per law.
+    """
+    if scheme not in SCHEMES:
+        raise ValueError(f"scheme must be one of {SCHEMES}, got {scheme!r}")
+    if scheme == "rk4":
+        return 1e-5
+    return DEFAULT_DT if epsilon is None else 2e-5
 
 DEFAULT_LOG_DT = 1e-3
 PAPER_LAWS = ("full", "simplified", "torque_level", "torque_level_desired_velocity", "torque_level_resistive")
@@ -32,7 +51,8 @@ class Scenario:
     ``mode`` "continuous" (controller evaluated with the plant) or "sampled" (``sample_dt``,
     zero-order hold). ``switching`` is how the continuous mode integrates sgn(I~): "implicit"
     (step-ahead sign, Filippov's solution) or "held" (sgn at the step start, chattering).
-    ``robot_overrides`` go to ``robot_models.load_robot``.
+    ``robot_overrides`` go to ``robot_models.load_robot``. ``scheme`` is "exponential" (the
+    currents' R/L integrated exactly, default) or "rk4"; ``dt`` None takes :func:`default_dt`.
     """
 
     robot: str = "two_link_benchmark"
@@ -42,7 +62,7 @@ class Scenario:
     dq0: tuple[float, ...] | None = None
     I0: tuple[float, ...] | None = None
     horizon: float = 10.0
-    dt: float = DEFAULT_DT
+    dt: float | None = None
     log_dt: float = DEFAULT_LOG_DT
     laws: tuple[str, ...] = PAPER_LAWS
     gains: Gains | None = None
@@ -50,8 +70,14 @@ class Scenario:
     sample_dt: float | None = None
     bound: float = 1e6
     switching: str = "implicit"
+    scheme: str = "exponential"
 
     def __post_init__(self) -> None:
+        if self.scheme not in SCHEMES:
+            raise ValueError(f"Scenario.scheme must be one of {SCHEMES}, got {self.scheme!r}")
+        if self.dt is None:  # the scheme's default step for these gains
+            epsilon = None if self.gains is None else self.gains.epsilon
+            object.__setattr__(self, "dt", default_dt(self.scheme, epsilon))
         for name in ("horizon", "dt", "log_dt"):
             value = getattr(self, name)
             if not np.isfinite(value) or value <= 0:
@@ -70,7 +96,11 @@ class Scenario:
             raise ValueError("Scenario.laws is empty; name at least one of " + ", ".join(LAW_NAMES))
 
     def replace(self, **changes: object) -> "Scenario":
-        """A copy with fields replaced (validated again)."""
+        """A copy with fields replaced (validated again); a default step follows a new scheme or gains."""
+        if "dt" not in changes and ("scheme" in changes or "gains" in changes):
+            epsilon = None if self.gains is None else self.gains.epsilon
+            if self.dt == default_dt(self.scheme, epsilon):
+                changes = {**changes, "dt": None}
         return dataclasses.replace(self, **changes)
 
     def gains_for(self, n: int) -> Gains:
@@ -101,6 +131,7 @@ class Scenario:
             "sample_dt": self.sample_dt,
             "bound": self.bound,
             "switching": self.switching,
+            "scheme": self.scheme,
         }
 
 

@@ -12,11 +12,12 @@
  * and compiles it with -std=c99 -Wall -Wextra -Werror -pedantic.
  *
  * Schemes (see the Python module docstring for the reasoning):
- *   continuous: s = hold(t, x, dt) once per step, then classical RK4 on dx = rhs(t, x, s)
- *               with s frozen over the four stages.
+ *   continuous: s = hold(t, x, dt) and lam = linear(t, x, dt) (if given) once per step, then one step of exponential RK4
+ *               (classical RK4 when the decay rates are zero) on dx = rhs(t, x, s) with s
+ *               frozen over the four stages.
  *   sampled:    every sample_every steps (u, dxc) = controller(t, xp, xc), u held,
  *               xc <- xc + Ts*dxc (explicit Euler over Ts = sample_every*dt); between
- *               samples RK4 on dxp = plant(t, xp, u) with step dt.
+ *               samples the same step on dxp = plant(t, xp, u) with step dt.
  * After every step the new state is checked: any NaN/Inf or |x_i| > bound_i stops the run
  * with RLED_SIM_DIVERGED, x keeps the last good state and x_fail receives the bad one.
  *
@@ -29,7 +30,7 @@
 #include <math.h>
 #include <string.h>
 
-#define RLED_SIM_ABI_VERSION 1
+#define RLED_SIM_ABI_VERSION 2
 
 /* Status codes returned by rled_sim_run. */
 #define RLED_SIM_OK 0
@@ -48,6 +49,7 @@
 #define RLED_SIM_FN_PLANT 3
 #define RLED_SIM_FN_CONTROLLER 4
 #define RLED_SIM_FN_OUTPUTS 5
+#define RLED_SIM_FN_LINEAR 6
 
 /* Layout of the array written by rled_sim_info. */
 #define RLED_SIM_INFO_ABI 0
@@ -65,7 +67,7 @@
 #define RLED_SIM_INFO_LEN 12
 
 /* Scratch reals used by the loop, placed in front of the CasADi work vector. */
-#define RLED_SIM_SCRATCH (6 * RLED_SIM_NX + RLED_SIM_NS + RLED_SIM_NXC)
+#define RLED_SIM_SCRATCH (14 * RLED_SIM_NX + RLED_SIM_NS + RLED_SIM_NXC)
 
 typedef int (*rled_sim_fn)(const casadi_real **arg, casadi_real **res, casadi_int *iw,
                            casadi_real *w, int mem);
@@ -76,8 +78,8 @@ typedef struct {
   casadi_real *res[RLED_SIM_SZ_RES];
   casadi_int *iw;
   casadi_real *w;
-  casadi_real *k1, *k2, *k3, *k4, *xt, *xn, *s, *dxc;
-  int mem_rhs, mem_hold, mem_plant, mem_controller, mem_outputs;
+  casadi_real *k1, *k2, *k3, *k4, *xa, *xt, *xn, *lam, *coef, *s, *dxc;
+  int mem_rhs, mem_hold, mem_plant, mem_controller, mem_outputs, mem_linear;
 } rled_sim_work;
 
 /* Evaluate f(a0, a1, a2) -> (r0, r1) with memory slot mem; f ignores arguments it lacks. */
@@ -92,22 +94,93 @@ static int rled_sim_call(rled_sim_fn f, int mem, rled_sim_work *ws, const casadi
   return f(ws->arg, ws->res, ws->iw, ws->w, mem);
 }
 
-/* One classical RK4 step of dx = f(t, x, p) of size n, p held; result in xn (not aliasing x). */
-static int rled_sim_rk4(rled_sim_fn f, int mem, rled_sim_work *ws, casadi_int n, casadi_real t,
-                        casadi_real dt, const casadi_real *x, const casadi_real *p,
-                        casadi_real *xn) {
+#if RLED_SIM_HAS_LINEAR
+/* phi_k(z) = sum_j z^j/(j+k)!, k = 1..3, as codegen/schemes.py computes it: the series below
+ * |z| = 1, the recursion phi_k = (phi_{k-1} - 1/(k-1)!)/z above. */
+static casadi_real rled_sim_phi(int k, casadi_real z) {
+  casadi_real term, total, value, fact;
+  int j;
+  if (fabs(z) < 1.0) {
+    fact = 1.0;
+    for (j = 2; j <= k; ++j) fact *= (casadi_real)j;
+    term = 1.0 / fact;
+    total = 0.0;
+    for (j = 0; j < 30; ++j) {
+      total += term;
+      term *= z / (casadi_real)(j + k + 1);
+    }
+    return total;
+  }
+  value = exp(z);
+  fact = 1.0;
+  for (j = 1; j <= k; ++j) {
+    value = (value - 1.0 / fact) / z;
+    fact *= (casadi_real)j;
+  }
+  return value;
+}
+
+/* The scheme's coefficients (rows E, E2, A, F1, F2, F3) for rates lam and step dt. */
+static void rled_sim_coefficients(const casadi_real *lam, casadi_real dt, casadi_real *coef) {
   casadi_int j;
-  casadi_real half = 0.5 * dt, sixth = dt / 6.0;
+  casadi_real z, p1, p2, p3;
+  for (j = 0; j < RLED_SIM_NX; ++j) {
+    if (lam[j] == 0.0) {
+      coef[j] = 1.0;
+      coef[RLED_SIM_NX + j] = 1.0;
+      coef[2 * RLED_SIM_NX + j] = 0.5 * dt;
+      coef[3 * RLED_SIM_NX + j] = dt / 6.0;
+      coef[4 * RLED_SIM_NX + j] = dt / 3.0;
+      coef[5 * RLED_SIM_NX + j] = dt / 6.0;
+      continue;
+    }
+    z = -lam[j] * dt;
+    p1 = rled_sim_phi(1, z);
+    p2 = rled_sim_phi(2, z);
+    p3 = rled_sim_phi(3, z);
+    coef[j] = exp(z);
+    coef[RLED_SIM_NX + j] = exp(0.5 * z);
+    coef[2 * RLED_SIM_NX + j] = 0.5 * dt * rled_sim_phi(1, 0.5 * z);
+    coef[3 * RLED_SIM_NX + j] = dt * (p1 - 3.0 * p2 + 4.0 * p3);
+    coef[4 * RLED_SIM_NX + j] = 2.0 * dt * (p2 - 2.0 * p3);
+    coef[5 * RLED_SIM_NX + j] = dt * (4.0 * p3 - p2);
+  }
+}
+#endif
+
+/* One step of the exponential RK4 scheme (ETDRK4, codegen/schemes.py) of dx = f(t, x, p) of
+ * size n with p held; result in xn (not aliasing x). coef holds the rows E, E2, A, F1, F2, F3
+ * (each RLED_SIM_NX long, the first n entries used) and decay the rates lambda of the linear
+ * part; with lambda = 0 the coefficients are RK4's and this is the classical RK4 step. */
+static int rled_sim_step(rled_sim_fn f, int mem, rled_sim_work *ws, casadi_int n, casadi_real t,
+                         casadi_real dt, const casadi_real *x, const casadi_real *p,
+                         const casadi_real *coef, const casadi_real *decay, casadi_real *xn) {
+  casadi_int j;
+  const casadi_real *E = coef, *E2 = coef + RLED_SIM_NX, *A = coef + 2 * RLED_SIM_NX;
+  const casadi_real *F1 = coef + 3 * RLED_SIM_NX, *F2 = coef + 4 * RLED_SIM_NX;
+  const casadi_real *F3 = coef + 5 * RLED_SIM_NX;
+  casadi_real half = 0.5 * dt;
   casadi_real tm = t + half, te = t + dt;
   if (rled_sim_call(f, mem, ws, &t, x, p, ws->k1, 0)) return 1;
-  for (j = 0; j < n; ++j) ws->xt[j] = x[j] + half * ws->k1[j];
-  if (rled_sim_call(f, mem, ws, &tm, ws->xt, p, ws->k2, 0)) return 1;
-  for (j = 0; j < n; ++j) ws->xt[j] = x[j] + half * ws->k2[j];
+  for (j = 0; j < n; ++j) {
+    ws->k1[j] += decay[j] * x[j];
+    ws->xa[j] = E2[j] * x[j] + A[j] * ws->k1[j];
+  }
+  if (rled_sim_call(f, mem, ws, &tm, ws->xa, p, ws->k2, 0)) return 1;
+  for (j = 0; j < n; ++j) {
+    ws->k2[j] += decay[j] * ws->xa[j];
+    ws->xt[j] = E2[j] * x[j] + A[j] * ws->k2[j];
+  }
   if (rled_sim_call(f, mem, ws, &tm, ws->xt, p, ws->k3, 0)) return 1;
-  for (j = 0; j < n; ++j) ws->xt[j] = x[j] + dt * ws->k3[j];
+  for (j = 0; j < n; ++j) {
+    ws->k3[j] += decay[j] * ws->xt[j];
+    ws->xt[j] = E2[j] * ws->xa[j] + A[j] * (2.0 * ws->k3[j] - ws->k1[j]);
+  }
   if (rled_sim_call(f, mem, ws, &te, ws->xt, p, ws->k4, 0)) return 1;
-  for (j = 0; j < n; ++j)
-    xn[j] = x[j] + sixth * (ws->k1[j] + 2.0 * ws->k2[j] + 2.0 * ws->k3[j] + ws->k4[j]);
+  for (j = 0; j < n; ++j) {
+    ws->k4[j] += decay[j] * ws->xt[j];
+    xn[j] = E[j] * x[j] + F1[j] * ws->k1[j] + F2[j] * (ws->k2[j] + ws->k3[j]) + F3[j] * ws->k4[j];
+  }
   return 0;
 }
 
@@ -215,7 +288,8 @@ static int rled_sim_accept(rled_sim_work *ws, int mode, casadi_int k, casadi_int
 static int rled_sim_loop(rled_sim_work *ws, int mode, casadi_int k0, casadi_int n,
                          casadi_int log_every, casadi_int sample_every, casadi_real t0,
                          casadi_real dt, int log_initial, casadi_real *x, casadi_real *u,
-                         const casadi_real *bound, casadi_real *log_t, casadi_real *log_x,
+                         const casadi_real *bound, const casadi_real *coef,
+                         const casadi_real *decay, casadi_real *log_t, casadi_real *log_x,
                          casadi_real *log_y, casadi_int log_capacity, casadi_int *n_logged,
                          casadi_real *x_fail, casadi_int *info) {
   casadi_int i, k;
@@ -234,6 +308,7 @@ static int rled_sim_loop(rled_sim_work *ws, int mode, casadi_int k0, casadi_int 
 
   if (mode == RLED_SIM_CONTINUOUS) {
 #if RLED_SIM_HAS_CONTINUOUS
+    const casadi_real *step_coef = coef, *step_decay = decay;
     (void)u;
     for (i = 0; i < n; ++i) {
       k = k0 + i;
@@ -244,7 +319,17 @@ static int rled_sim_loop(rled_sim_work *ws, int mode, casadi_int k0, casadi_int 
         return RLED_SIM_EVAL_FAILED;
       }
 #endif
-      if (rled_sim_rk4(rled_sim_f_rhs, ws->mem_rhs, ws, RLED_SIM_NX, t, dt, x, ws->s, ws->xn)) {
+#if RLED_SIM_HAS_LINEAR
+      if (rled_sim_call(rled_sim_f_linear, ws->mem_linear, ws, &t, x, &dt, ws->lam, 0)) {
+        info[1] = RLED_SIM_FN_LINEAR;
+        return RLED_SIM_EVAL_FAILED;
+      }
+      rled_sim_coefficients(ws->lam, dt, ws->coef);
+      step_coef = ws->coef;
+      step_decay = ws->lam;
+#endif
+      if (rled_sim_step(rled_sim_f_rhs, ws->mem_rhs, ws, RLED_SIM_NX, t, dt, x, ws->s, step_coef,
+                        step_decay, ws->xn)) {
         info[1] = RLED_SIM_FN_RHS;
         return RLED_SIM_EVAL_FAILED;
       }
@@ -276,7 +361,8 @@ static int rled_sim_loop(rled_sim_work *ws, int mode, casadi_int k0, casadi_int 
       } else {
         for (j = 0; j < RLED_SIM_NXC; ++j) xcn[j] = xc[j];
       }
-      if (rled_sim_rk4(rled_sim_f_plant, ws->mem_plant, ws, RLED_SIM_NXP, t, dt, x, u, ws->xn)) {
+      if (rled_sim_step(rled_sim_f_plant, ws->mem_plant, ws, RLED_SIM_NXP, t, dt, x, u, coef, decay,
+                        ws->xn)) {
         info[1] = RLED_SIM_FN_PLANT;
         return RLED_SIM_EVAL_FAILED;
       }
@@ -309,6 +395,10 @@ static int rled_sim_loop(rled_sim_work *ws, int mode, casadi_int k0, casadi_int 
  *   x[NX]        in: state at step k0; out: state at the last good step
  *   u[NU]        in/out: the held control (sampled mode; carried across calls)
  *   bound[NX]    divergence bound per component (may be +Inf)
+ *   coef[6*NX]   the scheme's coefficients for this dt (codegen/schemes.py: E, E2, A, F1, F2, F3)
+ *   decay[NX]    the rates of the linear part the scheme integrates exactly (0: plain RK4);
+ *                with a linear function (continuous mode) the rates lam = linear(t, x, dt) are
+ *                taken at the start of every step instead and the coefficients computed here
  *   log_*        log arrays with log_capacity rows; rows are written at index *n_logged
  *                onwards, after every step k+1 with (k+1) % log_every == 0, plus the state
  *                at k0 first if log_initial
@@ -320,7 +410,8 @@ static int rled_sim_loop(rled_sim_work *ws, int mode, casadi_int k0, casadi_int 
  */
 int rled_sim_run(int mode, casadi_int k0, casadi_int n, casadi_int log_every,
                  casadi_int sample_every, casadi_real t0, casadi_real dt, int log_initial,
-                 casadi_real *x, casadi_real *u, const casadi_real *bound, casadi_real *log_t,
+                 casadi_real *x, casadi_real *u, const casadi_real *bound,
+                 const casadi_real *coef, const casadi_real *decay, casadi_real *log_t,
                  casadi_real *log_x, casadi_real *log_y, casadi_int log_capacity,
                  casadi_int *n_logged, casadi_real *x_fail, casadi_int *info, casadi_real *w,
                  casadi_int *iw) {
@@ -336,9 +427,12 @@ int rled_sim_run(int mode, casadi_int k0, casadi_int n, casadi_int log_every,
   ws.k2 = ws.k1 + RLED_SIM_NX;
   ws.k3 = ws.k2 + RLED_SIM_NX;
   ws.k4 = ws.k3 + RLED_SIM_NX;
-  ws.xt = ws.k4 + RLED_SIM_NX;
+  ws.xa = ws.k4 + RLED_SIM_NX;
+  ws.xt = ws.xa + RLED_SIM_NX;
   ws.xn = ws.xt + RLED_SIM_NX;
-  ws.s = ws.xn + RLED_SIM_NX;
+  ws.lam = ws.xn + RLED_SIM_NX;
+  ws.coef = ws.lam + RLED_SIM_NX;
+  ws.s = ws.coef + 6 * RLED_SIM_NX;
   ws.dxc = ws.s + RLED_SIM_NS;
   ws.w = w + RLED_SIM_SCRATCH;
 #if RLED_SIM_HAS_CONTINUOUS
@@ -346,6 +440,9 @@ int rled_sim_run(int mode, casadi_int k0, casadi_int n, casadi_int log_every,
 #endif
 #if RLED_SIM_HAS_HOLD
   RLED_SIM_CHECKOUT(rled_sim_f_hold, mem_hold);
+#endif
+#if RLED_SIM_HAS_LINEAR
+  RLED_SIM_CHECKOUT(rled_sim_f_linear, mem_linear);
 #endif
 #if RLED_SIM_HAS_SAMPLED
   RLED_SIM_CHECKOUT(rled_sim_f_plant, mem_plant);
@@ -355,13 +452,16 @@ int rled_sim_run(int mode, casadi_int k0, casadi_int n, casadi_int log_every,
   RLED_SIM_CHECKOUT(rled_sim_f_outputs, mem_outputs);
 #endif
   status = rled_sim_loop(&ws, mode, k0, n, log_every, sample_every, t0, dt, log_initial, x, u,
-                         bound, log_t, log_x, log_y, log_capacity, n_logged, x_fail, info);
+                         bound, coef, decay, log_t, log_x, log_y, log_capacity, n_logged, x_fail, info);
 #if RLED_SIM_HAS_OUTPUTS
   RLED_SIM_RELEASE(rled_sim_f_outputs, mem_outputs);
 #endif
 #if RLED_SIM_HAS_SAMPLED
   RLED_SIM_RELEASE(rled_sim_f_controller, mem_controller);
   RLED_SIM_RELEASE(rled_sim_f_plant, mem_plant);
+#endif
+#if RLED_SIM_HAS_LINEAR
+  RLED_SIM_RELEASE(rled_sim_f_linear, mem_linear);
 #endif
 #if RLED_SIM_HAS_HOLD
   RLED_SIM_RELEASE(rled_sim_f_hold, mem_hold);
