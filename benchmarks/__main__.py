@@ -28,6 +28,7 @@ CASES = {
     "phi_dot": ("3. The exact regressor derivative Φ̇ against Φ", "case_phi_dot"),
     "cost_growth": ("4. Cost growth with n: derive, build, generate, compile", "case_cost_growth"),
     "memory": ("5. Peak memory of a long simulation (subprocess)", "case_memory"),
+    "scheme": ("6. Exponential scheme: accuracy and speed against RK4, NumPy, cvodes, Radau", "case_scheme"),
 }
 
 
@@ -55,6 +56,10 @@ def _targets(results: dict) -> list[dict]:
         out.append({"target": "panda full law: derive + generate + compile < 60 s", "goal": 60.0,
                     "value": t["max"], "met": t["max"] < 60.0,
                     "detail": f"median {t['median']:.2f} s, worst {t['max']:.2f} s (cold compile)"})  # fmt: skip
+    if results.get("scheme"):
+        from .case_scheme import targets as scheme_targets
+
+        out += scheme_targets(results["scheme"])
     mem = results.get("memory")
     if mem:
         peak = mem["peak_bytes"] / 1024**2

@@ -12,31 +12,40 @@ Schemes
 -------
 Time is ``t_k = t0 + k*dt`` with an integer step counter (no accumulated round-off).
 
-**Continuous mode** integrates ``dx = rhs(t, x, s)`` with the classical four-stage
-Runge-Kutta method (RK4). The quantities ``s = hold(t_k, x_k)`` are evaluated once at the
+**Continuous mode** integrates ``dx = rhs(t, x, s)`` with one four-stage scheme,
+:mod:`codegen.schemes`: exponential RK4 (ETDRK4) with the diagonal linear part ``decay`` of the
+problem integrated exactly, which is classical RK4 when the problem has no decay. The
+toolkit's closed loops give ``decay = R/L`` on the motors' currents (``studies.run.problem_of``,
+scheme "exponential", the default), so the electrical time constant L/R ~ 5e-5 s no longer
+bounds the step; a problem may also give ``linear(t, x, dt)``, rates taken at each step's
+start (a boundary layer's slope, :func:`codegen.sliding.switching_rates`). The quantities
+``s = hold(t_k, x_k)`` are evaluated once at the
 start of each step and held over its four stages. This is meant for the sign vector of a
 switching robust term such as ``-rho*sgn(e)``: evaluated at the stage points, ``sgn`` would be
 sampled on both sides of the switching surface inside one step and RK4's error expansion,
 which assumes a smooth right-hand side, would no longer hold (the stage combination can even
 produce a switching pattern no physical solution has). With ``s`` held, every step integrates
-a smooth vector field, so the method is RK4 on smooth pieces: order 4 on smooth problems
-(ns = 0, or when the switching function keeps its sign), and on a sliding surface it behaves
+a smooth vector field, so the method is of order 4 on smooth pieces (ns = 0, or when the
+switching function keeps its sign), and on a sliding surface it behaves
 like a sampled sliding-mode controller, with chattering of amplitude O(dt) around the
 surface and hence a first-order-like error there. A hold may also take the step,
-``hold(t_k, x_k, dt)``: :func:`codegen.sliding.implicit_switching_hold` uses that to choose the
+``hold(t_k, x_k, dt)``: :func:`codegen.sliding.implicit_switching_hold` (through the RK4
+step) and :func:`codegen.sliding.exponential_switching_hold` (through the exponential step,
+its sensitivity from the structure) use that to choose the
 sign that lands on the surface at the end of the step (the implicit discretisation of sgn,
 Filippov's sliding solution without chattering), which is how the toolkit integrates the
 paper's discontinuous robust term by default; a boundary layer (``sgn`` replaced by a
-saturation, inside ``rhs`` with ns = 0) restores the smooth case. The stiff electrical loop (L/R ~ 5e-5 s) must
-be resolved by dt: RK4 is explicit and is stable for ``|lambda| dt`` below about 2.78 on a
-real eigenvalue, so dt <= ~1e-4 for L/R = 5e-5 s, in practice 1e-5 s.
+saturation, inside ``rhs`` with ns = 0) restores the smooth case. With classical RK4 the
+stiff electrical loop must be resolved by dt: RK4 is explicit and is stable for
+``|lambda| dt`` below about 2.78 on a real eigenvalue, so dt <= ~1e-4 for L/R = 5e-5 s, in
+practice 1e-5 s.
 
 **Sampled mode** models a digital controller. The state is ``x = [xp, xc]``. At every sample
 instant ``t_k`` with ``k % sample_every == 0`` (so ``Ts = sample_every*dt``, counted from t0)
 the controller is evaluated once, ``(u, dxc) = controller(t_k, xp, xc)``, ``u`` is held until
 the next sample (zero-order hold) and the controller state is advanced by explicit Euler over
 the sample period, ``xc <- xc + Ts*dxc``, as firmware does. Between samples the plant
-``dxp = plant(t, xp, u)`` is integrated by RK4 with step ``dt``. The logged ``xc`` therefore
+``dxp = plant(t, xp, u)`` is integrated by the same step (``decay[:nxp]``) with step ``dt``. The logged ``xc`` therefore
 jumps at sample instants. With ``sample_every = 1`` and ``nxc = 0`` this is exactly the
 continuous mode with ``hold = controller``.
 
@@ -211,7 +220,7 @@ def _divergence_message(t: float, step: int, state: np.ndarray, bound: np.ndarra
     return (
         f"simulation diverged at t={t:.9g} s (step {step}): {', '.join(parts)}{more}; "
         f"the partial result holds {rows} logged rows up to t={t_last:.9g} s. "
-        "Reduce dt (the explicit RK4 step must resolve the fastest loop), check the gains and "
+        "Reduce dt (the explicit part of the step must resolve the fastest loop it holds), check the gains and "
         "the initial state, or raise bound if these values are legitimate"
     )
 

@@ -1,0 +1,272 @@
+"""Case 6: the exponential scheme against RK4, NumPy, CasADi's cvodes and Radau, side by side.
+
+Accuracy (two-link benchmark, 10 s): every law at its default exponential step against RK4 at
+dt = 5e-6 (window metrics 0-10 s and 5-10 s); the boundary-layer law (epsilon = 50 A) against
+SciPy Radau (rtol = atol = 1e-10) over 0.5 s; no divergence at the default step for R/L scaled
+by 0.5 and 2. Speed, all in this process: the full law over 10 s with the default scheme and
+with RK4 at its default 1e-5 s; a plain NumPy loop of explicit Euler at h = 1e-6 (timed over a
+slice and scaled to 10 s, its per-step cost being constant); the boundary-layer law against
+``casadi.integrator('cvodes')`` at tolerances 1e-8 on the same right-hand side; and the cost
+of the n-DoF simulators (generate + compile cold, wall per simulated second) for ur5 and panda.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from .common import Context, fmt, table
+from .numpy_two_link import TwoLinkNumpy
+
+ROBOT = "two_link_benchmark"
+LAWS = ("full", "simplified", "torque_level", "torque_level_desired_velocity", "torque_level_resistive")
+REFERENCE_DT = 5e-6
+RK4_N_DOF = ("ur5",)  # panda's RK4 simulator takes minutes to compile (4.6 MB of C); set ("ur5", "panda") to time it
+
+
+def _metric_vector(run, horizon: float) -> np.ndarray:
+    from studies.metrics import law_metrics
+
+    m = law_metrics(run, horizon)
+    return np.array([v for key in ("max_abs_error_deg", "rms_error_deg") for w in m[key].values() for v in w])
+
+
+def _simulate(loop, scheme: str, dt: float, horizon: float, name: str, log_dt: float = 1e-3):
+    from codegen.simulator import compile_simulator
+    from studies.run import LawRun, problem_of
+
+    t0 = time.perf_counter()
+    sim = compile_simulator(problem_of(loop, "implicit", scheme), name=name)
+    build_s = time.perf_counter() - t0
+    x0 = loop.initial_state(_Q0[loop.n])
+    res = sim.run(x0, horizon=horizon, dt=dt, log_dt=log_dt, progress=False)
+    return LawRun(law=loop.law.name, loop=loop, result=res, build_seconds=build_s), build_s
+
+
+_Q0 = {2: np.deg2rad([-30.0, -70.0])}  # q(0) per number of joints; arms add their scenario's
+
+
+def _loop(ctx: Context, robot: str, law: str, epsilon: float | None = None, actuators=None):
+    import controllers
+    from studies.scenario import arm_scenario, paper_scenario
+
+    dyn = ctx.dynamics(robot)
+    scenario = paper_scenario() if robot == ROBOT else arm_scenario(robot)
+    _Q0.setdefault(dyn.n, np.asarray(scenario.q0))
+    gains = scenario.gains_for(dyn.n)
+    if epsilon is not None:
+        gains = gains.replace(epsilon=epsilon)
+    built = controllers.build_law(law, dyn, gains)
+    return controllers.closed_loop(dyn, built, scenario.build_reference(dyn.n), actuators), scenario
+
+
+def _accuracy(ctx: Context, horizon: float) -> dict:
+    from studies.scenario import default_dt
+
+    out = {}
+    for law in LAWS:
+        loop, _ = _loop(ctx, ROBOT, law)
+        dt = default_dt("exponential", None)
+        ref, _ = _simulate(loop, "rk4", REFERENCE_DT, horizon, f"acc_{law}_rk4")
+        got, _ = _simulate(loop, "exponential", dt, horizon, f"acc_{law}_exp")
+        rk4, _ = _simulate(loop, "rk4", 1e-5, horizon, f"acc_{law}_rk4")
+        out[law] = {"dt": dt, "steps": got.result.steps, "wall_s": got.result.wall_s,
+                    "max_metric_change_deg": float(np.abs(_metric_vector(got, horizon) - _metric_vector(ref, horizon)).max()),
+                    "rk4_1e-5_max_metric_change_deg": float(np.abs(_metric_vector(rk4, horizon) - _metric_vector(ref, horizon)).max()),
+                    "rk4_1e-5_wall_s": rk4.result.wall_s, "rk4_5e-6_wall_s": ref.result.wall_s}  # fmt: skip
+    return out
+
+
+def _radau(ctx: Context, horizon: float) -> dict:
+    import casadi as ca
+    from scipy.integrate import solve_ivp
+
+    from studies.scenario import default_dt
+
+    loop, _ = _loop(ctx, ROBOT, "full", epsilon=50.0)
+    x0 = loop.initial_state(_Q0[2])
+    f = loop.rhs
+    tt, xx = ca.SX.sym("t"), ca.SX.sym("x", loop.nx)
+    jac = ca.Function("rhs_jacobian", [tt, xx], [ca.jacobian(f(tt, xx), xx)])
+    t0 = time.perf_counter()
+    grid = np.arange(0.0, horizon + 1e-12, 1e-3)
+    ref = solve_ivp(lambda t, x: np.asarray(f(t, x)).ravel(), (0.0, horizon), x0, method="Radau",
+                    t_eval=grid, rtol=1e-10, atol=1e-10, jac=lambda t, x: np.asarray(jac(t, x)))
+    radau_s = time.perf_counter() - t0
+    n = loop.n
+    out = {"horizon_s": horizon, "radau_s": radau_s, "radau_ok": bool(ref.success), "runs": {}}
+    for scheme, dt in (("exponential", default_dt("exponential", 50.0)), ("exponential", 5e-5),
+                       ("rk4", 1e-5), ("rk4", 5e-6)):
+        run, _ = _simulate(loop, scheme, dt, horizon, f"radau_bl_{scheme}")
+        x = run.result.x
+        out["runs"][f"{scheme} {dt:g}"] = {
+            "q_err_deg": float(np.rad2deg(np.abs(x[:, :n] - ref.y[:n].T).max())),
+            "I_err_A": float(np.abs(x[:, 2 * n : 3 * n] - ref.y[2 * n : 3 * n].T).max()),
+        }
+    return out
+
+
+def _robustness(ctx: Context, horizon: float) -> dict:
+    from codegen.simulator import SimulationDiverged
+    from studies.scenario import default_dt
+
+    base = ctx.dynamics(ROBOT).robot.actuators
+    out = {}
+    for law, eps in (("full", None), ("simplified", None), ("torque_level", None), ("full", 50.0)):
+        for factor in (0.5, 2.0):  # R/L scaled by changing R
+            loop, _ = _loop(ctx, ROBOT, law, eps, base.scaled(R=factor))
+            key = f"{loop.law.name} R/L x{factor:g}"
+            try:
+                run, _ = _simulate(loop, "exponential", default_dt("exponential", eps), horizon,
+                                   f"rl_{loop.law.name}_{str(factor).replace('.', '_')}")
+                late = _metric_vector(run, horizon)[[2, 3]]  # max abs error, second half of the run
+                out[key] = {"diverged": False, "max_abs_error_deg": float(np.abs(late).max())}
+            except SimulationDiverged as exc:
+                out[key] = {"diverged": True, "at_s": exc.t}
+    return out
+
+
+def _speed(ctx: Context, horizon: float, numpy_steps: int) -> dict:
+    import casadi as ca
+
+    from studies.scenario import default_dt
+
+    out: dict = {}
+    loop, _ = _loop(ctx, ROBOT, "full")
+    exp, _ = _simulate(loop, "exponential", default_dt("exponential", None), horizon, "speed_full_exp")
+    rk4, _ = _simulate(loop, "rk4", 1e-5, horizon, "speed_full_rk4")
+    numpy_loop = TwoLinkNumpy("full", "held")  # explicit Euler needs no step-ahead prediction
+    x = numpy_loop.initial_state(_Q0[2])
+    h = 1e-6
+    t0 = time.perf_counter()
+    for k in range(numpy_steps):
+        t = k * h
+        x = x + h * numpy_loop.rhs(t, x, np.sign(numpy_loop.surface(t, x)))
+    numpy_per_step = (time.perf_counter() - t0) / numpy_steps
+    numpy_10s = numpy_per_step * horizon / h
+    out["full"] = {"exponential_wall_s": exp.result.wall_s, "exponential_steps": exp.result.steps,
+                   "rk4_wall_s": rk4.result.wall_s, "rk4_steps": rk4.result.steps,
+                   "numpy_euler_1e-6_wall_s_scaled": numpy_10s, "numpy_steps_timed": numpy_steps,
+                   "speedup_exponential_vs_numpy": numpy_10s / exp.result.wall_s,
+                   "speedup_rk4_vs_numpy": numpy_10s / rk4.result.wall_s}  # fmt: skip
+    bl, _ = _loop(ctx, ROBOT, "full", epsilon=50.0)
+    exp_bl, _ = _simulate(bl, "exponential", default_dt("exponential", 50.0), horizon, "speed_bl_exp")
+    rk4_bl, _ = _simulate(bl, "rk4", 1e-5, horizon, "speed_bl_rk4")
+    x0 = bl.initial_state(_Q0[2])
+    xs, ts = ca.MX.sym("x", bl.nx), ca.MX.sym("t")
+    dae = {"x": xs, "t": ts, "ode": bl.rhs(ts, xs)}
+    grid = np.arange(0.0, horizon + 1e-12, 1e-3)
+    integrator = ca.integrator("cvodes_bl", "cvodes", dae, 0.0, grid,
+                               {"abstol": 1e-8, "reltol": 1e-8, "max_num_steps": 10**7})
+    t0 = time.perf_counter()
+    sol = np.asarray(integrator(x0=x0)["xf"]).T
+    cvodes_s = time.perf_counter() - t0
+    n = bl.n
+    diff = float(np.rad2deg(np.abs(sol[:, :n] - exp_bl.result.x[:, :n]).max()))
+    out["boundary_layer"] = {"exponential_wall_s": exp_bl.result.wall_s, "rk4_1e-5_wall_s": rk4_bl.result.wall_s,
+                             "cvodes_wall_s": cvodes_s, "max_q_difference_deg_vs_cvodes": diff,
+                             "speedup_exponential_vs_cvodes": cvodes_s / exp_bl.result.wall_s}  # fmt: skip
+    return out
+
+
+def _n_dof(ctx: Context, robots: tuple[str, ...], horizon: float, rk4_robots: tuple[str, ...]) -> dict:
+    out = {}
+    for robot in robots:
+        loop, scenario = _loop(ctx, robot, "full")
+        for scheme in ("exponential", "rk4") if robot in rk4_robots else ("exponential",):
+            from studies.scenario import default_dt
+
+            dt = default_dt(scheme, None)
+            t0 = time.perf_counter()
+            run, build_s = _simulate(loop, scheme, dt, horizon, f"ndof_{robot}_{scheme}")
+            out[f"{robot} {scheme}"] = {"dt": dt, "build_s": build_s, "wall_per_simulated_s": run.result.wall_s / horizon,
+                                        "us_per_step": run.result.ns_per_step * 1e-3,
+                                        "source_bytes": run.result.steps and _source_bytes(f"ndof_{robot}_{scheme}")}  # fmt: skip
+    return out
+
+
+def _source_bytes(name: str) -> int:
+    from codegen.compiler import cache_root
+
+    found = sorted(cache_root().glob(f"{name}-*/{name}.c"), key=lambda p: p.stat().st_mtime)
+    return found[-1].stat().st_size if found else 0
+
+
+def run(ctx: Context, results: dict | None = None) -> dict:
+    st = ctx.settings
+    horizon = 2.0 if st.quick else 10.0
+    return {
+        "horizon_s": horizon,
+        "accuracy": _accuracy(ctx, horizon),
+        "radau": _radau(ctx, 0.1 if st.quick else 0.5),
+        "robustness": _robustness(ctx, 1.0 if st.quick else horizon),
+        "speed": _speed(ctx, horizon, 2000 if st.quick else 20000),
+        "n_dof": _n_dof(ctx, ("ur5", "panda"), 0.2 if st.quick else 1.0,
+                        rk4_robots=() if st.quick else RK4_N_DOF),
+    }
+
+
+def report(res: dict) -> str:
+    rows = [[law, f"{r['dt']:g}", f"{r['steps']:,}", fmt(r["max_metric_change_deg"], 2),
+             fmt(r["rk4_1e-5_max_metric_change_deg"], 2), fmt(r["wall_s"], 3), fmt(r["rk4_1e-5_wall_s"], 3)]
+            for law, r in res["accuracy"].items()]  # fmt: skip
+    t1 = table(["law", "exp. dt [s]", "steps", f"exp. vs RK4 {REFERENCE_DT:g} [deg]", "RK4 1e-5 vs RK4 5e-6 [deg]",
+                "exp. wall [s]", "RK4 1e-5 wall [s]"], rows)  # fmt: skip
+    rad = res["radau"]
+    t2 = table(["boundary layer, eps = 50 A", "max |q - q_Radau| [deg]", "max |I - I_Radau| [A]"],
+               [[k, fmt(v["q_err_deg"], 2), fmt(v["I_err_A"], 2)] for k, v in rad["runs"].items()])
+    t3 = table(["R/L variant (default step)", "diverged", "max abs error, second half [deg]"],
+               [[k, str(v["diverged"]), fmt(v.get("max_abs_error_deg", float("nan")), 3)]
+                for k, v in res["robustness"].items()])  # fmt: skip
+    sp = res["speed"]
+    f, b = sp["full"], sp["boundary_layer"]
+    hz = f"{res['horizon_s']:g} s"
+    t4 = table([f"full law, {hz}", "wall [s]", "NumPy Euler 1e-6 / this"],
+               [["exponential (default)", fmt(f["exponential_wall_s"], 3), fmt(f["speedup_exponential_vs_numpy"], 3)],
+                ["RK4 1e-5", fmt(f["rk4_wall_s"], 3), fmt(f["speedup_rk4_vs_numpy"], 3)],
+                ["NumPy explicit Euler 1e-6 (scaled)", fmt(f["numpy_euler_1e-6_wall_s_scaled"], 3), "1"]])  # fmt: skip
+    t5 = table([f"boundary-layer law, {hz}", "wall [s]"],
+               [["exponential (default 2e-5)", fmt(b["exponential_wall_s"], 3)],
+                ["RK4 1e-5", fmt(b["rk4_1e-5_wall_s"], 3)],
+                [f"cvodes 1e-8 (max |dq| vs exp. {b['max_q_difference_deg_vs_cvodes']:.2e} deg)", fmt(b["cvodes_wall_s"], 3)]])  # fmt: skip
+    t6 = table(["robot, scheme", "dt [s]", "generate + compile cold [s]", "source [bytes]", "µs/step", "wall per simulated s [s]"],
+               [[k, f"{v['dt']:g}", fmt(v["build_s"], 3), f"{v['source_bytes']:,}", fmt(v["us_per_step"], 3),
+                 fmt(v["wall_per_simulated_s"], 3)] for k, v in res["n_dof"].items()])  # fmt: skip
+    head = f"Two-link benchmark over {res['horizon_s']:g} s unless stated; all runs in one process."
+    return "\n\n".join([head, t1, f"Radau reference over {rad['horizon_s']:g} s ({rad['radau_s']:.1f} s):", t2,
+                        t3, t4, t5, t6])
+
+
+def targets(res: dict) -> list[dict]:
+    """The issue's targets for the scheme: the measured value and whether it is met."""
+    out = []
+    acc = res["accuracy"]
+    worst = max(r["max_metric_change_deg"] for r in acc.values())
+    out.append({"target": "all five laws, default step: window metrics within 0.005° of RK4 at 5e-6", "goal": 0.005,
+                "value": worst, "met": worst <= 0.005,
+                "detail": ", ".join(f"{k} {r['max_metric_change_deg']:.1e}" for k, r in acc.items())})  # fmt: skip
+    runs = res["radau"]["runs"]
+    key = next(k for k in runs if k.startswith("exponential"))
+    out.append({"target": f"boundary layer within 0.005° of Radau over {res['radau']['horizon_s']:g} s", "goal": 0.005,
+                "value": runs[key]["q_err_deg"], "met": runs[key]["q_err_deg"] <= 0.005,
+                "detail": f"{key}; RK4 1e-5: {runs['rk4 1e-05']['q_err_deg']:.2e}°"})  # fmt: skip
+    diverged = [k for k, v in res["robustness"].items() if v["diverged"]]
+    out.append({"target": "no divergence at the default step for R/L x0.5 and x2", "goal": 0.0,
+                "value": float(len(diverged)), "met": not diverged, "detail": ", ".join(diverged) or "none diverged"})
+    f, b = res["speed"]["full"], res["speed"]["boundary_layer"]
+    out.append({"target": "full law ≥ 300× faster than NumPy Euler at 1e-6", "goal": 300.0,
+                "value": f["speedup_exponential_vs_numpy"], "met": f["speedup_exponential_vs_numpy"] >= 300.0,
+                "detail": f"RK4 1e-5: {f['speedup_rk4_vs_numpy']:.0f}×"})  # fmt: skip
+    out.append({"target": "boundary layer faster than cvodes 1e-8", "goal": 1.0,
+                "value": b["speedup_exponential_vs_cvodes"], "met": b["speedup_exponential_vs_cvodes"] >= 1.0,
+                "detail": f"cvodes {b['cvodes_wall_s']:.3f} s, exponential {b['exponential_wall_s']:.3f} s, "
+                          f"RK4 1e-5 {b['rk4_1e-5_wall_s']:.3f} s"})  # fmt: skip
+    panda = res["n_dof"].get("panda exponential")
+    if panda:
+        out.append({"target": "panda full law: generate + compile cold < 30 s", "goal": 30.0, "value": panda["build_s"],
+                    "met": panda["build_s"] < 30.0, "detail": f"{panda['source_bytes']:,} bytes of C"})
+        out.append({"target": "panda full law: ≤ 0.5 s wall per simulated s", "goal": 0.5,
+                    "value": panda["wall_per_simulated_s"], "met": panda["wall_per_simulated_s"] <= 0.5,
+                    "detail": f"{panda['us_per_step']:.1f} µs/step at dt {panda['dt']:g}"})
+    return out
