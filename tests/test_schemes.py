@@ -203,3 +203,37 @@ def test_exponential_hold_lands_on_the_surface():
         x1 = x0 * np.exp(-lam * dt) + (10.0 - rho * s_val) * (1 - np.exp(-lam * dt)) / lam
         assert abs(x1) < 1e-15 and abs(s_val) <= 1.0
     assert float(hold(0.0, 10.0, dt)) == 1.0  # unreachable: saturated, as sgn
+
+
+def _rled() -> list[str]:
+    import os
+    import shutil
+    import sys
+
+    exe = shutil.which("rled", path=os.path.dirname(sys.executable)) or shutil.which("rled")
+    assert exe, "the rled console script is not installed next to this Python"
+    return [exe]
+
+
+def test_cli_scheme_and_check_step(tmp_path):
+    """rled simulate --scheme rk4 --check-step: the scheme's default step, validated per law."""
+    import json
+    import subprocess
+
+    out = tmp_path / "sim"
+    proc = subprocess.run(
+        [*_rled(), "simulate", "--robot", "two_link_benchmark", "--laws", "full", "torque_level",
+         "--horizon", "0.02", "--scheme", "rk4", "--check-step", "--out", str(out), "--no-progress"],
+        capture_output=True, text=True, timeout=600,
+    )
+    assert proc.returncode == 0, proc.stderr
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["scenario"]["scheme"] == "rk4" and metrics["scenario"]["dt"] == 1e-5
+    for law in ("full", "torque_level"):
+        check = metrics["step_halving"]["laws"][law]
+        assert check["dt"] == 1e-5 and check["dt_half"] == 5e-6 and isinstance(check["holds"], bool)
+    report = (out / "report.md").read_text()
+    assert "classical RK4" in report and "1e-05 s vs 5e-06 s" in report
+    bad = subprocess.run([*_rled(), "simulate", "--robot", "two_link_benchmark", "--scheme", "euler",
+                          "--out", str(tmp_path / "bad")], capture_output=True, text=True, timeout=120)
+    assert bad.returncode == 2 and "euler" in bad.stderr and not (tmp_path / "bad").exists()
