@@ -205,20 +205,12 @@ def test_exponential_hold_lands_on_the_surface():
     assert float(hold(0.0, 10.0, dt)) == 1.0  # unreachable: saturated, as sgn
 
 
-def _rled() -> list[str]:
-    import os
-    import shutil
-    import sys
-
-    exe = shutil.which("rled", path=os.path.dirname(sys.executable)) or shutil.which("rled")
-    assert exe, "the rled console script is not installed next to this Python"
-    return [exe]
-
-
 def test_cli_scheme_and_check_step(tmp_path):
     """rled simulate --scheme rk4 --check-step: the scheme's default step, validated per law."""
     import json
     import subprocess
+
+    from test_studies import _rled  # the console script next to this Python
 
     out = tmp_path / "sim"
     proc = subprocess.run(
