@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from .case_control_step import law_step_inputs
-from .common import (Context, Settings, casadi_nonzeros, fmt, fmt_range, gains_for, max_rel_error, run_harness,
+from .common import (Context, Settings, casadi_nonzeros, fmt, fmt_range, max_rel_error, run_harness,
                      summary, table)
 
 REPO = Path(__file__).resolve().parent.parent
@@ -70,12 +70,14 @@ def main(argv: list[str] | None = None) -> int:
         os.environ["RLED_CACHE_DIR"] = str(work / "cache")
         before = load_revision(args.ref, work / "src")
         ctx = Context(Settings.create(args.quick, work))
+        from studies.scenario import default_gains
+
         rows = []
         for robot_name in args.robots:
             robot = robot_models.load_robot(robot_name)
             versions = {f"before ({args.ref})": before.derive(robot), "after (this tree)": robot_models.derive(robot)}
             for law_name in ("full", "simplified"):
-                laws = {tag: controllers.build_law(law_name, dyn, gains_for(robot_name, dyn.n))
+                laws = {tag: controllers.build_law(law_name, dyn, default_gains(robot))
                         for tag, dyn in zip(("before", "after"), versions.values())}  # fmt: skip
                 inputs = {tag: law_step_inputs(law) for tag, law in laws.items()}
                 # One unit and one harness for both, timed one after the other, rounds alternating.
