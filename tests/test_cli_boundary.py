@@ -23,8 +23,9 @@ def _rled(*args: str, cwd: Path) -> subprocess.CompletedProcess:
 
 
 def test_divergence_names_the_law_and_keeps_what_completed(tmp_path):
-    # At dt = 0.5 ms the full law still tracks, the torque-level law diverges within 1 ms.
-    common = ["--horizon", "0.05", "--dt", "5e-4", "--log-dt", "1e-3", "--no-halving", "--no-progress"]
+    # Classical RK4 at dt = 0.5 ms (beyond its stability limit for L/R = 53 us): the full law still
+    # tracks, the torque-level law diverges within 1 ms. (The exponential scheme is stable there.)
+    common = ["--scheme", "rk4", "--horizon", "0.05", "--dt", "5e-4", "--log-dt", "1e-3", "--no-halving", "--no-progress"]
     proc = _rled("reproduce", "--out", "both", "--laws", "full", "torque_level", *common, cwd=tmp_path)
     assert proc.returncode == 2, proc.stderr
     line = proc.stderr.strip().splitlines()[-1]
