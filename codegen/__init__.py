@@ -1,6 +1,6 @@
 """CasADi functions to C: emission, compilation, loading, and the compiled closed-loop simulator."""
 
-from .build import FLOAT_STRICT_FLAGS, HeapAllocationError, build, check_no_heap, load, undefined_symbols
+from .build import FLOAT_STRICT_FLAGS, HeapAllocationError, build, build_and_load, check_no_heap, load, undefined_symbols
 from .capi import CapiUnit, StubPlant, emit_capi
 from .compiler import (
     FLOAT_FLAGS,
@@ -39,6 +39,7 @@ __all__ = [
     "StubPlant",
     "build",
     "build_executable",
+    "build_and_load",
     "build_shared",
     "check_no_heap",
     "compile_object",

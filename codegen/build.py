@@ -29,6 +29,7 @@ from codegen.compiler import (
     BuildResult,
     build_shared,
     cache_root,
+    load_verified,
     compile_object,
     find_tool,
 )
@@ -69,6 +70,7 @@ def build(
     include_dirs: Sequence[Path | str] = (),
     cache_dir: Path | None = None,
     host_interface: bool = True,
+    fresh: bool = False,
 ) -> BuildResult:
     """Compile ``target`` into a shared library (cached by content hash) and return the build.
 
@@ -77,7 +79,7 @@ def build(
     :data:`STRICT_FLAGS`; float builds add :data:`FLOAT_STRICT_FLAGS`. A float
     :class:`EmittedUnit` is built with its double-interface shim unless
     ``host_interface=False`` (then the library has the raw float ABI, unusable by
-    ``casadi.external``).
+    ``casadi.external``). ``fresh=True`` discards a cached build and compiles again.
     """
     sources, dirs, unit_real, default_name = _resolve(target, cache_dir, host_interface)
     if real is not None and unit_real is not None and check_real(real) != unit_real:
@@ -95,7 +97,15 @@ def build(
         flags=strict_flags(real, flags),
         include_dirs=[*dirs, *include_dirs],
         cache_dir=cache_dir,
+        fresh=fresh,
     )
+
+
+def build_and_load(unit: EmittedUnit, **build_options: object) -> tuple[BuildResult, dict[str, ca.Function]]:
+    """:func:`build` then :func:`load`; a cached library that does not load is rebuilt once."""
+    built = build(unit, **build_options)  # type: ignore[arg-type]
+    return load_verified(built, lambda library: load(unit, library),
+                         lambda: build(unit, **{**build_options, "fresh": True}))  # type: ignore[arg-type]  # fmt: skip
 
 
 def _resolve(

@@ -35,10 +35,11 @@ log = logging.getLogger(__name__)
 
 TEMPLATE_DIR = Path(__file__).parent / "templates"
 
-STEP_INPUTS: tuple[str, ...] = ("q", "dq", "I", "qd", "dqd", "ddqd", "dddqd", "xc")
-STEP_OUTPUTS: tuple[str, ...] = ("u", "dxc", "Id", "dId", "Itilde")
-API_INPUTS: tuple[str, ...] = (*STEP_INPUTS, "dt")
-API_OUTPUTS: tuple[str, ...] = ("u", "xc_next", "Id", "dId", "Itilde", "check")
+# The roles the C API's source refers to by name (``<PREFIX>_IN_<NAME>``); their positions are
+# read from the law's step function, so the law owns its layout and capi only checks the roles.
+API_ROLES_IN: frozenset[str] = frozenset({"q", "dq", "I", "qd", "dqd", "ddqd", "dddqd", "xc"})
+API_ROLES_OUT: frozenset[str] = frozenset({"u", "dxc", "Id", "dId", "Itilde"})
+STATE_INPUT, STATE_RATE = "xc", "dxc"  # the controller state and its rate (sized nxc, not n)
 INIT_INPUTS: tuple[str, ...] = ("q0", "qd0")
 INIT_OUTPUTS: tuple[str, ...] = ("xc0",)
 
@@ -154,7 +155,9 @@ def emit_capi(
     n, nxc, layout = _check_law(law)
     prefix = check_identifier(prefix or f"{law.robot_name}_{law.name}", "prefix")
     plant_values = {f: plant.per_joint(f, n) for f in _PLANT_FIELDS}
-    law_fn = _api_step(_canonical(law.step, "law", STEP_INPUTS, STEP_OUTPUTS, _io_sizes(n, nxc), "law.step"))
+    step_inputs, step_outputs = _step_names(law.step)
+    law_fn = _api_step(_canonical(law.step, "law", step_inputs, step_outputs, _io_sizes(law.step, n, nxc),
+                                  "law.step"))  # fmt: skip
     init_fn = _canonical(
         law.initial_state_fn, "initial_state", INIT_INPUTS, INIT_OUTPUTS,
         {"q0": n, "qd0": n, "xc0": nxc}, "law.initial_state_fn",
@@ -182,6 +185,8 @@ def emit_capi(
         "WORK_IW": str(max(1, *(f.sz_iw for f in fns))),
         "WORK_W": str(max(1, *(f.sz_w for f in fns))),
         "LAYOUT_DEFINES": _layout_defines(upper, layout),
+        "IN_POSITIONS": _positions(upper, "IN", law_fn.name_in()),
+        "OUT_POSITIONS": _positions(upper, "OUT", law_fn.name_out()),
         "FLOAT_WARNINGS": " -Wdouble-promotion -Wfloat-conversion" if real == "float" else "",
         "DT": repr(float(dt)),
         "STEPS": str(steps),
@@ -216,10 +221,36 @@ def render(template: str, values: dict[str, str]) -> str:
     return _PLACEHOLDER.sub(fill, text)
 
 
-def _io_sizes(n: int, nxc: int) -> dict[str, int]:
-    sizes = {name: n for name in STEP_INPUTS + STEP_OUTPUTS}
-    sizes.update(xc=nxc, dxc=nxc)
+def _step_names(step: ca.Function) -> tuple[tuple[str, ...], tuple[str, ...]]:
+    """The step's input names (in its order, the controller state last) and the API's outputs.
+
+    The names come from the function; only the roles the C source uses are required.
+    """
+    inputs, outputs = tuple(step.name_in()), tuple(step.name_out())
+    missing_in = sorted(API_ROLES_IN - set(inputs))
+    extra_in = sorted(set(inputs) - API_ROLES_IN)
+    if missing_in or extra_in or inputs[-1] != STATE_INPUT:
+        raise ValueError(
+            f"law.step has inputs {list(inputs)}; the C API needs the inputs {sorted(API_ROLES_IN)} "
+            f"(missing {missing_in}, unknown {extra_in}), with {STATE_INPUT!r} last"
+        )
+    missing_out = sorted(API_ROLES_OUT - set(outputs))
+    if missing_out:
+        raise ValueError(f"law.step has outputs {list(outputs)}; missing {missing_out}")
+    return inputs, tuple(o for o in outputs if o in API_ROLES_OUT)
+
+
+def _io_sizes(step: ca.Function, n: int, nxc: int) -> dict[str, int]:
+    sizes = {name: n for name in (*step.name_in(), *step.name_out())}
+    sizes.update({STATE_INPUT: nxc, STATE_RATE: nxc})
     return sizes
+
+
+def _positions(upper: str, kind: str, names: list[str], per_line: int = 5) -> str:
+    """The enum body naming each argument position of a generated function, as the C source uses."""
+    entries = [f"{upper}_{kind}_{name.upper()}" for name in names]
+    lines = [", ".join(entries[i : i + per_line]) for i in range(0, len(entries), per_line)]
+    return ",\n".join(f"  {line}" for line in lines)
 
 
 def _check_law(law: Any) -> tuple[int, int, tuple[tuple[str, int, int], ...]]:
@@ -308,13 +339,17 @@ def _api_step(step: ca.Function) -> ca.Function:
     in C replaces a loop over all of them.
     """
     sym = ca.SX if step.is_a("SXFunction") else ca.MX
-    args = [sym.sym(name, step.sparsity_in(name).size1()) for name in STEP_INPUTS]
+    names = step.name_in()
+    args = {name: sym.sym(name, step.sparsity_in(name).size1()) for name in names}
     dt = sym.sym("dt")
-    u, dxc, i_d, di_d, i_tilde = step(*args)
-    xc_next = args[-1] + dt * dxc
-    check = sum(ca.sum1(a) for a in args[:-1]) + ca.sum1(u) + ca.sum1(xc_next)
-    return ca.Function(step.name(), [*args, dt], [u, xc_next, i_d, di_d, i_tilde, check],
-                       list(API_INPUTS), list(API_OUTPUTS))  # fmt: skip
+    res = step.call(args)
+    xc_next = args[STATE_INPUT] + dt * res[STATE_RATE]
+    measured = sum(ca.sum1(args[name]) for name in names if name != STATE_INPUT)
+    check = measured + ca.sum1(res["u"]) + ca.sum1(xc_next)
+    outputs = {name: (xc_next if name == STATE_RATE else res[name]) for name in step.name_out()}
+    out_names = [("xc_next" if name == STATE_RATE else name) for name in step.name_out()] + ["check"]
+    return ca.Function(step.name(), [*args.values(), dt], [*outputs.values(), check],
+                       [*names, "dt"], out_names)  # fmt: skip
 
 
 def _layout_defines(upper: str, layout: tuple[tuple[str, int, int], ...]) -> str:

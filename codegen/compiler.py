@@ -11,7 +11,9 @@ import subprocess
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Sequence
+from typing import Callable, Sequence, TypeVar
+
+T = TypeVar("T")
 
 log = logging.getLogger(__name__)
 
@@ -127,8 +129,12 @@ def build_shared(
     include_dirs: Sequence[Path | str] = (),
     libraries: Sequence[str] = ("m",),
     cache_dir: Path | None = None,
+    fresh: bool = False,
 ) -> BuildResult:
     """Compile C ``sources`` into a shared library named after ``name``, reusing a cached build.
+
+    ``fresh=True`` discards any cached entry under the key and compiles again (for a cached
+    library whose hash matches its record but that the loader still refuses).
 
     The cache key hashes the compiler path, the flags and the bytes of every source and of every
     header in ``include_dirs``, so an unchanged function is never recompiled. A cached library is
@@ -157,7 +163,9 @@ def build_shared(
     library = out_dir / f"lib{name}.so"
     record = {"name": name, "source_sha256": source_hash, "compiler": compiler,
               "flags": all_flags, "libraries": list(libraries)}  # fmt: skip
-    if library.exists() or (out_dir / RECORD_NAME).exists():
+    if fresh:
+        _remove_entry(library)
+    elif library.exists() or (out_dir / RECORD_NAME).exists():
         damage = verify_cached(library, record)
         if damage is None:
             log.debug("build cache hit for %s (%s)", name, key)
@@ -209,6 +217,24 @@ def verify_cached(library: Path, expected: dict) -> str | None:
     if record.get("binary_sha256") != actual:
         return f"binary sha256 {actual[:16]}... differs from the recorded {str(record.get('binary_sha256'))[:16]}..."
     return None
+
+
+def load_verified(built: BuildResult, open_library: Callable[[Path], T], rebuild: Callable[[], BuildResult]) -> tuple[BuildResult, T]:
+    """``open_library(built.library)``; a cached library that fails to open is discarded and rebuilt once.
+
+    The hash check of :func:`verify_cached` catches damage, not a library that is intact but
+    unusable here (e.g. copied from another machine with its record); the loader is the last
+    judge. ``rebuild`` compiles afresh (``build_shared(..., fresh=True)``); a fresh library that
+    still fails raises the loader's error.
+    """
+    try:
+        return built, open_library(built.library)
+    except (OSError, ValueError, RuntimeError) as exc:
+        if not built.cached:
+            raise
+        log.warning("cached build %s does not load (%s); removing it and rebuilding", built.library, exc)
+    built = rebuild()
+    return built, open_library(built.library)
 
 
 def _remove_entry(library: Path) -> None:

@@ -98,6 +98,7 @@ import numpy as np
 from tqdm import tqdm
 
 from codegen.build import build
+from codegen.compiler import load_verified
 from codegen.emit import postprocess
 from codegen.schemes import coefficients
 from codegen.sim_problem import MODES, ClosedLoopProblem, reference_step
@@ -568,13 +569,24 @@ def compile_simulator(
     with tempfile.TemporaryDirectory(prefix="rled_sim_") as tmp:
         path = Path(tmp) / f"{name}.c"
         path.write_text(source)
-        built = build([path], name=name, real="double",
-                      cache_dir=Path(cache_dir) if cache_dir is not None else None)
+        options = {"name": name, "real": "double", "cache_dir": Path(cache_dir) if cache_dir is not None else None}
+        built = build([path], **options)
+        built, (lib, info) = load_verified(built, lambda library: _open(library, problem),
+                                           lambda: build([path], **options, fresh=True))  # fmt: skip
         kept = built.library.with_name(f"{name}.c")
         if not kept.exists():
             shutil.copyfile(path, kept)
-    lib = ctypes.CDLL(str(built.library))
-    info = _load_info(lib, built.library)
+    _declare(lib)
+    log.info("simulator %s %s (%s)", name, "from cache" if built.cached else "compiled",
+             built.library)
+    return CompiledSimulator(problem=problem, name=name, library=built.library, key=built.key,
+                             cached=built.cached, _lib=lib, _info=info)
+
+
+def _open(library: Path, problem: ClosedLoopProblem) -> tuple[ctypes.CDLL, dict[str, int]]:
+    """Load a simulator library and check that its sizes and ABI are the problem's."""
+    lib = ctypes.CDLL(str(library))
+    info = _load_info(lib, library)
     expected = {
         "abi": ABI_VERSION, "nx": problem.nx, "ns": problem.ns, "nxp": problem.nxp,
         "nxc": problem.nxc, "nu": problem.nu, "ny": problem.ny, "int_size": 8, "real_size": 8,
@@ -582,14 +594,10 @@ def compile_simulator(
     mismatch = {k: (info[k], v) for k, v in expected.items() if info[k] != v}
     if mismatch:
         raise RuntimeError(
-            f"{built.library} does not match the problem ({mismatch}, as (library, expected)); "
+            f"{library} does not match the problem ({mismatch}, as (library, expected)); "
             "delete that cached build and compile again"
         )
-    _declare(lib)
-    log.info("simulator %s %s (%s)", name, "from cache" if built.cached else "compiled",
-             built.library)
-    return CompiledSimulator(problem=problem, name=name, library=built.library, key=built.key,
-                             cached=built.cached, _lib=lib, _info=info)
+    return lib, info
 
 
 def _load_info(lib: ctypes.CDLL, path: Path) -> dict[str, int]:

@@ -155,3 +155,41 @@ def test_a_compiler_that_prints_nothing_is_named(tmp_path, monkeypatch):
     unit = emit([ca.Function("f", [x], [x * 2], ["x"], ["y"])], tmp_path / "u", prefix="u")
     with pytest.raises(CompilationError, match="no diagnostics.*false"):
         build(unit, cache_dir=tmp_path / "cache")
+
+
+LOADER_SCRIPT = SCRIPT.replace("from codegen import build, emit, load", "from codegen import build_and_load, emit").replace(
+    'built = build(unit, cache_dir=cache)\nvalue = float(load(unit, built)["u_f"](0.5))',
+    'built, functions = build_and_load(unit, cache_dir=cache)\nvalue = float(functions["u_f"](0.5))',
+)
+
+
+def test_intact_but_unloadable_cached_library_is_removed_and_rebuilt_once(tmp_path):
+    """A library whose record matches its bytes (so the hash check passes) but that the loader
+    refuses, as one copied with its record from another machine would be: rebuilt, not trusted."""
+    import hashlib
+
+    assert "build_and_load" in LOADER_SCRIPT and "functions[" in LOADER_SCRIPT
+    cache = tmp_path / "cache"
+
+    def run() -> tuple[subprocess.CompletedProcess, dict | None]:
+        proc = subprocess.run([sys.executable, "-c", LOADER_SCRIPT, "sin", str(tmp_path / "sin"), str(cache)],
+                              capture_output=True, text=True, timeout=300)  # fmt: skip
+        return proc, (json.loads(proc.stdout.strip().splitlines()[-1]) if proc.returncode == 0 else None)
+
+    proc, first = run()
+    assert proc.returncode == 0, proc.stderr
+    lib = Path(first["library"])
+    junk = np.random.default_rng(1).integers(0, 256, 20000, dtype=np.uint8).tobytes()
+    lib.write_bytes(junk)
+    record_path = lib.parent / "rled-build.json"
+    record = json.loads(record_path.read_text())
+    record["binary_sha256"] = hashlib.sha256(junk).hexdigest()  # a consistent record: verify passes
+    record_path.write_text(json.dumps(record))
+
+    proc, again = run()
+    assert proc.returncode == 0, f"exit {proc.returncode}: {proc.stderr}"
+    assert again["value"] == pytest.approx(EXPECTED["sin"], rel=1e-12)
+    assert again["cached"] is False and "does not load" in proc.stderr and lib.name in proc.stderr
+    assert lib.read_bytes() != junk
+    proc, third = run()
+    assert proc.returncode == 0 and third["cached"] is True and "does not load" not in proc.stderr

@@ -337,6 +337,41 @@ def test_step_is_clean_under_asan_and_ubsan(capi, tmp_path):
 # ------------------------------------------------------------------------------- bad laws
 
 
+def permuted(step: ca.Function) -> ca.Function:
+    """``step`` with its inputs (the state still last) and outputs in another order."""
+    ins = ("qd", "q", "I", "dddqd", "dq", "ddqd", "dqd", "xc")
+    outs = ("Itilde", "u", "dId", "dxc", "Id")
+    args = {k: ca.SX.sym(k, step.sparsity_in(k).size1()) for k in ins}
+    res = step.call(args)
+    return ca.Function("step", [args[k] for k in ins], [res[k] for k in outs], list(ins), list(outs))
+
+
+def test_capi_takes_positions_from_the_step_function(tmp_path):
+    """The C API reads the law's input/output names from its function: another order, same law."""
+    law = make_toy_law()
+    unit = emit_capi(dataclasses.replace(law, step=permuted(law.step)), tmp_path / "perm")
+    source = unit.source.read_text()
+    assert "TOY_FULL_IN_QD, TOY_FULL_IN_Q, TOY_FULL_IN_I," in source
+    assert "TOY_FULL_OUT_ITILDE, TOY_FULL_OUT_U, TOY_FULL_OUT_DID, TOY_FULL_OUT_XC_NEXT" in source
+    lib, state, Meas, Ref = bind(unit, build(unit).library)
+    real, n, p = c_real(unit.real), unit.n, unit.prefix
+    arr = real * n
+    rng = np.random.default_rng(11)
+    q0, qd0 = rng.uniform(-1, 1, n), rng.uniform(-1, 1, n)
+    assert getattr(lib, f"{p}_init")(state, arr(*q0), arr(*qd0)) == 0
+    xc, dt, worst = np.asarray(law.initial_state_fn(q0, qd0)).ravel(), 1e-3, 0.0
+    for _ in range(10):
+        meas = [rng.uniform(-1, 1, n) for _ in range(3)]
+        ref = [rng.uniform(-1, 1, n) for _ in range(4)]
+        m, r, u = Meas(*(arr(*v) for v in meas)), Ref(*(arr(*v) for v in ref)), arr()
+        assert getattr(lib, f"{p}_step")(state, ctypes.byref(m), ctypes.byref(r), dt, u) == 0
+        out = law.step(*meas, *ref, xc)  # the original order is the oracle
+        xc = xc + dt * np.asarray(out[1]).ravel()
+        worst = max(worst, rel_err(u[:], out[0]), rel_err(getattr(lib, f"{p}_Itilde")(state)[:n], out[4]),
+                    rel_err(getattr(lib, f"{p}_xc")(state)[: unit.nxc], xc))  # fmt: skip
+    assert worst <= TOLERANCE["double"], worst
+
+
 @pytest.mark.parametrize(
     ("change", "error", "match"),
     [
@@ -358,7 +393,7 @@ def test_law_with_wrong_inputs_or_missing_attribute_is_refused(tmp_path):
     law = make_toy_law()
     x = ca.SX.sym("x", 2)
     wrong = ca.Function("step", [x], [x], ["q"], ["u"])
-    with pytest.raises(ValueError, match="needs exactly"):
+    with pytest.raises(ValueError, match=r"needs the inputs .*missing \['I', 'dddqd'"):
         emit_capi(dataclasses.replace(law, step=wrong), tmp_path)
 
     class NoLayout:
