@@ -50,7 +50,7 @@ _EXTRA_COMMANDS: list[Callable[[argparse._SubParsersAction, dict[str, Command]],
 def _load_extra_commands() -> None:
     import importlib
 
-    for module in ("studies.cli_codegen", "studies.cli_reproduce", "studies.cli_verify"):
+    for module in ("studies.cli_codegen", "studies.cli_reproduce", "studies.cli_verify", "studies.cli_sweep"):
         try:
             mod = importlib.import_module(module)
         except ModuleNotFoundError as exc:

@@ -1,0 +1,46 @@
+"""The sample plan of a sweep: one parameter set per sample, decided by the spec and its seed alone."""
+
+from __future__ import annotations
+
+import itertools
+import logging
+
+import numpy as np
+
+from .spec import SpecError, SweepSpec
+
+log = logging.getLogger(__name__)
+
+
+def sample_plan(spec: SweepSpec) -> list[dict[str, float]]:
+    """Every sample's parameters, in sample order.
+
+    A grid is the Cartesian product of the dimensions in spec order (the last varies fastest);
+    ``samples`` given for a grid keeps its first points. Monte Carlo sample ``i`` draws every
+    dimension, in spec order, from ``numpy.random.default_rng([seed, i])``: a sample's values do
+    not depend on how many samples there are, so ``--samples`` only extends or cuts the plan.
+    """
+    dims = spec.dimensions
+    if spec.mode == "grid":
+        points = [dict(zip((d.name for d in dims), values)) for values in itertools.product(*(d.values for d in dims))]
+        if spec.samples is not None and spec.samples < len(points):
+            log.info("grid of %d points cut to its first %d (--samples)", len(points), spec.samples)
+            points = points[: spec.samples]
+        return points
+    if spec.samples is None:
+        raise SpecError(f"{spec.name}: a monte_carlo sweep needs sweep.samples (or --samples N)")
+    plan = []
+    for i in range(spec.samples):
+        rng = np.random.default_rng([spec.seed, i])
+        plan.append({d.name: d.draw(rng) for d in dims})
+    return plan
+
+
+def batches(n_samples: int, batch_size: int) -> list[tuple[int, int]]:
+    """``[start, stop)`` sample ranges of at most ``batch_size`` samples."""
+    return [(a, min(a + batch_size, n_samples)) for a in range(0, n_samples, batch_size)]
+
+
+def auto_batch_size(n_samples: int, workers: int) -> int:
+    """About four batches per worker: small enough to balance, large against task overhead (ms)."""
+    return max(1, -(-n_samples // (4 * max(1, workers))))

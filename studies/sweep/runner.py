@@ -1,0 +1,122 @@
+"""Run a sweep: plan, batch, evaluate on dask.distributed (or in-process), stream batches to disk."""
+
+from __future__ import annotations
+
+import logging
+import os
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from tqdm import tqdm
+
+from .evaluate import BatchResult, BatchTask, evaluate_batch, spec_columns
+from .plan import auto_batch_size, batches, sample_plan
+from .spec import SweepSpec
+from .store import SweepStore, table_schema
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class SweepOutcome:
+    """What a sweep did: where, how many batches it evaluated now, and its timings [s]."""
+
+    out_dir: Path
+    samples: int
+    batches_total: int
+    batches_run: int
+    cluster_start_s: float
+    evaluate_s: float
+    files: tuple[Path, ...] = field(default=())
+
+
+def default_workers() -> int:
+    """One worker per core this process may use."""
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+
+
+def run_sweep(
+    spec: SweepSpec,
+    out: str | Path,
+    *,
+    workers: int | None = None,
+    scheduler: str | None = None,
+    resume: bool = False,
+    progress: bool | None = None,
+) -> SweepOutcome:
+    """Evaluate every sample of ``spec`` into ``out`` and write the table, summary, figures and report.
+
+    ``workers`` None starts a ``LocalCluster`` with one single-threaded worker process per core,
+    ``workers=0`` runs serially in this process, ``scheduler`` (an address) uses an existing
+    cluster. Finished batches are on disk as they arrive; ``resume`` evaluates the missing ones.
+    """
+    from .outputs import write_outputs
+
+    if workers is not None and (isinstance(workers, bool) or workers < 0):
+        raise ValueError(f"--workers must be 0 (serial) or a positive count, got {workers!r}")
+    if scheduler is not None and workers is not None:
+        raise ValueError("--scheduler uses the cluster's workers; drop --workers")
+    plan = sample_plan(spec)
+    n, columns = spec_columns(spec)
+    params = [d.name for d in spec.dimensions]
+    n_workers = 1 if workers == 0 else (workers or default_workers())
+    size = spec.batch_size or auto_batch_size(len(plan), n_workers)
+    store = SweepStore.open(out, spec, len(plan), batches(len(plan), size), table_schema(params, columns), resume)
+    with store:
+        done = store.done()
+        tasks = [
+            BatchTask(base=dict(spec.base), laws=spec.laws, metrics=spec.metrics, columns=tuple(columns),
+                      samples=tuple((i, plan[i]) for i in range(a, b)), batch=k)
+            for k, (a, b) in enumerate(store.ranges) if k not in done
+        ]
+        log.info("sweep %s: %d samples x %d laws in %d batches, %d to evaluate", spec.name, len(plan),
+                 len(spec.laws), len(store.ranges), len(tasks))
+        cluster_s, evaluate_s = _evaluate(tasks, store, workers, scheduler, progress)
+        files = write_outputs(store, spec, n, columns, {"cluster_start_s": cluster_s, "evaluate_s": evaluate_s,
+                                                        "batches_run_now": len(tasks)})
+    return SweepOutcome(out_dir=store.out, samples=len(plan), batches_total=len(store.ranges), batches_run=len(tasks),
+                        cluster_start_s=cluster_s, evaluate_s=evaluate_s, files=tuple(files))
+
+
+def _evaluate(tasks: list[BatchTask], store: SweepStore, workers: int | None, scheduler: str | None,
+              progress: bool | None) -> tuple[float, float]:
+    """Run ``tasks``, writing each batch as it finishes; returns (cluster start-up, evaluation) seconds."""
+    total = sum(len(t.samples) for t in tasks)
+    bar = tqdm(total=total, desc="sweep", unit="sample", disable=None if progress is None else not progress)
+
+    def finished(result: BatchResult, task: BatchTask) -> None:
+        store.write_batch(result.batch, result.rows, result.wall_s)
+        bar.update(len(task.samples))
+
+    with bar:
+        if not tasks:
+            return 0.0, 0.0
+        if workers == 0:
+            start = time.perf_counter()
+            for task in tasks:
+                finished(evaluate_batch(task), task)
+            return 0.0, time.perf_counter() - start
+        from dask.distributed import Client, LocalCluster, as_completed
+
+        if not log.isEnabledFor(logging.INFO):  # distributed logs every nanny and comm at INFO
+            logging.getLogger("distributed").setLevel(logging.WARNING)
+        start = time.perf_counter()
+        cluster = None
+        if scheduler is None:
+            cluster = LocalCluster(n_workers=workers or default_workers(), threads_per_worker=1, processes=True,
+                                   dashboard_address=None, scheduler_port=0)
+        try:
+            with Client(scheduler if scheduler is not None else cluster, timeout="30s") as client:
+                cluster_s = time.perf_counter() - start
+                start = time.perf_counter()
+                by_batch = {t.batch: t for t in tasks}
+                futures = client.map(evaluate_batch, tasks, pure=False)
+                for future in as_completed(futures):
+                    result = future.result()
+                    finished(result, by_batch[result.batch])
+                    future.release()
+                return cluster_s, time.perf_counter() - start
+        finally:
+            if cluster is not None:
+                cluster.close()

@@ -1,0 +1,311 @@
+"""The sweep specification: a base scenario, dimensions, a sampling mode, laws and metrics.
+
+A spec is a TOML file (read with :mod:`tomllib`) or a preset name (:mod:`.presets`)::
+
+    [base]                       # any of BASE_FIELDS; defaults are the paper's Section IV
+    horizon = 10.0
+
+    [sweep]
+    mode = "monte_carlo"         # or "grid" (the Cartesian product of every dimension)
+    samples = 200                # Monte Carlo only; --samples overrides
+    seed = 1
+    laws = ["full", "simplified", "torque_level"]
+    metrics = ["rms_error", "max_abs_error", "max_abs_voltage"]
+
+    [dimensions]                 # each a list, a range or a distribution
+    load_mass = { distribution = "uniform", low = 0.0, high = 60.0 }
+    rel_R_joint1 = { distribution = "normal", mean = 0.0, std = 0.1 }
+    kappa = [4.0, 8.0, 16.0]
+    frequency_scale = { start = 1.0, stop = 8.0, num = 8 }
+
+Every malformed entry raises :class:`SpecError` naming the key (TOML syntax errors name the line).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import re
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Mapping
+
+import numpy as np
+
+from controllers import LAW_NAMES, TORQUE_LEVEL_VOLTAGES
+from robot_models import ACTUATOR_FIELDS
+
+KNOWN_LAWS = tuple(LAW_NAMES) + tuple(f"torque_level_{v}" for v in TORQUE_LEVEL_VOLTAGES[1:])
+
+BASE_FIELDS = {
+    "robot": str, "reference": str, "q0_deg": list, "horizon": float, "dt": float, "log_dt": float,
+    "mode": str, "sample_dt": float, "switching": str, "bound": float, "epsilon": float,
+}
+"""Keys of ``[base]`` and their types (``epsilon``: boundary-layer width of every law's gains)."""
+
+GAIN_DIMENSIONS = ("kappa", "gamma", "sigma", "Gamma", "epsilon")
+"""Gains a sweep may vary: the scalars of ``controllers.Gains``, ``Gamma`` (every joint alike)."""
+
+REFERENCE_DIMENSIONS = ("amplitude_scale", "frequency_scale")
+"""Factors on the reference's amplitude and frequency (1 = the base reference)."""
+
+IMPERFECTION_DIMENSIONS = ("voltage_limit", "current_limit", "encoder_counts", "current_noise_std", "delay")
+"""Drive and sensor imperfections: refused until the simulator models them (see SpecError)."""
+
+METRIC_FAMILIES = ("rms_error", "max_abs_error", "max_abs_voltage", "max_abs_current_error")
+"""What ``[sweep] metrics`` may keep; the error families give one column per window and joint."""
+
+DISTRIBUTIONS = ("uniform", "normal", "log-uniform")
+SAMPLING_MODES = ("grid", "monte_carlo")
+_REL = re.compile(r"^rel_(" + "|".join(ACTUATOR_FIELDS) + r")(?:_joint([1-9][0-9]*))?$")
+
+
+class SpecError(ValueError):
+    """A malformed sweep specification; the message names the key and the fix."""
+
+
+def describe_dimension(name: str) -> str:
+    """What a dimension name means, or SpecError listing the valid names."""
+    if name == "load_mass":
+        return "true load mass on the last link [kg] (two-link benchmark)"
+    m = _REL.match(name)
+    if m:
+        where = f"joint {m.group(2)}" if m.group(2) else "every joint alike"
+        return f"relative perturbation of the true motor {m.group(1)}, {where} (0.1 = +10 %)"
+    if name in GAIN_DIMENSIONS:
+        return f"controller gain {name}"
+    if name in REFERENCE_DIMENSIONS:
+        return f"factor on the reference's {name.split('_')[0]}"
+    if name in IMPERFECTION_DIMENSIONS:
+        raise SpecError(
+            f"dimensions.{name}: drive and sensor imperfections ({', '.join(IMPERFECTION_DIMENSIONS)}) are not "
+            "modelled by the compiled simulator yet (issue 15, plant imperfections); remove the dimension"
+        )
+    valid = ["load_mass", *(f"rel_{f}[_joint<i>]" for f in ACTUATOR_FIELDS), *GAIN_DIMENSIONS, *REFERENCE_DIMENSIONS]
+    raise SpecError(f"dimensions.{name} is not a known dimension; valid names are {', '.join(valid)}")
+
+
+@dataclass(frozen=True)
+class Dimension:
+    """One swept parameter: ``kind`` "list" (``values``), "range" (expanded to ``values``) or a distribution."""
+
+    name: str
+    kind: str  # "list", "range", "uniform", "normal", "log-uniform"
+    values: tuple[float, ...] = ()
+    a: float = math.nan  # low / mean
+    b: float = math.nan  # high / std
+
+    @property
+    def is_distribution(self) -> bool:
+        return self.kind in DISTRIBUTIONS
+
+    def draw(self, rng: np.random.Generator) -> float:
+        """One Monte Carlo value: a distribution's draw, or a uniform choice among the values."""
+        if self.kind == "uniform":
+            return float(rng.uniform(self.a, self.b))
+        if self.kind == "normal":
+            return float(rng.normal(self.a, self.b))
+        if self.kind == "log-uniform":
+            return float(math.exp(rng.uniform(math.log(self.a), math.log(self.b))))
+        return float(self.values[int(rng.integers(len(self.values)))])
+
+    def as_dict(self) -> dict[str, object]:
+        if self.is_distribution:
+            keys = ("mean", "std") if self.kind == "normal" else ("low", "high")
+            return {"distribution": self.kind, keys[0]: self.a, keys[1]: self.b}
+        return {"values": list(self.values)}
+
+
+@dataclass(frozen=True)
+class SweepSpec:
+    """A parsed, validated sweep: the base scenario's fields, the dimensions, mode, seed, laws, metrics."""
+
+    name: str
+    base: Mapping[str, object]
+    dimensions: tuple[Dimension, ...]
+    mode: str = "monte_carlo"
+    samples: int | None = None
+    seed: int = 0
+    laws: tuple[str, ...] = ("full", "simplified", "torque_level")
+    metrics: tuple[str, ...] = METRIC_FAMILIES
+    batch_size: int | None = None
+    source: str = field(default="", compare=False)
+
+    @property
+    def horizon(self) -> float:
+        return float(self.base.get("horizon", 10.0))
+
+    def replace(self, **changes: object) -> "SweepSpec":
+        """A copy with fields replaced; ``horizon`` goes into the base scenario."""
+        import dataclasses
+
+        if "horizon" in changes:
+            horizon = changes.pop("horizon")
+            if horizon is not None:
+                changes["base"] = {**self.base, "horizon": _number("--horizon", horizon, positive=True)}
+        if changes.get("samples") is not None:
+            changes["samples"] = _count("--samples", changes["samples"])
+        return dataclasses.replace(self, **{k: v for k, v in changes.items() if v is not None})
+
+    def as_dict(self) -> dict[str, object]:
+        """Plain values (the manifest and summary.json)."""
+        return {
+            "name": self.name, "base": dict(self.base), "mode": self.mode, "samples": self.samples,
+            "seed": self.seed, "laws": list(self.laws), "metrics": list(self.metrics),
+            "batch_size": self.batch_size, "dimensions": {d.name: d.as_dict() for d in self.dimensions},
+        }
+
+    def digest(self) -> str:
+        """Hash of everything that decides the results (not the name or batch size)."""
+        content = {k: v for k, v in self.as_dict().items() if k not in ("name", "batch_size")}
+        return hashlib.sha256(json.dumps(content, sort_keys=True).encode()).hexdigest()[:16]
+
+
+def _number(key: str, value: object, positive: bool = False) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise SpecError(f"{key} must be a finite number, got {value!r}")
+    if positive and value <= 0:
+        raise SpecError(f"{key} must be positive, got {value!r}")
+    return float(value)
+
+
+def _count(key: str, value: object) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+        raise SpecError(f"{key} must be a positive integer, got {value!r}")
+    return int(value)
+
+
+def _table(key: str, value: object) -> dict:
+    if not isinstance(value, dict):
+        raise SpecError(f"[{key}] must be a table, got {value!r}")
+    return value
+
+
+def _unknown(key: str, table: Mapping[str, object], allowed: tuple[str, ...] | Mapping[str, object]) -> None:
+    extra = sorted(set(table) - set(allowed))
+    if extra:
+        raise SpecError(f"{key}.{extra[0]} is not a known key; valid keys are {', '.join(sorted(allowed))}")
+
+
+def parse_dimension(name: str, value: object) -> Dimension:
+    """One ``[dimensions]`` entry: a list, ``{start, stop, num|step}`` or ``{distribution, ...}``."""
+    describe_dimension(name)
+    key = f"dimensions.{name}"
+    if isinstance(value, list):
+        if not value:
+            raise SpecError(f"{key} is an empty list; give at least one value")
+        return Dimension(name, "list", tuple(_number(f"{key}[{i}]", v) for i, v in enumerate(value)))
+    if not isinstance(value, dict):
+        raise SpecError(f"{key} must be a list, a range {{start, stop, num}} or a distribution, got {value!r}")
+    if "distribution" in value:
+        kind = str(value["distribution"]).replace("_", "-").lower()
+        kind = "log-uniform" if kind == "loguniform" else kind
+        if kind not in DISTRIBUTIONS:
+            raise SpecError(f"{key}.distribution={value['distribution']!r} is unknown; use one of {', '.join(DISTRIBUTIONS)}")
+        names = ("mean", "std") if kind == "normal" else ("low", "high")
+        _unknown(key, value, ("distribution", *names))
+        missing = [n for n in names if n not in value]
+        if missing:
+            raise SpecError(f"{key} ({kind}) needs {missing[0]}")
+        a, b = (_number(f"{key}.{n}", value[n]) for n in names)
+        if kind == "normal" and b <= 0:
+            raise SpecError(f"{key}.std must be positive, got {b!r}")
+        if kind != "normal" and not a < b:
+            raise SpecError(f"{key}: low={a!r} must be below high={b!r}")
+        if kind == "log-uniform" and a <= 0:
+            raise SpecError(f"{key}.low must be positive for a log-uniform distribution, got {a!r}")
+        return Dimension(name, kind, a=a, b=b)
+    _unknown(key, value, ("start", "stop", "num", "step"))
+    for n in ("start", "stop"):
+        if n not in value:
+            raise SpecError(f"{key} needs {n} (a range is {{start, stop, num}} or {{start, stop, step}})")
+    start, stop = _number(f"{key}.start", value["start"]), _number(f"{key}.stop", value["stop"])
+    if ("num" in value) == ("step" in value):
+        raise SpecError(f"{key} needs exactly one of num or step")
+    if "num" in value:
+        values = np.linspace(start, stop, _count(f"{key}.num", value["num"]))
+    else:
+        step = _number(f"{key}.step", value["step"], positive=True)
+        if stop < start:
+            raise SpecError(f"{key}: stop={stop!r} is below start={start!r}")
+        values = start + step * np.arange(int(math.floor((stop - start) / step + 1e-9)) + 1)
+    return Dimension(name, "range", tuple(float(v) for v in values))
+
+
+def parse_spec(data: Mapping[str, object], name: str = "spec", source: str = "") -> SweepSpec:
+    """Validate a spec given as nested dicts (what ``tomllib`` returns)."""
+    _unknown("spec", data, ("base", "sweep", "dimensions"))
+    base = dict(_table("base", data.get("base", {})))
+    _unknown("base", base, BASE_FIELDS)
+    for key, kind in BASE_FIELDS.items():
+        if key not in base:
+            continue
+        if kind is float:
+            base[key] = _number(f"base.{key}", base[key], positive=True)
+        elif kind is list:
+            if not isinstance(base[key], list) or not base[key]:
+                raise SpecError(f"base.{key} must be a non-empty list of numbers, got {base[key]!r}")
+            base[key] = [_number(f"base.{key}[{i}]", v) for i, v in enumerate(base[key])]
+        elif not isinstance(base[key], str):
+            raise SpecError(f"base.{key} must be a string, got {base[key]!r}")
+    sweep = _table("sweep", data.get("sweep", {}))
+    _unknown("sweep", sweep, ("mode", "samples", "seed", "laws", "metrics", "batch_size"))
+    mode = str(sweep.get("mode", "monte_carlo")).replace("-", "_")
+    if mode not in SAMPLING_MODES:
+        raise SpecError(f"sweep.mode={sweep.get('mode')!r} is unknown; use one of {', '.join(SAMPLING_MODES)}")
+    samples = _count("sweep.samples", sweep["samples"]) if "samples" in sweep else None
+    seed = sweep.get("seed", 0)
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise SpecError(f"sweep.seed must be a non-negative integer, got {seed!r}")
+    laws = sweep.get("laws", ["full", "simplified", "torque_level"])
+    if not isinstance(laws, list) or not laws:
+        raise SpecError(f"sweep.laws must be a non-empty list of law names, got {laws!r}")
+    for i, law in enumerate(laws):
+        if law not in KNOWN_LAWS:
+            raise SpecError(f"sweep.laws[{i}]={law!r} is unknown; valid laws are {', '.join(KNOWN_LAWS)}")
+    if len(set(laws)) != len(laws):
+        raise SpecError(f"sweep.laws names a law twice: {laws}")
+    metrics = sweep.get("metrics", list(METRIC_FAMILIES))
+    if not isinstance(metrics, list) or not metrics:
+        raise SpecError(f"sweep.metrics must be a non-empty list, got {metrics!r}")
+    for i, metric in enumerate(metrics):
+        if metric not in METRIC_FAMILIES:
+            raise SpecError(f"sweep.metrics[{i}]={metric!r} is unknown; valid metrics are {', '.join(METRIC_FAMILIES)}")
+    batch_size = _count("sweep.batch_size", sweep["batch_size"]) if "batch_size" in sweep else None
+    dims = tuple(parse_dimension(k, v) for k, v in _table("dimensions", data.get("dimensions", {})).items())
+    if mode == "grid":
+        for d in dims:
+            if d.is_distribution:
+                raise SpecError(f"dimensions.{d.name} is a {d.kind} distribution; a grid needs lists or ranges "
+                                "(or set sweep.mode = \"monte_carlo\")")
+        if samples is not None:
+            raise SpecError("sweep.samples applies to monte_carlo sweeps; a grid has one sample per point")
+    return SweepSpec(name=name, base=base, dimensions=dims, mode=mode, samples=samples, seed=int(seed),
+                     laws=tuple(laws), metrics=tuple(metrics), batch_size=batch_size, source=source)
+
+
+def parse_toml(text: str, name: str = "spec") -> SweepSpec:
+    """Parse TOML text; syntax errors name the line and column."""
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise SpecError(f"{name}: invalid TOML: {exc}") from exc
+    try:
+        return parse_spec(data, name=name, source=text)
+    except SpecError as exc:
+        raise SpecError(f"{name}: {exc}") from exc
+
+
+def load_spec(spec: str | Path) -> SweepSpec:
+    """A preset by name (see ``presets.PRESETS``) or a TOML file by path."""
+    from .presets import PRESETS, preset_text
+
+    key = str(spec)
+    if key in PRESETS:
+        return parse_toml(preset_text(key), name=key)
+    path = Path(key)
+    if not path.is_file():
+        raise FileNotFoundError(f"sweep spec {key!r} is neither a preset ({', '.join(PRESETS)}) nor a file")
+    return parse_toml(path.read_text(), name=str(path))
