@@ -291,6 +291,10 @@ def test_malformed_spec_through_the_cli_writes_nothing(tmp_path):
     code, _, stderr = _sweep_here(str(spec), "--out", str(tmp_path / "out"))
     assert code == 2 and "dimensions.load_mass" in stderr and "needs high" in stderr
     assert not (tmp_path / "out").exists()
+    spec.write_text('[base]\nmode = "sampled"\n[sweep]\nsamples = 1\n')
+    code, _, stderr = _sweep_here(str(spec), "--out", str(tmp_path / "out"))
+    assert code == 2 and "[base]" in stderr and "sample_dt" in stderr
+    assert not (tmp_path / "out").exists()
     code, _, stderr = _sweep_here("no-such-preset", "--out", str(tmp_path / "out"))
     assert code == 2 and "paper-robustness" in stderr
 

@@ -94,7 +94,9 @@ def comparisons(t: SweepTable) -> list[dict]:
             ratio = eb / np.maximum(ea, 1e-300)
             entry.update({"fraction_a_better": float(np.mean(ea < eb)), "median_ratio_b_over_a": float(np.median(ratio)),
                           "min_ratio": float(ratio.min()), "max_ratio": float(ratio.max()),
-                          "by_parameter": _by_parameter(t, samples, ratio)})
+                          "median_difference_b_minus_a_deg": float(np.median(eb - ea)),
+                          "largest_difference_b_minus_a_deg": float((eb - ea)[np.argmax(np.abs(eb - ea))]),
+                          "by_parameter": _by_parameter(t, samples, ratio, eb - ea)})
         diverged_b_only = [s for s in t.by_sample(b, t.diverged.astype(float)).items()
                            if s[1] and not t.by_sample(a, t.diverged.astype(float)).get(s[0], 1.0)]
         entry["b_diverged_a_not"] = len(diverged_b_only)
@@ -102,8 +104,8 @@ def comparisons(t: SweepTable) -> list[dict]:
     return out
 
 
-def _by_parameter(t: SweepTable, samples: np.ndarray, ratio: np.ndarray) -> dict[str, list[dict]]:
-    """Median ratio per value (grid) or per quartile (continuous) of every swept parameter."""
+def _by_parameter(t: SweepTable, samples: np.ndarray, ratio: np.ndarray, difference: np.ndarray) -> dict[str, list[dict]]:
+    """Median ratio and difference per value (grid) or per quartile (continuous) of every swept parameter."""
     out = {}
     row_of = {s: i for i, s in enumerate(t.sample.tolist())}  # a sample's parameters are the same in every row
     rows = np.array([row_of[s] for s in samples.tolist()], dtype=int)
@@ -117,7 +119,9 @@ def _by_parameter(t: SweepTable, samples: np.ndarray, ratio: np.ndarray) -> dict
             groups = [(float(lo), float(hi), (values >= lo) & ((values < hi) | (i == 3)))
                       for i, (lo, hi) in enumerate(zip(edges[:-1], edges[1:]))]
         out[d.name] = [{"low": lo, "high": hi, "samples": int(m.sum()),
-                        "median_ratio": float(np.median(ratio[m])) if m.any() else None} for lo, hi, m in groups]
+                        "median_ratio": float(np.median(ratio[m])) if m.any() else None,
+                        "median_difference_deg": float(np.median(difference[m])) if m.any() else None}
+                       for lo, hi, m in groups]
     return out
 
 
@@ -207,12 +211,16 @@ def report_text(summary: Mapping, figure_paths: Sequence[Path], out: Path) -> st
             lines.append("")
             continue
         lines.append(f"{c['a']} has the smaller RMS error in {100 * c['fraction_a_better']:.1f} % of {c['paired_samples']} samples; "
-                     f"the error ratio {c['b']}/{c['a']} has median {c['median_ratio_b_over_a']:.3g} "
-                     f"(range {c['min_ratio']:.3g} to {c['max_ratio']:.3g}). {c['b']} diverged where {c['a']} did not in "
+                     f"the error ratio {c['b']}/{c['a']} has median {c['median_ratio_b_over_a']:.6g} "
+                     f"(range {c['min_ratio']:.6g} to {c['max_ratio']:.6g}); the difference {c['b']} - {c['a']} has median "
+                     f"{c['median_difference_b_minus_a_deg']:.3g} deg, largest {c['largest_difference_b_minus_a_deg']:.3g} deg. "
+                     f"{c['b']} diverged where {c['a']} did not in "
                      f"{c['b_diverged_a_not']} samples.")
         for name, bins in c["by_parameter"].items():
-            lines += ["", f"Median ratio {c['b']}/{c['a']} by `{name}`:", "", "| from | to | samples | median ratio |", "|---|---|---|---|"]
-            lines += [f"| {b['low']:.4g} | {b['high']:.4g} | {b['samples']} | {_f(b['median_ratio'], '.3g')} |" for b in bins]
+            lines += ["", f"{c['b']} against {c['a']} by `{name}`:", "",
+                      "| from | to | samples | median ratio | median difference [deg] |", "|---|---|---|---|---|"]
+            lines += [f"| {b['low']:.4g} | {b['high']:.4g} | {b['samples']} | {_f(b['median_ratio'], '.6g')} | "
+                      f"{_f(b['median_difference_deg'], '.3g')} |" for b in bins]
         lines.append("")
     lines += ["## Figures", ""] + [f"![{p.stem}]({p.relative_to(out)})" for p in figure_paths]
     t = summary["timing"]

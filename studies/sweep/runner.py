@@ -10,9 +10,9 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from .evaluate import BatchResult, BatchTask, evaluate_batch, spec_columns
+from .evaluate import BatchResult, BatchTask, evaluate_batch, scenario_of, spec_columns
 from .plan import auto_batch_size, batches, sample_plan
-from .spec import SweepSpec
+from .spec import SpecError, SweepSpec
 from .store import SweepStore, table_schema
 
 log = logging.getLogger(__name__)
@@ -59,6 +59,7 @@ def run_sweep(
         raise ValueError("--scheduler uses the cluster's workers; drop --workers")
     plan = sample_plan(spec)
     n, columns = spec_columns(spec)
+    _check_base(spec)
     params = [d.name for d in spec.dimensions]
     n_workers = 1 if workers == 0 else (workers or default_workers())
     size = spec.batch_size or auto_batch_size(len(plan), n_workers)
@@ -77,6 +78,17 @@ def run_sweep(
                                                         "batches_run_now": len(tasks)})
     return SweepOutcome(out_dir=store.out, samples=len(plan), batches_total=len(store.ranges), batches_run=len(tasks),
                         cluster_start_s=cluster_s, evaluate_s=evaluate_s, files=tuple(files))
+
+
+def _check_base(spec: SweepSpec) -> None:
+    """Reject a base scenario no sample could run (else every row would be 'invalid')."""
+    robot = spec.base.get("robot", "two_link_benchmark")
+    if robot != "two_link_benchmark" and any(d.name == "load_mass" for d in spec.dimensions):
+        raise SpecError(f"{spec.name}: dimensions.load_mass is a parameter of the two-link benchmark, not of {robot!r}")
+    try:
+        scenario_of(spec.base, spec.laws, {})
+    except ValueError as exc:
+        raise SpecError(f"{spec.name}: [base] does not make a scenario: {exc}") from exc
 
 
 def _evaluate(tasks: list[BatchTask], store: SweepStore, workers: int | None, scheduler: str | None,
