@@ -311,13 +311,14 @@ def test_two_sweeps_cannot_write_one_directory(tmp_path):
         pass
 
 
-def test_ctrl_c_keeps_finished_batches_and_resume_completes(tmp_path):
+def test_ctrl_c_keeps_finished_batches_and_resume_completes(tmp_path, monkeypatch):
     import signal
     import time
 
+    monkeypatch.setenv("RLED_CACHE_DIR", str(tmp_path / "cache"))  # cold: every batch compiles (seconds)
     spec = tmp_path / "interrupt.toml"
-    # A seed no other test uses, so every batch compiles (seconds each) and Ctrl-C lands mid-sweep.
-    spec.write_text(TINY.replace("seed = 11", "seed = 9101").replace('"simplified", ', "").replace("samples = 3", "samples = 4"))
+    # A fresh cache (above), so every batch compiles and Ctrl-C lands mid-sweep.
+    spec.write_text(TINY.replace("seed = 11", "seed = 9101").replace('"simplified", ', "").replace("samples = 3", "samples = 6"))
     out = tmp_path / "out"
     proc = subprocess.Popen([*_rled(), "sweep", str(spec), "--out", str(out), "--workers", "0", "--no-progress"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -326,15 +327,20 @@ def test_ctrl_c_keeps_finished_batches_and_resume_completes(tmp_path):
     while not first.exists() and proc.poll() is None and time.monotonic() < deadline:
         time.sleep(0.02)
     assert first.exists(), "the first batch never arrived"
-    os.kill(proc.pid, signal.SIGINT)  # this process only: a compiler it runs finishes, then Python stops
+    # This process only (a compiler it runs finishes). Repeated like a user's second Ctrl-C: a SIGINT
+    # that lands while CasADi generates code can be swallowed by CasADi's own handler.
+    while proc.poll() is None:
+        os.kill(proc.pid, signal.SIGINT)
+        time.sleep(1.0)
     stdout, stderr = proc.communicate(timeout=300)
     kept = sorted(p.name for p in (out / "batches").iterdir())
-    assert proc.returncode == 130, (proc.returncode, stderr)
+    # 130 from rled's handler; -SIGINT if a repeated Ctrl-C lands while it shuts down after its message.
+    assert proc.returncode in (130, -signal.SIGINT), (proc.returncode, stderr)
     assert "--resume" in stderr and not (out / "results.parquet").exists()
-    assert 1 <= len(kept) < 4 and all(name.endswith(".parquet") and not name.startswith(".") for name in kept)
+    assert 1 <= len(kept) < 6 and all(name.endswith(".parquet") and not name.startswith(".") for name in kept)
     before = _rows(first)
     code, stdout, stderr = _sweep_here(str(spec), "--out", str(out), "--workers", "0", "--resume")
     assert code == 0, stderr
-    assert f"evaluated {4 - len(kept)} of 4 batches" in stdout
+    assert f"evaluated {6 - len(kept)} of 6 batches" in stdout
     rows = _rows(out / "results.parquet")
-    assert [r["sample"] for r in rows] == [0, 1, 2, 3] and rows[:1] == before
+    assert [r["sample"] for r in rows] == list(range(6)) and rows[:1] == before

@@ -75,21 +75,22 @@ def law_summary(t: SweepTable) -> dict[str, dict]:
     return out
 
 
-def _paired(t: SweepTable, a: str, b: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Samples both laws finished, and their worst-joint RMS errors."""
-    ra, rb = t.by_sample(a, np.where(t.ok, t.rms, np.nan)), t.by_sample(b, np.where(t.ok, t.rms, np.nan))
+def _paired(t: SweepTable, a: str, b: str, error: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Samples both laws finished, and their worst-joint errors."""
+    ra, rb = t.by_sample(a, np.where(t.ok, error, np.nan)), t.by_sample(b, np.where(t.ok, error, np.nan))
     common = np.array(sorted(s for s in ra if s in rb and np.isfinite(ra[s]) and np.isfinite(rb[s])), dtype=int)
     return common, np.array([ra[s] for s in common]), np.array([rb[s] for s in common])
 
 
 def comparisons(t: SweepTable) -> list[dict]:
-    """How often and by how much law a beats law b (ratio = b's RMS / a's), overall and per parameter bin."""
+    """How often and by how much law a beats law b (ratio = b's error / a's), in RMS and in max error."""
     out = []
-    for a, b, title in PAIRS:
+    for (a, b, title), (metric, error) in ((p, m) for p in PAIRS for m in (("RMS error", t.rms), ("max |error|", t.max))):
         if a not in t.spec.laws or b not in t.spec.laws:
             continue
-        samples, ea, eb = _paired(t, a, b)
-        entry: dict[str, object] = {"a": a, "b": b, "title": title, "paired_samples": int(samples.size)}
+        samples, ea, eb = _paired(t, a, b, error)
+        entry: dict[str, object] = {"a": a, "b": b, "metric": metric, "title": f"{title}, {metric}",
+                                    "paired_samples": int(samples.size)}
         if samples.size:
             ratio = eb / np.maximum(ea, 1e-300)
             entry.update({"fraction_a_better": float(np.mean(ea < eb)), "median_ratio_b_over_a": float(np.median(ratio)),
@@ -210,7 +211,7 @@ def report_text(summary: Mapping, figure_paths: Sequence[Path], out: Path) -> st
             lines.append(f"No sample finished under both laws ({c['b']} diverged without {c['a']}: {c['b_diverged_a_not']}).")
             lines.append("")
             continue
-        lines.append(f"{c['a']} has the smaller RMS error in {100 * c['fraction_a_better']:.1f} % of {c['paired_samples']} samples; "
+        lines.append(f"{c['a']} has the smaller {c['metric']} in {100 * c['fraction_a_better']:.1f} % of {c['paired_samples']} samples; "
                      f"the error ratio {c['b']}/{c['a']} has median {c['median_ratio_b_over_a']:.6g} "
                      f"(range {c['min_ratio']:.6g} to {c['max_ratio']:.6g}); the difference {c['b']} - {c['a']} has median "
                      f"{c['median_difference_b_minus_a_deg']:.3g} deg, largest {c['largest_difference_b_minus_a_deg']:.3g} deg. "
