@@ -11,18 +11,23 @@ matplotlib.use("Agg")  # files only; no display is assumed
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from controllers import OUTPUT_LAYOUT  # noqa: E402
+from controllers import OUTPUT_LAYOUT, law_spec  # noqa: E402
 
 from .metrics import tracking_error_deg  # noqa: E402
 from .run import LawRun, ScenarioRun  # noqa: E402
 
 
 
-def _save(fig: plt.Figure, path: Path, dpi: int) -> Path:
+def save_figure(fig: plt.Figure, path: Path, dpi: int) -> Path:
     fig.tight_layout()
     fig.savefig(path, dpi=dpi)
     plt.close(fig)
     return path
+
+
+def law_label(name: str) -> str:
+    """The registry's label of a law, for legends and axis ticks."""
+    return law_spec(name).label
 
 
 def _label(key: str, law_run: LawRun) -> str:
@@ -49,7 +54,7 @@ def _error_figure(run: ScenarioRun, laws: list[str], joint: int, title: str, pat
     ax.set_title(title)
     ax.grid(True, alpha=0.3)
     ax.legend()
-    return _save(fig, path, dpi=110)
+    return save_figure(fig, path, dpi=110)
 
 
 def paper_figures(run: ScenarioRun, out_dir: Path) -> list[Path]:
@@ -83,7 +88,7 @@ def tracking_figure(run: ScenarioRun, out_dir: Path) -> Path:
         axes[j, 0].grid(True, alpha=0.3)
     axes[0, 0].legend(fontsize=7)
     axes[-1, 0].set_xlabel("time [s]")
-    return _save(fig, out_dir / "tracking_errors.png", dpi=100)
+    return save_figure(fig, out_dir / "tracking_errors.png", dpi=100)
 
 
 def diagnostic_figures(run: ScenarioRun, out_dir: Path) -> list[Path]:
@@ -122,7 +127,7 @@ def diagnostic_figures(run: ScenarioRun, out_dir: Path) -> list[Path]:
             a.grid(True, alpha=0.3)
             a.set_xlabel("time [s]")
         fig.suptitle(f"{run.dynamics.robot_name}: {_label(law, run.runs[law])}")
-        paths.append(_save(fig, out_dir / f"diagnostics_{law}.png", dpi=90))
+        paths.append(save_figure(fig, out_dir / f"diagnostics_{law}.png", dpi=90))
     return paths
 
 
