@@ -254,8 +254,9 @@ def test_scheduler_started_by_the_test_and_gain_heat_map(tmp_path):
 
 def test_diverging_sample_is_a_result(tmp_path):
     spec = tmp_path / "div.toml"
-    # L/R 100 times smaller than the paper's: the explicit RK4 step no longer resolves the current loop.
-    spec.write_text('[base]\nhorizon = 0.02\n[sweep]\nmode = "grid"\nlaws = ["torque_level"]\n'
+    # L/R 100 times smaller than the paper's: the explicit RK4 step no longer resolves the current
+    # loop (the default exponential scheme integrates it exactly, so the base pins RK4).
+    spec.write_text('[base]\nhorizon = 0.02\nscheme = "rk4"\n[sweep]\nmode = "grid"\nlaws = ["torque_level"]\n'
                     '[dimensions]\nrel_L_joint1 = [0.0, -0.99]\n')
     code, _, stderr = _sweep_here(str(spec), "--out", str(tmp_path / "out"), "--workers", "0")
     assert code == 0, stderr

@@ -34,7 +34,7 @@ class SweepTable:
     def __init__(self, table: pa.Table, spec: SweepSpec, n: int) -> None:
         self.table = table
         self.spec = spec
-        self.window = windowlaw_label(windows(spec.horizon)[-1])
+        self.window = window_label(windows(spec.horizon)[-1])
         self.law = np.array(table.column("law").to_pylist(), dtype=object)
         self.sample = table.column("sample").to_numpy()
         self.ok = np.array(table.column("status").to_pylist(), dtype=object) == "ok"

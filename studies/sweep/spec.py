@@ -41,7 +41,7 @@ KNOWN_LAWS = law_names()
 
 BASE_FIELDS = {
     "robot": str, "reference": str, "q0_deg": list, "horizon": float, "dt": float, "log_dt": float,
-    "mode": str, "sample_dt": float, "switching": str, "bound": float, "epsilon": float,
+    "mode": str, "sample_dt": float, "switching": str, "bound": float, "epsilon": float, "scheme": str,
 }
 """Keys of ``[base]`` and their types (``epsilon``: boundary-layer width of every law's gains)."""
 
