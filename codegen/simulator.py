@@ -325,10 +325,16 @@ class CompiledSimulator:
                   disable=None if progress is None else not progress) as bar:
             while done < plan.steps:
                 n = min(plan.chunk, plan.steps - done)
-                status = run(mode_id, done, n, plan.log_every, plan.sample_every, plan.t0, plan.dt,
-                             int(done == 0), b.x, b.u, plan.bound, plan.coef, plan.decay,
-                             b.log_t, b.log_x, b.log_y, plan.rows, b.n_logged, b.x_fail, b.info,
-                             b.w, b.iw)
+                try:
+                    status = run(mode_id, done, n, plan.log_every, plan.sample_every, plan.t0, plan.dt,
+                                 int(done == 0), b.x, b.u, plan.bound, plan.coef, plan.decay,
+                                 b.log_t, b.log_x, b.log_y, plan.rows, b.n_logged, b.x_fail, b.info,
+                                 b.w, b.iw)
+                except ctypes.ArgumentError as exc:
+                    # Ctrl-C while ctypes converts the arguments arrives wrapped; it is still Ctrl-C.
+                    if isinstance(exc.__context__, KeyboardInterrupt) or "KeyboardInterrupt" in str(exc):
+                        raise KeyboardInterrupt from exc
+                    raise
                 if status != _STATUS_OK:
                     break
                 done = int(b.info[0])
