@@ -99,7 +99,7 @@ from tqdm import tqdm
 
 from codegen.build import build
 from codegen.emit import postprocess
-from codegen.schemes import coefficients
+from codegen.schemes import check_decay, coefficients
 from codegen.sim_problem import MODES, ClosedLoopProblem, reference_step
 
 __all__ = [
@@ -294,6 +294,7 @@ class CompiledSimulator:
         bound: float | Sequence[float] | np.ndarray = 1e6,
         progress: bool | None = None,
         chunks: int = 100,
+        decay: Sequence[float] | np.ndarray | None = None,
     ) -> SimulationResult:
         """Simulate from ``x0`` at ``t0`` over ``horizon`` seconds with fixed step ``dt``.
 
@@ -301,10 +302,13 @@ class CompiledSimulator:
         problem has rhs (else sampled), ``sample_dt`` is the controller period of the sampled mode, ``bound`` the
         divergence bound (scalar or per component), ``progress`` shows a tqdm bar (None: only
         on a terminal), ``chunks`` is the number of C calls the horizon is split into.
+        ``decay`` replaces the problem's rates of the exactly integrated linear part for this run
+        (e.g. R/L of the run's true motors, ``studies.parametric``); the scheme's coefficients are
+        computed from it per run, nothing is compiled.
         Raises ValueError on bad arguments and :class:`SimulationDiverged` on divergence.
         """
         plan = _plan(self.problem, x0, horizon=horizon, dt=dt, t0=t0, log_dt=log_dt, mode=mode,
-                     sample_dt=sample_dt, bound=bound, chunks=chunks)
+                     sample_dt=sample_dt, bound=bound, chunks=chunks, decay=decay)
         buffers = _Buffers.allocate(self.problem, plan, self._info)
         log.debug("%s: %d steps of %g s in %s mode, %d log rows, chunks of %d",
                   self.name, plan.steps, plan.dt, plan.mode, plan.rows, plan.chunk)
@@ -357,6 +361,7 @@ def _plan(
     p: ClosedLoopProblem, x0: Sequence[float] | np.ndarray, *, horizon: float, dt: float,
     t0: float, log_dt: float | None, mode: str | None, sample_dt: float | None,
     bound: float | Sequence[float] | np.ndarray, chunks: int,
+    decay: Sequence[float] | np.ndarray | None = None,
 ) -> _RunPlan:
     """Validate the arguments of :meth:`CompiledSimulator.run`; every error names a fix."""
     nx, ny = p.nx, p.ny
@@ -423,7 +428,7 @@ def _plan(
             f"logging every {log_every * dt:.6g} s over {float(steps):.6g} steps needs {float(rows):.6g} rows "
             f"({log_bytes / 1024**3:.3g} GiB); use log_dt >= {suggestion:.6g} (rled: --log-dt) or a shorter horizon"
         )
-    decay = np.ascontiguousarray(p.decay, dtype=float)
+    decay = np.ascontiguousarray(p.decay if decay is None else check_decay(decay, nx), dtype=float)
     return _RunPlan(
         mode=mode, dt=dt, t0=float(t0), steps=steps, log_every=log_every,
         sample_every=sample_every, chunk=max(1, math.ceil(steps / chunks)), rows=rows, x0=x,

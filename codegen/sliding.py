@@ -32,6 +32,16 @@ def _check_surface(rhs: ca.Function, surface: ca.Function) -> tuple[int, int]:
     return nx, ns
 
 
+def _rates(decay: np.ndarray | ca.Function, nx: int, x: ca.SX) -> ca.SX | ca.DM:
+    """The linear part's rates: numbers (folded in), or ``decay(x) -> lambda`` for rates read
+    from the state at run time (parameters carried in x, ``controllers.parametric``)."""
+    if isinstance(decay, ca.Function):
+        if decay.n_in() != 1 or decay.numel_in(0) != nx or decay.numel_out(0) != nx:
+            raise ValueError(f"decay function {decay.name()} must map x[{nx}] to lambda[{nx}]")
+        return decay(x)
+    return ca.DM(check_decay(decay, nx))
+
+
 def _phi1(z: ca.SX) -> ca.SX:
     """phi1(z) = expm1(z)/z, 1 at z = 0 (a rate of exactly zero: plain Euler on that row)."""
     nonzero = ca.fabs(z) > 0
@@ -75,7 +85,7 @@ def implicit_switching_hold(rhs: ca.Function, surface: ca.Function, name: str = 
 
 
 def exponential_switching_hold(
-    rhs: ca.Function, surface: ca.Function, decay: np.ndarray, name: str = "exponential_hold"
+    rhs: ca.Function, surface: ca.Function, decay: np.ndarray | ca.Function, name: str = "exponential_hold"
 ) -> ca.Function:
     """``hold(t, x, dt) -> s``: the step-ahead sign for the exponential scheme of :mod:`codegen.schemes`.
 
@@ -94,9 +104,9 @@ def exponential_switching_hold(
     with the number of switching components.
     """
     nx, ns = _check_surface(rhs, surface)
-    lam = ca.DM(check_decay(decay, nx))
     t, dt = ca.SX.sym("t"), ca.SX.sym("dt")
     x = ca.SX.sym("x", nx)
+    lam = _rates(decay, nx, x)
     phi1 = _phi1(-lam * dt)
     sv = ca.SX.sym("s", ns)
     dx_of_s = rhs(t, x, sv)
@@ -113,7 +123,7 @@ def exponential_switching_hold(
 
 
 def switching_rates(
-    rhs: ca.Function, switching: ca.Function, surface: ca.Function, decay: np.ndarray,
+    rhs: ca.Function, switching: ca.Function, surface: ca.Function, decay: np.ndarray | ca.Function,
     rows: np.ndarray | list[int], name: str = "switching_rates",
 ) -> ca.Function:
     """``linear(t, x) -> lambda``: ``decay`` plus the stiffness of a smooth switching term.
@@ -137,9 +147,8 @@ def switching_rates(
         raise ValueError(f"rows has {len(rows)} entries, switching {switching.size1_out(0)} and "
                          f"surface {surface.size1_out(0)} outputs; all must match the {ns} "
                          f"switching inputs of {rhs.name()}")
-    base = check_decay(decay, nx)
-    lam0 = ca.DM(base)
     t, x, dt = ca.SX.sym("t"), ca.SX.sym("x", nx), ca.SX.sym("dt")
+    lam0 = _rates(decay, nx, x)
     sv = ca.SX.sym("s", ns)
     dx_of_s = rhs(t, x, sv)
     b = ca.jtimes(dx_of_s, sv, ca.DM.ones(ns, 1))  # exact: rhs is affine in s

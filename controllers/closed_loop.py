@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Callable
 
 import casadi as ca
 import numpy as np
@@ -10,6 +11,7 @@ import numpy as np
 from robot_models import Actuators, Dynamics
 
 from .laws import ControlLaw
+from .manipulator_loop import as_casadi
 from .reference import Reference
 
 OUTPUT_LAYOUT = ("u", "Id", "Itilde", "dId", "qd", "dqd")
@@ -39,14 +41,22 @@ class ClosedLoop:
     controller: ca.Function
     outputs: ca.Function
     outputs_switched: ca.Function
+    n_parameters: int = 0
 
     @property
     def n_plant(self) -> int:
-        """Size of the plant state [q, dq, I]."""
-        return 3 * self.n
+        """Size of the plant state [q, dq, I] (and the run-time parameters p, if any: [q, dq, I, p])."""
+        return 3 * self.n + self.n_parameters
 
-    def initial_state(self, q0: np.ndarray, dq0: np.ndarray | None = None, I0: np.ndarray | None = None) -> np.ndarray:
-        """x(0) for the given plant state; the controller starts with w(0) = 0."""
+    def initial_state(
+        self, q0: np.ndarray, dq0: np.ndarray | None = None, I0: np.ndarray | None = None,
+        parameters: np.ndarray | None = None,
+    ) -> np.ndarray:
+        """x(0) for the given plant state; the controller starts with w(0) = 0.
+
+        A loop with run-time parameters (``n_parameters > 0``, ``controllers.parametric``) needs
+        their values, ``parameters``; they sit in x between I and x_c.
+        """
         n = self.n
         q0 = np.asarray(q0, dtype=float).reshape(-1)
         if q0.size != n or not np.all(np.isfinite(q0)):
@@ -54,7 +64,13 @@ class ClosedLoop:
         dq0 = np.zeros(n) if dq0 is None else np.asarray(dq0, dtype=float).reshape(-1)
         I0 = np.zeros(n) if I0 is None else np.asarray(I0, dtype=float).reshape(-1)
         qd0 = self.reference(0.0)[0]
-        return np.concatenate([q0, dq0, I0, self.law.initial_state(q0, qd0)])
+        if self.n_parameters == 0:
+            return np.concatenate([q0, dq0, I0, self.law.initial_state(q0, qd0)])
+        p = np.asarray(parameters, dtype=float).reshape(-1) if parameters is not None else np.zeros(0)
+        if p.size != self.n_parameters:
+            raise ValueError(f"this loop takes {self.n_parameters} run-time parameters, got {p.size}")
+        xc0 = np.asarray(self.law.initial_state_fn(q0, qd0, p), dtype=float).ravel()
+        return np.concatenate([q0, dq0, I0, p, xc0])
 
     def split(self, x: np.ndarray) -> dict[str, np.ndarray]:
         """Named parts of state rows (works on a single state or a log of states)."""
@@ -62,7 +78,7 @@ class ClosedLoop:
         x = np.asarray(x)
         parts = {"q": x[..., :n], "dq": x[..., n : 2 * n], "I": x[..., 2 * n : 3 * n]}
         for name, start, stop in self.law.state_layout:
-            parts[name] = x[..., 3 * n + start : 3 * n + stop]
+            parts[name] = x[..., self.n_plant + start : self.n_plant + stop]
         return parts
 
     def split_outputs(self, y: np.ndarray) -> dict[str, np.ndarray]:
@@ -72,36 +88,66 @@ class ClosedLoop:
         return {name: y[..., k * n : (k + 1) * n] for k, name in enumerate(OUTPUT_LAYOUT)}
 
 
-def plant_rhs(dynamics: Dynamics, actuators: Actuators, xp: ca.SX, u: ca.SX) -> ca.SX:
-    """(1)-(2): M(q) q'' + B q' + G = K_N I and L I' + R I + K_e q' = u, with the given (true) motors."""
+def current_rates(actuators: Actuators, nx: int) -> np.ndarray:
+    """R/L of ``actuators`` on the current rows 2n..3n of a closed-loop state of size nx, 0 elsewhere:
+    the linear part of (2) that the exponential scheme integrates exactly (``codegen.schemes``)."""
+    n = actuators.n
+    rates = np.zeros(nx)
+    rates[2 * n : 3 * n] = actuators.R / actuators.L
+    return rates
+
+
+def plant_rhs(
+    dynamics: Dynamics, actuators: Actuators, xp: ca.SX, u: ca.SX,
+    forward: Callable[[ca.SX, ca.SX, ca.SX], ca.SX] | None = None,
+) -> ca.SX:
+    """(1)-(2): M(q) q'' + B q' + G = K_N I and L I' + R I + K_e q' = u, with the given (true) motors.
+
+    ``actuators`` may hold symbols and ``forward(q, dq, tau) -> ddq`` replace
+    ``dynamics.forward_dynamics`` (run-time parameters, ``controllers.parametric``).
+    """
     n = dynamics.n
     q, dq, current = xp[:n], xp[n : 2 * n], xp[2 * n : 3 * n]
-    ddq = dynamics.forward_dynamics(q, dq, ca.DM(actuators.KN) * current)
-    dI = (u - ca.DM(actuators.R) * current - ca.DM(actuators.Ke) * dq) / ca.DM(actuators.L)
+    forward = forward or dynamics.forward_dynamics
+    KN, R, Ke, L = (as_casadi(getattr(actuators, f)) for f in ("KN", "R", "Ke", "L"))
+    ddq = forward(q, dq, KN * current)
+    dI = (u - R * current - Ke * dq) / L
     return ca.vertcat(dq, ddq, dI)
 
 
 def closed_loop(
-    dynamics: Dynamics, law: ControlLaw, reference: Reference, actuators: Actuators | None = None
+    dynamics: Dynamics, law: ControlLaw, reference: Reference, actuators: Actuators | None = None,
+    plant: ca.Function | None = None,
 ) -> ClosedLoop:
-    """Connect ``law`` to the plant with the robot's TRUE motors (``dynamics.robot.actuators`` unless given)."""
+    """Connect ``law`` to the plant with the robot's TRUE motors (``dynamics.robot.actuators`` unless given).
+
+    ``plant(xp[3n], u[n], p[np]) -> dxp[3n]`` (``controllers.parametric``) replaces the plant of
+    fixed numbers by one whose parameters ``p`` are part of the state, x = [q, dq, I, p, xc]
+    with p' = 0, so one compiled loop serves every value; ``law`` must then take the same p
+    as its last input.
+    """
     n = dynamics.n
     if law.n != n or reference.n != n:
         raise ValueError(f"law has n={law.n}, reference n={reference.n}, robot n={n}; they must agree")
     actuators = actuators or dynamics.robot.actuators
+    n_par = 0 if plant is None else int(plant.numel_in(2))
     nxc = law.nxc
     t = ca.SX.sym("t")
-    xp = ca.SX.sym("xp", 3 * n)
+    xp = ca.SX.sym("xp", 3 * n + n_par)
     xc = ca.SX.sym("xc", nxc)
     u_in = ca.SX.sym("u", n)
     s = ca.SX.sym("s", n)
-    q, dq, current = xp[:n], xp[n : 2 * n], xp[2 * n :]
+    q, dq, current = xp[:n], xp[n : 2 * n], xp[2 * n : 3 * n]
+    p = [] if plant is None else [xp[3 * n :]]
     ref = reference.function(t)
     args = [q, dq, current, *ref, xc]
-    u_sw, dxc_sw, Id, dId, Itilde = law.step_switched(*args, s)
-    switch = law.switching(*args)
+    u_sw, dxc_sw, Id, dId, Itilde = law.step_switched(*args, s, *p)
+    switch = law.switching(*args, *p)
     x = ca.vertcat(xp, xc)
-    dxp_of_u = plant_rhs(dynamics, actuators, xp, u_in)
+    if plant is None:
+        dxp_of_u = plant_rhs(dynamics, actuators, xp, u_in)
+    else:
+        dxp_of_u = ca.vertcat(plant(xp[: 3 * n], u_in, p[0]), ca.SX.zeros(n_par, 1))
     dx_sw = ca.vertcat(ca.substitute(dxp_of_u, u_in, u_sw), dxc_sw)
     named = {"u": u_sw, "Id": Id, "Itilde": Itilde, "dId": dId, "qd": ref[0], "dqd": ref[1]}
     y_sw = ca.vertcat(*(named[part] for part in OUTPUT_LAYOUT))
@@ -113,7 +159,7 @@ def closed_loop(
         reference=reference,
         actuators=actuators,
         n=n,
-        nx=3 * n + nxc,
+        nx=3 * n + n_par + nxc,
         rhs=ca.Function(f"{name}_rhs", [t, x], [dx], ["t", "x"], ["dx"]),
         rhs_switched=ca.Function(f"{name}_rhs_switched", [t, x, s], [dx_sw], ["t", "x", "s"], ["dx"]),
         switching=ca.Function(f"{name}_switching", [t, x], [switch], ["t", "x"], ["s"]),
@@ -125,4 +171,5 @@ def closed_loop(
         controller=ca.Function(f"{name}_controller", [t, xp, xc], [u, dxc], ["t", "xp", "xc"], ["u", "dxc"]),
         outputs=ca.Function(f"{name}_outputs", [t, x], [y], ["t", "x"], ["y"]),
         outputs_switched=ca.Function(f"{name}_outputs_switched", [t, x, s], [y_sw], ["t", "x", "s"], ["y"]),
+        n_parameters=n_par,
     )

@@ -20,7 +20,7 @@ import numpy as np
 from robot_models import Actuators, Dynamics, alpha_ak
 
 from .gains import Gains
-from .manipulator_loop import ControllerSymbols, ManipulatorLoop, manipulator_loop
+from .manipulator_loop import ControllerSymbols, ManipulatorLoop, as_casadi, manipulator_loop
 
 OUTPUT_NAMES = ("u", "dxc", "Id", "dId", "Itilde")
 
@@ -119,7 +119,7 @@ def _robust_voltage(c: LawInputs, dId: ca.SX) -> LawTerms:
     norms = ca.vertcat(ca.norm_2(dId), ca.norm_2(c.loop.Id), ca.norm_2(c.x.dqd))
     robust_gain = ca.dot(c.state["delta_hat"], norms)
     u = c.L0 @ dId + c.R0 @ c.loop.Id + c.Ke0 @ c.x.dqd - robust_gain * c.s  # (15) / (21)
-    ddelta = ca.DM(np.asarray(c.gains.eta)) * norms * ca.norm_2(c.Itilde)  # (16)-(18) / (22)-(24)
+    ddelta = as_casadi(c.gains.eta) * norms * ca.norm_2(c.Itilde)  # (16)-(18) / (22)-(24)
     return LawTerms(u=u, dId=dId, rates={"delta_hat": ddelta})
 
 
@@ -169,7 +169,7 @@ class StatePart:
 
 
 STATE_PARTS: dict[str, StatePart] = {
-    "delta_hat": StatePart(3, lambda gains: np.asarray(gains.delta_hat0)),
+    "delta_hat": StatePart(3, lambda gains: gains.delta_hat0),
 }
 """The law-specific parts of x_c, by name (the shared ones are ``SHARED_STATE``)."""
 
@@ -267,12 +267,23 @@ def _initial_alpha_hat(dynamics: Dynamics, gains: Gains, nominal: Actuators) -> 
     return alpha_ak(nominal.KN, alpha)
 
 
-def build(spec: LawSpec, dynamics: Dynamics, gains: Gains, nominal: Actuators | None = None) -> ControlLaw:
-    """The ``ControlLaw`` of a law description; ``nominal`` defaults to the robot's nominal motors."""
+def build(
+    spec: LawSpec, dynamics: Dynamics, gains: Gains, nominal: Actuators | None = None,
+    parameters: ca.SX | None = None,
+) -> ControlLaw:
+    """The ``ControlLaw`` of a law description; ``nominal`` defaults to the robot's nominal motors.
+
+    With ``parameters`` (a symbol vector), ``gains`` and ``nominal`` may hold symbols taken from
+    it (``controllers.parametric``) and every function takes it as one more, last input
+    (``step(..., xc, p)``, ``step_switched(..., xc, s, p)``, ``switching(..., xc, p)``,
+    ``initial_state_fn(q0, qd0, p)``); without it the numbers are folded into the functions.
+    """
     start = time.perf_counter()
     n, m = dynamics.n, dynamics.regressor.m
     nominal = nominal or dynamics.robot.nominal_actuators
-    if not isinstance(nominal, Actuators):
+    extra = [] if parameters is None else [parameters]
+    extra_names = [] if parameters is None else ["p"]
+    if parameters is None and not isinstance(nominal, Actuators):
         raise TypeError(f"nominal must be robot_models.Actuators, got {type(nominal).__name__}")
     if nominal.n != n:
         raise ValueError(f"nominal actuators describe {nominal.n} joints, the robot has {n}")
@@ -284,7 +295,7 @@ def build(spec: LawSpec, dynamics: Dynamics, gains: Gains, nominal: Actuators | 
     loop = manipulator_loop(dynamics, gains, x, state["nu"], state["alpha_hat"], with_feedforward_derivative=spec.exact_dId)
     Itilde = x.I - loop.Id
     s = ca.SX.sym("s", n)
-    L0, R0, Ke0 = (ca.diag(ca.DM(getattr(nominal, f))) for f in ("L", "R", "Ke"))
+    L0, R0, Ke0 = (ca.diag(as_casadi(getattr(nominal, f))) for f in ("L", "R", "Ke"))
     terms = spec.voltage(LawInputs(x, state, loop, Itilde, s, L0, R0, Ke0, gains))
     rates = {"nu": loop.dnu, "alpha_hat": loop.dalpha_hat, **terms.rates}
     missing = [part for part, _, _ in layout if part not in rates]
@@ -294,16 +305,19 @@ def build(spec: LawSpec, dynamics: Dynamics, gains: Gains, nominal: Actuators | 
     switch = _robust_switch(Itilde, gains.epsilon) if spec.switches else ca.SX.zeros(n, 1)
     outputs = [terms.u, dxc, loop.Id, terms.dId, Itilde]
     inputs = x.inputs()
+    names = list(ControllerSymbols.NAMES)
     step_switched = ca.Function(
-        f"{name}_step_switched", inputs + [s], outputs, list(ControllerSymbols.NAMES) + ["s"], list(OUTPUT_NAMES)
+        f"{name}_step_switched", inputs + [s] + extra, outputs, names + ["s"] + extra_names, list(OUTPUT_NAMES)
     )
-    switching = ca.Function(f"{name}_switching", inputs, [switch], list(ControllerSymbols.NAMES), ["s"])
+    switching = ca.Function(f"{name}_switching", inputs + extra, [switch], names + extra_names, ["s"])
     step_outputs = [ca.substitute(o, s, switch) for o in outputs]
-    step = ca.Function(f"{name}_step", inputs, step_outputs, list(ControllerSymbols.NAMES), list(OUTPUT_NAMES))
+    step = ca.Function(f"{name}_step", inputs + extra, step_outputs, names + extra_names, list(OUTPUT_NAMES))
     q0, qd0 = ca.SX.sym("q0", n), ca.SX.sym("qd0", n)
-    initial_parts = [-(gains.gamma**2) * (q0 - qd0), ca.DM(_initial_alpha_hat(dynamics, gains, nominal))]
-    initial_parts += [ca.DM(STATE_PARTS[p].initial(gains)) for p in spec.state_parts]
-    initial = ca.Function(f"{name}_initial_state", [q0, qd0], [ca.vertcat(*initial_parts)], ["q0", "qd0"], ["xc0"])
+    alpha_hat0 = gains.alpha_hat0 if parameters is not None else _initial_alpha_hat(dynamics, gains, nominal)
+    initial_parts = [-(gains.gamma**2) * (q0 - qd0), as_casadi(alpha_hat0)]
+    initial_parts += [as_casadi(STATE_PARTS[p].initial(gains)) for p in spec.state_parts]
+    initial = ca.Function(f"{name}_initial_state", [q0, qd0] + extra, [ca.vertcat(*initial_parts)],
+                          ["q0", "qd0"] + extra_names, ["xc0"])
     return ControlLaw(
         name=name,
         robot_name=dynamics.robot_name,

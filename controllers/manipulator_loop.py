@@ -58,6 +58,12 @@ class ManipulatorLoop:
     dIm: ca.SX  # (20): -gamma^2 Gamma (w' + kappa q~')
 
 
+def as_casadi(value: object) -> ca.SX | ca.DM:
+    """A gain or motor parameter as a CasADi value: a symbol as it is (a parameter read at run
+    time, ``controllers.parametric``), numbers as constants folded into the expression."""
+    return value if isinstance(value, ca.SX) else ca.DM(np.asarray(value))
+
+
 def filter_rate(w: Value, dq_err: Value, gamma: float | ca.SX) -> Value:
     """w' = -2 gamma w + gamma^2 q~' of the lead filter (7) (CasADi or NumPy values)."""
     return -2.0 * gamma * w + gamma**2 * dq_err
@@ -83,7 +89,7 @@ def manipulator_loop(
     """
     reg = dynamics.regressor
     gamma, kappa, sigma = gains.gamma, gains.kappa, gains.sigma
-    Gamma = ca.diag(ca.DM(np.asarray(gains.Gamma)))
+    Gamma = ca.diag(as_casadi(gains.Gamma))
     q_err = x.q - x.qd
     dq_err = x.dq - x.dqd
     w = nu + gamma**2 * q_err

@@ -120,6 +120,26 @@ def derive(robot: RLEDRobot, seed: int = 0) -> Dynamics:
     )
 
 
+def parametric_forward_dynamics(robot: RLEDRobot) -> ca.Function:
+    """``forward_dynamics(q, v, tau, pi, J) -> ddq`` with the inertial parameters as inputs.
+
+    ``pi`` holds the 10 standard parameters of every body (``spatial.model_standard_parameters``
+    order) and ``J`` the rotor inertias (armature) per joint: the same articulated-body
+    algorithm as ``Dynamics.forward_dynamics``, for one robot structure and any parameter values
+    (a simulator compiled once serves every load, see ``studies.parametric``).
+    """
+    model = robot.model
+    joints = spatial.joint_infos(model)
+    n = robot.n
+    gravity = np.array(model.gravity.linear, dtype=float)
+    q, v, tau = (ca.SX.sym(name, n) for name in ("q", "v", "tau"))
+    pi = ca.SX.sym("pi", spatial.model_standard_parameters(model).size)
+    armature = ca.SX.sym("J", n)
+    ddq = ca.cse(spatial.aba(joints, gravity, q, v, tau, pi, armature))
+    return ca.Function("forward_dynamics_of_parameters", [q, v, tau, pi, armature], [ddq],
+                       ["q", "v", "tau", "pi", "J"], ["ddq"])
+
+
 def coriolis_from_velocity_product(robot: RLEDRobot, q: ca.SX, v: ca.SX) -> ca.SX:
     """B(q, v) = 1/2 dh/dv with h(q, v) = C(q, v) v the RNEA at zero acceleration without gravity.
 
@@ -135,4 +155,5 @@ def coriolis_from_velocity_product(robot: RLEDRobot, q: ca.SX, v: ca.SX) -> ca.S
     return ca.jacobian(0.5 * h, v)
 
 
-__all__ = ["Dynamics", "coriolis_from_velocity_product", "derive", "standard_parameter_names"]
+__all__ = ["Dynamics", "coriolis_from_velocity_product", "derive", "parametric_forward_dynamics",
+           "standard_parameter_names"]

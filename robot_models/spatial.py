@@ -289,14 +289,16 @@ def aba(
     q: ca.SX,
     v: ca.SX,
     tau: ca.SX,
-    body_parameters: np.ndarray,
-    armature: np.ndarray,
+    body_parameters: np.ndarray | ca.SX,
+    armature: np.ndarray | ca.SX,
 ) -> ca.SX:
     """Articulated-body algorithm in local frames: accelerations for (q, v, tau), armature on each joint.
 
     The articulated inertias are symmetric and are built on their upper triangle only
-    (``inertia_to_parent``, and the rank-one update I^a = I^A - U U^T / d).
+    (``inertia_to_parent``, and the rank-one update I^a = I^A - U U^T / d). The parameters are
+    numbers (folded into the expression) or symbols (a dynamics with run-time parameters).
     """
+    symbolic = isinstance(body_parameters, ca.SX) or isinstance(armature, ca.SX)
     n = len(joints)
     T, S, c, IA, pA, vel = {}, {}, {}, {}, {}, {0: ca.SX.zeros(6, 1)}
     for k, jt in enumerate(joints):
@@ -307,14 +309,18 @@ def aba(
         vj = S[i] * v[j]
         vel[i] = motion_inv(R, p, vel[jt.parent]) + vj
         c[i] = motion_cross(vel[i], vj)
-        pi = ca.DM(body_parameters[10 * k : 10 * k + 10])
-        IA[i] = ca.SX(inertia_matrix(pi))
+        if symbolic:
+            pi = ca.SX(body_parameters[10 * k : 10 * k + 10])
+            IA[i] = ca.horzcat(*(inertia_times(pi, ca.DM(np.eye(6)[:, col])) for col in range(6)))
+        else:
+            pi = ca.DM(body_parameters[10 * k : 10 * k + 10])
+            IA[i] = ca.SX(inertia_matrix(pi))
         pA[i] = force_cross(vel[i], inertia_times(pi, vel[i]))
     U, inv_d, u = {}, {}, {}
     for jt in reversed(joints):
         i, j = jt.index, jt.idx_v
         U[i] = IA[i] @ S[i]
-        inv_d[i] = 1 / (ca.dot(S[i], U[i]) + float(armature[j]))
+        inv_d[i] = 1 / (ca.dot(S[i], U[i]) + (armature[j] if symbolic else float(armature[j])))
         u[i] = tau[j] - ca.dot(S[i], pA[i])
         if jt.parent > 0:
             Ud = U[i] * inv_d[i]

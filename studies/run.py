@@ -6,6 +6,7 @@ import logging
 import time
 from dataclasses import dataclass
 
+import casadi as ca
 import numpy as np
 
 import robot_models
@@ -14,6 +15,7 @@ from codegen.schemes import SCHEMES
 from codegen.sliding import exponential_switching_hold, implicit_switching_hold, switching_rates
 from codegen.simulator import SimulationDiverged, SimulationResult, compile_simulator
 from controllers import ClosedLoop, build_law, closed_loop
+from controllers.closed_loop import current_rates
 
 from .scenario import Scenario
 
@@ -59,12 +61,13 @@ class ScenarioDiverged(SimulationDiverged):
 
 def current_decay(loop: ClosedLoop) -> np.ndarray:
     """R/L of the true motors on the current rows of x = [q, dq, I, xc], 0 elsewhere."""
-    decay = np.zeros(loop.nx)
-    decay[2 * loop.n : 3 * loop.n] = loop.actuators.R / loop.actuators.L
-    return decay
+    return current_rates(loop.actuators, loop.nx)
 
 
-def problem_of(loop: ClosedLoop, switching: str = "implicit", scheme: str = "exponential") -> ClosedLoopProblem:
+def problem_of(
+    loop: ClosedLoop, switching: str = "implicit", scheme: str = "exponential",
+    rates: ca.Function | None = None,
+) -> ClosedLoopProblem:
     """The simulator's description of a closed loop.
 
     A law without sgn(I~) (``ControlLaw.discontinuous`` is False: a boundary layer, or no robust
@@ -74,17 +77,20 @@ def problem_of(loop: ClosedLoop, switching: str = "implicit", scheme: str = "exp
     ``"held"`` the plain sgn(I~) at the step start (a discrete sliding mode that chatters).
     ``scheme="exponential"`` integrates the currents' R/L exactly (``codegen.schemes``) and
     takes the step-ahead sign through that step; ``"rk4"`` is classical RK4 with the sign
-    predicted through the RK4 step.
+    predicted through the RK4 step. ``rates(x) -> lambda`` (a loop with run-time parameters,
+    ``controllers.parametric``) gives the exponential scheme's R/L from the state, for the
+    step-ahead sign and the boundary layer's rates; each run then passes its numbers as ``decay``.
     """
     if scheme not in SCHEMES:
         raise ValueError(f"scheme must be one of {SCHEMES}, got {scheme!r}")
     decay = current_decay(loop) if scheme == "exponential" else None
+    lam = decay if rates is None else rates
     linear = None
     if not loop.law.discontinuous:
         rhs, hold, outputs = loop.rhs, None, loop.outputs
         if decay is not None and loop.law.gains.epsilon is not None:
             rows = range(2 * loop.n, 3 * loop.n)
-            linear = switching_rates(loop.rhs_switched, loop.switching, loop.surface, decay, list(rows),
+            linear = switching_rates(loop.rhs_switched, loop.switching, loop.surface, lam, list(rows),
                                      name=f"{loop.rhs.name()}_rates")
     elif switching == "implicit":
         rhs = loop.rhs_switched
@@ -92,7 +98,7 @@ def problem_of(loop: ClosedLoop, switching: str = "implicit", scheme: str = "exp
         if decay is None:
             hold = implicit_switching_hold(rhs, loop.surface, name=name)
         else:
-            hold = exponential_switching_hold(rhs, loop.surface, decay, name=name)
+            hold = exponential_switching_hold(rhs, loop.surface, lam, name=name)
         outputs = loop.outputs_switched
     elif switching == "held":
         rhs, hold, outputs = loop.rhs_switched, loop.switching, loop.outputs_switched

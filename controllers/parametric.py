@@ -1,0 +1,278 @@
+"""Closed loops whose numbers are read at run time: one compiled library for every parameter set.
+
+The constant-folded loop (``controllers.closed_loop`` with a ``Gains`` and ``Actuators``) bakes
+every number into its expressions, so each variation of a gain, a motor or a load is a new C
+source. Here the same equations are built once on a symbol vector ``p`` laid out by
+:class:`ParameterLayout`:
+
+* gains of (6)-(9) and (15)-(18): kappa, gamma, Gamma, sigma, eta, delta_hat(0), epsilon (the
+  boundary-layer laws only), alpha_hat_ak(0);
+* the nominal motor knowledge of the law: L0, R0, Ke0;
+* the true plant: L, R, Ke, KN, J per joint and the standard inertial parameters pi of every
+  body (10 each, ``spatial.model_standard_parameters`` order), through the articulated-body
+  algorithm on symbols (``robot_models.dynamics.parametric_forward_dynamics``). A catalogue
+  override such as the two-link arm's ``load_mass`` reaches the plant through pi.
+
+The loop carries ``p`` in its state, x = [q, dq, I, p, xc] with p' = 0: every scheme leaves a
+zero-derivative row exactly unchanged, the sampled mode's plant and controller both see it (it
+is part of xp), and the compiled driver needs no new input. :class:`ParameterSet` holds the
+numbers of one run, validated, and :meth:`ParameterSet.vector` packs them.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Mapping
+
+import casadi as ca
+import numpy as np
+
+from robot_models import Actuators, Dynamics
+from robot_models.dynamics import parametric_forward_dynamics
+from robot_models.spatial import model_standard_parameters
+
+from .closed_loop import ClosedLoop, closed_loop, current_rates, plant_rhs
+from .gains import Gains
+from .laws import _initial_alpha_hat, build, law_spec
+from .reference import Reference
+
+GAIN_ENTRIES = ("kappa", "gamma", "Gamma", "sigma", "eta", "delta_hat0", "epsilon", "alpha_hat0")
+NOMINAL_ENTRIES = ("L0", "R0", "Ke0")
+TRUE_ENTRIES = ("L", "R", "Ke", "KN", "J", "pi")
+
+
+@dataclass(frozen=True)
+class ParameterLayout:
+    """Where each named parameter sits in the run-time vector p: ``entries`` = ((name, size), ...)."""
+
+    entries: tuple[tuple[str, int], ...]
+
+    @property
+    def size(self) -> int:
+        """Length of p."""
+        return sum(size for _, size in self.entries)
+
+    def slices(self) -> dict[str, slice]:
+        """name -> slice of p."""
+        out, start = {}, 0
+        for name, size in self.entries:
+            out[name] = slice(start, start + size)
+            start += size
+        return out
+
+    def split(self, p: ca.SX) -> dict[str, ca.SX]:
+        """The named parts of a symbol vector p."""
+        return {name: p[sl] for name, sl in self.slices().items()}
+
+    def pack(self, values: Mapping[str, np.ndarray | float]) -> np.ndarray:
+        """p from named values; ValueError naming a missing, extra or wrongly sized entry."""
+        names = [name for name, _ in self.entries]
+        missing = [k for k in names if k not in values]
+        extra = [k for k in values if k not in names]
+        if missing or extra:
+            raise ValueError(f"parameter values miss {missing} and have unknown {extra}; the layout is {names}")
+        parts = []
+        for name, size in self.entries:
+            v = np.asarray(values[name], dtype=float).reshape(-1)
+            if v.size != size:
+                raise ValueError(f"parameter {name!r} has {v.size} values, the compiled loop takes {size}")
+            parts.append(v)
+        return np.concatenate(parts) if parts else np.zeros(0)
+
+
+def parameter_layout(n: int, m: int, n_inertial: int, epsilon: bool) -> ParameterLayout:
+    """The layout for n joints, m base parameters, n_inertial standard parameters; ``epsilon``
+    for a boundary-layer law (its width is then a run-time parameter too)."""
+    gains = [("kappa", 1), ("gamma", 1), ("Gamma", n), ("sigma", 1), ("eta", 3), ("delta_hat0", 3)]
+    if epsilon:
+        gains.append(("epsilon", 1))
+    gains.append(("alpha_hat0", n * m))
+    nominal = [(name, n) for name in NOMINAL_ENTRIES]
+    true = [(name, n) for name in TRUE_ENTRIES[:-1]] + [("pi", n_inertial)]
+    return ParameterLayout(tuple(gains + nominal + true))
+
+
+@dataclass(frozen=True, eq=False)
+class _GainSymbols:
+    """Stand-in for ``Gains`` with symbols; what ``laws.build`` reads of the gains."""
+
+    kappa: ca.SX
+    gamma: ca.SX
+    Gamma: ca.SX
+    sigma: ca.SX
+    eta: ca.SX
+    delta_hat0: ca.SX
+    epsilon: ca.SX | None
+    alpha_hat0: ca.SX
+
+    def check_sizes(self, n: int, m: int) -> None:
+        """Sizes are fixed by the layout (``parameter_layout``)."""
+        if self.Gamma.numel() != n or self.alpha_hat0.numel() != n * m:
+            raise ValueError(f"parameter layout does not fit n={n}, m={m}")
+
+
+@dataclass(frozen=True, eq=False)
+class _MotorSymbols:
+    """Stand-in for ``Actuators`` with symbols (the fields the loop reads)."""
+
+    L: ca.SX
+    R: ca.SX
+    Ke: ca.SX
+    KN: ca.SX | None = None
+    J: ca.SX | None = None
+
+    @property
+    def n(self) -> int:
+        return int(self.L.numel())
+
+
+@dataclass(frozen=True, eq=False)
+class ParametricLoop:
+    """A closed loop with run-time parameters: ``loop`` (x = [q, dq, I, p, xc]), its ``layout``
+    and ``rates(x) -> lambda``, R/L of the true motors read from x (the exponential scheme)."""
+
+    loop: ClosedLoop
+    layout: ParameterLayout
+    rates: ca.Function
+
+    @property
+    def parameter_slice(self) -> slice:
+        """Where p sits in the state x."""
+        start = 3 * self.loop.n
+        return slice(start, start + self.layout.size)
+
+
+def parametric_closed_loop(dynamics: Dynamics, law: str, reference: Reference, boundary_layer: bool) -> ParametricLoop:
+    """The registered law ``law`` on ``dynamics``' structure with every number a parameter.
+
+    ``boundary_layer`` selects the law's boundary-layer variant (epsilon a parameter) for the
+    switching laws; it has no effect on laws without a robust term.
+    """
+    spec = law_spec(law)
+    n, m = dynamics.n, dynamics.regressor.m
+    n_inertial = model_standard_parameters(dynamics.robot.model).size
+    layout = parameter_layout(n, m, n_inertial, epsilon=spec.switches and boundary_layer)
+    p = ca.SX.sym("p", layout.size)
+    part = layout.split(p)
+    gains = _GainSymbols(*(part.get(name) for name in GAIN_ENTRIES))
+    nominal = _MotorSymbols(L=part["L0"], R=part["R0"], Ke=part["Ke0"])
+    control = build(spec, dynamics, gains, nominal, parameters=p)  # type: ignore[arg-type]
+
+    xp, u, pp = ca.SX.sym("xp", 3 * n), ca.SX.sym("u", n), ca.SX.sym("p", layout.size)
+    true = layout.split(pp)
+    forward = parametric_forward_dynamics(dynamics.robot)
+    motors = _MotorSymbols(L=true["L"], R=true["R"], Ke=true["Ke"], KN=true["KN"], J=true["J"])
+    dxp = plant_rhs(dynamics, motors, xp, u,  # type: ignore[arg-type]
+                    forward=lambda q, dq, tau: forward(q, dq, tau, true["pi"], true["J"]))
+    plant = ca.Function(f"{dynamics.robot_name}_parametric_plant", [xp, u, pp], [dxp], ["xp", "u", "p"], ["dxp"])
+    loop = closed_loop(dynamics, control, reference, plant=plant)
+
+    x = ca.SX.sym("x", loop.nx)
+    at = layout.slices()
+    lam = ca.SX.zeros(loop.nx, 1)
+    lam[2 * n : 3 * n] = x[3 * n + at["R"].start : 3 * n + at["R"].stop] / x[3 * n + at["L"].start : 3 * n + at["L"].stop]
+    rates = ca.Function(f"{loop.rhs.name()}_current_rates", [x], [lam], ["x"], ["lam"])
+    return ParametricLoop(loop=loop, layout=layout, rates=rates)
+
+
+def _finite_vector(label: str, value: object, size: int | None = None) -> np.ndarray:
+    try:
+        v = np.array(value, dtype=float).reshape(-1)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{label} must be numeric, got {value!r}") from exc
+    if size is not None and v.size != size:
+        raise ValueError(f"{label} has {v.size} values, expected {size}")
+    if not np.all(np.isfinite(v)):
+        raise ValueError(f"{label} must be finite, got {v.tolist()}")
+    v.setflags(write=False)
+    return v
+
+
+@dataclass(frozen=True, eq=False)
+class ParameterSet:
+    """The numbers of one run of a parametric loop, validated.
+
+    ``gains`` (alpha_hat0 resolved: never None), ``nominal`` (the law's L0, R0, Ke0),
+    ``actuators`` (the true motors) and ``inertial`` (the true standard parameters pi of every
+    body). Build one with :meth:`of` (or ``studies.parametric.parameter_set`` from a scenario).
+    """
+
+    gains: Gains
+    nominal: Actuators
+    actuators: Actuators
+    inertial: np.ndarray
+
+    def __post_init__(self) -> None:
+        for label, value, kind in (("gains", self.gains, Gains), ("nominal", self.nominal, Actuators),
+                                   ("actuators", self.actuators, Actuators)):
+            if not isinstance(value, kind):
+                raise TypeError(f"ParameterSet.{label} must be {kind.__name__}, got {type(value).__name__}")
+        if self.gains.alpha_hat0 is None:
+            raise ValueError("ParameterSet.gains.alpha_hat0 is None; use ParameterSet.of, which resolves it")
+        if self.nominal.n != self.actuators.n or self.gains.Gamma.size != self.actuators.n:
+            raise ValueError(
+                f"ParameterSet: nominal motors have {self.nominal.n} joints, true motors {self.actuators.n}, "
+                f"Gains.Gamma {self.gains.Gamma.size}; they must agree"
+            )
+        inertial = _finite_vector("ParameterSet.inertial (standard parameters pi)", self.inertial)
+        masses = inertial[0::10]
+        if np.any(masses < 0):
+            raise ValueError(f"ParameterSet.inertial has negative body masses {masses.tolist()}")
+        object.__setattr__(self, "inertial", inertial)
+
+    @classmethod
+    def of(cls, dynamics: Dynamics, gains: Gains, nominal: Actuators | None = None,
+           actuators: Actuators | None = None, inertial: np.ndarray | None = None) -> "ParameterSet":
+        """A set for ``dynamics``' robot: the robot's nominal and true motors and its model's
+        standard parameters unless given; alpha_hat0 from the nominal model when the gains leave it None."""
+        robot = dynamics.robot
+        nominal = nominal or robot.nominal_actuators
+        actuators = actuators or robot.actuators
+        if gains.alpha_hat0 is None:
+            gains = gains.replace(alpha_hat0=_initial_alpha_hat(dynamics, gains, nominal))
+        gains.check_sizes(dynamics.n, dynamics.regressor.m)
+        pi = model_standard_parameters(robot.model) if inertial is None else inertial
+        return cls(gains=gains, nominal=nominal, actuators=actuators, inertial=np.asarray(pi, dtype=float))
+
+    def values(self) -> dict[str, np.ndarray | float]:
+        """Every named parameter of :func:`parameter_layout` (epsilon only when set)."""
+        g = self.gains
+        out: dict[str, np.ndarray | float] = {
+            "kappa": g.kappa, "gamma": g.gamma, "Gamma": g.Gamma, "sigma": g.sigma, "eta": g.eta,
+            "delta_hat0": g.delta_hat0, "alpha_hat0": g.alpha_hat0,  # type: ignore[dict-item]
+            "L0": self.nominal.L, "R0": self.nominal.R, "Ke0": self.nominal.Ke,
+        }
+        if g.epsilon is not None:
+            out["epsilon"] = g.epsilon
+        out.update({name: getattr(self.actuators, name) for name in TRUE_ENTRIES[:-1]})
+        out["pi"] = self.inertial
+        return out
+
+    def vector(self, layout: ParameterLayout, switches: bool = True) -> np.ndarray:
+        """p for ``layout``; ValueError when the set does not fit the compiled loop. ``switches``:
+        the loop's law has the robust term (else a given epsilon is unused and dropped)."""
+        values = self.values()
+        entries = dict(layout.entries)
+        if "epsilon" in values and "epsilon" not in entries:
+            if switches:
+                raise ValueError(
+                    f"Gains.epsilon={self.gains.epsilon!r} is set but this simulator was compiled for the sgn law; "
+                    "build one for the boundary-layer law (scenario gains with epsilon) or drop epsilon"
+                )
+            values.pop("epsilon")
+        if "epsilon" in entries and "epsilon" not in values:
+            raise ValueError("Gains.epsilon is None but this simulator was compiled for the boundary-layer law; "
+                             "give the boundary-layer width epsilon")
+        if values["pi"].size != entries["pi"]:  # type: ignore[union-attr]
+            raise ValueError(
+                f"ParameterSet.inertial has {values['pi'].size} standard parameters, the compiled robot "  # type: ignore[union-attr]
+                f"structure takes {entries['pi']} (10 per body)"
+            )
+        return layout.pack(values)
+
+    def decay(self, nx: int) -> np.ndarray:
+        """R/L of the true motors on the current rows of x = [q, dq, I, p, xc], 0 elsewhere."""
+        return current_rates(self.actuators, nx)
+
+
+__all__ = ["ParameterLayout", "ParameterSet", "ParametricLoop", "parameter_layout", "parametric_closed_loop"]

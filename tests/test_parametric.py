@@ -1,0 +1,163 @@
+"""Parametric compiled closed loops (studies.parametric): numbers at run time, one library.
+
+The oracle is the constant-folded loop of studies.run (every number baked into its C), built
+for the same numbers; the parametric forward dynamics is checked against Pinocchio's ABA.
+"""
+
+from __future__ import annotations
+
+import importlib
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+import codegen.simulator
+from controllers import Gains
+from controllers.parametric import ParameterSet
+from robot_models import load_robot
+from robot_models.dynamics import parametric_forward_dynamics
+from robot_models.spatial import model_standard_parameters
+from studies.parametric import ParametricSimulator
+from studies.run import run_scenario
+from studies.scenario import paper_scenario
+
+REL = 1e-9
+
+
+def _without_parameters(sim: ParametricSimulator, x: np.ndarray) -> np.ndarray:
+    """x = [q, dq, I, p, xc] as the constant-folded layout [q, dq, I, xc]."""
+    return np.delete(x, sim.parametric.parameter_slice, axis=1)
+
+
+def _assert_close(actual: np.ndarray, expected: np.ndarray, what: str) -> None:
+    """Every column within REL of the column's largest magnitude over the run."""
+    assert actual.shape == expected.shape, what
+    scale = np.max(np.abs(expected), axis=0)
+    scale[scale == 0] = 1.0
+    err = np.max(np.abs(actual - expected) / scale)
+    assert err <= REL, f"{what}: largest relative deviation {err:.3g} > {REL:g}"
+
+
+def _compare(sim: ParametricSimulator, parametric, folded) -> None:
+    np.testing.assert_array_equal(parametric.t, folded.t)
+    _assert_close(_without_parameters(sim, parametric.x), folded.x, "state")
+    _assert_close(parametric.y, folded.y, "outputs")
+
+
+@pytest.fixture(scope="module")
+def benchmark(derived_robot):
+    return derived_robot("two_link_benchmark")[1]
+
+
+@pytest.mark.parametrize("law,mode", [("full", "continuous"), ("simplified", "continuous"),
+                                      ("torque_level", "continuous"), ("full", "sampled")])
+def test_parametric_matches_constant_folded_for_the_paper(benchmark, law, mode):
+    """Paper's parameters, 0.1 s: the parametric library reproduces the constant-folded one."""
+    extra = {"mode": "sampled", "sample_dt": 1e-4, "dt": 2e-5} if mode == "sampled" else {}
+    scenario = paper_scenario(horizon=0.1, laws=(law,), **extra)
+    sim = ParametricSimulator.build(scenario, law, benchmark)
+    folded = run_scenario(scenario, benchmark).runs[law].result
+    result = sim.run()
+    assert result.steps == folded.steps and result.mode == mode
+    _compare(sim, result, folded)
+
+
+def test_other_parameter_set_matches_its_constant_folded_build(benchmark):
+    """Load 10 kg, true R +20 %, kappa 6, nominal R0 -10 %: the same library, no recompilation,
+    against a constant-folded loop built for exactly these numbers."""
+    paper = load_robot("two_link_benchmark")
+    true = paper.actuators.scaled(R=1.2)
+    nominal = paper.nominal_actuators.scaled(R=0.9)
+    base = paper_scenario(horizon=0.1, laws=("full",))
+    sim = ParametricSimulator.build(base, "full", benchmark)
+    params = sim.parameters(load_mass=10.0, R=true.R, R0=nominal.R, kappa=6.0)
+    result = sim.run(params)
+
+    changed = base.replace(robot_overrides={"load_mass": 10.0, "actuators": true, "nominal_actuators": nominal},
+                           gains=base.gains.replace(kappa=6.0))
+    folded = run_scenario(changed).runs["full"].result
+    _compare(sim, result, folded)
+    paper_run = sim.run()
+    assert np.max(np.abs(paper_run.x_final[:6] - result.x_final[:6])) > 1e-6  # the numbers reached the plant
+
+
+def test_boundary_layer_gains_are_run_time_values(benchmark):
+    """epsilon is a parameter of the boundary-layer library: epsilon = 20 A against a folded build."""
+    base = paper_scenario(horizon=0.05, laws=("full",), gains=Gains.paper(epsilon=50.0))
+    sim = ParametricSimulator.build(base, "full", benchmark)
+    result = sim.run(sim.parameters(epsilon=20.0, sigma=0.3))
+    folded = run_scenario(base.replace(gains=Gains.paper(epsilon=20.0).replace(sigma=0.3)), benchmark)
+    _compare(sim, result, folded.runs["full"].result)
+
+
+def _cache_listing(root) -> dict[str, tuple[int, int]]:
+    return {str(p.relative_to(root)): (p.stat().st_size, p.stat().st_mtime_ns)
+            for p in sorted(root.rglob("*")) if p.is_file()}
+
+
+def test_sweep_of_100_load_masses_compiles_nothing_after_the_first(benchmark, monkeypatch, tmp_path):
+    monkeypatch.setenv("RLED_CACHE_DIR", str(tmp_path))
+    scenario = paper_scenario(horizon=2e-4, log_dt=1e-4, laws=("full",))
+    sim = ParametricSimulator.build(scenario, "full", benchmark)
+    assert not sim.simulator.cached
+    before = _cache_listing(tmp_path)
+    assert before, "the first build wrote the cache"
+
+    def no_build(*args, **kwargs):
+        raise AssertionError("a sample compiled")
+
+    monkeypatch.setattr(codegen.simulator, "build", no_build)
+    monkeypatch.setattr(importlib.import_module("codegen.build"), "build", no_build)
+    finals = []
+    for mass in np.linspace(0.0, 60.0, 100):
+        finals.append(sim.run(sim.parameters(load_mass=float(mass))).x_final[:6])
+    assert _cache_listing(tmp_path) == before
+    assert len({tuple(f) for f in finals}) == 100  # every mass gave its own trajectory
+    monkeypatch.undo()
+
+    # the cache key does not depend on the values: other gains, loads and motors, the same library
+    monkeypatch.setenv("RLED_CACHE_DIR", str(tmp_path))
+    other = scenario.replace(gains=scenario.gains.replace(kappa=3.0, gamma=2.0), robot_overrides={"load_mass": 5.0})
+    again = ParametricSimulator.build(other, "full", benchmark)
+    assert again.simulator.cached and again.simulator.key == sim.simulator.key
+    assert _cache_listing(tmp_path) == before
+
+
+def test_parametric_forward_dynamics_matches_pinocchio():
+    robot = load_robot("two_link_benchmark", load_mass=12.5)
+    model = pin.Model(robot.model)
+    fd = parametric_forward_dynamics(load_robot("two_link_benchmark"))  # structure of another load
+    rng = np.random.default_rng(3)
+    for _ in range(5):
+        q, v, tau = rng.normal(size=2), rng.normal(size=2), 10 * rng.normal(size=2)
+        ours = np.array(fd(q, v, tau, model_standard_parameters(model), robot.actuators.J)).ravel()
+        oracle = np.array(pin.aba(model, model.createData(), q, v, tau))
+        np.testing.assert_allclose(ours, oracle, rtol=1e-12, atol=1e-12)
+
+
+@pytest.mark.parametrize("overrides,message", [
+    ({"kappa": -1.0}, "Gains.kappa"),
+    ({"Gamma": [15.0, float("nan")]}, "Gains.Gamma"),
+    ({"R": [1.0, -2.0]}, "Actuators.R"),
+    ({"L0": [1e-3]}, "L0=.*one value per joint"),
+    ({"Ke0": [0.0, 1.0]}, "nominal motors.*Actuators.Ke"),
+    ({"load_mass": -5.0}, "load_mass"),
+    ({"payload": 3.0}, "payload"),
+    ({"epsilon": 50.0}, "epsilon"),
+    ({"inertial": np.ones(7)}, "standard parameters"),
+    ({"inertial": np.full(20, np.inf)}, "inertial"),
+])
+def test_invalid_parameters_are_rejected_by_name(benchmark, overrides, message):
+    sim = ParametricSimulator.build(paper_scenario(horizon=1e-3, laws=("full",)), "full", benchmark)
+    with pytest.raises((ValueError, TypeError), match=message):
+        sim.run(sim.parameters(**overrides))
+
+
+def test_parameter_set_type_is_checked(benchmark):
+    sim = ParametricSimulator.build(paper_scenario(horizon=1e-3, laws=("full",)), "full", benchmark)
+    with pytest.raises(TypeError, match="ParameterSet"):
+        sim.run({"kappa": 8.0})  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="alpha_hat0"):
+        ParameterSet(gains=Gains.default(2), nominal=benchmark.robot.nominal_actuators,
+                     actuators=benchmark.robot.actuators, inertial=np.ones(20))
