@@ -24,7 +24,8 @@ def _rled(*args: str, cwd: Path) -> subprocess.CompletedProcess:
 
 def test_divergence_names_the_law_and_keeps_what_completed(tmp_path):
     # At dt = 0.5 ms the full law still tracks, the torque-level law diverges within 1 ms.
-    common = ["--horizon", "0.05", "--dt", "5e-4", "--log-dt", "1e-3", "--no-halving", "--no-progress"]
+    # (RK4: the exponential scheme integrates the currents exactly and does not diverge there.)
+    common = ["--horizon", "0.05", "--dt", "5e-4", "--log-dt", "1e-3", "--no-halving", "--no-progress", "--scheme", "rk4"]
     proc = _rled("reproduce", "--out", "both", "--laws", "full", "torque_level", *common, cwd=tmp_path)
     assert proc.returncode == 2, proc.stderr
     line = proc.stderr.strip().splitlines()[-1]

@@ -165,7 +165,7 @@ CLI_CASES: list[tuple[str, list[str], str]] = [
     ("horizon-inf", ["reproduce", "--out", "out", "--horizon", "inf"], r"horizon must be positive and finite, got inf"),
     ("dt-zero", ["reproduce", "--out", "out", "--dt", "0"], r"dt must be positive"),
     ("dt-above-horizon", ["reproduce", "--out", "out", "--horizon", "0.01", "--dt", "0.5"], r"dt=0\.5 s exceeds the horizon 0\.01 s"),
-    ("log-dt-not-multiple", [*REP, "--log-dt", "1.5e-5"], r"log_dt=1\.5e-05 is not an integer multiple of dt"),
+    ("log-dt-not-multiple", [*REP, "--log-dt", "7.5e-5"], r"log_dt=7\.5e-05 is not an integer multiple of dt"),
     ("log-dt-below-dt", ["reproduce", "--out", "out", "--log-dt", "1e-6"], r"exceeds log_dt"),
     ("horizon-huge", ["reproduce", "--out", "out", "--laws", "full", "--no-halving", "--horizon", "1e300"], r"--log-dt"),
     ("sampled-zero", [*REP, "--sampled", "0"], r"sample_dt=0\.0 must be a positive"),
