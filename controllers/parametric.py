@@ -192,23 +192,25 @@ def _finite_vector(label: str, value: object, size: int | None = None) -> np.nda
 class ParameterSet:
     """The numbers of one run of a parametric loop, validated.
 
-    ``gains`` (alpha_hat0 resolved: never None), ``nominal`` (the law's L0, R0, Ke0),
-    ``actuators`` (the true motors) and ``inertial`` (the true standard parameters pi of every
-    body). Build one with :meth:`of` (or ``studies.parametric.parameter_set`` from a scenario).
+    ``gains``, ``nominal`` (the law's L0, R0, Ke0), ``actuators`` (the true motors),
+    ``inertial`` (the true standard parameters pi of every body) and ``alpha_hat0`` (the
+    estimate's start: ``gains.alpha_hat0``, or the nominal alpha_ak when the gains leave it
+    None, which may have negative entries). Build one with :meth:`of` (or
+    ``studies.parametric.parameter_set`` from a scenario).
     """
 
     gains: Gains
     nominal: Actuators
     actuators: Actuators
     inertial: np.ndarray
+    alpha_hat0: np.ndarray
 
     def __post_init__(self) -> None:
         for label, value, kind in (("gains", self.gains, Gains), ("nominal", self.nominal, Actuators),
                                    ("actuators", self.actuators, Actuators)):
             if not isinstance(value, kind):
                 raise TypeError(f"ParameterSet.{label} must be {kind.__name__}, got {type(value).__name__}")
-        if self.gains.alpha_hat0 is None:
-            raise ValueError("ParameterSet.gains.alpha_hat0 is None; use ParameterSet.of, which resolves it")
+        object.__setattr__(self, "alpha_hat0", _finite_vector("ParameterSet.alpha_hat0", self.alpha_hat0))
         if self.nominal.n != self.actuators.n or self.gains.Gamma.size != self.actuators.n:
             raise ValueError(
                 f"ParameterSet: nominal motors have {self.nominal.n} joints, true motors {self.actuators.n}, "
@@ -228,18 +230,17 @@ class ParameterSet:
         robot = dynamics.robot
         nominal = nominal or robot.nominal_actuators
         actuators = actuators or robot.actuators
-        if gains.alpha_hat0 is None:
-            gains = gains.replace(alpha_hat0=_initial_alpha_hat(dynamics, gains, nominal))
         gains.check_sizes(dynamics.n, dynamics.regressor.m)
         pi = model_standard_parameters(robot.model) if inertial is None else inertial
-        return cls(gains=gains, nominal=nominal, actuators=actuators, inertial=np.asarray(pi, dtype=float))
+        return cls(gains=gains, nominal=nominal, actuators=actuators, inertial=np.asarray(pi, dtype=float),
+                   alpha_hat0=_initial_alpha_hat(dynamics, gains, nominal))
 
     def values(self) -> dict[str, np.ndarray | float]:
         """Every named parameter of :func:`parameter_layout` (epsilon only when set)."""
         g = self.gains
         out: dict[str, np.ndarray | float] = {
             "kappa": g.kappa, "gamma": g.gamma, "Gamma": g.Gamma, "sigma": g.sigma, "eta": g.eta,
-            "delta_hat0": g.delta_hat0, "alpha_hat0": g.alpha_hat0,  # type: ignore[dict-item]
+            "delta_hat0": g.delta_hat0, "alpha_hat0": self.alpha_hat0,
             "L0": self.nominal.L, "R0": self.nominal.R, "Ke0": self.nominal.Ke,
         }
         if g.epsilon is not None:

@@ -49,7 +49,7 @@ def parameter_set(scenario: Scenario, dynamics: robot_models.Dynamics, **overrid
     """
     robot_changes = {k: v for k, v in overrides.items()
                      if k not in (*GAIN_FIELDS, *TRUE_MOTOR_FIELDS, *NOMINAL_MOTOR_FIELDS, *WHOLE)}
-    if robot_changes:
+    if robot_changes or scenario.robot_overrides:  # the scenario's own overrides hold for every set
         robot = robot_models.load_robot(scenario.robot, **{**dict(scenario.robot_overrides), **robot_changes})
         if robot.n != dynamics.n:
             raise ValueError(f"the overrides {robot_changes} give a robot with {robot.n} joints; "

@@ -122,6 +122,10 @@ def test_sweep_of_100_load_masses_compiles_nothing_after_the_first(benchmark, mo
     again = ParametricSimulator.build(other, "full", benchmark)
     assert again.simulator.cached and again.simulator.key == sim.simulator.key
     assert _cache_listing(tmp_path) == before
+    # and the scenario's own override is a run-time value of that library
+    five = again.run().x_final
+    np.testing.assert_array_equal(five, again.run(again.parameters(load_mass=5.0)).x_final)
+    assert np.max(np.abs(five[:6] - sim.run(sim.parameters(load_mass=5.0, kappa=3.0, gamma=2.0)).x_final[:6])) == 0.0
 
 
 def test_parametric_forward_dynamics_matches_pinocchio():
@@ -160,4 +164,18 @@ def test_parameter_set_type_is_checked(benchmark):
         sim.run({"kappa": 8.0})  # type: ignore[arg-type]
     with pytest.raises(ValueError, match="alpha_hat0"):
         ParameterSet(gains=Gains.default(2), nominal=benchmark.robot.nominal_actuators,
-                     actuators=benchmark.robot.actuators, inertial=np.ones(20))
+                     actuators=benchmark.robot.actuators, inertial=np.ones(20), alpha_hat0=[np.nan])
+    with pytest.raises(ValueError, match="parameter .alpha_hat0. has 3 values"):
+        sim.run(ParameterSet(gains=Gains.default(2), nominal=benchmark.robot.nominal_actuators,
+                             actuators=benchmark.robot.actuators, inertial=np.ones(20), alpha_hat0=[1.0, 2.0, 3.0]))
+
+
+def test_parametric_matches_constant_folded_on_ur5(derived_robot):
+    """n-DoF: ur5's torque-level law (60 inertial parameters at run time), 0.02 s."""
+    from studies.scenario import default_scenario
+
+    robot, dynamics = derived_robot("ur5")
+    scenario = default_scenario(robot, horizon=0.02, laws=("torque_level",))
+    sim = ParametricSimulator.build(scenario, "torque_level", dynamics)
+    assert sim.parametric.layout.size > 60
+    _compare(sim, sim.run(), run_scenario(scenario, dynamics).runs["torque_level"].result)
