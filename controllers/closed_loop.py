@@ -50,12 +50,13 @@ class ClosedLoop:
 
     def initial_state(
         self, q0: np.ndarray, dq0: np.ndarray | None = None, I0: np.ndarray | None = None,
-        parameters: np.ndarray | None = None,
+        parameters: np.ndarray | None = None, initial_parameters: np.ndarray | None = None,
     ) -> np.ndarray:
         """x(0) for the given plant state; the controller starts with w(0) = 0.
 
         A loop with run-time parameters (``n_parameters > 0``, ``controllers.parametric``) needs
-        their values, ``parameters``; they sit in x between I and x_c.
+        their values, ``parameters`` (they sit in x between I and x_c), and the values only x_c(0)
+        uses, ``initial_parameters`` (alpha_hat(0), delta_hat(0)).
         """
         n = self.n
         q0 = np.asarray(q0, dtype=float).reshape(-1)
@@ -69,7 +70,8 @@ class ClosedLoop:
         p = np.asarray(parameters, dtype=float).reshape(-1) if parameters is not None else np.zeros(0)
         if p.size != self.n_parameters:
             raise ValueError(f"this loop takes {self.n_parameters} run-time parameters, got {p.size}")
-        xc0 = np.asarray(self.law.initial_state_fn(q0, qd0, p), dtype=float).ravel()
+        p0 = np.asarray(initial_parameters if initial_parameters is not None else [], dtype=float).reshape(-1)
+        xc0 = np.asarray(self.law.initial_state_fn(q0, qd0, p, p0), dtype=float).ravel()
         return np.concatenate([q0, dq0, I0, p, xc0])
 
     def split(self, x: np.ndarray) -> dict[str, np.ndarray]:

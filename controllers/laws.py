@@ -269,14 +269,15 @@ def _initial_alpha_hat(dynamics: Dynamics, gains: Gains, nominal: Actuators) -> 
 
 def build(
     spec: LawSpec, dynamics: Dynamics, gains: Gains, nominal: Actuators | None = None,
-    parameters: ca.SX | None = None,
+    parameters: ca.SX | None = None, initial_parameters: ca.SX | None = None,
 ) -> ControlLaw:
     """The ``ControlLaw`` of a law description; ``nominal`` defaults to the robot's nominal motors.
 
     With ``parameters`` (a symbol vector), ``gains`` and ``nominal`` may hold symbols taken from
     it (``controllers.parametric``) and every function takes it as one more, last input
     (``step(..., xc, p)``, ``step_switched(..., xc, s, p)``, ``switching(..., xc, p)``,
-    ``initial_state_fn(q0, qd0, p)``); without it the numbers are folded into the functions.
+    ``initial_state_fn(q0, qd0, p, p0)``, ``initial_parameters`` = p0 holding the symbols only the
+    initial state uses); without it the numbers are folded into the functions.
     """
     start = time.perf_counter()
     n, m = dynamics.n, dynamics.regressor.m
@@ -316,6 +317,8 @@ def build(
     alpha_hat0 = gains.alpha_hat0 if parameters is not None else _initial_alpha_hat(dynamics, gains, nominal)
     initial_parts = [-(gains.gamma**2) * (q0 - qd0), as_casadi(alpha_hat0)]
     initial_parts += [as_casadi(STATE_PARTS[p].initial(gains)) for p in spec.state_parts]
+    if initial_parameters is not None:
+        extra, extra_names = extra + [initial_parameters], extra_names + ["p0"]
     initial = ca.Function(f"{name}_initial_state", [q0, qd0] + extra, [ca.vertcat(*initial_parts)],
                           ["q0", "qd0"] + extra_names, ["xc0"])
     return ControlLaw(

@@ -15,7 +15,9 @@ source. Here the same equations are built once on a symbol vector ``p`` laid out
 
 The loop carries ``p`` in its state, x = [q, dq, I, p, xc] with p' = 0: every scheme leaves a
 zero-derivative row exactly unchanged, the sampled mode's plant and controller both see it (it
-is part of xp), and the compiled driver needs no new input. :class:`ParameterSet` holds the
+is part of xp), and the compiled driver needs no new input. delta_hat(0) and alpha_hat_ak(0)
+only set x_c(0): they form a second vector ``p0`` (:func:`initial_layout`) given to the initial
+state and are not carried (for ur5, alpha_hat_ak(0) alone has n*m = 240 entries). :class:`ParameterSet` holds the
 numbers of one run, validated, and :meth:`ParameterSet.vector` packs them.
 """
 
@@ -65,12 +67,12 @@ class ParameterLayout:
         return {name: p[sl] for name, sl in self.slices().items()}
 
     def pack(self, values: Mapping[str, np.ndarray | float]) -> np.ndarray:
-        """p from named values; ValueError naming a missing, extra or wrongly sized entry."""
+        """p from named values (names outside the layout are not used); ValueError naming a
+        missing or wrongly sized entry."""
         names = [name for name, _ in self.entries]
         missing = [k for k in names if k not in values]
-        extra = [k for k in values if k not in names]
-        if missing or extra:
-            raise ValueError(f"parameter values miss {missing} and have unknown {extra}; the layout is {names}")
+        if missing:
+            raise ValueError(f"parameter values miss {missing}; the layout is {names}")
         parts = []
         for name, size in self.entries:
             v = np.asarray(values[name], dtype=float).reshape(-1)
@@ -80,13 +82,21 @@ class ParameterLayout:
         return np.concatenate(parts) if parts else np.zeros(0)
 
 
+INITIAL_ONLY = ("delta_hat0", "alpha_hat0")
+"""Parameters only x_c(0) uses: passed to the initial state, not carried through the run."""
+
+
+def initial_layout(n: int, m: int) -> ParameterLayout:
+    """The layout of p0, the values only the initial state x_c(0) uses (``INITIAL_ONLY``)."""
+    return ParameterLayout((("delta_hat0", 3), ("alpha_hat0", n * m)))
+
+
 def parameter_layout(n: int, m: int, n_inertial: int, epsilon: bool) -> ParameterLayout:
-    """The layout for n joints, m base parameters, n_inertial standard parameters; ``epsilon``
-    for a boundary-layer law (its width is then a run-time parameter too)."""
-    gains = [("kappa", 1), ("gamma", 1), ("Gamma", n), ("sigma", 1), ("eta", 3), ("delta_hat0", 3)]
+    """The layout of p, carried in the state, for n joints and n_inertial standard parameters;
+    ``epsilon`` for a boundary-layer law (its width is then a run-time parameter too)."""
+    gains = [("kappa", 1), ("gamma", 1), ("Gamma", n), ("sigma", 1), ("eta", 3)]
     if epsilon:
         gains.append(("epsilon", 1))
-    gains.append(("alpha_hat0", n * m))
     nominal = [(name, n) for name in NOMINAL_ENTRIES]
     true = [(name, n) for name in TRUE_ENTRIES[:-1]] + [("pi", n_inertial)]
     return ParameterLayout(tuple(gains + nominal + true))
@@ -128,11 +138,13 @@ class _MotorSymbols:
 
 @dataclass(frozen=True, eq=False)
 class ParametricLoop:
-    """A closed loop with run-time parameters: ``loop`` (x = [q, dq, I, p, xc]), its ``layout``
-    and ``rates(x) -> lambda``, R/L of the true motors read from x (the exponential scheme)."""
+    """A closed loop with run-time parameters: ``loop`` (x = [q, dq, I, p, xc]), the ``layout``
+    of p, the ``initial`` layout of p0 (values only x_c(0) uses) and ``rates(x) -> lambda``,
+    R/L of the true motors read from x (the exponential scheme)."""
 
     loop: ClosedLoop
     layout: ParameterLayout
+    initial: ParameterLayout
     rates: ca.Function
 
     @property
@@ -152,11 +164,12 @@ def parametric_closed_loop(dynamics: Dynamics, law: str, reference: Reference, b
     n, m = dynamics.n, dynamics.regressor.m
     n_inertial = model_standard_parameters(dynamics.robot.model).size
     layout = parameter_layout(n, m, n_inertial, epsilon=spec.switches and boundary_layer)
-    p = ca.SX.sym("p", layout.size)
-    part = layout.split(p)
+    initial = initial_layout(n, m)
+    p, p0 = ca.SX.sym("p", layout.size), ca.SX.sym("p0", initial.size)
+    part = {**layout.split(p), **initial.split(p0)}
     gains = _GainSymbols(*(part.get(name) for name in GAIN_ENTRIES))
     nominal = _MotorSymbols(L=part["L0"], R=part["R0"], Ke=part["Ke0"])
-    control = build(spec, dynamics, gains, nominal, parameters=p)  # type: ignore[arg-type]
+    control = build(spec, dynamics, gains, nominal, parameters=p, initial_parameters=p0)  # type: ignore[arg-type]
 
     xp, u, pp = ca.SX.sym("xp", 3 * n), ca.SX.sym("u", n), ca.SX.sym("p", layout.size)
     true = layout.split(pp)
@@ -172,7 +185,7 @@ def parametric_closed_loop(dynamics: Dynamics, law: str, reference: Reference, b
     lam = ca.SX.zeros(loop.nx, 1)
     lam[2 * n : 3 * n] = x[3 * n + at["R"].start : 3 * n + at["R"].stop] / x[3 * n + at["L"].start : 3 * n + at["L"].stop]
     rates = ca.Function(f"{loop.rhs.name()}_current_rates", [x], [lam], ["x"], ["lam"])
-    return ParametricLoop(loop=loop, layout=layout, rates=rates)
+    return ParametricLoop(loop=loop, layout=layout, initial=initial, rates=rates)
 
 
 def _finite_vector(label: str, value: object, size: int | None = None) -> np.ndarray:
@@ -276,4 +289,5 @@ class ParameterSet:
         return current_rates(self.actuators, nx)
 
 
-__all__ = ["ParameterLayout", "ParameterSet", "ParametricLoop", "parameter_layout", "parametric_closed_loop"]
+__all__ = ["INITIAL_ONLY", "ParameterLayout", "ParameterSet", "ParametricLoop", "initial_layout", "parameter_layout",
+           "parametric_closed_loop"]

@@ -140,7 +140,8 @@ class ParametricSimulator:
             raise TypeError(f"parameters must be a controllers.parametric.ParameterSet, got {type(parameters).__name__}")
         loop = self.loop
         p = parameters.vector(self.parametric.layout, switches=law_spec(self.law).switches)
-        x0 = loop.initial_state(np.asarray(s.q0), s.dq0, s.I0, parameters=p)
+        p0 = self.parametric.initial.pack(parameters.values())
+        x0 = loop.initial_state(np.asarray(s.q0), s.dq0, s.I0, parameters=p, initial_parameters=p0)
         bound = np.full(loop.nx, float(s.bound))
         bound[self.parametric.parameter_slice] = np.inf  # constants: never a divergence
         decay = parameters.decay(loop.nx) if s.scheme == "exponential" else None
