@@ -50,12 +50,15 @@ def benchmark(derived_robot):
     return derived_robot("two_link_benchmark")[1]
 
 
-@pytest.mark.parametrize("law,mode", [("full", "continuous"), ("simplified", "continuous"),
-                                      ("torque_level", "continuous"), ("full", "sampled")])
-def test_parametric_matches_constant_folded_for_the_paper(benchmark, law, mode):
+@pytest.mark.parametrize("law,mode,scheme", [
+    ("full", "continuous", "exponential"), ("simplified", "continuous", "exponential"),
+    ("torque_level", "continuous", "exponential"), ("full", "sampled", "exponential"),
+    ("simplified", "continuous", "rk4"),
+])
+def test_parametric_matches_constant_folded_for_the_paper(benchmark, law, mode, scheme):
     """Paper's parameters, 0.1 s: the parametric library reproduces the constant-folded one."""
     extra = {"mode": "sampled", "sample_dt": 1e-4, "dt": 2e-5} if mode == "sampled" else {}
-    scenario = paper_scenario(horizon=0.1, laws=(law,), **extra)
+    scenario = paper_scenario(horizon=0.1, laws=(law,), scheme=scheme, **extra)
     sim = ParametricSimulator.build(scenario, law, benchmark)
     folded = run_scenario(scenario, benchmark).runs[law].result
     result = sim.run()
