@@ -37,7 +37,6 @@ import numpy as np
 from controllers import law_names
 from robot_models import ACTUATOR_FIELDS
 
-KNOWN_LAWS = law_names()
 
 BASE_FIELDS = {
     "robot": str, "reference": str, "q0_deg": list, "horizon": float, "dt": float, "log_dt": float,
@@ -263,8 +262,8 @@ def parse_spec(data: Mapping[str, object], name: str = "spec", source: str = "")
     if not isinstance(laws, list) or not laws:
         raise SpecError(f"sweep.laws must be a non-empty list of law names, got {laws!r}")
     for i, law in enumerate(laws):
-        if law not in KNOWN_LAWS:
-            raise SpecError(f"sweep.laws[{i}]={law!r} is unknown; valid laws are {', '.join(KNOWN_LAWS)}")
+        if law not in law_names():  # read now: a law registered after import is valid too
+            raise SpecError(f"sweep.laws[{i}]={law!r} is unknown; valid laws are {', '.join(law_names())}")
     if len(set(laws)) != len(laws):
         raise SpecError(f"sweep.laws names a law twice: {laws}")
     metrics = sweep.get("metrics", list(METRIC_FAMILIES))
