@@ -16,6 +16,7 @@ import signal
 import subprocess
 import sys
 import time
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -190,12 +191,27 @@ def test_the_table_is_large_enough():
     assert len(CLI_CASES) + len(API_CASES) >= 40 and len({c[0] for c in CLI_CASES}) == len(CLI_CASES)
 
 
-@pytest.mark.parametrize("argv, pattern", [c[1:] for c in CLI_CASES], ids=[c[0] for c in CLI_CASES])
-def test_hostile_cli_input(argv, pattern, sandbox_template, tmp_path):
-    sandbox = tmp_path / "sandbox"
-    shutil.copytree(sandbox_template, sandbox)
-    before = _snapshot(sandbox)
-    proc = subprocess.run([_rled_exe(), *argv], capture_output=True, text=True, cwd=sandbox, timeout=600)
+@pytest.fixture(scope="module")
+def cli_outcomes(sandbox_template, tmp_path_factory):
+    """Every case of the table run once, concurrently (each is an independent process in its own
+    sandbox copy, so the order cannot matter): the table is ~60 start-ups of the CLI, which would
+    otherwise dominate the suite on a 2-core CI machine."""
+    root = tmp_path_factory.mktemp("hostile-cli")
+
+    def run(case: tuple[str, list[str], str]) -> tuple[subprocess.CompletedProcess, bool]:
+        sandbox = root / case[0]
+        shutil.copytree(sandbox_template, sandbox)
+        before = _snapshot(sandbox)
+        proc = subprocess.run([_rled_exe(), *case[1]], capture_output=True, text=True, cwd=sandbox, timeout=600)
+        return proc, _snapshot(sandbox) == before
+
+    with ThreadPoolExecutor(max_workers=max(2, os.cpu_count() or 2)) as pool:
+        return dict(zip((c[0] for c in CLI_CASES), pool.map(run, CLI_CASES)))
+
+
+@pytest.mark.parametrize("case_id, pattern", [(c[0], c[2]) for c in CLI_CASES], ids=[c[0] for c in CLI_CASES])
+def test_hostile_cli_input(case_id, pattern, cli_outcomes):
+    proc, sandbox_unchanged = cli_outcomes[case_id]
     message = proc.stderr.strip()
     assert proc.returncode == 2, f"exit {proc.returncode}: {proc.stderr}"
     assert "Traceback" not in proc.stderr, proc.stderr
@@ -203,7 +219,7 @@ def test_hostile_cli_input(argv, pattern, sandbox_template, tmp_path):
     assert len(lines) == 1, message
     assert re.search(pattern, lines[0]), f"message does not name the problem: {lines[0]}"
     assert not re.search(r"\d{25}", message), f"an unreadable number in {message}"
-    assert _snapshot(sandbox) == before, "a file in the sandbox changed"
+    assert sandbox_unchanged, "a file in the sandbox changed"
 
 
 def test_verbose_shows_the_traceback(sandbox_template, tmp_path):
