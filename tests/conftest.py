@@ -2,11 +2,24 @@
 
 from __future__ import annotations
 
+import os
+
 import pytest
 
 from robot_models import Dynamics, RLEDRobot, derive, load_robot
 
 CATALOGUE_ROBOTS = ("two_link_benchmark", "ur5", "panda")
+
+
+@pytest.hookimpl(trylast=True)  # after -m/-k deselection, so a deselected test starts nothing
+def pytest_collection_modifyitems(session, config, items):
+    """Start the slow fresh-install test in the background as soon as it is selected (see its module)."""
+    if os.environ.get("RLED_SKIP_FRESH_INSTALL") == "1" or config.option.collectonly:
+        return
+    fresh = [item for item in items if item.get_closest_marker("fresh_install")]
+    if fresh:
+        fresh[0].module.start_in_background()
+        items[:] = [item for item in items if item not in fresh] + fresh  # wait for it last
 
 
 @pytest.fixture(scope="session")

@@ -15,6 +15,11 @@ It is the slowest test of the suite (mostly unpacking wheels; ``--no-compile`` s
 them, and the compiled-code cache of RLED_CACHE_DIR is shared, so the simulator is not rebuilt).
 It is marked ``fresh_install``: ``-m "not fresh_install"`` or RLED_SKIP_FRESH_INSTALL=1 skips it
 while iterating locally; CI runs it.
+
+Because it is mostly waiting on pip and on child processes, it starts in a background thread as soon
+as collection selects it (``conftest.pytest_collection_modifyitems``) and runs beside the rest of the
+suite; the test itself waits for it and raises whatever it found. Its environment is copied before
+any test runs, so no test's monkeypatching reaches it.
 """
 
 from __future__ import annotations
@@ -24,7 +29,10 @@ import os
 import shutil
 import subprocess
 import sys
+import tempfile
+import threading
 import venv
+from concurrent.futures import Future
 from pathlib import Path
 
 import pytest
@@ -43,7 +51,7 @@ def _run(cmd: list[str], cwd: Path, env: dict[str, str], timeout: float = 1200) 
     return proc
 
 
-def test_plain_pip_install_runs_the_first_commands(tmp_path):
+def _fresh_install_and_first_commands(tmp_path: Path) -> None:
     env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "VIRTUAL_ENV", "PYTHONHOME")}
     source = tmp_path / "source"
     source.mkdir()
@@ -74,3 +82,30 @@ def test_plain_pip_install_runs_the_first_commands(tmp_path):
     names = {p.name for p in (work / "panda_full").iterdir()}
     assert {"Makefile", "example_main.c", "rled-manifest.json"} <= names
     assert any(n.endswith("_casadi.c") for n in names)
+
+
+_OUTCOME: Future = Future()
+_STARTED = threading.Lock()
+
+
+def start_in_background() -> None:
+    """Start the install and the first commands once, in a daemon thread (called at collection)."""
+    if not _STARTED.acquire(blocking=False):
+        return
+
+    def job() -> None:
+        tmp = Path(tempfile.mkdtemp(prefix="rled-fresh-install-"))
+        try:
+            _fresh_install_and_first_commands(tmp)
+            _OUTCOME.set_result(None)
+        except BaseException as exc:  # noqa: BLE001 - handed to the test, which re-raises it
+            _OUTCOME.set_exception(exc)
+        finally:
+            shutil.rmtree(tmp, ignore_errors=True)
+
+    threading.Thread(target=job, name="fresh-install", daemon=True).start()
+
+
+def test_plain_pip_install_runs_the_first_commands():
+    start_in_background()  # a no-op when collection already started it
+    _OUTCOME.result(timeout=3600)
