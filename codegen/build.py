@@ -219,15 +219,13 @@ def _shim_function(f) -> list[str]:
         "  int flag;",
         "  (void)w;",
     ]
+    # Every buffer is passed (a null input reads as zeros): units of the C API test no pointer.
     for i in range(n_in):
         body += [
-            f"  farg[{i}] = 0;",
-            f"  if (arg[{i}]) {{",
-            f"    for (k = 0; k < {f.nnz_in[i]}; ++k) buf[{off_in[i]} + k] = (float)arg[{i}][k];",
-            f"    farg[{i}] = buf + {off_in[i]};",
-            "  }",
+            f"  for (k = 0; k < {f.nnz_in[i]}; ++k) buf[{off_in[i]} + k] = arg[{i}] ? (float)arg[{i}][k] : 0.0f;",
+            f"  farg[{i}] = buf + {off_in[i]};",
         ]
-    body += [f"  fres[{i}] = res[{i}] ? buf + {off_out[i]} : 0;" for i in range(n_out)]
+    body += [f"  fres[{i}] = buf + {off_out[i]};" for i in range(n_out)]
     body.append(f"  flag = {f.name}_f32(farg, fres, iw, buf + {w_off}, mem);")
     for i in range(n_out):
         body.append(

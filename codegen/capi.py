@@ -163,7 +163,7 @@ def emit_capi(
         {"q0": n, "qd0": n, "xc0": nxc}, "law.initial_state_fn",
     )  # fmt: skip
     out = Path(out_dir)
-    unit = emit([law_fn, init_fn], out, prefix=prefix, real=real, unit=f"{prefix}_casadi")
+    unit = emit([law_fn, init_fn], out, prefix=prefix, real=real, unit=f"{prefix}_casadi", nonnull_io=True)
     fns = unit.functions
     upper = prefix.upper()
     values = {

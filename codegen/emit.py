@@ -26,6 +26,9 @@ from pathlib import Path
 
 import casadi as ca
 
+from codegen.nonnull import drop_null_tests
+from codegen.trig import self_contained_trig
+
 log = logging.getLogger(__name__)
 
 REAL_TYPES: tuple[str, ...] = ("double", "float")
@@ -155,6 +158,7 @@ def emit(
     prefix: str,
     real: str = "double",
     unit: str | None = None,
+    nonnull_io: bool = False,
 ) -> EmittedUnit:
     """Generate ``functions`` in one pass into ``<out_dir>/<unit>.c`` and ``<unit>.h``.
 
@@ -162,6 +166,11 @@ def emit(
     already starts with ``"<prefix>_"`` is kept) or a mapping quantity -> function. Each is
     emitted as the C symbol ``<prefix>_<quantity>``. ``unit`` defaults to ``prefix``. Files are
     rewritten only when their bytes change. Returns the unit's description.
+
+    A float unit computes sine and cosine with its own ``rled_sincosf`` (:mod:`codegen.trig`),
+    once per distinct angle. ``nonnull_io=True`` (for callers that pass every ``arg[i]`` and
+    ``res[i]``, like the C API) drops CasADi's per-element null-pointer tests
+    (:mod:`codegen.nonnull`).
     """
     real = check_real(real)
     check_identifier(prefix, "prefix")
@@ -186,11 +195,15 @@ def emit(
     sizes = _work_sizes(h_text, c_text, symbols)
     c_text = postprocess(c_text, real)
     h_text = postprocess(h_text, real)
+    if real == "float":
+        c_text = self_contained_trig(c_text)
+    if nonnull_io:
+        c_text, _ = drop_null_tests(c_text)
     entries = tuple(
         _describe(f, symbol, quantity, sizes[symbol])
         for (symbol, quantity, _), f in zip(declared, renamed)
     )
-    banner = _banner(unit_name, real, entries)
+    banner = _banner(unit_name, real, entries, nonnull_io)
     c_text = banner + c_text
     h_text = _finish_header(banner, h_text, unit_name, entries)
 
@@ -495,7 +508,7 @@ def _split_top_level(params: str) -> list[str]:
     return parts
 
 
-def _banner(unit: str, real: str, entries: tuple[EmittedFunction, ...]) -> str:
+def _banner(unit: str, real: str, entries: tuple[EmittedFunction, ...], nonnull_io: bool = False) -> str:
     """Leading comment of both files: what the unit is and how it was produced."""
     lines = [
         f"/* Unit {unit}: {', '.join(e.name for e in entries)}.",
@@ -504,7 +517,10 @@ def _banner(unit: str, real: str, entries: tuple[EmittedFunction, ...]) -> str:
         " * work arrays, sized by the *_SZ_* macros of the header.",
     ]
     if real == "float":
-        lines.append(" * Float post-processing: literals suffixed 'f', <math.h> calls -> float.")
+        lines.append(" * Float post-processing: literals suffixed 'f', <math.h> calls -> float, sin/cos by the")
+        lines.append(" * unit's own rled_sincosf (no libm sinf/cosf: the same bits on every IEEE float machine).")
+    if nonnull_io:
+        lines.append(" * Every arg[i] and res[i] must be non-null (the C API passes all): no per-element tests.")
     return "\n".join(lines) + "\n */\n"
 
 

@@ -1,9 +1,10 @@
 """codegen.target: the Cortex-M cross build, its double-precision audit, and its emulation.
 
-Oracles: the host C compiler building the same portable C (basic IEEE operations round the
-same everywhere, and the law's libm calls are routed to the image's own libm, so the results
-must agree bit for bit); a per-call stack paint against GCC's static call-graph figure; the
-toolchain's ``nm`` for the double-precision symbols.
+Oracles: the host C compiler building the same portable C with the host's own libm (basic
+IEEE operations round the same everywhere and the float units compute sine and cosine
+themselves, so the results must agree bit for bit: a libm ``sinf`` reintroduced would differ
+in the last bits on some inputs); a per-call stack paint against GCC's static call-graph
+figure; the toolchain's ``nm`` for the double-precision and libm symbols.
 """
 
 from __future__ import annotations
@@ -39,16 +40,33 @@ def laws(derived_robot):
     return lambda name: build_law(name, dyn, default_gains(robot))
 
 
+EXTREME_ANGLES = (0.0, -0.0, 1e-45, -1e-39, 1e-30, 2e5, -1.6e7, 1e30, -3.4e38)
+"""Joint angles beyond any robot's: zero, subnormal, past the trig's 2^16 pi/2 range, huge."""
+
+
 def random_inputs(rng: np.random.Generator, k: int) -> list[list[np.ndarray]]:
-    """Random inputs, one in four scaled by 1e-3 .. 1e5 per entry (extreme values)."""
+    """Random inputs, one in four scaled by 1e-3 .. 1e5 per entry, one in eight with extreme
+    joint angles, one in sixteen scaled by 1e-40 (subnormal floats)."""
     out = []
     for i in range(k):
         v = rng.uniform(-3, 3, 14)
         if i % 4 == 3:
             v = v * 10.0 ** rng.integers(-3, 6, 14)
         v[4:6] = v[4:6] * 20  # currents
+        if i % 8 == 7:
+            v[:2] = rng.choice(EXTREME_ANGLES, 2)
+        if i % 16 == 5:
+            v = v * 1e-40
         out.append([v[2 * j : 2 * j + 2] for j in range(7)])
     return out
+
+
+@pytest.fixture(scope="module")
+def m4f(laws, tmp_path_factory):
+    """The two-link laws' cortex-m4f images, each built once for the module: law -> ElfBuild."""
+    root = tmp_path_factory.mktemp("m4f")
+    return {name: build_elf(emit_firmware(laws(name), root / name, "cortex-m4f"))
+            for name in ("full", "simplified", "torque_level")}  # fmt: skip
 
 
 def same_bits(a: bytes, b: bytes) -> bool:
@@ -60,15 +78,15 @@ def same_bits(a: bytes, b: bytes) -> bool:
 
 
 @pytest.mark.parametrize("law_name", ["full", "simplified", "torque_level"])
-def test_float_image_builds_clean_without_double_and_fits(law_name, laws, tmp_path):
-    fw = emit_firmware(laws(law_name), tmp_path / "fw", "cortex-m4f")
-    build = build_elf(fw)
+def test_float_image_builds_clean_without_double_and_fits(law_name, m4f):
+    build = m4f[law_name]
     assert not [s for s in build.symbols if s.startswith("__aeabi_d")]
-    assert {"sinf", "cosf"} <= set(build.symbols) and "sin" not in build.symbols
+    assert not {"sinf", "cosf", "sin", "cos", "__ieee754_rem_pio2f"} & set(build.symbols)  # the unit's own trig
     assert build.text_bytes <= 10 * 1024, build.sections
     assert 0 < build.law_text_bytes() < build.text_bytes
     assert build.stack_static["rled_target_step"] <= 512
-    makefile = (tmp_path / "fw" / "Makefile").read_text()
+    assert set(build.stack_static["unknown"]) <= {"memset"}  # the static bound covers the law's maths
+    makefile = (build.firmware.out_dir / "Makefile").read_text()
     for flag in ("-std=c99 -Wall -Wextra -Werror -pedantic -Wdouble-promotion -Wfloat-conversion",
                  "-ffunction-sections", "-Wl,--gc-sections", "-fno-math-errno", "-mfpu=fpv4-sp-d16"):
         assert flag in makefile, flag  # fmt: skip
@@ -113,18 +131,21 @@ def test_double_is_refused_on_a_float_only_fpu_and_built_on_the_m7(laws, tmp_pat
         build_elf(fw)  # and no double slips in
 
 
-def test_emulated_step_equals_host_build_bit_for_bit(laws, tmp_path):
-    fw = emit_firmware(laws("full"), tmp_path / "fw", "cortex-m4f")
-    emu = Emulator(build_elf(fw))
-    host = HostReference(fw, libm=emu)
-    assert set(host.routed) == {"sinf", "cosf"}
+@pytest.mark.parametrize("law_name", ["full", "simplified", "torque_level"])
+def test_emulated_step_equals_host_build_bit_for_bit(law_name, m4f, tmp_path):
+    """1,000 random and extreme inputs: u and the state bit for bit with the host build using the
+    host's libm; every step within 1,000 instructions and 512 B of stack (exact counts)."""
+    build = m4f[law_name]
+    fw = build.firmware
+    emu = Emulator(build)
+    host = HostReference(fw)
+    assert host.routed == ()
     assert emu.init(Q0, QD0)[0] == 0 and host.init(Q0, QD0) == 0
     reals = host.reals()
     assert emu.state_bytes()[: len(reals)] == reals  # init: same xc bit for bit
     base = emu.state_bytes()
-    rng = np.random.default_rng(12)
-    stacks = []
-    for k, inputs in enumerate(random_inputs(rng, 300)):
+    counts, stacks, accepted = [], [], 0
+    for inputs in random_inputs(np.random.default_rng(12), 1000):
         emu.set_state_bytes(base)
         host.set_reals(reals)
         rc_e, u_e, call = emu.step(*inputs, 1e-3)
@@ -132,17 +153,18 @@ def test_emulated_step_equals_host_build_bit_for_bit(laws, tmp_path):
         assert rc_e == rc_h
         assert u_e.tobytes() == u_h.tobytes(), (inputs, u_e, u_h)
         assert same_bits(emu.state_bytes()[: len(reals) - 4], host.reals()[:-4])  # xc, Id, dId, Itilde, check
-        if k % 4 != 3:  # moderate inputs; huge angles take newlib's Payne-Hanek path (~680 B)
-            stacks.append(call.stack_bytes)
-    static = build_elf(fw).stack_static["rled_target_step"]
-    # The paint sees the law's frames plus libm's (sinf/cosf: no static figure), so never less
-    # than the static frames of the law's path.
-    assert static <= max(stacks) <= 512
+        accepted += rc_e == 0
+        counts.append(call.instructions)
+        stacks.append(call.stack_bytes)
+    assert accepted > 800  # most steps are evaluated to the end, not rejected early
+    assert max(counts) <= 1000, (min(counts), np.median(counts), max(counts))
+    # The static call-graph bound is complete (no libm frame): the paint must stay within it
+    # plus newlib's memset, and within the 512 B of the issue.
+    assert max(stacks) <= min(512, build.stack_static["rled_target_step"] + 16), max(stacks)
 
 
-def test_emulated_step_on_nan_returns_the_error_code_and_keeps_the_state(laws, tmp_path):
-    fw = emit_firmware(laws("simplified"), tmp_path / "fw", "cortex-m4f")
-    emu = Emulator(build_elf(fw))
+def test_emulated_step_on_nan_returns_the_error_code_and_keeps_the_state(m4f):
+    emu = Emulator(m4f["simplified"])
     assert emu.init(Q0, QD0)[0] == 0
     inputs = random_inputs(np.random.default_rng(1), 1)[0]
     rc, u, _ = emu.step(*inputs, 1e-3)
