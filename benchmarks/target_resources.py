@@ -4,8 +4,8 @@ For the two-link benchmark's three laws on the Cortex-M4F (float) and the ur5 an
 laws on the Cortex-M7: .text of the law and of the image, static and measured stack, and the
 emulated instructions per step on the states of a host sampled-mode run (1 kHz). For the
 two-link laws also the bit-for-bit comparison of the emulated step with the host build of the
-same C on 1,000 random and extreme inputs (libm routed to the image's, and with glibc's).
-Prints a markdown table; not part of the test suite.
+same C (with the host's own libm) on 1,000 random and extreme inputs, and the instructions and
+stack of those steps. Prints a markdown table; not part of the test suite.
 """
 
 from __future__ import annotations
@@ -20,6 +20,7 @@ import numpy as np
 
 import robot_models
 from codegen.target import Emulator, HostReference, build_elf, emit_firmware
+from codegen.target.report import probe_inputs
 from controllers import build_law
 from studies.generate import BENCHMARK_LAWS
 from studies.scenario import arm_scenario, default_gains, paper_scenario
@@ -27,30 +28,28 @@ from studies.target import build_for_target
 
 
 def bit_for_bit(law_name: str, work: Path, inputs: int = 1000) -> dict:
-    """Emulated u against the host build, with the image's libm and with the host's."""
+    """Emulated u against the host build of the same C (host libm) on random and extreme inputs."""
     robot = robot_models.load_robot("two_link_benchmark")
     dyn = robot_models.derive(robot)
     law = build_law(law_name, dyn, default_gains(robot))
     fw = emit_firmware(law, work / f"bits_{law_name}", "cortex-m4f")
     emu = Emulator(build_elf(fw))
-    routed, plain = HostReference(fw, libm=emu), HostReference(fw)
+    host = HostReference(fw)
     q0, qd0 = np.deg2rad([-30.0, -70.0]), np.zeros(2)
-    emu.init(q0, qd0), routed.init(q0, qd0), plain.init(q0, qd0)
-    base, reals = emu.state_bytes(), routed.reals()
-    rng = np.random.default_rng(2026)
-    differ = {"routed_libm": 0, "host_libm": 0}
-    for i in range(inputs):
-        v = rng.uniform(-3, 3, 14)
-        if i % 4 == 3:
-            v = v * 10.0 ** rng.integers(-3, 6, 14)
-        args = [v[2 * j : 2 * j + 2] for j in range(7)]
+    emu.init(q0, qd0), host.init(q0, qd0)
+    base, reals = emu.state_bytes(), host.reals()
+    differ, rejected, counts, stacks = 0, 0, [], []
+    for args in probe_inputs(np.random.default_rng(2026), inputs, n=2):
         emu.set_state_bytes(base)
-        routed.set_reals(reals)
-        plain.set_reals(reals)
-        u = emu.step(*args, 1e-3)[1].tobytes()
-        differ["routed_libm"] += routed.step(*args, 1e-3)[1].tobytes() != u
-        differ["host_libm"] += plain.step(*args, 1e-3)[1].tobytes() != u
-    return {"inputs": inputs, **differ}
+        host.set_reals(reals)
+        rc, u, call = emu.step(*args, 1e-3)
+        rc_host, u_host = host.step(*args, 1e-3)
+        differ += rc != rc_host or u.tobytes() != u_host.tobytes()
+        rejected += rc != 0
+        counts.append(call.instructions)
+        stacks.append(call.stack_bytes)
+    return {"inputs": inputs, "differ": differ, "rejected": rejected, "instructions_max": max(counts),
+            "stack_max": max(stacks)}  # fmt: skip
 
 
 def main() -> None:
@@ -74,15 +73,16 @@ def main() -> None:
                 row["bit_for_bit"] = bit_for_bit(law, work)
             rows.append(row)
     print("| robot | law | target | .text law / image [B] | .data / .bss [B] | stack static / measured [B] "
-          "| instructions/step min / median / max | bit-for-bit differences (image libm / glibc) |")
-    print("|---|---|---|---|---|---|---|---|")
+          "| instructions/step min / median / max | bit-for-bit differences, host libm | random+extreme: max instructions / stack [B] |")
+    print("|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         ins, st, tx = r["instructions_per_step"], r["stack_bytes"], r["text_bytes"]
         bits = r.get("bit_for_bit")
-        bits_cell = f"{bits['routed_libm']} / {bits['host_libm']} of {bits['inputs']}" if bits else "–"
+        bits_cell = f"{bits['differ']} of {bits['inputs']}" if bits else "–"
+        probe_cell = f"{bits['instructions_max']} / {bits['stack_max']}" if bits else "–"
         print(f"| {r['robot']} | {r['law']} | {r['target']} | {tx['law']} / {tx['image']} | {r['data_bytes']} / "
               f"{r['bss_bytes']} | {st['static']} / {st['measured']} | {ins['min']} / {ins['median']:g} / {ins['max']} "
-              f"| {bits_cell} |")
+              f"| {bits_cell} | {probe_cell} |")
     if args.json:
         Path(args.json).write_text(json.dumps(rows, indent=2) + "\n")
 

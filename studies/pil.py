@@ -166,8 +166,9 @@ def write_pil_outputs(out_dir, scenario: Scenario, runs: dict[str, PilRun], doub
 
 - controller: the cross-compiled float image, emulated instruction by instruction (Unicorn), every
   {scenario.sample_dt:g} s for {scenario.horizon:g} s; plant: the host's RK4 at dt = {scenario.dt:g} s with u held.
-- `pil`: emulated image; `host_float`: the same float C built for the host (its libm is glibc's, the image's
-  newlib's); `host_double`: `rled simulate --sampled` with the double controller.
+- `pil`: emulated image; `host_float`: the same float C built for the host (sine and cosine by the unit's own
+  `rled_sincosf`, no libm `sinf`/`cosf`, so both compute the same bits); `host_double`: `rled simulate --sampled`
+  with the double controller.
 
 | run | max abs err {label} s [deg] | RMS err {label} s [deg] |
 |---|---|---|

@@ -24,6 +24,7 @@ import pytest
 from codegen.build import FLOAT_STRICT_FLAGS, build, check_no_heap
 from codegen.capi import CapiUnit, StubPlant, emit_capi
 from codegen.compiler import STRICT_FLAGS, build_executable, find_compiler
+from codegen.nonnull import drop_null_tests
 
 REALS = ("double", "float")
 TOLERANCE = {"double": 1e-12, "float": 1e-4}
@@ -134,6 +135,18 @@ def test_capi_compiles_strict_without_heap(capi):
     assert "#define TOY_FULL_XC_ALPHA_HAT_OFFSET 2" in header
     assert "#define TOY_FULL_XC_ALPHA_HAT_SIZE 1" in header
     assert capi.unit.names == ("toy_full_law", "toy_full_initial_state")
+
+
+def test_capi_unit_tests_no_pointer_per_element(capi):
+    """The C API passes every buffer, so its unit drops CasADi's per-element null tests (the
+    values are checked against CasADi in the other tests); an unknown form is refused."""
+    text = capi.unit.source.read_text()
+    assert "arg[0][0]" in text and not re.search(r"arg\[\d+\]\s*\?|if \(res\[", text)
+    assert "must be non-null" in text
+    rewritten, count = drop_null_tests("  a1=arg[3]? arg[3][2] : 0;\n  if (res[1]!=0) res[1][0]=a1;\n")
+    assert (rewritten, count) == ("  a1=arg[3][2];\n  res[1][0]=a1;\n", 2)
+    with pytest.raises(ValueError, match="unknown form"):
+        drop_null_tests("  a1=arg[0]?arg[0][1]:0;\n")
 
 
 def test_capi_step_matches_symbolic_euler(capi):

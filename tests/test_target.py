@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -19,6 +20,7 @@ import numpy as np
 import pytest
 
 from codegen.target import DoublePrecisionError, Emulator, HostReference, build_elf, emit_firmware
+from codegen.target.report import probe_inputs
 
 pytestmark = pytest.mark.skipif(shutil.which("arm-none-eabi-gcc") is None,
                                 reason="arm-none-eabi-gcc missing: .ci/run installs it")  # fmt: skip
@@ -38,27 +40,6 @@ def laws(derived_robot):
 
     robot, dyn = derived_robot("two_link_benchmark")
     return lambda name: build_law(name, dyn, default_gains(robot))
-
-
-EXTREME_ANGLES = (0.0, -0.0, 1e-45, -1e-39, 1e-30, 2e5, -1.6e7, 1e30, -3.4e38)
-"""Joint angles beyond any robot's: zero, subnormal, past the trig's 2^16 pi/2 range, huge."""
-
-
-def random_inputs(rng: np.random.Generator, k: int) -> list[list[np.ndarray]]:
-    """Random inputs, one in four scaled by 1e-3 .. 1e5 per entry, one in eight with extreme
-    joint angles, one in sixteen scaled by 1e-40 (subnormal floats)."""
-    out = []
-    for i in range(k):
-        v = rng.uniform(-3, 3, 14)
-        if i % 4 == 3:
-            v = v * 10.0 ** rng.integers(-3, 6, 14)
-        v[4:6] = v[4:6] * 20  # currents
-        if i % 8 == 7:
-            v[:2] = rng.choice(EXTREME_ANGLES, 2)
-        if i % 16 == 5:
-            v = v * 1e-40
-        out.append([v[2 * j : 2 * j + 2] for j in range(7)])
-    return out
 
 
 @pytest.fixture(scope="module")
@@ -86,6 +67,11 @@ def test_float_image_builds_clean_without_double_and_fits(law_name, m4f):
     assert 0 < build.law_text_bytes() < build.text_bytes
     assert build.stack_static["rled_target_step"] <= 512
     assert set(build.stack_static["unknown"]) <= {"memset"}  # the static bound covers the law's maths
+    from codegen.target.build import find_cross_tool
+
+    listing = subprocess.run([find_cross_tool("objdump"), "-d", str(build.elf)], capture_output=True, text=True,
+                             check=True).stdout  # fmt: skip
+    assert "vmul.f32" in listing and not re.search(r"\svfn?m[as]\.", listing)  # no fused multiply-add: as on the host
     makefile = (build.firmware.out_dir / "Makefile").read_text()
     for flag in ("-std=c99 -Wall -Wextra -Werror -pedantic -Wdouble-promotion -Wfloat-conversion",
                  "-ffunction-sections", "-Wl,--gc-sections", "-fno-math-errno", "-mfpu=fpv4-sp-d16"):
@@ -117,6 +103,21 @@ def test_planted_double_operation_fails_the_float_build(laws, tmp_path):
     assert not (fw.out_dir / fw.elf_name).exists()
 
 
+def test_startup_sets_the_hosts_ieee_mode_and_a_flush_to_zero_image_is_refused(m4f, laws, tmp_path):
+    from unicorn import arm_const
+
+    emu = Emulator(m4f["torque_level"])
+    assert emu.uc.reg_read(arm_const.UC_ARM_REG_FPSCR) & 0x03C00000 == 0  # nearest, no FZ, no DN
+    fw = emit_firmware(laws("torque_level"), tmp_path / "fw", "cortex-m4f")
+    startup = fw.out_dir / "startup.c"
+    text = startup.read_text()
+    planted = text.replace('::"r"(0u));', '::"r"(1u << 24)); /* FZ */')
+    assert planted != text
+    startup.write_text(planted)
+    with pytest.raises(RuntimeError, match="flush-to-zero"):
+        Emulator(build_elf(fw))
+
+
 def test_double_is_refused_on_a_float_only_fpu_and_built_on_the_m7(laws, tmp_path):
     with pytest.raises(ValueError, match="no hardware double"):
         emit_firmware(laws("torque_level"), tmp_path / "m4", "cortex-m4f", real="double")
@@ -124,7 +125,7 @@ def test_double_is_refused_on_a_float_only_fpu_and_built_on_the_m7(laws, tmp_pat
     assert not [s for s in build.symbols if s.startswith("__aeabi_d")]  # the M7 FPU does double
     fw = emit_firmware(laws("torque_level"), tmp_path / "m7f", "cortex-m7")
     emu = Emulator(build_elf(fw))  # the single-precision M7 configuration: float libm throughout
-    assert emu.init(Q0, QD0)[0] == 0 and emu.step(*random_inputs(np.random.default_rng(3), 1)[0], 1e-3)[0] == 0
+    assert emu.init(Q0, QD0)[0] == 0 and emu.step(*probe_inputs(np.random.default_rng(3), 1)[0], 1e-3)[0] == 0
     text = fw.capi.source.read_text()
     fw.capi.source.write_text(text.replace("  s->steps++;", "  u_out[0] = (casadi_real)sin((double)u_out[0]);\n  s->steps++;"))
     with pytest.raises(DoublePrecisionError, match="sin"):
@@ -145,7 +146,7 @@ def test_emulated_step_equals_host_build_bit_for_bit(law_name, m4f, tmp_path):
     assert emu.state_bytes()[: len(reals)] == reals  # init: same xc bit for bit
     base = emu.state_bytes()
     counts, stacks, accepted = [], [], 0
-    for inputs in random_inputs(np.random.default_rng(12), 1000):
+    for inputs in probe_inputs(np.random.default_rng(12), 1000):
         emu.set_state_bytes(base)
         host.set_reals(reals)
         rc_e, u_e, call = emu.step(*inputs, 1e-3)
@@ -166,7 +167,7 @@ def test_emulated_step_equals_host_build_bit_for_bit(law_name, m4f, tmp_path):
 def test_emulated_step_on_nan_returns_the_error_code_and_keeps_the_state(m4f):
     emu = Emulator(m4f["simplified"])
     assert emu.init(Q0, QD0)[0] == 0
-    inputs = random_inputs(np.random.default_rng(1), 1)[0]
+    inputs = probe_inputs(np.random.default_rng(1), 1)[0]
     rc, u, _ = emu.step(*inputs, 1e-3)
     assert rc == 0 and np.all(np.isfinite(u))
     before = emu.xc().tobytes()

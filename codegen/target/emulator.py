@@ -22,6 +22,8 @@ STACK_PAINT = 0xA5
 PAINT_BYTES = 8192
 """Depth of the painted stack window: far beyond the 512 B a step may use."""
 _RETURN_PAD = 16
+_FPSCR_MODE = 0x03C00000
+"""FPSCR's DN, FZ and RMode bits: all zero is the host's IEEE mode (see the startup)."""
 
 
 @dataclass(frozen=True)
@@ -94,6 +96,10 @@ class Emulator:
         cpacr = struct.unpack("<I", bytes(uc.mem_read(0xE000ED88, 4)))[0]
         if (cpacr >> 20) & 0xF != 0xF:
             raise RuntimeError(f"the startup of {build.elf.name} did not enable the FPU (CPACR={cpacr:#x})")
+        fpscr = uc.reg_read(arm_const.UC_ARM_REG_FPSCR)
+        if fpscr & _FPSCR_MODE:
+            raise RuntimeError(f"the startup of {build.elf.name} left FPSCR={fpscr:#x}: flush-to-zero, default NaN "
+                               "or a rounding mode other than nearest; the host's IEEE arithmetic would differ")
         # Unicorn does not model the SCS, so mirror the CPACR write into the core's register.
         uc.reg_write(arm_const.UC_ARM_REG_C1_C0_2, uc.reg_read(arm_const.UC_ARM_REG_C1_C0_2) | (0xF << 20))
         uc.reg_write(arm_const.UC_ARM_REG_FPEXC, 0x40000000)

@@ -3,10 +3,11 @@
 The same sources as the image (API, CasADi unit, ``rled_entry.c``) compiled by the host C
 compiler with the same value-relevant flags (``-std=c99 -ffp-contract=off -fno-math-errno``,
 no ``-ffast-math``), driven through the same mailbox. Basic IEEE operations then round
-identically on both machines; libm functions do not (glibc and newlib implement ``sinf``
-differently), so ``libm=emulator`` routes every one-argument libm call of the law to the
-image's own libm, evaluated in the emulator: host and target then run the same C with the
-same maths library.
+identically on both machines, and float units compute sine and cosine with their own
+``rled_sincosf`` (:mod:`codegen.trig`), so the laws' float C needs no libm function whose
+last bits differ between glibc and newlib. For a law that still calls one (``tanhf``,
+``expf``, ...), ``libm=emulator`` routes every one-argument libm call to the image's own
+libm, evaluated in the emulator: host and target then run the same C with the same maths.
 """
 
 from __future__ import annotations

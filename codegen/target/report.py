@@ -28,6 +28,29 @@ def write_output(out_dir: Path | str, name: str, text: str) -> Path:
     return path
 
 
+EXTREME_ANGLES = (0.0, -0.0, 1e-45, -1e-39, 1e-30, 2e5, -1.6e7, 1e30, -3.4e38)
+"""Joint angles beyond any robot's: zero, subnormal, past the float trig's 2^16 pi/2 range, huge."""
+
+
+def probe_inputs(rng: np.random.Generator, k: int, n: int = 2) -> list[list[np.ndarray]]:
+    """``k`` step inputs ``(q, dq, I, qd, dqd, ddqd, dddqd)`` of ``n`` joints for bit-for-bit and
+    resource checks: uniform in [-3, 3] (currents x20); one in four scaled by 1e-3 .. 1e5 per
+    entry, one in eight with :data:`EXTREME_ANGLES` as joint angles, one in sixteen scaled by
+    1e-40 (subnormal floats)."""
+    out = []
+    for i in range(k):
+        v = rng.uniform(-3, 3, 7 * n)
+        if i % 4 == 3:
+            v = v * 10.0 ** rng.integers(-3, 6, 7 * n)
+        v[2 * n : 3 * n] = v[2 * n : 3 * n] * 20  # currents
+        if i % 8 == 7:
+            v[:n] = rng.choice(EXTREME_ANGLES, n)
+        if i % 16 == 5:
+            v = v * 1e-40
+        out.append([v[j * n : (j + 1) * n] for j in range(7)])
+    return out
+
+
 def measure_steps(emulator: Emulator, samples: Iterable[Sequence[np.ndarray]], dt: float,
                   q0, qd0) -> tuple[np.ndarray, np.ndarray, int]:  # fmt: skip
     """Instructions and stack of one step at each sample ``(q, dq, I, qd, dqd, ddqd, dddqd, xc)``.
