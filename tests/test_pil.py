@@ -2,7 +2,8 @@
 
 Oracles: the host's own sampled-mode simulation with the double controller (``rled simulate
 --sampled``, the compiled simulator), and the host build of the same float C closing the same
-loop; the emulated image must track both within float rounding.
+loop; the emulated image must coincide with the latter (bit-for-bit steps) and track the former
+within float rounding.
 """
 
 from __future__ import annotations
@@ -30,7 +31,8 @@ def test_rled_pil_short_run_matches_host_float_and_double(tmp_path, monkeypatch)
     metrics = json.loads((out / "metrics.json").read_text())
     assert set(metrics["laws"]) == {"pil", "host_float", "host_double"}
     diffs = metrics["window_metric_differences_deg"]
-    assert diffs["pil-host_float"] < 1e-4 and diffs["pil-host_double"] < 1e-2, diffs
+    # the host build of the same float C computes the same bits (no libm trig), so the two loops coincide
+    assert diffs["pil-host_float"] == 0.0 and diffs["pil-host_double"] < 1e-2, diffs
     ins = metrics["instructions_per_step"]
     assert ins["steps"] == 51 and 0 < ins["min"] <= ins["median"] <= ins["max"]
     assert 0 < metrics["cpu_load"]["median"] < 1
