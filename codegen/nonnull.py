@@ -4,7 +4,7 @@ CasADi's generated functions accept a null ``arg[i]`` (read as zeros) and a null
 (output not wanted), and test the pointer at every element: ``a3=arg[7]? arg[7][0] : 0;`` and
 ``if (res[1]!=0) res[1][4]=a45;``. The C API (:mod:`codegen.capi`) always passes every input
 and output, so for its units these tests are dead code that costs a compare and a branch per
-element on a microcontroller (about 90 of the full two-link law's instructions per step).
+element on a microcontroller (about 70 of the full two-link law's instructions per step).
 :func:`drop_null_tests` removes exactly these two forms; the unit's banner then states the
 contract (every ``arg[i]`` and ``res[i]`` non-null).
 """

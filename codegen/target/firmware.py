@@ -27,7 +27,7 @@ STRICT_TARGET_FLAGS: tuple[str, ...] = (
 """Warnings of every target build (the float warnings also for double: they cost nothing)."""
 
 CODE_FLAGS: tuple[str, ...] = (
-    "-O2", "-ffunction-sections", "-fdata-sections", "-fno-math-errno", "-ffp-contract=off",
+    "-O2", "-ffunction-sections", "-fdata-sections", "-fno-math-errno", "-ffp-contract=off", "-fno-schedule-insns",
 )  # fmt: skip
 """See the generated Makefile for why each is there."""
 
