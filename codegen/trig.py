@@ -88,7 +88,7 @@ _WRAPPERS_C = {
     "cosf": "static float rled_cosf(float x) { float s, c; rled_sincosf(x, &s, &c); return c; }\n",
 }
 
-_VAR = r"(?:a\d+|w\[\d+\])"
+_VAR = r"(?:a\d+)"  # CasADi's scalar locals: assigned only by "aN=...;" (never through a pointer)
 _ASSIGN = re.compile(rf"^\s*({_VAR})=(?!=)")
 _TRIG_STMT = re.compile(rf"^(\s*)({_VAR})=(sinf|cosf)\(({_VAR})\);\s*$")
 _TRIG_CALL = re.compile(r"(?<![\w.])(sinf|cosf)(\s*\()")

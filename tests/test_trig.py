@@ -104,6 +104,7 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a0=(a0+a1);
   a4=cosf(a0);
   a0=tanf(sinf(a2));
+  w[2]=sinf(w[1]);
   res[0][0]=a4;
   return 0;
 }
@@ -125,7 +126,7 @@ def test_one_call_per_angle_and_no_libm_trig_left():
     assert body0.count("rled_sincosf(a0, &rled_s0, &rled_c0);") == 1
     assert "a1=rled_s0;" in body0 and "a2=rled_c0;" in body0 and "a3=rled_s0;" in body0
     assert "rled_sincosf(a0, &rled_s1, &rled_c1);" in body0 and "a4=rled_c1;" in body0
-    assert "tanf(rled_sinf(a2))" in body0
+    assert "tanf(rled_sinf(a2))" in body0 and "w[2]=rled_sinf(w[1]);" in body0  # not shared: w is memory
     assert "rled_sincosf(a0, &rled_s0, &rled_c0);" in text[text.index("casadi_f1") :]
     assert "static float rled_sinf" in text and "static float rled_cosf" not in text
     assert not re.search(r"(?<![\w.])(sinf|cosf)\(", text)
