@@ -6,7 +6,9 @@ to ``main``, then calls the entry points of ``rled_entry.c`` directly: it writes
 sets the link register to a breakpoint it owns, and runs until the call returns. Every call
 reports the instructions it executed (a per-instruction hook; QEMU folds an IT instruction into
 the instructions it predicates, so IT itself is not counted: a few per step) and the stack it used (the stack below
-the caller's SP is painted before the call and scanned after it).
+the caller's SP is painted before the call and scanned after it). An image whose startup
+leaves the FPU in another mode than the host's IEEE arithmetic (flush-to-zero, default NaN,
+directed rounding) is refused, since its results could not match a host build.
 """
 
 from __future__ import annotations
