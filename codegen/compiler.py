@@ -9,6 +9,7 @@ import os
 import shutil
 import subprocess
 import tempfile
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Sequence, TypeVar
@@ -24,6 +25,23 @@ FLOAT_FLAGS: tuple[str, ...] = ("-Wdouble-promotion",)
 """Extra warning for float builds: no float constant may silently promote to double."""
 
 OPTIMISATION_FLAGS: tuple[str, ...] = ("-O2", "-fPIC")
+
+JOBS_ENV = "RLED_BUILD_JOBS"
+"""Overrides the number of compiler processes of a multi-source build (default: the CPU count)."""
+
+
+def build_jobs() -> int:
+    """Compiler processes a multi-source build may run at once: ``$RLED_BUILD_JOBS`` or the CPU count."""
+    raw = os.environ.get(JOBS_ENV, "").strip()
+    if raw:
+        try:
+            jobs = int(raw)
+        except ValueError:
+            jobs = 0
+        if jobs < 1:
+            raise ValueError(f"{JOBS_ENV}={raw!r} must be a positive integer (compiler processes at once)")
+        return jobs
+    return max(1, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1))
 
 
 class CompilerNotFoundError(RuntimeError):
@@ -130,11 +148,15 @@ def build_shared(
     libraries: Sequence[str] = ("m",),
     cache_dir: Path | None = None,
     fresh: bool = False,
+    jobs: int = 1,
 ) -> BuildResult:
     """Compile C ``sources`` into a shared library named after ``name``, reusing a cached build.
 
     ``fresh=True`` discards any cached entry under the key and compiles again (for a cached
-    library whose hash matches its record but that the loader still refuses).
+    library whose hash matches its record but that the loader still refuses). ``jobs > 1``
+    compiles the sources to objects in up to that many compiler processes at once, largest
+    first, then links them (a simulator split into one translation unit per function); the
+    library and its cache key are those of the one-command build.
 
     The cache key hashes the compiler path, the flags and the bytes of every source and of every
     header in ``include_dirs``, so an unchanged function is never recompiled. A cached library is
@@ -174,22 +196,37 @@ def build_shared(
         _remove_entry(library)
     out_dir.mkdir(parents=True, exist_ok=True)
     tmp = out_dir / f".lib{name}.{os.getpid()}.so"
-    cmd = [
-        compiler,
-        *all_flags,
-        "-shared",
-        *[f"-I{inc}" for inc in include_dirs],
-        *[str(p) for p in source_paths],
-        "-o",
-        str(tmp),
-        *[f"-l{lib}" for lib in libraries],
-    ]
-    _run_compiler(cmd, ", ".join(p.name for p in source_paths))
+    includes = [f"-I{inc}" for inc in include_dirs]
+    if jobs > 1 and len(source_paths) > 1:
+        with tempfile.TemporaryDirectory(prefix=f".{name}-objects-", dir=out_dir) as obj_dir:
+            objects = _compile_parallel(compiler, all_flags, includes, source_paths, Path(obj_dir), jobs)
+            cmd = [compiler, *all_flags, "-shared", *map(str, objects), "-o", str(tmp),
+                   *[f"-l{lib}" for lib in libraries]]  # fmt: skip
+            _run_compiler(cmd, f"link of {name}")
+    else:
+        cmd = [compiler, *all_flags, "-shared", *includes, *[str(p) for p in source_paths], "-o", str(tmp),
+               *[f"-l{lib}" for lib in libraries]]  # fmt: skip
+        _run_compiler(cmd, ", ".join(p.name for p in source_paths))
     record["binary_sha256"] = file_sha256(tmp)
     # The record goes in first: a reader that finds the library finds its record too.
     _write_atomic(out_dir / RECORD_NAME, json.dumps(record, indent=2) + "\n")
     os.replace(tmp, library)  # atomic, so a concurrent build never sees half a library
     return BuildResult(library=library, cached=False, key=key)
+
+
+def _compile_parallel(compiler: str, flags: Sequence[str], includes: Sequence[str], sources: Sequence[Path],
+                      obj_dir: Path, jobs: int) -> list[Path]:
+    """Compile each source to an object in ``obj_dir``, ``jobs`` at once, largest source first."""
+    objects = [obj_dir / f"{i}_{p.stem}.o" for i, p in enumerate(sources)]
+    order = sorted(range(len(sources)), key=lambda i: -sources[i].stat().st_size)
+
+    def one(i: int) -> None:
+        _run_compiler([compiler, *flags, *includes, "-c", str(sources[i]), "-o", str(objects[i])], sources[i].name)
+
+    with ThreadPoolExecutor(max_workers=min(jobs, len(sources))) as pool:
+        for _ in pool.map(one, order):  # re-raises the first CompilationError
+            pass
+    return objects
 
 
 def verify_cached(library: Path, expected: dict) -> str | None:

@@ -297,8 +297,11 @@ def _uniform(
     results = f.call(call_args)
     res = [ca.densify(ca.vec(r)) for r in results]
     res += [zeros(n, 1) for _, n in outs[len(res):]]
+    # Common subexpressions eliminated: the laws' graphs repeat pieces (e.g. a hold's copy of
+    # the right-hand side and its directional derivatives), 8-28 % fewer instructions for panda.
+    options = {"cse": True} if f.is_a("SXFunction") else {}
     return ca.Function(
-        f"rled_sim_f_{role}", args, res, [name for name, _ in ins], [name for name, _ in outs]
+        f"rled_sim_f_{role}", args, res, [name for name, _ in ins], [name for name, _ in outs], options
     )
 
 

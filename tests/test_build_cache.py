@@ -193,3 +193,38 @@ def test_intact_but_unloadable_cached_library_is_removed_and_rebuilt_once(tmp_pa
     assert lib.read_bytes() != junk
     proc, third = run()
     assert proc.returncode == 0 and third["cached"] is True and "does not load" not in proc.stderr
+
+
+def test_parallel_build_links_every_source_under_the_serial_key(tmp_path, monkeypatch):
+    """jobs > 1 compiles the sources in separate compiler processes and links them: the library
+    computes what each source says (ctypes against numbers derived by hand), its key is the one
+    of the one-command build (a cache hit), and a failing source is reported by name."""
+    import ctypes
+
+    from codegen.compiler import CompilationError, build_jobs, build_shared
+
+    sources = []
+    for i, body in enumerate(("return 2.0 * x;", "return x * x + 1.0;", "return 0.25 - x;")):
+        path = tmp_path / f"part{i}.c"
+        path.write_text(f"double part{i}(double x);\ndouble part{i}(double x) {{ {body} }}\n")
+        sources.append(path)
+    parallel = build_shared(sources, name="parts", cache_dir=tmp_path / "cache", jobs=3)
+    lib = ctypes.CDLL(str(parallel.library))
+    for i, expect in enumerate((3.0, 3.25, -1.25)):
+        fn = getattr(lib, f"part{i}")
+        fn.restype, fn.argtypes = ctypes.c_double, [ctypes.c_double]
+        assert fn(1.5) == expect
+    serial = build_shared(sources, name="parts", cache_dir=tmp_path / "cache", jobs=1)
+    assert serial.cached and serial.key == parallel.key and not parallel.cached
+    assert not list(parallel.library.parent.glob(".parts-objects-*")), "object directory left behind"
+
+    (tmp_path / "part1.c").write_text("double part1(double x) { return y; }\n")
+    with pytest.raises(CompilationError, match="part1.c"):
+        build_shared(sources, name="parts", cache_dir=tmp_path / "cache", jobs=2)
+
+    monkeypatch.setenv("RLED_BUILD_JOBS", "3")
+    assert build_jobs() == 3
+    for bad in ("0", "two"):
+        monkeypatch.setenv("RLED_BUILD_JOBS", bad)
+        with pytest.raises(ValueError, match=f"RLED_BUILD_JOBS='{bad}' must be a positive integer"):
+            build_jobs()

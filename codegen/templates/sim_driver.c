@@ -2,14 +2,14 @@
  * sim_driver.c -- fixed-step closed-loop time loop, run entirely in C.
  *
  * This is the hand-written half of a compiled simulator built by codegen/simulator.py.
- * It is not compiled on its own: the Python side writes one translation unit made of
+ * It is not compiled on its own: the Python side writes the driver's translation unit made of
  *
  *   1. a configuration block (#define RLED_SIM_NX ... , which functions exist),
- *   2. the CasADi-generated C for the problem's functions, renamed rled_sim_f_<role>
- *      and made static so that the library exports only the rled_sim_* entry points below,
+ *   2. the prototypes of the problem's CasADi functions, renamed rled_sim_f_<role>, each
+ *      generated into a translation unit of its own (compiled in parallel, linked with this one),
  *   3. this file,
  *
- * and compiles it with -std=c99 -Wall -Wextra -Werror -pedantic.
+ * and compiles them with -std=c99 -Wall -Wextra -Werror -pedantic.
  *
  * Schemes (see the Python module docstring for the reasoning):
  *   continuous: s = hold(t, x, dt) and lam = linear(t, x, dt) (if given) once per step, then one step of exponential RK4
