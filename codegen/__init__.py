@@ -1,7 +1,7 @@
 """CasADi functions to C: emission, compilation, loading, and the compiled closed-loop simulator."""
 
 from .build import FLOAT_STRICT_FLAGS, HeapAllocationError, build, build_and_load, check_no_heap, load, undefined_symbols
-from .capi import CapiUnit, StubPlant, emit_capi
+from .capi import CapiUnit, RuntimeParameters, StubPlant, emit_capi
 from .compiler import (
     FLOAT_FLAGS,
     STRICT_FLAGS,
@@ -33,6 +33,7 @@ __all__ = [
     "EmittedFunction",
     "EmittedUnit",
     "HeapAllocationError",
+    "RuntimeParameters",
     "SimulationDiverged",
     "SimulationError",
     "SimulationResult",

@@ -14,7 +14,10 @@
 * ``example_main.c`` and ``Makefile``: a fixed-rate loop against a clearly labelled stub plant
   (decoupled per-joint DC motor + inertia); ``make`` builds it, ``make run`` runs it.
 
-One law per directory (the example and Makefile have fixed names).
+One law per directory (the example and Makefile have fixed names). A law whose gains are run-time
+inputs (``parameters``, :class:`RuntimeParameters`) gets a ``<prefix>_params`` struct of named
+fields, ``<prefix>_params_default`` writing the default values, and an init taking the struct,
+which it packs into the state; the constant-folded law's files do not change.
 """
 
 from __future__ import annotations
@@ -25,7 +28,7 @@ import numbers
 import re
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Mapping
 
 import casadi as ca
 
@@ -45,6 +48,8 @@ INIT_OUTPUTS: tuple[str, ...] = ("xc0",)
 
 _PLACEHOLDER = re.compile(r"@([A-Z][A-Z0-9_]*)@")
 _PLANT_FIELDS: tuple[str, ...] = ("J", "b", "Kt", "Ke", "R", "L", "q0")
+PARAMS_INPUT, INITIAL_PARAMS_INPUT = "p", "p0"  # the run-time parameters (every step / init only)
+_RESERVED_PARAMETER_FIELDS = frozenset({"p", "p0"})
 
 
 @dataclass(frozen=True)
@@ -104,6 +109,41 @@ class StubPlant:
 
 
 @dataclass(frozen=True)
+class RuntimeParameters:
+    """The run-time inputs of a law whose gains are not folded in (``rled codegen --runtime-gains``).
+
+    ``step`` lays out p, read by every step (name, size), ``initial`` lays out p0, read only by
+    ``<prefix>_init``; ``defaults`` holds every entry's values (the numbers the constant-folded
+    law of the same gains folds in), written by ``<prefix>_params_default``. In C the entries are
+    the fields of ``<prefix>_params``, scalars for size 1 and arrays otherwise.
+    """
+
+    step: tuple[tuple[str, int], ...]
+    initial: tuple[tuple[str, int], ...]
+    defaults: Mapping[str, tuple[float, ...]]
+
+    def __post_init__(self) -> None:
+        seen: set[str] = set()
+        for name, size in (*self.step, *self.initial):
+            check_identifier(name, "run-time parameter name")
+            if name in seen or name in _RESERVED_PARAMETER_FIELDS:
+                raise ValueError(f"run-time parameter {name!r} is named twice or clashes with the C API")
+            seen.add(name)
+            if isinstance(size, bool) or not isinstance(size, int) or size < 1:
+                raise ValueError(f"run-time parameter {name!r} has size {size!r}; it must be an int >= 1")
+            values = tuple(float(v) for v in self.defaults.get(name, ()))
+            if len(values) != size or not all(math.isfinite(v) for v in values):
+                raise ValueError(f"run-time parameter {name!r} needs {size} finite default values, "
+                                 f"got {list(self.defaults.get(name, ()))}")
+        object.__setattr__(self, "defaults", {name: tuple(float(v) for v in self.defaults[name]) for name in seen})
+
+    @property
+    def size(self) -> tuple[int, int]:
+        """(len(p), len(p0))."""
+        return sum(n for _, n in self.step), sum(n for _, n in self.initial)
+
+
+@dataclass(frozen=True)
 class CapiUnit:
     """The files of a law's C API, its CasADi unit and the sizes a caller needs."""
 
@@ -138,12 +178,16 @@ def emit_capi(
     plant: StubPlant = StubPlant(),
     dt: float = 1e-3,
     steps: int = 2000,
+    parameters: RuntimeParameters | None = None,
 ) -> CapiUnit:
     """Write the C API, its CasADi unit, ``example_main.c`` and ``Makefile`` for ``law``.
 
     ``prefix`` defaults to ``"<law.robot_name>_<law.name>"``. ``plant``, ``dt`` (control period
     [s]) and ``steps`` only shape the example loop. Files are rewritten only when their bytes
-    change, and are identical whenever regenerated from the same arguments.
+    change, and are identical whenever regenerated from the same arguments. ``parameters``: the
+    law takes its gains at run time (``law.step(..., xc, p)``, ``law.initial_state_fn(q0, qd0,
+    p, p0)``, ``controllers.parametric.parametric_law``); the API then has a ``<prefix>_params``
+    struct, ``<prefix>_params_default`` and ``<prefix>_init(state, q0, qd0, &params)``.
     """
     real = check_real(real)
     if isinstance(dt, bool) or not isinstance(dt, (int, float)) or not 0 < dt < float("inf"):
@@ -152,15 +196,19 @@ def emit_capi(
         raise ValueError(f"steps={steps!r} must be an int >= 1")
     if not isinstance(plant, StubPlant):
         raise TypeError(f"plant must be a StubPlant, got {type(plant).__name__}")
+    if parameters is not None and not isinstance(parameters, RuntimeParameters):
+        raise TypeError(f"parameters must be a RuntimeParameters or None, got {type(parameters).__name__}")
     n, nxc, layout = _check_law(law)
     prefix = check_identifier(prefix or f"{law.robot_name}_{law.name}", "prefix")
     plant_values = {f: plant.per_joint(f, n) for f in _PLANT_FIELDS}
-    step_inputs, step_outputs = _step_names(law.step)
-    law_fn = _api_step(_canonical(law.step, "law", step_inputs, step_outputs, _io_sizes(law.step, n, nxc),
-                                  "law.step"))  # fmt: skip
+    step_inputs, step_outputs = _step_names(law.step, parameters is not None)
+    n_p, n_p0 = parameters.size if parameters is not None else (0, 0)
+    sizes = {**_io_sizes(law.step, n, nxc), PARAMS_INPUT: n_p}
+    law_fn = _api_step(_canonical(law.step, "law", step_inputs, step_outputs, sizes, "law.step"))
+    init_inputs = INIT_INPUTS + ((PARAMS_INPUT, INITIAL_PARAMS_INPUT) if parameters is not None else ())
     init_fn = _canonical(
-        law.initial_state_fn, "initial_state", INIT_INPUTS, INIT_OUTPUTS,
-        {"q0": n, "qd0": n, "xc0": nxc}, "law.initial_state_fn",
+        law.initial_state_fn, "initial_state", init_inputs, INIT_OUTPUTS,
+        {"q0": n, "qd0": n, "xc0": nxc, PARAMS_INPUT: n_p, INITIAL_PARAMS_INPUT: n_p0}, "law.initial_state_fn",
     )  # fmt: skip
     out = Path(out_dir)
     unit = emit([law_fn, init_fn], out, prefix=prefix, real=real, unit=f"{prefix}_casadi")
@@ -191,6 +239,7 @@ def emit_capi(
         "DT": repr(float(dt)),
         "STEPS": str(steps),
         "SUBSTEPS": str(plant.substeps),
+        **_parameter_values(prefix, real, parameters),
     }
     for field, vals in plant_values.items():
         values[f"PLANT_{field.upper()}"] = ", ".join(repr(v) for v in vals)
@@ -221,18 +270,21 @@ def render(template: str, values: dict[str, str]) -> str:
     return _PLACEHOLDER.sub(fill, text)
 
 
-def _step_names(step: ca.Function) -> tuple[tuple[str, ...], tuple[str, ...]]:
-    """The step's input names (in its order, the controller state last) and the API's outputs.
+def _step_names(step: ca.Function, with_parameters: bool = False) -> tuple[tuple[str, ...], tuple[str, ...]]:
+    """The step's input names (in its order, the controller state last, or before the run-time
+    parameters p ``with_parameters``) and the API's outputs.
 
     The names come from the function; only the roles the C source uses are required.
     """
     inputs, outputs = tuple(step.name_in()), tuple(step.name_out())
-    missing_in = sorted(API_ROLES_IN - set(inputs))
-    extra_in = sorted(set(inputs) - API_ROLES_IN)
-    if missing_in or extra_in or inputs[-1] != STATE_INPUT:
+    roles = API_ROLES_IN | ({PARAMS_INPUT} if with_parameters else set())
+    tail = (STATE_INPUT, PARAMS_INPUT) if with_parameters else (STATE_INPUT,)
+    missing_in = sorted(roles - set(inputs))
+    extra_in = sorted(set(inputs) - roles)
+    if missing_in or extra_in or inputs[-len(tail):] != tail:
         raise ValueError(
-            f"law.step has inputs {list(inputs)}; the C API needs the inputs {sorted(API_ROLES_IN)} "
-            f"(missing {missing_in}, unknown {extra_in}), with {STATE_INPUT!r} last"
+            f"law.step has inputs {list(inputs)}; the C API needs the inputs {sorted(roles)} "
+            f"(missing {missing_in}, unknown {extra_in}), ending with {list(tail)}"
         )
     missing_out = sorted(API_ROLES_OUT - set(outputs))
     if missing_out:
@@ -358,3 +410,62 @@ def _layout_defines(upper: str, layout: tuple[tuple[str, int, int], ...]) -> str
         lines.append(f"#define {upper}_XC_{name.upper()}_OFFSET {start}")
         lines.append(f"#define {upper}_XC_{name.upper()}_SIZE {stop - start}")
     return "\n".join(lines) if lines else "/* (no layout given) */"
+
+
+def _c_number(value: float, real: str) -> str:
+    """A C literal of ``value`` in the unit's real type (an ``f`` suffix for float)."""
+    text = repr(float(value))
+    return f"{text}f" if real == "float" else text
+
+
+def _parameter_values(prefix: str, real: str, parameters: RuntimeParameters | None) -> dict[str, str]:
+    """The template fields of the run-time parameters; all empty for a constant-folded law, so
+    its files are byte-identical to those of a C API without them."""
+    keys = ("PARAMS_DEFINES", "PARAMS_STRUCT", "PARAMS_STATE", "PARAMS_FUNCTIONS", "INIT_PARAMS", "INIT_USAGE",
+            "INIT_NULL", "INIT_ARGS", "STEP_ARGS", "EXAMPLE_PARAMS_DECL", "EXAMPLE_PARAMS_INIT")
+    if parameters is None:
+        return dict.fromkeys(keys, "")
+    upper = prefix.upper()
+    n_p, n_p0 = parameters.size
+    fields, defaults, pack = [], [], []
+    for vector, entries in (("p", parameters.step), ("p0", parameters.initial)):
+        offset = 0
+        for name, size in entries:
+            values = parameters.defaults[name]
+            where = f"{vector}[{offset}]" if size == 1 else f"{vector}[{offset}..{offset + size})"
+            if size == 1:
+                fields.append(f"  casadi_real {name}; /* {where} */")
+                defaults.append(f"  params->{name} = {_c_number(values[0], real)};")
+                pack.append(f"  {vector}[{offset}] = params->{name};")
+            else:
+                fields.append(f"  casadi_real {name}[{size}]; /* {where} */")
+                numbers = ", ".join(_c_number(v, real) for v in values)
+                defaults.append(f"  {{\n    static const casadi_real value[{size}] = {{{numbers}}};\n"
+                                f"    for (i = 0; i < {size}; ++i) params->{name}[i] = value[i];\n  }}")
+                pack.append(f"  for (i = 0; i < {size}; ++i) {vector}[{offset} + i] = params->{name}[i];")
+            offset += size
+    counter = ["  int i;"] if any(size > 1 for _, size in (*parameters.step, *parameters.initial)) else []
+    return {
+        "PARAMS_DEFINES": f"\n#define {upper}_NP {n_p}          /* run-time parameters every step reads (p) */"
+                          f"\n#define {upper}_NP0 {n_p0}         /* run-time parameters only {prefix}_init reads (p0) */",
+        "PARAMS_STRUCT": "\n\n/* The law's gains and nominal motor data, read at run time (rled codegen --runtime-gains).\n"
+                         f" * {prefix}_params_default writes the values the constant-folded law folds in;\n"
+                         f" * {prefix}_init copies them into the controller state (call it again to change them). */\n"
+                         "typedef struct {\n" + "\n".join(fields) + f"\n}} {prefix}_params;\n\n"
+                         f"/* Fill params with the default gains and nominal motor data. */\n"
+                         f"void {prefix}_params_default({prefix}_params* params);",
+        "PARAMS_STATE": f"\n  casadi_real p[{upper}_NP];    /* the run-time parameters, packed by {prefix}_init */"
+                        f"\n  casadi_real p0[{upper}_NP0];  /* those only the initial state reads */",
+        "PARAMS_FUNCTIONS": "\n".join([
+            "", f"void {prefix}_params_default({prefix}_params* params) {{", *counter, "  if (!params) return;",
+            *defaults, "}", "",
+            f"static void {prefix}_pack(const {prefix}_params* params, casadi_real* p, casadi_real* p0) {{",
+            *counter, *pack, "}", ""]),
+        "INIT_PARAMS": f",\n                  const {prefix}_params* params",
+        "INIT_USAGE": ", &params",
+        "INIT_NULL": " || !params",
+        "INIT_ARGS": f"\n  {prefix}_pack(params, s->p, s->p0);\n  s->arg[2] = s->p;\n  s->arg[3] = s->p0;",
+        "STEP_ARGS": f"\n  s->arg[{upper}_IN_P] = s->p;",
+        "EXAMPLE_PARAMS_DECL": f"\n  {prefix}_params params;",
+        "EXAMPLE_PARAMS_INIT": f"  {prefix}_params_default(&params);\n",
+    }

@@ -35,7 +35,7 @@ from robot_models.spatial import model_standard_parameters
 
 from .closed_loop import ClosedLoop, closed_loop, current_rates, plant_rhs
 from .gains import Gains
-from .laws import _initial_alpha_hat, build, law_spec
+from .laws import ControlLaw, _initial_alpha_hat, build, law_spec
 from .reference import Reference
 
 GAIN_ENTRIES = ("kappa", "gamma", "Gamma", "sigma", "eta", "delta_hat0", "epsilon", "alpha_hat0")
@@ -91,15 +91,20 @@ def initial_layout(n: int, m: int) -> ParameterLayout:
     return ParameterLayout((("delta_hat0", 3), ("alpha_hat0", n * m)))
 
 
-def parameter_layout(n: int, m: int, n_inertial: int, epsilon: bool) -> ParameterLayout:
-    """The layout of p, carried in the state, for n joints and n_inertial standard parameters;
-    ``epsilon`` for a boundary-layer law (its width is then a run-time parameter too)."""
+def law_parameter_layout(n: int, epsilon: bool) -> ParameterLayout:
+    """The layout of the law's own run-time parameters: the gains (without the ``INITIAL_ONLY``
+    ones) and the nominal motors L0, R0, Ke0; ``epsilon`` for a boundary-layer law."""
     gains = [("kappa", 1), ("gamma", 1), ("Gamma", n), ("sigma", 1), ("eta", 3)]
     if epsilon:
         gains.append(("epsilon", 1))
-    nominal = [(name, n) for name in NOMINAL_ENTRIES]
+    return ParameterLayout(tuple(gains + [(name, n) for name in NOMINAL_ENTRIES]))
+
+
+def parameter_layout(n: int, m: int, n_inertial: int, epsilon: bool) -> ParameterLayout:
+    """The layout of p, carried in the state, for n joints and n_inertial standard parameters:
+    the law's (:func:`law_parameter_layout`), then the true plant's."""
     true = [(name, n) for name in TRUE_ENTRIES[:-1]] + [("pi", n_inertial)]
-    return ParameterLayout(tuple(gains + nominal + true))
+    return ParameterLayout(law_parameter_layout(n, epsilon).entries + tuple(true))
 
 
 @dataclass(frozen=True, eq=False)
@@ -165,11 +170,7 @@ def parametric_closed_loop(dynamics: Dynamics, law: str, reference: Reference, b
     n_inertial = model_standard_parameters(dynamics.robot.model).size
     layout = parameter_layout(n, m, n_inertial, epsilon=spec.switches and boundary_layer)
     initial = initial_layout(n, m)
-    p, p0 = ca.SX.sym("p", layout.size), ca.SX.sym("p0", initial.size)
-    part = {**layout.split(p), **initial.split(p0)}
-    gains = _GainSymbols(*(part.get(name) for name in GAIN_ENTRIES))
-    nominal = _MotorSymbols(L=part["L0"], R=part["R0"], Ke=part["Ke0"])
-    control = build(spec, dynamics, gains, nominal, parameters=p, initial_parameters=p0)  # type: ignore[arg-type]
+    control = _law_on(spec, dynamics, layout)
 
     xp, u, pp = ca.SX.sym("xp", 3 * n), ca.SX.sym("u", n), ca.SX.sym("p", layout.size)
     true = layout.split(pp)
@@ -186,6 +187,45 @@ def parametric_closed_loop(dynamics: Dynamics, law: str, reference: Reference, b
     lam[2 * n : 3 * n] = x[3 * n + at["R"].start : 3 * n + at["R"].stop] / x[3 * n + at["L"].start : 3 * n + at["L"].stop]
     rates = ca.Function(f"{loop.rhs.name()}_current_rates", [x], [lam], ["x"], ["lam"])
     return ParametricLoop(loop=loop, layout=layout, initial=initial, rates=rates)
+
+
+def _law_on(spec, dynamics: Dynamics, layout: ParameterLayout) -> ControlLaw:
+    """The law of ``spec`` with its gains and nominal motors read from p (``layout``) and p0
+    (:func:`initial_layout`): ``step(..., xc, p)``, ``initial_state_fn(q0, qd0, p, p0)``."""
+    initial = initial_layout(dynamics.n, dynamics.regressor.m)
+    p, p0 = ca.SX.sym("p", layout.size), ca.SX.sym("p0", initial.size)
+    part = {**layout.split(p), **initial.split(p0)}
+    gains = _GainSymbols(*(part.get(name) for name in GAIN_ENTRIES))
+    nominal = _MotorSymbols(L=part["L0"], R=part["R0"], Ke=part["Ke0"])
+    return build(spec, dynamics, gains, nominal, parameters=p, initial_parameters=p0)  # type: ignore[arg-type]
+
+
+@dataclass(frozen=True, eq=False)
+class ParametricLaw:
+    """A law whose gains and nominal motors are run-time inputs (``codegen`` --runtime-gains):
+    ``law.step(..., xc, p)`` and ``law.initial_state_fn(q0, qd0, p, p0)`` with p laid out by
+    ``layout`` (:func:`law_parameter_layout`) and p0 by ``initial`` (:func:`initial_layout`)."""
+
+    law: ControlLaw
+    layout: ParameterLayout
+    initial: ParameterLayout
+
+    def defaults(self, dynamics: Dynamics, gains: Gains, nominal: Actuators | None = None) -> dict[str, np.ndarray]:
+        """Every entry of p and p0 for ``gains`` and the nominal motors (the robot's unless
+        given): the values the constant-folded law of these numbers folds in."""
+        values = ParameterSet.of(dynamics, gains, nominal).values()
+        names = [name for name, _ in (*self.layout.entries, *self.initial.entries)]
+        return {name: np.asarray(values[name], dtype=float).reshape(-1) for name in names}
+
+
+def parametric_law(dynamics: Dynamics, law: str, boundary_layer: bool) -> ParametricLaw:
+    """The registered law ``law`` on ``dynamics`` with its gains (kappa, gamma, Gamma, sigma, eta,
+    delta_hat(0), epsilon for the boundary-layer variant, alpha_hat(0)) and nominal motors (L0,
+    R0, Ke0) as run-time inputs; the robot model itself stays folded in."""
+    spec = law_spec(law)
+    layout = law_parameter_layout(dynamics.n, epsilon=spec.switches and boundary_layer)
+    return ParametricLaw(law=_law_on(spec, dynamics, layout), layout=layout,
+                         initial=initial_layout(dynamics.n, dynamics.regressor.m))
 
 
 def _finite_vector(label: str, value: object, size: int | None = None) -> np.ndarray:
@@ -289,5 +329,5 @@ class ParameterSet:
         return current_rates(self.actuators, nx)
 
 
-__all__ = ["INITIAL_ONLY", "ParameterLayout", "ParameterSet", "ParametricLoop", "initial_layout", "parameter_layout",
-           "parametric_closed_loop"]
+__all__ = ["INITIAL_ONLY", "ParameterLayout", "ParameterSet", "ParametricLaw", "ParametricLoop", "initial_layout",
+           "law_parameter_layout", "parameter_layout", "parametric_closed_loop", "parametric_law"]

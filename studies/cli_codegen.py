@@ -14,6 +14,9 @@ def _cmd_codegen(args: argparse.Namespace) -> int:
     from .generate import GENERATED_DIR, generate_all, generate_law
 
     if args.all:
+        if args.runtime_gains:
+            raise ValueError("--all regenerates the committed constant-folded tree; --runtime-gains needs --robot, "
+                             "--law and --out")
         out = args.out or GENERATED_DIR
         results = generate_all(out, force=args.force)
         for r in results:
@@ -22,12 +25,17 @@ def _cmd_codegen(args: argparse.Namespace) -> int:
     if not args.robot or not args.law or not args.out:
         raise ValueError("rled codegen needs --robot NAME --law LAW --out DIR (or --all)")
     if args.target:
+        if args.runtime_gains:
+            raise ValueError("--runtime-gains is for the host C API; the firmware of --target folds the gains in "
+                             "(drop one of the two options)")
         return _cmd_target(args)
     import robot_models
 
     dynamics = robot_models.derive(load_cli_robot(args))  # the robot, resolved once
-    r = generate_law(dynamics.robot_name, args.law, args.out, real=args.real, dynamics=dynamics, force=args.force)
-    echo(f"wrote {r.unit.prefix} ({r.real}) to {r.unit.out_dir}: {r.unit.header.name}, {r.unit.source.name}, "
+    r = generate_law(dynamics.robot_name, args.law, args.out, real=args.real, dynamics=dynamics, force=args.force,
+                     runtime_gains=args.runtime_gains)
+    gains = " with run-time gains (" + r.unit.prefix + "_params)" if args.runtime_gains else ""
+    echo(f"wrote {r.unit.prefix} ({r.real}){gains} to {r.unit.out_dir}: {r.unit.header.name}, {r.unit.source.name}, "
           f"{r.unit.unit.source.name}, example_main.c, Makefile")
     return 0
 
@@ -66,6 +74,9 @@ def register(sub: argparse._SubParsersAction, handlers: dict) -> None:
                    help="cross-build for a microcontroller and write target-report.json")
     p.add_argument("--horizon", type=float, default=None,
                    help="with --target: seconds of the scenario whose states the step is measured on (default 10)")
+    p.add_argument("--runtime-gains", action="store_true",
+                   help="gains and nominal motor data as run-time inputs (a <prefix>_params struct with the "
+                        "default values) instead of folded into the code")
     p.add_argument("--all", action="store_true", help="regenerate the committed generated/ tree")
     p.add_argument("--force", action="store_true",
                    help="write into an existing directory rled did not create (its other files are kept)")

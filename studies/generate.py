@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 
 import robot_models
-from codegen import CapiUnit, StubPlant, emit_capi
+from codegen import CapiUnit, RuntimeParameters, StubPlant, emit_capi
 from controllers import Gains, build_law, law_names
 
 from .outputs import check_target, owned_output
@@ -47,27 +47,51 @@ def generate_law(
     gains: Gains | None = None,
     dynamics: robot_models.Dynamics | None = None,
     force: bool = False,
+    runtime_gains: bool = False,
 ) -> GeneratedLaw:
     """Emit the C API, CasADi unit, example loop and Makefile of one law into ``out_dir``.
 
     ``out_dir`` is an owned output directory (:mod:`studies.outputs`): a non-empty directory
     rled did not create is refused unless ``force``, and no file rled did not write is replaced.
+    ``runtime_gains``: the law's gains and nominal motor data are run-time inputs (a
+    ``<prefix>_params`` struct whose defaults are ``gains``), prefix ``<robot>_<law>_runtime``;
+    otherwise they are folded into the code (the firmware default, and ``generated/``).
     """
     target = check_target(out_dir, force)
     dyn = dynamics or robot_models.derive(robot_models.load_robot(robot_name))
-    with owned_output(target, f"rled codegen --robot {dyn.robot.name} --law {law_name} --real {real}", force) as staging:
-        staged = _emit_law(dyn, law_name, staging, real, gains)
+    command = f"rled codegen --robot {dyn.robot.name} --law {law_name} --real {real}"
+    with owned_output(target, command + (" --runtime-gains" if runtime_gains else ""), force) as staging:
+        staged = _emit_law(dyn, law_name, staging, real, gains, runtime_gains)
     return _relocated(staged, staging, target)
 
 
-def _emit_law(dyn: robot_models.Dynamics, law_name: str, out_dir: Path, real: str, gains: Gains | None) -> GeneratedLaw:
+def runtime_gains_law(dyn: robot_models.Dynamics, law_name: str, gains: Gains) -> tuple[object, RuntimeParameters]:
+    """The law of ``law_name`` with its gains and nominal motors as run-time inputs, and their C
+    description with ``gains`` and the robot's nominal motors as the defaults."""
+    from controllers.parametric import parametric_law
+
+    parametric = parametric_law(dyn, law_name, boundary_layer=gains.epsilon is not None)
+    defaults = parametric.defaults(dyn, gains)
+    return parametric.law, RuntimeParameters(step=parametric.layout.entries, initial=parametric.initial.entries,
+                                             defaults={k: tuple(v) for k, v in defaults.items()})
+
+
+def _emit_law(dyn: robot_models.Dynamics, law_name: str, out_dir: Path, real: str, gains: Gains | None,
+              runtime_gains: bool = False) -> GeneratedLaw:
     robot = dyn.robot
-    law = build_law(law_name, dyn, gains or default_gains(robot))
+    gains = gains or default_gains(robot)
+    parameters, prefix = None, None
+    if runtime_gains:
+        law, parameters = runtime_gains_law(dyn, law_name, gains)
+        prefix = f"{robot.name}_{law.name}_runtime"
+    else:
+        law = build_law(law_name, dyn, gains)
     q0 = np.zeros(robot.n)
     inertia = np.diag(np.array(dyn.M(q0)))
     # The example's stub plant is a decoupled motor + inertia per joint with the TRUE motors.
     plant = StubPlant.from_motors(robot.actuators, inertia, substeps=EXAMPLE_SUBSTEPS, q0=0.05)
-    unit = emit_capi(law, out_dir, real=real, plant=plant, dt=CONTROL_PERIOD, steps=2000)
+    unit = emit_capi(law, out_dir, real=real, plant=plant, dt=CONTROL_PERIOD, steps=2000, prefix=prefix,
+                     parameters=parameters)
     log.info("generated %s %s (%s)", robot.name, law.name, real)
     return GeneratedLaw(robot=robot.name, law=law.name, real=real, unit=unit)
 
