@@ -30,6 +30,7 @@ CASES = {
     "memory": ("5. Peak memory of a long simulation (subprocess)", "case_memory"),
     "pinocchio_sx": ("6. Symbolic dynamics against Pinocchio's algorithms on casadi::SX", "case_pinocchio_sx"),
     "scheme": ("7. Exponential scheme: accuracy and speed against RK4, NumPy, cvodes, Radau", "case_scheme"),
+    "n_dof": ("8. n-DoF simulators (ur5, panda): build, run and step, exponential against RK4", "case_n_dof"),
 }
 
 
@@ -61,6 +62,10 @@ def _targets(results: dict) -> list[dict]:
         from .case_scheme import targets as scheme_targets
 
         out += scheme_targets(results["scheme"])
+    if results.get("n_dof"):
+        from .case_n_dof import targets as n_dof_targets
+
+        out += n_dof_targets(results["n_dof"])
     mem = results.get("memory")
     if mem:
         peak = mem["peak_bytes"] / 1024**2

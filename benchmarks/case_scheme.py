@@ -6,8 +6,8 @@ SciPy Radau (rtol = atol = 1e-10) over 0.5 s; no divergence at the default step 
 by 0.5 and 2. Speed, all in this process: the full law over 10 s with the default scheme and
 with RK4 at its default 1e-5 s; a plain NumPy loop of explicit Euler at h = 1e-6 (timed over a
 slice and scaled to 10 s, its per-step cost being constant); the boundary-layer law against
-``casadi.integrator('cvodes')`` at tolerances 1e-8 on the same right-hand side; and the cost
-of the n-DoF simulators (generate + compile cold, wall per simulated second) for ur5 and panda.
+``casadi.integrator('cvodes')`` at tolerances 1e-8 on the same right-hand side. The n-DoF
+simulators (ur5, panda) are case 8, ``case_n_dof.py``.
 """
 
 from __future__ import annotations
@@ -22,7 +22,6 @@ from .numpy_two_link import TwoLinkNumpy
 ROBOT = "two_link_benchmark"
 LAWS = ("full", "simplified", "torque_level", "torque_level_desired_velocity", "torque_level_resistive")
 REFERENCE_DT = 5e-6
-RK4_N_DOF = ("ur5",)  # panda's RK4 simulator takes minutes to compile (4.6 MB of C); set ("ur5", "panda") to time it
 
 
 def _metric_vector(run, horizon: float) -> np.ndarray:
@@ -170,29 +169,6 @@ def _speed(ctx: Context, horizon: float, numpy_steps: int) -> dict:
     return out
 
 
-def _n_dof(ctx: Context, robots: tuple[str, ...], horizon: float, rk4_robots: tuple[str, ...]) -> dict:
-    out = {}
-    for robot in robots:
-        loop, scenario = _loop(ctx, robot, "full")
-        for scheme in ("exponential", "rk4") if robot in rk4_robots else ("exponential",):
-            from studies.scenario import default_dt
-
-            dt = default_dt(scheme, None)
-            t0 = time.perf_counter()
-            run, build_s = _simulate(loop, scheme, dt, horizon, f"ndof_{robot}_{scheme}")
-            out[f"{robot} {scheme}"] = {"dt": dt, "build_s": build_s, "wall_per_simulated_s": run.result.wall_s / horizon,
-                                        "us_per_step": run.result.ns_per_step * 1e-3,
-                                        "source_bytes": run.result.steps and _source_bytes(f"ndof_{robot}_{scheme}")}  # fmt: skip
-    return out
-
-
-def _source_bytes(name: str) -> int:
-    from codegen.compiler import cache_root
-
-    found = sorted(cache_root().glob(f"{name}-*/{name}.c"), key=lambda p: p.stat().st_mtime)
-    return found[-1].stat().st_size if found else 0
-
-
 def run(ctx: Context, results: dict | None = None) -> dict:
     st = ctx.settings
     horizon = 2.0 if st.quick else 10.0
@@ -202,8 +178,6 @@ def run(ctx: Context, results: dict | None = None) -> dict:
         "radau": _radau(ctx, 0.1 if st.quick else 0.5),
         "robustness": _robustness(ctx, 1.0 if st.quick else horizon),
         "speed": _speed(ctx, horizon, 2000 if st.quick else 20000),
-        "n_dof": _n_dof(ctx, ("ur5", "panda"), 0.2 if st.quick else 1.0,
-                        rk4_robots=() if st.quick else RK4_N_DOF),
     }
 
 
@@ -230,12 +204,9 @@ def report(res: dict) -> str:
                [["exponential (default 2e-5)", fmt(b["exponential_wall_s"], 3)],
                 ["RK4 1e-5", fmt(b["rk4_1e-5_wall_s"], 3)],
                 [f"cvodes 1e-8 (max |dq| vs exp. {b['max_q_difference_deg_vs_cvodes']:.2e} deg)", fmt(b["cvodes_wall_s"], 3)]])  # fmt: skip
-    t6 = table(["robot, scheme", "dt [s]", "generate + compile cold [s]", "source [bytes]", "µs/step", "wall per simulated s [s]"],
-               [[k, f"{v['dt']:g}", fmt(v["build_s"], 3), f"{v['source_bytes']:,}", fmt(v["us_per_step"], 3),
-                 fmt(v["wall_per_simulated_s"], 3)] for k, v in res["n_dof"].items()])  # fmt: skip
     head = f"Two-link benchmark over {res['horizon_s']:g} s unless stated; all runs in one process."
     return "\n\n".join([head, t1, f"Radau reference over {rad['horizon_s']:g} s ({rad['radau_s']:.1f} s):", t2,
-                        t3, t4, t5, t6])
+                        t3, t4, t5])
 
 
 def targets(res: dict) -> list[dict]:
@@ -262,11 +233,4 @@ def targets(res: dict) -> list[dict]:
                 "value": b["speedup_exponential_vs_cvodes"], "met": b["speedup_exponential_vs_cvodes"] >= 1.0,
                 "detail": f"cvodes {b['cvodes_wall_s']:.3f} s, exponential {b['exponential_wall_s']:.3f} s, "
                           f"RK4 1e-5 {b['rk4_1e-5_wall_s']:.3f} s"})  # fmt: skip
-    panda = res["n_dof"].get("panda exponential")
-    if panda:
-        out.append({"target": "panda full law: generate + compile cold < 30 s", "goal": 30.0, "value": panda["build_s"],
-                    "met": panda["build_s"] < 30.0, "detail": f"{panda['source_bytes']:,} bytes of C"})
-        out.append({"target": "panda full law: ≤ 0.5 s wall per simulated s", "goal": 0.5,
-                    "value": panda["wall_per_simulated_s"], "met": panda["wall_per_simulated_s"] <= 0.5,
-                    "detail": f"{panda['us_per_step']:.1f} µs/step at dt {panda['dt']:g}"})
     return out

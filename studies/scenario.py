@@ -17,7 +17,13 @@ SCHEMES = ("exponential", "rk4")
 """Integration schemes (``codegen.schemes``): exponential RK4 on the currents (default), classical RK4."""
 
 
-def default_dt(scheme: str, epsilon: float | None) -> float:
+ROBOT_DT: dict[str, float] = {"panda": 2e-4}
+"""Default steps of the exponential scheme for the sgn and torque-level laws on other robots,
+each checked against RK4 at 5e-6 s (benchmarks/README.md, "n-DoF simulators: step and cost"):
+panda's full law at 2e-4 s within 1.4e-4 deg over 2 s."""
+
+
+def default_dt(scheme: str, epsilon: float | None, robot: str | None = None) -> float:
     """The default step of a scheme for a law with (epsilon given) or without a boundary layer.
 
     Chosen by accuracy on the two-link benchmark (benchmarks/README.md, case scheme_accuracy):
@@ -30,7 +36,9 @@ def default_dt(scheme: str, epsilon: float | None) -> float:
         raise ValueError(f"scheme must be one of {SCHEMES}, got {scheme!r}")
     if scheme == "rk4":
         return 1e-5
-    return DEFAULT_DT if epsilon is None else 2e-5
+    if epsilon is not None:
+        return 2e-5
+    return ROBOT_DT.get(robot or "", DEFAULT_DT)
 
 DEFAULT_LOG_DT = 1e-3
 PAPER_LAWS = law_names(paper=True)
@@ -78,7 +86,7 @@ class Scenario:
             raise ValueError(f"Scenario.scheme must be one of {SCHEMES}, got {self.scheme!r}")
         if self.dt is None:  # the scheme's default step for these gains
             epsilon = None if self.gains is None else self.gains.epsilon
-            object.__setattr__(self, "dt", default_dt(self.scheme, epsilon))
+            object.__setattr__(self, "dt", default_dt(self.scheme, epsilon, self.robot))
         for name in ("horizon", "dt", "log_dt"):
             value = getattr(self, name)
             if not np.isfinite(value) or value <= 0:
@@ -102,7 +110,7 @@ class Scenario:
         """A copy with fields replaced (validated again); a default step follows a new scheme or gains."""
         if "dt" not in changes and ("scheme" in changes or "gains" in changes):
             epsilon = None if self.gains is None else self.gains.epsilon
-            if self.dt == default_dt(self.scheme, epsilon):
+            if self.dt == default_dt(self.scheme, epsilon, self.robot):
                 changes = {**changes, "dt": None}
         return dataclasses.replace(self, **changes)
 

@@ -229,3 +229,17 @@ def test_cli_scheme_and_check_step(tmp_path):
     bad = subprocess.run([*_rled(), "simulate", "--robot", "two_link_benchmark", "--scheme", "euler",
                           "--out", str(tmp_path / "bad")], capture_output=True, text=True, timeout=120)
     assert bad.returncode == 2 and "euler" in bad.stderr and not (tmp_path / "bad").exists()
+
+
+def test_default_step_per_robot_follows_the_scheme():
+    """panda's validated exponential step (benchmarks case 8) is its scenario's default; RK4
+    and the boundary layer keep theirs, and other robots the scheme's."""
+    import robot_models
+    from studies.scenario import DEFAULT_DT, default_dt, default_scenario
+
+    panda = default_scenario(robot_models.load_robot("panda"))
+    assert panda.dt == default_dt("exponential", None, "panda") == 2e-4
+    assert panda.replace(scheme="rk4").dt == 1e-5
+    assert panda.replace(scheme="rk4").replace(scheme="exponential").dt == 2e-4
+    assert default_dt("exponential", 50.0, "panda") == 2e-5
+    assert default_dt("exponential", None, "ur5") == DEFAULT_DT == default_dt("exponential", None)
