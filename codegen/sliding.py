@@ -114,11 +114,13 @@ def exponential_switching_hold(
     dx0 = ca.substitute(dx_of_s, sv, zero)
     b = ca.substitute(ca.jtimes(dx_of_s, sv, ca.DM.ones(ns, 1)), sv, zero)  # exact: affine in s
     sigma_now = surface(t, x)
-    seeds = ca.horzcat(dt * phi1 * dx0, dt * phi1 * b)
-    jx = ca.jtimes(sigma_now, x, seeds)  # J_sigma @ [x(dt) - x at s = 0, its change per unit s]
-    jt = ca.jtimes(sigma_now, t, ca.DM.ones(1, 1))
-    sigma0 = sigma_now + dt * jt + jx[:, 0]
-    sensitivity = jx[:, 1]
+    # one forward sweep in (t, x) along [(1, phi1*dx0), (0, phi1*b)]: d sigma/dt along the
+    # step at s = 0 and its change per unit s (the time and state directions in one seed
+    # give a graph that CSE shrinks by a third against separate t and x derivatives, panda)
+    seeds = ca.horzcat(ca.vertcat(1.0, phi1 * dx0), ca.vertcat(0.0, phi1 * b))
+    rate = ca.jtimes(sigma_now, ca.vertcat(t, x), seeds)
+    sigma0 = sigma_now + dt * rate[:, 0]
+    sensitivity = dt * rate[:, 1]
     return _step_ahead_sign(name, t, x, dt, sigma_now, sigma0, sensitivity)
 
 
