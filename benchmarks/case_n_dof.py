@@ -32,17 +32,14 @@ def _children_cpu() -> float:
 
 
 def _instructions(problem, cse: bool) -> int:
-    import casadi as ca
-
-    total = 0
-    for role, f in problem.c_functions().items():
-        g = f if cse else ca.Function(f.name(), f.sx_in(), f.call(f.sx_in()), f.name_in(), f.name_out())
-        weight = {"rhs": 4, "hold": 1, "linear": 1}.get(role, 0)  # calls per continuous step
-        total += weight * g.n_instructions()
-    return total
+    """CasADi instructions of one continuous step (hold, linear, four rhs), as compiled (with
+    common-subexpression elimination) or as the problem's functions stand."""
+    functions = problem.c_functions() if cse else {r: getattr(problem, r) for r in ("rhs", "hold", "linear")}
+    weight = {"rhs": 4, "hold": 1, "linear": 1}  # calls per continuous step
+    return sum(weight[r] * f.n_instructions() for r, f in functions.items() if r in weight and f is not None)
 
 
-def _build(problem, name: str, jobs: int | None = None):
+def _build(problem, name: str, work: Path, jobs: int | None = None):
     from codegen.simulator import compile_simulator
 
     previous = os.environ.get("RLED_BUILD_JOBS")
@@ -50,7 +47,7 @@ def _build(problem, name: str, jobs: int | None = None):
         os.environ["RLED_BUILD_JOBS"] = str(jobs)
     try:
         cpu0, t0 = _children_cpu(), time.perf_counter()
-        sim = compile_simulator(problem, name=name, cache_dir=Path(tempfile.mkdtemp(prefix="rled-ndof-")))
+        sim = compile_simulator(problem, name=name, cache_dir=Path(tempfile.mkdtemp(prefix="ndof-", dir=work)))
         wall, cpu = time.perf_counter() - t0, _children_cpu() - cpu0
     finally:
         if jobs is not None:
@@ -77,9 +74,9 @@ def _robot(ctx: Context, robot: str, horizon: float, check_horizon: float, schem
     sims = {}
     for scheme in schemes:
         problem = problem_of(loop, "implicit", scheme)
-        sim, row = _build(problem, f"ndof_{robot}_{scheme}")
+        sim, row = _build(problem, f"ndof_{robot}_{scheme}", ctx.settings.work_dir)
         if scheme == "exponential":
-            _, serial = _build(problem, f"ndof_{robot}_{scheme}_serial", jobs=1)
+            _, serial = _build(problem, f"ndof_{robot}_{scheme}_serial", ctx.settings.work_dir, jobs=1)
             row["build_s_one_process"], row["compiler_cpu_s_one_process"] = serial["build_s"], serial["compiler_cpu_s"]
         row["instructions_per_step"] = _instructions(problem, cse=True)
         row["instructions_per_step_without_cse"] = _instructions(problem, cse=False)
@@ -92,7 +89,7 @@ def _robot(ctx: Context, robot: str, horizon: float, check_horizon: float, schem
         n = dyn.n
         ref = sims["rk4"].run(x0, horizon=check_horizon, dt=REFERENCE_DT, log_dt=1e-3, progress=False)
         checks = {}
-        for dt in sorted({default_dt("exponential", None, robot), 5e-5}):
+        for dt in sorted({default_dt("exponential", None, robot), 5e-5, 1e-4, 2e-4}):
             got = sims["exponential"].run(x0, horizon=check_horizon, dt=dt, log_dt=1e-3, progress=False)
             checks[f"{dt:g}"] = {"max_q_deg": float(np.rad2deg(np.abs(got.x[:, :n] - ref.x[:, :n]).max())),
                                  "max_I_A": float(np.abs(got.x[:, 2 * n:3 * n] - ref.x[:, 2 * n:3 * n]).max())}  # fmt: skip

@@ -17,10 +17,11 @@ SCHEMES = ("exponential", "rk4")
 """Integration schemes (``codegen.schemes``): exponential RK4 on the currents (default), classical RK4."""
 
 
-ROBOT_DT: dict[str, float] = {"panda": 2e-4}
+ROBOT_DT: dict[str, float] = {"panda": 2e-4, "ur5": 2e-4}
 """Default steps of the exponential scheme for the sgn and torque-level laws on other robots,
-each checked against RK4 at 5e-6 s (benchmarks/README.md, "n-DoF simulators: step and cost"):
-panda's full law at 2e-4 s within 1.4e-4 deg over 2 s."""
+each checked for the full law against RK4 at 5e-6 s (benchmarks/README.md, case 8): panda at
+2e-4 s within 1.4e-4 deg and 6.4 mA over 0.2 s and over 2 s, ur5 within 3.3e-4 deg and 16 mA
+over 0.2 s. The other laws on these robots were not checked at this step."""
 
 
 def default_dt(scheme: str, epsilon: float | None, robot: str | None = None) -> float:

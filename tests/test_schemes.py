@@ -242,4 +242,5 @@ def test_default_step_per_robot_follows_the_scheme():
     assert panda.replace(scheme="rk4").dt == 1e-5
     assert panda.replace(scheme="rk4").replace(scheme="exponential").dt == 2e-4
     assert default_dt("exponential", 50.0, "panda") == 2e-5
-    assert default_dt("exponential", None, "ur5") == DEFAULT_DT == default_dt("exponential", None)
+    assert default_dt("exponential", None, "ur5") == 2e-4
+    assert default_dt("exponential", None, "two_link_benchmark") == DEFAULT_DT == default_dt("exponential", None)
