@@ -30,6 +30,7 @@ CASES = {
     "memory": ("5. Peak memory of a long simulation (subprocess)", "case_memory"),
     "pinocchio_sx": ("6. Symbolic dynamics against Pinocchio's algorithms on casadi::SX", "case_pinocchio_sx"),
     "scheme": ("7. Exponential scheme: accuracy and speed against RK4, NumPy, cvodes, Radau", "case_scheme"),
+    "reproduce": ("8. The whole rled reproduce, warm cache", "case_reproduce"),
 }
 
 
@@ -68,6 +69,10 @@ def _targets(results: dict) -> list[dict]:
                     "value": peak * 1024**2 / 1e6, "met": peak * 1024**2 / 1e6 < 300.0,
                     "detail": f"{peak:.1f} MiB peak ({peak * 1.048576:.1f} MB), baseline "
                               f"{mem['baseline_peak_bytes'] / 1024**2:.1f} MiB"})  # fmt: skip
+    if results.get("reproduce"):
+        from .case_reproduce import targets as reproduce_targets
+
+        out += reproduce_targets(results["reproduce"])
     pinsx = results.get("pinocchio_sx")
     if pinsx and "robots" in pinsx:
         from .case_pinocchio_sx import targets as pinsx_targets

@@ -88,6 +88,7 @@ import math
 import re
 import shutil
 import tempfile
+import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -106,6 +107,7 @@ from codegen.sim_problem import MODES, ClosedLoopProblem, reference_step
 __all__ = [
     "ClosedLoopProblem",
     "CompiledSimulator",
+    "SimulationCancelled",
     "SimulationDiverged",
     "SimulationError",
     "SimulationResult",
@@ -138,6 +140,11 @@ _NAME_RE = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
 
 class SimulationError(RuntimeError):
     """A CasADi function failed inside the compiled loop."""
+
+
+class SimulationCancelled(RuntimeError):
+    """A run stopped between two chunks because its ``cancel`` event was set (e.g. Ctrl-C in the
+    thread that started runs on other threads)."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -296,6 +303,7 @@ class CompiledSimulator:
         progress: bool | None = None,
         chunks: int = 100,
         decay: Sequence[float] | np.ndarray | None = None,
+        cancel: threading.Event | None = None,
     ) -> SimulationResult:
         """Simulate from ``x0`` at ``t0`` over ``horizon`` seconds with fixed step ``dt``.
 
@@ -305,7 +313,8 @@ class CompiledSimulator:
         on a terminal), ``chunks`` is the number of C calls the horizon is split into.
         ``decay`` replaces the problem's rates of the exactly integrated linear part for this run
         (e.g. R/L of the run's true motors, ``studies.parametric``); the scheme's coefficients are
-        computed from it per run, nothing is compiled.
+        computed from it per run, nothing is compiled. ``cancel``: an event checked between chunks;
+        once set, the run stops with :class:`SimulationCancelled`.
         Raises ValueError on bad arguments and :class:`SimulationDiverged` on divergence.
         """
         plan = _plan(self.problem, x0, horizon=horizon, dt=dt, t0=t0, log_dt=log_dt, mode=mode,
@@ -313,13 +322,14 @@ class CompiledSimulator:
         buffers = _Buffers.allocate(self.problem, plan, self._info)
         log.debug("%s: %d steps of %g s in %s mode, %d log rows, chunks of %d",
                   self.name, plan.steps, plan.dt, plan.mode, plan.rows, plan.chunk)
-        status, done, wall = self._loop(plan, buffers, progress)
+        status, done, wall = self._loop(plan, buffers, progress, cancel)
         res = _outcome(plan, buffers, status, done, wall, self.library)
         log.info("%s: %d steps in %.3f s (%.0f ns/step), %d rows",
                  self.name, plan.steps, wall, res.ns_per_step, plan.rows)
         return res
 
-    def _loop(self, plan: "_RunPlan", b: "_Buffers", progress: bool | None) -> tuple[int, int, float]:
+    def _loop(self, plan: "_RunPlan", b: "_Buffers", progress: bool | None,
+              cancel: threading.Event | None = None) -> tuple[int, int, float]:
         """Call the C loop in chunks; (status, steps done, wall seconds)."""
         run = self._lib.rled_sim_run
         mode_id = _MODE_IDS[plan.mode]
@@ -328,6 +338,8 @@ class CompiledSimulator:
         with tqdm(total=plan.steps, desc=self.name, unit="step", unit_scale=True, leave=False,
                   disable=None if progress is None else not progress) as bar:
             while done < plan.steps:
+                if cancel is not None and cancel.is_set():
+                    raise SimulationCancelled(f"{self.name}: run cancelled after {done} of {plan.steps} steps")
                 n = min(plan.chunk, plan.steps - done)
                 try:
                     status = run(mode_id, done, n, plan.log_every, plan.sample_every, plan.t0, plan.dt,

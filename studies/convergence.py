@@ -2,13 +2,15 @@
 
 from __future__ import annotations
 
+import threading
+from concurrent.futures import Executor
 from dataclasses import dataclass
 
 import numpy as np
 
 import robot_models
 
-from .run import run_scenario
+from .run import LawSimulator, PendingScenario, build_simulators
 from .scenario import Scenario
 
 CONVERGENCE_HORIZON = 0.5
@@ -36,25 +38,42 @@ class ConvergenceStudy:
         }
 
 
-def convergence_order(
-    scenario: Scenario, dynamics: robot_models.Dynamics, law: str = "full", halvings: int = 3
-) -> ConvergenceStudy:
-    """Run ``law`` from the scenario's initial state at dt, dt/2, ..., compare q and dq at the horizon."""
-    if halvings < 2:
-        raise ValueError(f"halvings must be at least 2 to estimate an order, got {halvings!r}")
-    horizon = min(CONVERGENCE_HORIZON, scenario.horizon)
-    n = dynamics.n
-    steps = tuple(scenario.dt / 2**k for k in range(halvings + 1))
-    finals = []
-    for dt in steps:
-        run = run_scenario(
-            scenario.replace(horizon=horizon, dt=dt, log_dt=max(dt, scenario.log_dt), laws=(law,)),
-            dynamics=dynamics,
-            progress=False,
+class PendingConvergence:
+    """The runs of an order study submitted to a pool (or run on :meth:`result` without one)."""
+
+    def __init__(self, scenario: Scenario, dynamics: robot_models.Dynamics, law: str = "full", halvings: int = 3,
+                 simulators: dict[str, LawSimulator] | None = None, pool: Executor | None = None,
+                 cancel: threading.Event | None = None) -> None:  # fmt: skip
+        if halvings < 2:
+            raise ValueError(f"halvings must be at least 2 to estimate an order, got {halvings!r}")
+        self.law, self.n = law, dynamics.n
+        self.horizon = min(CONVERGENCE_HORIZON, scenario.horizon)
+        self.steps = tuple(scenario.dt / 2**k for k in range(halvings + 1))
+        base = scenario.replace(laws=(law,))
+        if simulators is None or law not in simulators:
+            simulators = build_simulators(base, dynamics)
+        self._runs = [
+            PendingScenario(base.replace(horizon=self.horizon, dt=dt, log_dt=max(dt, scenario.log_dt)),
+                            {law: simulators[law]}, progress=False, pool=pool, cancel=cancel)
+            for dt in self.steps
+        ]  # fmt: skip
+
+    def result(self) -> ConvergenceStudy:
+        """Compare q and dq at the horizon between successive steps."""
+        finals = [run.result().runs[self.law].result.x_final[: 2 * self.n] for run in self._runs]
+        differences = tuple(float(np.abs(a - b).max()) for a, b in zip(finals, finals[1:]))
+        orders = tuple(
+            float(np.log2(a / b)) if a > 0 and b > 0 else float("nan") for a, b in zip(differences, differences[1:])
         )
-        finals.append(run.runs[law].result.x_final[: 2 * n])
-    differences = tuple(float(np.abs(a - b).max()) for a, b in zip(finals, finals[1:]))
-    orders = tuple(
-        float(np.log2(a / b)) if a > 0 and b > 0 else float("nan") for a, b in zip(differences, differences[1:])
-    )
-    return ConvergenceStudy(law=law, horizon=horizon, steps=steps, differences=differences, orders=orders)
+        return ConvergenceStudy(law=self.law, horizon=self.horizon, steps=self.steps, differences=differences,
+                                orders=orders)  # fmt: skip
+
+
+def convergence_order(
+    scenario: Scenario, dynamics: robot_models.Dynamics, law: str = "full", halvings: int = 3,
+    simulators: dict[str, LawSimulator] | None = None,
+) -> ConvergenceStudy:
+    """Run ``law`` from the scenario's initial state at dt, dt/2, ..., compare q and dq at the horizon.
+
+    ``simulators`` (``studies.run.build_simulators`` of the scenario) are reused when given."""
+    return PendingConvergence(scenario, dynamics, law, halvings, simulators).result()

@@ -1,28 +1,83 @@
-"""Figures of a run: the paper's Figs. 3-6 and diagnostics."""
+"""Figures of a run: the paper's Figs. 3-6 and diagnostics.
+
+Drawn without pyplot (a ``Figure`` on the Agg canvas: files only, no display, nothing global),
+with fixed margins instead of ``tight_layout`` (which measures every text twice), and with the
+logged series thinned to a min/max envelope per horizontal pixel for the plot only: the
+figure looks the same (every peak is kept), the metrics and .npz files use the full log.
+"""
 
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Callable
+from typing import TYPE_CHECKING, Callable
 
-import matplotlib
+import numpy as np
 
-matplotlib.use("Agg")  # files only; no display is assumed
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+from controllers import OUTPUT_LAYOUT, law_spec
 
-from controllers import OUTPUT_LAYOUT, law_spec  # noqa: E402
+from .metrics import tracking_error_deg
+from .run import LawRun, ScenarioRun
 
-from .metrics import tracking_error_deg  # noqa: E402
-from .run import LawRun, ScenarioRun  # noqa: E402
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
+
+PLOT_POINTS = 1200
+"""Envelope bins of a plotted series: about one per horizontal pixel of the widest axes."""
 
 
+def new_figure(figsize: tuple[float, float], **margins: float) -> "Figure":
+    """A figure on the Agg canvas (no pyplot), with ``subplots_adjust`` margins if given."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
 
-def save_figure(fig: plt.Figure, path: Path, dpi: int) -> Path:
-    fig.tight_layout()
+    fig = Figure(figsize=figsize)
+    FigureCanvasAgg(fig)
+    if margins:
+        fig.subplots_adjust(**margins)
+    return fig
+
+
+def save_figure(fig: "Figure", path: Path, dpi: int, tight: bool = True) -> Path:
+    """Write ``fig`` to ``path``; ``tight`` runs ``tight_layout`` first (figures of this module set
+    their margins and pass False). A pyplot figure is closed afterwards."""
+    import sys
+
+    if tight:
+        fig.tight_layout()
     fig.savefig(path, dpi=dpi)
-    plt.close(fig)
+    pyplot = sys.modules.get("matplotlib.pyplot")
+    if pyplot is not None:
+        pyplot.close(fig)  # no-op for a figure pyplot does not manage
     return path
+
+
+def envelope(t: np.ndarray, y: np.ndarray, points: int = PLOT_POINTS) -> tuple[np.ndarray, np.ndarray]:
+    """``(t, y)`` thinned for plotting: per bin of consecutive samples its minimum and maximum,
+    in time order, per column of ``y`` (K or K x m); unchanged when it has few samples."""
+    t = np.asarray(t)
+    y = np.asarray(y)
+    k = t.shape[0]
+    size = -(-k // points)
+    if size <= 2:
+        return t, y
+    column = y.reshape(k, -1)
+    bins = k // size
+    head = column[: bins * size].reshape(bins, size, -1)
+    first = np.argmin(head, axis=1)
+    second = np.argmax(head, axis=1)
+    lo, hi = np.minimum(first, second), np.maximum(first, second)
+    base = (np.arange(bins) * size)[:, None]
+    index = np.stack([base + lo, base + hi], axis=1).reshape(2 * bins, -1)  # (2 bins, m)
+    tail = np.arange(bins * size, k)
+    index = np.concatenate([index, np.repeat(tail[:, None], index.shape[1], axis=1)])
+    cols = np.arange(index.shape[1])
+    return t[index], column[index, cols].reshape((index.shape[0], *y.shape[1:]))
+
+
+def _plot(ax, t: np.ndarray, y: np.ndarray, *args, **kwargs):
+    """``ax.plot`` of the envelope of ``y`` (one column, or columns sharing ``t``)."""
+    tt, yy = envelope(t, y)
+    return ax.plot(tt, yy, *args, **kwargs)
 
 
 def law_label(name: str) -> str:
@@ -41,20 +96,33 @@ def _style(law_run: LawRun) -> str:
     return "-" if law_run.loop.law.spec.switches else ":"
 
 
-def _error_figure(run: ScenarioRun, laws: list[str], joint: int, title: str, path: Path) -> Path | None:
+def _clear(ax) -> None:
+    """Remove what was drawn on ``ax`` but keep the axes: a figure drawn again for the next law or
+    joint reuses its axes and ticks, whose construction is most of a figure's cost."""
+    for artist in [*ax.lines, *ax.texts]:
+        artist.remove()
+    if ax.get_legend() is not None:
+        ax.get_legend().remove()
+    ax.set_prop_cycle(None)  # the colours start again
+    ax.relim()
+    ax.set_autoscale_on(True)
+    ax.set_axis_on()
+
+
+def _error_figure(run: ScenarioRun, laws: list[str], joint: int, title: str, path: Path,
+                  fig: "Figure") -> Path | None:
     present = [law for law in laws if law in run.runs]
     if not present:
         return None
-    fig, ax = plt.subplots(figsize=(7, 3.6))
+    ax = fig.axes[0]
+    _clear(ax)
     for law in present:
         r = run.runs[law]
-        ax.plot(r.result.t, tracking_error_deg(r)[:, joint], _style(r), label=_label(law, r), lw=1.2)
-    ax.set_xlabel("time [s]")
+        _plot(ax, r.result.t, tracking_error_deg(r)[:, joint], _style(r), label=_label(law, r), lw=1.2)
     ax.set_ylabel(f"q{joint + 1} - q{joint + 1}d [deg]")
     ax.set_title(title)
-    ax.grid(True, alpha=0.3)
     ax.legend()
-    return save_figure(fig, path, dpi=110)
+    return save_figure(fig, path, dpi=110, tight=False)
 
 
 def paper_figures(run: ScenarioRun, out_dir: Path) -> list[Path]:
@@ -67,9 +135,13 @@ def paper_figures(run: ScenarioRun, out_dir: Path) -> list[Path]:
         (["simplified"], 0, "Fig. 5: tracking error of joint 1, simplified law", "fig5_joint1_simplified.png"),
         (["simplified"], 1, "Fig. 6: tracking error of joint 2, simplified law", "fig6_joint2_simplified.png"),
     ]
+    fig = new_figure((7, 3.6), left=0.11, right=0.98, bottom=0.13, top=0.91)
+    ax = fig.add_subplot()
+    ax.set_xlabel("time [s]")
+    ax.grid(True, alpha=0.3)
     for laws, joint, title, filename in specs:
         if joint < n:
-            path = _error_figure(run, laws, joint, title, out_dir / filename)
+            path = _error_figure(run, laws, joint, title, out_dir / filename, fig)
             if path:
                 out.append(path)
     return out
@@ -78,56 +150,62 @@ def paper_figures(run: ScenarioRun, out_dir: Path) -> list[Path]:
 def tracking_figure(run: ScenarioRun, out_dir: Path) -> Path:
     """Tracking errors of every joint for every law (used for robots other than the benchmark)."""
     n = run.dynamics.n
-    fig, axes = plt.subplots(n, 1, figsize=(7, 1.8 * n + 0.8), sharex=True, squeeze=False)
+    height = 1.8 * n + 0.8
+    fig = new_figure((7, height), left=0.12, right=0.98, bottom=0.55 / height, top=1 - 0.15 / height, hspace=0.12)
+    axes = fig.subplots(n, 1, sharex=True, squeeze=False)
     for law, r in run.runs.items():
         err = tracking_error_deg(r)
         for j in range(n):
-            axes[j, 0].plot(r.result.t, err[:, j], _style(r), label=_label(law, r), lw=1.0)
+            _plot(axes[j, 0], r.result.t, err[:, j], _style(r), label=_label(law, r), lw=1.0)
     for j in range(n):
         axes[j, 0].set_ylabel(f"e{j + 1} [deg]")
         axes[j, 0].grid(True, alpha=0.3)
     axes[0, 0].legend(fontsize=7)
     axes[-1, 0].set_xlabel("time [s]")
-    return save_figure(fig, out_dir / "tracking_errors.png", dpi=100)
+    return save_figure(fig, out_dir / "tracking_errors.png", dpi=100, tight=False)
 
 
 def diagnostic_figures(run: ScenarioRun, out_dir: Path) -> list[Path]:
-    """Per law: currents against I_d, voltages, alpha_hat and delta_hat."""
+    """Per law: currents against I_d, voltages, alpha_hat and delta_hat (one figure, drawn again per law)."""
     paths: list[Path] = []
     n = run.dynamics.n
+    fig = new_figure((11, 6.5), left=0.06, right=0.985, bottom=0.08, top=0.89, hspace=0.38, wspace=0.16)
+    axes = fig.subplots(2, 2)
+    for a in axes.flat:
+        a.grid(True, alpha=0.3)
+        a.set_xlabel("time [s]")
+    titles = ("armature currents I and fictitious currents I_d [A]", "voltages u [V]", "alpha_hat_ak")
+    for ax, title in zip(axes.flat, titles):
+        ax.set_title(title)
     for law, r in run.runs.items():
         t, y = r.result.t, r.loop.split_outputs(r.result.y)
         parts = r.loop.split(r.result.x)
-        fig, axes = plt.subplots(2, 2, figsize=(11, 6.5))
+        for a in axes.flat:
+            _clear(a)
         ax = axes[0, 0]
         for j in range(n):
-            (line,) = ax.plot(t, parts["I"][:, j], lw=0.8, label=f"I{j + 1}")
-            ax.plot(t, y["Id"][:, j], "--", color=line.get_color(), lw=0.8, label=f"Id{j + 1}")
-        ax.set_title("armature currents I and fictitious currents I_d [A]")
+            (line,) = _plot(ax, t, parts["I"][:, j], lw=0.8, label=f"I{j + 1}")
+            _plot(ax, t, y["Id"][:, j], "--", color=line.get_color(), lw=0.8, label=f"Id{j + 1}")
         ax.legend(fontsize=7, ncol=2)
         ax = axes[0, 1]
         for j in range(n):
-            ax.plot(t, y["u"][:, j], lw=0.6, label=f"u{j + 1}")
-        ax.set_title("voltages u [V]")
+            _plot(ax, t, y["u"][:, j], lw=0.6, label=f"u{j + 1}")
         ax.legend(fontsize=7)
-        ax = axes[1, 0]
-        ax.plot(t, parts["alpha_hat"], lw=0.8)
-        ax.set_title("alpha_hat_ak")
+        _plot(axes[1, 0], t, parts["alpha_hat"], lw=0.8)
         ax = axes[1, 1]
         if "delta_hat" in parts:
             for i in range(3):
                 d = parts["delta_hat"][:, i]
-                ax.plot(t, d / max(abs(d[0]), 1e-300), label=f"delta_hat{i + 1} / delta_hat{i + 1}(0)")
+                _plot(ax, t, d / max(abs(d[0]), 1e-300), label=f"delta_hat{i + 1} / delta_hat{i + 1}(0)")
             ax.set_title("delta_hat (relative to initial value)")
             ax.legend(fontsize=7)
         else:
-            ax.text(0.5, 0.5, "no delta_hat: this law neglects the motors", ha="center", va="center")
+            ax.set_title("")
+            ax.text(0.5, 0.5, "no delta_hat: this law neglects the motors", ha="center", va="center",
+                    transform=ax.transAxes)
             ax.set_axis_off()
-        for a in axes.flat:
-            a.grid(True, alpha=0.3)
-            a.set_xlabel("time [s]")
         fig.suptitle(f"{run.dynamics.robot_name}: {_label(law, run.runs[law])}")
-        paths.append(save_figure(fig, out_dir / f"diagnostics_{law}.png", dpi=90))
+        paths.append(save_figure(fig, out_dir / f"diagnostics_{law}.png", dpi=90, tight=False))
     return paths
 
 

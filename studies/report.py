@@ -153,7 +153,8 @@ def write_report(
             if sc.switching == "implicit"
             else "evaluated at the start of each step and held (a discrete sliding mode that chatters with O(dt))"
         ),
-        f"- wall time of the whole reproduction: {wall_s:.2f} s",
+        f"- wall time of the whole reproduction: {wall_s:.2f} s (each law built once; its runs, the dt/2 check and "
+        "the order study side by side on the cores; a law's wall [s] below is its own compiled loop)",
         "",
         "## Figures",
         "",

@@ -4,22 +4,30 @@ from __future__ import annotations
 
 import json
 import logging
+import os
+import threading
 import time
+from concurrent.futures import ThreadPoolExecutor
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Iterator
 
 import robot_models
 from controllers import law_spec
 
-from .convergence import convergence_order
+from .convergence import PendingConvergence
 from .figures import diagnostic_figures, figure_set, save_timeseries
 from .metrics import scenario_metrics
 from .outputs import check_target, owned_output
 from .report import step_halving, write_report
-from .run import ScenarioDiverged, ScenarioRun, run_scenario
+from .run import PendingScenario, ScenarioDiverged, ScenarioRun, build_simulators
 from .scenario import Scenario, paper_scenario
 
 log = logging.getLogger(__name__)
+
+SIDE_BY_SIDE = 4
+"""Most runs at once (one per core up to this): each is one thread in the compiled loop."""
 
 
 @dataclass(frozen=True)
@@ -92,23 +100,70 @@ def _run_and_write(
     progress: bool | None,
     start: float,
 ) -> tuple[dict, list[Path], float]:
+    """Build every law once, run the scenario, its dt/2 check and the order study side by side on
+    the cores (the compiled loop releases the GIL) and draw the figures while the checks run."""
     make_figures = figure_set(scenario.figures)
-    run: ScenarioRun = run_scenario(scenario, dynamics=dynamics, progress=progress)
-    metrics = scenario_metrics(run)
-    halving_result = None
-    if halving:
-        half = run_scenario(scenario.replace(dt=scenario.dt / 2), dynamics=run.dynamics, progress=progress)
-        halving_result = step_halving(metrics, scenario_metrics(half), scenario.horizon)
-        metrics["step_halving"] = halving_result
-        law = next((name for name in scenario.laws if law_spec(name).exact_dId), scenario.laws[0])
-        convergence = convergence_order(scenario, run.dynamics, law=law)
-        metrics["convergence"] = convergence.as_dict()
-    figures = make_figures(run, out)
-    figures += diagnostic_figures(run, out)
-    series = save_timeseries(run, out)
+    if dynamics is None:
+        dynamics = robot_models.derive(robot_models.load_robot(scenario.robot, **dict(scenario.robot_overrides)))
+    if len(scenario.q0) != dynamics.n:
+        raise ValueError(f"Scenario.q0 has {len(scenario.q0)} values, robot {dynamics.robot_name} has {dynamics.n} joints")
+    figures_ready = threading.Thread(target=_import_figure_backend, name="rled-import", daemon=True)
+    figures_ready.start()  # matplotlib loads while the laws are built and run
+    simulators = build_simulators(scenario, dynamics)
+    written: list[Path] = []
+    with _side_by_side() as (pool, writer, cancel):
+        main = PendingScenario(scenario, simulators, progress, pool, cancel)
+        half = convergence = None
+        if halving:
+            half = PendingScenario(scenario.replace(dt=scenario.dt / 2), simulators, progress, pool, cancel)
+            law = next((name for name in scenario.laws if law_spec(name).exact_dId), scenario.laws[0])
+            convergence = PendingConvergence(scenario, dynamics, law=law, simulators=simulators, pool=pool, cancel=cancel)
+        run: ScenarioRun = main.result()
+        metrics = scenario_metrics(run)
+        try:
+            saved = writer.submit(save_timeseries, run, out)  # compressing the logs releases the GIL
+            written += make_figures(run, out)
+            written += diagnostic_figures(run, out)
+            series = saved.result()
+            written += series
+            halving_result = None
+            if half is not None and convergence is not None:
+                halving_result = step_halving(metrics, scenario_metrics(half.result()), scenario.horizon)
+                metrics["step_halving"] = halving_result
+                metrics["convergence"] = convergence.result().as_dict()
+        except ScenarioDiverged:
+            for path in written:  # a diverged check writes what _write_diverged says, not a half result
+                path.unlink(missing_ok=True)
+            raise
+    figures = [p for p in written if p not in series]
     wall = time.perf_counter() - start
     metrics["wall_s"] = wall
     metrics_path = out / "metrics.json"
     metrics_path.write_text(json.dumps(metrics, indent=2))
     report = write_report(out / "report.md", run, metrics, halving_result, figures, wall)
     return metrics, [*figures, *series, metrics_path, report], wall
+
+
+def _import_figure_backend() -> None:
+    import matplotlib.backends.backend_agg  # noqa: F401
+    import matplotlib.figure  # noqa: F401
+
+
+@contextmanager
+def _side_by_side() -> Iterator[tuple[ThreadPoolExecutor, ThreadPoolExecutor, threading.Event]]:
+    """A thread pool with one worker per core for the runs (the scenario's laws first, in order,
+    then the checks), one worker for writing files, and an event that stops the runs between
+    chunks when the block is left early (an error, a divergence, Ctrl-C), so that leaving does
+    not wait for them."""
+    cancel = threading.Event()
+    cores = max(1, min(SIDE_BY_SIDE, os.cpu_count() or 1))
+    pools = (ThreadPoolExecutor(max_workers=cores, thread_name_prefix="rled-run"),
+             ThreadPoolExecutor(max_workers=1, thread_name_prefix="rled-write"))
+    try:
+        yield *pools, cancel
+    except BaseException:
+        cancel.set()
+        raise
+    finally:
+        for pool in pools:
+            pool.shutdown(wait=True, cancel_futures=True)

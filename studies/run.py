@@ -2,8 +2,12 @@
 
 from __future__ import annotations
 
+import dataclasses
+import json
 import logging
+import threading
 import time
+from concurrent.futures import Executor, Future
 from dataclasses import dataclass
 
 import casadi as ca
@@ -13,7 +17,7 @@ import robot_models
 from codegen.sim_problem import ClosedLoopProblem
 from codegen.schemes import SCHEMES
 from codegen.sliding import exponential_switching_hold, implicit_switching_hold, switching_rates
-from codegen.simulator import SimulationDiverged, SimulationResult, compile_simulator
+from codegen.simulator import CompiledSimulator, SimulationDiverged, SimulationResult, compile_simulator
 from controllers import ClosedLoop, build_law, closed_loop
 from controllers.closed_loop import current_rates
 
@@ -108,23 +112,30 @@ def problem_of(
                              outputs=outputs, decay=decay, linear=linear)
 
 
-def run_scenario(
-    scenario: Scenario,
-    dynamics: robot_models.Dynamics | None = None,
-    progress: bool | None = None,
-) -> ScenarioRun:
-    """Simulate every law of ``scenario``; raises :class:`ScenarioDiverged` (a ``RuntimeError``, naming
-    the law, with the completed laws and the partial log) on divergence."""
-    start = time.perf_counter()
-    if dynamics is None:
-        robot = robot_models.load_robot(scenario.robot, **dict(scenario.robot_overrides))
-        dynamics = robot_models.derive(robot)
-    n = dynamics.n
-    if len(scenario.q0) != n:
-        raise ValueError(f"Scenario.q0 has {len(scenario.q0)} values, robot {dynamics.robot_name} has {n} joints")
+@dataclass(frozen=True, eq=False)
+class LawSimulator:
+    """One law of a scenario, built and compiled once: serves runs at any step, horizon or log step."""
+
+    law: str
+    loop: ClosedLoop
+    simulator: CompiledSimulator
+    build_seconds: float  # law + closed loop + C build (cached or not)
+    dynamics: robot_models.Dynamics
+    key: str  # what the build depends on, see _build_key
+
+
+def _build_key(scenario: Scenario, law: str) -> str:
+    """The scenario fields a law's compiled closed loop depends on (not dt, horizon, logging, mode)."""
+    reference = (scenario.reference, tuple(scenario.q0) if scenario.reference == "sinusoid" else None)
+    return json.dumps([law, scenario.gains.as_dict(), reference, scenario.switching, scenario.scheme], default=repr)
+
+
+def build_simulators(scenario: Scenario, dynamics: robot_models.Dynamics) -> dict[str, LawSimulator]:
+    """Build and compile (or load from the cache) the closed loop of every law of ``scenario``, once:
+    runs of the same scenario at another ``dt``, horizon or log step reuse them (:func:`run_scenario`)."""
     gains = scenario.gains
-    reference = scenario.build_reference(n)
-    runs: dict[str, LawRun] = {}
+    reference = scenario.build_reference(dynamics.n)
+    out: dict[str, LawSimulator] = {}
     for name in scenario.laws:
         t_build = time.perf_counter()
         law = build_law(name, dynamics, gains)
@@ -133,23 +144,99 @@ def run_scenario(
             problem_of(loop, scenario.switching, scenario.scheme),
             name=f"{dynamics.robot_name}_{law.name}_{scenario.switching}_{scenario.scheme}_sim",
         )
-        build_seconds = time.perf_counter() - t_build
-        x0 = loop.initial_state(np.asarray(scenario.q0), scenario.dq0, scenario.I0)
-        log.info("simulating %s on %s for %.3g s at dt=%.3g", law.name, dynamics.robot_name, scenario.horizon, scenario.dt)
-        try:
-            result = simulator.run(
-                x0,
-                horizon=scenario.horizon,
-                dt=scenario.dt,
-                log_dt=scenario.log_dt,
-                mode=scenario.mode,
-                sample_dt=scenario.sample_dt,
-                bound=scenario.bound,
-                progress=progress,
-            )
-        except SimulationDiverged as exc:
-            completed = ScenarioRun(scenario=scenario, dynamics=dynamics, runs=runs, wall_s=time.perf_counter() - start)
-            partial = LawRun(law=name, loop=loop, result=exc.result, build_seconds=build_seconds)
-            raise ScenarioDiverged(name, exc, completed, partial) from exc
-        runs[name] = LawRun(law=name, loop=loop, result=result, build_seconds=build_seconds)
-    return ScenarioRun(scenario=scenario, dynamics=dynamics, runs=runs, wall_s=time.perf_counter() - start)
+        out[name] = LawSimulator(law=name, loop=loop, simulator=simulator, build_seconds=time.perf_counter() - t_build,
+                                 dynamics=dynamics, key=_build_key(scenario, name))  # fmt: skip
+    return out
+
+
+def _simulate(built: LawSimulator, scenario: Scenario, progress: bool | None,
+              cancel: threading.Event | None = None) -> SimulationResult:
+    """One law of ``scenario`` on its compiled closed loop."""
+    loop = built.loop
+    x0 = loop.initial_state(np.asarray(scenario.q0), scenario.dq0, scenario.I0)
+    log.info("simulating %s on %s for %.3g s at dt=%.3g", loop.law.name, built.dynamics.robot_name, scenario.horizon,
+             scenario.dt)  # fmt: skip
+    return built.simulator.run(
+        x0, horizon=scenario.horizon, dt=scenario.dt, log_dt=scenario.log_dt, mode=scenario.mode,
+        sample_dt=scenario.sample_dt, bound=scenario.bound, progress=progress, cancel=cancel,
+    )
+
+
+class PendingScenario:
+    """The laws of a scenario submitted to a thread pool (or run on :meth:`result` without one).
+
+    The compiled loop releases the GIL, so laws run side by side on the cores while the
+    submitting thread goes on (figures of an earlier run, say). :meth:`result` gives the
+    :class:`ScenarioRun`, or raises :class:`ScenarioDiverged` for the first law (in the
+    scenario's order) that diverged, with the laws before it as completed, as a run in sequence
+    would.
+    """
+
+    def __init__(self, scenario: Scenario, simulators: dict[str, LawSimulator], progress: bool | None = None,
+                 pool: Executor | None = None, cancel: threading.Event | None = None) -> None:  # fmt: skip
+        self.scenario = scenario
+        self.simulators = _checked(scenario, simulators)
+        self.dynamics = next(iter(self.simulators.values())).dynamics
+        self._progress, self._cancel, self._start = progress, cancel, time.perf_counter()
+        self._futures: dict[str, Future] | None = None
+        if pool is not None:
+            self._futures = {name: pool.submit(_simulate, self.simulators[name], scenario, progress, cancel)
+                             for name in scenario.laws}  # fmt: skip
+
+    def result(self) -> ScenarioRun:
+        """Wait for every law; :class:`ScenarioDiverged` as described above."""
+        runs: dict[str, LawRun] = {}
+        for name in self.scenario.laws:
+            built = self.simulators[name]
+            try:
+                if self._futures is None:
+                    result = _simulate(built, self.scenario, self._progress, self._cancel)
+                else:
+                    result = self._futures[name].result()
+            except SimulationDiverged as exc:
+                completed = ScenarioRun(scenario=self.scenario, dynamics=self.dynamics, runs=runs,
+                                        wall_s=time.perf_counter() - self._start)
+                partial = LawRun(law=name, loop=built.loop, result=exc.result, build_seconds=built.build_seconds)
+                raise ScenarioDiverged(name, exc, completed, partial) from exc
+            runs[name] = LawRun(law=name, loop=built.loop, result=result, build_seconds=built.build_seconds)
+        return ScenarioRun(scenario=self.scenario, dynamics=self.dynamics, runs=runs,
+                           wall_s=time.perf_counter() - self._start)
+
+
+def _checked(scenario: Scenario, simulators: dict[str, LawSimulator]) -> dict[str, LawSimulator]:
+    """``simulators`` if they hold every law of ``scenario`` as its fields build it; ValueError otherwise."""
+    n = next(iter(simulators.values())).dynamics.n if simulators else len(scenario.q0)
+    if len(scenario.q0) != n:
+        raise ValueError(f"Scenario.q0 has {len(scenario.q0)} values, the robot has {n} joints")
+    for name in scenario.laws:
+        built = simulators.get(name)
+        if built is None:
+            raise ValueError(f"no compiled closed loop for law {name!r}; build_simulators() has {sorted(simulators)}")
+        if built.key != _build_key(scenario, name):
+            raise ValueError(f"the compiled closed loop of law {name!r} was built for other gains, reference, "
+                             "switching or scheme than this scenario's; build_simulators(scenario, dynamics) again")
+    return simulators
+
+
+def run_scenario(
+    scenario: Scenario,
+    dynamics: robot_models.Dynamics | None = None,
+    progress: bool | None = None,
+    simulators: dict[str, LawSimulator] | None = None,
+) -> ScenarioRun:
+    """Simulate every law of ``scenario``, one after the other; raises :class:`ScenarioDiverged` (a
+    ``RuntimeError``, naming the law, with the completed laws and the partial log) on divergence.
+
+    ``simulators`` (:func:`build_simulators` of an equivalent scenario: same laws, gains,
+    reference, switching and scheme) are reused instead of building the laws again."""
+    start = time.perf_counter()
+    if simulators is None:
+        if dynamics is None:
+            robot = robot_models.load_robot(scenario.robot, **dict(scenario.robot_overrides))
+            dynamics = robot_models.derive(robot)
+        if len(scenario.q0) != dynamics.n:
+            raise ValueError(f"Scenario.q0 has {len(scenario.q0)} values, robot {dynamics.robot_name} has "
+                             f"{dynamics.n} joints")  # fmt: skip
+        simulators = build_simulators(scenario, dynamics)
+    run = PendingScenario(scenario, simulators, progress).result()
+    return dataclasses.replace(run, wall_s=time.perf_counter() - start)
