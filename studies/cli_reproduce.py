@@ -23,6 +23,13 @@ def _add_run_options(p: argparse.ArgumentParser, default_out: str) -> None:
                    help="simulate a digital controller with period TS [s] (zero-order hold)")
     p.add_argument("--scheme", choices=("exponential", "rk4"), default=None,
                    help="integration scheme: exponential (the currents' R/L exact, default) or rk4")
+    p.add_argument("--load-mass", type=float, default=None, metavar="KG",
+                   help="true load mass [kg] (robots that have one, e.g. two_link_benchmark), at run time")
+    p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE[,VALUE...]", dest="parameters",
+                   help="a number at run time: a gain (kappa, gamma, Gamma, sigma, eta, delta_hat0, alpha_hat0), "
+                   "a true motor value (L, R, Ke, KN, J) or a nominal one (L0, R0, Ke0), one value per joint "
+                   "where it is a vector; repeatable. With --set or --load-mass every law runs on its parametric "
+                   "library, which the cache keeps for any numbers (no recompilation)")
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
 
 
@@ -45,7 +52,38 @@ def _scenario(args: argparse.Namespace, base):
         changes["sample_dt"] = args.sampled
     if args.epsilon is not None:
         changes["gains"] = base.gains.replace(epsilon=args.epsilon)
+    parameters = _parameters(args)
+    if parameters:
+        changes["parameters"] = parameters
     return base.replace(**changes) if changes else base
+
+
+RUN_TIME_NAMES = ("kappa", "gamma", "Gamma", "sigma", "eta", "delta_hat0", "alpha_hat0",
+                  "L", "R", "Ke", "KN", "J", "L0", "R0", "Ke0")
+"""What --set may name (``studies.parametric.parameter_set``; epsilon has --epsilon, the load --load-mass)."""
+
+
+def _parameters(args: argparse.Namespace) -> dict[str, object]:
+    """``--load-mass`` and the ``--set NAME=VALUE[,VALUE...]`` items as parameter_set overrides."""
+    out: dict[str, object] = {}
+    if args.load_mass is not None:
+        out["load_mass"] = args.load_mass
+    for item in args.parameters:
+        name, sep, text = item.partition("=")
+        name = name.strip()
+        if not sep or name not in RUN_TIME_NAMES:
+            raise ValueError(f"--set {item!r}: expected NAME=VALUE[,VALUE...] with NAME one of {', '.join(RUN_TIME_NAMES)}")
+        try:
+            values = [float(v) for v in text.split(",")]
+        except ValueError:
+            raise ValueError(f"--set {item!r}: {text!r} is not a number or a comma-separated list of numbers") from None
+        if name in out:
+            raise ValueError(f"--set {name} is given twice")
+        scalar = name in ("kappa", "gamma", "sigma")
+        if scalar and len(values) != 1:
+            raise ValueError(f"--set {item!r}: {name} is one number")
+        out[name] = values[0] if scalar else values
+    return out
 
 
 def _summary(reproduction) -> None:

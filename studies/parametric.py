@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import dataclasses
 import logging
+import threading
 import time
 from dataclasses import dataclass
 
@@ -26,7 +27,7 @@ from controllers import ClosedLoop, Gains
 from controllers.laws import law_spec
 from controllers.parametric import ParameterSet, ParametricLoop, parametric_closed_loop
 
-from .run import problem_of
+from .run import LawSimulator, _build_key, problem_of
 from .scenario import Scenario
 
 log = logging.getLogger(__name__)
@@ -131,10 +132,13 @@ class ParametricSimulator:
         return parameter_set(self.scenario, self.dynamics, **overrides)
 
     def run(self, parameters: ParameterSet | None = None, *, horizon: float | None = None,
-            progress: bool | None = False) -> SimulationResult:
+            progress: bool | None = False, scenario: Scenario | None = None,
+            cancel: threading.Event | None = None) -> SimulationResult:
         """Simulate the scenario (its initial state, step, log, mode) with ``parameters`` (the
-        scenario's own when None) over ``horizon`` (the scenario's when None)."""
-        s = self.scenario
+        scenario's own when None) over ``horizon`` (the scenario's when None). ``scenario``: take
+        the initial state, horizon, step, log and mode from this one instead (the same structure,
+        e.g. the build's scenario at dt/2); ``cancel`` as in ``CompiledSimulator.run``."""
+        s = self.scenario if scenario is None else scenario
         parameters = parameters if parameters is not None else self.parameters()
         if not isinstance(parameters, ParameterSet):
             raise TypeError(f"parameters must be a controllers.parametric.ParameterSet, got {type(parameters).__name__}")
@@ -146,4 +150,33 @@ class ParametricSimulator:
         bound[self.parametric.parameter_slice] = np.inf  # constants: never a divergence
         decay = parameters.decay(loop.nx) if s.scheme == "exponential" else None
         return self.simulator.run(x0, horizon=s.horizon if horizon is None else horizon, dt=s.dt, log_dt=s.log_dt,
-                                  mode=s.mode, sample_dt=s.sample_dt, bound=bound, progress=progress, decay=decay)
+                                  mode=s.mode, sample_dt=s.sample_dt, bound=bound, progress=progress, decay=decay,
+                                  cancel=cancel)  # fmt: skip
+
+
+@dataclass(frozen=True, eq=False)
+class ParametricLawSimulator(LawSimulator):
+    """A law of a scenario with ``parameters`` on its parametric library (``studies.run`` runs it
+    like a constant-folded one: the same ``run(scenario, ...)``)."""
+
+    parametric: ParametricSimulator | None = None
+    parameters: ParameterSet | None = None
+
+    def run(self, scenario: Scenario, progress: bool | None = None,
+            cancel: threading.Event | None = None) -> SimulationResult:
+        assert self.parametric is not None  # set by parametric_simulators
+        return self.parametric.run(self.parameters, scenario=scenario, progress=progress, cancel=cancel)
+
+
+def parametric_simulators(scenario: Scenario, dynamics: robot_models.Dynamics) -> dict[str, LawSimulator]:
+    """Every law of ``scenario`` on its parametric library, with ``scenario.parameters`` applied
+    (validated here: an error names the bad value). Nothing is compiled once a library of the
+    same structure is in the cache, whatever the numbers."""
+    out: dict[str, LawSimulator] = {}
+    for name in scenario.laws:
+        sim = ParametricSimulator.build(scenario, name, dynamics)
+        parameters = sim.parameters(**dict(scenario.parameters))
+        out[name] = ParametricLawSimulator(law=name, loop=sim.loop, simulator=sim.simulator,
+                                           build_seconds=sim.build_seconds, dynamics=dynamics,
+                                           key=_build_key(scenario, name), parametric=sim, parameters=parameters)  # fmt: skip
+    return out

@@ -123,16 +123,32 @@ class LawSimulator:
     dynamics: robot_models.Dynamics
     key: str  # what the build depends on, see _build_key
 
+    def run(self, scenario: Scenario, progress: bool | None = None,
+            cancel: threading.Event | None = None) -> SimulationResult:
+        """This law over ``scenario`` (its initial state, horizon, step, log, mode)."""
+        x0 = self.loop.initial_state(np.asarray(scenario.q0), scenario.dq0, scenario.I0)
+        return self.simulator.run(
+            x0, horizon=scenario.horizon, dt=scenario.dt, log_dt=scenario.log_dt, mode=scenario.mode,
+            sample_dt=scenario.sample_dt, bound=scenario.bound, progress=progress, cancel=cancel,
+        )
+
 
 def _build_key(scenario: Scenario, law: str) -> str:
     """The scenario fields a law's compiled closed loop depends on (not dt, horizon, logging, mode)."""
     reference = (scenario.reference, tuple(scenario.q0) if scenario.reference == "sinusoid" else None)
-    return json.dumps([law, scenario.gains.as_dict(), reference, scenario.switching, scenario.scheme], default=repr)
+    parameters = {k: np.asarray(v, dtype=float).tolist() for k, v in scenario.parameters.items()}
+    return json.dumps([law, scenario.gains.as_dict(), reference, scenario.switching, scenario.scheme, parameters],
+                      default=repr)
 
 
 def build_simulators(scenario: Scenario, dynamics: robot_models.Dynamics) -> dict[str, LawSimulator]:
     """Build and compile (or load from the cache) the closed loop of every law of ``scenario``, once:
-    runs of the same scenario at another ``dt``, horizon or log step reuse them (:func:`run_scenario`)."""
+    runs of the same scenario at another ``dt``, horizon or log step reuse them (:func:`run_scenario`).
+    With ``scenario.parameters`` each law is its parametric library (:mod:`studies.parametric`)."""
+    if scenario.parameters:
+        from .parametric import parametric_simulators
+
+        return parametric_simulators(scenario, dynamics)
     gains = scenario.gains
     reference = scenario.build_reference(dynamics.n)
     out: dict[str, LawSimulator] = {}
@@ -152,14 +168,9 @@ def build_simulators(scenario: Scenario, dynamics: robot_models.Dynamics) -> dic
 def _simulate(built: LawSimulator, scenario: Scenario, progress: bool | None,
               cancel: threading.Event | None = None) -> SimulationResult:
     """One law of ``scenario`` on its compiled closed loop."""
-    loop = built.loop
-    x0 = loop.initial_state(np.asarray(scenario.q0), scenario.dq0, scenario.I0)
-    log.info("simulating %s on %s for %.3g s at dt=%.3g", loop.law.name, built.dynamics.robot_name, scenario.horizon,
-             scenario.dt)  # fmt: skip
-    return built.simulator.run(
-        x0, horizon=scenario.horizon, dt=scenario.dt, log_dt=scenario.log_dt, mode=scenario.mode,
-        sample_dt=scenario.sample_dt, bound=scenario.bound, progress=progress, cancel=cancel,
-    )
+    log.info("simulating %s on %s for %.3g s at dt=%.3g", built.loop.law.name, built.dynamics.robot_name,
+             scenario.horizon, scenario.dt)  # fmt: skip
+    return built.run(scenario, progress, cancel)
 
 
 class PendingScenario:

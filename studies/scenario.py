@@ -52,7 +52,10 @@ class Scenario:
     ``robot_overrides`` go to ``robot_models.load_robot``. ``gains`` are the controller's (the
     paper's by default); ``figures`` names the figure set of ``studies.figures.FIGURE_SETS``.
     ``scheme`` is "exponential" (the currents' R/L integrated exactly, default) or "rk4";
-    ``dt`` None takes :func:`default_dt`.
+    ``dt`` None takes :func:`default_dt`. ``parameters``: run-time overrides of the numbers
+    (:func:`studies.parametric.parameter_set`: ``load_mass``, a gain field, ``L``/``R``/``Ke``/
+    ``KN``/``J``, ``L0``/``R0``/``Ke0``); when given, every law runs on its parametric library,
+    compiled once per structure whatever the numbers, instead of a constant-folded build.
     """
 
     robot: str = "two_link_benchmark"
@@ -72,6 +75,7 @@ class Scenario:
     bound: float = 1e6
     switching: str = "implicit"
     scheme: str = "exponential"
+    parameters: Mapping[str, object] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if self.scheme not in SCHEMES:
@@ -132,6 +136,8 @@ class Scenario:
             "bound": self.bound,
             "switching": self.switching,
             "scheme": self.scheme,
+            **({"parameters": {k: np.asarray(v, dtype=float).tolist() for k, v in self.parameters.items()}}
+               if self.parameters else {}),
         }
 
 

@@ -182,3 +182,62 @@ def test_parametric_matches_constant_folded_on_ur5(derived_robot):
     sim = ParametricSimulator.build(scenario, "torque_level", dynamics)
     assert sim.parametric.layout.size > 60
     _compare(sim, sim.run(), run_scenario(scenario, dynamics).runs["torque_level"].result)
+
+
+def _rled_simulate(out, *args: str, env: dict | None = None):
+    import shutil
+    import subprocess
+    import sys
+
+    exe = shutil.which("rled") or str(__import__("pathlib").Path(sys.executable).with_name("rled"))
+    cmd = [exe, "simulate", "--robot", "two_link_benchmark", "--laws", "full", "--horizon", "0.1", "--out", str(out),
+           "--no-progress", *args]  # fmt: skip
+    return subprocess.run(cmd, capture_output=True, text=True, timeout=600, env=env)
+
+
+def test_cli_run_time_parameters_go_through_the_one_parametric_library(benchmark, tmp_path):
+    """rled simulate --load-mass/--set: the numbers of test_other_parameter_set_matches_its_constant_folded_build
+    through the real entry point, against the constant-folded build of those numbers; a second run with
+    other numbers adds nothing to the cache."""
+    import json
+    import os
+    from pathlib import Path
+
+    paper = load_robot("two_link_benchmark")
+    true, nominal = paper.actuators.scaled(R=1.2), paper.nominal_actuators.scaled(R=0.9)
+    vector = lambda v: ",".join(repr(float(x)) for x in v)  # noqa: E731
+    proc = _rled_simulate(tmp_path / "a", "--load-mass", "10", "--set", f"R={vector(true.R)}",
+                          "--set", f"R0={vector(nominal.R)}", "--set", "kappa=6")  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    metrics = json.loads((tmp_path / "a" / "metrics.json").read_text())
+    assert metrics["scenario"]["parameters"]["load_mass"] == 10.0 and metrics["scenario"]["parameters"]["kappa"] == 6.0
+    logged = np.load(tmp_path / "a" / "timeseries_full.npz")
+    base = paper_scenario(horizon=0.1, laws=("full",))
+    sim = ParametricSimulator.build(base, "full", benchmark)
+    changed = base.replace(robot_overrides={"load_mass": 10.0, "actuators": true, "nominal_actuators": nominal},
+                           gains=base.gains.replace(kappa=6.0))
+    folded = run_scenario(changed).runs["full"].result
+    np.testing.assert_array_equal(logged["t"], folded.t)
+    _assert_close(_without_parameters(sim, logged["x"]), folded.x, "state via the CLI")
+    _assert_close(logged["y"], folded.y, "outputs via the CLI")
+
+    cache = Path(os.environ.get("RLED_CACHE_DIR") or sim.simulator.library.parent.parent)
+    before = _cache_listing(cache)
+    proc = _rled_simulate(tmp_path / "b", "--load-mass", "20", "--set", "Gamma=10,12", "--set", "kappa=4")
+    assert proc.returncode == 0, proc.stderr
+    assert _cache_listing(cache) == before, "a run with other numbers compiled"
+    other = np.load(tmp_path / "b" / "timeseries_full.npz")["x"]
+    assert np.max(np.abs(other[-1, :2] - logged["x"][-1, :2])) > 1e-6  # the numbers reached the plant
+
+
+@pytest.mark.parametrize("args,message", [
+    (["--set", "payload=3"], r"--set 'payload=3'.*kappa"),
+    (["--set", "kappa=-1"], r"Gains.kappa"),
+])
+def test_cli_rejects_bad_run_time_parameters(tmp_path, args, message):
+    import re
+
+    proc = _rled_simulate(tmp_path / "out", *args)
+    assert proc.returncode == 2, proc.stderr
+    assert re.search(message, proc.stderr), proc.stderr
+    assert "Traceback" not in proc.stderr and not (tmp_path / "out").exists()

@@ -131,3 +131,26 @@ def test_cli_rejects_bad_input():
     proc = subprocess.run([*_rled(), "reproduce", "--horizon", "-1", "--no-halving"],
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode != 0 and "horizon" in proc.stderr
+
+
+def test_plot_envelope_keeps_every_bins_extremes_in_time_order():
+    """The figures' thinning (plotting only): per bin of samples its min and max, in time order, per column."""
+    from studies.figures import envelope
+
+    rng = np.random.default_rng(7)
+    t = np.linspace(0.0, 10.0, 10001)
+    y = np.column_stack([np.cumsum(rng.normal(size=t.size)), np.sin(40 * t) + 0.01 * rng.normal(size=t.size)])
+    tt, yy = envelope(t, y, points=500)
+    assert tt.shape == yy.shape and tt.shape[1] == 2 and tt.shape[0] < t.size / 5
+    size = -(-t.size // 500)
+    for j in range(2):
+        assert np.all(np.diff(tt[:, j]) >= 0), "not in time order"
+        np.testing.assert_array_equal(yy[:, j], y[np.searchsorted(t, tt[:, j]), j])  # samples of the series
+        for start in range(0, t.size - size + 1, size):  # a brute-force oracle per bin
+            chunk = y[start : start + size, j]
+            inside = (tt[:, j] >= t[start]) & (tt[:, j] <= t[start + size - 1])
+            assert chunk.min() in yy[inside, j] and chunk.max() in yy[inside, j]
+        assert yy[:, j].min() == y[:, j].min() and yy[:, j].max() == y[:, j].max()
+    short_t, short_y = envelope(t[:900], y[:900, 0], points=500)
+    np.testing.assert_array_equal(short_t, t[:900])
+    np.testing.assert_array_equal(short_y, y[:900, 0])
