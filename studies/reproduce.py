@@ -109,10 +109,13 @@ def _run_and_write(
         raise ValueError(f"Scenario.q0 has {len(scenario.q0)} values, robot {dynamics.robot_name} has {dynamics.n} joints")
     figures_ready = threading.Thread(target=_import_figure_backend, name="rled-import", daemon=True)
     figures_ready.start()  # matplotlib loads while the laws are built and run
-    simulators = build_simulators(scenario, dynamics)
+    simulators = {}
     written: list[Path] = []
     with _side_by_side() as (pool, writer, cancel):
-        main = PendingScenario(scenario, simulators, progress, pool, cancel)
+        main = PendingScenario(scenario, None, progress, pool, cancel)
+        for name in scenario.laws:  # each law runs while the next is built
+            simulators.update(build_simulators(scenario.replace(laws=(name,)), dynamics))
+            main.add(simulators[name])
         half = convergence = None
         if halving:
             half = PendingScenario(scenario.replace(dt=scenario.dt / 2), simulators, progress, pool, cancel)

@@ -183,24 +183,39 @@ class PendingScenario:
     would.
     """
 
-    def __init__(self, scenario: Scenario, simulators: dict[str, LawSimulator], progress: bool | None = None,
+    def __init__(self, scenario: Scenario, simulators: dict[str, LawSimulator] | None, progress: bool | None = None,
                  pool: Executor | None = None, cancel: threading.Event | None = None) -> None:  # fmt: skip
+        """``simulators`` None: none yet, :meth:`add` submits each law as it is built."""
         self.scenario = scenario
-        self.simulators = _checked(scenario, simulators)
-        self.dynamics = next(iter(self.simulators.values())).dynamics
-        self._progress, self._cancel, self._start = progress, cancel, time.perf_counter()
-        self._futures: dict[str, Future] | None = None
-        if pool is not None:
-            self._futures = {name: pool.submit(_simulate, self.simulators[name], scenario, progress, cancel)
-                             for name in scenario.laws}  # fmt: skip
+        self.simulators: dict[str, LawSimulator] = {}
+        self._progress, self._cancel, self._pool, self._start = progress, cancel, pool, time.perf_counter()
+        self._futures: dict[str, Future] = {}
+        if simulators is not None:
+            for name, built in _checked(scenario, simulators).items():
+                if name in scenario.laws:
+                    self.add(built)
+
+    @property
+    def dynamics(self) -> robot_models.Dynamics:
+        return next(iter(self.simulators.values())).dynamics
+
+    def add(self, built: LawSimulator) -> None:
+        """The compiled closed loop of one of the scenario's laws; submitted at once with a pool."""
+        _checked(self.scenario.replace(laws=(built.law,)), {built.law: built})
+        self.simulators[built.law] = built
+        if self._pool is not None:
+            self._futures[built.law] = self._pool.submit(_simulate, built, self.scenario, self._progress, self._cancel)
 
     def result(self) -> ScenarioRun:
         """Wait for every law; :class:`ScenarioDiverged` as described above."""
         runs: dict[str, LawRun] = {}
+        missing = [name for name in self.scenario.laws if name not in self.simulators]
+        if missing:
+            raise ValueError(f"no compiled closed loop was added for the laws {missing}")
         for name in self.scenario.laws:
             built = self.simulators[name]
             try:
-                if self._futures is None:
+                if self._pool is None:
                     result = _simulate(built, self.scenario, self._progress, self._cancel)
                 else:
                     result = self._futures[name].result()
