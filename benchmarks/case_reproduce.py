@@ -38,6 +38,7 @@ def _reproduce(out: Path, *extra: str) -> dict:
 def run(ctx: Context, results: dict | None = None) -> dict:
     work = ctx.settings.work_dir / "reproduce"
     repeats = 1 if ctx.settings.quick else 3
+    work.mkdir(parents=True, exist_ok=True)
     _reproduce(work / "warm")  # fills the cache: every later run is warm
     out: dict = {"repeats": repeats, "with_checks": [], "no_halving": []}
     for k in range(repeats):
