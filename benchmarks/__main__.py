@@ -31,6 +31,7 @@ CASES = {
     "pinocchio_sx": ("6. Symbolic dynamics against Pinocchio's algorithms on casadi::SX", "case_pinocchio_sx"),
     "scheme": ("7. Exponential scheme: accuracy and speed against RK4, NumPy, cvodes, Radau", "case_scheme"),
     "n_dof": ("8. n-DoF simulators (ur5, panda): build, run and step, exponential against RK4", "case_n_dof"),
+    "reproduce": ("9. The whole rled reproduce, warm cache", "case_reproduce"),
 }
 
 
@@ -73,6 +74,10 @@ def _targets(results: dict) -> list[dict]:
                     "value": peak * 1024**2 / 1e6, "met": peak * 1024**2 / 1e6 < 300.0,
                     "detail": f"{peak:.1f} MiB peak ({peak * 1.048576:.1f} MB), baseline "
                               f"{mem['baseline_peak_bytes'] / 1024**2:.1f} MiB"})  # fmt: skip
+    if results.get("reproduce"):
+        from .case_reproduce import targets as reproduce_targets
+
+        out += reproduce_targets(results["reproduce"])
     pinsx = results.get("pinocchio_sx")
     if pinsx and "robots" in pinsx:
         from .case_pinocchio_sx import targets as pinsx_targets
