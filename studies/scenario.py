@@ -89,9 +89,8 @@ class Scenario:
     def __post_init__(self) -> None:
         if self.scheme not in SCHEMES:
             raise ValueError(f"Scenario.scheme must be one of {SCHEMES}, got {self.scheme!r}")
-        if self.dt is None:  # the scheme's default step for these gains
-            epsilon = None if self.gains is None else self.gains.epsilon
-            object.__setattr__(self, "dt", default_dt(self.scheme, epsilon, self.robot))
+        if self.dt is None:  # the scheme's default step for these gains (and controller period)
+            object.__setattr__(self, "dt", self._default_step())
         for name in ("horizon", "dt", "log_dt"):
             value = getattr(self, name)
             if not np.isfinite(value) or value <= 0:
@@ -113,11 +112,21 @@ class Scenario:
 
     def replace(self, **changes: object) -> "Scenario":
         """A copy with fields replaced (validated again); a default step follows a new scheme or gains."""
-        if "dt" not in changes and ("scheme" in changes or "gains" in changes):
-            epsilon = None if self.gains is None else self.gains.epsilon
-            if self.dt == default_dt(self.scheme, epsilon, self.robot):
+        if "dt" not in changes and any(k in changes for k in ("scheme", "gains", "mode", "sample_dt")):
+            if self.dt == self._default_step():
                 changes = {**changes, "dt": None}
         return dataclasses.replace(self, **changes)
+
+    def _default_step(self) -> float:
+        """:func:`default_dt` for this scheme, boundary layer and robot; in sampled mode the
+        largest step not above it that divides the controller period (so a 1e-4 s controller on
+        a robot whose default step is 2e-4 s integrates at 1e-4 s instead of being refused)."""
+        epsilon = None if self.gains is None else self.gains.epsilon
+        step = default_dt(self.scheme, epsilon, self.robot)
+        period = self.sample_dt
+        if self.mode == "sampled" and isinstance(period, (int, float)) and np.isfinite(period) and period > 0:
+            step = period / max(1, int(np.ceil(period / step * (1 - 1e-12))))
+        return step
 
     def build_reference(self, n: int) -> Reference:
         """The reference trajectory for an n-joint robot."""

@@ -244,3 +244,19 @@ def test_default_step_per_robot_follows_the_scheme():
     assert default_dt("exponential", 50.0, "panda") == 2e-5
     assert default_dt("exponential", None, "ur5") == 2e-4
     assert default_dt("exponential", None, "two_link_benchmark") == DEFAULT_DT == default_dt("exponential", None)
+
+
+def test_default_step_in_sampled_mode_divides_the_controller_period():
+    """A controller period below (or not a multiple of) the robot's default step gets the largest
+    step not above the default that divides it; an explicit dt is kept; continuous mode unchanged."""
+    import robot_models
+    from studies.scenario import Scenario, default_scenario
+
+    panda = default_scenario(robot_models.load_robot("panda"))
+    for period, expected in ((1e-4, 1e-4), (1e-3, 2e-4), (3e-4, 1.5e-4), (5e-5, 5e-5)):
+        sampled = panda.replace(mode="sampled", sample_dt=period)
+        assert sampled.dt == pytest.approx(expected, rel=1e-12)
+        assert round(period / sampled.dt) * sampled.dt == pytest.approx(period, rel=1e-12)
+    assert panda.replace(mode="sampled", sample_dt=1e-4).replace(mode="continuous").dt == 2e-4
+    assert Scenario(mode="sampled", sample_dt=1e-3).dt == 5e-5
+    assert Scenario(mode="sampled", sample_dt=1e-3, dt=1e-5).dt == 1e-5
