@@ -2,11 +2,14 @@
 
 ``python -m benchmarks.sweep_scaling [--spec paper-robustness] [--samples 200] [--horizon 10] [--workers 2]``
 
-Each side runs in its own fresh ``RLED_CACHE_DIR`` (set before the cluster starts, so the workers
-inherit it), so both compile cold: until the simulator takes its numbers at run time (issue 14)
-every sample compiles its own closed loops, and a warm cache for one side would be unfair.
-The cluster's start-up is timed apart from the evaluation; the ratio is serial / cluster
-evaluation time.
+Both sides use one fresh ``RLED_CACHE_DIR`` (set before anything compiles, inherited by the
+cluster's workers). The serial side (``--workers 0``) runs first: it compiles each law's
+parametric library once, before its first task (``prepare_s``, counted by the compiler calls
+of this process); the cluster side then finds them in the cache (its workers install the shipped
+bytes if their cache lacks them, and build their simulators once: ``worker_setup_s``). The
+cluster's start-up and the workers' set-up are timed apart from the evaluation; the ratio is
+serial / cluster evaluation time, and the ratio with the set-up included is printed beside it.
+The load average is sampled every second during each side (the machine is shared).
 """
 
 from __future__ import annotations
@@ -16,9 +19,35 @@ import json
 import os
 import platform
 import tempfile
+import threading
+import time
 from pathlib import Path
 
-from studies.sweep import load_spec, run_sweep
+
+class LoadSampler:
+    """The 1-minute load average every second while in use (min, mean, max)."""
+
+    def __init__(self) -> None:
+        self.samples: list[float] = []
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            self.samples.append(os.getloadavg()[0])
+            self._stop.wait(1.0)
+
+    def __enter__(self) -> "LoadSampler":
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._stop.set()
+        self._thread.join()
+
+    def summary(self) -> dict[str, float]:
+        s = self.samples or [float("nan")]
+        return {"min": min(s), "mean": sum(s) / len(s), "max": max(s), "samples": len(s)}
 
 
 def main() -> None:
@@ -27,19 +56,47 @@ def main() -> None:
     parser.add_argument("--samples", type=int, default=None)
     parser.add_argument("--horizon", type=float, default=None)
     parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--json", type=Path, default=None, help="also write the results here")
     args = parser.parse_args()
-    spec = load_spec(args.spec).replace(samples=args.samples, horizon=args.horizon)
-    results = {}
     with tempfile.TemporaryDirectory(prefix="rled_sweep_bench_") as tmp:
+        os.environ["RLED_CACHE_DIR"] = str(Path(tmp) / "cache")  # before codegen reads it
+        import codegen.compiler
+        from studies.sweep import load_spec, run_sweep
+
+        compiles: list[str] = []
+        real = codegen.compiler._run_compiler
+
+        def counting(cmd, what):  # type: ignore[no-untyped-def]
+            compiles.append(what)
+            return real(cmd, what)
+
+        codegen.compiler._run_compiler = counting
+        spec = load_spec(args.spec).replace(samples=args.samples, horizon=args.horizon)
+        results = {}
         for label, workers in (("serial", 0), (f"{args.workers}_workers", args.workers)):
-            os.environ["RLED_CACHE_DIR"] = str(Path(tmp) / f"cache_{label}")
-            outcome = run_sweep(spec, Path(tmp) / label, workers=workers, progress=False)
-            results[label] = {"evaluate_s": outcome.evaluate_s, "cluster_start_s": outcome.cluster_start_s}
+            before = len(compiles)
+            start = time.perf_counter()
+            with LoadSampler() as load:
+                outcome = run_sweep(spec, Path(tmp) / label, workers=workers, progress=False)
+            results[label] = {
+                "evaluate_s": outcome.evaluate_s, "cluster_start_s": outcome.cluster_start_s,
+                "worker_setup_s": outcome.worker_setup_s, "prepare_s": outcome.prepare_s,
+                "libraries": outcome.libraries, "libraries_compiled": outcome.libraries_compiled,
+                "compiler_calls_in_this_process": len(compiles) - before,
+                "total_wall_s": time.perf_counter() - start, "load_avg_1min": load.summary(),
+                # a worker that compiled would add an entry (or a fresh record) to the shared cache
+                "cache_entries_after": sorted(p.name for p in (Path(tmp) / "cache").iterdir() if not p.name.startswith(".")),
+            }
     serial, cluster = results["serial"], results[f"{args.workers}_workers"]
     report = {"spec": args.spec, "samples": outcome.samples, "horizon": spec.horizon, "laws": list(spec.laws),
-              "machine": {"cpus": os.cpu_count(), "load_avg": os.getloadavg(), "platform": platform.platform()},
-              **results, "speedup": serial["evaluate_s"] / cluster["evaluate_s"]}
-    print(json.dumps(report, indent=2))
+              "machine": {"cpus": os.cpu_count(), "load_avg_at_end": os.getloadavg(), "platform": platform.platform(),
+                          "processor": platform.processor()},
+              **results, "speedup": serial["evaluate_s"] / cluster["evaluate_s"],
+              "speedup_with_worker_setup": serial["evaluate_s"] / (cluster["evaluate_s"] + cluster["worker_setup_s"])}
+    text = json.dumps(report, indent=2)
+    print(text)
+    if args.json:
+        args.json.write_text(text + "\n")
 
 
 if __name__ == "__main__":

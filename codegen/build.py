@@ -71,6 +71,7 @@ def build(
     cache_dir: Path | None = None,
     host_interface: bool = True,
     fresh: bool = False,
+    compiler: str | None = None,
 ) -> BuildResult:
     """Compile ``target`` into a shared library (cached by content hash) and return the build.
 
@@ -79,7 +80,8 @@ def build(
     :data:`STRICT_FLAGS`; float builds add :data:`FLOAT_STRICT_FLAGS`. A float
     :class:`EmittedUnit` is built with its double-interface shim unless
     ``host_interface=False`` (then the library has the raw float ABI, unusable by
-    ``casadi.external``). ``fresh=True`` discards a cached build and compiles again.
+    ``casadi.external``). ``fresh=True`` discards a cached build and compiles again; ``compiler``
+    see :func:`codegen.compiler.build_shared`.
     """
     sources, dirs, unit_real, default_name = _resolve(target, cache_dir, host_interface)
     if real is not None and unit_real is not None and check_real(real) != unit_real:
@@ -98,6 +100,7 @@ def build(
         include_dirs=[*dirs, *include_dirs],
         cache_dir=cache_dir,
         fresh=fresh,
+        compiler=compiler,
     )
 
 

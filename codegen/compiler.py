@@ -130,8 +130,13 @@ def build_shared(
     libraries: Sequence[str] = ("m",),
     cache_dir: Path | None = None,
     fresh: bool = False,
+    compiler: str | None = None,
 ) -> BuildResult:
     """Compile C ``sources`` into a shared library named after ``name``, reusing a cached build.
+
+    ``compiler`` (a path) replaces :func:`find_compiler` in the key: a library built elsewhere
+    with that compiler and shipped into this cache (``studies.sweep``) is then found without a
+    compiler here.
 
     ``fresh=True`` discards any cached entry under the key and compiles again (for a cached
     library whose hash matches its record but that the loader still refuses).
@@ -141,7 +146,7 @@ def build_shared(
     reused only after :func:`verify_cached` matches it with its record; a damaged entry (truncated,
     altered, another library under the key, record missing) is logged, removed and rebuilt once.
     """
-    compiler = find_compiler()
+    compiler = compiler or find_compiler()
     source_paths = [Path(s) for s in sources]
     for path in source_paths:
         if not path.is_file():

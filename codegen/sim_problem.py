@@ -77,6 +77,42 @@ class _Signature:
 
 
 @dataclass(frozen=True)
+class DriverRows:
+    """State rows the compiled driver writes or reads besides integrating them (all rows of
+    constant parameters, dx = 0, inside xp for the sampled mode):
+
+    * ``noise``: ``noise_count`` rows from ``noise`` on that receive standard normal numbers,
+      SplitMix64 of (seed, draw index, row) through Box-Muller, with the seed read from row
+      ``seed``: in the continuous mode draw ``k // every`` at step k, ``every`` read from row
+      ``every`` (0: no draws, the rows keep their values); in the sampled mode draw ``k //
+      sample_every`` at every sample instant. The rows hold the draw the next step uses when a
+      log row is written.
+    * ``delay`` (sampled mode): while that row is non-zero, the command the controller computes
+      at a sample is applied from the next sample on (0 before the first).
+
+    -1 (the default) leaves a feature out of the library.
+    """
+
+    noise: int = -1
+    noise_count: int = 0
+    seed: int = -1
+    every: int = -1
+    delay: int = -1
+
+    def check(self, nx: int, nxp: int) -> None:
+        """ValueError unless every row lies in the state (and in xp when the sampled mode has it)."""
+        limit = nxp if nxp else nx
+        rows = {"delay": self.delay}
+        if self.noise_count:
+            rows.update(noise=self.noise, seed=self.seed, every=self.every,
+                        last_noise=self.noise + self.noise_count - 1)
+        bad = {k: v for k, v in rows.items() if v != -1 and not 0 <= v < limit}
+        if bad or (self.noise_count and min(rows.values()) < 0):
+            raise ValueError(f"DriverRows {bad or rows} must be rows of the state {'xp' if nxp else 'x'} "
+                             f"(0..{limit - 1})")
+
+
+@dataclass(frozen=True)
 class ClosedLoopProblem:
     """A closed loop for :func:`codegen.simulator.compile_simulator`, as CasADi functions.
 
@@ -101,7 +137,8 @@ class ClosedLoopProblem:
       Omitted (zeros), the scheme is classical RK4. The sampled mode uses its first nxp entries;
     * ``linear(t[1], x[nx], dt[1]) -> lambda[nx]`` (continuous mode, optional): rates taken at the start
       of every step and frozen over it, in place of ``decay`` (an exponential Rosenbrock-like
-      choice for a state-dependent stiff part, e.g. a boundary layer's slope).
+      choice for a state-dependent stiff part, e.g. a boundary layer's slope);
+    * ``rows``: :class:`DriverRows`, sensor noise and a sampled command's delay written by the driver.
 
     Inputs and outputs are matched by position; their names are free. All must be dense
     vectors without free variables. When both modes are given they must agree on nx.
@@ -114,6 +151,7 @@ class ClosedLoopProblem:
     outputs: ca.Function | None = None
     decay: np.ndarray | None = field(default=None, compare=False)
     linear: ca.Function | None = None
+    rows: DriverRows = field(default_factory=DriverRows)
     _sizes: dict[str, int] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
@@ -159,6 +197,9 @@ class ClosedLoopProblem:
             lin.size_in(1, sizes["nx"], "linear takes the whole state x")
             lin.size_in(2, 1, "the third input of linear is the step dt")
             lin.size_out(0, sizes["nx"], "linear returns one rate per state")
+        if not isinstance(self.rows, DriverRows):
+            raise TypeError(f"rows must be a DriverRows, got {type(self.rows).__name__}")
+        self.rows.check(sizes["nx"], sizes["nxp"])
         object.__setattr__(self, "_sizes", sizes)
         object.__setattr__(self, "decay", check_decay(self.decay, sizes["nx"]))
 

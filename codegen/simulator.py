@@ -461,7 +461,7 @@ class _Buffers:
     @classmethod
     def allocate(cls, p: ClosedLoopProblem, plan: _RunPlan, info: dict[str, int]) -> "_Buffers":
         return cls(
-            x=plan.x0.copy(), u=np.zeros(max(p.nu, 1)), log_t=np.zeros(plan.rows),
+            x=plan.x0.copy(), u=np.zeros(max(2 * p.nu, 1)), log_t=np.zeros(plan.rows),  # [applied, pending]
             log_x=np.zeros((plan.rows, p.nx)), log_y=np.zeros((plan.rows, max(p.ny, 0))),
             x_fail=np.zeros(p.nx), info=np.zeros(2, dtype=np.int64),
             n_logged=np.zeros(1, dtype=np.int64), w=np.zeros(max(info["sz_w"], 1)),
@@ -532,6 +532,11 @@ def _config_block(problem: ClosedLoopProblem, functions: dict[str, ca.Function])
         "SZ_RES": max([2, *(f.sz_res() for f in fs)]),
         "SZ_IW": max([0, *(f.sz_iw() for f in fs)]),
         "SZ_W": max([0, *(f.sz_w() for f in fs)]),
+        "NOISE_ROW": problem.rows.noise,
+        "NOISE_N": problem.rows.noise_count,
+        "NOISE_SEED_ROW": problem.rows.seed,
+        "NOISE_EVERY_ROW": problem.rows.every,
+        "DELAY_ROW": problem.rows.delay,
     }
     return "\n".join(f"#define RLED_SIM_{k} {v}" for k, v in values.items())
 
@@ -563,12 +568,14 @@ def compile_simulator(
     name: str = "rled_sim",
     cache_dir: Path | str | None = None,
     expand: bool = True,
+    compiler: str | None = None,
 ) -> CompiledSimulator:
     """Generate, compile (strict flags, cached by content hash) and load ``problem``'s simulator.
 
     ``name`` (a C identifier) names the library; ``cache_dir`` overrides ``$RLED_CACHE_DIR``;
-    ``expand`` expands MX functions to SX where possible (faster C). The generated source is
-    kept next to the library for inspection.
+    ``expand`` expands MX functions to SX where possible (faster C); ``compiler`` names the
+    compiler a shipped library was built with (:func:`codegen.compiler.build_shared`). The
+    generated source is kept next to the library for inspection.
     """
     if not isinstance(problem, ClosedLoopProblem):
         raise TypeError(f"problem must be a ClosedLoopProblem, got {type(problem).__name__}")
@@ -580,7 +587,8 @@ def compile_simulator(
     with tempfile.TemporaryDirectory(prefix="rled_sim_") as tmp:
         path = Path(tmp) / f"{name}.c"
         path.write_text(source)
-        options = {"name": name, "real": "double", "cache_dir": Path(cache_dir) if cache_dir is not None else None}
+        options = {"name": name, "real": "double", "cache_dir": Path(cache_dir) if cache_dir is not None else None,
+                   "compiler": compiler}
         built = build([path], **options)
         built, (lib, info) = load_verified(built, lambda library: _open(library, problem),
                                            lambda: build([path], **options, fresh=True))  # fmt: skip

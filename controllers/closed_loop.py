@@ -17,6 +17,10 @@ from .reference import Reference
 OUTPUT_LAYOUT = ("u", "Id", "Itilde", "dId", "qd", "dqd")
 """The parts of the output y, n values each, in order (``ClosedLoop.split_outputs`` names them)."""
 
+IMPERFECT_OUTPUT_LAYOUT = (*OUTPUT_LAYOUT, "u_applied", "q_measured", "I_measured")
+"""The outputs of a loop with drive and sensor imperfections (``controllers.imperfections``):
+also the voltage the drive applies and what the controller sees."""
+
 
 @dataclass(frozen=True, eq=False)
 class ClosedLoop:
@@ -42,6 +46,13 @@ class ClosedLoop:
     outputs: ca.Function
     outputs_switched: ca.Function
     n_parameters: int = 0
+    rhs_switched_unlimited: ca.Function | None = None
+    output_layout: tuple[str, ...] = OUTPUT_LAYOUT
+
+    @property
+    def rhs_for_hold(self) -> ca.Function:
+        """``rhs_switched`` without the drive's clamps (the structure the step-ahead sign is chosen from)."""
+        return self.rhs_switched_unlimited if self.rhs_switched_unlimited is not None else self.rhs_switched
 
     @property
     def n_plant(self) -> int:
@@ -84,10 +95,10 @@ class ClosedLoop:
         return parts
 
     def split_outputs(self, y: np.ndarray) -> dict[str, np.ndarray]:
-        """Named parts (``OUTPUT_LAYOUT``) of output rows (a single output or a log of outputs)."""
+        """Named parts (``output_layout``) of output rows (a single output or a log of outputs)."""
         n = self.n
         y = np.asarray(y)
-        return {name: y[..., k * n : (k + 1) * n] for k, name in enumerate(OUTPUT_LAYOUT)}
+        return {name: y[..., k * n : (k + 1) * n] for k, name in enumerate(self.output_layout)}
 
 
 def current_rates(actuators: Actuators, nx: int) -> np.ndarray:
@@ -119,14 +130,18 @@ def plant_rhs(
 
 def closed_loop(
     dynamics: Dynamics, law: ControlLaw, reference: Reference, actuators: Actuators | None = None,
-    plant: ca.Function | None = None,
+    plant: ca.Function | None = None, drive: ca.Function | None = None, measure: ca.Function | None = None,
 ) -> ClosedLoop:
     """Connect ``law`` to the plant with the robot's TRUE motors (``dynamics.robot.actuators`` unless given).
 
     ``plant(xp[3n], u[n], p[np]) -> dxp[3n]`` (``controllers.parametric``) replaces the plant of
     fixed numbers by one whose parameters ``p`` are part of the state, x = [q, dq, I, p, xc]
     with p' = 0, so one compiled loop serves every value; ``law`` must then take the same p
-    as its last input.
+    as its last input. With such a plant, ``drive(xp[3n], u, p) -> u_applied`` and
+    ``measure(xp[3n], p) -> (q_m, I_m)`` add the drive's clamps and the sensors
+    (``controllers.imperfections``): the plant gets ``u_applied``, the law ``q_m`` and ``I_m``;
+    ``rhs_switched_unlimited`` is the loop without the clamps and y gains
+    ``IMPERFECT_OUTPUT_LAYOUT``'s three parts.
     """
     n = dynamics.n
     if law.n != n or reference.n != n:
@@ -141,18 +156,29 @@ def closed_loop(
     s = ca.SX.sym("s", n)
     q, dq, current = xp[:n], xp[n : 2 * n], xp[2 * n : 3 * n]
     p = [] if plant is None else [xp[3 * n :]]
+    if (drive is not None or measure is not None) and plant is None:
+        raise ValueError("drive and measure need a plant with run-time parameters (controllers.parametric)")
     ref = reference.function(t)
-    args = [q, dq, current, *ref, xc]
+    q_seen, current_seen = (q, current) if measure is None else measure(xp[: 3 * n], p[0])
+    args = [q_seen, dq, current_seen, *ref, xc]
     u_sw, dxc_sw, Id, dId, Itilde = law.step_switched(*args, s, *p)
     switch = law.switching(*args, *p)
     x = ca.vertcat(xp, xc)
+    u_applied = u_in if drive is None else drive(xp[: 3 * n], u_in, p[0])
     if plant is None:
         dxp_of_u = plant_rhs(dynamics, actuators, xp, u_in)
     else:
-        dxp_of_u = ca.vertcat(plant(xp[: 3 * n], u_in, p[0]), ca.SX.zeros(n_par, 1))
+        dxp_of_u = ca.vertcat(plant(xp[: 3 * n], u_applied, p[0]), ca.SX.zeros(n_par, 1))
     dx_sw = ca.vertcat(ca.substitute(dxp_of_u, u_in, u_sw), dxc_sw)
-    named = {"u": u_sw, "Id": Id, "Itilde": Itilde, "dId": dId, "qd": ref[0], "dqd": ref[1]}
-    y_sw = ca.vertcat(*(named[part] for part in OUTPUT_LAYOUT))
+    named = {"u": u_sw, "Id": Id, "Itilde": Itilde, "dId": dId, "qd": ref[0], "dqd": ref[1],
+             "u_applied": ca.substitute(u_applied, u_in, u_sw), "q_measured": q_seen, "I_measured": current_seen}
+    layout = OUTPUT_LAYOUT if drive is None and measure is None else IMPERFECT_OUTPUT_LAYOUT
+    y_sw = ca.vertcat(*(named[part] for part in layout))
+    unlimited = None
+    if drive is not None:
+        ideal = ca.vertcat(ca.substitute(plant(xp[: 3 * n], u_in, p[0]), u_in, u_sw), ca.SX.zeros(n_par, 1), dxc_sw)
+        unlimited = ca.Function(f"{dynamics.robot_name}_{law.name}_rhs_switched_unlimited", [t, x, s], [ideal],
+                                ["t", "x", "s"], ["dx"])
     # The law as it stands: the switching vector is the law's own sgn(I~) (or boundary layer).
     u, dxc, dx, y = ca.substitute([u_sw, dxc_sw, dx_sw, y_sw], [s], [switch])
     name = f"{dynamics.robot_name}_{law.name}"
@@ -174,4 +200,6 @@ def closed_loop(
         outputs=ca.Function(f"{name}_outputs", [t, x], [y], ["t", "x"], ["y"]),
         outputs_switched=ca.Function(f"{name}_outputs_switched", [t, x, s], [y_sw], ["t", "x", "s"], ["y"]),
         n_parameters=n_par,
+        rhs_switched_unlimited=unlimited,
+        output_layout=layout,
     )

@@ -35,6 +35,7 @@ from robot_models.spatial import model_standard_parameters
 
 from .closed_loop import ClosedLoop, closed_loop, current_rates, plant_rhs
 from .gains import Gains
+from .imperfections import Imperfections, drive_voltage, layout_entries, measured
 from .laws import _initial_alpha_hat, build, law_spec
 from .reference import Reference
 
@@ -91,15 +92,16 @@ def initial_layout(n: int, m: int) -> ParameterLayout:
     return ParameterLayout((("delta_hat0", 3), ("alpha_hat0", n * m)))
 
 
-def parameter_layout(n: int, m: int, n_inertial: int, epsilon: bool) -> ParameterLayout:
+def parameter_layout(n: int, m: int, n_inertial: int, epsilon: bool, imperfections: bool = False) -> ParameterLayout:
     """The layout of p, carried in the state, for n joints and n_inertial standard parameters;
-    ``epsilon`` for a boundary-layer law (its width is then a run-time parameter too)."""
+    ``epsilon`` for a boundary-layer law (its width is then a run-time parameter too);
+    ``imperfections`` appends the drive and sensor levels (``controllers.imperfections``)."""
     gains = [("kappa", 1), ("gamma", 1), ("Gamma", n), ("sigma", 1), ("eta", 3)]
     if epsilon:
         gains.append(("epsilon", 1))
     nominal = [(name, n) for name in NOMINAL_ENTRIES]
     true = [(name, n) for name in TRUE_ENTRIES[:-1]] + [("pi", n_inertial)]
-    return ParameterLayout(tuple(gains + nominal + true))
+    return ParameterLayout(tuple(gains + nominal + true + (layout_entries(n) if imperfections else [])))
 
 
 @dataclass(frozen=True, eq=False)
@@ -153,17 +155,23 @@ class ParametricLoop:
         start = 3 * self.loop.n
         return slice(start, start + self.layout.size)
 
+    def state_row(self, name: str) -> int:
+        """The first row of parameter ``name`` in the state x (KeyError if the layout lacks it)."""
+        return 3 * self.loop.n + self.layout.slices()[name].start
 
-def parametric_closed_loop(dynamics: Dynamics, law: str, reference: Reference, boundary_layer: bool) -> ParametricLoop:
+
+def parametric_closed_loop(dynamics: Dynamics, law: str, reference: Reference, boundary_layer: bool,
+                           imperfections: bool = False) -> ParametricLoop:
     """The registered law ``law`` on ``dynamics``' structure with every number a parameter.
 
     ``boundary_layer`` selects the law's boundary-layer variant (epsilon a parameter) for the
-    switching laws; it has no effect on laws without a robust term.
+    switching laws; it has no effect on laws without a robust term. ``imperfections`` adds the
+    drive's clamps and the sensors of ``controllers.imperfections``, their levels parameters too.
     """
     spec = law_spec(law)
     n, m = dynamics.n, dynamics.regressor.m
     n_inertial = model_standard_parameters(dynamics.robot.model).size
-    layout = parameter_layout(n, m, n_inertial, epsilon=spec.switches and boundary_layer)
+    layout = parameter_layout(n, m, n_inertial, epsilon=spec.switches and boundary_layer, imperfections=imperfections)
     initial = initial_layout(n, m)
     p, p0 = ca.SX.sym("p", layout.size), ca.SX.sym("p0", initial.size)
     part = {**layout.split(p), **initial.split(p0)}
@@ -178,7 +186,14 @@ def parametric_closed_loop(dynamics: Dynamics, law: str, reference: Reference, b
     dxp = plant_rhs(dynamics, motors, xp, u,  # type: ignore[arg-type]
                     forward=lambda q, dq, tau: forward(q, dq, tau, true["pi"], true["J"]))
     plant = ca.Function(f"{dynamics.robot_name}_parametric_plant", [xp, u, pp], [dxp], ["xp", "u", "p"], ["dxp"])
-    loop = closed_loop(dynamics, control, reference, plant=plant)
+    drive = measure = None
+    if imperfections:
+        q, dq, current = xp[:n], xp[n : 2 * n], xp[2 * n : 3 * n]
+        applied = drive_voltage(u, current, dq, true["R"], true["Ke"], true["voltage_limit"], true["current_limit"])
+        drive = ca.Function(f"{dynamics.robot_name}_drive", [xp, u, pp], [applied], ["xp", "u", "p"], ["u_applied"])
+        q_m, current_m = measured(q, current, true["encoder_step"], true["noise_std"], true["noise"])
+        measure = ca.Function(f"{dynamics.robot_name}_sensors", [xp, pp], [q_m, current_m], ["xp", "p"], ["q_m", "I_m"])
+    loop = closed_loop(dynamics, control, reference, plant=plant, drive=drive, measure=measure)
 
     x = ca.SX.sym("x", loop.nx)
     at = layout.slices()
@@ -217,10 +232,12 @@ class ParameterSet:
     actuators: Actuators
     inertial: np.ndarray
     alpha_hat0: np.ndarray
+    imperfections: Imperfections = Imperfections()
 
     def __post_init__(self) -> None:
         for label, value, kind in (("gains", self.gains, Gains), ("nominal", self.nominal, Actuators),
-                                   ("actuators", self.actuators, Actuators)):
+                                   ("actuators", self.actuators, Actuators),
+                                   ("imperfections", self.imperfections, Imperfections)):
             if not isinstance(value, kind):
                 raise TypeError(f"ParameterSet.{label} must be {kind.__name__}, got {type(value).__name__}")
         object.__setattr__(self, "alpha_hat0", _finite_vector("ParameterSet.alpha_hat0", self.alpha_hat0))
@@ -237,7 +254,8 @@ class ParameterSet:
 
     @classmethod
     def of(cls, dynamics: Dynamics, gains: Gains, nominal: Actuators | None = None,
-           actuators: Actuators | None = None, inertial: np.ndarray | None = None) -> "ParameterSet":
+           actuators: Actuators | None = None, inertial: np.ndarray | None = None,
+           imperfections: Imperfections | None = None) -> "ParameterSet":
         """A set for ``dynamics``' robot: the robot's nominal and true motors and its model's
         standard parameters unless given; alpha_hat0 from the nominal model when the gains leave it None."""
         robot = dynamics.robot
@@ -246,7 +264,8 @@ class ParameterSet:
         gains.check_sizes(dynamics.n, dynamics.regressor.m)
         pi = model_standard_parameters(robot.model) if inertial is None else inertial
         return cls(gains=gains, nominal=nominal, actuators=actuators, inertial=np.asarray(pi, dtype=float),
-                   alpha_hat0=_initial_alpha_hat(dynamics, gains, nominal))
+                   alpha_hat0=_initial_alpha_hat(dynamics, gains, nominal),
+                   imperfections=imperfections if imperfections is not None else Imperfections())
 
     def values(self) -> dict[str, np.ndarray | float]:
         """Every named parameter of :func:`parameter_layout` (epsilon only when set)."""
@@ -262,11 +281,18 @@ class ParameterSet:
         out["pi"] = self.inertial
         return out
 
-    def vector(self, layout: ParameterLayout, switches: bool = True) -> np.ndarray:
+    def vector(self, layout: ParameterLayout, switches: bool = True, dt: float | None = None,
+               mode: str = "continuous") -> np.ndarray:
         """p for ``layout``; ValueError when the set does not fit the compiled loop. ``switches``:
-        the loop's law has the robust term (else a given epsilon is unused and dropped)."""
+        the loop's law has the robust term (else a given epsilon is unused and dropped); ``dt``
+        and ``mode`` of the run set the noise period of a loop with imperfections."""
         values = self.values()
         entries = dict(layout.entries)
+        if "noise" in entries:
+            values.update(self.imperfections.values(self.actuators.n, dt=dt, mode=mode))
+        elif self.imperfections.active:
+            raise ValueError(f"the imperfections {self.imperfections.as_dict()} need a simulator compiled with "
+                             "them (ParametricSimulator.build(..., imperfections=True))")
         if "epsilon" in values and "epsilon" not in entries:
             if switches:
                 raise ValueError(

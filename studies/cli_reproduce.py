@@ -24,6 +24,32 @@ def _add_run_options(p: argparse.ArgumentParser, default_out: str) -> None:
     p.add_argument("--scheme", choices=("exponential", "rk4"), default=None,
                    help="integration scheme: exponential (the currents' R/L exact, default) or rk4")
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    g = p.add_argument_group("drive and sensor imperfections (controllers.imperfections; any of them runs the "
+                             "parametric simulator)")
+    g.add_argument("--voltage-limit", type=float, nargs="+", default=None, metavar="V",
+                   help="the drive saturates the applied voltage at +-V (one value, or one per joint)")
+    g.add_argument("--current-limit", type=float, nargs="+", default=None, metavar="A",
+                   help="the drive clamps the voltage to Ke*dq +- R*A, so |I| does not grow beyond A")
+    g.add_argument("--encoder-counts", type=int, default=None, metavar="N",
+                   help="the controller sees angles quantised to 2*pi/N (counts per revolution)")
+    g.add_argument("--current-noise", type=float, default=None, metavar="STD",
+                   help="Gaussian current-sensor noise of standard deviation STD [A]")
+    g.add_argument("--noise-seed", type=int, default=0, help="seed of the current-sensor noise (default 0)")
+    g.add_argument("--noise-dt", type=float, default=None, metavar="S",
+                   help="continuous mode: a new noise draw every S seconds (default 1e-4; sampled: every sample)")
+    g.add_argument("--delay", action="store_true", help="one sample of computation delay (needs --sampled)")
+
+
+def _imperfections(args: argparse.Namespace):
+    """The imperfections of the command line (all off when no flag is given)."""
+    from controllers.imperfections import DEFAULT_NOISE_DT, Imperfections
+
+    def joints(v):
+        return None if v is None else (v[0] if len(v) == 1 else tuple(v))
+
+    return Imperfections(voltage_limit=joints(args.voltage_limit), current_limit=joints(args.current_limit),
+                         encoder_counts=args.encoder_counts, current_noise_std=args.current_noise or 0.0,
+                         noise_seed=args.noise_seed, noise_dt=args.noise_dt or DEFAULT_NOISE_DT, delay=args.delay)
 
 
 def _scenario(args: argparse.Namespace, base):
@@ -45,6 +71,9 @@ def _scenario(args: argparse.Namespace, base):
         changes["sample_dt"] = args.sampled
     if args.epsilon is not None:
         changes["gains"] = base.gains.replace(epsilon=args.epsilon)
+    imperfections = _imperfections(args)
+    if imperfections.active:
+        changes["imperfections"] = imperfections
     return base.replace(**changes) if changes else base
 
 
@@ -52,8 +81,10 @@ def _summary(reproduction) -> None:
     metrics = reproduction.metrics
     for law, m in metrics["laws"].items():
         label = list(m["rms_error_deg"])[-1]
+        drive = (f" (applied {m['max_abs_applied_voltage']:.3g} V, drive clamps {100 * m['saturated_fraction']:.1f} % of the time)"
+                 if "saturated_fraction" in m else "")
         echo(f"{law:14s} RMS error {label} s: {', '.join(f'{v:.4f}' for v in m['rms_error_deg'][label])} deg"
-              f"   max |u| {m['max_abs_voltage']:.3g} V   {m['steps']} steps in {m['wall_s']:.2f} s")
+              f"   max |u| {m['max_abs_voltage']:.3g} V{drive}   {m['steps']} steps in {m['wall_s']:.2f} s")
     if "step_halving" in metrics:
         h = metrics["step_halving"]
         echo(f"step halving: largest change {h['max_change_deg']:.2e} deg (tolerance {h['tolerance_deg']}): "

@@ -39,7 +39,12 @@ def law_metrics(run: LawRun, horizon: float) -> dict[str, object]:
         rms[label] = np.sqrt(np.mean(err[mask] ** 2, axis=0)).tolist()
     settled = t > CURRENT_SETTLING_S
     current_error = y["Itilde"]
+    drive = {}
+    if "u_applied" in y:  # a loop with drive limits (controllers.imperfections)
+        drive = {"max_abs_applied_voltage": float(np.abs(y["u_applied"]).max()),
+                 "saturated_fraction": saturated_fraction(y["u"], y["u_applied"])}
     return {
+        **drive,
         "max_abs_error_deg": max_abs,
         "rms_error_deg": rms,
         "final_alpha_hat": parts["alpha_hat"][-1].tolist(),
@@ -50,6 +55,12 @@ def law_metrics(run: LawRun, horizon: float) -> dict[str, object]:
         "dt": float(run.result.dt),
         "wall_s": float(run.result.wall_s),
     }
+
+
+def saturated_fraction(command: np.ndarray, applied: np.ndarray) -> float:
+    """The fraction of the logged instants at which the drive clamps the command of at least one
+    joint (applied voltage != command; the voltage limit or the current limit acting)."""
+    return float(np.mean(np.any(applied != command, axis=1)))
 
 
 def scenario_metrics(run: ScenarioRun) -> dict[str, object]:

@@ -21,8 +21,10 @@ import numpy as np
 
 import robot_models
 from robot_models import Actuators
+from codegen.sim_problem import DriverRows
 from codegen.simulator import CompiledSimulator, SimulationResult, compile_simulator
 from controllers import ClosedLoop, Gains
+from controllers.imperfections import Imperfections
 from controllers.laws import law_spec
 from controllers.parametric import ParameterSet, ParametricLoop, parametric_closed_loop
 
@@ -35,6 +37,7 @@ GAIN_FIELDS = tuple(f.name for f in dataclasses.fields(Gains))
 TRUE_MOTOR_FIELDS = ("L", "R", "Ke", "KN", "J")
 NOMINAL_MOTOR_FIELDS = {"L0": "L", "R0": "R", "Ke0": "Ke"}
 WHOLE = ("gains", "actuators", "nominal", "inertial")
+IMPERFECTION_FIELDS = ("imperfections", *(f.name for f in dataclasses.fields(Imperfections)))
 
 
 def parameter_set(scenario: Scenario, dynamics: robot_models.Dynamics, **overrides: object) -> ParameterSet:
@@ -45,10 +48,12 @@ def parameter_set(scenario: Scenario, dynamics: robot_models.Dynamics, **overrid
     ``J``, one value per joint) or ``actuators``; a nominal one (``L0``, ``R0``, ``Ke0``) or
     ``nominal``; ``inertial`` (the true standard parameters pi); any other name is a catalogue
     override of the robot (e.g. ``load_mass`` of the two-link arm), applied on top of
-    ``scenario.robot_overrides``, which sets the true model (and the nominal one it defines).
+    ``scenario.robot_overrides``, which sets the true model (and the nominal one it defines);
+    ``imperfections`` or one of its fields (``voltage_limit``, ``current_noise_std``, ...)
+    replaces ``scenario.imperfections``.
     """
     robot_changes = {k: v for k, v in overrides.items()
-                     if k not in (*GAIN_FIELDS, *TRUE_MOTOR_FIELDS, *NOMINAL_MOTOR_FIELDS, *WHOLE)}
+                     if k not in (*GAIN_FIELDS, *TRUE_MOTOR_FIELDS, *NOMINAL_MOTOR_FIELDS, *WHOLE, *IMPERFECTION_FIELDS)}
     if robot_changes or scenario.robot_overrides:  # the scenario's own overrides hold for every set
         robot = robot_models.load_robot(scenario.robot, **{**dict(scenario.robot_overrides), **robot_changes})
         if robot.n != dynamics.n:
@@ -70,8 +75,14 @@ def parameter_set(scenario: Scenario, dynamics: robot_models.Dynamics, **overrid
     actuators = _motors(actuators, {k: k for k in TRUE_MOTOR_FIELDS}, overrides, "true motors")  # type: ignore[arg-type]
     nominal = _motors(nominal, NOMINAL_MOTOR_FIELDS, overrides, "nominal motors")  # type: ignore[arg-type]
     inertial = overrides.get("inertial")
+    imperfections = overrides.get("imperfections", scenario.imperfections)
+    if not isinstance(imperfections, Imperfections):
+        raise TypeError(f"imperfections must be controllers.imperfections.Imperfections, got {type(imperfections).__name__}")
+    changes = {k: overrides[k] for k in IMPERFECTION_FIELDS if k in overrides and k != "imperfections"}
+    if changes:
+        imperfections = imperfections.replace(**changes)
     return ParameterSet.of(dynamics, gains, nominal, actuators,  # type: ignore[arg-type]
-                           None if inertial is None else np.asarray(inertial, dtype=float))
+                           None if inertial is None else np.asarray(inertial, dtype=float), imperfections)
 
 
 def _motors(base: Actuators, fields: dict[str, str], overrides: dict[str, object], label: str) -> Actuators:
@@ -103,21 +114,34 @@ class ParametricSimulator:
     build_seconds: float
 
     @classmethod
-    def build(cls, scenario: Scenario, law: str, dynamics: robot_models.Dynamics | None = None) -> "ParametricSimulator":
+    def build(cls, scenario: Scenario, law: str, dynamics: robot_models.Dynamics | None = None,
+              compiler: str | None = None, imperfections: bool | None = None) -> "ParametricSimulator":
         """Derive (unless ``dynamics`` is given), build the parametric loop of ``law`` and compile
         it (or load it from the cache). The boundary-layer variant is chosen by
-        ``scenario.gains.epsilon``; everything else in the scenario's gains is a run-time value."""
+        ``scenario.gains.epsilon``; everything else in the scenario's gains is a run-time value.
+        ``compiler``: the compiler path of a library shipped into the cache (``studies.sweep``).
+        ``imperfections`` compiles the drive's clamps and the sensors in (their levels run-time
+        values, ``controllers.imperfections``); None: when the scenario has any."""
         start = time.perf_counter()
         if dynamics is None:
             robot = robot_models.load_robot(scenario.robot, **dict(scenario.robot_overrides))
             dynamics = robot_models.derive(robot)
         boundary_layer = scenario.gains.epsilon is not None
-        parametric = parametric_closed_loop(dynamics, law, scenario.build_reference(dynamics.n), boundary_layer)
+        if imperfections is None:
+            imperfections = scenario.imperfections.active
+        parametric = parametric_closed_loop(dynamics, law, scenario.build_reference(dynamics.n), boundary_layer,
+                                            imperfections=imperfections)
         loop = parametric.loop
         rates = parametric.rates if scenario.scheme == "exponential" else None
-        problem = problem_of(loop, scenario.switching, scenario.scheme, rates=rates)
-        name = f"{dynamics.robot_name}_{loop.law.name}_{scenario.switching}_{scenario.scheme}_parametric_sim"
-        simulator = compile_simulator(problem, name=name)
+        rows = None
+        if imperfections:
+            at = parametric.state_row
+            rows = DriverRows(noise=at("noise"), noise_count=dynamics.n, seed=at("noise_seed"),
+                              every=at("noise_every"), delay=at("delay"))
+        problem = problem_of(loop, scenario.switching, scenario.scheme, rates=rates, rows=rows)
+        suffix = "_imperfect" if imperfections else ""
+        name = f"{dynamics.robot_name}_{loop.law.name}_{scenario.switching}_{scenario.scheme}_parametric{suffix}_sim"
+        simulator = compile_simulator(problem, name=name, compiler=compiler)
         return cls(scenario=scenario, law=law, dynamics=dynamics, parametric=parametric,
                    simulator=simulator, build_seconds=time.perf_counter() - start)
 
@@ -139,7 +163,10 @@ class ParametricSimulator:
         if not isinstance(parameters, ParameterSet):
             raise TypeError(f"parameters must be a controllers.parametric.ParameterSet, got {type(parameters).__name__}")
         loop = self.loop
-        p = parameters.vector(self.parametric.layout, switches=law_spec(self.law).switches)
+        if parameters.imperfections.delay and s.mode != "sampled":
+            raise ValueError("a computation delay of one sample needs the sampled mode (Scenario.mode='sampled', "
+                             "rled: --sampled TS)")
+        p = parameters.vector(self.parametric.layout, switches=law_spec(self.law).switches, dt=s.dt, mode=s.mode)
         p0 = self.parametric.initial.pack(parameters.values())
         x0 = loop.initial_state(np.asarray(s.q0), s.dq0, s.I0, parameters=p, initial_parameters=p0)
         bound = np.full(loop.nx, float(s.bound))

@@ -10,7 +10,7 @@ import casadi as ca
 import numpy as np
 
 import robot_models
-from codegen.sim_problem import ClosedLoopProblem
+from codegen.sim_problem import ClosedLoopProblem, DriverRows
 from codegen.schemes import SCHEMES
 from codegen.sliding import exponential_switching_hold, implicit_switching_hold, switching_rates
 from codegen.simulator import SimulationDiverged, SimulationResult, compile_simulator
@@ -66,7 +66,7 @@ def current_decay(loop: ClosedLoop) -> np.ndarray:
 
 def problem_of(
     loop: ClosedLoop, switching: str = "implicit", scheme: str = "exponential",
-    rates: ca.Function | None = None,
+    rates: ca.Function | None = None, rows: DriverRows | None = None,
 ) -> ClosedLoopProblem:
     """The simulator's description of a closed loop.
 
@@ -80,6 +80,8 @@ def problem_of(
     predicted through the RK4 step. ``rates(x) -> lambda`` (a loop with run-time parameters,
     ``controllers.parametric``) gives the exponential scheme's R/L from the state, for the
     step-ahead sign and the boundary layer's rates; each run then passes its numbers as ``decay``.
+    The step-ahead sign is chosen from ``loop.rhs_for_hold``, the loop without the drive's clamps
+    (``controllers.imperfections``); ``rows`` are the state rows of the sensor noise and the delay.
     """
     if scheme not in SCHEMES:
         raise ValueError(f"scheme must be one of {SCHEMES}, got {scheme!r}")
@@ -89,23 +91,23 @@ def problem_of(
     if not loop.law.discontinuous:
         rhs, hold, outputs = loop.rhs, None, loop.outputs
         if decay is not None and loop.law.gains.epsilon is not None:
-            rows = range(2 * loop.n, 3 * loop.n)
-            linear = switching_rates(loop.rhs_switched, loop.switching, loop.surface, lam, list(rows),
+            current_rows = range(2 * loop.n, 3 * loop.n)
+            linear = switching_rates(loop.rhs_switched, loop.switching, loop.surface, lam, list(current_rows),
                                      name=f"{loop.rhs.name()}_rates")
     elif switching == "implicit":
         rhs = loop.rhs_switched
         name = f"{loop.rhs.name()}_implicit_hold"
         if decay is None:
-            hold = implicit_switching_hold(rhs, loop.surface, name=name)
+            hold = implicit_switching_hold(loop.rhs_for_hold, loop.surface, name=name)
         else:
-            hold = exponential_switching_hold(rhs, loop.surface, lam, name=name)
+            hold = exponential_switching_hold(loop.rhs_for_hold, loop.surface, lam, name=name)
         outputs = loop.outputs_switched
     elif switching == "held":
         rhs, hold, outputs = loop.rhs_switched, loop.switching, loop.outputs_switched
     else:
         raise ValueError(f"switching must be 'implicit' or 'held', got {switching!r}")
     return ClosedLoopProblem(rhs=rhs, hold=hold, plant=loop.plant, controller=loop.controller,
-                             outputs=outputs, decay=decay, linear=linear)
+                             outputs=outputs, decay=decay, linear=linear, rows=rows or DriverRows())
 
 
 def run_scenario(
@@ -127,26 +129,31 @@ def run_scenario(
     runs: dict[str, LawRun] = {}
     for name in scenario.laws:
         t_build = time.perf_counter()
-        law = build_law(name, dynamics, gains)
-        loop = closed_loop(dynamics, law, reference)
-        simulator = compile_simulator(
-            problem_of(loop, scenario.switching, scenario.scheme),
-            name=f"{dynamics.robot_name}_{law.name}_{scenario.switching}_{scenario.scheme}_sim",
-        )
-        build_seconds = time.perf_counter() - t_build
-        x0 = loop.initial_state(np.asarray(scenario.q0), scenario.dq0, scenario.I0)
-        log.info("simulating %s on %s for %.3g s at dt=%.3g", law.name, dynamics.robot_name, scenario.horizon, scenario.dt)
-        try:
-            result = simulator.run(
-                x0,
-                horizon=scenario.horizon,
-                dt=scenario.dt,
-                log_dt=scenario.log_dt,
-                mode=scenario.mode,
-                sample_dt=scenario.sample_dt,
-                bound=scenario.bound,
-                progress=progress,
+        if scenario.imperfections.active:  # drive and sensor imperfections: the parametric loop has them
+            from .parametric import ParametricSimulator
+
+            parametric = ParametricSimulator.build(scenario, name, dynamics, imperfections=True)
+            loop, build_seconds = parametric.loop, time.perf_counter() - t_build
+
+            def simulate() -> SimulationResult:
+                return parametric.run(progress=progress)
+        else:
+            law = build_law(name, dynamics, gains)
+            loop = closed_loop(dynamics, law, reference)
+            simulator = compile_simulator(
+                problem_of(loop, scenario.switching, scenario.scheme),
+                name=f"{dynamics.robot_name}_{law.name}_{scenario.switching}_{scenario.scheme}_sim",
             )
+            build_seconds = time.perf_counter() - t_build
+            x0 = loop.initial_state(np.asarray(scenario.q0), scenario.dq0, scenario.I0)
+
+            def simulate() -> SimulationResult:
+                return simulator.run(x0, horizon=scenario.horizon, dt=scenario.dt, log_dt=scenario.log_dt,
+                                     mode=scenario.mode, sample_dt=scenario.sample_dt, bound=scenario.bound,
+                                     progress=progress)
+        log.info("simulating %s on %s for %.3g s at dt=%.3g", name, dynamics.robot_name, scenario.horizon, scenario.dt)
+        try:
+            result = simulate()
         except SimulationDiverged as exc:
             completed = ScenarioRun(scenario=scenario, dynamics=dynamics, runs=runs, wall_s=time.perf_counter() - start)
             partial = LawRun(law=name, loop=loop, result=exc.result, build_seconds=build_seconds)

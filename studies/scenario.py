@@ -9,6 +9,7 @@ from typing import TYPE_CHECKING, Callable, Mapping
 import numpy as np
 
 from controllers import Gains, Reference, law_names, paper_reference, sinusoid_reference
+from controllers.imperfections import Imperfections
 
 DEFAULT_DT = 5e-5
 """Default step [s] of the default (exponential) scheme for the sgn and torque-level laws."""
@@ -52,7 +53,9 @@ class Scenario:
     ``robot_overrides`` go to ``robot_models.load_robot``. ``gains`` are the controller's (the
     paper's by default); ``figures`` names the figure set of ``studies.figures.FIGURE_SETS``.
     ``scheme`` is "exponential" (the currents' R/L integrated exactly, default) or "rk4";
-    ``dt`` None takes :func:`default_dt`.
+    ``dt`` None takes :func:`default_dt`. ``imperfections`` (``controllers.imperfections``): drive
+    limits and sensor effects, none by default; with any, the scenario runs on the parametric
+    simulator (``studies.parametric``).
     """
 
     robot: str = "two_link_benchmark"
@@ -72,6 +75,7 @@ class Scenario:
     bound: float = 1e6
     switching: str = "implicit"
     scheme: str = "exponential"
+    imperfections: Imperfections = field(default_factory=Imperfections)
 
     def __post_init__(self) -> None:
         if self.scheme not in SCHEMES:
@@ -97,6 +101,10 @@ class Scenario:
             raise ValueError(f"Scenario.reference must be 'paper' or 'sinusoid', got {self.reference!r}")
         if not self.laws:
             raise ValueError("Scenario.laws is empty; name at least one of " + ", ".join(law_names()))
+        if not isinstance(self.imperfections, Imperfections):
+            raise TypeError(f"Scenario.imperfections must be an Imperfections, got {type(self.imperfections).__name__}")
+        if self.imperfections.delay and self.mode != "sampled":
+            raise ValueError("Scenario.imperfections.delay (one sample of computation delay) needs mode='sampled'")
 
     def replace(self, **changes: object) -> "Scenario":
         """A copy with fields replaced (validated again); a default step follows a new scheme or gains."""
@@ -132,6 +140,7 @@ class Scenario:
             "bound": self.bound,
             "switching": self.switching,
             "scheme": self.scheme,
+            **({"imperfections": self.imperfections.as_dict()} if self.imperfections.active else {}),
         }
 
 

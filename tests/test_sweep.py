@@ -102,7 +102,9 @@ def serial_sweep(tmp_path_factory):
     ("[sweep]\nshuffle = true\n", "sweep.shuffle"),
     ("[base]\nhorizon = -1.0\n", "base.horizon"),
     ("[base]\nhorison = 1.0\n", "base.horison"),
-    ("[dimensions]\nvoltage_limit = [24.0]\n", "dimensions.voltage_limit"),
+    ("[dimensions]\nvoltage_limt = [24.0]\n", "dimensions.voltage_limt"),
+    ("[base]\ndelay = 1\n", "base.delay must be true or false"),
+    ("[base]\nnoise_seed = 1.5\n", "base.noise_seed"),
     ("[sweep]\nmode = \"grid\"\nseed = = 3\n", "line 3"),
 ])
 def test_malformed_spec_names_the_key_or_line(text, names):
@@ -111,7 +113,7 @@ def test_malformed_spec_names_the_key_or_line(text, names):
     assert names in str(info.value) and "bad.toml" in str(info.value)
 
 
-def test_presets_parse_and_voltage_limits_refuses_clearly():
+def test_presets_parse_and_need_one_library_per_law_and_reference():
     robustness = load_spec("paper-robustness")
     assert robustness.samples == 200 and robustness.horizon == 10.0
     assert robustness.laws == ("full", "simplified", "torque_level")
@@ -121,8 +123,14 @@ def test_presets_parse_and_voltage_limits_refuses_clearly():
     assert all(0.0 <= s["load_mass"] <= 60.0 and abs(s["rel_R_joint1"]) <= 0.2 for s in plan)
     exact = load_spec("exact-vs-simplified")
     assert exact.laws == ("full", "simplified") and len(sample_plan(exact)) == 8
-    with pytest.raises(SpecError, match="voltage_limit.*not modelled by the compiled simulator"):
-        load_spec("paper-voltage-limits")
+    limits = load_spec("paper-voltage-limits")
+    assert [s["voltage_limit"] for s in sample_plan(limits)] == [0.0, 24.0, 48.0, 100.0, 200.0, 400.0]
+    # the limit is a run-time value: one library per law for the whole grid (and for 200 robustness samples)
+    from studies.sweep.evaluate import sweep_variants
+
+    assert [v.law for v, _ in sweep_variants(limits, sample_plan(limits))] == ["full", "simplified", "torque_level"]
+    assert all(v.imperfections for v, _ in sweep_variants(limits, sample_plan(limits)))
+    assert len(sweep_variants(robustness, plan)) == 3 and len(sweep_variants(exact, sample_plan(exact))) == 16
     assert set(PRESETS) == {"paper-robustness", "paper-voltage-limits", "exact-vs-simplified"}
 
 
@@ -188,6 +196,77 @@ def test_adapter_maps_parameters_onto_plant_gains_and_reference():
     assert scenario.frequency_scale == 2.0 and scenario.horizon == 0.5
     assert np.allclose(np.rad2deg(scenario.q0), [-20.0, -60.0])
     assert "load 33.0 kg" in dynamics.robot.description
+
+
+def test_parametric_rows_match_the_constant_folded_scenario():
+    """The oracle: the same sample as a constant-folded scenario (every number compiled into its C)."""
+    from studies.metrics import law_metrics
+    from studies.run import run_scenario
+    from studies.sweep.evaluate import _flatten, evaluate_sample, metric_columns
+
+    base = {"horizon": 0.1, "q0_deg": [-20.0, -60.0]}
+    params = {"load_mass": 33.0, "rel_R_joint2": 0.1, "rel_Ke": -0.2, "kappa": 5.0, "Gamma": 7.0,
+              "frequency_scale": 2.0}
+    metrics = ("rms_error", "max_abs_error", "max_abs_voltage", "max_abs_current_error")
+    columns = metric_columns(metrics, 0.1, 2)
+    [row] = evaluate_sample(base, ["full"], metrics, columns, params)
+    scenario, dynamics = scenario_of(base, ["full"], params)
+    expected = _flatten(law_metrics(run_scenario(scenario, dynamics=dynamics, progress=False).runs["full"], 0.1), metrics)
+    assert row["status"] == "ok"
+    for column, value in expected.items():
+        assert row[column] == pytest.approx(value, rel=1e-9, abs=1e-12), column
+
+
+def _count_compiles(monkeypatch) -> list[str]:
+    import codegen.compiler
+
+    calls: list[str] = []
+    real = codegen.compiler._run_compiler
+
+    def counting(cmd, what):
+        calls.append(what)
+        return real(cmd, what)
+
+    monkeypatch.setattr(codegen.compiler, "_run_compiler", counting)
+    return calls
+
+
+def test_sweep_compiles_each_library_once_and_ships_it_to_a_worker_without_cache(tmp_path, monkeypatch):
+    """A cold cache: the libraries are compiled before the first batch, none after (asserted on the
+    compiler calls); a worker with its own empty cache and no C compiler runs on the shipped ones."""
+    from dask.distributed import LocalCluster
+
+    import studies.sweep.evaluate as evaluate
+
+    monkeypatch.setenv("RLED_CACHE_DIR", str(tmp_path / "cache"))
+    monkeypatch.setattr(evaluate, "_SIMULATORS", {})
+    monkeypatch.setattr(evaluate, "_INSTALLED", set())
+    calls = _count_compiles(monkeypatch)
+    at_batch: list[int] = []
+    real_batch = evaluate.evaluate_batch
+
+    def recording(task, libraries=None):
+        at_batch.append(len(calls))
+        return real_batch(task, libraries)
+
+    import studies.sweep.runner as runner
+
+    monkeypatch.setattr(runner, "evaluate_batch", recording)
+    spec = parse_toml(TINY.replace("samples = 3", "samples = 4"), name="compile-once")
+    outcome = run_sweep(spec, tmp_path / "serial", workers=0, progress=False)
+    # two laws x two reference frequencies; the plant, gains and load of the 4 samples are run-time values
+    assert outcome.libraries == 4 and outcome.libraries_compiled == 4
+    assert len(calls) == 4 and at_batch == [4] * 4, "a library was compiled after the tasks started"
+    expected = _rows(tmp_path / "serial" / "results.parquet")
+
+    worker_cache = tmp_path / "worker_cache"
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=True, scheduler_port=0, dashboard_address=None,
+                      env={"RLED_CACHE_DIR": str(worker_cache), "CC": str(tmp_path / "no-compiler")}) as cluster:
+        shipped = run_sweep(spec, tmp_path / "shipped", scheduler=cluster.scheduler_address, progress=False)
+    assert shipped.libraries_compiled == 0 and len(calls) == 4
+    assert _rows(tmp_path / "shipped" / "results.parquet") == expected
+    entries = sorted(p.name for p in worker_cache.iterdir() if not p.name.startswith("."))
+    assert len(entries) == 4 and all(list((worker_cache / e).glob("lib*.so")) for e in entries)
 
 
 # --- running ------------------------------------------------------------------------------------
@@ -316,10 +395,11 @@ def test_ctrl_c_keeps_finished_batches_and_resume_completes(tmp_path, monkeypatc
     import signal
     import time
 
-    monkeypatch.setenv("RLED_CACHE_DIR", str(tmp_path / "cache"))  # cold: every batch compiles (seconds)
     spec = tmp_path / "interrupt.toml"
-    # A fresh cache (above), so every batch compiles and Ctrl-C lands mid-sweep.
-    spec.write_text(TINY.replace("seed = 11", "seed = 9101").replace('"simplified", ', "").replace("samples = 3", "samples = 6"))
+    # A 3 s horizon: the batches run on libraries compiled before the first one, so they must be
+    # long enough (a fraction of a second each) for Ctrl-C to land mid-sweep.
+    spec.write_text(TINY.replace("seed = 11", "seed = 9101").replace('"simplified", ', "").replace("samples = 3", "samples = 6")
+                    .replace("horizon = 0.02", "horizon = 3.0"))
     out = tmp_path / "out"
     proc = subprocess.Popen([*_rled(), "sweep", str(spec), "--out", str(out), "--workers", "0", "--no-progress"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)

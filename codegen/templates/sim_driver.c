@@ -20,6 +20,10 @@
  *               samples the same step on dxp = plant(t, xp, u) with step dt.
  * After every step the new state is checked: any NaN/Inf or |x_i| > bound_i stops the run
  * with RLED_SIM_DIVERGED, x keeps the last good state and x_fail receives the bad one.
+ * Optional rows (codegen.sim_problem.DriverRows, -1 when absent): RLED_SIM_NOISE_N rows from
+ * RLED_SIM_NOISE_ROW receive standard normal draws (continuous: draw k / every at step k;
+ * sampled: draw k / sample_every at each sample instant), and in the sampled mode a non-zero
+ * row RLED_SIM_DELAY_ROW applies each command one sample later (u[NU..2NU) holds it meanwhile).
  *
  * Memory: no allocation here. The caller passes the state, the log arrays (already sized
  * for the rows this call may write) and one work array of rled_sim_info()[RLED_SIM_INFO_SZ_W]
@@ -184,6 +188,56 @@ static int rled_sim_step(rled_sim_fn f, int mem, rled_sim_work *ws, casadi_int n
   return 0;
 }
 
+#if RLED_SIM_NOISE_N > 0
+#include <stdint.h>
+/* SplitMix64's output function (Steele, Lea, Flood 2014). */
+static uint64_t rled_sim_mix(uint64_t z) {
+  z += 0x9E3779B97F4A7C15ULL;
+  z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ULL;
+  z = (z ^ (z >> 27)) * 0x94D049BB133111EBULL;
+  return z ^ (z >> 31);
+}
+
+/* Standard normal number `index` of row j for `seed`: Box-Muller (cosine branch) on two
+ * SplitMix64 numbers of the counter 2*(index*N + j) (+1) from the seed's own stream. */
+static casadi_real rled_sim_normal(uint64_t seed, uint64_t index, casadi_int j) {
+  const casadi_real two_pi = 6.283185307179586476925286766559;
+  uint64_t base = rled_sim_mix(seed), c = 2u * (index * (uint64_t)RLED_SIM_NOISE_N + (uint64_t)j);
+  casadi_real u1 = ((casadi_real)(rled_sim_mix(base + c) >> 11) + 0.5) * (1.0 / 9007199254740992.0);
+  casadi_real u2 = (casadi_real)(rled_sim_mix(base + c + 1u) >> 11) * (1.0 / 9007199254740992.0);
+  return sqrt(-2.0 * log(u1)) * cos(two_pi * u2);
+}
+
+/* Write draw `index` into the noise rows of x. */
+static void rled_sim_draw(casadi_real *x, casadi_int index) {
+  casadi_int j;
+  uint64_t seed = (uint64_t)x[RLED_SIM_NOISE_SEED_ROW];
+  for (j = 0; j < RLED_SIM_NOISE_N; ++j) x[RLED_SIM_NOISE_ROW + j] = rled_sim_normal(seed, (uint64_t)index, j);
+}
+
+/* The draw of step k: continuous mode k / every (none when every is 0), sampled mode k /
+ * sample_every at a sample instant; -1 when the rows keep their values. */
+static casadi_int rled_sim_draw_index(const casadi_real *x, int mode, casadi_int k, casadi_int sample_every) {
+  casadi_int every = (casadi_int)x[RLED_SIM_NOISE_EVERY_ROW];
+  if (every < 1) return -1;
+  if (mode == RLED_SIM_CONTINUOUS) return k / every;
+  return k % sample_every == 0 ? k / sample_every : -1;
+}
+#endif
+
+/* Refresh the noise rows for step k (nothing without noise rows). */
+static void rled_sim_noise(casadi_real *x, int mode, casadi_int k, casadi_int sample_every) {
+#if RLED_SIM_NOISE_N > 0
+  casadi_int index = rled_sim_draw_index(x, mode, k, sample_every);
+  if (index >= 0) rled_sim_draw(x, index);
+#else
+  (void)x;
+  (void)mode;
+  (void)k;
+  (void)sample_every;
+#endif
+}
+
 /* 1 if some component is NaN/Inf or exceeds its bound. */
 static int rled_sim_out_of_bounds(const casadi_real *x, const casadi_real *bound) {
   casadi_int j;
@@ -263,7 +317,7 @@ static const casadi_real *rled_sim_log_hold(rled_sim_work *ws, int mode, casadi_
 /* Accept the step k -> k + 1 held in ws->xn: check the bound, copy it to x and log it on
  * the log grid; returns a status code. */
 static int rled_sim_accept(rled_sim_work *ws, int mode, casadi_int k, casadi_int log_every,
-                           casadi_real t0, casadi_real dt, casadi_real *x,
+                           casadi_int sample_every, casadi_real t0, casadi_real dt, casadi_real *x,
                            const casadi_real *bound, casadi_real *log_t, casadi_real *log_x,
                            casadi_real *log_y, casadi_int log_capacity, casadi_int *n_logged,
                            casadi_real *x_fail, casadi_int *info) {
@@ -277,6 +331,7 @@ static int rled_sim_accept(rled_sim_work *ws, int mode, casadi_int k, casadi_int
   }
   memcpy(x, ws->xn, sizeof(casadi_real) * RLED_SIM_NX);
   info[0] = k + 1;
+  rled_sim_noise(x, mode, k + 1, sample_every); /* a log row shows what the next step uses */
   if ((k + 1) % log_every != 0) return RLED_SIM_OK;
   t = t0 + (casadi_real)(k + 1) * dt;
   held = rled_sim_log_hold(ws, mode, t, x, dt, info, &status);
@@ -298,6 +353,7 @@ static int rled_sim_loop(rled_sim_work *ws, int mode, casadi_int k0, casadi_int 
   int status;
 
   (void)sample_every; /* unused when the library has no sampled mode */
+  rled_sim_noise(x, mode, k0, sample_every);
   if (log_initial) {
     t = t0 + (casadi_real)k0 * dt;
     held = rled_sim_log_hold(ws, mode, t, x, dt, info, &status);
@@ -313,6 +369,7 @@ static int rled_sim_loop(rled_sim_work *ws, int mode, casadi_int k0, casadi_int 
     for (i = 0; i < n; ++i) {
       k = k0 + i;
       t = t0 + (casadi_real)k * dt;
+      rled_sim_noise(x, mode, k, sample_every);
 #if RLED_SIM_HAS_HOLD
       if (rled_sim_call(rled_sim_f_hold, ws->mem_hold, ws, &t, x, &dt, ws->s, 0)) {
         info[1] = RLED_SIM_FN_HOLD;
@@ -333,8 +390,8 @@ static int rled_sim_loop(rled_sim_work *ws, int mode, casadi_int k0, casadi_int 
         info[1] = RLED_SIM_FN_RHS;
         return RLED_SIM_EVAL_FAILED;
       }
-      status = rled_sim_accept(ws, mode, k, log_every, t0, dt, x, bound, log_t, log_x, log_y,
-                               log_capacity, n_logged, x_fail, info);
+      status = rled_sim_accept(ws, mode, k, log_every, sample_every, t0, dt, x, bound, log_t, log_x,
+                               log_y, log_capacity, n_logged, x_fail, info);
       if (status) return status;
     }
     return RLED_SIM_OK;
@@ -353,6 +410,19 @@ static int rled_sim_loop(rled_sim_work *ws, int mode, casadi_int k0, casadi_int 
       k = k0 + i;
       t = t0 + (casadi_real)k * dt;
       if (k % sample_every == 0) {
+        rled_sim_noise(x, mode, k, sample_every);
+#if RLED_SIM_DELAY_ROW >= 0
+        if (x[RLED_SIM_DELAY_ROW] != 0.0) { /* apply the previous sample's command, keep this one */
+          if (rled_sim_call(rled_sim_f_controller, ws->mem_controller, ws, &t, x, xc, ws->k1, ws->dxc)) {
+            info[1] = RLED_SIM_FN_CONTROLLER;
+            return RLED_SIM_EVAL_FAILED;
+          }
+          for (j = 0; j < RLED_SIM_NU; ++j) {
+            u[j] = u[RLED_SIM_NU + j];
+            u[RLED_SIM_NU + j] = ws->k1[j];
+          }
+        } else
+#endif
         if (rled_sim_call(rled_sim_f_controller, ws->mem_controller, ws, &t, x, xc, u, ws->dxc)) {
           info[1] = RLED_SIM_FN_CONTROLLER;
           return RLED_SIM_EVAL_FAILED;
@@ -366,8 +436,8 @@ static int rled_sim_loop(rled_sim_work *ws, int mode, casadi_int k0, casadi_int 
         info[1] = RLED_SIM_FN_PLANT;
         return RLED_SIM_EVAL_FAILED;
       }
-      status = rled_sim_accept(ws, mode, k, log_every, t0, dt, x, bound, log_t, log_x, log_y,
-                               log_capacity, n_logged, x_fail, info);
+      status = rled_sim_accept(ws, mode, k, log_every, sample_every, t0, dt, x, bound, log_t, log_x,
+                               log_y, log_capacity, n_logged, x_fail, info);
       if (status) return status;
     }
     return RLED_SIM_OK;
@@ -393,7 +463,8 @@ static int rled_sim_loop(rled_sim_work *ws, int mode, casadi_int k0, casadi_int 
  * Advance n steps from global step index k0 (time t0 + k0*dt, t0 = the run's start time).
  *   mode         RLED_SIM_CONTINUOUS or RLED_SIM_SAMPLED
  *   x[NX]        in: state at step k0; out: state at the last good step
- *   u[NU]        in/out: the held control (sampled mode; carried across calls)
+ *   u[2*NU]      in/out: the held control and, with a delay, the command pending for the next
+ *                sample (sampled mode; carried across calls)
  *   bound[NX]    divergence bound per component (may be +Inf)
  *   coef[6*NX]   the scheme's coefficients for this dt (codegen/schemes.py: E, E2, A, F1, F2, F3)
  *   decay[NX]    the rates of the linear part the scheme integrates exactly (0: plain RK4);

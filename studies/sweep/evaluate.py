@@ -1,19 +1,29 @@
 """The one adapter between a sweep and the simulator: a parameter set in, table rows out.
 
-Today's public simulation API (``studies.run.run_scenario`` over ``codegen.simulator``) folds the
-plant, the gains and the reference into the compiled closed loop, so every distinct parameter
-set is generated and compiled anew (about 1-3 s per law on the benchmark, cached on disk by
-content hash, so a repeated set or a resumed sweep reuses its library). That is correct but
-slow. When the simulator takes its numbers at run time (issue 14), this module is the single
-place that changes: build each law's library once per worker and pass every sample's numbers in.
-Until then, what a worker process can keep is kept: the derived dynamics per robot variant.
+Every sample runs on a parametric compiled closed loop (``studies.parametric.ParametricSimulator``):
+its C takes the true plant, the nominal knowledge and the gains at run time, so one library
+serves every sample of a :class:`Variant` -- a law, the reference's scales (the reference is a
+function of time compiled into the loop) and whether the law has a boundary layer. The sweep's
+main process builds every variant's library before any task is sent (:func:`prepare_libraries`),
+and the tasks carry a :class:`LibraryBundle`, the libraries' bytes with their SHA-256, which a
+worker installs into its own cache (:func:`install_libraries`, hash checked) when that cache
+does not already hold them, so a worker on another machine or with another ``RLED_CACHE_DIR``
+loads the library instead of compiling it. Each worker process builds a variant's simulator
+once (the C source is generated again to find the library by its content hash; nothing is
+compiled when it is installed) and keeps it for every later sample.
+
+``scenario_of`` describes a sample as a constant-folded :class:`~studies.scenario.Scenario`
+(every number baked into its C, ``studies.run``): the oracle the parametric rows are tested against.
 """
 
 from __future__ import annotations
 
 import functools
+import hashlib
+import json
 import logging
 import math
+import os
 import time
 from dataclasses import dataclass
 from typing import Mapping, Sequence
@@ -21,14 +31,17 @@ from typing import Mapping, Sequence
 import numpy as np
 
 import robot_models
+from codegen.compiler import RECORD_NAME, cache_root, verify_cached
 from codegen.simulator import SimulationDiverged, SimulationError
 from controllers import Reference
+from controllers.imperfections import Imperfections
 from robot_models import ACTUATOR_FIELDS
 
 from ..metrics import law_metrics, window_label, windows
-from ..run import run_scenario
+from ..parametric import ParametricSimulator
+from ..run import LawRun
 from ..scenario import Scenario, default_gains
-from .spec import GAIN_DIMENSIONS, SweepSpec
+from .spec import GAIN_DIMENSIONS, IMPERFECTION_BASE, IMPERFECTION_DIMENSIONS, SweepSpec
 
 log = logging.getLogger(__name__)
 
@@ -79,9 +92,39 @@ def _flatten(m: Mapping[str, object], metrics: Sequence[str]) -> dict[str, float
         elif family == "max_abs_current_error":
             value = m["max_abs_current_error_after_0.05s"]
             row["max_abs_current_error_after_0.05s"] = math.nan if value is None else float(value)
+        elif family in ("saturated_fraction", "max_abs_applied_voltage") and family not in m:
+            # an ideal drive (a library without imperfections) applies the command unchanged
+            row[family] = 0.0 if family == "saturated_fraction" else float(m["max_abs_voltage"])  # type: ignore[arg-type]
         else:
             row[family] = float(m[family])  # type: ignore[arg-type]
     return row
+
+
+def imperfections_of(base: Mapping[str, object], params: Mapping[str, float], sample: int = 0) -> Imperfections:
+    """The drive and sensor imperfections of a sample: ``[base]``'s, then the swept levels (0 is
+    "off"); the noise seed is ``[base] noise_seed`` (default 0) plus the sample's index.
+    ValueError for a level the model refuses (e.g. a negative limit, a fractional count)."""
+    levels = {k: base[k] for k in IMPERFECTION_BASE if k in base}
+    levels.update({k: v for k, v in params.items() if k in IMPERFECTION_DIMENSIONS})
+    fields: dict[str, object] = {}
+    for key in ("voltage_limit", "current_limit", "encoder_counts"):
+        if levels.get(key):
+            fields[key] = levels[key]
+    if "current_noise_std" in levels:
+        fields["current_noise_std"] = float(levels["current_noise_std"])
+    if "noise_dt" in levels:
+        fields["noise_dt"] = float(levels["noise_dt"])
+    if "delay" in levels:
+        if levels["delay"] not in (0, 1, True, False):
+            raise ValueError(f"delay={levels['delay']!r} must be 0 (none) or 1 (one sample)")
+        fields["delay"] = bool(levels["delay"])
+    fields["noise_seed"] = int(levels.get("noise_seed", 0)) + int(sample)
+    return Imperfections(**fields)  # type: ignore[arg-type]
+
+
+def has_imperfections(base: Mapping[str, object], dimensions: Sequence[str]) -> bool:
+    """Libraries with the drive's clamps and the sensors when the base sets or the sweep varies any."""
+    return any(k in base for k in IMPERFECTION_BASE) or any(d in IMPERFECTION_DIMENSIONS for d in dimensions)
 
 
 def _rel(params: Mapping[str, float], field: str, joint: int) -> float:
@@ -103,7 +146,8 @@ def _overrides(robot: str, load_mass: float | None, factors: tuple[tuple[float, 
     return overrides
 
 
-def scenario_of(base: Mapping[str, object], laws: Sequence[str], params: Mapping[str, float]) -> tuple[SweepScenario, robot_models.Dynamics]:
+def scenario_of(base: Mapping[str, object], laws: Sequence[str], params: Mapping[str, float],
+                sample: int = 0) -> tuple[SweepScenario, robot_models.Dynamics]:
     """The scenario and the true plant's dynamics of one sample (ValueError on rejected values)."""
     robot = str(base.get("robot", "two_link_benchmark"))
     nominal_robot = robot_models.load_robot(robot)
@@ -119,10 +163,11 @@ def scenario_of(base: Mapping[str, object], laws: Sequence[str], params: Mapping
     if "Gamma" in changes:
         changes["Gamma"] = np.full(n, changes["Gamma"])
     gains = gains.replace(**changes) if changes else gains
-    fields = {k: v for k, v in base.items() if k not in ("q0_deg", "epsilon")}
+    fields = {k: v for k, v in base.items() if k not in ("q0_deg", "epsilon", *IMPERFECTION_BASE)}
     if "q0_deg" in base:
         fields["q0"] = tuple(float(np.deg2rad(v)) for v in base["q0_deg"])  # type: ignore[union-attr]
     scenario = SweepScenario(**fields, laws=tuple(laws), gains=gains,  # type: ignore[arg-type]
+                             imperfections=imperfections_of(base, params, sample),
                              robot_overrides=_overrides(robot, load_mass, factors),
                              amplitude_scale=params.get("amplitude_scale", 1.0),
                              frequency_scale=params.get("frequency_scale", 1.0))
@@ -134,17 +179,160 @@ def _failed(status: str, reason: str, columns: Sequence[str], at: float = math.n
             "diverged_at_s": at, "reason": reason}
 
 
+@dataclass(frozen=True)
+class Variant:
+    """What decides one compiled library of a sweep: the base scenario (as sorted JSON), the law,
+    the reference's scales and whether the law's robust term is a boundary layer."""
+
+    base: str
+    law: str
+    amplitude_scale: float = 1.0
+    frequency_scale: float = 1.0
+    boundary_layer: bool = False
+    imperfections: bool = False
+
+
+def variant_of(base: Mapping[str, object], law: str, params: Mapping[str, float],
+               boundary_layer: bool, imperfections: bool = False) -> Variant:
+    """The library a sample of ``law`` runs on."""
+    return Variant(base=json.dumps(dict(base), sort_keys=True), law=law,
+                   amplitude_scale=float(params.get("amplitude_scale", 1.0)),
+                   frequency_scale=float(params.get("frequency_scale", 1.0)), boundary_layer=boundary_layer,
+                   imperfections=imperfections)
+
+
+def has_boundary_layer(base: Mapping[str, object], dimensions: Sequence[str]) -> bool:
+    """A boundary-layer library when the base sets epsilon or epsilon is swept."""
+    return "epsilon" in base or "epsilon" in dimensions
+
+
+@functools.lru_cache(maxsize=8)
+def _structure(robot: str) -> robot_models.Dynamics:
+    """The derived dynamics of a catalogue robot: the structure every parametric library is built on."""
+    return robot_models.derive(robot_models.load_robot(robot))
+
+
+def _build_scenario(v: Variant, placeholder_epsilon: float | None) -> SweepScenario:
+    """The scenario a variant's library is built for (its numbers are only the defaults of a run)."""
+    base = json.loads(v.base)
+    robot = robot_models.load_robot(str(base.get("robot", "two_link_benchmark")))
+    gains = default_gains(robot)
+    epsilon = base.get("epsilon", placeholder_epsilon if v.boundary_layer else None)
+    gains = gains.replace(epsilon=epsilon) if epsilon is not None else gains
+    fields = {k: val for k, val in base.items() if k not in ("q0_deg", "epsilon", *IMPERFECTION_BASE)}
+    if "q0_deg" in base:
+        fields["q0"] = tuple(float(np.deg2rad(val)) for val in base["q0_deg"])
+    return SweepScenario(**fields, laws=(v.law,), gains=gains,  # type: ignore[arg-type]
+                         imperfections=Imperfections(delay=bool(base.get("delay", False))),
+                         amplitude_scale=v.amplitude_scale, frequency_scale=v.frequency_scale)
+
+
+_SIMULATORS: dict[Variant, ParametricSimulator] = {}
+"""The simulators this process has built, one per variant (a worker keeps them across batches)."""
+
+
+def simulator(v: Variant, placeholder_epsilon: float | None = None) -> ParametricSimulator:
+    """The variant's simulator, built (its library compiled, or loaded from the cache) once per process."""
+    if v not in _SIMULATORS:
+        scenario = _build_scenario(v, placeholder_epsilon if placeholder_epsilon is not None else 1.0)
+        _SIMULATORS[v] = ParametricSimulator.build(scenario, v.law, _structure(scenario.robot), compiler=_SHIPPED_COMPILER,
+                                                   imperfections=v.imperfections)
+    return _SIMULATORS[v]
+
+
+@dataclass(frozen=True)
+class ShippedLibrary:
+    """One compiled library as bytes: its cache entry's directory name, the library's file name,
+    its build record (JSON) and the SHA-256 of the library's bytes."""
+
+    entry: str
+    filename: str
+    library: bytes
+    record: bytes
+    sha256: str
+
+
+@dataclass(frozen=True)
+class LibraryBundle:
+    """Every library a sweep needs, built before the tasks are sent; plain data, pickled once per worker."""
+
+    libraries: tuple[ShippedLibrary, ...] = ()
+
+    @classmethod
+    def of(cls, simulators: Sequence[ParametricSimulator]) -> "LibraryBundle":
+        shipped = []
+        for sim in simulators:
+            path = sim.simulator.library
+            data = path.read_bytes()
+            shipped.append(ShippedLibrary(entry=path.parent.name, filename=path.name, library=data,
+                                          record=(path.parent / RECORD_NAME).read_bytes(),
+                                          sha256=hashlib.sha256(data).hexdigest()))
+        return cls(tuple(shipped))
+
+
+_INSTALLED: set[tuple[str, str]] = set()
+_SHIPPED_COMPILER: str | None = None
+"""The compiler path the shipped libraries were built with: part of their cache key, so this
+process finds them without a compiler of its own (None: find this machine's compiler)."""
+
+
+def install_libraries(bundle: LibraryBundle) -> int:
+    """Put the bundle's libraries into this process's cache (``RLED_CACHE_DIR``) where they are
+    missing or damaged; returns how many were written. A library whose bytes do not hash to the
+    shipped SHA-256 and its record's ``binary_sha256`` is refused (RuntimeError)."""
+    global _SHIPPED_COMPILER
+    written = 0
+    root = cache_root()
+    for lib in bundle.libraries:
+        if (str(root), lib.entry) in _INSTALLED:
+            continue
+        record = json.loads(lib.record)
+        actual = hashlib.sha256(lib.library).hexdigest()
+        if actual != lib.sha256 or record.get("binary_sha256") != lib.sha256:
+            raise RuntimeError(f"shipped library {lib.entry}/{lib.filename} is damaged: its bytes hash to "
+                               f"{actual[:16]}..., shipped {lib.sha256[:16]}..., recorded "
+                               f"{str(record.get('binary_sha256'))[:16]}...; run the sweep again")
+        target = root / lib.entry / lib.filename
+        if verify_cached(target, {k: record[k] for k in ("source_sha256", "compiler", "flags", "libraries")}) is not None:
+            target.parent.mkdir(parents=True, exist_ok=True)
+            for path, data in ((target.parent / RECORD_NAME, lib.record), (target, lib.library)):
+                tmp = path.with_name(f".{path.name}.{os.getpid()}.shipped")  # the record first, as build_shared does
+                tmp.write_bytes(data)
+                os.replace(tmp, path)
+            written += 1
+            log.info("installed the shipped library %s into %s", lib.entry, root)
+        _INSTALLED.add((str(root), lib.entry))
+        _SHIPPED_COMPILER = record.get("compiler")
+    return written
+
+
+def _overrides_of(robot: str, n: int, params: Mapping[str, float]) -> dict[str, object]:
+    """The run-time overrides (``studies.parametric.parameter_set``) of one sample (the
+    imperfections apart: :func:`imperfections_of`)."""
+    factors = tuple(tuple(1.0 + _rel(params, f, j) for j in range(n)) for f in ACTUATOR_FIELDS)
+    overrides: dict[str, object] = _overrides(robot, params.get("load_mass"), factors)
+    for k, v in params.items():
+        if k in GAIN_DIMENSIONS:
+            overrides[k] = np.full(n, v) if k == "Gamma" else v
+    return overrides
+
+
 def evaluate_sample(base: Mapping[str, object], laws: Sequence[str], metrics: Sequence[str], columns: Sequence[str],
-                    params: Mapping[str, float]) -> list[dict[str, object]]:
-    """One table row per law for one parameter set; a diverged or rejected sample is a row, not an error."""
-    try:
-        scenario, dynamics = scenario_of(base, laws, params)
-    except ValueError as exc:
-        return [_failed("invalid", str(exc), columns) for _ in laws]
+                    params: Mapping[str, float], boundary_layer: bool = False, imperfections: bool = False,
+                    sample: int = 0) -> list[dict[str, object]]:
+    """One table row per law for one parameter set (sample number ``sample``: it seeds the
+    sensor noise); a diverged or rejected sample is a row, not an error."""
+    robot = str(base.get("robot", "two_link_benchmark"))
+    horizon = float(base.get("horizon", 10.0))
     rows = []
     for law in laws:
+        sim = simulator(variant_of(base, law, params, boundary_layer, imperfections), params.get("epsilon"))
         try:
-            run = run_scenario(scenario.replace(laws=(law,)), dynamics=dynamics, progress=False)
+            overrides = _overrides_of(robot, sim.dynamics.n, params)
+            if imperfections:
+                overrides["imperfections"] = imperfections_of(base, params, sample)
+            parameters = sim.parameters(**overrides)
+            result = sim.run(parameters)
         except SimulationDiverged as exc:
             rows.append(_failed("diverged", str(exc).split(";")[0], columns, at=float(exc.t)))
             continue
@@ -154,7 +342,7 @@ def evaluate_sample(base: Mapping[str, object], laws: Sequence[str], metrics: Se
         except ValueError as exc:
             rows.append(_failed("invalid", str(exc), columns))
             continue
-        values = _flatten(law_metrics(run.runs[law], scenario.horizon), metrics)
+        values = _flatten(law_metrics(LawRun(law=law, loop=sim.loop, result=result, build_seconds=0.0), horizon), metrics)
         rows.append({**values, "diverged": False, "status": "ok", "diverged_at_s": math.nan, "reason": ""})
     return rows
 
@@ -169,6 +357,8 @@ class BatchTask:
     columns: tuple[str, ...]
     samples: tuple[tuple[int, Mapping[str, float]], ...]
     batch: int
+    boundary_layer: bool = False
+    imperfections: bool = False
 
 
 @dataclass(frozen=True)
@@ -178,14 +368,51 @@ class BatchResult:
     wall_s: float
 
 
-def evaluate_batch(task: BatchTask) -> BatchResult:
-    """Evaluate every sample of a batch (runs on a Dask worker, or in-process for --workers 0)."""
+def evaluate_batch(task: BatchTask, libraries: LibraryBundle | None = None) -> BatchResult:
+    """Evaluate every sample of a batch (runs on a Dask worker, or in-process for --workers 0),
+    after installing the shipped ``libraries`` this process's cache lacks."""
     start = time.perf_counter()
+    if libraries is not None:
+        install_libraries(libraries)
     rows = []
     for index, params in task.samples:
-        for law, row in zip(task.laws, evaluate_sample(task.base, task.laws, task.metrics, task.columns, params)):
+        evaluated = evaluate_sample(task.base, task.laws, task.metrics, task.columns, params, task.boundary_layer,
+                                    task.imperfections, index)
+        for law, row in zip(task.laws, evaluated):
             rows.append({"sample": index, "law": law, **params, **row})
     return BatchResult(batch=task.batch, rows=rows, wall_s=time.perf_counter() - start)
+
+
+def sweep_variants(spec: SweepSpec, plan: Sequence[Mapping[str, float]]) -> list[tuple[Variant, float | None]]:
+    """Every library the plan needs (with an epsilon to build a boundary-layer one), in first-use order."""
+    names = [d.name for d in spec.dimensions]
+    boundary_layer, imperfections = has_boundary_layer(spec.base, names), has_imperfections(spec.base, names)
+    seen: dict[Variant, float | None] = {}
+    for params in plan:
+        for law in spec.laws:
+            seen.setdefault(variant_of(spec.base, law, params, boundary_layer, imperfections), params.get("epsilon"))
+    return list(seen.items())
+
+
+def prepare_libraries(spec: SweepSpec, plan: Sequence[Mapping[str, float]]) -> tuple[LibraryBundle, int]:
+    """Build (compile or load) every library of the plan in this process; the bundle to ship and
+    how many were compiled now (the others came from the cache)."""
+    sims, compiled = [], 0
+    for v, epsilon in sweep_variants(spec, plan):
+        new = v not in _SIMULATORS
+        sims.append(simulator(v, epsilon))
+        compiled += int(new and not sims[-1].simulator.cached)
+    log.info("sweep %s: %d libraries ready (%d compiled now)", spec.name, len(sims), compiled)
+    return LibraryBundle.of(sims), compiled
+
+
+def load_libraries(bundle: LibraryBundle, variants: Sequence[tuple[Variant, float | None]]) -> int:
+    """Install ``bundle`` and build every variant's simulator in this (worker) process; how many
+    libraries were installed from the bundle."""
+    written = install_libraries(bundle)
+    for v, epsilon in variants:
+        simulator(v, epsilon)
+    return written
 
 
 def spec_columns(spec: SweepSpec) -> tuple[int, list[str]]:

@@ -17,7 +17,7 @@ import pyarrow.parquet as pq  # noqa: E402
 
 from ..figures import law_label, save_figure  # noqa: E402
 from ..metrics import window_label, windows  # noqa: E402
-from .spec import GAIN_DIMENSIONS, SweepSpec  # noqa: E402
+from .spec import GAIN_DIMENSIONS, IMPERFECTION_DIMENSIONS, SweepSpec  # noqa: E402
 from .store import SweepStore, write_atomic  # noqa: E402
 
 log = logging.getLogger(__name__)
@@ -41,6 +41,9 @@ class SweepTable:
         self.diverged = table.column("diverged").to_numpy(zero_copy_only=False)
         self.rms = self._worst("rms_error", n)
         self.max = self._worst("max_abs_error", n)
+        self.has_drive = "saturated_fraction" in table.column_names
+        self.saturated = (self.column("saturated_fraction") if self.has_drive
+                          else np.zeros(table.num_rows))  # time fraction the drive clamps (metrics.saturated_fraction)
 
     def _worst(self, family: str, n: int) -> np.ndarray:
         cols = [self.table.column(f"{family}_deg_{self.window}_joint{j + 1}").to_numpy() for j in range(n)]
@@ -69,9 +72,39 @@ def law_summary(t: SweepTable) -> dict[str, dict]:
         out[law] = {
             "samples": int(mask.sum()), "ok": int((mask & t.ok).sum()), "diverged": int((mask & t.diverged).sum()),
             "fraction_diverged": float(t.diverged[mask].mean()) if mask.any() else None,
+            # any saturation: the drive clamped the command at one logged instant or more
+            "fraction_saturated": float(np.mean(t.saturated[mask & t.ok] > 0)) if (mask & t.ok).any() else None,
+            "saturated_time_fraction": _stats(t.saturated[mask & t.ok]),
             f"rms_error_deg_{t.window}_worst_joint": _stats(t.rms[mask & t.ok]),
             f"max_abs_error_deg_{t.window}_worst_joint": _stats(t.max[mask & t.ok]),
         }
+    return out
+
+
+def by_imperfection(t: SweepTable) -> dict[str, list[dict]]:
+    """Per swept imperfection (``spec.IMPERFECTION_DIMENSIONS``), per value and law: samples,
+    diverged, median worst-joint RMS and max error, median saturated time fraction."""
+    out: dict[str, list[dict]] = {}
+    for d in t.spec.dimensions:
+        if d.name not in IMPERFECTION_DIMENSIONS:
+            continue
+        x = t.column(d.name)
+        values = np.unique(x)
+        if values.size > 8:  # a distribution: quartiles
+            edges = np.quantile(x, [0, 0.25, 0.5, 0.75, 1])
+            groups = [(float(lo), float(hi), (x >= lo) & ((x < hi) | (i == 3))) for i, (lo, hi) in enumerate(zip(edges[:-1], edges[1:]))]
+        else:
+            groups = [(float(v), float(v), x == v) for v in values]
+        rows = []
+        for lo, hi, m in groups:
+            for law in t.spec.laws:
+                k = m & (t.law == law)
+                ok = k & t.ok
+                rows.append({"low": lo, "high": hi, "law": law, "samples": int(k.sum()), "diverged": int((k & t.diverged).sum()),
+                             "median_rms_deg": float(np.median(t.rms[ok])) if ok.any() else None,
+                             "median_max_abs_deg": float(np.median(t.max[ok])) if ok.any() else None,
+                             "median_saturated_time": float(np.median(t.saturated[ok])) if ok.any() else None})
+        out[d.name] = rows
     return out
 
 
@@ -174,12 +207,32 @@ def figures(t: SweepTable, fig_dir: Path) -> list[Path]:
             paths.append(save_figure(fig, fig_dir / f"heatmap_{gx.name}_{gy.name}_{law}.png", dpi=110))
     fig, ax = plt.subplots(figsize=(6, 3.4))
     fractions = [float(t.diverged[t.law == law].mean()) for law in laws]
-    ax.bar(range(len(laws)), fractions)
+    saturated = [float(np.mean((t.saturated > 0)[t.law == law])) for law in laws]  # a diverged sample counts as not
+    width = 0.38
+    ax.bar(np.arange(len(laws)) - width / 2, fractions, width, label="diverged")
+    ax.bar(np.arange(len(laws)) + width / 2, saturated, width, label="drive clamped the command (any instant)")
     ax.set_xticks(range(len(laws)), [law_label(law) for law in laws], rotation=10, fontsize=8)
     ax.set_ylim(0, 1)
-    ax.set_ylabel("fraction of samples diverged")
-    ax.set_title("Divergence (saturation needs the simulator's drive limits)", fontsize=9)
+    ax.set_ylabel("fraction of samples")
+    ax.legend(fontsize=7)
+    ax.set_title("Divergence and drive saturation" + ("" if t.has_drive else " (ideal drives in this sweep)"),
+                 fontsize=9)
     paths.append(save_figure(fig, fig_dir / "fraction_diverged.png", dpi=110))
+    if t.has_drive:
+        for d in t.spec.dimensions:
+            if d.name not in ("voltage_limit", "current_limit"):
+                continue
+            fig, ax = plt.subplots(figsize=(6, 3.4))
+            x = t.column(d.name)
+            for law in laws:
+                m = (t.law == law) & t.ok
+                ax.plot(x[m], t.saturated[m], "o", ms=4, alpha=0.7, label=law_label(law))
+            ax.set_xlabel(f"{d.name} (0: none)")
+            ax.set_ylabel("time fraction the drive clamps")
+            ax.set_ylim(-0.02, 1.02)
+            ax.grid(True, alpha=0.3)
+            ax.legend(fontsize=7)
+            paths.append(save_figure(fig, fig_dir / f"saturated_vs_{d.name}.png", dpi=110))
     return paths
 
 
@@ -195,12 +248,17 @@ def report_text(summary: Mapping, figure_paths: Sequence[Path], out: Path) -> st
              f"{summary['samples']} samples ({spec['mode']}, seed {spec['seed']}), horizon {spec['base'].get('horizon', 10.0)} s, "
              f"laws {', '.join(spec['laws'])}. Errors are the worst joint's, over the window {window} s. "
              f"Swept: {', '.join(spec['dimensions']) or 'nothing (the base scenario repeated)'}.", "",
-             "## Per law", "", "| law | samples | diverged | median RMS [deg] | p90 RMS | max RMS | median max-abs [deg] | max max-abs |",
-             "|---|---|---|---|---|---|---|---|"]
+             "## Per law", "", "Saturated: the fraction of finished samples in which the drive clamped the command at "
+             "least once (voltage or current limit), and the median over them of the fraction of logged instants it "
+             "did (0 with ideal drives).", "",
+             "| law | samples | diverged | saturated (any) | median saturated time | median RMS [deg] | p90 RMS | max RMS "
+             "| median max-abs [deg] | max max-abs |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     for law, s in summary["laws"].items():
         r, m = s[f"rms_error_deg_{window}_worst_joint"], s[f"max_abs_error_deg_{window}_worst_joint"]
-        lines.append(f"| {law} | {s['samples']} | {s['diverged']} | {_f(r['median'])} | {_f(r['p90'])} | {_f(r['max'])} | "
-                     f"{_f(m['median'])} | {_f(m['max'])} |")
+        lines.append(f"| {law} | {s['samples']} | {s['diverged']} | {_f(s.get('fraction_saturated'), '.3g')} | "
+                     f"{_f(s.get('saturated_time_fraction', {}).get('median'), '.3g')} | {_f(r['median'])} | "
+                     f"{_f(r['p90'])} | {_f(r['max'])} | {_f(m['median'])} | {_f(m['max'])} |")
     lines += ["", "## Does one law beat another, how often, by how much, and where?", ""]
     if not summary["comparisons"]:
         lines.append("No pair of the laws full, simplified, torque_level was swept together.")
@@ -223,11 +281,23 @@ def report_text(summary: Mapping, figure_paths: Sequence[Path], out: Path) -> st
             lines += [f"| {b['low']:.4g} | {b['high']:.4g} | {b['samples']} | {_f(b['median_ratio'], '.6g')} | "
                       f"{_f(b['median_difference_deg'], '.3g')} |" for b in bins]
         lines.append("")
+    for name, rows in summary.get("by_imperfection", {}).items():
+        lines += [f"## What `{name}` does", "", f"Worst-joint errors over {window} s of the finished samples; saturated "
+                  "time: the median fraction of logged instants at which the drive clamped the command.", "",
+                  "| from | to | law | samples | diverged | median RMS [deg] | median max-abs [deg] | median saturated time |",
+                  "|---|---|---|---|---|---|---|---|"]
+        lines += [f"| {r['low']:.4g} | {r['high']:.4g} | {r['law']} | {r['samples']} | {r['diverged']} | "
+                  f"{_f(r['median_rms_deg'])} | {_f(r['median_max_abs_deg'])} | {_f(r['median_saturated_time'], '.3g')} |"
+                  for r in rows]
+        lines.append("")
     lines += ["## Figures", ""] + [f"![{p.stem}]({p.relative_to(out)})" for p in figure_paths]
     t = summary["timing"]
     lines += ["", "## Run", "", f"Evaluated {t['batches_run_now']} of {summary['batches']} batches in this run, "
-              f"{t['evaluate_s']:.1f} s (cluster start-up {t['cluster_start_s']:.1f} s). Every distinct parameter set "
-              "is compiled anew until the simulator takes its numbers at run time (issue 14).", ""]
+              f"{t['evaluate_s']:.1f} s (cluster start-up {t['cluster_start_s']:.1f} s, workers' set-up "
+              f"{t.get('worker_setup_s', 0.0):.1f} s). {t.get('libraries', 0)} compiled libraries served every sample "
+              f"(one per law and reference variant; {t.get('libraries_compiled', 0)} compiled in this run, in "
+              f"{t.get('prepare_libraries_s', 0.0):.1f} s before the tasks were sent, the rest from the cache): "
+              "the numbers of each sample are run-time inputs.", ""]
     return "\n".join(lines)
 
 
@@ -239,7 +309,7 @@ def write_outputs(store: SweepStore, spec: SweepSpec, n: int, columns: Sequence[
     write_atomic(results, lambda p: pq.write_table(table, p))
     t = SweepTable(table, spec, n)
     summary = {"spec": spec.as_dict(), "samples": int(store.manifest["samples"]), "batches": len(store.ranges),
-               "window": t.window, "laws": law_summary(t), "comparisons": comparisons(t),
+               "window": t.window, "laws": law_summary(t), "comparisons": comparisons(t), "by_imperfection": by_imperfection(t),
                "timing": {**timing, "batch_wall_s_total": float(np.nansum(store.batch_wall_s()))}}
     summary_path = out / "summary.json"
     write_atomic(summary_path, lambda p: p.write_text(json.dumps(summary, indent=2)))

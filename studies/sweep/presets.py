@@ -27,8 +27,9 @@ load_mass = {{ distribution = "uniform", low = 0.0, high = 60.0 }}
 {_MOTOR_20}
 """,
     "paper-voltage-limits": """
-# Section IV with drives limited to 24-400 V per joint. Needs the simulator's voltage saturation
-# (issue 15, plant imperfections); until then loading this preset names what is missing.
+# Section IV with drives limited to 24-400 V per joint (0: no limit, the ideal drive the paper
+# assumes; its full law asks for about 2.5 kV in the first milliseconds). The voltage limit is a
+# run-time value of the compiled loops: one library per law serves the whole grid.
 [base]
 horizon = 10.0
 
@@ -37,7 +38,7 @@ mode = "grid"
 laws = ["full", "simplified", "torque_level"]
 
 [dimensions]
-voltage_limit = [24.0, 48.0, 100.0, 200.0, 400.0]
+voltage_limit = [0.0, 24.0, 48.0, 100.0, 200.0, 400.0]
 """,
     "exact-vs-simplified": """
 # Where does the full law's exact dI_d/dt buy more than the simplified law? The paper's reference

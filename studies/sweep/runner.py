@@ -10,7 +10,9 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from .evaluate import BatchResult, BatchTask, evaluate_batch, scenario_of, spec_columns
+from .evaluate import (BatchResult, BatchTask, LibraryBundle, evaluate_batch, has_boundary_layer, has_imperfections,
+                       load_libraries,
+                       prepare_libraries, scenario_of, spec_columns, sweep_variants)
 from .plan import auto_batch_size, batches, sample_plan
 from .spec import SpecError, SweepSpec
 from .store import SweepStore, table_schema
@@ -29,6 +31,10 @@ class SweepOutcome:
     cluster_start_s: float
     evaluate_s: float
     files: tuple[Path, ...] = field(default=())
+    libraries: int = 0
+    libraries_compiled: int = 0
+    prepare_s: float = 0.0
+    worker_setup_s: float = 0.0
 
 
 def default_workers() -> int:
@@ -50,6 +56,9 @@ def run_sweep(
     ``workers`` None starts a ``LocalCluster`` with one single-threaded worker process per core,
     ``workers=0`` runs serially in this process, ``scheduler`` (an address) uses an existing
     cluster. Finished batches are on disk as they arrive; ``resume`` evaluates the missing ones.
+    Every compiled library the plan needs is built here first (``prepare_s``) and shipped with
+    the tasks; the workers install and load them (``worker_setup_s``, timed apart from the
+    evaluation, like the cluster's start-up) and compile nothing.
     """
     from .outputs import write_outputs
 
@@ -66,24 +75,37 @@ def run_sweep(
     store = SweepStore.open(out, spec, len(plan), batches(len(plan), size), table_schema(params, columns), resume)
     with store:
         done = store.done()
+        boundary_layer, imperfections = has_boundary_layer(spec.base, params), has_imperfections(spec.base, params)
         tasks = [
             BatchTask(base=dict(spec.base), laws=spec.laws, metrics=spec.metrics, columns=tuple(columns),
-                      samples=tuple((i, plan[i]) for i in range(a, b)), batch=k)
+                      samples=tuple((i, plan[i]) for i in range(a, b)), batch=k, boundary_layer=boundary_layer,
+                      imperfections=imperfections)
             for k, (a, b) in enumerate(store.ranges) if k not in done
         ]
         log.info("sweep %s: %d samples x %d laws in %d batches, %d to evaluate", spec.name, len(plan),
                  len(spec.laws), len(store.ranges), len(tasks))
-        cluster_s, evaluate_s = _evaluate(tasks, store, workers, scheduler, progress)
-        files = write_outputs(store, spec, n, columns, {"cluster_start_s": cluster_s, "evaluate_s": evaluate_s,
-                                                        "batches_run_now": len(tasks)})
+        needed = [plan[i] for t in tasks for i, _ in t.samples]
+        start = time.perf_counter()
+        bundle, compiled = prepare_libraries(spec, needed) if tasks else (LibraryBundle(), 0)
+        prepare_s = time.perf_counter() - start
+        variants = sweep_variants(spec, needed)
+        cluster_s, setup_s, evaluate_s = _evaluate(tasks, store, workers, scheduler, progress, bundle, variants)
+        timing = {"cluster_start_s": cluster_s, "worker_setup_s": setup_s, "evaluate_s": evaluate_s,
+                  "prepare_libraries_s": prepare_s, "libraries": len(bundle.libraries),
+                  "libraries_compiled": compiled, "batches_run_now": len(tasks)}
+        files = write_outputs(store, spec, n, columns, timing)
     return SweepOutcome(out_dir=store.out, samples=len(plan), batches_total=len(store.ranges), batches_run=len(tasks),
-                        cluster_start_s=cluster_s, evaluate_s=evaluate_s, files=tuple(files))
+                        cluster_start_s=cluster_s, evaluate_s=evaluate_s, files=tuple(files),
+                        libraries=len(bundle.libraries), libraries_compiled=compiled, prepare_s=prepare_s,
+                        worker_setup_s=setup_s)
 
 
 def _check_base(spec: SweepSpec) -> None:
     """Reject a base scenario no sample could run (else every row would be 'invalid')."""
     # One value of each robot-override dimension, so a robot that lacks the override is refused here.
     probe = {d.name: 1.0 for d in spec.dimensions if d.name == "load_mass"}
+    if "delay" in [d.name for d in spec.dimensions]:
+        probe["delay"] = 1.0  # a delay needs the sampled mode
     try:
         scenario_of(spec.base, spec.laws, probe)
     except ValueError as exc:
@@ -91,8 +113,9 @@ def _check_base(spec: SweepSpec) -> None:
 
 
 def _evaluate(tasks: list[BatchTask], store: SweepStore, workers: int | None, scheduler: str | None,
-              progress: bool | None) -> tuple[float, float]:
-    """Run ``tasks``, writing each batch as it finishes; returns (cluster start-up, evaluation) seconds."""
+              progress: bool | None, bundle: LibraryBundle, variants: list) -> tuple[float, float, float]:
+    """Run ``tasks``, writing each batch as it finishes; returns the seconds of the cluster's
+    start-up, of the workers' set-up (install and load the libraries) and of the evaluation."""
     total = sum(len(t.samples) for t in tasks)
     bar = tqdm(total=total, desc="sweep", unit="sample", disable=None if progress is None else not progress)
 
@@ -102,12 +125,12 @@ def _evaluate(tasks: list[BatchTask], store: SweepStore, workers: int | None, sc
 
     with bar:
         if not tasks:
-            return 0.0, 0.0
-        if workers == 0:
+            return 0.0, 0.0, 0.0
+        if workers == 0:  # the libraries were built in this process
             start = time.perf_counter()
             for task in tasks:
                 finished(evaluate_batch(task), task)
-            return 0.0, time.perf_counter() - start
+            return 0.0, 0.0, time.perf_counter() - start
         from dask.distributed import Client, LocalCluster, as_completed
 
         if not log.isEnabledFor(logging.INFO):  # distributed logs every nanny and comm at INFO
@@ -121,13 +144,18 @@ def _evaluate(tasks: list[BatchTask], store: SweepStore, workers: int | None, sc
             with Client(scheduler if scheduler is not None else cluster, timeout="30s") as client:
                 cluster_s = time.perf_counter() - start
                 start = time.perf_counter()
+                # Once to every worker present; a worker that joins later gets it with its first task.
+                [shipped] = client.scatter([bundle], broadcast=True, hash=False)
+                client.run(load_libraries, bundle, variants)
+                setup_s = time.perf_counter() - start
+                start = time.perf_counter()
                 by_batch = {t.batch: t for t in tasks}
-                futures = client.map(evaluate_batch, tasks, pure=False)
+                futures = client.map(evaluate_batch, tasks, libraries=shipped, pure=False)
                 for future in as_completed(futures):
                     result = future.result()
                     finished(result, by_batch[result.batch])
                     future.release()
-                return cluster_s, time.perf_counter() - start
+                return cluster_s, setup_s, time.perf_counter() - start
         finally:
             if cluster is not None:
                 cluster.close()

@@ -41,8 +41,11 @@ from robot_models import ACTUATOR_FIELDS
 BASE_FIELDS = {
     "robot": str, "reference": str, "q0_deg": list, "horizon": float, "dt": float, "log_dt": float,
     "mode": str, "sample_dt": float, "switching": str, "bound": float, "epsilon": float, "scheme": str,
+    "voltage_limit": float, "current_limit": float, "encoder_counts": int, "current_noise_std": float,
+    "noise_seed": int, "noise_dt": float, "delay": bool,
 }
-"""Keys of ``[base]`` and their types (``epsilon``: boundary-layer width of every law's gains)."""
+"""Keys of ``[base]`` and their types (``epsilon``: boundary-layer width of every law's gains; the
+imperfections of ``controllers.imperfections``, the same for every joint)."""
 
 GAIN_DIMENSIONS = ("kappa", "gamma", "sigma", "Gamma", "epsilon")
 """Gains a sweep may vary: the scalars of ``controllers.Gains``, ``Gamma`` (every joint alike)."""
@@ -51,9 +54,15 @@ REFERENCE_DIMENSIONS = ("amplitude_scale", "frequency_scale")
 """Factors on the reference's amplitude and frequency (1 = the base reference)."""
 
 IMPERFECTION_DIMENSIONS = ("voltage_limit", "current_limit", "encoder_counts", "current_noise_std", "delay")
-"""Drive and sensor imperfections: refused until the simulator models them (see SpecError)."""
+"""Drive and sensor imperfections (``controllers.imperfections``), every joint alike; 0 is "off"
+(``delay`` 0 or 1). They are run-time values: a sweep over them compiles each law once."""
 
-METRIC_FAMILIES = ("rms_error", "max_abs_error", "max_abs_voltage", "max_abs_current_error")
+IMPERFECTION_BASE = ("voltage_limit", "current_limit", "encoder_counts", "current_noise_std", "noise_seed",
+                     "noise_dt", "delay")
+"""``[base]`` keys that set imperfections (``noise_seed`` + the sample index seeds each sample)."""
+
+METRIC_FAMILIES = ("rms_error", "max_abs_error", "max_abs_voltage", "max_abs_current_error",
+                   "max_abs_applied_voltage", "saturated_fraction")
 """What ``[sweep] metrics`` may keep; the error families give one column per window and joint."""
 
 DISTRIBUTIONS = ("uniform", "normal", "log-uniform")
@@ -78,11 +87,13 @@ def describe_dimension(name: str) -> str:
     if name in REFERENCE_DIMENSIONS:
         return f"factor on the reference's {name.split('_')[0]}"
     if name in IMPERFECTION_DIMENSIONS:
-        raise SpecError(
-            f"dimensions.{name}: drive and sensor imperfections ({', '.join(IMPERFECTION_DIMENSIONS)}) are not "
-            "modelled by the compiled simulator yet (issue 15, plant imperfections); remove the dimension"
-        )
-    valid = ["load_mass", *(f"rel_{f}[_joint<i>]" for f in ACTUATOR_FIELDS), *GAIN_DIMENSIONS, *REFERENCE_DIMENSIONS]
+        return {"voltage_limit": "the drive's voltage limit [V] (0: none)",
+                "current_limit": "the drive's current limit [A] (0: none)",
+                "encoder_counts": "encoder counts per revolution (0: exact angles)",
+                "current_noise_std": "current-sensor noise standard deviation [A]",
+                "delay": "one sample of computation delay (1) or none (0), sampled mode"}[name]
+    valid = ["load_mass", *(f"rel_{f}[_joint<i>]" for f in ACTUATOR_FIELDS), *GAIN_DIMENSIONS, *REFERENCE_DIMENSIONS,
+             *IMPERFECTION_DIMENSIONS]
     raise SpecError(f"dimensions.{name} is not a known dimension; valid names are {', '.join(valid)}")
 
 
@@ -241,7 +252,13 @@ def parse_spec(data: Mapping[str, object], name: str = "spec", source: str = "")
     for key, kind in BASE_FIELDS.items():
         if key not in base:
             continue
-        if kind is float:
+        if kind is bool:
+            if not isinstance(base[key], bool):
+                raise SpecError(f"base.{key} must be true or false, got {base[key]!r}")
+        elif kind is int:
+            if isinstance(base[key], bool) or not isinstance(base[key], int) or base[key] < 0:
+                raise SpecError(f"base.{key} must be a non-negative integer, got {base[key]!r}")
+        elif kind is float:
             base[key] = _number(f"base.{key}", base[key], positive=True)
         elif kind is list:
             if not isinstance(base[key], list) or not base[key]:
