@@ -18,6 +18,7 @@ import argparse
 import json
 import os
 import platform
+import shutil
 import tempfile
 import threading
 import time
@@ -57,6 +58,8 @@ def main() -> None:
     parser.add_argument("--horizon", type=float, default=None)
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--json", type=Path, default=None, help="also write the results here")
+    parser.add_argument("--keep", type=Path, default=None,
+                        help="copy both sweeps' output directories here (they are the preset's results)")
     args = parser.parse_args()
     with tempfile.TemporaryDirectory(prefix="rled_sweep_bench_") as tmp:
         os.environ["RLED_CACHE_DIR"] = str(Path(tmp) / "cache")  # before codegen reads it
@@ -87,6 +90,8 @@ def main() -> None:
                 # a worker that compiled would add an entry (or a fresh record) to the shared cache
                 "cache_entries_after": sorted(p.name for p in (Path(tmp) / "cache").iterdir() if not p.name.startswith(".")),
             }
+            if args.keep:
+                shutil.copytree(Path(tmp) / label, args.keep / label)
     serial, cluster = results["serial"], results[f"{args.workers}_workers"]
     report = {"spec": args.spec, "samples": outcome.samples, "horizon": spec.horizon, "laws": list(spec.laws),
               "machine": {"cpus": os.cpu_count(), "load_avg_at_end": os.getloadavg(), "platform": platform.platform(),

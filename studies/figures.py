@@ -11,7 +11,7 @@ matplotlib.use("Agg")  # files only; no display is assumed
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from controllers import OUTPUT_LAYOUT, law_spec  # noqa: E402
+from controllers import law_spec  # noqa: E402
 
 from .metrics import tracking_error_deg  # noqa: E402
 from .run import LawRun, ScenarioRun  # noqa: E402
@@ -143,7 +143,7 @@ def save_timeseries(run: ScenarioRun, out_dir: Path) -> list[Path]:
             y=r.result.y,
             error_deg=tracking_error_deg(r),
             state_layout=np.array([f"{k}:{a}:{b}" for k, a, b in r.loop.law.state_layout]),
-            output_layout=np.array(OUTPUT_LAYOUT),
+            output_layout=np.array(r.loop.output_layout),
         )
         paths.append(path)
     return paths

@@ -153,6 +153,9 @@ def write_report(
             if sc.switching == "implicit"
             else "evaluated at the start of each step and held (a discrete sliding mode that chatters with O(dt))"
         ),
+        *([f"- drive and sensor imperfections (controllers.imperfections; the parametric simulator): "
+           f"{sc.imperfections.as_dict()}; the step-ahead sign is chosen from the unsaturated structure and the "
+           "drive then clamps the command"] if sc.imperfections.active else []),
         f"- wall time of the whole reproduction: {wall_s:.2f} s",
         "",
         "## Figures",

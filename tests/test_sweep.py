@@ -252,10 +252,16 @@ def test_sweep_compiles_each_library_once_and_ships_it_to_a_worker_without_cache
     import studies.sweep.runner as runner
 
     monkeypatch.setattr(runner, "evaluate_batch", recording)
-    spec = parse_toml(TINY.replace("samples = 3", "samples = 4"), name="compile-once")
+    # the drive's voltage limit and the current noise are swept too: run-time values like the plant's
+    text = (TINY.replace("samples = 3", "samples = 4")
+            .replace('"max_abs_voltage"]', '"max_abs_voltage", "max_abs_applied_voltage", "saturated_fraction"]')
+            + "voltage_limit = [0.0, 60.0]\ncurrent_noise_std = [0.0, 0.3]\n")
+    spec = parse_toml(text, name="compile-once")
     outcome = run_sweep(spec, tmp_path / "serial", workers=0, progress=False)
-    # two laws x two reference frequencies; the plant, gains and load of the 4 samples are run-time values
+    # two laws x two reference frequencies; the plant, gains, load and drive of the 4 samples are run-time values
     assert outcome.libraries == 4 and outcome.libraries_compiled == 4
+    plan = sample_plan(spec)
+    assert {s["voltage_limit"] for s in plan} == {0.0, 60.0}, "the seed must draw both limits"
     assert len(calls) == 4 and at_batch == [4] * 4, "a library was compiled after the tasks started"
     expected = _rows(tmp_path / "serial" / "results.parquet")
 
@@ -265,6 +271,8 @@ def test_sweep_compiles_each_library_once_and_ships_it_to_a_worker_without_cache
         shipped = run_sweep(spec, tmp_path / "shipped", scheduler=cluster.scheduler_address, progress=False)
     assert shipped.libraries_compiled == 0 and len(calls) == 4
     assert _rows(tmp_path / "shipped" / "results.parquet") == expected
+    limited = [r for r in expected if r["voltage_limit"] == 60.0]
+    assert all(r["max_abs_applied_voltage"] <= 60.0 and r["saturated_fraction"] > 0 for r in limited)
     entries = sorted(p.name for p in worker_cache.iterdir() if not p.name.startswith("."))
     assert len(entries) == 4 and all(list((worker_cache / e).glob("lib*.so")) for e in entries)
 
