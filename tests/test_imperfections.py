@@ -210,3 +210,7 @@ def test_rled_simulate_with_drive_limits_and_a_refused_delay(tmp_path):
                            "--out", str(tmp_path / "delayed")], capture_output=True, text=True, timeout=600)
     assert proc.returncode == 2 and "needs mode='sampled'" in proc.stderr
     assert not (tmp_path / "delayed").exists()
+    proc = subprocess.run([*_rled(), "reproduce", "--horizon", "0.01", "--voltage-limit", "-5", "--out",
+                           str(tmp_path / "negative")], capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 2 and "voltage_limit=-5.0 must be positive" in proc.stderr
+    assert not (tmp_path / "negative").exists()
