@@ -3,7 +3,9 @@
 Every sample runs on a parametric compiled closed loop (``studies.parametric.ParametricSimulator``):
 its C takes the true plant, the nominal knowledge and the gains at run time, so one library
 serves every sample of a :class:`Variant` -- a law, the reference's scales (the reference is a
-function of time compiled into the loop) and whether the law has a boundary layer. The sweep's
+function of time compiled into the loop), whether the law has a boundary layer and whether the
+drive and sensor imperfections are compiled in (their levels, like the plant's numbers, are
+run-time values). The sweep's
 main process builds every variant's library before any task is sent (:func:`prepare_libraries`),
 and the tasks carry a :class:`LibraryBundle`, the libraries' bytes with their SHA-256, which a
 worker installs into its own cache (:func:`install_libraries`, hash checked) when that cache
@@ -182,7 +184,9 @@ def _failed(status: str, reason: str, columns: Sequence[str], at: float = math.n
 @dataclass(frozen=True)
 class Variant:
     """What decides one compiled library of a sweep: the base scenario (as sorted JSON), the law,
-    the reference's scales and whether the law's robust term is a boundary layer."""
+    the reference's scales, whether the law's robust term is a boundary layer and whether the
+    loop has the drive's clamps and the sensors (``controllers.imperfections``; their levels are
+    run-time values, so a sweep over them shares the library)."""
 
     base: str
     law: str
