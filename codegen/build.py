@@ -72,6 +72,7 @@ def build(
     host_interface: bool = True,
     fresh: bool = False,
     jobs: int = 1,
+    compiler: str | None = None,
 ) -> BuildResult:
     """Compile ``target`` into a shared library (cached by content hash) and return the build.
 
@@ -81,7 +82,7 @@ def build(
     :class:`EmittedUnit` is built with its double-interface shim unless
     ``host_interface=False`` (then the library has the raw float ABI, unusable by
     ``casadi.external``). ``fresh=True`` discards a cached build and compiles again; ``jobs > 1`` compiles the sources
-    in that many compiler processes at once (:func:`codegen.compiler.build_shared`).
+    in that many compiler processes at once; for ``compiler`` see :func:`codegen.compiler.build_shared`.
     """
     sources, dirs, unit_real, default_name = _resolve(target, cache_dir, host_interface)
     if real is not None and unit_real is not None and check_real(real) != unit_real:
@@ -101,6 +102,7 @@ def build(
         cache_dir=cache_dir,
         fresh=fresh,
         jobs=jobs,
+        compiler=compiler,
     )
 
 

@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING, Callable
 
 import numpy as np
 
-from controllers import OUTPUT_LAYOUT, law_spec
+from controllers import law_spec
 
 from .metrics import tracking_error_deg
 from .run import LawRun, ScenarioRun
@@ -221,7 +221,7 @@ def save_timeseries(run: ScenarioRun, out_dir: Path) -> list[Path]:
             y=r.result.y,
             error_deg=tracking_error_deg(r),
             state_layout=np.array([f"{k}:{a}:{b}" for k, a, b in r.loop.law.state_layout]),
-            output_layout=np.array(OUTPUT_LAYOUT),
+            output_layout=np.array(r.loop.output_layout),
         )
         paths.append(path)
     return paths

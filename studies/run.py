@@ -14,7 +14,7 @@ import casadi as ca
 import numpy as np
 
 import robot_models
-from codegen.sim_problem import ClosedLoopProblem
+from codegen.sim_problem import ClosedLoopProblem, DriverRows
 from codegen.schemes import SCHEMES
 from codegen.sliding import exponential_switching_hold, implicit_switching_hold, switching_rates
 from codegen.simulator import CompiledSimulator, SimulationDiverged, SimulationResult, compile_simulator
@@ -70,7 +70,7 @@ def current_decay(loop: ClosedLoop) -> np.ndarray:
 
 def problem_of(
     loop: ClosedLoop, switching: str = "implicit", scheme: str = "exponential",
-    rates: ca.Function | None = None,
+    rates: ca.Function | None = None, rows: DriverRows | None = None,
 ) -> ClosedLoopProblem:
     """The simulator's description of a closed loop.
 
@@ -84,6 +84,8 @@ def problem_of(
     predicted through the RK4 step. ``rates(x) -> lambda`` (a loop with run-time parameters,
     ``controllers.parametric``) gives the exponential scheme's R/L from the state, for the
     step-ahead sign and the boundary layer's rates; each run then passes its numbers as ``decay``.
+    The step-ahead sign is chosen from ``loop.rhs_for_hold``, the loop without the drive's clamps
+    (``controllers.imperfections``); ``rows`` are the state rows of the sensor noise and the delay.
     """
     if scheme not in SCHEMES:
         raise ValueError(f"scheme must be one of {SCHEMES}, got {scheme!r}")
@@ -93,23 +95,23 @@ def problem_of(
     if not loop.law.discontinuous:
         rhs, hold, outputs = loop.rhs, None, loop.outputs
         if decay is not None and loop.law.gains.epsilon is not None:
-            rows = range(2 * loop.n, 3 * loop.n)
-            linear = switching_rates(loop.rhs_switched, loop.switching, loop.surface, lam, list(rows),
+            current_rows = range(2 * loop.n, 3 * loop.n)
+            linear = switching_rates(loop.rhs_switched, loop.switching, loop.surface, lam, list(current_rows),
                                      name=f"{loop.rhs.name()}_rates")
     elif switching == "implicit":
         rhs = loop.rhs_switched
         name = f"{loop.rhs.name()}_implicit_hold"
         if decay is None:
-            hold = implicit_switching_hold(rhs, loop.surface, name=name)
+            hold = implicit_switching_hold(loop.rhs_for_hold, loop.surface, name=name)
         else:
-            hold = exponential_switching_hold(rhs, loop.surface, lam, name=name)
+            hold = exponential_switching_hold(loop.rhs_for_hold, loop.surface, lam, name=name)
         outputs = loop.outputs_switched
     elif switching == "held":
         rhs, hold, outputs = loop.rhs_switched, loop.switching, loop.outputs_switched
     else:
         raise ValueError(f"switching must be 'implicit' or 'held', got {switching!r}")
     return ClosedLoopProblem(rhs=rhs, hold=hold, plant=loop.plant, controller=loop.controller,
-                             outputs=outputs, decay=decay, linear=linear)
+                             outputs=outputs, decay=decay, linear=linear, rows=rows or DriverRows())
 
 
 @dataclass(frozen=True, eq=False)
@@ -137,15 +139,16 @@ def _build_key(scenario: Scenario, law: str) -> str:
     """The scenario fields a law's compiled closed loop depends on (not dt, horizon, logging, mode)."""
     reference = (scenario.reference, tuple(scenario.q0) if scenario.reference == "sinusoid" else None)
     parameters = {k: np.asarray(v, dtype=float).tolist() for k, v in scenario.parameters.items()}
-    return json.dumps([law, scenario.gains.as_dict(), reference, scenario.switching, scenario.scheme, parameters],
-                      default=repr)
+    return json.dumps([law, scenario.gains.as_dict(), reference, scenario.switching, scenario.scheme, parameters,
+                       scenario.imperfections.as_dict()], default=repr)
 
 
 def build_simulators(scenario: Scenario, dynamics: robot_models.Dynamics) -> dict[str, LawSimulator]:
     """Build and compile (or load from the cache) the closed loop of every law of ``scenario``, once:
     runs of the same scenario at another ``dt``, horizon or log step reuse them (:func:`run_scenario`).
-    With ``scenario.parameters`` each law is its parametric library (:mod:`studies.parametric`)."""
-    if scenario.parameters:
+    With ``scenario.parameters`` or drive and sensor imperfections each law is its parametric
+    library (:mod:`studies.parametric`)."""
+    if scenario.parameters or scenario.imperfections.active:
         from .parametric import parametric_simulators
 
         return parametric_simulators(scenario, dynamics)

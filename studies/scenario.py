@@ -9,6 +9,7 @@ from typing import TYPE_CHECKING, Callable, Mapping
 import numpy as np
 
 from controllers import Gains, Reference, law_names, paper_reference, sinusoid_reference
+from controllers.imperfections import Imperfections
 
 DEFAULT_DT = 5e-5
 """Default step [s] of the default (exponential) scheme for the sgn and torque-level laws."""
@@ -65,6 +66,8 @@ class Scenario:
     (:func:`studies.parametric.parameter_set`: ``load_mass``, a gain field, ``L``/``R``/``Ke``/
     ``KN``/``J``, ``L0``/``R0``/``Ke0``); when given, every law runs on its parametric library,
     compiled once per structure whatever the numbers, instead of a constant-folded build.
+    ``imperfections`` (``controllers.imperfections``): drive limits and sensor effects, none by
+    default; with any, the scenario runs on the parametric simulator too.
     """
 
     robot: str = "two_link_benchmark"
@@ -85,6 +88,7 @@ class Scenario:
     switching: str = "implicit"
     scheme: str = "exponential"
     parameters: Mapping[str, object] = field(default_factory=dict)
+    imperfections: Imperfections = field(default_factory=Imperfections)
 
     def __post_init__(self) -> None:
         if self.scheme not in SCHEMES:
@@ -109,6 +113,10 @@ class Scenario:
             raise ValueError(f"Scenario.reference must be 'paper' or 'sinusoid', got {self.reference!r}")
         if not self.laws:
             raise ValueError("Scenario.laws is empty; name at least one of " + ", ".join(law_names()))
+        if not isinstance(self.imperfections, Imperfections):
+            raise TypeError(f"Scenario.imperfections must be an Imperfections, got {type(self.imperfections).__name__}")
+        if self.imperfections.delay and self.mode != "sampled":
+            raise ValueError("Scenario.imperfections.delay (one sample of computation delay) needs mode='sampled'")
 
     def replace(self, **changes: object) -> "Scenario":
         """A copy with fields replaced (validated again); a default step follows a new scheme or gains."""
@@ -156,6 +164,7 @@ class Scenario:
             "scheme": self.scheme,
             **({"parameters": {k: np.asarray(v, dtype=float).tolist() for k, v in self.parameters.items()}}
                if self.parameters else {}),
+            **({"imperfections": self.imperfections.as_dict()} if self.imperfections.active else {}),
         }
 
 
