@@ -41,6 +41,13 @@ def batches(n_samples: int, batch_size: int) -> list[tuple[int, int]]:
     return [(a, min(a + batch_size, n_samples)) for a in range(0, n_samples, batch_size)]
 
 
+BATCHES_PER_WORKER = 16
+"""Batches per worker of an automatic size: with four, the last batch of a 200-sample sweep on two
+workers (~30 s) left one worker idle while the other finished it; sixteen make it a few seconds,
+still thousands of times the task overhead (milliseconds), and an interrupted sweep loses less."""
+
+
 def auto_batch_size(n_samples: int, workers: int) -> int:
-    """About four batches per worker: small enough to balance, large against task overhead (ms)."""
-    return max(1, -(-n_samples // (4 * max(1, workers))))
+    """About :data:`BATCHES_PER_WORKER` batches per worker: small enough to balance the end of the
+    sweep across the workers, large against the task overhead."""
+    return max(1, -(-n_samples // (BATCHES_PER_WORKER * max(1, workers))))
