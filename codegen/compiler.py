@@ -214,7 +214,7 @@ def build_shared(
         _run_compiler(cmd, ", ".join(p.name for p in source_paths))
     record["binary_sha256"] = file_sha256(tmp)
     # The record goes in first: a reader that finds the library finds its record too.
-    _write_atomic(out_dir / RECORD_NAME, json.dumps(record, indent=2) + "\n")
+    write_atomic(out_dir / RECORD_NAME, json.dumps(record, indent=2) + "\n")
     os.replace(tmp, library)  # atomic, so a concurrent build never sees half a library
     return BuildResult(library=library, cached=False, key=key)
 
@@ -296,9 +296,14 @@ def file_sha256(path: Path) -> str:
     return digest.hexdigest()
 
 
-def _write_atomic(path: Path, text: str) -> None:
+def write_atomic(path: Path, data: str | bytes) -> None:
+    """Write ``path`` through a sibling temporary file and an atomic rename, so a concurrent
+    reader of the cache sees the old file or the new one, never half of it."""
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(text, encoding="utf-8")
+    if isinstance(data, bytes):
+        tmp.write_bytes(data)
+    else:
+        tmp.write_text(data, encoding="utf-8")
     os.replace(tmp, path)
 
 

@@ -186,12 +186,11 @@ class ParametricLawSimulator(LawSimulator):
     """A law of a scenario with ``parameters`` on its parametric library (``studies.run`` runs it
     like a constant-folded one: the same ``run(scenario, ...)``)."""
 
-    parametric: ParametricSimulator | None = None
-    parameters: ParameterSet | None = None
+    parametric: ParametricSimulator
+    parameters: ParameterSet
 
     def run(self, scenario: Scenario, progress: bool | None = None,
             cancel: threading.Event | None = None) -> SimulationResult:
-        assert self.parametric is not None  # set by parametric_simulators
         return self.parametric.run(self.parameters, scenario=scenario, progress=progress, cancel=cancel)
 
 

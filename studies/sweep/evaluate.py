@@ -25,7 +25,6 @@ import hashlib
 import json
 import logging
 import math
-import os
 import time
 from dataclasses import dataclass
 from typing import Mapping, Sequence
@@ -33,7 +32,7 @@ from typing import Mapping, Sequence
 import numpy as np
 
 import robot_models
-from codegen.compiler import RECORD_NAME, cache_root, verify_cached
+from codegen.compiler import RECORD_NAME, cache_root, verify_cached, write_atomic
 from codegen.simulator import SimulationDiverged, SimulationError
 from controllers import Reference
 from controllers.imperfections import Imperfections
@@ -299,10 +298,8 @@ def install_libraries(bundle: LibraryBundle) -> int:
         target = root / lib.entry / lib.filename
         if verify_cached(target, {k: record[k] for k in ("source_sha256", "compiler", "flags", "libraries")}) is not None:
             target.parent.mkdir(parents=True, exist_ok=True)
-            for path, data in ((target.parent / RECORD_NAME, lib.record), (target, lib.library)):
-                tmp = path.with_name(f".{path.name}.{os.getpid()}.shipped")  # the record first, as build_shared does
-                tmp.write_bytes(data)
-                os.replace(tmp, path)
+            write_atomic(target.parent / RECORD_NAME, lib.record)  # the record first, as build_shared does
+            write_atomic(target, lib.library)
             written += 1
             log.info("installed the shipped library %s into %s", lib.entry, root)
         _INSTALLED.add((str(root), lib.entry))
