@@ -32,6 +32,7 @@ CASES = {
     "scheme": ("7. Exponential scheme: accuracy and speed against RK4, NumPy, cvodes, Radau", "case_scheme"),
     "n_dof": ("8. n-DoF simulators (ur5, panda): build, run and step, exponential against RK4", "case_n_dof"),
     "reproduce": ("9. The whole rled reproduce, warm cache", "case_reproduce"),
+    "adaptive": ("10. Boundary-layer law: the adaptive scheme against cvodes, side by side", "case_adaptive"),
 }
 
 
@@ -63,6 +64,10 @@ def _targets(results: dict) -> list[dict]:
         from .case_scheme import targets as scheme_targets
 
         out += scheme_targets(results["scheme"])
+    if results.get("adaptive"):
+        from .case_adaptive import targets as adaptive_targets
+
+        out += adaptive_targets(results["adaptive"])
     if results.get("n_dof"):
         from .case_n_dof import targets as n_dof_targets
 

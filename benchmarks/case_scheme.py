@@ -112,7 +112,7 @@ def _robustness(ctx: Context, horizon: float) -> dict:
 
     base = ctx.dynamics(ROBOT).robot.actuators
     out = {}
-    for law, eps in (("full", None), ("simplified", None), ("torque_level", None), ("full", 50.0)):
+    for law, eps in (("full", None), ("simplified", None), ("torque_level", None), ("full", 50.0)):  # bl: fixed step
         for factor in (0.5, 2.0):  # R/L scaled by changing R
             loop, _ = _loop(ctx, ROBOT, law, eps, base.scaled(R=factor))
             key = f"{loop.law.name} R/L x{factor:g}"
@@ -201,7 +201,7 @@ def report(res: dict) -> str:
                 ["RK4 1e-5", fmt(f["rk4_wall_s"], 3), fmt(f["speedup_rk4_vs_numpy"], 3)],
                 ["NumPy explicit Euler 1e-6 (scaled)", fmt(f["numpy_euler_1e-6_wall_s_scaled"], 3), "1"]])  # fmt: skip
     t5 = table([f"boundary-layer law, {hz}", "wall [s]"],
-               [["exponential (default 2e-5)", fmt(b["exponential_wall_s"], 3)],
+               [["exponential 2e-5 (fixed step; the default is case 10's adaptive scheme)", fmt(b["exponential_wall_s"], 3)],
                 ["RK4 1e-5", fmt(b["rk4_1e-5_wall_s"], 3)],
                 [f"cvodes 1e-8 (max |dq| vs exp. {b['max_q_difference_deg_vs_cvodes']:.2e} deg)", fmt(b["cvodes_wall_s"], 3)]])  # fmt: skip
     head = f"Two-link benchmark over {res['horizon_s']:g} s unless stated; all runs in one process."
@@ -229,7 +229,8 @@ def targets(res: dict) -> list[dict]:
     out.append({"target": "full law ≥ 300× faster than NumPy Euler at 1e-6", "goal": 300.0,
                 "value": f["speedup_exponential_vs_numpy"], "met": f["speedup_exponential_vs_numpy"] >= 300.0,
                 "detail": f"RK4 1e-5: {f['speedup_rk4_vs_numpy']:.0f}×"})  # fmt: skip
-    out.append({"target": "boundary layer faster than cvodes 1e-8", "goal": 1.0,
+    out.append({"target": "(context) boundary layer on the fixed-step exponential scheme against cvodes 1e-8 "
+                "(the default scheme's target is case 10)", "goal": 1.0,
                 "value": b["speedup_exponential_vs_cvodes"], "met": b["speedup_exponential_vs_cvodes"] >= 1.0,
                 "detail": f"cvodes {b['cvodes_wall_s']:.3f} s, exponential {b['exponential_wall_s']:.3f} s, "
                           f"RK4 1e-5 {b['rk4_1e-5_wall_s']:.3f} s"})  # fmt: skip

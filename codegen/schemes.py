@@ -29,8 +29,10 @@ from typing import Callable, Sequence, TypeVar
 
 import numpy as np
 
-SCHEMES: tuple[str, ...] = ("exponential", "rk4")
-"""``exponential``: ETDRK4 on the motors' current rows (the default); ``rk4``: classical RK4."""
+SCHEMES: tuple[str, ...] = ("exponential", "rk4", "adaptive")
+"""``exponential``: ETDRK4 on the motors' current rows (the default); ``rk4``: classical RK4;
+``adaptive``: the Rosenbrock-W method ROS34PW2 with error control (smooth laws, continuous mode;
+``templates/sim_driver.c``), the currents' Jacobian rows exact in its W matrix."""
 
 COEFFICIENT_ROWS: tuple[str, ...] = ("E", "E2", "A", "F1", "F2", "F3")
 """The per-component coefficients of one step, in the order the C driver reads them."""
@@ -105,3 +107,80 @@ def check_decay(decay: Sequence[float] | np.ndarray | None, nx: int) -> np.ndarr
                          "lambda of dx = -lambda*x + N(t, x) (R/L on a motor current, 0 elsewhere)")
     lam.setflags(write=False)
     return lam
+
+
+class RosenbrockW:
+    """A Rosenbrock-W method's table: ``gamma``, ``a`` and ``g`` (strictly lower triangular, s x s),
+    ``b`` and the embedded ``b_embedded``. For ``dx = f(t, x)`` and any matrix ``T`` (a W-method
+    keeps its order whatever T is; T near the Jacobian's stiff part keeps it stable), stage i is
+
+        (1 - h*gamma*T) K_i = h*f(t + c_i*h, x + sum_j a_ij K_j) + h*T sum_j g_ij K_j,   j < i,
+
+    ``c_i = sum_j a_ij``, and the step is ``x + sum_i b_i K_i`` with the error estimate
+    ``sum_i (b_i - b_embedded_i) K_i``. ``templates/sim_driver.c`` runs the adaptive scheme with
+    this table (``codegen.simulator`` writes it into the driver's unit)."""
+
+    def __init__(self, name: str, order: int, gamma: float, a: Sequence[Sequence[float]],
+                 g: Sequence[Sequence[float]], b: Sequence[float], b_embedded: Sequence[float]) -> None:
+        self.name, self.order, self.gamma = name, order, float(gamma)
+        self.a, self.g = np.array(a, dtype=float), np.array(g, dtype=float)
+        self.b, self.b_embedded = np.array(b, dtype=float), np.array(b_embedded, dtype=float)
+        s = self.b.size
+        if self.a.shape != (s, s) or self.g.shape != (s, s) or np.any(np.triu(self.a)) or np.any(np.triu(self.g)):
+            raise ValueError(f"{name}: a and g must be strictly lower triangular {s} x {s} tables")
+        self.c = self.a.sum(axis=1)
+        self.e = self.b - self.b_embedded
+
+    @property
+    def stages(self) -> int:
+        return int(self.b.size)
+
+    def step(self, f: Callable[[float, np.ndarray], np.ndarray], t: float, x: np.ndarray, h: float,
+             T: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """One step from (t, x) over h with the matrix T (n x n): (x_next, error estimate). NumPy;
+        the reference the tests hold the compiled driver to."""
+        x = np.asarray(x, dtype=float)
+        W = np.eye(x.size) - h * self.gamma * np.asarray(T, dtype=float)
+        K = np.zeros((self.stages, x.size))
+        for i in range(self.stages):
+            y = x + self.a[i, :i] @ K[:i]
+            r = h * np.asarray(f(t + self.c[i] * h, y), dtype=float) + h * (T @ (self.g[i, :i] @ K[:i]))
+            K[i] = np.linalg.solve(W, r)
+        return x + self.b @ K, self.e @ K
+
+
+ROS34PW2 = RosenbrockW(
+    # Rang and Angermann, BIT Numer. Math. 45 (2005) 761-787: order 3 as a W-method, embedded
+    # order 2, L-stable and stiffly accurate (b is the last row of a + g).
+    "ROS34PW2", 3, 0.435866521508459,
+    a=[[0.0, 0.0, 0.0, 0.0],
+       [0.87173304301691801, 0.0, 0.0, 0.0],
+       [0.84457060015369423, -0.11299064236484185, 0.0, 0.0],
+       [0.0, 0.0, 1.0, 0.0]],
+    g=[[0.0, 0.0, 0.0, 0.0],
+       [-0.87173304301691801, 0.0, 0.0, 0.0],
+       [-0.90338057013044082, 0.054180672388095326, 0.0, 0.0],
+       [0.24212380706095346, -1.2232505839045147, 0.54526025533510214, 0.0]],
+    b=[0.24212380706095346, -1.2232505839045147, 1.5452602553351020, 0.435866521508459],
+    b_embedded=[0.37810903145819369, -0.096042292212423178, 0.5, 0.2179332607542295],
+)
+"""The adaptive scheme's method."""
+
+
+def rosenbrock_c_table(method: RosenbrockW = ROS34PW2) -> str:
+    """The method's table as the C declarations ``templates/sim_driver.c`` reads (exact doubles)."""
+    s = method.stages
+
+    def row(values: np.ndarray) -> str:
+        return "{" + ", ".join(repr(float(v)) for v in values) + "}"
+
+    return "\n".join([
+        f"/* {method.name}, from codegen.schemes (the Rosenbrock-W table of the adaptive scheme) */",
+        f"#define RLED_ROS_STAGES {s}",
+        f"static const casadi_real rled_ros_gamma = {float(method.gamma)!r};",
+        f"static const casadi_real rled_ros_a[{s}][{s}] = {{{', '.join(row(r) for r in method.a)}}};",
+        f"static const casadi_real rled_ros_g[{s}][{s}] = {{{', '.join(row(r) for r in method.g)}}};",
+        f"static const casadi_real rled_ros_c[{s}] = {row(method.c)};",
+        f"static const casadi_real rled_ros_b[{s}] = {row(method.b)};",
+        f"static const casadi_real rled_ros_e[{s}] = {row(method.e)};",
+    ])

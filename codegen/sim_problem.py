@@ -138,7 +138,11 @@ class ClosedLoopProblem:
     * ``linear(t[1], x[nx], dt[1]) -> lambda[nx]`` (continuous mode, optional): rates taken at the start
       of every step and frozen over it, in place of ``decay`` (an exponential Rosenbrock-like
       choice for a state-dependent stiff part, e.g. a boundary layer's slope);
-    * ``rows``: :class:`DriverRows`, sensor noise and a sampled command's delay written by the driver.
+    * ``rows``: :class:`DriverRows`, sensor noise and a sampled command's delay written by the driver;
+    * ``stiff(t[1], x[nx]) -> J[m*nx]`` (continuous mode, optional): the Jacobian rows
+      ``stiff_row .. stiff_row + m - 1`` of ``rhs``, one row after the other, which the adaptive
+      scheme (``CompiledSimulator.run(rtol=...)``) takes exactly into its W matrix (the motors'
+      currents; :func:`stiff_rows`). Without it the adaptive scheme's W is ``1 + h*gamma*diag(lambda)``.
 
     Inputs and outputs are matched by position; their names are free. All must be dense
     vectors without free variables. When both modes are given they must agree on nx.
@@ -152,10 +156,12 @@ class ClosedLoopProblem:
     decay: np.ndarray | None = field(default=None, compare=False)
     linear: ca.Function | None = None
     rows: DriverRows = field(default_factory=DriverRows)
+    stiff: ca.Function | None = None
+    stiff_row: int = 0
     _sizes: dict[str, int] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
-        for role in ("rhs", "hold", "plant", "controller", "outputs", "linear"):
+        for role in ("rhs", "hold", "plant", "controller", "outputs", "linear", "stiff"):
             f = getattr(self, role)
             if f is not None and not isinstance(f, ca.Function):
                 raise TypeError(f"{role} must be a casadi.Function or None, got {type(f).__name__}")
@@ -197,11 +203,33 @@ class ClosedLoopProblem:
             lin.size_in(1, sizes["nx"], "linear takes the whole state x")
             lin.size_in(2, 1, "the third input of linear is the step dt")
             lin.size_out(0, sizes["nx"], "linear returns one rate per state")
+        sizes["stiff"] = self._check_stiff(sizes["nx"]) if self.stiff is not None else 0
         if not isinstance(self.rows, DriverRows):
             raise TypeError(f"rows must be a DriverRows, got {type(self.rows).__name__}")
         self.rows.check(sizes["nx"], sizes["nxp"])
         object.__setattr__(self, "_sizes", sizes)
         object.__setattr__(self, "decay", check_decay(self.decay, sizes["nx"]))
+
+    def _check_stiff(self, nx: int) -> int:
+        """The number of stiff rows, after checking the function and the block's place."""
+        if self.rhs is None:
+            raise ValueError("stiff is given without rhs; it belongs to the continuous mode")
+        sig = _Signature("stiff", self.stiff, [(2, 1)], "stiff(t, x) -> J (the stiff rows of d rhs/d x)")
+        sig.size_in(1, nx, "stiff takes the whole state x")
+        size = sig.size_out(0)
+        rows, extra = divmod(size, nx)
+        row = self.stiff_row
+        if extra or rows == 0 or isinstance(row, bool) or not isinstance(row, (int, np.integer)) \
+                or not 0 <= row <= nx - rows:
+            raise ValueError(f"{sig._label()}: returns {size} values, stiff_row={row!r}; it must return "
+                             f"m*nx values (m whole rows of nx = {nx}) for the rows stiff_row..stiff_row+m-1 "
+                             "inside the state")
+        return rows
+
+    @property
+    def stiff_count(self) -> int:
+        """Rows of the stiff block that ``stiff`` returns (0 without it)."""
+        return self._sizes["stiff"]
 
     @staticmethod
     def _check_continuous(f: ca.Function, h: ca.Function | None, sizes: dict[str, int]) -> None:
@@ -303,12 +331,25 @@ class ClosedLoopProblem:
             ),
             "outputs": (self.outputs, [t, ("x", nx), ("s", ns)], [("y", self.ny)]),
             "linear": (self.linear, [t, ("x", nx), ("dt", 1)], [("lam", nx)]),
+            "stiff": (self.stiff, [t, ("x", nx)], [("J", self.stiff_count * nx)]),
         }
         out: dict[str, ca.Function] = {}
         for role, (f, ins, outs) in layout.items():
             if f is not None:
                 out[role] = _uniform(role, _expanded(role, f) if expand else f, ins, outs)
         return out
+
+
+def stiff_rows(rhs: ca.Function, rows: range, name: str = "stiff_rows") -> ca.Function:
+    """``stiff(t, x) -> J``: the rows ``rows`` (contiguous) of the Jacobian of ``rhs(t, x)``, one
+    row after the other, for :class:`ClosedLoopProblem`'s ``stiff``."""
+    if rhs.n_in() != 2 or rows.step != 1 or len(rows) == 0:
+        raise ValueError(f"stiff_rows takes rhs(t, x) -> dx and a contiguous, non-empty range of rows; "
+                         f"got {_signature(rhs)} and {rows}")
+    sym = ca.SX.sym if rhs.is_a("SXFunction") else ca.MX.sym
+    t, x = sym("t"), sym("x", rhs.numel_in(1))
+    jac = ca.jacobian(rhs(t, x)[rows.start:rows.stop], x)
+    return ca.Function(name, [t, x], [ca.vec(ca.densify(jac).T)], ["t", "x"], ["J"])
 
 
 def _expanded(role: str, f: ca.Function) -> ca.Function:

@@ -40,6 +40,16 @@ stiff electrical loop must be resolved by dt: RK4 is explicit and is stable for
 ``|lambda| dt`` below about 2.78 on a real eigenvalue, so dt <= ~1e-4 for L/R = 5e-5 s, in
 practice 1e-5 s.
 
+**Adaptive scheme** (continuous mode, ``run(rtol=...)``, a problem without hold): every step
+``dt`` is covered by substeps of the Rosenbrock-W method ROS34PW2 (:data:`codegen.schemes.ROS34PW2`,
+order 3, an embedded order-2 error estimate, L-stable), each accepted when the estimate is within
+``atol + rtol*|x_i|`` in every component and the next substep chosen from it (carried across
+steps and calls, as is the W matrix, which is evaluated every few substeps: a W-method keeps its
+order with any matrix). Its W is ``1 - h*gamma*T`` with ``T`` the problem's ``stiff`` Jacobian
+rows (the motors' currents, which a boundary layer couples to every state) and ``-diag(lambda)``
+elsewhere, so the stiff electrical loop costs no stability. ``dt`` then only sets the grid the
+substeps land on (logging, divergence checks, a sensor's draws).
+
 **Sampled mode** models a digital controller. The state is ``x = [xp, xc]``. At every sample
 instant ``t_k`` with ``k % sample_every == 0`` (so ``Ts = sample_every*dt``, counted from t0)
 the controller is evaluated once, ``(u, dxc) = controller(t_k, xp, xc)``, ``u`` is held until
@@ -103,7 +113,7 @@ from tqdm import tqdm
 from codegen.build import build
 from codegen.compiler import build_jobs, load_verified
 from codegen.emit import postprocess
-from codegen.schemes import check_decay, coefficients
+from codegen.schemes import check_decay, coefficients, rosenbrock_c_table
 from codegen.sim_problem import MODES, ClosedLoopProblem, reference_step
 
 __all__ = [
@@ -122,7 +132,7 @@ log = logging.getLogger(__name__)
 TEMPLATE = Path(__file__).with_name("templates") / "sim_driver.c"
 """The hand-written C driver."""
 
-ABI_VERSION = 2
+ABI_VERSION = 3
 """Must match RLED_SIM_ABI_VERSION in the driver."""
 
 MAX_LOG_BYTES = 2 * 1024**3
@@ -131,9 +141,9 @@ MAX_LOG_BYTES = 2 * 1024**3
 RATIO_TOL = 1e-9
 """Relative tolerance for 'integer multiple of dt'."""
 
-_STATUS_OK, _STATUS_DIVERGED, _STATUS_EVAL_FAILED, _STATUS_BAD_CALL = 0, 1, 2, 3
+_STATUS_OK, _STATUS_DIVERGED, _STATUS_EVAL_FAILED, _STATUS_BAD_CALL, _STATUS_STEP_FAILED = 0, 1, 2, 3, 4
 _MODE_IDS = {"continuous": 0, "sampled": 1}
-_FUNCTION_NAMES = {1: "rhs", 2: "hold", 3: "plant", 4: "controller", 5: "outputs", 6: "linear"}
+_FUNCTION_NAMES = {1: "rhs", 2: "hold", 3: "plant", 4: "controller", 5: "outputs", 6: "linear", 7: "stiff"}
 _INFO_FIELDS = (  # layout of rled_sim_info's output, see RLED_SIM_INFO_* in the driver
     "abi", "nx", "ns", "nxp", "nxc", "nu", "ny", "sz_w", "sz_iw", "int_size", "real_size", "modes",
 )
@@ -154,7 +164,9 @@ class SimulationResult:
     """Logged trajectory of one run (arrays are read-only).
 
     ``t[K]``, ``x[K, nx]`` and ``y[K, ny]`` are the log rows; ``x_final`` is the state at
-    ``t_final`` after ``steps`` steps (the last good state if the run diverged).
+    ``t_final`` after ``steps`` steps (the last good state if the run diverged). With the
+    adaptive scheme (``rtol`` not None) ``substeps`` and ``rejected`` count its accepted and
+    rejected substeps; the fixed step leaves them 0.
     """
 
     t: np.ndarray
@@ -168,6 +180,9 @@ class SimulationResult:
     sample_dt: float | None
     mode: str
     wall_s: float
+    rtol: float | None = None
+    substeps: int = 0
+    rejected: int = 0
 
     @property
     def ns_per_step(self) -> float:
@@ -306,6 +321,10 @@ class CompiledSimulator:
         chunks: int = 100,
         decay: Sequence[float] | np.ndarray | None = None,
         cancel: threading.Event | None = None,
+        rtol: float | None = None,
+        atol: float | None = None,
+        max_substep: float | None = None,
+        first_substep: float | None = None,
     ) -> SimulationResult:
         """Simulate from ``x0`` at ``t0`` over ``horizon`` seconds with fixed step ``dt``.
 
@@ -316,11 +335,17 @@ class CompiledSimulator:
         ``decay`` replaces the problem's rates of the exactly integrated linear part for this run
         (e.g. R/L of the run's true motors, ``studies.parametric``); the scheme's coefficients are
         computed from it per run, nothing is compiled. ``cancel``: an event checked between chunks;
-        once set, the run stops with :class:`SimulationCancelled`.
-        Raises ValueError on bad arguments and :class:`SimulationDiverged` on divergence.
+        once set, the run stops with :class:`SimulationCancelled`. ``rtol`` (continuous mode, no
+        hold) selects the adaptive scheme: each step ``dt`` is covered by ROS34PW2 substeps chosen
+        so that the embedded error estimate stays below ``atol + rtol*|x|`` in every component
+        (``atol`` defaults to ``rtol``); ``dt`` is then the grid of logging and divergence checks,
+        ``max_substep`` caps the substep and ``first_substep`` replaces the estimated first one.
+        Raises ValueError on bad arguments, :class:`SimulationDiverged` on divergence and
+        :class:`SimulationError` when a function fails or the adaptive substep collapses.
         """
         plan = _plan(self.problem, x0, horizon=horizon, dt=dt, t0=t0, log_dt=log_dt, mode=mode,
-                     sample_dt=sample_dt, bound=bound, chunks=chunks, decay=decay)
+                     sample_dt=sample_dt, bound=bound, chunks=chunks, decay=decay, rtol=rtol, atol=atol,
+                     substeps=(max_substep, first_substep))
         buffers = _Buffers.allocate(self.problem, plan, self._info)
         log.debug("%s: %d steps of %g s in %s mode, %d log rows, chunks of %d",
                   self.name, plan.steps, plan.dt, plan.mode, plan.rows, plan.chunk)
@@ -346,7 +371,7 @@ class CompiledSimulator:
                 try:
                     status = run(mode_id, done, n, plan.log_every, plan.sample_every, plan.t0, plan.dt,
                                  int(done == 0), b.x, b.u, plan.bound, plan.coef, plan.decay,
-                                 b.log_t, b.log_x, b.log_y, plan.rows, b.n_logged, b.x_fail, b.info,
+                                 plan.tol, b.adapt, b.log_t, b.log_x, b.log_y, plan.rows, b.n_logged, b.x_fail, b.info,
                                  b.w, b.iw)
                 except ctypes.ArgumentError as exc:
                     # Ctrl-C while ctypes converts the arguments arrives wrapped; it is still Ctrl-C.
@@ -376,6 +401,7 @@ class _RunPlan:
     bound: np.ndarray
     coef: np.ndarray
     decay: np.ndarray
+    tol: np.ndarray  # [rtol, atol, max, first substep] of the adaptive scheme; zeros: the fixed step
 
 
 def _plan(
@@ -383,6 +409,8 @@ def _plan(
     t0: float, log_dt: float | None, mode: str | None, sample_dt: float | None,
     bound: float | Sequence[float] | np.ndarray, chunks: int,
     decay: Sequence[float] | np.ndarray | None = None,
+    rtol: float | None = None, atol: float | None = None,
+    substeps: tuple[float | None, float | None] = (None, None),
 ) -> _RunPlan:
     """Validate the arguments of :meth:`CompiledSimulator.run`; every error names a fix."""
     nx, ny = p.nx, p.ny
@@ -450,11 +478,39 @@ def _plan(
             f"({log_bytes / 1024**3:.3g} GiB); use log_dt >= {suggestion:.6g} (rled: --log-dt) or a shorter horizon"
         )
     decay = np.ascontiguousarray(p.decay if decay is None else check_decay(decay, nx), dtype=float)
+    tol = _tolerances(p, mode, rtol, atol, substeps)
     return _RunPlan(
         mode=mode, dt=dt, t0=float(t0), steps=steps, log_every=log_every,
         sample_every=sample_every, chunk=max(1, math.ceil(steps / chunks)), rows=rows, x0=x,
-        bound=b, coef=np.ascontiguousarray(coefficients(decay, dt)).ravel(), decay=decay,
+        bound=b, coef=np.ascontiguousarray(coefficients(decay, dt)).ravel(), decay=decay, tol=tol,
     )
+
+
+def _tolerances(p: ClosedLoopProblem, mode: str, rtol: float | None, atol: float | None,
+                substeps: tuple[float | None, float | None]) -> np.ndarray:
+    """[rtol, atol, max substep, first substep] of the adaptive scheme (zeros: the fixed step; 0 for a
+    substep: none, chosen by the driver), or ValueError with the fix."""
+    if rtol is None:
+        given = {k: v for k, v in zip(("atol", "max_substep", "first_substep"), (atol, *substeps)) if v is not None}
+        if given:
+            raise ValueError(f"{given} given without rtol; the fixed-step scheme has no tolerance or substep: "
+                             "give rtol as well (the adaptive scheme) or drop them")
+        return np.zeros(4)
+    atol = rtol if atol is None else atol
+    for name, value in (("rtol", rtol), ("atol", atol)):
+        if not (_is_real(value) and 0 < value < 1):
+            raise ValueError(f"{name}={value!r} must be a number in (0, 1), e.g. 1e-6")
+    if mode != "continuous":
+        raise ValueError(f"rtol={rtol!r}: the adaptive scheme integrates the continuous mode; the {mode} "
+                         "mode's plant is integrated with the fixed step (drop rtol)")
+    if p.hold is not None:
+        raise ValueError(f"rtol={rtol!r}: the adaptive scheme needs a smooth right-hand side, and this "
+                         "problem holds a switching vector over each fixed step (a sgn law); drop rtol "
+                         "(the fixed-step scheme) or give the law a boundary layer (epsilon)")
+    for name, value in zip(("max_substep", "first_substep"), substeps):
+        if value is not None and not (_is_real(value) and value > 0):
+            raise ValueError(f"{name}={value!r} must be a positive finite number of seconds (or None)")
+    return np.array([float(rtol), float(atol), *(0.0 if v is None else float(v) for v in substeps)])
 
 
 @dataclass(frozen=True, eq=False)
@@ -471,6 +527,7 @@ class _Buffers:
     n_logged: np.ndarray
     w: np.ndarray
     iw: np.ndarray
+    adapt: np.ndarray  # the adaptive scheme's next substep and its accepted and rejected counts
 
     @classmethod
     def allocate(cls, p: ClosedLoopProblem, plan: _RunPlan, info: dict[str, int]) -> "_Buffers":
@@ -479,7 +536,7 @@ class _Buffers:
             log_x=np.zeros((plan.rows, p.nx)), log_y=np.zeros((plan.rows, max(p.ny, 0))),
             x_fail=np.zeros(p.nx), info=np.zeros(2, dtype=np.int64),
             n_logged=np.zeros(1, dtype=np.int64), w=np.zeros(max(info["sz_w"], 1)),
-            iw=np.zeros(max(info["sz_iw"], 1), dtype=np.int64),
+            iw=np.zeros(max(info["sz_iw"], 1), dtype=np.int64), adapt=np.array([0.0, 0.0, 0.0, -1.0]),
         )
 
 
@@ -498,7 +555,8 @@ def _outcome(plan: _RunPlan, b: _Buffers, status: int, done: int, wall: float,
             t=arrays[0], x=arrays[1], y=arrays[2], x_final=final, t_final=t0 + n_steps * dt,
             steps=n_steps, dt=dt, log_dt=plan.log_every * dt,
             sample_dt=plan.sample_every * dt if plan.mode == "sampled" else None,
-            mode=plan.mode, wall_s=wall,
+            mode=plan.mode, wall_s=wall, rtol=float(plan.tol[0]) if plan.tol[0] > 0 else None,
+            substeps=int(b.adapt[1]), rejected=int(b.adapt[2]),
         )
 
     if status == _STATUS_DIVERGED:
@@ -518,6 +576,14 @@ def _outcome(plan: _RunPlan, b: _Buffers, status: int, done: int, wall: float,
         raise SimulationError(
             f"the {which} function returned an error at t={at:.9g} s (step {int(b.info[0])}), "
             f"state {b.x.tolist()}; evaluate the problem's {which} there in Python to see why"
+        )
+    if status == _STATUS_STEP_FAILED:
+        at = t0 + int(b.info[0]) * dt
+        raise SimulationError(
+            f"the adaptive substep fell to {b.adapt[0]:.3g} s near t={at:.9g} s (step {int(b.info[0])}) after "
+            f"{int(b.adapt[1])} accepted and {int(b.adapt[2])} rejected substeps, state {b.x.tolist()}: the "
+            f"right-hand side is not smooth there or the state runs away; loosen rtol={plan.tol[0]:g} or "
+            "use the fixed-step scheme (no rtol; rled: --scheme exponential)"
         )
     if status != _STATUS_OK or done != plan.steps or k != plan.rows:
         raise RuntimeError(
@@ -542,6 +608,9 @@ def _config_block(problem: ClosedLoopProblem, functions: dict[str, ca.Function])
         "HAS_LINEAR": int("linear" in functions),
         "HAS_SAMPLED": int("plant" in functions),
         "HAS_OUTPUTS": int("outputs" in functions),
+        "HAS_STIFF": int("stiff" in functions),
+        "STIFF_ROW": problem.stiff_row if problem.stiff is not None else 0,
+        "STIFF_N": problem.stiff_count,
         "SZ_ARG": max([3, *(f.sz_arg() for f in fs)]),
         "SZ_RES": max([2, *(f.sz_res() for f in fs)]),
         "SZ_IW": max([0, *(f.sz_iw() for f in fs)]),
@@ -593,6 +662,7 @@ def _sources(name: str, problem: ClosedLoopProblem, expand: bool) -> dict[str, s
         " */",
         _config_block(problem, functions),
         _CASADI_TYPES,
+        "#if RLED_SIM_HAS_CONTINUOUS", rosenbrock_c_table(), "#endif",
         *(_prototypes(role) for role in functions),
         "",
         TEMPLATE.read_text(),
@@ -686,6 +756,7 @@ def _declare(lib: ctypes.CDLL) -> None:
         dbl, dbl, ctypes.c_int,  # t0, dt, log_initial
         real_array(1), real_array(1), const_real,  # x, u, bound
         const_real, const_real,  # coef, decay
+        const_real, real_array(1),  # tol, adapt
         real_array(1), real_array(2), real_array(2),  # log_t, log_x, log_y
         ll, int_array,  # log_capacity, n_logged
         real_array(1), int_array, real_array(1), int_array,  # x_fail, info, w, iw

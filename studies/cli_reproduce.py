@@ -5,9 +5,11 @@ from __future__ import annotations
 import argparse
 import json
 
+from codegen.schemes import SCHEMES
 from controllers import law_names
 
 from .cli import add_robot_options, echo, load_cli_robot
+from .scenario import DEFAULT_RTOL
 
 def _add_run_options(p: argparse.ArgumentParser, default_out: str) -> None:
     p.add_argument("--out", default=default_out, help=f"output directory (default {default_out})")
@@ -21,8 +23,12 @@ def _add_run_options(p: argparse.ArgumentParser, default_out: str) -> None:
     p.add_argument("--epsilon", type=float, default=None, help="boundary-layer width (Remark 4); default: pure sgn")
     p.add_argument("--sampled", type=float, default=None, metavar="TS",
                    help="simulate a digital controller with period TS [s] (zero-order hold)")
-    p.add_argument("--scheme", choices=("exponential", "rk4"), default=None,
-                   help="integration scheme: exponential (the currents' R/L exact, default) or rk4")
+    p.add_argument("--scheme", choices=SCHEMES, default=None,
+                   help="integration scheme: exponential (the currents' R/L exact; the default for sgn laws and "
+                   "the sampled mode), rk4, or adaptive (ROS34PW2 with error control; the default when every law "
+                   "is smooth, e.g. with --epsilon, in the continuous mode)")
+    p.add_argument("--rtol", type=float, default=None, metavar="TOL",
+                   help=f"tolerance (relative and absolute) of the adaptive scheme (default {DEFAULT_RTOL:g})")
     p.add_argument("--load-mass", type=float, default=None, metavar="KG",
                    help="true load mass [kg] (robots that have one, e.g. two_link_benchmark), at run time")
     p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE[,VALUE...]", dest="parameters",
@@ -59,6 +65,13 @@ def _imperfections(args: argparse.Namespace):
                          noise_seed=args.noise_seed, noise_dt=args.noise_dt or DEFAULT_NOISE_DT, delay=args.delay)
 
 
+def _steps(m: dict) -> str:
+    """A law's step count: the adaptive scheme's substeps, or the fixed steps."""
+    if "substeps" in m:
+        return f"{m['substeps']} substeps (rtol {m['rtol']:g})"
+    return f"{m['steps']} steps"
+
+
 def _scenario(args: argparse.Namespace, base):
     """``base`` with the command-line changes."""
     changes: dict[str, object] = {}
@@ -73,6 +86,8 @@ def _scenario(args: argparse.Namespace, base):
         changes["laws"] = tuple(args.laws)
     if args.scheme is not None:
         changes["scheme"] = args.scheme
+    if args.rtol is not None:
+        changes["rtol"] = args.rtol
     if args.sampled is not None:
         changes["mode"] = "sampled"
         changes["sample_dt"] = args.sampled
@@ -84,7 +99,12 @@ def _scenario(args: argparse.Namespace, base):
     imperfections = _imperfections(args)
     if imperfections.active:
         changes["imperfections"] = imperfections
-    return base.replace(**changes) if changes else base
+    scenario = base.replace(**changes) if changes else base
+    if args.rtol is not None and scenario.scheme != "adaptive":
+        raise ValueError(f"--rtol {args.rtol:g} sets the adaptive scheme's tolerance, but this run uses the "
+                         f"{scenario.scheme} scheme with a fixed step; add --scheme adaptive (smooth laws, e.g. "
+                         "with --epsilon, continuous mode) or drop --rtol")
+    return scenario
 
 
 RUN_TIME_NAMES = ("kappa", "gamma", "Gamma", "sigma", "eta", "delta_hat0", "alpha_hat0",
@@ -122,7 +142,7 @@ def _summary(reproduction) -> None:
         drive = (f" (applied {m['max_abs_applied_voltage']:.3g} V, drive clamps {100 * m['saturated_fraction']:.1f} % of the time)"
                  if "saturated_fraction" in m else "")
         echo(f"{law:14s} RMS error {label} s: {', '.join(f'{v:.4f}' for v in m['rms_error_deg'][label])} deg"
-              f"   max |u| {m['max_abs_voltage']:.3g} V{drive}   {m['steps']} steps in {m['wall_s']:.2f} s")
+              f"   max |u| {m['max_abs_voltage']:.3g} V{drive}   {_steps(m)} in {m['wall_s']:.2f} s")
     if "step_halving" in metrics:
         h = metrics["step_halving"]
         echo(f"step halving: largest change {h['max_change_deg']:.2e} deg (tolerance {h['tolerance_deg']}): "

@@ -49,7 +49,7 @@ class PendingConvergence:
         self.law, self.n = law, dynamics.n
         self.horizon = min(CONVERGENCE_HORIZON, scenario.horizon)
         self.steps = tuple(scenario.dt / 2**k for k in range(halvings + 1))
-        base = scenario.replace(laws=(law,))
+        base = scenario.only(law)
         if simulators is None or law not in simulators:
             simulators = build_simulators(base, dynamics)
         self._runs = [

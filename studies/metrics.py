@@ -53,6 +53,8 @@ def law_metrics(run: LawRun, horizon: float) -> dict[str, object]:
         "max_abs_current_error_after_0.05s": float(np.abs(current_error[settled]).max()) if settled.any() else None,
         "steps": int(run.result.steps),
         "dt": float(run.result.dt),
+        **({"rtol": run.result.rtol, "substeps": run.result.substeps, "rejected_substeps": run.result.rejected}
+           if run.result.rtol is not None else {}),
         "wall_s": float(run.result.wall_s),
     }
 

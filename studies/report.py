@@ -11,6 +11,7 @@ from controllers import law_spec
 
 from .metrics import tracking_error_deg, window_label, windows
 from .run import ScenarioRun
+from .scenario import Scenario
 
 HALVING_TOLERANCE_DEG = 0.005
 
@@ -26,17 +27,31 @@ def step_halving(metrics: Mapping, metrics_half: Mapping, horizon: float) -> dic
         d_rms = np.abs(np.subtract(m["rms_error_deg"][label], h["rms_error_deg"][label]))
         change = max(float(d_max.max()), float(d_rms.max()))
         per_law[law] = {"max_abs_error_deg_change": d_max.tolist(), "rms_error_deg_change": d_rms.tolist(),
-                        "dt": m["dt"], "dt_half": h["dt"], "holds": change < HALVING_TOLERANCE_DEG}
+                        "dt": m["dt"], "dt_half": h["dt"], "holds": change < HALVING_TOLERANCE_DEG,
+                        **({"rtol": m["rtol"], "rtol_refined": h["rtol"]} if "rtol" in m else {})}
         worst = max(worst, change)
+    first, first_half = metrics["laws"][next(iter(metrics["laws"]))], metrics_half["laws"][next(iter(metrics_half["laws"]))]
     return {
         "window": label,
-        "dt": metrics["laws"][next(iter(metrics["laws"]))]["dt"],
-        "dt_half": metrics_half["laws"][next(iter(metrics_half["laws"]))]["dt"],
+        "dt": first["dt"],
+        "dt_half": first_half["dt"],
+        **({"rtol": first["rtol"], "rtol_refined": first_half["rtol"]} if "rtol" in first else {}),
         "laws": per_law,
         "max_change_deg": worst,
         "tolerance_deg": HALVING_TOLERANCE_DEG,
         "holds": worst < HALVING_TOLERANCE_DEG,
     }
+
+
+def _scheme_text(sc: Scenario) -> str:
+    """How the scenario was integrated, for the report."""
+    if sc.scheme == "adaptive":
+        return (f"adaptive Rosenbrock-W ROS34PW2 (codegen/templates/sim_driver.c: order 3, embedded error "
+                f"estimate, rtol = atol = {sc.rtol:g}, max norm; the currents' Jacobian rows exact in its W), "
+                f"substeps landing on the {sc.dt:g} s grid")
+    if sc.scheme == "exponential":
+        return "exponential RK4 (codegen.schemes: the motors' R/L, and a boundary layer's slope, integrated exactly)"
+    return "classical RK4"
 
 
 def _fmt(values: list[float]) -> str:
@@ -144,8 +159,7 @@ def write_report(
         + (f" (controller every {sc.sample_dt:g} s, zero-order hold)" if sc.mode == "sampled" else ""),
         f"- gains: {sc.gains.as_dict()}",
         "- integration: "
-        + ("exponential RK4 (codegen.schemes: the motors' R/L, and a boundary layer's slope, integrated exactly)"
-           if sc.scheme == "exponential" else "classical RK4")
+        + _scheme_text(sc)
         + " (codegen.simulator); the sgn(I~) of the motor-aware laws is "
         + (
             "the step-ahead (implicit) sign of codegen.sliding, held over each step: Filippov's sliding solution, "
@@ -174,20 +188,22 @@ def write_report(
         ie = m["max_abs_current_error_after_0.05s"]
         out.append(
             f"| {law} | " + " | ".join(cells) + f" | {m['max_abs_voltage']:.4g} | {ie if ie is None else f'{ie:.4g}'} | "
-            f"{m['steps']} | {m['wall_s']:.2f} |"
+            + (f"{m['substeps']} substeps, rtol {m['rtol']:g}" if "substeps" in m else f"{m['steps']}")
+            + f" | {m['wall_s']:.2f} |"
         )
     out += ["", "## Step-halving check", ""]
     if halving is None:
         out.append("Skipped: the step of each law was not validated in this run (use --check-step).")
     else:
-        out.append(
-            f"Each law was run again with dt = {halving['dt_half']:g} s. Change of the {halving['window']} s window metrics:"
-        )
+        again = (f"with rtol = {halving['rtol_refined']:g} instead of {halving['rtol']:g} (the adaptive scheme's "
+                 "check: its substeps follow the tolerance)" if "rtol" in halving else f"with dt = {halving['dt_half']:g} s")
+        out.append(f"Each law was run again {again}. Change of the {halving['window']} s window metrics:")
         out.append("")
         out.append("| law | step validated | change of max abs error [deg] | change of RMS error [deg] |")
         out.append("|---|---|---|---|")
         for law, d in halving["laws"].items():
-            how = f"{d['dt']:g} s vs {d['dt_half']:g} s: " + ("holds" if d["holds"] else "**exceeds**")
+            pair = f"rtol {d['rtol']:g} vs {d['rtol_refined']:g}" if "rtol" in d else f"{d['dt']:g} s vs {d['dt_half']:g} s"
+            how = f"{pair}: " + ("holds" if d["holds"] else "**exceeds**")
             out.append(f"| {law} | {how} | {_sci(d['max_abs_error_deg_change'])} | {_sci(d['rms_error_deg_change'])} |")
         out.append("")
         verdict = "below" if halving["holds"] else "**above**"

@@ -114,13 +114,15 @@ def _run_and_write(
     with _side_by_side() as (pool, writer, cancel):
         main = PendingScenario(scenario, None, progress, pool, cancel)
         for name in scenario.laws:  # each law runs while the next is built
-            simulators.update(build_simulators(scenario.replace(laws=(name,)), dynamics))
+            simulators.update(build_simulators(scenario.only(name), dynamics))
             main.add(simulators[name])
         half = convergence = None
         if halving:
-            half = PendingScenario(scenario.replace(dt=scenario.dt / 2), simulators, progress, pool, cancel)
+            half = PendingScenario(scenario.refined(), simulators, progress, pool, cancel)
             law = next((name for name in scenario.laws if law_spec(name).exact_dId), scenario.laws[0])
-            convergence = PendingConvergence(scenario, dynamics, law=law, simulators=simulators, pool=pool, cancel=cancel)
+            if scenario.scheme != "adaptive":  # the order study halves a fixed step
+                convergence = PendingConvergence(scenario, dynamics, law=law, simulators=simulators, pool=pool,
+                                                 cancel=cancel)
         run: ScenarioRun = main.result()
         metrics = scenario_metrics(run)
         try:
@@ -130,9 +132,10 @@ def _run_and_write(
             series = saved.result()
             written += series
             halving_result = None
-            if half is not None and convergence is not None:
+            if half is not None:
                 halving_result = step_halving(metrics, scenario_metrics(half.result()), scenario.horizon)
                 metrics["step_halving"] = halving_result
+            if convergence is not None:
                 metrics["convergence"] = convergence.result().as_dict()
         except ScenarioDiverged:
             for path in written:  # a diverged check writes what _write_diverged says, not a half result

@@ -14,7 +14,7 @@ import casadi as ca
 import numpy as np
 
 import robot_models
-from codegen.sim_problem import ClosedLoopProblem, DriverRows
+from codegen.sim_problem import ClosedLoopProblem, DriverRows, stiff_rows
 from codegen.schemes import SCHEMES
 from codegen.sliding import exponential_switching_hold, implicit_switching_hold, switching_rates
 from codegen.simulator import CompiledSimulator, SimulationDiverged, SimulationResult, compile_simulator
@@ -68,9 +68,37 @@ def current_decay(loop: ClosedLoop) -> np.ndarray:
     return current_rates(loop.actuators, loop.nx)
 
 
+STIFF_JACOBIAN_COST = 4.0
+"""Largest cost of the currents' Jacobian rows, in evaluations of the right-hand side (CasADi's
+instruction counts), that the adaptive scheme takes exactly into its W matrix: 2.7 on the
+two-link benchmark (the boundary layer's coupling of I~ = I - I_d to every state then costs no
+step), about 14 on panda, whose W is instead the boundary layer's diagonal rates
+(``codegen.sliding.switching_rates``, about 2.4x more substeps on the two-link benchmark)."""
+
+
+def adaptive_t_matrix(loop: ClosedLoop, lam: np.ndarray | ca.Function, stiff_jacobian: bool | None = None
+                      ) -> tuple[ca.Function | None, ca.Function | None]:
+    """(stiff, linear) of the adaptive scheme's W matrix: the currents' Jacobian rows when they cost at
+    most :data:`STIFF_JACOBIAN_COST` right-hand sides (``stiff_jacobian`` None) or when asked (True),
+    else the diagonal rates of the boundary layer (or, without one, ``decay`` alone: both None)."""
+    rows = range(2 * loop.n, 3 * loop.n)
+    stiff = None
+    if stiff_jacobian is not False:
+        stiff = stiff_rows(loop.rhs, rows, name=f"{loop.rhs.name()}_stiff")
+        cost = stiff.expand().n_instructions() / max(loop.rhs.expand().n_instructions(), 1)
+        if stiff_jacobian is None and cost > STIFF_JACOBIAN_COST:
+            log.info("%s: the currents' Jacobian rows cost %.1f right-hand sides; the adaptive scheme's W takes "
+                     "the boundary layer's diagonal rates instead", loop.rhs.name(), cost)
+            stiff = None
+    if stiff is not None or loop.law.gains.epsilon is None:
+        return stiff, None
+    return None, switching_rates(loop.rhs_switched, loop.switching, loop.surface, lam, list(rows),
+                                 name=f"{loop.rhs.name()}_rates")
+
+
 def problem_of(
     loop: ClosedLoop, switching: str = "implicit", scheme: str = "exponential",
-    rates: ca.Function | None = None, rows: DriverRows | None = None,
+    rates: ca.Function | None = None, rows: DriverRows | None = None, stiff_jacobian: bool | None = None,
 ) -> ClosedLoopProblem:
     """The simulator's description of a closed loop.
 
@@ -81,7 +109,9 @@ def problem_of(
     ``"held"`` the plain sgn(I~) at the step start (a discrete sliding mode that chatters).
     ``scheme="exponential"`` integrates the currents' R/L exactly (``codegen.schemes``) and
     takes the step-ahead sign through that step; ``"rk4"`` is classical RK4 with the sign
-    predicted through the RK4 step. ``rates(x) -> lambda`` (a loop with run-time parameters,
+    predicted through the RK4 step; ``"adaptive"`` (smooth laws only) adds the currents'
+    Jacobian rows (or, where they would be large, the boundary layer's rates; ``stiff_jacobian``,
+    :func:`adaptive_t_matrix`) for the adaptive Rosenbrock-W scheme, which runs take with ``rtol``. ``rates(x) -> lambda`` (a loop with run-time parameters,
     ``controllers.parametric``) gives the exponential scheme's R/L from the state, for the
     step-ahead sign and the boundary layer's rates; each run then passes its numbers as ``decay``.
     The step-ahead sign is chosen from ``loop.rhs_for_hold``, the loop without the drive's clamps
@@ -89,13 +119,19 @@ def problem_of(
     """
     if scheme not in SCHEMES:
         raise ValueError(f"scheme must be one of {SCHEMES}, got {scheme!r}")
-    decay = current_decay(loop) if scheme == "exponential" else None
+    decay = current_decay(loop) if scheme != "rk4" else None
     lam = decay if rates is None else rates
-    linear = None
-    if not loop.law.discontinuous:
+    linear = stiff = None
+    current_rows = range(2 * loop.n, 3 * loop.n)
+    if scheme == "adaptive":
+        if loop.law.discontinuous:
+            raise ValueError(f"scheme 'adaptive' needs a smooth law; {loop.law.name!r} switches with sgn(I~): "
+                             "give it a boundary layer (epsilon, rled: --epsilon) or use scheme 'exponential'")
+        rhs, hold, outputs = loop.rhs, None, loop.outputs
+        stiff, linear = adaptive_t_matrix(loop, lam, stiff_jacobian)
+    elif not loop.law.discontinuous:
         rhs, hold, outputs = loop.rhs, None, loop.outputs
         if decay is not None and loop.law.gains.epsilon is not None:
-            current_rows = range(2 * loop.n, 3 * loop.n)
             linear = switching_rates(loop.rhs_switched, loop.switching, loop.surface, lam, list(current_rows),
                                      name=f"{loop.rhs.name()}_rates")
     elif switching == "implicit":
@@ -111,7 +147,8 @@ def problem_of(
     else:
         raise ValueError(f"switching must be 'implicit' or 'held', got {switching!r}")
     return ClosedLoopProblem(rhs=rhs, hold=hold, plant=loop.plant, controller=loop.controller,
-                             outputs=outputs, decay=decay, linear=linear, rows=rows or DriverRows())
+                             outputs=outputs, decay=decay, linear=linear, rows=rows or DriverRows(),
+                             stiff=stiff, stiff_row=current_rows.start)
 
 
 @dataclass(frozen=True, eq=False)
@@ -132,6 +169,7 @@ class LawSimulator:
         return self.simulator.run(
             x0, horizon=scenario.horizon, dt=scenario.dt, log_dt=scenario.log_dt, mode=scenario.mode,
             sample_dt=scenario.sample_dt, bound=scenario.bound, progress=progress, cancel=cancel,
+            rtol=scenario.run_rtol,
         )
 
 
@@ -204,7 +242,7 @@ class PendingScenario:
 
     def add(self, built: LawSimulator) -> None:
         """The compiled closed loop of one of the scenario's laws; submitted at once with a pool."""
-        _checked(self.scenario.replace(laws=(built.law,)), {built.law: built})
+        _checked(self.scenario.only(built.law), {built.law: built})
         self.simulators[built.law] = built
         if self._pool is not None:
             self._futures[built.law] = self._pool.submit(_simulate, built, self.scenario, self._progress, self._cancel)

@@ -8,14 +8,14 @@ from typing import TYPE_CHECKING, Callable, Mapping
 
 import numpy as np
 
-from controllers import Gains, Reference, law_names, paper_reference, sinusoid_reference
+from codegen.schemes import SCHEMES
+from controllers import Gains, Reference, law_names, law_spec, paper_reference, sinusoid_reference
+
 from controllers.imperfections import Imperfections
 
 DEFAULT_DT = 5e-5
 """Default step [s] of the default (exponential) scheme for the sgn and torque-level laws."""
 
-SCHEMES = ("exponential", "rk4")
-"""Integration schemes (``codegen.schemes``): exponential RK4 on the currents (default), classical RK4."""
 
 
 ROBOT_DT: dict[str, float] = {"panda": 2e-4, "ur5": 2e-4}
@@ -23,6 +23,19 @@ ROBOT_DT: dict[str, float] = {"panda": 2e-4, "ur5": 2e-4}
 each checked for the full law against RK4 at 5e-6 s (benchmarks/README.md, case 8): panda at
 2e-4 s within 1.4e-4 deg and 6.4 mA over 0.2 s and over 2 s, ur5 within 3.3e-4 deg and 16 mA
 over 0.2 s. The other laws on these robots were not checked at this step."""
+
+
+DEFAULT_RTOL = 1e-4
+"""Default tolerance (rtol = atol) of the adaptive scheme: the boundary-layer law (epsilon = 50 A)
+within 7.8e-4 deg of RK4 at 5e-6 s over 10 s and 7.2e-4 deg over 0.5 s, its window metrics within
+3e-5 deg (benchmarks/README.md, case 7)."""
+
+
+def default_scheme(laws: tuple[str, ...], epsilon: float | None, mode: str) -> str:
+    """The scheme a scenario takes when none is named: the adaptive one where every law is smooth
+    (a boundary layer, or no switching term) in the continuous mode, the exponential one otherwise."""
+    smooth = all(epsilon is not None or not law_spec(name).switches for name in laws)
+    return "adaptive" if mode == "continuous" and smooth and laws else "exponential"
 
 
 def default_dt(scheme: str, epsilon: float | None, robot: str | None = None) -> float:
@@ -38,6 +51,8 @@ def default_dt(scheme: str, epsilon: float | None, robot: str | None = None) -> 
         raise ValueError(f"scheme must be one of {SCHEMES}, got {scheme!r}")
     if scheme == "rk4":
         return 1e-5
+    if scheme == "adaptive":  # the grid of logs and checks; the substeps follow the tolerance
+        return DEFAULT_LOG_DT
     if epsilon is not None:
         return 2e-5
     return ROBOT_DT.get(robot or "", DEFAULT_DT)
@@ -61,8 +76,10 @@ class Scenario:
     (step-ahead sign, Filippov's solution) or "held" (sgn at the step start, chattering).
     ``robot_overrides`` go to ``robot_models.load_robot``. ``gains`` are the controller's (the
     paper's by default); ``figures`` names the figure set of ``studies.figures.FIGURE_SETS``.
-    ``scheme`` is "exponential" (the currents' R/L integrated exactly, default) or "rk4";
-    ``dt`` None takes :func:`default_dt`. ``parameters``: run-time overrides of the numbers
+    ``scheme`` is "exponential" (the currents' R/L integrated exactly), "rk4" or "adaptive"
+    (ROS34PW2 with error control at tolerance ``rtol``, smooth laws in the continuous mode; ``dt``
+    is then the grid the substeps land on, default ``log_dt``); None takes
+    :func:`default_scheme`. ``dt`` None takes :func:`default_dt`. ``parameters``: run-time overrides of the numbers
     (:func:`studies.parametric.parameter_set`: ``load_mass``, a gain field, ``L``/``R``/``Ke``/
     ``KN``/``J``, ``L0``/``R0``/``Ke0``); when given, every law runs on its parametric library,
     compiled once per structure whatever the numbers, instead of a constant-folded build.
@@ -86,13 +103,18 @@ class Scenario:
     sample_dt: float | None = None
     bound: float = 1e6
     switching: str = "implicit"
-    scheme: str = "exponential"
+    scheme: str | None = None
+    rtol: float = DEFAULT_RTOL
     parameters: Mapping[str, object] = field(default_factory=dict)
     imperfections: Imperfections = field(default_factory=Imperfections)
 
     def __post_init__(self) -> None:
+        if self.scheme is None:
+            object.__setattr__(self, "scheme", self._default_scheme())
         if self.scheme not in SCHEMES:
             raise ValueError(f"Scenario.scheme must be one of {SCHEMES}, got {self.scheme!r}")
+        if self.scheme == "adaptive":
+            self._check_adaptive()
         if self.dt is None:  # the scheme's default step for these gains (and controller period)
             object.__setattr__(self, "dt", self._default_step())
         for name in ("horizon", "dt", "log_dt"):
@@ -118,18 +140,54 @@ class Scenario:
         if self.imperfections.delay and self.mode != "sampled":
             raise ValueError("Scenario.imperfections.delay (one sample of computation delay) needs mode='sampled'")
 
+    def _default_scheme(self) -> str:
+        return default_scheme(tuple(self.laws), None if self.gains is None else self.gains.epsilon, self.mode)
+
+    def _check_adaptive(self) -> None:
+        if self.mode != "continuous":
+            raise ValueError(f"Scenario.scheme='adaptive' integrates the continuous mode; mode={self.mode!r} "
+                             "integrates the plant with a fixed step: use scheme 'exponential' (rled: --scheme exponential)")
+        switching = [name for name in self.laws if law_spec(name).switches and self.gains.epsilon is None]
+        if switching:
+            raise ValueError(f"Scenario.scheme='adaptive' needs smooth laws, and {switching} switch with sgn(I~): "
+                             "give them a boundary layer (gains epsilon, rled: --epsilon) or use scheme 'exponential'")
+        if not (isinstance(self.rtol, (int, float)) and not isinstance(self.rtol, bool) and 0 < self.rtol < 1):
+            raise ValueError(f"Scenario.rtol={self.rtol!r} must be a number in (0, 1), e.g. {DEFAULT_RTOL:g}")
+
     def replace(self, **changes: object) -> "Scenario":
-        """A copy with fields replaced (validated again); a default step follows a new scheme or gains."""
-        if "dt" not in changes and any(k in changes for k in ("scheme", "gains", "mode", "sample_dt")):
+        """A copy with fields replaced (validated again); a default scheme follows new laws, gains or
+        mode, and a default step a new scheme, gains, mode or log step (:meth:`only` keeps both)."""
+        if "scheme" not in changes and any(k in changes for k in ("laws", "gains", "mode")):
+            if self.scheme == self._default_scheme():
+                changes = {**changes, "scheme": None}
+        if "dt" not in changes and any(k in changes for k in ("scheme", "gains", "mode", "sample_dt", "laws", "log_dt")):
             if self.dt == self._default_step():
                 changes = {**changes, "dt": None}
         return dataclasses.replace(self, **changes)
+
+    def only(self, law: str) -> "Scenario":
+        """This scenario for one of its laws alone, with the scheme and step the laws share."""
+        return self.replace(laws=(law,), scheme=self.scheme, dt=self.dt)
+
+    def refined(self) -> "Scenario":
+        """The scenario of the step check: dt/2 with a fixed step, rtol/10 with the adaptive scheme."""
+        if self.scheme == "adaptive":
+            return self.replace(rtol=self.rtol / 10)
+        return self.replace(dt=self.dt / 2)
+
+    @property
+    def run_rtol(self) -> float | None:
+        """The tolerance a run passes to the compiled loop (None: the fixed step)."""
+        return self.rtol if self.scheme == "adaptive" else None
 
     def _default_step(self) -> float:
         """:func:`default_dt` for this scheme, boundary layer and robot; in sampled mode the
         largest step not above it that divides the controller period (so a 1e-4 s controller on
         a robot whose default step is 2e-4 s integrates at 1e-4 s instead of being refused)."""
         epsilon = None if self.gains is None else self.gains.epsilon
+        if self.scheme == "adaptive":  # the grid the substeps land on: logs, checks, the noise's draws
+            noisy = self.imperfections.current_noise_std > 0 and self.imperfections.noise_dt < self.log_dt
+            return self.imperfections.noise_dt if noisy else self.log_dt
         step = default_dt(self.scheme, epsilon, self.robot)
         period = self.sample_dt
         if self.mode == "sampled" and isinstance(period, (int, float)) and np.isfinite(period) and period > 0:
@@ -162,6 +220,7 @@ class Scenario:
             "bound": self.bound,
             "switching": self.switching,
             "scheme": self.scheme,
+            **({"rtol": self.rtol} if self.scheme == "adaptive" else {}),
             **({"parameters": {k: np.asarray(v, dtype=float).tolist() for k, v in self.parameters.items()}}
                if self.parameters else {}),
             **({"imperfections": self.imperfections.as_dict()} if self.imperfections.active else {}),

@@ -36,7 +36,7 @@ def scenario_samples(scenario: Scenario, law_name: str, dynamics: robot_models.D
                      max_samples: int = MAX_SAMPLES) -> list[list[np.ndarray]]:  # fmt: skip
     """(q, dq, I, qd, dqd, ddqd, dddqd, xc) at up to ``max_samples`` logged instants of the
     host's sampled-mode simulation of ``scenario`` with ``law_name``."""
-    run = run_scenario(scenario.replace(laws=(law_name,)), dynamics=dynamics, progress=False).runs[law_name]
+    run = run_scenario(scenario.only(law_name), dynamics=dynamics, progress=False).runs[law_name]
     x, t = run.result.x, run.result.t
     n = dynamics.n
     picks = np.unique(np.linspace(0, len(t) - 1, min(max_samples, len(t))).astype(int))

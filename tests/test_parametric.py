@@ -86,8 +86,9 @@ def test_other_parameter_set_matches_its_constant_folded_build(benchmark):
 
 
 def test_boundary_layer_gains_are_run_time_values(benchmark):
-    """epsilon is a parameter of the boundary-layer library: epsilon = 20 A against a folded build."""
-    base = paper_scenario(horizon=0.05, laws=("full",), gains=Gains.paper(epsilon=50.0))
+    """epsilon is a parameter of the boundary-layer library: epsilon = 20 A against a folded build
+    (the fixed-step scheme, so both take the same steps; the adaptive one is tests/test_adaptive.py's)."""
+    base = paper_scenario(horizon=0.05, laws=("full",), gains=Gains.paper(epsilon=50.0), scheme="exponential")
     sim = ParametricSimulator.build(base, "full", benchmark)
     result = sim.run(sim.parameters(epsilon=20.0, sigma=0.3))
     folded = run_scenario(base.replace(gains=Gains.paper(epsilon=20.0).replace(sigma=0.3)), benchmark)
@@ -178,7 +179,7 @@ def test_parametric_matches_constant_folded_on_ur5(derived_robot):
     from studies.scenario import default_scenario
 
     robot, dynamics = derived_robot("ur5")
-    scenario = default_scenario(robot, horizon=0.02, laws=("torque_level",))
+    scenario = default_scenario(robot, horizon=0.02, laws=("torque_level",), scheme="exponential")
     sim = ParametricSimulator.build(scenario, "torque_level", dynamics)
     assert sim.parametric.layout.size > 60
     _compare(sim, sim.run(), run_scenario(scenario, dynamics).runs["torque_level"].result)

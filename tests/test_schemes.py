@@ -151,18 +151,27 @@ def test_boundary_layer_order_by_step_halving(paper_loops, cache):
     assert np.all(orders > 2.3) and np.mean(orders) > 2.7, (diffs, orders)
 
 
+def radau_reference(loop, x0: np.ndarray, horizon: float, t_eval: np.ndarray):
+    """SciPy's Radau at rtol = atol = 1e-10 with the exact Jacobian on ``loop.rhs`` (an oracle; an
+    entry that does not exist where it is taken, NaN at a norm's kink, counts as 0 for its Newton
+    iteration, which its error control does not depend on)."""
+    f = loop.rhs
+    tt, xx = ca.SX.sym("t"), ca.SX.sym("x", loop.nx)
+    jac = ca.Function("rhs_jacobian", [tt, xx], [ca.jacobian(f(tt, xx), xx)])
+    ref = solve_ivp(lambda t, x: np.asarray(f(t, x)).ravel(), (0.0, horizon), x0, method="Radau",
+                    t_eval=t_eval, rtol=1e-10, atol=1e-10,
+                    jac=lambda t, x: np.nan_to_num(np.asarray(jac(t, x)), nan=0.0, posinf=0.0, neginf=0.0))
+    assert ref.success, ref.message
+    return ref
+
+
 def test_boundary_layer_agrees_with_radau(paper_loops, cache):
     scenario, loops = paper_loops
     loop = loops["full_bl"]
     x0 = loop.initial_state(np.asarray(scenario.q0))
     horizon = 0.05
     res = _simulator(loop, "exponential", cache, "paper_bl_exp").run(x0, horizon=horizon, dt=2e-5, log_dt=1e-3)
-    f = loop.rhs
-    tt, xx = ca.SX.sym("t"), ca.SX.sym("x", loop.nx)
-    jac = ca.Function("rhs_jacobian", [tt, xx], [ca.jacobian(f(tt, xx), xx)])
-    ref = solve_ivp(lambda t, x: np.asarray(f(t, x)).ravel(), (0.0, horizon), x0, method="Radau",
-                    t_eval=res.t, rtol=1e-10, atol=1e-10, jac=lambda t, x: np.asarray(jac(t, x)))
-    assert ref.success
+    ref = radau_reference(loop, x0, horizon, res.t)
     n = loop.n
     q_err = np.abs(res.x[:, :n] - ref.y[:n].T).max()
     i_err = np.abs(res.x[:, 2 * n : 3 * n] - ref.y[2 * n : 3 * n].T).max()

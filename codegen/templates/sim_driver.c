@@ -18,6 +18,11 @@
  *   sampled:    every sample_every steps (u, dxc) = controller(t, xp, xc), u held,
  *               xc <- xc + Ts*dxc (explicit Euler over Ts = sample_every*dt); between
  *               samples the same step on dxp = plant(t, xp, u) with step dt.
+ *   adaptive:   (continuous mode, tol[0] > 0) every step dt is covered by substeps of the
+ *               Rosenbrock-W method ROS34PW2 with its embedded error estimate, the substep
+ *               chosen by accuracy (rtol = tol[0], atol = tol[1]) and carried across steps and
+ *               calls in adapt[0]; the W matrix is exact on the stiff rows (stiff(t, x), the
+ *               currents' Jacobian rows) and -diag(lam) elsewhere. No hold: smooth laws only.
  * After every step the new state is checked: any NaN/Inf or |x_i| > bound_i stops the run
  * with RLED_SIM_DIVERGED, x keeps the last good state and x_fail receives the bad one.
  * Optional rows (codegen.sim_problem.DriverRows, -1 when absent): RLED_SIM_NOISE_N rows from
@@ -34,13 +39,14 @@
 #include <math.h>
 #include <string.h>
 
-#define RLED_SIM_ABI_VERSION 2
+#define RLED_SIM_ABI_VERSION 3
 
 /* Status codes returned by rled_sim_run. */
 #define RLED_SIM_OK 0
 #define RLED_SIM_DIVERGED 1
 #define RLED_SIM_EVAL_FAILED 2
 #define RLED_SIM_BAD_CALL 3
+#define RLED_SIM_STEP_FAILED 4
 
 /* Modes. */
 #define RLED_SIM_CONTINUOUS 0
@@ -54,6 +60,7 @@
 #define RLED_SIM_FN_CONTROLLER 4
 #define RLED_SIM_FN_OUTPUTS 5
 #define RLED_SIM_FN_LINEAR 6
+#define RLED_SIM_FN_STIFF 7
 
 /* Layout of the array written by rled_sim_info. */
 #define RLED_SIM_INFO_ABI 0
@@ -71,7 +78,10 @@
 #define RLED_SIM_INFO_LEN 12
 
 /* Scratch reals used by the loop, placed in front of the CasADi work vector. */
-#define RLED_SIM_SCRATCH (14 * RLED_SIM_NX + RLED_SIM_NS + RLED_SIM_NXC)
+#define RLED_SIM_SCRATCH \
+  (19 * RLED_SIM_NX + RLED_SIM_NS + RLED_SIM_NXC + RLED_SIM_STIFF_N * (RLED_SIM_NX + RLED_SIM_STIFF_N + 1))
+/* Scratch integers (the pivots of the stiff block's LU), placed in front of CasADi's. */
+#define RLED_SIM_ISCRATCH RLED_SIM_STIFF_N
 
 typedef int (*rled_sim_fn)(const casadi_real **arg, casadi_real **res, casadi_int *iw,
                            casadi_real *w, int mem);
@@ -83,7 +93,9 @@ typedef struct {
   casadi_int *iw;
   casadi_real *w;
   casadi_real *k1, *k2, *k3, *k4, *xa, *xt, *xn, *lam, *coef, *s, *dxc;
-  int mem_rhs, mem_hold, mem_plant, mem_controller, mem_outputs, mem_linear;
+  casadi_real *ay, *af, *ag, *atry, *aerr, *jac, *lu; /* the adaptive scheme's */
+  casadi_int *piv;
+  int mem_rhs, mem_hold, mem_plant, mem_controller, mem_outputs, mem_linear, mem_stiff;
 } rled_sim_work;
 
 /* Evaluate f(a0, a1, a2) -> (r0, r1) with memory slot mem; f ignores arguments it lacks. */
@@ -188,6 +200,279 @@ static int rled_sim_step(rled_sim_fn f, int mem, rled_sim_work *ws, casadi_int n
   return 0;
 }
 
+#if RLED_SIM_HAS_CONTINUOUS
+/* The adaptive scheme: ROS34PW2 of Rang and Angermann (BIT Numer. Math. 45, 2005), a
+ * four-stage Rosenbrock-W method of order 3 with an embedded solution of order 2, stiffly
+ * accurate and L-stable. A W-method keeps its order for any matrix T in place of the Jacobian,
+ * so T is taken where the stiffness is: the exact Jacobian rows of the stiff block (the
+ * currents, whose boundary layer couples them to every state through I~ = I - I_d) and
+ * -diag(lam) on the other rows; the time derivative of f is not needed (its column of T is 0).
+ * Stage i (c_i = sum_j a_ij; the table rled_ros_* is written into the configuration block from
+ * codegen.schemes.ROS34PW2, which also steps the NumPy reference the tests compare with):
+ *   (1 - h gamma T) K_i = h f(t + c_i h, x + sum_j a_ij K_j) + h T sum_j g_ij K_j,  j < i
+ *   x+ = x + sum_i b_i K_i,  error estimate sum_i e_i K_i  (e = b - b_embedded). */
+typedef char rled_ros_stages_fit[RLED_ROS_STAGES <= 4 ? 1 : -1]; /* the stages live in k1..k4 */
+
+/* 1 if row j lies in the stiff block. */
+static int rled_sim_in_block(casadi_int j) {
+  return j >= RLED_SIM_STIFF_ROW && j < RLED_SIM_STIFF_ROW + RLED_SIM_STIFF_N;
+}
+
+/* out = T g: the stiff block's Jacobian rows, -lam elsewhere. */
+static void rled_sim_apply_t(const rled_sim_work *ws, const casadi_real *g, casadi_real *out) {
+  casadi_int j, c;
+  for (j = 0; j < RLED_SIM_NX; ++j) out[j] = -ws->lam[j] * g[j];
+  for (j = 0; j < RLED_SIM_STIFF_N; ++j) {
+    casadi_real acc = 0.0;
+    for (c = 0; c < RLED_SIM_NX; ++c) acc += ws->jac[j * RLED_SIM_NX + c] * g[c];
+    out[RLED_SIM_STIFF_ROW + j] = acc;
+  }
+}
+
+/* LU with partial pivoting of the stiff block of W = 1 - hg*T into ws->lu; 1 if singular. */
+static int rled_sim_factor(rled_sim_work *ws, casadi_real hg) {
+  casadi_int r, c, k, p, m = RLED_SIM_STIFF_N;
+  casadi_real *a = ws->lu, big, tmp;
+  for (r = 0; r < m; ++r) {
+    for (c = 0; c < m; ++c) a[r * m + c] = -hg * ws->jac[r * RLED_SIM_NX + RLED_SIM_STIFF_ROW + c];
+    a[r * m + r] += 1.0;
+  }
+  for (k = 0; k < m; ++k) {
+    p = k;
+    big = fabs(a[k * m + k]);
+    for (r = k + 1; r < m; ++r) {
+      if (fabs(a[r * m + k]) > big) {
+        big = fabs(a[r * m + k]);
+        p = r;
+      }
+    }
+    if (!(big > 0.0) || !isfinite(big)) return 1;
+    ws->piv[k] = p;
+    if (p != k) {
+      for (c = 0; c < m; ++c) {
+        tmp = a[k * m + c];
+        a[k * m + c] = a[p * m + c];
+        a[p * m + c] = tmp;
+      }
+    }
+    for (r = k + 1; r < m; ++r) {
+      a[r * m + k] /= a[k * m + k];
+      for (c = k + 1; c < m; ++c) a[r * m + c] -= a[r * m + k] * a[k * m + c];
+    }
+  }
+  return 0;
+}
+
+/* K = W^{-1} r for W = 1 - hg*T: rows outside the block are diagonal, then the block's rows
+ * (coupled to the others through the Jacobian rows) by the LU of rled_sim_factor. */
+static void rled_sim_solve_w(rled_sim_work *ws, casadi_real hg, const casadi_real *r, casadi_real *k) {
+  casadi_int j, c, m = RLED_SIM_STIFF_N;
+  casadi_real tmp, *y = ws->lu + m * m; /* the block's right-hand side, after the LU */
+  for (j = 0; j < RLED_SIM_NX; ++j) k[j] = r[j] / (1.0 + hg * ws->lam[j]);
+  if (m == 0) return;
+  for (j = 0; j < m; ++j) {
+    tmp = r[RLED_SIM_STIFF_ROW + j];
+    for (c = 0; c < RLED_SIM_NX; ++c) {
+      if (!rled_sim_in_block(c)) tmp += hg * ws->jac[j * RLED_SIM_NX + c] * k[c];
+    }
+    y[j] = tmp;
+  }
+  for (j = 0; j < m; ++j) { /* forward substitution with the row swaps */
+    casadi_int p = ws->piv[j];
+    if (p != j) {
+      tmp = y[j];
+      y[j] = y[p];
+      y[p] = tmp;
+    }
+    for (c = 0; c < j; ++c) y[j] -= ws->lu[j * m + c] * y[c];
+  }
+  for (j = m - 1; j >= 0; --j) {
+    for (c = j + 1; c < m; ++c) y[j] -= ws->lu[j * m + c] * y[c];
+    y[j] /= ws->lu[j * m + j];
+  }
+  for (j = 0; j < m; ++j) k[RLED_SIM_STIFF_ROW + j] = y[j];
+}
+
+/* T at (t, x): lam (decay, or linear(t, x, h)) and the stiff block's Jacobian rows. */
+static int rled_sim_t_matrix(rled_sim_work *ws, casadi_real t, const casadi_real *x, casadi_real h,
+                             const casadi_real *decay, casadi_int *info) {
+  (void)t; /* used only by the functions that exist */
+  (void)x;
+#if RLED_SIM_HAS_LINEAR
+  (void)decay;
+  if (rled_sim_call(rled_sim_f_linear, ws->mem_linear, ws, &t, x, &h, ws->lam, 0)) {
+    info[1] = RLED_SIM_FN_LINEAR;
+    return RLED_SIM_EVAL_FAILED;
+  }
+#else
+  (void)h;
+  memcpy(ws->lam, decay, sizeof(casadi_real) * RLED_SIM_NX);
+#endif
+#if RLED_SIM_HAS_STIFF
+  {
+    casadi_int j;
+    if (rled_sim_call(rled_sim_f_stiff, ws->mem_stiff, ws, &t, x, 0, ws->jac, 0)) {
+      info[1] = RLED_SIM_FN_STIFF;
+      return RLED_SIM_EVAL_FAILED;
+    }
+    for (j = 0; j < RLED_SIM_STIFF_N; ++j) ws->lam[RLED_SIM_STIFF_ROW + j] = 0.0; /* T's block is jac */
+    /* A derivative that does not exist where it is taken (a norm's kink at zero, 0/0) is NaN; any
+     * T keeps the method's order, so such an entry is left out of T instead of poisoning W. */
+    for (j = 0; j < RLED_SIM_STIFF_N * RLED_SIM_NX; ++j) {
+      if (!isfinite(ws->jac[j])) ws->jac[j] = 0.0;
+    }
+  }
+#else
+  (void)info;
+#endif
+  {
+    casadi_int j;
+    for (j = 0; j < RLED_SIM_NX; ++j) {
+      if (!isfinite(ws->lam[j]) || ws->lam[j] < 0.0) ws->lam[j] = 0.0;
+    }
+  }
+  return RLED_SIM_OK;
+}
+
+/* One attempt of ROS34PW2 from (t, x) over h with T already set: ws->atry and ws->aerr.
+ * Returns 0, 1 if rhs failed, 2 if W is singular. */
+static int rled_sim_ros_attempt(rled_sim_work *ws, casadi_real t, casadi_real h, const casadi_real *x) {
+  casadi_real *stage[4]; /* k1..k4: ROS34PW2's four stages */
+  casadi_real hg = h * rled_ros_gamma, ts;
+  casadi_int i, j, l;
+  stage[0] = ws->k1;
+  stage[1] = ws->k2;
+  stage[2] = ws->k3;
+  stage[3] = ws->k4;
+  if (RLED_SIM_STIFF_N > 0 && rled_sim_factor(ws, hg)) return 2;
+  for (i = 0; i < RLED_ROS_STAGES; ++i) {
+    for (j = 0; j < RLED_SIM_NX; ++j) {
+      casadi_real y = x[j], g = 0.0;
+      for (l = 0; l < i; ++l) {
+        y += rled_ros_a[i][l] * stage[l][j];
+        g += rled_ros_g[i][l] * stage[l][j];
+      }
+      ws->ay[j] = y;
+      ws->ag[j] = g;
+    }
+    ts = t + rled_ros_c[i] * h;
+    if (rled_sim_call(rled_sim_f_rhs, ws->mem_rhs, ws, &ts, ws->ay, ws->s, ws->af, 0)) return 1;
+    if (i > 0) {
+      rled_sim_apply_t(ws, ws->ag, ws->xt);
+      for (j = 0; j < RLED_SIM_NX; ++j) ws->af[j] = h * (ws->af[j] + ws->xt[j]);
+    } else {
+      for (j = 0; j < RLED_SIM_NX; ++j) ws->af[j] *= h;
+    }
+    rled_sim_solve_w(ws, hg, ws->af, stage[i]);
+  }
+  for (j = 0; j < RLED_SIM_NX; ++j) {
+    casadi_real xn = x[j], e = 0.0;
+    for (i = 0; i < RLED_ROS_STAGES; ++i) {
+      xn += rled_ros_b[i] * stage[i][j];
+      e += rled_ros_e[i] * stage[i][j];
+    }
+    ws->atry[j] = xn;
+    ws->aerr[j] = e;
+  }
+  return 0;
+}
+
+/* max_j |err_j| / (atol + rtol max(|x_j|, |xn_j|)); +Inf when not finite. */
+static casadi_real rled_sim_error_norm(const rled_sim_work *ws, const casadi_real *x, const casadi_real *tol) {
+  casadi_int j;
+  casadi_real worst = 0.0, scale, r;
+  for (j = 0; j < RLED_SIM_NX; ++j) {
+    scale = tol[1] + tol[0] * fmax(fabs(x[j]), fabs(ws->atry[j]));
+    r = fabs(ws->aerr[j]) / scale;
+    if (!(r <= worst)) worst = r; /* also catches NaN */
+  }
+  return isfinite(worst) ? worst : INFINITY;
+}
+
+/* First substep of a run (Hairer, Norsett, Wanner I, II.4): 0.01 |x| / |f(t, x)| in the
+ * tolerance's weighted max norm, 1e-6 s when either is tiny, at most dt. */
+static int rled_sim_first_substep(rled_sim_work *ws, casadi_real t, const casadi_real *x, casadi_real dt,
+                                  const casadi_real *tol, casadi_real *h) {
+  casadi_int j;
+  casadi_real d0 = 0.0, d1 = 0.0, w;
+  if (rled_sim_call(rled_sim_f_rhs, ws->mem_rhs, ws, &t, x, ws->s, ws->af, 0)) return 1;
+  for (j = 0; j < RLED_SIM_NX; ++j) {
+    w = tol[1] + tol[0] * fabs(x[j]);
+    d0 = fmax(d0, fabs(x[j]) / w);
+    d1 = fmax(d1, fabs(ws->af[j]) / w);
+  }
+  *h = (d0 < 1e-5 || d1 < 1e-5 || !isfinite(d1)) ? 1e-6 : 0.01 * d0 / d1;
+  *h = fmin(*h, dt);
+  return 0;
+}
+
+#ifndef RLED_SIM_T_EVERY
+#define RLED_SIM_T_EVERY 4
+#endif
+/* Advance x at time t over dt by accepted substeps into ws->xn. adapt: [0] the next substep
+ * (0 at a run's start: chosen here), [1] accepted and [2] rejected substeps, [3] accepted
+ * substeps since T was last evaluated (-1: never), all carried across calls with T itself (in w).
+ * A W-method keeps its order with a lagged T, so T is evaluated again only every
+ * RLED_SIM_T_EVERY accepted substeps and after a rejection (a layer entered since, say). */
+static int rled_sim_adaptive(rled_sim_work *ws, casadi_real t, casadi_real dt, const casadi_real *x,
+                             const casadi_real *decay, const casadi_real *tol, casadi_real *adapt,
+                             casadi_int *info) {
+  const casadi_real safety = 0.9, grow = 5.0, shrink = 0.2;
+  const casadi_real h_max = tol[2] > 0.0 ? tol[2] : INFINITY;
+  casadi_real tau = 0.0, h = adapt[0], hh, rem, err, fac, tnow;
+  int last, rejected = 0, status;
+  memcpy(ws->xn, x, sizeof(casadi_real) * RLED_SIM_NX);
+  if (!(h > 0.0)) {
+    if (tol[3] > 0.0) {
+      h = tol[3];
+    } else if (rled_sim_first_substep(ws, t, x, dt, tol, &h)) {
+      info[1] = RLED_SIM_FN_RHS;
+      return RLED_SIM_EVAL_FAILED;
+    }
+  }
+  while (tau < dt) {
+    h = fmin(h, h_max);
+    rem = dt - tau;
+    last = h >= rem * (1.0 - 1e-12);
+    hh = last ? rem : (h > 0.5 * rem ? 0.5 * rem : h); /* no sliver of a substep before the grid */
+    tnow = t + tau;
+    if (!(hh > 1e-14 * fmax(fabs(tnow), dt))) {
+      adapt[0] = hh;
+      return RLED_SIM_STEP_FAILED;
+    }
+    if (rejected || !(adapt[3] >= 0.0 && adapt[3] < RLED_SIM_T_EVERY)) { /* T is lagged, see above */
+      status = rled_sim_t_matrix(ws, tnow, ws->xn, hh, decay, info);
+      if (status) return status;
+      adapt[3] = 0.0;
+    }
+    status = rled_sim_ros_attempt(ws, tnow, hh, ws->xn);
+    if (status == 1) {
+      info[1] = RLED_SIM_FN_RHS;
+      return RLED_SIM_EVAL_FAILED;
+    }
+    err = status ? INFINITY : rled_sim_error_norm(ws, ws->xn, tol);
+    fac = err > 0.0 ? safety * pow(err, -1.0 / 3.0) : grow;
+    fac = fmin(grow, fmax(shrink, fac));
+    if (err <= 1.0) {
+      memcpy(ws->xn, ws->atry, sizeof(casadi_real) * RLED_SIM_NX);
+      tau = last ? dt : tau + hh;
+      adapt[1] += 1.0;
+      adapt[3] += 1.0;
+      if (rejected) fac = fmin(fac, 1.0);
+      /* a substep cut to reach the grid does not shrink the next one */
+      h = (hh < h && fac >= 1.0) ? fmax(h, hh * fac) : hh * fac;
+      rejected = 0;
+    } else {
+      adapt[2] += 1.0;
+      h = hh * fmin(fac, 0.9);
+      rejected = 1;
+    }
+  }
+  adapt[0] = h;
+  return RLED_SIM_OK;
+}
+#endif
+
 #if RLED_SIM_NOISE_N > 0
 #include <stdint.h>
 /* SplitMix64's output function (Steele, Lea, Flood 2014). */
@@ -283,7 +568,7 @@ void rled_sim_info(casadi_int *out) {
   out[RLED_SIM_INFO_NU] = RLED_SIM_NU;
   out[RLED_SIM_INFO_NY] = RLED_SIM_NY;
   out[RLED_SIM_INFO_SZ_W] = RLED_SIM_SCRATCH + RLED_SIM_SZ_W;
-  out[RLED_SIM_INFO_SZ_IW] = RLED_SIM_SZ_IW;
+  out[RLED_SIM_INFO_SZ_IW] = RLED_SIM_ISCRATCH + RLED_SIM_SZ_IW;
   out[RLED_SIM_INFO_INT_SIZE] = (casadi_int)sizeof(casadi_int);
   out[RLED_SIM_INFO_REAL_SIZE] = (casadi_int)sizeof(casadi_real);
   out[RLED_SIM_INFO_MODES] = RLED_SIM_HAS_CONTINUOUS + 2 * RLED_SIM_HAS_SAMPLED;
@@ -339,14 +624,45 @@ static int rled_sim_accept(rled_sim_work *ws, int mode, casadi_int k, casadi_int
   return rled_sim_log(ws, t, x, held, log_t, log_x, log_y, log_capacity, n_logged, info);
 }
 
+#if RLED_SIM_HAS_CONTINUOUS
+/* One fixed step of the continuous mode from (t, x) into ws->xn: the hold and the rates at the
+ * step's start, then the exponential RK4 step with them held. */
+static int rled_sim_fixed_step(rled_sim_work *ws, casadi_real t, casadi_real dt, const casadi_real *x,
+                               const casadi_real *coef, const casadi_real *decay, casadi_int *info) {
+  const casadi_real *step_coef = coef, *step_decay = decay;
+#if RLED_SIM_HAS_HOLD
+  if (rled_sim_call(rled_sim_f_hold, ws->mem_hold, ws, &t, x, &dt, ws->s, 0)) {
+    info[1] = RLED_SIM_FN_HOLD;
+    return RLED_SIM_EVAL_FAILED;
+  }
+#endif
+#if RLED_SIM_HAS_LINEAR
+  if (rled_sim_call(rled_sim_f_linear, ws->mem_linear, ws, &t, x, &dt, ws->lam, 0)) {
+    info[1] = RLED_SIM_FN_LINEAR;
+    return RLED_SIM_EVAL_FAILED;
+  }
+  rled_sim_coefficients(ws->lam, dt, ws->coef);
+  step_coef = ws->coef;
+  step_decay = ws->lam;
+#endif
+  if (rled_sim_step(rled_sim_f_rhs, ws->mem_rhs, ws, RLED_SIM_NX, t, dt, x, ws->s, step_coef, step_decay,
+                    ws->xn)) {
+    info[1] = RLED_SIM_FN_RHS;
+    return RLED_SIM_EVAL_FAILED;
+  }
+  return RLED_SIM_OK;
+}
+#endif
+
 /* The time loop proper; see rled_sim_run. */
 static int rled_sim_loop(rled_sim_work *ws, int mode, casadi_int k0, casadi_int n,
                          casadi_int log_every, casadi_int sample_every, casadi_real t0,
                          casadi_real dt, int log_initial, casadi_real *x, casadi_real *u,
                          const casadi_real *bound, const casadi_real *coef,
-                         const casadi_real *decay, casadi_real *log_t, casadi_real *log_x,
-                         casadi_real *log_y, casadi_int log_capacity, casadi_int *n_logged,
-                         casadi_real *x_fail, casadi_int *info) {
+                         const casadi_real *decay, const casadi_real *tol, casadi_real *adapt,
+                         casadi_real *log_t, casadi_real *log_x, casadi_real *log_y,
+                         casadi_int log_capacity, casadi_int *n_logged, casadi_real *x_fail,
+                         casadi_int *info) {
   casadi_int i, k;
   casadi_real t;
   const casadi_real *held;
@@ -364,32 +680,20 @@ static int rled_sim_loop(rled_sim_work *ws, int mode, casadi_int k0, casadi_int 
 
   if (mode == RLED_SIM_CONTINUOUS) {
 #if RLED_SIM_HAS_CONTINUOUS
-    const casadi_real *step_coef = coef, *step_decay = decay;
+    const int adaptive = tol[0] > 0.0; /* no hold then: every step by accepted substeps */
     (void)u;
+    if (adaptive && RLED_SIM_HAS_HOLD) return RLED_SIM_BAD_CALL;
     for (i = 0; i < n; ++i) {
       k = k0 + i;
       t = t0 + (casadi_real)k * dt;
       rled_sim_noise(x, mode, k, sample_every);
-#if RLED_SIM_HAS_HOLD
-      if (rled_sim_call(rled_sim_f_hold, ws->mem_hold, ws, &t, x, &dt, ws->s, 0)) {
-        info[1] = RLED_SIM_FN_HOLD;
-        return RLED_SIM_EVAL_FAILED;
+      if (adaptive) {
+        status = rled_sim_adaptive(ws, t, dt, x, decay, tol, adapt, info);
+        if (status) info[0] = k;
+      } else {
+        status = rled_sim_fixed_step(ws, t, dt, x, coef, decay, info);
       }
-#endif
-#if RLED_SIM_HAS_LINEAR
-      if (rled_sim_call(rled_sim_f_linear, ws->mem_linear, ws, &t, x, &dt, ws->lam, 0)) {
-        info[1] = RLED_SIM_FN_LINEAR;
-        return RLED_SIM_EVAL_FAILED;
-      }
-      rled_sim_coefficients(ws->lam, dt, ws->coef);
-      step_coef = ws->coef;
-      step_decay = ws->lam;
-#endif
-      if (rled_sim_step(rled_sim_f_rhs, ws->mem_rhs, ws, RLED_SIM_NX, t, dt, x, ws->s, step_coef,
-                        step_decay, ws->xn)) {
-        info[1] = RLED_SIM_FN_RHS;
-        return RLED_SIM_EVAL_FAILED;
-      }
+      if (status) return status;
       status = rled_sim_accept(ws, mode, k, log_every, sample_every, t0, dt, x, bound, log_t, log_x,
                                log_y, log_capacity, n_logged, x_fail, info);
       if (status) return status;
@@ -406,6 +710,8 @@ static int rled_sim_loop(rled_sim_work *ws, int mode, casadi_int k0, casadi_int 
     casadi_real ts = (casadi_real)sample_every * dt;
     casadi_real *xc = x + RLED_SIM_NXP;
     casadi_real *xcn = ws->xn + RLED_SIM_NXP;
+    (void)adapt;
+    if (tol[0] > 0.0) return RLED_SIM_BAD_CALL; /* the adaptive scheme is the continuous mode's */
     for (i = 0; i < n; ++i) {
       k = k0 + i;
       t = t0 + (casadi_real)k * dt;
@@ -473,38 +779,50 @@ static int rled_sim_loop(rled_sim_work *ws, int mode, casadi_int k0, casadi_int 
  *   log_*        log arrays with log_capacity rows; rows are written at index *n_logged
  *                onwards, after every step k+1 with (k+1) % log_every == 0, plus the state
  *                at k0 first if log_initial
+ *   tol[4]       rtol, atol, largest and first substep (<= 0: none, chosen) of the adaptive scheme
+ *                (continuous mode); rtol <= 0: the fixed step
+ *   adapt[4]     in/out: the adaptive scheme's next substep (0 at a run's start), accepted and
+ *                rejected substeps, substeps since its W matrix (kept in w) was evaluated (-1 at a
+ *                run's start); carried across calls, with w; unused by the fixed step
  *   x_fail[NX]   out: the offending state when RLED_SIM_DIVERGED is returned
  *   info[2]      out: [0] steps completed since the run start (global index of x on return,
  *                or of x_fail on divergence); [1] id of a failing function
  *   w, iw        work arrays sized by rled_sim_info
- * Returns RLED_SIM_OK, RLED_SIM_DIVERGED, RLED_SIM_EVAL_FAILED or RLED_SIM_BAD_CALL.
+ * Returns RLED_SIM_OK, RLED_SIM_DIVERGED, RLED_SIM_EVAL_FAILED, RLED_SIM_BAD_CALL or
+ * RLED_SIM_STEP_FAILED (the adaptive substep fell below 1e-14 of the time; info[0] is the step).
  */
 int rled_sim_run(int mode, casadi_int k0, casadi_int n, casadi_int log_every,
                  casadi_int sample_every, casadi_real t0, casadi_real dt, int log_initial,
                  casadi_real *x, casadi_real *u, const casadi_real *bound,
-                 const casadi_real *coef, const casadi_real *decay, casadi_real *log_t,
-                 casadi_real *log_x, casadi_real *log_y, casadi_int log_capacity,
-                 casadi_int *n_logged, casadi_real *x_fail, casadi_int *info, casadi_real *w,
-                 casadi_int *iw) {
+                 const casadi_real *coef, const casadi_real *decay, const casadi_real *tol,
+                 casadi_real *adapt, casadi_real *log_t, casadi_real *log_x, casadi_real *log_y,
+                 casadi_int log_capacity, casadi_int *n_logged, casadi_real *x_fail,
+                 casadi_int *info, casadi_real *w, casadi_int *iw) {
   rled_sim_work ws;
   int status;
 
   info[0] = k0;
   info[1] = RLED_SIM_FN_NONE;
   if (n < 0 || log_every < 1 || sample_every < 1 || !(dt > 0.0)) return RLED_SIM_BAD_CALL;
+  if (tol[0] > 0.0 && !(tol[1] > 0.0)) return RLED_SIM_BAD_CALL;
   memset(&ws, 0, sizeof ws);
-  ws.iw = iw;
-  ws.k1 = w;
-  ws.k2 = ws.k1 + RLED_SIM_NX;
-  ws.k3 = ws.k2 + RLED_SIM_NX;
-  ws.k4 = ws.k3 + RLED_SIM_NX;
-  ws.xa = ws.k4 + RLED_SIM_NX;
-  ws.xt = ws.xa + RLED_SIM_NX;
-  ws.xn = ws.xt + RLED_SIM_NX;
-  ws.lam = ws.xn + RLED_SIM_NX;
-  ws.coef = ws.lam + RLED_SIM_NX;
-  ws.s = ws.coef + 6 * RLED_SIM_NX;
-  ws.dxc = ws.s + RLED_SIM_NS;
+  ws.piv = iw;
+  ws.iw = iw + RLED_SIM_ISCRATCH;
+  { /* the scratch, in front of CasADi's work vector: 13 vectors of NX, then the rest */
+    casadi_real **state_sized[13] = {&ws.k1, &ws.k2, &ws.k3, &ws.k4, &ws.xa, &ws.xt, &ws.xn,
+                                     &ws.lam, &ws.ay, &ws.af, &ws.ag, &ws.atry, &ws.aerr};
+    casadi_real *next = w;
+    int j;
+    for (j = 0; j < 13; ++j) {
+      *state_sized[j] = next;
+      next += RLED_SIM_NX;
+    }
+    ws.coef = next; /* 6 NX */
+    ws.s = ws.coef + 6 * RLED_SIM_NX;
+    ws.dxc = ws.s + RLED_SIM_NS;
+    ws.jac = ws.dxc + RLED_SIM_NXC;
+    ws.lu = ws.jac + RLED_SIM_STIFF_N * RLED_SIM_NX;
+  }
   ws.w = w + RLED_SIM_SCRATCH;
 #if RLED_SIM_HAS_CONTINUOUS
   RLED_SIM_CHECKOUT(rled_sim_f_rhs, mem_rhs);
@@ -515,6 +833,9 @@ int rled_sim_run(int mode, casadi_int k0, casadi_int n, casadi_int log_every,
 #if RLED_SIM_HAS_LINEAR
   RLED_SIM_CHECKOUT(rled_sim_f_linear, mem_linear);
 #endif
+#if RLED_SIM_HAS_STIFF
+  RLED_SIM_CHECKOUT(rled_sim_f_stiff, mem_stiff);
+#endif
 #if RLED_SIM_HAS_SAMPLED
   RLED_SIM_CHECKOUT(rled_sim_f_plant, mem_plant);
   RLED_SIM_CHECKOUT(rled_sim_f_controller, mem_controller);
@@ -523,13 +844,17 @@ int rled_sim_run(int mode, casadi_int k0, casadi_int n, casadi_int log_every,
   RLED_SIM_CHECKOUT(rled_sim_f_outputs, mem_outputs);
 #endif
   status = rled_sim_loop(&ws, mode, k0, n, log_every, sample_every, t0, dt, log_initial, x, u,
-                         bound, coef, decay, log_t, log_x, log_y, log_capacity, n_logged, x_fail, info);
+                         bound, coef, decay, tol, adapt, log_t, log_x, log_y, log_capacity, n_logged,
+                         x_fail, info);
 #if RLED_SIM_HAS_OUTPUTS
   RLED_SIM_RELEASE(rled_sim_f_outputs, mem_outputs);
 #endif
 #if RLED_SIM_HAS_SAMPLED
   RLED_SIM_RELEASE(rled_sim_f_controller, mem_controller);
   RLED_SIM_RELEASE(rled_sim_f_plant, mem_plant);
+#endif
+#if RLED_SIM_HAS_STIFF
+  RLED_SIM_RELEASE(rled_sim_f_stiff, mem_stiff);
 #endif
 #if RLED_SIM_HAS_LINEAR
   RLED_SIM_RELEASE(rled_sim_f_linear, mem_linear);

@@ -164,15 +164,24 @@ def scenario_of(base: Mapping[str, object], laws: Sequence[str], params: Mapping
     if "Gamma" in changes:
         changes["Gamma"] = np.full(n, changes["Gamma"])
     gains = gains.replace(**changes) if changes else gains
-    fields = {k: v for k, v in base.items() if k not in ("q0_deg", "epsilon", *IMPERFECTION_BASE)}
-    if "q0_deg" in base:
-        fields["q0"] = tuple(float(np.deg2rad(v)) for v in base["q0_deg"])  # type: ignore[union-attr]
+    fields = _scenario_fields(base)
     scenario = SweepScenario(**fields, laws=tuple(laws), gains=gains,  # type: ignore[arg-type]
                              imperfections=imperfections_of(base, params, sample),
                              robot_overrides=_overrides(robot, load_mass, factors),
                              amplitude_scale=params.get("amplitude_scale", 1.0),
                              frequency_scale=params.get("frequency_scale", 1.0))
     return scenario, dynamics
+
+
+def _scenario_fields(base: Mapping[str, object]) -> dict[str, object]:
+    """The Scenario fields ``[base]`` sets. The scheme is the fixed-step exponential one unless the base
+    names another: every law of a sweep is integrated alike, sgn laws and boundary layers, and a
+    sample's library is built per law (a scenario's own default would differ between its laws)."""
+    fields = {k: v for k, v in base.items() if k not in ("q0_deg", "epsilon", *IMPERFECTION_BASE)}
+    fields.setdefault("scheme", "exponential")
+    if "q0_deg" in base:
+        fields["q0"] = tuple(float(np.deg2rad(v)) for v in base["q0_deg"])  # type: ignore[union-attr]
+    return fields
 
 
 def _failed(status: str, reason: str, columns: Sequence[str], at: float = math.nan) -> dict[str, object]:
@@ -222,9 +231,7 @@ def _build_scenario(v: Variant, placeholder_epsilon: float | None) -> SweepScena
     gains = default_gains(robot)
     epsilon = base.get("epsilon", placeholder_epsilon if v.boundary_layer else None)
     gains = gains.replace(epsilon=epsilon) if epsilon is not None else gains
-    fields = {k: val for k, val in base.items() if k not in ("q0_deg", "epsilon", *IMPERFECTION_BASE)}
-    if "q0_deg" in base:
-        fields["q0"] = tuple(float(np.deg2rad(val)) for val in base["q0_deg"])
+    fields = _scenario_fields(base)
     return SweepScenario(**fields, laws=(v.law,), gains=gains,  # type: ignore[arg-type]
                          imperfections=Imperfections(delay=bool(base.get("delay", False))),
                          amplitude_scale=v.amplitude_scale, frequency_scale=v.frequency_scale)
