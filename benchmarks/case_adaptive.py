@@ -143,7 +143,7 @@ def report(res: dict) -> str:
          fmt(med["cvodes"]["wall"], 3), fmt(med["cvodes"]["cpu"], 3), fmt(acc["cvodes"]["max_q_error_deg"], 2), "–"],
     ]  # fmt: skip
     t1 = table([f"boundary-layer law (eps = 50 A), {hz}", "steps", "wall [s] (median)", "thread CPU [s] (median)",
-                "max |q - q_RK4 5e-6| [deg]", "window metrics vs RK4 5e-6 [deg]"], rows)  # fmt: skip
+                "max \\|q - q_RK4 5e-6\\| [deg]", "window metrics vs RK4 5e-6 [deg]"], rows)  # fmt: skip
     rad = res["radau"]
     t2 = table(["R/L variant (adaptive, default tolerance)", "diverged", "substeps", "max abs error, second half [deg]"],
                [[k, str(v["diverged"]), f"{v['substeps']:,}", fmt(v["max_abs_error_deg"], 3)]

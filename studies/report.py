@@ -47,7 +47,8 @@ def _scheme_text(sc: Scenario) -> str:
     """How the scenario was integrated, for the report."""
     if sc.scheme == "adaptive":
         return (f"adaptive Rosenbrock-W ROS34PW2 (codegen/templates/sim_driver.c: order 3, embedded error "
-                f"estimate, rtol = atol = {sc.rtol:g}, max norm; the currents' Jacobian rows exact in its W), "
+                f"estimate, rtol = atol = {sc.rtol:g}, max norm; in its W the currents' Jacobian rows, or on large "
+                "arms the boundary layer's rates, studies.run.adaptive_t_matrix), "
                 f"substeps landing on the {sc.dt:g} s grid")
     if sc.scheme == "exponential":
         return "exponential RK4 (codegen.schemes: the motors' R/L, and a boundary layer's slope, integrated exactly)"
@@ -160,13 +161,12 @@ def write_report(
         f"- gains: {sc.gains.as_dict()}",
         "- integration: "
         + _scheme_text(sc)
-        + " (codegen.simulator); the sgn(I~) of the motor-aware laws is "
-        + (
-            "the step-ahead (implicit) sign of codegen.sliding, held over each step: Filippov's sliding solution, "
-            "no numerical chattering"
-            if sc.switching == "implicit"
-            else "evaluated at the start of each step and held (a discrete sliding mode that chatters with O(dt))"
-        ),
+        + " (codegen.simulator)"
+        + ("; every law is smooth (no sgn(I~))" if sc.scheme == "adaptive" else "; the sgn(I~) of the motor-aware laws is "
+           + ("the step-ahead (implicit) sign of codegen.sliding, held over each step: Filippov's sliding solution, "
+              "no numerical chattering"
+              if sc.switching == "implicit"
+              else "evaluated at the start of each step and held (a discrete sliding mode that chatters with O(dt))")),
         *([f"- drive and sensor imperfections (controllers.imperfections; the parametric simulator): "
            f"{sc.imperfections.as_dict()}; the step-ahead sign is chosen from the unsaturated structure and the "
            "drive then clamps the command"] if sc.imperfections.active else []),
