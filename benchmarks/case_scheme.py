@@ -188,7 +188,7 @@ def report(res: dict) -> str:
     t1 = table(["law", "exp. dt [s]", "steps", f"exp. vs RK4 {REFERENCE_DT:g} [deg]", "RK4 1e-5 vs RK4 5e-6 [deg]",
                 "exp. wall [s]", "RK4 1e-5 wall [s]"], rows)  # fmt: skip
     rad = res["radau"]
-    t2 = table(["boundary layer, eps = 50 A", "max |q - q_Radau| [deg]", "max |I - I_Radau| [A]"],
+    t2 = table(["boundary layer, eps = 50 A", "max \\|q - q_Radau\\| [deg]", "max \\|I - I_Radau\\| [A]"],
                [[k, fmt(v["q_err_deg"], 2), fmt(v["I_err_A"], 2)] for k, v in rad["runs"].items()])
     t3 = table(["R/L variant (default step)", "diverged", "max abs error, second half [deg]"],
                [[k, str(v["diverged"]), fmt(v.get("max_abs_error_deg", float("nan")), 3)]
@@ -203,7 +203,7 @@ def report(res: dict) -> str:
     t5 = table([f"boundary-layer law, {hz}", "wall [s]"],
                [["exponential 2e-5 (fixed step; the default is case 10's adaptive scheme)", fmt(b["exponential_wall_s"], 3)],
                 ["RK4 1e-5", fmt(b["rk4_1e-5_wall_s"], 3)],
-                [f"cvodes 1e-8 (max |dq| vs exp. {b['max_q_difference_deg_vs_cvodes']:.2e} deg)", fmt(b["cvodes_wall_s"], 3)]])  # fmt: skip
+                [f"cvodes 1e-8 (max \\|dq\\| vs exp. {b['max_q_difference_deg_vs_cvodes']:.2e} deg)", fmt(b["cvodes_wall_s"], 3)]])  # fmt: skip
     head = f"Two-link benchmark over {res['horizon_s']:g} s unless stated; all runs in one process."
     return "\n\n".join([head, t1, f"Radau reference over {rad['horizon_s']:g} s ({rad['radau_s']:.1f} s):", t2,
                         t3, t4, t5])

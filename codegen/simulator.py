@@ -527,7 +527,7 @@ class _Buffers:
     n_logged: np.ndarray
     w: np.ndarray
     iw: np.ndarray
-    adapt: np.ndarray  # the adaptive scheme's next substep and its accepted and rejected counts
+    adapt: np.ndarray  # the adaptive scheme: next substep, accepted and rejected counts, substeps since W
 
     @classmethod
     def allocate(cls, p: ClosedLoopProblem, plan: _RunPlan, info: dict[str, int]) -> "_Buffers":

@@ -31,6 +31,11 @@ within 7.8e-4 deg of RK4 at 5e-6 s over 10 s and 7.2e-4 deg over 0.5 s, its wind
 3e-5 deg (benchmarks/README.md, case 7)."""
 
 
+MIN_RTOL = 1e-12
+"""Smallest tolerance a scenario takes: the error estimate of a step is itself rounded at ~1e-16 of
+the state, so tighter tolerances only shrink the substep towards the driver's floor."""
+
+
 def default_scheme(laws: tuple[str, ...], epsilon: float | None, mode: str) -> str:
     """The scheme a scenario takes when none is named: the adaptive one where every law is smooth
     (a boundary layer, or no switching term) in the continuous mode, the exponential one otherwise."""
@@ -151,8 +156,9 @@ class Scenario:
         if switching:
             raise ValueError(f"Scenario.scheme='adaptive' needs smooth laws, and {switching} switch with sgn(I~): "
                              "give them a boundary layer (gains epsilon, rled: --epsilon) or use scheme 'exponential'")
-        if not (isinstance(self.rtol, (int, float)) and not isinstance(self.rtol, bool) and 0 < self.rtol < 1):
-            raise ValueError(f"Scenario.rtol={self.rtol!r} must be a number in (0, 1), e.g. {DEFAULT_RTOL:g}")
+        if not (isinstance(self.rtol, (int, float)) and not isinstance(self.rtol, bool) and MIN_RTOL <= self.rtol < 1):
+            raise ValueError(f"Scenario.rtol={self.rtol!r} must be a number in [{MIN_RTOL:g}, 1), e.g. {DEFAULT_RTOL:g} "
+                             "(below it the error test asks for more than double precision resolves)")
 
     def replace(self, **changes: object) -> "Scenario":
         """A copy with fields replaced (validated again); a default scheme follows new laws, gains or

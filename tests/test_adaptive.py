@@ -243,8 +243,9 @@ def test_scenario_default_scheme_follows_the_laws():
     assert sgn.only("torque_level").scheme == "exponential"  # a law run alone keeps the scenario's scheme
     with pytest.raises(ValueError, match=r"needs smooth laws, and \['full'"):
         paper_scenario(laws=("full",), scheme="adaptive")
-    with pytest.raises(ValueError, match="rtol=0.0 must be"):
-        smooth.replace(rtol=0.0)
+    for bad in (0.0, 1e-13, 1.0, float("nan")):
+        with pytest.raises(ValueError, match=f"rtol={bad!r} must be a number in"):
+            smooth.replace(rtol=bad)
 
 
 def _rled(*args: str, timeout: float = 600) -> subprocess.CompletedProcess:
@@ -272,7 +273,8 @@ def test_cli_boundary_layer_runs_adaptive_and_checks_by_tolerance(tmp_path):
     (("--rtol", "1e-6"), "--rtol 1e-06 sets the adaptive scheme's tolerance, but this run uses the exponential"),
     (("--scheme", "adaptive"), "needs smooth laws, and ['full']"),
     (("--scheme", "adaptive", "--epsilon", "50", "--sampled", "1e-3"), "integrates the continuous mode"),
-    (("--epsilon", "50", "--rtol", "2"), "rtol=2.0 must be a number in (0, 1)"),
+    (("--epsilon", "50", "--rtol", "2"), "rtol=2.0 must be a number in [1e-12, 1)"),
+    (("--epsilon", "50", "--rtol", "nan"), "rtol=nan must be a number in"),
 ])
 def test_cli_refuses_adaptive_misuse(tmp_path, args, message):
     out = tmp_path / "out"
