@@ -22,7 +22,7 @@ import time
 
 import numpy as np
 
-from .case_scheme import ROBOT, _loop, _metric_vector, _Q0
+from .case_scheme import ROBOT, _loop, _metric_vector, _Q0, radau_reference
 from .common import Context, fmt, table
 
 EPSILON = 50.0
@@ -50,7 +50,6 @@ def _law_run(loop, result):
 
 def run(ctx: Context, results: dict | None = None) -> dict:
     import casadi as ca
-    from scipy.integrate import solve_ivp
 
     from codegen.simulator import SimulationDiverged, SimulationError
     from studies.scenario import DEFAULT_RTOL, default_dt
@@ -103,11 +102,8 @@ def run(ctx: Context, results: dict | None = None) -> dict:
         "speedup_vs_exponential_cpu": med["exponential"]["cpu"] / med["adaptive"]["cpu"],
     }
     radau_horizon = 0.1 if quick else 0.5
-    tt, xx = ca.SX.sym("t"), ca.SX.sym("x", loop.nx)
-    jac = ca.Function("rhs_jacobian", [tt, xx], [ca.jacobian(loop.rhs(tt, xx), xx)])
     short = adaptive.run(x0, horizon=radau_horizon, dt=1e-3, log_dt=1e-3, rtol=DEFAULT_RTOL, progress=False)
-    radau = solve_ivp(lambda t, x: np.asarray(loop.rhs(t, x)).ravel(), (0.0, radau_horizon), x0, method="Radau",
-                      t_eval=short.t, rtol=1e-10, atol=1e-10, jac=lambda t, x: np.asarray(jac(t, x)))
+    radau = radau_reference(loop, x0, radau_horizon, short.t)
     out["radau"] = {"horizon_s": radau_horizon, "ok": bool(radau.success),
                     "q_err_deg": float(np.rad2deg(np.abs(short.x[:, :n] - radau.y[:n].T).max())),
                     "I_err_A": float(np.abs(short.x[:, 2 * n : 3 * n] - radau.y[2 * n : 3 * n].T).max())}

@@ -77,21 +77,25 @@ def _accuracy(ctx: Context, horizon: float) -> dict:
     return out
 
 
-def _radau(ctx: Context, horizon: float) -> dict:
+def radau_reference(loop, x0: np.ndarray, horizon: float, t_eval: np.ndarray):
+    """SciPy's Radau at rtol = atol = 1e-10 with the exact Jacobian on ``loop.rhs``."""
     import casadi as ca
     from scipy.integrate import solve_ivp
 
+    f = loop.rhs
+    tt, xx = ca.SX.sym("t"), ca.SX.sym("x", loop.nx)
+    jac = ca.Function("rhs_jacobian", [tt, xx], [ca.jacobian(f(tt, xx), xx)])
+    return solve_ivp(lambda t, x: np.asarray(f(t, x)).ravel(), (0.0, horizon), x0, method="Radau",
+                     t_eval=t_eval, rtol=1e-10, atol=1e-10, jac=lambda t, x: np.asarray(jac(t, x)))
+
+
+def _radau(ctx: Context, horizon: float) -> dict:
     from studies.scenario import default_dt
 
     loop, _ = _loop(ctx, ROBOT, "full", epsilon=50.0)
     x0 = loop.initial_state(_Q0[2])
-    f = loop.rhs
-    tt, xx = ca.SX.sym("t"), ca.SX.sym("x", loop.nx)
-    jac = ca.Function("rhs_jacobian", [tt, xx], [ca.jacobian(f(tt, xx), xx)])
     t0 = time.perf_counter()
-    grid = np.arange(0.0, horizon + 1e-12, 1e-3)
-    ref = solve_ivp(lambda t, x: np.asarray(f(t, x)).ravel(), (0.0, horizon), x0, method="Radau",
-                    t_eval=grid, rtol=1e-10, atol=1e-10, jac=lambda t, x: np.asarray(jac(t, x)))
+    ref = radau_reference(loop, x0, horizon, np.arange(0.0, horizon + 1e-12, 1e-3))
     radau_s = time.perf_counter() - t0
     n = loop.n
     out = {"horizon_s": horizon, "radau_s": radau_s, "radau_ok": bool(ref.success), "runs": {}}

@@ -53,7 +53,7 @@ class ControlLaw:
     @property
     def discontinuous(self) -> bool:
         """The voltage has sgn(I~) (a switching law without boundary layer): simulators must hold it."""
-        return self.spec.switches and self.gains.epsilon is None
+        return self.spec.discontinuous_with(self.gains.epsilon)
 
     @property
     def nxc(self) -> int:
@@ -194,6 +194,10 @@ class LawSpec:
     exact_dId: bool = False
     paper: bool = False
     main_reading: bool = True
+
+    def discontinuous_with(self, epsilon: float | None) -> bool:
+        """u has sgn(I~) with these gains (a switching law without boundary layer)."""
+        return self.switches and epsilon is None
 
     def __post_init__(self) -> None:
         unknown = [p for p in self.state_parts if p not in STATE_PARTS]

@@ -30,7 +30,7 @@ from controllers.laws import law_spec
 from controllers.parametric import ParameterSet, ParametricLoop, parametric_closed_loop
 
 from .run import LawSimulator, _build_key, problem_of
-from .scenario import Scenario
+from .scenario import Scenario, adaptive_grid
 
 log = logging.getLogger(__name__)
 
@@ -170,7 +170,8 @@ class ParametricSimulator:
         if parameters.imperfections.delay and s.mode != "sampled":
             raise ValueError("a computation delay of one sample needs the sampled mode (Scenario.mode='sampled', "
                              "rled: --sampled TS)")
-        dt = _grid(s, parameters)
+        # the noise level is a run-time value: the adaptive grid follows this run's sensor
+        dt = adaptive_grid(s.dt, parameters.imperfections, s.mode) if s.scheme == "adaptive" else s.dt
         p = parameters.vector(self.parametric.layout, switches=law_spec(self.law).switches, dt=dt, mode=s.mode)
         p0 = self.parametric.initial.pack(parameters.values())
         x0 = loop.initial_state(np.asarray(s.q0), s.dq0, s.I0, parameters=p, initial_parameters=p0)
@@ -180,17 +181,6 @@ class ParametricSimulator:
         return self.simulator.run(x0, horizon=s.horizon if horizon is None else horizon, dt=dt, log_dt=s.log_dt,
                                   mode=s.mode, sample_dt=s.sample_dt, bound=bound, progress=progress, decay=decay,
                                   cancel=cancel, rtol=s.run_rtol)  # fmt: skip
-
-
-def _grid(s: Scenario, parameters: ParameterSet) -> float:
-    """The run's step: the scenario's, except that the adaptive scheme's grid (only where its substeps
-    land) is refined to the sensor's period when a run-time noise level draws more often than it."""
-    noise = parameters.imperfections
-    if s.scheme == "adaptive" and s.mode == "continuous" and noise.current_noise_std > 0 and noise.noise_dt < s.dt:
-        ratio = s.dt / noise.noise_dt
-        if abs(ratio - round(ratio)) <= 1e-9 * ratio:
-            return noise.noise_dt
-    return s.dt
 
 
 @dataclass(frozen=True, eq=False)

@@ -48,7 +48,7 @@ def _scheme_text(sc: Scenario) -> str:
     if sc.scheme == "adaptive":
         return (f"adaptive Rosenbrock-W ROS34PW2 (codegen/templates/sim_driver.c: order 3, embedded error "
                 f"estimate, rtol = atol = {sc.rtol:g}, max norm; in its W the currents' Jacobian rows, or on large "
-                "arms the boundary layer's rates, studies.run.adaptive_t_matrix), "
+                "arms the boundary layer's rates, studies.run.current_jacobian_rows), "
                 f"substeps landing on the {sc.dt:g} s grid")
     if sc.scheme == "exponential":
         return "exponential RK4 (codegen.schemes: the motors' R/L, and a boundary layer's slope, integrated exactly)"

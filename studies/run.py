@@ -73,27 +73,22 @@ STIFF_JACOBIAN_COST = 4.0
 instruction counts), that the adaptive scheme takes exactly into its W matrix: 2.7 on the
 two-link benchmark (the boundary layer's coupling of I~ = I - I_d to every state then costs no
 step), about 14 on panda, whose W is instead the boundary layer's diagonal rates
-(``codegen.sliding.switching_rates``, about 2.4x more substeps on the two-link benchmark)."""
+(``codegen.sliding.switching_rates``, about 2.2x more substeps on the two-link benchmark)."""
 
 
-def adaptive_t_matrix(loop: ClosedLoop, lam: np.ndarray | ca.Function, stiff_jacobian: bool | None = None
-                      ) -> tuple[ca.Function | None, ca.Function | None]:
-    """(stiff, linear) of the adaptive scheme's W matrix: the currents' Jacobian rows when they cost at
-    most :data:`STIFF_JACOBIAN_COST` right-hand sides (``stiff_jacobian`` None) or when asked (True),
-    else the diagonal rates of the boundary layer (or, without one, ``decay`` alone: both None)."""
-    rows = range(2 * loop.n, 3 * loop.n)
-    stiff = None
-    if stiff_jacobian is not False:
-        stiff = stiff_rows(loop.rhs, rows, name=f"{loop.rhs.name()}_stiff")
-        cost = stiff.expand().n_instructions() / max(loop.rhs.expand().n_instructions(), 1)
-        if stiff_jacobian is None and cost > STIFF_JACOBIAN_COST:
-            log.info("%s: the currents' Jacobian rows cost %.1f right-hand sides; the adaptive scheme's W takes "
-                     "the boundary layer's diagonal rates instead", loop.rhs.name(), cost)
-            stiff = None
-    if stiff is not None or loop.law.gains.epsilon is None:
-        return stiff, None
-    return None, switching_rates(loop.rhs_switched, loop.switching, loop.surface, lam, list(rows),
-                                 name=f"{loop.rhs.name()}_rates")
+def current_jacobian_rows(loop: ClosedLoop, rows: range, stiff_jacobian: bool | None = None) -> ca.Function | None:
+    """The adaptive scheme's ``stiff`` function, the currents' Jacobian rows: when they cost at most
+    :data:`STIFF_JACOBIAN_COST` right-hand sides (``stiff_jacobian`` None) or when asked (True); None
+    otherwise, and its W matrix then takes the diagonal rates."""
+    if stiff_jacobian is False:
+        return None
+    stiff = stiff_rows(loop.rhs, rows, name=f"{loop.rhs.name()}_stiff")
+    cost = stiff.expand().n_instructions() / max(loop.rhs.expand().n_instructions(), 1)
+    if stiff_jacobian is None and cost > STIFF_JACOBIAN_COST:
+        log.info("%s: the currents' Jacobian rows cost %.1f right-hand sides; the adaptive scheme's W takes "
+                 "the boundary layer's diagonal rates instead", loop.rhs.name(), cost)
+        return None
+    return stiff
 
 
 def problem_of(
@@ -111,7 +106,7 @@ def problem_of(
     takes the step-ahead sign through that step; ``"rk4"`` is classical RK4 with the sign
     predicted through the RK4 step; ``"adaptive"`` (smooth laws only) adds the currents'
     Jacobian rows (or, where they would be large, the boundary layer's rates; ``stiff_jacobian``,
-    :func:`adaptive_t_matrix`) for the adaptive Rosenbrock-W scheme, which runs take with ``rtol``. ``rates(x) -> lambda`` (a loop with run-time parameters,
+    :func:`current_jacobian_rows`) for the adaptive Rosenbrock-W scheme, which runs take with ``rtol``. ``rates(x) -> lambda`` (a loop with run-time parameters,
     ``controllers.parametric``) gives the exponential scheme's R/L from the state, for the
     step-ahead sign and the boundary layer's rates; each run then passes its numbers as ``decay``.
     The step-ahead sign is chosen from ``loop.rhs_for_hold``, the loop without the drive's clamps
@@ -123,15 +118,14 @@ def problem_of(
     lam = decay if rates is None else rates
     linear = stiff = None
     current_rows = range(2 * loop.n, 3 * loop.n)
-    if scheme == "adaptive":
-        if loop.law.discontinuous:
-            raise ValueError(f"scheme 'adaptive' needs a smooth law; {loop.law.name!r} switches with sgn(I~): "
-                             "give it a boundary layer (epsilon, rled: --epsilon) or use scheme 'exponential'")
+    if scheme == "adaptive" and loop.law.discontinuous:
+        raise ValueError(f"scheme 'adaptive' needs a smooth law; {loop.law.name!r} switches with sgn(I~): "
+                         "give it a boundary layer (epsilon, rled: --epsilon) or use scheme 'exponential'")
+    if not loop.law.discontinuous:
         rhs, hold, outputs = loop.rhs, None, loop.outputs
-        stiff, linear = adaptive_t_matrix(loop, lam, stiff_jacobian)
-    elif not loop.law.discontinuous:
-        rhs, hold, outputs = loop.rhs, None, loop.outputs
-        if decay is not None and loop.law.gains.epsilon is not None:
+        if scheme == "adaptive":
+            stiff = current_jacobian_rows(loop, current_rows, stiff_jacobian)
+        if decay is not None and loop.law.gains.epsilon is not None and stiff is None:
             linear = switching_rates(loop.rhs_switched, loop.switching, loop.surface, lam, list(current_rows),
                                      name=f"{loop.rhs.name()}_rates")
     elif switching == "implicit":

@@ -39,8 +39,19 @@ the state, so tighter tolerances only shrink the substep towards the driver's fl
 def default_scheme(laws: tuple[str, ...], epsilon: float | None, mode: str) -> str:
     """The scheme a scenario takes when none is named: the adaptive one where every law is smooth
     (a boundary layer, or no switching term) in the continuous mode, the exponential one otherwise."""
-    smooth = all(epsilon is not None or not law_spec(name).switches for name in laws)
+    smooth = not any(law_spec(name).discontinuous_with(epsilon) for name in laws)
     return "adaptive" if mode == "continuous" and smooth and laws else "exponential"
+
+
+def adaptive_grid(step: float, imperfections: Imperfections, mode: str) -> float:
+    """The adaptive scheme's grid for a grid of ``step``: the current sensor's period instead when
+    it draws (continuous mode) more often and divides ``step``, so every draw lands on the grid."""
+    period = imperfections.noise_dt
+    if mode == "continuous" and imperfections.current_noise_std > 0 and period < step:
+        ratio = step / period
+        if abs(ratio - round(ratio)) <= 1e-9 * ratio:
+            return period
+    return step
 
 
 def default_dt(scheme: str, epsilon: float | None, robot: str | None = None) -> float:
@@ -152,7 +163,7 @@ class Scenario:
         if self.mode != "continuous":
             raise ValueError(f"Scenario.scheme='adaptive' integrates the continuous mode; mode={self.mode!r} "
                              "integrates the plant with a fixed step: use scheme 'exponential' (rled: --scheme exponential)")
-        switching = [name for name in self.laws if law_spec(name).switches and self.gains.epsilon is None]
+        switching = [name for name in self.laws if law_spec(name).discontinuous_with(self.gains.epsilon)]
         if switching:
             raise ValueError(f"Scenario.scheme='adaptive' needs smooth laws, and {switching} switch with sgn(I~): "
                              "give them a boundary layer (gains epsilon, rled: --epsilon) or use scheme 'exponential'")
@@ -192,8 +203,7 @@ class Scenario:
         a robot whose default step is 2e-4 s integrates at 1e-4 s instead of being refused)."""
         epsilon = None if self.gains is None else self.gains.epsilon
         if self.scheme == "adaptive":  # the grid the substeps land on: logs, checks, the noise's draws
-            noisy = self.imperfections.current_noise_std > 0 and self.imperfections.noise_dt < self.log_dt
-            return self.imperfections.noise_dt if noisy else self.log_dt
+            return adaptive_grid(self.log_dt, self.imperfections, self.mode)
         step = default_dt(self.scheme, epsilon, self.robot)
         period = self.sample_dt
         if self.mode == "sampled" and isinstance(period, (int, float)) and np.isfinite(period) and period > 0:

@@ -406,9 +406,7 @@ static int rled_sim_first_substep(rled_sim_work *ws, casadi_real t, const casadi
   return 0;
 }
 
-#ifndef RLED_SIM_T_EVERY
 #define RLED_SIM_T_EVERY 4
-#endif
 /* Advance x at time t over dt by accepted substeps into ws->xn. adapt: [0] the next substep
  * (0 at a run's start: chosen here), [1] accepted and [2] rejected substeps, [3] accepted
  * substeps since T was last evaluated (-1: never), all carried across calls with T itself (in w).
