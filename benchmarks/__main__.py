@@ -17,8 +17,10 @@ import sys
 import tempfile
 import time
 import traceback
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
+
+from rled.codegen.sliding import Switching
 
 HERE = Path(__file__).resolve().parent
 
@@ -41,25 +43,48 @@ def _targets(results: dict) -> list[dict]:
     out = []
     sim = results.get("simulation")
     if sim:
-        for key, label, goal in (("numpy", "compiled ≥ 100× faster than the NumPy loop", 100.0),
-                                 ("vm_stages", "compiled ≥ 20× faster than the CasADi VM (per-stage calls)", 20.0),
-                                 ("vm_buffer", "(context) compiled vs the VM without Python overhead (buffer call)", 20.0)):  # fmt: skip
-            default = {k: r for k, r in sim["laws"].items() if r["switching_rule"] == "implicit"}
+        for key, label, goal in (
+            ("numpy", "compiled ≥ 100× faster than the NumPy loop", 100.0),
+            ("vm_stages", "compiled ≥ 20× faster than the CasADi VM (per-stage calls)", 20.0),
+            ("vm_buffer", "(context) compiled vs the VM without Python overhead (buffer call)", 20.0),
+        ):
+            default = {k: r for k, r in sim["laws"].items() if r["switching_rule"] == Switching.IMPLICIT}
             worst = min(r["speedup_vs_compiled"][key]["median"] for r in default.values())
             per_law = {k: r["speedup_vs_compiled"][key]["median"] for k, r in default.items()}
-            out.append({"target": label, "goal": goal, "value": worst, "met": worst >= goal,
-                        "detail": "median speed-up per law: " + ", ".join(f"{k} {v:.0f}×" for k, v in per_law.items())})  # fmt: skip
+            out.append(
+                {
+                    "target": label,
+                    "goal": goal,
+                    "value": worst,
+                    "met": worst >= goal,
+                    "detail": "median speed-up per law: " + ", ".join(f"{k} {v:.0f}×" for k, v in per_law.items()),
+                }
+            )
     phi = results.get("phi_dot")
     if phi:
         worst = max(r["instruction_ratio"] for r in phi["robots"].values())
-        out.append({"target": "Φ̇ ≤ 3× Φ in instructions", "goal": 3.0, "value": worst, "met": worst <= 3.0,
-                    "detail": ", ".join(f"{k} {r['instruction_ratio']:.2f}" for k, r in phi["robots"].items())})  # fmt: skip
+        out.append(
+            {
+                "target": "Φ̇ ≤ 3× Φ in instructions",
+                "goal": 3.0,
+                "value": worst,
+                "met": worst <= 3.0,
+                "detail": ", ".join(f"{k} {r['instruction_ratio']:.2f}" for k, r in phi["robots"].items()),
+            }
+        )
     growth = results.get("cost_growth")
-    if growth and "panda" in growth["robots"]:
-        t = growth["robots"]["panda"]["times"]["full.pipeline_s"]
-        out.append({"target": "panda full law: derive + generate + compile < 60 s", "goal": 60.0,
-                    "value": t["max"], "met": t["max"] < 60.0,
-                    "detail": f"median {t['median']:.2f} s, worst {t['max']:.2f} s (cold compile)"})  # fmt: skip
+    panda = growth["robots"].get("panda") if growth else None
+    if panda:
+        t = panda["times"]["full.pipeline_s"]
+        out.append(
+            {
+                "target": "panda full law: derive + generate + compile < 60 s",
+                "goal": 60.0,
+                "value": t["max"],
+                "met": t["max"] < 60.0,
+                "detail": f"median {t['median']:.2f} s, worst {t['max']:.2f} s (cold compile)",
+            }
+        )
     if results.get("scheme"):
         from .case_scheme import targets as scheme_targets
 
@@ -75,10 +100,16 @@ def _targets(results: dict) -> list[dict]:
     mem = results.get("memory")
     if mem:
         peak = mem["peak_bytes"] / 1024**2
-        out.append({"target": f"peak RSS of a {mem['steps']:.0e}-step simulation < 300 MB", "goal": 300.0,
-                    "value": peak * 1024**2 / 1e6, "met": peak * 1024**2 / 1e6 < 300.0,
-                    "detail": f"{peak:.1f} MiB peak ({peak * 1.048576:.1f} MB), baseline "
-                              f"{mem['baseline_peak_bytes'] / 1024**2:.1f} MiB"})  # fmt: skip
+        out.append(
+            {
+                "target": f"peak RSS of a {mem['steps']:.0e}-step simulation < 300 MB",
+                "goal": 300.0,
+                "value": peak * 1024**2 / 1e6,
+                "met": peak * 1024**2 / 1e6 < 300.0,
+                "detail": f"{peak:.1f} MiB peak ({peak * 1.048576:.1f} MB), baseline "
+                f"{mem['baseline_peak_bytes'] / 1024**2:.1f} MiB",
+            }
+        )
     if results.get("reproduce"):
         from .case_reproduce import targets as reproduce_targets
 
@@ -105,8 +136,12 @@ def _targets_table(targets: list[dict]) -> str:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m benchmarks", description=__doc__.split("\n\n")[1])
     parser.add_argument("--quick", action="store_true", help="small sizes, about a minute")
-    parser.add_argument("--json", type=Path, default=None,
-                        help="results file (default benchmarks/results.json; benchmarks/results-quick.json with --quick)")
+    parser.add_argument(
+        "--json",
+        type=Path,
+        default=None,
+        help="results file (default benchmarks/results.json; benchmarks/results-quick.json with --quick)",
+    )
     parser.add_argument("--markdown", type=Path, default=None, help="also write the tables to this file")
     parser.add_argument("--cases", nargs="+", choices=list(CASES), default=list(CASES), help="run only these cases")
     parser.add_argument("--keep-work", action="store_true", help="keep the temporary work/cache directory")
@@ -134,7 +169,7 @@ def _run(args: argparse.Namespace, json_path: Path, work: Path) -> int:
     settings = Settings.create(args.quick, work)
     ctx = Context(settings)
     info = machine()
-    started = datetime.now(timezone.utc).isoformat(timespec="seconds")
+    started = datetime.now(UTC).isoformat(timespec="seconds")
     t_start = time.perf_counter()
     load_start = os.getloadavg()
     blocks = [
@@ -171,16 +206,25 @@ def _run(args: argparse.Namespace, json_path: Path, work: Path) -> int:
         targets = []
     total = time.perf_counter() - t_start
     load_end = os.getloadavg()
-    block = (f"## Targets\n\n{_targets_table(targets)}\n\n_total wall time {total:.1f} s; load average at the "
-             f"end {load_end[0]:.2f} (1 min), {load_end[1]:.2f} (5 min)_")
+    block = (
+        f"## Targets\n\n{_targets_table(targets)}\n\n_total wall time {total:.1f} s; load average at the "
+        f"end {load_end[0]:.2f} (1 min), {load_end[1]:.2f} (5 min)_"
+    )
     blocks.append(block)
     print("\n" + block, flush=True)
 
-    payload = {"started": started, "quick": args.quick, "wall_s": total, "case_wall_s": timings,
-               "load_average": {"start": list(load_start), "end": list(load_end)},
-               "machine": info, "settings": {k: (str(v) if isinstance(v, Path) else v)
-                                             for k, v in settings.__dict__.items()},
-               "targets": targets, "errors": errors, "cases": results}  # fmt: skip
+    payload = {
+        "started": started,
+        "quick": args.quick,
+        "wall_s": total,
+        "case_wall_s": timings,
+        "load_average": {"start": list(load_start), "end": list(load_end)},
+        "machine": info,
+        "settings": {k: (str(v) if isinstance(v, Path) else v) for k, v in settings.__dict__.items()},
+        "targets": targets,
+        "errors": errors,
+        "cases": results,
+    }
     json_path.parent.mkdir(parents=True, exist_ok=True)
     json_path.write_text(json.dumps(payload, indent=2, default=float) + "\n")
     print(f"\nresults written to {json_path}", flush=True)

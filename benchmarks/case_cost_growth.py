@@ -2,7 +2,7 @@
 
 Per robot and repetition, from scratch: load the robot, derive the dynamics, build the full and
 the simplified law, emit each law's ``step`` (double and float), build the shared library with
-``codegen.build.build`` into a FRESH cache directory (cold compile), then build it again (warm:
+``rled.codegen.host_build.build`` into a FRESH cache directory (cold compile), then build it again (warm:
 a cache hit, hashing only). The generated C is measured in lines and in object bytes (``size``
 of the unit compiled alone with the strict flags and -O2). The end-to-end pipeline time
 load + derive + law + emit + cold compile (double) is the figure for the "panda under 60 s"
@@ -22,11 +22,10 @@ REALS = ("double", "float")
 
 
 def run(ctx: Context, done: dict) -> dict:
-    import controllers
-    import robot_models
-    from codegen.build import build
-    from codegen.emit import emit
-    from studies.scenario import default_gains
+    from rled import controllers, robot_models
+    from rled.codegen.emitter import emit
+    from rled.codegen.host_build import build
+    from rled.studies.scenario.model import default_gains
 
     st = ctx.settings
     root = st.work_dir / "growth"
@@ -35,7 +34,7 @@ def run(ctx: Context, done: dict) -> dict:
         samples: dict[str, list[float]] = {}
 
         def add(key: str, value: float) -> None:
-            samples.setdefault(key, []).append(value)
+            samples.setdefault(key, []).append(value)  # noqa: B023 - used within this iteration only
 
         sizes: dict = {}
         for rep in range(st.build_reps):
@@ -63,7 +62,9 @@ def run(ctx: Context, done: dict) -> dict:
                     warm = build(unit, cache_dir=where / "cache")
                     t8 = time.perf_counter()
                     if cold.cached or not warm.cached:
-                        raise RuntimeError(f"cache state unexpected for {unit.name}: cold {cold.cached}, warm {warm.cached}")
+                        raise RuntimeError(
+                            f"cache state unexpected for {unit.name}: cold {cold.cached}, warm {warm.cached}"
+                        )
                     add(f"{law_name}.{real}.emit_s", t6 - t5)
                     add(f"{law_name}.{real}.compile_cold_s", t7 - t6)
                     add(f"{law_name}.{real}.compile_warm_s", t8 - t7)
@@ -82,8 +83,12 @@ def run(ctx: Context, done: dict) -> dict:
                         }
                         sizes[f"{law_name}.instructions"] = law.step.n_instructions()
             sizes["n"], sizes["m"] = dyn.n, dyn.regressor.m
-        rec = {"n": sizes.pop("n"), "m": sizes.pop("m"), "sizes": sizes,
-               "times": {k: summary(v) for k, v in samples.items()}}  # fmt: skip
+        rec = {
+            "n": sizes.pop("n"),
+            "m": sizes.pop("m"),
+            "sizes": sizes,
+            "times": {k: summary(v) for k, v in samples.items()},
+        }
         out["robots"][robot_name] = rec
 
     robots = list(out["robots"].values())
@@ -96,10 +101,13 @@ def run(ctx: Context, done: dict) -> dict:
         "full.instructions": [r["sizes"]["full.instructions"] for r in robots],
         "simplified.instructions": [r["sizes"]["simplified.instructions"] for r in robots],
         "full.c_lines": [r["sizes"]["full.double"]["c_lines"] for r in robots],
-        "full.object_text": [r["sizes"]["full.double"]["object"].get("text", r["sizes"]["full.double"]["object"]["file_bytes"]) for r in robots],
+        "full.object_text": [
+            r["sizes"]["full.double"]["object"].get("text", r["sizes"]["full.double"]["object"]["file_bytes"])
+            for r in robots
+        ],
         "full.compile_cold_s": [r["times"]["full.double.compile_cold_s"]["median"] for r in robots],
         "full.pipeline_s": [r["times"]["full.pipeline_s"]["median"] for r in robots],
-    }  # fmt: skip
+    }
     for key, ys in series.items():
         fits[key] = {"exponent_vs_n": loglog_slope(ns, ys), "exponent_vs_nm": loglog_slope(nm, ys)}
     out["fits"] = fits
@@ -110,11 +118,33 @@ def report(res: dict) -> str:
     rows = []
     for robot, r in res["robots"].items():
         t = r["times"]
-        rows.append([robot, r["n"], r["m"], fmt_range(t["load_s"], 1e3), fmt_range(t["derive_s"], 1e3),
-                     fmt_range(t["full.build_s"], 1e3), fmt_range(t["simplified.build_s"], 1e3),
-                     fmt_range(t["full.pipeline_s"]), fmt_range(t["simplified.pipeline_s"])])  # fmt: skip
-    t1 = table(["robot", "n", "m", "load ms", "derive ms", "full law build ms", "simplified law build ms",
-                "full: load→derive→law→emit→cold compile s", "simplified: same s"], rows)  # fmt: skip
+        rows.append(
+            [
+                robot,
+                r["n"],
+                r["m"],
+                fmt_range(t["load_s"], 1e3),
+                fmt_range(t["derive_s"], 1e3),
+                fmt_range(t["full.build_s"], 1e3),
+                fmt_range(t["simplified.build_s"], 1e3),
+                fmt_range(t["full.pipeline_s"]),
+                fmt_range(t["simplified.pipeline_s"]),
+            ]
+        )
+    t1 = table(
+        [
+            "robot",
+            "n",
+            "m",
+            "load ms",
+            "derive ms",
+            "full law build ms",
+            "simplified law build ms",
+            "full: load→derive→law→emit→cold compile s",
+            "simplified: same s",
+        ],
+        rows,
+    )
     rows = []
     for robot, r in res["robots"].items():
         t, s = r["times"], r["sizes"]
@@ -122,12 +152,35 @@ def report(res: dict) -> str:
             for real in REALS:
                 z = s[f"{law}.{real}"]
                 obj = z["object"]
-                rows.append([robot, law, real, f"{s[f'{law}.instructions']:,}", f"{z['c_lines']:,}",
-                             f"{obj.get('text', 0):,}", f"{obj['file_bytes']:,}",
-                             fmt_range(t[f"{law}.{real}.emit_s"], 1e3), fmt_range(t[f"{law}.{real}.compile_cold_s"]),
-                             fmt_range(t[f"{law}.{real}.compile_warm_s"], 1e3)])  # fmt: skip
-    t2 = table(["robot", "law", "real", "instructions", "C lines", ".o text bytes", ".o file bytes",
-                "emit ms", "compile cold s", "build warm (cache hit) ms"], rows)  # fmt: skip
+                rows.append(
+                    [
+                        robot,
+                        law,
+                        real,
+                        f"{s[f'{law}.instructions']:,}",
+                        f"{z['c_lines']:,}",
+                        f"{obj.get('text', 0):,}",
+                        f"{obj['file_bytes']:,}",
+                        fmt_range(t[f"{law}.{real}.emit_s"], 1e3),
+                        fmt_range(t[f"{law}.{real}.compile_cold_s"]),
+                        fmt_range(t[f"{law}.{real}.compile_warm_s"], 1e3),
+                    ]
+                )
+    t2 = table(
+        [
+            "robot",
+            "law",
+            "real",
+            "instructions",
+            "C lines",
+            ".o text bytes",
+            ".o file bytes",
+            "emit ms",
+            "compile cold s",
+            "build warm (cache hit) ms",
+        ],
+        rows,
+    )
     rows = [[k, fmt(v["exponent_vs_n"], 2), fmt(v["exponent_vs_nm"], 2)] for k, v in res["fits"].items()]
     t3 = table(["quantity", "exponent p, y ~ n^p", "exponent, y ~ (n·m)^p"], rows)
     head = f"{res['reps']} repetition(s) from scratch per robot, median (min–max); cold compiles in fresh cache directories."

@@ -46,18 +46,17 @@ def child(kind: str, steps: int) -> dict:
     t0 = time.perf_counter()
     import numpy as np
 
-    import codegen.simulator  # noqa: F401
-    import controllers
-    import robot_models
-    import studies.run  # noqa: F401
+    import rled.codegen.simulator
+    import rled.studies.simulate.run  # noqa: F401 - measured: the import cost of the simulation stack
+    from rled import controllers, robot_models
 
     stages["imported"] = _status()
     dyn = robot_models.derive(robot_models.load_robot("two_link_benchmark"))
     stages["derived"] = _status()
     result: dict = {"kind": kind, "stages": stages}
     if kind == "sim":
-        from codegen.simulator import compile_simulator
-        from studies.run import problem_of
+        from rled.codegen.simulator import compile_simulator
+        from rled.studies.simulate.law_simulator import problem_of
 
         law = controllers.full(dyn, controllers.Gains.paper())
         loop = controllers.closed_loop(dyn, law, controllers.paper_reference())
@@ -66,9 +65,15 @@ def child(kind: str, steps: int) -> dict:
         x0 = loop.initial_state(np.deg2rad([-30.0, -70.0]))
         res = sim.run(x0, horizon=steps * DT, dt=DT, log_dt=LOG_DT, mode="continuous", progress=False)
         stages["simulated"] = _status()
-        result.update(steps=res.steps, rows=int(res.t.size), log_bytes=int(res.x.nbytes + res.y.nbytes + res.t.nbytes),
-                      ns_per_step=res.ns_per_step, sim_wall_s=res.wall_s, simulator_cached=sim.cached,
-                      x_final_finite=bool(np.all(np.isfinite(res.x_final))))  # fmt: skip
+        result.update(
+            steps=res.steps,
+            rows=int(res.t.size),
+            log_bytes=int(res.x.nbytes + res.y.nbytes + res.t.nbytes),
+            ns_per_step=res.ns_per_step,
+            sim_wall_s=res.wall_s,
+            simulator_cached=sim.cached,
+            x_final_finite=bool(np.all(np.isfinite(res.x_final))),
+        )
     result["wall_s"] = time.perf_counter() - t0
     return result
 
@@ -88,8 +93,16 @@ def run(ctx, done: dict) -> dict:
     sim = _spawn("sim", steps)
     peak = sim["stages"]["simulated"]["VmHWM"]
     base = baseline["stages"]["derived"]["VmHWM"]
-    return {"dt": DT, "log_dt": LOG_DT, "steps": steps, "baseline": baseline, "sim": sim,
-            "peak_bytes": peak, "baseline_peak_bytes": base, "excess_bytes": peak - base}  # fmt: skip
+    return {
+        "dt": DT,
+        "log_dt": LOG_DT,
+        "steps": steps,
+        "baseline": baseline,
+        "sim": sim,
+        "peak_bytes": peak,
+        "baseline_peak_bytes": base,
+        "excess_bytes": peak - base,
+    }
 
 
 def report(res: dict) -> str:
@@ -100,14 +113,18 @@ def report(res: dict) -> str:
             rows.append([label, stage, fmt(s["VmRSS"] / mib), fmt(s["VmHWM"] / mib), fmt(s["ru_maxrss"] / mib)])
     t = table(["process", "stage", "VmRSS MiB", "VmHWM (peak) MiB", "ru_maxrss MiB"], rows)
     s = res["sim"]
-    head = (f"Two-link full law, {res['steps']:,} steps at dt = {res['dt']:g} s ({res['steps'] * res['dt']:g} s), "
-            f"log every {res['log_dt'] * 1e3:g} ms: {s['rows']:,} rows, {s['log_bytes'] / mib:.1f} MiB of log; "
-            f"{fmt(s['ns_per_step'])} ns/step, simulator from cache: {s['simulator_cached']}.")
-    foot = (f"Peak of the simulation process {fmt(res['peak_bytes'] / mib)} MiB, baseline "
-            f"{fmt(res['baseline_peak_bytes'] / mib)} MiB, difference {fmt(res['excess_bytes'] / mib)} MiB. "
-            "VmHWM is each process's own peak. ru_maxrss is shown for completeness only: on Linux a "
-            "child's ru_maxrss starts at the peak of the process that forked it (the kernel carries it "
-            "across exec), so here it reports the benchmark parent's size, not the child's.")
+    head = (
+        f"Two-link full law, {res['steps']:,} steps at dt = {res['dt']:g} s ({res['steps'] * res['dt']:g} s), "
+        f"log every {res['log_dt'] * 1e3:g} ms: {s['rows']:,} rows, {s['log_bytes'] / mib:.1f} MiB of log; "
+        f"{fmt(s['ns_per_step'])} ns/step, simulator from cache: {s['simulator_cached']}."
+    )
+    foot = (
+        f"Peak of the simulation process {fmt(res['peak_bytes'] / mib)} MiB, baseline "
+        f"{fmt(res['baseline_peak_bytes'] / mib)} MiB, difference {fmt(res['excess_bytes'] / mib)} MiB. "
+        "VmHWM is each process's own peak. ru_maxrss is shown for completeness only: on Linux a "
+        "child's ru_maxrss starts at the peak of the process that forked it (the kernel carries it "
+        "across exec), so here it reports the benchmark parent's size, not the child's."
+    )
     return "\n\n".join([head, t, foot])
 
 

@@ -20,6 +20,8 @@ from pathlib import Path
 
 import numpy as np
 
+from rled.codegen.schemes import Scheme
+
 from .common import Context, fmt, table
 
 ROBOTS = ("ur5", "panda")
@@ -40,7 +42,7 @@ def _instructions(problem, cse: bool) -> int:
 
 
 def _build(problem, name: str, work: Path, jobs: int | None = None):
-    from codegen.simulator import compile_simulator
+    from rled.codegen.simulator import compile_simulator
 
     previous = os.environ.get("RLED_BUILD_JOBS")
     if jobs is not None:
@@ -60,22 +62,23 @@ def _build(problem, name: str, work: Path, jobs: int | None = None):
 
 
 def _robot(ctx: Context, robot: str, horizon: float, check_horizon: float, schemes: tuple[str, ...]) -> dict:
-    import controllers
-    from studies.run import problem_of
-    from studies.scenario import default_dt, default_scenario
+    from rled import controllers
+    from rled.studies.scenario.model import default_dt, default_scenario
+    from rled.studies.simulate.law_simulator import problem_of
 
     t0 = time.perf_counter()
     dyn = ctx.dynamics(robot)
     scenario = default_scenario(dyn.robot)
-    loop = controllers.closed_loop(dyn, controllers.build_law("full", dyn, scenario.gains),
-                                   scenario.build_reference(dyn.n))  # fmt: skip
+    loop = controllers.closed_loop(
+        dyn, controllers.build_law("full", dyn, scenario.gains), scenario.build_reference(dyn.n)
+    )
     x0 = loop.initial_state(np.asarray(scenario.q0))
     out: dict = {"derive_and_law_s": time.perf_counter() - t0, "schemes": {}}
     sims = {}
     for scheme in schemes:
         problem = problem_of(loop, "implicit", scheme)
         sim, row = _build(problem, f"ndof_{robot}_{scheme}", ctx.settings.work_dir)
-        if scheme == "exponential":
+        if scheme == Scheme.EXPONENTIAL:
             _, serial = _build(problem, f"ndof_{robot}_{scheme}_serial", ctx.settings.work_dir, jobs=1)
             row["build_s_one_process"], row["compiler_cpu_s_one_process"] = serial["build_s"], serial["compiler_cpu_s"]
         row["instructions_per_step"] = _instructions(problem, cse=True)
@@ -85,14 +88,16 @@ def _robot(ctx: Context, robot: str, horizon: float, check_horizon: float, schem
         row.update(dt=dt, us_per_step=run.ns_per_step * 1e-3, wall_per_simulated_s=run.wall_s / horizon)
         out["schemes"][scheme] = row
         sims[scheme] = sim
-    if "rk4" in sims:
+    if Scheme.RK4 in sims:
         n = dyn.n
         ref = sims["rk4"].run(x0, horizon=check_horizon, dt=REFERENCE_DT, log_dt=1e-3, progress=False)
         checks = {}
         for dt in sorted({default_dt("exponential", None, robot), 5e-5, 1e-4, 2e-4}):
             got = sims["exponential"].run(x0, horizon=check_horizon, dt=dt, log_dt=1e-3, progress=False)
-            checks[f"{dt:g}"] = {"max_q_deg": float(np.rad2deg(np.abs(got.x[:, :n] - ref.x[:, :n]).max())),
-                                 "max_I_A": float(np.abs(got.x[:, 2 * n:3 * n] - ref.x[:, 2 * n:3 * n]).max())}  # fmt: skip
+            checks[f"{dt:g}"] = {
+                "max_q_deg": float(np.rad2deg(np.abs(got.x[:, :n] - ref.x[:, :n]).max())),
+                "max_I_A": float(np.abs(got.x[:, 2 * n : 3 * n] - ref.x[:, 2 * n : 3 * n]).max()),
+            }
         out["step_check"] = {"horizon_s": check_horizon, "reference": f"rk4 {REFERENCE_DT:g}", "exponential": checks}
     return out
 
@@ -101,8 +106,7 @@ def run(ctx: Context, results: dict | None = None) -> dict:
     st = ctx.settings
     schemes = ("exponential",) if st.quick else ("exponential", "rk4")
     horizon = 0.2 if st.quick else 1.0
-    return {"horizon_s": horizon,
-            "robots": {r: _robot(ctx, r, horizon, 0.2, schemes) for r in ROBOTS}}  # fmt: skip
+    return {"horizon_s": horizon, "robots": {r: _robot(ctx, r, horizon, 0.2, schemes) for r in ROBOTS}}
 
 
 def report(res: dict) -> str:
@@ -110,18 +114,40 @@ def report(res: dict) -> str:
     for robot, r in res["robots"].items():
         for scheme, v in r["schemes"].items():
             one = v.get("build_s_one_process")
-            rows.append([f"{robot} {scheme}", f"{v['dt']:g}", fmt(v["build_s"], 3), fmt(v["compiler_cpu_s"], 3),
-                         "" if one is None else fmt(one, 3), f"{v['source_bytes'] / 1e6:.2f}",
-                         f"{v['instructions_per_step']:,} ({v['instructions_per_step_without_cse']:,})",
-                         fmt(v["us_per_step"], 3), fmt(v["wall_per_simulated_s"], 3)])  # fmt: skip
+            rows.append(
+                [
+                    f"{robot} {scheme}",
+                    f"{v['dt']:g}",
+                    fmt(v["build_s"], 3),
+                    fmt(v["compiler_cpu_s"], 3),
+                    "" if one is None else fmt(one, 3),
+                    f"{v['source_bytes'] / 1e6:.2f}",
+                    f"{v['instructions_per_step']:,} ({v['instructions_per_step_without_cse']:,})",
+                    fmt(v["us_per_step"], 3),
+                    fmt(v["wall_per_simulated_s"], 3),
+                ]
+            )
         for dt, c in r.get("step_check", {}).get("exponential", {}).items():
             checks.append([robot, dt, fmt(c["max_q_deg"], 2), fmt(c["max_I_A"], 2)])
-    t1 = table(["robot, scheme", "dt [s]", "generate + compile cold [s]", "compiler CPU [s]",
-                "same, one compiler process [s]", "source [MB]", "instructions/step (no CSE)", "µs/step",
-                f"wall per simulated s [s] ({res['horizon_s']:g} s run)"], rows)  # fmt: skip
+    t1 = table(
+        [
+            "robot, scheme",
+            "dt [s]",
+            "generate + compile cold [s]",
+            "compiler CPU [s]",
+            "same, one compiler process [s]",
+            "source [MB]",
+            "instructions/step (no CSE)",
+            "µs/step",
+            f"wall per simulated s [s] ({res['horizon_s']:g} s run)",
+        ],
+        rows,
+    )
     parts = [t1]
     if checks:
-        t2 = table(["robot", "exponential dt [s]", f"max |q - q_RK4 {REFERENCE_DT:g}| [deg]", "max |I - I_RK4| [A]"], checks)
+        t2 = table(
+            ["robot", "exponential dt [s]", f"max |q - q_RK4 {REFERENCE_DT:g}| [deg]", "max |I - I_RK4| [A]"], checks
+        )
         parts += ["Step check over 0.2 s against RK4 at 5e-6 s:", t2]
     return "\n\n".join(parts)
 
@@ -130,10 +156,22 @@ def targets(res: dict) -> list[dict]:
     out = []
     panda = res["robots"].get("panda", {}).get("schemes", {}).get("exponential")
     if panda:
-        out.append({"target": "panda full law: generate + compile cold < 30 s", "goal": 30.0, "value": panda["build_s"],
-                    "met": panda["build_s"] < 30.0,
-                    "detail": f"{panda['source_bytes']:,} bytes of C, compiler CPU {panda['compiler_cpu_s']:.1f} s"})
-        out.append({"target": "panda full law: ≤ 0.5 s wall per simulated s", "goal": 0.5,
-                    "value": panda["wall_per_simulated_s"], "met": panda["wall_per_simulated_s"] <= 0.5,
-                    "detail": f"{panda['us_per_step']:.1f} µs/step at dt {panda['dt']:g}"})
+        out.append(
+            {
+                "target": "panda full law: generate + compile cold < 30 s",
+                "goal": 30.0,
+                "value": panda["build_s"],
+                "met": panda["build_s"] < 30.0,
+                "detail": f"{panda['source_bytes']:,} bytes of C, compiler CPU {panda['compiler_cpu_s']:.1f} s",
+            }
+        )
+        out.append(
+            {
+                "target": "panda full law: ≤ 0.5 s wall per simulated s",
+                "goal": 0.5,
+                "value": panda["wall_per_simulated_s"],
+                "met": panda["wall_per_simulated_s"] <= 0.5,
+                "detail": f"{panda['us_per_step']:.1f} µs/step at dt {panda['dt']:g}",
+            }
+        )
     return out

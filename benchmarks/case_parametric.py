@@ -2,8 +2,8 @@
 
 ``python -m benchmarks.case_parametric [--old N] [--new N] [--horizon S] [--law NAME]``
 
-(a) the constant-folded path (``studies.run.run_scenario`` with ``robot_overrides={"load_mass": m}``):
-every sample is a new C source, generated and compiled, then simulated; (b) ``studies.parametric``:
+(a) the constant-folded path (``rled.studies.simulate.run.run_scenario`` with ``robot_overrides={"load_mass": m}``):
+every sample is a new C source, generated and compiled, then simulated; (b) ``rled.studies.parametric``:
 one build, then per sample a ``ParameterSet`` (``sim.parameters(load_mass=m)``) and a run. Both
 in this process on a fresh temporary ``RLED_CACHE_DIR`` (cold), samples interleaved. Reported:
 median (min-max) wall per sample, the part of it that is the simulation (``wall_s`` of the C
@@ -29,11 +29,10 @@ def _range(samples: list[float]) -> str:
 
 
 def run(old: int, new: int, horizon: float, law: str) -> dict[str, object]:
-    from studies.parametric import ParametricSimulator
-    from studies.run import run_scenario
-    from studies.scenario import paper_scenario
-
-    import robot_models
+    from rled import robot_models
+    from rled.studies.scenario.model import paper_scenario
+    from rled.studies.simulate.parametric_simulator import ParametricSimulator
+    from rled.studies.simulate.run import run_scenario
 
     dynamics = robot_models.derive(robot_models.load_robot("two_link_benchmark"))
     scenario = paper_scenario(horizon=horizon, laws=(law,))
@@ -63,9 +62,18 @@ def run(old: int, new: int, horizon: float, law: str) -> dict[str, object]:
                 max_dev = max(max_dev, float(np.max(np.abs(x - folded.x) / scale)))
     steps = result.steps
     return {
-        "law": law, "horizon": horizon, "steps": steps, "old_samples": old, "new_samples": new,
-        "first_build_s": first_build, "old_wall": old_wall, "old_sim": old_sim, "new_wall": new_wall,
-        "new_sim": new_sim, "new_params": new_params, "max_rel_dev": max_dev,
+        "law": law,
+        "horizon": horizon,
+        "steps": steps,
+        "old_samples": old,
+        "new_samples": new,
+        "first_build_s": first_build,
+        "old_wall": old_wall,
+        "old_sim": old_sim,
+        "new_wall": new_wall,
+        "new_sim": new_sim,
+        "new_params": new_params,
+        "max_rel_dev": max_dev,
         "speedup": summary(old_wall)["median"] / summary(new_wall)["median"],
         "per_step_ratio": summary(new_sim)["median"] / summary(old_sim)["median"],
     }

@@ -29,16 +29,21 @@ def run(ctx: Context, done: dict) -> dict:
         rec: dict = {"n": n, "m": reg.m}
         for name, f in (("Phi", reg.Phi), ("Phi_dot", reg.Phi_dot)):
             sym = unit.function(name).name
-            rec[name] = {"instructions": f.n_instructions(), "nodes": f.n_nodes(), "ns_per_call": h.ns[sym],
-                         "max_rel_error_vs_casadi": max_rel_error(h.outputs[sym], casadi_nonzeros(f, inputs[name]))}  # fmt: skip
+            rec[name] = {
+                "instructions": f.n_instructions(),
+                "nodes": f.n_nodes(),
+                "ns_per_call": h.ns[sym],
+                "max_rel_error_vs_casadi": max_rel_error(h.outputs[sym], casadi_nonzeros(f, inputs[name])),
+            }
         rec["instruction_ratio"] = rec["Phi_dot"]["instructions"] / rec["Phi"]["instructions"]
         rec["ns_ratio"] = ratio(rec["Phi_dot"]["ns_per_call"], rec["Phi"]["ns_per_call"])
         full, simple = ctx.law(robot, "full"), ctx.law(robot, "simplified")
         rec["law_instruction_ratio_full_vs_simplified"] = full.step.n_instructions() / simple.step.n_instructions()
         step = done.get("control_step", {}).get("robots", {}).get(robot)
         if step:
-            rec["law_ns_ratio_full_vs_simplified"] = ratio(step["laws"]["full"]["double"]["ns_per_call"],
-                                                           step["laws"]["simplified"]["double"]["ns_per_call"])  # fmt: skip
+            rec["law_ns_ratio_full_vs_simplified"] = ratio(
+                step["laws"]["full"]["double"]["ns_per_call"], step["laws"]["simplified"]["double"]["ns_per_call"]
+            )
         out["robots"][robot] = rec
     return out
 
@@ -47,10 +52,34 @@ def report(res: dict) -> str:
     rows = []
     for robot, r in res["robots"].items():
         law_ns = r.get("law_ns_ratio_full_vs_simplified")
-        rows.append([robot, r["n"], r["m"], f"{r['Phi']['instructions']:,}", f"{r['Phi_dot']['instructions']:,}",
-                     fmt(r["instruction_ratio"], 3), fmt_range(r["Phi"]["ns_per_call"]),
-                     fmt_range(r["Phi_dot"]["ns_per_call"]), fmt(r["ns_ratio"]["median"], 3),
-                     fmt(r["law_instruction_ratio_full_vs_simplified"], 3),
-                     "–" if law_ns is None else fmt(law_ns["median"], 3)])  # fmt: skip
-    return table(["robot", "n", "m (base params)", "Φ instr.", "Φ̇ instr.", "Φ̇/Φ instr.", "Φ C ns/call",
-                  "Φ̇ C ns/call", "Φ̇/Φ ns", "full/simplified law instr.", "full/simplified law ns"], rows)  # fmt: skip
+        rows.append(
+            [
+                robot,
+                r["n"],
+                r["m"],
+                f"{r['Phi']['instructions']:,}",
+                f"{r['Phi_dot']['instructions']:,}",
+                fmt(r["instruction_ratio"], 3),
+                fmt_range(r["Phi"]["ns_per_call"]),
+                fmt_range(r["Phi_dot"]["ns_per_call"]),
+                fmt(r["ns_ratio"]["median"], 3),
+                fmt(r["law_instruction_ratio_full_vs_simplified"], 3),
+                "–" if law_ns is None else fmt(law_ns["median"], 3),
+            ]
+        )
+    return table(
+        [
+            "robot",
+            "n",
+            "m (base params)",
+            "Φ instr.",
+            "Φ̇ instr.",
+            "Φ̇/Φ instr.",
+            "Φ C ns/call",
+            "Φ̇ C ns/call",
+            "Φ̇/Φ ns",
+            "full/simplified law instr.",
+            "full/simplified law ns",
+        ],
+        rows,
+    )

@@ -1,6 +1,6 @@
 """Case 9: the whole ``rled reproduce`` (5 laws, step halving, order study, figures, report), warm cache.
 
-Each run is the real entry point in a fresh interpreter (``python -m studies.cli reproduce``), so
+Each run is the real entry point in a fresh interpreter (``python -m rled.studies.cli reproduce``), so
 the wall time includes the imports. The first run fills the benchmark's cache (not timed); then
 ``repeats`` timed runs alternate with the same command without its checks (``--no-halving``).
 Side by side in the same runs: the sum of the five laws' own loop times (``wall_s`` per law in
@@ -23,7 +23,7 @@ GOAL_S = 10.0
 
 
 def _reproduce(out: Path, *extra: str) -> dict:
-    cmd = [sys.executable, "-m", "studies.cli", "reproduce", "--out", str(out), "--no-progress", *extra]
+    cmd = [sys.executable, "-m", "rled.studies.cli", "reproduce", "--out", str(out), "--no-progress", *extra]
     load = os.getloadavg()[0]
     t0 = time.perf_counter()
     proc = subprocess.run(cmd, capture_output=True, text=True, env=dict(os.environ))
@@ -51,13 +51,27 @@ def report(res: dict) -> str:
     rows = []
     for kind, label in (("with_checks", "rled reproduce"), ("no_halving", "rled reproduce --no-halving")):
         for r in res[kind]:
-            rows.append([label, fmt(r["wall_s"], 3), fmt(r["laws_loop_s"], 3), fmt(r["wall_s"] / r["laws_loop_s"], 3),
-                         f"{r['load_before']:.2f}"])  # fmt: skip
+            rows.append(
+                [
+                    label,
+                    fmt(r["wall_s"], 3),
+                    fmt(r["laws_loop_s"], 3),
+                    fmt(r["wall_s"] / r["laws_loop_s"], 3),
+                    f"{r['load_before']:.2f}",
+                ]
+            )
     return table(["command (warm cache)", "wall [s]", "5 law loops [s]", "wall / loops", "load before"], rows)
 
 
 def targets(res: dict) -> list[dict]:
     best = min(r["wall_s"] for r in res["with_checks"])
     loads = ", ".join(f"{r['load_before']:.1f}" for r in res["with_checks"])
-    return [{"target": f"rled reproduce with its checks < {GOAL_S:g} s (warm cache)", "goal": GOAL_S, "value": best,
-             "met": best < GOAL_S, "detail": f"best of {len(res['with_checks'])}, load averages {loads}"}]  # fmt: skip
+    return [
+        {
+            "target": f"rled reproduce with its checks < {GOAL_S:g} s (warm cache)",
+            "goal": GOAL_S,
+            "value": best,
+            "met": best < GOAL_S,
+            "detail": f"best of {len(res['with_checks'])}, load averages {loads}",
+        }
+    ]

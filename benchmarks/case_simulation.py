@@ -1,6 +1,6 @@
 """Case 1: one closed-loop simulation step of the two-link benchmark, three ways.
 
-(a) the toolkit's compiled C loop (``codegen.simulator``, via ``studies.run.problem_of``);
+(a) the toolkit's compiled C loop (``rled.codegen.simulator``, via ``rled.studies.simulate.law_simulator.problem_of``);
 (b) the same scheme through CasADi's virtual machine from a Python loop -- as the brief asks,
     the hold and the rhs Functions called per stage with the RK4 combination in NumPy; and, to
     separate Python's call overhead from the VM, the whole step (hold + RK4) as ONE SX Function
@@ -22,11 +22,13 @@ import time
 import casadi as ca
 import numpy as np
 
+from rled.codegen.sliding import Switching
+
 from .common import Context, fmt, fmt_range, ratio, summary, table
 from .numpy_two_link import TwoLinkNumpy
 
 ROBOT = "two_link_benchmark"
-VARIANTS = (  # (law, switching rule of studies.run.problem_of)
+VARIANTS = (  # (law, switching rule of rled.studies.simulate.law_simulator.problem_of)
     ("full", "implicit"),
     ("simplified", "implicit"),
     ("torque_level", "implicit"),  # smooth: no hold at all, the rule does not apply
@@ -51,7 +53,7 @@ class VMLoop:
         # the plain held sgn is hold(t, x); give both rules the calling convention hold(t, x, dt)
         self.hold = _with_dt(hold, problem.nx) if hold is not None and hold.n_in() == 2 else hold
         t, x, dt = ca.SX.sym("t"), ca.SX.sym("x", problem.nx), ca.SX.sym("dt")
-        from codegen.sliding import rk4_step
+        from rled.codegen.sliding import rk4_step
 
         if self.hold is not None:
             step = rk4_step(self.rhs, t, x, self.hold(t, x, dt), dt)
@@ -123,25 +125,31 @@ def _rel_err(traj, ref):
 
 
 def run(ctx: Context) -> dict:
-    import controllers
-    from codegen.simulator import compile_simulator
-    from studies.run import problem_of
+    from rled import controllers
+    from rled.codegen.simulator import compile_simulator
+    from rled.studies.simulate.law_simulator import problem_of
 
     st = ctx.settings
     dyn = ctx.dynamics(ROBOT)
     reference = controllers.paper_reference()
     q0 = np.deg2rad([-30.0, -70.0])
     dt = st.sim_dt
-    out: dict = {"robot": ROBOT, "dt": dt, "compiled_horizon_s": st.sim_horizon,
-                 "compiled_steps": int(round(st.sim_horizon / dt)), "python_steps": st.python_steps,
-                 "reps": st.reps, "laws": {}}  # fmt: skip
+    out: dict = {
+        "robot": ROBOT,
+        "dt": dt,
+        "compiled_horizon_s": st.sim_horizon,
+        "compiled_steps": int(round(st.sim_horizon / dt)),
+        "python_steps": st.python_steps,
+        "reps": st.reps,
+        "laws": {},
+    }
     for law_name, rule in VARIANTS:
-        key = law_name if rule == "implicit" else f"{law_name} (held sgn)"
+        key = law_name if rule == Switching.IMPLICIT else f"{law_name} (held sgn)"
         law = ctx.law(ROBOT, law_name)
         loop = controllers.closed_loop(dyn, law, reference)
         problem = problem_of(loop, rule, "rk4")  # this case compares the RK4 scheme on three sides
         t0 = time.perf_counter()
-        suffix = "" if rule == "implicit" else "_held"
+        suffix = "" if rule == Switching.IMPLICIT else "_held"
         sim = compile_simulator(problem, name=f"bench_{ROBOT}_{law_name}{suffix}_sim")
         compile_s = time.perf_counter() - t0
         x0 = loop.initial_state(q0)
@@ -149,15 +157,20 @@ def run(ctx: Context) -> dict:
         vm = VMLoop(problem)
         if problem.hold is None:
             label = "none (smooth law)"
-        elif rule == "implicit":
+        elif rule == Switching.IMPLICIT:
             label = "implicit step-ahead sign"
         else:
             label = "sgn(I~) at step start, held"
-        record: dict = {"law": law_name, "switching_rule": rule, "switching": label,
-                        "simulator_compile_s": compile_s, "simulator_cached": sim.cached,
-                        "step_instructions": vm.step_fn.n_instructions(),
-                        "hold_instructions": problem.hold.n_instructions() if problem.hold else 0,
-                        "rhs_instructions": problem.rhs.n_instructions()}  # fmt: skip
+        record: dict = {
+            "law": law_name,
+            "switching_rule": rule,
+            "switching": label,
+            "simulator_compile_s": compile_s,
+            "simulator_cached": sim.cached,
+            "step_instructions": vm.step_fn.n_instructions(),
+            "hold_instructions": problem.hold.n_instructions() if problem.hold else 0,
+            "rhs_instructions": problem.rhs.n_instructions(),
+        }
 
         # -- same scheme? short horizon from x0, every step logged
         nv = st.verify_steps
@@ -183,10 +196,12 @@ def run(ctx: Context) -> dict:
         for _ in range(st.reps):
             res = sim.run(x0, horizon=st.sim_horizon, dt=dt, log_dt=1e-3, mode="continuous", progress=False)
             samples["compiled"].append(res.ns_per_step)
-            for side, fn in (("numpy", lambda: numpy_loop.simulate(x0, n_py, dt)),
-                            ("vm_stages", lambda: vm.run_stages(x0, n_py, dt)),
-                            ("vm_step", lambda: vm.run_step_calls(x0, n_py, dt)),
-                            ("vm_buffer", lambda: vm.run_buffer(x0, n_py, dt))):  # fmt: skip
+            for side, fn in (
+                ("numpy", lambda: numpy_loop.simulate(x0, n_py, dt)),  # noqa: B023 - timed in this iteration
+                ("vm_stages", lambda: vm.run_stages(x0, n_py, dt)),  # noqa: B023 - timed in this iteration
+                ("vm_step", lambda: vm.run_step_calls(x0, n_py, dt)),  # noqa: B023 - timed in this iteration
+                ("vm_buffer", lambda: vm.run_buffer(x0, n_py, dt)),  # noqa: B023 - timed in this iteration
+            ):
                 t0 = time.perf_counter()
                 fn()
                 samples[side].append((time.perf_counter() - t0) / n_py * 1e9)
@@ -202,31 +217,74 @@ def report(res: dict) -> str:
     rows = []
     for name, r in laws.items():
         ns = r["ns_per_step"]
-        rows.append([name, r["step_instructions"], fmt_range(ns["compiled"], 1e-3),
-                     fmt_range(ns["numpy"], 1e-3), fmt_range(ns["vm_stages"], 1e-3),
-                     fmt_range(ns["vm_step"], 1e-3), fmt_range(ns["vm_buffer"], 1e-3)])  # fmt: skip
-    t1 = table(["variant", "VM instr./step", "compiled C µs/step", "NumPy µs/step", "VM per stage µs/step",
-                "VM 1 call/step µs", "VM buffer µs/step"], rows)  # fmt: skip
+        rows.append(
+            [
+                name,
+                r["step_instructions"],
+                fmt_range(ns["compiled"], 1e-3),
+                fmt_range(ns["numpy"], 1e-3),
+                fmt_range(ns["vm_stages"], 1e-3),
+                fmt_range(ns["vm_step"], 1e-3),
+                fmt_range(ns["vm_buffer"], 1e-3),
+            ]
+        )
+    t1 = table(
+        [
+            "variant",
+            "VM instr./step",
+            "compiled C µs/step",
+            "NumPy µs/step",
+            "VM per stage µs/step",
+            "VM 1 call/step µs",
+            "VM buffer µs/step",
+        ],
+        rows,
+    )
     rows = []
     for name, r in laws.items():
         sp = r["speedup_vs_compiled"]
-        rows.append([name] + [f"{fmt(sp[k]['median'])}× ({fmt(sp[k]['min'])}–{fmt(sp[k]['max'])})"
-                              for k in ("numpy", "vm_stages", "vm_step", "vm_buffer")])  # fmt: skip
-    t2 = table(["variant", "NumPy / compiled", "VM per stage / compiled", "VM 1 call / compiled",
-                "VM buffer / compiled"], rows)  # fmt: skip
+        rows.append(
+            [name]
+            + [
+                f"{fmt(sp[k]['median'])}× ({fmt(sp[k]['min'])}–{fmt(sp[k]['max'])})"
+                for k in ("numpy", "vm_stages", "vm_step", "vm_buffer")
+            ]
+        )
+    t2 = table(
+        ["variant", "NumPy / compiled", "VM per stage / compiled", "VM 1 call / compiled", "VM buffer / compiled"], rows
+    )
     rows = []
     for name, r in laws.items():
         a = r["agreement"]
-        rows.append([name, r["switching"], f"{a['horizon_s']:g} s ({a['steps']} steps)",
-                     fmt(a["numpy_vs_compiled_normwise"], 2), fmt(a["numpy_vs_compiled_componentwise"], 2),
-                     fmt(a["vm_stages_vs_compiled_final"], 2),
-                     "–" if a["held_s_mid_window"] is None else ", ".join(f"{v:.3f}" for v in a["held_s_mid_window"]),
-                     fmt(r["simulator_compile_s"], 2)])  # fmt: skip
-    t3 = table(["variant", "switching rule (all three sides)", "check horizon", "NumPy vs C (norm-wise rel.)",
-                "NumPy vs C (worst component)", "VM vs C (final state)", "held s mid-window",
-                "simulator compile s (cold)"], rows)  # fmt: skip
-    head = (f"Two-link benchmark, dt = {res['dt']:g} s. Compiled: {res['compiled_steps']:,} steps "
-            f"({res['compiled_horizon_s']:g} s simulated, log every 1 ms); NumPy and VM loops: "
-            f"{res['python_steps']:,} steps from the same x(0); {res['reps']} interleaved repetitions, "
-            "median (min–max).")  # fmt: skip
+        rows.append(
+            [
+                name,
+                r["switching"],
+                f"{a['horizon_s']:g} s ({a['steps']} steps)",
+                fmt(a["numpy_vs_compiled_normwise"], 2),
+                fmt(a["numpy_vs_compiled_componentwise"], 2),
+                fmt(a["vm_stages_vs_compiled_final"], 2),
+                "–" if a["held_s_mid_window"] is None else ", ".join(f"{v:.3f}" for v in a["held_s_mid_window"]),
+                fmt(r["simulator_compile_s"], 2),
+            ]
+        )
+    t3 = table(
+        [
+            "variant",
+            "switching rule (all three sides)",
+            "check horizon",
+            "NumPy vs C (norm-wise rel.)",
+            "NumPy vs C (worst component)",
+            "VM vs C (final state)",
+            "held s mid-window",
+            "simulator compile s (cold)",
+        ],
+        rows,
+    )
+    head = (
+        f"Two-link benchmark, dt = {res['dt']:g} s. Compiled: {res['compiled_steps']:,} steps "
+        f"({res['compiled_horizon_s']:g} s simulated, log every 1 ms); NumPy and VM loops: "
+        f"{res['python_steps']:,} steps from the same x(0); {res['reps']} interleaved repetitions, "
+        "median (min–max)."
+    )
     return "\n\n".join([head, t1, t2, "Same scheme (trajectories compared over a short horizon):", t3])

@@ -10,9 +10,9 @@ import statistics
 import subprocess
 import sys
 import time
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable, Sequence
 
 import numpy as np
 
@@ -37,14 +37,34 @@ class Settings:
     robots: tuple[str, ...] = ("two_link_benchmark", "ur5", "panda")
 
     @classmethod
-    def create(cls, quick: bool, work_dir: Path) -> "Settings":
+    def create(cls, quick: bool, work_dir: Path) -> Settings:
         if quick:
-            return cls(quick=True, work_dir=work_dir, reps=3, sim_horizon=1.0, sim_dt=1e-5,
-                       python_steps=300, verify_steps=1000, c_target_s=0.05, pin_calls=2000,
-                       build_reps=1, memory_steps=10**6)  # fmt: skip
-        return cls(quick=False, work_dir=work_dir, reps=5, sim_horizon=10.0, sim_dt=1e-5,
-                   python_steps=2000, verify_steps=1000, c_target_s=0.2, pin_calls=20000,
-                   build_reps=3, memory_steps=10**7)  # fmt: skip
+            return cls(
+                quick=True,
+                work_dir=work_dir,
+                reps=3,
+                sim_horizon=1.0,
+                sim_dt=1e-5,
+                python_steps=300,
+                verify_steps=1000,
+                c_target_s=0.05,
+                pin_calls=2000,
+                build_reps=1,
+                memory_steps=10**6,
+            )
+        return cls(
+            quick=False,
+            work_dir=work_dir,
+            reps=5,
+            sim_horizon=10.0,
+            sim_dt=1e-5,
+            python_steps=2000,
+            verify_steps=1000,
+            c_target_s=0.2,
+            pin_calls=20000,
+            build_reps=3,
+            memory_steps=10**7,
+        )
 
 
 # ---------------------------------------------------------------------------------- statistics
@@ -89,7 +109,7 @@ def fmt(x: float, digits: int = 3) -> str:
     if x == 0:
         return "0"
     mag = abs(x)
-    if mag >= 10 ** digits:
+    if mag >= 10**digits:
         return f"{x:,.0f}"
     if mag < 1e-3:
         return f"{x:.{digits - 1}e}"
@@ -136,7 +156,7 @@ def machine() -> dict[str, object]:
     import casadi
     import pinocchio
 
-    from codegen.compiler import find_compiler
+    from rled.codegen.compiler import find_compiler
 
     cc = find_compiler()
     try:
@@ -226,10 +246,12 @@ def harness_source(unit, inputs: dict[str, Sequence[np.ndarray]]) -> str:
         "}",
         "",
     ]
-    main = ["int main(int argc, char** argv) {",
-            "  double target = argc > 1 ? atof(argv[1]) : 0.2;",
-            "  int reps = argc > 2 ? atoi(argv[2]) : 5;",
-            "  int k;"]  # fmt: skip
+    main = [
+        "int main(int argc, char** argv) {",
+        "  double target = argc > 1 ? atof(argv[1]) : 0.2;",
+        "  int reps = argc > 2 ? atoi(argv[2]) : 5;",
+        "  int k;",
+    ]
     for fname, args in inputs.items():
         f = unit.function(fname)
         sym = f.name
@@ -270,10 +292,11 @@ class HarnessResult:
     build_s: float
 
 
-def run_harness(unit, obj: Path, inputs: dict[str, Sequence[np.ndarray]], out_dir: Path,
-                target_s: float, reps: int) -> HarnessResult:
+def run_harness(
+    unit, obj: Path, inputs: dict[str, Sequence[np.ndarray]], out_dir: Path, target_s: float, reps: int
+) -> HarnessResult:
     """Write, compile (-O2, linked with the unit's object) and run the timing harness."""
-    from codegen.compiler import find_compiler
+    from rled.codegen.compiler import find_compiler
 
     out_dir.mkdir(parents=True, exist_ok=True)
     src = out_dir / f"{unit.name}_{unit.real}_harness.c"
@@ -298,8 +321,7 @@ def run_harness(unit, obj: Path, inputs: dict[str, Sequence[np.ndarray]], out_di
             calls[parts[1]] = int(parts[4])
         elif parts[0] == "OUT":
             outputs.setdefault(parts[1], []).append(np.array([float(v) for v in parts[3:]]))
-    return HarnessResult(ns={k: summary(v) for k, v in times.items()}, calls=calls, outputs=outputs,
-                         build_s=build_s)  # fmt: skip
+    return HarnessResult(ns={k: summary(v) for k, v in times.items()}, calls=calls, outputs=outputs, build_s=build_s)
 
 
 def casadi_nonzeros(f, args: Sequence[np.ndarray]) -> list[np.ndarray]:
@@ -311,7 +333,7 @@ def casadi_nonzeros(f, args: Sequence[np.ndarray]) -> list[np.ndarray]:
 def max_rel_error(got: Sequence[np.ndarray], want: Sequence[np.ndarray]) -> float:
     """Largest |got - want| over all outputs, relative to the largest |want| of that output."""
     worst = 0.0
-    for g, w in zip(got, want):
+    for g, w in zip(got, want, strict=False):
         if w.size == 0:
             continue
         scale = max(float(np.max(np.abs(w))), 1e-300)
@@ -334,7 +356,7 @@ class Context:
 
     def dynamics(self, robot: str):
         if robot not in self._dynamics:
-            import robot_models
+            from rled import robot_models
 
             self._dynamics[robot] = robot_models.derive(robot_models.load_robot(robot))
         return self._dynamics[robot]
@@ -342,8 +364,8 @@ class Context:
     def law(self, robot: str, law: str):
         key = (robot, law)
         if key not in self._laws:
-            import controllers
-            from studies.scenario import default_gains
+            from rled import controllers
+            from rled.studies.scenario.model import default_gains
 
             dyn = self.dynamics(robot)
             self._laws[key] = controllers.build_law(law, dyn, default_gains(dyn.robot))
@@ -351,7 +373,7 @@ class Context:
 
     def unit(self, robot: str, name: str, real: str, functions: dict[str, object]):
         """Emit ``functions`` as unit ``<robot-short>_<name>`` (cached per robot/name/real)."""
-        from codegen.emit import emit
+        from rled.codegen.emitter import emit
 
         key = (robot, name, real)
         if key not in self._units:
@@ -362,22 +384,23 @@ class Context:
 
     def object(self, unit) -> tuple[Path, float]:
         """The unit compiled to an object with the library's strict flags and -O2: (path, seconds)."""
-        from codegen.build import strict_flags
-        from codegen.compiler import OPTIMISATION_FLAGS, compile_object
+        from rled.codegen.compiler import OPTIMISATION_FLAGS, compile_object
+        from rled.codegen.host_build import strict_flags
 
         key = (unit.name, unit.real, str(unit.source))
         if key not in self._objects:
             obj = unit.out_dir / f"{unit.name}.o"
             t0 = time.perf_counter()
-            compile_object(unit.source, obj, flags=[*strict_flags(unit.real), *OPTIMISATION_FLAGS],
-                           include_dirs=[unit.out_dir])  # fmt: skip
+            compile_object(
+                unit.source, obj, flags=[*strict_flags(unit.real), *OPTIMISATION_FLAGS], include_dirs=[unit.out_dir]
+            )
             self._objects[key] = (obj, time.perf_counter() - t0)
         return self._objects[key]
 
 
 def object_size(obj: Path) -> dict[str, int]:
     """text/data/bss of an object (``size``), and its file size."""
-    from codegen.compiler import find_tool
+    from rled.codegen.compiler import find_tool
 
     out = {"file_bytes": obj.stat().st_size}
     try:

@@ -5,7 +5,7 @@ Section IV arm, the law is (6)-(9) with (15)-(18) (full), (20)-(24) (simplified)
 torque-level baseline u = R0 I_d + Ke0 q' (PAPER_NOTES), the feedforward derivative of the full
 law uses a hand-derived closed form of Phi_dot, and the time step is the simulator's scheme:
 
-* sgn laws: the step-ahead (implicit) sign of ``codegen.sliding``,
+* sgn laws: the step-ahead (implicit) sign of ``rled.codegen.sliding``,
   ``s_i = clip(-sigma_i(0) / (d sigma_i / d s_i), -1, 1)`` with ``sigma(s)`` the surface
   I~ = I - I_d at the end of one RK4 step with ``s`` held. The derivative is taken by the
   complex-step method (one complex RK4 step per joint; exact to round-off because every
@@ -13,7 +13,7 @@ law uses a hand-derived closed form of Phi_dot, and the time step is the simulat
   so the rule is the same as the compiled one, not an approximation of it;
 * then one classical RK4 step with ``s`` held (torque-level: plain RK4, no switching).
 
-``switching="held"`` gives the other scheme of ``studies.run.problem_of``: plain sgn(I~) at the
+``switching="held"`` gives the other scheme of ``rled.studies.simulate.law_simulator.problem_of``: plain sgn(I~) at the
 start of the step, held over it (one RK4 step per step; chatters on the surface).
 
 The per-step cost is therefore three RK4 steps (12 right-hand sides) for the sgn laws, as in
@@ -26,6 +26,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
+
+from rled.codegen.sliding import Switching
+from rled.controllers import law_spec
 
 G = 9.81
 DEG = math.pi / 180.0
@@ -48,8 +51,7 @@ GAMMA2 = GAMMA**2
 GAMMA_DIAG = np.array([15.0, 15.0])
 ETA = np.array([1e-11, 1e-6, 1e-6])
 DELTA_HAT0 = np.array([8e-5, 1.0, 10.0])
-ALPHA_HAT0 = np.array([1.0657, 0.3575, 0.1888, 0.1051, 2.1869, 2.2911,
-                       1.2297, 0.4125, 0.2179, 0.1213, 2.5234, 2.6434])  # fmt: skip
+ALPHA_HAT0 = np.array([1.0657, 0.3575, 0.1888, 0.1051, 2.1869, 2.2911, 1.2297, 0.4125, 0.2179, 0.1213, 2.5234, 2.6434])
 
 # Reference q_id = -90 deg + 52.5 deg (1 - cos 1.26 t).
 REF_A, REF_W = 52.5 * DEG, 1.26
@@ -60,14 +62,16 @@ COMPLEX_STEP = 1e-30
 
 def true_alpha(ml: float = ML) -> np.ndarray:
     """alpha_1..alpha_6 of (26) from the physical parameters (link 2 carries the load)."""
-    return np.array([
-        I1 + I2 + IL + L1**2 * (M2 + ml) + J[0],
-        I2 + IL + J[1],
-        I2 + IL,
-        L1 * (M2 * LC2 + ml * LCL),
-        M1 * LC1 + L1 * (M2 + ml),
-        M2 * LC2 + ml * LCL,
-    ])  # fmt: skip
+    return np.array(
+        [
+            I1 + I2 + IL + L1**2 * (M2 + ml) + J[0],
+            I2 + IL + J[1],
+            I2 + IL,
+            L1 * (M2 * LC2 + ml * LCL),
+            M1 * LC1 + L1 * (M2 + ml),
+            M2 * LC2 + ml * LCL,
+        ]
+    )
 
 
 ALPHA = true_alpha()
@@ -91,10 +95,12 @@ def phi(q, v, a):
     a1, a2 = a[0], a[1]
     c2, s2 = np.cos(q2), np.sin(q2)
     g12 = G * np.cos(q1 + q2)
-    return np.array([
-        [a1, 0.0 * a1, a2, c2 * (2.0 * a1 + a2) - s2 * (v2 * v2 + 2.0 * v1 * v2), G * np.cos(q1), g12],
-        [0.0 * a1, a2, a1, c2 * a1 + s2 * v1 * v1, 0.0 * a1, g12],
-    ])  # fmt: skip
+    return np.array(
+        [
+            [a1, 0.0 * a1, a2, c2 * (2.0 * a1 + a2) - s2 * (v2 * v2 + 2.0 * v1 * v2), G * np.cos(q1), g12],
+            [0.0 * a1, a2, a1, c2 * a1 + s2 * v1 * v1, 0.0 * a1, g12],
+        ]
+    )
 
 
 def phi_dot(q, dq, v, a, j):
@@ -110,14 +116,20 @@ def phi_dot(q, dq, v, a, j):
     c2, s2 = np.cos(q2), np.sin(q2)
     s1, s12 = np.sin(q1), np.sin(q1 + q2)
     d12 = -G * s12 * (dq1 + dq2)
-    r14 = (-s2 * dq2 * (2.0 * a1 + a2) + c2 * (2.0 * j1 + j2)
-           - c2 * dq2 * (v2 * v2 + 2.0 * v1 * v2) - s2 * (2.0 * v2 * a2 + 2.0 * a1 * v2 + 2.0 * v1 * a2))
+    r14 = (
+        -s2 * dq2 * (2.0 * a1 + a2)
+        + c2 * (2.0 * j1 + j2)
+        - c2 * dq2 * (v2 * v2 + 2.0 * v1 * v2)
+        - s2 * (2.0 * v2 * a2 + 2.0 * a1 * v2 + 2.0 * v1 * a2)
+    )
     r24 = -s2 * dq2 * a1 + c2 * j1 + c2 * dq2 * v1 * v1 + 2.0 * s2 * v1 * a1
     z = 0.0 * j1
-    return np.array([
-        [j1, z, j2, r14, -G * s1 * dq1, d12],
-        [z, j2, j1, r24, z, d12],
-    ])  # fmt: skip
+    return np.array(
+        [
+            [j1, z, j2, r14, -G * s1 * dq1, d12],
+            [z, j2, j1, r24, z, d12],
+        ]
+    )
 
 
 def augment(P):
@@ -156,11 +168,12 @@ class TwoLinkNumpy:
     def __init__(self, law: str, switching: str = "implicit"):
         if law not in LAWS:
             raise ValueError(f"law must be one of {LAWS}, got {law!r}")
-        if switching not in ("implicit", "held"):
+        if switching not in (Switching.IMPLICIT, Switching.HELD):
             raise ValueError(f"switching must be 'implicit' or 'held', got {switching!r}")
         self.law = law
         self.rule = switching
-        self.switching = law != "torque_level"
+        self.spec = law_spec(law)
+        self.switching = self.spec.switches
         self.nx = 23 if self.switching else 20
 
     def initial_state(self, q0) -> np.ndarray:
@@ -193,13 +206,13 @@ class TwoLinkNumpy:
         dnu = -2.0 * GAMMA * (nu + GAMMA2 * e)  # (7) through nu = w - gamma^2 q~
         z = de - w / GAMMA + (KAPPA / GAMMA) * e  # (9)
         dah = -SIGMA * (Pa.T @ z)  # (8)
-        if self.law == "torque_level":
+        if not self.spec.switches:
             u = R0 * Id + KE0 * dq
             dxc = (dnu, dah)
         else:
             dw = -2.0 * GAMMA * w + GAMMA2 * de
             dI_m = -GAMMA2 * GAMMA_DIAG * (dw + KAPPA * de)  # (20)
-            if self.law == "full":
+            if self.spec.exact_dId:
                 Pa_dot = augment(phi_dot(q, dq, dqd, ddqd, dddqd))
                 dId = dI_m + Pa_dot @ ah + Pa @ dah
             else:
@@ -240,7 +253,7 @@ class TwoLinkNumpy:
         """One step of the simulator's scheme."""
         if not self.switching:
             return self.rk4(t, x, None, dt)
-        if self.rule == "held":  # plain sgn(I~) at the step start (problem_of(..., "held"))
+        if self.rule == Switching.HELD:  # plain sgn(I~) at the step start (problem_of(..., "held"))
             return self.rk4(t, x, np.sign(self.surface(t, x)), dt)
         return self.rk4(t, x, self.hold(t, x, dt), dt)
 

@@ -40,7 +40,7 @@ def export(ref: str, into: Path) -> Path:
 def reproduce(tree: Path, out: Path) -> dict:
     """One ``rled reproduce`` from ``tree`` into ``out``: wall, CPU, peak RSS, load before."""
     env = {**os.environ, "PYTHONPATH": str(tree)}
-    cmd = [sys.executable, "-m", "studies.cli", "reproduce", "--out", str(out), "--no-progress"]
+    cmd = [sys.executable, "-m", "rled.studies.cli", "reproduce", "--out", str(out), "--no-progress"]
     load = os.getloadavg()[0]
     t0 = time.perf_counter()
     proc = subprocess.Popen(cmd, cwd=tree, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
@@ -49,8 +49,13 @@ def reproduce(tree: Path, out: Path) -> dict:
     err = proc.stderr.read().decode() if proc.stderr else ""
     if os.waitstatus_to_exitcode(status) != 0:
         raise RuntimeError(f"{' '.join(cmd)} in {tree} failed: {err[-2000:]}")
-    return {"wall_s": wall, "user_s": usage.ru_utime, "sys_s": usage.ru_stime,
-            "peak_rss_mb": usage.ru_maxrss / 1024, "load_before": load}  # fmt: skip
+    return {
+        "wall_s": wall,
+        "user_s": usage.ru_utime,
+        "sys_s": usage.ru_stime,
+        "peak_rss_mb": usage.ru_maxrss / 1024,
+        "load_before": load,
+    }
 
 
 def _without_wall(value):
@@ -77,7 +82,9 @@ def same_results(a: Path, b: Path) -> bool:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m benchmarks.reproduce_before_after", description=__doc__.split("\n\n")[1])
+    parser = argparse.ArgumentParser(
+        prog="python -m benchmarks.reproduce_before_after", description=__doc__.split("\n\n")[1]
+    )
     parser.add_argument("--ref", default="main", help="the revision to compare with (default main)")
     parser.add_argument("--rounds", type=int, default=3, help="timed runs of each (default 3)")
     parser.add_argument("--out", type=Path, default=None, help="write the runs as JSON here")
@@ -89,7 +96,7 @@ def main(argv: list[str] | None = None) -> int:
             reproduce(tree, work / f"warm_{name}")
         runs: dict[str, list[dict]] = {"before": [], "after": []}
         for k in range(args.rounds):
-            for name in (("before", "after") if k % 2 == 0 else ("after", "before")):
+            for name in ("before", "after") if k % 2 == 0 else ("after", "before"):
                 runs[name].append(reproduce(trees[name], work / f"{name}{k}"))
                 print(name, k, json.dumps(runs[name][-1]), flush=True)
         identical = same_results(work / "before0", work / "after0")
@@ -98,12 +105,17 @@ def main(argv: list[str] | None = None) -> int:
     print("|---|---|---|---|---|---|")
     for name, rs in runs.items():
         walls = sorted(r["wall_s"] for r in rs)
-        print(f"| {name} | {walls[0]:.2f} / {np.median(walls):.2f} | {np.median([r['user_s'] for r in rs]):.2f} | "
-              f"{np.median([r['sys_s'] for r in rs]):.2f} | {max(r['peak_rss_mb'] for r in rs):.0f} | "
-              + ", ".join(f"{r['load_before']:.1f}" for r in rs) + " |")
+        print(
+            f"| {name} | {walls[0]:.2f} / {np.median(walls):.2f} | {np.median([r['user_s'] for r in rs]):.2f} | "
+            f"{np.median([r['sys_s'] for r in rs]):.2f} | {max(r['peak_rss_mb'] for r in rs):.0f} | "
+            + ", ".join(f"{r['load_before']:.1f}" for r in rs)
+            + " |"
+        )
     ratio = np.median([r["wall_s"] for r in runs["before"]]) / np.median([r["wall_s"] for r in runs["after"]])
-    print(f"\nbefore / after (median wall): {ratio:.2f}; metrics and time series identical apart from wall "
-          f"times: {identical}")
+    print(
+        f"\nbefore / after (median wall): {ratio:.2f}; metrics and time series identical apart from wall "
+        f"times: {identical}"
+    )
     if args.out:
         args.out.write_text(json.dumps({"ref": args.ref, "runs": runs, "identical": identical}, indent=2) + "\n")
     return 0 if identical else 1

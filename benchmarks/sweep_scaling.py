@@ -38,7 +38,7 @@ class LoadSampler:
             self.samples.append(os.getloadavg()[0])
             self._stop.wait(1.0)
 
-    def __enter__(self) -> "LoadSampler":
+    def __enter__(self) -> LoadSampler:
         self._thread.start()
         return self
 
@@ -58,25 +58,33 @@ def main() -> None:
     parser.add_argument("--horizon", type=float, default=None)
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--json", type=Path, default=None, help="also write the results here")
-    parser.add_argument("--rounds", type=int, default=1,
-                        help="alternate the two sides in this many rounds of samples/rounds samples each "
-                             "(round r uses seed + r), so both see the same load on a shared machine")
-    parser.add_argument("--keep", type=Path, default=None,
-                        help="copy both sweeps' output directories here (they are the preset's results)")
+    parser.add_argument(
+        "--rounds",
+        type=int,
+        default=1,
+        help="alternate the two sides in this many rounds of samples/rounds samples each "
+        "(round r uses seed + r), so both see the same load on a shared machine",
+    )
+    parser.add_argument(
+        "--keep",
+        type=Path,
+        default=None,
+        help="copy both sweeps' output directories here (they are the preset's results)",
+    )
     args = parser.parse_args()
     with tempfile.TemporaryDirectory(prefix="rled_sweep_bench_") as tmp:
         os.environ["RLED_CACHE_DIR"] = str(Path(tmp) / "cache")  # before codegen reads it
-        import codegen.compiler
-        from studies.sweep import load_spec, run_sweep
+        import rled.codegen.compiler
+        from rled.studies.sweep import load_spec, run_sweep
 
         compiles: list[str] = []
-        real = codegen.compiler._run_compiler
+        real = rled.codegen.compiler._run_compiler
 
         def counting(cmd, what):  # type: ignore[no-untyped-def]
             compiles.append(what)
             return real(cmd, what)
 
-        codegen.compiler._run_compiler = counting
+        rled.codegen.compiler._run_compiler = counting
         spec = load_spec(args.spec).replace(samples=args.samples, horizon=args.horizon)
         per_round = spec.replace(samples=max(1, (spec.samples or 0) // args.rounds)) if args.rounds > 1 else spec
         results: dict[str, dict] = {}
@@ -89,31 +97,57 @@ def main() -> None:
                 with LoadSampler() as load:
                     outcome = run_sweep(round_spec, out, workers=workers, progress=False)
                 side = results.setdefault(label, {"rounds": []})
-                side["rounds"].append({
-                    "samples": outcome.samples, "evaluate_s": outcome.evaluate_s, "cluster_start_s": outcome.cluster_start_s,
-                    "worker_setup_s": outcome.worker_setup_s, "prepare_s": outcome.prepare_s,
-                    "libraries": outcome.libraries, "libraries_compiled": outcome.libraries_compiled,
-                    "compiler_calls_in_this_process": len(compiles) - before,
-                    "total_wall_s": time.perf_counter() - start, "load_avg_1min": load.summary(),
-                    # a worker that compiled would add an entry (or a fresh record) to the shared cache
-                    "cache_entries_after": sorted(p.name for p in (Path(tmp) / "cache").iterdir()
-                                                  if not p.name.startswith(".")),
-                })
+                side["rounds"].append(
+                    {
+                        "samples": outcome.samples,
+                        "evaluate_s": outcome.evaluate_s,
+                        "cluster_start_s": outcome.cluster_start_s,
+                        "worker_setup_s": outcome.worker_setup_s,
+                        "prepare_s": outcome.prepare_s,
+                        "libraries": outcome.libraries,
+                        "libraries_compiled": outcome.libraries_compiled,
+                        "compiler_calls_in_this_process": len(compiles) - before,
+                        "total_wall_s": time.perf_counter() - start,
+                        "load_avg_1min": load.summary(),
+                        # a worker that compiled would add an entry (or a fresh record) to the shared cache
+                        "cache_entries_after": sorted(
+                            p.name for p in (Path(tmp) / "cache").iterdir() if not p.name.startswith(".")
+                        ),
+                    }
+                )
                 if args.keep:
                     shutil.copytree(out, args.keep / out.name)
         for side in results.values():
             rounds = side["rounds"]
-            for key in ("evaluate_s", "cluster_start_s", "worker_setup_s", "prepare_s", "total_wall_s",
-                        "libraries_compiled", "compiler_calls_in_this_process", "samples"):
+            for key in (
+                "evaluate_s",
+                "cluster_start_s",
+                "worker_setup_s",
+                "prepare_s",
+                "total_wall_s",
+                "libraries_compiled",
+                "compiler_calls_in_this_process",
+                "samples",
+            ):
                 side[key] = sum(r[key] for r in rounds)
             side["load_avg_1min_mean"] = sum(r["load_avg_1min"]["mean"] for r in rounds) / len(rounds)
     serial, cluster = results["serial"], results[f"{args.workers}_workers"]
-    report = {"spec": args.spec, "samples": serial["samples"], "rounds": args.rounds, "horizon": spec.horizon,
-              "laws": list(spec.laws),
-              "machine": {"cpus": os.cpu_count(), "load_avg_at_end": os.getloadavg(), "platform": platform.platform(),
-                          "processor": platform.processor()},
-              **results, "speedup": serial["evaluate_s"] / cluster["evaluate_s"],
-              "speedup_with_worker_setup": serial["evaluate_s"] / (cluster["evaluate_s"] + cluster["worker_setup_s"])}
+    report = {
+        "spec": args.spec,
+        "samples": serial["samples"],
+        "rounds": args.rounds,
+        "horizon": spec.horizon,
+        "laws": list(spec.laws),
+        "machine": {
+            "cpus": os.cpu_count(),
+            "load_avg_at_end": os.getloadavg(),
+            "platform": platform.platform(),
+            "processor": platform.processor(),
+        },
+        **results,
+        "speedup": serial["evaluate_s"] / cluster["evaluate_s"],
+        "speedup_with_worker_setup": serial["evaluate_s"] / (cluster["evaluate_s"] + cluster["worker_setup_s"]),
+    }
     text = json.dumps(report, indent=2)
     print(text)
     if args.json:

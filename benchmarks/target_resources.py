@@ -18,13 +18,13 @@ from pathlib import Path
 
 import numpy as np
 
-import robot_models
-from codegen.target import Emulator, HostReference, build_elf, emit_firmware
-from codegen.target.report import probe_inputs
-from controllers import build_law
-from studies.generate import BENCHMARK_LAWS
-from studies.scenario import arm_scenario, default_gains, paper_scenario
-from studies.target import build_for_target
+from rled import robot_models
+from rled.codegen.mcu import Emulator, HostReference, build_elf, emit_firmware
+from rled.codegen.mcu.resources import probe_inputs
+from rled.controllers import build_law
+from rled.studies.jobs.generate import BENCHMARK_LAWS
+from rled.studies.jobs.target_build import build_for_target
+from rled.studies.scenario.model import arm_scenario, default_gains, paper_scenario
 
 
 def bit_for_bit(law_name: str, work: Path, inputs: int = 1000) -> dict:
@@ -48,8 +48,13 @@ def bit_for_bit(law_name: str, work: Path, inputs: int = 1000) -> dict:
         rejected += rc != 0
         counts.append(call.instructions)
         stacks.append(call.stack_bytes)
-    return {"inputs": inputs, "differ": differ, "rejected": rejected, "instructions_max": max(counts),
-            "stack_max": max(stacks)}  # fmt: skip
+    return {
+        "inputs": inputs,
+        "differ": differ,
+        "rejected": rejected,
+        "instructions_max": max(counts),
+        "stack_max": max(stacks),
+    }
 
 
 def main() -> None:
@@ -61,28 +66,35 @@ def main() -> None:
     rows = []
     with tempfile.TemporaryDirectory(prefix="rled-target-") as tmp:
         work = Path(tmp)
-        jobs = [("two_link_benchmark", law, "cortex-m4f", paper_scenario(horizon=args.horizon)) for law in BENCHMARK_LAWS]
+        jobs = [
+            ("two_link_benchmark", law, "cortex-m4f", paper_scenario(horizon=args.horizon), True)
+            for law in BENCHMARK_LAWS
+        ]
         for robot in ("ur5", "panda"):
             arm = arm_scenario(robot_models.load_robot(robot), horizon=args.arm_horizon)
-            jobs += [(robot, law, "cortex-m7", arm) for law in BENCHMARK_LAWS]
-        for robot, law, target, scenario in jobs:
+            jobs += [(robot, law, "cortex-m7", arm, False) for law in BENCHMARK_LAWS]
+        for robot, law, target, scenario, compare_bits in jobs:  # bit for bit: the laws of generated/
             start = time.perf_counter()
             built = build_for_target(robot, law, target, work / f"{robot}_{law}_{target}", scenario, real="float")
             row = {"robot": robot, **built.report, "wall_s": time.perf_counter() - start}
-            if robot == "two_link_benchmark":
+            if compare_bits:
                 row["bit_for_bit"] = bit_for_bit(law, work)
             rows.append(row)
-    print("| robot | law | target | .text law / image [B] | .data / .bss [B] | stack static / measured [B] "
-          "| instructions/step min / median / max | bit-for-bit differences, host libm | random+extreme: max instructions / stack [B] |")
+    print(
+        "| robot | law | target | .text law / image [B] | .data / .bss [B] | stack static / measured [B] "
+        "| instructions/step min / median / max | bit-for-bit differences, host libm | random+extreme: max instructions / stack [B] |"
+    )
     print("|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         ins, st, tx = r["instructions_per_step"], r["stack_bytes"], r["text_bytes"]
         bits = r.get("bit_for_bit")
         bits_cell = f"{bits['differ']} of {bits['inputs']}" if bits else "–"
         probe_cell = f"{bits['instructions_max']} / {bits['stack_max']}" if bits else "–"
-        print(f"| {r['robot']} | {r['law']} | {r['target']} | {tx['law']} / {tx['image']} | {r['data_bytes']} / "
-              f"{r['bss_bytes']} | {st['static']} / {st['measured']} | {ins['min']} / {ins['median']:g} / {ins['max']} "
-              f"| {bits_cell} | {probe_cell} |")
+        print(
+            f"| {r['robot']} | {r['law']} | {r['target']} | {tx['law']} / {tx['image']} | {r['data_bytes']} / "
+            f"{r['bss_bytes']} | {st['static']} / {st['measured']} | {ins['min']} / {ins['median']:g} / {ins['max']} "
+            f"| {bits_cell} | {probe_cell} |"
+        )
     if args.json:
         Path(args.json).write_text(json.dumps(rows, indent=2) + "\n")
 

@@ -1,6 +1,5 @@
 """CasADi functions to C: emission, compilation, loading, and the compiled closed-loop simulator."""
 
-from .build import FLOAT_STRICT_FLAGS, HeapAllocationError, build, build_and_load, check_no_heap, load, undefined_symbols
 from .capi import CapiUnit, RuntimeParameters, StubPlant, emit_capi
 from .compiler import (
     FLOAT_FLAGS,
@@ -13,12 +12,26 @@ from .compiler import (
     compile_object,
     find_compiler,
 )
-from .emit import REAL_TYPES, EmittedFunction, EmittedUnit, emit
+from .emitter import REAL_TYPES, EmittedFunction, EmittedUnit, emit
+from .host_build import (
+    FLOAT_STRICT_FLAGS,
+    HeapAllocationError,
+    build,
+    build_and_load,
+    check_no_heap,
+    load,
+    undefined_symbols,
+)
+from .schemes import SCHEMES, Scheme
 from .sim_problem import MODES, ClosedLoopProblem, reference_step
 from .simulator import CompiledSimulator, SimulationDiverged, SimulationError, SimulationResult, compile_simulator
-from .sliding import implicit_switching_hold, rk4_step
+from .sliding import SWITCHINGS, Switching, implicit_switching_hold, rk4_step
 
 __all__ = [
+    "SCHEMES",
+    "SWITCHINGS",
+    "Scheme",
+    "Switching",
     "FLOAT_FLAGS",
     "FLOAT_STRICT_FLAGS",
     "MODES",

@@ -3,7 +3,7 @@
 :func:`emit_capi` takes a control law (duck-typed: ``name``, ``robot_name``, ``n``, ``nxc``,
 ``step``, ``initial_state_fn``, ``state_layout``) and writes into one directory
 
-* ``<prefix>_casadi.c/.h``: the CasADi unit (:func:`codegen.emit.emit`) with the functions
+* ``<prefix>_casadi.c/.h``: the CasADi unit (:func:`codegen.emitter.emit`) with the functions
   ``<prefix>_law`` (inputs q, dq, I, qd, dqd, ddqd, dddqd, xc, dt; outputs u, xc_next, Id, dId,
   Itilde, check, all dense: xc_next = xc + dt*dxc is the explicit Euler step and check the sum of
   the measurements, references, u and xc_next, finite only if each is) and
@@ -26,17 +26,23 @@ import logging
 import math
 import numbers
 import re
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, TypeVar
 
 import casadi as ca
 
-from codegen.emit import EmittedUnit, check_identifier, check_real, emit, write_if_changed
+from .emitter import EmittedUnit, check_identifier, check_real, emit, write_if_changed
+
+_Expr = TypeVar("_Expr", ca.SX, ca.MX)
 
 log = logging.getLogger(__name__)
 
 TEMPLATE_DIR = Path(__file__).parent / "templates"
+
+CONTROL_PERIOD = 1e-3
+"""Default control period [s] of the example fixed-rate loop, the firmware and ``rled pil``."""
 
 # The roles the C API's source refers to by name (``<PREFIX>_IN_<NAME>``); their positions are
 # read from the law's step function, so the law owns its layout and capi only checks the roles.
@@ -74,7 +80,7 @@ class StubPlant:
         """Stub plant with the motor constants of ``motors`` (any object with per-joint arrays
         ``L``, ``R``, ``Ke`` and ``KN``, the torque constant) and the per-joint ``inertia``
         (e.g. the diagonal of D(q0)); ``overrides`` replace any other field."""
-        values = {}
+        values: dict[str, Any] = {}
         for field, attr in (("L", "L"), ("R", "R"), ("Ke", "Ke"), ("Kt", "KN")):
             if not hasattr(motors, attr):
                 raise TypeError(f"motors has no attribute {attr!r} (needs L, R, Ke, KN)")
@@ -92,7 +98,7 @@ class StubPlant:
             for v in values:
                 if isinstance(v, bool) or not isinstance(v, numbers.Real) or not math.isfinite(v):
                     raise ValueError(f"StubPlant.{field}={value!r} must hold finite numbers")
-                if (field in ("J", "Kt", "R", "L") and not v > 0) or (field == "b" and v < 0):
+                if (field in ("J", "Kt", "R", "L") and v <= 0) or (field == "b" and v < 0):
                     raise ValueError(f"StubPlant.{field}={value!r} must be positive")
             object.__setattr__(self, field, tuple(map(float, values)) if many else float(value))
         steps = self.substeps
@@ -133,8 +139,10 @@ class RuntimeParameters:
                 raise ValueError(f"run-time parameter {name!r} has size {size!r}; it must be an int >= 1")
             values = tuple(float(v) for v in self.defaults.get(name, ()))
             if len(values) != size or not all(math.isfinite(v) for v in values):
-                raise ValueError(f"run-time parameter {name!r} needs {size} finite default values, "
-                                 f"got {list(self.defaults.get(name, ()))}")
+                raise ValueError(
+                    f"run-time parameter {name!r} needs {size} finite default values, "
+                    f"got {list(self.defaults.get(name, ()))}"
+                )
         object.__setattr__(self, "defaults", {name: tuple(float(v) for v in self.defaults[name]) for name in seen})
 
     @property
@@ -176,7 +184,7 @@ def emit_capi(
     real: str = "double",
     prefix: str | None = None,
     plant: StubPlant = StubPlant(),
-    dt: float = 1e-3,
+    dt: float = CONTROL_PERIOD,
     steps: int = 2000,
     parameters: RuntimeParameters | None = None,
 ) -> CapiUnit:
@@ -207,9 +215,13 @@ def emit_capi(
     law_fn = _api_step(_canonical(law.step, "law", step_inputs, step_outputs, sizes, "law.step"))
     init_inputs = INIT_INPUTS + ((PARAMS_INPUT, INITIAL_PARAMS_INPUT) if parameters is not None else ())
     init_fn = _canonical(
-        law.initial_state_fn, "initial_state", init_inputs, INIT_OUTPUTS,
-        {"q0": n, "qd0": n, "xc0": nxc, PARAMS_INPUT: n_p, INITIAL_PARAMS_INPUT: n_p0}, "law.initial_state_fn",
-    )  # fmt: skip
+        law.initial_state_fn,
+        "initial_state",
+        init_inputs,
+        INIT_OUTPUTS,
+        {"q0": n, "qd0": n, "xc0": nxc, PARAMS_INPUT: n_p, INITIAL_PARAMS_INPUT: n_p0},
+        "law.initial_state_fn",
+    )
     out = Path(out_dir)
     unit = emit([law_fn, init_fn], out, prefix=prefix, real=real, unit=f"{prefix}_casadi", nonnull_io=True)
     fns = unit.functions
@@ -253,21 +265,30 @@ def emit_capi(
         write_if_changed(path, render(template, values))
     log.info("emitted C API %s (%s) in %s", prefix, real, out)
     return CapiUnit(
-        prefix=prefix, real=real, n=n, nxc=nxc, state_layout=layout, unit=unit,
+        prefix=prefix,
+        real=real,
+        n=n,
+        nxc=nxc,
+        state_layout=layout,
+        unit=unit,
         **{key: path for key, (path, _) in files.items()},
-    )  # fmt: skip
+    )
+
+
+def fill_placeholders(text: str, values: dict[str, str], origin: str) -> str:
+    """Fill the ``@NAME@`` placeholders of ``text`` (``origin`` names it in the KeyError of a missing one)."""
+
+    def fill(m: re.Match[str]) -> str:
+        if m.group(1) not in values:
+            raise KeyError(f"{origin} uses @{m.group(1)}@, which capi does not provide")
+        return values[m.group(1)]
+
+    return _PLACEHOLDER.sub(fill, text)
 
 
 def render(template: str, values: dict[str, str]) -> str:
     """Fill the ``@NAME@`` placeholders of a template from ``codegen/templates``."""
-    text = (TEMPLATE_DIR / template).read_text()
-
-    def fill(m: re.Match[str]) -> str:
-        if m.group(1) not in values:
-            raise KeyError(f"template {template} uses @{m.group(1)}@, which capi does not provide")
-        return values[m.group(1)]
-
-    return _PLACEHOLDER.sub(fill, text)
+    return fill_placeholders((TEMPLATE_DIR / template).read_text(), values, f"template {template}")
 
 
 def _step_names(step: ca.Function, with_parameters: bool = False) -> tuple[tuple[str, ...], tuple[str, ...]]:
@@ -281,7 +302,7 @@ def _step_names(step: ca.Function, with_parameters: bool = False) -> tuple[tuple
     tail = (STATE_INPUT, PARAMS_INPUT) if with_parameters else (STATE_INPUT,)
     missing_in = sorted(roles - set(inputs))
     extra_in = sorted(set(inputs) - roles)
-    if missing_in or extra_in or inputs[-len(tail):] != tail:
+    if missing_in or extra_in or inputs[-len(tail) :] != tail:
         raise ValueError(
             f"law.step has inputs {list(inputs)}; the C API needs the inputs {sorted(roles)} "
             f"(missing {missing_in}, unknown {extra_in}), ending with {list(tail)}"
@@ -332,18 +353,13 @@ def _check_law(law: Any) -> tuple[int, int, tuple[tuple[str, int, int], ...]]:
             raise ValueError(msg) from None
         check_identifier(name, "law.state_layout name")
         if not (isinstance(start, int) and isinstance(stop, int) and 0 <= start < stop <= law.nxc):
-            raise ValueError(
-                f"law.state_layout entry {entry!r} is not a slice "
-                f"0 <= start < stop <= nxc={law.nxc}"
-            )
+            raise ValueError(f"law.state_layout entry {entry!r} is not a slice 0 <= start < stop <= nxc={law.nxc}")
         if name.upper() in seen:
             raise ValueError(f"law.state_layout names {name!r} twice (case-insensitively)")
         seen.add(name.upper())
         for k in range(start, stop):
             if k in owner:
-                raise ValueError(
-                    f"law.state_layout slices {owner[k]!r} and {name!r} overlap at xc[{k}]"
-                )
+                raise ValueError(f"law.state_layout slices {owner[k]!r} and {name!r} overlap at xc[{k}]")
             owner[k] = name
         layout.append((name, start, stop))
     return law.n, law.nxc, tuple(layout)
@@ -359,9 +375,7 @@ def _canonical(
 ) -> ca.Function:
     """``f`` with exactly ``inputs``/``outputs`` (matched by name) as dense column vectors."""
     if tuple(f.name_in()) != inputs:
-        raise ValueError(
-            f"{where} has inputs {f.name_in()}; the C API needs exactly {list(inputs)}"
-        )
+        raise ValueError(f"{where} has inputs {f.name_in()}; the C API needs exactly {list(inputs)}")
     missing = [o for o in outputs if o not in f.name_out()]
     if missing:
         raise ValueError(f"{where} has outputs {f.name_out()}; missing {missing}")
@@ -369,14 +383,25 @@ def _canonical(
         sp = f.sparsity_in(name) if name in inputs else f.sparsity_out(name)
         if sp.numel() != sizes[name] or min(sp.size1(), sp.size2()) > 1:
             raise ValueError(
-                f"{where} {name!r} is {sp.size1()}x{sp.size2()}; the C API needs a vector of "
-                f"{sizes[name]}"
+                f"{where} {name!r} is {sp.size1()}x{sp.size2()}; the C API needs a vector of {sizes[name]}"
             )
-    sym = ca.SX if f.is_a("SXFunction") else ca.MX
+    if f.is_a("SXFunction"):
+        return _canonical_graph(ca.SX, f, quantity, inputs, outputs, sizes)
+    return _canonical_graph(ca.MX, f, quantity, inputs, outputs, sizes)
+
+
+def _canonical_graph(
+    sym: type[_Expr],
+    f: ca.Function,
+    quantity: str,
+    inputs: tuple[str, ...],
+    outputs: tuple[str, ...],
+    sizes: dict[str, int],
+) -> ca.Function:
+    """:func:`_canonical`'s function with symbols of ``sym``: ``ca.SX`` for an SX ``f``, else ``ca.MX``."""
     args = {name: sym.sym(name, sizes[name]) for name in inputs}
     call_args = {
-        name: ca.reshape(args[name], f.sparsity_in(name).size1(), f.sparsity_in(name).size2())
-        for name in inputs
+        name: ca.reshape(args[name], f.sparsity_in(name).size1(), f.sparsity_in(name).size2()) for name in inputs
     }
     res = f.call(call_args) if sym is ca.SX else f.call(call_args, f.is_a("MXFunction"), False)
     outs = [ca.densify(ca.vec(res[name])) for name in outputs]
@@ -390,7 +415,13 @@ def _api_step(step: ca.Function) -> ca.Function:
     as soon as one of them is (or, conservatively, when the sum overflows), so one ``isfinite``
     in C replaces a loop over all of them.
     """
-    sym = ca.SX if step.is_a("SXFunction") else ca.MX
+    if step.is_a("SXFunction"):
+        return _api_step_graph(ca.SX, step)
+    return _api_step_graph(ca.MX, step)
+
+
+def _api_step_graph(sym: type[_Expr], step: ca.Function) -> ca.Function:
+    """:func:`_api_step` with symbols of ``sym``: ``ca.SX`` for an SX ``step``, else ``ca.MX``."""
     names = step.name_in()
     args = {name: sym.sym(name, step.sparsity_in(name).size1()) for name in names}
     dt = sym.sym("dt")
@@ -400,8 +431,9 @@ def _api_step(step: ca.Function) -> ca.Function:
     check = measured + ca.sum1(res["u"]) + ca.sum1(xc_next)
     outputs = {name: (xc_next if name == STATE_RATE else res[name]) for name in step.name_out()}
     out_names = [("xc_next" if name == STATE_RATE else name) for name in step.name_out()] + ["check"]
-    return ca.Function(step.name(), [*args.values(), dt], [*outputs.values(), check],
-                       [*names, "dt"], out_names)  # fmt: skip
+    # list concatenation, not [*a, b]: mypy cannot type the starred form in a constrained-TypeVar body
+    ex_in, ex_out = list(args.values()) + [dt], list(outputs.values()) + [check]
+    return ca.Function(step.name(), ex_in, ex_out, names + ["dt"], out_names)
 
 
 def _layout_defines(upper: str, layout: tuple[tuple[str, int, int], ...]) -> str:
@@ -421,8 +453,19 @@ def _c_number(value: float, real: str) -> str:
 def _parameter_values(prefix: str, real: str, parameters: RuntimeParameters | None) -> dict[str, str]:
     """The template fields of the run-time parameters; all empty for a constant-folded law, so
     its files are byte-identical to those of a C API without them."""
-    keys = ("PARAMS_DEFINES", "PARAMS_STRUCT", "PARAMS_STATE", "PARAMS_FUNCTIONS", "INIT_PARAMS", "INIT_USAGE",
-            "INIT_NULL", "INIT_ARGS", "STEP_ARGS", "EXAMPLE_PARAMS_DECL", "EXAMPLE_PARAMS_INIT")
+    keys = (
+        "PARAMS_DEFINES",
+        "PARAMS_STRUCT",
+        "PARAMS_STATE",
+        "PARAMS_FUNCTIONS",
+        "INIT_PARAMS",
+        "INIT_USAGE",
+        "INIT_NULL",
+        "INIT_ARGS",
+        "STEP_ARGS",
+        "EXAMPLE_PARAMS_DECL",
+        "EXAMPLE_PARAMS_INIT",
+    )
     if parameters is None:
         return dict.fromkeys(keys, "")
     upper = prefix.upper()
@@ -440,27 +483,40 @@ def _parameter_values(prefix: str, real: str, parameters: RuntimeParameters | No
             else:
                 fields.append(f"  casadi_real {name}[{size}]; /* {where} */")
                 numbers = ", ".join(_c_number(v, real) for v in values)
-                defaults.append(f"  {{\n    static const casadi_real value[{size}] = {{{numbers}}};\n"
-                                f"    for (i = 0; i < {size}; ++i) params->{name}[i] = value[i];\n  }}")
+                defaults.append(
+                    f"  {{\n    static const casadi_real value[{size}] = {{{numbers}}};\n"
+                    f"    for (i = 0; i < {size}; ++i) params->{name}[i] = value[i];\n  }}"
+                )
                 pack.append(f"  for (i = 0; i < {size}; ++i) {vector}[{offset} + i] = params->{name}[i];")
             offset += size
     counter = ["  int i;"] if any(size > 1 for _, size in (*parameters.step, *parameters.initial)) else []
     return {
         "PARAMS_DEFINES": f"\n#define {upper}_NP {n_p}          /* run-time parameters every step reads (p) */"
-                          f"\n#define {upper}_NP0 {n_p0}         /* run-time parameters only {prefix}_init reads (p0) */",
+        f"\n#define {upper}_NP0 {n_p0}         /* run-time parameters only {prefix}_init reads (p0) */",
         "PARAMS_STRUCT": "\n\n/* The law's gains and nominal motor data, read at run time (rled codegen --runtime-gains).\n"
-                         f" * {prefix}_params_default writes the values the constant-folded law folds in;\n"
-                         f" * {prefix}_init copies them into the controller state (call it again to change them). */\n"
-                         "typedef struct {\n" + "\n".join(fields) + f"\n}} {prefix}_params;\n\n"
-                         f"/* Fill params with the default gains and nominal motor data. */\n"
-                         f"void {prefix}_params_default({prefix}_params* params);",
+        f" * {prefix}_params_default writes the values the constant-folded law folds in;\n"
+        f" * {prefix}_init copies them into the controller state (call it again to change them). */\n"
+        "typedef struct {\n" + "\n".join(fields) + f"\n}} {prefix}_params;\n\n"
+        f"/* Fill params with the default gains and nominal motor data. */\n"
+        f"void {prefix}_params_default({prefix}_params* params);",
         "PARAMS_STATE": f"\n  casadi_real p[{upper}_NP];    /* the run-time parameters, packed by {prefix}_init */"
-                        f"\n  casadi_real p0[{upper}_NP0];  /* those only the initial state reads */",
-        "PARAMS_FUNCTIONS": "\n".join([
-            "", f"void {prefix}_params_default({prefix}_params* params) {{", *counter, "  if (!params) return;",
-            *defaults, "}", "",
-            f"static void {prefix}_pack(const {prefix}_params* params, casadi_real* p, casadi_real* p0) {{",
-            *counter, *pack, "}", ""]),
+        f"\n  casadi_real p0[{upper}_NP0];  /* those only the initial state reads */",
+        "PARAMS_FUNCTIONS": "\n".join(
+            [
+                "",
+                f"void {prefix}_params_default({prefix}_params* params) {{",
+                *counter,
+                "  if (!params) return;",
+                *defaults,
+                "}",
+                "",
+                f"static void {prefix}_pack(const {prefix}_params* params, casadi_real* p, casadi_real* p0) {{",
+                *counter,
+                *pack,
+                "}",
+                "",
+            ]
+        ),
         "INIT_PARAMS": f",\n                  const {prefix}_params* params",
         "INIT_USAGE": ", &params",
         "INIT_NULL": " || !params",

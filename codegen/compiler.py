@@ -9,10 +9,12 @@ import os
 import shutil
 import subprocess
 import tempfile
+import threading
+from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable, Sequence, TypeVar
+from typing import TypeVar
 
 T = TypeVar("T")
 
@@ -77,8 +79,7 @@ def find_tool(name: str, env_var: str) -> str:
     if path:
         return path
     raise CompilerNotFoundError(
-        f"{candidate!r} not found on PATH; install it (e.g. `apt-get install binutils`) "
-        f"or set {env_var} to its path"
+        f"{candidate!r} not found on PATH; install it (e.g. `apt-get install binutils`) or set {env_var} to its path"
     )
 
 
@@ -113,7 +114,11 @@ def cache_root() -> Path:
         fallback = Path(tempfile.mkdtemp(prefix="rled-cache-"))
         log.warning(
             "the compiled-code cache %s is unusable (%s); set %s to a writable directory. "
-            "Using the private temporary cache %s for this run.", path, problem, CACHE_ENV, fallback,
+            "Using the private temporary cache %s for this run.",
+            path,
+            problem,
+            CACHE_ENV,
+            fallback,
         )
         _fallback_roots[key] = fallback
     return _fallback_roots[key]
@@ -188,8 +193,13 @@ def build_shared(
     key = source_hash[:20]
     out_dir = (cache_dir or cache_root()) / f"{name}-{key}"
     library = out_dir / f"lib{name}.so"
-    record = {"name": name, "source_sha256": source_hash, "compiler": compiler,
-              "flags": all_flags, "libraries": list(libraries)}  # fmt: skip
+    record = {
+        "name": name,
+        "source_sha256": source_hash,
+        "compiler": compiler,
+        "flags": all_flags,
+        "libraries": list(libraries),
+    }
     if fresh:
         _remove_entry(library)
     elif library.exists() or (out_dir / RECORD_NAME).exists():
@@ -205,12 +215,27 @@ def build_shared(
     if jobs > 1 and len(source_paths) > 1:
         with tempfile.TemporaryDirectory(prefix=f".{name}-objects-", dir=out_dir) as obj_dir:
             objects = _compile_parallel(compiler, all_flags, includes, source_paths, Path(obj_dir), jobs)
-            cmd = [compiler, *all_flags, "-shared", *map(str, objects), "-o", str(tmp),
-                   *[f"-l{lib}" for lib in libraries]]  # fmt: skip
+            cmd = [
+                compiler,
+                *all_flags,
+                "-shared",
+                *map(str, objects),
+                "-o",
+                str(tmp),
+                *[f"-l{lib}" for lib in libraries],
+            ]
             _run_compiler(cmd, f"link of {name}")
     else:
-        cmd = [compiler, *all_flags, "-shared", *includes, *[str(p) for p in source_paths], "-o", str(tmp),
-               *[f"-l{lib}" for lib in libraries]]  # fmt: skip
+        cmd = [
+            compiler,
+            *all_flags,
+            "-shared",
+            *includes,
+            *[str(p) for p in source_paths],
+            "-o",
+            str(tmp),
+            *[f"-l{lib}" for lib in libraries],
+        ]
         _run_compiler(cmd, ", ".join(p.name for p in source_paths))
     record["binary_sha256"] = file_sha256(tmp)
     # The record goes in first: a reader that finds the library finds its record too.
@@ -219,8 +244,9 @@ def build_shared(
     return BuildResult(library=library, cached=False, key=key)
 
 
-def _compile_parallel(compiler: str, flags: Sequence[str], includes: Sequence[str], sources: Sequence[Path],
-                      obj_dir: Path, jobs: int) -> list[Path]:
+def _compile_parallel(
+    compiler: str, flags: Sequence[str], includes: Sequence[str], sources: Sequence[Path], obj_dir: Path, jobs: int
+) -> list[Path]:
     """Compile each source to an object in ``obj_dir``, ``jobs`` at once, largest source first."""
     objects = [obj_dir / f"{i}_{p.stem}.o" for i, p in enumerate(sources)]
     order = sorted(range(len(sources)), key=lambda i: -sources[i].stat().st_size)
@@ -261,7 +287,9 @@ def verify_cached(library: Path, expected: dict) -> str | None:
     return None
 
 
-def load_verified(built: BuildResult, open_library: Callable[[Path], T], rebuild: Callable[[], BuildResult]) -> tuple[BuildResult, T]:
+def load_verified(
+    built: BuildResult, open_library: Callable[[Path], T], rebuild: Callable[[], BuildResult]
+) -> tuple[BuildResult, T]:
     """``open_library(built.library)``; a cached library that fails to open is discarded and rebuilt once.
 
     The hash check of :func:`verify_cached` catches damage, not a library that is intact but
@@ -296,15 +324,25 @@ def file_sha256(path: Path) -> str:
     return digest.hexdigest()
 
 
-def write_atomic(path: Path, data: str | bytes) -> None:
+def write_atomic(path: Path, data: str | bytes | Callable[[Path], object]) -> None:
     """Write ``path`` through a sibling temporary file and an atomic rename, so a concurrent
-    reader of the cache sees the old file or the new one, never half of it."""
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    if isinstance(data, bytes):
-        tmp.write_bytes(data)
-    else:
-        tmp.write_text(data, encoding="utf-8")
-    os.replace(tmp, path)
+    reader (of the cache, of a sweep's files) sees the old file or the new one, never half of it.
+
+    ``data``: text (UTF-8), bytes, or ``write(tmp_path)`` that writes the file itself (e.g.
+    ``pyarrow.parquet.write_table``). The temporary file is removed if writing fails.
+    """
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.{threading.get_ident()}.tmp")
+    try:
+        if isinstance(data, bytes):
+            tmp.write_bytes(data)
+        elif isinstance(data, str):
+            tmp.write_text(data, encoding="utf-8")
+        else:
+            data(tmp)
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
 
 
 def _run_compiler(cmd: list[str], what: str) -> None:
@@ -312,9 +350,11 @@ def _run_compiler(cmd: list[str], what: str) -> None:
     log.info("compiling %s: %s", what, " ".join(cmd))
     proc = subprocess.run(cmd, capture_output=True, text=True)
     if proc.returncode != 0:
-        diagnostics = (proc.stderr.strip() or proc.stdout.strip()
-                       or f"(no diagnostics printed; check that {cmd[0]} is a working C compiler, "
-                          "or set CC to one)")  # fmt: skip
+        diagnostics = (
+            proc.stderr.strip()
+            or proc.stdout.strip()
+            or f"(no diagnostics printed; check that {cmd[0]} is a working C compiler, or set CC to one)"
+        )
         raise CompilationError(f"{Path(cmd[0]).name} failed on {what} (exit {proc.returncode}):\n{diagnostics}")
 
 

@@ -25,14 +25,27 @@ step (N is constant), and the linear part never limits the step's stability.
 from __future__ import annotations
 
 import math
-from typing import Callable, Sequence, TypeVar
+from collections.abc import Callable, Sequence
+from enum import StrEnum
+from typing import Any, Protocol, TypeVar
 
 import numpy as np
 
-SCHEMES: tuple[str, ...] = ("exponential", "rk4", "adaptive")
-"""``exponential``: ETDRK4 on the motors' current rows (the default); ``rk4``: classical RK4;
-``adaptive``: the Rosenbrock-W method ROS34PW2 with error control (smooth laws, continuous mode;
-``templates/sim_driver.c``), the currents' Jacobian rows exact in its W matrix."""
+
+class Scheme(StrEnum):
+    """The integration schemes of the compiled simulator (values are the CLI's and the files' names)."""
+
+    EXPONENTIAL = "exponential"
+    """ETDRK4 with the motors' current rows integrated exactly (the default for sgn laws)."""
+    RK4 = "rk4"
+    """Classical RK4 (the reference of the order studies)."""
+    ADAPTIVE = "adaptive"
+    """The Rosenbrock-W method ROS34PW2 with error control (smooth laws, continuous mode;
+    ``templates/sim_driver.c``), the currents' Jacobian rows exact in its W matrix."""
+
+
+SCHEMES: tuple[str, ...] = tuple(Scheme)
+"""The scheme names, in :class:`Scheme`'s order (the CLI's choices)."""
 
 COEFFICIENT_ROWS: tuple[str, ...] = ("E", "E2", "A", "F1", "F2", "F3")
 """The per-component coefficients of one step, in the order the C driver reads them."""
@@ -40,7 +53,17 @@ COEFFICIENT_ROWS: tuple[str, ...] = ("E", "E2", "A", "F1", "F2", "F3")
 _TAYLOR_BELOW = 1.0  # |z| under which phi_k is summed as its series (no cancellation)
 _TAYLOR_TERMS = 30
 
-V = TypeVar("V")
+
+class _Arithmetic(Protocol):
+    """What the scheme asks of its operands: NumPy arrays and CasADi expressions alike."""
+
+    def __add__(self, other: Any, /) -> Any: ...
+    def __radd__(self, other: Any, /) -> Any: ...
+    def __mul__(self, other: Any, /) -> Any: ...
+    def __rmul__(self, other: Any, /) -> Any: ...
+
+
+V = TypeVar("V", bound=_Arithmetic)
 
 
 def _phi(k: int, z: float) -> float:
@@ -68,8 +91,12 @@ def coefficients(decay: Sequence[float] | np.ndarray, dt: float) -> np.ndarray:
         z = -rate * dt
         p1, p2, p3 = _phi(1, z), _phi(2, z), _phi(3, z)
         out[:, i] = (
-            math.exp(z), math.exp(0.5 * z), 0.5 * dt * _phi(1, 0.5 * z),
-            dt * (p1 - 3.0 * p2 + 4.0 * p3), 2.0 * dt * (p2 - 2.0 * p3), dt * (4.0 * p3 - p2),
+            math.exp(z),
+            math.exp(0.5 * z),
+            0.5 * dt * _phi(1, 0.5 * z),
+            dt * (p1 - 3.0 * p2 + 4.0 * p3),
+            2.0 * dt * (p2 - 2.0 * p3),
+            dt * (4.0 * p3 - p2),
         )
         if rate == 0.0:  # exactly RK4, whatever the series' last bit
             out[:, i] = (1.0, 1.0, 0.5 * dt, dt / 6.0, dt / 3.0, dt / 6.0)
@@ -77,8 +104,13 @@ def coefficients(decay: Sequence[float] | np.ndarray, dt: float) -> np.ndarray:
 
 
 def exponential_rk4_step(
-    f: Callable[[object, V, object], V], t: object, x: V, p: object, dt: object,
-    coef: Sequence[V], decay: V,
+    f: Callable[[Any, V, Any], V],
+    t: float | _Arithmetic,
+    x: V,
+    p: object,
+    dt: float | _Arithmetic,
+    coef: Sequence[float | _Arithmetic],
+    decay: _Arithmetic,
 ) -> V:
     """One step of the scheme above for ``dx = f(t, x, p)`` with ``p`` held over the step.
 
@@ -103,8 +135,10 @@ def check_decay(decay: Sequence[float] | np.ndarray | None, nx: int) -> np.ndarr
     if lam.shape != (nx,):
         raise ValueError(f"decay has {lam.size} entries, expected one rate per state (nx = {nx})")
     if np.any(~np.isfinite(lam)) or np.any(lam < 0):
-        raise ValueError(f"decay={lam.tolist()} must be finite and >= 0; it is the diagonal rate "
-                         "lambda of dx = -lambda*x + N(t, x) (R/L on a motor current, 0 elsewhere)")
+        raise ValueError(
+            f"decay={lam.tolist()} must be finite and >= 0; it is the diagonal rate "
+            "lambda of dx = -lambda*x + N(t, x) (R/L on a motor current, 0 elsewhere)"
+        )
     lam.setflags(write=False)
     return lam
 
@@ -120,8 +154,16 @@ class RosenbrockW:
     ``sum_i (b_i - b_embedded_i) K_i``. ``templates/sim_driver.c`` runs the adaptive scheme with
     this table (``codegen.simulator`` writes it into the driver's unit)."""
 
-    def __init__(self, name: str, order: int, gamma: float, a: Sequence[Sequence[float]],
-                 g: Sequence[Sequence[float]], b: Sequence[float], b_embedded: Sequence[float]) -> None:
+    def __init__(
+        self,
+        name: str,
+        order: int,
+        gamma: float,
+        a: Sequence[Sequence[float]],
+        g: Sequence[Sequence[float]],
+        b: Sequence[float],
+        b_embedded: Sequence[float],
+    ) -> None:
         self.name, self.order, self.gamma = name, order, float(gamma)
         self.a, self.g = np.array(a, dtype=float), np.array(g, dtype=float)
         self.b, self.b_embedded = np.array(b, dtype=float), np.array(b_embedded, dtype=float)
@@ -135,8 +177,9 @@ class RosenbrockW:
     def stages(self) -> int:
         return int(self.b.size)
 
-    def step(self, f: Callable[[float, np.ndarray], np.ndarray], t: float, x: np.ndarray, h: float,
-             T: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def step(
+        self, f: Callable[[float, np.ndarray], np.ndarray], t: float, x: np.ndarray, h: float, T: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
         """One step from (t, x) over h with the matrix T (n x n): (x_next, error estimate). NumPy;
         the reference the tests hold the compiled driver to."""
         x = np.asarray(x, dtype=float)
@@ -152,15 +195,21 @@ class RosenbrockW:
 ROS34PW2 = RosenbrockW(
     # Rang and Angermann, BIT Numer. Math. 45 (2005) 761-787: order 3 as a W-method, embedded
     # order 2, L-stable and stiffly accurate (b is the last row of a + g).
-    "ROS34PW2", 3, 0.435866521508459,
-    a=[[0.0, 0.0, 0.0, 0.0],
-       [0.87173304301691801, 0.0, 0.0, 0.0],
-       [0.84457060015369423, -0.11299064236484185, 0.0, 0.0],
-       [0.0, 0.0, 1.0, 0.0]],
-    g=[[0.0, 0.0, 0.0, 0.0],
-       [-0.87173304301691801, 0.0, 0.0, 0.0],
-       [-0.90338057013044082, 0.054180672388095326, 0.0, 0.0],
-       [0.24212380706095346, -1.2232505839045147, 0.54526025533510214, 0.0]],
+    "ROS34PW2",
+    3,
+    0.435866521508459,
+    a=[
+        [0.0, 0.0, 0.0, 0.0],
+        [0.87173304301691801, 0.0, 0.0, 0.0],
+        [0.84457060015369423, -0.11299064236484185, 0.0, 0.0],
+        [0.0, 0.0, 1.0, 0.0],
+    ],
+    g=[
+        [0.0, 0.0, 0.0, 0.0],
+        [-0.87173304301691801, 0.0, 0.0, 0.0],
+        [-0.90338057013044082, 0.054180672388095326, 0.0, 0.0],
+        [0.24212380706095346, -1.2232505839045147, 0.54526025533510214, 0.0],
+    ],
     b=[0.24212380706095346, -1.2232505839045147, 1.5452602553351020, 0.435866521508459],
     b_embedded=[0.37810903145819369, -0.096042292212423178, 0.5, 0.2179332607542295],
 )
@@ -174,13 +223,15 @@ def rosenbrock_c_table(method: RosenbrockW = ROS34PW2) -> str:
     def row(values: np.ndarray) -> str:
         return "{" + ", ".join(repr(float(v)) for v in values) + "}"
 
-    return "\n".join([
-        f"/* {method.name}, from codegen.schemes (the Rosenbrock-W table of the adaptive scheme) */",
-        f"#define RLED_ROS_STAGES {s}",
-        f"static const casadi_real rled_ros_gamma = {float(method.gamma)!r};",
-        f"static const casadi_real rled_ros_a[{s}][{s}] = {{{', '.join(row(r) for r in method.a)}}};",
-        f"static const casadi_real rled_ros_g[{s}][{s}] = {{{', '.join(row(r) for r in method.g)}}};",
-        f"static const casadi_real rled_ros_c[{s}] = {row(method.c)};",
-        f"static const casadi_real rled_ros_b[{s}] = {row(method.b)};",
-        f"static const casadi_real rled_ros_e[{s}] = {row(method.e)};",
-    ])
+    return "\n".join(
+        [
+            f"/* {method.name}, from codegen.schemes (the Rosenbrock-W table of the adaptive scheme) */",
+            f"#define RLED_ROS_STAGES {s}",
+            f"static const casadi_real rled_ros_gamma = {float(method.gamma)!r};",
+            f"static const casadi_real rled_ros_a[{s}][{s}] = {{{', '.join(row(r) for r in method.a)}}};",
+            f"static const casadi_real rled_ros_g[{s}][{s}] = {{{', '.join(row(r) for r in method.g)}}};",
+            f"static const casadi_real rled_ros_c[{s}] = {row(method.c)};",
+            f"static const casadi_real rled_ros_b[{s}] = {row(method.b)};",
+            f"static const casadi_real rled_ros_e[{s}] = {row(method.e)};",
+        ]
+    )

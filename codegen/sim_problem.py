@@ -10,18 +10,23 @@ in :mod:`codegen.simulator`.
 from __future__ import annotations
 
 import logging
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Sequence
+from typing import TypeVar, cast
 
 import casadi as ca
 import numpy as np
 
+from ..controllers.modes import Mode
 from .schemes import check_decay, coefficients, exponential_rk4_step
+
+_Expr = TypeVar("_Expr", ca.SX, ca.MX)
 
 log = logging.getLogger(__name__)
 
-MODES: tuple[str, ...] = ("continuous", "sampled")
-"""The integration modes of the simulator."""
+
+MODES: tuple[str, ...] = tuple(Mode)
+"""The mode names, in :class:`Mode`'s order."""
 
 
 def _signature(f: ca.Function) -> str:
@@ -61,10 +66,7 @@ class _Signature:
             )
         size = int(sp.numel())
         if want is not None and size != want:
-            raise ValueError(
-                f"{self._label()}: {kind} {index} ({name!r}) has size {size}, expected {want}; "
-                f"{fix}"
-            )
+            raise ValueError(f"{self._label()}: {kind} {index} ({name!r}) has size {size}, expected {want}; {fix}")
         return size
 
     def size_in(self, index: int, want: int | None = None, fix: str = "") -> int:
@@ -104,12 +106,14 @@ class DriverRows:
         limit = nxp if nxp else nx
         rows = {"delay": self.delay}
         if self.noise_count:
-            rows.update(noise=self.noise, seed=self.seed, every=self.every,
-                        last_noise=self.noise + self.noise_count - 1)
+            rows.update(
+                noise=self.noise, seed=self.seed, every=self.every, last_noise=self.noise + self.noise_count - 1
+            )
         bad = {k: v for k, v in rows.items() if v != -1 and not 0 <= v < limit}
         if bad or (self.noise_count and min(rows.values()) < 0):
-            raise ValueError(f"DriverRows {bad or rows} must be rows of the state {'xp' if nxp else 'x'} "
-                             f"(0..{limit - 1})")
+            raise ValueError(
+                f"DriverRows {bad or rows} must be rows of the state {'xp' if nxp else 'x'} (0..{limit - 1})"
+            )
 
 
 @dataclass(frozen=True)
@@ -184,14 +188,17 @@ class ClosedLoopProblem:
             self._check_sampled(self.plant, self.controller, sizes)
         if sizes["nx"] < 0:
             raise ValueError(
-                "the problem has no mode: give rhs (continuous mode) or plant and controller "
-                "(sampled mode)"
+                "the problem has no mode: give rhs (continuous mode) or plant and controller (sampled mode)"
             )
         if sizes["nx"] == 0:
             raise ValueError("the state x is empty (nx = 0); there is nothing to simulate")
         if self.outputs is not None:
-            out = _Signature("outputs", self.outputs, [(2, 1), (3, 1)],
-                             "outputs(t, x) -> y, or outputs(t, x, s) -> y with the held s")
+            out = _Signature(
+                "outputs",
+                self.outputs,
+                [(2, 1), (3, 1)],
+                "outputs(t, x) -> y, or outputs(t, x, s) -> y with the held s",
+            )
             out.size_in(1, sizes["nx"], "outputs takes the whole state x")
             if self.outputs.n_in() == 3:
                 out.size_in(2, max(sizes["ns"], 0), "the third input of outputs is the held s of rhs")
@@ -203,27 +210,34 @@ class ClosedLoopProblem:
             lin.size_in(1, sizes["nx"], "linear takes the whole state x")
             lin.size_in(2, 1, "the third input of linear is the step dt")
             lin.size_out(0, sizes["nx"], "linear returns one rate per state")
-        sizes["stiff"] = self._check_stiff(sizes["nx"]) if self.stiff is not None else 0
+        sizes["stiff"] = self._check_stiff(sizes["nx"], self.stiff) if self.stiff is not None else 0
         if not isinstance(self.rows, DriverRows):
             raise TypeError(f"rows must be a DriverRows, got {type(self.rows).__name__}")
         self.rows.check(sizes["nx"], sizes["nxp"])
         object.__setattr__(self, "_sizes", sizes)
         object.__setattr__(self, "decay", check_decay(self.decay, sizes["nx"]))
 
-    def _check_stiff(self, nx: int) -> int:
-        """The number of stiff rows, after checking the function and the block's place."""
+    def _check_stiff(self, nx: int, stiff: ca.Function) -> int:
+        """The number of stiff rows of ``stiff`` (the field), after checking it and the block's place."""
         if self.rhs is None:
             raise ValueError("stiff is given without rhs; it belongs to the continuous mode")
-        sig = _Signature("stiff", self.stiff, [(2, 1)], "stiff(t, x) -> J (the stiff rows of d rhs/d x)")
+        sig = _Signature("stiff", stiff, [(2, 1)], "stiff(t, x) -> J (the stiff rows of d rhs/d x)")
         sig.size_in(1, nx, "stiff takes the whole state x")
         size = sig.size_out(0)
         rows, extra = divmod(size, nx)
         row = self.stiff_row
-        if extra or rows == 0 or isinstance(row, bool) or not isinstance(row, (int, np.integer)) \
-                or not 0 <= row <= nx - rows:
-            raise ValueError(f"{sig._label()}: returns {size} values, stiff_row={row!r}; it must return "
-                             f"m*nx values (m whole rows of nx = {nx}) for the rows stiff_row..stiff_row+m-1 "
-                             "inside the state")
+        if (
+            extra
+            or rows == 0
+            or isinstance(row, bool)
+            or not isinstance(row, (int, np.integer))
+            or not 0 <= row <= nx - rows
+        ):
+            raise ValueError(
+                f"{sig._label()}: returns {size} values, stiff_row={row!r}; it must return "
+                f"m*nx values (m whole rows of nx = {nx}) for the rows stiff_row..stiff_row+m-1 "
+                "inside the state"
+            )
         return rows
 
     @property
@@ -257,7 +271,9 @@ class ClosedLoopProblem:
         if nxp == 0:
             raise ValueError(f"plant function {_signature(p)} has an empty state xp")
         controller = _Signature(
-            "controller", c, [(3, 2), (2, 1), (2, 2)],
+            "controller",
+            c,
+            [(3, 2), (2, 1), (2, 2)],
             "controller(t, xp, xc) -> (u, dxc), or controller(t, xp) -> u if static",
         )
         controller.size_in(1, nxp, "the controller measures the plant state xp")
@@ -307,9 +323,9 @@ class ClosedLoopProblem:
         """The modes this problem supports, a subset of :data:`MODES`."""
         found = []
         if self.rhs is not None:
-            found.append("continuous")
+            found.append(Mode.CONTINUOUS)
         if self.plant is not None:
-            found.append("sampled")
+            found.append(Mode.SAMPLED)
         return tuple(found)
 
     def c_functions(self, *, expand: bool = True) -> dict[str, ca.Function]:
@@ -326,9 +342,7 @@ class ClosedLoopProblem:
             "rhs": (self.rhs, [t, ("x", nx), ("s", ns)], [("dx", nx)]),
             "hold": (self.hold, [t, ("x", nx), ("dt", 1)], [("s", ns)]),
             "plant": (self.plant, [t, ("xp", nxp), ("u", nu)], [("dxp", nxp)]),
-            "controller": (
-                self.controller, [t, ("xp", nxp), ("xc", nxc)], [("u", nu), ("dxc", nxc)]
-            ),
+            "controller": (self.controller, [t, ("xp", nxp), ("xc", nxc)], [("u", nu), ("dxc", nxc)]),
             "outputs": (self.outputs, [t, ("x", nx), ("s", ns)], [("y", self.ny)]),
             "linear": (self.linear, [t, ("x", nx), ("dt", 1)], [("lam", nx)]),
             "stiff": (self.stiff, [t, ("x", nx)], [("J", self.stiff_count * nx)]),
@@ -344,11 +358,19 @@ def stiff_rows(rhs: ca.Function, rows: range, name: str = "stiff_rows") -> ca.Fu
     """``stiff(t, x) -> J``: the rows ``rows`` (contiguous) of the Jacobian of ``rhs(t, x)``, one
     row after the other, for :class:`ClosedLoopProblem`'s ``stiff``."""
     if rhs.n_in() != 2 or rows.step != 1 or len(rows) == 0:
-        raise ValueError(f"stiff_rows takes rhs(t, x) -> dx and a contiguous, non-empty range of rows; "
-                         f"got {_signature(rhs)} and {rows}")
-    sym = ca.SX.sym if rhs.is_a("SXFunction") else ca.MX.sym
-    t, x = sym("t"), sym("x", rhs.numel_in(1))
-    jac = ca.jacobian(rhs(t, x)[rows.start:rows.stop], x)
+        raise ValueError(
+            f"stiff_rows takes rhs(t, x) -> dx and a contiguous, non-empty range of rows; "
+            f"got {_signature(rhs)} and {rows}"
+        )
+    if rhs.is_a("SXFunction"):
+        return _stiff_rows_graph(ca.SX, rhs, rows, name)
+    return _stiff_rows_graph(ca.MX, rhs, rows, name)
+
+
+def _stiff_rows_graph(kind: type[_Expr], rhs: ca.Function, rows: range, name: str) -> ca.Function:
+    """:func:`stiff_rows` with symbols of ``kind``: ``ca.SX`` for an SX function, else ``ca.MX``."""
+    t, x = kind.sym("t"), kind.sym("x", rhs.numel_in(1))
+    jac = ca.jacobian(rhs(t, x)[rows.start : rows.stop], x)
     return ca.Function(name, [t, x], [ca.vec(ca.densify(jac).T)], ["t", "x"], ["J"])
 
 
@@ -364,42 +386,42 @@ def _expanded(role: str, f: ca.Function) -> ca.Function:
         return f
 
 
-def _uniform(
-    role: str, f: ca.Function, ins: Sequence[tuple[str, int]], outs: Sequence[tuple[str, int]]
-) -> ca.Function:
+def _uniform(role: str, f: ca.Function, ins: Sequence[tuple[str, int]], outs: Sequence[tuple[str, int]]) -> ca.Function:
     """``f`` as ``rled_sim_f_<role>`` with column-vector inputs ``ins`` and dense outputs ``outs``.
 
     Extra trailing inputs of ``ins`` that ``f`` lacks are ignored, missing trailing outputs are
     zeros. SX functions stay SX (the expression graph is replayed); MX functions are called.
     """
-    sym = ca.SX.sym if f.is_a("SXFunction") else ca.MX.sym
-    zeros = ca.SX.zeros if f.is_a("SXFunction") else ca.MX.zeros
-    args = [sym(name, n, 1) for name, n in ins]
+    if f.is_a("SXFunction"):
+        return _uniform_graph(ca.SX, role, f, ins, outs)
+    return _uniform_graph(ca.MX, role, f, ins, outs)
+
+
+def _uniform_graph(
+    kind: type[_Expr], role: str, f: ca.Function, ins: Sequence[tuple[str, int]], outs: Sequence[tuple[str, int]]
+) -> ca.Function:
+    """:func:`_uniform` with symbols of ``kind``: ``ca.SX`` for an SX function, else ``ca.MX``."""
+    args = [kind.sym(name, n, 1) for name, n in ins]
     call_args = [ca.reshape(args[i], f.size_in(i)) for i in range(f.n_in())]
     results = f.call(call_args)
     res = [ca.densify(ca.vec(r)) for r in results]
-    res += [zeros(n, 1) for _, n in outs[len(res):]]
+    res += [kind.zeros(n, 1) for _, n in outs[len(res) :]]
     # Common subexpressions eliminated: the laws' graphs repeat pieces (e.g. a hold's copy of
     # the right-hand side and its directional derivatives), 8-28 % fewer instructions for panda.
     options = {"cse": True} if f.is_a("SXFunction") else {}
-    return ca.Function(
-        f"rled_sim_f_{role}", args, res, [name for name, _ in ins], [name for name, _ in outs], options
-    )
+    return ca.Function(f"rled_sim_f_{role}", args, res, [name for name, _ in ins], [name for name, _ in outs], options)
 
 
 def _evaluate(f: ca.Function, *args: np.ndarray | float) -> list[np.ndarray]:
     """Evaluate ``f`` numerically; every result as a flat float array."""
-    dm_args = [ca.DM(np.reshape(np.asarray(a, dtype=float), f.size_in(i), order="F"))
-               for i, a in enumerate(args)]
+    dm_args = [ca.DM(np.reshape(np.asarray(a, dtype=float), f.size_in(i), order="F")) for i, a in enumerate(args)]
     return [np.asarray(ca.densify(r).full(), dtype=float).ravel(order="F") for r in f.call(dm_args)]
 
 
-def _step(f: ca.Function, t: float, x: np.ndarray, p: np.ndarray, dt: float,
-          decay: np.ndarray) -> np.ndarray:
+def _step(f: ca.Function, t: float, x: np.ndarray, p: np.ndarray, dt: float, decay: np.ndarray) -> np.ndarray:
     """One step of the simulator's scheme (:mod:`codegen.schemes`) of dx = f(t, x, p), p held."""
     coef = coefficients(decay, dt)
-    return exponential_rk4_step(lambda tt, xx, pp: _evaluate(f, tt, xx, pp)[0],
-                                t, x, p, dt, list(coef), decay)
+    return exponential_rk4_step(lambda tt, xx, pp: _evaluate(f, tt, xx, pp)[0], t, x, p, dt, list(coef), decay)
 
 
 def reference_step(
@@ -408,7 +430,7 @@ def reference_step(
     x: Sequence[float] | np.ndarray,
     dt: float,
     *,
-    mode: str = "continuous",
+    mode: str = Mode.CONTINUOUS,
     sample_every: int = 1,
 ) -> np.ndarray:
     """The simulator's scheme evaluated in Python through CasADi, for testing the C loop.
@@ -423,15 +445,17 @@ def reference_step(
     xv = np.asarray(x, dtype=float).ravel()
     if xv.shape != (problem.nx,):
         raise ValueError(f"x has {xv.size} entries, expected nx = {problem.nx}")
-    if mode == "continuous" and problem.rhs is not None:
+    if mode == Mode.CONTINUOUS and problem.rhs is not None:
         if problem.hold is None:
             s = np.zeros(0)
         else:
             s = _evaluate(problem.hold, t, xv, *([dt] if problem.hold.n_in() == 3 else []))[0]
-        rhs = problem.rhs if problem.rhs.n_in() == 3 else _uniform(
-            "rhs", problem.rhs, [("t", 1), ("x", problem.nx), ("s", 0)], [("dx", problem.nx)]
+        rhs = (
+            problem.rhs
+            if problem.rhs.n_in() == 3
+            else _uniform("rhs", problem.rhs, [("t", 1), ("x", problem.nx), ("s", 0)], [("dx", problem.nx)])
         )
-        decay = problem.decay
+        decay = cast(np.ndarray, problem.decay)  # an array after __post_init__ (check_decay)
         if problem.linear is not None:
             decay = _evaluate(problem.linear, t, xv, dt)[0]
         return _step(rhs, t, xv, s, dt, decay)
@@ -440,11 +464,12 @@ def reference_step(
         raise ValueError(f"mode={mode!r} needs plant and controller")
     if not isinstance(sample_every, (int, np.integer)) or sample_every < 1:
         raise ValueError(f"sample_every={sample_every!r} must be a positive integer")
-    xp, xc = xv[: problem.nxp], xv[problem.nxp:]
-    c_out = _evaluate(controller, *([t, xp, xc] if controller.n_in() == 3 else [t, xp]))
+    xp, xc = xv[: problem.nxp], xv[problem.nxp :]
+    c_args: list[np.ndarray | float] = [t, xp, xc] if controller.n_in() == 3 else [t, xp]
+    c_out = _evaluate(controller, *c_args)
     u = c_out[0]
     dxc = c_out[1] if len(c_out) > 1 else np.zeros(0)
     xc_next = xc + (float(sample_every) * dt) * dxc
     for j in range(int(sample_every)):
-        xp = _step(plant, t + j * dt, xp, u, dt, problem.decay[: problem.nxp])
+        xp = _step(plant, t + j * dt, xp, u, dt, cast(np.ndarray, problem.decay)[: problem.nxp])
     return np.concatenate([xp, xc_next])

@@ -15,7 +15,7 @@ Time is ``t_k = t0 + k*dt`` with an integer step counter (no accumulated round-o
 **Continuous mode** integrates ``dx = rhs(t, x, s)`` with one four-stage scheme,
 :mod:`codegen.schemes`: exponential RK4 (ETDRK4) with the diagonal linear part ``decay`` of the
 problem integrated exactly, which is classical RK4 when the problem has no decay. The
-toolkit's closed loops give ``decay = R/L`` on the motors' currents (``studies.run.problem_of``,
+toolkit's closed loops give ``decay = R/L`` on the motors' currents (``studies.simulate.law_simulator.problem_of``,
 scheme "exponential", the default), so the electrical time constant L/R ~ 5e-5 s no longer
 bounds the step; a problem may also give ``linear(t, x, dt)``, rates taken at each step's
 start (a boundary layer's slope, :func:`codegen.sliding.switching_rates`). The quantities
@@ -85,8 +85,8 @@ The generated functions are renamed ``rled_sim_f_<role>`` and generated each int
 translation unit beside the driver's (a compiler's time grows faster than linearly with the
 size of a unit, and the units compile in parallel; the calls are few and large, so nothing is
 lost by not inlining them). The units go through the same
-emission and build path as the law units: :func:`codegen.emit.postprocess` (unused work-array
-parameters cast to ``void``) and :func:`codegen.build.build` (the full strict flags, a content
+emission and build path as the law units: :func:`codegen.emitter.postprocess` (unused work-array
+parameters cast to ``void``) and :func:`codegen.host_build.build` (the full strict flags, a content
 hash cache); no warning is silenced. The loop allocates nothing; work arrays are
 allocated once per run by Python, and the library holds no mutable static data, so runs on
 separate threads are safe (ctypes releases the GIL during a call).
@@ -102,19 +102,19 @@ import shutil
 import tempfile
 import threading
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Sequence
 
 import casadi as ca
 import numpy as np
 from tqdm import tqdm
 
-from codegen.build import build
-from codegen.compiler import build_jobs, load_verified
-from codegen.emit import postprocess
-from codegen.schemes import check_decay, coefficients, rosenbrock_c_table
-from codegen.sim_problem import MODES, ClosedLoopProblem, reference_step
+from .compiler import build_jobs, load_verified
+from .emitter import postprocess
+from .host_build import BuildOptions, build
+from .schemes import check_decay, coefficients, rosenbrock_c_table
+from .sim_problem import MODES, ClosedLoopProblem, Mode, reference_step
 
 __all__ = [
     "ClosedLoopProblem",
@@ -141,11 +141,25 @@ MAX_LOG_BYTES = 2 * 1024**3
 RATIO_TOL = 1e-9
 """Relative tolerance for 'integer multiple of dt'."""
 
+DEFAULT_BOUND = 1e6
+"""Default divergence bound: a run stops when a state component leaves ``|x_i| <= bound``."""
+
 _STATUS_OK, _STATUS_DIVERGED, _STATUS_EVAL_FAILED, _STATUS_BAD_CALL, _STATUS_STEP_FAILED = 0, 1, 2, 3, 4
-_MODE_IDS = {"continuous": 0, "sampled": 1}
+_MODE_IDS = {Mode.CONTINUOUS: 0, Mode.SAMPLED: 1}
 _FUNCTION_NAMES = {1: "rhs", 2: "hold", 3: "plant", 4: "controller", 5: "outputs", 6: "linear", 7: "stiff"}
 _INFO_FIELDS = (  # layout of rled_sim_info's output, see RLED_SIM_INFO_* in the driver
-    "abi", "nx", "ns", "nxp", "nxc", "nu", "ny", "sz_w", "sz_iw", "int_size", "real_size", "modes",
+    "abi",
+    "nx",
+    "ns",
+    "nxp",
+    "nxc",
+    "nu",
+    "ny",
+    "sz_w",
+    "sz_iw",
+    "int_size",
+    "real_size",
+    "modes",
 )
 _NAME_RE = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
 
@@ -219,8 +233,14 @@ class SimulationDiverged(RuntimeError):
 
     def __reduce__(self) -> tuple[object, tuple[object, ...]]:
         """Picklable (e.g. raised in a worker process of a parameter sweep)."""
-        fields = {"t": self.t, "step": self.step, "state": self.state,
-                  "components": self.components, "bound": self.bound, "result": self.result}
+        fields = {
+            "t": self.t,
+            "step": self.step,
+            "state": self.state,
+            "components": self.components,
+            "bound": self.bound,
+            "result": self.result,
+        }
         return _restore_diverged, (str(self), fields)
 
 
@@ -233,8 +253,9 @@ def _offending(state: np.ndarray, bound: np.ndarray) -> tuple[int, ...]:
     return tuple(int(i) for i in np.flatnonzero(bad))
 
 
-def _divergence_message(t: float, step: int, state: np.ndarray, bound: np.ndarray,
-                        components: tuple[int, ...], rows: int, t_last: float) -> str:
+def _divergence_message(
+    t: float, step: int, state: np.ndarray, bound: np.ndarray, components: tuple[int, ...], rows: int, t_last: float
+) -> str:
     shown = components[:8]
     parts = []
     for i in shown:
@@ -316,7 +337,7 @@ class CompiledSimulator:
         log_dt: float | None = None,
         mode: str | None = None,
         sample_dt: float | None = None,
-        bound: float | Sequence[float] | np.ndarray = 1e6,
+        bound: float | Sequence[float] | np.ndarray = DEFAULT_BOUND,
         progress: bool | None = None,
         chunks: int = 100,
         decay: Sequence[float] | np.ndarray | None = None,
@@ -333,7 +354,7 @@ class CompiledSimulator:
         divergence bound (scalar or per component), ``progress`` shows a tqdm bar (None: only
         on a terminal), ``chunks`` is the number of C calls the horizon is split into.
         ``decay`` replaces the problem's rates of the exactly integrated linear part for this run
-        (e.g. R/L of the run's true motors, ``studies.parametric``); the scheme's coefficients are
+        (e.g. R/L of the run's true motors, ``studies.simulate.parametric_simulator``); the scheme's coefficients are
         computed from it per run, nothing is compiled. ``cancel``: an event checked between chunks;
         once set, the run stops with :class:`SimulationCancelled`. ``rtol`` (continuous mode, no
         hold) selects the adaptive scheme: each step ``dt`` is covered by ROS34PW2 substeps chosen
@@ -343,36 +364,86 @@ class CompiledSimulator:
         Raises ValueError on bad arguments, :class:`SimulationDiverged` on divergence and
         :class:`SimulationError` when a function fails or the adaptive substep collapses.
         """
-        plan = _plan(self.problem, x0, horizon=horizon, dt=dt, t0=t0, log_dt=log_dt, mode=mode,
-                     sample_dt=sample_dt, bound=bound, chunks=chunks, decay=decay, rtol=rtol, atol=atol,
-                     substeps=(max_substep, first_substep))
+        plan = _plan(
+            self.problem,
+            x0,
+            horizon=horizon,
+            dt=dt,
+            t0=t0,
+            log_dt=log_dt,
+            mode=mode,
+            sample_dt=sample_dt,
+            bound=bound,
+            chunks=chunks,
+            decay=decay,
+            rtol=rtol,
+            atol=atol,
+            substeps=(max_substep, first_substep),
+        )
         buffers = _Buffers.allocate(self.problem, plan, self._info)
-        log.debug("%s: %d steps of %g s in %s mode, %d log rows, chunks of %d",
-                  self.name, plan.steps, plan.dt, plan.mode, plan.rows, plan.chunk)
+        log.debug(
+            "%s: %d steps of %g s in %s mode, %d log rows, chunks of %d",
+            self.name,
+            plan.steps,
+            plan.dt,
+            plan.mode,
+            plan.rows,
+            plan.chunk,
+        )
         status, done, wall = self._loop(plan, buffers, progress, cancel)
         res = _outcome(plan, buffers, status, done, wall, self.library)
-        log.info("%s: %d steps in %.3f s (%.0f ns/step), %d rows",
-                 self.name, plan.steps, wall, res.ns_per_step, plan.rows)
+        log.info(
+            "%s: %d steps in %.3f s (%.0f ns/step), %d rows", self.name, plan.steps, wall, res.ns_per_step, plan.rows
+        )
         return res
 
-    def _loop(self, plan: "_RunPlan", b: "_Buffers", progress: bool | None,
-              cancel: threading.Event | None = None) -> tuple[int, int, float]:
+    def _loop(
+        self, plan: _RunPlan, b: _Buffers, progress: bool | None, cancel: threading.Event | None = None
+    ) -> tuple[int, int, float]:
         """Call the C loop in chunks; (status, steps done, wall seconds)."""
         run = self._lib.rled_sim_run
         mode_id = _MODE_IDS[plan.mode]
         status, done = _STATUS_OK, 0
         start = time.perf_counter()
-        with tqdm(total=plan.steps, desc=self.name, unit="step", unit_scale=True, leave=False,
-                  disable=None if progress is None else not progress) as bar:
+        with tqdm(
+            total=plan.steps,
+            desc=self.name,
+            unit="step",
+            unit_scale=True,
+            leave=False,
+            disable=None if progress is None else not progress,
+        ) as bar:
             while done < plan.steps:
                 if cancel is not None and cancel.is_set():
                     raise SimulationCancelled(f"{self.name}: run cancelled after {done} of {plan.steps} steps")
                 n = min(plan.chunk, plan.steps - done)
                 try:
-                    status = run(mode_id, done, n, plan.log_every, plan.sample_every, plan.t0, plan.dt,
-                                 int(done == 0), b.x, b.u, plan.bound, plan.coef, plan.decay,
-                                 plan.tol, b.adapt, b.log_t, b.log_x, b.log_y, plan.rows, b.n_logged, b.x_fail, b.info,
-                                 b.w, b.iw)
+                    status = run(
+                        mode_id,
+                        done,
+                        n,
+                        plan.log_every,
+                        plan.sample_every,
+                        plan.t0,
+                        plan.dt,
+                        int(done == 0),
+                        b.x,
+                        b.u,
+                        plan.bound,
+                        plan.coef,
+                        plan.decay,
+                        plan.tol,
+                        b.adapt,
+                        b.log_t,
+                        b.log_x,
+                        b.log_y,
+                        plan.rows,
+                        b.n_logged,
+                        b.x_fail,
+                        b.info,
+                        b.w,
+                        b.iw,
+                    )
                 except ctypes.ArgumentError as exc:
                     # Ctrl-C while ctypes converts the arguments arrives wrapped; it is still Ctrl-C.
                     if isinstance(exc.__context__, KeyboardInterrupt) or "KeyboardInterrupt" in str(exc):
@@ -405,11 +476,20 @@ class _RunPlan:
 
 
 def _plan(
-    p: ClosedLoopProblem, x0: Sequence[float] | np.ndarray, *, horizon: float, dt: float,
-    t0: float, log_dt: float | None, mode: str | None, sample_dt: float | None,
-    bound: float | Sequence[float] | np.ndarray, chunks: int,
+    p: ClosedLoopProblem,
+    x0: Sequence[float] | np.ndarray,
+    *,
+    horizon: float,
+    dt: float,
+    t0: float,
+    log_dt: float | None,
+    mode: str | None,
+    sample_dt: float | None,
+    bound: float | Sequence[float] | np.ndarray,
+    chunks: int,
     decay: Sequence[float] | np.ndarray | None = None,
-    rtol: float | None = None, atol: float | None = None,
+    rtol: float | None = None,
+    atol: float | None = None,
     substeps: tuple[float | None, float | None] = (None, None),
 ) -> _RunPlan:
     """Validate the arguments of :meth:`CompiledSimulator.run`; every error names a fix."""
@@ -419,11 +499,8 @@ def _plan(
     if mode not in MODES:
         raise ValueError(f"mode={mode!r} is unknown; use one of {MODES}")
     if mode not in p.modes:
-        missing = "rhs" if mode == "continuous" else "plant and controller"
-        raise ValueError(
-            f"mode={mode!r} is not available: the problem has no {missing} "
-            f"(it supports {p.modes})"
-        )
+        missing = "rhs" if mode == Mode.CONTINUOUS else "plant and controller"
+        raise ValueError(f"mode={mode!r} is not available: the problem has no {missing} (it supports {p.modes})")
     if not (_is_real(dt) and dt > 0):
         raise ValueError(f"dt={dt!r} must be a positive finite step in seconds")
     dt = float(dt)
@@ -431,18 +508,13 @@ def _plan(
         raise ValueError(f"t0={t0!r} must be a finite time in seconds")
     steps = _whole_steps(horizon, dt)
     log_every = 1 if log_dt is None else _ratio("log_dt", log_dt, dt)
-    if mode == "sampled":
+    if mode == Mode.SAMPLED:
         if sample_dt is None:
-            raise ValueError(
-                "mode='sampled' needs sample_dt, the controller period (a multiple of dt)"
-            )
+            raise ValueError("mode='sampled' needs sample_dt, the controller period (a multiple of dt)")
         sample_every = _ratio("sample_dt", sample_dt, dt)
     else:
         if sample_dt is not None:
-            raise ValueError(
-                f"sample_dt={sample_dt!r} is only meaningful with mode='sampled'; drop it or "
-                "switch mode"
-            )
+            raise ValueError(f"sample_dt={sample_dt!r} is only meaningful with mode='sampled'; drop it or switch mode")
         sample_every = 1
     if isinstance(chunks, bool) or not isinstance(chunks, (int, np.integer)) or chunks < 1:
         raise ValueError(f"chunks={chunks!r} must be a positive integer")
@@ -457,9 +529,7 @@ def _plan(
     if b.ndim == 0:
         b = np.full(nx, float(b))
     if b.shape != (nx,):
-        raise ValueError(
-            f"bound has shape {b.shape}; give a scalar or one bound per state, shape ({nx},)"
-        )
+        raise ValueError(f"bound has shape {b.shape}; give a scalar or one bound per state, shape ({nx},)")
     if np.any(np.isnan(b)) or np.any(b <= 0):
         raise ValueError(f"bound={b} must be positive (inf disables a component)")
     b = np.ascontiguousarray(b)
@@ -480,36 +550,57 @@ def _plan(
     decay = np.ascontiguousarray(p.decay if decay is None else check_decay(decay, nx), dtype=float)
     tol = _tolerances(p, mode, rtol, atol, substeps)
     return _RunPlan(
-        mode=mode, dt=dt, t0=float(t0), steps=steps, log_every=log_every,
-        sample_every=sample_every, chunk=max(1, math.ceil(steps / chunks)), rows=rows, x0=x,
-        bound=b, coef=np.ascontiguousarray(coefficients(decay, dt)).ravel(), decay=decay, tol=tol,
+        mode=mode,
+        dt=dt,
+        t0=float(t0),
+        steps=steps,
+        log_every=log_every,
+        sample_every=sample_every,
+        chunk=max(1, math.ceil(steps / chunks)),
+        rows=rows,
+        x0=x,
+        bound=b,
+        coef=np.ascontiguousarray(coefficients(decay, dt)).ravel(),
+        decay=decay,
+        tol=tol,
     )
 
 
-def _tolerances(p: ClosedLoopProblem, mode: str, rtol: float | None, atol: float | None,
-                substeps: tuple[float | None, float | None]) -> np.ndarray:
+def _tolerances(
+    p: ClosedLoopProblem, mode: str, rtol: float | None, atol: float | None, substeps: tuple[float | None, float | None]
+) -> np.ndarray:
     """[rtol, atol, max substep, first substep] of the adaptive scheme (zeros: the fixed step; 0 for a
     substep: none, chosen by the driver), or ValueError with the fix."""
     if rtol is None:
-        given = {k: v for k, v in zip(("atol", "max_substep", "first_substep"), (atol, *substeps)) if v is not None}
+        given = {
+            k: v
+            for k, v in zip(("atol", "max_substep", "first_substep"), (atol, *substeps), strict=False)
+            if v is not None
+        }
         if given:
-            raise ValueError(f"{given} given without rtol; the fixed-step scheme has no tolerance or substep: "
-                             "give rtol as well (the adaptive scheme) or drop them")
+            raise ValueError(
+                f"{given} given without rtol; the fixed-step scheme has no tolerance or substep: "
+                "give rtol as well (the adaptive scheme) or drop them"
+            )
         return np.zeros(4)
     atol = rtol if atol is None else atol
     for name, value in (("rtol", rtol), ("atol", atol)):
         if not (_is_real(value) and 0 < value < 1):
             raise ValueError(f"{name}={value!r} must be a number in (0, 1), e.g. 1e-6")
-    if mode != "continuous":
-        raise ValueError(f"rtol={rtol!r}: the adaptive scheme integrates the continuous mode; the {mode} "
-                         "mode's plant is integrated with the fixed step (drop rtol)")
+    if mode != Mode.CONTINUOUS:
+        raise ValueError(
+            f"rtol={rtol!r}: the adaptive scheme integrates the continuous mode; the {mode} "
+            "mode's plant is integrated with the fixed step (drop rtol)"
+        )
     if p.hold is not None:
-        raise ValueError(f"rtol={rtol!r}: the adaptive scheme needs a smooth right-hand side, and this "
-                         "problem holds a switching vector over each fixed step (a sgn law); drop rtol "
-                         "(the fixed-step scheme) or give the law a boundary layer (epsilon)")
-    for name, value in zip(("max_substep", "first_substep"), substeps):
-        if value is not None and not (_is_real(value) and value > 0):
-            raise ValueError(f"{name}={value!r} must be a positive finite number of seconds (or None)")
+        raise ValueError(
+            f"rtol={rtol!r}: the adaptive scheme needs a smooth right-hand side, and this "
+            "problem holds a switching vector over each fixed step (a sgn law); drop rtol "
+            "(the fixed-step scheme) or give the law a boundary layer (epsilon)"
+        )
+    for name, substep in zip(("max_substep", "first_substep"), substeps, strict=False):
+        if substep is not None and not (_is_real(substep) and substep > 0):
+            raise ValueError(f"{name}={substep!r} must be a positive finite number of seconds (or None)")
     return np.array([float(rtol), float(atol), *(0.0 if v is None else float(v) for v in substeps)])
 
 
@@ -530,18 +621,23 @@ class _Buffers:
     adapt: np.ndarray  # the adaptive scheme: next substep, accepted and rejected counts, substeps since W
 
     @classmethod
-    def allocate(cls, p: ClosedLoopProblem, plan: _RunPlan, info: dict[str, int]) -> "_Buffers":
+    def allocate(cls, p: ClosedLoopProblem, plan: _RunPlan, info: dict[str, int]) -> _Buffers:
         return cls(
-            x=plan.x0.copy(), u=np.zeros(max(2 * p.nu, 1)), log_t=np.zeros(plan.rows),  # [applied, pending]
-            log_x=np.zeros((plan.rows, p.nx)), log_y=np.zeros((plan.rows, max(p.ny, 0))),
-            x_fail=np.zeros(p.nx), info=np.zeros(2, dtype=np.int64),
-            n_logged=np.zeros(1, dtype=np.int64), w=np.zeros(max(info["sz_w"], 1)),
-            iw=np.zeros(max(info["sz_iw"], 1), dtype=np.int64), adapt=np.array([0.0, 0.0, 0.0, -1.0]),
+            x=plan.x0.copy(),
+            u=np.zeros(max(2 * p.nu, 1)),
+            log_t=np.zeros(plan.rows),  # [applied, pending]
+            log_x=np.zeros((plan.rows, p.nx)),
+            log_y=np.zeros((plan.rows, max(p.ny, 0))),
+            x_fail=np.zeros(p.nx),
+            info=np.zeros(2, dtype=np.int64),
+            n_logged=np.zeros(1, dtype=np.int64),
+            w=np.zeros(max(info["sz_w"], 1)),
+            iw=np.zeros(max(info["sz_iw"], 1), dtype=np.int64),
+            adapt=np.array([0.0, 0.0, 0.0, -1.0]),
         )
 
 
-def _outcome(plan: _RunPlan, b: _Buffers, status: int, done: int, wall: float,
-             library: Path) -> SimulationResult:
+def _outcome(plan: _RunPlan, b: _Buffers, status: int, done: int, wall: float, library: Path) -> SimulationResult:
     """Decode the C loop's status: the result, or the exception that says what happened."""
     k = int(b.n_logged[0])
     t0, dt = plan.t0, plan.dt
@@ -552,11 +648,20 @@ def _outcome(plan: _RunPlan, b: _Buffers, status: int, done: int, wall: float,
         for a in (*arrays, final):
             a.setflags(write=False)
         return SimulationResult(
-            t=arrays[0], x=arrays[1], y=arrays[2], x_final=final, t_final=t0 + n_steps * dt,
-            steps=n_steps, dt=dt, log_dt=plan.log_every * dt,
-            sample_dt=plan.sample_every * dt if plan.mode == "sampled" else None,
-            mode=plan.mode, wall_s=wall, rtol=float(plan.tol[0]) if plan.tol[0] > 0 else None,
-            substeps=int(b.adapt[1]), rejected=int(b.adapt[2]),
+            t=arrays[0],
+            x=arrays[1],
+            y=arrays[2],
+            x_final=final,
+            t_final=t0 + n_steps * dt,
+            steps=n_steps,
+            dt=dt,
+            log_dt=plan.log_every * dt,
+            sample_dt=plan.sample_every * dt if plan.mode == Mode.SAMPLED else None,
+            mode=plan.mode,
+            wall_s=wall,
+            rtol=float(plan.tol[0]) if plan.tol[0] > 0 else None,
+            substeps=int(b.adapt[1]),
+            rejected=int(b.adapt[2]),
         )
 
     if status == _STATUS_DIVERGED:
@@ -568,8 +673,9 @@ def _outcome(plan: _RunPlan, b: _Buffers, status: int, done: int, wall: float,
         t_last = float(partial.t[-1]) if k else t0
         message = _divergence_message(t_bad, bad_step, state, plan.bound, components, k, t_last)
         log.info(message)
-        raise SimulationDiverged(message, t=t_bad, step=bad_step, state=state,
-                                 components=components, bound=plan.bound, result=partial)
+        raise SimulationDiverged(
+            message, t=t_bad, step=bad_step, state=state, components=components, bound=plan.bound, result=partial
+        )
     if status == _STATUS_EVAL_FAILED:
         which = _FUNCTION_NAMES.get(int(b.info[1]), f"function #{int(b.info[1])}")
         at = t0 + int(b.info[0]) * dt
@@ -630,11 +736,15 @@ _CASADI_TYPES = "#define casadi_real double\n#define casadi_int long long int"
 def _prototypes(role: str) -> str:
     """Declarations of the CasADi entry points of ``rled_sim_f_<role>`` that the driver calls."""
     f = f"rled_sim_f_{role}"
-    return "\n".join([
-        f"int {f}(const casadi_real **arg, casadi_real **res, casadi_int *iw, casadi_real *w, int mem);",
-        f"int {f}_checkout(void);", f"void {f}_release(int mem);",
-        f"void {f}_incref(void);", f"void {f}_decref(void);",
-    ])
+    return "\n".join(
+        [
+            f"int {f}(const casadi_real **arg, casadi_real **res, casadi_int *iw, casadi_real *w, int mem);",
+            f"int {f}_checkout(void);",
+            f"void {f}_release(int mem);",
+            f"void {f}_incref(void);",
+            f"void {f}_decref(void);",
+        ]
+    )
 
 
 def _sources(name: str, problem: ClosedLoopProblem, expand: bool) -> dict[str, str]:
@@ -650,23 +760,33 @@ def _sources(name: str, problem: ClosedLoopProblem, expand: bool) -> dict[str, s
     for role, f in functions.items():
         cg = ca.CodeGenerator(f"{name}_{role}", {"casadi_real": "double", "casadi_int": "long long int"})
         cg.add(f)
-        files[f"{name}_{role}.c"] = "\n".join([
-            f"/* Function {role} of the compiled closed-loop simulator {name!r}, generated by "
-            "codegen.simulator; do not edit.", f" *   {f}", " */", _CASADI_TYPES, postprocess(cg.dump(), "double"),
-        ])
+        files[f"{name}_{role}.c"] = "\n".join(
+            [
+                f"/* Function {role} of the compiled closed-loop simulator {name!r}, generated by "
+                "codegen.simulator; do not edit.",
+                f" *   {f}",
+                " */",
+                _CASADI_TYPES,
+                postprocess(cg.dump(), "double"),
+            ]
+        )
     signatures = "\n".join(f" *   {f}" for f in functions.values())
-    files[f"{name}.c"] = "\n".join([
-        f"/* Compiled closed-loop simulator {name!r}, generated by codegen.simulator; do not edit.",
-        f" * Driver; the functions are in {', '.join(f'{name}_{role}.c' for role in functions)}:",
-        signatures,
-        " */",
-        _config_block(problem, functions),
-        _CASADI_TYPES,
-        "#if RLED_SIM_HAS_CONTINUOUS", rosenbrock_c_table(), "#endif",
-        *(_prototypes(role) for role in functions),
-        "",
-        TEMPLATE.read_text(),
-    ])
+    files[f"{name}.c"] = "\n".join(
+        [
+            f"/* Compiled closed-loop simulator {name!r}, generated by codegen.simulator; do not edit.",
+            f" * Driver; the functions are in {', '.join(f'{name}_{role}.c' for role in functions)}:",
+            signatures,
+            " */",
+            _config_block(problem, functions),
+            _CASADI_TYPES,
+            "#if RLED_SIM_HAS_CONTINUOUS",
+            rosenbrock_c_table(),
+            "#endif",
+            *(_prototypes(role) for role in functions),
+            "",
+            TEMPLATE.read_text(),
+        ]
+    )
     return files
 
 
@@ -689,28 +809,33 @@ def compile_simulator(
     if not isinstance(problem, ClosedLoopProblem):
         raise TypeError(f"problem must be a ClosedLoopProblem, got {type(problem).__name__}")
     if not isinstance(name, str) or not _NAME_RE.match(name):
-        raise ValueError(
-            f"name={name!r} must be a C identifier (letters, digits, underscores), e.g. 'arm_sim'"
-        )
+        raise ValueError(f"name={name!r} must be a C identifier (letters, digits, underscores), e.g. 'arm_sim'")
     sources = _sources(name, problem, expand)
     with tempfile.TemporaryDirectory(prefix="rled_sim_") as tmp:
         paths = [Path(tmp) / file for file in sources]
         for path in paths:
             path.write_text(sources[path.name])
-        options = {"name": name, "real": "double", "jobs": build_jobs(), "compiler": compiler,
-                   "cache_dir": Path(cache_dir) if cache_dir is not None else None}
+        options: BuildOptions = {
+            "name": name,
+            "real": "double",
+            "jobs": build_jobs(),
+            "compiler": compiler,
+            "cache_dir": Path(cache_dir) if cache_dir is not None else None,
+        }
         built = build(paths, **options)
-        built, (lib, info) = load_verified(built, lambda library: _open(library, problem),
-                                           lambda: build(paths, **options, fresh=True))  # fmt: skip
+        fresh_options: BuildOptions = {**options, "fresh": True}
+        built, (lib, info) = load_verified(
+            built, lambda library: _open(library, problem), lambda: build(paths, **fresh_options)
+        )
         for path in paths:
             kept = built.library.with_name(path.name)
             if not kept.exists():
                 shutil.copyfile(path, kept)
     _declare(lib)
-    log.info("simulator %s %s (%s)", name, "from cache" if built.cached else "compiled",
-             built.library)
-    return CompiledSimulator(problem=problem, name=name, library=built.library, key=built.key,
-                             cached=built.cached, _lib=lib, _info=info)
+    log.info("simulator %s %s (%s)", name, "from cache" if built.cached else "compiled", built.library)
+    return CompiledSimulator(
+        problem=problem, name=name, library=built.library, key=built.key, cached=built.cached, _lib=lib, _info=info
+    )
 
 
 def _open(library: Path, problem: ClosedLoopProblem) -> tuple[ctypes.CDLL, dict[str, int]]:
@@ -718,8 +843,15 @@ def _open(library: Path, problem: ClosedLoopProblem) -> tuple[ctypes.CDLL, dict[
     lib = ctypes.CDLL(str(library))
     info = _load_info(lib, library)
     expected = {
-        "abi": ABI_VERSION, "nx": problem.nx, "ns": problem.ns, "nxp": problem.nxp,
-        "nxc": problem.nxc, "nu": problem.nu, "ny": problem.ny, "int_size": 8, "real_size": 8,
+        "abi": ABI_VERSION,
+        "nx": problem.nx,
+        "ns": problem.ns,
+        "nxp": problem.nxp,
+        "nxc": problem.nxc,
+        "nu": problem.nu,
+        "ny": problem.ny,
+        "int_size": 8,
+        "real_size": 8,
     }
     mismatch = {k: (info[k], v) for k, v in expected.items() if info[k] != v}
     if mismatch:
@@ -739,25 +871,42 @@ def _load_info(lib: ctypes.CDLL, path: Path) -> dict[str, int]:
     fn.argtypes = [ctypes.POINTER(ctypes.c_longlong)]
     fn.restype = None
     fn(out)
-    return dict(zip(_INFO_FIELDS, (int(v) for v in out)))
+    return dict(zip(_INFO_FIELDS, (int(v) for v in out), strict=False))
 
 
 def _declare(lib: ctypes.CDLL) -> None:
     """Declare the ctypes signature of rled_sim_run."""
-    def real_array(ndim: int) -> type:
-        return np.ctypeslib.ndpointer(dtype=np.float64, ndim=ndim, flags="C_CONTIGUOUS,WRITEABLE")
 
-    int_array = np.ctypeslib.ndpointer(dtype=np.int64, ndim=1, flags="C_CONTIGUOUS,WRITEABLE")
+    def real_array(ndim: int) -> type:
+        return np.ctypeslib.ndpointer(dtype=np.float64, ndim=ndim, flags=("C_CONTIGUOUS", "WRITEABLE"))
+
+    int_array = np.ctypeslib.ndpointer(dtype=np.int64, ndim=1, flags=("C_CONTIGUOUS", "WRITEABLE"))
     const_real = np.ctypeslib.ndpointer(dtype=np.float64, ndim=1, flags="C_CONTIGUOUS")
     ll, dbl = ctypes.c_longlong, ctypes.c_double
     lib.rled_sim_run.restype = ctypes.c_int
     lib.rled_sim_run.argtypes = [
-        ctypes.c_int, ll, ll, ll, ll,  # mode, k0, n, log_every, sample_every
-        dbl, dbl, ctypes.c_int,  # t0, dt, log_initial
-        real_array(1), real_array(1), const_real,  # x, u, bound
-        const_real, const_real,  # coef, decay
-        const_real, real_array(1),  # tol, adapt
-        real_array(1), real_array(2), real_array(2),  # log_t, log_x, log_y
-        ll, int_array,  # log_capacity, n_logged
-        real_array(1), int_array, real_array(1), int_array,  # x_fail, info, w, iw
+        ctypes.c_int,
+        ll,
+        ll,
+        ll,
+        ll,  # mode, k0, n, log_every, sample_every
+        dbl,
+        dbl,
+        ctypes.c_int,  # t0, dt, log_initial
+        real_array(1),
+        real_array(1),
+        const_real,  # x, u, bound
+        const_real,
+        const_real,  # coef, decay
+        const_real,
+        real_array(1),  # tol, adapt
+        real_array(1),
+        real_array(2),
+        real_array(2),  # log_t, log_x, log_y
+        ll,
+        int_array,  # log_capacity, n_logged
+        real_array(1),
+        int_array,
+        real_array(1),
+        int_array,  # x_fail, info, w, iw
     ]

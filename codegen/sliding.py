@@ -15,10 +15,25 @@ diagonal term: ``s_i = clip(-sigma_i(0) / (d sigma_i / d s_i), -1, 1)``.
 
 from __future__ import annotations
 
+from enum import StrEnum
+
 import casadi as ca
 import numpy as np
 
 from .schemes import check_decay, exponential_rk4_step
+
+
+class Switching(StrEnum):
+    """How a law's sgn term is held over a step of the simulator."""
+
+    IMPLICIT = "implicit"
+    """The step-ahead sign of this module (Filippov's sliding solution; the default)."""
+    HELD = "held"
+    """Plain sgn at the step start, held over the step (chatters: a reference for comparisons)."""
+
+
+SWITCHINGS: tuple[str, ...] = tuple(Switching)
+"""The switching names, in :class:`Switching`'s order."""
 
 
 def _check_surface(rhs: ca.Function, surface: ca.Function) -> tuple[int, int]:
@@ -48,8 +63,9 @@ def _phi1(z: ca.SX) -> ca.SX:
     return ca.if_else(nonzero, ca.expm1(z) / ca.if_else(nonzero, z, 1.0), 1.0)
 
 
-def _step_ahead_sign(name: str, t: ca.SX, x: ca.SX, dt: ca.SX, sigma_now: ca.SX,
-                     sigma0: ca.SX, sensitivity: ca.SX) -> ca.Function:
+def _step_ahead_sign(
+    name: str, t: ca.SX, x: ca.SX, dt: ca.SX, sigma_now: ca.SX, sigma0: ca.SX, sensitivity: ca.SX
+) -> ca.Function:
     """``hold(t, x, dt)``: clip(-sigma0/sensitivity, -1, 1), sgn(sigma) where it is unreachable."""
     tiny = 1e-300
     reachable = ca.fabs(sensitivity) > tiny
@@ -125,8 +141,12 @@ def exponential_switching_hold(
 
 
 def switching_rates(
-    rhs: ca.Function, switching: ca.Function, surface: ca.Function, decay: np.ndarray | ca.Function,
-    rows: np.ndarray | list[int], name: str = "switching_rates",
+    rhs: ca.Function,
+    switching: ca.Function,
+    surface: ca.Function,
+    decay: np.ndarray | ca.Function,
+    rows: np.ndarray | list[int],
+    name: str = "switching_rates",
 ) -> ca.Function:
     """``linear(t, x) -> lambda``: ``decay`` plus the stiffness of a smooth switching term.
 
@@ -146,9 +166,11 @@ def switching_rates(
     nx, ns = rhs.size1_in(1), rhs.size1_in(2)
     rows = [int(r) for r in rows]
     if len(rows) != ns or switching.size1_out(0) != ns or surface.size1_out(0) != ns:
-        raise ValueError(f"rows has {len(rows)} entries, switching {switching.size1_out(0)} and "
-                         f"surface {surface.size1_out(0)} outputs; all must match the {ns} "
-                         f"switching inputs of {rhs.name()}")
+        raise ValueError(
+            f"rows has {len(rows)} entries, switching {switching.size1_out(0)} and "
+            f"surface {surface.size1_out(0)} outputs; all must match the {ns} "
+            f"switching inputs of {rhs.name()}"
+        )
     t, x, dt = ca.SX.sym("t"), ca.SX.sym("x", nx), ca.SX.sym("dt")
     lam0 = _rates(decay, nx, x)
     sv = ca.SX.sym("s", ns)

@@ -1,7 +1,6 @@
 """The paper's control laws as CasADi functions with explicit controller state."""
 
 from . import certification, lyapunov, sampling
-from .closed_loop import OUTPUT_LAYOUT, ClosedLoop, closed_loop, plant_rhs
 from .gains import PAPER_ALPHA_HAT0, Gains
 from .laws import (
     LAWS,
@@ -12,18 +11,22 @@ from .laws import (
     LawSpec,
     LawTerms,
     build_law,
+    full,
     law_names,
     law_spec,
     register_law,
-    full,
     simplified,
     torque_level,
 )
+from .loop import OUTPUT_LAYOUT, ClosedLoop, closed_loop, plant_rhs
 from .lyapunov import DesignCheck, check_design, matrix_A, matrix_C, matrix_P, matrix_Q, minimal_gamma, positivity
-from .manipulator_loop import ControllerSymbols, ManipulatorLoop, manipulator_loop
-from .reference import Reference, paper_reference, sinusoid_reference
+from .modes import Mode
+from .reference import Reference, ReferenceKind, paper_reference, sinusoid_reference
+from .shared_loop import ControllerSymbols, ManipulatorLoop, manipulator_loop
 
 __all__ = [
+    "Mode",
+    "ReferenceKind",
     "ClosedLoop",
     "ControlLaw",
     "ControllerSymbols",

@@ -5,17 +5,19 @@ from __future__ import annotations
 
 import logging
 import math
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
-from typing import Callable, Iterator
 
 import casadi as ca
 import numpy as np
 
-from robot_models import Actuators, Dynamics
-
+from ..robot_models import Actuators, Dynamics
 from .gains import Gains
-from .sampling import evaluate_batch, evaluate_batch_outputs, sample_workspace
-from .reference import Reference
+from .reference import DEFAULT_HORIZON, Reference
+from .sampling import WORKSPACE_SAMPLES, evaluate_batch, evaluate_batch_outputs, sample_workspace
+
+TIME_SAMPLES = 201
+"""Default number of reference times of the sampled trajectory bounds (:func:`trajectory_bounds`)."""
 
 log = logging.getLogger(__name__)
 
@@ -113,16 +115,16 @@ def _batches(
     rng = np.random.default_rng(seed + 1)
     for b in range(max(1, time_samples // 25)):
         qs = ws.q if b == 0 else sample_workspace(dynamics, expression, samples, seed + 1000 + b).q
-        times = rng.uniform(0.0, horizon, qs.shape[0])
+        times = rng.uniform(0.0, horizon, int(qs.shape[0]))
         yield (qs,) + _reference_rows(reference, times)
 
 
 def trajectory_bounds(
     dynamics: Dynamics,
     reference: Reference,
-    horizon: float = 10.0,
-    samples: int = 721,
-    time_samples: int = 201,
+    horizon: float = DEFAULT_HORIZON,
+    samples: int = WORKSPACE_SAMPLES,
+    time_samples: int = TIME_SAMPLES,
     directions: int = 64,
     seed: int = 0,
 ) -> TrajectoryBounds:
@@ -136,7 +138,7 @@ def trajectory_bounds(
     sup_dqd = float(np.linalg.norm(dense[1], axis=1).max())
 
     v_sym = ca.SX.sym("v", n)
-    coriolis = lambda q: dynamics.B(q, v_sym)  # noqa: E731
+    coriolis = lambda q: dynamics.B(q, v_sym)
     Bd_fn = coriolis_difference(dynamics)
     sup_Bd = 0.0
     for qs, _, dqd, _, _ in _batches(dynamics, coriolis, reference, horizon, samples, time_samples, seed):
@@ -155,7 +157,7 @@ def trajectory_bounds(
     rates = regressor_rates(dynamics)
     m = reg.m
     a_sym = ca.SX.sym("a", n)
-    regressor = lambda q: reg.Phi(q, v_sym, a_sym)  # noqa: E731
+    regressor = lambda q: reg.Phi(q, v_sym, a_sym)
     rho = varrho = rest = 0.0
     for qs, _, V, Acc, Jerk in _batches(dynamics, regressor, reference, horizon, samples, time_samples, seed):
         S = qs.shape[0]
@@ -236,8 +238,16 @@ def initial_values(
     delta_bar = delta + np.array([0.0, 0.0, zeta2])
     V_bar = L_a + current + 0.5 * float(np.sum((delta_bar - delta_hat0) ** 2 / eta))
     return InitialValues(
-        x0=x0, alpha_tilde0=alpha_tilde0, Itilde0=Itilde0, delta=delta, delta_hat0=delta_hat0,
-        L_d0=L_d, L_a0=L_a, L_a0_KN_weighted=L_aw, V0=V, V0_simplified=V_bar,
+        x0=x0,
+        alpha_tilde0=alpha_tilde0,
+        Itilde0=Itilde0,
+        delta=delta,
+        delta_hat0=delta_hat0,
+        L_d0=L_d,
+        L_a0=L_a,
+        L_a0_KN_weighted=L_aw,
+        V0=V,
+        V0_simplified=V_bar,
     )
 
 
@@ -305,8 +315,15 @@ def actuator_constants(
     zeta1 = zeta2 + 3.0 * a_l * sigma * rho**2
     beta1 = 3.0 + zeta1 + a_k
     return ActuatorConstants(
-        lambda_r=lam_r, alpha_k=a_k, alpha_l=a_l, beta=beta, mu=beta**2 / (4 * lam_r),
-        zeta1=zeta1, zeta2=zeta2, beta1=beta1, mu1=beta1**2 / (4 * lam_r),
+        lambda_r=lam_r,
+        alpha_k=a_k,
+        alpha_l=a_l,
+        beta=beta,
+        mu=beta**2 / (4 * lam_r),
+        zeta1=zeta1,
+        zeta2=zeta2,
+        beta1=beta1,
+        mu1=beta1**2 / (4 * lam_r),
     )
 
 

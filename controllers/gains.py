@@ -5,63 +5,38 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
+from ..robot_models.numbers import real_scalar, real_vector
+
 # Section IV: alpha_hat_ak(0), paper's alpha_1..alpha_6 for joint 1 then joint 2.
 PAPER_ALPHA_HAT0 = (1.0657, 0.3575, 0.1888, 0.1051, 2.1869, 2.2911, 1.2297, 0.4125, 0.2179, 0.1213, 2.5234, 2.6434)
-
-
-def _reject_non_numbers(name: str, value: object) -> None:
-    """``float()`` takes True and "8"; a gain given as a bool or a string is a mistake."""
-    for x in np.asarray(value, dtype=object).reshape(-1):
-        if isinstance(x, (bool, np.bool_, str, bytes)):
-            raise ValueError(f"Gains.{name} must be a number, got {x!r} ({type(x).__name__}) in {value!r}")
-
-
-def _positive(name: str, value: object) -> float:
-    _reject_non_numbers(name, value)
-    try:
-        x = float(value)  # type: ignore[arg-type]
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"Gains.{name} must be a number, got {value!r}") from exc
-    if not math.isfinite(x) or x <= 0:
-        raise ValueError(f"Gains.{name} must be positive and finite, got {value!r}")
-    return x
-
-
-def _vector(name: str, value: object, size: int | None, positive: bool) -> np.ndarray:
-    _reject_non_numbers(name, value)
-    try:
-        array = np.array(value, dtype=float).reshape(-1)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"Gains.{name} must be numeric, got {value!r}") from exc
-    if size is not None and array.size != size:
-        raise ValueError(f"Gains.{name} must have {size} entries, got {array.size}: {array.tolist()}")
-    if array.size == 0:
-        raise ValueError(f"Gains.{name} is empty")
-    if not np.all(np.isfinite(array)):
-        raise ValueError(f"Gains.{name} must be finite, got {array.tolist()}")
-    if positive and np.any(array <= 0):
-        raise ValueError(f"Gains.{name} must be positive, got {array.tolist()}")
-    if not positive and np.any(array < 0):
-        raise ValueError(f"Gains.{name} must be non-negative, got {array.tolist()}")
-    array.setflags(write=False)
-    return array
 
 
 MAX_DESIGN_GAIN = 1e15
 """Largest kappa, gamma, sigma or Gamma entry: the design matrices (11)-(12) multiply several of
 them (kappa gamma^2 K_N Gamma, ...), and beyond this their products overflow a double."""
 
+_WHY_DESIGN = "products of the gains in P and Q of (11)-(12) would overflow; use a realistic gain"
+_DESIGN_GAINS = ("kappa", "gamma", "sigma", "Gamma")
 
-def _not_huge(name: str, value: float | np.ndarray) -> None:
-    largest = float(np.max(np.abs(value)))
-    if largest > MAX_DESIGN_GAIN:
-        raise ValueError(
-            f"Gains.{name}={largest:.6g} is beyond {MAX_DESIGN_GAIN:g}: products of the gains in P and Q of "
-            "(11)-(12) would overflow; use a realistic gain"
+
+def _positive(name: str, value: object) -> float:
+    """A positive finite scalar gain (``robot_models.numbers``: booleans and strings refused)."""
+    if name in _DESIGN_GAINS:
+        return real_scalar(f"Gains.{name}", value, positive=True, limit=MAX_DESIGN_GAIN, why=_WHY_DESIGN)
+    return real_scalar(f"Gains.{name}", value, positive=True)
+
+
+def _vector(name: str, value: object, size: int | None, positive: bool) -> np.ndarray:
+    """A read-only vector gain, positive or non-negative, finite (``robot_models.numbers``)."""
+    if name in _DESIGN_GAINS:
+        return real_vector(
+            f"Gains.{name}", value, size, positive=positive, nonnegative=True, limit=MAX_DESIGN_GAIN, why=_WHY_DESIGN
         )
+    return real_vector(f"Gains.{name}", value, size, positive=positive, nonnegative=True)
 
 
 @dataclass(frozen=True, eq=False)
@@ -88,8 +63,6 @@ class Gains:
         for name in ("kappa", "gamma", "sigma"):
             object.__setattr__(self, name, _positive(name, getattr(self, name)))
         object.__setattr__(self, "Gamma", _vector("Gamma", self.Gamma, None, positive=True))
-        for name in ("kappa", "gamma", "sigma", "Gamma"):
-            _not_huge(name, getattr(self, name))
         object.__setattr__(self, "eta", _vector("eta", self.eta, 3, positive=True))
         object.__setattr__(self, "delta_hat0", _vector("delta_hat0", self.delta_hat0, 3, positive=False))
         if self.epsilon is not None:
@@ -98,7 +71,7 @@ class Gains:
             object.__setattr__(self, "alpha_hat0", _vector("alpha_hat0", self.alpha_hat0, None, positive=False))
 
     @classmethod
-    def paper(cls, epsilon: float | None = None) -> "Gains":
+    def paper(cls, epsilon: float | None = None) -> Gains:
         """Section IV: kappa = 8, gamma^2 = 10, Gamma = 15 I, sigma = 0.2, eta = (1e-11, 1e-6, 1e-6)."""
         return cls(
             kappa=8.0,
@@ -112,12 +85,12 @@ class Gains:
         )
 
     @classmethod
-    def default(cls, n: int, epsilon: float | None = None) -> "Gains":
+    def default(cls, n: int, epsilon: float | None = None) -> Gains:
         """The paper's scalar gains for an n-joint robot, alpha_hat0 from the nominal model."""
         paper = cls.paper(epsilon)
         return dataclasses.replace(paper, Gamma=np.full(n, 15.0), alpha_hat0=None)
 
-    def replace(self, **changes: object) -> "Gains":
+    def replace(self, **changes: Any) -> Gains:
         """A copy with fields replaced (validated again)."""
         return dataclasses.replace(self, **changes)
 

@@ -34,34 +34,42 @@ resulting command. Where the drive clamps, s has no effect on the applied voltag
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Sequence
+from typing import Any, cast
 
 import casadi as ca
 import numpy as np
 
+from ..robot_models.numbers import real_scalar, real_vector, whole_number
+from .modes import Mode
+from .parameter_schema import Group, names, parameter
+
 DEFAULT_NOISE_DT = 1e-4
 """Continuous mode: the current sensor's period [s] (a new noise draw every 1e-4 s)."""
 
-ENTRIES = ("voltage_limit", "current_limit", "encoder_step", "noise_std", "noise_seed", "noise_every", "delay", "noise")
+ENTRIES = names(Group.IMPERFECTION)
 """The run-time parameters of the imperfections, in layout order (``layout_entries``)."""
 
 
 def layout_entries(n: int) -> list[tuple[str, int]]:
     """(name, size) of the imperfection parameters for n joints; ``noise`` holds the current draws."""
-    sizes = {"noise_seed": 1, "noise_every": 1, "delay": 1}
-    return [(name, sizes.get(name, n)) for name in ENTRIES]
+    return [(name, parameter(name).count(n)) for name in ENTRIES]
 
 
 def _per_joint(label: str, value: float | Sequence[float] | None, n: int | None = None) -> tuple[float, ...] | None:
+    """A level given once or per joint: positive, finite numbers (``robot_models.numbers``), or None (off)."""
     if value is None:
         return None
-    v = np.atleast_1d(np.asarray(value, dtype=float)).reshape(-1)
+    v = real_vector(f"{label}={value!r}", value, positive=True, fix="leave it unset to switch it off")
     if n is not None and v.size not in (1, n):
         raise ValueError(f"{label}={value!r} must be one value or one per joint ({n})")
-    if not np.all(np.isfinite(v)) or np.any(v <= 0):
-        raise ValueError(f"{label}={value!r} must be positive and finite (leave it unset to switch it off)")
     return tuple(float(x) for x in v)
+
+
+def _normalised(value: float | tuple[float, ...] | None) -> tuple[float, ...] | None:
+    """A per-joint field as ``Imperfections.__post_init__`` leaves it: a tuple (``_per_joint``) or None."""
+    return cast("tuple[float, ...] | None", value)
 
 
 @dataclass(frozen=True)
@@ -85,37 +93,38 @@ class Imperfections:
     def __post_init__(self) -> None:
         object.__setattr__(self, "voltage_limit", _per_joint("voltage_limit", self.voltage_limit))
         object.__setattr__(self, "current_limit", _per_joint("current_limit", self.current_limit))
-        counts = self.encoder_counts
-        if counts is not None and (isinstance(counts, bool) or not float(counts).is_integer() or counts < 1):
-            raise ValueError(f"encoder_counts={counts!r} must be a positive whole number of counts per revolution")
-        if counts is not None:
-            object.__setattr__(self, "encoder_counts", int(counts))
-        std = self.current_noise_std
-        if not (isinstance(std, (int, float)) and math.isfinite(std) and std >= 0):
-            raise ValueError(f"current_noise_std={std!r} must be a finite standard deviation >= 0 [A]")
-        seed = self.noise_seed
-        if isinstance(seed, bool) or not float(seed).is_integer() or not 0 <= seed < 2**53:
-            raise ValueError(f"noise_seed={seed!r} must be a whole number in [0, 2**53)")
-        object.__setattr__(self, "noise_seed", int(seed))
-        if not (math.isfinite(self.noise_dt) and self.noise_dt > 0):
-            raise ValueError(f"noise_dt={self.noise_dt!r} must be a positive period [s]")
+        if self.encoder_counts is not None:
+            counts = whole_number(
+                f"encoder_counts={self.encoder_counts!r}", self.encoder_counts, minimum=1, fix="counts per revolution"
+            )
+            object.__setattr__(self, "encoder_counts", counts)
+        real_scalar("current_noise_std", self.current_noise_std, nonnegative=True, fix="a standard deviation [A]")
+        seed = whole_number("noise_seed", self.noise_seed, maximum=2**53 - 1)
+        object.__setattr__(self, "noise_seed", seed)
+        real_scalar("noise_dt", self.noise_dt, positive=True, fix="a period [s]")
         if not isinstance(self.delay, (bool, np.bool_)):
             raise ValueError(f"delay={self.delay!r} must be True or False")
 
     @property
     def active(self) -> bool:
         """Whether anything differs from the ideal plant."""
-        return (self.voltage_limit is not None or self.current_limit is not None or self.encoder_counts is not None
-                or self.current_noise_std > 0 or bool(self.delay))
+        return (
+            self.voltage_limit is not None
+            or self.current_limit is not None
+            or self.encoder_counts is not None
+            or self.current_noise_std > 0
+            or bool(self.delay)
+        )
 
-    def replace(self, **changes: object) -> "Imperfections":
+    def replace(self, **changes: Any) -> Imperfections:
         import dataclasses
 
         return dataclasses.replace(self, **changes)
 
-    def values(self, n: int, dt: float | None = None, mode: str = "continuous") -> dict[str, np.ndarray]:
+    def values(self, n: int, dt: float | None = None, mode: str = Mode.CONTINUOUS) -> dict[str, np.ndarray]:
         """The run-time parameters (``layout_entries``) for n joints; 0 switches a level off.
         ``dt`` (the integration step) is needed for the continuous mode's noise period."""
+
         def joints(label: str, v: tuple[float, ...] | None) -> np.ndarray:
             if v is None:
                 return np.zeros(n)
@@ -124,7 +133,7 @@ class Imperfections:
             return np.broadcast_to(np.asarray(v, dtype=float), (n,)).copy()
 
         every = 0.0
-        if self.current_noise_std > 0 and mode == "continuous":
+        if self.current_noise_std > 0 and mode == Mode.CONTINUOUS:
             if dt is None:
                 raise ValueError("the continuous mode's noise period needs the step dt")
             ratio = self.noise_dt / dt
@@ -135,8 +144,8 @@ class Imperfections:
             every = 1.0  # the sampled mode draws at every controller sample
         step = np.zeros(n) if self.encoder_counts is None else np.full(n, 2.0 * math.pi / self.encoder_counts)
         return {
-            "voltage_limit": joints("voltage_limit", self.voltage_limit),
-            "current_limit": joints("current_limit", self.current_limit),
+            "voltage_limit": joints("voltage_limit", _normalised(self.voltage_limit)),
+            "current_limit": joints("current_limit", _normalised(self.current_limit)),
             "encoder_step": step,
             "noise_std": np.full(n, float(self.current_noise_std)),
             "noise_seed": np.array([float(self.noise_seed)]),
@@ -147,18 +156,28 @@ class Imperfections:
 
     def as_dict(self) -> dict[str, object]:
         """Plain values for metrics.json and the report."""
-        return {"voltage_limit": None if self.voltage_limit is None else list(self.voltage_limit),
-                "current_limit": None if self.current_limit is None else list(self.current_limit),
-                "encoder_counts": self.encoder_counts, "current_noise_std": self.current_noise_std,
-                "noise_seed": self.noise_seed, "noise_dt": self.noise_dt, "delay": bool(self.delay)}
+        return {
+            "voltage_limit": None
+            if self.voltage_limit is None
+            else list(cast("tuple[float, ...]", self.voltage_limit)),
+            "current_limit": None
+            if self.current_limit is None
+            else list(cast("tuple[float, ...]", self.current_limit)),
+            "encoder_counts": self.encoder_counts,
+            "current_noise_std": self.current_noise_std,
+            "noise_seed": self.noise_seed,
+            "noise_dt": self.noise_dt,
+            "delay": bool(self.delay),
+        }
 
 
 def _on(level: ca.SX) -> ca.SX:
     return level > 0
 
 
-def drive_voltage(u: ca.SX, current: ca.SX, dq: ca.SX, R: ca.SX, Ke: ca.SX, voltage_limit: ca.SX,
-                  current_limit: ca.SX) -> ca.SX:
+def drive_voltage(
+    u: ca.SX, current: ca.SX, dq: ca.SX, R: ca.SX, Ke: ca.SX, voltage_limit: ca.SX, current_limit: ca.SX
+) -> ca.SX:
     """The voltage the drive applies for the command ``u`` (module docstring): the current
     limit's band, then the voltage saturation; a level of 0 passes ``u`` unchanged."""
     back_emf, band = Ke * dq, R * current_limit

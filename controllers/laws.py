@@ -11,16 +11,15 @@ paper's own may be); ``rled verify`` / ``controllers.lyapunov`` evaluate them.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
-from typing import Callable, Mapping
 
 import casadi as ca
 import numpy as np
 
-from robot_models import Actuators, Dynamics, alpha_ak
-
+from ..robot_models import Actuators, Dynamics, alpha_ak
 from .gains import Gains
-from .manipulator_loop import ControllerSymbols, ManipulatorLoop, as_casadi, manipulator_loop
+from .shared_loop import ControllerSymbols, ManipulatorLoop, as_casadi, manipulator_loop
 
 OUTPUT_NAMES = ("u", "dxc", "Id", "dId", "Itilde")
 
@@ -47,7 +46,7 @@ class ControlLaw:
     switching: ca.Function
     initial_state_fn: ca.Function
     state_layout: tuple[tuple[str, int, int], ...]
-    spec: "LawSpec"
+    spec: LawSpec
     build_seconds: float
 
     @property
@@ -98,9 +97,9 @@ class LawInputs:
     loop: ManipulatorLoop
     Itilde: ca.SX
     s: ca.SX
-    L0: ca.DM
-    R0: ca.DM
-    Ke0: ca.DM
+    L0: ca.SX | ca.DM  # constants, or symbols read at run time (controllers.parametric)
+    R0: ca.SX | ca.DM
+    Ke0: ca.SX | ca.DM
     gains: Gains
 
 
@@ -110,7 +109,7 @@ class LawTerms:
     (zero when none) and the derivatives of its own state parts (beyond nu and alpha_hat)."""
 
     u: ca.SX
-    dId: ca.SX
+    dId: ca.SX | ca.DM  # a constant zero for laws without a current derivative
     rates: Mapping[str, ca.SX] = field(default_factory=dict)
 
 
@@ -133,7 +132,7 @@ def simplified_voltage(c: LawInputs) -> LawTerms:
     return _robust_voltage(c, c.loop.dIm)
 
 
-def _torque_level_voltage(back_emf: Callable[[LawInputs], ca.SX]) -> Callable[[LawInputs], LawTerms]:
+def _torque_level_voltage(back_emf: Callable[[LawInputs], ca.SX | ca.DM]) -> Callable[[LawInputs], LawTerms]:
     """u = R0 I_d + a back-EMF compensation: the motor as a static current source (PAPER_NOTES)."""
 
     def voltage(c: LawInputs) -> LawTerms:
@@ -143,7 +142,7 @@ def _torque_level_voltage(back_emf: Callable[[LawInputs], ca.SX]) -> Callable[[L
     return voltage
 
 
-_BACK_EMF: dict[str, Callable[[LawInputs], ca.SX]] = {
+_BACK_EMF: dict[str, Callable[[LawInputs], ca.SX | ca.DM]] = {
     "velocity": lambda c: c.Ke0 @ c.x.dq,
     "desired_velocity": lambda c: c.Ke0 @ c.x.dqd,
     "resistive": lambda c: ca.DM.zeros(c.x.q.shape[0], 1),
@@ -230,16 +229,37 @@ def law_names(**properties: object) -> tuple[str, ...]:
     return tuple(name for name, spec in LAWS.items() if all(getattr(spec, k) == v for k, v in properties.items()))
 
 
-register_law(LawSpec("full", full_voltage, "motor-aware law (15)-(18)", ("delta_hat",),
-                     switches=True, exact_dId=True, paper=True))
-register_law(LawSpec("simplified", simplified_voltage, "simplified law (20)-(24)", ("delta_hat",),
-                     switches=True, paper=True))
-register_law(LawSpec("torque_level", _torque_level_voltage(_BACK_EMF["velocity"]),
-                     "torque-level law (motors neglected)", paper=True))
-register_law(LawSpec("torque_level_desired_velocity", _torque_level_voltage(_BACK_EMF["desired_velocity"]),
-                     "torque-level law, u = R0 I_d + Ke0 qd'", paper=True, main_reading=False))
-register_law(LawSpec("torque_level_resistive", _torque_level_voltage(_BACK_EMF["resistive"]),
-                     "torque-level law, u = R0 I_d", paper=True, main_reading=False))
+register_law(
+    LawSpec(
+        "full", full_voltage, "motor-aware law (15)-(18)", ("delta_hat",), switches=True, exact_dId=True, paper=True
+    )
+)
+register_law(
+    LawSpec("simplified", simplified_voltage, "simplified law (20)-(24)", ("delta_hat",), switches=True, paper=True)
+)
+register_law(
+    LawSpec(
+        "torque_level", _torque_level_voltage(_BACK_EMF["velocity"]), "torque-level law (motors neglected)", paper=True
+    )
+)
+register_law(
+    LawSpec(
+        "torque_level_desired_velocity",
+        _torque_level_voltage(_BACK_EMF["desired_velocity"]),
+        "torque-level law, u = R0 I_d + Ke0 qd'",
+        paper=True,
+        main_reading=False,
+    )
+)
+register_law(
+    LawSpec(
+        "torque_level_resistive",
+        _torque_level_voltage(_BACK_EMF["resistive"]),
+        "torque-level law, u = R0 I_d",
+        paper=True,
+        main_reading=False,
+    )
+)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -262,7 +282,7 @@ def _initial_alpha_hat(dynamics: Dynamics, gains: Gains, nominal: Actuators) -> 
     robot = dynamics.robot
     reg = dynamics.regressor
     if robot.nominal_model is not None:
-        from robot_models.spatial import model_standard_parameters
+        from ..robot_models.spatial import model_standard_parameters
 
         pi = np.concatenate([model_standard_parameters(robot.nominal_model), nominal.J])
         alpha = reg.parameters_of(pi)
@@ -272,8 +292,12 @@ def _initial_alpha_hat(dynamics: Dynamics, gains: Gains, nominal: Actuators) -> 
 
 
 def build(
-    spec: LawSpec, dynamics: Dynamics, gains: Gains, nominal: Actuators | None = None,
-    parameters: ca.SX | None = None, initial_parameters: ca.SX | None = None,
+    spec: LawSpec,
+    dynamics: Dynamics,
+    gains: Gains,
+    nominal: Actuators | None = None,
+    parameters: ca.SX | None = None,
+    initial_parameters: ca.SX | None = None,
 ) -> ControlLaw:
     """The ``ControlLaw`` of a law description; ``nominal`` defaults to the robot's nominal motors.
 
@@ -297,7 +321,9 @@ def build(
     layout = _layout(spec.state_parts, n, m)
     x = ControllerSymbols.create(n, layout[-1][2])
     state = {part: x.xc[a:b] for part, a, b in layout}
-    loop = manipulator_loop(dynamics, gains, x, state["nu"], state["alpha_hat"], with_feedforward_derivative=spec.exact_dId)
+    loop = manipulator_loop(
+        dynamics, gains, x, state["nu"], state["alpha_hat"], with_feedforward_derivative=spec.exact_dId
+    )
     Itilde = x.I - loop.Id
     s = ca.SX.sym("s", n)
     L0, R0, Ke0 = (ca.diag(as_casadi(getattr(nominal, f))) for f in ("L", "R", "Ke"))
@@ -323,8 +349,9 @@ def build(
     initial_parts += [as_casadi(STATE_PARTS[p].initial(gains)) for p in spec.state_parts]
     if initial_parameters is not None:
         extra, extra_names = extra + [initial_parameters], extra_names + ["p0"]
-    initial = ca.Function(f"{name}_initial_state", [q0, qd0] + extra, [ca.vertcat(*initial_parts)],
-                          ["q0", "qd0"] + extra_names, ["xc0"])
+    initial = ca.Function(
+        f"{name}_initial_state", [q0, qd0] + extra, [ca.vertcat(*initial_parts)], ["q0", "qd0"] + extra_names, ["xc0"]
+    )
     return ControlLaw(
         name=name,
         robot_name=dynamics.robot_name,

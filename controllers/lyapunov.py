@@ -13,17 +13,16 @@ along the reference and the conditions (13), (19), (25) are in ``controllers.cer
 from __future__ import annotations
 
 import logging
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Callable, Sequence, Union
+from typing import cast, overload
 
 import casadi as ca
 import numpy as np
 
-from robot_models.exact_algebra import exact_zero, normal_form
-
-from .manipulator_loop import filter_rate, sliding_variable
+from ..robot_models.exact_algebra import exact_zero, normal_form
 from .sampling import Workspace
-
+from .shared_loop import filter_rate, sliding_variable
 
 log = logging.getLogger(__name__)
 
@@ -32,10 +31,10 @@ log = logging.getLogger(__name__)
 # ---------------------------------------------------------------------------------------------
 
 
-Matrix = Union[ca.SX, ca.DM, np.ndarray]
+Matrix = ca.SX | ca.DM | np.ndarray
 """A CasADi matrix, or a NumPy matrix / stack of matrices (shape (..., n, n))."""
-Scalar = Union[ca.SX, float]
-Vector = Union[ca.SX, np.ndarray, Sequence[float]]
+Scalar = ca.SX | float
+Vector = ca.SX | np.ndarray | Sequence[float]
 
 
 def _is_casadi(x: object) -> bool:
@@ -101,21 +100,33 @@ def _printed_Q_grid(M: Matrix, K: Matrix, g: Scalar, k: Scalar, I: Matrix) -> li
 
 A_TABLE = BlockTable(
     "A",
-    (("0", "gamma^2 M^-1 K_N Gamma", "kappa gamma^2 M^-1 K_N Gamma"), ("-gamma^2 I", "2 gamma I", "0"), ("-I", "0", "0")),
+    (
+        ("0", "gamma^2 M^-1 K_N Gamma", "kappa gamma^2 M^-1 K_N Gamma"),
+        ("-gamma^2 I", "2 gamma I", "0"),
+        ("-I", "0", "0"),
+    ),
     _A_grid,
 )
 """A of (11), as printed."""
 
 P_TABLE = BlockTable(
     "P",
-    (("M", "-M/gamma", "(kappa/gamma) M"), ("-M/gamma", "K_N Gamma", "0"), ("(kappa/gamma) M", "0", "kappa gamma^2 K_N Gamma")),
+    (
+        ("M", "-M/gamma", "(kappa/gamma) M"),
+        ("-M/gamma", "K_N Gamma", "0"),
+        ("(kappa/gamma) M", "0", "kappa gamma^2 K_N Gamma"),
+    ),
     _P_grid,
 )
 """P after (11), as printed."""
 
 PRINTED_Q_TABLE = BlockTable(
     "Q",
-    (("(gamma - kappa/gamma) M", "-M", "0"), ("-M/gamma", "gamma K_N Gamma", "0"), ("0", "0", "kappa^2 gamma K_N Gamma")),
+    (
+        ("(gamma - kappa/gamma) M", "-M", "0"),
+        ("-M/gamma", "gamma K_N Gamma", "0"),
+        ("0", "0", "kappa^2 gamma K_N Gamma"),
+    ),
     _printed_Q_grid,
 )
 """Q after (11), as printed (data, not trusted)."""
@@ -131,10 +142,15 @@ BLOCK_NAMES = tuple(f"{i}{j}" for i in (1, 2, 3) for j in (1, 2, 3))
 
 
 def _build(table: BlockTable, M: Matrix, kN: Vector, Gamma: Vector, gamma: Scalar, kappa: Scalar) -> Matrix:
-    K = _gain_matrix(M, kN * Gamma if _is_casadi(kN) else np.asarray(kN, float) * np.asarray(Gamma, float))
+    # a CasADi Vector is an SX (the symbols of DesignSymbols)
+    K = _gain_matrix(M, cast(ca.SX, kN) * Gamma if _is_casadi(kN) else np.asarray(kN, float) * np.asarray(Gamma, float))
     return _assemble(table.grid(M, K, gamma, kappa, _eye(M)))
 
 
+@overload
+def matrix_A(M: ca.SX, kN: ca.SX, Gamma: ca.SX, gamma: ca.SX, kappa: ca.SX) -> ca.SX: ...
+@overload
+def matrix_A(M: np.ndarray, kN: Vector, Gamma: Vector, gamma: float, kappa: float) -> np.ndarray: ...
 def matrix_A(M: Matrix, kN: Vector, Gamma: Vector, gamma: Scalar, kappa: Scalar) -> Matrix:
     """A of (11) for M = D + J, diag K_N = kN, diag Gamma, gamma, kappa (CasADi or NumPy stack)."""
     return _build(A_TABLE, M, kN, Gamma, gamma, kappa)
@@ -149,21 +165,37 @@ def matrix_C(M: Matrix, kN: Vector) -> Matrix:
     return np.concatenate([top, zero, zero], axis=-2)
 
 
+@overload
+def matrix_P(M: ca.SX, kN: ca.SX, Gamma: ca.SX, gamma: ca.SX, kappa: ca.SX) -> ca.SX: ...
+@overload
+def matrix_P(M: np.ndarray, kN: Vector, Gamma: Vector, gamma: float, kappa: float) -> np.ndarray: ...
 def matrix_P(M: Matrix, kN: Vector, Gamma: Vector, gamma: Scalar, kappa: Scalar) -> Matrix:
     """P after (11) (as printed)."""
     return _build(P_TABLE, M, kN, Gamma, gamma, kappa)
 
 
+@overload
+def matrix_Q(M: ca.SX, kN: ca.SX, Gamma: ca.SX, gamma: ca.SX, kappa: ca.SX) -> ca.SX: ...
+@overload
+def matrix_Q(M: np.ndarray, kN: Vector, Gamma: Vector, gamma: float, kappa: float) -> np.ndarray: ...
 def matrix_Q(M: Matrix, kN: Vector, Gamma: Vector, gamma: Scalar, kappa: Scalar) -> Matrix:
     """Q = 1/2 (P A + A^T P) in closed form (printed Q with Q21 = -M instead of -M/gamma)."""
     return _build(Q_TABLE, M, kN, Gamma, gamma, kappa)
 
 
+@overload
+def matrix_Q_printed(M: ca.SX, kN: ca.SX, Gamma: ca.SX, gamma: ca.SX, kappa: ca.SX) -> ca.SX: ...
+@overload
+def matrix_Q_printed(M: np.ndarray, kN: Vector, Gamma: Vector, gamma: float, kappa: float) -> np.ndarray: ...
 def matrix_Q_printed(M: Matrix, kN: Vector, Gamma: Vector, gamma: Scalar, kappa: Scalar) -> Matrix:
     """Q after (11) exactly as printed (not symmetric)."""
     return _build(PRINTED_Q_TABLE, M, kN, Gamma, gamma, kappa)
 
 
+@overload
+def recompute_Q(A: ca.SX, P: ca.SX) -> ca.SX: ...
+@overload
+def recompute_Q(A: np.ndarray, P: np.ndarray) -> np.ndarray: ...
 def recompute_Q(A: Matrix, P: Matrix) -> Matrix:
     """1/2 (P A + A^T P) of (11)-(12)."""
     At = A.T if _is_casadi(A) else np.swapaxes(A, -1, -2)
@@ -182,7 +214,7 @@ class DesignSymbols:
     kappa: ca.SX
 
     @classmethod
-    def create(cls, n: int) -> "DesignSymbols":
+    def create(cls, n: int) -> DesignSymbols:
         """Fresh symbols for n joints (M_ij = M_ji share one symbol)."""
         if n < 1:
             raise ValueError(f"n must be a positive integer, got {n!r}")
@@ -335,7 +367,9 @@ def _min_eig(X: np.ndarray) -> np.ndarray:
     return np.linalg.eigvalsh(0.5 * (X + np.swapaxes(X, -1, -2)))[..., 0]
 
 
-def positivity(workspace: Workspace, M: np.ndarray, kN: np.ndarray, Gamma: np.ndarray, gamma: float, kappa: float) -> Positivity:
+def positivity(
+    workspace: Workspace, M: np.ndarray, kN: np.ndarray, Gamma: np.ndarray, gamma: float, kappa: float
+) -> Positivity:
     """lambda_p, lambda_q of (12) with P and the recomputed Q over the sampled M (S x n x n)."""
     lp = _min_eig(matrix_P(M, kN, Gamma, gamma, kappa))
     lq = _min_eig(matrix_Q(M, kN, Gamma, gamma, kappa))

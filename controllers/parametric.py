@@ -1,6 +1,6 @@
 """Closed loops whose numbers are read at run time: one compiled library for every parameter set.
 
-The constant-folded loop (``controllers.closed_loop`` with a ``Gains`` and ``Actuators``) bakes
+The constant-folded loop (``controllers.loop`` with a ``Gains`` and ``Actuators``) bakes
 every number into its expressions, so each variation of a gain, a motor or a load is a new C
 source. Here the same equations are built once on a symbol vector ``p`` laid out by
 :class:`ParameterLayout`:
@@ -23,25 +23,27 @@ numbers of one run, validated, and :meth:`ParameterSet.vector` packs them.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Mapping
 
 import casadi as ca
 import numpy as np
 
-from robot_models import Actuators, Dynamics
-from robot_models.dynamics import parametric_forward_dynamics
-from robot_models.spatial import model_standard_parameters
-
-from .closed_loop import ClosedLoop, closed_loop, current_rates, plant_rhs
+from ..robot_models import Actuators, Dynamics
+from ..robot_models.dynamics import parametric_forward_dynamics
+from ..robot_models.numbers import real_vector
+from ..robot_models.spatial import model_standard_parameters
 from .gains import Gains
 from .imperfections import Imperfections, drive_voltage, layout_entries, measured
 from .laws import ControlLaw, _initial_alpha_hat, build, law_spec
+from .loop import ClosedLoop, closed_loop, current_rates, plant_rhs
+from .parameter_schema import PARAMETERS, Group, names, parameter
 from .reference import Reference
+from .state_layout import StateLayout
 
-GAIN_ENTRIES = ("kappa", "gamma", "Gamma", "sigma", "eta", "delta_hat0", "epsilon", "alpha_hat0")
-NOMINAL_ENTRIES = ("L0", "R0", "Ke0")
-TRUE_ENTRIES = ("L", "R", "Ke", "KN", "J", "pi")
+GAIN_ENTRIES = names(Group.GAIN)
+NOMINAL_ENTRIES = names(Group.NOMINAL)
+TRUE_ENTRIES = (*names(Group.TRUE), *names(Group.INERTIAL))
 
 
 @dataclass(frozen=True)
@@ -83,31 +85,33 @@ class ParameterLayout:
         return np.concatenate(parts) if parts else np.zeros(0)
 
 
-INITIAL_ONLY = ("delta_hat0", "alpha_hat0")
+INITIAL_ONLY = names(Group.GAIN, carried=False)
 """Parameters only x_c(0) uses: passed to the initial state, not carried through the run."""
+
+
+def _entries(group: Group, n: int, m: int = 0, n_inertial: int = 0, **roles: bool) -> tuple[tuple[str, int], ...]:
+    return tuple((name, parameter(name).count(n, m, n_inertial)) for name in names(group, **roles))
 
 
 def initial_layout(n: int, m: int) -> ParameterLayout:
     """The layout of p0, the values only the initial state x_c(0) uses (``INITIAL_ONLY``)."""
-    return ParameterLayout((("delta_hat0", 3), ("alpha_hat0", n * m)))
+    return ParameterLayout(_entries(Group.GAIN, n, m, carried=False))
 
 
 def law_parameter_layout(n: int, epsilon: bool) -> ParameterLayout:
     """The layout of the law's own run-time parameters: the gains (without the ``INITIAL_ONLY``
     ones) and the nominal motors L0, R0, Ke0; ``epsilon`` for a boundary-layer law."""
-    gains = [("kappa", 1), ("gamma", 1), ("Gamma", n), ("sigma", 1), ("eta", 3)]
-    if epsilon:
-        gains.append(("epsilon", 1))
-    return ParameterLayout(tuple(gains + [(name, n) for name in NOMINAL_ENTRIES]))
+    gains = tuple(e for e in _entries(Group.GAIN, n, carried=True) if epsilon or not parameter(e[0]).boundary_layer)
+    return ParameterLayout(gains + _entries(Group.NOMINAL, n))
 
 
 def parameter_layout(n: int, m: int, n_inertial: int, epsilon: bool, imperfections: bool = False) -> ParameterLayout:
     """The layout of p, carried in the state, for n joints and n_inertial standard parameters:
     the law's (:func:`law_parameter_layout`; ``epsilon`` for a boundary-layer law), then the true
     plant's; ``imperfections`` appends the drive and sensor levels (``controllers.imperfections``)."""
-    true = [(name, n) for name in TRUE_ENTRIES[:-1]] + [("pi", n_inertial)]
-    extra = layout_entries(n) if imperfections else []
-    return ParameterLayout(law_parameter_layout(n, epsilon).entries + tuple(true) + tuple(extra))
+    true = _entries(Group.TRUE, n) + _entries(Group.INERTIAL, n, n_inertial=n_inertial)
+    extra = tuple(layout_entries(n)) if imperfections else ()
+    return ParameterLayout(law_parameter_layout(n, epsilon).entries + true + extra)
 
 
 @dataclass(frozen=True, eq=False)
@@ -166,8 +170,9 @@ class ParametricLoop:
         return 3 * self.loop.n + self.layout.slices()[name].start
 
 
-def parametric_closed_loop(dynamics: Dynamics, law: str, reference: Reference, boundary_layer: bool,
-                           imperfections: bool = False) -> ParametricLoop:
+def parametric_closed_loop(
+    dynamics: Dynamics, law: str, reference: Reference, boundary_layer: bool, imperfections: bool = False
+) -> ParametricLoop:
     """The registered law ``law`` on ``dynamics``' structure with every number a parameter.
 
     ``boundary_layer`` selects the law's boundary-layer variant (epsilon a parameter) for the
@@ -185,12 +190,17 @@ def parametric_closed_loop(dynamics: Dynamics, law: str, reference: Reference, b
     true = layout.split(pp)
     forward = parametric_forward_dynamics(dynamics.robot)
     motors = _MotorSymbols(L=true["L"], R=true["R"], Ke=true["Ke"], KN=true["KN"], J=true["J"])
-    dxp = plant_rhs(dynamics, motors, xp, u,  # type: ignore[arg-type]
-                    forward=lambda q, dq, tau: forward(q, dq, tau, true["pi"], true["J"]))
+    dxp = plant_rhs(
+        dynamics,
+        motors,
+        xp,
+        u,  # type: ignore[arg-type]
+        forward=lambda q, dq, tau: forward(q, dq, tau, true["pi"], true["J"]),
+    )
     plant = ca.Function(f"{dynamics.robot_name}_parametric_plant", [xp, u, pp], [dxp], ["xp", "u", "p"], ["dxp"])
     drive = measure = None
     if imperfections:
-        q, dq, current = xp[:n], xp[n : 2 * n], xp[2 * n : 3 * n]
+        q, dq, current = StateLayout(n).plant_parts(xp)
         applied = drive_voltage(u, current, dq, true["R"], true["Ke"], true["voltage_limit"], true["current_limit"])
         drive = ca.Function(f"{dynamics.robot_name}_drive", [xp, u, pp], [applied], ["xp", "u", "p"], ["u_applied"])
         q_m, current_m = measured(q, current, true["encoder_step"], true["noise_std"], true["noise"])
@@ -200,7 +210,8 @@ def parametric_closed_loop(dynamics: Dynamics, law: str, reference: Reference, b
     x = ca.SX.sym("x", loop.nx)
     at = layout.slices()
     lam = ca.SX.zeros(loop.nx, 1)
-    lam[2 * n : 3 * n] = x[3 * n + at["R"].start : 3 * n + at["R"].stop] / x[3 * n + at["L"].start : 3 * n + at["L"].stop]
+    p = x[loop.layout.parameters]
+    lam[loop.layout.I] = p[at["R"]] / p[at["L"]]
     rates = ca.Function(f"{loop.rhs.name()}_current_rates", [x], [lam], ["x"], ["lam"])
     return ParametricLoop(loop=loop, layout=layout, initial=initial, rates=rates)
 
@@ -240,21 +251,14 @@ def parametric_law(dynamics: Dynamics, law: str, boundary_layer: bool) -> Parame
     R0, Ke0) as run-time inputs; the robot model itself stays folded in."""
     spec = law_spec(law)
     layout = law_parameter_layout(dynamics.n, epsilon=spec.switches and boundary_layer)
-    return ParametricLaw(law=_law_on(spec, dynamics, layout), layout=layout,
-                         initial=initial_layout(dynamics.n, dynamics.regressor.m))
+    return ParametricLaw(
+        law=_law_on(spec, dynamics, layout), layout=layout, initial=initial_layout(dynamics.n, dynamics.regressor.m)
+    )
 
 
 def _finite_vector(label: str, value: object, size: int | None = None) -> np.ndarray:
-    try:
-        v = np.array(value, dtype=float).reshape(-1)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"{label} must be numeric, got {value!r}") from exc
-    if size is not None and v.size != size:
-        raise ValueError(f"{label} has {v.size} values, expected {size}")
-    if not np.all(np.isfinite(v)):
-        raise ValueError(f"{label} must be finite, got {v.tolist()}")
-    v.setflags(write=False)
-    return v
+    """Finite real numbers of any sign (``robot_models.numbers``: booleans and strings refused)."""
+    return real_vector(label, value, size)
 
 
 @dataclass(frozen=True, eq=False)
@@ -265,7 +269,7 @@ class ParameterSet:
     ``inertial`` (the true standard parameters pi of every body) and ``alpha_hat0`` (the
     estimate's start: ``gains.alpha_hat0``, or the nominal alpha_ak when the gains leave it
     None, which may have negative entries). Build one with :meth:`of` (or
-    ``studies.parametric.parameter_set`` from a scenario).
+    ``studies.simulate.parametric_simulator.parameter_set`` from a scenario).
     """
 
     gains: Gains
@@ -276,9 +280,12 @@ class ParameterSet:
     imperfections: Imperfections = Imperfections()
 
     def __post_init__(self) -> None:
-        for label, value, kind in (("gains", self.gains, Gains), ("nominal", self.nominal, Actuators),
-                                   ("actuators", self.actuators, Actuators),
-                                   ("imperfections", self.imperfections, Imperfections)):
+        for label, value, kind in (
+            ("gains", self.gains, Gains),
+            ("nominal", self.nominal, Actuators),
+            ("actuators", self.actuators, Actuators),
+            ("imperfections", self.imperfections, Imperfections),
+        ):
             if not isinstance(value, kind):
                 raise TypeError(f"ParameterSet.{label} must be {kind.__name__}, got {type(value).__name__}")
         object.__setattr__(self, "alpha_hat0", _finite_vector("ParameterSet.alpha_hat0", self.alpha_hat0))
@@ -294,9 +301,15 @@ class ParameterSet:
         object.__setattr__(self, "inertial", inertial)
 
     @classmethod
-    def of(cls, dynamics: Dynamics, gains: Gains, nominal: Actuators | None = None,
-           actuators: Actuators | None = None, inertial: np.ndarray | None = None,
-           imperfections: Imperfections | None = None) -> "ParameterSet":
+    def of(
+        cls,
+        dynamics: Dynamics,
+        gains: Gains,
+        nominal: Actuators | None = None,
+        actuators: Actuators | None = None,
+        inertial: np.ndarray | None = None,
+        imperfections: Imperfections | None = None,
+    ) -> ParameterSet:
         """A set for ``dynamics``' robot: the robot's nominal and true motors and its model's
         standard parameters unless given; alpha_hat0 from the nominal model when the gains leave it None."""
         robot = dynamics.robot
@@ -304,26 +317,36 @@ class ParameterSet:
         actuators = actuators or robot.actuators
         gains.check_sizes(dynamics.n, dynamics.regressor.m)
         pi = model_standard_parameters(robot.model) if inertial is None else inertial
-        return cls(gains=gains, nominal=nominal, actuators=actuators, inertial=np.asarray(pi, dtype=float),
-                   alpha_hat0=_initial_alpha_hat(dynamics, gains, nominal),
-                   imperfections=imperfections if imperfections is not None else Imperfections())
+        return cls(
+            gains=gains,
+            nominal=nominal,
+            actuators=actuators,
+            inertial=np.asarray(pi, dtype=float),
+            alpha_hat0=_initial_alpha_hat(dynamics, gains, nominal),
+            imperfections=imperfections if imperfections is not None else Imperfections(),
+        )
 
     def values(self) -> dict[str, np.ndarray | float]:
         """Every named parameter of :func:`parameter_layout` (epsilon only when set)."""
-        g = self.gains
-        out: dict[str, np.ndarray | float] = {
-            "kappa": g.kappa, "gamma": g.gamma, "Gamma": g.Gamma, "sigma": g.sigma, "eta": g.eta,
-            "delta_hat0": g.delta_hat0, "alpha_hat0": self.alpha_hat0,
-            "L0": self.nominal.L, "R0": self.nominal.R, "Ke0": self.nominal.Ke,
-        }
-        if g.epsilon is not None:
-            out["epsilon"] = g.epsilon
-        out.update({name: getattr(self.actuators, name) for name in TRUE_ENTRIES[:-1]})
-        out["pi"] = self.inertial
+        resolved = {"alpha_hat0": self.alpha_hat0}  # the gains' value, or the nominal model's when None
+        sources = {Group.NOMINAL: self.nominal, Group.TRUE: self.actuators}
+        out: dict[str, np.ndarray | float] = {}
+        for p in PARAMETERS:
+            if p.group == Group.GAIN:
+                value = resolved.get(p.name, getattr(self.gains, p.name))
+            elif p.group in sources:
+                value = getattr(sources[p.group], p.motor_field or p.name)
+            elif p.group == Group.INERTIAL:
+                value = self.inertial
+            else:
+                continue  # the imperfections' levels come from Imperfections.values
+            if value is not None:  # epsilon only when set
+                out[p.name] = value
         return out
 
-    def vector(self, layout: ParameterLayout, switches: bool = True, dt: float | None = None,
-               mode: str = "continuous") -> np.ndarray:
+    def vector(
+        self, layout: ParameterLayout, switches: bool = True, dt: float | None = None, mode: str = "continuous"
+    ) -> np.ndarray:
         """p for ``layout``; ValueError when the set does not fit the compiled loop. ``switches``:
         the loop's law has the robust term (else a given epsilon is unused and dropped); ``dt``
         and ``mode`` of the run set the noise period of a loop with imperfections."""
@@ -332,8 +355,10 @@ class ParameterSet:
         if "noise" in entries:
             values.update(self.imperfections.values(self.actuators.n, dt=dt, mode=mode))
         elif self.imperfections.active:
-            raise ValueError(f"the imperfections {self.imperfections.as_dict()} need a simulator compiled with "
-                             "them (ParametricSimulator.build(..., imperfections=True))")
+            raise ValueError(
+                f"the imperfections {self.imperfections.as_dict()} need a simulator compiled with "
+                "them (ParametricSimulator.build(..., imperfections=True))"
+            )
         if "epsilon" in values and "epsilon" not in entries:
             if switches:
                 raise ValueError(
@@ -342,8 +367,10 @@ class ParameterSet:
                 )
             values.pop("epsilon")
         if "epsilon" in entries and "epsilon" not in values:
-            raise ValueError("Gains.epsilon is None but this simulator was compiled for the boundary-layer law; "
-                             "give the boundary-layer width epsilon")
+            raise ValueError(
+                "Gains.epsilon is None but this simulator was compiled for the boundary-layer law; "
+                "give the boundary-layer width epsilon"
+            )
         if values["pi"].size != entries["pi"]:  # type: ignore[union-attr]
             raise ValueError(
                 f"ParameterSet.inertial has {values['pi'].size} standard parameters, the compiled robot "  # type: ignore[union-attr]
@@ -356,5 +383,15 @@ class ParameterSet:
         return current_rates(self.actuators, nx)
 
 
-__all__ = ["INITIAL_ONLY", "ParameterLayout", "ParameterSet", "ParametricLaw", "ParametricLoop", "initial_layout",
-           "law_parameter_layout", "parameter_layout", "parametric_closed_loop", "parametric_law"]
+__all__ = [
+    "INITIAL_ONLY",
+    "ParameterLayout",
+    "ParameterSet",
+    "ParametricLaw",
+    "ParametricLoop",
+    "initial_layout",
+    "law_parameter_layout",
+    "parameter_layout",
+    "parametric_closed_loop",
+    "parametric_law",
+]

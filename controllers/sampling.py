@@ -3,13 +3,17 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 import casadi as ca
 import numpy as np
 
-from robot_models import Dynamics
+from ..robot_models import Dynamics
+
+WORKSPACE_SAMPLES = 721
+"""Default number of workspace samples of a sampled supremum (``rled verify --samples``): 721 grid
+points on one joint, a 27 x 27 grid on two (:func:`sample_workspace`)."""
 
 
 def _joints_in(expr: ca.SX, q: ca.SX) -> list[int]:
@@ -31,7 +35,7 @@ class Workspace:
 
 
 def sample_workspace(
-    dynamics: Dynamics, expression: Callable[[ca.SX], ca.SX], samples: int = 721, seed: int = 0
+    dynamics: Dynamics, expression: Callable[[ca.SX], ca.SX], samples: int = WORKSPACE_SAMPLES, seed: int = 0
 ) -> Workspace:
     """Configurations within ``robot.position_limits()`` for ``expression(q)``.
 
@@ -82,8 +86,7 @@ def evaluate_batch_outputs(fn: ca.Function, *columns: np.ndarray) -> list[np.nda
     outs = _MAPPED[key][1](*[np.asarray(c, float).T for c in columns])
     outs = outs if isinstance(outs, (tuple, list)) else [outs]
     return [
-        np.asarray(o.full()).reshape(fn.size1_out(k), S, fn.size2_out(k)).transpose(1, 0, 2)
-        for k, o in enumerate(outs)
+        np.asarray(o.full()).reshape(fn.size1_out(k), S, fn.size2_out(k)).transpose(1, 0, 2) for k, o in enumerate(outs)
     ]
 
 

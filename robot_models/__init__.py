@@ -1,8 +1,8 @@
 """What a robot is: kinematic tree, link inertias, DC motors, and its symbolic dynamics."""
 
 from .actuators import ACTUATOR_FIELDS, Actuators
-from .consistency import InconsistentRobotError, check_model, check_robot
 from .catalogue import default_arm_actuators, from_urdf, list_robots, load_robot
+from .consistency import InconsistentRobotError, check_model, check_robot
 from .dynamics import Dynamics, derive
 from .properties import SkewSymmetryReport, check_skew_symmetry, skew_symmetry_exact
 from .regressor import Regressor, alpha_ak, augment

@@ -4,8 +4,11 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
+
+from .numbers import real_scalar, real_vector
 
 ACTUATOR_FIELDS: tuple[str, ...] = ("L", "R", "Ke", "KN", "J")
 _FIELD_MEANING = {
@@ -18,26 +21,13 @@ _FIELD_MEANING = {
 
 
 def _as_positive_vector(field: str, value: object, n: int | None) -> np.ndarray:
-    try:
-        array = np.array(value, dtype=float).reshape(-1)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"Actuators.{field} ({_FIELD_MEANING[field]}) must be numeric, got {value!r}") from exc
-    if array.size == 0:
-        raise ValueError(f"Actuators.{field} ({_FIELD_MEANING[field]}) is empty; give one value per joint")
+    """One field: positive, finite numbers (``numbers.real_vector``), as many as the other fields'."""
+    array = real_vector(f"Actuators.{field} ({_FIELD_MEANING[field]})", value, positive=True)
     if n is not None and array.size != n:
         raise ValueError(
             f"Actuators.{field} has {array.size} values {array.tolist()} but the other fields have {n}; "
             "give exactly one value per joint"
         )
-    if not np.all(np.isfinite(array)):
-        raise ValueError(f"Actuators.{field} ({_FIELD_MEANING[field]}) must be finite, got {array.tolist()}")
-    if np.any(array <= 0.0):
-        bad = [i for i, x in enumerate(array) if x <= 0.0]
-        raise ValueError(
-            f"Actuators.{field} ({_FIELD_MEANING[field]}) must be positive, got {array.tolist()} "
-            f"(joint index {bad})"
-        )
-    array.setflags(write=False)
     return array
 
 
@@ -67,19 +57,21 @@ class Actuators:
         """Number of joints."""
         return int(self.L.size)
 
-    def replace(self, **changes: object) -> "Actuators":
+    def replace(self, **changes: Any) -> Actuators:
         """A copy with the given fields replaced (validated again)."""
         unknown = set(changes) - set(ACTUATOR_FIELDS)
         if unknown:
             raise ValueError(f"unknown actuator field(s) {sorted(unknown)}; valid fields are {ACTUATOR_FIELDS}")
         return dataclasses.replace(self, **changes)
 
-    def scaled(self, **factors: float) -> "Actuators":
+    def scaled(self, **factors: float) -> Actuators:
         """A copy with each named field multiplied by its factor (e.g. a nominal guess)."""
         unknown = set(factors) - set(ACTUATOR_FIELDS)
         if unknown:
             raise ValueError(f"unknown actuator field(s) {sorted(unknown)}; valid fields are {ACTUATOR_FIELDS}")
-        return self.replace(**{k: getattr(self, k) * float(f) for k, f in factors.items()})
+        return self.replace(
+            **{k: getattr(self, k) * real_scalar(f"Actuators.scaled {k}", f) for k, f in factors.items()}
+        )
 
     def as_dict(self) -> dict[str, list[float]]:
         """Plain lists, for JSON reports."""

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import inspect
 import logging
+from collections.abc import Callable, Mapping
 from pathlib import Path
-from typing import Callable, Mapping
 
 import casadi as ca
 import numpy as np
@@ -22,9 +22,16 @@ GRAVITY = 9.81
 
 # Section IV of the paper (PAPER_NOTES.md): inertias are about the joint axes.
 BENCHMARK = {
-    "l1": 0.45, "m1": 100.0, "lc1": 0.15, "I1": 6.25,
-    "l2": 0.20, "m2": 25.0, "lc2": 0.10, "I2": 0.61,
-    "lcl": 0.20, "Il": 7.68,
+    "l1": 0.45,
+    "m1": 100.0,
+    "lc1": 0.15,
+    "I1": 6.25,
+    "l2": 0.20,
+    "m2": 25.0,
+    "lc2": 0.10,
+    "I2": 0.61,
+    "lcl": 0.20,
+    "Il": 7.68,
 }
 BENCHMARK_LOAD_MASS = 40.0
 BENCHMARK_NOMINAL_LOAD_MASS = 20.0
@@ -108,8 +115,8 @@ def two_link_benchmark(
     for label, mass in (("load_mass", load_mass), ("nominal_load_mass", nominal_load_mass)):
         if not np.isfinite(mass) or mass < 0:
             raise ValueError(f"{label} must be a finite non-negative mass in kg, got {mass!r}")
-    actuators = actuators or Actuators(**BENCHMARK_ACTUATORS)
-    nominal_actuators = nominal_actuators or Actuators(**BENCHMARK_NOMINAL_ACTUATORS)
+    actuators = actuators or Actuators(**BENCHMARK_ACTUATORS)  # type: ignore[arg-type]  # lists, made arrays by __post_init__
+    nominal_actuators = nominal_actuators or Actuators(**BENCHMARK_NOMINAL_ACTUATORS)  # type: ignore[arg-type]  # lists, as above
     return RLEDRobot(
         name="two_link_benchmark",
         model=with_motors(_benchmark_model(load_mass), actuators),
@@ -133,10 +140,8 @@ NOMINAL_FACTORS = dict(L=5 / 8, R=2 / 3, Ke=2 / 3)
 
 def default_arm_actuators(large_joints: int, wrist_joints: int) -> Actuators:
     """Joint-level motor data for an arm: ``large_joints`` shoulder/elbow motors then wrist motors."""
-    fields = {
-        key: [_LARGE[key]] * large_joints + [_WRIST[key]] * wrist_joints for key in ("L", "R", "Ke", "KN", "J")
-    }
-    return Actuators(**fields)
+    fields = {key: [_LARGE[key]] * large_joints + [_WRIST[key]] * wrist_joints for key in ("L", "R", "Ke", "KN", "J")}
+    return Actuators(**fields)  # type: ignore[arg-type]  # lists, made arrays by Actuators.__post_init__
 
 
 def _arm(

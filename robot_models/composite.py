@@ -9,13 +9,14 @@ keeps the centre of mass and pays for it).
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Sequence
+from typing import cast
 
 import casadi as ca
 import numpy as np
 
-from .spatial import JointInfo, force_act, inertia_times, motion_subspace, skew
+from .spatial import Expr, JointInfo, force_act, inertia_times, motion_subspace, skew
 
 
 @dataclass(frozen=True)
@@ -29,10 +30,12 @@ class Composite:
     def parameters(self) -> ca.SX:
         """The 10 standard parameters [m, h, Ixx, Ixy, Iyy, Ixz, Iyz, Izz]."""
         I = self.inertia
+        if I is None:  # indexing None would raise TypeError too
+            raise TypeError("this composite has no inertia (built with with_inertia=False)")
         return ca.vertcat(self.mass, self.first_moment, I[0, 0], I[0, 1], I[1, 1], I[0, 2], I[1, 2], I[2, 2])
 
 
-def _carry(child: Composite, R: ca.SX, p: ca.SX, with_inertia: bool) -> tuple[ca.SX, ca.SX | None]:
+def _carry(child: Composite, R: Expr, p: Expr, with_inertia: bool) -> tuple[Expr, ca.SX | None]:
     """(h, I_o) of a child composite in its parent's frame, the child frame being (R, p) there.
 
     h' = R h + m p;  I_o' = R I_o R^T - (p g^T + g p^T) + (2 g.p + m |p|^2) I - m p p^T, g = R h
@@ -43,16 +46,16 @@ def _carry(child: Composite, R: ca.SX, p: ca.SX, with_inertia: bool) -> tuple[ca
     h = g + child.mass * p
     if not with_inertia:
         return h, None
-    rotated = R @ child.inertia @ R.T
+    rotated = R @ cast(ca.SX, child.inertia) @ R.T  # set when with_inertia (composites)
     pg = p @ g.T
     mpp = child.mass * (p @ p.T)
     diagonal = 2 * ca.dot(g, p) + child.mass * ca.dot(p, p)
-    out = [[None] * 3 for _ in range(3)]
+    out: list[list[Expr | None]] = [[None] * 3 for _ in range(3)]
     for r in range(3):
         for c in range(r, 3):
             entry = rotated[r, c] - (pg[r, c] + pg[c, r]) - mpp[r, c]
             out[r][c] = out[c][r] = entry + diagonal if r == c else entry
-    return h, ca.vertcat(*[ca.horzcat(*row) for row in out])
+    return h, ca.vertcat(*[ca.horzcat(*cast("list[Expr]", row)) for row in out])  # every entry is set above
 
 
 def composites(
@@ -75,7 +78,7 @@ def composites(
             acc[jt.parent] = Composite(
                 parent.mass + child.mass,
                 parent.first_moment + h,
-                parent.inertia + I if with_inertia else None,
+                cast(ca.SX, parent.inertia) + cast(ca.SX, I) if with_inertia else None,  # both set when with_inertia
             )
     return acc
 
@@ -94,7 +97,7 @@ def crba(
     n = len(joints)
     by_index = {jt.index: jt for jt in joints}
     comp = composites(joints, transforms, body_parameters)
-    M = [[None] * n for _ in range(n)]
+    M: list[list[Expr | None]] = [[None] * n for _ in range(n)]
     for jt in joints:
         F = inertia_times(comp[jt.index].parameters(), motion_subspace(jt))
         M[jt.idx_v][jt.idx_v] = ca.dot(motion_subspace(jt), F) + float(armature[jt.idx_v])
@@ -121,7 +124,7 @@ def gravity(
     """
     comp = composites(joints, transforms, body_parameters, with_inertia=False)
     acc = {0: ca.SX(ca.DM(-np.asarray(gravity_vector, dtype=float)))}
-    G = [None] * len(joints)
+    G: list[Expr | None] = [None] * len(joints)
     for jt in joints:
         R, _ = transforms[jt.index]
         a = R.T @ acc[jt.parent]
@@ -129,4 +132,4 @@ def gravity(
         c = comp[jt.index]
         wrench = ca.vertcat(c.mass * a, skew(c.first_moment) @ a)
         G[jt.idx_v] = ca.dot(motion_subspace(jt), wrench)
-    return ca.vertcat(*G)
+    return ca.vertcat(*cast("list[Expr]", G))  # every joint's entry is set above

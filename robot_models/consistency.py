@@ -43,13 +43,19 @@ def check_inertia(inertia: pin.Inertia, where: str) -> None:
 def _check_inertia(inertia: pin.Inertia, where: str) -> None:
     mass = float(inertia.mass)
     if not np.isfinite(mass) or mass <= 0.0:
-        raise InconsistentRobotError(f"{where}: mass must be positive and finite, got {mass!r} kg; fix the <mass> value")
+        raise InconsistentRobotError(
+            f"{where}: mass must be positive and finite, got {mass!r} kg; fix the <mass> value"
+        )
     com = np.asarray(inertia.lever, dtype=float)
     if not np.all(np.isfinite(com)):
-        raise InconsistentRobotError(f"{where}: centre of mass must be finite, got {com.tolist()}; fix the <origin> of <inertial>")
+        raise InconsistentRobotError(
+            f"{where}: centre of mass must be finite, got {com.tolist()}; fix the <origin> of <inertial>"
+        )
     rotational = np.asarray(inertia.inertia, dtype=float)
     if not np.all(np.isfinite(rotational)):
-        raise InconsistentRobotError(f"{where}: rotational inertia must be finite, got {rotational.tolist()}; fix <inertia>")
+        raise InconsistentRobotError(
+            f"{where}: rotational inertia must be finite, got {rotational.tolist()}; fix <inertia>"
+        )
     if not np.allclose(rotational, rotational.T, rtol=1e-12, atol=0.0):
         raise InconsistentRobotError(f"{where}: rotational inertia is not symmetric: {rotational.tolist()}")
     moments = np.linalg.eigvalsh(rotational)

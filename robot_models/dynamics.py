@@ -126,7 +126,7 @@ def parametric_forward_dynamics(robot: RLEDRobot) -> ca.Function:
     ``pi`` holds the 10 standard parameters of every body (``spatial.model_standard_parameters``
     order) and ``J`` the rotor inertias (armature) per joint: the same articulated-body
     algorithm as ``Dynamics.forward_dynamics``, for one robot structure and any parameter values
-    (a simulator compiled once serves every load, see ``studies.parametric``).
+    (a simulator compiled once serves every load, see ``studies.simulate.parametric_simulator``).
     """
     model = robot.model
     joints = spatial.joint_infos(model)
@@ -136,8 +136,9 @@ def parametric_forward_dynamics(robot: RLEDRobot) -> ca.Function:
     pi = ca.SX.sym("pi", spatial.model_standard_parameters(model).size)
     armature = ca.SX.sym("J", n)
     ddq = ca.cse(spatial.aba(joints, gravity, q, v, tau, pi, armature))
-    return ca.Function("forward_dynamics_of_parameters", [q, v, tau, pi, armature], [ddq],
-                       ["q", "v", "tau", "pi", "J"], ["ddq"])
+    return ca.Function(
+        "forward_dynamics_of_parameters", [q, v, tau, pi, armature], [ddq], ["q", "v", "tau", "pi", "J"], ["ddq"]
+    )
 
 
 def coriolis_from_velocity_product(robot: RLEDRobot, q: ca.SX, v: ca.SX) -> ca.SX:
@@ -155,5 +156,10 @@ def coriolis_from_velocity_product(robot: RLEDRobot, q: ca.SX, v: ca.SX) -> ca.S
     return ca.jacobian(0.5 * h, v)
 
 
-__all__ = ["Dynamics", "coriolis_from_velocity_product", "derive", "parametric_forward_dynamics",
-           "standard_parameter_names"]
+__all__ = [
+    "Dynamics",
+    "coriolis_from_velocity_product",
+    "derive",
+    "parametric_forward_dynamics",
+    "standard_parameter_names",
+]

@@ -156,7 +156,9 @@ class _Expander:
             if not common:
                 return num, den
         shift = common or {}
-        divide = lambda p: {tuple((a, e - shift.get(a, 0)) for a, e in m if e - shift.get(a, 0)): x for m, x in p.items()}  # noqa: E731
+        divide = lambda p: {
+            tuple((a, e - shift.get(a, 0)) for a, e in m if e - shift.get(a, 0)): x for m, x in p.items()
+        }
         num, den = divide(num), divide(den)
         c = _pconst(den)
         return (_pscale(num, 1 / c), _ONE) if c is not None else (num, den)

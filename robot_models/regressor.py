@@ -73,7 +73,7 @@ class Regressor:
 
 def _describe(names: tuple[str, ...], row: np.ndarray) -> str:
     terms = []
-    for coeff, name in zip(row, names):
+    for coeff, name in zip(row, names, strict=False):
         if coeff == 0.0:
             continue
         terms.append(name if coeff == 1.0 else f"{coeff:.6g}*{name}")
@@ -179,8 +179,10 @@ def build_regressor(
         Y_fn = ca.Function("Y", [q, v, a], [Y], ["q", "v", "a"], ["Y"])
         independent, base_map = base_parameters_by_qr(_sample_regressor(Y_fn, n, rng, samples))
         Phi = Y[:, [int(i) for i in independent]]
-        names = tuple(f"{standard_names[i]}*" if np.count_nonzero(base_map[k]) > 1 else standard_names[i]
-                      for k, i in enumerate(independent))
+        names = tuple(
+            f"{standard_names[i]}*" if np.count_nonzero(base_map[k]) > 1 else standard_names[i]
+            for k, i in enumerate(independent)
+        )
     else:
         # Kinetic and gravity parts of the regressor, Y = Y(q, v, a) - Y(q, 0, 0) and Y(q, 0, 0).
         zero = ca.DM.zeros(n, 1)

@@ -14,12 +14,17 @@ CasADi's SX drops products with exact 0 and 1 as they are built, so structure co
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Sequence
+from typing import TypeAlias, cast
 
 import casadi as ca
 import numpy as np
 import pinocchio as pin
+
+Expr: TypeAlias = ca.SX | ca.DM
+"""A CasADi matrix, symbolic or numeric: the recursions mix constant placements, subspaces and
+parameters (DM) with expressions in q (SX); CasADi's stub types an SX-DM mix as SX."""
 
 _REVOLUTE_AXES = {"JointModelRX": (1.0, 0.0, 0.0), "JointModelRY": (0.0, 1.0, 0.0), "JointModelRZ": (0.0, 0.0, 1.0)}
 _PRISMATIC_AXES = {"JointModelPX": (1.0, 0.0, 0.0), "JointModelPY": (0.0, 1.0, 0.0), "JointModelPZ": (0.0, 0.0, 1.0)}
@@ -32,13 +37,15 @@ URDF, which writes pi/2 to 12 digits), which would stay in the graph as real mul
 change of the model is below 1e-10 per entry, far below the 1e-9 relative agreement with Pinocchio."""
 
 
-def clean_placement(rotation: np.ndarray, translation: np.ndarray, tol: float = PLACEMENT_TOLERANCE
-                    ) -> tuple[np.ndarray, np.ndarray]:
+def clean_placement(
+    rotation: np.ndarray, translation: np.ndarray, tol: float = PLACEMENT_TOLERANCE
+) -> tuple[np.ndarray, np.ndarray]:
     """The placement with entries within ``tol`` of 0, +1 or -1 set to that exact value.
 
     The rotation is kept as given when the cleaned one would not be orthonormal to 1e-12 (a
     rotation whose entries only look like a permutation).
     """
+
     def snap(values: np.ndarray) -> np.ndarray:
         out = np.array(values, dtype=float, copy=True)
         for target in (0.0, 1.0, -1.0):
@@ -118,7 +125,7 @@ def joint_infos(model: pin.Model) -> list[JointInfo]:
     return infos
 
 
-def skew(x: ca.SX) -> ca.SX:
+def skew(x: Expr) -> Expr:
     """The cross-product matrix of a 3-vector."""
     return ca.vertcat(
         ca.horzcat(0, -x[2], x[1]),
@@ -134,8 +141,9 @@ def _rodrigues(axis: np.ndarray, angle: ca.SX) -> ca.SX:
     return ca.DM(kk) + ca.cos(angle) * ca.DM(np.eye(3) - kk) + ca.sin(angle) * skew(ca.DM(axis))
 
 
-def joint_transform(joint: JointInfo, qi: ca.SX) -> tuple[ca.SX, ca.SX]:
-    """(R, p) of the joint frame in its parent frame: placement composed with the joint motion."""
+def joint_transform(joint: JointInfo, qi: ca.SX) -> tuple[Expr, Expr]:
+    """(R, p) of the joint frame in its parent frame: placement composed with the joint motion
+    (a revolute joint's p and a prismatic joint's R are the placement's constants)."""
     R_p = ca.DM(joint.rotation)
     p_p = ca.DM(joint.translation)
     if joint.revolute:
@@ -145,7 +153,11 @@ def joint_transform(joint: JointInfo, qi: ca.SX) -> tuple[ca.SX, ca.SX]:
 
 def joint_transforms(joints: Sequence[JointInfo], q: ca.SX) -> dict[int, tuple[ca.SX, ca.SX]]:
     """(R, p) of every joint frame in its parent's frame, by Pinocchio joint id."""
-    return {jt.index: tuple(ca.SX(x) for x in joint_transform(jt, q[jt.idx_v])) for jt in joints}
+    out: dict[int, tuple[ca.SX, ca.SX]] = {}
+    for jt in joints:
+        R, p = joint_transform(jt, q[jt.idx_v])
+        out[jt.index] = (ca.SX(R), ca.SX(p))
+    return out
 
 
 def motion_subspace(joint: JointInfo) -> ca.DM:
@@ -155,29 +167,29 @@ def motion_subspace(joint: JointInfo) -> ca.DM:
     return ca.vertcat(zero, axis) if joint.revolute else ca.vertcat(axis, zero)
 
 
-def motion_inv(R: ca.SX, p: ca.SX, m: ca.SX) -> ca.SX:
+def motion_inv(R: Expr, p: Expr, m: Expr) -> Expr:
     """Express in the child frame a motion given in the parent frame (Pinocchio's actInv)."""
     lin, ang = m[:3], m[3:]
     return ca.vertcat(R.T @ (lin - ca.cross(p, ang)), R.T @ ang)
 
 
-def force_act(R: ca.SX, p: ca.SX, f: ca.SX) -> ca.SX:
+def force_act(R: Expr, p: Expr, f: Expr) -> Expr:
     """Express in the parent frame a force given in the child frame (Pinocchio's act)."""
     lin = R @ f[:3]
     return ca.vertcat(lin, R @ f[3:] + ca.cross(p, lin))
 
 
-def motion_cross(v: ca.SX, m: ca.SX) -> ca.SX:
+def motion_cross(v: Expr, m: Expr) -> Expr:
     """v x m for motions."""
     return ca.vertcat(ca.cross(v[3:], m[:3]) + ca.cross(v[:3], m[3:]), ca.cross(v[3:], m[3:]))
 
 
-def force_cross(v: ca.SX, f: ca.SX) -> ca.SX:
+def force_cross(v: Expr, f: Expr) -> Expr:
     """v x* f for a force f."""
     return ca.vertcat(ca.cross(v[3:], f[:3]), ca.cross(v[3:], f[3:]) + ca.cross(v[:3], f[:3]))
 
 
-def inertia_times(pi: ca.SX, m: ca.SX) -> ca.SX:
+def inertia_times(pi: Expr, m: Expr) -> Expr:
     """Spatial inertia (standard parameters pi) times a motion m: linear in pi."""
     mass, h = pi[0], pi[1:4]
     I_o = ca.vertcat(
@@ -189,13 +201,13 @@ def inertia_times(pi: ca.SX, m: ca.SX) -> ca.SX:
     return ca.vertcat(mass * lin - ca.cross(h, ang), I_o @ ang + ca.cross(h, lin))
 
 
-def inertia_matrix(pi: Sequence[float]) -> ca.DM:
+def inertia_matrix(pi: Sequence[float] | np.ndarray | ca.DM) -> ca.DM:
     """The 6x6 spatial inertia matrix of a body from its standard parameters."""
     cols = [inertia_times(ca.DM(pi), ca.DM(np.eye(6)[:, k])) for k in range(6)]
-    return ca.horzcat(*cols)
+    return cast(ca.DM, ca.horzcat(*cols))  # numeric columns (DM in, DM out)
 
 
-def motion_transform_matrix(R: ca.SX, p: ca.SX) -> ca.SX:
+def motion_transform_matrix(R: Expr, p: Expr) -> ca.SX:
     """6x6 matrix X with X m = motion_inv(R, p, m); X^T maps child forces to the parent."""
     Rt = R.T
     return ca.vertcat(ca.horzcat(Rt, -Rt @ skew(p)), ca.horzcat(ca.SX.zeros(3, 3), Rt))
@@ -211,16 +223,19 @@ def rnea(
     gravity: np.ndarray,
     q: ca.SX,
     v: ca.SX,
-    a: ca.SX,
-    body_parameters: ca.SX,
-    armature: ca.SX,
+    a: Expr,
+    body_parameters: Expr,
+    armature: Expr,
     with_gravity: bool = True,
 ) -> ca.SX:
     """Recursive Newton-Euler: joint torques for (q, v, a), linear in the body parameters."""
     n = len(joints)
     zero6 = ca.SX.zeros(6, 1)
     a0 = ca.vertcat(-ca.DM(gravity), ca.DM.zeros(3, 1)) if with_gravity else zero6
-    transforms, vel, acc, forces = {}, {0: zero6}, {0: a0}, {}
+    transforms: dict[int, tuple[Expr, Expr]] = {}
+    vel: dict[int, Expr] = {0: zero6}
+    acc: dict[int, Expr] = {0: a0}
+    forces: dict[int, Expr] = {}
     for k, jt in enumerate(joints):
         i, j = jt.index, jt.idx_v
         R, p = joint_transform(jt, q[j])
@@ -231,48 +246,49 @@ def rnea(
         acc[i] = motion_inv(R, p, acc[jt.parent]) + S * a[j] + motion_cross(vel[i], vj)
         pi = body_parameters[10 * k : 10 * k + 10]
         forces[i] = inertia_times(pi, acc[i]) + force_cross(vel[i], inertia_times(pi, vel[i]))
-    tau = [None] * n
+    tau: list[Expr | None] = [None] * n
     for jt in reversed(joints):
         i, j = jt.index, jt.idx_v
         tau[j] = ca.dot(motion_subspace(jt), forces[i]) + armature[j] * a[j]
         if jt.parent > 0:
             R, p = transforms[i]
             forces[jt.parent] = forces[jt.parent] + force_act(R, p, forces[i])
-    return ca.vertcat(*tau)
+    return ca.vertcat(*cast("list[Expr]", tau))  # every joint's entry is set above
 
 
-def symmetric(entry) -> ca.SX:
+def symmetric(entry: Callable[[int, int], Expr]) -> ca.SX:
     """The 6 x 6 symmetric matrix whose upper-triangle entries (r <= c) are ``entry(r, c)``."""
-    rows = [[None] * 6 for _ in range(6)]
+    rows: list[list[Expr | None]] = [[None] * 6 for _ in range(6)]
     for r in range(6):
         for c in range(r, 6):
             rows[r][c] = rows[c][r] = entry(r, c)
-    return ca.vertcat(*[ca.horzcat(*row) for row in rows])
+    return ca.vertcat(*[ca.horzcat(*cast("list[Expr]", row)) for row in rows])  # every entry is set above
 
 
-def inertia_to_parent(I: ca.SX, R: ca.SX, p: ca.SX) -> ca.SX:
+def inertia_to_parent(I: Expr, R: Expr, p: Expr) -> ca.SX:
     """X^T I X for a symmetric 6 x 6 inertia I in the child frame, X = motion_transform_matrix(R, p).
 
     By blocks, I = [[A, B], [B^T, C]]: rotate each (A' = R A R^T, ...), then shift by P = [p]x:
     [[A', E], [E^T, C' + P B' - E^T P]] with E = B' - A' P. Symmetric blocks are built on their
     upper triangle only (CasADi would otherwise compute both halves).
     """
-    def rotate(block: ca.SX, sym: bool) -> ca.SX:
+
+    def rotate(block: Expr, sym: bool) -> ca.SX:
         left = R @ block
-        out = [[None] * 3 for _ in range(3)]
+        out: list[list[Expr | None]] = [[None] * 3 for _ in range(3)]
         for r in range(3):
             for c in range(r if sym else 0, 3):
                 out[r][c] = ca.dot(left[r, :].T, R[c, :].T)
                 if sym:
                     out[c][r] = out[r][c]
-        return ca.vertcat(*[ca.horzcat(*row) for row in out])
+        return ca.vertcat(*[ca.horzcat(*cast("list[Expr]", row)) for row in out])  # every entry is set above
 
     A, B, C = rotate(I[:3, :3], True), rotate(I[:3, 3:], False), rotate(I[3:, 3:], True)
     P = skew(p)
     E = B - A @ P
     PB, EtP = P @ B, E.T @ P
 
-    def entry(r: int, c: int) -> ca.SX:
+    def entry(r: int, c: int) -> Expr:
         if c < 3:
             return A[r, c]
         if r < 3:
@@ -300,7 +316,12 @@ def aba(
     """
     symbolic = isinstance(body_parameters, ca.SX) or isinstance(armature, ca.SX)
     n = len(joints)
-    T, S, c, IA, pA, vel = {}, {}, {}, {}, {}, {0: ca.SX.zeros(6, 1)}
+    T: dict[int, tuple[ca.SX, ca.SX]] = {}
+    S: dict[int, ca.DM] = {}
+    c: dict[int, Expr] = {}
+    IA: dict[int, ca.SX] = {}
+    pA: dict[int, Expr] = {}
+    vel: dict[int, Expr] = {0: ca.SX.zeros(6, 1)}
     for k, jt in enumerate(joints):
         i, j = jt.index, jt.idx_v
         R, p = joint_transform(jt, q[j])
@@ -309,6 +330,7 @@ def aba(
         vj = S[i] * v[j]
         vel[i] = motion_inv(R, p, vel[jt.parent]) + vj
         c[i] = motion_cross(vel[i], vj)
+        pi: Expr
         if symbolic:
             pi = ca.SX(body_parameters[10 * k : 10 * k + 10])
             IA[i] = ca.horzcat(*(inertia_times(pi, ca.DM(np.eye(6)[:, col])) for col in range(6)))
@@ -316,7 +338,9 @@ def aba(
             pi = ca.DM(body_parameters[10 * k : 10 * k + 10])
             IA[i] = ca.SX(inertia_matrix(pi))
         pA[i] = force_cross(vel[i], inertia_times(pi, vel[i]))
-    U, inv_d, u = {}, {}, {}
+    U: dict[int, ca.SX] = {}
+    inv_d: dict[int, Expr] = {}
+    u: dict[int, Expr] = {}
     for jt in reversed(joints):
         i, j = jt.index, jt.idx_v
         U[i] = IA[i] @ S[i]
@@ -324,17 +348,18 @@ def aba(
         u[i] = tau[j] - ca.dot(S[i], pA[i])
         if jt.parent > 0:
             Ud = U[i] * inv_d[i]
-            Ia = symmetric(lambda r, col: IA[i][r, col] - U[i][r] * Ud[col])
+            Ia = symmetric(lambda r, col: IA[i][r, col] - U[i][r] * Ud[col])  # noqa: B023 - called here
             pa = pA[i] + Ia @ c[i] + Ud * u[i]
             R, p = T[i]
             IA[jt.parent] = IA[jt.parent] + inertia_to_parent(Ia, R, p)
             pA[jt.parent] = pA[jt.parent] + force_act(R, p, pa)
-    acc = {0: ca.vertcat(-ca.DM(gravity), ca.DM.zeros(3, 1))}
-    ddq = [None] * n
+    acc: dict[int, Expr] = {0: ca.vertcat(-ca.DM(gravity), ca.DM.zeros(3, 1))}
+    ddq: list[Expr | None] = [None] * n
     for jt in joints:
         i, j = jt.index, jt.idx_v
         R, p = T[i]
         a_prime = motion_inv(R, p, acc[jt.parent]) + c[i]
-        ddq[j] = (u[i] - ca.dot(U[i], a_prime)) * inv_d[i]
-        acc[i] = a_prime + S[i] * ddq[j]
-    return ca.vertcat(*ddq)
+        ddq_j = (u[i] - ca.dot(U[i], a_prime)) * inv_d[i]
+        ddq[j] = ddq_j
+        acc[i] = a_prime + S[i] * ddq_j
+    return ca.vertcat(*cast("list[Expr]", ddq))  # every joint's entry is set above

@@ -6,7 +6,7 @@ import os
 
 import pytest
 
-from robot_models import Dynamics, RLEDRobot, derive, load_robot
+from rled.robot_models import Dynamics, RLEDRobot, derive, load_robot
 
 CATALOGUE_ROBOTS = ("two_link_benchmark", "ur5", "panda")
 
@@ -34,3 +34,17 @@ def derived_robot():
         return cache[name]
 
     return get
+
+
+@pytest.fixture(scope="module")
+def two_link_dynamics(derived_robot) -> Dynamics:
+    """The symbolic dynamics of the paper's two-link arm (``two_link_benchmark``)."""
+    return derived_robot("two_link_benchmark")[1]
+
+
+@pytest.fixture()
+def private_cache(tmp_path, monkeypatch):
+    """A compiled-code cache of the test's own, so that every cache hit is the test's doing."""
+    cache = tmp_path / "cache"
+    monkeypatch.setenv("RLED_CACHE_DIR", str(cache))
+    return cache

@@ -1,4 +1,4 @@
-"""The adaptive scheme: ROS34PW2 (codegen.schemes) with error control in the compiled driver.
+"""The adaptive scheme: ROS34PW2 (rled.codegen.schemes) with error control in the compiled driver.
 
 Oracles: the W-method's order 3 by step halving with a matrix T that is not the Jacobian (the
 W-property the driver relies on), the C loop against the NumPy step of the same table, a closed
@@ -14,10 +14,11 @@ import subprocess
 import casadi as ca
 import numpy as np
 import pytest
+from support import run_rled
 
-from codegen.schemes import ROS34PW2
-from codegen.sim_problem import ClosedLoopProblem, stiff_rows
-from codegen.simulator import SimulationError, compile_simulator
+from rled.codegen.schemes import ROS34PW2
+from rled.codegen.sim_problem import ClosedLoopProblem, stiff_rows
+from rled.codegen.simulator import SimulationError, compile_simulator
 
 
 @pytest.fixture(scope="module")
@@ -54,7 +55,7 @@ def test_table_is_order_three_for_any_w_matrix():
                 T = _pendulum_jacobian(x) if t_matrix is None else t_matrix
                 x, _ = ROS34PW2.step(_pendulum_numpy, i * h, x, h, T)
             finals.append(x)
-        diffs = [np.abs(a - b).max() for a, b in zip(finals, finals[1:])]
+        diffs = [np.abs(a - b).max() for a, b in zip(finals, finals[1:], strict=False)]
         orders = np.log2(np.array(diffs[:-1]) / np.array(diffs[1:]))
         assert np.all(orders > 2.7) and orders[-1] > 2.85 and np.all(orders < 3.6), (label, diffs, orders)
 
@@ -97,8 +98,9 @@ def test_rl_circuit_meets_its_tolerance(cache):
     L, R, V, I0 = 2e-3, 40.0, 12.0, -1.0
     t, x = ca.SX.sym("t"), ca.SX.sym("x", 1)
     rhs = ca.Function("rl", [t, x], [(V - R * x) / L], ["t", "x"], ["dx"])
-    sim = compile_simulator(ClosedLoopProblem(rhs=rhs, stiff=stiff_rows(rhs, range(1)), stiff_row=0),
-                            name="adaptive_rl", cache_dir=cache)
+    sim = compile_simulator(
+        ClosedLoopProblem(rhs=rhs, stiff=stiff_rows(rhs, range(1)), stiff_row=0), name="adaptive_rl", cache_dir=cache
+    )
     errors = {}
     for rtol in (1e-4, 1e-6, 1e-8):
         res = sim.run([I0], horizon=0.01, dt=1e-3, rtol=rtol)
@@ -124,10 +126,13 @@ def test_refusals_and_a_collapsing_substep(cache):
     rhs, x0 = _lagged_pendulum()
     problem = ClosedLoopProblem(rhs=rhs, stiff=stiff_rows(rhs, range(2, 3)), stiff_row=2)
     sim = compile_simulator(problem, name="adaptive_lag", cache_dir=cache)
-    for kwargs, message in (({"rtol": float("nan")}, "rtol=nan must be a number in (0, 1)"),
-                            ({"rtol": 1.5}, "rtol=1.5 must be"), ({"rtol": 1e-6, "atol": -1.0}, "atol=-1.0 must be"),
-                            ({"atol": 1e-6}, "given without rtol"),
-                            ({"rtol": 1e-6, "max_substep": 0.0}, "max_substep=0.0 must be")):
+    for kwargs, message in (
+        ({"rtol": float("nan")}, "rtol=nan must be a number in (0, 1)"),
+        ({"rtol": 1.5}, "rtol=1.5 must be"),
+        ({"rtol": 1e-6, "atol": -1.0}, "atol=-1.0 must be"),
+        ({"atol": 1e-6}, "given without rtol"),
+        ({"rtol": 1e-6, "max_substep": 0.0}, "max_substep=0.0 must be"),
+    ):
         with pytest.raises(ValueError, match=message.replace("(", r"\(").replace(")", r"\)")):
             sim.run(x0, horizon=0.01, dt=1e-3, **kwargs)
     with pytest.raises(ValueError, match="stiff_row=2"):
@@ -140,9 +145,9 @@ def test_refusals_and_a_collapsing_substep(cache):
 
 
 def test_sgn_and_sampled_problems_are_refused(derived_robot, cache):
-    from controllers import build_law, closed_loop
-    from studies.run import problem_of
-    from studies.scenario import paper_scenario
+    from rled.controllers import build_law, closed_loop
+    from rled.studies.scenario.model import paper_scenario
+    from rled.studies.simulate.law_simulator import problem_of
 
     _, dynamics = derived_robot("two_link_benchmark")
     scenario = paper_scenario()
@@ -162,14 +167,17 @@ def test_sgn_and_sampled_problems_are_refused(derived_robot, cache):
 
 @pytest.fixture(scope="module")
 def boundary_layer(derived_robot, cache):
-    from controllers import build_law, closed_loop
-    from studies.run import problem_of
-    from studies.scenario import paper_scenario
+    from rled.controllers import build_law, closed_loop
+    from rled.studies.scenario.model import paper_scenario
+    from rled.studies.simulate.law_simulator import problem_of
 
     _, dynamics = derived_robot("two_link_benchmark")
     scenario = paper_scenario()
-    loop = closed_loop(dynamics, build_law("full", dynamics, scenario.gains.replace(epsilon=50.0)),
-                       scenario.build_reference(dynamics.n))
+    loop = closed_loop(
+        dynamics,
+        build_law("full", dynamics, scenario.gains.replace(epsilon=50.0)),
+        scenario.build_reference(dynamics.n),
+    )
     adaptive = compile_simulator(problem_of(loop, "implicit", "adaptive"), name="paper_bl_adaptive", cache_dir=cache)
     rk4 = compile_simulator(problem_of(loop, "implicit", "rk4"), name="paper_bl_rk4", cache_dir=cache)
     return loop, loop.initial_state(np.asarray(scenario.q0)), adaptive, rk4
@@ -178,7 +186,7 @@ def boundary_layer(derived_robot, cache):
 def test_boundary_layer_agrees_with_radau_at_the_default_tolerance(boundary_layer):
     from test_schemes import radau_reference
 
-    from studies.scenario import DEFAULT_RTOL
+    from rled.studies.scenario.model import DEFAULT_RTOL
 
     loop, x0, adaptive, _ = boundary_layer
     horizon = 0.05
@@ -207,10 +215,10 @@ def test_parametric_adaptive_matches_the_folded_library(derived_robot):
     """The same boundary-layer scenario on the parametric library and on the folded one, both
     adaptive at a tight tolerance: equal to 1e-6 of each state's scale (the substep sequences
     may differ, so not bit for bit)."""
-    from controllers import Gains
-    from studies.parametric import ParametricSimulator
-    from studies.run import run_scenario
-    from studies.scenario import paper_scenario
+    from rled.controllers import Gains
+    from rled.studies.scenario.model import paper_scenario
+    from rled.studies.simulate.parametric_simulator import ParametricSimulator
+    from rled.studies.simulate.run import run_scenario
 
     _, dynamics = derived_robot("two_link_benchmark")
     scenario = paper_scenario(horizon=0.05, laws=("full",), gains=Gains.paper(epsilon=50.0), rtol=1e-8)
@@ -227,8 +235,8 @@ def test_parametric_adaptive_matches_the_folded_library(derived_robot):
 
 
 def test_scenario_default_scheme_follows_the_laws():
-    from controllers import Gains
-    from studies.scenario import DEFAULT_LOG_DT, paper_scenario
+    from rled.controllers import Gains
+    from rled.studies.scenario.model import DEFAULT_LOG_DT, paper_scenario
 
     sgn = paper_scenario()
     assert sgn.scheme == "exponential"
@@ -249,15 +257,26 @@ def test_scenario_default_scheme_follows_the_laws():
 
 
 def _rled(*args: str, timeout: float = 600) -> subprocess.CompletedProcess:
-    from test_studies import _rled as rled
-
-    return subprocess.run([*rled(), *args], capture_output=True, text=True, timeout=timeout)
+    return run_rled(*args, timeout=timeout)
 
 
 def test_cli_boundary_layer_runs_adaptive_and_checks_by_tolerance(tmp_path):
     out = tmp_path / "bl"
-    proc = _rled("simulate", "--robot", "two_link_benchmark", "--laws", "full", "--epsilon", "50", "--horizon",
-                 "0.1", "--check-step", "--out", str(out), "--no-progress")
+    proc = _rled(
+        "simulate",
+        "--robot",
+        "two_link_benchmark",
+        "--laws",
+        "full",
+        "--epsilon",
+        "50",
+        "--horizon",
+        "0.1",
+        "--check-step",
+        "--out",
+        str(out),
+        "--no-progress",
+    )
     assert proc.returncode == 0, proc.stderr
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["scenario"]["scheme"] == "adaptive" and metrics["scenario"]["rtol"] == 1e-4
@@ -269,36 +288,54 @@ def test_cli_boundary_layer_runs_adaptive_and_checks_by_tolerance(tmp_path):
     assert "ROS34PW2" in report and "rtol 0.0001 vs 1e-05: holds" in report
 
 
-@pytest.mark.parametrize("args,message", [
-    (("--rtol", "1e-6"), "--rtol 1e-06 sets the adaptive scheme's tolerance, but this run uses the exponential"),
-    (("--scheme", "adaptive"), "needs smooth laws, and ['full']"),
-    (("--scheme", "adaptive", "--epsilon", "50", "--sampled", "1e-3"), "integrates the continuous mode"),
-    (("--epsilon", "50", "--rtol", "2"), "rtol=2.0 must be a number in [1e-12, 1)"),
-    (("--epsilon", "50", "--rtol", "nan"), "rtol=nan must be a number in"),
-])
+@pytest.mark.parametrize(
+    "args,message",
+    [
+        (("--rtol", "1e-6"), "--rtol 1e-06 sets the adaptive scheme's tolerance, but this run uses the exponential"),
+        (("--scheme", "adaptive"), "needs smooth laws, and ['full']"),
+        (("--scheme", "adaptive", "--epsilon", "50", "--sampled", "1e-3"), "integrates the continuous mode"),
+        (("--epsilon", "50", "--rtol", "2"), "rtol=2.0 must be a number in [1e-12, 1)"),
+        (("--epsilon", "50", "--rtol", "nan"), "rtol=nan must be a number in"),
+    ],
+)
 def test_cli_refuses_adaptive_misuse(tmp_path, args, message):
     out = tmp_path / "out"
-    proc = _rled("simulate", "--robot", "two_link_benchmark", "--laws", "full", "--horizon", "0.01",
-                 "--out", str(out), "--no-progress", *args, timeout=120)
+    proc = _rled(
+        "simulate",
+        "--robot",
+        "two_link_benchmark",
+        "--laws",
+        "full",
+        "--horizon",
+        "0.01",
+        "--out",
+        str(out),
+        "--no-progress",
+        *args,
+        timeout=120,
+    )
     assert proc.returncode == 2, (proc.returncode, proc.stderr)
     assert message in proc.stderr, proc.stderr
     assert not out.exists()
 
 
-@pytest.mark.parametrize("law", ["simplified", "torque_level", "torque_level_desired_velocity", "torque_level_resistive"])
+@pytest.mark.parametrize(
+    "law", ["simplified", "torque_level", "torque_level_desired_velocity", "torque_level_resistive"]
+)
 def test_every_law_with_a_boundary_layer_runs_adaptive(derived_robot, cache, law):
     """The other laws with epsilon = 50 A from the paper's start (where the norms of (16)-(18) have
     their kink at zero: a Jacobian entry there is NaN, left out of W) within 2e-3 deg of Radau."""
     from test_schemes import radau_reference
 
-    from controllers import build_law, closed_loop
-    from studies.run import problem_of
-    from studies.scenario import DEFAULT_RTOL, paper_scenario
+    from rled.controllers import build_law, closed_loop
+    from rled.studies.scenario.model import DEFAULT_RTOL, paper_scenario
+    from rled.studies.simulate.law_simulator import problem_of
 
     _, dynamics = derived_robot("two_link_benchmark")
     scenario = paper_scenario()
-    loop = closed_loop(dynamics, build_law(law, dynamics, scenario.gains.replace(epsilon=50.0)),
-                       scenario.build_reference(dynamics.n))
+    loop = closed_loop(
+        dynamics, build_law(law, dynamics, scenario.gains.replace(epsilon=50.0)), scenario.build_reference(dynamics.n)
+    )
     sim = compile_simulator(problem_of(loop, "implicit", "adaptive"), name=f"bl_{law}_adaptive", cache_dir=cache)
     x0 = loop.initial_state(np.asarray(scenario.q0))
     res = sim.run(x0, horizon=0.02, dt=1e-3, rtol=DEFAULT_RTOL)

@@ -22,7 +22,7 @@ SCRIPT = r"""
 import json, sys
 import casadi as ca
 from pathlib import Path
-from codegen import build, emit, load
+from rled.codegen import build, emit, load
 kind, out, cache = sys.argv[1], Path(sys.argv[2]), Path(sys.argv[3])
 x = ca.SX.sym("x")
 expr = ca.sin(x) * 2 if kind == "sin" else ca.cos(x) * 3
@@ -36,8 +36,9 @@ EXPECTED = {"sin": 2 * np.sin(0.5), "cos": 3 * np.cos(0.5)}
 
 
 def _run(kind: str, tmp: Path, cache: Path) -> tuple[subprocess.CompletedProcess, dict | None]:
-    proc = subprocess.run([sys.executable, "-c", SCRIPT, kind, str(tmp / kind), str(cache)],
-                          capture_output=True, text=True, timeout=300)  # fmt: skip
+    proc = subprocess.run(
+        [sys.executable, "-c", SCRIPT, kind, str(tmp / kind), str(cache)], capture_output=True, text=True, timeout=300
+    )
     data = json.loads(proc.stdout.strip().splitlines()[-1]) if proc.returncode == 0 else None
     return proc, data
 
@@ -131,8 +132,13 @@ def test_unusable_cache_dir_warns_naming_the_variable_and_works_in_a_private_cac
     script = SCRIPT.replace("cache_dir=cache", "cache_dir=None")
     env = {**os.environ, "RLED_CACHE_DIR": str(bad)}
     try:
-        proc = subprocess.run([sys.executable, "-c", script, "sin", str(tmp_path / "sin"), str(bad)],
-                              capture_output=True, text=True, env=env, timeout=300)  # fmt: skip
+        proc = subprocess.run(
+            [sys.executable, "-c", script, "sin", str(tmp_path / "sin"), str(bad)],
+            capture_output=True,
+            text=True,
+            env=env,
+            timeout=300,
+        )
     finally:
         if kind == "read-only":
             bad.chmod(0o700)
@@ -148,7 +154,7 @@ def test_unusable_cache_dir_warns_naming_the_variable_and_works_in_a_private_cac
 def test_a_compiler_that_prints_nothing_is_named(tmp_path, monkeypatch):
     import casadi as ca
 
-    from codegen import CompilationError, build, emit
+    from rled.codegen import CompilationError, build, emit
 
     monkeypatch.setenv("CC", "/bin/false")
     x = ca.SX.sym("x")
@@ -157,7 +163,9 @@ def test_a_compiler_that_prints_nothing_is_named(tmp_path, monkeypatch):
         build(unit, cache_dir=tmp_path / "cache")
 
 
-LOADER_SCRIPT = SCRIPT.replace("from codegen import build, emit, load", "from codegen import build_and_load, emit").replace(
+LOADER_SCRIPT = SCRIPT.replace(
+    "from rled.codegen import build, emit, load", "from rled.codegen import build_and_load, emit"
+).replace(
     'built = build(unit, cache_dir=cache)\nvalue = float(load(unit, built)["u_f"](0.5))',
     'built, functions = build_and_load(unit, cache_dir=cache)\nvalue = float(functions["u_f"](0.5))',
 )
@@ -172,8 +180,12 @@ def test_intact_but_unloadable_cached_library_is_removed_and_rebuilt_once(tmp_pa
     cache = tmp_path / "cache"
 
     def run() -> tuple[subprocess.CompletedProcess, dict | None]:
-        proc = subprocess.run([sys.executable, "-c", LOADER_SCRIPT, "sin", str(tmp_path / "sin"), str(cache)],
-                              capture_output=True, text=True, timeout=300)  # fmt: skip
+        proc = subprocess.run(
+            [sys.executable, "-c", LOADER_SCRIPT, "sin", str(tmp_path / "sin"), str(cache)],
+            capture_output=True,
+            text=True,
+            timeout=300,
+        )
         return proc, (json.loads(proc.stdout.strip().splitlines()[-1]) if proc.returncode == 0 else None)
 
     proc, first = run()
@@ -201,7 +213,7 @@ def test_parallel_build_links_every_source_under_the_serial_key(tmp_path, monkey
     of the one-command build (a cache hit), and a failing source is reported by name."""
     import ctypes
 
-    from codegen.compiler import CompilationError, build_jobs, build_shared
+    from rled.codegen.compiler import CompilationError, build_jobs, build_shared
 
     sources = []
     for i, body in enumerate(("return 2.0 * x;", "return x * x + 1.0;", "return 0.25 - x;")):

@@ -8,31 +8,38 @@ log ends before the horizon with finite rows only.
 from __future__ import annotations
 
 import json
-import os
-import shutil
-import subprocess
-import sys
-from pathlib import Path
 
 import numpy as np
-
-def _rled(*args: str, cwd: Path) -> subprocess.CompletedProcess:
-    exe = shutil.which("rled", path=os.path.dirname(sys.executable)) or shutil.which("rled")
-    assert exe, "the rled console script is not installed next to this Python"
-    return subprocess.run([exe, *args], capture_output=True, text=True, timeout=900, cwd=cwd)
+from support import run_rled as _rled
 
 
 def test_divergence_names_the_law_and_keeps_what_completed(tmp_path):
     # Classical RK4 at dt = 0.5 ms (beyond its stability limit for L/R = 53 us): the full law still
     # tracks, the torque-level law diverges within 1 ms. (The exponential scheme is stable there.)
-    common = ["--scheme", "rk4", "--horizon", "0.05", "--dt", "5e-4", "--log-dt", "1e-3", "--no-halving", "--no-progress"]
+    common = [
+        "--scheme",
+        "rk4",
+        "--horizon",
+        "0.05",
+        "--dt",
+        "5e-4",
+        "--log-dt",
+        "1e-3",
+        "--no-halving",
+        "--no-progress",
+    ]
     proc = _rled("reproduce", "--out", "both", "--laws", "full", "torque_level", *common, cwd=tmp_path)
     assert proc.returncode == 2, proc.stderr
     line = proc.stderr.strip().splitlines()[-1]
     assert "law 'torque_level' diverged" in line and "full" in line and "both" in line, line
     out = tmp_path / "both"
     names = {p.name for p in out.iterdir()}
-    assert {"timeseries_full.npz", "timeseries_torque_level_partial.npz", "divergence.json", "rled-manifest.json"} <= names
+    assert {
+        "timeseries_full.npz",
+        "timeseries_torque_level_partial.npz",
+        "divergence.json",
+        "rled-manifest.json",
+    } <= names
     info = json.loads((out / "divergence.json").read_text())
     assert info["diverged"]["law"] == "torque_level" and info["diverged"]["completed_laws"] == ["full"]
     assert set(info["laws"]) == {"full"}

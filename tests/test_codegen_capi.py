@@ -1,4 +1,4 @@
-"""codegen.capi against independent oracles.
+"""rled.codegen.capi against independent oracles.
 
 Oracles: a toy control law (n = 2) written here from small CasADi expressions, with the same
 interface as the controllers' laws, evaluated symbolically and advanced by explicit Euler in
@@ -21,20 +21,17 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from codegen.build import FLOAT_STRICT_FLAGS, build, check_no_heap
-from codegen.capi import CapiUnit, StubPlant, emit_capi
-from codegen.compiler import STRICT_FLAGS, build_executable, find_compiler
-from codegen.nonnull import drop_null_tests
+from rled.codegen.capi import CapiUnit, StubPlant, emit_capi
+from rled.codegen.compiler import STRICT_FLAGS, build_executable, find_compiler
+from rled.codegen.host_build import FLOAT_STRICT_FLAGS, build, check_no_heap
+from rled.codegen.nonnull import drop_null_tests
 
 REALS = ("double", "float")
 TOLERANCE = {"double": 1e-12, "float": 1e-4}
-SANITIZE = ("-O1", "-g", "-fsanitize=address,undefined", "-fno-omit-frame-pointer",
-            "-fno-sanitize-recover=all")  # fmt: skip
+SANITIZE = ("-O1", "-g", "-fsanitize=address,undefined", "-fno-omit-frame-pointer", "-fno-sanitize-recover=all")
 
 
-@pytest.fixture(autouse=True)
-def _private_cache(tmp_path, monkeypatch):
-    monkeypatch.setenv("RLED_CACHE_DIR", str(tmp_path / "cache"))
+pytestmark = pytest.mark.usefixtures("private_cache")
 
 
 @dataclass(frozen=True)
@@ -66,11 +63,11 @@ def make_toy_law() -> ToyLaw:
     robust = 0.05 * ca.if_else(ns > 1e-2, s / ns, s / 1e-2)
     i_d = (
         (inertia / kt) * (ddqd + lam * de + 10 * ca.mtimes(gain, s))
-        + robust + nu + 0.01 * alpha * ca.sin(q) * ca.cos(dq)
-    )  # fmt: skip
-    di_d = (inertia / kt) * dddqd + 0.01 * alpha * ca.cos(q) * dq + 1e-3 * ca.sign(s) * ca.sqrt(
-        ca.fabs(s) + 1
+        + robust
+        + nu
+        + 0.01 * alpha * ca.sin(q) * ca.cos(dq)
     )
+    di_d = (inertia / kt) * dddqd + 0.01 * alpha * ca.cos(q) * dq + 1e-3 * ca.sign(s) * ca.sqrt(ca.fabs(s) + 1)
     i_tilde = current - i_d
     u = r_arm * i_d + ke * dq - kc * i_tilde + 1e-3 * ca.tanh(i_tilde)
     dxc = ca.vertcat(0.5 * e, 0.1 * ca.dot(s, ca.sin(q)))
@@ -103,8 +100,7 @@ def bind(unit: CapiUnit, library: Path):
     p = unit.prefix
     ptr = ctypes.POINTER(real)
     getattr(lib, f"{p}_init").argtypes = [ctypes.c_void_p, ptr, ptr]
-    getattr(lib, f"{p}_step").argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, real,
-                                          ptr]  # fmt: skip
+    getattr(lib, f"{p}_step").argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, real, ptr]
     for acc in ("Id", "dId", "Itilde", "xc"):
         getattr(lib, f"{p}_{acc}").restype = ptr
         getattr(lib, f"{p}_{acc}").argtypes = [ctypes.c_void_p]
@@ -193,15 +189,19 @@ def test_capi_step_matches_symbolic_euler(capi):
 
 
 def test_example_takes_period_steps_and_motor_constants(tmp_path):
-    motors = type("Motors", (), {"L": [5e-5, 6e-5], "R": [1.0, 1.1], "Ke": [16.5, 14.5],
-                                 "KN": [16.5, 14.5]})()  # fmt: skip
+    motors = type("Motors", (), {"L": [5e-5, 6e-5], "R": [1.0, 1.1], "Ke": [16.5, 14.5], "KN": [16.5, 14.5]})()
     plant = StubPlant.from_motors(motors, inertia=[37.2, 8.3], substeps=50)
     unit = emit_capi(make_toy_law(), tmp_path, plant=plant, dt=1e-4, steps=321)
     example = unit.example.read_text()
-    for piece in ("#define EXAMPLE_DT 0.0001 ", "#define EXAMPLE_STEPS 321L ",
-                  "#define STUB_PLANT_SUBSTEPS 50 ", "STUB_KT[TOY_FULL_N] = {16.5, 14.5};",
-                  "STUB_L[TOY_FULL_N] = {5e-05, 6e-05};", "STUB_J[TOY_FULL_N] = {37.2, 8.3};"):
-        assert piece in example, piece  # fmt: skip
+    for piece in (
+        "#define EXAMPLE_DT 0.0001 ",
+        "#define EXAMPLE_STEPS 321L ",
+        "#define STUB_PLANT_SUBSTEPS 50 ",
+        "STUB_KT[TOY_FULL_N] = {16.5, 14.5};",
+        "STUB_L[TOY_FULL_N] = {5e-05, 6e-05};",
+        "STUB_J[TOY_FULL_N] = {37.2, 8.3};",
+    ):
+        assert piece in example, piece
     assert "STEPS ?= 321\n" in unit.makefile.read_text()
     with pytest.raises(ValueError, match="dt=0"):
         emit_capi(make_toy_law(), tmp_path, dt=0)
@@ -212,8 +212,7 @@ def test_regeneration_is_byte_identical(tmp_path):
     b = emit_capi(make_toy_law(), tmp_path / "b", real="float")
     names = sorted(p.name for p in a.out_dir.iterdir())
     assert names == sorted(p.name for p in b.out_dir.iterdir())
-    assert names == ["Makefile", "example_main.c", "toy_full.c", "toy_full.h",
-                     "toy_full_casadi.c", "toy_full_casadi.h"]  # fmt: skip
+    assert names == ["Makefile", "example_main.c", "toy_full.c", "toy_full.h", "toy_full_casadi.c", "toy_full_casadi.h"]
     for name in names:
         assert (a.out_dir / name).read_bytes() == (b.out_dir / name).read_bytes(), name
 
@@ -224,13 +223,13 @@ def test_example_loop_builds_with_make_and_runs(capi):
         pytest.skip("`make` is not installed: the generated Makefile cannot be exercised")
     env = {**os.environ, "CC": find_compiler()}
     env.pop("CFLAGS", None)
-    built = subprocess.run([make, "-C", str(capi.out_dir)], env=env, capture_output=True,
-                           text=True)  # fmt: skip
+    built = subprocess.run([make, "-C", str(capi.out_dir)], env=env, capture_output=True, text=True)
     assert built.returncode == 0, built.stdout + built.stderr
     assert "-Werror -pedantic" in built.stdout
     assert ("-Wdouble-promotion" in built.stdout) == (capi.real == "float")
-    ran = subprocess.run([make, "-s", "-C", str(capi.out_dir), "run", "STEPS=1500"], env=env,
-                         capture_output=True, text=True, timeout=60)  # fmt: skip
+    ran = subprocess.run(
+        [make, "-s", "-C", str(capi.out_dir), "run", "STEPS=1500"], env=env, capture_output=True, text=True, timeout=60
+    )
     assert ran.returncode == 0, ran.stdout + ran.stderr
     summary = dict(re.findall(r"(\w+)=(\S+)", ran.stdout))
     assert summary["status"] == "ok" and summary["steps"] == "1500"
@@ -307,8 +306,11 @@ int main(void) {
 
 
 def run_sanitized(cmd: list) -> subprocess.CompletedProcess:
-    env = {**os.environ, "ASAN_OPTIONS": "detect_leaks=1:halt_on_error=1",
-           "UBSAN_OPTIONS": "halt_on_error=1:print_stacktrace=1"}  # fmt: skip
+    env = {
+        **os.environ,
+        "ASAN_OPTIONS": "detect_leaks=1:halt_on_error=1",
+        "UBSAN_OPTIONS": "halt_on_error=1:print_stacktrace=1",
+    }
     args = [str(c) for c in cmd]
     return subprocess.run(args, env=env, capture_output=True, text=True, timeout=60)
 
@@ -334,13 +336,9 @@ def test_sanitizers_catch_planted_bugs(tmp_path):
 def test_step_is_clean_under_asan_and_ubsan(capi, tmp_path):
     huge = "1e38" if capi.real == "float" else "1e300"
     harness = tmp_path / "harness.c"
-    harness.write_text(
-        HARNESS.replace("@P@", capi.prefix).replace("@UP@", capi.prefix.upper())
-        .replace("@HUGE@", huge)
-    )  # fmt: skip
+    harness.write_text(HARNESS.replace("@P@", capi.prefix).replace("@UP@", capi.prefix.upper()).replace("@HUGE@", huge))
     flags = [*STRICT_FLAGS, *(FLOAT_STRICT_FLAGS if capi.real == "float" else ()), *SANITIZE]
-    exe = build_executable([harness, *capi.sources], tmp_path / "harness", flags=flags,
-                           include_dirs=[capi.out_dir])  # fmt: skip
+    exe = build_executable([harness, *capi.sources], tmp_path / "harness", flags=flags, include_dirs=[capi.out_dir])
     proc = run_sanitized([exe])
     assert proc.returncode == 0, proc.stdout + proc.stderr
     assert "runtime error" not in proc.stderr and "Sanitizer" not in proc.stderr, proc.stderr
@@ -380,8 +378,12 @@ def test_capi_takes_positions_from_the_step_function(tmp_path):
         assert getattr(lib, f"{p}_step")(state, ctypes.byref(m), ctypes.byref(r), dt, u) == 0
         out = law.step(*meas, *ref, xc)  # the original order is the oracle
         xc = xc + dt * np.asarray(out[1]).ravel()
-        worst = max(worst, rel_err(u[:], out[0]), rel_err(getattr(lib, f"{p}_Itilde")(state)[:n], out[4]),
-                    rel_err(getattr(lib, f"{p}_xc")(state)[: unit.nxc], xc))  # fmt: skip
+        worst = max(
+            worst,
+            rel_err(u[:], out[0]),
+            rel_err(getattr(lib, f"{p}_Itilde")(state)[:n], out[4]),
+            rel_err(getattr(lib, f"{p}_xc")(state)[: unit.nxc], xc),
+        )
     assert worst <= TOLERANCE["double"], worst
 
 

@@ -21,23 +21,23 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from codegen import compiler
-from codegen.build import (
+from rled.codegen import compiler
+from rled.codegen.compiler import (
+    STRICT_FLAGS,
+    CompilationError,
+    CompilerNotFoundError,
+    compile_object,
+)
+from rled.codegen.emitter import MATH_FUNCTIONS, emit, postprocess, void_unused_parameters
+from rled.codegen.host_build import (
     FLOAT_STRICT_FLAGS,
     HeapAllocationError,
     build,
     check_no_heap,
     load,
 )
-from codegen.compiler import (
-    STRICT_FLAGS,
-    CompilationError,
-    CompilerNotFoundError,
-    compile_object,
-)
-from codegen.emit import MATH_FUNCTIONS, emit, postprocess, void_unused_parameters
 
-build_mod = importlib.import_module("codegen.build")  # the package re-exports a function named build
+build_mod = importlib.import_module("rled.codegen.host_build")
 
 log = logging.getLogger(__name__)
 
@@ -45,10 +45,7 @@ REALS = ("double", "float")
 TOLERANCE = {"double": 1e-12, "float": 1e-4}
 
 
-@pytest.fixture(autouse=True)
-def _private_cache(tmp_path, monkeypatch):
-    """Every test compiles into its own cache, so cache hits are the test's own doing."""
-    monkeypatch.setenv("RLED_CACHE_DIR", str(tmp_path / "cache"))
+pytestmark = pytest.mark.usefixtures("private_cache")
 
 
 def make_functions() -> list[ca.Function]:
@@ -59,7 +56,7 @@ def make_functions() -> list[ca.Function]:
     z = ca.mtimes(A, x) + ca.sin(y) * ca.cos(x[0]) + ca.sqrt(ca.fabs(y) + 0.1) * ca.sign(x)
     w = (
         ca.if_else(x[0] > 0.5, ca.norm_2(x), 1e-3 * y[1])
-        + ca.exp(-x[1] ** 2)
+        + ca.exp(-(x[1] ** 2))
         + ca.atan2(x[0], y[0])
         + ca.fmax(x[0], y[1])
         + ca.tanh(y[0]) / 3.0
@@ -72,8 +69,7 @@ def make_functions() -> list[ca.Function]:
         "mx",
         [v, M],
         [
-            ca.mtimes(M, v) * ca.norm_2(v)
-            + ca.if_else(ca.norm_1(v) > 1, ca.sqrt(ca.fabs(v)), ca.sign(v) * 0.1),
+            ca.mtimes(M, v) * ca.norm_2(v) + ca.if_else(ca.norm_1(v) > 1, ca.sqrt(ca.fabs(v)), ca.sign(v) * 0.1),
             ca.solve(ca.mtimes(M.T, M) + B, v),
             ca.norm_inf(v) + ca.mmax(v) + ca.dot(v, ca.cos(v)),
         ],
@@ -104,8 +100,7 @@ def test_emit_describes_unit_and_sizes_are_in_the_header(tmp_path):
     header = unit.header.read_text()
     assert header.count("#ifndef TOY_H_INCLUDED") == 1
     for f in unit.functions:
-        for kind, value in (("SZ_ARG", f.sz_arg), ("SZ_RES", f.sz_res), ("SZ_IW", f.sz_iw),
-                            ("SZ_W", f.sz_w)):  # fmt: skip
+        for kind, value in (("SZ_ARG", f.sz_arg), ("SZ_RES", f.sz_res), ("SZ_IW", f.sz_iw), ("SZ_W", f.sz_w)):
             assert f"#define {f.name.upper()}_{kind} {value}\n" in header
     mx = unit.function("mx")
     assert mx.name_in == ("v", "M") and mx.nnz_in == (3, 9) and mx.sz_w > 0
@@ -133,8 +128,7 @@ def test_raw_casadi_float_output_fails_the_float_flags(tmp_path):
         gen.add(f)
     gen.generate(str(tmp_path) + "/")
     with pytest.raises(CompilationError, match="double-promotion|unused parameter"):
-        compile_object(tmp_path / "raw.c", tmp_path / "raw.o",
-                       flags=[*STRICT_FLAGS, *FLOAT_STRICT_FLAGS])  # fmt: skip
+        compile_object(tmp_path / "raw.c", tmp_path / "raw.o", flags=[*STRICT_FLAGS, *FLOAT_STRICT_FLAGS])
 
 
 def test_regeneration_is_byte_identical_and_path_free(tmp_path):
@@ -155,12 +149,13 @@ def test_regeneration_in_another_process_is_byte_identical(tmp_path):
     script = (
         "import sys; sys.path.insert(0, sys.argv[1])\n"
         "from test_codegen_emit import make_functions\n"
-        "from codegen.emit import emit\n"
+        "from rled.codegen.emitter import emit\n"
         "emit(make_functions(), sys.argv[2], prefix='toy', real='float')\n"
     )
     env = {**os.environ, "PYTHONHASHSEED": "12345"}
-    subprocess.run([sys.executable, "-c", script, str(Path(__file__).parent),
-                    str(tmp_path / "there")], env=env, check=True)  # fmt: skip
+    subprocess.run(
+        [sys.executable, "-c", script, str(Path(__file__).parent), str(tmp_path / "there")], env=env, check=True
+    )
     for path in (here.source, here.header):
         assert path.read_bytes() == (tmp_path / "there" / path.name).read_bytes()
 
@@ -182,7 +177,7 @@ def test_round_trip_matches_symbolic(tmp_path, real):
         c = compiled["toy_" + f.name().removeprefix("toy_")]
         for _ in range(50):
             args = random_inputs(f, rng)
-            for expect, got in zip(f.call(args), c.call(args)):
+            for expect, got in zip(f.call(args), c.call(args), strict=False):
                 e, g = np.asarray(expect).ravel(), np.asarray(got).ravel()
                 rel = np.max(np.abs(g - e)) / max(np.max(np.abs(e)), 1e-300)
                 worst = max(worst, rel)
@@ -231,12 +226,11 @@ def _free() -> ca.Function:
         (lambda: make_functions()[0], {}, TypeError, "list"),
         (lambda: make_functions()[:1], {"prefix": "1toy"}, ValueError, "'1toy'"),
         (lambda: {"bad name": make_functions()[0]}, {}, ValueError, "'bad name'"),
-        (lambda: {"f": make_functions()[2], "f_work": make_functions()[2]}, {}, ValueError,
-         "toy_f_work"),
+        (lambda: {"f": make_functions()[2], "f_work": make_functions()[2]}, {}, ValueError, "toy_f_work"),
         (lambda: [_free()], {}, ValueError, "free"),
         (lambda: {"f0": make_functions()[0]}, {}, ValueError, "internal symbol"),
     ],
-)  # fmt: skip
+)
 def test_bad_input_names_the_value(tmp_path, functions, kwargs, error, match):
     functions = functions() if callable(functions) else functions
     with pytest.raises(error, match=match):
@@ -268,8 +262,7 @@ def test_missing_compiler_names_the_fix(tmp_path, monkeypatch, how):
 def test_heap_audit_catches_malloc(tmp_path):
     src = tmp_path / "leaky.c"
     src.write_text(
-        "#include <stdlib.h>\n"
-        "double* leaky(int n) { double* p = malloc((size_t)n * sizeof *p); return p; }\n"
+        "#include <stdlib.h>\ndouble* leaky(int n) { double* p = malloc((size_t)n * sizeof *p); return p; }\n"
     )
     with pytest.raises(HeapAllocationError, match="malloc"):
         check_no_heap(src)
@@ -289,9 +282,19 @@ def test_float_postprocessing_rewrites_code_only():
     )
     out = postprocess(code, "float")
     assert "/* 1.5 stays, sin(x) stays */" in out and '"2.5 sqrt("' in out
-    expected = ("1.5000000000000000e+00f;", "(2.f*a3)", "1e-3f;", ".5f;", "a5=3;", "a6=a1e5;",
-                "sqrtf( a0)", "sinf(a1)", "casadi_fabs(a2)", "fmaxf(a0,a1)",
-                "x[10]=0;")  # fmt: skip
+    expected = (
+        "1.5000000000000000e+00f;",
+        "(2.f*a3)",
+        "1e-3f;",
+        ".5f;",
+        "a5=3;",
+        "a6=a1e5;",
+        "sqrtf( a0)",
+        "sinf(a1)",
+        "casadi_fabs(a2)",
+        "fmaxf(a0,a1)",
+        "x[10]=0;",
+    )
     for piece in expected:
         assert piece in out, piece
     assert postprocess(code, "double") == code

@@ -4,26 +4,21 @@ decides by comparing strings against a law or robot name outside the registries.
 from __future__ import annotations
 
 import importlib
-import pkgutil
 import re
 from pathlib import Path
 
 import pytest
+from support import rled_modules
 
-import controllers
-import robot_models
+from rled import controllers, robot_models
 
 ROOT = Path(__file__).resolve().parent.parent
 PACKAGES = ("robot_models", "controllers", "codegen", "studies")
 
 
 def _modules() -> list[str]:
-    names = []
-    for package in PACKAGES:
-        names.append(package)
-        path = [str(ROOT / package)]
-        names += [f"{package}.{m.name}" for m in pkgutil.iter_modules(path)]
-    return sorted(names)
+    """Every module of the installed ``rled`` package, sub-packages included."""
+    return sorted(name for name in rled_modules() if not name.endswith("__main__"))
 
 
 def test_every_name_in_every_all_exists():
@@ -41,10 +36,12 @@ def test_every_name_in_every_all_exists():
             problems.append(f"{module_name}.__all__ repeats names")
         namespace: dict[str, object] = {}
         try:
-            exec(f"from {module_name} import *", namespace)  # noqa: S102 - the star import itself must work
-        except Exception as exc:  # noqa: BLE001 - reported with the module's name
+            exec(f"from {module_name} import *", namespace)
+        except Exception as exc:
             problems.append(f"from {module_name} import * fails: {exc!r}")
-    assert {"controllers", "controllers.certification", "robot_models", "codegen"} <= set(checked), checked
+    assert {"rled.controllers", "rled.controllers.certification", "rled.robot_models", "rled.codegen"} <= set(
+        checked
+    ), checked
     assert not problems, "\n".join(problems)
 
 
@@ -55,7 +52,7 @@ def _comparison_patterns(names: list[str]) -> list[re.Pattern]:
     return [
         re.compile(rf"(?:==|!=)\s*{literal}"),  # x == "full"
         re.compile(rf"{literal}\s*(?:==|!=|\bin\b|\bnot\s+in\b)"),  # "full" == x, "full" in laws
-        re.compile(rf"\bin\s*[\(\[\{{][^\)\]\}}]*{literal}"),  # x in ("full", ...)
+        re.compile(rf"^(?!\s*for\b).*\bin\s*[\(\[\{{][^\)\]\}}]*{literal}"),  # x in ("full", ...), not a for loop
         re.compile(rf"startswith\(\s*\(?\s*{literal}"),  # x.startswith("torque_level")
     ]
 
@@ -77,24 +74,37 @@ def test_the_name_check_catches_comparisons():
     ]
     for line in flagged:
         assert _hits(line, patterns), line
-    for line in ['LAWS["full"]', 'build(LAWS["torque_level" + suffix])', 'x = {"two_link_benchmark": f}']:
+    for line in [
+        'for law in ("full", "simplified"):',
+        'LAWS["full"]',
+        'build(LAWS["torque_level" + suffix])',
+        'x = {"two_link_benchmark": f}',
+    ]:
         assert not _hits(line, patterns), line
 
 
-def test_no_comparison_against_law_or_robot_names_outside_the_registries():
-    names = list(controllers.law_names()) + robot_models.list_robots()
-    patterns = _comparison_patterns(names)
+def _registered_names() -> list[str]:
+    """Every name a registry or enum owns: laws, robots, schemes, modes, switchings, reference kinds."""
+    from rled.codegen import Scheme, Switching
+    from rled.controllers import Mode, ReferenceKind
+
+    enums = [m.value for kind in (Scheme, Mode, Switching, ReferenceKind) for m in kind]
+    return list(controllers.law_names()) + robot_models.list_robots() + enums
+
+
+def test_no_comparison_against_registered_names_outside_the_registries():
+    patterns = _comparison_patterns(_registered_names())
     found = []
-    for package in PACKAGES:
-        for path in sorted((ROOT / package).rglob("*.py")):
+    for folder in (*PACKAGES, "benchmarks"):
+        for path in sorted((ROOT / folder).rglob("*.py")):
             for line in _hits(path.read_text(encoding="utf-8"), patterns):
                 found.append(f"{path.relative_to(ROOT)}: {line}")
-    assert not found, "decide by the registries' properties, not by names:\n" + "\n".join(found)
+    assert not found, "decide by the registries' properties or enum members, not by names:\n" + "\n".join(found)
 
 
 def test_a_factory_error_is_not_reported_as_a_bad_override(monkeypatch):
     """Only the override names are checked against the factory; its own errors pass unchanged."""
-    from robot_models import catalogue
+    from rled.robot_models import catalogue
 
     def broken(load_mass: float = 1.0):
         raise TypeError("inner defect of the factory")
@@ -115,7 +125,7 @@ def test_velocity_like_inputs_share_names(derived_robot):
 
 def test_the_cli_resolves_a_robot_once(monkeypatch, tmp_path):
     """``rled simulate --epsilon`` loads and derives its robot once and passes the Dynamics down."""
-    from studies.cli import main
+    from rled.studies.cli import main
 
     monkeypatch.setenv("RLED_CACHE_DIR", str(tmp_path / "cache"))
     calls = {"load_robot": 0, "derive": 0}
@@ -127,7 +137,21 @@ def test_the_cli_resolves_a_robot_once(monkeypatch, tmp_path):
             return _original(*args, **kwargs)
 
         monkeypatch.setattr(robot_models, name, counted)
-    rc = main(["simulate", "--robot", "two_link_benchmark", "--laws", "torque_level", "--epsilon", "200",
-               "--horizon", "0.002", "--out", str(tmp_path / "sim"), "--no-progress"])
+    rc = main(
+        [
+            "simulate",
+            "--robot",
+            "two_link_benchmark",
+            "--laws",
+            "torque_level",
+            "--epsilon",
+            "200",
+            "--horizon",
+            "0.002",
+            "--out",
+            str(tmp_path / "sim"),
+            "--no-progress",
+        ]
+    )
     assert rc == 0
     assert calls == {"load_robot": 1, "derive": 1}

@@ -16,8 +16,8 @@ import pinocchio as pin
 import pytest
 from scipy.integrate import solve_ivp
 
-import controllers
-from controllers import Gains
+from rled import controllers
+from rled.controllers import Gains
 
 # --- Section IV of the paper, typed in from PAPER_NOTES.md (not imported from the code) --------
 G = 9.81
@@ -25,9 +25,7 @@ KAPPA, GAMMA2, GAMMA_J, SIGMA = 8.0, 10.0, 15.0, 0.2
 GAMMA = math.sqrt(GAMMA2)
 ETA = np.array([1e-11, 1e-6, 1e-6])
 DELTA_HAT0 = np.array([8e-5, 1.0, 10.0])
-ALPHA_HAT0 = np.array(
-    [1.0657, 0.3575, 0.1888, 0.1051, 2.1869, 2.2911, 1.2297, 0.4125, 0.2179, 0.1213, 2.5234, 2.6434]
-)
+ALPHA_HAT0 = np.array([1.0657, 0.3575, 0.1888, 0.1051, 2.1869, 2.2911, 1.2297, 0.4125, 0.2179, 0.1213, 2.5234, 2.6434])
 TRUE_L, TRUE_R, TRUE_KE, TRUE_KN = np.full(2, 8e-5), np.full(2, 1.5), np.array([25.05, 21.07]), np.array([25.05, 21.07])
 L0, R0, KE0, KN0 = np.full(2, 5e-5), np.full(2, 1.0), np.array([16.53, 14.54]), np.array([16.53, 14.54])
 J_ROTOR = np.array([4.77, 3.58])
@@ -56,7 +54,14 @@ def phi_27(q: np.ndarray, v: np.ndarray, a: np.ndarray) -> np.ndarray:
     c2, s2 = math.cos(q[1]), math.sin(q[1])
     return np.array(
         [
-            [a[0], 0.0, a[1], c2 * (2 * a[0] + a[1]) - s2 * (v[1] ** 2 + 2 * v[0] * v[1]), G * math.cos(q[0]), G * math.cos(q[0] + q[1])],
+            [
+                a[0],
+                0.0,
+                a[1],
+                c2 * (2 * a[0] + a[1]) - s2 * (v[1] ** 2 + 2 * v[0] * v[1]),
+                G * math.cos(q[0]),
+                G * math.cos(q[0] + q[1]),
+            ],
             [0.0, a[1], a[0], c2 * a[0] + s2 * v[0] ** 2, 0.0, G * math.cos(q[0] + q[1])],
         ]
     )
@@ -233,8 +238,12 @@ def test_simplified_differs_from_full_by_feedforward_derivative_only(derived_rob
         np.testing.assert_allclose(dxf[full.state_slice("nu")], -2 * GAMMA * (nu + GAMMA2 * q_err), rtol=1e-12)
         ddf, dds = dxf[full.state_slice("delta_hat")], dxs[simple.state_slice("delta_hat")]
         nI = np.linalg.norm(Itilde)
-        np.testing.assert_allclose(ddf, ETA * [np.linalg.norm(dId), np.linalg.norm(Id), np.linalg.norm(x["dqd"])] * nI, rtol=1e-9)
-        np.testing.assert_allclose(dds, ETA * [np.linalg.norm(dIm), np.linalg.norm(Id), np.linalg.norm(x["dqd"])] * nI, rtol=1e-9)
+        np.testing.assert_allclose(
+            ddf, ETA * [np.linalg.norm(dId), np.linalg.norm(Id), np.linalg.norm(x["dqd"])] * nI, rtol=1e-9
+        )
+        np.testing.assert_allclose(
+            dds, ETA * [np.linalg.norm(dIm), np.linalg.norm(Id), np.linalg.norm(x["dqd"])] * nI, rtol=1e-9
+        )
         np.testing.assert_array_equal(ddf[1:], dds[1:])
         assert ddf[0] != dds[0]
 
@@ -264,7 +273,7 @@ def test_boundary_layer(two_link, kind):
         np.testing.assert_allclose(u, plain, rtol=1e-14, atol=1e-13)
         # Small epsilon and |I~_i| > epsilon: identical to the sgn law.
         assert np.all(np.abs(Itilde) > eps)
-        for a, b in zip(evaluate(thin.step, *args_of(x)), evaluate(sgn_law.step, *args_of(x))):
+        for a, b in zip(evaluate(thin.step, *args_of(x)), evaluate(sgn_law.step, *args_of(x)), strict=False):
             np.testing.assert_allclose(a, b, rtol=1e-14, atol=1e-12)
         # Inside the layer (joint 0) and outside it (joint 1): pi(I~) = (I~_0/eps, sgn I~_1).
         c = rng.uniform(-0.95, 0.95)
@@ -292,7 +301,7 @@ def test_step_equals_step_switched_with_switching(two_link, epsilon):
         Itilde = evaluate(law.step, *args_of(x))[OUT["Itilde"]]
         expected = np.sign(Itilde) if epsilon is None else np.clip(Itilde / epsilon, -1, 1)
         np.testing.assert_array_equal(s, expected)
-        for a, b in zip(evaluate(law.step, *args_of(x)), evaluate(law.step_switched, *args_of(x), s)):
+        for a, b in zip(evaluate(law.step, *args_of(x)), evaluate(law.step_switched, *args_of(x), s), strict=False):
             np.testing.assert_allclose(a, b, rtol=1e-14, atol=1e-12)
 
 
@@ -327,7 +336,9 @@ def test_two_link_Id_equals_hand_computation_with_27(two_link):
 @pytest.mark.parametrize("voltage", ["velocity", "desired_velocity", "resistive"])
 def test_torque_level_voltages_by_hand(two_link, voltage):
     law = controllers.torque_level(two_link, Gains.paper(), voltage=voltage)
-    by_name = controllers.build_law("torque_level" if voltage == "velocity" else f"torque_level_{voltage}", two_link, Gains.paper())
+    by_name = controllers.build_law(
+        "torque_level" if voltage == "velocity" else f"torque_level_{voltage}", two_link, Gains.paper()
+    )
     assert law.nxc == 2 + 12 and [p for p, _, _ in law.state_layout] == ["nu", "alpha_hat"]
     rng = np.random.default_rng(4)
     for _ in range(5):
@@ -404,11 +415,18 @@ def test_closed_loop_uses_true_plant_and_nominal_law(derived_robot, robot_name, 
     motors = arm_motors(robot_name, n)
     law = getattr(controllers, kind)(dyn, gains_for(robot_name, n))
     lower, upper = robot.position_limits()
-    ref = controllers.paper_reference() if robot_name == "two_link_benchmark" else controllers.sinusoid_reference(0.5 * (lower + upper))
+    ref = (
+        controllers.paper_reference()
+        if robot_name == "two_link_benchmark"
+        else controllers.sinusoid_reference(0.5 * (lower + upper))
+    )
     loop = controllers.closed_loop(dyn, law, ref)
     model = robot.model
     data = model.createData()
-    np.testing.assert_allclose(model.armature, J_ROTOR if robot_name == "two_link_benchmark" else np.where(np.arange(n) < ARM_LARGE[robot_name], 1.0, 0.2))
+    np.testing.assert_allclose(
+        model.armature,
+        J_ROTOR if robot_name == "two_link_benchmark" else np.where(np.arange(n) < ARM_LARGE[robot_name], 1.0, 0.2),
+    )
     rng = np.random.default_rng(7)
     for t in (0.3, 1.7):
         inputs = random_inputs(rng, law, lower, upper)
@@ -461,11 +479,11 @@ def test_laws_build_for_arms_and_are_finite(derived_robot, robot_name, law_name)
     for _ in range(3):
         x = random_inputs(rng, law, lower, upper)
         outputs = evaluate(law.step, *args_of(x))
-        for name, value, size in zip(OUT, outputs, (n, law.nxc, n, n, n)):
+        for name, value, size in zip(OUT, outputs, (n, law.nxc, n, n, n), strict=False):
             assert value.shape == (size,), name
             assert np.all(np.isfinite(value)), name
         s = evaluate(law.switching, *args_of(x))[0]
-        for a, b in zip(outputs, evaluate(law.step_switched, *args_of(x), s)):
+        for a, b in zip(outputs, evaluate(law.step_switched, *args_of(x), s), strict=False):
             np.testing.assert_allclose(a, b, rtol=1e-13, atol=1e-12)
 
 

@@ -28,7 +28,6 @@ import json
 import os
 import shutil
 import subprocess
-import sys
 import tempfile
 import threading
 import venv
@@ -41,13 +40,17 @@ ROOT = Path(__file__).resolve().parent.parent
 
 pytestmark = [
     pytest.mark.fresh_install,
-    pytest.mark.skipif(os.environ.get("RLED_SKIP_FRESH_INSTALL") == "1", reason="RLED_SKIP_FRESH_INSTALL=1 (CI runs it)"),
+    pytest.mark.skipif(
+        os.environ.get("RLED_SKIP_FRESH_INSTALL") == "1", reason="RLED_SKIP_FRESH_INSTALL=1 (CI runs it)"
+    ),
 ]
 
 
 def _run(cmd: list[str], cwd: Path, env: dict[str, str], timeout: float = 1200) -> subprocess.CompletedProcess:
     proc = subprocess.run(cmd, capture_output=True, text=True, cwd=cwd, env=env, timeout=timeout)
-    assert proc.returncode == 0, f"{' '.join(cmd)} failed (exit {proc.returncode}):\n{proc.stdout[-3000:]}\n{proc.stderr[-3000:]}"
+    assert proc.returncode == 0, (
+        f"{' '.join(cmd)} failed (exit {proc.returncode}):\n{proc.stdout[-3000:]}\n{proc.stderr[-3000:]}"
+    )
     return proc
 
 
@@ -57,20 +60,27 @@ def _fresh_install_and_first_commands(tmp_path: Path) -> None:
     source.mkdir()
     for name in ("pyproject.toml", "README.md"):
         shutil.copy2(ROOT / name, source / name)
-    for package in ("robot_models", "controllers", "codegen", "studies"):
+    for package in ("rled", "robot_models", "controllers", "codegen", "studies"):
         shutil.copytree(ROOT / package, source / package, ignore=shutil.ignore_patterns("__pycache__"))
     env_dir = tmp_path / "venv"
     venv.create(env_dir, with_pip=True, system_site_packages=False)
     py = env_dir / "bin" / "python"
     rled = env_dir / "bin" / "rled"
     env["PATH"] = f"{env_dir / 'bin'}{os.pathsep}{env.get('PATH', '')}"
-    _run([str(py), "-m", "pip", "install", "-q", "--no-compile", "--disable-pip-version-check", "."], cwd=source, env=env)
+    _run(
+        [str(py), "-m", "pip", "install", "-q", "--no-compile", "--disable-pip-version-check", "."], cwd=source, env=env
+    )
     probe = subprocess.run([str(py), "-c", "import pytest"], capture_output=True, text=True, env=env)
     assert probe.returncode != 0, "the fresh environment has pytest: it is not the README's install"
+    # One distinctive import name: the distribution puts nothing into site-packages but rled itself.
+    listing = _run([str(py), "-c", _TOP_LEVEL], cwd=tmp_path, env=env)
+    assert json.loads(listing.stdout) == ["rled"], listing.stdout
 
     work = tmp_path / "work"  # not the checkout: the installed package must not see the sources
     work.mkdir()
-    sim = _run([str(rled), "simulate", "--robot", "ur5", "--laws", "full", "--horizon", "0.05", "--no-progress"], work, env)
+    sim = _run(
+        [str(rled), "simulate", "--robot", "ur5", "--laws", "full", "--horizon", "0.05", "--no-progress"], work, env
+    )
     assert "full" in sim.stdout and (work / "rled-simulate" / "metrics.json").is_file()
     metrics = json.loads((work / "rled-simulate" / "metrics.json").read_text())
     assert set(metrics["laws"]) == {"full"}
@@ -82,6 +92,22 @@ def _fresh_install_and_first_commands(tmp_path: Path) -> None:
     names = {p.name for p in (work / "panda_full").iterdir()}
     assert {"Makefile", "example_main.c", "rled-manifest.json"} <= names
     assert any(n.endswith("_casadi.c") for n in names)
+
+
+_TOP_LEVEL = """
+import json, sys
+from importlib.metadata import distribution
+from pathlib import Path
+site = Path(sys.prefix).resolve()
+tops = set()
+for f in distribution("rled").files:
+    parts = Path(f).parts
+    if parts[0] == ".." or parts[0].endswith((".dist-info", ".pth")):
+        continue  # the console script in bin/, the distribution's own metadata
+    tops.add(parts[0].removesuffix(".py"))
+print(json.dumps(sorted(tops)))
+"""
+"""Prints the top-level names the installed distribution put into site-packages (from its RECORD)."""
 
 
 _OUTCOME: Future = Future()
@@ -98,7 +124,7 @@ def start_in_background() -> None:
         try:
             _fresh_install_and_first_commands(tmp)
             _OUTCOME.set_result(None)
-        except BaseException as exc:  # noqa: BLE001 - handed to the test, which re-raises it
+        except BaseException as exc:
             _OUTCOME.set_exception(exc)
         finally:
             shutil.rmtree(tmp, ignore_errors=True)

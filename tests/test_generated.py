@@ -2,18 +2,17 @@
 
 from __future__ import annotations
 
-import os
 import shutil
 import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+from support import run_rled as _rled
 
-from codegen import build, check_no_heap, load
-from controllers import Gains, build_law
-from studies.generate import BENCHMARK_LAWS, GENERATED_DIR, REALS, generate_law
+from rled.codegen import build, check_no_heap, load
+from rled.controllers import Gains, build_law
+from rled.studies.jobs.generate import BENCHMARK_LAWS, GENERATED_DIR, REALS, generate_law
 
 
 def _tree(root: Path) -> dict[str, bytes]:
@@ -22,12 +21,6 @@ def _tree(root: Path) -> dict[str, bytes]:
         for p in sorted(root.rglob("*"))
         if p.is_file() and not p.name.endswith("_example")
     }
-
-
-def _rled(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess:
-    exe = shutil.which("rled", path=os.path.dirname(sys.executable)) or shutil.which("rled")
-    assert exe, "the rled console script is not installed next to this Python"
-    return subprocess.run([exe, *args], capture_output=True, text=True, timeout=600, cwd=cwd)
 
 
 def test_generated_tree_is_up_to_date(tmp_path):
@@ -81,7 +74,7 @@ def test_compiled_law_equals_symbolic(robot_name, law_name, derived_robot, tmp_p
             check = sum(np.sum(a) for a in args[:-1]) + np.sum(u) + np.sum(xc_next)
             expected = [u, xc_next, *diagnostics, np.array([check])]
             got = [np.array(o).ravel() for o in compiled(*args, dt)]
-            for e, g in zip(expected, got):
+            for e, g in zip(expected, got, strict=False):
                 scale = max(1.0, np.abs(e).max())
                 worst = max(worst, float(np.abs(e - g).max() / scale))
         assert worst <= tol, f"{real}: relative error {worst:.3g} > {tol}"
@@ -93,7 +86,7 @@ def test_benchmark_step_is_clean_under_asan_and_ubsan(law_name, real, derived_ro
     """The real controller step with random, huge, zero and NaN inputs: no sanitizer report."""
     from test_codegen_capi import FLOAT_STRICT_FLAGS, HARNESS, SANITIZE, STRICT_FLAGS, run_sanitized
 
-    from codegen import build_executable
+    from rled.codegen import build_executable
 
     monkeypatch.setenv("RLED_CACHE_DIR", str(tmp_path / "cache"))
     _, dyn = derived_robot("two_link_benchmark")

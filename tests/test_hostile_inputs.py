@@ -22,11 +22,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import robot_models
-from controllers import Gains
-from studies.inputs import load_actuators
-from studies.outputs import OutputDirError, owned_output
-from studies.verify import load_gains
+from rled import robot_models
+from rled.controllers import Gains
+from rled.studies.jobs.verify import load_gains
+from rled.studies.results.owned_output import OutputDirError, owned_output
+from rled.studies.scenario.inputs import load_actuators
 
 URDF = """<?xml version="1.0"?>
 <robot name="arm">
@@ -58,9 +58,11 @@ FILES: dict[str, str | bytes] = {
     "malformed.urdf": "<robot name='x'><link name='a'>",
     "binary.urdf": bytes(range(256)) * 4,
     "act.json": ACTUATORS,
-    "act.toml": 'L = [2e-4, 2e-4]\nR = [0.5, 0.5]\nKe = [10, 10]\nKN = [10, 10]\nJ = [1.0, 1.0]\n',
-    "act_three.json": ACTUATORS.replace("[1.0, 1.0]", "[1.0, 1.0, 1.0]").replace("[2e-4, 2e-4]", "[2e-4, 2e-4, 2e-4]")
-    .replace("[0.5, 0.5]", "[0.5, 0.5, 0.5]").replace("[10, 10]", "[10, 10, 10]"),
+    "act.toml": "L = [2e-4, 2e-4]\nR = [0.5, 0.5]\nKe = [10, 10]\nKN = [10, 10]\nJ = [1.0, 1.0]\n",
+    "act_three.json": ACTUATORS.replace("[1.0, 1.0]", "[1.0, 1.0, 1.0]")
+    .replace("[2e-4, 2e-4]", "[2e-4, 2e-4, 2e-4]")
+    .replace("[0.5, 0.5]", "[0.5, 0.5, 0.5]")
+    .replace("[10, 10]", "[10, 10, 10]"),
     "act_negative_R.json": ACTUATORS.replace('"R": [0.5, 0.5]', '"R": [0.5, -0.5]'),
     "act_missing.json": '{"L": [2e-4, 2e-4], "R": [0.5, 0.5]}',
     "act_unknown.json": ACTUATORS[:-1] + ', "Kt": [1, 1]}',
@@ -69,8 +71,8 @@ FILES: dict[str, str | bytes] = {
     "act_nan.json": ACTUATORS.replace('"R": [0.5, 0.5]', '"R": [NaN, 0.5]'),
     "act.txt": ACTUATORS,
     "act_binary.json": b"\xff\xfe\x00\x01" * 64,
-    "act_nominal_bad.toml": 'L = [2e-4, 2e-4]\nR = [0.5, 0.5]\nKe = [10, 10]\nKN = [10, 10]\nJ = [1.0, 1.0]\n'
-    '[nominal]\nR = [0.0, 0.5]\n',
+    "act_nominal_bad.toml": "L = [2e-4, 2e-4]\nR = [0.5, 0.5]\nKe = [10, 10]\nKN = [10, 10]\nJ = [1.0, 1.0]\n"
+    "[nominal]\nR = [0.0, 0.5]\n",
     "gains_bool.json": '{"kappa": true}',
     "gains_string.json": '{"kappa": "8"}',
     "gains_huge.json": '{"gamma": 1e308}',
@@ -116,28 +118,84 @@ CLI_CASES: list[tuple[str, list[str], str]] = [
     ("urdf-absent", [*SIM, "--robot", "absent.urdf", "--actuators", "act.json"], r"absent\.urdf.*does not exist"),
     ("urdf-without-actuators", [*SIM, "--robot", "arm.urdf"], r"arm\.urdf.*--actuators"),
     ("verify-urdf-without-actuators", ["verify", "--robot", "arm.urdf"], r"--actuators"),
-    ("codegen-urdf-without-actuators", ["codegen", "--robot", "arm.urdf", "--law", "full", "--out", "out"], r"--actuators"),
-    ("urdf-malformed", [*SIM, "--robot", "malformed.urdf", "--actuators", "act.json"], r"could not parse URDF.*malformed\.urdf"),
+    (
+        "codegen-urdf-without-actuators",
+        ["codegen", "--robot", "arm.urdf", "--law", "full", "--out", "out"],
+        r"--actuators",
+    ),
+    (
+        "urdf-malformed",
+        [*SIM, "--robot", "malformed.urdf", "--actuators", "act.json"],
+        r"could not parse URDF.*malformed\.urdf",
+    ),
     ("urdf-binary", [*SIM, "--robot", "binary.urdf", "--actuators", "act.json"], r"binary\.urdf"),
     ("urdf-directory", [*SIM, "--robot", "dir.urdf", "--actuators", "act.json"], r"dir\.urdf"),
-    ("urdf-negative-mass", [*SIM, "--robot", "negative_mass.urdf", "--actuators", "act.json"], r"joint 'j1'.*mass must be positive"),
-    ("urdf-nan-mass", ["verify", "--robot", "nan_mass.urdf", "--actuators", "act.json"], r"joint 'j1'.*mass must be positive and finite"),
-    ("urdf-indefinite-inertia", [*SIM, "--robot", "indefinite.urdf", "--actuators", "act.json"], r"joint 'j1'.*positive definite"),
-    ("urdf-triangle-inequality", [*SIM, "--robot", "triangle.urdf", "--actuators", "act.json"], r"joint 'j1'.*triangle inequality"),
+    (
+        "urdf-negative-mass",
+        [*SIM, "--robot", "negative_mass.urdf", "--actuators", "act.json"],
+        r"joint 'j1'.*mass must be positive",
+    ),
+    (
+        "urdf-nan-mass",
+        ["verify", "--robot", "nan_mass.urdf", "--actuators", "act.json"],
+        r"joint 'j1'.*mass must be positive and finite",
+    ),
+    (
+        "urdf-indefinite-inertia",
+        [*SIM, "--robot", "indefinite.urdf", "--actuators", "act.json"],
+        r"joint 'j1'.*positive definite",
+    ),
+    (
+        "urdf-triangle-inequality",
+        [*SIM, "--robot", "triangle.urdf", "--actuators", "act.json"],
+        r"joint 'j1'.*triangle inequality",
+    ),
     ("urdf-zero-axis", [*SIM, "--robot", "zero_axis.urdf", "--actuators", "act.json"], r"joint 'j1'.*axis"),
     # actuators files
-    ("actuators-absent", [*SIM, "--robot", "arm.urdf", "--actuators", "none.json"], r"actuators file none\.json does not exist"),
-    ("actuators-directory", [*SIM, "--robot", "arm.urdf", "--actuators", "gains_dir.json"], r"gains_dir\.json is not a regular file"),
+    (
+        "actuators-absent",
+        [*SIM, "--robot", "arm.urdf", "--actuators", "none.json"],
+        r"actuators file none\.json does not exist",
+    ),
+    (
+        "actuators-directory",
+        [*SIM, "--robot", "arm.urdf", "--actuators", "gains_dir.json"],
+        r"gains_dir\.json is not a regular file",
+    ),
     ("actuators-count", [*SIM, "--robot", "arm.urdf", "--actuators", "act_three.json"], r"2 joints but 3 motors"),
-    ("actuators-negative", [*SIM, "--robot", "arm.urdf", "--actuators", "act_negative_R.json"], r"act_negative_R\.json.*Actuators\.R.*positive"),
-    ("actuators-missing-key", [*SIM, "--robot", "arm.urdf", "--actuators", "act_missing.json"], r"missing actuator key.*Ke"),
-    ("actuators-unknown-key", [*SIM, "--robot", "arm.urdf", "--actuators", "act_unknown.json"], r"unknown actuator key 'Kt'"),
+    (
+        "actuators-negative",
+        [*SIM, "--robot", "arm.urdf", "--actuators", "act_negative_R.json"],
+        r"act_negative_R\.json.*Actuators\.R.*positive",
+    ),
+    (
+        "actuators-missing-key",
+        [*SIM, "--robot", "arm.urdf", "--actuators", "act_missing.json"],
+        r"missing actuator key.*Ke",
+    ),
+    (
+        "actuators-unknown-key",
+        [*SIM, "--robot", "arm.urdf", "--actuators", "act_unknown.json"],
+        r"unknown actuator key 'Kt'",
+    ),
     ("actuators-string", [*SIM, "--robot", "arm.urdf", "--actuators", "act_string.json"], r"'R' must be a number"),
-    ("actuators-malformed", [*SIM, "--robot", "arm.urdf", "--actuators", "act_malformed.json"], r"act_malformed\.json: malformed JSON at line 1"),
+    (
+        "actuators-malformed",
+        [*SIM, "--robot", "arm.urdf", "--actuators", "act_malformed.json"],
+        r"act_malformed\.json: malformed JSON at line 1",
+    ),
     ("actuators-nan", [*SIM, "--robot", "arm.urdf", "--actuators", "act_nan.json"], r"act_nan\.json.*NaN"),
     ("actuators-suffix", [*SIM, "--robot", "arm.urdf", "--actuators", "act.txt"], r"act\.txt.*\.json or \.toml"),
-    ("actuators-binary", ["verify", "--robot", "arm.urdf", "--actuators", "act_binary.json"], r"act_binary\.json.*not UTF-8"),
-    ("actuators-nominal", ["verify", "--robot", "arm.urdf", "--actuators", "act_nominal_bad.toml"], r"act_nominal_bad\.toml.*Actuators\.R.*positive"),
+    (
+        "actuators-binary",
+        ["verify", "--robot", "arm.urdf", "--actuators", "act_binary.json"],
+        r"act_binary\.json.*not UTF-8",
+    ),
+    (
+        "actuators-nominal",
+        ["verify", "--robot", "arm.urdf", "--actuators", "act_nominal_bad.toml"],
+        r"act_nominal_bad\.toml.*Actuators\.R.*positive",
+    ),
     ("actuators-wrong-robot", [*SIM, "--robot", "ur5", "--actuators", "act.json"], r"motors|joints"),
     # gains files
     ("gains-absent", ["verify", "--gains", "none.json"], r"gain file none\.json does not exist"),
@@ -154,10 +212,18 @@ CLI_CASES: list[tuple[str, list[str], str]] = [
     ("gains-under-a-file", ["verify", "--gains", "afile/g.json"], r"afile/g\.json does not exist"),
     # output paths
     ("out-is-a-file", ["reproduce", "--out", "afile", *RUN], r"afile exists and is not a directory"),
-    ("out-foreign", ["reproduce", "--out", "foreign_out", *RUN], r"foreign_out is not empty and was not created by rled"),
+    (
+        "out-foreign",
+        ["reproduce", "--out", "foreign_out", *RUN],
+        r"foreign_out is not empty and was not created by rled",
+    ),
     ("out-under-a-file", ["reproduce", "--out", "afile/sub", *RUN], r"parent afile .*not a directory"),
     ("codegen-out-foreign", ["codegen", "--all", "--out", "foreign_out"], r"foreign_out .*not created by rled"),
-    ("codegen-out-file", ["codegen", "--robot", "two_link_benchmark", "--law", "full", "--out", "afile"], r"afile exists and is not a directory"),
+    (
+        "codegen-out-file",
+        ["codegen", "--robot", "two_link_benchmark", "--law", "full", "--out", "afile"],
+        r"afile exists and is not a directory",
+    ),
     ("codegen-missing-args", ["codegen", "--robot", "two_link_benchmark"], r"needs --robot NAME --law LAW --out DIR"),
     # steps and horizons
     ("horizon-zero", ["reproduce", "--out", "out", "--horizon", "0"], r"horizon must be positive and finite, got 0"),
@@ -165,10 +231,18 @@ CLI_CASES: list[tuple[str, list[str], str]] = [
     ("horizon-nan", ["reproduce", "--out", "out", "--horizon", "nan"], r"horizon must be positive and finite, got nan"),
     ("horizon-inf", ["reproduce", "--out", "out", "--horizon", "inf"], r"horizon must be positive and finite, got inf"),
     ("dt-zero", ["reproduce", "--out", "out", "--dt", "0"], r"dt must be positive"),
-    ("dt-above-horizon", ["reproduce", "--out", "out", "--horizon", "0.01", "--dt", "0.5"], r"dt=0\.5 s exceeds the horizon 0\.01 s"),
+    (
+        "dt-above-horizon",
+        ["reproduce", "--out", "out", "--horizon", "0.01", "--dt", "0.5"],
+        r"dt=0\.5 s exceeds the horizon 0\.01 s",
+    ),
     ("log-dt-not-multiple", [*REP, "--log-dt", "7.5e-5"], r"log_dt=7\.5e-05 is not an integer multiple of dt"),
     ("log-dt-below-dt", ["reproduce", "--out", "out", "--log-dt", "1e-6"], r"exceeds log_dt"),
-    ("horizon-huge", ["reproduce", "--out", "out", "--laws", "full", "--no-halving", "--horizon", "1e300"], r"--log-dt"),
+    (
+        "horizon-huge",
+        ["reproduce", "--out", "out", "--laws", "full", "--no-halving", "--horizon", "1e300"],
+        r"--log-dt",
+    ),
     ("sampled-zero", [*REP, "--sampled", "0"], r"sample_dt=0\.0 must be a positive"),
     ("epsilon-negative", [*REP, "--epsilon", "-1"], r"Gains\.epsilon must be positive"),
     ("verify-samples", ["verify", "--samples", "0"], r"--samples must be a positive integer"),
@@ -206,7 +280,7 @@ def cli_outcomes(sandbox_template, tmp_path_factory):
         return proc, _snapshot(sandbox) == before
 
     with ThreadPoolExecutor(max_workers=max(2, os.cpu_count() or 2)) as pool:
-        return dict(zip((c[0] for c in CLI_CASES), pool.map(run, CLI_CASES)))
+        return dict(zip((c[0] for c in CLI_CASES), pool.map(run, CLI_CASES), strict=False))
 
 
 @pytest.mark.parametrize("case_id, pattern", [(c[0], c[2]) for c in CLI_CASES], ids=[c[0] for c in CLI_CASES])
@@ -223,8 +297,13 @@ def test_hostile_cli_input(case_id, pattern, cli_outcomes):
 
 
 def test_verbose_shows_the_traceback(sandbox_template, tmp_path):
-    proc = subprocess.run([_rled_exe(), "verify", "--gains", "gains_bool.json", "-v"], capture_output=True,
-                          text=True, cwd=sandbox_template, timeout=600)  # fmt: skip
+    proc = subprocess.run(
+        [_rled_exe(), "verify", "--gains", "gains_bool.json", "-v"],
+        capture_output=True,
+        text=True,
+        cwd=sandbox_template,
+        timeout=600,
+    )
     assert proc.returncode == 2 and "Traceback" in proc.stderr and "Gains.kappa" in proc.stderr
 
 
@@ -235,8 +314,9 @@ def test_ctrl_c_exits_130_and_keeps_the_previous_result(sandbox_template, tmp_pa
     first = subprocess.run([*args, "--horizon", "0.01"], capture_output=True, text=True, cwd=sandbox, timeout=600)
     assert first.returncode == 0, first.stderr
     before = _snapshot(sandbox)
-    proc = subprocess.Popen([*args, "-v", "--horizon", "30"], stderr=subprocess.PIPE, stdout=subprocess.PIPE,
-                            text=True, cwd=sandbox)  # fmt: skip
+    proc = subprocess.Popen(
+        [*args, "-v", "--horizon", "30"], stderr=subprocess.PIPE, stdout=subprocess.PIPE, text=True, cwd=sandbox
+    )
     deadline = time.monotonic() + 300
     for line in proc.stderr:  # wait until the simulation runs, then press Ctrl-C
         if "simulating" in line or time.monotonic() > deadline:
@@ -251,7 +331,9 @@ def test_ctrl_c_exits_130_and_keeps_the_previous_result(sandbox_template, tmp_pa
 
 def test_a_compiler_without_diagnostics_is_named(sandbox_template, tmp_path):
     env = {**os.environ, "CC": "/bin/false", "RLED_CACHE_DIR": str(tmp_path / "empty-cache")}
-    proc = subprocess.run([_rled_exe(), *REP], capture_output=True, text=True, cwd=sandbox_template, env=env, timeout=600)
+    proc = subprocess.run(
+        [_rled_exe(), *REP], capture_output=True, text=True, cwd=sandbox_template, env=env, timeout=600
+    )
     assert proc.returncode == 2, proc.stderr
     assert re.search(r"false failed on .*no diagnostics printed.*CC", proc.stderr), proc.stderr
     assert not (sandbox_template / "out").exists()
@@ -259,22 +341,47 @@ def test_a_compiler_without_diagnostics_is_named(sandbox_template, tmp_path):
 
 ACT = robot_models.Actuators(L=[2e-4] * 2, R=[0.5] * 2, Ke=[10.0] * 2, KN=[10.0] * 2, J=[1.0] * 2)
 API_CASES: list[tuple[str, object, type[BaseException], str]] = [
-    ("api-negative-mass", lambda d: robot_models.load_robot(d / "negative_mass.urdf", actuators=ACT),
-     robot_models.InconsistentRobotError, r"joint 'j1'.*mass"),
-    ("api-from-urdf-zero-axis", lambda d: robot_models.from_urdf(d / "zero_axis.urdf", ACT),
-     robot_models.InconsistentRobotError, r"axis"),
-    ("api-triangle", lambda d: robot_models.load_robot(str(d / "triangle.urdf"), actuators=ACT),
-     robot_models.InconsistentRobotError, r"triangle"),
-    ("api-benchmark-negative-load", lambda d: robot_models.load_robot("two_link_benchmark", load_mass=-1.0),
-     ValueError, r"load_mass"),
+    (
+        "api-negative-mass",
+        lambda d: robot_models.load_robot(d / "negative_mass.urdf", actuators=ACT),
+        robot_models.InconsistentRobotError,
+        r"joint 'j1'.*mass",
+    ),
+    (
+        "api-from-urdf-zero-axis",
+        lambda d: robot_models.from_urdf(d / "zero_axis.urdf", ACT),
+        robot_models.InconsistentRobotError,
+        r"axis",
+    ),
+    (
+        "api-triangle",
+        lambda d: robot_models.load_robot(str(d / "triangle.urdf"), actuators=ACT),
+        robot_models.InconsistentRobotError,
+        r"triangle",
+    ),
+    (
+        "api-benchmark-negative-load",
+        lambda d: robot_models.load_robot("two_link_benchmark", load_mass=-1.0),
+        ValueError,
+        r"load_mass",
+    ),
     ("api-gains-bool", lambda d: Gains.paper().replace(kappa=True), ValueError, r"kappa must be a number"),
-    ("api-gains-string-vector", lambda d: Gains.paper().replace(Gamma=["15", 15]), ValueError, r"Gamma must be a number"),
+    (
+        "api-gains-string-vector",
+        lambda d: Gains.paper().replace(Gamma=["15", 15]),
+        ValueError,
+        r"Gamma must be a number",
+    ),
     ("api-gains-huge", lambda d: Gains.paper().replace(sigma=1e300), ValueError, r"sigma=1e\+300 is beyond"),
     ("api-load-gains-binary", lambda d: load_gains(d / "gains_binary.json"), ValueError, r"not UTF-8"),
     ("api-load-gains-directory", lambda d: load_gains(d / "gains_dir.json"), ValueError, r"not a regular file"),
     ("api-load-actuators-nan", lambda d: load_actuators(d / "act_nan.json"), ValueError, r"NaN"),
-    ("api-owned-output-foreign", lambda d: owned_output(d / "foreign_out", "t").__enter__(), OutputDirError,
-     r"not created by rled"),
+    (
+        "api-owned-output-foreign",
+        lambda d: owned_output(d / "foreign_out", "t").__enter__(),
+        OutputDirError,
+        r"not created by rled",
+    ),
 ]
 
 
@@ -301,12 +408,33 @@ def test_a_urdf_with_an_actuators_file_runs_through_the_cli(sandbox_template, tm
     """What --help offers works: a URDF robot with motor data from JSON (verify) and TOML (codegen)."""
     sandbox = tmp_path / "sandbox"
     shutil.copytree(sandbox_template, sandbox)
-    proc = subprocess.run([_rled_exe(), "verify", "--robot", "arm.urdf", "--actuators", "act.json", "--json",
-                           "--samples", "16"], capture_output=True, text=True, cwd=sandbox, timeout=600)  # fmt: skip
+    proc = subprocess.run(
+        [_rled_exe(), "verify", "--robot", "arm.urdf", "--actuators", "act.json", "--json", "--samples", "16"],
+        capture_output=True,
+        text=True,
+        cwd=sandbox,
+        timeout=600,
+    )
     assert proc.returncode == 0, proc.stderr
     report = json.loads(proc.stdout)
     assert report["robot"] == "arm" and report["n"] == 2
-    proc = subprocess.run([_rled_exe(), "codegen", "--robot", "arm.urdf", "--actuators", "act.toml", "--law", "full",
-                           "--out", "arm_full"], capture_output=True, text=True, cwd=sandbox, timeout=600)  # fmt: skip
+    proc = subprocess.run(
+        [
+            _rled_exe(),
+            "codegen",
+            "--robot",
+            "arm.urdf",
+            "--actuators",
+            "act.toml",
+            "--law",
+            "full",
+            "--out",
+            "arm_full",
+        ],
+        capture_output=True,
+        text=True,
+        cwd=sandbox,
+        timeout=600,
+    )
     assert proc.returncode == 0, proc.stderr
     assert (sandbox / "arm_full" / "arm_full.h").is_file()

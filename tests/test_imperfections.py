@@ -1,4 +1,4 @@
-"""Drive and sensor imperfections (controllers.imperfections) in the parametric compiled loop.
+"""Drive and sensor imperfections (rled.controllers.imperfections) in the parametric compiled loop.
 
 Oracles: closed forms (a clip never exceeds its bound, quantised angles are whole multiples of
 the step, the noise's mean and standard deviation within their sampling error of 0 and the
@@ -14,33 +14,32 @@ import math
 import numpy as np
 import pytest
 
-from codegen.sim_problem import _step
-from controllers.imperfections import Imperfections
-from studies.parametric import ParametricSimulator
-from studies.scenario import paper_scenario
+from rled.codegen.sim_problem import _step
+from rled.controllers.imperfections import Imperfections
+from rled.studies.scenario.model import paper_scenario
+from rled.studies.simulate.parametric_simulator import ParametricSimulator
 
 DT = 5e-5
 
 
 @pytest.fixture(scope="module")
-def benchmark(derived_robot):
-    return derived_robot("two_link_benchmark")[1]
-
-
-@pytest.fixture(scope="module")
-def continuous(benchmark):
+def continuous(two_link_dynamics):
     """The full law, continuous mode, logged at every step: without and with the imperfections."""
     scenario = paper_scenario(horizon=0.1, laws=("full",), log_dt=DT)
-    return (ParametricSimulator.build(scenario, "full", benchmark),
-            ParametricSimulator.build(scenario, "full", benchmark, imperfections=True))
+    return (
+        ParametricSimulator.build(scenario, "full", two_link_dynamics),
+        ParametricSimulator.build(scenario, "full", two_link_dynamics, imperfections=True),
+    )
 
 
 @pytest.fixture(scope="module")
-def sampled(benchmark):
+def sampled(two_link_dynamics):
     """The full law at 10 kHz (zero-order hold), logged at every sample."""
     scenario = paper_scenario(horizon=0.03, laws=("full",), mode="sampled", sample_dt=1e-4, dt=2e-5, log_dt=1e-4)
-    return (ParametricSimulator.build(scenario, "full", benchmark),
-            ParametricSimulator.build(scenario, "full", benchmark, imperfections=True))
+    return (
+        ParametricSimulator.build(scenario, "full", two_link_dynamics),
+        ParametricSimulator.build(scenario, "full", two_link_dynamics, imperfections=True),
+    )
 
 
 def _without_levels(plain: ParametricSimulator, imperfect: ParametricSimulator, x: np.ndarray) -> np.ndarray:
@@ -117,11 +116,21 @@ def test_current_noise_has_its_standard_deviation_and_follows_its_seed(continuou
     assert abs(noise.mean()) < 5 / math.sqrt(n)
     assert abs(noise.std() - 1.0) < 5 / math.sqrt(2 * n)
     lag = np.corrcoef(noise[:-1, 0], noise[1:, 0])[0, 1]
-    assert abs(lag) < 5 / math.sqrt(noise.shape[0]) and abs(np.corrcoef(noise[:, 0], noise[:, 1])[0, 1]) < 5 / math.sqrt(noise.shape[0])
+    assert abs(lag) < 5 / math.sqrt(noise.shape[0]) and abs(
+        np.corrcoef(noise[:, 0], noise[:, 1])[0, 1]
+    ) < 5 / math.sqrt(noise.shape[0])
     again = sim.run(sim.parameters(noise_seed=7, **levels))
     assert np.array_equal(again.x, result.x) and np.array_equal(again.y, result.y)
-    chunked = sim.simulator.run(result.x[0], horizon=0.1, dt=DT, log_dt=DT, mode="continuous", chunks=7,
-                                bound=_bound(sim), decay=sim.parameters().decay(sim.loop.nx))
+    chunked = sim.simulator.run(
+        result.x[0],
+        horizon=0.1,
+        dt=DT,
+        log_dt=DT,
+        mode="continuous",
+        chunks=7,
+        bound=_bound(sim),
+        decay=sim.parameters().decay(sim.loop.nx),
+    )
     assert np.array_equal(chunked.x, result.x)
     other = sim.run(sim.parameters(noise_seed=8, **levels))
     assert not np.array_equal(other.y, result.y)
@@ -194,23 +203,61 @@ def test_rled_simulate_with_drive_limits_and_a_refused_delay(tmp_path):
     import json
     import subprocess
 
-    from tests.test_studies import _rled
+    from support import rled_command as _rled
 
     out = tmp_path / "limited"
-    proc = subprocess.run([*_rled(), "simulate", "--robot", "two_link_benchmark", "--laws", "torque_level",
-                           "--horizon", "0.05", "--voltage-limit", "48", "--current-noise", "0.2", "--out", str(out),
-                           "--no-progress", "--json"], capture_output=True, text=True, timeout=600)
+    proc = subprocess.run(
+        [
+            *_rled(),
+            "simulate",
+            "--robot",
+            "two_link_benchmark",
+            "--laws",
+            "torque_level",
+            "--horizon",
+            "0.05",
+            "--voltage-limit",
+            "48",
+            "--current-noise",
+            "0.2",
+            "--out",
+            str(out),
+            "--no-progress",
+            "--json",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     assert proc.returncode == 0, proc.stderr
     metrics = json.loads((out / "metrics.json").read_text())
     law = metrics["laws"]["torque_level"]
     assert law["max_abs_applied_voltage"] <= 48.0 < law["max_abs_voltage"] and 0 < law["saturated_fraction"] <= 1
     assert metrics["scenario"]["imperfections"]["voltage_limit"] == [48.0]
     assert "drive clamps" in proc.stdout
-    proc = subprocess.run([*_rled(), "simulate", "--robot", "two_link_benchmark", "--horizon", "0.01", "--delay",
-                           "--out", str(tmp_path / "delayed")], capture_output=True, text=True, timeout=600)
+    proc = subprocess.run(
+        [
+            *_rled(),
+            "simulate",
+            "--robot",
+            "two_link_benchmark",
+            "--horizon",
+            "0.01",
+            "--delay",
+            "--out",
+            str(tmp_path / "delayed"),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     assert proc.returncode == 2 and "needs mode='sampled'" in proc.stderr
     assert not (tmp_path / "delayed").exists()
-    proc = subprocess.run([*_rled(), "reproduce", "--horizon", "0.01", "--voltage-limit", "-5", "--out",
-                           str(tmp_path / "negative")], capture_output=True, text=True, timeout=600)
+    proc = subprocess.run(
+        [*_rled(), "reproduce", "--horizon", "0.01", "--voltage-limit", "-5", "--out", str(tmp_path / "negative")],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     assert proc.returncode == 2 and "voltage_limit=-5.0 must be positive" in proc.stderr
     assert not (tmp_path / "negative").exists()

@@ -12,11 +12,11 @@ import casadi as ca
 import numpy as np
 import pytest
 
-import controllers
-from codegen.compiler import STRICT_FLAGS, build_shared
-from controllers import LawInputs, LawSpec, LawTerms
-from robot_models import load_robot
-from studies.cli import main
+from rled import controllers
+from rled.codegen.compiler import STRICT_FLAGS, build_shared
+from rled.controllers import LawInputs, LawSpec, LawTerms
+from rled.robot_models import load_robot
+from rled.studies.cli import main
 
 TOY = "toy_half_emf"
 
@@ -48,8 +48,22 @@ def test_registry_lists_every_law_once_with_its_properties():
 
 def test_toy_law_through_simulate_and_the_report(toy_law, tmp_path, capsys):
     out = tmp_path / "sim"
-    rc = main(["simulate", "--robot", "two_link_benchmark", "--laws", TOY, "--horizon", "0.02",
-               "--dt", "1e-5", "--out", str(out), "--no-progress"])
+    rc = main(
+        [
+            "simulate",
+            "--robot",
+            "two_link_benchmark",
+            "--laws",
+            TOY,
+            "--horizon",
+            "0.02",
+            "--dt",
+            "1e-5",
+            "--out",
+            str(out),
+            "--no-progress",
+        ]
+    )
     assert rc == 0, capsys.readouterr().err
     metrics = json.loads((out / "metrics.json").read_text())
     assert list(metrics["laws"]) == [TOY] and metrics["laws"][TOY]["final_delta_hat"] is None
@@ -75,13 +89,16 @@ def test_toy_law_through_codegen(toy_law, tmp_path, capsys):
     assert {f"{prefix}.h", f"{prefix}.c", f"{prefix}_casadi.c", "example_main.c", "Makefile"} <= {
         p.name for p in out.iterdir()
     }
-    library = build_shared([out / f"{prefix}_casadi.c"], name=f"{prefix}_test", flags=STRICT_FLAGS,
-                           include_dirs=[out]).library
+    library = build_shared(
+        [out / f"{prefix}_casadi.c"], name=f"{prefix}_test", flags=STRICT_FLAGS, include_dirs=[out]
+    ).library
     compiled = ca.external(f"{prefix}_law", str(library))
     rng = np.random.default_rng(5)
     q, dq, current, qd, dqd, ddqd, dddqd = (rng.uniform(-1, 1, 2) for _ in range(7))
     xc = rng.uniform(-1, 1, compiled.size1_in(7))
-    u, _, Id, dId, Itilde, _ = (np.array(o).ravel() for o in compiled(q, dq, 20 * current, qd, dqd, ddqd, dddqd, xc, 1e-3))
+    u, _, Id, dId, Itilde, _ = (
+        np.array(o).ravel() for o in compiled(q, dq, 20 * current, qd, dqd, ddqd, dddqd, xc, 1e-3)
+    )
     nominal = load_robot("two_link_benchmark").nominal_actuators
     np.testing.assert_allclose(u, nominal.R * Id + 0.5 * nominal.Ke * (dq + dqd), rtol=1e-12)
     np.testing.assert_allclose(Itilde, 20 * current - Id, rtol=1e-12, atol=1e-12)

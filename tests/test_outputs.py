@@ -19,7 +19,7 @@ from pathlib import Path
 
 import pytest
 
-from studies.outputs import MANIFEST_NAME, OutputDirError, owned_output
+from rled.studies.results.owned_output import MANIFEST_NAME, OutputDirError, owned_output
 
 
 def _rled(*args: str, cwd: Path | None = None, env: dict | None = None) -> subprocess.CompletedProcess:
@@ -158,7 +158,7 @@ def _writer(target: str, tag: str, barrier) -> None:
 
 def test_concurrent_runs_into_one_target_one_wins_whole(tmp_path):
     target = tmp_path / "shared"
-    for attempt in range(3):
+    for _attempt in range(3):
         ctx = multiprocessing.get_context("fork")
         barrier = ctx.Barrier(4)
         procs = [ctx.Process(target=_writer, args=(str(target), f"w{k}", barrier)) for k in range(4)]
@@ -178,8 +178,12 @@ def test_two_cli_runs_into_one_target_one_wins_whole(tmp_path):
     out = tmp_path / "law"
     exe = shutil.which("rled", path=os.path.dirname(sys.executable)) or shutil.which("rled")
     procs = [
-        subprocess.Popen([exe, "codegen", "--robot", "two_link_benchmark", "--law", law, "--out", str(out)],
-                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)  # fmt: skip
+        subprocess.Popen(
+            [exe, "codegen", "--robot", "two_link_benchmark", "--law", law, "--out", str(out)],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
         for law in ("full", "simplified")
     ]
     results = [p.communicate(timeout=600) + (p.returncode,) for p in procs]

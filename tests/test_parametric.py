@@ -1,4 +1,4 @@
-"""Parametric compiled closed loops (studies.parametric): numbers at run time, one library.
+"""Parametric compiled closed loops (rled.studies.parametric): numbers at run time, one library.
 
 The oracle is the constant-folded loop of studies.run (every number baked into its C), built
 for the same numbers; the parametric forward dynamics is checked against Pinocchio's ABA.
@@ -12,15 +12,15 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-import codegen.simulator
-from controllers import Gains
-from controllers.parametric import ParameterSet
-from robot_models import load_robot
-from robot_models.dynamics import parametric_forward_dynamics
-from robot_models.spatial import model_standard_parameters
-from studies.parametric import ParametricSimulator
-from studies.run import run_scenario
-from studies.scenario import paper_scenario
+import rled.codegen.simulator
+from rled.controllers import Gains
+from rled.controllers.parametric import ParameterSet
+from rled.robot_models import load_robot
+from rled.robot_models.dynamics import parametric_forward_dynamics
+from rled.robot_models.spatial import model_standard_parameters
+from rled.studies.scenario.model import paper_scenario
+from rled.studies.simulate.parametric_simulator import ParametricSimulator
+from rled.studies.simulate.run import run_scenario
 
 REL = 1e-9
 
@@ -45,65 +45,70 @@ def _compare(sim: ParametricSimulator, parametric, folded) -> None:
     _assert_close(parametric.y, folded.y, "outputs")
 
 
-@pytest.fixture(scope="module")
-def benchmark(derived_robot):
-    return derived_robot("two_link_benchmark")[1]
-
-
-@pytest.mark.parametrize("law,mode,scheme", [
-    ("full", "continuous", "exponential"), ("simplified", "continuous", "exponential"),
-    ("torque_level", "continuous", "exponential"), ("full", "sampled", "exponential"),
-    ("simplified", "continuous", "rk4"),
-])
-def test_parametric_matches_constant_folded_for_the_paper(benchmark, law, mode, scheme):
+@pytest.mark.parametrize(
+    "law,mode,scheme",
+    [
+        ("full", "continuous", "exponential"),
+        ("simplified", "continuous", "exponential"),
+        ("torque_level", "continuous", "exponential"),
+        ("full", "sampled", "exponential"),
+        ("simplified", "continuous", "rk4"),
+    ],
+)
+def test_parametric_matches_constant_folded_for_the_paper(two_link_dynamics, law, mode, scheme):
     """Paper's parameters, 0.1 s: the parametric library reproduces the constant-folded one."""
     extra = {"mode": "sampled", "sample_dt": 1e-4, "dt": 2e-5} if mode == "sampled" else {}
     scenario = paper_scenario(horizon=0.1, laws=(law,), scheme=scheme, **extra)
-    sim = ParametricSimulator.build(scenario, law, benchmark)
-    folded = run_scenario(scenario, benchmark).runs[law].result
+    sim = ParametricSimulator.build(scenario, law, two_link_dynamics)
+    folded = run_scenario(scenario, two_link_dynamics).runs[law].result
     result = sim.run()
     assert result.steps == folded.steps and result.mode == mode
     _compare(sim, result, folded)
 
 
-def test_other_parameter_set_matches_its_constant_folded_build(benchmark):
+def test_other_parameter_set_matches_its_constant_folded_build(two_link_dynamics):
     """Load 10 kg, true R +20 %, kappa 6, nominal R0 -10 %: the same library, no recompilation,
     against a constant-folded loop built for exactly these numbers."""
     paper = load_robot("two_link_benchmark")
     true = paper.actuators.scaled(R=1.2)
     nominal = paper.nominal_actuators.scaled(R=0.9)
     base = paper_scenario(horizon=0.1, laws=("full",))
-    sim = ParametricSimulator.build(base, "full", benchmark)
+    sim = ParametricSimulator.build(base, "full", two_link_dynamics)
     params = sim.parameters(load_mass=10.0, R=true.R, R0=nominal.R, kappa=6.0)
     result = sim.run(params)
 
-    changed = base.replace(robot_overrides={"load_mass": 10.0, "actuators": true, "nominal_actuators": nominal},
-                           gains=base.gains.replace(kappa=6.0))
+    changed = base.replace(
+        robot_overrides={"load_mass": 10.0, "actuators": true, "nominal_actuators": nominal},
+        gains=base.gains.replace(kappa=6.0),
+    )
     folded = run_scenario(changed).runs["full"].result
     _compare(sim, result, folded)
     paper_run = sim.run()
     assert np.max(np.abs(paper_run.x_final[:6] - result.x_final[:6])) > 1e-6  # the numbers reached the plant
 
 
-def test_boundary_layer_gains_are_run_time_values(benchmark):
+def test_boundary_layer_gains_are_run_time_values(two_link_dynamics):
     """epsilon is a parameter of the boundary-layer library: epsilon = 20 A against a folded build
     (the fixed-step scheme, so both take the same steps; the adaptive one is tests/test_adaptive.py's)."""
     base = paper_scenario(horizon=0.05, laws=("full",), gains=Gains.paper(epsilon=50.0), scheme="exponential")
-    sim = ParametricSimulator.build(base, "full", benchmark)
+    sim = ParametricSimulator.build(base, "full", two_link_dynamics)
     result = sim.run(sim.parameters(epsilon=20.0, sigma=0.3))
-    folded = run_scenario(base.replace(gains=Gains.paper(epsilon=20.0).replace(sigma=0.3)), benchmark)
+    folded = run_scenario(base.replace(gains=Gains.paper(epsilon=20.0).replace(sigma=0.3)), two_link_dynamics)
     _compare(sim, result, folded.runs["full"].result)
 
 
 def _cache_listing(root) -> dict[str, tuple[int, int]]:
-    return {str(p.relative_to(root)): (p.stat().st_size, p.stat().st_mtime_ns)
-            for p in sorted(root.rglob("*")) if p.is_file()}
+    return {
+        str(p.relative_to(root)): (p.stat().st_size, p.stat().st_mtime_ns)
+        for p in sorted(root.rglob("*"))
+        if p.is_file()
+    }
 
 
-def test_sweep_of_100_load_masses_compiles_nothing_after_the_first(benchmark, monkeypatch, tmp_path):
+def test_sweep_of_100_load_masses_compiles_nothing_after_the_first(two_link_dynamics, monkeypatch, tmp_path):
     monkeypatch.setenv("RLED_CACHE_DIR", str(tmp_path))
     scenario = paper_scenario(horizon=2e-4, log_dt=1e-4, laws=("full",))
-    sim = ParametricSimulator.build(scenario, "full", benchmark)
+    sim = ParametricSimulator.build(scenario, "full", two_link_dynamics)
     assert not sim.simulator.cached
     before = _cache_listing(tmp_path)
     assert before, "the first build wrote the cache"
@@ -111,8 +116,8 @@ def test_sweep_of_100_load_masses_compiles_nothing_after_the_first(benchmark, mo
     def no_build(*args, **kwargs):
         raise AssertionError("a sample compiled")
 
-    monkeypatch.setattr(codegen.simulator, "build", no_build)
-    monkeypatch.setattr(importlib.import_module("codegen.build"), "build", no_build)
+    monkeypatch.setattr(rled.codegen.simulator, "build", no_build)
+    monkeypatch.setattr(importlib.import_module("rled.codegen.host_build"), "build", no_build)
     finals = []
     for mass in np.linspace(0.0, 60.0, 100):
         finals.append(sim.run(sim.parameters(load_mass=float(mass))).x_final[:6])
@@ -123,7 +128,7 @@ def test_sweep_of_100_load_masses_compiles_nothing_after_the_first(benchmark, mo
     # the cache key does not depend on the values: other gains, loads and motors, the same library
     monkeypatch.setenv("RLED_CACHE_DIR", str(tmp_path))
     other = scenario.replace(gains=scenario.gains.replace(kappa=3.0, gamma=2.0), robot_overrides={"load_mass": 5.0})
-    again = ParametricSimulator.build(other, "full", benchmark)
+    again = ParametricSimulator.build(other, "full", two_link_dynamics)
     assert again.simulator.cached and again.simulator.key == sim.simulator.key
     assert _cache_listing(tmp_path) == before
     # and the scenario's own override is a run-time value of that library
@@ -144,39 +149,54 @@ def test_parametric_forward_dynamics_matches_pinocchio():
         np.testing.assert_allclose(ours, oracle, rtol=1e-12, atol=1e-12)
 
 
-@pytest.mark.parametrize("overrides,message", [
-    ({"kappa": -1.0}, "Gains.kappa"),
-    ({"Gamma": [15.0, float("nan")]}, "Gains.Gamma"),
-    ({"R": [1.0, -2.0]}, "Actuators.R"),
-    ({"L0": [1e-3]}, "L0=.*one value per joint"),
-    ({"Ke0": [0.0, 1.0]}, "nominal motors.*Actuators.Ke"),
-    ({"load_mass": -5.0}, "load_mass"),
-    ({"payload": 3.0}, "payload"),
-    ({"epsilon": 50.0}, "epsilon"),
-    ({"inertial": np.ones(7)}, "standard parameters"),
-    ({"inertial": np.full(20, np.inf)}, "inertial"),
-])
-def test_invalid_parameters_are_rejected_by_name(benchmark, overrides, message):
-    sim = ParametricSimulator.build(paper_scenario(horizon=1e-3, laws=("full",)), "full", benchmark)
+@pytest.mark.parametrize(
+    "overrides,message",
+    [
+        ({"kappa": -1.0}, "Gains.kappa"),
+        ({"Gamma": [15.0, float("nan")]}, "Gains.Gamma"),
+        ({"R": [1.0, -2.0]}, "Actuators.R"),
+        ({"L0": [1e-3]}, "L0=.*one value per joint"),
+        ({"Ke0": [0.0, 1.0]}, "nominal motors.*Actuators.Ke"),
+        ({"load_mass": -5.0}, "load_mass"),
+        ({"payload": 3.0}, "payload"),
+        ({"epsilon": 50.0}, "epsilon"),
+        ({"inertial": np.ones(7)}, "standard parameters"),
+        ({"inertial": np.full(20, np.inf)}, "inertial"),
+    ],
+)
+def test_invalid_parameters_are_rejected_by_name(two_link_dynamics, overrides, message):
+    sim = ParametricSimulator.build(paper_scenario(horizon=1e-3, laws=("full",)), "full", two_link_dynamics)
     with pytest.raises((ValueError, TypeError), match=message):
         sim.run(sim.parameters(**overrides))
 
 
-def test_parameter_set_type_is_checked(benchmark):
-    sim = ParametricSimulator.build(paper_scenario(horizon=1e-3, laws=("full",)), "full", benchmark)
+def test_parameter_set_type_is_checked(two_link_dynamics):
+    sim = ParametricSimulator.build(paper_scenario(horizon=1e-3, laws=("full",)), "full", two_link_dynamics)
     with pytest.raises(TypeError, match="ParameterSet"):
         sim.run({"kappa": 8.0})  # type: ignore[arg-type]
     with pytest.raises(ValueError, match="alpha_hat0"):
-        ParameterSet(gains=Gains.default(2), nominal=benchmark.robot.nominal_actuators,
-                     actuators=benchmark.robot.actuators, inertial=np.ones(20), alpha_hat0=[np.nan])
+        ParameterSet(
+            gains=Gains.default(2),
+            nominal=two_link_dynamics.robot.nominal_actuators,
+            actuators=two_link_dynamics.robot.actuators,
+            inertial=np.ones(20),
+            alpha_hat0=[np.nan],
+        )
     with pytest.raises(ValueError, match="parameter .alpha_hat0. has 3 values"):
-        sim.run(ParameterSet(gains=Gains.default(2), nominal=benchmark.robot.nominal_actuators,
-                             actuators=benchmark.robot.actuators, inertial=np.ones(20), alpha_hat0=[1.0, 2.0, 3.0]))
+        sim.run(
+            ParameterSet(
+                gains=Gains.default(2),
+                nominal=two_link_dynamics.robot.nominal_actuators,
+                actuators=two_link_dynamics.robot.actuators,
+                inertial=np.ones(20),
+                alpha_hat0=[1.0, 2.0, 3.0],
+            )
+        )
 
 
 def test_parametric_matches_constant_folded_on_ur5(derived_robot):
     """n-DoF: ur5's torque-level law (60 inertial parameters at run time), 0.02 s."""
-    from studies.scenario import default_scenario
+    from rled.studies.scenario.model import default_scenario
 
     robot, dynamics = derived_robot("ur5")
     scenario = default_scenario(robot, horizon=0.02, laws=("torque_level",), scheme="exponential")
@@ -191,12 +211,24 @@ def _rled_simulate(out, *args: str, env: dict | None = None):
     import sys
 
     exe = shutil.which("rled") or str(__import__("pathlib").Path(sys.executable).with_name("rled"))
-    cmd = [exe, "simulate", "--robot", "two_link_benchmark", "--laws", "full", "--horizon", "0.1", "--out", str(out),
-           "--no-progress", *args]  # fmt: skip
+    cmd = [
+        exe,
+        "simulate",
+        "--robot",
+        "two_link_benchmark",
+        "--laws",
+        "full",
+        "--horizon",
+        "0.1",
+        "--out",
+        str(out),
+        "--no-progress",
+        *args,
+    ]
     return subprocess.run(cmd, capture_output=True, text=True, timeout=600, env=env)
 
 
-def test_cli_run_time_parameters_go_through_the_one_parametric_library(benchmark, tmp_path):
+def test_cli_run_time_parameters_go_through_the_one_parametric_library(two_link_dynamics, tmp_path):
     """rled simulate --load-mass/--set: the numbers of test_other_parameter_set_matches_its_constant_folded_build
     through the real entry point, against the constant-folded build of those numbers; a second run with
     other numbers adds nothing to the cache."""
@@ -206,17 +238,28 @@ def test_cli_run_time_parameters_go_through_the_one_parametric_library(benchmark
 
     paper = load_robot("two_link_benchmark")
     true, nominal = paper.actuators.scaled(R=1.2), paper.nominal_actuators.scaled(R=0.9)
-    vector = lambda v: ",".join(repr(float(x)) for x in v)  # noqa: E731
-    proc = _rled_simulate(tmp_path / "a", "--load-mass", "10", "--set", f"R={vector(true.R)}",
-                          "--set", f"R0={vector(nominal.R)}", "--set", "kappa=6")  # fmt: skip
+    vector = lambda v: ",".join(repr(float(x)) for x in v)
+    proc = _rled_simulate(
+        tmp_path / "a",
+        "--load-mass",
+        "10",
+        "--set",
+        f"R={vector(true.R)}",
+        "--set",
+        f"R0={vector(nominal.R)}",
+        "--set",
+        "kappa=6",
+    )
     assert proc.returncode == 0, proc.stderr
     metrics = json.loads((tmp_path / "a" / "metrics.json").read_text())
     assert metrics["scenario"]["parameters"]["load_mass"] == 10.0 and metrics["scenario"]["parameters"]["kappa"] == 6.0
     logged = np.load(tmp_path / "a" / "timeseries_full.npz")
     base = paper_scenario(horizon=0.1, laws=("full",))
-    sim = ParametricSimulator.build(base, "full", benchmark)
-    changed = base.replace(robot_overrides={"load_mass": 10.0, "actuators": true, "nominal_actuators": nominal},
-                           gains=base.gains.replace(kappa=6.0))
+    sim = ParametricSimulator.build(base, "full", two_link_dynamics)
+    changed = base.replace(
+        robot_overrides={"load_mass": 10.0, "actuators": true, "nominal_actuators": nominal},
+        gains=base.gains.replace(kappa=6.0),
+    )
     folded = run_scenario(changed).runs["full"].result
     np.testing.assert_array_equal(logged["t"], folded.t)
     _assert_close(_without_parameters(sim, logged["x"]), folded.x, "state via the CLI")
@@ -231,10 +274,13 @@ def test_cli_run_time_parameters_go_through_the_one_parametric_library(benchmark
     assert np.max(np.abs(other[-1, :2] - logged["x"][-1, :2])) > 1e-6  # the numbers reached the plant
 
 
-@pytest.mark.parametrize("args,message", [
-    (["--set", "payload=3"], r"--set 'payload=3'.*kappa"),
-    (["--set", "kappa=-1"], r"Gains.kappa"),
-])
+@pytest.mark.parametrize(
+    "args,message",
+    [
+        (["--set", "payload=3"], r"--set 'payload=3'.*kappa"),
+        (["--set", "kappa=-1"], r"Gains.kappa"),
+    ],
+)
 def test_cli_rejects_bad_run_time_parameters(tmp_path, args, message):
     import re
 

@@ -16,17 +16,36 @@ import sys
 
 import pytest
 
-pytestmark = pytest.mark.skipif(shutil.which("arm-none-eabi-gcc") is None,
-                                reason="arm-none-eabi-gcc missing: .ci/run installs it")  # fmt: skip
+pytestmark = pytest.mark.skipif(
+    shutil.which("arm-none-eabi-gcc") is None, reason="arm-none-eabi-gcc missing: .ci/run installs it"
+)
 
 
 def test_rled_pil_short_run_matches_host_float_and_double(tmp_path, monkeypatch):
     monkeypatch.setenv("RLED_CACHE_DIR", str(tmp_path / "cache"))
     exe = shutil.which("rled", path=os.path.dirname(sys.executable)) or shutil.which("rled")
     out = tmp_path / "pil"
-    proc = subprocess.run([exe, "pil", "--robot", "two_link_benchmark", "--law", "torque_level", "--target",
-                           "cortex-m4f", "--sampled", "1e-3", "--horizon", "0.05", "--out", str(out)],
-                          capture_output=True, text=True, timeout=900)  # fmt: skip
+    proc = subprocess.run(
+        [
+            exe,
+            "pil",
+            "--robot",
+            "two_link_benchmark",
+            "--law",
+            "torque_level",
+            "--target",
+            "cortex-m4f",
+            "--sampled",
+            "1e-3",
+            "--horizon",
+            "0.05",
+            "--out",
+            str(out),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=900,
+    )
     assert proc.returncode == 0, proc.stderr
     metrics = json.loads((out / "metrics.json").read_text())
     assert set(metrics["laws"]) == {"pil", "host_float", "host_double"}

@@ -16,11 +16,10 @@ import casadi as ca
 import numpy as np
 import pinocchio as pin
 import pytest
+from conftest import CATALOGUE_ROBOTS
 from scipy.linalg import block_diag
 
-from robot_models import spatial
-from robot_models.dynamics import coriolis_from_velocity_product
-from robot_models import (
+from rled.robot_models import (
     Actuators,
     UnsupportedJointError,
     check_skew_symmetry,
@@ -28,9 +27,9 @@ from robot_models import (
     from_urdf,
     list_robots,
     load_robot,
+    spatial,
 )
-
-from conftest import CATALOGUE_ROBOTS
+from rled.robot_models.dynamics import coriolis_from_velocity_product
 
 TOL = 1e-9
 G0 = 9.81
@@ -338,7 +337,7 @@ def test_phi_dot_matches_central_differences(name, derived_robot):
         t = rng.uniform(0.0, 5.0)
 
         def args(s):
-            return q_of(s), qd_of(s, 1), qd_of(s, 2)
+            return q_of(s), qd_of(s, 1), qd_of(s, 2)  # noqa: B023 - called within this iteration
 
         exact = (q_of(t), q_of(t, 1), qd_of(t, 1), qd_of(t, 2), qd_of(t, 3))
         for value, derivative in ((reg.Phi, reg.Phi_dot), (reg.Phi_a, reg.Phi_a_dot)):
@@ -578,7 +577,9 @@ def small_arm_urdf(tmp_path) -> Path:
         [
             _link("l1", 2.0, "0.1 0.02 0.15", "0.1 0.2 0.3"),
             _joint("j1", "revolute", "base_link", "l1", "0 0 0.3", "0 0 0", "0 0 1"),
-            _link("l2", 1.5, "0.05 -0.03 0.2", "-0.2 0.1 0.4", (0.03, 0.04, 0.02)),  # a physical body (triangle inequality)
+            _link(
+                "l2", 1.5, "0.05 -0.03 0.2", "-0.2 0.1 0.4", (0.03, 0.04, 0.02)
+            ),  # a physical body (triangle inequality)
             _joint("j2", "revolute", "l1", "l2", "0.05 0 0.3", "0.3 -0.2 0.1", "0 0.6 0.8"),
             _link("l3", 1.0, "0.02 0.04 -0.05", "0 0.3 0", (0.01, 0.02, 0.015), (0.001, 0.0, -0.002)),
             _joint("j3", "prismatic", "l2", "l3", "0.2 0.1 0", "0.1 0 -0.3", "1 0 0"),

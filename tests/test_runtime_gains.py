@@ -14,25 +14,28 @@ import subprocess
 
 import numpy as np
 import pytest
-
-import robot_models
-from codegen.build import build, load
-from codegen.capi import emit_capi
-from controllers import Gains, build_law
-from studies.generate import runtime_gains_law
-
+from support import rled_command as _rled
 from test_codegen_capi import bind, rel_err
-from test_studies import _rled
+
+from rled import robot_models
+from rled.codegen.capi import emit_capi
+from rled.codegen.host_build import build, load
+from rled.controllers import Gains, build_law
+from rled.studies.jobs.generate import runtime_gains_law
 
 ROBOT = "two_link_benchmark"
-OTHER = {"kappa": 5.0, "gamma": 2.0, "Gamma": np.array([9.0, 12.0]), "sigma": 0.35,
-         "eta": np.array([2e-11, 3e-6, 5e-7]), "delta_hat0": np.array([1e-4, 0.5, 4.0])}  # fmt: skip
+OTHER = {
+    "kappa": 5.0,
+    "gamma": 2.0,
+    "Gamma": np.array([9.0, 12.0]),
+    "sigma": 0.35,
+    "eta": np.array([2e-11, 3e-6, 5e-7]),
+    "delta_hat0": np.array([1e-4, 0.5, 4.0]),
+}
 OTHER_NOMINAL = {"L": [6e-5, 4.5e-5], "R": [1.2, 0.9], "Ke": [15.0, 16.0]}
 
 
-@pytest.fixture(autouse=True)
-def _private_cache(tmp_path, monkeypatch):
-    monkeypatch.setenv("RLED_CACHE_DIR", str(tmp_path / "cache"))
+pytestmark = pytest.mark.usefixtures("private_cache")
 
 
 @pytest.fixture(scope="module")
@@ -54,8 +57,10 @@ def _emit_runtime(dyn, law: str, gains: Gains, out, real: str = "double"):
 
 
 def _pack(parameters, values: dict) -> tuple[np.ndarray, np.ndarray]:
-    return tuple(np.concatenate([np.asarray(values[name], float).ravel() for name, _ in entries])
-                 for entries in (parameters.step, parameters.initial))  # type: ignore[return-value]
+    return tuple(
+        np.concatenate([np.asarray(values[name], float).ravel() for name, _ in entries])
+        for entries in (parameters.step, parameters.initial)
+    )  # type: ignore[return-value]
 
 
 @pytest.mark.parametrize("law", ["full", "torque_level"])
@@ -90,9 +95,14 @@ def test_runtime_gains_law_matches_symbolic_and_the_folded_build(dynamics, law, 
     oracle = load(oracle_unit.unit, build(oracle_unit))
     oracle_step = oracle[oracle_unit.unit.function("law").name]
     oracle_init = oracle[oracle_unit.unit.function("initial_state").name]
-    values = dict(zip(("kappa", "gamma", "Gamma", "sigma", "eta", "delta_hat0"), (other.kappa, other.gamma,
-                  other.Gamma, other.sigma, other.eta, other.delta_hat0)))  # fmt: skip
-    from controllers.laws import _initial_alpha_hat
+    values = dict(
+        zip(
+            ("kappa", "gamma", "Gamma", "sigma", "eta", "delta_hat0"),
+            (other.kappa, other.gamma, other.Gamma, other.sigma, other.eta, other.delta_hat0),
+            strict=False,
+        )
+    )
+    from rled.controllers.laws import _initial_alpha_hat
 
     values.update(L0=nominal.L, R0=nominal.R, Ke0=nominal.Ke, alpha_hat0=_initial_alpha_hat(dynamics, other, nominal))
     p, p0 = _pack(parameters, values)
@@ -128,8 +138,12 @@ def test_runtime_gains_c_api_defaults_and_changed_gains(dynamics, real, tmp_path
     tol = 1e-12 if real == "double" else 1e-4
 
     lib, state, Meas, Ref = bind(unit, build(unit).library)
-    getattr(lib, f"{unit.prefix}_init").argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p,
-                                                    ctypes.POINTER(Params)]  # fmt: skip
+    getattr(lib, f"{unit.prefix}_init").argtypes = [
+        ctypes.c_void_p,
+        ctypes.c_void_p,
+        ctypes.c_void_p,
+        ctypes.POINTER(Params),
+    ]
     params = Params()
     getattr(lib, f"{unit.prefix}_params_default")(ctypes.byref(params))
     assert params.kappa == pytest.approx(paper.kappa) and list(params.Gamma) == pytest.approx(list(paper.Gamma))
@@ -159,8 +173,12 @@ def test_runtime_gains_c_api_defaults_and_changed_gains(dynamics, real, tmp_path
 
 def test_cli_codegen_runtime_gains(tmp_path):
     out = tmp_path / "law"
-    proc = subprocess.run([*_rled(), "codegen", "--robot", ROBOT, "--law", "full", "--out", str(out), "--runtime-gains"],
-                          capture_output=True, text=True, timeout=600)  # fmt: skip
+    proc = subprocess.run(
+        [*_rled(), "codegen", "--robot", ROBOT, "--law", "full", "--out", str(out), "--runtime-gains"],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     assert proc.returncode == 0, proc.stderr
     prefix = f"{ROBOT}_full_runtime"
     assert "run-time gains" in proc.stdout and prefix in proc.stdout
@@ -174,7 +192,8 @@ def test_cli_codegen_runtime_gains(tmp_path):
     for extra in (["--target", "cortex-m4f"], ["--all"]):
         target = tmp_path / "refused"
         args = ["--all"] if extra == ["--all"] else ["--robot", ROBOT, "--law", "full", "--out", str(target), *extra]
-        proc = subprocess.run([*_rled(), "codegen", *args, "--runtime-gains"], capture_output=True, text=True,
-                              timeout=600)  # fmt: skip
+        proc = subprocess.run(
+            [*_rled(), "codegen", *args, "--runtime-gains"], capture_output=True, text=True, timeout=600
+        )
         assert proc.returncode != 0 and "--runtime-gains" in proc.stderr, proc.stderr
         assert not target.exists()

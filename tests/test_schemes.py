@@ -1,4 +1,4 @@
-"""The exponential scheme (codegen.schemes) and its step-ahead sign (codegen.sliding).
+"""The exponential scheme (rled.codegen.schemes) and its step-ahead sign (rled.codegen.sliding).
 
 Oracles: phi functions from the matrix exponential of an augmented matrix (scipy.linalg.expm),
 the closed-form solution of an R-L circuit, the C loop against the scheme stepped in Python,
@@ -14,10 +14,10 @@ import pytest
 from scipy.integrate import solve_ivp
 from scipy.linalg import expm
 
-from codegen.schemes import coefficients, exponential_rk4_step
-from codegen.sim_problem import ClosedLoopProblem, reference_step
-from codegen.simulator import SimulationDiverged, compile_simulator
-from codegen.sliding import exponential_switching_hold
+from rled.codegen.schemes import coefficients, exponential_rk4_step
+from rled.codegen.sim_problem import ClosedLoopProblem, reference_step
+from rled.codegen.simulator import SimulationDiverged, compile_simulator
+from rled.codegen.sliding import exponential_switching_hold
 
 
 @pytest.fixture(scope="module")
@@ -44,7 +44,7 @@ def test_coefficients_match_the_matrix_exponential(rate):
 
 
 def test_zero_decay_is_classical_rk4():
-    f = lambda t, x, p: np.array([x[1], -np.sin(x[0]) + p[0] * t])  # noqa: E731
+    f = lambda t, x, p: np.array([x[1], -np.sin(x[0]) + p[0] * t])
     x, dt, p = np.array([0.3, -0.2]), 0.1, np.array([0.7])
     step = exponential_rk4_step(f, 0.0, x, p, dt, list(coefficients([0.0, 0.0], dt)), np.zeros(2))
     k1 = f(0.0, x, p)
@@ -82,8 +82,7 @@ def _lagged_pendulum(decay: bool) -> ClosedLoopProblem:
     dxp = ca.vertcat(xp[1], -9.81 * ca.sin(xp[0]) - 0.1 * xp[1] + xp[2], lam * (u - xp[2] - 0.5 * xp[1]))
     plant = ca.Function("lag_plant", [t, xp, u], [dxp], ["t", "xp", "u"], ["dxp"])
     controller = ca.Function("lag_ctrl", [t, xp], [ca.sin(5 * t) - 0.2 * xp[0]], ["t", "xp"], ["u"])
-    return ClosedLoopProblem(rhs=rhs, plant=plant, controller=controller,
-                             decay=[0.0, 0.0, lam] if decay else None)
+    return ClosedLoopProblem(rhs=rhs, plant=plant, controller=controller, decay=[0.0, 0.0, lam] if decay else None)
 
 
 def test_c_loop_computes_the_python_scheme(cache):
@@ -107,7 +106,7 @@ def test_fourth_order_on_a_stiff_smooth_problem(cache):
     sim = compile_simulator(_lagged_pendulum(decay=True), name="lag_exp", cache_dir=cache)
     x0 = np.array([0.4, 0.0, 0.1])
     finals = [sim.run(x0, horizon=0.4, dt=0.4 / 2**k).x_final for k in range(8, 13)]
-    diffs = [np.abs(a - b).max() for a, b in zip(finals, finals[1:])]
+    diffs = [np.abs(a - b).max() for a, b in zip(finals, finals[1:], strict=False)]
     orders = np.log2(np.array(diffs[:-1]) / np.array(diffs[1:]))
     assert np.all(orders > 3.5) and orders[-1] > 3.8, (diffs, orders)
 
@@ -117,8 +116,8 @@ def test_fourth_order_on_a_stiff_smooth_problem(cache):
 
 @pytest.fixture(scope="module")
 def paper_loops(derived_robot):
-    from controllers import build_law, closed_loop
-    from studies.scenario import paper_scenario
+    from rled.controllers import build_law, closed_loop
+    from rled.studies.scenario.model import paper_scenario
 
     _, dynamics = derived_robot("two_link_benchmark")
     scenario = paper_scenario()
@@ -132,7 +131,7 @@ def paper_loops(derived_robot):
 
 
 def _simulator(loop, scheme, cache, name):
-    from studies.run import problem_of
+    from rled.studies.simulate.law_simulator import problem_of
 
     return compile_simulator(problem_of(loop, "implicit", scheme), name=name, cache_dir=cache)
 
@@ -146,7 +145,7 @@ def test_boundary_layer_order_by_step_halving(paper_loops, cache):
     x0 = loop.initial_state(np.asarray(scenario.q0))
     finals = [sim.run(x0, horizon=0.02, dt=2e-5 / 2**k).x_final for k in range(5)]
     scale = np.maximum(np.abs(finals[-1]), 1.0)
-    diffs = [np.max(np.abs(a - b) / scale) for a, b in zip(finals, finals[1:])]
+    diffs = [np.max(np.abs(a - b) / scale) for a, b in zip(finals, finals[1:], strict=False)]
     orders = np.log2(np.array(diffs[:-1]) / np.array(diffs[1:]))
     assert np.all(orders > 2.3) and np.mean(orders) > 2.7, (diffs, orders)
 
@@ -158,9 +157,16 @@ def radau_reference(loop, x0: np.ndarray, horizon: float, t_eval: np.ndarray):
     f = loop.rhs
     tt, xx = ca.SX.sym("t"), ca.SX.sym("x", loop.nx)
     jac = ca.Function("rhs_jacobian", [tt, xx], [ca.jacobian(f(tt, xx), xx)])
-    ref = solve_ivp(lambda t, x: np.asarray(f(t, x)).ravel(), (0.0, horizon), x0, method="Radau",
-                    t_eval=t_eval, rtol=1e-10, atol=1e-10,
-                    jac=lambda t, x: np.nan_to_num(np.asarray(jac(t, x)), nan=0.0, posinf=0.0, neginf=0.0))
+    ref = solve_ivp(
+        lambda t, x: np.asarray(f(t, x)).ravel(),
+        (0.0, horizon),
+        x0,
+        method="Radau",
+        t_eval=t_eval,
+        rtol=1e-10,
+        atol=1e-10,
+        jac=lambda t, x: np.nan_to_num(np.asarray(jac(t, x)), nan=0.0, posinf=0.0, neginf=0.0),
+    )
     assert ref.success, ref.message
     return ref
 
@@ -182,15 +188,17 @@ def test_sgn_law_slides_without_chattering(paper_loops, cache):
     """Where the sgn law slides (0.05-0.1 s: RK4 with its own step-ahead sign keeps |I~| at
     1e-4 A), the exponential step-ahead sign keeps |I~| below 1.5 A at the default step 5e-5 s;
     the plain held sign at that step chatters with tens of amperes."""
-    from studies.run import problem_of
+    from rled.studies.simulate.law_simulator import problem_of
 
     scenario, loops = paper_loops
     loop = loops["full"]
     x0 = loop.initial_state(np.asarray(scenario.q0))
     n = loop.n
     window = {}
-    for label, problem in (("exponential", problem_of(loop, "implicit", "exponential")),
-                           ("held", problem_of(loop, "held", "exponential"))):
+    for label, problem in (
+        ("exponential", problem_of(loop, "implicit", "exponential")),
+        ("held", problem_of(loop, "held", "exponential")),
+    ):
         sim = compile_simulator(problem, name=f"paper_full_{label}_slide", cache_dir=cache)
         res = sim.run(x0, horizon=0.1, dt=5e-5, log_dt=5e-5)
         sliding = res.t > 0.05
@@ -219,13 +227,30 @@ def test_cli_scheme_and_check_step(tmp_path):
     import json
     import subprocess
 
-    from test_studies import _rled  # the console script next to this Python
+    from support import rled_command as _rled
 
     out = tmp_path / "sim"
     proc = subprocess.run(
-        [*_rled(), "simulate", "--robot", "two_link_benchmark", "--laws", "full", "torque_level",
-         "--horizon", "0.02", "--scheme", "rk4", "--check-step", "--out", str(out), "--no-progress"],
-        capture_output=True, text=True, timeout=600,
+        [
+            *_rled(),
+            "simulate",
+            "--robot",
+            "two_link_benchmark",
+            "--laws",
+            "full",
+            "torque_level",
+            "--horizon",
+            "0.02",
+            "--scheme",
+            "rk4",
+            "--check-step",
+            "--out",
+            str(out),
+            "--no-progress",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=600,
     )
     assert proc.returncode == 0, proc.stderr
     metrics = json.loads((out / "metrics.json").read_text())
@@ -235,16 +260,20 @@ def test_cli_scheme_and_check_step(tmp_path):
         assert check["dt"] == 1e-5 and check["dt_half"] == 5e-6 and isinstance(check["holds"], bool)
     report = (out / "report.md").read_text()
     assert "classical RK4" in report and "1e-05 s vs 5e-06 s" in report
-    bad = subprocess.run([*_rled(), "simulate", "--robot", "two_link_benchmark", "--scheme", "euler",
-                          "--out", str(tmp_path / "bad")], capture_output=True, text=True, timeout=120)
+    bad = subprocess.run(
+        [*_rled(), "simulate", "--robot", "two_link_benchmark", "--scheme", "euler", "--out", str(tmp_path / "bad")],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert bad.returncode == 2 and "euler" in bad.stderr and not (tmp_path / "bad").exists()
 
 
 def test_default_step_per_robot_follows_the_scheme():
     """panda's validated exponential step (benchmarks case 8) is its scenario's default; RK4
     and the boundary layer keep theirs, and other robots the scheme's."""
-    import robot_models
-    from studies.scenario import DEFAULT_DT, default_dt, default_scenario
+    from rled import robot_models
+    from rled.studies.scenario.model import DEFAULT_DT, default_dt, default_scenario
 
     panda = default_scenario(robot_models.load_robot("panda"))
     assert panda.dt == default_dt("exponential", None, "panda") == 2e-4
@@ -258,8 +287,8 @@ def test_default_step_per_robot_follows_the_scheme():
 def test_default_step_in_sampled_mode_divides_the_controller_period():
     """A controller period below (or not a multiple of) the robot's default step gets the largest
     step not above the default that divides it; an explicit dt is kept; continuous mode unchanged."""
-    import robot_models
-    from studies.scenario import Scenario, default_scenario
+    from rled import robot_models
+    from rled.studies.scenario.model import Scenario, default_scenario
 
     panda = default_scenario(robot_models.load_robot("panda"))
     for period, expected in ((1e-4, 1e-4), (1e-3, 2e-4), (3e-4, 1.5e-4), (5e-5, 5e-5)):

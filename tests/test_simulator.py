@@ -1,4 +1,4 @@
-"""Tests of the compiled closed-loop simulator (codegen.simulator).
+"""Tests of the compiled closed-loop simulator (rled.codegen.simulator).
 
 Oracles: the observed convergence order of RK4 (step halving), scipy's solve_ivp, the same
 scheme stepped in Python through CasADi (reference_step), and a discrete recurrence written
@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from codegen.simulator import (
+from rled.codegen.simulator import (
     ClosedLoopProblem,
     SimulationDiverged,
     compile_simulator,
@@ -70,13 +70,18 @@ KI_LIN, REF = 2.0, 0.7
 def linear_sampled_problem(integral: bool = True, symbol=ca.MX) -> ClosedLoopProblem:
     """Linear plant, linear controller (PI-like with integrator state xc if ``integral``)."""
     t, xp, u = symbol.sym("t"), symbol.sym("xp", 2), symbol.sym("u")
-    plant = ca.Function("lin_plant", [t, xp, u], [ca.mtimes(ca.DM(A_LIN), xp) + ca.DM(B_LIN) * u],
-                        ["t", "xp", "u"], ["dxp"])
+    plant = ca.Function(
+        "lin_plant", [t, xp, u], [ca.mtimes(ca.DM(A_LIN), xp) + ca.DM(B_LIN) * u], ["t", "xp", "u"], ["dxp"]
+    )
     if integral:
         xc = symbol.sym("xc")
-        controller = ca.Function("lin_ctrl", [t, xp, xc],
-                                 [-ca.dot(ca.DM(K_LIN), xp) - KI_LIN * xc, xp[0] - REF],
-                                 ["t", "xp", "xc"], ["u", "dxc"])
+        controller = ca.Function(
+            "lin_ctrl",
+            [t, xp, xc],
+            [-ca.dot(ca.DM(K_LIN), xp) - KI_LIN * xc, xp[0] - REF],
+            ["t", "xp", "xc"],
+            ["u", "dxc"],
+        )
     else:
         u_static = -ca.dot(ca.DM(K_LIN), xp)
         controller = ca.Function("lin_ctrl", [t, xp], [u_static], ["t", "xp"], ["u"])
@@ -94,12 +99,13 @@ def rk4_linear_matrices(h: float) -> tuple[np.ndarray, np.ndarray]:
 
 # --- accuracy -----------------------------------------------------------------------------
 
+
 def test_observed_order_is_four_on_smooth_problem(cache):
     sim = compile_simulator(pendulum_problem(), name="t_pendulum", cache_dir=cache)
     x0 = [1.0, 0.0, 0.0]
     finals = [sim.run(x0, horizon=1.0, dt=1.0 / n, log_dt=1.0).x_final for n in (100, 200, 400, 800)]
-    diffs = [np.max(np.abs(a - b)) for a, b in zip(finals, finals[1:])]
-    orders = [math.log2(d0 / d1) for d0, d1 in zip(diffs, diffs[1:])]
+    diffs = [np.max(np.abs(a - b)) for a, b in zip(finals, finals[1:], strict=False)]
+    orders = [math.log2(d0 / d1) for d0, d1 in zip(diffs, diffs[1:], strict=False)]
     assert all(3.5 < p < 4.5 for p in orders), orders
 
 
@@ -144,6 +150,7 @@ def test_chattering_amplitude_is_order_dt(cache):
 
 
 # --- sampled mode -------------------------------------------------------------------------
+
 
 @pytest.mark.parametrize("sample_every", [1, 5])
 def test_sampled_mode_matches_hand_written_recurrence(cache, sample_every):
@@ -203,6 +210,7 @@ def test_chunking_does_not_change_the_result(cache, mode):
 
 # --- divergence ---------------------------------------------------------------------------
 
+
 def exponential_problem() -> ClosedLoopProblem:
     t, x = ca.SX.sym("t"), ca.SX.sym("x")
     return ClosedLoopProblem(rhs=ca.Function("grow", [t, x], [x], ["t", "x"], ["dx"]))
@@ -245,10 +253,12 @@ def test_per_component_bound(cache):
 
 # --- memory and rounding ------------------------------------------------------------------
 
+
 def test_log_is_sized_by_rows_not_steps(cache):
     t, x = ca.SX.sym("t"), ca.SX.sym("x")
-    sim = compile_simulator(ClosedLoopProblem(rhs=ca.Function("lag", [t, x], [-x + ca.sin(t)])),
-                            name="t_lag", cache_dir=cache)
+    sim = compile_simulator(
+        ClosedLoopProblem(rhs=ca.Function("lag", [t, x], [-x + ca.sin(t)])), name="t_lag", cache_dir=cache
+    )
     res = sim.run([0.0], horizon=1.0, dt=1e-6, log_dt=1e-3)
     assert res.steps == 1_000_000
     assert res.t.shape == (1001,) and res.x.shape == (1001, 1) and res.y.shape == (1001, 0)
@@ -276,6 +286,7 @@ def test_build_is_cached(cache):
 
 
 # --- bad inputs ---------------------------------------------------------------------------
+
 
 @pytest.mark.parametrize(
     ("kwargs", "match"),
@@ -341,6 +352,7 @@ def test_bad_problems():
 
 # --- modes, progress, threads -------------------------------------------------------------
 
+
 def test_problem_with_both_modes(cache):
     lin = linear_sampled_problem(integral=False, symbol=ca.SX)
     both = ClosedLoopProblem(rhs=lin.plant, hold=lin.controller, plant=lin.plant, controller=lin.controller)
@@ -365,11 +377,12 @@ def test_concurrent_runs_from_threads(cache):
     from concurrent.futures import ThreadPoolExecutor
 
     sim = compile_simulator(switching_problem(), name="t_switching", cache_dir=cache)
+
     def run(j: int) -> np.ndarray:
         return sim.run([0.05 * j, 0.0], horizon=0.2, dt=1e-4, log_dt=1e-2).x
 
     serial = [run(j) for j in range(4)]
     with ThreadPoolExecutor(max_workers=4) as pool:
         threaded = list(pool.map(run, range(4)))
-    for a, b in zip(serial, threaded):
+    for a, b in zip(serial, threaded, strict=False):
         np.testing.assert_array_equal(a, b)

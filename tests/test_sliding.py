@@ -6,9 +6,9 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from codegen.sim_problem import ClosedLoopProblem, reference_step
-from codegen.simulator import compile_simulator
-from codegen.sliding import implicit_switching_hold
+from rled.codegen.sim_problem import ClosedLoopProblem, reference_step
+from rled.codegen.simulator import compile_simulator
+from rled.codegen.sliding import implicit_switching_hold
 
 
 @pytest.fixture()

@@ -3,20 +3,17 @@
 from __future__ import annotations
 
 import json
-import os
-import shutil
 import subprocess
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
+from support import rled_command as _rled
 
-import controllers
-from codegen.simulator import SimulationDiverged
-from studies.run import run_scenario
-from studies.scenario import paper_scenario
+from rled import controllers
+from rled.codegen.simulator import SimulationDiverged
+from rled.studies.scenario.model import paper_scenario
+from rled.studies.simulate.run import run_scenario
 
 REQUIRED_FILES = (
     "fig3_joint1.png",
@@ -73,12 +70,6 @@ def test_diverging_configuration_names_time_and_state(derived_robot):
     assert np.all(np.isfinite(info.value.result.x))
 
 
-def _rled() -> list[str]:
-    exe = shutil.which("rled", path=os.path.dirname(sys.executable)) or shutil.which("rled")
-    assert exe, "the rled console script is not installed next to this Python"
-    return [exe]
-
-
 def test_cli_reproduce_end_to_end(tmp_path):
     out = tmp_path / "repro"
     proc = subprocess.run(
@@ -98,8 +89,15 @@ def test_cli_reproduce_end_to_end(tmp_path):
         for key in ("max_abs_error_deg", "rms_error_deg"):
             assert set(law[key]) == {"0-0.4", "0.2-0.4"}
             assert all(len(v) == 2 and all(np.isfinite(v)) for v in law[key].values())
-        for key in ("final_alpha_hat", "final_delta_hat", "max_abs_voltage",
-                    "max_abs_current_error_after_0.05s", "steps", "dt", "wall_s"):
+        for key in (
+            "final_alpha_hat",
+            "final_delta_hat",
+            "max_abs_voltage",
+            "max_abs_current_error_after_0.05s",
+            "steps",
+            "dt",
+            "wall_s",
+        ):
             assert key in law
     assert metrics["laws"]["full"]["steps"] == round(0.4 / metrics["laws"]["full"]["dt"])
     report = (out / "report.md").read_text()
@@ -111,8 +109,20 @@ def test_cli_reproduce_end_to_end(tmp_path):
 def test_cli_simulate_other_robot(tmp_path):
     out = tmp_path / "ur5"
     proc = subprocess.run(
-        [*_rled(), "simulate", "--robot", "ur5", "--laws", "simplified", "--horizon", "0.05", "--out", str(out),
-         "--no-progress", "--json"],
+        [
+            *_rled(),
+            "simulate",
+            "--robot",
+            "ur5",
+            "--laws",
+            "simplified",
+            "--horizon",
+            "0.05",
+            "--out",
+            str(out),
+            "--no-progress",
+            "--json",
+        ],
         capture_output=True,
         text=True,
         timeout=600,
@@ -124,18 +134,23 @@ def test_cli_simulate_other_robot(tmp_path):
 
 
 def test_cli_rejects_bad_input():
-    proc = subprocess.run([*_rled(), "simulate", "--robot", "no_such_robot", "--horizon", "0.01"],
-                          capture_output=True, text=True, timeout=120)
+    proc = subprocess.run(
+        [*_rled(), "simulate", "--robot", "no_such_robot", "--horizon", "0.01"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert proc.returncode != 0
     assert "no_such_robot" in proc.stderr and "two_link_benchmark" in proc.stderr
-    proc = subprocess.run([*_rled(), "reproduce", "--horizon", "-1", "--no-halving"],
-                          capture_output=True, text=True, timeout=120)
+    proc = subprocess.run(
+        [*_rled(), "reproduce", "--horizon", "-1", "--no-halving"], capture_output=True, text=True, timeout=120
+    )
     assert proc.returncode != 0 and "horizon" in proc.stderr
 
 
 def test_plot_envelope_keeps_every_bins_extremes_in_time_order():
     """The figures' thinning (plotting only): per bin of samples its min and max, in time order, per column."""
-    from studies.figures import envelope
+    from rled.studies.results.figures import envelope
 
     rng = np.random.default_rng(7)
     t = np.linspace(0.0, 10.0, 10001)

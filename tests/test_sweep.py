@@ -7,16 +7,16 @@ import math
 import os
 import shutil
 import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pyarrow.parquet as pq
 import pytest
+from support import rled_command as _rled
 
-from studies.sweep import PRESETS, SpecError, load_spec, parse_toml, run_sweep, sample_plan
-from studies.sweep.evaluate import SweepScenario, scenario_of
-from studies.sweep.store import SweepStore, table_schema
+from rled.studies.sweep import PRESETS, SpecError, load_spec, parse_toml, run_sweep, sample_plan
+from rled.studies.sweep.evaluate import SweepScenario, scenario_of
+from rled.studies.sweep.store import SweepStore, table_schema
 
 TINY = """
 [base]
@@ -37,15 +37,19 @@ rel_Ke = { distribution = "log-uniform", low = 0.01, high = 0.2 }
 frequency_scale = [1.0, 3.0]
 """
 
-EVERY_FILE = ("results.parquet", "summary.json", "report.md", "sweep.json", "figures/box_rms_error.png",
-              "figures/box_max_abs_error.png", "figures/fraction_diverged.png", "figures/error_vs_load_mass.png",
-              "figures/error_vs_rel_R_joint2.png", "figures/error_vs_rel_Ke.png", "figures/error_vs_frequency_scale.png")
-
-
-def _rled() -> list[str]:
-    exe = shutil.which("rled", path=os.path.dirname(sys.executable)) or shutil.which("rled")
-    assert exe, "the rled console script is not installed next to this Python"
-    return [exe]
+EVERY_FILE = (
+    "results.parquet",
+    "summary.json",
+    "report.md",
+    "sweep.json",
+    "figures/box_rms_error.png",
+    "figures/box_max_abs_error.png",
+    "figures/fraction_diverged.png",
+    "figures/error_vs_load_mass.png",
+    "figures/error_vs_rel_R_joint2.png",
+    "figures/error_vs_rel_Ke.png",
+    "figures/error_vs_frequency_scale.png",
+)
 
 
 def _sweep(*args: str, timeout: int = 600) -> subprocess.CompletedProcess:
@@ -57,7 +61,7 @@ def _sweep_here(*args: str) -> tuple[int, str, str]:
     import contextlib
     import io
 
-    from studies.cli import main
+    from rled.studies.cli import main
 
     out, err = io.StringIO(), io.StringIO()
     with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
@@ -85,28 +89,38 @@ def serial_sweep(tmp_path_factory):
 
 # --- the spec -----------------------------------------------------------------------------------
 
-@pytest.mark.parametrize("text, names", [
-    ("[dimensions]\nload_mas = [1.0]\n", "dimensions.load_mas"),
-    ("[dimensions]\nload_mass = { distribution = \"gamma\", low = 0, high = 1 }\n", "dimensions.load_mass.distribution"),
-    ("[dimensions]\nload_mass = { distribution = \"uniform\", low = 5.0, high = 1.0 }\n", "dimensions.load_mass"),
-    ("[dimensions]\nkappa = { distribution = \"normal\", mean = 8.0 }\n", "needs std"),
-    ("[dimensions]\nkappa = { distribution = \"log-uniform\", low = 0.0, high = 1.0 }\n", "dimensions.kappa.low"),
-    ("[dimensions]\nkappa = { start = 1.0, stop = 2.0 }\n", "num or step"),
-    ("[dimensions]\nkappa = []\n", "dimensions.kappa is an empty list"),
-    ("[dimensions]\nkappa = [1.0, \"x\"]\n", "dimensions.kappa[1]"),
-    ("[sweep]\nmode = \"grid\"\n[dimensions]\nkappa = { distribution = \"uniform\", low = 1, high = 2 }\n", "grid needs lists"),
-    ("[sweep]\nlaws = [\"full\", \"fastest\"]\n", "sweep.laws[1]='fastest'"),
-    ("[sweep]\nmetrics = [\"rms_error\", \"joy\"]\n", "sweep.metrics[1]='joy'"),
-    ("[sweep]\nseed = -1\n", "sweep.seed"),
-    ("[sweep]\nsamples = 0\n", "sweep.samples"),
-    ("[sweep]\nshuffle = true\n", "sweep.shuffle"),
-    ("[base]\nhorizon = -1.0\n", "base.horizon"),
-    ("[base]\nhorison = 1.0\n", "base.horison"),
-    ("[dimensions]\nvoltage_limt = [24.0]\n", "dimensions.voltage_limt"),
-    ("[base]\ndelay = 1\n", "base.delay must be true or false"),
-    ("[base]\nnoise_seed = 1.5\n", "base.noise_seed"),
-    ("[sweep]\nmode = \"grid\"\nseed = = 3\n", "line 3"),
-])
+
+@pytest.mark.parametrize(
+    "text, names",
+    [
+        ("[dimensions]\nload_mas = [1.0]\n", "dimensions.load_mas"),
+        (
+            '[dimensions]\nload_mass = { distribution = "gamma", low = 0, high = 1 }\n',
+            "dimensions.load_mass.distribution",
+        ),
+        ('[dimensions]\nload_mass = { distribution = "uniform", low = 5.0, high = 1.0 }\n', "dimensions.load_mass"),
+        ('[dimensions]\nkappa = { distribution = "normal", mean = 8.0 }\n', "needs std"),
+        ('[dimensions]\nkappa = { distribution = "log-uniform", low = 0.0, high = 1.0 }\n', "dimensions.kappa.low"),
+        ("[dimensions]\nkappa = { start = 1.0, stop = 2.0 }\n", "num or step"),
+        ("[dimensions]\nkappa = []\n", "dimensions.kappa is an empty list"),
+        ('[dimensions]\nkappa = [1.0, "x"]\n', "dimensions.kappa[1]"),
+        (
+            '[sweep]\nmode = "grid"\n[dimensions]\nkappa = { distribution = "uniform", low = 1, high = 2 }\n',
+            "grid needs lists",
+        ),
+        ('[sweep]\nlaws = ["full", "fastest"]\n', "sweep.laws[1]='fastest'"),
+        ('[sweep]\nmetrics = ["rms_error", "joy"]\n', "sweep.metrics[1]='joy'"),
+        ("[sweep]\nseed = -1\n", "sweep.seed"),
+        ("[sweep]\nsamples = 0\n", "sweep.samples"),
+        ("[sweep]\nshuffle = true\n", "sweep.shuffle"),
+        ("[base]\nhorizon = -1.0\n", "base.horizon"),
+        ("[base]\nhorison = 1.0\n", "base.horison"),
+        ("[dimensions]\nvoltage_limt = [24.0]\n", "dimensions.voltage_limt"),
+        ("[base]\ndelay = 1\n", "base.delay must be true or false"),
+        ("[base]\nnoise_seed = 1.5\n", "base.noise_seed"),
+        ('[sweep]\nmode = "grid"\nseed = = 3\n', "line 3"),
+    ],
+)
 def test_malformed_spec_names_the_key_or_line(text, names):
     with pytest.raises(SpecError) as info:
         parse_toml(text, name="bad.toml")
@@ -126,7 +140,7 @@ def test_presets_parse_and_need_one_library_per_law_and_reference():
     limits = load_spec("paper-voltage-limits")
     assert [s["voltage_limit"] for s in sample_plan(limits)] == [0.0, 24.0, 48.0, 100.0, 200.0, 400.0]
     # the limit is a run-time value: one library per law for the whole grid (and for 200 robustness samples)
-    from studies.sweep.evaluate import sweep_variants
+    from rled.studies.sweep.evaluate import sweep_variants
 
     assert [v.law for v, _ in sweep_variants(limits, sample_plan(limits))] == ["full", "simplified", "torque_level"]
     assert all(v.imperfections for v, _ in sweep_variants(limits, sample_plan(limits)))
@@ -135,6 +149,7 @@ def test_presets_parse_and_need_one_library_per_law_and_reference():
 
 
 # --- the plan -----------------------------------------------------------------------------------
+
 
 def test_plan_is_decided_by_spec_and_seed():
     spec = parse_toml(TINY)
@@ -167,13 +182,16 @@ Gamma = [10.0, 20.0]
 
 
 def test_grid_is_the_product_in_spec_order():
-    spec = parse_toml('[sweep]\nmode = "grid"\n[dimensions]\nkappa = [1.0, 2.0]\nsigma = { start = 0.1, stop = 0.3, num = 3 }\n')
+    spec = parse_toml(
+        '[sweep]\nmode = "grid"\n[dimensions]\nkappa = [1.0, 2.0]\nsigma = { start = 0.1, stop = 0.3, num = 3 }\n'
+    )
     plan = sample_plan(spec)
     assert [(s["kappa"], round(s["sigma"], 12)) for s in plan] == [(k, s) for k in (1.0, 2.0) for s in (0.1, 0.2, 0.3)]
     assert len(sample_plan(spec.replace(samples=4))) == 4
 
 
 # --- the adapter ----------------------------------------------------------------------------------
+
 
 def test_reference_scales_against_the_closed_form():
     deg = math.pi / 180
@@ -187,7 +205,14 @@ def test_reference_scales_against_the_closed_form():
 
 
 def test_adapter_maps_parameters_onto_plant_gains_and_reference():
-    params = {"load_mass": 33.0, "rel_R_joint2": 0.1, "rel_Ke": -0.2, "kappa": 5.0, "Gamma": 7.0, "frequency_scale": 2.0}
+    params = {
+        "load_mass": 33.0,
+        "rel_R_joint2": 0.1,
+        "rel_Ke": -0.2,
+        "kappa": 5.0,
+        "Gamma": 7.0,
+        "frequency_scale": 2.0,
+    }
     scenario, dynamics = scenario_of({"horizon": 0.5, "q0_deg": [-20.0, -60.0]}, ["full"], params)
     actuators = scenario.robot_overrides["actuators"]
     assert np.allclose(actuators.R, [1.5, 1.5 * 1.1]) and np.allclose(actuators.Ke, [25.05 * 0.8, 21.07 * 0.8])
@@ -200,34 +225,42 @@ def test_adapter_maps_parameters_onto_plant_gains_and_reference():
 
 def test_parametric_rows_match_the_constant_folded_scenario():
     """The oracle: the same sample as a constant-folded scenario (every number compiled into its C)."""
-    from studies.metrics import law_metrics
-    from studies.run import run_scenario
-    from studies.sweep.evaluate import _flatten, evaluate_sample, metric_columns
+    from rled.studies.results.metrics import law_metrics
+    from rled.studies.simulate.run import run_scenario
+    from rled.studies.sweep.evaluate import _flatten, evaluate_sample, metric_columns
 
     base = {"horizon": 0.1, "q0_deg": [-20.0, -60.0]}
-    params = {"load_mass": 33.0, "rel_R_joint2": 0.1, "rel_Ke": -0.2, "kappa": 5.0, "Gamma": 7.0,
-              "frequency_scale": 2.0}
+    params = {
+        "load_mass": 33.0,
+        "rel_R_joint2": 0.1,
+        "rel_Ke": -0.2,
+        "kappa": 5.0,
+        "Gamma": 7.0,
+        "frequency_scale": 2.0,
+    }
     metrics = ("rms_error", "max_abs_error", "max_abs_voltage", "max_abs_current_error")
     columns = metric_columns(metrics, 0.1, 2)
     [row] = evaluate_sample(base, ["full"], metrics, columns, params)
     scenario, dynamics = scenario_of(base, ["full"], params)
-    expected = _flatten(law_metrics(run_scenario(scenario, dynamics=dynamics, progress=False).runs["full"], 0.1), metrics)
+    expected = _flatten(
+        law_metrics(run_scenario(scenario, dynamics=dynamics, progress=False).runs["full"], 0.1), metrics
+    )
     assert row["status"] == "ok"
     for column, value in expected.items():
         assert row[column] == pytest.approx(value, rel=1e-9, abs=1e-12), column
 
 
 def _count_compiles(monkeypatch) -> list[str]:
-    import codegen.compiler
+    import rled.codegen.compiler
 
     calls: list[str] = []
-    real = codegen.compiler._run_compiler
+    real = rled.codegen.compiler._run_compiler
 
     def counting(cmd, what):
         calls.append(what)
         return real(cmd, what)
 
-    monkeypatch.setattr(codegen.compiler, "_run_compiler", counting)
+    monkeypatch.setattr(rled.codegen.compiler, "_run_compiler", counting)
     return calls
 
 
@@ -236,7 +269,7 @@ def test_sweep_compiles_each_library_once_and_ships_it_to_a_worker_without_cache
     compiler calls); a worker with its own empty cache and no C compiler runs on the shipped ones."""
     from dask.distributed import LocalCluster
 
-    import studies.sweep.evaluate as evaluate
+    import rled.studies.sweep.evaluate as evaluate
 
     monkeypatch.setenv("RLED_CACHE_DIR", str(tmp_path / "cache"))
     monkeypatch.setenv("RLED_BUILD_JOBS", "1")  # one compiler call per library (not one per translation unit)
@@ -250,13 +283,16 @@ def test_sweep_compiles_each_library_once_and_ships_it_to_a_worker_without_cache
         at_batch.append(len(calls))
         return real_batch(task, libraries)
 
-    import studies.sweep.runner as runner
+    import rled.studies.sweep.runner as runner
 
     monkeypatch.setattr(runner, "evaluate_batch", recording)
     # the drive's voltage limit and the current noise are swept too: run-time values like the plant's
-    text = (TINY.replace("samples = 3", "samples = 4")
-            .replace('"max_abs_voltage"]', '"max_abs_voltage", "max_abs_applied_voltage", "saturated_fraction"]')
-            + "voltage_limit = [0.0, 60.0]\ncurrent_noise_std = [0.0, 0.3]\n")
+    text = (
+        TINY.replace("samples = 3", "samples = 4").replace(
+            '"max_abs_voltage"]', '"max_abs_voltage", "max_abs_applied_voltage", "saturated_fraction"]'
+        )
+        + "voltage_limit = [0.0, 60.0]\ncurrent_noise_std = [0.0, 0.3]\n"
+    )
     spec = parse_toml(text, name="compile-once")
     outcome = run_sweep(spec, tmp_path / "serial", workers=0, progress=False)
     # two laws x two reference frequencies; the plant, gains, load and drive of the 4 samples are run-time values
@@ -267,8 +303,14 @@ def test_sweep_compiles_each_library_once_and_ships_it_to_a_worker_without_cache
     expected = _rows(tmp_path / "serial" / "results.parquet")
 
     worker_cache = tmp_path / "worker_cache"
-    with LocalCluster(n_workers=1, threads_per_worker=1, processes=True, scheduler_port=0, dashboard_address=None,
-                      env={"RLED_CACHE_DIR": str(worker_cache), "CC": str(tmp_path / "no-compiler")}) as cluster:
+    with LocalCluster(
+        n_workers=1,
+        threads_per_worker=1,
+        processes=True,
+        scheduler_port=0,
+        dashboard_address=None,
+        env={"RLED_CACHE_DIR": str(worker_cache), "CC": str(tmp_path / "no-compiler")},
+    ) as cluster:
         shipped = run_sweep(spec, tmp_path / "shipped", scheduler=cluster.scheduler_address, progress=False)
     assert shipped.libraries_compiled == 0 and len(calls) == 4
     assert _rows(tmp_path / "shipped" / "results.parquet") == expected
@@ -280,6 +322,7 @@ def test_sweep_compiles_each_library_once_and_ships_it_to_a_worker_without_cache
 
 # --- running ------------------------------------------------------------------------------------
 
+
 def test_cli_sweep_writes_every_file(serial_sweep):
     spec, out, proc = serial_sweep
     for name in EVERY_FILE:
@@ -287,11 +330,22 @@ def test_cli_sweep_writes_every_file(serial_sweep):
     table = pq.read_table(out / "results.parquet")
     assert table.num_rows == 3 * 2
     columns = set(table.column_names)
-    assert {"sample", "law", "load_mass", "rel_R_joint2", "rel_Ke", "frequency_scale", "max_abs_voltage", "diverged"} <= columns
+    assert {
+        "sample",
+        "law",
+        "load_mass",
+        "rel_R_joint2",
+        "rel_Ke",
+        "frequency_scale",
+        "max_abs_voltage",
+        "diverged",
+    } <= columns
     for j in (1, 2):
         assert {f"rms_error_deg_0.01-0.02_joint{j}", f"max_abs_error_deg_0.01-0.02_joint{j}"} <= columns
     rows = table.to_pylist()
-    assert [(r["sample"], r["law"]) for r in rows] == [(s, law) for s in range(3) for law in ("simplified", "torque_level")]
+    assert [(r["sample"], r["law"]) for r in rows] == [
+        (s, law) for s in range(3) for law in ("simplified", "torque_level")
+    ]
     plan = sample_plan(parse_toml(TINY))
     assert all(r["load_mass"] == plan[r["sample"]]["load_mass"] for r in rows)
     assert all(r["status"] == "ok" and np.isfinite(r["rms_error_deg_0.01-0.02_joint1"]) for r in rows)
@@ -327,10 +381,13 @@ def test_scheduler_started_by_the_test_and_gain_heat_map(tmp_path):
     from dask.distributed import LocalCluster
 
     spec = tmp_path / "gains.toml"
-    spec.write_text('[base]\nhorizon = 0.01\n[sweep]\nmode = "grid"\nlaws = ["torque_level"]\n'
-                    '[dimensions]\nkappa = [6.0, 8.0]\nsigma = [0.2, 0.4]\n')
-    with LocalCluster(n_workers=1, threads_per_worker=1, processes=False, protocol="tcp://",
-                      scheduler_port=0, dashboard_address=None) as cluster:
+    spec.write_text(
+        '[base]\nhorizon = 0.01\n[sweep]\nmode = "grid"\nlaws = ["torque_level"]\n'
+        "[dimensions]\nkappa = [6.0, 8.0]\nsigma = [0.2, 0.4]\n"
+    )
+    with LocalCluster(
+        n_workers=1, threads_per_worker=1, processes=False, protocol="tcp://", scheduler_port=0, dashboard_address=None
+    ) as cluster:
         proc = _sweep(str(spec), "--out", str(tmp_path / "out"), "--scheduler", cluster.scheduler_address)
     assert proc.returncode == 0, proc.stderr
     out = tmp_path / "out"
@@ -344,8 +401,10 @@ def test_diverging_sample_is_a_result(tmp_path):
     spec = tmp_path / "div.toml"
     # L/R 100 times smaller than the paper's: the explicit RK4 step no longer resolves the current
     # loop (the default exponential scheme integrates it exactly, so the base pins RK4).
-    spec.write_text('[base]\nhorizon = 0.02\nscheme = "rk4"\n[sweep]\nmode = "grid"\nlaws = ["torque_level"]\n'
-                    '[dimensions]\nrel_L_joint1 = [0.0, -0.99]\n')
+    spec.write_text(
+        '[base]\nhorizon = 0.02\nscheme = "rk4"\n[sweep]\nmode = "grid"\nlaws = ["torque_level"]\n'
+        "[dimensions]\nrel_L_joint1 = [0.0, -0.99]\n"
+    )
     code, _, stderr = _sweep_here(str(spec), "--out", str(tmp_path / "out"), "--workers", "0")
     assert code == 0, stderr
     ok, bad = pq.read_table(tmp_path / "out" / "results.parquet").to_pylist()
@@ -357,6 +416,7 @@ def test_diverging_sample_is_a_result(tmp_path):
 
 
 # --- hostile cases --------------------------------------------------------------------------------
+
 
 def test_existing_output_and_mismatched_resume_are_refused(serial_sweep, tmp_path):
     spec, serial, _ = serial_sweep
@@ -376,7 +436,7 @@ def test_existing_output_and_mismatched_resume_are_refused(serial_sweep, tmp_pat
 
 def test_malformed_spec_through_the_cli_writes_nothing(tmp_path):
     spec = tmp_path / "bad.toml"
-    spec.write_text("[dimensions]\nload_mass = { distribution = \"uniform\", low = 1 }\n")
+    spec.write_text('[dimensions]\nload_mass = { distribution = "uniform", low = 1 }\n')
     code, _, stderr = _sweep_here(str(spec), "--out", str(tmp_path / "out"))
     assert code == 2 and "dimensions.load_mass" in stderr and "needs high" in stderr
     assert not (tmp_path / "out").exists()
@@ -407,11 +467,19 @@ def test_ctrl_c_keeps_finished_batches_and_resume_completes(tmp_path, monkeypatc
     spec = tmp_path / "interrupt.toml"
     # A 3 s horizon: the batches run on libraries compiled before the first one, so they must be
     # long enough (a fraction of a second each) for Ctrl-C to land mid-sweep.
-    spec.write_text(TINY.replace("seed = 11", "seed = 9101").replace('"simplified", ', "").replace("samples = 3", "samples = 6")
-                    .replace("horizon = 0.02", "horizon = 3.0"))
+    spec.write_text(
+        TINY.replace("seed = 11", "seed = 9101")
+        .replace('"simplified", ', "")
+        .replace("samples = 3", "samples = 6")
+        .replace("horizon = 0.02", "horizon = 3.0")
+    )
     out = tmp_path / "out"
-    proc = subprocess.Popen([*_rled(), "sweep", str(spec), "--out", str(out), "--workers", "0", "--no-progress"],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        [*_rled(), "sweep", str(spec), "--out", str(out), "--workers", "0", "--no-progress"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     first = out / "batches" / "batch_00000.parquet"
     deadline = time.monotonic() + 300
     while not first.exists() and proc.poll() is None and time.monotonic() < deadline:

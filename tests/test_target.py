@@ -19,11 +19,12 @@ import sys
 import numpy as np
 import pytest
 
-from codegen.target import DoublePrecisionError, Emulator, HostReference, build_elf, emit_firmware
-from codegen.target.report import probe_inputs
+from rled.codegen.mcu import DoublePrecisionError, Emulator, HostReference, build_elf, emit_firmware
+from rled.codegen.mcu.resources import probe_inputs
 
-pytestmark = pytest.mark.skipif(shutil.which("arm-none-eabi-gcc") is None,
-                                reason="arm-none-eabi-gcc missing: .ci/run installs it")  # fmt: skip
+pytestmark = pytest.mark.skipif(
+    shutil.which("arm-none-eabi-gcc") is None, reason="arm-none-eabi-gcc missing: .ci/run installs it"
+)
 
 Q0, QD0 = np.deg2rad([-30.0, -70.0]), np.zeros(2)
 
@@ -35,8 +36,8 @@ def _private_cache(tmp_path, monkeypatch):
 
 @pytest.fixture(scope="module")
 def laws(derived_robot):
-    from controllers import build_law
-    from studies.scenario import default_gains
+    from rled.controllers import build_law
+    from rled.studies.scenario.model import default_gains
 
     robot, dyn = derived_robot("two_link_benchmark")
     return lambda name: build_law(name, dyn, default_gains(robot))
@@ -46,8 +47,10 @@ def laws(derived_robot):
 def m4f(laws, tmp_path_factory):
     """The two-link laws' cortex-m4f images, each built once for the module: law -> ElfBuild."""
     root = tmp_path_factory.mktemp("m4f")
-    return {name: build_elf(emit_firmware(laws(name), root / name, "cortex-m4f"))
-            for name in ("full", "simplified", "torque_level")}  # fmt: skip
+    return {
+        name: build_elf(emit_firmware(laws(name), root / name, "cortex-m4f"))
+        for name in ("full", "simplified", "torque_level")
+    }
 
 
 def same_bits(a: bytes, b: bytes) -> bool:
@@ -67,15 +70,21 @@ def test_float_image_builds_clean_without_double_and_fits(law_name, m4f):
     assert 0 < build.law_text_bytes() < build.text_bytes
     assert build.stack_static["rled_target_step"] <= 512
     assert set(build.stack_static["unknown"]) <= {"memset"}  # the static bound covers the law's maths
-    from codegen.target.build import find_cross_tool
+    from rled.codegen.mcu.cross_build import find_cross_tool
 
-    listing = subprocess.run([find_cross_tool("objdump"), "-d", str(build.elf)], capture_output=True, text=True,
-                             check=True).stdout  # fmt: skip
+    listing = subprocess.run(
+        [find_cross_tool("objdump"), "-d", str(build.elf)], capture_output=True, text=True, check=True
+    ).stdout
     assert "vmul.f32" in listing and not re.search(r"\svfn?m[as]\.", listing)  # no fused multiply-add: as on the host
     makefile = (build.firmware.out_dir / "Makefile").read_text()
-    for flag in ("-std=c99 -Wall -Wextra -Werror -pedantic -Wdouble-promotion -Wfloat-conversion",
-                 "-ffunction-sections", "-Wl,--gc-sections", "-fno-math-errno", "-mfpu=fpv4-sp-d16"):
-        assert flag in makefile, flag  # fmt: skip
+    for flag in (
+        "-std=c99 -Wall -Wextra -Werror -pedantic -Wdouble-promotion -Wfloat-conversion",
+        "-ffunction-sections",
+        "-Wl,--gc-sections",
+        "-fno-math-errno",
+        "-mfpu=fpv4-sp-d16",
+    ):
+        assert flag in makefile, flag
 
 
 def test_makefile_builds_the_same_image(laws, tmp_path):
@@ -85,7 +94,7 @@ def test_makefile_builds_the_same_image(laws, tmp_path):
     build = build_elf(fw)
     made = subprocess.run(["make", "-C", str(fw.out_dir), "-B"], capture_output=True, text=True)
     assert made.returncode == 0, made.stdout + made.stderr
-    from codegen.target.build import read_sections
+    from rled.codegen.mcu.cross_build import read_sections
 
     assert read_sections(build.elf)[".text"] == build.sections[".text"]
 
@@ -127,7 +136,9 @@ def test_double_is_refused_on_a_float_only_fpu_and_built_on_the_m7(laws, tmp_pat
     emu = Emulator(build_elf(fw))  # the single-precision M7 configuration: float libm throughout
     assert emu.init(Q0, QD0)[0] == 0 and emu.step(*probe_inputs(np.random.default_rng(3), 1)[0], 1e-3)[0] == 0
     text = fw.capi.source.read_text()
-    fw.capi.source.write_text(text.replace("  s->steps++;", "  u_out[0] = (casadi_real)sin((double)u_out[0]);\n  s->steps++;"))
+    fw.capi.source.write_text(
+        text.replace("  s->steps++;", "  u_out[0] = (casadi_real)sin((double)u_out[0]);\n  s->steps++;")
+    )
     with pytest.raises(DoublePrecisionError, match="sin"):
         build_elf(fw)  # and no double slips in
 
@@ -185,19 +196,58 @@ def test_emulated_step_on_nan_returns_the_error_code_and_keeps_the_state(m4f):
 def test_cli_codegen_target_writes_report(tmp_path):
     exe = shutil.which("rled", path=os.path.dirname(sys.executable)) or shutil.which("rled")
     out = tmp_path / "m4"
-    proc = subprocess.run([exe, "codegen", "--robot", "two_link_benchmark", "--law", "torque_level",
-                           "--target", "cortex-m4f", "--out", str(out), "--horizon", "0.2"],
-                          capture_output=True, text=True, timeout=600)  # fmt: skip
+    proc = subprocess.run(
+        [
+            exe,
+            "codegen",
+            "--robot",
+            "two_link_benchmark",
+            "--law",
+            "torque_level",
+            "--target",
+            "cortex-m4f",
+            "--out",
+            str(out),
+            "--horizon",
+            "0.2",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     assert proc.returncode == 0, proc.stderr
     report = json.loads((out / "target-report.json").read_text())
-    for key in ("target", "law", "elf", "text_bytes", "data_bytes", "bss_bytes", "stack_bytes",
-                "instructions_per_step"):
-        assert key in report, key  # fmt: skip
+    for key in (
+        "target",
+        "law",
+        "elf",
+        "text_bytes",
+        "data_bytes",
+        "bss_bytes",
+        "stack_bytes",
+        "instructions_per_step",
+    ):
+        assert key in report, key
     assert report["target"] == "cortex-m4f" and (out / report["elf"]).is_file()
     ins = report["instructions_per_step"]
     assert 0 < ins["min"] <= ins["median"] <= ins["max"] and ins["samples"] >= 100
     assert "instructions/step" in proc.stdout
-    bad = subprocess.run([exe, "codegen", "--robot", "two_link_benchmark", "--law", "full", "--target",
-                          "cortex-m4f", "--real", "double", "--out", str(tmp_path / "x")],
-                         capture_output=True, text=True)  # fmt: skip
+    bad = subprocess.run(
+        [
+            exe,
+            "codegen",
+            "--robot",
+            "two_link_benchmark",
+            "--law",
+            "full",
+            "--target",
+            "cortex-m4f",
+            "--real",
+            "double",
+            "--out",
+            str(tmp_path / "x"),
+        ],
+        capture_output=True,
+        text=True,
+    )
     assert bad.returncode == 2 and "no hardware double" in bad.stderr

@@ -1,4 +1,4 @@
-"""codegen.trig: the float units' own sine and cosine, and the pass that shares one call per angle.
+"""rled.codegen.trig: the float units' own sine and cosine, and the pass that shares one call per angle.
 
 Oracles: NumPy's double-precision sin/cos of the same float arguments (their error, ~1e-16, is
 nothing at float's 6e-8); hand-written C snippets for the pass (which call must be shared and
@@ -13,15 +13,18 @@ import re
 import numpy as np
 import pytest
 
-from codegen.compiler import build_shared
-from codegen.trig import ABS_ERROR_BOUND, EXACT_MAX, SINCOS_C, self_contained_trig
+from rled.codegen.compiler import build_shared
+from rled.codegen.trig import ABS_ERROR_BOUND, EXACT_MAX, SINCOS_C, self_contained_trig
 
-HARNESS = SINCOS_C + """
+HARNESS = (
+    SINCOS_C
+    + """
 void rled_sincos_many(const float* x, float* s, float* c, int n) {
   int i;
   for (i = 0; i < n; ++i) rled_sincosf(x[i], s + i, c + i);
 }
 """
+)
 
 
 @pytest.fixture(scope="module")
@@ -29,9 +32,21 @@ def sincos(tmp_path_factory):
     """``sincos(x) -> (s, c)`` of the emitted C, built with the units' strict float flags."""
     src = tmp_path_factory.mktemp("trig") / "rled_trig_harness.c"
     src.write_text(HARNESS)
-    built = build_shared([src], name="rled_trig_harness", cache_dir=src.parent / "cache",
-                         flags=("-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-Wdouble-promotion",
-                                "-Wfloat-conversion", "-ffp-contract=off"))  # fmt: skip
+    built = build_shared(
+        [src],
+        name="rled_trig_harness",
+        cache_dir=src.parent / "cache",
+        flags=(
+            "-std=c99",
+            "-Wall",
+            "-Wextra",
+            "-Werror",
+            "-pedantic",
+            "-Wdouble-promotion",
+            "-Wfloat-conversion",
+            "-ffp-contract=off",
+        ),
+    )
     lib = ctypes.CDLL(str(built.library))
     ptr = ctypes.POINTER(ctypes.c_float)
 
@@ -76,8 +91,9 @@ def test_accuracy_against_double_precision_on_a_dense_range(sincos):
 
 def test_beyond_the_range_finite_bounded_and_within_the_arguments_resolution(sincos):
     rng = np.random.default_rng(8)
-    x = np.concatenate([rng.uniform(EXACT_MAX, 1e7, 20_000), 10.0 ** rng.uniform(7, 38.5, 20_000),
-                        [np.finfo(np.float32).max]]).astype(np.float32)  # fmt: skip
+    x = np.concatenate(
+        [rng.uniform(EXACT_MAX, 1e7, 20_000), 10.0 ** rng.uniform(7, 38.5, 20_000), [np.finfo(np.float32).max]]
+    ).astype(np.float32)
     x = np.concatenate([x, -x])
     s, c = sincos(x)
     assert np.all(np.isfinite(s)) and np.all(np.isfinite(c))

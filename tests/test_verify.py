@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import json
 import subprocess
-import sys
 from pathlib import Path
 
 import casadi as ca
@@ -13,13 +12,14 @@ import nbformat
 import numpy as np
 import pytest
 from nbclient import NotebookClient
+from support import rled_command as _rled
 
-from controllers import Gains
-import robot_models
-from controllers import certification as cert
-from controllers import lyapunov as ly
-from robot_models import exact_algebra as exact
-from studies.verify import load_gains, verify
+from rled import robot_models
+from rled.controllers import Gains
+from rled.controllers import certification as cert
+from rled.controllers import lyapunov as ly
+from rled.robot_models import exact_algebra as exact
+from rled.studies.jobs.verify import load_gains, verify
 
 ROOT = Path(__file__).resolve().parent.parent
 BENCHMARK = "two_link_benchmark"
@@ -65,7 +65,11 @@ def test_scalar_Q_by_hand():
     s = ly.DesignSymbols.create(1)
     m, K, g, k = s.M[0, 0], s.kN * s.Gamma, s.gamma, s.kappa
     hand_PA = ca.blockcat(
-        [[(g - k / g) * m, g**2 * K - 2 * m, k * g**2 * K], [-(g**2) * K, g * K, -k * g * K], [-k * g**2 * K, k * g * K, k**2 * g * K]]
+        [
+            [(g - k / g) * m, g**2 * K - 2 * m, k * g**2 * K],
+            [-(g**2) * K, g * K, -k * g * K],
+            [-k * g**2 * K, k * g * K, k**2 * g * K],
+        ]
     )
     hand = ca.blockcat([[(g - k / g) * m, -m, 0], [-m, g * K, 0], [0, 0, k**2 * g * K]])
     A, P = ly.matrix_A(*s.args()), ly.matrix_P(*s.args())
@@ -235,7 +239,9 @@ def test_gain_files(tmp_path):
     g = load_gains(j, base=paper)
     assert (g.kappa, g.gamma, g.Gamma.tolist(), g.sigma) == (2.0, 4.0, [10.0, 12.0], paper.sigma)
     t = tmp_path / "g.toml"
-    t.write_text('kappa = 2.0\ngamma = 4.0\nGamma = [10, 12]\nsigma = 0.2\neta = [1e-11, 1e-6, 1e-6]\ndelta_hat0 = [8e-5, 1, 10]\n')
+    t.write_text(
+        "kappa = 2.0\ngamma = 4.0\nGamma = [10, 12]\nsigma = 0.2\neta = [1e-11, 1e-6, 1e-6]\ndelta_hat0 = [8e-5, 1, 10]\n"
+    )
     g2 = load_gains(t)
     assert g2.as_dict() == g.replace(alpha_hat0=None).as_dict()
 
@@ -262,14 +268,18 @@ def test_gain_files(tmp_path):
 # --- 5. the real command line -------------------------------------------------------------------
 
 
-def _rled() -> list[str]:
-    script = Path(sys.executable).parent / "rled"
-    return [str(script)] if script.exists() else [sys.executable, "-m", "studies.cli"]
-
-
 REQUIRED_KEYS = (
-    "skew_symmetry_max_residual", "printed_Q_differences", "P_positive_definite", "Q_positive_definite",
-    "lambda_p", "lambda_q", "gamma_min", "binding", "assumption_gamma_ge_max_1_kappa", "sup_norm_B_d", "conditions",
+    "skew_symmetry_max_residual",
+    "printed_Q_differences",
+    "P_positive_definite",
+    "Q_positive_definite",
+    "lambda_p",
+    "lambda_q",
+    "gamma_min",
+    "binding",
+    "assumption_gamma_ge_max_1_kappa",
+    "sup_norm_B_d",
+    "conditions",
 )
 
 
@@ -294,7 +304,10 @@ def test_cli_verify_gains_file(tmp_path):
     gains.write_text("gamma = 0.05\n")
     out = subprocess.run(
         _rled() + ["verify", "--json", "--samples", "61", "--gains", str(gains)],
-        capture_output=True, text=True, timeout=120, cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=120,
+        cwd=tmp_path,
     )
     assert out.returncode == 0, out.stderr
     assert json.loads(out.stdout)["P_positive_definite"] is False

@@ -1,6 +1,6 @@
 """The one adapter between a sweep and the simulator: a parameter set in, table rows out.
 
-Every sample runs on a parametric compiled closed loop (``studies.parametric.ParametricSimulator``):
+Every sample runs on a parametric compiled closed loop (``studies.simulate.parametric_simulator.ParametricSimulator``):
 its C takes the true plant, the nominal knowledge and the gains at run time, so one library
 serves every sample of a :class:`Variant` -- a law, the reference's scales (the reference is a
 function of time compiled into the loop), whether the law has a boundary layer and whether the
@@ -14,8 +14,8 @@ loads the library instead of compiling it. Each worker process builds a variant'
 once (the C source is generated again to find the library by its content hash; nothing is
 compiled when it is installed) and keeps it for every later sample.
 
-``scenario_of`` describes a sample as a constant-folded :class:`~studies.scenario.Scenario`
-(every number baked into its C, ``studies.run``): the oracle the parametric rows are tested against.
+``scenario_of`` describes a sample as a constant-folded :class:`~studies.scenario.model.Scenario`
+(every number baked into its C, ``studies.simulate.run``): the oracle the parametric rows are tested against.
 """
 
 from __future__ import annotations
@@ -26,22 +26,23 @@ import json
 import logging
 import math
 import time
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import Mapping, Sequence
 
 import numpy as np
 
-import robot_models
-from codegen.compiler import RECORD_NAME, cache_root, verify_cached, write_atomic
-from codegen.simulator import SimulationDiverged, SimulationError
-from controllers import Reference
-from controllers.imperfections import Imperfections
-from robot_models import ACTUATOR_FIELDS
-
-from ..metrics import law_metrics, window_label, windows
-from ..parametric import ParametricSimulator
-from ..run import LawRun
-from ..scenario import Scenario, default_gains
+from ... import robot_models
+from ...codegen.compiler import RECORD_NAME, cache_root, verify_cached, write_atomic
+from ...codegen.schemes import Scheme
+from ...codegen.simulator import SimulationDiverged, SimulationError
+from ...controllers import Reference
+from ...controllers.imperfections import Imperfections
+from ...controllers.reference import DEFAULT_HORIZON
+from ...robot_models import ACTUATOR_FIELDS
+from ..results.metrics import law_metrics, window_label, windows
+from ..scenario.model import Scenario, default_gains
+from ..simulate.parametric_simulator import ParametricSimulator
+from ..simulate.run import LawRun
 from .spec import GAIN_DIMENSIONS, IMPERFECTION_BASE, IMPERFECTION_DIMENSIONS, SweepSpec
 
 log = logging.getLogger(__name__)
@@ -66,8 +67,10 @@ class SweepScenario(Scenario):
         if not (math.isfinite(a) and math.isfinite(f) and f > 0):
             raise ValueError(f"reference scales must be finite with frequency_scale > 0, got {a!r}, {f!r}")
         start = base.function(0.0)[0]
-        return Reference.from_expression(f"{base.name}_a{a:g}_f{f:g}".replace(".", "p").replace("-", "m"),
-                                         lambda t: start + a * (base.function(f * t)[0] - start))
+        return Reference.from_expression(
+            f"{base.name}_a{a:g}_f{f:g}".replace(".", "p").replace("-", "m"),
+            lambda t: start + a * (base.function(f * t)[0] - start),
+        )
 
 
 def metric_columns(metrics: Sequence[str], horizon: float, n: int) -> list[str]:
@@ -143,12 +146,17 @@ def _overrides(robot: str, load_mass: float | None, factors: tuple[tuple[float, 
     if any(f != 1.0 for per_field in factors for f in per_field):
         true = robot_models.load_robot(robot, **overrides).actuators
         overrides["actuators"] = robot_models.Actuators(
-            **{name: getattr(true, name) * np.array(per_field) for name, per_field in zip(ACTUATOR_FIELDS, factors)})
+            **{
+                name: getattr(true, name) * np.array(per_field)
+                for name, per_field in zip(ACTUATOR_FIELDS, factors, strict=False)
+            }
+        )
     return overrides
 
 
-def scenario_of(base: Mapping[str, object], laws: Sequence[str], params: Mapping[str, float],
-                sample: int = 0) -> tuple[SweepScenario, robot_models.Dynamics]:
+def scenario_of(
+    base: Mapping[str, object], laws: Sequence[str], params: Mapping[str, float], sample: int = 0
+) -> tuple[SweepScenario, robot_models.Dynamics]:
     """The scenario and the true plant's dynamics of one sample (ValueError on rejected values)."""
     robot = str(base.get("robot", "two_link_benchmark"))
     nominal_robot = robot_models.load_robot(robot)
@@ -165,11 +173,15 @@ def scenario_of(base: Mapping[str, object], laws: Sequence[str], params: Mapping
         changes["Gamma"] = np.full(n, changes["Gamma"])
     gains = gains.replace(**changes) if changes else gains
     fields = _scenario_fields(base)
-    scenario = SweepScenario(**fields, laws=tuple(laws), gains=gains,  # type: ignore[arg-type]
-                             imperfections=imperfections_of(base, params, sample),
-                             robot_overrides=_overrides(robot, load_mass, factors),
-                             amplitude_scale=params.get("amplitude_scale", 1.0),
-                             frequency_scale=params.get("frequency_scale", 1.0))
+    scenario = SweepScenario(
+        **fields,
+        laws=tuple(laws),
+        gains=gains,  # type: ignore[arg-type]
+        imperfections=imperfections_of(base, params, sample),
+        robot_overrides=_overrides(robot, load_mass, factors),
+        amplitude_scale=params.get("amplitude_scale", 1.0),
+        frequency_scale=params.get("frequency_scale", 1.0),
+    )
     return scenario, dynamics
 
 
@@ -178,15 +190,20 @@ def _scenario_fields(base: Mapping[str, object]) -> dict[str, object]:
     names another: every law of a sweep is integrated alike, sgn laws and boundary layers, and a
     sample's library is built per law (a scenario's own default would differ between its laws)."""
     fields = {k: v for k, v in base.items() if k not in ("q0_deg", "epsilon", *IMPERFECTION_BASE)}
-    fields.setdefault("scheme", "exponential")
+    fields.setdefault("scheme", Scheme.EXPONENTIAL)
     if "q0_deg" in base:
         fields["q0"] = tuple(float(np.deg2rad(v)) for v in base["q0_deg"])  # type: ignore[union-attr]
     return fields
 
 
 def _failed(status: str, reason: str, columns: Sequence[str], at: float = math.nan) -> dict[str, object]:
-    return {**{c: math.nan for c in columns}, "diverged": status == "diverged", "status": status,
-            "diverged_at_s": at, "reason": reason}
+    return {
+        **{c: math.nan for c in columns},
+        "diverged": status == "diverged",
+        "status": status,
+        "diverged_at_s": at,
+        "reason": reason,
+    }
 
 
 @dataclass(frozen=True)
@@ -204,13 +221,18 @@ class Variant:
     imperfections: bool = False
 
 
-def variant_of(base: Mapping[str, object], law: str, params: Mapping[str, float],
-               boundary_layer: bool, imperfections: bool = False) -> Variant:
+def variant_of(
+    base: Mapping[str, object], law: str, params: Mapping[str, float], boundary_layer: bool, imperfections: bool = False
+) -> Variant:
     """The library a sample of ``law`` runs on."""
-    return Variant(base=json.dumps(dict(base), sort_keys=True), law=law,
-                   amplitude_scale=float(params.get("amplitude_scale", 1.0)),
-                   frequency_scale=float(params.get("frequency_scale", 1.0)), boundary_layer=boundary_layer,
-                   imperfections=imperfections)
+    return Variant(
+        base=json.dumps(dict(base), sort_keys=True),
+        law=law,
+        amplitude_scale=float(params.get("amplitude_scale", 1.0)),
+        frequency_scale=float(params.get("frequency_scale", 1.0)),
+        boundary_layer=boundary_layer,
+        imperfections=imperfections,
+    )
 
 
 def has_boundary_layer(base: Mapping[str, object], dimensions: Sequence[str]) -> bool:
@@ -232,9 +254,14 @@ def _build_scenario(v: Variant, placeholder_epsilon: float | None) -> SweepScena
     epsilon = base.get("epsilon", placeholder_epsilon if v.boundary_layer else None)
     gains = gains.replace(epsilon=epsilon) if epsilon is not None else gains
     fields = _scenario_fields(base)
-    return SweepScenario(**fields, laws=(v.law,), gains=gains,  # type: ignore[arg-type]
-                         imperfections=Imperfections(delay=bool(base.get("delay", False))),
-                         amplitude_scale=v.amplitude_scale, frequency_scale=v.frequency_scale)
+    return SweepScenario(
+        **fields,
+        laws=(v.law,),
+        gains=gains,  # type: ignore[arg-type]
+        imperfections=Imperfections(delay=bool(base.get("delay", False))),
+        amplitude_scale=v.amplitude_scale,
+        frequency_scale=v.frequency_scale,
+    )
 
 
 _SIMULATORS: dict[Variant, ParametricSimulator] = {}
@@ -245,8 +272,9 @@ def simulator(v: Variant, placeholder_epsilon: float | None = None) -> Parametri
     """The variant's simulator, built (its library compiled, or loaded from the cache) once per process."""
     if v not in _SIMULATORS:
         scenario = _build_scenario(v, placeholder_epsilon if placeholder_epsilon is not None else 1.0)
-        _SIMULATORS[v] = ParametricSimulator.build(scenario, v.law, _structure(scenario.robot), compiler=_SHIPPED_COMPILER,
-                                                   imperfections=v.imperfections)
+        _SIMULATORS[v] = ParametricSimulator.build(
+            scenario, v.law, _structure(scenario.robot), compiler=_SHIPPED_COMPILER, imperfections=v.imperfections
+        )
     return _SIMULATORS[v]
 
 
@@ -269,14 +297,20 @@ class LibraryBundle:
     libraries: tuple[ShippedLibrary, ...] = ()
 
     @classmethod
-    def of(cls, simulators: Sequence[ParametricSimulator]) -> "LibraryBundle":
+    def of(cls, simulators: Sequence[ParametricSimulator]) -> LibraryBundle:
         shipped = []
         for sim in simulators:
             path = sim.simulator.library
             data = path.read_bytes()
-            shipped.append(ShippedLibrary(entry=path.parent.name, filename=path.name, library=data,
-                                          record=(path.parent / RECORD_NAME).read_bytes(),
-                                          sha256=hashlib.sha256(data).hexdigest()))
+            shipped.append(
+                ShippedLibrary(
+                    entry=path.parent.name,
+                    filename=path.name,
+                    library=data,
+                    record=(path.parent / RECORD_NAME).read_bytes(),
+                    sha256=hashlib.sha256(data).hexdigest(),
+                )
+            )
         return cls(tuple(shipped))
 
 
@@ -299,11 +333,16 @@ def install_libraries(bundle: LibraryBundle) -> int:
         record = json.loads(lib.record)
         actual = hashlib.sha256(lib.library).hexdigest()
         if actual != lib.sha256 or record.get("binary_sha256") != lib.sha256:
-            raise RuntimeError(f"shipped library {lib.entry}/{lib.filename} is damaged: its bytes hash to "
-                               f"{actual[:16]}..., shipped {lib.sha256[:16]}..., recorded "
-                               f"{str(record.get('binary_sha256'))[:16]}...; run the sweep again")
+            raise RuntimeError(
+                f"shipped library {lib.entry}/{lib.filename} is damaged: its bytes hash to "
+                f"{actual[:16]}..., shipped {lib.sha256[:16]}..., recorded "
+                f"{str(record.get('binary_sha256'))[:16]}...; run the sweep again"
+            )
         target = root / lib.entry / lib.filename
-        if verify_cached(target, {k: record[k] for k in ("source_sha256", "compiler", "flags", "libraries")}) is not None:
+        if (
+            verify_cached(target, {k: record[k] for k in ("source_sha256", "compiler", "flags", "libraries")})
+            is not None
+        ):
             target.parent.mkdir(parents=True, exist_ok=True)
             write_atomic(target.parent / RECORD_NAME, lib.record)  # the record first, as build_shared does
             write_atomic(target, lib.library)
@@ -315,7 +354,7 @@ def install_libraries(bundle: LibraryBundle) -> int:
 
 
 def _overrides_of(robot: str, n: int, params: Mapping[str, float]) -> dict[str, object]:
-    """The run-time overrides (``studies.parametric.parameter_set``) of one sample (the
+    """The run-time overrides (``studies.simulate.parametric_simulator.parameter_set``) of one sample (the
     imperfections apart: :func:`imperfections_of`)."""
     factors = tuple(tuple(1.0 + _rel(params, f, j) for j in range(n)) for f in ACTUATOR_FIELDS)
     overrides: dict[str, object] = _overrides(robot, params.get("load_mass"), factors)
@@ -325,13 +364,20 @@ def _overrides_of(robot: str, n: int, params: Mapping[str, float]) -> dict[str, 
     return overrides
 
 
-def evaluate_sample(base: Mapping[str, object], laws: Sequence[str], metrics: Sequence[str], columns: Sequence[str],
-                    params: Mapping[str, float], boundary_layer: bool = False, imperfections: bool = False,
-                    sample: int = 0) -> list[dict[str, object]]:
+def evaluate_sample(
+    base: Mapping[str, object],
+    laws: Sequence[str],
+    metrics: Sequence[str],
+    columns: Sequence[str],
+    params: Mapping[str, float],
+    boundary_layer: bool = False,
+    imperfections: bool = False,
+    sample: int = 0,
+) -> list[dict[str, object]]:
     """One table row per law for one parameter set (sample number ``sample``: it seeds the
     sensor noise); a diverged or rejected sample is a row, not an error."""
     robot = str(base.get("robot", "two_link_benchmark"))
-    horizon = float(base.get("horizon", 10.0))
+    horizon = float(base.get("horizon", DEFAULT_HORIZON))
     rows = []
     for law in laws:
         sim = simulator(variant_of(base, law, params, boundary_layer, imperfections), params.get("epsilon"))
@@ -350,7 +396,9 @@ def evaluate_sample(base: Mapping[str, object], laws: Sequence[str], metrics: Se
         except ValueError as exc:
             rows.append(_failed("invalid", str(exc), columns))
             continue
-        values = _flatten(law_metrics(LawRun(law=law, loop=sim.loop, result=result, build_seconds=0.0), horizon), metrics)
+        values = _flatten(
+            law_metrics(LawRun(law=law, loop=sim.loop, result=result, build_seconds=0.0), horizon), metrics
+        )
         rows.append({**values, "diverged": False, "status": "ok", "diverged_at_s": math.nan, "reason": ""})
     return rows
 
@@ -384,9 +432,10 @@ def evaluate_batch(task: BatchTask, libraries: LibraryBundle | None = None) -> B
         install_libraries(libraries)
     rows = []
     for index, params in task.samples:
-        evaluated = evaluate_sample(task.base, task.laws, task.metrics, task.columns, params, task.boundary_layer,
-                                    task.imperfections, index)
-        for law, row in zip(task.laws, evaluated):
+        evaluated = evaluate_sample(
+            task.base, task.laws, task.metrics, task.columns, params, task.boundary_layer, task.imperfections, index
+        )
+        for law, row in zip(task.laws, evaluated, strict=False):
             rows.append({"sample": index, "law": law, **params, **row})
     return BatchResult(batch=task.batch, rows=rows, wall_s=time.perf_counter() - start)
 

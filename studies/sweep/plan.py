@@ -22,7 +22,10 @@ def sample_plan(spec: SweepSpec) -> list[dict[str, float]]:
     """
     dims = spec.dimensions
     if spec.mode == "grid":
-        points = [dict(zip((d.name for d in dims), values)) for values in itertools.product(*(d.values for d in dims))]
+        points = [
+            dict(zip((d.name for d in dims), values, strict=False))
+            for values in itertools.product(*(d.values for d in dims))
+        ]
         if spec.samples is not None and spec.samples < len(points):
             log.info("grid of %d points cut to its first %d (--samples)", len(points), spec.samples)
             points = points[: spec.samples]

@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+from ...controllers.reference import DEFAULT_HORIZON
+
 _MOTOR_20 = "\n".join(
     f'rel_{field}_joint{j} = {{ distribution = "uniform", low = -0.2, high = 0.2 }}'
-    for field in ("L", "R", "Ke", "KN", "J") for j in (1, 2)
+    for field in ("L", "R", "Ke", "KN", "J")
+    for j in (1, 2)
 )
 
 PRESETS: dict[str, str] = {
@@ -13,7 +16,7 @@ PRESETS: dict[str, str] = {
 # within +-20 % of the paper's, drawn independently per joint; the controller keeps its nominal
 # knowledge (20 kg load, the paper's L0, R0, K_e0).
 [base]
-horizon = 10.0
+horizon = {DEFAULT_HORIZON!r}
 
 [sweep]
 mode = "monte_carlo"
@@ -26,12 +29,12 @@ metrics = ["rms_error", "max_abs_error", "max_abs_voltage", "max_abs_current_err
 load_mass = {{ distribution = "uniform", low = 0.0, high = 60.0 }}
 {_MOTOR_20}
 """,
-    "paper-voltage-limits": """
+    "paper-voltage-limits": f"""
 # Section IV with drives limited to 24-400 V per joint (0: no limit, the ideal drive the paper
 # assumes; its full law asks for about 2.5 kV in the first milliseconds). The voltage limit is a
 # run-time value of the compiled loops: one library per law serves the whole grid.
 [base]
-horizon = 10.0
+horizon = {DEFAULT_HORIZON!r}
 
 [sweep]
 mode = "grid"
@@ -40,11 +43,11 @@ laws = ["full", "simplified", "torque_level"]
 [dimensions]
 voltage_limit = [0.0, 24.0, 48.0, 100.0, 200.0, 400.0]
 """,
-    "exact-vs-simplified": """
+    "exact-vs-simplified": f"""
 # Where does the full law's exact dI_d/dt buy more than the simplified law? The paper's reference
 # played up to 8 times faster and at half to full amplitude.
 [base]
-horizon = 10.0
+horizon = {DEFAULT_HORIZON!r}
 
 [sweep]
 mode = "grid"

@@ -10,9 +10,19 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from .evaluate import (BatchResult, BatchTask, LibraryBundle, evaluate_batch, has_boundary_layer, has_imperfections,
-                       load_libraries,
-                       prepare_libraries, scenario_of, spec_columns, sweep_variants)
+from .evaluate import (
+    BatchResult,
+    BatchTask,
+    LibraryBundle,
+    evaluate_batch,
+    has_boundary_layer,
+    has_imperfections,
+    load_libraries,
+    prepare_libraries,
+    scenario_of,
+    spec_columns,
+    sweep_variants,
+)
 from .plan import auto_batch_size, batches, sample_plan
 from .spec import SpecError, SweepSpec
 from .store import SweepStore, table_schema
@@ -60,7 +70,7 @@ def run_sweep(
     the tasks; the workers install and load them (``worker_setup_s``, timed apart from the
     evaluation, like the cluster's start-up) and compile nothing.
     """
-    from .outputs import write_outputs
+    from .summary import write_outputs
 
     if workers is not None and (isinstance(workers, bool) or workers < 0):
         raise ValueError(f"--workers must be 0 (serial) or a positive count, got {workers!r}")
@@ -77,27 +87,56 @@ def run_sweep(
         done = store.done()
         boundary_layer, imperfections = has_boundary_layer(spec.base, params), has_imperfections(spec.base, params)
         tasks = [
-            BatchTask(base=dict(spec.base), laws=spec.laws, metrics=spec.metrics, columns=tuple(columns),
-                      samples=tuple((i, plan[i]) for i in range(a, b)), batch=k, boundary_layer=boundary_layer,
-                      imperfections=imperfections)
-            for k, (a, b) in enumerate(store.ranges) if k not in done
+            BatchTask(
+                base=dict(spec.base),
+                laws=spec.laws,
+                metrics=spec.metrics,
+                columns=tuple(columns),
+                samples=tuple((i, plan[i]) for i in range(a, b)),
+                batch=k,
+                boundary_layer=boundary_layer,
+                imperfections=imperfections,
+            )
+            for k, (a, b) in enumerate(store.ranges)
+            if k not in done
         ]
-        log.info("sweep %s: %d samples x %d laws in %d batches, %d to evaluate", spec.name, len(plan),
-                 len(spec.laws), len(store.ranges), len(tasks))
+        log.info(
+            "sweep %s: %d samples x %d laws in %d batches, %d to evaluate",
+            spec.name,
+            len(plan),
+            len(spec.laws),
+            len(store.ranges),
+            len(tasks),
+        )
         needed = [plan[i] for t in tasks for i, _ in t.samples]
         start = time.perf_counter()
         bundle, compiled = prepare_libraries(spec, needed) if tasks else (LibraryBundle(), 0)
         prepare_s = time.perf_counter() - start
         variants = sweep_variants(spec, needed)
         cluster_s, setup_s, evaluate_s = _evaluate(tasks, store, workers, scheduler, progress, bundle, variants)
-        timing = {"cluster_start_s": cluster_s, "worker_setup_s": setup_s, "evaluate_s": evaluate_s,
-                  "prepare_libraries_s": prepare_s, "libraries": len(bundle.libraries),
-                  "libraries_compiled": compiled, "batches_run_now": len(tasks)}
+        timing = {
+            "cluster_start_s": cluster_s,
+            "worker_setup_s": setup_s,
+            "evaluate_s": evaluate_s,
+            "prepare_libraries_s": prepare_s,
+            "libraries": len(bundle.libraries),
+            "libraries_compiled": compiled,
+            "batches_run_now": len(tasks),
+        }
         files = write_outputs(store, spec, n, columns, timing)
-    return SweepOutcome(out_dir=store.out, samples=len(plan), batches_total=len(store.ranges), batches_run=len(tasks),
-                        cluster_start_s=cluster_s, evaluate_s=evaluate_s, files=tuple(files),
-                        libraries=len(bundle.libraries), libraries_compiled=compiled, prepare_s=prepare_s,
-                        worker_setup_s=setup_s)
+    return SweepOutcome(
+        out_dir=store.out,
+        samples=len(plan),
+        batches_total=len(store.ranges),
+        batches_run=len(tasks),
+        cluster_start_s=cluster_s,
+        evaluate_s=evaluate_s,
+        files=tuple(files),
+        libraries=len(bundle.libraries),
+        libraries_compiled=compiled,
+        prepare_s=prepare_s,
+        worker_setup_s=setup_s,
+    )
 
 
 def _check_base(spec: SweepSpec) -> None:
@@ -112,8 +151,15 @@ def _check_base(spec: SweepSpec) -> None:
         raise SpecError(f"{spec.name}: [base] does not make a scenario: {exc}") from exc
 
 
-def _evaluate(tasks: list[BatchTask], store: SweepStore, workers: int | None, scheduler: str | None,
-              progress: bool | None, bundle: LibraryBundle, variants: list) -> tuple[float, float, float]:
+def _evaluate(
+    tasks: list[BatchTask],
+    store: SweepStore,
+    workers: int | None,
+    scheduler: str | None,
+    progress: bool | None,
+    bundle: LibraryBundle,
+    variants: list,
+) -> tuple[float, float, float]:
     """Run ``tasks``, writing each batch as it finishes; returns the seconds of the cluster's
     start-up, of the workers' set-up (install and load the libraries) and of the evaluation."""
     total = sum(len(t.samples) for t in tasks)
@@ -138,8 +184,13 @@ def _evaluate(tasks: list[BatchTask], store: SweepStore, workers: int | None, sc
         start = time.perf_counter()
         cluster = None
         if scheduler is None:
-            cluster = LocalCluster(n_workers=workers or default_workers(), threads_per_worker=1, processes=True,
-                                   dashboard_address=None, scheduler_port=0)
+            cluster = LocalCluster(
+                n_workers=workers or default_workers(),
+                threads_per_worker=1,
+                processes=True,
+                dashboard_address=None,
+                scheduler_port=0,
+            )
         try:
             with Client(scheduler if scheduler is not None else cluster, timeout="30s") as client:
                 cluster_s = time.perf_counter() - start

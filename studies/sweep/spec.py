@@ -28,26 +28,44 @@ import json
 import math
 import re
 import tomllib
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Mapping
+from typing import Any
 
 import numpy as np
 
-from controllers import law_names
-from robot_models import ACTUATOR_FIELDS
-
+from ...controllers import law_names
+from ...controllers.parameter_schema import Group, names
+from ...controllers.reference import DEFAULT_HORIZON
+from ...robot_models import ACTUATOR_FIELDS
+from ...robot_models.numbers import real_scalar, whole_number
 
 BASE_FIELDS = {
-    "robot": str, "reference": str, "q0_deg": list, "horizon": float, "dt": float, "log_dt": float,
-    "mode": str, "sample_dt": float, "switching": str, "bound": float, "epsilon": float, "scheme": str,
-    "voltage_limit": float, "current_limit": float, "encoder_counts": int, "current_noise_std": float,
-    "noise_seed": int, "noise_dt": float, "delay": bool,
+    "robot": str,
+    "reference": str,
+    "q0_deg": list,
+    "horizon": float,
+    "dt": float,
+    "log_dt": float,
+    "mode": str,
+    "sample_dt": float,
+    "switching": str,
+    "bound": float,
+    "epsilon": float,
+    "scheme": str,
+    "voltage_limit": float,
+    "current_limit": float,
+    "encoder_counts": int,
+    "current_noise_std": float,
+    "noise_seed": int,
+    "noise_dt": float,
+    "delay": bool,
 }
 """Keys of ``[base]`` and their types (``epsilon``: boundary-layer width of every law's gains; the
 imperfections of ``controllers.imperfections``, the same for every joint)."""
 
-GAIN_DIMENSIONS = ("kappa", "gamma", "sigma", "Gamma", "epsilon")
+GAIN_DIMENSIONS = names(Group.GAIN, swept=True)
 """Gains a sweep may vary: the scalars of ``controllers.Gains``, ``Gamma`` (every joint alike)."""
 
 REFERENCE_DIMENSIONS = ("amplitude_scale", "frequency_scale")
@@ -57,12 +75,25 @@ IMPERFECTION_DIMENSIONS = ("voltage_limit", "current_limit", "encoder_counts", "
 """Drive and sensor imperfections (``controllers.imperfections``), every joint alike; 0 is "off"
 (``delay`` 0 or 1). They are run-time values: a sweep over them compiles each law once."""
 
-IMPERFECTION_BASE = ("voltage_limit", "current_limit", "encoder_counts", "current_noise_std", "noise_seed",
-                     "noise_dt", "delay")
+IMPERFECTION_BASE = (
+    "voltage_limit",
+    "current_limit",
+    "encoder_counts",
+    "current_noise_std",
+    "noise_seed",
+    "noise_dt",
+    "delay",
+)
 """``[base]`` keys that set imperfections (``noise_seed`` + the sample index seeds each sample)."""
 
-METRIC_FAMILIES = ("rms_error", "max_abs_error", "max_abs_voltage", "max_abs_current_error",
-                   "max_abs_applied_voltage", "saturated_fraction")
+METRIC_FAMILIES = (
+    "rms_error",
+    "max_abs_error",
+    "max_abs_voltage",
+    "max_abs_current_error",
+    "max_abs_applied_voltage",
+    "saturated_fraction",
+)
 """What ``[sweep] metrics`` may keep; the error families give one column per window and joint."""
 
 DISTRIBUTIONS = ("uniform", "normal", "log-uniform")
@@ -87,13 +118,20 @@ def describe_dimension(name: str) -> str:
     if name in REFERENCE_DIMENSIONS:
         return f"factor on the reference's {name.split('_')[0]}"
     if name in IMPERFECTION_DIMENSIONS:
-        return {"voltage_limit": "the drive's voltage limit [V] (0: none)",
-                "current_limit": "the drive's current limit [A] (0: none)",
-                "encoder_counts": "encoder counts per revolution (0: exact angles)",
-                "current_noise_std": "current-sensor noise standard deviation [A]",
-                "delay": "one sample of computation delay (1) or none (0), sampled mode"}[name]
-    valid = ["load_mass", *(f"rel_{f}[_joint<i>]" for f in ACTUATOR_FIELDS), *GAIN_DIMENSIONS, *REFERENCE_DIMENSIONS,
-             *IMPERFECTION_DIMENSIONS]
+        return {
+            "voltage_limit": "the drive's voltage limit [V] (0: none)",
+            "current_limit": "the drive's current limit [A] (0: none)",
+            "encoder_counts": "encoder counts per revolution (0: exact angles)",
+            "current_noise_std": "current-sensor noise standard deviation [A]",
+            "delay": "one sample of computation delay (1) or none (0), sampled mode",
+        }[name]
+    valid = [
+        "load_mass",
+        *(f"rel_{f}[_joint<i>]" for f in ACTUATOR_FIELDS),
+        *GAIN_DIMENSIONS,
+        *REFERENCE_DIMENSIONS,
+        *IMPERFECTION_DIMENSIONS,
+    ]
     raise SpecError(f"dimensions.{name} is not a known dimension; valid names are {', '.join(valid)}")
 
 
@@ -145,9 +183,9 @@ class SweepSpec:
 
     @property
     def horizon(self) -> float:
-        return float(self.base.get("horizon", 10.0))
+        return float(self.base.get("horizon", DEFAULT_HORIZON))  # type: ignore[arg-type]
 
-    def replace(self, **changes: object) -> "SweepSpec":
+    def replace(self, **changes: Any) -> SweepSpec:
         """A copy with fields replaced; ``horizon`` goes into the base scenario."""
         import dataclasses
 
@@ -162,9 +200,15 @@ class SweepSpec:
     def as_dict(self) -> dict[str, object]:
         """Plain values (the manifest and summary.json)."""
         return {
-            "name": self.name, "base": dict(self.base), "mode": self.mode, "samples": self.samples,
-            "seed": self.seed, "laws": list(self.laws), "metrics": list(self.metrics),
-            "batch_size": self.batch_size, "dimensions": {d.name: d.as_dict() for d in self.dimensions},
+            "name": self.name,
+            "base": dict(self.base),
+            "mode": self.mode,
+            "samples": self.samples,
+            "seed": self.seed,
+            "laws": list(self.laws),
+            "metrics": list(self.metrics),
+            "batch_size": self.batch_size,
+            "dimensions": {d.name: d.as_dict() for d in self.dimensions},
         }
 
     def digest(self) -> str:
@@ -174,17 +218,13 @@ class SweepSpec:
 
 
 def _number(key: str, value: object, positive: bool = False) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise SpecError(f"{key} must be a finite number, got {value!r}")
-    if positive and value <= 0:
-        raise SpecError(f"{key} must be positive, got {value!r}")
-    return float(value)
+    """A finite number (``robot_models.numbers``: booleans and strings refused), SpecError naming ``key``."""
+    return real_scalar(key, value, positive=positive, error=SpecError)
 
 
 def _count(key: str, value: object) -> int:
-    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-        raise SpecError(f"{key} must be a positive integer, got {value!r}")
-    return int(value)
+    """A positive integer (TOML integers only), SpecError naming ``key``."""
+    return whole_number(key, value, minimum=1, integral_floats=False, error=SpecError)
 
 
 def _table(key: str, value: object) -> dict:
@@ -213,7 +253,9 @@ def parse_dimension(name: str, value: object) -> Dimension:
         kind = str(value["distribution"]).replace("_", "-").lower()
         kind = "log-uniform" if kind == "loguniform" else kind
         if kind not in DISTRIBUTIONS:
-            raise SpecError(f"{key}.distribution={value['distribution']!r} is unknown; use one of {', '.join(DISTRIBUTIONS)}")
+            raise SpecError(
+                f"{key}.distribution={value['distribution']!r} is unknown; use one of {', '.join(DISTRIBUTIONS)}"
+            )
         names = ("mean", "std") if kind == "normal" else ("low", "high")
         _unknown(key, value, ("distribution", *names))
         missing = [n for n in names if n not in value]
@@ -256,8 +298,7 @@ def parse_spec(data: Mapping[str, object], name: str = "spec", source: str = "")
             if not isinstance(base[key], bool):
                 raise SpecError(f"base.{key} must be true or false, got {base[key]!r}")
         elif kind is int:
-            if isinstance(base[key], bool) or not isinstance(base[key], int) or base[key] < 0:
-                raise SpecError(f"base.{key} must be a non-negative integer, got {base[key]!r}")
+            whole_number(f"base.{key}", base[key], integral_floats=False, error=SpecError)
         elif kind is float:
             base[key] = _number(f"base.{key}", base[key], positive=True)
         elif kind is list:
@@ -272,9 +313,7 @@ def parse_spec(data: Mapping[str, object], name: str = "spec", source: str = "")
     if mode not in SAMPLING_MODES:
         raise SpecError(f"sweep.mode={sweep.get('mode')!r} is unknown; use one of {', '.join(SAMPLING_MODES)}")
     samples = _count("sweep.samples", sweep["samples"]) if "samples" in sweep else None
-    seed = sweep.get("seed", 0)
-    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-        raise SpecError(f"sweep.seed must be a non-negative integer, got {seed!r}")
+    seed = whole_number("sweep.seed", sweep.get("seed", 0), integral_floats=False, error=SpecError)
     laws = sweep.get("laws", ["full", "simplified", "torque_level"])
     if not isinstance(laws, list) or not laws:
         raise SpecError(f"sweep.laws must be a non-empty list of law names, got {laws!r}")
@@ -294,12 +333,24 @@ def parse_spec(data: Mapping[str, object], name: str = "spec", source: str = "")
     if mode == "grid":
         for d in dims:
             if d.is_distribution:
-                raise SpecError(f"dimensions.{d.name} is a {d.kind} distribution; a grid needs lists or ranges "
-                                "(or set sweep.mode = \"monte_carlo\")")
+                raise SpecError(
+                    f"dimensions.{d.name} is a {d.kind} distribution; a grid needs lists or ranges "
+                    '(or set sweep.mode = "monte_carlo")'
+                )
         if samples is not None:
             raise SpecError("sweep.samples applies to monte_carlo sweeps; a grid has one sample per point")
-    return SweepSpec(name=name, base=base, dimensions=dims, mode=mode, samples=samples, seed=int(seed),
-                     laws=tuple(laws), metrics=tuple(metrics), batch_size=batch_size, source=source)
+    return SweepSpec(
+        name=name,
+        base=base,
+        dimensions=dims,
+        mode=mode,
+        samples=samples,
+        seed=int(seed),
+        laws=tuple(laws),
+        metrics=tuple(metrics),
+        batch_size=batch_size,
+        source=source,
+    )
 
 
 def parse_toml(text: str, name: str = "spec") -> SweepSpec:

@@ -13,12 +13,13 @@ import fcntl
 import json
 import logging
 import os
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Sequence
 
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from ...codegen.compiler import write_atomic
 from .spec import SweepSpec
 
 log = logging.getLogger(__name__)
@@ -37,17 +38,6 @@ def table_schema(params: Sequence[str], columns: Sequence[str]) -> pa.Schema:
     )
 
 
-def write_atomic(path: Path, write) -> None:
-    """Call ``write(tmp_path)`` and rename the result onto ``path``."""
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    try:
-        write(tmp)
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
-
-
 class SweepStore:
     """The output directory of one sweep (use as a context manager: holds the lock)."""
 
@@ -58,24 +48,38 @@ class SweepStore:
         self._lock_fd: int | None = None
 
     @classmethod
-    def open(cls, out: str | Path, spec: SweepSpec, n_samples: int, ranges: list[tuple[int, int]],
-             schema: pa.Schema, resume: bool) -> "SweepStore":
+    def open(
+        cls,
+        out: str | Path,
+        spec: SweepSpec,
+        n_samples: int,
+        ranges: list[tuple[int, int]],
+        schema: pa.Schema,
+        resume: bool,
+    ) -> SweepStore:
         """Create ``out`` (it must not exist), or reopen it with ``resume`` (same spec and plan)."""
         out = Path(out)
         manifest_path = out / MANIFEST
         if resume:
             if not manifest_path.is_file():
-                raise FileNotFoundError(f"--resume: {out} holds no {MANIFEST}; it is not a sweep directory "
-                                        "(drop --resume to start a new sweep there)")
+                raise FileNotFoundError(
+                    f"--resume: {out} holds no {MANIFEST}; it is not a sweep directory "
+                    "(drop --resume to start a new sweep there)"
+                )
             try:
                 manifest = json.loads(manifest_path.read_text())
             except (OSError, json.JSONDecodeError) as exc:
                 raise ValueError(f"--resume: {manifest_path} is damaged ({exc}); start a new sweep elsewhere") from exc
-            if manifest.get("tool") != TOOL or manifest.get("digest") != spec.digest() or manifest.get("samples") != n_samples:
+            if (
+                manifest.get("tool") != TOOL
+                or manifest.get("digest") != spec.digest()
+                or manifest.get("samples") != n_samples
+            ):
                 raise ValueError(
                     f"--resume: {out} was started with another spec or sample count (digest {manifest.get('digest')}, "
                     f"{manifest.get('samples')} samples; now {spec.digest()}, {n_samples}); give the same spec and "
-                    "overrides, or a new --out")
+                    "overrides, or a new --out"
+                )
             store = cls(out, manifest, schema)
         else:
             if out.exists():
@@ -83,10 +87,15 @@ class SweepStore:
                 raise ValueError(f"{out} already exists; {hint} (a sweep writes only into a directory it creates)")
             out.mkdir(parents=True)
             (out / "batches").mkdir()
-            manifest = {"tool": TOOL, "digest": spec.digest(), "samples": n_samples,
-                        "batches": [list(r) for r in ranges], "spec": spec.as_dict()}
+            manifest = {
+                "tool": TOOL,
+                "digest": spec.digest(),
+                "samples": n_samples,
+                "batches": [list(r) for r in ranges],
+                "spec": spec.as_dict(),
+            }
             store = cls(out, manifest, schema)
-            write_atomic(manifest_path, lambda p: p.write_text(json.dumps(manifest, indent=2)))
+            write_atomic(manifest_path, json.dumps(manifest, indent=2))
         return store
 
     @property
@@ -96,7 +105,7 @@ class SweepStore:
     def batch_path(self, batch: int) -> Path:
         return self.out / "batches" / f"batch_{batch:05d}.parquet"
 
-    def __enter__(self) -> "SweepStore":
+    def __enter__(self) -> SweepStore:
         self._lock_fd = os.open(self.out / ".lock", os.O_CREAT | os.O_RDWR, 0o644)
         try:
             fcntl.flock(self._lock_fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
@@ -115,7 +124,7 @@ class SweepStore:
     def done(self) -> set[int]:
         """Batches with a readable file of the right rows (a damaged file is evaluated again)."""
         finished = set()
-        for batch, (a, b) in enumerate(self.ranges):
+        for batch, (_a, _b) in enumerate(self.ranges):
             path = self.batch_path(batch)
             if not path.exists():
                 continue

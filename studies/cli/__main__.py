@@ -1,0 +1,7 @@
+"""``python -m rled.studies.cli``: the ``rled`` command."""
+
+import sys
+
+from . import main
+
+sys.exit(main())

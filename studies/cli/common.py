@@ -1,0 +1,58 @@
+"""What every ``rled`` subcommand shares: output lines, the robot options, the robot they name."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Callable
+
+Command = Callable[[argparse.Namespace], int]
+"""A subcommand's handler: the parsed arguments in, the exit code out."""
+
+
+def echo(text: str = "") -> None:
+    """Write one line of command output to stdout (all subcommands print through here)."""
+    sys.stdout.write(f"{text}\n")
+
+
+def add_robot_options(p: argparse.ArgumentParser, required: bool = False, default: str | None = None) -> None:
+    """``--robot NAME|x.urdf`` and ``--actuators FILE`` (the motor data a URDF lacks)."""
+    p.add_argument(
+        "--robot",
+        required=required,
+        default=default,
+        metavar="NAME|URDF",
+        help="catalogue robot (rled robots lists them) or a .urdf file with --actuators"
+        + (f" (default: {default})" if default else ""),
+    )
+    p.add_argument(
+        "--actuators",
+        metavar="FILE",
+        help="JSON or TOML motor data: L, R, Ke, KN, J (one value per joint) and an optional "
+        "'nominal' table; required with a .urdf robot, replaces a catalogue robot's motors",
+    )
+
+
+def robot_overrides(args: argparse.Namespace) -> dict[str, object]:
+    """``load_robot`` overrides from ``--actuators``; a URDF without it is refused here."""
+    from ..scenario.inputs import load_actuators
+
+    if getattr(args, "actuators", None) is None:
+        if str(args.robot).lower().endswith(".urdf"):
+            raise ValueError(
+                f"--robot {args.robot} is a URDF, which holds no motor data: add --actuators FILE "
+                "(JSON/TOML with L, R, Ke, KN, J per joint)"
+            )
+        return {}
+    true, nominal = load_actuators(args.actuators)
+    overrides: dict[str, object] = {"actuators": true}
+    if nominal is not None:
+        overrides["nominal_actuators"] = nominal
+    return overrides
+
+
+def load_cli_robot(args: argparse.Namespace):
+    """The robot of ``--robot`` with the motors of ``--actuators``."""
+    from ... import robot_models
+
+    return robot_models.load_robot(args.robot, **robot_overrides(args))

@@ -1,0 +1,1 @@
+"""Jobs behind the commands: reproduce, verify, generate, firmware builds and processor-in-the-loop runs."""

@@ -1,0 +1,1 @@
+"""Results of runs: metrics, figures, the reproduction report, and the owned output directories."""

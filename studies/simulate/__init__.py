@@ -1,0 +1,1 @@
+"""Running simulations: the compiled law simulators, pending runs, the step-halving and order studies."""

@@ -1,0 +1,178 @@
+"""One law's compiled closed loop: the problem the C driver integrates, and the simulator serving runs of it."""
+
+from __future__ import annotations
+
+import json
+import logging
+import threading
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from ... import robot_models
+from ...codegen.schemes import SCHEMES, Scheme
+from ...codegen.sim_problem import ClosedLoopProblem, DriverRows, stiff_rows
+from ...codegen.simulator import CompiledSimulator, SimulationResult
+from ...codegen.sliding import Switching, exponential_switching_hold, implicit_switching_hold, switching_rates
+from ...controllers import ClosedLoop
+from ...controllers.loop import current_rates
+from ...controllers.reference import ReferenceKind
+from ..scenario.model import Scenario
+
+log = logging.getLogger(__name__)
+
+
+def current_decay(loop: ClosedLoop) -> np.ndarray:
+    """R/L of the true motors on the current rows of x = [q, dq, I, xc], 0 elsewhere."""
+    return current_rates(loop.actuators, loop.nx)
+
+
+STIFF_JACOBIAN_COST = 4.0
+"""Largest cost of the currents' Jacobian rows, in evaluations of the right-hand side (CasADi's
+instruction counts), that the adaptive scheme takes exactly into its W matrix: 2.7 on the
+two-link benchmark (the boundary layer's coupling of I~ = I - I_d to every state then costs no
+step), about 14 on panda, whose W is instead the boundary layer's diagonal rates
+(``codegen.sliding.switching_rates``, about 2.2x more substeps on the two-link benchmark)."""
+
+
+def current_jacobian_rows(loop: ClosedLoop, rows: range, stiff_jacobian: bool | None = None) -> ca.Function | None:
+    """The adaptive scheme's ``stiff`` function, the currents' Jacobian rows: when they cost at most
+    :data:`STIFF_JACOBIAN_COST` right-hand sides (``stiff_jacobian`` None) or when asked (True); None
+    otherwise, and its W matrix then takes the diagonal rates."""
+    if stiff_jacobian is False:
+        return None
+    stiff = stiff_rows(loop.rhs, rows, name=f"{loop.rhs.name()}_stiff")
+    cost = stiff.expand().n_instructions() / max(loop.rhs.expand().n_instructions(), 1)
+    if stiff_jacobian is None and cost > STIFF_JACOBIAN_COST:
+        log.info(
+            "%s: the currents' Jacobian rows cost %.1f right-hand sides; the adaptive scheme's W takes "
+            "the boundary layer's diagonal rates instead",
+            loop.rhs.name(),
+            cost,
+        )
+        return None
+    return stiff
+
+
+def problem_of(
+    loop: ClosedLoop,
+    switching: str = Switching.IMPLICIT,
+    scheme: str = Scheme.EXPONENTIAL,
+    rates: ca.Function | None = None,
+    rows: DriverRows | None = None,
+    stiff_jacobian: bool | None = None,
+) -> ClosedLoopProblem:
+    """The simulator's description of a closed loop.
+
+    A law without sgn(I~) (``ControlLaw.discontinuous`` is False: a boundary layer, or no robust
+    term at all) is smooth and is integrated as it stands. The sgn laws
+    hold their switching vector over each step: ``switching="implicit"`` (default) takes the
+    step-ahead sign of ``codegen.sliding`` (Filippov's solution, no numerical chattering),
+    ``"held"`` the plain sgn(I~) at the step start (a discrete sliding mode that chatters).
+    ``scheme="exponential"`` integrates the currents' R/L exactly (``codegen.schemes``) and
+    takes the step-ahead sign through that step; ``"rk4"`` is classical RK4 with the sign
+    predicted through the RK4 step; ``"adaptive"`` (smooth laws only) adds the currents'
+    Jacobian rows (or, where they would be large, the boundary layer's rates; ``stiff_jacobian``,
+    :func:`current_jacobian_rows`) for the adaptive Rosenbrock-W scheme, which runs take with ``rtol``. ``rates(x) -> lambda`` (a loop with run-time parameters,
+    ``controllers.parametric``) gives the exponential scheme's R/L from the state, for the
+    step-ahead sign and the boundary layer's rates; each run then passes its numbers as ``decay``.
+    The step-ahead sign is chosen from ``loop.rhs_for_hold``, the loop without the drive's clamps
+    (``controllers.imperfections``); ``rows`` are the state rows of the sensor noise and the delay.
+    """
+    if scheme not in SCHEMES:
+        raise ValueError(f"scheme must be one of {SCHEMES}, got {scheme!r}")
+    decay = current_decay(loop) if scheme != Scheme.RK4 else None
+    lam = decay if rates is None else rates
+    linear = stiff = None
+    current_rows = range(2 * loop.n, 3 * loop.n)
+    if scheme == Scheme.ADAPTIVE and loop.law.discontinuous:
+        raise ValueError(
+            f"scheme 'adaptive' needs a smooth law; {loop.law.name!r} switches with sgn(I~): "
+            "give it a boundary layer (epsilon, rled: --epsilon) or use scheme 'exponential'"
+        )
+    if not loop.law.discontinuous:
+        rhs, hold, outputs = loop.rhs, None, loop.outputs
+        if scheme == Scheme.ADAPTIVE:
+            stiff = current_jacobian_rows(loop, current_rows, stiff_jacobian)
+        if decay is not None and loop.law.gains.epsilon is not None and stiff is None:
+            linear = switching_rates(
+                loop.rhs_switched,
+                loop.switching,
+                loop.surface,
+                lam,
+                list(current_rows),
+                name=f"{loop.rhs.name()}_rates",
+            )
+    elif switching == Switching.IMPLICIT:
+        rhs = loop.rhs_switched
+        name = f"{loop.rhs.name()}_implicit_hold"
+        if decay is None:
+            hold = implicit_switching_hold(loop.rhs_for_hold, loop.surface, name=name)
+        else:
+            hold = exponential_switching_hold(loop.rhs_for_hold, loop.surface, lam, name=name)
+        outputs = loop.outputs_switched
+    elif switching == Switching.HELD:
+        rhs, hold, outputs = loop.rhs_switched, loop.switching, loop.outputs_switched
+    else:
+        raise ValueError(f"switching must be 'implicit' or 'held', got {switching!r}")
+    return ClosedLoopProblem(
+        rhs=rhs,
+        hold=hold,
+        plant=loop.plant,
+        controller=loop.controller,
+        outputs=outputs,
+        decay=decay,
+        linear=linear,
+        rows=rows or DriverRows(),
+        stiff=stiff,
+        stiff_row=current_rows.start,
+    )
+
+
+@dataclass(frozen=True, eq=False)
+class LawSimulator:
+    """One law of a scenario, built and compiled once: serves runs at any step, horizon or log step."""
+
+    law: str
+    loop: ClosedLoop
+    simulator: CompiledSimulator
+    build_seconds: float  # law + closed loop + C build (cached or not)
+    dynamics: robot_models.Dynamics
+    key: str  # what the build depends on, see build_key
+
+    def run(
+        self, scenario: Scenario, progress: bool | None = None, cancel: threading.Event | None = None
+    ) -> SimulationResult:
+        """This law over ``scenario`` (its initial state, horizon, step, log, mode)."""
+        x0 = self.loop.initial_state(np.asarray(scenario.q0), scenario.dq0, scenario.I0)
+        return self.simulator.run(
+            x0,
+            horizon=scenario.horizon,
+            dt=scenario.dt,
+            log_dt=scenario.log_dt,
+            mode=scenario.mode,
+            sample_dt=scenario.sample_dt,
+            bound=scenario.bound,
+            progress=progress,
+            cancel=cancel,
+            rtol=scenario.run_rtol,
+        )
+
+
+def build_key(scenario: Scenario, law: str) -> str:
+    """The scenario fields a law's compiled closed loop depends on (not dt, horizon, logging, mode)."""
+    reference = (scenario.reference, tuple(scenario.q0) if scenario.reference == ReferenceKind.SINUSOID else None)
+    parameters = {k: np.asarray(v, dtype=float).tolist() for k, v in scenario.parameters.items()}
+    return json.dumps(
+        [
+            law,
+            scenario.gains.as_dict(),
+            reference,
+            scenario.switching,
+            scenario.scheme,
+            parameters,
+            scenario.imperfections.as_dict(),
+        ],
+        default=repr,
+    )

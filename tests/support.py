@@ -1,0 +1,66 @@
+"""What several test modules share and is not a fixture: the installed ``rled`` command.
+
+Fixtures live in ``conftest.py``; this module holds the plain helpers that tests import.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import os
+import shutil
+import subprocess
+import sys
+from collections.abc import Mapping
+from pathlib import Path
+
+import rled
+
+
+def rled_command() -> list[str]:
+    """The ``rled`` console script installed next to this Python (the real entry point)."""
+    exe = shutil.which("rled", path=os.path.dirname(sys.executable)) or shutil.which("rled")
+    if exe is None:
+        raise RuntimeError("the rled console script is not installed next to this Python: pip install -e .")
+    return [exe]
+
+
+def run_rled(
+    *args: str, cwd: Path | str | None = None, env: Mapping[str, str] | None = None, timeout: float = 900
+) -> subprocess.CompletedProcess:
+    """``rled ARGS`` as a user runs it: exit code, stdout and stderr captured as text."""
+    return subprocess.run(
+        [*rled_command(), *args],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        cwd=cwd,
+        env=None if env is None else dict(env),
+        check=False,
+    )
+
+
+def package_dirs() -> dict[str, Path]:
+    """Each installed package of rled and the folder it comes from (the pyproject mapping)."""
+    dirs = {"rled": Path(rled.__file__).parent}
+    for name in ("robot_models", "controllers", "codegen", "studies"):
+        spec = importlib.util.find_spec(f"rled.{name}")
+        if spec is None or not spec.submodule_search_locations:
+            raise RuntimeError(f"rled.{name} is not installed as a package: pip install -e .")
+        dirs[f"rled.{name}"] = Path(next(iter(spec.submodule_search_locations)))
+    return dirs
+
+
+def rled_modules() -> dict[str, Path]:
+    """Every module of the package by dotted name (``__init__`` as its package's name)."""
+    found: dict[str, Path] = {}
+    for package, folder in package_dirs().items():
+        for path in sorted(folder.rglob("*.py")):
+            if "__pycache__" in path.parts:
+                continue
+            if package == "rled" and path.parent != folder:
+                continue
+            parts = [*package.split("."), *path.relative_to(folder).with_suffix("").parts]
+            if parts[-1] == "__init__":
+                parts = parts[:-1]
+            found[".".join(parts)] = path
+    return found
