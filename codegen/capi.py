@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import logging
 import math
-import numbers
 import re
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -33,6 +32,7 @@ from typing import Any, TypeVar
 
 import casadi as ca
 
+from ..robot_models.numbers import real_vector, whole_number
 from .emitter import EmittedUnit, check_identifier, check_real, emit, write_if_changed
 
 _Expr = TypeVar("_Expr", ca.SX, ca.MX)
@@ -94,16 +94,11 @@ class StubPlant:
         for field in _PLANT_FIELDS:
             value = getattr(self, field)
             many = hasattr(value, "__len__")
-            values = tuple(value) if many else (value,)
-            for v in values:
-                if isinstance(v, bool) or not isinstance(v, numbers.Real) or not math.isfinite(v):
-                    raise ValueError(f"StubPlant.{field}={value!r} must hold finite numbers")
-                if (field in ("J", "Kt", "R", "L") and v <= 0) or (field == "b" and v < 0):
-                    raise ValueError(f"StubPlant.{field}={value!r} must be positive")
-            object.__setattr__(self, field, tuple(map(float, values)) if many else float(value))
-        steps = self.substeps
-        if isinstance(steps, bool) or not isinstance(steps, int) or steps < 1:
-            raise ValueError(f"StubPlant.substeps={steps!r} must be an int >= 1")
+            array = real_vector(  # the rule of robot_models.numbers: booleans and strings refused
+                f"StubPlant.{field}", value, positive=field in ("J", "Kt", "R", "L"), nonnegative=field == "b"
+            )
+            object.__setattr__(self, field, tuple(map(float, array)) if many else float(array[0]))
+        whole_number("StubPlant.substeps", self.substeps, minimum=1, integral_floats=False)
 
     def per_joint(self, field: str, n: int) -> tuple[float, ...]:
         """The values of ``field`` for ``n`` joints."""

@@ -145,7 +145,7 @@ DEFAULT_BOUND = 1e6
 """Default divergence bound: a run stops when a state component leaves ``|x_i| <= bound``."""
 
 _STATUS_OK, _STATUS_DIVERGED, _STATUS_EVAL_FAILED, _STATUS_BAD_CALL, _STATUS_STEP_FAILED = 0, 1, 2, 3, 4
-_MODE_IDS = {Mode.CONTINUOUS: 0, Mode.SAMPLED: 1}
+_MODE_IDS: dict[str, int] = {Mode.CONTINUOUS: 0, Mode.SAMPLED: 1}  # a Mode is a str, so is a plan's mode
 _FUNCTION_NAMES = {1: "rhs", 2: "hold", 3: "plant", 4: "controller", 5: "outputs", 6: "linear", 7: "stiff"}
 _INFO_FIELDS = (  # layout of rled_sim_info's output, see RLED_SIM_INFO_* in the driver
     "abi",
@@ -245,7 +245,7 @@ class SimulationDiverged(RuntimeError):
 
 
 def _restore_diverged(message: str, fields: dict[str, object]) -> SimulationDiverged:
-    return SimulationDiverged(message, **fields)  # type: ignore[arg-type]
+    return SimulationDiverged(message, **fields)  # type: ignore[arg-type]  # the fields __reduce__ took from one
 
 
 def _offending(state: np.ndarray, bound: np.ndarray) -> tuple[int, ...]:

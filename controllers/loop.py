@@ -2,8 +2,9 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import Protocol
 
 import casadi as ca
 import numpy as np
@@ -67,8 +68,8 @@ class ClosedLoop:
     def initial_state(
         self,
         q0: np.ndarray,
-        dq0: np.ndarray | None = None,
-        I0: np.ndarray | None = None,
+        dq0: Sequence[float] | np.ndarray | None = None,
+        I0: Sequence[float] | np.ndarray | None = None,
         parameters: np.ndarray | None = None,
         initial_parameters: np.ndarray | None = None,
     ) -> np.ndarray:
@@ -118,9 +119,22 @@ def current_rates(actuators: Actuators, nx: int) -> np.ndarray:
     return rates
 
 
+class MotorConstants(Protocol):
+    """What ``plant_rhs`` reads of the motors: ``Actuators``, or symbols standing in for them."""
+
+    @property
+    def L(self) -> object: ...
+    @property
+    def R(self) -> object: ...
+    @property
+    def Ke(self) -> object: ...
+    @property
+    def KN(self) -> object: ...
+
+
 def plant_rhs(
     dynamics: Dynamics,
-    actuators: Actuators,
+    actuators: Actuators | MotorConstants,
     xp: ca.SX,
     u: ca.SX,
     forward: Callable[[ca.SX, ca.SX, ca.SX], ca.SX] | None = None,
@@ -201,6 +215,8 @@ def closed_loop(
     y_sw = ca.vertcat(*(named[part] for part in layout))
     unlimited = None
     if drive is not None:
+        if plant is None:  # unreachable: checked above
+            raise ValueError("drive and measure need a plant with run-time parameters (controllers.parametric)")
         ideal = ca.vertcat(ca.substitute(plant(xp[rows.plant], u_in, p[0]), u_in, u_sw), ca.SX.zeros(n_par, 1), dxc_sw)
         unlimited = ca.Function(
             f"{dynamics.robot_name}_{law.name}_rhs_switched_unlimited", [t, x, s], [ideal], ["t", "x", "s"], ["dx"]

@@ -282,6 +282,10 @@ def _scalar_form(name: str, recomputed: bool) -> str:
     return normal_form(_block(Q, 1, name))
 
 
+@overload
+def error_state(dq_err: ca.SX, w: ca.SX, q_err: ca.SX) -> ca.SX: ...
+@overload
+def error_state(dq_err: np.ndarray, w: np.ndarray, q_err: np.ndarray) -> np.ndarray: ...
 def error_state(dq_err: Matrix, w: Matrix, q_err: Matrix) -> Matrix:
     """The state x = [q~', w, q~] of (11) (CasADi columns or NumPy vectors)."""
     if _is_casadi(dq_err):

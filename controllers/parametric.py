@@ -194,7 +194,7 @@ def parametric_closed_loop(
         dynamics,
         motors,
         xp,
-        u,  # type: ignore[arg-type]
+        u,
         forward=lambda q, dq, tau: forward(q, dq, tau, true["pi"], true["J"]),
     )
     plant = ca.Function(f"{dynamics.robot_name}_parametric_plant", [xp, u, pp], [dxp], ["xp", "u", "p"], ["dxp"])
@@ -222,9 +222,11 @@ def _law_on(spec, dynamics: Dynamics, layout: ParameterLayout) -> ControlLaw:
     initial = initial_layout(dynamics.n, dynamics.regressor.m)
     p, p0 = ca.SX.sym("p", layout.size), ca.SX.sym("p0", initial.size)
     part = {**layout.split(p), **initial.split(p0)}
-    gains = _GainSymbols(*(part.get(name) for name in GAIN_ENTRIES))
+    gains = _GainSymbols(
+        **{name: part[name] for name in GAIN_ENTRIES if name != "epsilon"}, epsilon=part.get("epsilon")
+    )
     nominal = _MotorSymbols(L=part["L0"], R=part["R0"], Ke=part["Ke0"])
-    return build(spec, dynamics, gains, nominal, parameters=p, initial_parameters=p0)  # type: ignore[arg-type]
+    return build(spec, dynamics, gains, nominal, parameters=p, initial_parameters=p0)  # type: ignore[arg-type]  # symbol stand-ins for Gains, Actuators
 
 
 @dataclass(frozen=True, eq=False)
@@ -371,9 +373,9 @@ class ParameterSet:
                 "Gains.epsilon is None but this simulator was compiled for the boundary-layer law; "
                 "give the boundary-layer width epsilon"
             )
-        if values["pi"].size != entries["pi"]:  # type: ignore[union-attr]
+        if values["pi"].size != entries["pi"]:  # type: ignore[union-attr]  # pi: the inertial array
             raise ValueError(
-                f"ParameterSet.inertial has {values['pi'].size} standard parameters, the compiled robot "  # type: ignore[union-attr]
+                f"ParameterSet.inertial has {values['pi'].size} standard parameters, the compiled robot "  # type: ignore[union-attr]  # as above
                 f"structure takes {entries['pi']} (10 per body)"
             )
         return layout.pack(values)

@@ -40,7 +40,7 @@ class Reference:
 
     def __call__(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Numeric (qd, dqd, ddqd, dddqd) at time t."""
-        return tuple(np.array(x).ravel() for x in self.function(t))  # type: ignore[return-value]
+        return tuple(np.array(x).ravel() for x in self.function(t))  # type: ignore[return-value]  # function has 4 outputs
 
 
 DEFAULT_HORIZON = 10.0

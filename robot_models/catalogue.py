@@ -247,7 +247,7 @@ def load_robot(name: str | Path, **overrides: object) -> RLEDRobot:
     elif key.endswith(".urdf") or Path(key).suffix == ".urdf":
         if "actuators" not in overrides:
             raise ValueError(f"loading URDF {key!r} needs motor data: pass actuators=robot_models.Actuators(...)")
-        robot = from_urdf(key, **overrides)  # type: ignore[arg-type]
+        robot = from_urdf(key, **overrides)  # type: ignore[arg-type]  # **object overrides: from_urdf's keywords
     else:
         raise ValueError(f"unknown robot {key!r}; valid names are {list_robots()} or a path to a .urdf file")
     if key in _CATALOGUE:

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import math
 import numbers
+from typing import TypeGuard
 
 import numpy as np
 
@@ -23,7 +24,7 @@ of two such numbers still fits a double (about 1.8e308)."""
 _WHY_HUGE = "squares and products of it overflow a double; use a realistic value"
 
 
-def _is_real(x: object) -> bool:
+def _is_real(x: object) -> TypeGuard[numbers.Real]:
     """A real number that is not a boolean (``bool`` is an ``int`` in Python, ``np.bool_`` is not Real)."""
     return isinstance(x, numbers.Real) and not isinstance(x, (bool, np.bool_))
 
@@ -194,8 +195,8 @@ def whole_number(
     message = f"{name} must be a whole number {span}, got {_describe(value)}{_suffix(fix)}"
     if isinstance(value, (numbers.Integral, np.integer)) and not isinstance(value, (bool, np.bool_)):
         number = int(value)
-    elif integral_floats and _is_real(value) and math.isfinite(float(value)) and float(value).is_integer():  # type: ignore[arg-type]
-        number = int(float(value))  # type: ignore[arg-type]
+    elif integral_floats and _is_real(value) and math.isfinite(float(value)) and float(value).is_integer():
+        number = int(float(value))
     else:
         raise error(message)
     if number < minimum or (maximum is not None and number > maximum):

@@ -2,7 +2,7 @@
 
 The oracle is the rule itself, written out here as a table: a boolean, a string, None, NaN, an
 infinity or an absurd magnitude is refused with the field's name, wherever the number enters
-(gains, motors, parameter sets, imperfections, the sweep spec, the scenario).
+(gains, motors, parameter sets, imperfections, the sweep spec, the scenario, the C API's stub plant).
 """
 
 from __future__ import annotations
@@ -13,6 +13,7 @@ import re
 import numpy as np
 import pytest
 
+from rled.codegen.capi import StubPlant
 from rled.controllers import Gains
 from rled.controllers.imperfections import Imperfections
 from rled.controllers.parametric import ParameterSet
@@ -58,6 +59,8 @@ OWNERS = [
         lambda v: parse_spec({"dimensions": {"load_mass": {"distribution": "uniform", "low": 0.0, "high": v}}}),
     ),
     ("base.horizon", lambda v: parse_spec({"base": {"horizon": v}})),
+    ("StubPlant.R", lambda v: StubPlant(R=(1.0, v))),
+    ("StubPlant.q0", lambda v: StubPlant(q0=v)),
 ]
 
 NONE_MEANS_UNSET = ("Gains.epsilon", "current_limit=")
@@ -112,6 +115,7 @@ COUNTS = [
     ("sweep.samples", lambda v: parse_spec({"sweep": {"samples": v}})),
     ("sweep.seed", lambda v: parse_spec({"sweep": {"seed": v}})),
     ("base.encoder_counts", lambda v: parse_spec({"base": {"encoder_counts": v}})),
+    ("StubPlant.substeps", lambda v: StubPlant(substeps=v)),
 ]
 
 

@@ -63,9 +63,9 @@ def measure_steps(
         raise RuntimeError(f"the emulated init returned {rc}")
     counts, stacks, failures = [], [], 0
     for sample in samples:
-        *inputs, xc = sample
+        q, dq, current, qd, dqd, ddqd, dddqd, xc = sample
         emulator.set_xc(xc)
-        rc, _, call = emulator.step(*inputs, dt=dt)
+        rc, _, call = emulator.step(q, dq, current, qd, dqd, ddqd, dddqd, dt)
         failures += rc != 0
         counts.append(call.instructions)
         stacks.append(call.stack_bytes)

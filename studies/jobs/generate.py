@@ -12,7 +12,7 @@ import numpy as np
 from ... import robot_models
 from ...codegen import CapiUnit, RuntimeParameters, StubPlant, emit_capi
 from ...codegen.capi import CONTROL_PERIOD
-from ...controllers import Gains, build_law, law_names
+from ...controllers import ControlLaw, Gains, build_law, law_names
 from ..results.owned_output import check_target, owned_output
 from ..scenario.model import default_gains
 
@@ -63,7 +63,7 @@ def generate_law(
     return _relocated(staged, staging, target)
 
 
-def runtime_gains_law(dyn: robot_models.Dynamics, law_name: str, gains: Gains) -> tuple[object, RuntimeParameters]:
+def runtime_gains_law(dyn: robot_models.Dynamics, law_name: str, gains: Gains) -> tuple[ControlLaw, RuntimeParameters]:
     """The law of ``law_name`` with its gains and nominal motors as run-time inputs, and their C
     description with ``gains`` and the robot's nominal motors as the defaults."""
     from ...controllers.parametric import parametric_law
@@ -148,9 +148,9 @@ def _readme(results: list[GeneratedLaw]) -> str:
     return f"""# generated/ — embedded C of the benchmark controllers
 
 Do not edit: every file here is produced by `rled codegen --all` (which calls
-`studies.jobs.generate.generate_all`), and the test suite regenerates the tree and fails on any
+`rled.studies.jobs.generate.generate_all`), and the test suite regenerates the tree and fails on any
 difference. The controllers are the paper's laws for the two-link benchmark with the gains
-of Section IV (`controllers.Gains.paper()`) and the nominal motor data L0, R0, Ke0.
+of Section IV (`rled.controllers.Gains.paper()`) and the nominal motor data L0, R0, Ke0.
 
 | folder | law | real | API header | controller state size |
 |---|---|---|---|---|

@@ -15,6 +15,7 @@ from __future__ import annotations
 import logging
 import time
 from dataclasses import dataclass
+from typing import cast
 
 import casadi as ca
 import numpy as np
@@ -49,6 +50,8 @@ def hold_simulator(loop: ClosedLoop, name: str):
 
 def run_loop(controller, loop: ClosedLoop, scenario: Scenario, simulator, real: str, label: str) -> PilRun:
     """Close ``loop``'s plant with ``controller`` (an Emulator or a HostReference) every sample."""
+    if scenario.sample_dt is None:  # float(None) would raise TypeError too
+        raise TypeError("the PIL loop runs the sampled mode: the scenario needs sample_dt")
     n, ts = loop.n, float(scenario.sample_dt)
     samples = int(round(scenario.horizon / ts))
     dtype = np.float32 if real == "float" else np.float64
@@ -103,7 +106,7 @@ def run_loop(controller, loop: ClosedLoop, scenario: Scenario, simulator, real: 
         x_final=np.array(xs[-1]),
         t_final=samples * ts,
         steps=samples,
-        dt=scenario.dt,
+        dt=cast(float, scenario.dt),  # set by Scenario.__post_init__
         log_dt=ts,
         sample_dt=ts,
         mode=Mode.SAMPLED,
@@ -161,6 +164,10 @@ def write_pil_outputs(
         "laws": {k: law_metrics(r, scenario.horizon) for k, r in all_runs.items()},
     }
     counts = runs["pil"].instructions
+    if counts is None:  # no controller sample within the horizon (counts.min() raised AttributeError)
+        raise ValueError("the PIL run has no instruction counts: the horizon holds no controller sample")
+    if scenario.sample_dt is None:  # float(None) would raise TypeError too
+        raise TypeError("the PIL outputs need the scenario's sample_dt (the sampled mode)")
     rate = 1.0 / float(scenario.sample_dt)
     metrics["instructions_per_step"] = {
         "min": int(counts.min()),

@@ -73,9 +73,9 @@ def reproduce(
             f"the partial log of {diverged.law!r} (timeseries_{diverged.law}_partial.npz, divergence.json) to {target}",
         )
         raise diverged
-    files = tuple(target / p.relative_to(staging) for p in files)
+    written = tuple(target / p.relative_to(staging) for p in files)
     log.info("reproduction written to %s in %.2f s", target, wall)
-    return Reproduction(out_dir=target, metrics=metrics, files=files, wall_s=wall)
+    return Reproduction(out_dir=target, metrics=metrics, files=written, wall_s=wall)
 
 
 def _write_diverged(exc: ScenarioDiverged, out: Path) -> list[Path]:

@@ -6,7 +6,7 @@ import dataclasses
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from enum import StrEnum
-from typing import TYPE_CHECKING, Any, TypeVar
+from typing import TYPE_CHECKING, Any, TypeVar, cast
 
 import numpy as np
 
@@ -46,7 +46,7 @@ the state, so tighter tolerances only shrink the substep towards the driver's fl
 def _member(kind: type[NameT], field_name: str, value: object) -> NameT:
     """``value`` as a member of the enum ``kind``, or a ValueError naming the field and the choices."""
     try:
-        return kind(value)
+        return kind(value)  # type: ignore[arg-type]  # any value: a non-member (a non-str too) raises ValueError
     except ValueError:
         choices = [repr(m.value) for m in kind]
         listed = choices[0] if len(choices) == 1 else ", ".join(choices[:-1]) + " or " + choices[-1]
@@ -156,11 +156,12 @@ class Scenario:
             object.__setattr__(self, "dt", self._default_step())
         for name in ("horizon", "dt", "log_dt"):  # no magnitude limit: a long horizon is refused by its log size
             real_scalar(f"Scenario.{name}", getattr(self, name), positive=True, limit=None)
-        if self.dt > self.horizon:
+        dt = cast(float, self.dt)  # set above when None
+        if dt > self.horizon:
             raise ValueError(
                 f"Scenario.dt={self.dt} s exceeds the horizon {self.horizon} s; use a step below the horizon"
             )
-        if self.dt > self.log_dt:
+        if dt > self.log_dt:
             raise ValueError(f"Scenario.dt={self.dt} exceeds log_dt={self.log_dt}; use a smaller step")
         if self.mode == Mode.SAMPLED and self.sample_dt is None:
             raise ValueError("Scenario.mode='sampled' needs sample_dt (the controller period in s)")
@@ -213,7 +214,7 @@ class Scenario:
         """The scenario of the step check: dt/2 with a fixed step, rtol/10 with the adaptive scheme."""
         if self.scheme == Scheme.ADAPTIVE:
             return self.replace(rtol=self.rtol / 10)
-        return self.replace(dt=self.dt / 2)
+        return self.replace(dt=cast(float, self.dt) / 2)  # dt is set by __post_init__
 
     @property
     def run_rtol(self) -> float | None:
@@ -227,7 +228,7 @@ class Scenario:
         epsilon = None if self.gains is None else self.gains.epsilon
         if self.scheme == Scheme.ADAPTIVE:  # the grid the substeps land on: logs, checks, the noise's draws
             return adaptive_grid(self.log_dt, self.imperfections, self.mode)
-        step = default_dt(self.scheme, epsilon, self.robot)
+        step = default_dt(cast(str, self.scheme), epsilon, self.robot)  # scheme is set by __post_init__
         period = self.sample_dt
         if self.mode == Mode.SAMPLED and isinstance(period, (int, float)) and np.isfinite(period) and period > 0:
             step = period / max(1, int(np.ceil(period / step * (1 - 1e-12))))

@@ -6,6 +6,7 @@ import json
 import logging
 import threading
 from dataclasses import dataclass
+from typing import cast
 
 import casadi as ca
 import numpy as np
@@ -83,7 +84,6 @@ def problem_of(
     if scheme not in SCHEMES:
         raise ValueError(f"scheme must be one of {SCHEMES}, got {scheme!r}")
     decay = current_decay(loop) if scheme != Scheme.RK4 else None
-    lam = decay if rates is None else rates
     linear = stiff = None
     current_rows = range(2 * loop.n, 3 * loop.n)
     if scheme == Scheme.ADAPTIVE and loop.law.discontinuous:
@@ -100,7 +100,7 @@ def problem_of(
                 loop.rhs_switched,
                 loop.switching,
                 loop.surface,
-                lam,
+                decay if rates is None else rates,
                 list(current_rows),
                 name=f"{loop.rhs.name()}_rates",
             )
@@ -110,7 +110,8 @@ def problem_of(
         if decay is None:
             hold = implicit_switching_hold(loop.rhs_for_hold, loop.surface, name=name)
         else:
-            hold = exponential_switching_hold(loop.rhs_for_hold, loop.surface, lam, name=name)
+            rates_or_decay = decay if rates is None else rates
+            hold = exponential_switching_hold(loop.rhs_for_hold, loop.surface, rates_or_decay, name=name)
         outputs = loop.outputs_switched
     elif switching == Switching.HELD:
         rhs, hold, outputs = loop.rhs_switched, loop.switching, loop.outputs_switched
@@ -149,7 +150,7 @@ class LawSimulator:
         return self.simulator.run(
             x0,
             horizon=scenario.horizon,
-            dt=scenario.dt,
+            dt=cast(float, scenario.dt),  # set by Scenario.__post_init__
             log_dt=scenario.log_dt,
             mode=scenario.mode,
             sample_dt=scenario.sample_dt,

@@ -17,6 +17,7 @@ import logging
 import threading
 import time
 from dataclasses import dataclass
+from typing import cast
 
 import numpy as np
 
@@ -79,8 +80,8 @@ def parameter_set(scenario: Scenario, dynamics: robot_models.Dynamics, **overrid
     for label, value in (("actuators", actuators), ("nominal", nominal)):
         if not isinstance(value, Actuators):
             raise TypeError(f"{label} must be robot_models.Actuators, got {type(value).__name__}")
-    actuators = _motors(actuators, {k: k for k in TRUE_MOTOR_FIELDS}, overrides, "true motors")  # type: ignore[arg-type]
-    nominal = _motors(nominal, NOMINAL_MOTOR_FIELDS, overrides, "nominal motors")  # type: ignore[arg-type]
+    actuators = _motors(actuators, {k: k for k in TRUE_MOTOR_FIELDS}, overrides, "true motors")  # type: ignore[arg-type]  # Actuators: checked above
+    nominal = _motors(nominal, NOMINAL_MOTOR_FIELDS, overrides, "nominal motors")  # type: ignore[arg-type]  # Actuators: checked above
     inertial = overrides.get("inertial")
     imperfections = overrides.get("imperfections", scenario.imperfections)
     if not isinstance(imperfections, Imperfections):
@@ -94,7 +95,7 @@ def parameter_set(scenario: Scenario, dynamics: robot_models.Dynamics, **overrid
         dynamics,
         gains,
         nominal,
-        actuators,  # type: ignore[arg-type]
+        actuators,
         None if inertial is None else np.asarray(inertial, dtype=float),
         imperfections,
     )
@@ -165,7 +166,9 @@ class ParametricSimulator:
                 every=at("noise_every"),
                 delay=at("delay"),
             )
-        problem = problem_of(loop, scenario.switching, scenario.scheme, rates=rates, rows=rows)
+        problem = problem_of(
+            loop, scenario.switching, cast(str, scenario.scheme), rates=rates, rows=rows
+        )  # set by __post_init__
         suffix = "_imperfect" if imperfections else ""
         name = f"{dynamics.robot_name}_{loop.law.name}_{scenario.switching}_{scenario.scheme}_parametric{suffix}_sim"
         simulator = compile_simulator(problem, name=name, compiler=compiler)
@@ -212,7 +215,8 @@ class ParametricSimulator:
                 "a computation delay of one sample needs the sampled mode (Scenario.mode='sampled', rled: --sampled TS)"
             )
         # the noise level is a run-time value: the adaptive grid follows this run's sensor
-        dt = adaptive_grid(s.dt, parameters.imperfections, s.mode) if s.scheme == Scheme.ADAPTIVE else s.dt
+        step = cast(float, s.dt)  # set by Scenario.__post_init__
+        dt = adaptive_grid(step, parameters.imperfections, s.mode) if s.scheme == Scheme.ADAPTIVE else step
         p = parameters.vector(self.parametric.layout, switches=law_spec(self.law).switches, dt=dt, mode=s.mode)
         p0 = self.parametric.initial.pack(parameters.values())
         x0 = loop.initial_state(np.asarray(s.q0), s.dq0, s.I0, parameters=p, initial_parameters=p0)

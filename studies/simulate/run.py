@@ -8,6 +8,7 @@ import threading
 import time
 from concurrent.futures import Executor, Future
 from dataclasses import dataclass
+from typing import cast
 
 from ... import robot_models
 from ...codegen.simulator import SimulationDiverged, SimulationResult, compile_simulator
@@ -78,7 +79,7 @@ def build_simulators(scenario: Scenario, dynamics: robot_models.Dynamics) -> dic
         law = build_law(name, dynamics, gains)
         loop = closed_loop(dynamics, law, reference)
         simulator = compile_simulator(
-            problem_of(loop, scenario.switching, scenario.scheme),
+            problem_of(loop, scenario.switching, cast(str, scenario.scheme)),  # set by Scenario.__post_init__
             name=f"{dynamics.robot_name}_{law.name}_{scenario.switching}_{scenario.scheme}_sim",
         )
         out[name] = LawSimulator(

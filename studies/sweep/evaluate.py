@@ -28,6 +28,7 @@ import math
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -87,30 +88,31 @@ def metric_columns(metrics: Sequence[str], horizon: float, n: int) -> list[str]:
     return columns
 
 
-def _flatten(m: Mapping[str, object], metrics: Sequence[str]) -> dict[str, float]:
+def _flatten(m: Mapping[str, Any], metrics: Sequence[str]) -> dict[str, float]:
+    """A law's metrics record (JSON values: numbers, lists, tables by window) as table columns."""
     row: dict[str, float] = {}
     for family in metrics:
         if family in ("rms_error", "max_abs_error"):
-            for label, values in m[f"{family}_deg"].items():  # type: ignore[union-attr]
+            for label, values in m[f"{family}_deg"].items():
                 row.update({f"{family}_deg_{label}_joint{j + 1}": float(v) for j, v in enumerate(values)})
         elif family == "max_abs_current_error":
             value = m["max_abs_current_error_after_0.05s"]
             row["max_abs_current_error_after_0.05s"] = math.nan if value is None else float(value)
         elif family in ("saturated_fraction", "max_abs_applied_voltage") and family not in m:
             # an ideal drive (a library without imperfections) applies the command unchanged
-            row[family] = 0.0 if family == "saturated_fraction" else float(m["max_abs_voltage"])  # type: ignore[arg-type]
+            row[family] = 0.0 if family == "saturated_fraction" else float(m["max_abs_voltage"])
         else:
-            row[family] = float(m[family])  # type: ignore[arg-type]
+            row[family] = float(m[family])
     return row
 
 
-def imperfections_of(base: Mapping[str, object], params: Mapping[str, float], sample: int = 0) -> Imperfections:
+def imperfections_of(base: Mapping[str, Any], params: Mapping[str, float], sample: int = 0) -> Imperfections:
     """The drive and sensor imperfections of a sample: ``[base]``'s, then the swept levels (0 is
     "off"); the noise seed is ``[base] noise_seed`` (default 0) plus the sample's index.
     ValueError for a level the model refuses (e.g. a negative limit, a fractional count)."""
     levels = {k: base[k] for k in IMPERFECTION_BASE if k in base}
     levels.update({k: v for k, v in params.items() if k in IMPERFECTION_DIMENSIONS})
-    fields: dict[str, object] = {}
+    fields: dict[str, Any] = {}
     for key in ("voltage_limit", "current_limit", "encoder_counts"):
         if levels.get(key):
             fields[key] = levels[key]
@@ -123,7 +125,7 @@ def imperfections_of(base: Mapping[str, object], params: Mapping[str, float], sa
             raise ValueError(f"delay={levels['delay']!r} must be 0 (none) or 1 (one sample)")
         fields["delay"] = bool(levels["delay"])
     fields["noise_seed"] = int(levels.get("noise_seed", 0)) + int(sample)
-    return Imperfections(**fields)  # type: ignore[arg-type]
+    return Imperfections(**fields)
 
 
 def has_imperfections(base: Mapping[str, object], dimensions: Sequence[str]) -> bool:
@@ -155,7 +157,7 @@ def _overrides(robot: str, load_mass: float | None, factors: tuple[tuple[float, 
 
 
 def scenario_of(
-    base: Mapping[str, object], laws: Sequence[str], params: Mapping[str, float], sample: int = 0
+    base: Mapping[str, Any], laws: Sequence[str], params: Mapping[str, float], sample: int = 0
 ) -> tuple[SweepScenario, robot_models.Dynamics]:
     """The scenario and the true plant's dynamics of one sample (ValueError on rejected values)."""
     robot = str(base.get("robot", "two_link_benchmark"))
@@ -176,7 +178,7 @@ def scenario_of(
     scenario = SweepScenario(
         **fields,
         laws=tuple(laws),
-        gains=gains,  # type: ignore[arg-type]
+        gains=gains,
         imperfections=imperfections_of(base, params, sample),
         robot_overrides=_overrides(robot, load_mass, factors),
         amplitude_scale=params.get("amplitude_scale", 1.0),
@@ -185,14 +187,14 @@ def scenario_of(
     return scenario, dynamics
 
 
-def _scenario_fields(base: Mapping[str, object]) -> dict[str, object]:
+def _scenario_fields(base: Mapping[str, Any]) -> dict[str, Any]:
     """The Scenario fields ``[base]`` sets. The scheme is the fixed-step exponential one unless the base
     names another: every law of a sweep is integrated alike, sgn laws and boundary layers, and a
     sample's library is built per law (a scenario's own default would differ between its laws)."""
     fields = {k: v for k, v in base.items() if k not in ("q0_deg", "epsilon", *IMPERFECTION_BASE)}
     fields.setdefault("scheme", Scheme.EXPONENTIAL)
     if "q0_deg" in base:
-        fields["q0"] = tuple(float(np.deg2rad(v)) for v in base["q0_deg"])  # type: ignore[union-attr]
+        fields["q0"] = tuple(float(np.deg2rad(v)) for v in base["q0_deg"])
     return fields
 
 
@@ -257,7 +259,7 @@ def _build_scenario(v: Variant, placeholder_epsilon: float | None) -> SweepScena
     return SweepScenario(
         **fields,
         laws=(v.law,),
-        gains=gains,  # type: ignore[arg-type]
+        gains=gains,
         imperfections=Imperfections(delay=bool(base.get("delay", False))),
         amplitude_scale=v.amplitude_scale,
         frequency_scale=v.frequency_scale,
@@ -365,7 +367,7 @@ def _overrides_of(robot: str, n: int, params: Mapping[str, float]) -> dict[str, 
 
 
 def evaluate_sample(
-    base: Mapping[str, object],
+    base: Mapping[str, Any],
     laws: Sequence[str],
     metrics: Sequence[str],
     columns: Sequence[str],

@@ -98,6 +98,9 @@ METRIC_FAMILIES = (
 
 DISTRIBUTIONS = ("uniform", "normal", "log-uniform")
 SAMPLING_MODES = ("grid", "monte_carlo")
+DEFAULT_SAMPLING_MODE = "monte_carlo"
+DEFAULT_LAWS = law_names(paper=True, main_reading=True)
+"""The laws a spec compares unless ``[sweep] laws`` names others: the main reading of each of the paper's."""
 _REL = re.compile(r"^rel_(" + "|".join(ACTUATOR_FIELDS) + r")(?:_joint([1-9][0-9]*))?$")
 
 
@@ -173,17 +176,17 @@ class SweepSpec:
     name: str
     base: Mapping[str, object]
     dimensions: tuple[Dimension, ...]
-    mode: str = "monte_carlo"
+    mode: str = DEFAULT_SAMPLING_MODE
     samples: int | None = None
     seed: int = 0
-    laws: tuple[str, ...] = ("full", "simplified", "torque_level")
+    laws: tuple[str, ...] = DEFAULT_LAWS
     metrics: tuple[str, ...] = METRIC_FAMILIES
     batch_size: int | None = None
     source: str = field(default="", compare=False)
 
     @property
     def horizon(self) -> float:
-        return float(self.base.get("horizon", DEFAULT_HORIZON))  # type: ignore[arg-type]
+        return float(self.base.get("horizon", DEFAULT_HORIZON))  # type: ignore[arg-type]  # a number: BASE_FIELDS
 
     def replace(self, **changes: Any) -> SweepSpec:
         """A copy with fields replaced; ``horizon`` goes into the base scenario."""
@@ -309,12 +312,12 @@ def parse_spec(data: Mapping[str, object], name: str = "spec", source: str = "")
             raise SpecError(f"base.{key} must be a string, got {base[key]!r}")
     sweep = _table("sweep", data.get("sweep", {}))
     _unknown("sweep", sweep, ("mode", "samples", "seed", "laws", "metrics", "batch_size"))
-    mode = str(sweep.get("mode", "monte_carlo")).replace("-", "_")
+    mode = str(sweep.get("mode", DEFAULT_SAMPLING_MODE)).replace("-", "_")
     if mode not in SAMPLING_MODES:
         raise SpecError(f"sweep.mode={sweep.get('mode')!r} is unknown; use one of {', '.join(SAMPLING_MODES)}")
     samples = _count("sweep.samples", sweep["samples"]) if "samples" in sweep else None
     seed = whole_number("sweep.seed", sweep.get("seed", 0), integral_floats=False, error=SpecError)
-    laws = sweep.get("laws", ["full", "simplified", "torque_level"])
+    laws = sweep.get("laws", list(DEFAULT_LAWS))
     if not isinstance(laws, list) or not laws:
         raise SpecError(f"sweep.laws must be a non-empty list of law names, got {laws!r}")
     for i, law in enumerate(laws):
