@@ -43,6 +43,7 @@ def _pendulum_jacobian(x: np.ndarray) -> np.ndarray:
     return np.array([[0.0, 1.0, 0.0], [-9.81 * np.cos(x[0]), -0.1, 1.0], [0.0, -500.0, -1e3]])
 
 
+@pytest.mark.slow
 def test_table_is_order_three_for_any_w_matrix():
     """The NumPy step of ROS34PW2: order 3 with T = J, with T = 0 (explicit) and with a wrong T."""
     _, x0 = _lagged_pendulum()
@@ -144,6 +145,7 @@ def test_refusals_and_a_collapsing_substep(cache):
         broken.run([1.0], horizon=1.0, dt=0.1, rtol=1e-6)
 
 
+@pytest.mark.slow
 def test_sgn_and_sampled_problems_are_refused(derived_robot, cache):
     from rled.controllers import build_law, closed_loop
     from rled.studies.scenario.model import paper_scenario
@@ -183,6 +185,7 @@ def boundary_layer(derived_robot, cache):
     return loop, loop.initial_state(np.asarray(scenario.q0)), adaptive, rk4
 
 
+@pytest.mark.slow
 def test_boundary_layer_agrees_with_radau_at_the_default_tolerance(boundary_layer):
     from test_schemes import radau_reference
 
@@ -211,6 +214,7 @@ def test_boundary_layer_error_follows_the_tolerance(boundary_layer):
     assert err[1e-4] < 5e-3 and err[1e-6] < err[1e-4] / 20, err
 
 
+@pytest.mark.slow
 def test_parametric_adaptive_matches_the_folded_library(derived_robot):
     """The same boundary-layer scenario on the parametric library and on the folded one, both
     adaptive at a tight tolerance: equal to 1e-6 of each state's scale (the substep sequences
@@ -260,6 +264,7 @@ def _rled(*args: str, timeout: float = 600) -> subprocess.CompletedProcess:
     return run_rled(*args, timeout=timeout)
 
 
+@pytest.mark.slow
 def test_cli_boundary_layer_runs_adaptive_and_checks_by_tolerance(tmp_path):
     out = tmp_path / "bl"
     proc = _rled(
@@ -298,6 +303,7 @@ def test_cli_boundary_layer_runs_adaptive_and_checks_by_tolerance(tmp_path):
         (("--epsilon", "50", "--rtol", "nan"), "rtol=nan must be a number in"),
     ],
 )
+@pytest.mark.slow
 def test_cli_refuses_adaptive_misuse(tmp_path, args, message):
     out = tmp_path / "out"
     proc = _rled(
@@ -322,6 +328,7 @@ def test_cli_refuses_adaptive_misuse(tmp_path, args, message):
 @pytest.mark.parametrize(
     "law", ["simplified", "torque_level", "torque_level_desired_velocity", "torque_level_resistive"]
 )
+@pytest.mark.slow
 def test_every_law_with_a_boundary_layer_runs_adaptive(derived_robot, cache, law):
     """The other laws with epsilon = 50 A from the paper's start (where the norms of (16)-(18) have
     their kink at zero: a Jacobian entry there is NaN, left out of W) within 2e-3 deg of Radau."""

@@ -79,6 +79,7 @@ def _damage_no_record(lib: Path, other: Path) -> None:
     [_damage_truncate, _damage_flip, _damage_random, _damage_swap, _damage_swap_with_record, _damage_no_record],
     ids=["truncated", "flipped-bytes", "random-bytes", "other-library", "other-library-and-record", "no-record"],
 )
+@pytest.mark.slow
 def test_damaged_cached_library_is_detected_removed_and_rebuilt(tmp_path, damage):
     cache = tmp_path / "cache"
     proc, first = _run("sin", tmp_path, cache)
@@ -102,6 +103,7 @@ def test_damaged_cached_library_is_detected_removed_and_rebuilt(tmp_path, damage
     assert {p: p.read_bytes() for p in Path(other["library"]).parent.iterdir()} == before
 
 
+@pytest.mark.slow
 def test_cache_record_names_hashes_compiler_and_flags(tmp_path):
     cache = tmp_path / "cache"
     proc, first = _run("sin", tmp_path, cache)
@@ -115,6 +117,7 @@ def test_cache_record_names_hashes_compiler_and_flags(tmp_path):
     assert "-Werror" in record["flags"] and Path(record["compiler"]).is_file()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kind", ["a-file", "under-a-file", "read-only"])
 def test_unusable_cache_dir_warns_naming_the_variable_and_works_in_a_private_cache(tmp_path, kind):
     if kind in ("a-file", "under-a-file"):
@@ -171,6 +174,7 @@ LOADER_SCRIPT = SCRIPT.replace(
 )
 
 
+@pytest.mark.slow
 def test_intact_but_unloadable_cached_library_is_removed_and_rebuilt_once(tmp_path):
     """A library whose record matches its bytes (so the hash check passes) but that the loader
     refuses, as one copied with its record from another machine would be: rebuilt, not trusted."""

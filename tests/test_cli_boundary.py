@@ -10,9 +10,11 @@ from __future__ import annotations
 import json
 
 import numpy as np
+import pytest
 from support import run_rled as _rled
 
 
+@pytest.mark.slow
 def test_divergence_names_the_law_and_keeps_what_completed(tmp_path):
     # Classical RK4 at dt = 0.5 ms (beyond its stability limit for L/R = 53 us): the full law still
     # tracks, the torque-level law diverges within 1 ms. (The exponential scheme is stable there.)

@@ -333,6 +333,7 @@ def test_sanitizers_catch_planted_bugs(tmp_path):
         assert proc.returncode != 0 and report in proc.stderr, proc.stderr
 
 
+@pytest.mark.slow
 def test_step_is_clean_under_asan_and_ubsan(capi, tmp_path):
     huge = "1e38" if capi.real == "float" else "1e300"
     harness = tmp_path / "harness.c"

@@ -107,6 +107,7 @@ def test_emit_describes_unit_and_sizes_are_in_the_header(tmp_path):
     assert "_alloc_mem" not in unit.source.read_text()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("real", REALS)
 def test_unit_compiles_strict_without_heap(tmp_path, real):
     unit = emit(make_functions(), tmp_path, prefix="toy", real=real)
@@ -143,6 +144,7 @@ def test_regeneration_is_byte_identical_and_path_free(tmp_path):
     assert a.source.stat().st_mtime_ns == stamp, "unchanged unit must not be rewritten"
 
 
+@pytest.mark.slow
 def test_regeneration_in_another_process_is_byte_identical(tmp_path):
     """Another interpreter (other hash seed, other addresses) emits the same bytes."""
     here = emit(make_functions(), tmp_path / "here", prefix="toy", real="float")
@@ -163,6 +165,7 @@ def test_regeneration_in_another_process_is_byte_identical(tmp_path):
 # ------------------------------------------------------------------------------- round trip
 
 
+@pytest.mark.slow
 def test_round_trip_matches_symbolic(tmp_path, real):
     functions = make_functions()
     unit = emit(functions, tmp_path, prefix="toy", real=real)
@@ -187,6 +190,7 @@ def test_round_trip_matches_symbolic(tmp_path, real):
         assert worst > 1e-9, "float unit evaluated in double precision?"
 
 
+@pytest.mark.slow
 def test_second_build_is_cached_and_skips_the_compiler(tmp_path, monkeypatch):
     unit = emit(make_functions(), tmp_path, prefix="toy", real="double")
     first = build(unit)

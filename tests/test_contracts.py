@@ -21,6 +21,7 @@ def _modules() -> list[str]:
     return sorted(name for name in rled_modules() if not name.endswith("__main__"))
 
 
+@pytest.mark.slow
 def test_every_name_in_every_all_exists():
     checked, problems = [], []
     for module_name in _modules():
@@ -123,6 +124,7 @@ def test_velocity_like_inputs_share_names(derived_robot):
     assert dyn.regressor.Phi_a_dot.name_in() == dyn.regressor.Phi_dot.name_in()
 
 
+@pytest.mark.slow
 def test_the_cli_resolves_a_robot_once(monkeypatch, tmp_path):
     """``rled simulate --epsilon`` loads and derives its robot once and passes the Dynamics down."""
     from rled.studies.cli import main

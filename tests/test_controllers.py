@@ -130,6 +130,7 @@ def two_link(derived_robot):
 # --- I_d' of the full law is the time derivative of I_d ------------------------------------------
 
 
+@pytest.mark.slow
 def test_full_law_dId_is_time_derivative_of_Id_along_closed_loop(two_link):
     """Central differences of I_d along a simulated boundary-layer trajectory converge to dId."""
     n = 2
@@ -181,6 +182,7 @@ def test_full_law_dId_is_time_derivative_of_Id_along_closed_loop(two_link):
 # --- full versus simplified ----------------------------------------------------------------------
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("robot_name", ["two_link_benchmark", "ur5", "panda"])
 def test_simplified_differs_from_full_by_feedforward_derivative_only(derived_robot, robot_name):
     robot, dyn = derived_robot(robot_name)

@@ -132,6 +132,7 @@ def start_in_background() -> None:
     threading.Thread(target=job, name="fresh-install", daemon=True).start()
 
 
+@pytest.mark.slow
 def test_plain_pip_install_runs_the_first_commands():
     start_in_background()  # a no-op when collection already started it
     _OUTCOME.result(timeout=3600)

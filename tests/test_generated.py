@@ -23,6 +23,7 @@ def _tree(root: Path) -> dict[str, bytes]:
     }
 
 
+@pytest.mark.slow
 def test_generated_tree_is_up_to_date(tmp_path):
     """`rled codegen --all --out DIR` (the real entry point) writes exactly the committed tree."""
     fresh = tmp_path / "generated"
@@ -34,6 +35,7 @@ def test_generated_tree_is_up_to_date(tmp_path):
     assert not stale, f"generated/ is out of date in {stale}: run `rled codegen --all` and commit"
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("real", REALS)
 def test_generated_example_builds_and_runs(real, tmp_path):
     if shutil.which("make") is None:
@@ -45,6 +47,7 @@ def test_generated_example_builds_and_runs(real, tmp_path):
     assert "status=ok" in proc.stdout
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("law_name", BENCHMARK_LAWS)
 @pytest.mark.parametrize("robot_name", ["two_link_benchmark", "ur5"])
 def test_compiled_law_equals_symbolic(robot_name, law_name, derived_robot, tmp_path, monkeypatch):
@@ -80,6 +83,7 @@ def test_compiled_law_equals_symbolic(robot_name, law_name, derived_robot, tmp_p
         assert worst <= tol, f"{real}: relative error {worst:.3g} > {tol}"
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("real", REALS)
 @pytest.mark.parametrize("law_name", BENCHMARK_LAWS)
 def test_benchmark_step_is_clean_under_asan_and_ubsan(law_name, real, derived_robot, tmp_path, monkeypatch):
@@ -102,6 +106,7 @@ def test_benchmark_step_is_clean_under_asan_and_ubsan(law_name, real, derived_ro
     assert "bad=0" in proc.stdout
 
 
+@pytest.mark.slow
 def test_cli_codegen_one_law_for_another_robot(tmp_path):
     if shutil.which("make") is None:
         pytest.skip("make is not installed")

@@ -283,6 +283,7 @@ def cli_outcomes(sandbox_template, tmp_path_factory):
         return dict(zip((c[0] for c in CLI_CASES), pool.map(run, CLI_CASES), strict=False))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("case_id, pattern", [(c[0], c[2]) for c in CLI_CASES], ids=[c[0] for c in CLI_CASES])
 def test_hostile_cli_input(case_id, pattern, cli_outcomes):
     proc, sandbox_unchanged = cli_outcomes[case_id]
@@ -307,6 +308,7 @@ def test_verbose_shows_the_traceback(sandbox_template, tmp_path):
     assert proc.returncode == 2 and "Traceback" in proc.stderr and "Gains.kappa" in proc.stderr
 
 
+@pytest.mark.slow
 def test_ctrl_c_exits_130_and_keeps_the_previous_result(sandbox_template, tmp_path):
     sandbox = tmp_path / "sandbox"
     shutil.copytree(sandbox_template, sandbox)
@@ -329,6 +331,7 @@ def test_ctrl_c_exits_130_and_keeps_the_previous_result(sandbox_template, tmp_pa
     assert _snapshot(sandbox) == before, "the interrupted run changed the previous result"
 
 
+@pytest.mark.slow
 def test_a_compiler_without_diagnostics_is_named(sandbox_template, tmp_path):
     env = {**os.environ, "CC": "/bin/false", "RLED_CACHE_DIR": str(tmp_path / "empty-cache")}
     proc = subprocess.run(
@@ -404,6 +407,7 @@ def test_the_valid_files_of_the_table_are_accepted(sandbox_template):
     assert robot.n == 2
 
 
+@pytest.mark.slow
 def test_a_urdf_with_an_actuators_file_runs_through_the_cli(sandbox_template, tmp_path):
     """What --help offers works: a URDF robot with motor data from JSON (verify) and TOML (codegen)."""
     sandbox = tmp_path / "sandbox"

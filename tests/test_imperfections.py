@@ -48,6 +48,7 @@ def _without_levels(plain: ParametricSimulator, imperfect: ParametricSimulator, 
     return np.delete(x, np.s_[start : 3 * imperfect.loop.n + imperfect.parametric.layout.size], axis=1)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("which", ["continuous", "sampled"])
 def test_all_levels_off_give_the_bits_of_the_loop_without_them(which, request):
     plain, imperfect = request.getfixturevalue(which)
@@ -198,6 +199,7 @@ def test_imperfections_are_validated_with_the_value_and_the_fix(continuous):
         paper_scenario(imperfections=Imperfections(delay=True))
 
 
+@pytest.mark.slow
 def test_rled_simulate_with_drive_limits_and_a_refused_delay(tmp_path):
     """Through the real entry point: the flags reach the simulator, metrics.json states them."""
     import json

@@ -46,6 +46,7 @@ def test_registry_lists_every_law_once_with_its_properties():
         LawSpec("bad", toy_voltage, "bad", state_parts=("omega",))
 
 
+@pytest.mark.slow
 def test_toy_law_through_simulate_and_the_report(toy_law, tmp_path, capsys):
     out = tmp_path / "sim"
     rc = main(
@@ -81,6 +82,7 @@ def test_toy_law_through_simulate_and_the_report(toy_law, tmp_path, capsys):
     assert list(series["output_layout"]) == list(controllers.OUTPUT_LAYOUT)
 
 
+@pytest.mark.slow
 def test_toy_law_through_codegen(toy_law, tmp_path, capsys):
     out = tmp_path / "c"
     rc = main(["codegen", "--robot", "two_link_benchmark", "--law", TOY, "--out", str(out)])

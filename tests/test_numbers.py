@@ -36,7 +36,7 @@ def _parameter_set(**changes: object) -> ParameterSet:
         "alpha_hat0": np.ones(12),
         **changes,
     }
-    return ParameterSet(**fields)  # type: ignore[arg-type]
+    return ParameterSet(**fields)  # type: ignore[arg-type]  # the wrong type on purpose: the refusal is tested
 
 
 # (label the message starts with, a call that puts the value v where the owner reads a number)
@@ -103,9 +103,9 @@ def test_the_sweep_refuses_with_its_own_error_type():
 def test_the_scenario_refuses_booleans_strings_and_non_finite_steps():
     for value, pattern in BAD[:7]:
         with pytest.raises(ValueError, match=r"Scenario\.horizon.*" + pattern):
-            Scenario(horizon=value)  # type: ignore[arg-type]
+            Scenario(horizon=value)  # type: ignore[arg-type]  # the wrong type on purpose: the refusal is tested
     with pytest.raises(ValueError, match=r"Scenario\.log_dt must be a number, got '1e-3'"):
-        Scenario(log_dt="1e-3")  # type: ignore[arg-type]
+        Scenario(log_dt="1e-3")  # type: ignore[arg-type]  # the wrong type on purpose: the refusal is tested
 
 
 # (label, call with a whole number v)

@@ -44,6 +44,7 @@ def _user_tree(root: Path) -> None:
     (root / "README.md").write_text("# my firmware\n")
 
 
+@pytest.mark.slow
 def test_codegen_all_refuses_a_users_directory_and_keeps_every_file(tmp_path):
     out = tmp_path / "fw"
     _user_tree(out)
@@ -73,6 +74,7 @@ def test_codegen_all_refuses_a_users_directory_and_keeps_every_file(tmp_path):
     assert snapshot(tmp_path) == kept
 
 
+@pytest.mark.slow
 def test_codegen_law_never_overwrites_a_users_makefile(tmp_path):
     out = tmp_path / "law"
     out.mkdir()
@@ -86,6 +88,7 @@ def test_codegen_law_never_overwrites_a_users_makefile(tmp_path):
         assert snapshot(tmp_path) == before
 
 
+@pytest.mark.slow
 def test_rerun_replaces_its_own_files_only(tmp_path):
     """Stale laws of an earlier run vanish, a user's notes stay, a user-edited result is not overwritten."""
     out = tmp_path / "run"
@@ -112,6 +115,7 @@ def test_rerun_replaces_its_own_files_only(tmp_path):
     assert (out / "notes.txt").read_text() == "my notes\n"
 
 
+@pytest.mark.slow
 def test_refusal_comes_before_the_simulation(tmp_path):
     out = tmp_path / "data"
     out.mkdir()
@@ -174,6 +178,7 @@ def test_concurrent_runs_into_one_target_one_wins_whole(tmp_path):
         assert sorted(p.name for p in tmp_path.iterdir()) == ["shared"], "a working directory was left behind"
 
 
+@pytest.mark.slow
 def test_two_cli_runs_into_one_target_one_wins_whole(tmp_path):
     out = tmp_path / "law"
     exe = shutil.which("rled", path=os.path.dirname(sys.executable)) or shutil.which("rled")

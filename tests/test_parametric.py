@@ -55,6 +55,7 @@ def _compare(sim: ParametricSimulator, parametric, folded) -> None:
         ("simplified", "continuous", "rk4"),
     ],
 )
+@pytest.mark.slow
 def test_parametric_matches_constant_folded_for_the_paper(two_link_dynamics, law, mode, scheme):
     """Paper's parameters, 0.1 s: the parametric library reproduces the constant-folded one."""
     extra = {"mode": "sampled", "sample_dt": 1e-4, "dt": 2e-5} if mode == "sampled" else {}
@@ -66,6 +67,7 @@ def test_parametric_matches_constant_folded_for_the_paper(two_link_dynamics, law
     _compare(sim, result, folded)
 
 
+@pytest.mark.slow
 def test_other_parameter_set_matches_its_constant_folded_build(two_link_dynamics):
     """Load 10 kg, true R +20 %, kappa 6, nominal R0 -10 %: the same library, no recompilation,
     against a constant-folded loop built for exactly these numbers."""
@@ -87,6 +89,7 @@ def test_other_parameter_set_matches_its_constant_folded_build(two_link_dynamics
     assert np.max(np.abs(paper_run.x_final[:6] - result.x_final[:6])) > 1e-6  # the numbers reached the plant
 
 
+@pytest.mark.slow
 def test_boundary_layer_gains_are_run_time_values(two_link_dynamics):
     """epsilon is a parameter of the boundary-layer library: epsilon = 20 A against a folded build
     (the fixed-step scheme, so both take the same steps; the adaptive one is tests/test_adaptive.py's)."""
@@ -105,6 +108,7 @@ def _cache_listing(root) -> dict[str, tuple[int, int]]:
     }
 
 
+@pytest.mark.slow
 def test_sweep_of_100_load_masses_compiles_nothing_after_the_first(two_link_dynamics, monkeypatch, tmp_path):
     monkeypatch.setenv("RLED_CACHE_DIR", str(tmp_path))
     scenario = paper_scenario(horizon=2e-4, log_dt=1e-4, laws=("full",))
@@ -173,7 +177,7 @@ def test_invalid_parameters_are_rejected_by_name(two_link_dynamics, overrides, m
 def test_parameter_set_type_is_checked(two_link_dynamics):
     sim = ParametricSimulator.build(paper_scenario(horizon=1e-3, laws=("full",)), "full", two_link_dynamics)
     with pytest.raises(TypeError, match="ParameterSet"):
-        sim.run({"kappa": 8.0})  # type: ignore[arg-type]
+        sim.run({"kappa": 8.0})  # type: ignore[arg-type]  # the wrong type on purpose: the refusal is tested
     with pytest.raises(ValueError, match="alpha_hat0"):
         ParameterSet(
             gains=Gains.default(2),
@@ -194,6 +198,7 @@ def test_parameter_set_type_is_checked(two_link_dynamics):
         )
 
 
+@pytest.mark.slow
 def test_parametric_matches_constant_folded_on_ur5(derived_robot):
     """n-DoF: ur5's torque-level law (60 inertial parameters at run time), 0.02 s."""
     from rled.studies.scenario.model import default_scenario
@@ -228,6 +233,7 @@ def _rled_simulate(out, *args: str, env: dict | None = None):
     return subprocess.run(cmd, capture_output=True, text=True, timeout=600, env=env)
 
 
+@pytest.mark.slow
 def test_cli_run_time_parameters_go_through_the_one_parametric_library(two_link_dynamics, tmp_path):
     """rled simulate --load-mass/--set: the numbers of test_other_parameter_set_matches_its_constant_folded_build
     through the real entry point, against the constant-folded build of those numbers; a second run with
@@ -281,6 +287,7 @@ def test_cli_run_time_parameters_go_through_the_one_parametric_library(two_link_
         (["--set", "kappa=-1"], r"Gains.kappa"),
     ],
 )
+@pytest.mark.slow
 def test_cli_rejects_bad_run_time_parameters(tmp_path, args, message):
     import re
 

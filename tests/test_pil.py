@@ -21,6 +21,7 @@ pytestmark = pytest.mark.skipif(
 )
 
 
+@pytest.mark.slow
 def test_rled_pil_short_run_matches_host_float_and_double(tmp_path, monkeypatch):
     monkeypatch.setenv("RLED_CACHE_DIR", str(tmp_path / "cache"))
     exe = shutil.which("rled", path=os.path.dirname(sys.executable)) or shutil.which("rled")

@@ -194,6 +194,7 @@ def test_clean_placement_snaps_round_off_only():
     np.testing.assert_array_equal(spatial.clean_placement(Rz, np.zeros(3))[0], Rz)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["ur5", "panda"])
 def test_cleaned_placements_stay_within_the_tolerance(name):
     model = load_robot(name).model

@@ -60,9 +60,10 @@ def _pack(parameters, values: dict) -> tuple[np.ndarray, np.ndarray]:
     return tuple(
         np.concatenate([np.asarray(values[name], float).ravel() for name, _ in entries])
         for entries in (parameters.step, parameters.initial)
-    )  # type: ignore[return-value]
+    )  # type: ignore[return-value]  # a generator of two arrays, unpacked by the caller
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("law", ["full", "torque_level"])
 def test_runtime_gains_law_matches_symbolic_and_the_folded_build(dynamics, law, tmp_path):
     paper = Gains.paper()
@@ -124,6 +125,7 @@ def _params_type(parameters, real):
     return type("Params", (ctypes.Structure,), {"_fields_": fields})
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("real", ["double", "float"])
 def test_runtime_gains_c_api_defaults_and_changed_gains(dynamics, real, tmp_path):
     """The C API: params_default + init + step equal the constant-folded C API (paper's gains),
@@ -171,6 +173,7 @@ def test_runtime_gains_c_api_defaults_and_changed_gains(dynamics, real, tmp_path
     assert getattr(lib, f"{unit.prefix}_init")(state, q0, qd0, None) == -1  # ERR_NULL
 
 
+@pytest.mark.slow
 def test_cli_codegen_runtime_gains(tmp_path):
     out = tmp_path / "law"
     proc = subprocess.run(

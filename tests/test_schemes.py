@@ -136,6 +136,7 @@ def _simulator(loop, scheme, cache, name):
     return compile_simulator(problem_of(loop, "implicit", scheme), name=name, cache_dir=cache)
 
 
+@pytest.mark.slow
 def test_boundary_layer_order_by_step_halving(paper_loops, cache):
     """Observed order 2.5-3.6 from the default step 2e-5 down: the saturation's corners at
     |I~| = epsilon and the norms' kink at zero in (16)-(18) keep it below the scheme's 4."""
@@ -171,6 +172,7 @@ def radau_reference(loop, x0: np.ndarray, horizon: float, t_eval: np.ndarray):
     return ref
 
 
+@pytest.mark.slow
 def test_boundary_layer_agrees_with_radau(paper_loops, cache):
     scenario, loops = paper_loops
     loop = loops["full_bl"]
@@ -184,6 +186,7 @@ def test_boundary_layer_agrees_with_radau(paper_loops, cache):
     assert np.rad2deg(q_err) < 2e-3 and i_err < 0.1, (np.rad2deg(q_err), i_err)  # default step 2e-5
 
 
+@pytest.mark.slow
 def test_sgn_law_slides_without_chattering(paper_loops, cache):
     """Where the sgn law slides (0.05-0.1 s: RK4 with its own step-ahead sign keeps |I~| at
     1e-4 A), the exponential step-ahead sign keeps |I~| below 1.5 A at the default step 5e-5 s;
@@ -222,6 +225,7 @@ def test_exponential_hold_lands_on_the_surface():
     assert float(hold(0.0, 10.0, dt)) == 1.0  # unreachable: saturated, as sgn
 
 
+@pytest.mark.slow
 def test_cli_scheme_and_check_step(tmp_path):
     """rled simulate --scheme rk4 --check-step: the scheme's default step, validated per law."""
     import json
@@ -269,6 +273,7 @@ def test_cli_scheme_and_check_step(tmp_path):
     assert bad.returncode == 2 and "euler" in bad.stderr and not (tmp_path / "bad").exists()
 
 
+@pytest.mark.slow
 def test_default_step_per_robot_follows_the_scheme():
     """panda's validated exponential step (benchmarks case 8) is its scenario's default; RK4
     and the boundary layer keep theirs, and other robots the scheme's."""

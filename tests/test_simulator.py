@@ -121,6 +121,7 @@ def test_agrees_with_solve_ivp(cache):
     np.testing.assert_allclose(res.y[:, 1], R_RES * res.x[:, 2], atol=1e-15)
 
 
+@pytest.mark.slow
 def test_c_loop_equals_python_reference_with_held_switching_term(cache):
     problem = switching_problem()
     sim = compile_simulator(problem, name="t_switching", cache_dir=cache)
@@ -340,7 +341,7 @@ def test_bad_problems():
     with pytest.raises(ValueError, match="no mode"):
         ClosedLoopProblem()
     with pytest.raises(TypeError, match="rhs must be a casadi.Function"):
-        ClosedLoopProblem(rhs=lambda t, x: x)  # type: ignore[arg-type]
+        ClosedLoopProblem(rhs=lambda t, x: x)  # type: ignore[arg-type]  # the wrong type on purpose: the refusal is tested
     with pytest.raises(ValueError, match="plant is given without controller"):
         ClosedLoopProblem(plant=linear_sampled_problem().plant)
     lin = linear_sampled_problem()

@@ -30,6 +30,7 @@ def _cache_dir(tmp_path_factory, monkeypatch):
     monkeypatch.setenv("RLED_CACHE_DIR", str(tmp_path_factory.getbasetemp() / "rled-cache"))
 
 
+@pytest.mark.slow
 def test_compiled_simulation_agrees_with_solve_ivp_on_the_boundary_layer_law(derived_robot):
     """Independent integrator (LSODA, tight tolerances) on the same smooth closed-loop rhs."""
     _, dyn = derived_robot("two_link_benchmark")
@@ -56,6 +57,7 @@ def test_compiled_simulation_agrees_with_solve_ivp_on_the_boundary_layer_law(der
     assert np.max(np.abs(currents_c - currents_ref)) < 1e-4 * np.abs(currents_ref).max()
 
 
+@pytest.mark.slow
 def test_diverging_configuration_names_time_and_state(derived_robot):
     """A destabilising gain set diverges; the error names the time and the state, partial log kept."""
     _, dyn = derived_robot("two_link_benchmark")
@@ -70,6 +72,7 @@ def test_diverging_configuration_names_time_and_state(derived_robot):
     assert np.all(np.isfinite(info.value.result.x))
 
 
+@pytest.mark.slow
 def test_cli_reproduce_end_to_end(tmp_path):
     out = tmp_path / "repro"
     proc = subprocess.run(
@@ -106,6 +109,7 @@ def test_cli_reproduce_end_to_end(tmp_path):
     assert "step halving" in proc.stdout
 
 
+@pytest.mark.slow
 def test_cli_simulate_other_robot(tmp_path):
     out = tmp_path / "ur5"
     proc = subprocess.run(
@@ -133,6 +137,7 @@ def test_cli_simulate_other_robot(tmp_path):
     assert len(metrics["laws"]["simplified"]["rms_error_deg"]["0-0.05"]) == 6
 
 
+@pytest.mark.slow
 def test_cli_rejects_bad_input():
     proc = subprocess.run(
         [*_rled(), "simulate", "--robot", "no_such_robot", "--horizon", "0.01"],

@@ -223,6 +223,7 @@ def test_adapter_maps_parameters_onto_plant_gains_and_reference():
     assert "load 33.0 kg" in dynamics.robot.description
 
 
+@pytest.mark.slow
 def test_parametric_rows_match_the_constant_folded_scenario():
     """The oracle: the same sample as a constant-folded scenario (every number compiled into its C)."""
     from rled.studies.results.metrics import law_metrics
@@ -264,6 +265,7 @@ def _count_compiles(monkeypatch) -> list[str]:
     return calls
 
 
+@pytest.mark.slow
 def test_sweep_compiles_each_library_once_and_ships_it_to_a_worker_without_cache(tmp_path, monkeypatch):
     """A cold cache: the libraries are compiled before the first batch, none after (asserted on the
     compiler calls); a worker with its own empty cache and no C compiler runs on the shipped ones."""
@@ -323,6 +325,7 @@ def test_sweep_compiles_each_library_once_and_ships_it_to_a_worker_without_cache
 # --- running ------------------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_cli_sweep_writes_every_file(serial_sweep):
     spec, out, proc = serial_sweep
     for name in EVERY_FILE:
@@ -357,6 +360,7 @@ def test_cli_sweep_writes_every_file(serial_sweep):
     assert "3 samples x 2 laws" in proc.stdout
 
 
+@pytest.mark.slow
 def test_cluster_and_resume_give_the_identical_table(serial_sweep, tmp_path):
     spec_path, serial, _ = serial_sweep
     expected = _rows(serial / "results.parquet")
@@ -377,6 +381,7 @@ def test_cluster_and_resume_give_the_identical_table(serial_sweep, tmp_path):
     assert _rows(resumed / "results.parquet") == expected
 
 
+@pytest.mark.slow
 def test_scheduler_started_by_the_test_and_gain_heat_map(tmp_path):
     from dask.distributed import LocalCluster
 
@@ -460,6 +465,7 @@ def test_two_sweeps_cannot_write_one_directory(tmp_path):
         pass
 
 
+@pytest.mark.slow
 def test_ctrl_c_keeps_finished_batches_and_resume_completes(tmp_path, monkeypatch):
     import signal
     import time

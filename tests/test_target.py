@@ -193,6 +193,7 @@ def test_emulated_step_on_nan_returns_the_error_code_and_keeps_the_state(m4f):
         assert rc == -2 and emu.xc().tobytes() == before
 
 
+@pytest.mark.slow
 def test_cli_codegen_target_writes_report(tmp_path):
     exe = shutil.which("rled", path=os.path.dirname(sys.executable)) or shutil.which("rled")
     out = tmp_path / "m4"

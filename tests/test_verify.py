@@ -146,6 +146,7 @@ def test_skew_symmetry_exact(benchmark):
 # --- 2. positivity, lambda_p, lambda_q, gamma_min ------------------------------------------------
 
 
+@pytest.mark.slow
 def test_eigenvalue_bounds_against_numpy(report, benchmark):
     g, k = report.gains.gamma, report.gains.kappa
     act = benchmark.robot.actuators
@@ -299,6 +300,7 @@ def test_cli_verify_json(tmp_path):
         assert set(c) >= {"lhs", "rhs", "holds"} and c["holds"] is False
 
 
+@pytest.mark.slow
 def test_cli_verify_gains_file(tmp_path):
     gains = tmp_path / "tiny.toml"
     gains.write_text("gamma = 0.05\n")
@@ -319,6 +321,7 @@ def test_cli_verify_gains_file(tmp_path):
 # --- 6. the notebook ----------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_notebook_executes(tmp_path, monkeypatch):
     monkeypatch.setenv("MPLBACKEND", "Agg")
     nb = nbformat.read(ROOT / "notebooks" / "verification.ipynb", as_version=4)
