@@ -162,12 +162,11 @@ class ParametricLoop:
     @property
     def parameter_slice(self) -> slice:
         """Where p sits in the state x."""
-        start = 3 * self.loop.n
-        return slice(start, start + self.layout.size)
+        return self.loop.layout.parameters
 
     def state_row(self, name: str) -> int:
         """The first row of parameter ``name`` in the state x (KeyError if the layout lacks it)."""
-        return 3 * self.loop.n + self.layout.slices()[name].start
+        return self.parameter_slice.start + self.layout.slices()[name].start
 
 
 def parametric_closed_loop(
