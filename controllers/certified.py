@@ -1,0 +1,768 @@
+"""Certified bounds for the Lyapunov design (11)-(12) and the conditions (13), (19), (25).
+
+Every number here is an enclosure [lower, upper] from interval arithmetic with outward rounding
+(``controllers.intervals``) refined by branch-and-bound (``controllers.branch_bound``) over the
+set the quantity is defined on: the joint box (``robot.position_limits()``: the URDF or catalogue
+limits, [-pi, pi] for continuous joints), the reference's time interval [0, T], and unit
+directions where a norm needs them.
+
+Eigenvalues of a symmetric interval matrix
+------------------------------------------
+For a family of symmetric matrices A with |A - A_c| <= R entry-wise (A_c a double matrix, R >= 0)
+Weyl's inequality gives |lambda_k(A) - lambda_k(A_c)| <= ||A - A_c||_2 <= ||R||_2 <=
+min(||R||_F, sqrt(||R||_1 ||R||_inf)). lambda_min(A_c) itself is enclosed by
+[l, x^T A_c x / x^T x]: x the computed eigenvector (Rayleigh quotient in ball arithmetic), l a
+shift for which the Cholesky factorisation of A_c - l I succeeds in ball arithmetic (every pivot
+a ball > 0, which proves positive definiteness). Spectral norms go through the Gram matrix
+A^T A the same way.
+
+Positivity of P and Q for every q: reduction to generalised eigenvalues
+-----------------------------------------------------------------------
+With M = D(q) + J and K = K_N Gamma (diagonal, positive), P after (11) is
+P = [[M, -M/gamma, (kappa/gamma) M], [-M/gamma, K, 0], [(kappa/gamma) M, 0, kappa gamma^2 K]]
+and Q = 1/2 (P A + A^T P) of (11)-(12), recomputed (the printed Q21 = -M/gamma is -M),
+Q = [[(gamma - kappa/gamma) M, -M, 0], [-M, gamma K, 0], [0, 0, kappa^2 gamma K]].
+Let S = K^-1/2 M K^-1/2; its eigenvalues s are the generalised eigenvalues of (M, K_N Gamma).
+
+- P: the lower-right block diag(K, kappa gamma^2 K) is positive definite, so P > 0 iff its Schur
+  complement M - (1/gamma^2) M K^-1 M - (kappa^2/gamma^2) M (kappa gamma^2 K)^-1 M
+  = M - c_P M K^-1 M = K^1/2 (S - c_P S^2) K^1/2 > 0, c_P = 1/gamma^2 + kappa/gamma^4, i.e.
+  s (1 - c_P s) > 0 for every eigenvalue s > 0 of S: lambda_max(S) < gamma^4 / (gamma^2 + kappa).
+- Q: the block kappa^2 gamma K is positive definite and decouples; of the upper 2 x 2 block,
+  gamma K > 0 and its Schur complement (gamma - kappa/gamma) M - (1/gamma) M K^-1 M
+  = K^1/2 ((gamma - kappa/gamma) S - S^2/gamma) K^1/2 > 0 iff s < gamma^2 - kappa for every s:
+  lambda_max(S) < gamma^2 - kappa.
+
+So P > 0 and Q > 0 for every q of the box iff s_bar = sup_q lambda_max(S(q)) < gamma^2 - kappa
+(the bound of P is larger by kappa^2 / (gamma^2 + kappa)): Q binds, gamma_min = sqrt(kappa + s_bar),
+and P alone needs gamma^2 > (s_bar + sqrt(s_bar^2 + 4 kappa s_bar)) / 2. lambda_p and lambda_q of (12)
+(the infima of lambda_min(P) and of lambda_min(Q)/gamma) are not functions of S alone unless K is a
+multiple of I, so they are enclosed by branch-and-bound on the 3n x 3n matrices themselves.
+
+The admissible region of (13), (19), (25)
+-----------------------------------------
+Each condition reads gamma lambda_q > 3 ||B_d|| + mu + 2 vartheta (sup ||qd'|| + sqrt(2 V / lambda_p))
+(mu = 0 and V = L_a for (13); mu of (19); mu_1 of (25), V of (33) / (40)). With the margin
+m = gamma lambda_q - 3 ||B_d|| - mu - 2 vartheta sup ||qd'||, it holds for some initial state iff
+m > 0, and then exactly for V(0) < V_max = lambda_p m^2 / (8 vartheta^2) (V_max = inf if vartheta = 0).
+The certified level uses the certified lower ends of lambda_p, lambda_q and the certified upper
+ends of the suprema, so it is a lower bound of the true level.
+
+What the certificate covers: the bounds the paper's Theorems 1 and 2 use, for the recomputed Q (the
+Q21 erratum) and the given robot model, at t = 0 along the reference on [0, T]. It does not repair
+the proofs' other gaps that ``rled verify`` reports: x^T P C = z^T K_N (not z^T), so the adaptation (8)
+cancels the parameter term only with the K_N-weighted L_a; and ||Phi_a_dot|| <= varrho ||q'|| fails at
+q' = 0, so varrho bounds only the part of Phi_a_dot proportional to q'.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass
+from typing import Callable, Sequence
+
+import casadi as ca
+import numpy as np
+from flint import arb
+
+from robot_models import Dynamics
+
+from . import branch_bound as bb
+from .intervals import IntervalFunction, lower, upper
+from .reference import Reference
+
+log = logging.getLogger(__name__)
+
+ArbMatrix = list[list[arb]]
+Progress = Callable[[int], None]
+
+# ---------------------------------------------------------------------------------------------
+# Certified linear algebra on small dense matrices of balls
+# ---------------------------------------------------------------------------------------------
+
+
+def _a(x: float) -> arb:
+    return arb(float(x))
+
+
+def cholesky_positive(A: ArbMatrix) -> bool:
+    """True if every matrix in the ball matrix A is positive definite: Cholesky in ball arithmetic
+    with every pivot a ball > 0 (False means not proved, not disproved)."""
+    n = len(A)
+    L: list[list[arb]] = [[arb(0)] * n for _ in range(n)]
+    for j in range(n):
+        s = A[j][j]
+        for k in range(j):
+            s = s - L[j][k] * L[j][k]
+        if not s > 0:
+            return False
+        d = s.sqrt()
+        L[j][j] = d
+        for i in range(j + 1, n):
+            t = A[i][j]
+            for k in range(j):
+                t = t - L[i][k] * L[j][k]
+            L[i][j] = t / d
+    return True
+
+
+def _shifted(Ac: np.ndarray, shift: float) -> ArbMatrix:
+    n = Ac.shape[0]
+    return [[_a(Ac[i, j]) - (_a(shift) if i == j else 0) for j in range(n)] for i in range(n)]
+
+
+def _gershgorin_min(Ac: np.ndarray) -> float:
+    n = Ac.shape[0]
+    best = math.inf
+    for i in range(n):
+        s = _a(Ac[i, i])
+        for j in range(n):
+            if j != i:
+                s = s - abs(_a(Ac[i, j]))
+        best = min(best, lower(s))
+    return best
+
+
+def eig_min_point(Ac: np.ndarray) -> tuple[float, float]:
+    """Enclosure [l, u] of lambda_min of the exact symmetric double matrix Ac."""
+    Ac = np.asarray(Ac, dtype=float)
+    n = Ac.shape[0]
+    w, V = np.linalg.eigh(Ac)
+    x = V[:, 0]
+    xa = [_a(v) for v in x]
+    num = arb(0)
+    for i in range(n):
+        row = arb(0)
+        for j in range(n):
+            row = row + _a(Ac[i, j]) * xa[j]
+        num = num + xa[i] * row
+    den = sum((v * v for v in xa), arb(0))
+    u = upper(num / den)
+    scale = max(1.0, float(np.max(np.abs(w))))
+    delta = 8.0 * n * np.finfo(float).eps * scale
+    for _ in range(8):
+        shift = float(w[0] - delta)
+        if cholesky_positive(_shifted(Ac, shift)):
+            return shift, max(u, shift)
+        delta *= 16.0
+    g = _gershgorin_min(Ac)
+    return g, max(u, g)
+
+
+def symmetric_centre(A: ArbMatrix) -> tuple[np.ndarray, float]:
+    """(A_c, r): a symmetric double matrix and an upper bound r of ||A - A_c||_2 over every symmetric
+    matrix whose entries lie in the balls of A."""
+    n = len(A)
+    Ac = np.zeros((n, n))
+    for i in range(n):
+        for j in range(i, n):
+            m = 0.5 * (float(A[i][j].mid()) + float(A[j][i].mid()))
+            Ac[i, j] = Ac[j, i] = m
+    R = [[arb(0)] * n for _ in range(n)]
+    for i in range(n):
+        for j in range(n):
+            d = A[i][j] - _a(Ac[i, j])
+            R[i][j] = arb(max(upper(d), -lower(d), 0.0))
+    return Ac, _radius_norm(R)
+
+
+def _radius_norm(R: ArbMatrix) -> float:
+    """Upper bound of ||E||_2 for every E with |E| <= R: min(||R||_F, sqrt(||R||_1 ||R||_inf))."""
+    rows, cols = len(R), len(R[0])
+    fro = arb(0)
+    for row in R:
+        for v in row:
+            fro = fro + v * v
+    r_inf = max(upper(sum(row, arb(0))) for row in R)
+    r_one = max(upper(sum((R[i][j] for i in range(rows)), arb(0))) for j in range(cols))
+    return min(upper(fro.sqrt()), upper((_a(r_inf) * _a(r_one)).sqrt()))
+
+
+def eig_range_family(A: ArbMatrix) -> tuple[float, float, float, float]:
+    """For the symmetric ball matrix A: (lower bound of lambda_min over the family,
+    upper bound of lambda_min(A_c) + r, lower bound of lambda_max(A_c) - r, upper bound of lambda_max);
+    the middle two are inner ends when A is the thin enclosure of one matrix."""
+    Ac, r = symmetric_centre(A)
+    l_lo, l_hi = eig_min_point(Ac)
+    m_lo, m_hi = eig_min_point(-Ac)  # lambda_max(Ac) in [-m_hi, -m_lo]
+    return (
+        lower(_a(l_lo) - _a(r)),
+        upper(_a(l_hi) + _a(r)),
+        lower(_a(-m_hi) - _a(r)),
+        upper(_a(-m_lo) + _a(r)),
+    )
+
+
+def spectral_norm_family(A: ArbMatrix) -> tuple[float, float]:
+    """(lower bound of ||A_c||_2 - r, upper bound of ||A_c||_2 + r) for the ball matrix A (any shape),
+    r an upper bound of ||A - A_c||_2: an upper bound of the spectral norm over the family and, for a
+    thin A, a lower bound of the norm of the enclosed matrix."""
+    rows, cols = len(A), len(A[0])
+    Ac = np.array([[float(A[i][j].mid()) for j in range(cols)] for i in range(rows)])
+    R = [[arb(0)] * cols for _ in range(rows)]
+    for i in range(rows):
+        for j in range(cols):
+            d = A[i][j] - _a(Ac[i, j])
+            R[i][j] = arb(max(upper(d), -lower(d), 0.0))
+    r = _radius_norm(R)
+    G = Ac.T @ Ac if rows >= cols else Ac @ Ac.T
+    k = G.shape[0]
+    X = Ac if rows >= cols else Ac.T
+    # the Gram matrix in ball arithmetic, a thin ball matrix around the double G
+    Gb = [[sum((_a(X[p, i]) * _a(X[p, j]) for p in range(X.shape[0])), arb(0)) for j in range(k)] for i in range(k)]
+    _, _, g_lo, g_hi = eig_range_family(Gb)
+    s_hi = upper(_a(max(g_hi, 0.0)).sqrt() + _a(r))
+    s_lo = lower(_a(max(g_lo, 0.0)).sqrt() - _a(r))
+    return s_lo, s_hi
+
+
+# ---------------------------------------------------------------------------------------------
+# Functions of a box of the active coordinates
+# ---------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Domain:
+    """The box a quantity is defined on: names, lower and upper ends of each coordinate."""
+
+    names: tuple[str, ...]
+    lo: np.ndarray
+    hi: np.ndarray
+
+    def describe(self) -> str:
+        """"q2 in [-3.142, 3.142], t in [0, 10]"."""
+        return ", ".join(f"{n} in [{a:.4g}, {b:.4g}]" for n, a, b in zip(self.names, self.lo, self.hi))
+
+
+class BoxFunction:
+    """An ``IntervalFunction`` of the active coordinates with a cache of box evaluations."""
+
+    def __init__(self, fn: ca.Function, cache_size: int = 200_000) -> None:
+        self.f = IntervalFunction(fn)
+        self._cache: dict[bytes, list[arb]] = {}
+        self._cache_size = cache_size
+
+    def balls(self, lo: np.ndarray, hi: np.ndarray) -> list[arb]:
+        """Enclosure of the outputs over [lo, hi] (cached)."""
+        key = np.concatenate([lo, hi]).tobytes()
+        hit = self._cache.get(key)
+        if hit is None:
+            hit = self.f.balls(lo, hi)
+            if len(self._cache) >= self._cache_size:
+                self._cache.clear()
+            self._cache[key] = hit
+        return hit
+
+    def matrix(self, lo: np.ndarray, hi: np.ndarray, output: int = 0) -> ArbMatrix:
+        """Output ``output`` over [lo, hi] as rows of balls."""
+        return self.f.matrix(self.balls(lo, hi), output)
+
+
+def _active(expr: ca.SX, x: ca.SX) -> list[int]:
+    return [i for i in range(x.shape[0]) if ca.depends_on(expr, x[i])]
+
+
+def joint_box(dynamics: Dynamics) -> tuple[np.ndarray, np.ndarray]:
+    """The joint box: ``robot.position_limits()`` (URDF or catalogue limits, [-pi, pi] if continuous)."""
+    return dynamics.robot.position_limits()
+
+
+@dataclass(frozen=True, eq=False)
+class MassMatrixBoxes:
+    """M(q) = D(q) + J as a ``BoxFunction`` of the joints it depends on (the others do not matter)."""
+
+    dynamics: Dynamics
+    joints: tuple[int, ...]
+    function: BoxFunction
+    domain: Domain
+
+    @classmethod
+    def build(cls, dynamics: Dynamics) -> "MassMatrixBoxes":
+        """From ``dynamics.M`` and the joint box."""
+        n = dynamics.n
+        q = ca.SX.sym("q", n)
+        M = dynamics.M(q)
+        joints = _active(M, q)
+        lo, hi = joint_box(dynamics)
+        base = np.clip(np.zeros(n), lo, hi)
+        qa = ca.SX.sym("qa", len(joints))
+        full = [ca.SX(float(base[i])) for i in range(n)]
+        for k, j in enumerate(joints):
+            full[j] = qa[k]
+        Ma = ca.substitute(M, q, ca.vertcat(*full)) if joints else M
+        fn = ca.Function("M_active", [qa], [Ma])
+        names = tuple(f"q{j + 1}" for j in joints)
+        return cls(dynamics, tuple(joints), BoxFunction(fn), Domain(names, lo[joints], hi[joints]))
+
+    def full_q(self, x: np.ndarray) -> np.ndarray:
+        """A full configuration for active coordinates x (others at 0 clipped into the limits)."""
+        lo, hi = joint_box(self.dynamics)
+        q = np.clip(np.zeros(self.dynamics.n), lo, hi)
+        q[list(self.joints)] = x
+        return q
+
+    def box(self, lo: np.ndarray, hi: np.ndarray) -> ArbMatrix:
+        """M over the box of active joints."""
+        return self.function.matrix(lo, hi)
+
+    def at(self, x: np.ndarray) -> ArbMatrix:
+        """Thin M at one point."""
+        return self.function.matrix(x, x)
+
+
+def generalised(M: ArbMatrix, K: np.ndarray) -> ArbMatrix:
+    """S = K^-1/2 M K^-1/2 for diagonal K > 0 (its eigenvalues: those of the pencil (M, K))."""
+    n = len(M)
+    root = [_a(k).sqrt() for k in K]
+    return [[M[i][j] / (root[i] * root[j]) for j in range(n)] for i in range(n)]
+
+
+def _scale(M: ArbMatrix, c: arb) -> ArbMatrix:
+    return [[c * v for v in row] for row in M]
+
+
+def _diag(values: Sequence[arb], n: int) -> ArbMatrix:
+    return [[values[i] if i == j else arb(0) for j in range(n)] for i in range(n)]
+
+
+def _zeros(n: int) -> ArbMatrix:
+    return [[arb(0)] * n for _ in range(n)]
+
+
+def _blocks(grid: list[list[ArbMatrix]]) -> ArbMatrix:
+    out: ArbMatrix = []
+    for row in grid:
+        n = len(row[0])
+        for i in range(n):
+            out.append([v for block in row for v in block[i]])
+    return out
+
+
+def P_balls(M: ArbMatrix, K: np.ndarray, gamma: float, kappa: float) -> ArbMatrix:
+    """P after (11) in ball arithmetic."""
+    n, g, k = len(M), _a(gamma), _a(kappa)
+    Kd = _diag([_a(v) for v in K], n)
+    Z = _zeros(n)
+    return _blocks(
+        [[M, _scale(M, -1 / g), _scale(M, k / g)], [_scale(M, -1 / g), Kd, Z], [_scale(M, k / g), Z, _scale(Kd, k * g * g)]]
+    )
+
+
+def Q_balls(M: ArbMatrix, K: np.ndarray, gamma: float, kappa: float) -> ArbMatrix:
+    """The recomputed Q = 1/2 (P A + A^T P) of (11)-(12) in ball arithmetic (Q21 = -M)."""
+    n, g, k = len(M), _a(gamma), _a(kappa)
+    Kd = _diag([_a(v) for v in K], n)
+    Z = _zeros(n)
+    return _blocks(
+        [[_scale(M, g - k / g), _scale(M, arb(-1)), Z], [_scale(M, arb(-1)), _scale(Kd, g), Z], [Z, Z, _scale(Kd, k * k * g)]]
+    )
+
+
+# ---------------------------------------------------------------------------------------------
+# Eigenvalue ranges and positivity over the joint box
+# ---------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class EigenRange:
+    """Certified inf lambda_min and sup lambda_max of a symmetric matrix function over the joint box."""
+
+    name: str
+    lambda_min: bb.Extremum
+    lambda_max: bb.Extremum
+
+    @property
+    def certified(self) -> bool:
+        """Both ends certified to the gap."""
+        return self.lambda_min.certified and self.lambda_max.certified
+
+    def as_dict(self) -> dict[str, object]:
+        """Plain values for JSON."""
+        return {"name": self.name, "lambda_min": self.lambda_min.as_dict(), "lambda_max": self.lambda_max.as_dict()}
+
+
+def eigen_range(
+    mm: MassMatrixBoxes,
+    transform: Callable[[ArbMatrix], ArbMatrix] = lambda A: A,
+    name: str = "M",
+    gap: float = bb.DEFAULT_GAP,
+    budget: int = bb.DEFAULT_BUDGET,
+    progress: Progress | None = None,
+) -> EigenRange:
+    """inf_q lambda_min and sup_q lambda_max of ``transform(M(q))`` over the joint box."""
+    dom = mm.domain
+
+    def fam(lo: np.ndarray, hi: np.ndarray) -> tuple[float, float, float, float]:
+        return eig_range_family(transform(mm.box(lo, hi)))
+
+    lmin = bb.extremum(
+        "inf", lambda a, b: fam(a, b)[0], lambda x: fam(x, x)[1], dom.lo, dom.hi, gap, budget,
+        f"lambda_min({name})", progress,
+    )
+    lmax = bb.extremum(
+        "sup", lambda a, b: fam(a, b)[3], lambda x: fam(x, x)[2], dom.lo, dom.hi, gap, budget,
+        f"lambda_max({name})", progress,
+    )
+    return EigenRange(name, lmin, lmax)
+
+
+@dataclass(frozen=True)
+class CertifiedPositivity:
+    """P > 0 and Q > 0 for every q of the joint box, lambda_p, lambda_q and gamma_min, certified.
+
+    ``generalised``: the range of the eigenvalues of (M(q), K_N Gamma); ``P_definite`` and
+    ``Q_definite``: decisions of lambda_max(S(q)) < gamma^4/(gamma^2 + kappa) and < gamma^2 - kappa
+    (see the module doc) with a box and a point when refuted; ``lambda_p`` (inf lambda_min(P)) and
+    ``lambda_q`` (inf lambda_min(Q) / gamma) enclosures; ``gamma_min`` = sqrt(kappa + s_bar) as
+    [lower, upper] (Q binds), ``gamma_min_P`` for P alone.
+    """
+
+    gamma: float
+    kappa: float
+    M_range: EigenRange
+    generalised: EigenRange
+    P_definite: bb.Decision
+    Q_definite: bb.Decision
+    lambda_p: bb.Extremum
+    lambda_q: bb.Extremum
+    gamma_min: tuple[float, float]
+    gamma_min_P: tuple[float, float]
+    domain: Domain
+
+    def as_dict(self) -> dict[str, object]:
+        """Plain values for JSON."""
+        return {
+            "domain": self.domain.describe(),
+            "M_eigenvalues": self.M_range.as_dict(),
+            "generalised_eigenvalues_M_KN_Gamma": self.generalised.as_dict(),
+            "P_positive_definite": self.P_definite.as_dict(),
+            "Q_positive_definite": self.Q_definite.as_dict(),
+            "lambda_p": self.lambda_p.as_dict(),
+            "lambda_q": self.lambda_q.as_dict(),
+            "gamma_min": list(self.gamma_min),
+            "gamma_min_P": list(self.gamma_min_P),
+        }
+
+
+def gamma_thresholds(s_lo: float, s_hi: float, kappa: float) -> tuple[tuple[float, float], tuple[float, float]]:
+    """gamma_min = sqrt(kappa + s_bar) and gamma_min_P = sqrt((s + sqrt(s^2 + 4 kappa s))/2) for s_bar in [s_lo, s_hi]."""
+    k = _a(kappa)
+
+    def both(s: float) -> tuple[arb, arb]:
+        sa = _a(s)
+        return (k + sa).sqrt(), ((sa + (sa * sa + 4 * k * sa).sqrt()) / 2).sqrt()
+
+    (q_lo, p_lo), (q_hi, p_hi) = both(s_lo), both(s_hi)
+    return (lower(q_lo), upper(q_hi)), (lower(p_lo), upper(p_hi))
+
+
+def certified_positivity(
+    dynamics: Dynamics,
+    KN: np.ndarray,
+    Gamma: np.ndarray,
+    gamma: float,
+    kappa: float,
+    gap: float = bb.DEFAULT_GAP,
+    budget: int = bb.DEFAULT_BUDGET,
+    mass: MassMatrixBoxes | None = None,
+    progress: Progress | None = None,
+) -> CertifiedPositivity:
+    """Certify P > 0, Q > 0 over the joint box and enclose lambda_p, lambda_q, gamma_min (module doc)."""
+    mm = mass or MassMatrixBoxes.build(dynamics)
+    K = np.asarray(KN, float) * np.asarray(Gamma, float)
+    dom = mm.domain
+    M_range = eigen_range(mm, name="M", gap=gap, budget=budget, progress=progress)
+    S_range = eigen_range(mm, lambda A: generalised(A, K), "K^-1/2 M K^-1/2", gap, budget, progress)
+    g, k = _a(gamma), _a(kappa)
+    thr_P = g**4 / (g * g + k)
+    thr_Q = g * g - k
+
+    def decision(threshold: arb, label: str) -> bb.Decision:
+        def bound(a: np.ndarray, b: np.ndarray) -> float:
+            return lower(threshold - _a(eig_range_family(generalised(mm.box(a, b), K))[3]))
+
+        def probe(x: np.ndarray) -> float:
+            return upper(threshold - _a(eig_range_family(generalised(mm.at(x), K))[2]))
+
+        return bb.decide(bound, probe, dom.lo, dom.hi, budget, label, progress)
+
+    P_dec = decision(thr_P, "P > 0: lambda_max(S) < gamma^4/(gamma^2+kappa)")
+    Q_dec = decision(thr_Q, "Q > 0: lambda_max(S) < gamma^2 - kappa")
+
+    def fam(builder: Callable[..., ArbMatrix], scale: float) -> Callable[[np.ndarray, np.ndarray], tuple[float, float]]:
+        def f(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
+            r = eig_range_family(builder(mm.box(a, b), K, gamma, kappa))
+            return lower(_a(r[0]) / _a(scale)), upper(_a(r[1]) / _a(scale))
+
+        return f
+
+    fP, fQ = fam(P_balls, 1.0), fam(Q_balls, gamma)
+    lp = bb.extremum("inf", lambda a, b: fP(a, b)[0], lambda x: fP(x, x)[1], dom.lo, dom.hi, gap, budget, "lambda_p", progress)
+    lq = bb.extremum("inf", lambda a, b: fQ(a, b)[0], lambda x: fQ(x, x)[1], dom.lo, dom.hi, gap, budget, "lambda_q", progress)
+    smax = S_range.lambda_max
+    gmin, gmin_P = gamma_thresholds(smax.lower, smax.upper, kappa)
+    return CertifiedPositivity(
+        float(gamma), float(kappa), M_range, S_range, P_dec, Q_dec, lp, lq, gmin, gmin_P, dom,
+    )
+
+
+# ---------------------------------------------------------------------------------------------
+# Suprema along the reference: ||qd'||, ||B_d||, vartheta, rho, varrho
+# ---------------------------------------------------------------------------------------------
+
+
+def combine_sup(parts: Sequence[bb.Extremum], name: str) -> bb.Extremum:
+    """sup over a union: the max of the parts' enclosures."""
+    lo = max(p.lower for p in parts)
+    hi = max(p.upper for p in parts)
+    best = max(parts, key=lambda p: p.lower)
+    worst = max(parts, key=lambda p: p.upper)
+    g = bb.relative_gap(lo, hi)
+    target = max(p.target_gap for p in parts)
+    return bb.Extremum(
+        "sup", lo, hi, g, target, sum(p.boxes for p in parts), all(p.certified for p in parts) and g <= target,
+        best.argbest, worst.worst_box, name,
+    )
+
+
+def _sup_scalar(fn: ca.Function, lo: np.ndarray, hi: np.ndarray, gap: float, budget: int, name: str, progress: Progress | None) -> bb.Extremum:
+    bf = BoxFunction(fn)
+    return bb.extremum(
+        "sup", lambda a, b: upper(bf.balls(a, b)[0]), lambda x: lower(bf.balls(x, x)[0]), lo, hi, gap, budget, name, progress
+    )
+
+
+def _sup_spectral(fn: ca.Function, lo: np.ndarray, hi: np.ndarray, gap: float, budget: int, name: str, progress: Progress | None) -> bb.Extremum:
+    bf = BoxFunction(fn)
+    return bb.extremum(
+        "sup", lambda a, b: spectral_norm_family(bf.matrix(a, b))[1], lambda x: spectral_norm_family(bf.matrix(x, x))[0],
+        lo, hi, gap, budget, name, progress,
+    )
+
+
+@dataclass(frozen=True)
+class CertifiedBounds:
+    """Certified suprema of (13), (19), (25) over the joint box and t in [0, horizon] (see
+    ``controllers.certification.TrajectoryBounds`` for the definitions)."""
+
+    horizon: float
+    sup_norm_dqd: bb.Extremum
+    sup_norm_B_d: bb.Extremum
+    vartheta: bb.Extremum
+    rho: bb.Extremum
+    varrho: bb.Extremum
+
+    def items(self) -> tuple[tuple[str, bb.Extremum], ...]:
+        """(key, enclosure) pairs."""
+        return (
+            ("sup_norm_dqd", self.sup_norm_dqd),
+            ("sup_norm_B_d", self.sup_norm_B_d),
+            ("vartheta", self.vartheta),
+            ("rho", self.rho),
+            ("varrho", self.varrho),
+        )
+
+    def as_dict(self) -> dict[str, object]:
+        """Plain values for JSON."""
+        return {"horizon": self.horizon, **{k: v.as_dict() for k, v in self.items()}}
+
+
+def _compose(expr_of: Callable[[ca.SX, ca.SX, ca.SX, ca.SX], ca.SX], dynamics: Dynamics, reference: Reference, horizon: float, extra: int = 0, name: str = "g") -> tuple[ca.Function, np.ndarray, np.ndarray]:
+    """A function of (active joints, t, extra coordinates u) built from expr_of(q, t-reference, u)."""
+    n = dynamics.n
+    q, t, u = ca.SX.sym("q", n), ca.SX.sym("t"), ca.SX.sym("u", extra)
+    qd, dqd, ddqd, _ = reference.function(t)
+    expr = expr_of(q, dqd, ddqd, u)
+    joints = _active(expr, q)
+    jlo, jhi = joint_box(dynamics)
+    base = np.clip(np.zeros(n), jlo, jhi)
+    qa = ca.SX.sym("qa", len(joints))
+    full = [ca.SX(float(base[i])) for i in range(n)]
+    for k, j in enumerate(joints):
+        full[j] = qa[k]
+    expr = ca.substitute(expr, q, ca.vertcat(*full))
+    x = ca.vertcat(qa, t, u)
+    lo = np.concatenate([jlo[joints], [0.0], -np.ones(extra)])
+    hi = np.concatenate([jhi[joints], [float(horizon)], np.ones(extra)])
+    return ca.Function(name, [x], [expr]), lo, hi
+
+
+def certified_bounds(
+    dynamics: Dynamics,
+    reference: Reference,
+    horizon: float,
+    gap: float = bb.DEFAULT_GAP,
+    budget: int = bb.DEFAULT_BUDGET,
+    progress: Progress | None = None,
+) -> CertifiedBounds:
+    """Certified sup ||qd'||, sup ||B_d||, vartheta, rho, varrho over the joint box x [0, horizon].
+
+    vartheta = sup over q and unit v of ||(D_dot - B)(q, v)||_2; the map is linear in v, so the sup over
+    the unit sphere equals the sup of ||(D_dot - B)(q, v)|| / ||v|| over the faces v_k = 1, v_j in [-1, 1]
+    of the cube (the opposite faces give the same values), one branch-and-bound per face.
+    """
+    from .certification import coriolis_difference, regressor_rates
+
+    if not (math.isfinite(horizon) and horizon > 0):
+        raise ValueError(f"horizon must be a positive number of seconds, got {horizon!r}")
+    n = dynamics.n
+    t = ca.SX.sym("t")
+    dqd_t = reference.function(t)[1]
+    fn = ca.Function("norm_dqd", [t], [ca.norm_2(dqd_t)])
+    sup_dqd = _sup_scalar(fn, np.array([0.0]), np.array([float(horizon)]), gap, budget, "sup ||qd'||", progress)
+
+    Bd = coriolis_difference(dynamics)
+    f, lo, hi = _compose(lambda q, dqd, ddqd, u: Bd(q, dqd), dynamics, reference, horizon, name="B_d_t")
+    sup_Bd = _sup_spectral(f, lo, hi, gap, budget, "sup ||B_d||", progress)
+
+    parts = []
+    for k in range(n):
+        def theta_expr(q: ca.SX, dqd: ca.SX, ddqd: ca.SX, u: ca.SX, k: int = k) -> ca.SX:
+            entries = [u[j] for j in range(u.shape[0])]
+            v = ca.vertcat(*entries[:k], ca.SX(1.0), *entries[k:])
+            N = dynamics.D_dot(q, v) - dynamics.B(q, v)
+            return N / ca.sqrt(ca.sumsqr(v))
+
+        f, lo, hi = _compose(theta_expr, dynamics, reference, horizon, extra=n - 1, name=f"vartheta_face{k}")
+        # the expression does not depend on t: pin t (its interval would only be split for nothing)
+        hi[len(lo) - n] = lo[len(lo) - n]
+        parts.append(_sup_spectral(f, lo, hi, gap, budget, f"vartheta face v{k + 1} = 1", progress))
+    theta = combine_sup(parts, "vartheta")
+
+    reg = dynamics.regressor
+    rates = regressor_rates(dynamics)
+    m = reg.m
+    rho_parts, varrho_parts = [], []
+    for i in range(n):
+        f, lo, hi = _compose(lambda q, dqd, ddqd, u, i=i: ca.norm_2(reg.Phi(q, dqd, ddqd)[i, :]), dynamics, reference, horizon, name=f"rho_row{i}")
+        rho_parts.append(_sup_scalar(f, lo, hi, gap, budget, f"||phi_{i + 1}||", progress))
+        f, lo, hi = _compose(
+            lambda q, dqd, ddqd, u, i=i: rates(q, dqd, ddqd)[i * m : (i + 1) * m, :], dynamics, reference, horizon, name=f"varrho_row{i}"
+        )
+        varrho_parts.append(_sup_spectral(f, lo, hi, gap, budget, f"||d phi_{i + 1}/dq||", progress))
+    return CertifiedBounds(
+        float(horizon), sup_dqd, sup_Bd, theta, combine_sup(rho_parts, "rho"), combine_sup(varrho_parts, "varrho")
+    )
+
+
+# ---------------------------------------------------------------------------------------------
+# The conditions (13), (19), (25): admissible levels
+# ---------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class AdmissibleLevel:
+    """One condition gamma lambda_q > 3||B_d|| + mu + 2 vartheta (sup||qd'|| + sqrt(2 V / lambda_p)).
+
+    ``margin`` = gamma lambda_q - 3||B_d|| - mu - 2 vartheta sup||qd'|| (a certified lower bound, from the
+    lower ends of lambda_q, lambda_p and the upper ends of the suprema); the condition holds for some
+    initial state iff margin > 0, and for every V(0) < ``level`` = lambda_p margin^2 / (8 vartheta^2).
+    ``value`` is the scenario's own L_a(0) or V(0), ``inside`` whether it is below the level.
+    ``certified`` says whether every bound used reached its gap.
+    """
+
+    equation: str
+    margin: float
+    level: float
+    value: float
+    inside: bool
+    certified: bool
+    lhs_lower: float
+    rhs_upper: float
+    terms: tuple[tuple[str, float], ...]
+
+    @property
+    def ratio(self) -> float:
+        """level / value (> 1: the scenario's initial state is inside)."""
+        return self.level / self.value if self.value > 0 else math.inf
+
+    def as_dict(self) -> dict[str, object]:
+        """Plain values for JSON."""
+        return {
+            "equation": self.equation,
+            "margin": self.margin,
+            "level": self.level,
+            "value": self.value,
+            "inside": self.inside,
+            "certified": self.certified,
+            "lhs_lower": self.lhs_lower,
+            "rhs_upper": self.rhs_upper,
+            "terms": dict(self.terms),
+        }
+
+
+def admissible_level(
+    equation: str,
+    gamma: float,
+    lambda_q: float,
+    lambda_p: float,
+    sup_B_d: float,
+    vartheta: float,
+    sup_dqd: float,
+    mu: float,
+    value: float,
+    certified: bool = True,
+) -> AdmissibleLevel:
+    """The level of V(0) below which (13)/(19)/(25) holds, in ball arithmetic rounded to the safe side.
+
+    ``lambda_q``, ``lambda_p``: certified lower bounds; ``sup_B_d``, ``vartheta``, ``sup_dqd``, ``mu``:
+    certified upper bounds.
+    """
+    lhs = _a(gamma) * _a(lambda_q)
+    head = 3 * _a(sup_B_d) + _a(mu) + 2 * _a(vartheta) * _a(sup_dqd)
+    margin = lower(lhs - head)
+    if margin <= 0 or lambda_p <= 0:
+        level = 0.0
+    elif vartheta == 0:
+        level = math.inf
+    else:
+        level = lower(_a(lambda_p) * _a(margin) ** 2 / (8 * _a(vartheta) ** 2))
+    radius = upper((2 * _a(value) / _a(lambda_p)).sqrt()) if lambda_p > 0 and value >= 0 else math.inf
+    rhs = upper(head + 2 * _a(vartheta) * _a(radius)) if math.isfinite(radius) else math.inf
+    terms = (
+        ("3 sup||B_d||", upper(3 * _a(sup_B_d))),
+        ("mu", float(mu)),
+        ("2 vartheta sup||qd'||", upper(2 * _a(vartheta) * _a(sup_dqd))),
+        ("2 vartheta sqrt(2 V(0)/lambda_p)", upper(2 * _a(vartheta) * _a(radius)) if math.isfinite(radius) else math.inf),
+    )
+    # the scenario's V(0) is a double evaluation: count it inside only with a margin beyond its rounding
+    inside = bool(value < level * (1 - 1e-9))
+    return AdmissibleLevel(equation, margin, level, float(value), inside, bool(certified), lower(lhs), rhs, terms)
+
+
+def actuator_mu(R: np.ndarray, Ke: np.ndarray, L: np.ndarray, sigma: float, rho: float, varrho: float, norm_alpha_hat: float) -> tuple[float, float]:
+    """Upper bounds of mu of (19) and mu_1 of (25) from upper bounds of rho, varrho (ball arithmetic)."""
+    lam_r = _a(float(np.min(R)))
+    a_k, a_l = _a(float(np.max(np.abs(Ke)))), _a(float(np.max(np.abs(L))))
+    beta = 3 + a_k
+    zeta2 = a_l * _a(varrho) * _a(norm_alpha_hat)
+    zeta1 = zeta2 + 3 * a_l * _a(sigma) * _a(rho) ** 2
+    beta1 = 3 + zeta1 + a_k
+    return upper(beta**2 / (4 * lam_r)), upper(beta1**2 / (4 * lam_r))
+
+
+__all__ = [
+    "AdmissibleLevel",
+    "CertifiedBounds",
+    "CertifiedPositivity",
+    "Domain",
+    "EigenRange",
+    "MassMatrixBoxes",
+    "P_balls",
+    "Q_balls",
+    "actuator_mu",
+    "admissible_level",
+    "certified_bounds",
+    "certified_positivity",
+    "cholesky_positive",
+    "combine_sup",
+    "eig_min_point",
+    "eig_range_family",
+    "eigen_range",
+    "gamma_thresholds",
+    "generalised",
+    "joint_box",
+    "spectral_norm_family",
+    "symmetric_centre",
+]
