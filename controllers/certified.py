@@ -235,12 +235,25 @@ class Domain:
         return ", ".join(f"{n} in [{a:.4g}, {b:.4g}]" for n, a, b in zip(self.names, self.lo, self.hi))
 
 
+CORNER_DIMS = 6
+"""Boxes with at most this many non-degenerate coordinates also get the second-order (corner) bound."""
+
+
 class BoxFunction:
-    """An ``IntervalFunction`` of the active coordinates with a cache of box evaluations."""
+    """An ``IntervalFunction`` of the active coordinates with caches of box evaluations.
+
+    ``eig_bounds`` and ``norm_bound`` give, for a matrix output over a box, the better of two
+    certified bounds: first order (Weyl on the entry-wise enclosure) and second order: with the
+    linearisation A(x) = L(x) + E(x), L affine and ||E|| <= r2 on the box, lambda_max(T(A(x)))
+    <= max over the box's corners of lambda_max(T(L(corner))) + r2 (lambda_max and the spectral norm
+    are convex, so their maximum of an affine matrix function over a box is at a corner; T is the
+    affine map applied to M, such as S = K^-1/2 M K^-1/2 or P, Q of (11)); likewise lambda_min from below.
+    """
 
     def __init__(self, fn: ca.Function, cache_size: int = 200_000) -> None:
         self.f = IntervalFunction(fn)
         self._cache: dict[bytes, list[arb]] = {}
+        self._derived: dict[tuple[object, bytes], object] = {}
         self._cache_size = cache_size
 
     def balls(self, lo: np.ndarray, hi: np.ndarray) -> list[arb]:
@@ -257,6 +270,72 @@ class BoxFunction:
     def matrix(self, lo: np.ndarray, hi: np.ndarray, output: int = 0) -> ArbMatrix:
         """Output ``output`` over [lo, hi] as rows of balls."""
         return self.f.matrix(self.balls(lo, hi), output)
+
+    def _memo(self, tag: object, lo: np.ndarray, hi: np.ndarray, compute: Callable[[], object]) -> object:
+        key = (tag, np.concatenate([lo, hi]).tobytes())
+        hit = self._derived.get(key)
+        if hit is None:
+            hit = compute()
+            if len(self._derived) >= self._cache_size:
+                self._derived.clear()
+            self._derived[key] = hit
+        return hit
+
+    def _corners(self, lo: np.ndarray, hi: np.ndarray, transform: Callable[[ArbMatrix], ArbMatrix]) -> tuple[list[ArbMatrix], float, bool]:
+        """Transformed corner matrices of the linearisation and the remainder bound r2 (symmetric?)."""
+        lin = self.f.linearisation(lo, hi)
+        free = [j for j in range(lo.size) if hi[j] > lo[j]]
+        corners = []
+        for k in range(2 ** len(free)):
+            signs = [1] * lo.size
+            for b, j in enumerate(free):
+                signs[j] = 1 if (k >> b) & 1 else -1
+            corners.append(transform(self.f.matrix(lin.at_offset(signs))))
+        base = self.f.matrix(lin.yc)
+        perturbed = [[a + e for a, e in zip(row_a, row_e)] for row_a, row_e in zip(base, self.f.matrix(lin.remainder))]
+        Tb, Tp = transform(base), transform(perturbed)
+        D = [[arb(max(abs(upper(p - b)), abs(lower(p - b)))) for p, b in zip(rp, rb)] for rp, rb in zip(Tp, Tb)]
+        return corners, _radius_norm(D), True
+
+    def eig_bounds(self, lo: np.ndarray, hi: np.ndarray, transform: Callable[[ArbMatrix], ArbMatrix] = lambda A: A, tag: object = "M") -> tuple[float, float]:
+        """(lower bound of inf lambda_min, upper bound of sup lambda_max) of transform(A(x)) over the box."""
+
+        def compute() -> tuple[float, float]:
+            first = eig_range_family(transform(self.matrix(lo, hi)))
+            l_lo, m_hi = first[0], first[3]
+            if 0 < int(np.count_nonzero(hi > lo)) <= CORNER_DIMS:
+                corners, r2, _ = self._corners(lo, hi, transform)
+                ranges = [eig_range_family(C) for C in corners]
+                l_lo = max(l_lo, lower(_a(min(r[0] for r in ranges)) - _a(r2)))
+                m_hi = min(m_hi, upper(_a(max(r[3] for r in ranges)) + _a(r2)))
+            return l_lo, m_hi
+
+        return self._memo(("eig", tag), lo, hi, compute)  # type: ignore[return-value]
+
+    def eig_point(self, x: np.ndarray, transform: Callable[[ArbMatrix], ArbMatrix] = lambda A: A, tag: object = "M") -> tuple[float, float]:
+        """(upper bound of lambda_min, lower bound of lambda_max) of transform(A(x)) at the point x."""
+
+        def compute() -> tuple[float, float]:
+            r = eig_range_family(transform(self.matrix(x, x)))
+            return r[1], r[2]
+
+        return self._memo(("eigpt", tag), x, x, compute)  # type: ignore[return-value]
+
+    def norm_bound(self, lo: np.ndarray, hi: np.ndarray) -> float:
+        """Upper bound of sup ||A(x)||_2 over the box (first or second order, whichever is smaller)."""
+
+        def compute() -> float:
+            best = spectral_norm_family(self.matrix(lo, hi))[1]
+            if 0 < int(np.count_nonzero(hi > lo)) <= CORNER_DIMS:
+                corners, r2, _ = self._corners(lo, hi, lambda A: A)
+                best = min(best, upper(_a(max(spectral_norm_family(C)[1] for C in corners)) + _a(r2)))
+            return best
+
+        return self._memo("norm", lo, hi, compute)  # type: ignore[return-value]
+
+    def norm_point(self, x: np.ndarray) -> float:
+        """Lower bound of ||A(x)||_2 at the point x."""
+        return spectral_norm_family(self.matrix(x, x))[0]
 
 
 def _active(expr: ca.SX, x: ca.SX) -> list[int]:
@@ -389,20 +468,20 @@ def eigen_range(
     gap: float = bb.DEFAULT_GAP,
     budget: int = bb.DEFAULT_BUDGET,
     progress: Progress | None = None,
+    tag: object = None,
 ) -> EigenRange:
-    """inf_q lambda_min and sup_q lambda_max of ``transform(M(q))`` over the joint box."""
+    """inf_q lambda_min and sup_q lambda_max of ``transform(M(q))`` over the joint box (``tag`` names
+    the transform in the box caches; it must change whenever the transform does)."""
     dom = mm.domain
-
-    def fam(lo: np.ndarray, hi: np.ndarray) -> tuple[float, float, float, float]:
-        return eig_range_family(transform(mm.box(lo, hi)))
-
+    tag = name if tag is None else tag
+    bf = mm.function
     lmin = bb.extremum(
-        "inf", lambda a, b: fam(a, b)[0], lambda x: fam(x, x)[1], dom.lo, dom.hi, gap, budget,
-        f"lambda_min({name})", progress,
+        "inf", lambda a, b: bf.eig_bounds(a, b, transform, tag)[0], lambda x: bf.eig_point(x, transform, tag)[0],
+        dom.lo, dom.hi, gap, budget, f"lambda_min({name})", progress,
     )
     lmax = bb.extremum(
-        "sup", lambda a, b: fam(a, b)[3], lambda x: fam(x, x)[2], dom.lo, dom.hi, gap, budget,
-        f"lambda_max({name})", progress,
+        "sup", lambda a, b: bf.eig_bounds(a, b, transform, tag)[1], lambda x: bf.eig_point(x, transform, tag)[1],
+        dom.lo, dom.hi, gap, budget, f"lambda_max({name})", progress,
     )
     return EigenRange(name, lmin, lmax)
 
@@ -473,33 +552,38 @@ def certified_positivity(
     K = np.asarray(KN, float) * np.asarray(Gamma, float)
     dom = mm.domain
     M_range = eigen_range(mm, name="M", gap=gap, budget=budget, progress=progress)
-    S_range = eigen_range(mm, lambda A: generalised(A, K), "K^-1/2 M K^-1/2", gap, budget, progress)
+    S_tag = ("S", K.tobytes())
+    S_range = eigen_range(mm, lambda A: generalised(A, K), "K^-1/2 M K^-1/2", gap, budget, progress, S_tag)
     g, k = _a(gamma), _a(kappa)
     thr_P = g**4 / (g * g + k)
     thr_Q = g * g - k
 
+    bf = mm.function
+    S_of = lambda A: generalised(A, K)  # noqa: E731
+
     def decision(threshold: arb, label: str) -> bb.Decision:
         def bound(a: np.ndarray, b: np.ndarray) -> float:
-            return lower(threshold - _a(eig_range_family(generalised(mm.box(a, b), K))[3]))
+            return lower(threshold - _a(bf.eig_bounds(a, b, S_of, S_tag)[1]))
 
         def probe(x: np.ndarray) -> float:
-            return upper(threshold - _a(eig_range_family(generalised(mm.at(x), K))[2]))
+            return upper(threshold - _a(bf.eig_point(x, S_of, S_tag)[1]))
 
         return bb.decide(bound, probe, dom.lo, dom.hi, budget, label, progress)
 
     P_dec = decision(thr_P, "P > 0: lambda_max(S) < gamma^4/(gamma^2+kappa)")
     Q_dec = decision(thr_Q, "Q > 0: lambda_max(S) < gamma^2 - kappa")
 
-    def fam(builder: Callable[..., ArbMatrix], scale: float) -> Callable[[np.ndarray, np.ndarray], tuple[float, float]]:
-        def f(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
-            r = eig_range_family(builder(mm.box(a, b), K, gamma, kappa))
-            return lower(_a(r[0]) / _a(scale)), upper(_a(r[1]) / _a(scale))
+    def fam(builder: Callable[..., ArbMatrix], scale: float, tag: str) -> tuple[bb.Bound, bb.Probe]:
+        T = lambda A: builder(A, K, gamma, kappa)  # noqa: E731
+        key = (tag, float(gamma), float(kappa), K.tobytes())
+        return (
+            lambda a, b: lower(_a(bf.eig_bounds(a, b, T, key)[0]) / _a(scale)),
+            lambda x: upper(_a(bf.eig_point(x, T, key)[0]) / _a(scale)),
+        )
 
-        return f
-
-    fP, fQ = fam(P_balls, 1.0), fam(Q_balls, gamma)
-    lp = bb.extremum("inf", lambda a, b: fP(a, b)[0], lambda x: fP(x, x)[1], dom.lo, dom.hi, gap, budget, "lambda_p", progress)
-    lq = bb.extremum("inf", lambda a, b: fQ(a, b)[0], lambda x: fQ(x, x)[1], dom.lo, dom.hi, gap, budget, "lambda_q", progress)
+    (bP, pP), (bQ, pQ) = fam(P_balls, 1.0, "P"), fam(Q_balls, gamma, "Q")
+    lp = bb.extremum("inf", bP, pP, dom.lo, dom.hi, gap, budget, "lambda_p", progress)
+    lq = bb.extremum("inf", bQ, pQ, dom.lo, dom.hi, gap, budget, "lambda_q", progress)
     smax = S_range.lambda_max
     gmin, gmin_P = gamma_thresholds(smax.lower, smax.upper, kappa)
     return CertifiedPositivity(
@@ -535,10 +619,7 @@ def _sup_scalar(fn: ca.Function, lo: np.ndarray, hi: np.ndarray, gap: float, bud
 
 def _sup_spectral(fn: ca.Function, lo: np.ndarray, hi: np.ndarray, gap: float, budget: int, name: str, progress: Progress | None) -> bb.Extremum:
     bf = BoxFunction(fn)
-    return bb.extremum(
-        "sup", lambda a, b: spectral_norm_family(bf.matrix(a, b))[1], lambda x: spectral_norm_family(bf.matrix(x, x))[0],
-        lo, hi, gap, budget, name, progress,
-    )
+    return bb.extremum("sup", bf.norm_bound, bf.norm_point, lo, hi, gap, budget, name, progress)
 
 
 @dataclass(frozen=True)
@@ -635,8 +716,10 @@ def certified_bounds(
     m = reg.m
     rho_parts, varrho_parts = [], []
     for i in range(n):
-        f, lo, hi = _compose(lambda q, dqd, ddqd, u, i=i: ca.norm_2(reg.Phi(q, dqd, ddqd)[i, :]), dynamics, reference, horizon, name=f"rho_row{i}")
-        rho_parts.append(_sup_scalar(f, lo, hi, gap, budget, f"||phi_{i + 1}||", progress))
+        # ||phi_i|| as the spectral norm of a 1 x m matrix: the corner bound avoids the dependency
+        # blow-up of sqrt(sum phi_ij^2) in interval arithmetic
+        f, lo, hi = _compose(lambda q, dqd, ddqd, u, i=i: reg.Phi(q, dqd, ddqd)[i, :], dynamics, reference, horizon, name=f"rho_row{i}")
+        rho_parts.append(_sup_spectral(f, lo, hi, gap, budget, f"||phi_{i + 1}||", progress))
         f, lo, hi = _compose(
             lambda q, dqd, ddqd, u, i=i: rates(q, dqd, ddqd)[i * m : (i + 1) * m, :], dynamics, reference, horizon, name=f"varrho_row{i}"
         )
@@ -742,8 +825,125 @@ def actuator_mu(R: np.ndarray, Ke: np.ndarray, L: np.ndarray, sigma: float, rho:
     return upper(beta**2 / (4 * lam_r)), upper(beta1**2 / (4 * lam_r))
 
 
+@dataclass(frozen=True)
+class Certificate:
+    """Everything ``rled verify --certify`` proves for one robot, gain set and scenario.
+
+    ``positivity``: P, Q, lambda_p, lambda_q, gamma_min over the joint box; ``bounds``: the suprema
+    along the reference; ``mu``, ``mu1``: upper bounds of mu of (19) and mu_1 of (25);
+    ``levels``: the admissible level of L_a(0) / V(0) per condition (13), (19), (25);
+    ``certified``: every enclosure reached the gap (otherwise the levels are still sound lower
+    bounds, but the gaps are wider than asked).
+    """
+
+    gap: float
+    budget: int
+    positivity: CertifiedPositivity
+    bounds: CertifiedBounds
+    mu: float
+    mu1: float
+    levels: tuple[AdmissibleLevel, ...]
+    seconds: float
+
+    @property
+    def enclosures(self) -> tuple[bb.Extremum, ...]:
+        """Every enclosure the certificate uses."""
+        p = self.positivity
+        return (
+            p.M_range.lambda_min, p.M_range.lambda_max, p.generalised.lambda_min, p.generalised.lambda_max,
+            p.lambda_p, p.lambda_q, *(e for _, e in self.bounds.items()),
+        )
+
+    @property
+    def certified(self) -> bool:
+        """All enclosures reached the gap."""
+        return all(e.certified for e in self.enclosures)
+
+    @property
+    def boxes(self) -> int:
+        """Boxes evaluated in total."""
+        p = self.positivity
+        return sum(e.boxes for e in self.enclosures) + p.P_definite.boxes + p.Q_definite.boxes
+
+    def level(self, equation: str) -> AdmissibleLevel:
+        """The level of (13), (19) or (25)."""
+        for lv in self.levels:
+            if lv.equation == equation:
+                return lv
+        raise KeyError(f"no condition ({equation}); have {[lv.equation for lv in self.levels]}")
+
+    def as_dict(self) -> dict[str, object]:
+        """Plain values for JSON."""
+        return {
+            "gap": self.gap,
+            "budget": self.budget,
+            "certified": self.certified,
+            "boxes": self.boxes,
+            "seconds": self.seconds,
+            "positivity": self.positivity.as_dict(),
+            "bounds": self.bounds.as_dict(),
+            "mu_upper": self.mu,
+            "mu1_upper": self.mu1,
+            "conditions": {lv.equation: lv.as_dict() for lv in self.levels},
+        }
+
+
+def levels_for(
+    positivity: CertifiedPositivity, bounds: CertifiedBounds, mu: float, mu1: float, values: dict[str, float]
+) -> tuple[AdmissibleLevel, ...]:
+    """The admissible levels of (13), (19), (25) from certified enclosures; ``values`` the scenario's
+    L_a(0) ("13"), V(0) ("19") and V(0) of (40) ("25")."""
+    p, b = positivity, bounds
+    ok = p.lambda_p.certified and p.lambda_q.certified and all(e.certified for _, e in b.items())
+    common = dict(
+        gamma=p.gamma, lambda_q=p.lambda_q.lower, lambda_p=p.lambda_p.lower, sup_B_d=b.sup_norm_B_d.upper,
+        vartheta=b.vartheta.upper, sup_dqd=b.sup_norm_dqd.upper,
+    )
+    return (
+        admissible_level("13", mu=0.0, value=values["13"], certified=ok, **common),
+        admissible_level("19", mu=mu, value=values["19"], certified=ok, **common),
+        admissible_level("25", mu=mu1, value=values["25"], certified=ok, **common),
+    )
+
+
+def certify(
+    dynamics: Dynamics,
+    KN: np.ndarray,
+    Gamma: np.ndarray,
+    gamma: float,
+    kappa: float,
+    sigma: float,
+    reference: Reference,
+    horizon: float,
+    R: np.ndarray,
+    Ke: np.ndarray,
+    L: np.ndarray,
+    norm_alpha_hat0: float,
+    values: dict[str, float],
+    gap: float = bb.DEFAULT_GAP,
+    budget: int = bb.DEFAULT_BUDGET,
+    progress: Progress | None = None,
+    bounds: CertifiedBounds | None = None,
+    mass: MassMatrixBoxes | None = None,
+) -> Certificate:
+    """Certified positivity, bounds and admissible levels for one gain set (``bounds`` reused if given:
+    they do not depend on the gains)."""
+    import time
+
+    start = time.perf_counter()
+    pos = certified_positivity(dynamics, KN, Gamma, gamma, kappa, gap, budget, mass, progress)
+    if bounds is None:
+        bounds = certified_bounds(dynamics, reference, horizon, gap, budget, progress)
+    mu, mu1 = actuator_mu(R, Ke, L, sigma, bounds.rho.upper, bounds.varrho.upper, norm_alpha_hat0)
+    levels = levels_for(pos, bounds, mu, mu1, values)
+    return Certificate(float(gap), int(budget), pos, bounds, mu, mu1, levels, time.perf_counter() - start)
+
+
 __all__ = [
     "AdmissibleLevel",
+    "Certificate",
+    "certify",
+    "levels_for",
     "CertifiedBounds",
     "CertifiedPositivity",
     "Domain",

@@ -118,8 +118,8 @@ def i_sqrt(x: arb) -> arb:
     """sqrt on a ball; the part below 0 is an error unless the ball only grazes 0."""
     if x.upper() < 0:
         raise ValueError(f"sqrt of the negative interval {x}")
-    if x.lower() < 0:
-        x = arb(0).union(x.upper())
+    if x.lower() < 0:  # the true argument is >= 0 (e.g. a sum of squares): sqrt of [0, upper]
+        return arb(0).union(arb(upper(x)).sqrt())
     return x.sqrt()
 
 
@@ -228,6 +228,26 @@ class Enclosure:
         return (self.lower <= values) & (values <= self.upper)
 
 
+@dataclass(frozen=True, eq=False)
+class Linearisation:
+    """y(c) (balls), the Jacobian J(c) at the box centre (balls, by ``pattern`` (row, col)), the
+    half widths h (balls, x - c ranges over [-h, h]) and the remainder balls e of
+    ``IntervalFunction.linearisation``."""
+
+    yc: list
+    pattern: tuple[tuple[int, int], ...]
+    Jc: list
+    half: list
+    remainder: list
+
+    def at_offset(self, signs: Sequence[int]) -> list[arb]:
+        """y(c) + J(c) (s * h) for a corner given by signs s_j in {-1, +1} (balls)."""
+        out = list(self.yc)
+        for (r, col), Jv in zip(self.pattern, self.Jc):
+            out[r] = out[r] + Jv * (self.half[col] if signs[col] > 0 else -self.half[col])
+        return out
+
+
 class IntervalFunction:
     """Interval extension of a CasADi function of one or more inputs.
 
@@ -298,6 +318,28 @@ class IntervalFunction:
                 both = a
             out.append(both)
         return out
+
+    def linearisation(self, lo: np.ndarray, hi: np.ndarray) -> "Linearisation":
+        """y(x) = y(c) + J(c) (x - c) + e(x) on the box, with balls ``e`` enclosing the remainder
+        e(x) = (J(xi) - J(c)) (x - c) for every x of the box (second order in the width)."""
+        if not self.centred:
+            raise ValueError(f"interval {self.name}: a linearisation needs centred=True")
+        lo = np.asarray(lo, dtype=float).reshape(-1)
+        hi = np.asarray(hi, dtype=float).reshape(-1)
+        self._check(lo.size)
+        c = 0.5 * (lo + hi)
+        ca_ = [arb(float(v)) for v in c]
+        X = [hull(a, b) for a, b in zip(lo, hi)]
+        self.evaluations += 1
+        yc = self._y(ca_)
+        Jc = self._J(ca_)
+        JX = self._J(X)
+        dx = [Xi - ci for Xi, ci in zip(X, ca_)]
+        e = [arb(0)] * self.n_y
+        for r, col, a, b in zip(self._jac_rows, self._jac_cols, JX, Jc):
+            e[r] = e[r] + (a - b) * dx[col]
+        half = [arb(float(b)) - ci for b, ci in zip(hi, ca_)]
+        return Linearisation(yc, tuple(zip(self._jac_rows.tolist(), self._jac_cols.tolist())), Jc, half, e)
 
     def enclose(self, lo: np.ndarray, hi: np.ndarray) -> Enclosure:
         """``balls`` as doubles rounded outward."""

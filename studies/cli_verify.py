@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import sys
 from typing import Callable
 
 import numpy as np
@@ -12,6 +13,73 @@ import numpy as np
 from .cli import add_robot_options, echo, load_cli_robot
 
 Command = Callable[[argparse.Namespace], int]
+
+# table line -> (enclosure key in the certificate, how the sampled value relates)
+_CERTIFIED_LINES = {
+    "lambda_p": "lambda_p",
+    "lambda_q": "lambda_q",
+    "sup ||B_d||": "sup_norm_B_d",
+    "sup ||qd'||": "sup_norm_dqd",
+    "vartheta": "vartheta",
+}
+
+
+def _enc(e: object) -> str:
+    lo, hi = getattr(e, "lower"), getattr(e, "upper")
+    word = "certified" if getattr(e, "certified") else f"NOT certified: {getattr(e, 'status')}"
+    return f"[{_fmt(lo)}, {_fmt(hi)}] {word} ({getattr(e, 'boxes')} boxes)"
+
+
+def _decision(d: object) -> str:
+    holds = getattr(d, "holds")
+    if holds is True:
+        return f"yes, certified ({getattr(d, 'boxes')} boxes)"
+    if holds is False:
+        box = getattr(d, "box").as_lists()
+        return f"NO, certified: fails at q = {getattr(d, 'point').tolist()} in box {box}"
+    return f"undecided after {getattr(d, 'boxes')} boxes (lower bound {_fmt(getattr(d, 'lower'))})"
+
+
+def _with_enclosures(rows: list[tuple[str, object]], report: object) -> list[tuple[str, object]]:
+    cert = getattr(report, "certificate")
+    pos, bounds = cert.positivity, cert.bounds
+    out: list[tuple[str, object]] = []
+    for key, value in rows:
+        shown = _fmt(value)
+        if key in _CERTIFIED_LINES:
+            name = _CERTIFIED_LINES[key]
+            e = getattr(pos, name) if name.startswith("lambda") else getattr(bounds, name)
+            out.append((key, f"{shown} sampled; {_enc(e)}"))
+        elif key == "P positive definite":
+            out.append((key, f"{shown} sampled; {_decision(pos.P_definite)}"))
+        elif key == "Q positive definite":
+            out.append((key, f"{shown} sampled; {_decision(pos.Q_definite)}"))
+        elif key == "gamma_min":
+            lo, hi = pos.gamma_min
+            word = "certified" if pos.generalised.lambda_max.certified else "NOT certified (sup lambda_max(S) short of the gap)"
+            out.append((key, f"{shown} sampled; [{_fmt(lo)}, {_fmt(hi)}] {word} (sqrt(kappa + sup lambda_max(S)))"))
+        elif key == "rho, varrho":
+            out.append((key, f"{shown} sampled"))
+            out.append(("  rho", _enc(bounds.rho)))
+            out.append(("  varrho", _enc(bounds.varrho)))
+        elif key.startswith("(") and "gamma lambda_q" in key:
+            eq = key[1:3]
+            lv = cert.level(eq)
+            out.append((key, f"{shown} sampled"))
+            word = "certified" if lv.certified else "sound, gaps wider than asked"
+            out.append((
+                f"  ({eq}) certified",
+                f"gamma lambda_q >= {_fmt(lv.lhs_lower)}, rhs <= {_fmt(lv.rhs_upper)}; margin {_fmt(lv.margin)}, "
+                f"admissible level {_fmt(lv.level)}, scenario {_fmt(lv.value)}: inside {_fmt(lv.inside)} ({word})",
+            ))
+        else:
+            out.append((key, value))
+    M, S = pos.M_range, pos.generalised
+    out.append(("eig M over the joint box", f"[{_enc(M.lambda_min)}] .. [{_enc(M.lambda_max)}]"))
+    out.append(("eig (M, K_N Gamma)", f"[{_enc(S.lambda_min)}] .. [{_enc(S.lambda_max)}]"))
+    out.append(("certificate", f"{'all enclosures certified' if cert.certified else 'NOT all enclosures reached the gap'}, "
+                f"gap {cert.gap:g}, {cert.boxes} boxes, {cert.seconds:.1f} s"))
+    return out
 
 
 def register(subparsers: argparse._SubParsersAction, handlers: dict[str, Command]) -> None:
@@ -35,6 +103,13 @@ def register(subparsers: argparse._SubParsersAction, handlers: dict[str, Command
     p.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
     p.add_argument("--samples", type=int, default=721, metavar="N", help="workspace samples (default: %(default)s)")
     p.add_argument("--horizon", type=float, default=10.0, metavar="T", help="reference horizon in s (default: %(default)s)")
+    p.add_argument(
+        "--certify", action="store_true",
+        help="prove the bounds over the whole joint box and [0, T] by interval branch-and-bound; each line gains "
+        "its enclosure and the word certified or sampled",
+    )
+    p.add_argument("--gap", type=float, default=0.01, metavar="G", help="relative gap of each enclosure (default: %(default)s)")
+    p.add_argument("--budget", type=int, default=2000, metavar="N", help="boxes per enclosure (default: %(default)s)")
     handlers["verify"] = run
 
 
@@ -57,10 +132,26 @@ def run(args: argparse.Namespace) -> int:
 
     if args.samples < 1:
         raise ValueError(f"--samples must be a positive integer, got {args.samples}")
+    if not (args.gap > 0 and math.isfinite(args.gap)):
+        raise ValueError(f"--gap must be a positive relative gap such as 0.01, got {args.gap}")
+    if args.budget < 1:
+        raise ValueError(f"--budget must be a positive number of boxes, got {args.budget}")
     robot = load_cli_robot(args)  # the robot, resolved once
     scenario = default_scenario(robot, horizon=args.horizon)
     gains = load_gains(args.gains, base=scenario.gains) if args.gains else scenario.gains
-    report = verify(robot_models.derive(robot), gains=gains, samples=args.samples, scenario=scenario)
+    bar = None
+    if args.certify and not args.json:
+        from tqdm import tqdm
+
+        bar = tqdm(desc="certify: boxes", unit="box", leave=False, file=sys.stderr, mininterval=1.0)
+    try:
+        report = verify(
+            robot_models.derive(robot), gains=gains, samples=args.samples, scenario=scenario,
+            certify=args.certify, gap=args.gap, budget=args.budget, box_progress=None if bar is None else bar.update,
+        )
+    finally:
+        if bar is not None:
+            bar.close()
     data = report.to_json_dict()
     if args.json:
         echo(json.dumps(data, indent=2))
@@ -95,6 +186,8 @@ def run(args: argparse.Namespace) -> int:
     ]
     for c in report.conditions:
         rows.append((f"({c.equation}) gamma lambda_q > rhs", f"{_fmt(c.lhs)} > {_fmt(c.rhs)}: {_fmt(c.holds)}"))
+    if report.certificate is not None:
+        rows = _with_enclosures(rows, report)
     width = max(len(k) for k, _ in rows)
     for key, value in rows:
         echo(f"{key:<{width}}  {_fmt(value)}")

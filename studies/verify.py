@@ -28,6 +28,7 @@ import numpy as np
 import controllers
 import robot_models
 from controllers import certification as cert
+from controllers import certified as certified_mod
 from controllers import lyapunov as ly
 from controllers import sampling
 from controllers.gains import Gains
@@ -94,6 +95,7 @@ class VerificationReport:
     Id0: np.ndarray
     Id0_source: str
     notes: tuple[str, ...]
+    certificate: certified_mod.Certificate | None = None
 
     def condition(self, equation: str) -> cert.Condition:
         """The condition (13), (19) or (25) by its equation number."""
@@ -169,6 +171,7 @@ class VerificationReport:
                 for c in self.conditions
             },
             "notes": list(self.notes),
+            "certified": None if self.certificate is None else self.certificate.as_dict(),
         }
         return _plain(out)
 
@@ -198,12 +201,18 @@ def verify(
     scenario: Scenario | None = None,
     seed: int = 0,
     progress: Callable[[str], None] | None = None,
+    certify: bool = False,
+    gap: float = 0.01,
+    budget: int = 2000,
+    box_progress: Callable[[int], None] | None = None,
 ) -> VerificationReport:
     """Check the design (11)-(12) symbolically and certify ``gains`` (default: the scenario's) for the
     robot of ``dynamics`` over ``samples`` workspace points.
 
     ``scenario`` defaults to ``studies.scenario.default_scenario(robot, horizon=horizon)`` (Section IV
-    for the benchmark); ``horizon`` is used only then.
+    for the benchmark); ``horizon`` is used only then. With ``certify`` the report also carries
+    ``controllers.certified.certify``: enclosures over the whole joint box and [0, horizon] refined
+    to the relative ``gap`` or until ``budget`` boxes per quantity (``box_progress`` is called per box).
     """
     step = progress or (lambda text: log.info("verify: %s", text))
     dyn = dynamics
@@ -263,11 +272,26 @@ def verify(
         cert.stability_condition("25", lyapunov0=initial.V0_simplified, mu=actuator.mu1, **common),
     )
     notes = _notes(design, bounds, pos)
+    certificate = None
+    if certify:
+        step("certified bounds (interval branch-and-bound)")
+        certificate = certified_mod.certify(
+            dyn, act.KN, gains.Gamma, gains.gamma, gains.kappa, gains.sigma, reference, scenario.horizon,
+            act.R, act.Ke, act.L, float(np.linalg.norm(alpha_hat0)),
+            {"13": initial.L_a0, "19": initial.V0, "25": initial.V0_simplified},
+            gap=gap, budget=budget, progress=box_progress,
+        )
+        notes = notes + (
+            "certified: enclosures by interval arithmetic (python-flint arb, outward rounding) and "
+            "branch-and-bound over the joint box and t in [0, T]; a level is a lower bound of the true "
+            "admissible L_a(0)/V(0) (lower ends of lambda_p, lambda_q, upper ends of the suprema)",
+        )
     return VerificationReport(
         robot_name=robot.name, n=n, gains=gains, scenario=scenario, design=design,
         skew_sampled=skew_sampled, skew_exact=skew_exact, workspace=ws.description, positivity=pos,
         gamma_min=gmin, assumption_holds=holds, assumption_bound=bound, bounds=bounds, actuator=actuator,
         initial=initial, conditions=conditions, Id0=Id0, Id0_source=I_D0_SOURCE, notes=notes,
+        certificate=certificate,
     )
 
 
