@@ -179,18 +179,68 @@ def _radius_norm(R: ArbMatrix) -> float:
     return min(upper(fro.sqrt()), upper((_a(r_inf) * _a(r_one)).sqrt()))
 
 
+def _gershgorin_positive(B: ArbMatrix) -> bool:
+    """Every member of the ball matrix B strictly diagonally dominant with a positive diagonal (so
+    positive definite when symmetric)."""
+    n = len(B)
+    for i in range(n):
+        s = B[i][i]
+        for j in range(n):
+            if j != i:
+                s = s - arb(B[i][j].abs_upper())
+        if not s > 0:
+            return False
+    return True
+
+
+def _congruence_bounds(A: ArbMatrix, Ac: np.ndarray) -> tuple[float, float]:
+    """(lower bound of lambda_min, upper bound of lambda_max) over the family A by Gershgorin after
+    an approximate diagonalisation: with V the computed eigenvectors of A_c, A - l I > 0 iff
+    V^T (A - l I) V = B - l G > 0 (V nonsingular: G = V^T V diagonally dominant), and B - l G is
+    positive definite when strictly diagonally dominant with a positive diagonal. Each row then
+    carries only its own eigenvector's perturbations, so the bound of a small eigenvalue is not
+    spoiled by the large entries (unlike Weyl's ||A - A_c||). -inf / inf when the test fails."""
+    n = len(A)
+    _, V = np.linalg.eigh(Ac)
+    Va = [[_a(V[i, j]) for j in range(n)] for i in range(n)]
+    AV = [[sum((A[i][k] * Va[k][j] for k in range(n)), arb(0)) for j in range(n)] for i in range(n)]
+    B = [[sum((Va[k][i] * AV[k][j] for k in range(n)), arb(0)) for j in range(n)] for i in range(n)]
+    G = [[sum((Va[k][i] * Va[k][j] for k in range(n)), arb(0)) for j in range(n)] for i in range(n)]
+    if not _gershgorin_positive(G):
+        return -math.inf, math.inf
+
+    def off(M: ArbMatrix, i: int) -> arb:
+        return sum((arb(M[i][j].abs_upper()) for j in range(n) if j != i), arb(0))
+
+    lo_guess = min(lower(B[i][i] - off(B, i)) for i in range(n))
+    hi_guess = max(upper(B[i][i] + off(B, i)) for i in range(n))
+    out = [-math.inf, math.inf]
+    for k, (guess, sign) in enumerate(((lo_guess, 1), (hi_guess, -1))):
+        slack = 1e-12 * max(1.0, abs(guess))
+        for _ in range(3):
+            ell = guess - sign * slack
+            C_ = [[sign * (B[i][j] - _a(ell) * G[i][j]) for j in range(n)] for i in range(n)]
+            if _gershgorin_positive(C_):
+                out[k] = ell
+                break
+            slack *= 1e3
+    return out[0], out[1]
+
+
 def eig_range_family(A: ArbMatrix) -> tuple[float, float, float, float]:
     """For the symmetric ball matrix A: (lower bound of lambda_min over the family,
     upper bound of lambda_min(A_c) + r, lower bound of lambda_max(A_c) - r, upper bound of lambda_max);
-    the middle two are inner ends when A is the thin enclosure of one matrix."""
+    the middle two are inner ends when A is the thin enclosure of one matrix. The outer ends are the
+    better of Weyl's bound and ``_congruence_bounds``."""
     Ac, r = symmetric_centre(A)
     l_lo, l_hi = eig_min_point(Ac)
     m_lo, m_hi = eig_min_point(-Ac)  # lambda_max(Ac) in [-m_hi, -m_lo]
+    c_lo, c_hi = _congruence_bounds(A, Ac) if r > 0 else (-math.inf, math.inf)
     return (
-        lower(_a(l_lo) - _a(r)),
+        max(lower(_a(l_lo) - _a(r)), c_lo),
         upper(_a(l_hi) + _a(r)),
         lower(_a(-m_hi) - _a(r)),
-        upper(_a(-m_lo) + _a(r)),
+        min(upper(_a(-m_lo) + _a(r)), c_hi),
     )
 
 
@@ -199,6 +249,11 @@ def spectral_norm_family(A: ArbMatrix) -> tuple[float, float]:
     r an upper bound of ||A - A_c||_2: an upper bound of the spectral norm over the family and, for a
     thin A, a lower bound of the norm of the enclosed matrix."""
     rows, cols = len(A), len(A[0])
+    if rows == 1 or cols == 1:  # a vector: its Euclidean norm from the entries' absolute bounds, no Weyl
+        entries = [v for row in A for v in row]
+        hi = sum((arb(v.abs_upper()) ** 2 for v in entries), arb(0)).sqrt()
+        lo = sum((arb(v.abs_lower()) ** 2 for v in entries), arb(0)).sqrt()
+        return lower(lo), upper(hi)
     Ac = np.array([[float(A[i][j].mid()) for j in range(cols)] for i in range(rows)])
     R = [[arb(0)] * cols for _ in range(rows)]
     for i in range(rows):
@@ -235,7 +290,7 @@ class Domain:
         return ", ".join(f"{n} in [{a:.4g}, {b:.4g}]" for n, a, b in zip(self.names, self.lo, self.hi))
 
 
-CORNER_DIMS = 6
+CORNER_DIMS = 3
 """Boxes with at most this many non-degenerate coordinates also get the second-order (corner) bound."""
 
 

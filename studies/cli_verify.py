@@ -110,6 +110,13 @@ def register(subparsers: argparse._SubParsersAction, handlers: dict[str, Command
     )
     p.add_argument("--gap", type=float, default=0.01, metavar="G", help="relative gap of each enclosure (default: %(default)s)")
     p.add_argument("--budget", type=int, default=2000, metavar="N", help="boxes per enclosure (default: %(default)s)")
+    p.add_argument(
+        "--design", action="store_true",
+        help="search kappa, gamma, Gamma, sigma (gamma >= max{1, kappa}) for the largest certified admissible region "
+        "of (13), (19), (25) relative to the scenario's V(0), and certify the gains found",
+    )
+    p.add_argument("--write-gains", metavar="FILE", help="with --design: write the gains found as a JSON gains file")
+    p.add_argument("--design-iterations", type=int, default=60, metavar="N", help="differential-evolution generations (default: %(default)s)")
     handlers["verify"] = run
 
 
@@ -139,6 +146,8 @@ def run(args: argparse.Namespace) -> int:
     robot = load_cli_robot(args)  # the robot, resolved once
     scenario = default_scenario(robot, horizon=args.horizon)
     gains = load_gains(args.gains, base=scenario.gains) if args.gains else scenario.gains
+    if args.design:
+        return _run_design(args, robot, scenario, gains)
     bar = None
     if args.certify and not args.json:
         from tqdm import tqdm
@@ -194,3 +203,57 @@ def run(args: argparse.Namespace) -> int:
     for note in report.notes:
         echo(f"note: {note}")
     return 0
+
+
+def _run_design(args: argparse.Namespace, robot: object, scenario: object, gains: object) -> int:
+    """``rled verify --design``: search, certify, print, write the gains file when asked."""
+    from pathlib import Path
+
+    import robot_models
+
+    from .verify import design_gains
+
+    if args.design_iterations < 1:
+        raise ValueError(f"--design-iterations must be a positive integer, got {args.design_iterations}")
+    result = design_gains(
+        robot_models.derive(robot), scenario, base=gains, gap=args.gap, budget=args.budget,  # type: ignore[arg-type]
+        maxiter=args.design_iterations,
+    )
+    if args.write_gains:
+        path = Path(args.write_gains)
+        g = result.gains.as_dict()
+        keep = {k: g[k] for k in ("kappa", "gamma", "Gamma", "sigma", "eta", "delta_hat0", "epsilon", "alpha_hat0") if g[k] is not None}
+        tmp = path.with_name(path.name + ".part")
+        tmp.write_text(json.dumps(keep, indent=2) + "\n")
+        tmp.replace(path)
+    if args.json:
+        echo(json.dumps(_plain_json(result.as_dict()), indent=2))
+        return 0
+    g = result.gains
+    cert = result.certificate
+    echo(f"design: kappa={g.kappa:.6g}, gamma={g.gamma:.6g} (gamma^2={g.gamma**2:.6g}), Gamma={np.round(g.Gamma, 6).tolist()}, sigma={g.sigma:.6g}")
+    echo(f"  search: {result.evaluations} surrogate evaluations, worst log(level/V(0)) = {result.surrogate_score:.4g}")
+    p = cert.positivity
+    echo(f"  P > 0: {p.P_definite.status}, Q > 0: {p.Q_definite.status}; lambda_p in [{p.lambda_p.lower:.6g}, {p.lambda_p.upper:.6g}], "
+         f"lambda_q in [{p.lambda_q.lower:.6g}, {p.lambda_q.upper:.6g}]")
+    for lv in cert.levels:
+        echo(f"  ({lv.equation}) margin {_fmt(lv.margin)}, admissible V(0) < {_fmt(lv.level)}; scenario {_fmt(lv.value)}: "
+             f"inside {_fmt(lv.inside)} ({'certified' if lv.certified else 'sound, gaps wider than asked'})")
+    echo(f"  region non-empty for all three: {_fmt(result.found)}")
+    if args.write_gains:
+        echo(f"  gains written to {args.write_gains}")
+    return 0
+
+
+def _plain_json(value: object) -> object:
+    if isinstance(value, dict):
+        return {k: _plain_json(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_plain_json(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return _plain_json(value.tolist())
+    if isinstance(value, (np.floating, float)):
+        return float(value) if math.isfinite(value) else None
+    if isinstance(value, np.bool_):
+        return bool(value)
+    return value

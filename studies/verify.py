@@ -295,6 +295,62 @@ def verify(
     )
 
 
+def initial_data(dynamics: Dynamics, gains: Gains, scenario: Scenario, zeta2: float) -> "gain_design.InitialData":
+    """What L_a(0), V(0) need besides kappa, gamma, Gamma, sigma, from the law's own step at t = 0
+    (I_d(0) of (6) with w(0) = 0 gives Phi_a alpha_hat(0) = I_d(0) + gamma^2 kappa Gamma q~(0))."""
+    from controllers import gain_design
+
+    dyn, n = dynamics, dynamics.n
+    act, nom = dyn.robot.actuators, dyn.robot.nominal_actuators
+    reference = scenario.build_reference(n)
+    q0 = np.asarray(scenario.q0, dtype=float)
+    dq0 = np.zeros(n) if scenario.dq0 is None else np.asarray(scenario.dq0, dtype=float)
+    law = controllers.full(dyn, gains)
+    qd0, dqd0, ddqd0, dddqd0 = reference(0.0)
+    xc0 = law.initial_state(q0, qd0)
+    out = law.step(q0, dq0, np.zeros(n), qd0, dqd0, ddqd0, dddqd0, xc0)
+    Id0 = np.array(out[2]).ravel()
+    q_err0 = q0 - qd0
+    alpha_hat0 = xc0[law.state_slice("alpha_hat")]
+    return gain_design.InitialData(
+        q_err0=q_err0, dq_err0=dq0 - dqd0, M0=np.array(dyn.M(q0)),
+        phi_alpha0=Id0 + gains.gamma**2 * gains.kappa * gains.Gamma * q_err0,
+        alpha_tilde0=cert.parameter_error(dyn, alpha_hat0, act), L=np.asarray(act.L, float),
+        delta=cert.motor_mismatch(act, nom), delta_hat0=np.asarray(gains.delta_hat0, float),
+        eta=np.asarray(gains.eta, float), zeta2=float(zeta2),
+    )
+
+
+def design_gains(
+    dynamics: Dynamics,
+    scenario: Scenario,
+    base: Gains | None = None,
+    gap: float = 0.01,
+    budget: int = 2000,
+    maxiter: int = 60,
+    box: "gain_design.GainBox | None" = None,
+    box_progress: Callable[[int], None] | None = None,
+) -> "gain_design.DesignResult":
+    """``controllers.gain_design.design`` for a robot and scenario: certified suprema once, the search,
+    the certificate of the best gains."""
+    from controllers import gain_design
+
+    dyn, n = dynamics, dynamics.n
+    base = base or scenario.gains
+    act = dyn.robot.actuators
+    reference = scenario.build_reference(n)
+    bounds = certified_mod.certified_bounds(dyn, reference, scenario.horizon, gap, budget, box_progress)
+    law = controllers.full(dyn, base)
+    alpha_hat0 = law.initial_state(np.asarray(scenario.q0, float), reference(0.0)[0])[law.state_slice("alpha_hat")]
+    norm_a = float(np.linalg.norm(alpha_hat0))
+    zeta2 = float(np.max(np.abs(act.L))) * bounds.varrho.upper * norm_a
+    data = initial_data(dyn, base, scenario, zeta2)
+    return gain_design.design(
+        dyn, bounds, data, base, act.KN, act.R, act.Ke, act.L, norm_a, reference, scenario.horizon,
+        box=box, maxiter=maxiter, gap=gap, budget=budget, progress=box_progress,
+    )
+
+
 def _notes(design: ly.DesignCheck, bounds: cert.TrajectoryBounds, pos: ly.Positivity) -> tuple[str, ...]:
     notes = []
     for d in design.printed_Q_differences:
@@ -323,6 +379,8 @@ __all__ = [
     "GAIN_KEYS",
     "I_D0_SOURCE",
     "VerificationReport",
+    "design_gains",
+    "initial_data",
     "load_gains",
     "verify",
 ]

@@ -1,0 +1,99 @@
+"""Certified eigenvalue range of M(q) = D(q) + J over the joint box (issue 22's benchmark).
+
+``python -m benchmarks.certify_eigen [--robots ur5 panda] [--gap 0.01] [--budget 20000] [--json FILE]``
+
+For each robot: the instruction counts of M and of its Jacobian, the cost of one interval evaluation
+on a box with python-flint's arb (natural extension and centred form, the measurement behind the
+choice of library), and the certified inf lambda_min(M) and sup lambda_max(M) over the joint box by
+``controllers.certified.eigen_range`` with the number of boxes, the gap reached and the wall time.
+A sampled range (20000 uniform configurations, NumPy) is printed beside it as a sanity check: it
+must lie inside the certified enclosure.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+
+import robot_models
+from controllers import certified as C
+from controllers import sampling
+
+
+def measure(robot: str, gap: float, budget: int) -> dict:
+    """One robot's measurements (see the module doc)."""
+    dyn = robot_models.derive(robot_models.load_robot(robot))
+    mm = C.MassMatrixBoxes.build(dyn)
+    f = mm.function.f
+    q = ca.SX.sym("q", len(mm.joints))
+    Mfn = ca.Function("M", [q], [ca.densify(ca.vec(mm.function.f._numeric(q)))])
+    Jfn = ca.Function("J", [q], [ca.jacobian(Mfn(q), q)])
+    rng = np.random.default_rng(0)
+    lo, hi = mm.domain.lo, mm.domain.hi
+    c = rng.uniform(lo, hi)
+    reps = 50
+    t0 = time.perf_counter()
+    for _ in range(reps):
+        f._y([C.arb(float(v)) for v in c])
+    natural_ms = (time.perf_counter() - t0) / reps * 1e3
+    t0 = time.perf_counter()
+    for _ in range(reps):
+        f.balls(c - 0.01, c + 0.01)
+    centred_ms = (time.perf_counter() - t0) / reps * 1e3
+    t0 = time.perf_counter()
+    r = C.eigen_range(mm, gap=gap, budget=budget)
+    seconds = time.perf_counter() - t0
+    qs = np.zeros((20000, dyn.n))
+    qs[:, list(mm.joints)] = rng.uniform(lo, hi, (20000, lo.size))
+    ev = np.linalg.eigvalsh(sampling.evaluate_batch(dyn.M, qs))
+    sampled = (float(ev[:, 0].min()), float(ev[:, -1].max()))
+    inside = r.lambda_min.lower <= sampled[0] and sampled[1] <= r.lambda_max.upper
+    return {
+        "robot": robot,
+        "active_joints": [j + 1 for j in mm.joints],
+        "M_instructions": Mfn.n_instructions(),
+        "jacobian_instructions": Jfn.n_instructions(),
+        "arb_point_eval_ms": natural_ms,
+        "arb_box_eval_ms_natural_and_centred": centred_ms,
+        "lambda_min": r.lambda_min.as_dict(),
+        "lambda_max": r.lambda_max.as_dict(),
+        "boxes": r.lambda_min.boxes + r.lambda_max.boxes,
+        "seconds": seconds,
+        "sampled_range": sampled,
+        "sampled_inside_certified": bool(inside),
+        "certified": r.certified,
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run and print a markdown table."""
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--robots", nargs="+", default=["ur5", "panda"])
+    p.add_argument("--gap", type=float, default=0.01)
+    p.add_argument("--budget", type=int, default=20000)
+    p.add_argument("--json", type=Path)
+    args = p.parse_args(argv)
+    rows = [measure(r, args.gap, args.budget) for r in args.robots]
+    print("| robot | M / J instructions | arb eval (point, box) ms | inf lambda_min | sup lambda_max | boxes | s | certified | sampled inside |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    for r in rows:
+        lm, lx = r["lambda_min"], r["lambda_max"]
+        print(
+            f"| {r['robot']} | {r['M_instructions']} / {r['jacobian_instructions']} | "
+            f"{r['arb_point_eval_ms']:.2f}, {r['arb_box_eval_ms_natural_and_centred']:.2f} | "
+            f"[{lm['lower']:.6g}, {lm['upper']:.6g}] gap {lm['gap']:.2g} ({lm['boxes']}) | "
+            f"[{lx['lower']:.6g}, {lx['upper']:.6g}] gap {lx['gap']:.2g} ({lx['boxes']}) | {r['boxes']} | "
+            f"{r['seconds']:.1f} | {r['certified']} | {r['sampled_inside_certified']} |"
+        )
+    if args.json:
+        args.json.write_text(json.dumps(rows, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
