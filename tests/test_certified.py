@@ -293,3 +293,60 @@ def test_cli_certify_json(tmp_path):
     assert set(cert["conditions"]) == {"13", "19", "25"}
     for c in cert["conditions"].values():
         assert c["inside"] is False and c["level"] == 0.0  # the paper's gains admit no initial state
+
+
+# --- design mode --------------------------------------------------------------------------------
+
+
+def test_initial_data_matches_the_law(two_link):
+    """L_a(0), V(0), V(0) of (40) from InitialData (closed form in the gains) against verify(), which
+    steps the full law at t = 0, for the paper's gains and for other gains."""
+    from studies.scenario import default_scenario
+    from studies.verify import initial_data, verify
+
+    scenario = default_scenario(two_link.robot)
+    for gains in (scenario.gains, scenario.gains.replace(kappa=2.0, gamma=5.0, Gamma=np.array([3.0, 4.0]), sigma=0.7)):
+        rep = verify(two_link, gains, samples=31, time_samples=11, scenario=scenario)
+        data = initial_data(two_link, scenario.gains, scenario, rep.actuator.zeta2)
+        vals = data.values(two_link.robot.actuators.KN, gains.Gamma, gains.gamma, gains.kappa, gains.sigma)
+        assert vals["13"] == pytest.approx(rep.initial.L_a0, rel=1e-10)
+        assert vals["19"] == pytest.approx(rep.initial.V0, rel=1e-10)
+        assert vals["25"] == pytest.approx(rep.initial.V0_simplified, rel=1e-10)
+
+
+def test_admissible_level_closed_form():
+    """level = lambda_p m^2 / (8 vartheta^2): at V(0) just below it the condition holds, just above it fails."""
+    args = dict(gamma=50.0, lambda_q=7.0, lambda_p=6.0, sup_B_d=12.0, vartheta=8.0, sup_dqd=1.6, mu=100.0)
+    lv = C.admissible_level("19", value=1.0, **args)
+    m = 50 * 7 - 36 - 100 - 2 * 8 * 1.6
+    assert lv.margin == pytest.approx(m, rel=1e-12) and lv.level == pytest.approx(6 * m**2 / (8 * 64), rel=1e-12)
+    for V, holds in ((lv.level * (1 - 1e-6), True), (lv.level * (1 + 1e-6), False)):
+        rhs = 36 + 100 + 2 * 8 * (1.6 + math.sqrt(2 * V / 6))
+        assert (350 > rhs) == holds
+    assert C.admissible_level("13", value=1.0, **dict(args, gamma=1.0)).level == 0.0  # no initial state
+
+
+def test_design_writes_a_gains_file_that_verify_accepts(tmp_path):
+    script = Path(sys.executable).parent / "rled"
+    cmd = [str(script)] if script.exists() else [sys.executable, "-m", "studies.cli"]
+    gains = tmp_path / "designed.json"
+    out = subprocess.run(
+        cmd + ["verify", "--design", "--design-iterations", "4", "--budget", "80", "--write-gains", str(gains), "--json"],
+        capture_output=True, text=True, timeout=900, cwd=tmp_path,
+    )
+    assert out.returncode == 0, out.stderr
+    data = json.loads(out.stdout)
+    g = data["gains"]
+    assert g["gamma"] >= max(1.0, g["kappa"]) * (1 - 1e-12)
+    from studies.verify import load_gains
+
+    loaded = load_gains(gains)
+    assert loaded.gamma == pytest.approx(g["gamma"]) and loaded.kappa == pytest.approx(g["kappa"])
+    # the certified levels are consistent with the certified enclosures they come from
+    cert = data["certificate"]
+    lq, lp = cert["positivity"]["lambda_q"]["lower"], cert["positivity"]["lambda_p"]["lower"]
+    b = cert["bounds"]
+    m13 = g["gamma"] * lq - 3 * b["sup_norm_B_d"]["upper"] - 2 * b["vartheta"]["upper"] * b["sup_norm_dqd"]["upper"]
+    assert cert["conditions"]["13"]["margin"] == pytest.approx(m13, rel=1e-9, abs=1e-9)
+    out = subprocess.run(cmd + ["verify", "--gains", str(gains), "--samples", "61", "--json"], capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
