@@ -125,8 +125,15 @@ class _Node:
     bound: float = field(compare=False)
 
 
-def _split(lo: np.ndarray, hi: np.ndarray, scale: np.ndarray) -> tuple[tuple[np.ndarray, np.ndarray], ...]:
-    k = int(np.argmax((hi - lo) / scale))
+Chooser = Callable[[np.ndarray, np.ndarray], int]
+
+
+def _split(
+    lo: np.ndarray, hi: np.ndarray, scale: np.ndarray, choose: Chooser | None = None
+) -> tuple[tuple[np.ndarray, np.ndarray], ...]:
+    k = int(np.argmax((hi - lo) / scale)) if choose is None else int(choose(lo, hi))
+    if not hi[k] > lo[k]:
+        k = int(np.argmax((hi - lo) / scale))
     mid = 0.5 * (lo[k] + hi[k])
     left_hi, right_lo = hi.copy(), lo.copy()
     left_hi[k] = mid
@@ -152,8 +159,12 @@ def extremum(
     budget: int = DEFAULT_BUDGET,
     name: str = "",
     progress: Callable[[int], None] | None = None,
+    choose: Chooser | None = None,
 ) -> Extremum:
-    """Certified enclosure of inf (``sense="inf"``) or sup (``"sup"``) of f over [lo, hi]; see the module doc."""
+    """Certified enclosure of inf (``sense="inf"``) or sup (``"sup"``) of f over [lo, hi]; see the module doc.
+
+    ``choose(lo, hi)`` picks the coordinate to split (default: the widest relative to the root box),
+    e.g. by the smear |df/dx_k| (hi_k - lo_k) of an interval Jacobian."""
     if sense not in ("inf", "sup"):
         raise ValueError(f"sense must be 'inf' or 'sup', got {sense!r}")
     if not (gap > 0 and math.isfinite(gap)):
@@ -183,7 +194,7 @@ def extremum(
         if g <= gap or boxes >= budget or not heap:
             break
         node = heapq.heappop(heap)
-        for a, b in _split(node.lo, node.hi, scale):
+        for a, b in _split(node.lo, node.hi, scale, choose):
             if boxes >= budget:
                 heapq.heappush(heap, node)  # the unsplit parent still covers this part
                 break
@@ -249,6 +260,7 @@ def decide(
     budget: int = DEFAULT_BUDGET,
     name: str = "",
     progress: Callable[[int], None] | None = None,
+    choose: Chooser | None = None,
 ) -> Decision:
     """Prove inf f > 0 over [lo, hi] (``bound``: lower bound of f on a box) or refute it with a point
     where ``probe_upper`` (an upper bound of f at the point) is <= 0."""
@@ -279,7 +291,7 @@ def decide(
     found = visit(lo, hi)
     while found is None and heap and boxes < budget:
         node = heapq.heappop(heap)
-        for a, b in _split(node.lo, node.hi, scale):
+        for a, b in _split(node.lo, node.hi, scale, choose):
             found = visit(a, b)
             if found is not None:
                 break

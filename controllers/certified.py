@@ -388,6 +388,10 @@ class BoxFunction:
 
         return self._memo("norm", lo, hi, compute)  # type: ignore[return-value]
 
+    def choose(self, lo: np.ndarray, hi: np.ndarray) -> int:
+        """The coordinate with the largest smear (see ``IntervalFunction.smear``)."""
+        return int(np.argmax(self.f.smear(lo, hi)))
+
     def norm_point(self, x: np.ndarray) -> float:
         """Lower bound of ||A(x)||_2 at the point x."""
         return spectral_norm_family(self.matrix(x, x))[0]
@@ -532,11 +536,11 @@ def eigen_range(
     bf = mm.function
     lmin = bb.extremum(
         "inf", lambda a, b: bf.eig_bounds(a, b, transform, tag)[0], lambda x: bf.eig_point(x, transform, tag)[0],
-        dom.lo, dom.hi, gap, budget, f"lambda_min({name})", progress,
+        dom.lo, dom.hi, gap, budget, f"lambda_min({name})", progress, bf.choose,
     )
     lmax = bb.extremum(
         "sup", lambda a, b: bf.eig_bounds(a, b, transform, tag)[1], lambda x: bf.eig_point(x, transform, tag)[1],
-        dom.lo, dom.hi, gap, budget, f"lambda_max({name})", progress,
+        dom.lo, dom.hi, gap, budget, f"lambda_max({name})", progress, bf.choose,
     )
     return EigenRange(name, lmin, lmax)
 
@@ -623,7 +627,7 @@ def certified_positivity(
         def probe(x: np.ndarray) -> float:
             return upper(threshold - _a(bf.eig_point(x, S_of, S_tag)[1]))
 
-        return bb.decide(bound, probe, dom.lo, dom.hi, budget, label, progress)
+        return bb.decide(bound, probe, dom.lo, dom.hi, budget, label, progress, bf.choose)
 
     P_dec = decision(thr_P, "P > 0: lambda_max(S) < gamma^4/(gamma^2+kappa)")
     Q_dec = decision(thr_Q, "Q > 0: lambda_max(S) < gamma^2 - kappa")
@@ -637,8 +641,8 @@ def certified_positivity(
         )
 
     (bP, pP), (bQ, pQ) = fam(P_balls, 1.0, "P"), fam(Q_balls, gamma, "Q")
-    lp = bb.extremum("inf", bP, pP, dom.lo, dom.hi, gap, budget, "lambda_p", progress)
-    lq = bb.extremum("inf", bQ, pQ, dom.lo, dom.hi, gap, budget, "lambda_q", progress)
+    lp = bb.extremum("inf", bP, pP, dom.lo, dom.hi, gap, budget, "lambda_p", progress, bf.choose)
+    lq = bb.extremum("inf", bQ, pQ, dom.lo, dom.hi, gap, budget, "lambda_q", progress, bf.choose)
     smax = S_range.lambda_max
     gmin, gmin_P = gamma_thresholds(smax.lower, smax.upper, kappa)
     return CertifiedPositivity(
@@ -668,13 +672,14 @@ def combine_sup(parts: Sequence[bb.Extremum], name: str) -> bb.Extremum:
 def _sup_scalar(fn: ca.Function, lo: np.ndarray, hi: np.ndarray, gap: float, budget: int, name: str, progress: Progress | None) -> bb.Extremum:
     bf = BoxFunction(fn)
     return bb.extremum(
-        "sup", lambda a, b: upper(bf.balls(a, b)[0]), lambda x: lower(bf.balls(x, x)[0]), lo, hi, gap, budget, name, progress
+        "sup", lambda a, b: upper(bf.balls(a, b)[0]), lambda x: lower(bf.balls(x, x)[0]), lo, hi, gap, budget, name, progress,
+        bf.choose,
     )
 
 
 def _sup_spectral(fn: ca.Function, lo: np.ndarray, hi: np.ndarray, gap: float, budget: int, name: str, progress: Progress | None) -> bb.Extremum:
     bf = BoxFunction(fn)
-    return bb.extremum("sup", bf.norm_bound, bf.norm_point, lo, hi, gap, budget, name, progress)
+    return bb.extremum("sup", bf.norm_bound, bf.norm_point, lo, hi, gap, budget, name, progress, bf.choose)
 
 
 @dataclass(frozen=True)

@@ -341,6 +341,16 @@ class IntervalFunction:
         half = [arb(float(b)) - ci for b, ci in zip(hi, ca_)]
         return Linearisation(yc, tuple(zip(self._jac_rows.tolist(), self._jac_cols.tolist())), Jc, half, e)
 
+    def smear(self, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+        """sum over outputs of sup |dy_i/dx_k| (hi_k - lo_k) per coordinate k (the split heuristic)."""
+        if not self.centred:
+            return np.asarray(hi, float) - np.asarray(lo, float)
+        X = [hull(a, b) for a, b in zip(np.asarray(lo, float), np.asarray(hi, float))]
+        out = np.zeros(self.n_x)
+        for col, Jv in zip(self._jac_cols, self._J(X)):
+            out[col] += upper(arb(Jv.abs_upper())) if Jv.is_finite() else math.inf
+        return out * (np.asarray(hi, float) - np.asarray(lo, float))
+
     def enclose(self, lo: np.ndarray, hi: np.ndarray) -> Enclosure:
         """``balls`` as doubles rounded outward."""
         b = self.balls(lo, hi)
