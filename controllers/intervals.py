@@ -231,20 +231,21 @@ class Enclosure:
 @dataclass(frozen=True, eq=False)
 class Linearisation:
     """y(c) (balls), the Jacobian J(c) at the box centre (balls, by ``pattern`` (row, col)), the
-    half widths h (balls, x - c ranges over [-h, h]) and the remainder balls e of
+    offsets hi - c and lo - c of the box's faces (balls) and the remainder balls e of
     ``IntervalFunction.linearisation``."""
 
     yc: list
     pattern: tuple[tuple[int, int], ...]
     Jc: list
-    half: list
+    up: list
+    down: list
     remainder: list
 
     def at_offset(self, signs: Sequence[int]) -> list[arb]:
-        """y(c) + J(c) (s * h) for a corner given by signs s_j in {-1, +1} (balls)."""
+        """y(c) + J(c) (v - c) at the corner v with v_j = hi_j (s_j = +1) or lo_j (s_j = -1), as balls."""
         out = list(self.yc)
         for (r, col), Jv in zip(self.pattern, self.Jc):
-            out[r] = out[r] + Jv * (self.half[col] if signs[col] > 0 else -self.half[col])
+            out[r] = out[r] + Jv * (self.up[col] if signs[col] > 0 else self.down[col])
         return out
 
 
@@ -338,8 +339,9 @@ class IntervalFunction:
         e = [arb(0)] * self.n_y
         for r, col, a, b in zip(self._jac_rows, self._jac_cols, JX, Jc):
             e[r] = e[r] + (a - b) * dx[col]
-        half = [arb(float(b)) - ci for b, ci in zip(hi, ca_)]
-        return Linearisation(yc, tuple(zip(self._jac_rows.tolist(), self._jac_cols.tolist())), Jc, half, e)
+        up = [arb(float(b)) - ci for b, ci in zip(hi, ca_)]  # hi - c and lo - c, each exact up to a ball:
+        down = [arb(float(a)) - ci for a, ci in zip(lo, ca_)]  # the corners are the box's own, not 2c - hi
+        return Linearisation(yc, tuple(zip(self._jac_rows.tolist(), self._jac_cols.tolist())), Jc, up, down, e)
 
     def smear(self, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
         """sum over outputs of sup |dy_i/dx_k| (hi_k - lo_k) per coordinate k (the split heuristic)."""

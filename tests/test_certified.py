@@ -350,3 +350,30 @@ def test_design_writes_a_gains_file_that_verify_accepts(tmp_path):
     assert cert["conditions"]["13"]["margin"] == pytest.approx(m13, rel=1e-9, abs=1e-9)
     out = subprocess.run(cmd + ["verify", "--gains", str(gains), "--samples", "61", "--json"], capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr
+
+
+def test_corner_bound_sound_and_second_order(two_link):
+    """The corner (second-order) bound of lambda_max(M) over a box holds against dense sampling and
+    overestimates quadratically in the width (ratio > 30 per 10x), Weyl's only linearly."""
+    mm = C.MassMatrixBoxes.build(two_link)
+    bf = mm.function
+    c = 0.9
+    excess, weyl = [], []
+    for w in (1e-1, 1e-2):
+        lo, hi = np.array([c - w]), np.array([c + w])
+        grid = np.linspace(c - w, c + w, 4001)
+        top = max(np.linalg.eigvalsh(np.array(two_link.M(np.array([0.0, g])))).max() for g in grid)
+        corners, r2, _ = bf._corners(lo, hi, lambda A: A)
+        bound = max(C.eig_range_family(M)[3] for M in corners) + r2
+        assert bound >= top
+        excess.append(bound - top)
+        weyl.append(C.eig_range_family(mm.box(lo, hi))[3] - top)
+    assert excess[0] / excess[1] > 30 and weyl[0] / weyl[1] < 20
+
+
+def test_cli_rejects_bad_gap_and_budget():
+    script = Path(sys.executable).parent / "rled"
+    cmd = [str(script)] if script.exists() else [sys.executable, "-m", "studies.cli"]
+    for extra, message in ((["--gap", "0"], "--gap"), (["--budget", "0"], "--budget")):
+        out = subprocess.run(cmd + ["verify", "--certify", *extra], capture_output=True, text=True, timeout=120)
+        assert out.returncode == 2 and message in out.stderr, out.stderr
