@@ -5,9 +5,11 @@ operation rounded so that the ball contains the exact result), maintained, on Py
 without a C toolchain. codac would also do, but its Python wheels pin other NumPy/Python
 combinations and its value here (contractors, tubes) is not needed; emitting the functions' C with
 an interval type would need a correctly rounded interval library in C. The measurement that
-decided it is in benchmarks/README.md ("certify"): a 321-instruction M(q) of ur5 evaluates in
-about 0.3 ms per box, its 933-instruction Jacobian in about 1 ms, which keeps the branch-and-bound
-in Python within the time targets.
+decided it is in benchmarks/README.md ("Certified verification"): ur5's 321-instruction M(q)
+evaluates at a point in 0.2-0.4 ms and over a box (natural extension, its 933-instruction Jacobian
+and the centred form) in 1.1-2.3 ms on the shared 2-core machine, so a branch-and-bound of a few
+thousand boxes runs in seconds in Python. (What limits the 5-7-joint arms is the number of boxes,
+not this cost: see the README.)
 
 How: the SX algorithm of a function (MX functions are expanded to SX first) is translated once
 into straight-line Python that applies each operation (``OP_ADD``, ``OP_MUL``, ``OP_SIN``, ...) to
