@@ -30,13 +30,16 @@ def _enc(e: object) -> str:
     return f"[{_fmt(lo)}, {_fmt(hi)}] {word} ({getattr(e, 'boxes')} boxes)"
 
 
-def _decision(d: object) -> str:
+def _decision(d: object, names: tuple[str, ...] = ()) -> str:
     holds = getattr(d, "holds")
     if holds is True:
         return f"yes, certified ({getattr(d, 'boxes')} boxes)"
     if holds is False:
-        box = getattr(d, "box").as_lists()
-        return f"NO, certified: fails at q = {getattr(d, 'point').tolist()} in box {box}"
+        box, point = getattr(d, "box"), getattr(d, "point")
+        names = names or tuple(f"x{k + 1}" for k in range(len(point)))
+        at = ", ".join(f"{n} = {v:.9g}" for n, v in zip(names, point))
+        inside = ", ".join(f"{n} in [{a:.9g}, {b:.9g}]" for n, (a, b) in zip(names, box.as_lists()))
+        return f"NO, certified: fails at {at} (box {inside}; other joints do not enter M)"
     return f"undecided after {getattr(d, 'boxes')} boxes (lower bound {_fmt(getattr(d, 'lower'))})"
 
 
@@ -51,9 +54,9 @@ def _with_enclosures(rows: list[tuple[str, object]], report: object) -> list[tup
             e = getattr(pos, name) if name.startswith("lambda") else getattr(bounds, name)
             out.append((key, f"{shown} sampled; {_enc(e)}"))
         elif key == "P positive definite":
-            out.append((key, f"{shown} sampled; {_decision(pos.P_definite)}"))
+            out.append((key, f"{shown} sampled; {_decision(pos.P_definite, pos.domain.names)}"))
         elif key == "Q positive definite":
-            out.append((key, f"{shown} sampled; {_decision(pos.Q_definite)}"))
+            out.append((key, f"{shown} sampled; {_decision(pos.Q_definite, pos.domain.names)}"))
         elif key == "gamma_min":
             lo, hi = pos.gamma_min
             word = "certified" if pos.generalised.lambda_max.certified else "NOT certified (sup lambda_max(S) short of the gap)"
