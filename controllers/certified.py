@@ -713,7 +713,7 @@ def _compose(expr_of: Callable[[ca.SX, ca.SX, ca.SX, ca.SX], ca.SX], dynamics: D
     """A function of (active joints, t, extra coordinates u) built from expr_of(q, t-reference, u)."""
     n = dynamics.n
     q, t, u = ca.SX.sym("q", n), ca.SX.sym("t"), ca.SX.sym("u", extra)
-    qd, dqd, ddqd, _ = reference.function(t)
+    _, dqd, ddqd, _ = reference.function(t)
     expr = expr_of(q, dqd, ddqd, u)
     joints = _active(expr, q)
     jlo, jhi = joint_box(dynamics)

@@ -157,7 +157,7 @@ def design(
     ws = sample_workspace(dynamics, dynamics.M, samples, seed)
     Ms = mass_matrices(dynamics, ws)
     b = bounds
-    mu, mu1 = C.actuator_mu(R, Ke, L, 1.0, b.rho.upper, b.varrho.upper, norm_alpha_hat0)
+    mu, _ = C.actuator_mu(R, Ke, L, 1.0, b.rho.upper, b.varrho.upper, norm_alpha_hat0)  # mu does not depend on sigma
     head0 = 3 * b.sup_norm_B_d.upper + 2 * b.vartheta.upper * b.sup_norm_dqd.upper
     theta_max = b.vartheta.upper
     evaluations = 0

@@ -25,26 +25,26 @@ _CERTIFIED_LINES = {
 
 
 def _enc(e: object) -> str:
-    lo, hi = getattr(e, "lower"), getattr(e, "upper")
-    word = "certified" if getattr(e, "certified") else f"NOT certified: {getattr(e, 'status')}"
-    return f"[{_fmt(lo)}, {_fmt(hi)}] {word} ({getattr(e, 'boxes')} boxes)"
+    lo, hi = e.lower, e.upper
+    word = "certified" if e.certified else f"NOT certified: {e.status}"
+    return f"[{_fmt(lo)}, {_fmt(hi)}] {word} ({e.boxes} boxes)"
 
 
 def _decision(d: object, names: tuple[str, ...] = ()) -> str:
-    holds = getattr(d, "holds")
+    holds = d.holds
     if holds is True:
-        return f"yes, certified ({getattr(d, 'boxes')} boxes)"
+        return f"yes, certified ({d.boxes} boxes)"
     if holds is False:
-        box, point = getattr(d, "box"), getattr(d, "point")
+        box, point = d.box, d.point
         names = names or tuple(f"x{k + 1}" for k in range(len(point)))
         at = ", ".join(f"{n} = {v:.9g}" for n, v in zip(names, point))
         inside = ", ".join(f"{n} in [{a:.9g}, {b:.9g}]" for n, (a, b) in zip(names, box.as_lists()))
         return f"NO, certified: fails at {at} (box {inside}; other joints do not enter M)"
-    return f"undecided after {getattr(d, 'boxes')} boxes (lower bound {_fmt(getattr(d, 'lower'))})"
+    return f"undecided after {d.boxes} boxes (lower bound {_fmt(d.lower)})"
 
 
 def _with_enclosures(rows: list[tuple[str, object]], report: object) -> list[tuple[str, object]]:
-    cert = getattr(report, "certificate")
+    cert = report.certificate
     pos, bounds = cert.positivity, cert.bounds
     out: list[tuple[str, object]] = []
     for key, value in rows:

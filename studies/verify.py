@@ -21,7 +21,7 @@ import logging
 import math
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable
+from typing import TYPE_CHECKING, Any, Callable
 
 import numpy as np
 
@@ -36,6 +36,9 @@ from robot_models import Dynamics, SkewSymmetryReport
 from robot_models import exact_algebra as exact
 
 from .scenario import Scenario, default_scenario
+
+if TYPE_CHECKING:
+    from controllers import gain_design
 
 log = logging.getLogger(__name__)
 

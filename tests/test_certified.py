@@ -23,7 +23,7 @@ from controllers import certified as C
 from controllers import lyapunov as ly
 from controllers import sampling
 from controllers.certification import coriolis_difference
-from controllers.intervals import IntervalFunction, UnsupportedOperation, compile_arb, hull, lower, upper
+from controllers.intervals import IntervalFunction, UnsupportedOperation, compile_arb, lower, upper
 from controllers.reference import paper_reference
 
 POINTS = 100_000
@@ -345,6 +345,7 @@ def test_design_writes_a_gains_file_that_verify_accepts(tmp_path):
     # the certified levels are consistent with the certified enclosures they come from
     cert = data["certificate"]
     lq, lp = cert["positivity"]["lambda_q"]["lower"], cert["positivity"]["lambda_p"]["lower"]
+    assert lp > 0 and lq > 0
     b = cert["bounds"]
     m13 = g["gamma"] * lq - 3 * b["sup_norm_B_d"]["upper"] - 2 * b["vartheta"]["upper"] * b["sup_norm_dqd"]["upper"]
     assert cert["conditions"]["13"]["margin"] == pytest.approx(m13, rel=1e-9, abs=1e-9)
