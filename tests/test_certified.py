@@ -378,3 +378,14 @@ def test_cli_rejects_bad_gap_and_budget():
     for extra, message in ((["--gap", "0"], "--gap"), (["--budget", "0"], "--budget")):
         out = subprocess.run(cmd + ["verify", "--certify", *extra], capture_output=True, text=True, timeout=120)
         assert out.returncode == 2 and message in out.stderr, out.stderr
+
+
+def test_soundness_vartheta_and_rates(two_link):
+    """The other functions the certified bounds use: D_dot - B (vartheta) and d(phi_i)/dq (varrho)."""
+    from controllers.certification import regressor_rates
+
+    rng = np.random.default_rng(5)
+    q, v, a = ca.SX.sym("q", 2), ca.SX.sym("v", 2), ca.SX.sym("a", 2)
+    _check_sound(ca.Function("DdotB", [q, v], [two_link.D_dot(q, v) - two_link.B(q, v)]), rng, _boxes(rng, 4))
+    rates = regressor_rates(two_link)
+    _check_sound(ca.Function("rates", [q, v, a], [rates(q, v, a)]), rng, _boxes(rng, 6, (1e-3, 0.1, 1.0)))
