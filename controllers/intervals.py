@@ -1,10 +1,10 @@
 """Interval evaluation of CasADi functions on boxes, with outward rounding (python-flint ``arb``).
 
 Why ``arb``: python-flint's ``arb`` is FLINT/Arb's ball arithmetic (a midpoint and a radius, every
-operation rounded so that the ball contains the exact result), maintained, on PyPI as a wheel and
-without a C toolchain. codac would also do, but its Python wheels pin other NumPy/Python
-combinations and its value here (contractors, tubes) is not needed; emitting the functions' C with
-an interval type would need a correctly rounded interval library in C. The measurement that
+operation rounded so that the ball contains the exact result), maintained, a PyPI wheel that needs
+no C toolchain, and its 53-bit balls carry rigorous radii for every operation the toolkit's functions
+use. codac was not tried (its contractors and tubes are not needed here), nor emitting C with an
+interval type (it would need a correctly rounded interval library in C). The measurement that
 decided it is in benchmarks/README.md ("Certified verification"): ur5's 321-instruction M(q)
 evaluates at a point in 0.2-0.4 ms and over a box (natural extension, its 933-instruction Jacobian
 and the centred form) in 1.1-2.3 ms on the shared 2-core machine, so a branch-and-bound of a few
