@@ -4,8 +4,8 @@ Why ``arb``: python-flint's ``arb`` is FLINT/Arb's ball arithmetic (a midpoint a
 operation rounded so that the ball contains the exact result), maintained, a PyPI wheel that needs
 no C toolchain, and its 53-bit balls carry rigorous radii for every operation the toolkit's functions
 use. codac was not tried (its contractors and tubes are not needed here), nor emitting C with an
-interval type (it would need a correctly rounded interval library in C). The measurement that
-decided it is in benchmarks/README.md ("Certified verification"): ur5's 321-instruction M(q)
+interval type (it would need a correctly rounded interval library in C). The measurement behind it
+is in benchmarks/README.md ("Certified verification"): ur5's 321-instruction M(q)
 evaluates at a point in 0.2-0.4 ms and over a box (natural extension, its 933-instruction Jacobian
 and the centred form) in 1.1-2.3 ms on the shared 2-core machine, so a branch-and-bound of a few
 thousand boxes runs in seconds in Python. (What limits the 5-7-joint arms is the number of boxes,
