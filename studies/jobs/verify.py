@@ -22,12 +22,13 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from ... import controllers, robot_models
 from ...controllers import certification as cert
+from ...controllers import certified as certified_mod
 from ...controllers import lyapunov as ly
 from ...controllers import sampling
 from ...controllers.gains import Gains
@@ -36,6 +37,9 @@ from ...controllers.reference import DEFAULT_HORIZON
 from ...robot_models import Dynamics, SkewSymmetryReport
 from ...robot_models import exact_algebra as exact
 from ..scenario.model import Scenario, default_scenario
+
+if TYPE_CHECKING:
+    from ...controllers import gain_design
 
 log = logging.getLogger(__name__)
 
@@ -95,6 +99,7 @@ class VerificationReport:
     Id0: np.ndarray
     Id0_source: str
     notes: tuple[str, ...]
+    certificate: certified_mod.Certificate | None = None
 
     def condition(self, equation: str) -> cert.Condition:
         """The condition (13), (19) or (25) by its equation number."""
@@ -170,6 +175,7 @@ class VerificationReport:
                 for c in self.conditions
             },
             "notes": list(self.notes),
+            "certified": None if self.certificate is None else self.certificate.as_dict(),
         }
         return _plain(out)
 
@@ -199,12 +205,18 @@ def verify(
     scenario: Scenario | None = None,
     seed: int = 0,
     progress: Callable[[str], None] | None = None,
+    certify: bool = False,
+    gap: float = 0.01,
+    budget: int = 2000,
+    box_progress: Callable[[int], None] | None = None,
 ) -> VerificationReport:
     """Check the design (11)-(12) symbolically and certify ``gains`` (default: the scenario's) for the
     robot of ``dynamics`` over ``samples`` workspace points.
 
     ``scenario`` defaults to ``studies.scenario.model.default_scenario(robot, horizon=horizon)`` (Section IV
-    for the benchmark); ``horizon`` is used only then.
+    for the benchmark); ``horizon`` is used only then. With ``certify`` the report also carries
+    ``controllers.certified.certify``: enclosures over the whole joint box and [0, horizon] refined
+    to the relative ``gap`` or until ``budget`` boxes per quantity (``box_progress`` is called per box).
     """
     step = progress or (lambda text: log.info("verify: %s", text))
     dyn = dynamics
@@ -268,6 +280,32 @@ def verify(
         cert.stability_condition("25", lyapunov0=initial.V0_simplified, mu=actuator.mu1, **common),
     )
     notes = _notes(design, bounds, pos)
+    certificate = None
+    if certify:
+        step("certified bounds (interval branch-and-bound)")
+        certificate = certified_mod.certify(
+            dyn,
+            act.KN,
+            gains.Gamma,
+            gains.gamma,
+            gains.kappa,
+            gains.sigma,
+            reference,
+            scenario.horizon,
+            act.R,
+            act.Ke,
+            act.L,
+            float(np.linalg.norm(alpha_hat0)),
+            {"13": initial.L_a0, "19": initial.V0, "25": initial.V0_simplified},
+            gap=gap,
+            budget=budget,
+            progress=box_progress,
+        )
+        notes = notes + (
+            "certified: enclosures by interval arithmetic (python-flint arb, outward rounding) and "
+            "branch-and-bound over the joint box and t in [0, T]; a level is a lower bound of the true "
+            "admissible L_a(0)/V(0) (lower ends of lambda_p, lambda_q, upper ends of the suprema)",
+        )
     return VerificationReport(
         robot_name=robot.name,
         n=n,
@@ -288,6 +326,82 @@ def verify(
         Id0=Id0,
         Id0_source=I_D0_SOURCE,
         notes=notes,
+        certificate=certificate,
+    )
+
+
+def initial_data(dynamics: Dynamics, gains: Gains, scenario: Scenario, zeta2: float) -> gain_design.InitialData:
+    """What L_a(0), V(0) need besides kappa, gamma, Gamma, sigma, from the law's own step at t = 0
+    (I_d(0) of (6) with w(0) = 0 gives Phi_a alpha_hat(0) = I_d(0) + gamma^2 kappa Gamma q~(0))."""
+    from ...controllers import gain_design
+
+    dyn, n = dynamics, dynamics.n
+    act, nom = dyn.robot.actuators, dyn.robot.nominal_actuators
+    reference = scenario.build_reference(n)
+    q0 = np.asarray(scenario.q0, dtype=float)
+    dq0 = np.zeros(n) if scenario.dq0 is None else np.asarray(scenario.dq0, dtype=float)
+    law = controllers.full(dyn, gains)
+    qd0, dqd0, ddqd0, dddqd0 = reference(0.0)
+    xc0 = law.initial_state(q0, qd0)
+    out = law.step(q0, dq0, np.zeros(n), qd0, dqd0, ddqd0, dddqd0, xc0)
+    Id0 = np.array(out[2]).ravel()
+    q_err0 = q0 - qd0
+    alpha_hat0 = xc0[law.state_slice("alpha_hat")]
+    return gain_design.InitialData(
+        q_err0=q_err0,
+        dq_err0=dq0 - dqd0,
+        M0=np.array(dyn.M(q0)),
+        phi_alpha0=Id0 + gains.gamma**2 * gains.kappa * gains.Gamma * q_err0,
+        alpha_tilde0=cert.parameter_error(dyn, alpha_hat0, act),
+        L=np.asarray(act.L, float),
+        delta=cert.motor_mismatch(act, nom),
+        delta_hat0=np.asarray(gains.delta_hat0, float),
+        eta=np.asarray(gains.eta, float),
+        zeta2=float(zeta2),
+    )
+
+
+def design_gains(
+    dynamics: Dynamics,
+    scenario: Scenario,
+    base: Gains | None = None,
+    gap: float = 0.01,
+    budget: int = 2000,
+    maxiter: int = 60,
+    box: gain_design.GainBox | None = None,
+    box_progress: Callable[[int], None] | None = None,
+) -> gain_design.DesignResult:
+    """``controllers.gain_design.design`` for a robot and scenario: certified suprema once, the search,
+    the certificate of the best gains."""
+    from ...controllers import gain_design
+
+    dyn, n = dynamics, dynamics.n
+    base = base or scenario.gains
+    act = dyn.robot.actuators
+    reference = scenario.build_reference(n)
+    bounds = certified_mod.certified_bounds(dyn, reference, scenario.horizon, gap, budget, box_progress)
+    law = controllers.full(dyn, base)
+    alpha_hat0 = law.initial_state(np.asarray(scenario.q0, float), reference(0.0)[0])[law.state_slice("alpha_hat")]
+    norm_a = float(np.linalg.norm(alpha_hat0))
+    zeta2 = float(np.max(np.abs(act.L))) * bounds.varrho.upper * norm_a
+    data = initial_data(dyn, base, scenario, zeta2)
+    return gain_design.design(
+        dyn,
+        bounds,
+        data,
+        base,
+        act.KN,
+        act.R,
+        act.Ke,
+        act.L,
+        norm_a,
+        reference,
+        scenario.horizon,
+        box=box,
+        maxiter=maxiter,
+        gap=gap,
+        budget=budget,
+        progress=box_progress,
     )
 
 
@@ -319,6 +433,8 @@ __all__ = [
     "GAIN_KEYS",
     "I_D0_SOURCE",
     "VerificationReport",
+    "design_gains",
+    "initial_data",
     "load_gains",
     "verify",
 ]
