@@ -125,6 +125,7 @@ __all__ = [
     "SimulationResult",
     "compile_simulator",
     "reference_step",
+    "simulator_sources",
 ]
 
 log = logging.getLogger(__name__)
@@ -305,6 +306,11 @@ class CompiledSimulator:
     def modes(self) -> tuple[str, ...]:
         """The modes compiled into this library."""
         return self.problem.modes
+
+    @property
+    def work_sizes(self) -> tuple[int, int]:
+        """(reals, integers) of the work arrays one run of the library needs (``rled_sim_info``)."""
+        return self._info["sz_w"], self._info["sz_iw"]
 
     def run(
         self,
@@ -668,6 +674,12 @@ def _sources(name: str, problem: ClosedLoopProblem, expand: bool) -> dict[str, s
         TEMPLATE.read_text(),
     ])
     return files
+
+
+def simulator_sources(problem: ClosedLoopProblem, name: str = "rled_sim", expand: bool = True) -> dict[str, str]:
+    """The C sources :func:`compile_simulator` builds for ``problem`` (file name -> text), for
+    shipping the same loop in another library (an FMI unit, ``codegen.fmi``)."""
+    return _sources(name, problem, expand)
 
 
 def compile_simulator(

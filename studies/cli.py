@@ -86,10 +86,10 @@ _EXTRA_COMMANDS: list[Callable[[argparse._SubParsersAction, dict[str, Command]],
 
 def _load_extra_commands() -> None:
     # The subcommand modules import ``echo`` from here, so they are imported when the parser is built.
-    from . import cli_codegen, cli_pil, cli_reproduce, cli_sweep, cli_verify
+    from . import cli_codegen, cli_fmu, cli_pil, cli_reproduce, cli_sweep, cli_verify
 
     for register in (cli_codegen.register, cli_reproduce.register, cli_verify.register, cli_pil.register,
-                     cli_sweep.register):
+                     cli_sweep.register, cli_fmu.register):
         if register not in _EXTRA_COMMANDS:
             _EXTRA_COMMANDS.append(register)
 

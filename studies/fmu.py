@@ -1,0 +1,224 @@
+"""``rled fmu``: a law as an FMI co-simulation unit (a sampled controller) or a whole closed loop.
+
+The controller unit is the law's C API with run-time gains (``rled codegen --runtime-gains``)
+behind the FMI interface, stepped once per sample period. The closed-loop unit is the law's
+parametric compiled loop (:mod:`studies.parametric`: the same C as ``rled simulate --set``),
+integrated inside every communication step by the simulator's driver; its parameters are the
+run-time numbers of a :class:`controllers.parametric.ParameterSet` (gains, nominal and true
+motors, the true standard inertial parameters pi, which carry a catalogue load such as the
+two-link arm's ``load_mass``) and the initial plant state.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+
+import robot_models
+from codegen.fmi import FMI_VERSIONS, ClosedLoopSpec, FmuFile, UnitNames, closed_loop_sources, controller_sources
+from codegen.fmi import write_fmu
+from codegen.simulator import simulator_sources
+from controllers import law_names
+from controllers.laws import law_spec
+from controllers.parametric import ParameterSet
+
+from .generate import runtime_gains_law
+from .outputs import check_target, owned_output, toolkit_version
+from .scenario import Scenario, adaptive_grid, default_scenario
+
+log = logging.getLogger(__name__)
+
+UNIT_KINDS = ("controller", "closed-loop")
+"""What ``rled fmu --unit`` builds."""
+
+_PI_FIELDS = (("m", "mass", "kg"), ("mc_x", "first moment m*c_x", "kg.m"), ("mc_y", "first moment m*c_y", "kg.m"),
+              ("mc_z", "first moment m*c_z", "kg.m"), ("I_xx", "inertia I_xx about the joint frame", "kg.m2"),
+              ("I_xy", "inertia I_xy about the joint frame", "kg.m2"),
+              ("I_yy", "inertia I_yy about the joint frame", "kg.m2"),
+              ("I_xz", "inertia I_xz about the joint frame", "kg.m2"),
+              ("I_yz", "inertia I_yz about the joint frame", "kg.m2"),
+              ("I_zz", "inertia I_zz about the joint frame", "kg.m2"))
+_PARAMETERS: dict[str, tuple[str, str, str | None]] = {
+    # name -> (group, description, unit); paper equation numbers in the descriptions
+    "kappa": ("gains", "kappa of (6), (9)", None),
+    "gamma": ("gains", "gamma of (6), (7)", None),
+    "Gamma": ("gains", "diagonal entry {i} of Gamma in (6)", None),
+    "sigma": ("gains", "adaptation gain sigma of (8)", None),
+    "eta": ("gains", "adaptation gain eta_{i} of the robust bounds (18)", None),
+    "epsilon": ("gains", "boundary-layer width epsilon (Remark 4)", "A"),
+    "delta_hat0": ("gains", "initial robust-bound estimate delta_hat_{i}(0)", None),
+    "alpha_hat0": ("gains", "initial parameter estimate alpha_hat_ak[{i}](0) of (8)", None),
+    "L0": ("nominal", "nominal inductance L0 of motor {i}", "H"),
+    "R0": ("nominal", "nominal resistance R0 of motor {i}", "Ohm"),
+    "Ke0": ("nominal", "nominal back-EMF constant Ke0 of motor {i}", "V.s/rad"),
+    "L": ("plant", "true inductance L of motor {i}", "H"),
+    "R": ("plant", "true resistance R of motor {i}", "Ohm"),
+    "Ke": ("plant", "true back-EMF constant Ke of motor {i}", "V.s/rad"),
+    "KN": ("plant", "true torque constant K_N of motor {i}", "N.m/A"),
+    "J": ("plant", "rotor inertia J of motor {i} (reflected to the joint)", "kg.m2"),
+}
+
+
+def describe_parameter(name: str, index: int) -> tuple[str, str, str | None]:
+    """(variable name, description, unit) of entry ``index`` (1-based; 0: a scalar) of run-time
+    parameter ``name`` (``controllers.parametric`` layouts)."""
+    if name == "pi":
+        body, k = divmod(index - 1, 10)
+        field, text, unit = _PI_FIELDS[k]
+        return f"plant.body{body + 1}.{field}", f"true standard inertial parameter of body {body + 1}: {text}", unit
+    if name not in _PARAMETERS:
+        raise KeyError(f"no description for run-time parameter {name!r}")
+    group, text, unit = _PARAMETERS[name]
+    label = f"{group}.{name}" + (f"[{index}]" if index else "")
+    return label, text.format(i=index), unit
+
+
+@dataclass(frozen=True)
+class FmuResult:
+    """A unit written by :func:`build_fmu`."""
+
+    fmu: FmuFile
+    unit: str
+    law: str
+    robot: str
+    path: Path
+
+
+def _names(robot: str, law: str, unit: str, description: str, stop: float) -> UnitNames:
+    ident = f"{robot}_{law}_{unit.replace('-', '_')}"
+    return UnitNames(model_name=ident, model_identifier=ident, description=description,
+                     generation_tool=f"rled {toolkit_version()}", stop_time=stop)
+
+
+def _check(law: str, fmi: str, unit: str, real: str, sampled: float | None) -> None:
+    if law not in law_names():
+        raise ValueError(f"unknown law {law!r}; choose one of {', '.join(law_names())}")
+    if fmi not in FMI_VERSIONS:
+        raise ValueError(f"--fmi {fmi}: the toolkit writes FMI 3 (3.0, the default) or 2 (2.0)")
+    if unit not in UNIT_KINDS:
+        raise ValueError(f"--unit {unit}: choose one of {', '.join(UNIT_KINDS)}")
+    if real not in ("double", "float"):
+        raise ValueError(f"--real {real}: choose double or float")
+    if sampled is not None and not (np.isfinite(sampled) and sampled > 0):
+        raise ValueError(f"--sampled {sampled}: the sample period must be a positive number of seconds")
+    if unit == "controller" and sampled is None:
+        raise ValueError("the controller unit needs its sample period: add --sampled TS (e.g. --sampled 1e-3)")
+    if unit == "closed-loop" and real != "double":
+        raise ValueError("--real float is for the controller unit; the closed-loop unit's simulator computes in "
+                         "double (drop --real or use --unit controller)")
+
+
+def fmu_scenario(robot: robot_models.RLEDRobot, law: str, sampled: float | None, epsilon: float | None,
+                 horizon: float | None = None) -> Scenario:
+    """The scenario a unit is built from: the robot's default study for ``law`` with the sample
+    period (sampled mode) and the boundary layer of the command line, as ``rled simulate`` makes it."""
+    changes: dict[str, object] = {"laws": (law,)}
+    if horizon is not None:
+        changes["horizon"] = horizon
+    if sampled is not None:
+        changes.update(mode="sampled", sample_dt=sampled)
+    base = default_scenario(robot)
+    if epsilon is not None:
+        changes["gains"] = base.gains.replace(epsilon=epsilon)
+    return base.replace(**changes)
+
+
+def build_fmu(robot_name: str, law: str, out_dir: str | Path, *, fmi: str = "3", unit: str = "controller",
+              real: str = "double", sampled: float | None = None, epsilon: float | None = None,
+              horizon: float | None = None, force: bool = False, robot: robot_models.RLEDRobot | None = None,
+              command: str | None = None) -> FmuResult:
+    """Write the FMI ``fmi`` unit (``unit``: "controller" or "closed-loop") of ``law`` on the robot
+    into the owned output directory ``out_dir`` (:mod:`studies.outputs`) as ``<id>.fmu``.
+
+    Every input is checked before anything is built; an error names the value and the fix.
+    """
+    _check(law, fmi, unit, real, sampled)
+    target = check_target(out_dir, force)
+    robot = robot or robot_models.load_robot(robot_name)
+    dyn = robot_models.derive(robot)
+    scenario = fmu_scenario(robot, law, sampled, epsilon, horizon)
+    command = command or (f"rled fmu --robot {robot.name} --law {law} --fmi {fmi} --unit {unit} --real {real}"
+                          + (f" --sampled {sampled!r}" if sampled is not None else "")
+                          + (f" --epsilon {epsilon!r}" if epsilon is not None else ""))
+    with owned_output(target, command, force) as staging:
+        if unit == "controller":
+            sources = _controller(dyn, law, scenario, real)
+        else:
+            sources = _closed_loop(dyn, law, scenario)
+        written = write_fmu(sources, fmi, staging)
+    path = target / written.path.name
+    return FmuResult(fmu=FmuFile(**{**written.__dict__, "path": path}), unit=unit, law=law, robot=robot.name,
+                     path=path)
+
+
+def _controller(dyn: robot_models.Dynamics, law: str, scenario: Scenario, real: str):
+    parametric, parameters = runtime_gains_law(dyn, law, scenario.gains)
+    period = float(scenario.sample_dt)  # type: ignore[arg-type]
+    names = _names(dyn.robot_name, law, "controller",
+                   f"{law_spec(law).label}: the sampled controller of {dyn.robot_name} "
+                   f"(period {period:g} s, gains at run time)", scenario.horizon)
+    return controller_sources(parametric, parameters, period, names, real=real, describe=describe_parameter)
+
+
+def _closed_loop(dyn: robot_models.Dynamics, law: str, scenario: Scenario):
+    from .parametric import ParametricSimulator
+
+    sim = ParametricSimulator.build(scenario, law, dyn)
+    loop, parametric = sim.loop, sim.parametric
+    n = dyn.n
+    if scenario.imperfections.active:
+        raise ValueError("the closed-loop unit has no drive or sensor imperfections yet; drop them")
+    parameters = sim.parameters()
+    dt = adaptive_grid(scenario.dt, parameters.imperfections, scenario.mode) if scenario.scheme == "adaptive" \
+        else scenario.dt
+    values = {**parameters.values()}
+    defaults = {name: tuple(np.asarray(values[name], dtype=float).reshape(-1))
+                for name, _ in (*parametric.layout.entries, *parametric.initial.entries)}
+    q0, dq0, I0 = ca.SX.sym("q0", n), ca.SX.sym("dq0", n), ca.SX.sym("I0", n)
+    p, p0 = ca.SX.sym("p", parametric.layout.size), ca.SX.sym("p0", parametric.initial.size)
+    qd0 = np.asarray(loop.reference(0.0)[0], dtype=float).reshape(-1)
+    xc0 = loop.law.initial_state_fn(q0, qd0, p, p0)
+    x0 = ca.Function("rled_fmu_x0", [q0, dq0, I0, p, p0], [ca.vertcat(q0, dq0, I0, p, xc0)],
+                     ["q0", "dq0", "I0", "p", "p0"], ["x0"])
+    layout = loop.output_layout
+    offsets = {name: k * n for k, name in enumerate(layout)}
+    sz_w, sz_iw = sim.simulator.work_sizes
+    problem = sim.simulator.problem
+    sample_every = 1
+    if scenario.mode == "sampled":
+        sample_every = int(round(float(scenario.sample_dt) / dt))  # type: ignore[arg-type]
+    step = float(scenario.sample_dt) if scenario.mode == "sampled" else float(scenario.log_dt)
+    spec = ClosedLoopSpec(
+        n=n, layout=parametric.layout.entries, initial=parametric.initial.entries, defaults=defaults,
+        initial_state={"q0": list(map(float, scenario.q0)),
+                       "dq0": list(map(float, scenario.dq0 or (0.0,) * n)),
+                       "I0": list(map(float, scenario.I0 or (0.0,) * n))},
+        x0=x0, sources=simulator_sources(problem, sim.simulator.name), sz_w=sz_w, sz_iw=sz_iw, nx=problem.nx,
+        ny=problem.ny, nu=problem.nu, output_offsets=offsets, dt=float(dt), mode=scenario.mode,
+        sample_every=sample_every, exponential=scenario.scheme != "rk4", rtol=scenario.run_rtol,
+        bound=float(scenario.bound), step_size=step,
+    )
+    mode = f"sampled every {scenario.sample_dt:g} s" if scenario.mode == "sampled" else "continuous"
+    names = _names(dyn.robot_name, law, "closed-loop",
+                   f"{law_spec(law).label} on {dyn.robot_name}, plant and motors in the loop ({mode}, "
+                   f"{scenario.scheme} scheme, dt {dt:g} s)", scenario.horizon)
+    return closed_loop_sources(spec, names, describe=describe_parameter)
+
+
+def parameter_values(parameters: ParameterSet, entries: tuple[tuple[str, int], ...]) -> dict[str, float]:
+    """FMU variable name -> value of ``parameters`` for the layout ``entries`` (e.g. to set a
+    closed-loop unit's parameters to those of ``--load-mass``/``--set`` through an FMI client)."""
+    values = parameters.values()
+    out = {}
+    for name, size in entries:
+        v = np.asarray(values[name], dtype=float).reshape(-1)
+        for i in range(size):
+            out[describe_parameter(name, i + 1 if size > 1 else 0)[0]] = float(v[i])
+    return out
+
+
+__all__ = ["UNIT_KINDS", "FmuResult", "build_fmu", "describe_parameter", "fmu_scenario", "parameter_values"]
