@@ -85,6 +85,9 @@ class UnitInfo:
     stop_time: float
     token: str = field(default_factory=lambda: "{" + str(uuid.uuid4()) + "}")
     date: str = field(default_factory=lambda: datetime.now(timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ"))
+    feedthrough: bool = False
+    """The outputs depend on the inputs at the same communication point (a sampled controller's u);
+    otherwise they depend on no input (they come from the last step)."""
     sources: tuple[str, ...] = ()
     """C sources of the unit, relative to ``sources/`` (buildDescription.xml, FMI 2 SourceFiles)."""
 
@@ -138,6 +141,9 @@ def model_description(version: str, info: UnitInfo, variables: tuple[Variable, .
     head = [f"description={quoteattr(info.description)}", f"generationTool={quoteattr(info.generation_tool)}",
             f"generationDateAndTime={quoteattr(info.date)}", 'variableNamingConvention="structured"']
     outputs = [vr for vr, v in enumerate(variables) if v.causality == "output"]
+    inputs = [vr for vr, v in enumerate(variables) if v.causality == "input"] if info.feedthrough else []
+    depends3 = f'dependencies="{" ".join(str(vr) for vr in inputs)}"'
+    depends2 = f'dependencies="{" ".join(str(vr + 1) for vr in inputs)}"'
     variable_step = "false" if info.fixed_step else "true"
     experiment = (f'  <DefaultExperiment startTime="0.0" stopTime={quoteattr(_fmt(info.stop_time))} '
                   f"stepSize={quoteattr(_fmt(info.step_size))}/>")
@@ -156,7 +162,7 @@ def model_description(version: str, info: UnitInfo, variables: tuple[Variable, .
         for vr, v in enumerate(variables):
             lines.append(f"    <Float64 {_attrs(v, vr, version)}/>")
         lines += ["  </ModelVariables>", "  <ModelStructure>"]
-        lines += [f'    <Output valueReference="{vr}"/>' for vr in outputs]
+        lines += [f'    <Output valueReference="{vr}" {depends3}/>' for vr in outputs]
         lines += [f'    <InitialUnknown valueReference="{vr}"/>' for vr in outputs]
         lines += ["  </ModelStructure>", "</fmiModelDescription>", ""]
         return "\n".join(lines)
@@ -181,7 +187,7 @@ def model_description(version: str, info: UnitInfo, variables: tuple[Variable, .
                   "    </ScalarVariable>"]
     lines += ["  </ModelVariables>", "  <ModelStructure>"]
     if outputs:
-        lines += ["    <Outputs>", *(f'      <Unknown index="{vr + 1}"/>' for vr in outputs), "    </Outputs>",
+        lines += ["    <Outputs>", *(f'      <Unknown index="{vr + 1}" {depends2}/>' for vr in outputs), "    </Outputs>",
                   "    <InitialUnknowns>", *(f'      <Unknown index="{vr + 1}"/>' for vr in outputs),
                   "    </InitialUnknowns>"]
     lines += ["  </ModelStructure>", "</fmiModelDescription>", ""]

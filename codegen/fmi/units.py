@@ -145,7 +145,7 @@ def controller_sources(law: Any, parameters: RuntimeParameters, period: float, n
     token = content_token("controller", core, *extra.values(), repr(variables))
     info = UnitInfo(model_name=names.model_name, model_identifier=names.model_identifier,
                     description=names.description, generation_tool=names.generation_tool, step_size=float(period),
-                    fixed_step=True, stop_time=names.stop_time, token=token)
+                    fixed_step=True, stop_time=names.stop_time, token=token, feedthrough=True)
     return FmuSources(info=info, variables=tuple(variables), core=core, extra=extra, real=real)
 
 
