@@ -132,12 +132,12 @@ def controller_sources(law: Any, parameters: RuntimeParameters, period: float, n
                 field = name if size == 1 else f"{name}[{i}]"
                 read.append(f"  c->params.{field} = (casadi_real)v[{_first(variables, label)}];")
                 if vector == "p":
-                    pack.append(f"  c->s.p[{offset + i}] = c->params.{field};")
+                    pack.append(f"  s->p[{offset + i}] = c->params.{field};")
             offset += size
     values = {
         "MODEL": names.model_name, "PREFIX": prefix, "UPREFIX": prefix.upper(), "PERIOD": repr(float(period)),
         "START": start_table(tuple(variables)), "KIND": kind_table(tuple(variables)),
-        "READ_PARAMS": "\n".join(read) or "  (void)c;\n  (void)v;", "PACK_STEP": "\n".join(pack) or "  (void)c;",
+        "READ_PARAMS": "\n".join(read) or "  (void)c;\n  (void)v;", "PACK_STEP": "\n".join(pack) or "  (void)c;\n  (void)s;",
         **{f"VR_{name.upper()}": str(_first(variables, f"{name}[1]")) for name, _, _ in MEASUREMENTS},
         **{f"VR_{name.upper()}": str(_first(variables, f"{name}[1]")) for name, _, _ in CONTROLLER_OUTPUTS},
     }

@@ -1,0 +1,270 @@
+"""``rled fmu``: FMI 3.0/2.0 co-simulation units checked by a real FMI client (FMPy).
+
+Oracles: FMPy's validation of the description; ``rled simulate --sampled`` (the constant-folded
+loop, and the parametric loop with ``--load-mass``/``--set``) for the closed-loop unit; the law's
+CasADi function evaluated in Python, with explicit Euler on its controller state, for the
+controller unit.
+"""
+
+from __future__ import annotations
+
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+fmpy = pytest.importorskip("fmpy")
+from fmpy import extract, read_model_description  # noqa: E402
+from fmpy.fmi1 import FMICallException  # noqa: E402
+from fmpy.fmi2 import FMU2Slave  # noqa: E402
+from fmpy.fmi3 import FMU3Slave  # noqa: E402
+from fmpy.validation import validate_fmu  # noqa: E402
+
+import robot_models  # noqa: E402
+from robot_models.spatial import model_standard_parameters  # noqa: E402
+from studies.cli import main  # noqa: E402
+from studies.fmu import describe_parameter  # noqa: E402
+
+ROBOT = "two_link_benchmark"
+TS = 1e-3
+REL = 1e-12
+
+
+def _rled(*argv: str) -> int:
+    return main([*argv])
+
+
+@pytest.fixture(scope="module")
+def units(tmp_path_factory) -> dict[tuple[str, str], Path]:
+    """Every unit of the full law on the benchmark, built through the rled entry point."""
+    root = tmp_path_factory.mktemp("fmu")
+    out = {}
+    for unit in ("controller", "closed-loop"):
+        for fmi in ("3", "2"):
+            target = root / f"{unit}-{fmi}"
+            assert _rled("fmu", "--robot", ROBOT, "--law", "full", "--sampled", str(TS), "--unit", unit,
+                         "--fmi", fmi, "--out", str(target)) == 0
+            (path,) = target.glob("*.fmu")
+            out[unit, fmi] = path
+    return out
+
+
+@pytest.fixture(scope="module")
+def simulated(tmp_path_factory) -> dict[str, dict[str, np.ndarray]]:
+    """``rled simulate --sampled`` over 1 s: default numbers, --load-mass 30, --set R=2,1.8."""
+    root = tmp_path_factory.mktemp("sim")
+    runs = {"default": (), "load": ("--load-mass", "30"), "R": ("--set", "R=2.0,1.8")}
+    out = {}
+    for key, extra in runs.items():
+        target = root / key
+        assert _rled("simulate", "--robot", ROBOT, "--laws", "full", "--sampled", str(TS), "--horizon", "1",
+                     "--no-progress", "--out", str(target), *extra) == 0
+        data = np.load(target / "timeseries_full.npz")
+        out[key] = {k: data[k] for k in ("t", "x", "y")}
+    return out
+
+
+def test_units_are_valid_fmi_and_carry_their_sources(units):
+    for (unit, fmi), path in units.items():
+        assert validate_fmu(str(path)) == [], (unit, fmi)
+        md = read_model_description(str(path))
+        assert md.fmiVersion == ("3.0" if fmi == "3" else "2.0")
+        assert md.generationTool.startswith("rled ")
+        assert md.variableNamingConvention == "structured"
+        names = [v.name for v in md.modelVariables]
+        assert len(names) == len(set(names))
+        units_of = {v.name: v.unit if fmi == "3" else (v.declaredType.unit if v.declaredType else v.unit)
+                    for v in md.modelVariables}
+        assert units_of["q[1]"] == "rad" and units_of["I[2]"] == "A" and units_of["u[1]"] == "V"
+        members = zipfile.ZipFile(path).namelist()
+        folder = "x86_64-linux" if fmi == "3" else "linux64"
+        assert f"binaries/{folder}/{md.coSimulation.modelIdentifier}.so" in members
+        assert "sources/buildDescription.xml" in members and "modelDescription.xml" in members
+        fmpy.dump(str(path))  # prints; raises on a description it cannot read
+
+
+def _columns(result, name: str, n: int = 2) -> np.ndarray:
+    return np.stack([result[f"{name}[{i + 1}]"] for i in range(n)], axis=1)
+
+
+def _worst(actual: np.ndarray, expected: np.ndarray) -> float:
+    scale = np.max(np.abs(expected), axis=0)
+    scale[scale == 0] = 1.0
+    return float(np.max(np.abs(actual - expected) / scale))
+
+
+def _compare_closed_loop(result, run: dict[str, np.ndarray]) -> None:
+    np.testing.assert_allclose(result["time"], run["t"], rtol=0, atol=1e-12)
+    n = 2
+    x, y = run["x"], run["y"]
+    for name, expected in (("q", x[:, :n]), ("dq", x[:, n:2 * n]), ("I", x[:, 2 * n:3 * n]), ("u", y[:, :n]),
+                           ("e", x[:, :n] - y[:, 4 * n:5 * n])):
+        err = _worst(_columns(result, name), expected)
+        assert err <= REL, f"{name}: largest relative deviation {err:.3g} from rled simulate"
+
+
+@pytest.mark.parametrize("fmi", ["3", "2"])
+def test_closed_loop_unit_equals_rled_simulate_sampled(units, simulated, fmi):
+    result = fmpy.simulate_fmu(str(units["closed-loop", fmi]), stop_time=1.0, output_interval=TS)
+    _compare_closed_loop(result, simulated["default"])
+
+
+def test_closed_loop_parameters_act_as_load_mass_and_set(units, simulated):
+    path = str(units["closed-loop", "3"])
+    robot = robot_models.load_robot(ROBOT, load_mass=30.0)
+    pi = model_standard_parameters(robot.model)
+    load = {describe_parameter("pi", k + 1)[0]: float(v) for k, v in enumerate(pi)}
+    _compare_closed_loop(fmpy.simulate_fmu(path, stop_time=1.0, output_interval=TS, start_values=load),
+                         simulated["load"])
+    resistance = {"plant.R[1]": 2.0, "plant.R[2]": 1.8}
+    _compare_closed_loop(fmpy.simulate_fmu(path, stop_time=1.0, output_interval=TS, start_values=resistance),
+                         simulated["R"])
+
+
+class _Slave:
+    """FMPy's low-level co-simulation API over either version, addressed by variable name."""
+
+    def __init__(self, path: Path):
+        self.md = read_model_description(str(path))
+        self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
+        cls = FMU3Slave if self.md.fmiVersion.startswith("3") else FMU2Slave
+        self.fmu = cls(guid=self.md.guid, unzipDirectory=extract(str(path)),
+                       modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName="test")
+        self.v3 = cls is FMU3Slave
+        self.fmu.instantiate()
+        if not self.v3:
+            self.fmu.setupExperiment(startTime=0.0)
+        self.fmu.enterInitializationMode()
+
+    def set(self, values: dict[str, float]) -> None:
+        refs, vals = [self.vr[k] for k in values], [float(v) for v in values.values()]
+        (self.fmu.setFloat64 if self.v3 else self.fmu.setReal)(refs, vals)
+
+    def get(self, names: list[str]) -> np.ndarray:
+        refs = [self.vr[k] for k in names]
+        return np.array((self.fmu.getFloat64 if self.v3 else self.fmu.getReal)(refs))
+
+
+def _law_oracle(gains_changes: dict[str, float] | None = None):
+    """The runtime-gains law and its default p, p0 (what the unit's parameters default to)."""
+    from studies.fmu import fmu_scenario
+    from studies.generate import runtime_gains_law
+
+    robot = robot_models.load_robot(ROBOT)
+    dyn = robot_models.derive(robot)
+    scenario = fmu_scenario(robot, "full", TS, None)
+    law, parameters = runtime_gains_law(dyn, "full", scenario.gains)
+    values = dict(parameters.defaults)
+    values.update({k: (v,) for k, v in (gains_changes or {}).items()})
+    p = np.concatenate([values[name] for name, _ in parameters.step])
+    p0 = np.concatenate([values[name] for name, _ in parameters.initial])
+    return law, p, p0
+
+
+def _inputs(k: int) -> dict[str, np.ndarray]:
+    """A deterministic, varied input sequence (measurements and reference) at sample k."""
+    t = k * TS
+    return {"q": np.array([-0.5 + 0.3 * np.sin(3 * t), -1.2 + 0.2 * np.cos(2 * t)]),
+            "dq": np.array([0.9 * np.cos(3 * t), -0.4 * np.sin(2 * t)]),
+            "I": np.array([2.0 * np.sin(40 * t), -1.5 + np.cos(25 * t)]),
+            "qd": np.array([-0.4 + 0.1 * t, -1.1]), "dqd": np.array([0.1, 0.0]),
+            "ddqd": np.array([0.0, 0.05 * t]), "dddqd": np.array([0.0, 0.05])}
+
+
+def _named(values: dict[str, np.ndarray]) -> dict[str, float]:
+    return {f"{k}[{i + 1}]": float(x) for k, v in values.items() for i, x in enumerate(v)}
+
+
+@pytest.mark.parametrize("fmi", ["3", "2"])
+def test_controller_unit_is_the_law_sampled(units, fmi):
+    law, p, p0 = _law_oracle()
+    slave = _Slave(units["controller", fmi])
+    first = _inputs(0)
+    slave.set(_named(first))
+    slave.fmu.exitInitializationMode()
+    xc = np.array(law.initial_state_fn(first["q"], first["qd"], p, p0)).ravel()
+    for k in range(60):
+        values = _inputs(k)
+        slave.set(_named(values))
+        u = slave.get(["u[1]", "u[2]"])
+        out = law.step(**values, xc=xc, p=p)
+        expected = np.array(out["u"]).ravel()
+        np.testing.assert_allclose(u, expected, rtol=REL, atol=REL * np.max(np.abs(expected)))
+        slave.fmu.doStep(k * TS, TS)
+        xc = xc + TS * np.array(out["dxc"]).ravel()
+    slave.fmu.terminate()
+    slave.fmu.freeInstance()
+
+
+def test_controller_refuses_another_step_and_nan_keeps_state(units):
+    law, p, p0 = _law_oracle()
+    slave = _Slave(units["controller", "3"])
+    slave.set(_named(_inputs(0)))
+    slave.fmu.exitInitializationMode()
+    with pytest.raises(FMICallException):
+        slave.fmu.doStep(0.0, 2 * TS)  # not the sample period
+    slave.fmu.doStep(0.0, TS)
+    bad = _named(_inputs(1))
+    bad["I[2]"] = float("nan")
+    slave.set(bad)
+    with pytest.raises(FMICallException):
+        slave.fmu.doStep(TS, TS)
+    # the refused sample left the controller state as it was: the next samples are the oracle's
+    xc = np.array(law.initial_state_fn(_inputs(0)["q"], _inputs(0)["qd"], p, p0)).ravel()
+    xc = xc + TS * np.array(law.step(**_inputs(0), xc=xc, p=p)["dxc"]).ravel()
+    for k in (1, 2):
+        slave.set(_named(_inputs(k)))
+        out = law.step(**_inputs(k), xc=xc, p=p)
+        expected = np.array(out["u"]).ravel()
+        np.testing.assert_allclose(slave.get(["u[1]", "u[2]"]), expected, rtol=REL,
+                                   atol=REL * np.max(np.abs(expected)))
+        slave.fmu.doStep(k * TS, TS)
+        xc = xc + TS * np.array(out["dxc"]).ravel()
+
+
+def test_controller_gains_are_tunable(units):
+    law, p, p0 = _law_oracle({"kappa": 9.0})
+    slave = _Slave(units["controller", "3"])
+    slave.set(_named(_inputs(0)))
+    slave.fmu.exitInitializationMode()
+    slave.set({"gains.kappa": 9.0})  # tunable: set in step mode
+    out = law.step(**_inputs(0), xc=np.array(law.initial_state_fn(_inputs(0)["q"], _inputs(0)["qd"], p, p0)).ravel(),
+                   p=p)
+    expected = np.array(out["u"]).ravel()
+    np.testing.assert_allclose(slave.get(["u[1]", "u[2]"]), expected, rtol=REL, atol=REL * np.max(np.abs(expected)))
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--law", "no_such_law", "--sampled", "1e-3"], "unknown law"),
+    (["--law", "full", "--sampled", "1e-3", "--fmi", "4"], "--fmi 4"),
+    (["--law", "full"], "--sampled"),
+    (["--law", "full", "--sampled", "1e-3", "--unit", "closed-loop", "--real", "float"], "--real float"),
+])
+def test_bad_input_is_one_line_exit_2_nothing_written(tmp_path, capsys, argv, message):
+    out = tmp_path / "out"
+    assert _rled("fmu", "--robot", ROBOT, "--out", str(out), *argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and message in err[0], err
+    assert not out.exists() and list(tmp_path.iterdir()) == []
+
+
+def test_refuses_a_directory_rled_does_not_own(tmp_path, capsys):
+    out = tmp_path / "mine"
+    out.mkdir()
+    (out / "notes.txt").write_text("keep")
+    assert _rled("fmu", "--robot", ROBOT, "--law", "full", "--sampled", "1e-3", "--out", str(out)) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "not created by rled" in err[0]
+    assert sorted(p.name for p in out.iterdir()) == ["notes.txt"]
+
+
+def test_casadi_daebuilder_does_not_import_co_simulation_units(units, tmp_path):
+    """CasADi 3.8's FMU import reads model-exchange units only; recorded so a release that
+    imports co-simulation units is noticed (then test the units through it)."""
+    casadi = pytest.importorskip("casadi")
+    for fmi in ("3", "2"):
+        folder = tmp_path / fmi
+        zipfile.ZipFile(units["closed-loop", fmi]).extractall(folder)
+        with pytest.raises(RuntimeError, match="ModelExchange|dependencies"):
+            casadi.DaeBuilder("unit", str(folder))
