@@ -19,8 +19,8 @@ import casadi as ca
 import numpy as np
 
 import robot_models
-from codegen.fmi import FMI_VERSIONS, ClosedLoopSpec, FmuFile, UnitNames, closed_loop_sources, controller_sources
-from codegen.fmi import write_fmu
+from codegen.fmi import (FMI_VERSIONS, ClosedLoopSpec, FmuFile, FmuSources, UnitNames, closed_loop_sources,
+                         controller_sources, write_fmu)
 from codegen.simulator import simulator_sources
 from controllers import law_names
 from controllers.laws import law_spec
@@ -155,7 +155,8 @@ def build_fmu(robot_name: str, law: str, out_dir: str | Path, *, fmi: str = "3",
                      path=path)
 
 
-def _controller(dyn: robot_models.Dynamics, law: str, scenario: Scenario, real: str):
+def _controller(dyn: robot_models.Dynamics, law: str, scenario: Scenario, real: str) -> FmuSources:
+    """The controller unit's sources: the law with run-time gains, the scenario's sample period."""
     parametric, parameters = runtime_gains_law(dyn, law, scenario.gains)
     period = float(scenario.sample_dt)  # type: ignore[arg-type]
     names = _names(dyn.robot_name, law, "controller",
@@ -164,7 +165,9 @@ def _controller(dyn: robot_models.Dynamics, law: str, scenario: Scenario, real: 
     return controller_sources(parametric, parameters, period, names, real=real, describe=describe_parameter)
 
 
-def _closed_loop(dyn: robot_models.Dynamics, law: str, scenario: Scenario):
+def _closed_loop(dyn: robot_models.Dynamics, law: str, scenario: Scenario) -> FmuSources:
+    """The closed-loop unit's sources: the law's parametric compiled loop (built or loaded from the
+    cache, as ``rled simulate --set`` runs it) with its initial state and the scenario's run numbers."""
     from .parametric import ParametricSimulator
 
     sim = ParametricSimulator.build(scenario, law, dyn)

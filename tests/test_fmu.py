@@ -268,3 +268,42 @@ def test_casadi_daebuilder_does_not_import_co_simulation_units(units, tmp_path):
         zipfile.ZipFile(units["closed-loop", fmi]).extractall(folder)
         with pytest.raises(RuntimeError, match="ModelExchange|dependencies"):
             casadi.DaeBuilder("unit", str(folder))
+
+
+@pytest.mark.parametrize("extra, simulate_extra", [
+    ((), ()),  # continuous mode: exponential scheme, step-ahead sign (the folded loop)
+    (("--epsilon", "0.05"), ("--epsilon", "0.05", "--load-mass", "40")),  # adaptive scheme (the parametric loop)
+], ids=["continuous", "adaptive"])
+def test_closed_loop_unit_equals_rled_simulate_continuous(tmp_path, extra, simulate_extra):
+    """Without --sampled the unit runs the scenario's continuous scheme; the adaptive scheme's
+    substep and W matrix carry across communication steps as across the simulator's chunks.
+    (The adaptive run is compared with the parametric loop, --load-mass at the robot's default:
+    the folded loop's roundoff differs, which the step control turns into other substeps.)"""
+    assert _rled("fmu", "--robot", ROBOT, "--law", "full", "--unit", "closed-loop", "--out", str(tmp_path / "u"),
+                 *extra) == 0
+    assert _rled("simulate", "--robot", ROBOT, "--laws", "full", "--horizon", "1", "--no-progress",
+                 "--out", str(tmp_path / "s"), *simulate_extra) == 0
+    data = np.load(tmp_path / "s" / "timeseries_full.npz")
+    (path,) = (tmp_path / "u").glob("*.fmu")
+    result = fmpy.simulate_fmu(str(path), stop_time=1.0, output_interval=1e-3)
+    _compare_closed_loop(result, {k: data[k] for k in ("t", "x", "y")})
+
+
+def test_float_controller_unit_tracks_the_double_law(tmp_path):
+    """--real float: the same law in single precision, within float rounding of the double law."""
+    assert _rled("fmu", "--robot", ROBOT, "--law", "full", "--sampled", str(TS), "--real", "float",
+                 "--out", str(tmp_path / "f")) == 0
+    (path,) = (tmp_path / "f").glob("*.fmu")
+    assert validate_fmu(str(path)) == []
+    law, p, p0 = _law_oracle()
+    slave = _Slave(path)
+    slave.set(_named(_inputs(0)))
+    slave.fmu.exitInitializationMode()
+    xc = np.array(law.initial_state_fn(_inputs(0)["q"], _inputs(0)["qd"], p, p0)).ravel()
+    for k in range(20):
+        slave.set(_named(_inputs(k)))
+        out = law.step(**_inputs(k), xc=xc, p=p)
+        expected = np.array(out["u"]).ravel()
+        np.testing.assert_allclose(slave.get(["u[1]", "u[2]"]), expected, rtol=1e-4, atol=1e-4 * np.max(np.abs(expected)))
+        slave.fmu.doStep(k * TS, TS)
+        xc = xc + TS * np.array(out["dxc"]).ravel()

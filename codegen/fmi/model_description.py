@@ -85,6 +85,9 @@ class UnitInfo:
     stop_time: float
     token: str = field(default_factory=lambda: "{" + str(uuid.uuid4()) + "}")
     date: str = field(default_factory=lambda: datetime.now(timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ"))
+    internal_step: float | None = None
+    """The fixed step the unit integrates with inside a communication step [s] (FMI 3
+    ``fixedInternalStepSize``); None: the communication step itself."""
     feedthrough: bool = False
     """The outputs depend on the inputs at the same communication point (a sampled controller's u);
     otherwise they depend on no input (they come from the last step)."""
@@ -153,7 +156,7 @@ def model_description(version: str, info: UnitInfo, variables: tuple[Variable, .
                   f"instantiationToken={quoteattr(info.token)} " + " ".join(head) + ">",
                   f"  <CoSimulation modelIdentifier={quoteattr(info.model_identifier)} "
                   f"canHandleVariableCommunicationStepSize={quoteattr(variable_step)} "
-                  f'fixedInternalStepSize={quoteattr(_fmt(info.step_size))} '
+                  f'fixedInternalStepSize={quoteattr(_fmt(info.internal_step or info.step_size))} '
                   'canGetAndSetFMUState="false" canSerializeFMUState="false" '
                   'providesIntermediateUpdate="false" canReturnEarlyAfterIntermediateUpdate="false" '
                   'hasEventMode="false"/>']

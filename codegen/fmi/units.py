@@ -226,7 +226,8 @@ def closed_loop_sources(spec: ClosedLoopSpec, names: UnitNames, *, describe: Des
     token = content_token("closed-loop", core, *extra.values(), repr(variables))
     info = UnitInfo(model_name=names.model_name, model_identifier=names.model_identifier,
                     description=names.description, generation_tool=names.generation_tool,
-                    step_size=float(spec.step_size), fixed_step=False, stop_time=names.stop_time, token=token)
+                    step_size=float(spec.step_size), fixed_step=False, stop_time=names.stop_time, token=token,
+                    internal_step=float(spec.dt))
     return FmuSources(info=info, variables=tuple(variables), core=core, extra=extra, real="double")
 
 
