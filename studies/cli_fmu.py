@@ -12,10 +12,11 @@ def _cmd_fmu(args: argparse.Namespace) -> int:
 
     if not args.robot or not args.law or not args.out:
         raise ValueError("rled fmu needs --robot NAME --law LAW --out DIR")
-    _check(args.law, args.fmi, args.unit, args.real, args.sampled)  # before the robot is loaded
+    _check(args.law, args.fmi, args.unit, args.real, args.sampled, args.reference)  # before the robot is loaded
     robot = load_cli_robot(args)
     r = build_fmu(robot.name, args.law, args.out, fmi=args.fmi, unit=args.unit, real=args.real,
-                  sampled=args.sampled, epsilon=args.epsilon, horizon=args.horizon, force=args.force, robot=robot)
+                  sampled=args.sampled, epsilon=args.epsilon, horizon=args.horizon, force=args.force, robot=robot,
+                  reference=args.reference)
     echo(f"wrote {r.path} (FMI {'3.0' if r.fmu.version == '3' else '2.0'} co-simulation, {r.unit} unit of "
          f"{r.law} on {r.robot}, {r.fmu.variables} variables)")
     return 0
@@ -34,6 +35,9 @@ def register(sub: argparse._SubParsersAction, handlers: dict) -> None:
     p.add_argument("--sampled", type=float, default=None, metavar="TS",
                    help="sample period [s]: the controller unit's communication step; the closed-loop unit's "
                    "sampled mode (zero-order hold), as rled simulate --sampled")
+    p.add_argument("--reference", default="inputs",
+                   help="the controller unit's reference: inputs (qd, dqd, ddqd, dddqd; default) or builtin (the "
+                   "robot's default study's reference, evaluated in the unit at every sample; qd is then an output)")
     p.add_argument("--epsilon", type=float, default=None, help="boundary-layer width (Remark 4)")
     p.add_argument("--horizon", type=float, default=None, help="the description's default stop time [s]")
     p.add_argument("--force", action="store_true",

@@ -35,6 +35,10 @@ log = logging.getLogger(__name__)
 UNIT_KINDS = ("controller", "closed-loop")
 """What ``rled fmu --unit`` builds."""
 
+REFERENCE_SOURCES = ("inputs", "builtin")
+"""Where the controller unit's reference comes from (``rled fmu --reference``): its inputs, or the
+scenario's reference generator built into the unit."""
+
 _PI_FIELDS = (("m", "mass", "kg"), ("mc_x", "first moment m*c_x", "kg.m"), ("mc_y", "first moment m*c_y", "kg.m"),
               ("mc_z", "first moment m*c_z", "kg.m"), ("I_xx", "inertia I_xx about the joint frame", "kg.m2"),
               ("I_xy", "inertia I_xy about the joint frame", "kg.m2"),
@@ -94,7 +98,7 @@ def _names(robot: str, law: str, unit: str, description: str, stop: float) -> Un
                      generation_tool=f"rled {toolkit_version()}", stop_time=stop)
 
 
-def _check(law: str, fmi: str, unit: str, real: str, sampled: float | None) -> None:
+def _check(law: str, fmi: str, unit: str, real: str, sampled: float | None, reference: str = "inputs") -> None:
     if law not in law_names():
         raise ValueError(f"unknown law {law!r}; choose one of {', '.join(law_names())}")
     if fmi not in FMI_VERSIONS:
@@ -107,6 +111,11 @@ def _check(law: str, fmi: str, unit: str, real: str, sampled: float | None) -> N
         raise ValueError(f"--sampled {sampled}: the sample period must be a positive number of seconds")
     if unit == "controller" and sampled is None:
         raise ValueError("the controller unit needs its sample period: add --sampled TS (e.g. --sampled 1e-3)")
+    if reference not in REFERENCE_SOURCES:
+        raise ValueError(f"--reference {reference}: choose one of {', '.join(REFERENCE_SOURCES)}")
+    if unit == "closed-loop" and reference != "inputs":
+        raise ValueError("--reference is for the controller unit; the closed-loop unit always runs the scenario's "
+                         "reference (drop --reference)")
     if unit == "closed-loop" and real != "double":
         raise ValueError("--real float is for the controller unit; the closed-loop unit's simulator computes in "
                          "double (drop --real or use --unit controller)")
@@ -130,23 +139,26 @@ def fmu_scenario(robot: robot_models.RLEDRobot, law: str, sampled: float | None,
 def build_fmu(robot_name: str, law: str, out_dir: str | Path, *, fmi: str = "3", unit: str = "controller",
               real: str = "double", sampled: float | None = None, epsilon: float | None = None,
               horizon: float | None = None, force: bool = False, robot: robot_models.RLEDRobot | None = None,
-              command: str | None = None) -> FmuResult:
+              command: str | None = None, reference: str = "inputs") -> FmuResult:
     """Write the FMI ``fmi`` unit (``unit``: "controller" or "closed-loop") of ``law`` on the robot
     into the owned output directory ``out_dir`` (:mod:`studies.outputs`) as ``<id>.fmu``.
+    ``reference`` ("inputs" or "builtin"): the controller unit's reference is an input, or the
+    scenario's reference generator evaluated inside the unit.
 
     Every input is checked before anything is built; an error names the value and the fix.
     """
-    _check(law, fmi, unit, real, sampled)
+    _check(law, fmi, unit, real, sampled, reference)
     target = check_target(out_dir, force)
     robot = robot or robot_models.load_robot(robot_name)
     dyn = robot_models.derive(robot)
     scenario = fmu_scenario(robot, law, sampled, epsilon, horizon)
     command = command or (f"rled fmu --robot {robot.name} --law {law} --fmi {fmi} --unit {unit} --real {real}"
                           + (f" --sampled {sampled!r}" if sampled is not None else "")
-                          + (f" --epsilon {epsilon!r}" if epsilon is not None else ""))
+                          + (f" --epsilon {epsilon!r}" if epsilon is not None else "")
+                          + (f" --reference {reference}" if reference != "inputs" else ""))
     with owned_output(target, command, force) as staging:
         if unit == "controller":
-            sources = _controller(dyn, law, scenario, real)
+            sources = _controller(dyn, law, scenario, real, builtin_reference=reference == "builtin")
         else:
             sources = _closed_loop(dyn, law, scenario)
         written = write_fmu(sources, fmi, staging)
@@ -155,14 +167,18 @@ def build_fmu(robot_name: str, law: str, out_dir: str | Path, *, fmi: str = "3",
                      path=path)
 
 
-def _controller(dyn: robot_models.Dynamics, law: str, scenario: Scenario, real: str) -> FmuSources:
-    """The controller unit's sources: the law with run-time gains, the scenario's sample period."""
+def _controller(dyn: robot_models.Dynamics, law: str, scenario: Scenario, real: str,
+                builtin_reference: bool = False) -> FmuSources:
+    """The controller unit's sources: the law with run-time gains, the scenario's sample period
+    (and its reference generator when ``builtin_reference``)."""
     parametric, parameters = runtime_gains_law(dyn, law, scenario.gains)
     period = float(scenario.sample_dt)  # type: ignore[arg-type]
     names = _names(dyn.robot_name, law, "controller",
                    f"{law_spec(law).label}: the sampled controller of {dyn.robot_name} "
                    f"(period {period:g} s, gains at run time)", scenario.horizon)
-    return controller_sources(parametric, parameters, period, names, real=real, describe=describe_parameter)
+    reference = scenario.build_reference(dyn.n).function if builtin_reference else None
+    return controller_sources(parametric, parameters, period, names, real=real, describe=describe_parameter,
+                              reference=reference)
 
 
 def _closed_loop(dyn: robot_models.Dynamics, law: str, scenario: Scenario) -> FmuSources:
@@ -224,4 +240,4 @@ def parameter_values(parameters: ParameterSet, entries: tuple[tuple[str, int], .
     return out
 
 
-__all__ = ["UNIT_KINDS", "FmuResult", "build_fmu", "describe_parameter", "fmu_scenario", "parameter_values"]
+__all__ = ["REFERENCE_SOURCES", "UNIT_KINDS", "FmuResult", "build_fmu", "describe_parameter", "fmu_scenario", "parameter_values"]

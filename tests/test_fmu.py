@@ -240,6 +240,7 @@ def test_controller_gains_are_tunable(units):
     (["--law", "full", "--sampled", "1e-3", "--fmi", "4"], "--fmi 4"),
     (["--law", "full"], "--sampled"),
     (["--law", "full", "--sampled", "1e-3", "--unit", "closed-loop", "--real", "float"], "--real float"),
+    (["--law", "full", "--unit", "closed-loop", "--reference", "builtin"], "--reference"),
 ])
 def test_bad_input_is_one_line_exit_2_nothing_written(tmp_path, capsys, argv, message):
     out = tmp_path / "out"
@@ -305,5 +306,34 @@ def test_float_controller_unit_tracks_the_double_law(tmp_path):
         out = law.step(**_inputs(k), xc=xc, p=p)
         expected = np.array(out["u"]).ravel()
         np.testing.assert_allclose(slave.get(["u[1]", "u[2]"]), expected, rtol=1e-4, atol=1e-4 * np.max(np.abs(expected)))
+        slave.fmu.doStep(k * TS, TS)
+        xc = xc + TS * np.array(out["dxc"]).ravel()
+
+
+def test_builtin_reference_controller_is_the_law_on_the_scenario_reference(tmp_path):
+    """--reference builtin: the reference generator inside the unit is the scenario's reference."""
+    from studies.fmu import fmu_scenario
+
+    assert _rled("fmu", "--robot", ROBOT, "--law", "full", "--sampled", str(TS), "--reference", "builtin",
+                 "--out", str(tmp_path / "b")) == 0
+    (path,) = (tmp_path / "b").glob("*.fmu")
+    assert validate_fmu(str(path)) == []
+    reference = fmu_scenario(robot_models.load_robot(ROBOT), "full", TS, None).build_reference(2)
+    law, p, p0 = _law_oracle()
+    slave = _Slave(path)
+    assert "qd[1]" not in [v.name for v in slave.md.modelVariables if v.causality == "input"]
+    measured = {k: v for k, v in _inputs(0).items() if k in ("q", "dq", "I")}
+    slave.set(_named(measured))
+    slave.fmu.exitInitializationMode()
+    qd0 = reference(0.0)[0]
+    xc = np.array(law.initial_state_fn(measured["q"], qd0, p, p0)).ravel()
+    for k in range(30):
+        measured = {key: v for key, v in _inputs(k).items() if key in ("q", "dq", "I")}
+        slave.set(_named(measured))
+        qd, dqd, ddqd, dddqd = reference(k * TS)
+        out = law.step(**measured, qd=qd, dqd=dqd, ddqd=ddqd, dddqd=dddqd, xc=xc, p=p)
+        expected = np.array(out["u"]).ravel()
+        np.testing.assert_allclose(slave.get(["u[1]", "u[2]"]), expected, rtol=REL, atol=REL * np.max(np.abs(expected)))
+        np.testing.assert_allclose(slave.get(["qd[1]", "qd[2]"]), qd, rtol=REL)
         slave.fmu.doStep(k * TS, TS)
         xc = xc + TS * np.array(out["dxc"]).ravel()

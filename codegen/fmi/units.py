@@ -28,7 +28,7 @@ from typing import Any, Callable
 import casadi as ca
 
 from codegen.capi import RuntimeParameters, emit_capi, render
-from codegen.emit import postprocess
+from codegen.emit import emit, postprocess
 
 from .model_description import UnitInfo, Variable
 from .package import FmuSources, c_table, content_token, kind_table, start_table
@@ -108,21 +108,34 @@ class UnitNames:
 
 
 def controller_sources(law: Any, parameters: RuntimeParameters, period: float, names: UnitNames, *,
-                       real: str = "double", describe: Describe) -> FmuSources:
-    """The controller unit of ``law`` (a law with run-time parameters, as ``emit_capi`` takes it)."""
+                       real: str = "double", describe: Describe, reference: ca.Function | None = None) -> FmuSources:
+    """The controller unit of ``law`` (a law with run-time parameters, as ``emit_capi`` takes it).
+
+    ``reference``: a built-in reference generator ``t -> (qd, dqd, ddqd, dddqd)`` evaluated in the
+    unit at every communication point (then qd[i] is an output); None: the reference is an input.
+    """
     if not (isinstance(period, (int, float)) and math.isfinite(period) and period > 0):
         raise ValueError(f"the controller unit needs a sample period > 0 [s], got {period!r}")
     n = int(law.n)
-    variables = [_time(), *_vectors(MEASUREMENTS, n, "input", "continuous")]
+    measured = MEASUREMENTS[:3] if reference is not None else MEASUREMENTS
+    variables = [_time(), *_vectors(measured, n, "input", "continuous")]
     variables += _parameters(parameters.step, dict(parameters.defaults), "tunable", describe)
     variables += _parameters(parameters.initial, dict(parameters.defaults), "fixed", describe)
-    variables += _vectors(CONTROLLER_OUTPUTS, n, "output", "discrete")
+    outputs = CONTROLLER_OUTPUTS + ((("qd", "rad", "desired joint position {i} (built-in reference)"),)
+                                    if reference is not None else ())
+    variables += _vectors(outputs, n, "output", "discrete")
     prefix = names.model_identifier + "_law"
     extra: dict[str, str] = {}
     with tempfile.TemporaryDirectory(prefix="rled_fmu_capi_") as tmp:
         unit = emit_capi(law, tmp, real=real, prefix=prefix, parameters=parameters, dt=period)
         for path in (unit.header, unit.source, unit.unit.header, unit.unit.source):
             extra[path.name] = Path(path).read_text()
+        if reference is not None:
+            ref = emit({"reference": _reference_function(reference, n)}, tmp, prefix=f"{prefix}_ref", real=real,
+                       nonnull_io=True)
+            for path in (ref.header, ref.source):
+                extra[path.name] = Path(path).read_text()
+    ref_values = _reference_code(prefix, variables, ref if reference is not None else None)
     read, pack = [], []
     for vector, entries in (("p", parameters.step), ("p0", parameters.initial)):
         offset = 0
@@ -138,8 +151,9 @@ def controller_sources(law: Any, parameters: RuntimeParameters, period: float, n
         "MODEL": names.model_name, "PREFIX": prefix, "UPREFIX": prefix.upper(), "PERIOD": repr(float(period)),
         "START": start_table(tuple(variables)), "KIND": kind_table(tuple(variables)),
         "READ_PARAMS": "\n".join(read) or "  (void)c;\n  (void)v;", "PACK_STEP": "\n".join(pack) or "  (void)c;\n  (void)s;",
-        **{f"VR_{name.upper()}": str(_first(variables, f"{name}[1]")) for name, _, _ in MEASUREMENTS},
+        **{f"VR_{name.upper()}": str(_first(variables, f"{name}[1]")) for name, _, _ in measured},
         **{f"VR_{name.upper()}": str(_first(variables, f"{name}[1]")) for name, _, _ in CONTROLLER_OUTPUTS},
+        **ref_values,
     }
     core = render("fmu_controller_core.c.in", values)
     token = content_token("controller", core, *extra.values(), repr(variables))
@@ -147,6 +161,47 @@ def controller_sources(law: Any, parameters: RuntimeParameters, period: float, n
                     description=names.description, generation_tool=names.generation_tool, step_size=float(period),
                     fixed_step=True, stop_time=names.stop_time, token=token, feedthrough=True)
     return FmuSources(info=info, variables=tuple(variables), core=core, extra=extra, real=real)
+
+
+def _reference_function(reference: ca.Function, n: int) -> ca.Function:
+    """``reference`` as dense columns (t) -> (qd, dqd, ddqd, dddqd), checked."""
+    names = ("qd", "dqd", "ddqd", "dddqd")
+    if reference.n_in() != 1 or reference.numel_in(0) != 1 or reference.n_out() != 4 or any(
+            reference.numel_out(k) != n for k in range(4)):
+        raise ValueError(f"the reference must be t -> (qd, dqd, ddqd, dddqd) with {n} values each, got {reference}")
+    t = ca.SX.sym("t")
+    outs = reference(t)
+    return ca.Function("reference", [t], [ca.densify(ca.vec(o)) for o in outs], ["t"], list(names))
+
+
+def _reference_code(prefix: str, variables: list[Variable], ref: Any) -> dict[str, str]:
+    """The template fields of the reference: read from the inputs, or the built-in generator."""
+    if ref is None:
+        fields = ", ".join(f"{name}: v[{_first(variables, f'{name}[1]')}..]" for name, _, _ in MEASUREMENTS[3:])
+        lines = ["  int i;", "  (void)t;", "  (void)msg;", "  (void)len;",
+                 f"  for (i = 0; i < {prefix.upper()}_N; ++i) {{"]
+        lines += [f"    r->{name}[i] = (casadi_real)v[{_first(variables, f'{name}[1]')} + i];"
+                  for name, _, _ in MEASUREMENTS[3:]]
+        lines.append("  }")
+        return {"REF_INCLUDE": "", "REF_SOURCE": f"the inputs ({fields})", "REF_BODY": "\n".join(lines + ["  return 0;"]),
+                "REF_OUTPUT": ""}
+    f = ref.function("reference")
+    body = [
+        "  casadi_real time = (casadi_real)t;",
+        f"  const casadi_real* arg[{max(1, f.sz_arg)}];",
+        f"  casadi_real* res[{max(4, f.sz_res)}];",
+        f"  casadi_int iw[{max(1, f.sz_iw)}];",
+        f"  casadi_real w[{max(1, f.sz_w)}];",
+        "  (void)v;",
+        "  arg[0] = &time;",
+        "  res[0] = r->qd;", "  res[1] = r->dqd;", "  res[2] = r->ddqd;", "  res[3] = r->dddqd;",
+        f"  if ({f.name}(arg, res, iw, w, 0)) {{",
+        '    snprintf(msg, len, "the built-in reference failed at t=%.17g s", t);',
+        "    return 1;", "  }", "  return 0;",
+    ]
+    vr = _first(variables, "qd[1]")
+    return {"REF_INCLUDE": f'\n#include "{ref.header.name}"', "REF_SOURCE": f"the built-in generator {f.name}",
+            "REF_BODY": "\n".join(body), "REF_OUTPUT": f"\n    v[{vr} + i] = (double)r.qd[i];"}
 
 
 @dataclass(frozen=True)
