@@ -337,3 +337,23 @@ def test_builtin_reference_controller_is_the_law_on_the_scenario_reference(tmp_p
         np.testing.assert_allclose(slave.get(["qd[1]", "qd[2]"]), qd, rtol=REL)
         slave.fmu.doStep(k * TS, TS)
         xc = xc + TS * np.array(out["dxc"]).ravel()
+
+
+@pytest.mark.parametrize("unit, fmi", [("controller", "3"), ("closed-loop", "2")])
+def test_units_build_from_their_sources(units, tmp_path, unit, fmi):
+    """An importer on another platform builds the unit from sources/ (FMI 3: buildDescription.xml,
+    FMI 2: SourceFiles): FMPy's own build (cmake) compiles it and the result runs like ours."""
+    import shutil
+
+    if shutil.which("cmake") is None:
+        pytest.skip("cmake is not installed (FMPy builds sources with it)")
+    from fmpy.build import build_platform_binary
+
+    folder = tmp_path / "unit"
+    zipfile.ZipFile(units[unit, fmi]).extractall(folder)
+    shutil.rmtree(folder / "binaries")
+    build_platform_binary(folder)
+    name = "u[1]" if unit == "controller" else "q[1]"
+    ours = fmpy.simulate_fmu(str(units[unit, fmi]), stop_time=0.05, output_interval=TS)
+    theirs = fmpy.simulate_fmu(str(folder), stop_time=0.05, output_interval=TS)
+    np.testing.assert_allclose(theirs[name], ours[name], rtol=1e-9, atol=1e-12)
