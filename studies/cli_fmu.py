@@ -8,11 +8,11 @@ from .cli import add_robot_options, echo, load_cli_robot
 
 
 def _cmd_fmu(args: argparse.Namespace) -> int:
-    from .fmu import _check, build_fmu
+    from .fmu import build_fmu, check_request
 
     if not args.robot or not args.law or not args.out:
         raise ValueError("rled fmu needs --robot NAME --law LAW --out DIR")
-    _check(args.law, args.fmi, args.unit, args.real, args.sampled, args.reference)  # before the robot is loaded
+    check_request(args.law, args.fmi, args.unit, args.real, args.sampled, args.reference)  # before the robot is loaded
     robot = load_cli_robot(args)
     r = build_fmu(robot.name, args.law, args.out, fmi=args.fmi, unit=args.unit, real=args.real,
                   sampled=args.sampled, epsilon=args.epsilon, horizon=args.horizon, force=args.force, robot=robot,

@@ -11,6 +11,7 @@ two-link arm's ``load_mass``) and the initial plant state.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 from dataclasses import dataclass
 from pathlib import Path
@@ -98,7 +99,8 @@ def _names(robot: str, law: str, unit: str, description: str, stop: float) -> Un
                      generation_tool=f"rled {toolkit_version()}", stop_time=stop)
 
 
-def _check(law: str, fmi: str, unit: str, real: str, sampled: float | None, reference: str = "inputs") -> None:
+def check_request(law: str, fmi: str, unit: str, real: str, sampled: float | None, reference: str = "inputs") -> None:
+    """ValueError naming the value and the fix unless the request can be built (checked before any work)."""
     if law not in law_names():
         raise ValueError(f"unknown law {law!r}; choose one of {', '.join(law_names())}")
     if fmi not in FMI_VERSIONS:
@@ -147,7 +149,7 @@ def build_fmu(robot_name: str, law: str, out_dir: str | Path, *, fmi: str = "3",
 
     Every input is checked before anything is built; an error names the value and the fix.
     """
-    _check(law, fmi, unit, real, sampled, reference)
+    check_request(law, fmi, unit, real, sampled, reference)
     target = check_target(out_dir, force)
     robot = robot or robot_models.load_robot(robot_name)
     dyn = robot_models.derive(robot)
@@ -163,8 +165,7 @@ def build_fmu(robot_name: str, law: str, out_dir: str | Path, *, fmi: str = "3",
             sources = _closed_loop(dyn, law, scenario)
         written = write_fmu(sources, fmi, staging)
     path = target / written.path.name
-    return FmuResult(fmu=FmuFile(**{**written.__dict__, "path": path}), unit=unit, law=law, robot=robot.name,
-                     path=path)
+    return FmuResult(fmu=dataclasses.replace(written, path=path), unit=unit, law=law, robot=robot.name, path=path)
 
 
 def _controller(dyn: robot_models.Dynamics, law: str, scenario: Scenario, real: str,
@@ -240,4 +241,4 @@ def parameter_values(parameters: ParameterSet, entries: tuple[tuple[str, int], .
     return out
 
 
-__all__ = ["REFERENCE_SOURCES", "UNIT_KINDS", "FmuResult", "build_fmu", "describe_parameter", "fmu_scenario", "parameter_values"]
+__all__ = ["REFERENCE_SOURCES", "UNIT_KINDS", "FmuResult", "build_fmu", "check_request", "describe_parameter", "fmu_scenario", "parameter_values"]

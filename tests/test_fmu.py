@@ -112,9 +112,14 @@ def test_closed_loop_unit_equals_rled_simulate_sampled(units, simulated, fmi):
 
 def test_closed_loop_parameters_act_as_load_mass_and_set(units, simulated):
     path = str(units["closed-loop", "3"])
+    from controllers import Gains
+    from controllers.parametric import ParameterSet
+    from studies.fmu import parameter_values
+
     robot = robot_models.load_robot(ROBOT, load_mass=30.0)
     pi = model_standard_parameters(robot.model)
     load = {describe_parameter("pi", k + 1)[0]: float(v) for k, v in enumerate(pi)}
+    assert parameter_values(ParameterSet.of(robot_models.derive(robot), Gains.paper()), (("pi", pi.size),)) == load
     _compare_closed_loop(fmpy.simulate_fmu(path, stop_time=1.0, output_interval=TS, start_values=load),
                          simulated["load"])
     resistance = {"plant.R[1]": 2.0, "plant.R[2]": 1.8}
