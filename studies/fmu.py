@@ -210,7 +210,11 @@ def _closed_loop(dyn: robot_models.Dynamics, law: str, scenario: Scenario) -> Fm
     problem = sim.simulator.problem
     sample_every = 1
     if scenario.mode == "sampled":
-        sample_every = int(round(float(scenario.sample_dt) / dt))  # type: ignore[arg-type]
+        ratio = float(scenario.sample_dt) / dt  # type: ignore[arg-type]
+        sample_every = int(round(ratio))
+        if sample_every < 1 or abs(ratio - sample_every) > 1e-9 * ratio:
+            raise ValueError(f"--sampled {scenario.sample_dt:g} is not a whole number of the closed loop's step "
+                             f"dt={dt:g} s; give a multiple of dt")
     step = float(scenario.sample_dt) if scenario.mode == "sampled" else float(scenario.log_dt)
     spec = ClosedLoopSpec(
         n=n, layout=parametric.layout.entries, initial=parametric.initial.entries, defaults=defaults,
