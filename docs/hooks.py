@@ -52,6 +52,7 @@ def _table(parser: argparse.ArgumentParser) -> str:
             flags = f"`{action.metavar or action.dest}`"
         default = "" if action.default in (None, False, argparse.SUPPRESS, []) else f"`{action.default}`"
         text = (action.help or "").replace("|", "\\|").replace("\n", " ")
+        flags = flags.replace("|", "/")  # a pipe would split the table cell
         rows.append(f"| {flags} | {default} | {text} |")
     return "\n".join(rows)
 
