@@ -165,6 +165,7 @@ def build_fmu(robot_name: str, law: str, out_dir: str | Path, *, fmi: str = "3",
             sources = _closed_loop(dyn, law, scenario)
         written = write_fmu(sources, fmi, staging)
     path = target / written.path.name
+    log.info("%s unit of %s on %s: %s (FMI %s, %d variables)", unit, law, robot.name, path, fmi, written.variables)
     return FmuResult(fmu=dataclasses.replace(written, path=path), unit=unit, law=law, robot=robot.name, path=path)
 
 

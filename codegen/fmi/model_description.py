@@ -204,7 +204,7 @@ def build_description(info: UnitInfo, version: str) -> str:
     fmi = "3.0" if version == "3" else "2.0"
     return "\n".join([
         '<?xml version="1.0" encoding="UTF-8"?>',
-        f'<fmiBuildDescription fmiVersion="3.0">',
+        '<fmiBuildDescription fmiVersion="3.0">',
         f"  <!-- {info.model_identifier}: FMI {fmi} co-simulation; C99, link with the maths library (-lm); "
         "the FMI headers come from the importing tool -->",
         f"  <BuildConfiguration modelIdentifier={quoteattr(info.model_identifier)}>",

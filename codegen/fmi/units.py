@@ -19,7 +19,6 @@ Which numbers a parameter name stands for (its description and unit) is the call
 from __future__ import annotations
 
 import math
-import shutil
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
