@@ -25,8 +25,8 @@ import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from codegen.build import build
-from codegen.capi import render
+from ..build import build
+from ..capi import render
 
 from .api import unsupported_functions
 from .model_description import FMI_VERSIONS, UnitInfo, Variable, build_description, model_description
@@ -168,6 +168,6 @@ def write_fmu(sources: FmuSources, version: str, out_dir: Path | str, *, cache_d
 
 
 def _jobs() -> int:
-    from codegen.compiler import build_jobs
+    from ..compiler import build_jobs
 
     return build_jobs()

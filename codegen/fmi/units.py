@@ -26,8 +26,8 @@ from typing import Any, Callable
 
 import casadi as ca
 
-from codegen.capi import RuntimeParameters, emit_capi, render
-from codegen.emit import emit, postprocess
+from ..capi import RuntimeParameters, emit_capi, render
+from ..emit import emit, postprocess
 
 from .model_description import UnitInfo, Variable
 from .package import FmuSources, c_table, content_token, kind_table, start_table
