@@ -54,6 +54,7 @@ _EXTRA_COMMANDS: list[Callable[[argparse._SubParsersAction, dict[str, Command]],
 def _load_extra_commands() -> None:
     # Imported when the parser is built, so that `import rled.studies.cli` stays light.
     from . import codegen_cmd as cli_codegen
+    from . import fmu_cmd as cli_fmu
     from . import pil_cmd as cli_pil
     from . import reproduce_cmd as cli_reproduce
     from . import sweep_cmd as cli_sweep
@@ -65,6 +66,7 @@ def _load_extra_commands() -> None:
         cli_verify.register,
         cli_pil.register,
         cli_sweep.register,
+        cli_fmu.register,
     ):
         if register not in _EXTRA_COMMANDS:
             _EXTRA_COMMANDS.append(register)
