@@ -17,12 +17,12 @@ def _cmd_codegen(args: argparse.Namespace) -> int:
         if args.runtime_gains:
             raise ValueError("--all regenerates the committed constant-folded tree; --runtime-gains needs --robot, "
                              "--law and --out")
-        out = args.out or GENERATED_DIR
+        out = GENERATED_DIR if args.out is None else args.out
         results = generate_all(out, force=args.force)
         for r in results:
             echo(f"{r.unit.out_dir}: {r.law} ({r.real})")
         return 0
-    if not args.robot or not args.law or not args.out:
+    if not args.robot or not args.law or args.out is None:  # --out '' is refused by check_target
         raise ValueError("rled codegen needs --robot NAME --law LAW --out DIR (or --all)")
     if args.target:
         if args.runtime_gains:
@@ -43,10 +43,13 @@ def _cmd_codegen(args: argparse.Namespace) -> int:
 def _cmd_target(args: argparse.Namespace) -> int:
     import robot_models
 
+    from codegen.target import get_target
+
     from .outputs import check_target, owned_output
     from .scenario import default_scenario
     from .target import build_for_target
 
+    get_target(args.target).check_emulated(args.real_explicit or "float")  # before building, not in the emulator
     target = check_target(args.out, args.force)  # refused before the cross build, not after it
     robot = load_cli_robot(args)  # the robot, resolved once
     scenario = default_scenario(robot)

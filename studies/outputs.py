@@ -8,11 +8,15 @@ Every command that writes a directory goes through :func:`owned_output`::
 * The files are written into a temporary sibling of the target and moved into place only when
   complete; an exception or Ctrl-C discards the sibling and leaves the previous result untouched.
 * ``rled-manifest.json`` in the target lists the command, the toolkit's version and each file
-  with its SHA-256. A target holding such a manifest is the toolkit's: a new run replaces the
-  manifest's files (unchanged ones only, unless ``force``) and keeps every other file in place.
+  with its SHA-256 (:mod:`studies.manifest`: names confined to the target, the manifest's own
+  digest). A target holding such a manifest is the toolkit's: a new run replaces the manifest's
+  files that are still unchanged regular files inside the target (``force`` or not) and keeps
+  every other file in place.
 * A non-empty target without a manifest is refused (checked before any work starts), unless
-  ``force``; even then only files listed in a manifest are ever deleted, and a name clash with
-  a file the toolkit did not write is refused.
+  ``force``; even then only unchanged files listed in a manifest are ever deleted, and a name
+  clash with a file the toolkit did not write (or one the user changed) is refused.
+* ``--out`` that is a symlink to a directory is resolved once and the directory it names is the
+  target (the link stays); ``.``, ``..``, ``''`` and the working directory itself are refused.
 * Concurrent runs into one target serialise their final move on a lock of the parent directory:
   one complete result wins, none mixes.
 """
@@ -22,7 +26,6 @@ from __future__ import annotations
 import contextlib
 import errno
 import fcntl
-import json
 import logging
 import os
 import shutil
@@ -30,17 +33,15 @@ import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 
-from codegen.compiler import file_sha256
+from .manifest import MANIFEST_NAME, OutputDirError, build_manifest, owned_files, read_manifest, remove_owned
+from .manifest import write_manifest_file
 
 log = logging.getLogger(__name__)
 
-MANIFEST_NAME = "rled-manifest.json"
+__all__ = ["MANIFEST_NAME", "OutputDirError", "check_target", "owned_output", "read_manifest", "write_manifest"]
+
 _STAGING_TAG = ".rled-tmp-"
 _OLD_TAG = ".rled-old-"
-
-
-class OutputDirError(ValueError):
-    """An output directory cannot be written without losing files the toolkit did not write."""
 
 
 def toolkit_version() -> str:
@@ -53,29 +54,13 @@ def toolkit_version() -> str:
         return "unknown"
 
 
-def read_manifest(target: Path) -> dict | None:
-    """The manifest of ``target``, or None when there is none (a directory rled did not create)."""
-    path = Path(target) / MANIFEST_NAME
-    if not path.is_file():
-        return None
-    try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, ValueError) as exc:
-        raise OutputDirError(
-            f"{path} is unreadable ({exc}); move the directory {target} away or repair the manifest"
-        ) from exc
-    if not isinstance(data, dict) or not isinstance(data.get("files"), dict):
-        raise OutputDirError(f"{path} is not an rled manifest (no 'files' object); move {target} away")
-    return data
-
-
 def check_target(target: str | Path, force: bool = False) -> Path:
     """Raise :class:`OutputDirError` unless ``target`` may receive a new result; return it.
 
     Called before any work so that a refusal costs nothing: the target must be absent, empty,
     or hold an rled manifest (or ``force``), and its parent must be a writable directory.
     """
-    target = Path(target)
+    target = _resolved_target(target)
     if target.exists() and not target.is_dir():
         raise OutputDirError(f"output {target} exists and is not a directory; give a directory path")
     parent = target.parent if str(target.parent) else Path(".")
@@ -123,14 +108,28 @@ def owned_output(target: str | Path, command: str, force: bool = False) -> Itera
 
 def write_manifest(directory: Path, command: str) -> Path:
     """Write ``rled-manifest.json`` listing every file under ``directory`` with its SHA-256."""
-    files = {
-        p.relative_to(directory).as_posix(): file_sha256(p)
-        for p in sorted(directory.rglob("*"))
-        if p.is_file() and p.name != MANIFEST_NAME
-    }
-    manifest = {"tool": "rled", "command": command, "version": toolkit_version(), "files": files}
-    path = directory / MANIFEST_NAME
-    path.write_text(json.dumps(manifest, indent=2, sort_keys=True) + "\n", encoding="utf-8")
+    return write_manifest_file(directory, build_manifest(directory, command, toolkit_version()))
+
+
+def _resolved_target(target: str | Path) -> Path:
+    """``target`` as the directory to write: a symlink resolved once to the directory it names;
+    the current directory, its parents and an empty name refused (they cannot be moved aside)."""
+    raw = str(target)
+    path = Path(target)
+    if not raw.strip() or path.name in ("", ".", ".."):
+        raise OutputDirError(f"output directory {raw!r} is not a directory rled can own (the current directory, "
+                             "a parent or the root); give a new subdirectory, e.g. --out rled-out")  # fmt: skip
+    if path.is_symlink():
+        resolved = Path(os.path.realpath(path))
+        if not resolved.is_dir():
+            raise OutputDirError(f"output {path} is a symlink to {resolved}, which is not an existing directory; "
+                                 "create that directory or give another --out")  # fmt: skip
+        log.info("output %s is a symlink: writing into the directory it names, %s", path, resolved)
+        path = resolved
+    real, cwd = os.path.realpath(path), os.path.realpath(os.getcwd())
+    if os.path.commonpath([real, cwd]) == real:
+        raise OutputDirError(f"output directory {raw} is the working directory or holds it; rled moves its output "
+                             "directory aside when it replaces it: give a subdirectory, e.g. --out rled-out")  # fmt: skip
     return path
 
 
@@ -150,8 +149,8 @@ def _commit(staging: Path, target: Path, force: bool) -> None:
     if not target.exists():
         os.rename(staging, target)
         return
-    if not target.is_dir():
-        raise OutputDirError(f"output {target} appeared as a file during the run; nothing was written")
+    if target.is_symlink() or not target.is_dir():
+        raise OutputDirError(f"output {target} appeared as a file or symlink during the run; nothing was written")
     manifest = read_manifest(target)
     if manifest is None and not any(target.iterdir()):
         target.rmdir()
@@ -162,9 +161,9 @@ def _commit(staging: Path, target: Path, force: bool) -> None:
             f"output directory {target} was filled by something else during the run (no {MANIFEST_NAME}); "
             "nothing was written"
         )
-    owned = _owned_files(target, manifest, force)
+    owned = owned_files(target, manifest)
     new_files = {p.relative_to(staging).as_posix() for p in staging.rglob("*") if p.is_file()}
-    kept = _foreign_entries(target, owned)
+    kept = _foreign_entries(target, set(owned))
     clashes = sorted(rel for rel in kept if rel in new_files or any(f.startswith(rel + "/") for f in new_files))
     if clashes:
         raise OutputDirError(
@@ -189,20 +188,6 @@ def _commit(staging: Path, target: Path, force: bool) -> None:
             os.rename(old, target)
         raise
     _remove_owned(old, owned)
-
-
-def _owned_files(target: Path, manifest: dict | None, force: bool) -> set[str]:
-    """Files of ``target`` that the manifest lists; unless ``force``, only those still unchanged."""
-    owned = {MANIFEST_NAME} if manifest is not None else set()
-    for rel, digest in (manifest or {}).get("files", {}).items():
-        path = target / rel
-        if not path.is_file() or path.is_symlink():
-            continue
-        if force or file_sha256(path) == digest:
-            owned.add(rel)
-        else:
-            log.warning("%s was changed since rled wrote it; it is kept", path)
-    return owned
 
 
 def _foreign_entries(target: Path, owned: set[str]) -> list[str]:
@@ -230,11 +215,10 @@ def _ancestors(rel: str) -> list[str]:
     return ["/".join(parts[: i + 1]) for i in range(len(parts))]
 
 
-def _remove_owned(old: Path, owned: set[str]) -> None:
-    """Delete the previous result: only the owned files, then the directories they leave empty."""
-    for rel in owned:
-        with contextlib.suppress(FileNotFoundError):
-            (old / rel).unlink()
+def _remove_owned(old: Path, owned: dict[str, str]) -> None:
+    """Delete the previous result: only the owned files (checked again), then the directories they
+    leave empty."""
+    remove_owned(old, owned)
     for directory in sorted((p for p in old.rglob("*") if p.is_dir()), key=lambda p: len(p.parts), reverse=True):
         with contextlib.suppress(OSError):
             directory.rmdir()

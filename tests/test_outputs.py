@@ -100,13 +100,15 @@ def test_rerun_replaces_its_own_files_only(tmp_path):
     assert (out / "notes.txt").read_text() == "my notes\n"
     manifest = json.loads((out / MANIFEST_NAME).read_text())
     assert set(manifest["files"]) == {p.name for p in out.iterdir()} - {MANIFEST_NAME, "notes.txt"}
-    # A result the user edited is theirs now: refused without --force, replaced with it.
+    # A result the user edited is theirs now: refused with or without --force (issue 23, defect 4).
     (out / "metrics.json").write_text('{"edited": true}\n')
     before = snapshot(tmp_path)
+    for extra in ((), ("--force",)):
+        proc = _rled("reproduce", *common, "--laws", "full", *extra)
+        assert proc.returncode == 2 and "metrics.json" in proc.stderr, proc.stderr
+        assert snapshot(tmp_path) == before
+    (out / "metrics.json").unlink()  # moved away by the user: the rerun goes through
     proc = _rled("reproduce", *common, "--laws", "full")
-    assert proc.returncode == 2 and "metrics.json" in proc.stderr, proc.stderr
-    assert snapshot(tmp_path) == before
-    proc = _rled("reproduce", *common, "--laws", "full", "--force")
     assert proc.returncode == 0, proc.stderr
     assert "edited" not in (out / "metrics.json").read_text()
     assert (out / "notes.txt").read_text() == "my notes\n"
