@@ -2,17 +2,22 @@
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
+import itertools
 import json
 import logging
 import os
 import shutil
+import stat
 import subprocess
 import tempfile
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Sequence, TypeVar
+
+from . import cache_trust
 
 T = TypeVar("T")
 
@@ -186,20 +191,24 @@ def build_shared(
             digest.update(header.read_bytes())
     source_hash = digest.hexdigest()
     key = source_hash[:20]
-    out_dir = (cache_dir or cache_root()) / f"{name}-{key}"
+    root = cache_dir or cache_root()
+    out_dir = root / f"{name}-{key}"
     library = out_dir / f"lib{name}.so"
     record = {"name": name, "source_sha256": source_hash, "compiler": compiler,
               "flags": all_flags, "libraries": list(libraries)}  # fmt: skip
     if fresh:
         _remove_entry(library)
-    elif library.exists() or (out_dir / RECORD_NAME).exists():
-        damage = verify_cached(library, record)
+    elif os.path.lexists(out_dir):
+        damage = verify_cached(library, record, root)
         if damage is None:
             log.debug("build cache hit for %s (%s)", name, key)
             return BuildResult(library=library, cached=True, key=key)
-        log.warning("cached build %s is damaged (%s); removing it and rebuilding", library, damage)
+        log.warning("cached build %s is damaged or not trusted (%s); removing it and rebuilding", library, damage)
         _remove_entry(library)
     out_dir.mkdir(parents=True, exist_ok=True)
+    marker = out_dir / cache_trust.MARKER_SOURCE  # the source hash inside the library (codegen.cache_trust)
+    write_atomic(marker, cache_trust.marker_source(source_hash))
+    source_paths = [*source_paths, marker]
     tmp = out_dir / f".lib{name}.{os.getpid()}.so"
     includes = [f"-I{inc}" for inc in include_dirs]
     if jobs > 1 and len(source_paths) > 1:
@@ -213,6 +222,7 @@ def build_shared(
                *[f"-l{lib}" for lib in libraries]]  # fmt: skip
         _run_compiler(cmd, ", ".join(p.name for p in source_paths))
     record["binary_sha256"] = file_sha256(tmp)
+    record = cache_trust.sign(record, root)
     # The record goes in first: a reader that finds the library finds its record too.
     write_atomic(out_dir / RECORD_NAME, json.dumps(record, indent=2) + "\n")
     os.replace(tmp, library)  # atomic, so a concurrent build never sees half a library
@@ -234,20 +244,29 @@ def _compile_parallel(compiler: str, flags: Sequence[str], includes: Sequence[st
     return objects
 
 
-def verify_cached(library: Path, expected: dict) -> str | None:
+def verify_cached(library: Path, expected: dict, cache_dir: Path | None = None) -> str | None:
     """What is wrong with the cached ``library`` against its record and ``expected``, or None.
 
     ``expected`` holds the source hash, compiler, flags and libraries of the build asked for;
-    the record beside the library must match them, and the library's bytes must hash to the
-    recorded ``binary_sha256`` (which catches truncation, flipped bytes and a foreign library).
+    the record beside the library must match them and be signed with this user's key
+    (:mod:`codegen.cache_trust`), the library's bytes must hash to the recorded
+    ``binary_sha256`` (truncation, flipped bytes, a foreign library), and the library must carry
+    the expected source hash inside itself. Nothing is loaded: a library is opened only after
+    this returns None. ``cache_dir``: the cache the entry belongs to (the key must lie outside).
     """
     record_path = library.parent / RECORD_NAME
-    if not library.is_file():
-        return "the library is missing"
+    for path, what in ((library.parent, "entry"), (library, "library"), (record_path, RECORD_NAME)):
+        try:
+            mode = os.lstat(path).st_mode
+        except FileNotFoundError:
+            return f"the {what} is missing" if what != RECORD_NAME else f"no {RECORD_NAME} beside it"
+        except OSError as exc:
+            return f"the {what} cannot be read ({exc.strerror})"
+        wanted = stat.S_ISDIR if what == "entry" else stat.S_ISREG
+        if not wanted(mode):
+            return f"the {what} {path.name} is not a {'directory' if what == 'entry' else 'regular file'}"
     try:
         record = json.loads(record_path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        return f"no {RECORD_NAME} beside it"
     except (OSError, ValueError) as exc:
         return f"unreadable {RECORD_NAME}: {exc}"
     if not isinstance(record, dict):
@@ -255,19 +274,27 @@ def verify_cached(library: Path, expected: dict) -> str | None:
     for field, value in expected.items():
         if record.get(field) != value:
             return f"recorded {field} {record.get(field)!r} differs from {value!r}"
+    if not cache_trust.signed(record, cache_dir or library.parent.parent):
+        return (f"{RECORD_NAME} is not signed with this user's cache key ({cache_trust.key_path()}): written or "
+                "edited by someone else")
     actual = file_sha256(library)
     if record.get("binary_sha256") != actual:
         return f"binary sha256 {actual[:16]}... differs from the recorded {str(record.get('binary_sha256'))[:16]}..."
+    embedded = cache_trust.embedded_source_hash(library)
+    if embedded != record.get("source_sha256"):
+        return (f"the library carries source hash {str(embedded)[:16]}..., not the recorded "
+                f"{str(record.get('source_sha256'))[:16]}...: it was built from other sources")
     return None
 
 
 def load_verified(built: BuildResult, open_library: Callable[[Path], T], rebuild: Callable[[], BuildResult]) -> tuple[BuildResult, T]:
     """``open_library(built.library)``; a cached library that fails to open is discarded and rebuilt once.
 
-    The hash check of :func:`verify_cached` catches damage, not a library that is intact but
-    unusable here (e.g. copied from another machine with its record); the loader is the last
-    judge. ``rebuild`` compiles afresh (``build_shared(..., fresh=True)``); a fresh library that
-    still fails raises the loader's error.
+    The checks of :func:`verify_cached` catch damage and foreign entries, not a library that is
+    intact but unusable here (e.g. built on another machine); the loader is the last judge.
+    ``rebuild`` compiles afresh (``build_shared(..., fresh=True)``); the fresh library is opened
+    through a new name (the loader would otherwise hand back the refused library it already
+    mapped under the old one), and a fresh library that still fails raises the loader's error.
     """
     try:
         return built, open_library(built.library)
@@ -276,15 +303,32 @@ def load_verified(built: BuildResult, open_library: Callable[[Path], T], rebuild
             raise
         log.warning("cached build %s does not load (%s); removing it and rebuilding", built.library, exc)
     built = rebuild()
-    return built, open_library(built.library)
+    alias = built.library.with_name(f".{built.library.stem}.reload-{os.getpid()}-{next(_RELOADS)}.so")
+    try:
+        os.link(built.library, alias)
+    except OSError:
+        shutil.copyfile(built.library, alias)
+    try:
+        return built, open_library(alias)
+    finally:
+        alias.unlink(missing_ok=True)  # the mapping stays; the name is not needed after the open
+
+
+_RELOADS = itertools.count()
 
 
 def _remove_entry(library: Path) -> None:
-    for path in (library, library.parent / RECORD_NAME):
-        try:
-            path.unlink()
-        except FileNotFoundError:
-            pass
+    """Remove a cache entry's library and record, whatever kind of file each has become."""
+    entry = library.parent
+    if os.path.lexists(entry) and not (entry.is_dir() and not entry.is_symlink()):
+        entry.unlink()
+        return
+    for path in (library, entry / RECORD_NAME):
+        if path.is_dir() and not path.is_symlink():
+            shutil.rmtree(path, ignore_errors=True)
+        else:
+            with contextlib.suppress(FileNotFoundError):
+                path.unlink()
 
 
 def file_sha256(path: Path) -> str:

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 import robot_models
-from codegen.target import Emulator, build_elf, emit_firmware, report_table, resource_report
+from codegen.target import Emulator, build_elf, emit_firmware, get_target, report_table, resource_report
 from codegen.target.report import measure_steps, write_report
 from controllers import build_law
 
@@ -53,6 +53,7 @@ def build_for_target(robot_name: str, law_name: str, target: str, out_dir: str |
 
     ``dynamics``: the robot, already derived (derived here from ``robot_name`` when omitted).
     """
+    get_target(target).check_emulated(real)  # refused before the build (the emulator measures the image)
     dyn = dynamics or robot_models.derive(robot_models.load_robot(robot_name))
     gains = scenario.gains
     law = build_law(law_name, dyn, gains)

@@ -163,34 +163,51 @@ LOADER_SCRIPT = SCRIPT.replace("from codegen import build, emit, load", "from co
 )
 
 
-def test_intact_but_unloadable_cached_library_is_removed_and_rebuilt_once(tmp_path):
-    """A library whose record matches its bytes (so the hash check passes) but that the loader
-    refuses, as one copied with its record from another machine would be: rebuilt, not trusted."""
+@pytest.mark.parametrize("kind", ["junk", "loadable-foreign-elf"])
+def test_intact_but_unloadable_cached_library_is_removed_and_rebuilt_once(tmp_path, kind):
+    """A library that passes every check (its record signed with this user's key, the source hash
+    it carries the right one: only someone holding the key can make one) but that the loader
+    refuses: rebuilt, and the same process then loads the rebuilt library (issue 23, defect 7:
+    the loader must not hand back the refused library it already mapped under that name)."""
     import hashlib
+
+    from codegen import cache_trust
 
     assert "build_and_load" in LOADER_SCRIPT and "functions[" in LOADER_SCRIPT
     cache = tmp_path / "cache"
 
-    def run() -> tuple[subprocess.CompletedProcess, dict | None]:
-        proc = subprocess.run([sys.executable, "-c", LOADER_SCRIPT, "sin", str(tmp_path / "sin"), str(cache)],
+    def run(which: str = "sin", where: Path = cache) -> tuple[subprocess.CompletedProcess, dict | None]:
+        proc = subprocess.run([sys.executable, "-c", LOADER_SCRIPT, which, str(tmp_path / which), str(where)],
                               capture_output=True, text=True, timeout=300)  # fmt: skip
         return proc, (json.loads(proc.stdout.strip().splitlines()[-1]) if proc.returncode == 0 else None)
 
     proc, first = run()
     assert proc.returncode == 0, proc.stderr
     lib = Path(first["library"])
-    junk = np.random.default_rng(1).integers(0, 256, 20000, dtype=np.uint8).tobytes()
-    lib.write_bytes(junk)
     record_path = lib.parent / "rled-build.json"
     record = json.loads(record_path.read_text())
-    record["binary_sha256"] = hashlib.sha256(junk).hexdigest()  # a consistent record: verify passes
-    record_path.write_text(json.dumps(record))
+    if kind == "junk":
+        body = np.random.default_rng(1).integers(0, 256, 20000, dtype=np.uint8).tobytes()
+    else:  # a valid shared library without the unit's symbols (K03: libm): dlopen succeeds, then the check fails
+        import ctypes.util
+
+        libm = ctypes.util.find_library("m")
+        assert libm, "no libm on this system"
+        proc_maps = subprocess.run([sys.executable, "-c", f"import ctypes;ctypes.CDLL({libm!r});"
+                                    "print([l.split()[-1] for l in open('/proc/self/maps') if 'libm' in l][0])"],
+                                   capture_output=True, text=True, timeout=60)  # fmt: skip
+        body = Path(proc_maps.stdout.strip()).read_bytes()
+    forged = body + cache_trust.MARKER + record["source_sha256"].encode()
+    lib.write_bytes(forged)
+    record["binary_sha256"] = hashlib.sha256(forged).hexdigest()
+    record_path.write_text(json.dumps(cache_trust.sign(record)))  # every check passes
 
     proc, again = run()
     assert proc.returncode == 0, f"exit {proc.returncode}: {proc.stderr}"
     assert again["value"] == pytest.approx(EXPECTED["sin"], rel=1e-12)
     assert again["cached"] is False and "does not load" in proc.stderr and lib.name in proc.stderr
-    assert lib.read_bytes() != junk
+    assert lib.read_bytes() != forged
+    assert not list(lib.parent.glob(".*reload-*")), "the reload alias was left behind"
     proc, third = run()
     assert proc.returncode == 0 and third["cached"] is True and "does not load" not in proc.stderr
 

@@ -10,6 +10,7 @@ holds a double-precision helper (``__aeabi_d*``) or a double libm function
 from __future__ import annotations
 
 import logging
+import os
 import re
 import shutil
 import subprocess
@@ -76,11 +77,11 @@ def _run(cmd: list[str], what: str, cwd: Path) -> None:
 def build_elf(fw: Firmware) -> ElfBuild:
     """Compile and link ``fw`` into ``<out>/<elf_name>``; audit it (see the module docstring)."""
     gcc = find_cross_tool("gcc")
-    out = fw.out_dir
+    out = Path(os.path.abspath(fw.out_dir))  # the tools run in build/: every path they get is absolute
     build_dir = out / "build"
     build_dir.mkdir(exist_ok=True)
     objects = []
-    for src in fw.sources:
+    for src in (Path(os.path.abspath(s)) for s in fw.sources):
         obj = build_dir / f"{src.stem}.o"
         cmd = [gcc, *fw.cflags, "-fstack-usage", "-fcallgraph-info=su", f"-I{out}", "-c", str(src),
                "-o", str(obj)]  # fmt: skip
@@ -108,17 +109,26 @@ def build_elf(fw: Firmware) -> ElfBuild:
                     stack_static=static_stack(build_dir))  # fmt: skip
 
 
+def _tool_output(tool: str, *args: str) -> str:
+    """stdout of ``arm-none-eabi-<tool> args``; CompilationError naming the tool when it fails."""
+    cmd = [find_cross_tool(tool), *args]
+    proc = subprocess.run(cmd, capture_output=True, text=True)
+    if proc.returncode != 0:
+        detail = " ".join((proc.stderr or proc.stdout).split())[:300] or "no diagnostics printed"
+        raise CompilationError(f"{cmd[0]} failed on {Path(args[-1]).name} (exit {proc.returncode}): {detail}; the "
+                               f"cross toolchain looks broken: reinstall it ({INSTALL_HINT})")  # fmt: skip
+    return proc.stdout
+
+
 def undefined_symbols(obj: Path) -> set[str]:
     """Symbols an object file references but does not define (``nm -u``)."""
-    proc = subprocess.run([find_cross_tool("nm"), "-u", str(obj)], capture_output=True, text=True, check=True)
-    return {line.split()[-1] for line in proc.stdout.splitlines() if line.strip()}
+    return {line.split()[-1] for line in _tool_output("nm", "-u", str(obj)).splitlines() if line.strip()}
 
 
 def read_symbols(elf: Path) -> dict[str, tuple[int, int, str]]:
     """Defined symbols of ``elf`` with address, size and type, from ``nm -S``."""
-    proc = subprocess.run([find_cross_tool("nm"), "-S", str(elf)], capture_output=True, text=True, check=True)
     symbols: dict[str, tuple[int, int, str]] = {}
-    for line in proc.stdout.splitlines():
+    for line in _tool_output("nm", "-S", str(elf)).splitlines():
         parts = line.split()
         if len(parts) == 4:
             symbols[parts[3]] = (int(parts[0], 16), int(parts[1], 16), parts[2])
@@ -129,9 +139,8 @@ def read_symbols(elf: Path) -> dict[str, tuple[int, int, str]]:
 
 def read_sections(elf: Path) -> dict[str, int]:
     """Allocated section sizes of ``elf`` (``size -A``)."""
-    proc = subprocess.run([find_cross_tool("size"), "-A", str(elf)], capture_output=True, text=True, check=True)
     sizes = {}
-    for line in proc.stdout.splitlines():
+    for line in _tool_output("size", "-A", str(elf)).splitlines():
         parts = line.split()
         if len(parts) == 3 and parts[0].startswith(".") and parts[1].isdigit():
             sizes[parts[0]] = int(parts[1])

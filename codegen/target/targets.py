@@ -30,6 +30,9 @@ class Target:
     fpu_float: str | None = None
     """FPU of float images when it differs (the M7's single-precision configuration: its libm
     is then float code throughout, and the image runs on either M7 variant)."""
+    emulated_reals: tuple[str, ...] | None = None
+    """``casadi_real`` types the instruction-level emulator runs, when fewer than ``reals``
+    (Unicorn's Cortex-M7 model faults on the FPv5 double-precision instructions)."""
 
     def machine_flags(self, real: str) -> tuple[str, ...]:
         """-mcpu/-mfpu/-mfloat-abi flags (hard-float ABI: floats travel in FPU registers)."""
@@ -45,12 +48,24 @@ class Target:
             )
         return real
 
+    def check_emulated(self, real: str) -> str:
+        """``real`` if the emulator runs this target's image in it (after :meth:`check_real`)."""
+        self.check_real(real)
+        if self.emulated_reals is not None and real not in self.emulated_reals:
+            raise ValueError(
+                f"target {self.name} with --real {real}: the emulator's {self.name} model has no {real}-precision "
+                f"FPU (it faults on those instructions), so the image cannot be measured; use --real "
+                f"{self.emulated_reals[0]}, or emit the sources without --target (rled codegen --real {real})"
+            )
+        return real
+
 
 TARGETS: dict[str, Target] = {
     "cortex-m4f": Target("cortex-m4f", "cortex-m4", "fpv4-sp-d16", ("float",), "UC_CPU_ARM_CORTEX_M4"),
     "cortex-m7": Target(
         "cortex-m7", "cortex-m7", "fpv5-d16", ("float", "double"), "UC_CPU_ARM_CORTEX_M7",
         ram_kb=256, clock_hz=216e6, double_fpu=True, fpu_float="fpv5-sp-d16",
+        emulated_reals=("float",),
     ),  # fmt: skip
 }
 

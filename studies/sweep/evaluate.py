@@ -25,6 +25,7 @@ import hashlib
 import json
 import logging
 import math
+import os
 import time
 from dataclasses import dataclass
 from typing import Mapping, Sequence
@@ -32,7 +33,8 @@ from typing import Mapping, Sequence
 import numpy as np
 
 import robot_models
-from codegen.compiler import RECORD_NAME, cache_root, verify_cached, write_atomic
+from codegen import cache_trust
+from codegen.compiler import RECORD_NAME, cache_root, file_sha256, verify_cached, write_atomic
 from codegen.simulator import SimulationDiverged, SimulationError
 from controllers import Reference
 from controllers.imperfections import Imperfections
@@ -287,9 +289,12 @@ process finds them without a compiler of its own (None: find this machine's comp
 
 
 def install_libraries(bundle: LibraryBundle) -> int:
-    """Put the bundle's libraries into this process's cache (``RLED_CACHE_DIR``) where they are
-    missing or damaged; returns how many were written. A library whose bytes do not hash to the
-    shipped SHA-256 and its record's ``binary_sha256`` is refused (RuntimeError)."""
+    """Put the bundle's libraries into this process's cache (``RLED_CACHE_DIR``) unless the entry
+    there already holds the very same bytes under a record signed by this user; returns how many
+    were written. The shipped bytes are checked first, against the shipped SHA-256, their record's
+    ``binary_sha256`` and the source hash they carry; a damaged one is refused (RuntimeError).
+    Whatever the worker's cache held under the key (another variant, a forged record) is replaced
+    by the shipped bytes, never used in their place."""
     global _SHIPPED_COMPILER
     written = 0
     root = cache_root()
@@ -302,10 +307,17 @@ def install_libraries(bundle: LibraryBundle) -> int:
             raise RuntimeError(f"shipped library {lib.entry}/{lib.filename} is damaged: its bytes hash to "
                                f"{actual[:16]}..., shipped {lib.sha256[:16]}..., recorded "
                                f"{str(record.get('binary_sha256'))[:16]}...; run the sweep again")
+        if cache_trust.embedded_source_hash(lib.library) != record.get("source_sha256"):
+            raise RuntimeError(f"shipped library {lib.entry}/{lib.filename} does not carry the source hash of its "
+                               "record; run the sweep again")  # fmt: skip
         target = root / lib.entry / lib.filename
-        if verify_cached(target, {k: record[k] for k in ("source_sha256", "compiler", "flags", "libraries")}) is not None:
+        expected = {k: record[k] for k in ("name", "source_sha256", "compiler", "flags", "libraries")}
+        if verify_cached(target, expected, root) is not None or file_sha256(target) != lib.sha256:
+            if os.path.lexists(target.parent) and not (target.parent.is_dir() and not target.parent.is_symlink()):
+                target.parent.unlink()
             target.parent.mkdir(parents=True, exist_ok=True)
-            write_atomic(target.parent / RECORD_NAME, lib.record)  # the record first, as build_shared does
+            own = cache_trust.sign(record, root)  # signed with this process's key
+            write_atomic(target.parent / RECORD_NAME, json.dumps(own, indent=2) + "\n")  # the record first
             write_atomic(target, lib.library)
             written += 1
             log.info("installed the shipped library %s into %s", lib.entry, root)
