@@ -14,7 +14,7 @@ from .evaluate import (BatchResult, BatchTask, LibraryBundle, evaluate_batch, ha
                        load_libraries,
                        prepare_libraries, scenario_of, spec_columns, sweep_variants)
 from .plan import auto_batch_size, batches, sample_plan
-from .spec import SpecError, SweepSpec
+from .spec import SpecError, SweepSpec, check_joints
 from .store import SweepStore, table_schema
 
 log = logging.getLogger(__name__)
@@ -66,8 +66,9 @@ def run_sweep(
         raise ValueError(f"--workers must be 0 (serial) or a positive count, got {workers!r}")
     if scheduler is not None and workers is not None:
         raise ValueError("--scheduler uses the cluster's workers; drop --workers")
-    plan = sample_plan(spec)
     n, columns = spec_columns(spec)
+    check_joints(spec, n, str(spec.base.get("robot", "two_link_benchmark")))  # before the plan is drawn
+    plan = sample_plan(spec)
     _check_base(spec)
     params = [d.name for d in spec.dimensions]
     n_workers = 1 if workers == 0 else (workers or default_workers())

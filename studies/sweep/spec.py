@@ -74,6 +74,19 @@ class SpecError(ValueError):
     """A malformed sweep specification; the message names the key and the fix."""
 
 
+def check_joints(spec: "SweepSpec", n: int, robot: str) -> None:
+    """SpecError for a ``rel_<field>_joint<k>`` dimension beyond the robot's ``n`` joints (it would
+    be swept, reported and change nothing) or a ``base.q0_deg`` of another length."""
+    for d in spec.dimensions:
+        m = _REL.match(d.name)
+        if m and m.group(2) and int(m.group(2)) > n:
+            raise SpecError(f"dimensions.{d.name}: {robot} has {n} joints (joint1..joint{n}), so joint {m.group(2)} "
+                            f"does not exist; use rel_{m.group(1)}_joint1..{n}, or rel_{m.group(1)} for every joint")
+    q0 = spec.base.get("q0_deg")
+    if q0 is not None and len(q0) != n:  # type: ignore[arg-type]
+        raise SpecError(f"base.q0_deg has {len(q0)} entries but {robot} has {n} joints; give one angle per joint")  # type: ignore[arg-type]
+
+
 def describe_dimension(name: str) -> str:
     """What a dimension name means, or SpecError listing the valid names."""
     if name == "load_mass":

@@ -1,9 +1,12 @@
 """A sweep's output directory: manifest, one parquet file per finished batch, a lock.
 
-The directory is created by the sweep and holds ``sweep.json`` (the spec, its digest and the
-batch ranges). Each batch is written to ``batches/`` aside and renamed into place, so a file
-there is always complete; an interrupted sweep loses only the batches in flight, and
-``--resume`` evaluates the missing ones. A lock (``flock``, released when the process dies)
+The directory is created by the sweep and holds ``sweep.json`` (the spec, its digest, the
+batch ranges and the SHA-256 of every finished batch file). Each batch is written to
+``batches/`` aside and renamed into place, so a file there is always complete; an interrupted
+sweep loses only the batches in flight, and ``--resume`` evaluates the missing ones. A batch
+file also records the spec digest, its batch index and its sample ids; ``--resume`` trusts a
+file only when its SHA-256 is the recorded one and its contents say it is that batch of that
+sweep (rows: exactly its samples, each law once), and refuses one that is not, naming it. A lock (``flock``, released when the process dies)
 keeps two sweeps from writing one directory.
 """
 
@@ -71,12 +74,19 @@ class SweepStore:
                 manifest = json.loads(manifest_path.read_text())
             except (OSError, json.JSONDecodeError) as exc:
                 raise ValueError(f"--resume: {manifest_path} is damaged ({exc}); start a new sweep elsewhere") from exc
-            if manifest.get("tool") != TOOL or manifest.get("digest") != spec.digest() or manifest.get("samples") != n_samples:
+            if not isinstance(manifest, dict) or manifest.get("tool") != TOOL or manifest.get("digest") != spec.digest() \
+                    or manifest.get("samples") != n_samples:
                 raise ValueError(
-                    f"--resume: {out} was started with another spec or sample count (digest {manifest.get('digest')}, "
-                    f"{manifest.get('samples')} samples; now {spec.digest()}, {n_samples}); give the same spec and "
-                    "overrides, or a new --out")
+                    f"--resume: {out} was started with another spec or sample count (digest "
+                    f"{manifest.get('digest') if isinstance(manifest, dict) else None}, "
+                    f"{manifest.get('samples') if isinstance(manifest, dict) else None} samples; now {spec.digest()}, "
+                    f"{n_samples}); give the same spec and overrides, or a new --out")
+            if manifest.get("batches") != [list(r) for r in ranges] or not isinstance(manifest.get("batch_sha256", {}), dict):
+                raise ValueError(f"--resume: {manifest_path} was edited (its batch plan is not the one this spec and "
+                                 "sample count give); start the sweep again in a new --out")  # fmt: skip
             store = cls(out, manifest, schema)
+            store._clear_leftovers()
+            (out / "batches").mkdir(exist_ok=True)
         else:
             if out.exists():
                 hint = "pass --resume to complete it" if manifest_path.is_file() else "choose a new directory"
@@ -84,7 +94,7 @@ class SweepStore:
             out.mkdir(parents=True)
             (out / "batches").mkdir()
             manifest = {"tool": TOOL, "digest": spec.digest(), "samples": n_samples,
-                        "batches": [list(r) for r in ranges], "spec": spec.as_dict()}
+                        "batches": [list(r) for r in ranges], "spec": spec.as_dict(), "batch_sha256": {}}
             store = cls(out, manifest, schema)
             write_atomic(manifest_path, lambda p: p.write_text(json.dumps(manifest, indent=2)))
         return store
@@ -113,25 +123,74 @@ class SweepStore:
             self._lock_fd = None
 
     def done(self) -> set[int]:
-        """Batches with a readable file of the right rows (a damaged file is evaluated again)."""
+        """Batches whose file is the one this sweep wrote (recorded SHA-256) and holds that batch.
+
+        A file that is not parquet at all (half written by hand, garbage) or that the sweep has no
+        hash for but that says it is this batch (the process died between writing it and
+        recording it) is evaluated again; a file whose hash or contents differ from what was recorded (copied,
+        edited, damaged) is refused with its name: the sweep does not overwrite what it cannot
+        tell is its own.
+        """
         finished = set()
+        recorded = self.manifest.setdefault("batch_sha256", {})
         for batch, (a, b) in enumerate(self.ranges):
             path = self.batch_path(batch)
             if not path.exists():
                 continue
+            digest = recorded.get(str(batch))
             try:
                 meta = pq.read_metadata(path)
-                ok = meta.schema.to_arrow_schema().remove_metadata().equals(self.schema) and meta.num_rows > 0
-            except (OSError, pa.ArrowException) as exc:
+            except (OSError, pa.ArrowException) as exc:  # not even a parquet footer: half a file, garbage
                 log.warning("batch file %s is unreadable (%s); evaluating it again", path, exc)
-                ok = False
-            if ok:
-                finished.add(batch)
+                continue
+            problem = self._batch_problem(path, meta, batch, a, b, digest)
+            if problem is None and digest is None:  # ours, but the process died before recording it
+                log.info("batch file %s was not recorded as finished; evaluating it again", path)
+                continue
+            if problem is not None:
+                raise ValueError(f"--resume: {path} {problem}; it is not the batch this sweep wrote: move it away "
+                                 "(then --resume evaluates that batch again) or start a new --out")  # fmt: skip
+            finished.add(batch)
         return finished
 
+    def _batch_problem(self, path: Path, meta: pq.FileMetaData, batch: int, a: int, b: int,
+                       digest: str | None) -> str | None:  # fmt: skip
+        from codegen.compiler import file_sha256
+
+        if digest is not None and file_sha256(path) != digest:
+            return f"has SHA-256 {file_sha256(path)[:16]}..., not the recorded {digest[:16]}... (copied, edited or damaged)"
+        own = meta.schema.to_arrow_schema().metadata or {}
+        if not meta.schema.to_arrow_schema().remove_metadata().equals(self.schema):
+            return "has another table schema"
+        if own.get(b"rled_spec_digest") != self.manifest["digest"].encode() or own.get(b"rled_batch") != str(batch).encode():
+            return "was written by another sweep or for another batch"
+        try:
+            samples = pq.read_table(path, columns=["sample"]).column("sample").to_pylist()
+        except (OSError, pa.ArrowException) as exc:
+            return f"is damaged ({exc})"
+        n_laws = len(self.manifest["spec"].get("laws", ())) or 1
+        if sorted(samples) != sorted(i for i in range(a, b) for _ in range(n_laws)):
+            return f"holds samples {sorted(set(samples))}, not {list(range(a, b))} once per law"
+        return None
+
     def write_batch(self, batch: int, rows: list[dict], wall_s: float) -> None:
-        table = pa.Table.from_pylist(rows, schema=self.schema.with_metadata({"wall_s": repr(wall_s)}))
-        write_atomic(self.batch_path(batch), lambda p: pq.write_table(table, p))
+        a, b = self.ranges[batch]
+        metadata = {"wall_s": repr(wall_s), "rled_spec_digest": self.manifest["digest"], "rled_batch": str(batch),
+                    "rled_samples": json.dumps([a, b])}  # fmt: skip
+        table = pa.Table.from_pylist(rows, schema=self.schema.with_metadata(metadata))
+        path = self.batch_path(batch)
+        write_atomic(path, lambda p: pq.write_table(table, p))
+        from codegen.compiler import file_sha256
+
+        self.manifest.setdefault("batch_sha256", {})[str(batch)] = file_sha256(path)
+        write_atomic(self.out / MANIFEST, lambda p: p.write_text(json.dumps(self.manifest, indent=2)))
+
+    def _clear_leftovers(self) -> None:
+        """Remove the temporary files of sweeps that died while writing here (by pid)."""
+        from codegen.leftovers import remove_dead_temporaries
+
+        remove_dead_temporaries(self.out / "batches", r"\.batch_\d+\.parquet\.tmp(\d+)")
+        remove_dead_temporaries(self.out, r"\.sweep\.json\.tmp(\d+)")
 
     def batch_wall_s(self) -> list[float]:
         walls = []

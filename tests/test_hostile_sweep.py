@@ -1,0 +1,214 @@
+"""Hostile inputs, round two (issue 23, defects 5, 6, 11 and R07/R10/R21): sweeps that verify
+what they resume and dimensions checked against the robot.
+
+Through ``studies.cli.main`` (the ``rled`` entry point in this process: the same parser and
+error boundary, without an interpreter start per case), serial (``--workers 0``). Each case
+asserts the exit code, the one-line message naming the file or key, and a byte-and-mode snapshot
+of the sandbox (for refusals: all of it, the sweep's directory included).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import json
+import math
+import os
+import re
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pyarrow as pa
+import pyarrow.parquet as pq
+import pytest
+
+from studies.cli import main
+
+TINY = """
+[base]
+horizon = 0.02
+[sweep]
+mode = "monte_carlo"
+samples = 4
+seed = {seed}
+batch_size = 2
+laws = ["simplified", "torque_level"]
+metrics = ["rms_error", "max_abs_error"]
+[dimensions]
+load_mass = {{ distribution = "uniform", low = 0.0, high = 60.0 }}
+"""
+
+
+def sweep(*args: str, cwd: Path) -> tuple[int, str, str]:
+    out, err = io.StringIO(), io.StringIO()
+    here = os.getcwd()
+    os.chdir(cwd)
+    try:
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+            code = main(["sweep", *args, "--no-progress", "--workers", "0"])
+    finally:
+        os.chdir(here)
+    return code, out.getvalue(), err.getvalue()
+
+
+def one_line(err: str) -> str:
+    assert "Traceback" not in err, err
+    lines = [ln for ln in err.splitlines() if ln.startswith("rled")]
+    assert len(lines) == 1, err
+    return lines[0]
+
+
+def snapshot(root: Path) -> dict[str, tuple]:
+    out: dict[str, tuple] = {}
+    for p in sorted(root.rglob("*")):
+        content = ("link", os.readlink(p)) if p.is_symlink() else p.read_bytes() if p.is_file() else None
+        out[p.relative_to(root).as_posix()] = (content, p.lstat().st_mode)
+    return out
+
+
+def rows(path: Path) -> list[dict]:
+    return [{k: ("NaN" if isinstance(v, float) and math.isnan(v) else v) for k, v in r.items()}
+            for r in pq.read_table(path).to_pylist()]  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def finished(tmp_path_factory) -> Path:
+    """A sandbox with two finished sweeps: ``sw`` (seed 11) and ``other`` (seed 12)."""
+    root = tmp_path_factory.mktemp("sweeps")
+    (root / "tiny.toml").write_text(TINY.format(seed=11))
+    (root / "seed12.toml").write_text(TINY.format(seed=12))
+    for spec, out in (("tiny.toml", "sw"), ("seed12.toml", "other")):
+        code, _, err = sweep(spec, "--out", out, cwd=root)
+        assert code == 0, err
+    return root
+
+
+@pytest.fixture
+def box(finished, tmp_path) -> Path:
+    root = tmp_path / "box"
+    shutil.copytree(finished, root)
+    return root
+
+
+def _forget_batch(out: Path, batch: int, keep_file: bool = False) -> None:
+    """As if the sweep died before batch ``batch`` was finished: no file, no recorded hash."""
+    if not keep_file:
+        (out / "batches" / f"batch_{batch:05d}.parquet").unlink()
+    manifest = json.loads((out / "sweep.json").read_text())
+    manifest["batch_sha256"].pop(str(batch))
+    (out / "sweep.json").write_text(json.dumps(manifest, indent=2))
+
+
+def _two_batches(box: Path) -> None:
+    b0, b1 = (pq.read_table(box / "sw" / "batches" / f"batch_0000{k}.parquet") for k in (0, 1))
+    both = pa.concat_tables([b0, b1.cast(b0.schema)]).replace_schema_metadata(b1.schema.metadata)
+    pq.write_table(both, box / "sw" / "batches" / "batch_00001.parquet")
+
+
+def _corrupt_pages(box: Path) -> None:
+    path = box / "sw" / "batches" / "batch_00001.parquet"
+    data = bytearray(path.read_bytes())
+    for i in range(8, min(len(data) // 2, 400)):
+        data[i] ^= 0x5A
+    path.write_bytes(bytes(data))
+
+
+TAMPER = {
+    # R05: a copy of another batch in place of a finished one
+    "copy-of-another-batch": (lambda box: shutil.copyfile(box / "sw/batches/batch_00000.parquet",
+                                                         box / "sw/batches/batch_00001.parquet"),
+                              r"batch_00001\.parquet has SHA-256 .*not the recorded"),
+    # R05, the batch never finished: no recorded hash, the copy's own metadata gives it away
+    "copy-into-an-unfinished-slot": (lambda box: (_forget_batch(box / "sw", 1), shutil.copyfile(
+        box / "sw/batches/batch_00000.parquet", box / "sw/batches/batch_00001.parquet")),
+        r"batch_00001\.parquet was written by another sweep or for another batch"),
+    # R06: the same batch of a sweep with another seed
+    "batch-of-another-seed": (lambda box: shutil.copyfile(box / "other/batches/batch_00001.parquet",
+                                                         box / "sw/batches/batch_00001.parquet"),
+                              r"batch_00001\.parquet has SHA-256"),
+    "other-seed-into-an-unfinished-slot": (lambda box: (_forget_batch(box / "sw", 1), shutil.copyfile(
+        box / "other/batches/batch_00001.parquet", box / "sw/batches/batch_00001.parquet")),
+        r"batch_00001\.parquet was written by another sweep"),
+    # R24: a file holding two batches' rows
+    "two-batches-rows": (_two_batches, r"batch_00001\.parquet has SHA-256"),
+    "two-batches-rows-unrecorded": (lambda box: (_two_batches(box), _forget_batch(box / "sw", 1, keep_file=True)),
+                                    r"batch_00001\.parquet holds samples \[0, 1, 2, 3\], not \[2, 3\]"),
+    # R07: intact footer, damaged pages
+    "corrupted-pages": (_corrupt_pages, r"batch_00001\.parquet has SHA-256 .*damaged"),
+}
+
+
+@pytest.mark.parametrize("how", list(TAMPER))
+def test_resume_refuses_a_batch_it_did_not_write_and_names_it(box, how):
+    tamper, pattern = TAMPER[how]
+    tamper(box)
+    before = snapshot(box)
+    code, _, err = sweep("tiny.toml", "--out", "sw", "--resume", cwd=box)
+    assert code == 2, err
+    line = one_line(err)
+    assert re.search(pattern, line), line
+    assert "move it away" in line
+    assert snapshot(box) == before
+
+
+def test_resume_after_an_unfinished_batch_completes_identically(box, finished):
+    """The oracle of the table above: the honest interruption resumes to the same table."""
+    _forget_batch(box / "sw", 1)
+    code, out, err = sweep("tiny.toml", "--out", "sw", "--resume", cwd=box)
+    assert code == 0, err
+    assert rows(box / "sw" / "results.parquet") == rows(finished / "sw" / "results.parquet")
+
+
+def test_resume_after_batches_was_removed_completes(box, finished):
+    """R21: formerly "Failed to open local file …tmp"."""
+    shutil.rmtree(box / "sw" / "batches")
+    code, out, err = sweep("tiny.toml", "--out", "sw", "--resume", cwd=box)
+    assert code == 0, err
+    assert rows(box / "sw" / "results.parquet") == rows(finished / "sw" / "results.parquet")
+
+
+def test_resume_with_an_edited_plan_is_refused(box):
+    """R10: formerly an IndexError (exit 1)."""
+    manifest = json.loads((box / "sw" / "sweep.json").read_text())
+    manifest["batches"] = [[0, 2]]
+    (box / "sw" / "sweep.json").write_text(json.dumps(manifest))
+    before = snapshot(box)
+    code, _, err = sweep("tiny.toml", "--out", "sw", "--resume", cwd=box)
+    assert code == 2, err
+    assert re.search(r"sw/sweep\.json was edited .*new --out", one_line(err))
+    assert snapshot(box) == before
+
+
+def test_resume_removes_the_temporary_batch_of_a_dead_sweep(box, finished):
+    """R20: kill -9 leaves batches/.batch_00001.parquet.tmp<pid>; the next run into sw removes it."""
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    leftover = box / "sw" / "batches" / f".batch_00001.parquet.tmp{dead.pid}"
+    leftover.write_bytes(b"half a batch")
+    alive = box / "sw" / "batches" / f".batch_00000.parquet.tmp{os.getppid()}"  # a live process's: kept
+    alive.write_bytes(b"in flight")
+    _forget_batch(box / "sw", 1)
+    code, _, err = sweep("tiny.toml", "--out", "sw", "--resume", cwd=box)
+    assert code == 0, err
+    assert not leftover.exists() and alive.exists()
+    assert rows(box / "sw" / "results.parquet") == rows(finished / "sw" / "results.parquet")
+
+
+@pytest.mark.parametrize("spec, pattern", [
+    ('[base]\nhorizon = 0.02\n[sweep]\nmode = "grid"\nlaws = ["full"]\n[dimensions]\nrel_R_joint3 = [-0.9, 5.0]\n',
+     r"dimensions\.rel_R_joint3: two_link_benchmark has 2 joints .*joint 3 does not exist; use rel_R_joint1\.\.2"),
+    ('[base]\nhorizon = 0.02\nq0_deg = [0.0, 10.0, 20.0]\n[sweep]\nsamples = 2\nlaws = ["full"]\n[dimensions]\n'
+     'kappa = { distribution = "uniform", low = 6.0, high = 8.0 }\n',
+     r"base\.q0_deg has 3 entries but two_link_benchmark has 2 joints"),
+], ids=["joint-beyond-the-robot", "q0-of-another-length"])  # fmt: skip
+def test_dimensions_are_checked_against_the_robot_before_anything_runs(tmp_path, spec, pattern):
+    """S17 (swept, reported, changed nothing) and S19 (every row invalid, exit 0)."""
+    (tmp_path / "s.toml").write_text(spec)
+    before = snapshot(tmp_path)
+    code, _, err = sweep("s.toml", "--out", "o", cwd=tmp_path)
+    assert code == 2, err
+    assert re.search(pattern, one_line(err)), err
+    assert snapshot(tmp_path) == before
+
