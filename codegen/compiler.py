@@ -8,6 +8,7 @@ import itertools
 import json
 import logging
 import os
+import re
 import shutil
 import stat
 import subprocess
@@ -17,7 +18,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Sequence, TypeVar
 
-from . import cache_trust
+from . import cache_trust, leftovers
 
 T = TypeVar("T")
 
@@ -196,6 +197,8 @@ def build_shared(
     library = out_dir / f"lib{name}.so"
     record = {"name": name, "source_sha256": source_hash, "compiler": compiler,
               "flags": all_flags, "libraries": list(libraries)}  # fmt: skip
+    if out_dir.is_dir() and not out_dir.is_symlink():
+        _remove_leftovers(out_dir, name)
     if fresh:
         _remove_entry(library)
     elif os.path.lexists(out_dir):
@@ -212,7 +215,7 @@ def build_shared(
     tmp = out_dir / f".lib{name}.{os.getpid()}.so"
     includes = [f"-I{inc}" for inc in include_dirs]
     if jobs > 1 and len(source_paths) > 1:
-        with tempfile.TemporaryDirectory(prefix=f".{name}-objects-", dir=out_dir) as obj_dir:
+        with tempfile.TemporaryDirectory(prefix=f".{name}-objects-{os.getpid()}-", dir=out_dir) as obj_dir:
             objects = _compile_parallel(compiler, all_flags, includes, source_paths, Path(obj_dir), jobs)
             cmd = [compiler, *all_flags, "-shared", *map(str, objects), "-o", str(tmp),
                    *[f"-l{lib}" for lib in libraries]]  # fmt: skip
@@ -315,6 +318,14 @@ def load_verified(built: BuildResult, open_library: Callable[[Path], T], rebuild
 
 
 _RELOADS = itertools.count()
+
+
+def _remove_leftovers(out_dir: Path, name: str) -> None:
+    """Build folders and half-written files of compiles that died in ``out_dir`` (by the pid in
+    their names, :mod:`codegen.leftovers`)."""
+    leftovers.remove_dead_temporaries(out_dir, rf"\.{re.escape(name)}-objects-(\d+)-\w+")
+    leftovers.remove_dead_temporaries(out_dir, rf"\.lib{re.escape(name)}(?:\.reload-)?\.?(\d+)(?:-\d+)?\.so")
+    leftovers.remove_dead_temporaries(out_dir, r"\.[\w.-]+\.(\d+)\.tmp")
 
 
 def _remove_entry(library: Path) -> None:

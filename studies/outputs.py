@@ -28,10 +28,13 @@ import errno
 import fcntl
 import logging
 import os
+import re
 import shutil
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
+
+from codegen.leftovers import remove_dead_temporaries
 
 from .manifest import MANIFEST_NAME, OutputDirError, build_manifest, owned_files, read_manifest, remove_owned
 from .manifest import write_manifest_file
@@ -90,7 +93,9 @@ def owned_output(target: str | Path, command: str, force: bool = False) -> Itera
     target = check_target(target, force)
     parent = target.parent if str(target.parent) else Path(".")
     try:
-        staging = Path(tempfile.mkdtemp(prefix=f".{target.name}{_STAGING_TAG}", dir=parent))
+        # Leftovers of runs into this target that died (SIGTERM, kill -9) go first; the pid in the name says whose.
+        remove_dead_temporaries(parent, re.escape(f".{target.name}{_STAGING_TAG}") + r"(\d+)-\w+")
+        staging = Path(tempfile.mkdtemp(prefix=f".{target.name}{_STAGING_TAG}{os.getpid()}-", dir=parent))
     except OSError as exc:
         raise OutputDirError(f"cannot create a working directory beside {target}: {exc.strerror}") from exc
     umask = os.umask(0)

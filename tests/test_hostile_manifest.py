@@ -283,3 +283,44 @@ def test_a_clean_rerun_still_replaces_its_own_files(box):
     assert "two_link_benchmark_simplified.c" in names and "two_link_benchmark_full.c" not in names
     manifest = json.loads((box / "out" / MANIFEST_NAME).read_text())
     assert manifest[DIGEST_KEY] == manifest_digest(manifest)
+
+
+def _dead_pid() -> int:
+    proc = subprocess.Popen([sys.executable, "-c", "pass"])
+    proc.wait()
+    return proc.pid
+
+
+def test_the_staging_directory_of_a_dead_run_is_removed_by_the_next_run(box):
+    """X06: SIGTERM left .out.rled-tmp-<pid>-* (5.7 MB); a later run into out removes it, and
+    keeps a live run's staging and everything else."""
+    dead = box / f".out.rled-tmp-{_dead_pid()}-k2j4h5g6"
+    dead.mkdir()
+    (dead / "timeseries_full.npz").write_bytes(b"\0" * 4096)
+    live = box / f".out.rled-tmp-{os.getpid()}-a1b2c3d4"  # this test process is alive: not touched
+    live.mkdir()
+    (box / ".out.rled-tmp-notapid").mkdir()  # not a name rled makes: not touched
+    before = snapshot(box, exclude="out")
+    proc = rled(*CODEGEN, cwd=box)
+    assert proc.returncode == 0, proc.stderr
+    after = snapshot(box, exclude="out")
+    assert not dead.exists() and live.is_dir() and (box / ".out.rled-tmp-notapid").is_dir()
+    assert {k: v for k, v in before.items() if not k.startswith(dead.name)} == after
+
+
+def test_the_build_folder_of_a_killed_compile_is_removed_from_the_cache(tmp_path):
+    """Y07: SIGKILL during a compile left .<name>-objects-<pid>-* in the cache entry."""
+    from codegen.compiler import build_shared
+
+    src = tmp_path / "f.c"
+    src.write_text("double f(double x);\ndouble f(double x) { return 2.0 * x; }\n")
+    cache = tmp_path / "cache"
+    built = build_shared([src], name="f", cache_dir=cache)
+    pid = _dead_pid()
+    objects = built.library.parent / f".f-objects-{pid}-x1y2z3"
+    objects.mkdir()
+    (objects / "0_f.o").write_bytes(b"\0" * 64)
+    half = built.library.parent / f".libf.{pid}.so"
+    half.write_bytes(b"\0" * 64)
+    again = build_shared([src], name="f", cache_dir=cache)
+    assert again.cached and not objects.exists() and not half.exists()
