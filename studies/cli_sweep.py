@@ -14,7 +14,8 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     spec = load_spec(args.spec).replace(samples=args.samples, horizon=args.horizon)
     try:
         outcome = run_sweep(spec, args.out, workers=args.workers, scheduler=args.scheduler, resume=args.resume,
-                            progress=False if args.no_progress else None)
+                            progress=False if args.no_progress else None, max_samples=args.max_samples,
+                            scheduler_timeout=args.scheduler_timeout)
     except KeyboardInterrupt:
         sys.stderr.write(f"rled sweep: interrupted; finished batches are kept in {args.out}, "
                          "rerun with --resume to complete the sweep\n")
@@ -28,6 +29,8 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
 def register(sub: argparse._SubParsersAction, handlers: dict) -> None:
     """Add the sweep subcommand."""
     from .sweep import PRESETS
+    from .sweep.plan import DEFAULT_MAX_SAMPLES
+    from .sweep.scheduler import DEFAULT_SCHEDULER_TIMEOUT
 
     p = sub.add_parser("sweep", help="robustness sweep over parameter sets (TOML spec or preset)",
                        description=f"SPEC is a TOML file or a preset: {', '.join(PRESETS)}")
@@ -38,6 +41,10 @@ def register(sub: argparse._SubParsersAction, handlers: dict) -> None:
     p.add_argument("--workers", type=int, default=None,
                    help="local worker processes (default: one per core; 0: serial in this process)")
     p.add_argument("--scheduler", default=None, metavar="ADDRESS", help="use the Dask cluster at ADDRESS (tcp://host:port)")
+    p.add_argument("--scheduler-timeout", type=float, default=DEFAULT_SCHEDULER_TIMEOUT, metavar="S",
+                   help=f"seconds the --scheduler has to answer (default {DEFAULT_SCHEDULER_TIMEOUT:g})")
+    p.add_argument("--max-samples", type=int, default=DEFAULT_MAX_SAMPLES, metavar="N",
+                   help=f"refuse a plan of more samples (default {DEFAULT_MAX_SAMPLES:,})")
     p.add_argument("--resume", action="store_true", help="complete an interrupted sweep in --out")
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     handlers["sweep"] = _cmd_sweep

@@ -212,3 +212,104 @@ def test_dimensions_are_checked_against_the_robot_before_anything_runs(tmp_path,
     assert re.search(pattern, one_line(err)), err
     assert snapshot(tmp_path) == before
 
+
+
+GRID_1E10 = ('[base]\nhorizon = 0.02\n[sweep]\nmode = "grid"\nlaws = ["full"]\n[dimensions]\n'
+             'kappa = { start = 1.0, stop = 2.0, num = 100000 }\ngamma = { start = 1.0, stop = 2.0, num = 100000 }\n')
+
+
+@pytest.mark.parametrize("spec, extra, pattern", [
+    (TINY.format(seed=1), ["--samples", "1000000000"],
+     r"1,000,000,000 samples x 2 laws exceeds --max-samples 100,000; lower --samples .*raise --max-samples"),
+    (GRID_1E10, [], r"10,000,000,000 grid points x 1 laws exceeds --max-samples 100,000"),
+    (GRID_1E10, ["--samples", "2", "--max-samples", "1"], r"2 samples x 1 laws exceeds --max-samples 1\b"),
+    ('[sweep]\nmode = "grid"\nlaws = ["full"]\n[dimensions]\nkappa = { start = 1.0, stop = 2.0, step = 1e-12 }\n',
+     [], r"dimensions\.kappa: .*step = 1e-12\} gives 1e\+12 points; a range may have at most 1000000 .*larger step"),
+    (TINY.format(seed=1), ["--max-samples", "0"], r"--max-samples must be a positive integer, got 0"),
+], ids=["samples-1e9", "grid-1e10", "grid-cut-above-the-bound", "range-step-1e-12", "max-samples-zero"])  # fmt: skip
+def test_plan_sizes_are_bounded_before_any_work(tmp_path, spec, extra, pattern):
+    """S10 (> 90 s, no output), S07 (65 s then MemoryError, exit 1), S08 (MemoryError, exit 1)."""
+    import time
+
+    (tmp_path / "s.toml").write_text(spec)
+    before = snapshot(tmp_path)
+    start = time.monotonic()
+    code, _, err = sweep("s.toml", "--out", "o", *extra, cwd=tmp_path)
+    assert code == 2, err
+    assert re.search(pattern, one_line(err)), err
+    assert time.monotonic() - start < 30
+    assert snapshot(tmp_path) == before
+
+
+def test_a_grid_cut_by_samples_builds_only_its_first_points():
+    from studies.sweep import parse_toml, sample_plan
+
+    spec = parse_toml(GRID_1E10).replace(samples=3)
+    assert [p["gamma"] for p in sample_plan(spec)] == pytest.approx([1.0, 1.00001, 1.00002])
+
+
+@pytest.fixture
+def silent_server():
+    import socket
+    import threading
+
+    server = socket.socket()
+    server.bind(("127.0.0.1", 0))
+    server.listen(8)
+    accepted = []
+    stop = threading.Event()
+
+    def serve() -> None:
+        server.settimeout(0.2)
+        while not stop.is_set():
+            try:
+                accepted.append(server.accept()[0])  # accept, then say nothing
+            except OSError:
+                pass
+
+    thread = threading.Thread(target=serve, daemon=True)
+    thread.start()
+    yield f"tcp://127.0.0.1:{server.getsockname()[1]}"
+    stop.set()
+    thread.join(5)
+    for c in accepted:
+        c.close()
+    server.close()
+
+
+@pytest.fixture
+def http_server():
+    import http.server
+    import threading
+
+    server = http.server.ThreadingHTTPServer(("127.0.0.1", 0), http.server.SimpleHTTPRequestHandler)
+    thread = threading.Thread(target=server.serve_forever, daemon=True)
+    thread.start()
+    yield f"tcp://127.0.0.1:{server.server_address[1]}"
+    server.shutdown()
+    server.server_close()
+
+
+@pytest.mark.parametrize("peer", ["silent_server", "http_server"])
+def test_a_scheduler_address_that_is_not_dask_is_refused_in_time(tmp_path, peer, request):
+    """D08/D10: formerly still running after 75-120 s."""
+    import time
+
+    address = request.getfixturevalue(peer)
+    (tmp_path / "s.toml").write_text(TINY.format(seed=1))
+    before = snapshot(tmp_path)
+    start = time.monotonic()
+    out, err = io.StringIO(), io.StringIO()
+    here = os.getcwd()
+    os.chdir(tmp_path)
+    try:
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+            code = main(["sweep", "s.toml", "--out", "o", "--no-progress", "--scheduler", address,
+                         "--scheduler-timeout", "2"])  # fmt: skip
+    finally:
+        os.chdir(here)
+    assert code == 2, err.getvalue()
+    assert re.search(rf"--scheduler {re.escape(address)}: no Dask scheduler answered within 2 s .*--scheduler-timeout",
+                     one_line(err.getvalue()))  # fmt: skip
+    assert time.monotonic() - start < 30
+    assert snapshot(tmp_path) == before

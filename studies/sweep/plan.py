@@ -4,12 +4,40 @@ from __future__ import annotations
 
 import itertools
 import logging
+import math
 
 import numpy as np
 
 from .spec import SpecError, SweepSpec
 
 log = logging.getLogger(__name__)
+
+
+DEFAULT_MAX_SAMPLES = 100_000
+"""Samples a sweep may have unless ``--max-samples`` says otherwise (the plan is held in memory
+and every sample is a simulation of every law)."""
+
+
+def plan_size(spec: SweepSpec) -> int:
+    """How many samples :func:`sample_plan` gives, computed without drawing or building them."""
+    if spec.mode == "grid":
+        points = math.prod(len(d.values) for d in spec.dimensions)
+        return points if spec.samples is None else min(points, spec.samples)
+    if spec.samples is None:
+        raise SpecError(f"{spec.name}: a monte_carlo sweep needs sweep.samples (or --samples N)")
+    return spec.samples
+
+
+def check_plan_size(spec: SweepSpec, max_samples: int = DEFAULT_MAX_SAMPLES) -> int:
+    """The plan's size, or SpecError (before anything is built) when it exceeds ``max_samples``."""
+    if isinstance(max_samples, bool) or not isinstance(max_samples, int) or max_samples < 1:
+        raise SpecError(f"--max-samples must be a positive integer, got {max_samples!r}")
+    size = plan_size(spec)
+    if size > max_samples:
+        what = "grid points" if spec.mode == "grid" and spec.samples is None else "samples"
+        raise SpecError(f"{spec.name}: {size:,} {what} x {len(spec.laws)} laws exceeds --max-samples {max_samples:,}; "
+                        "lower --samples (or the grid's points), or raise --max-samples if you mean it")  # fmt: skip
+    return size
 
 
 def sample_plan(spec: SweepSpec) -> list[dict[str, float]]:
@@ -22,11 +50,12 @@ def sample_plan(spec: SweepSpec) -> list[dict[str, float]]:
     """
     dims = spec.dimensions
     if spec.mode == "grid":
-        points = [dict(zip((d.name for d in dims), values)) for values in itertools.product(*(d.values for d in dims))]
-        if spec.samples is not None and spec.samples < len(points):
-            log.info("grid of %d points cut to its first %d (--samples)", len(points), spec.samples)
-            points = points[: spec.samples]
-        return points
+        total = math.prod(len(d.values) for d in dims)
+        product = itertools.product(*(d.values for d in dims))
+        if spec.samples is not None and spec.samples < total:
+            log.info("grid of %d points cut to its first %d (--samples)", total, spec.samples)
+            product = itertools.islice(product, spec.samples)  # the rest is never built
+        return [dict(zip((d.name for d in dims), values)) for values in product]
     if spec.samples is None:
         raise SpecError(f"{spec.name}: a monte_carlo sweep needs sweep.samples (or --samples N)")
     plan = []

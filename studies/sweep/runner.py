@@ -13,7 +13,8 @@ from tqdm import tqdm
 from .evaluate import (BatchResult, BatchTask, LibraryBundle, evaluate_batch, has_boundary_layer, has_imperfections,
                        load_libraries,
                        prepare_libraries, scenario_of, spec_columns, sweep_variants)
-from .plan import auto_batch_size, batches, sample_plan
+from .plan import DEFAULT_MAX_SAMPLES, auto_batch_size, batches, check_plan_size, sample_plan
+from .scheduler import DEFAULT_SCHEDULER_TIMEOUT, check_scheduler
 from .spec import SpecError, SweepSpec, check_joints
 from .store import SweepStore, table_schema
 
@@ -50,6 +51,8 @@ def run_sweep(
     scheduler: str | None = None,
     resume: bool = False,
     progress: bool | None = None,
+    max_samples: int = DEFAULT_MAX_SAMPLES,
+    scheduler_timeout: float = DEFAULT_SCHEDULER_TIMEOUT,
 ) -> SweepOutcome:
     """Evaluate every sample of ``spec`` into ``out`` and write the table, summary, figures and report.
 
@@ -68,6 +71,9 @@ def run_sweep(
         raise ValueError("--scheduler uses the cluster's workers; drop --workers")
     n, columns = spec_columns(spec)
     check_joints(spec, n, str(spec.base.get("robot", "two_link_benchmark")))  # before the plan is drawn
+    check_plan_size(spec, max_samples)
+    if scheduler is not None:
+        check_scheduler(scheduler, scheduler_timeout)  # a peer that is no Dask scheduler: refused, not waited on
     plan = sample_plan(spec)
     _check_base(spec)
     params = [d.name for d in spec.dimensions]

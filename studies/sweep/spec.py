@@ -70,6 +70,10 @@ SAMPLING_MODES = ("grid", "monte_carlo")
 _REL = re.compile(r"^rel_(" + "|".join(ACTUATOR_FIELDS) + r")(?:_joint([1-9][0-9]*))?$")
 
 
+MAX_RANGE_POINTS = 1_000_000
+"""Points one range dimension may have (built when the spec is read; the plan is bounded apart)."""
+
+
 class SpecError(ValueError):
     """A malformed sweep specification; the message names the key and the fix."""
 
@@ -248,12 +252,21 @@ def parse_dimension(name: str, value: object) -> Dimension:
     if ("num" in value) == ("step" in value):
         raise SpecError(f"{key} needs exactly one of num or step")
     if "num" in value:
-        values = np.linspace(start, stop, _count(f"{key}.num", value["num"]))
+        num = _count(f"{key}.num", value["num"])
+        if num > MAX_RANGE_POINTS:
+            raise SpecError(f"{key}.num = {num} exceeds the {MAX_RANGE_POINTS} points a range may have (a sweep has "
+                            "at most --max-samples samples): use a smaller num")  # fmt: skip
+        values = np.linspace(start, stop, num)
     else:
         step = _number(f"{key}.step", value["step"], positive=True)
         if stop < start:
             raise SpecError(f"{key}: stop={stop!r} is below start={start!r}")
-        values = start + step * np.arange(int(math.floor((stop - start) / step + 1e-9)) + 1)
+        count = math.floor((stop - start) / step + 1e-9) + 1
+        if count > MAX_RANGE_POINTS:
+            raise SpecError(f"{key}: {{start = {start!r}, stop = {stop!r}, step = {step!r}}} gives {count:.3g} points; a "
+                            f"range may have at most {MAX_RANGE_POINTS} (a sweep has at most --max-samples samples): "
+                            "use a larger step or num")  # fmt: skip
+        values = start + step * np.arange(count)
     return Dimension(name, "range", tuple(float(v) for v in values))
 
 
