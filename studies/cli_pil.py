@@ -14,11 +14,13 @@ def _cmd_pil(args: argparse.Namespace) -> int:
     from codegen.target import get_target
 
     from .outputs import check_target, owned_output
+    from .bounds import check_pil_size
     from .pil import pil, write_pil_outputs
     from .run import run_scenario
     from .scenario import default_scenario
 
     target = get_target(args.target)
+    check_pil_size(args.horizon, args.sampled, args.max_steps)  # before anything is built or emulated
     out = check_target(args.out, args.force)  # refused before the emulation, not after it
     robot = load_cli_robot(args)  # the robot, resolved once
     scenario = default_scenario(robot).replace(mode="sampled", sample_dt=args.sampled, horizon=args.horizon,
@@ -26,7 +28,8 @@ def _cmd_pil(args: argparse.Namespace) -> int:
     dyn = robot_models.derive(robot)
     command = f"rled pil --robot {args.robot} --law {args.law} --target {args.target} --sampled {args.sampled:g}"
     with owned_output(out, command, force=args.force) as staging:
-        runs = pil(robot.name, args.law, args.target, scenario, staging / "firmware", dynamics=dyn)
+        runs = pil(robot.name, args.law, args.target, scenario, staging / "firmware", dynamics=dyn,
+                   max_steps=args.max_steps)
         double = run_scenario(scenario, dynamics=dyn, progress=False).runs[args.law]
         metrics = write_pil_outputs(staging, scenario, runs, double, dyn, target)
     ins = metrics["instructions_per_step"]
@@ -40,12 +43,16 @@ def _cmd_pil(args: argparse.Namespace) -> int:
 
 def register(sub: argparse._SubParsersAction, handlers: dict) -> None:
     """Add the pil subcommand."""
+    from .bounds import DEFAULT_MAX_STEPS
+
     p = sub.add_parser("pil", help="processor-in-the-loop: the emulated firmware against the host plant")
     add_robot_options(p, required=True)
     p.add_argument("--law", choices=law_names(), required=True)
     p.add_argument("--target", choices=["cortex-m4f", "cortex-m7"], default="cortex-m4f")
     p.add_argument("--sampled", type=float, default=1e-3, metavar="TS", help="controller period [s]")
     p.add_argument("--horizon", type=float, default=10.0, help="simulated time [s]")
+    p.add_argument("--max-steps", type=int, default=DEFAULT_MAX_STEPS, metavar="N",
+                   help=f"refuse a run of more emulated controller steps (default {DEFAULT_MAX_STEPS:,})")
     p.add_argument("--out", default="rled-pil", help="output directory")
     p.add_argument("--force", action="store_true",
                    help="write into an existing directory rled did not create (its other files are kept)")

@@ -35,6 +35,10 @@ def register(subparsers: argparse._SubParsersAction, handlers: dict[str, Command
     p.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
     p.add_argument("--samples", type=int, default=721, metavar="N", help="workspace samples (default: %(default)s)")
     p.add_argument("--horizon", type=float, default=10.0, metavar="T", help="reference horizon in s (default: %(default)s)")
+    from .bounds import DEFAULT_MAX_VERIFY_SAMPLES
+
+    p.add_argument("--max-samples", type=int, default=DEFAULT_MAX_VERIFY_SAMPLES, metavar="N",
+                   help=f"refuse more --samples (default {DEFAULT_MAX_VERIFY_SAMPLES:,})")
     handlers["verify"] = run
 
 
@@ -55,8 +59,9 @@ def run(args: argparse.Namespace) -> int:
     from .scenario import default_scenario
     from .verify import load_gains, verify
 
-    if args.samples < 1:
-        raise ValueError(f"--samples must be a positive integer, got {args.samples}")
+    from .bounds import check_count
+
+    check_count("--samples", args.samples, args.max_samples, "--max-samples")
     robot = load_cli_robot(args)  # the robot, resolved once
     scenario = default_scenario(robot, horizon=args.horizon)
     gains = load_gains(args.gains, base=scenario.gains) if args.gains else scenario.gains

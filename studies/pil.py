@@ -25,6 +25,7 @@ from codegen.simulator import SimulationResult, compile_simulator
 from codegen.target import Emulator, HostReference, build_elf, emit_firmware
 from controllers import ClosedLoop, build_law, closed_loop
 
+from .bounds import DEFAULT_MAX_STEPS, check_pil_size
 from .run import LawRun
 from .scenario import Scenario
 
@@ -93,8 +94,9 @@ def run_loop(controller, loop: ClosedLoop, scenario: Scenario, simulator, real: 
 
 
 def pil(robot_name: str, law_name: str, target: str, scenario: Scenario, out_dir,
-        dynamics: robot_models.Dynamics | None = None) -> dict[str, PilRun]:  # fmt: skip
+        dynamics: robot_models.Dynamics | None = None, max_steps: int = DEFAULT_MAX_STEPS) -> dict[str, PilRun]:  # fmt: skip
     """The emulated (``pil``) and host float (``host_float``) loops of ``law_name`` on ``scenario``."""
+    check_pil_size(scenario.horizon, scenario.sample_dt, max_steps)
     dyn = dynamics or robot_models.derive(robot_models.load_robot(robot_name))
     gains = scenario.gains
     law = build_law(law_name, dyn, gains)
