@@ -313,3 +313,27 @@ def test_a_scheduler_address_that_is_not_dask_is_refused_in_time(tmp_path, peer,
                      one_line(err.getvalue()))  # fmt: skip
     assert time.monotonic() - start < 30
     assert snapshot(tmp_path) == before
+
+
+def test_ctrl_c_during_a_local_cluster_sweep_prints_one_line(tmp_path):
+    """R18: the terminal's SIGINT reaches the whole process group; the Dask workers printed
+    KeyboardInterrupt tracebacks and distributed warnings before the one line."""
+    import signal
+    import time
+
+    (tmp_path / "long.toml").write_text(TINY.format(seed=3).replace("samples = 4", "samples = 60")
+                                        .replace("horizon = 0.02", "horizon = 0.3").replace("batch_size = 2",
+                                                                                            "batch_size = 1"))  # fmt: skip
+    exe = shutil.which("rled", path=os.path.dirname(sys.executable)) or shutil.which("rled")
+    proc = subprocess.Popen([exe, "sweep", "long.toml", "--out", "l", "--workers", "2", "--no-progress"], cwd=tmp_path,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)  # fmt: skip
+    deadline = time.monotonic() + 300
+    while time.monotonic() < deadline and not list((tmp_path / "l" / "batches").glob("batch_*.parquet")):
+        time.sleep(0.2)
+    time.sleep(1.0)
+    os.killpg(proc.pid, signal.SIGINT)  # as Ctrl-C in a terminal: the main process and every worker
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    assert err.strip().splitlines() == [
+        "rled sweep: interrupted; finished batches are kept in l, rerun with --resume to complete the sweep"], err
+    assert not list((tmp_path / "l" / "batches").glob(".*tmp*"))

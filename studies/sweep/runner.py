@@ -2,9 +2,13 @@
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import os
+import signal
+import threading
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -145,8 +149,9 @@ def _evaluate(tasks: list[BatchTask], store: SweepStore, workers: int | None, sc
         start = time.perf_counter()
         cluster = None
         if scheduler is None:
-            cluster = LocalCluster(n_workers=workers or default_workers(), threads_per_worker=1, processes=True,
-                                   dashboard_address=None, scheduler_port=0)
+            with _quiet_worker_processes():
+                cluster = LocalCluster(n_workers=workers or default_workers(), threads_per_worker=1, processes=True,
+                                       dashboard_address=None, scheduler_port=0)
         try:
             with Client(scheduler if scheduler is not None else cluster, timeout="30s") as client:
                 cluster_s = time.perf_counter() - start
@@ -163,6 +168,33 @@ def _evaluate(tasks: list[BatchTask], store: SweepStore, workers: int | None, sc
                     finished(result, by_batch[result.batch])
                     future.release()
                 return cluster_s, setup_s, time.perf_counter() - start
+        except KeyboardInterrupt:
+            if not log.isEnabledFor(logging.INFO):  # the cluster's shutdown warnings are not the user's news
+                logging.getLogger("distributed").setLevel(logging.CRITICAL)
+            raise
         finally:
             if cluster is not None:
                 cluster.close()
+
+
+@contextlib.contextmanager
+def _quiet_worker_processes() -> Iterator[None]:
+    """Start a LocalCluster's worker processes with Ctrl-C ignored (the terminal sends SIGINT to
+    the whole process group: each worker printed a KeyboardInterrupt traceback while this process
+    was already stopping the cluster) and, unless -v, with distributed's logging at ERROR."""
+    env = os.environ.get(_DASK_LOG_ENV)
+    previous = signal.getsignal(signal.SIGINT) if threading.current_thread() is threading.main_thread() else None
+    if previous is not None:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)  # inherited by the spawned workers; Python keeps it
+    if env is None and not log.isEnabledFor(logging.INFO):
+        os.environ[_DASK_LOG_ENV] = "error"
+    try:
+        yield
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGINT, previous)
+        if env is None:
+            os.environ.pop(_DASK_LOG_ENV, None)
+
+
+_DASK_LOG_ENV = "DASK_LOGGING__DISTRIBUTED"
