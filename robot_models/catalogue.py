@@ -186,8 +186,10 @@ def from_urdf(
 ) -> RLEDRobot:
     """A fixed-base robot from a URDF file with caller-supplied motor data (nominal = true if omitted)."""
     path = Path(path)
-    if not path.is_file():
+    if not path.exists():
         raise FileNotFoundError(f"URDF file {str(path)!r} does not exist; give the path to a .urdf file")
+    if not path.is_file():  # a directory, FIFO or device (/dev/zero) would hang or exhaust the parser
+        raise ValueError(f"URDF file {str(path)!r} is not a regular file; give the path to a .urdf file")
     if not isinstance(actuators, Actuators):
         raise TypeError(
             f"from_urdf needs motor data: pass actuators=robot_models.Actuators(L=..., R=..., Ke=..., KN=..., J=...), "

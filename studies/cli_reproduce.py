@@ -62,7 +62,7 @@ def _imperfections(args: argparse.Namespace):
 
     return Imperfections(voltage_limit=joints(args.voltage_limit), current_limit=joints(args.current_limit),
                          encoder_counts=args.encoder_counts, current_noise_std=args.current_noise or 0.0,
-                         noise_seed=args.noise_seed, noise_dt=args.noise_dt or DEFAULT_NOISE_DT, delay=args.delay)
+                         noise_seed=args.noise_seed, noise_dt=DEFAULT_NOISE_DT if args.noise_dt is None else args.noise_dt, delay=args.delay)
 
 
 def _steps(m: dict) -> str:

@@ -81,6 +81,10 @@ if TYPE_CHECKING:
     from robot_models import RLEDRobot
 
 
+MAX_STEPS = 1e11
+"""Integration steps one run may take (about a day of compiled simulation at 1 µs a step)."""
+
+
 @dataclass(frozen=True)
 class Scenario:
     """Everything a closed-loop comparison needs; ``paper_scenario()`` is Section IV.
@@ -141,6 +145,13 @@ class Scenario:
             raise ValueError(f"Scenario.dt={self.dt} s exceeds the horizon {self.horizon} s; use a step below the horizon")
         if self.dt > self.log_dt:
             raise ValueError(f"Scenario.dt={self.dt} exceeds log_dt={self.log_dt}; use a smaller step")
+        if self.log_dt > self.horizon:
+            raise ValueError(f"Scenario.log_dt={self.log_dt:g} s exceeds the horizon {self.horizon:g} s, so nothing "
+                             "after the start would be logged; give a log step below the horizon (rled: --log-dt)")
+        steps = self.horizon / self.dt
+        if steps > MAX_STEPS:
+            raise ValueError(f"Scenario.dt={self.dt:g} s over the horizon {self.horizon:g} s is {steps:.3g} steps, beyond "
+                             f"the {MAX_STEPS:.0e} one run may take; use a larger dt (rled: --dt) or a shorter horizon")
         if self.mode not in ("continuous", "sampled"):
             raise ValueError(f"Scenario.mode must be 'continuous' or 'sampled', got {self.mode!r}")
         if self.mode == "sampled" and self.sample_dt is None:

@@ -73,3 +73,45 @@ def test_work_is_bounded_before_it_starts(outcomes, case_id, pattern):
     assert len(lines) == 1 and re.search(pattern, lines[0]), proc.stderr
     assert seconds < 60, f"took {seconds:.0f} s: the bound came after the work"
     assert unchanged, "the sandbox changed"
+
+
+SIM = ["simulate", "--robot", "two_link_benchmark", "--laws", "full", "--horizon", "0.05", "--no-progress", "--out", "o"]
+NOISE_1E300 = ('[base]\nhorizon = 0.02\nnoise_dt = 1e-300\ncurrent_noise_std = 0.01\n[sweep]\nsamples = 2\n'
+               'laws = ["full"]\n[dimensions]\nkappa = { distribution = "uniform", low = 6.0, high = 8.0 }\n')
+TINY = ('[base]\nhorizon = 0.02\n[sweep]\nsamples = 2\nlaws = ["full"]\n[dimensions]\n'
+        'kappa = { distribution = "uniform", low = 6.0, high = 8.0 }\n')
+MESSAGES = [
+    ("log-dt-above-horizon", [*SIM, "--log-dt", "1"], {},
+     r"log_dt=1 s exceeds the horizon 0\.05 s, so nothing after the start would be logged; .*--log-dt"),
+    ("dt-1e-300", [*SIM, "--dt", "1e-300"], {}, r"dt=1e-300 s over the horizon 0\.05 s is 5e\+298 steps, beyond the 1e\+11"),
+    ("noise-dt-zero", [*SIM, "--noise-dt", "0", "--current-noise", "0.01"], {}, r"noise_dt=0\.0 must be a positive"),
+    ("sweep-binary-spec", ["sweep", "bin.toml", "--out", "o", "--workers", "0"], {"bin.toml": bytes(range(128, 256))},
+     r"sweep spec bin\.toml is not UTF-8 text \(byte 0 is 0x80\)"),
+    ("sweep-dt-1e-300", ["sweep", "s.toml", "--out", "o", "--workers", "0"], {"s.toml": TINY.replace(
+        "horizon = 0.02", "horizon = 0.02\ndt = 1e-300")}, r"\[base\] does not make a scenario: .*2e\+298 steps"),
+    ("sweep-horizon-1e9", ["sweep", "s.toml", "--out", "o", "--workers", "0", "--horizon", "1e9"], {"s.toml": TINY},
+     r"\[base\] does not make a scenario: .*horizon 1e\+09 s is 2e\+13 steps"),
+    ("urdf-fifo", ["verify", "--robot", "fifo.urdf", "--actuators", "act.json"], {"fifo": None,
+     "act.json": '{"L": [2e-4, 2e-4], "R": [0.5, 0.5], "Ke": [10, 10], "KN": [10, 10], "J": [1.0, 1.0]}'},
+     r"URDF file 'fifo\.urdf' is not a regular file"),
+]
+
+
+@pytest.mark.parametrize("case_id, argv, files, pattern", MESSAGES, ids=[c[0] for c in MESSAGES])
+def test_poor_messages_name_the_cause(tmp_path, case_id, argv, files, pattern):
+    """Issue 23, defect 10: S22/F25, X10, F29, S27, S13/S35, A22 said something internal or nothing."""
+    for name, content in files.items():
+        if name == "fifo":
+            os.mkfifo(tmp_path / "fifo.urdf")
+        elif isinstance(content, bytes):
+            (tmp_path / name).write_bytes(content)
+        else:
+            (tmp_path / name).write_text(content)
+    before = snapshot(tmp_path) if "fifo" not in files else None
+    proc = subprocess.run([_rled(), *argv], capture_output=True, text=True, cwd=tmp_path, timeout=300)
+    assert proc.returncode == 2, proc.stderr
+    lines = [ln for ln in proc.stderr.splitlines() if ln.startswith("rled")]
+    assert len(lines) == 1 and re.search(pattern, lines[0]), proc.stderr
+    assert "Traceback" not in proc.stderr and not re.search(r"\d{25}", proc.stderr)
+    if before is not None:
+        assert snapshot(tmp_path) == before

@@ -168,7 +168,7 @@ CLI_CASES: list[tuple[str, list[str], str]] = [
     ("dt-above-horizon", ["reproduce", "--out", "out", "--horizon", "0.01", "--dt", "0.5"], r"dt=0\.5 s exceeds the horizon 0\.01 s"),
     ("log-dt-not-multiple", [*REP, "--log-dt", "7.5e-5"], r"log_dt=7\.5e-05 is not an integer multiple of dt"),
     ("log-dt-below-dt", ["reproduce", "--out", "out", "--log-dt", "1e-6"], r"exceeds log_dt"),
-    ("horizon-huge", ["reproduce", "--out", "out", "--laws", "full", "--no-halving", "--horizon", "1e300"], r"--log-dt"),
+    ("horizon-huge", ["reproduce", "--out", "out", "--laws", "full", "--no-halving", "--horizon", "1e300"], r"steps, beyond the 1e\+11 .*--dt|--log-dt"),
     ("sampled-zero", [*REP, "--sampled", "0"], r"sample_dt=0\.0 must be a positive"),
     ("epsilon-negative", [*REP, "--epsilon", "-1"], r"Gains\.epsilon must be positive"),
     ("verify-samples", ["verify", "--samples", "0"], r"--samples must be a positive integer"),

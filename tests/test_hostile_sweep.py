@@ -337,3 +337,33 @@ def test_ctrl_c_during_a_local_cluster_sweep_prints_one_line(tmp_path):
     assert err.strip().splitlines() == [
         "rled sweep: interrupted; finished batches are kept in l, rerun with --resume to complete the sweep"], err
     assert not list((tmp_path / "l" / "batches").glob(".*tmp*"))
+
+
+def test_a_sweep_whose_every_row_is_invalid_exits_2(tmp_path):
+    """S42: formerly exit 0 with every row 'invalid'; the table of reasons is still written."""
+    (tmp_path / "s.toml").write_text('[base]\nhorizon = 0.02\nnoise_dt = 1e-300\ncurrent_noise_std = 0.01\n[sweep]\n'
+                                     'samples = 2\nlaws = ["full"]\n[dimensions]\n'
+                                     'kappa = { distribution = "uniform", low = 6.0, high = 8.0 }\n')  # fmt: skip
+    (tmp_path / "notes.txt").write_text("mine\n")
+    before = snapshot(tmp_path)
+    code, _, err = sweep("s.toml", "--out", "o", cwd=tmp_path)
+    assert code == 2, err
+    assert re.search(r"every sample of every law is invalid, e\.g\. sample 0: noise_dt=1e-300 must be a whole multiple "
+                     r"of the step .*o/results\.parquet", one_line(err))  # fmt: skip
+    assert {k: v for k, v in snapshot(tmp_path).items() if not k.startswith("o")} == before
+    assert pq.read_table(tmp_path / "o" / "results.parquet").column("status").to_pylist() == ["invalid", "invalid"]
+
+
+def test_an_overflowing_dimension_value_is_an_invalid_row_without_a_numpy_warning(tmp_path):
+    """S37: rel_J = 1e308 leaked a NumPy RuntimeWarning with its source line."""
+    (tmp_path / "s.toml").write_text('[base]\nhorizon = 0.02\n[sweep]\nmode = "grid"\nlaws = ["full"]\n[dimensions]\n'
+                                     'rel_J = [1e308, 0.1]\n')  # fmt: skip
+    exe = shutil.which("rled", path=os.path.dirname(sys.executable)) or shutil.which("rled")
+    proc = subprocess.run([exe, "sweep", "s.toml", "--out", "o", "--workers", "0", "--no-progress"], cwd=tmp_path,
+                          capture_output=True, text=True, timeout=300)  # a warning must reach the real stderr
+    err = proc.stderr
+    assert proc.returncode == 0, err
+    assert "RuntimeWarning" not in err and "Warning" not in err, err
+    table = pq.read_table(tmp_path / "o" / "results.parquet")
+    assert table.column("status").to_pylist() == ["invalid", "ok"]
+    assert "J" in table.column("reason").to_pylist()[0]

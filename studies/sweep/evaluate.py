@@ -68,7 +68,7 @@ class SweepScenario(Scenario):
         if not (math.isfinite(a) and math.isfinite(f) and f > 0):
             raise ValueError(f"reference scales must be finite with frequency_scale > 0, got {a!r}, {f!r}")
         start = base.function(0.0)[0]
-        return Reference.from_expression(f"{base.name}_a{a:g}_f{f:g}".replace(".", "p").replace("-", "m"),
+        return Reference.from_expression(f"{base.name}_a{a:g}_f{f:g}".replace(".", "p").replace("-", "m").replace("+", ""),
                                          lambda t: start + a * (base.function(f * t)[0] - start))
 
 
@@ -348,10 +348,11 @@ def evaluate_sample(base: Mapping[str, object], laws: Sequence[str], metrics: Se
     for law in laws:
         sim = simulator(variant_of(base, law, params, boundary_layer, imperfections), params.get("epsilon"))
         try:
-            overrides = _overrides_of(robot, sim.dynamics.n, params)
-            if imperfections:
-                overrides["imperfections"] = imperfections_of(base, params, sample)
-            parameters = sim.parameters(**overrides)
+            with np.errstate(over="ignore", invalid="ignore"):  # an overflowing value is refused by parameters()
+                overrides = _overrides_of(robot, sim.dynamics.n, params)
+                if imperfections:
+                    overrides["imperfections"] = imperfections_of(base, params, sample)
+                parameters = sim.parameters(**overrides)
             result = sim.run(parameters)
         except SimulationDiverged as exc:
             rows.append(_failed("diverged", str(exc).split(";")[0], columns, at=float(exc.t)))

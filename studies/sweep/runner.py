@@ -105,10 +105,23 @@ def run_sweep(
                   "prepare_libraries_s": prepare_s, "libraries": len(bundle.libraries),
                   "libraries_compiled": compiled, "batches_run_now": len(tasks)}
         files = write_outputs(store, spec, n, columns, timing)
+        _refuse_all_invalid(store)
     return SweepOutcome(out_dir=store.out, samples=len(plan), batches_total=len(store.ranges), batches_run=len(tasks),
                         cluster_start_s=cluster_s, evaluate_s=evaluate_s, files=tuple(files),
                         libraries=len(bundle.libraries), libraries_compiled=compiled, prepare_s=prepare_s,
                         worker_setup_s=setup_s)
+
+
+def _refuse_all_invalid(store: SweepStore) -> None:
+    """SpecError when no row is a result: every sample of every law was refused by its scenario
+    (a base no sample can run, e.g. a horizon whose log does not fit in memory). The files are
+    written, and say so; the exit code must too."""
+    table = store.results()
+    status = table.column("status").to_pylist()
+    if status and all(s == "invalid" for s in status):
+        reason = table.column("reason").to_pylist()[0]
+        raise SpecError(f"every sample of every law is invalid, e.g. sample 0: {reason}; fix the spec's [base] or "
+                        f"dimensions (the table of reasons is in {store.out / 'results.parquet'})")  # fmt: skip
 
 
 def _check_base(spec: SweepSpec) -> None:

@@ -350,4 +350,9 @@ def load_spec(spec: str | Path) -> SweepSpec:
     path = Path(key)
     if not path.is_file():
         raise FileNotFoundError(f"sweep spec {key!r} is neither a preset ({', '.join(PRESETS)}) nor a file")
-    return parse_toml(path.read_text(), name=str(path))
+    try:
+        text = path.read_text(encoding="utf-8")
+    except UnicodeDecodeError as exc:
+        raise SpecError(f"sweep spec {path} is not UTF-8 text (byte {exc.start} is {exc.object[exc.start]:#04x}); "
+                        "give a TOML file") from exc  # fmt: skip
+    return parse_toml(text, name=str(path))
