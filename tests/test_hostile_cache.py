@@ -200,3 +200,46 @@ def test_a_worker_replaces_a_forged_entry_by_the_shipped_bytes(tmp_path, monkeyp
     assert evaluate.install_libraries(bundle) == 0  # installed once per process
     monkeypatch.setattr(evaluate, "_INSTALLED", set())
     assert evaluate.install_libraries(bundle) == 0  # the entry now holds the shipped bytes: kept
+
+
+def test_cluster_workers_with_forged_entries_give_the_clean_sweeps_numbers(tmp_path, monkeypatch):
+    """K19 end to end: the workers' own cache holds, under each variant's key, the other reference
+    variant's library, made to pass every check there (marker rewritten, record re-signed). The
+    sweep on a cluster of such workers gives the numbers of the clean serial sweep."""
+    import math
+
+    import pyarrow.parquet as pq
+    from dask.distributed import LocalCluster
+
+    from studies.sweep import parse_toml, run_sweep
+
+    spec = parse_toml('[base]\nhorizon = 0.02\n[sweep]\nmode = "grid"\nbatch_size = 1\nlaws = ["torque_level"]\n'
+                      'metrics = ["rms_error", "max_abs_error"]\n[dimensions]\namplitude_scale = [1.0, 0.5]\n')  # fmt: skip
+    main_cache, worker_cache = tmp_path / "main-cache", tmp_path / "worker-cache"
+    monkeypatch.setenv("RLED_CACHE_DIR", str(main_cache))
+    run_sweep(spec, tmp_path / "serial", workers=0, progress=False)
+    shutil.copytree(main_cache, worker_cache)
+    entries = sorted(p for p in worker_cache.iterdir() if p.is_dir() and list(p.glob("lib*parametric*.so")))
+    assert len(entries) == 2, entries
+    libs = [_library(e) for e in entries]
+    data = [lib.read_bytes() for lib in libs]
+    hashes = [cache_trust.embedded_source_hash(d) for d in data]
+    for k, lib in enumerate(libs):  # each key gets the other variant's library, passing every check
+        other = data[1 - k].replace(hashes[1 - k].encode(), hashes[k].encode())
+        _forge(worker_cache, lib.parent.name, other, sign=True)
+
+    monkeypatch.setenv("RLED_CACHE_DIR", str(worker_cache))  # inherited by the spawned workers only
+    cluster = LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=None,
+                           scheduler_port=0)  # fmt: skip
+    monkeypatch.setenv("RLED_CACHE_DIR", str(main_cache))
+    try:
+        run_sweep(spec, tmp_path / "cluster", scheduler=cluster.scheduler_address, progress=False)
+    finally:
+        cluster.close()
+
+    def table(out):
+        return [{k: ("NaN" if isinstance(v, float) and math.isnan(v) else v) for k, v in r.items()}
+                for r in pq.read_table(out / "results.parquet").to_pylist()]  # fmt: skip
+
+    assert table(tmp_path / "cluster") == table(tmp_path / "serial")
+    assert [lib.read_bytes() for lib in libs] == [_library(main_cache / e.name).read_bytes() for e in entries]
