@@ -13,6 +13,10 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
+MAX_MASS = 1e9
+"""Largest link mass accepted [kg] (far beyond any manipulator; a larger value is a unit or typing
+error, and its regressor parameters overflow the simulation's divergence bound at t = 0)."""
+
 TRIANGLE_RTOL = 1e-9
 """Relative slack (of the trace) for the triangle inequality: a thin rod or disc sits on its edge."""
 
@@ -44,6 +48,9 @@ def _check_inertia(inertia: pin.Inertia, where: str) -> None:
     mass = float(inertia.mass)
     if not np.isfinite(mass) or mass <= 0.0:
         raise InconsistentRobotError(f"{where}: mass must be positive and finite, got {mass!r} kg; fix the <mass> value")
+    if mass > MAX_MASS:
+        raise InconsistentRobotError(f"{where}: mass {mass:g} kg is beyond {MAX_MASS:g} kg, more than any manipulator's "
+                                     "link; check the <mass> value and its unit (kg)")  # fmt: skip
     com = np.asarray(inertia.lever, dtype=float)
     if not np.all(np.isfinite(com)):
         raise InconsistentRobotError(f"{where}: centre of mass must be finite, got {com.tolist()}; fix the <origin> of <inertial>")

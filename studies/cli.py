@@ -5,7 +5,9 @@ from __future__ import annotations
 import argparse
 import logging
 import os
+import signal
 import sys
+import threading
 import traceback
 from typing import Callable, Sequence
 
@@ -115,11 +117,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         sys.stderr.write("rled: interrupted\n")
         return 130
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+    previous = _terminate_like_ctrl_c()
     try:
         return handlers[args.command](args)
     except BrokenPipeError:  # the reader went away (e.g. `rled verify --json | head`)
         sys.stdout = open(os.devnull, "w")  # noqa: SIM115 - keeps the interpreter's final flush quiet
         return 0
+    except Terminated:
+        _report(args, "terminated; nothing was written to the output directory (any previous result is kept)")
+        return 143
     except KeyboardInterrupt:
         _report(args, "interrupted; nothing was written to the output directory (any previous result is kept)")
         return 130
@@ -129,6 +135,25 @@ def main(argv: Sequence[str] | None = None) -> int:
     except Exception as exc:  # noqa: BLE001 - the boundary: no traceback unless asked for
         _report(args, f"internal error: {type(exc).__name__}: {describe(exc)} (please report it; -v shows the traceback)")
         return 1
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised like Ctrl-C so that every clean-up on the way out runs (working directories
+    beside the output are removed, finished sweep batches are kept)."""
+
+
+def _terminate_like_ctrl_c():
+    """Install the SIGTERM handler (main thread only); the previous handler, or None."""
+    if threading.current_thread() is not threading.main_thread():
+        return None
+
+    def handler(signum, frame):
+        raise Terminated()
+
+    return signal.signal(signal.SIGTERM, handler)
 
 
 def describe(exc: BaseException) -> str:

@@ -91,6 +91,16 @@ MESSAGES = [
         "horizon = 0.02", "horizon = 0.02\ndt = 1e-300")}, r"\[base\] does not make a scenario: .*2e\+298 steps"),
     ("sweep-horizon-1e9", ["sweep", "s.toml", "--out", "o", "--workers", "0", "--horizon", "1e9"], {"s.toml": TINY},
      r"\[base\] does not make a scenario: .*horizon 1e\+09 s is 2e\+13 steps"),
+    ("urdf-mass-1e300", ["verify", "--robot", "heavy.urdf", "--actuators", "act.json"], {"heavy.urdf": (
+        '<?xml version="1.0"?><robot name="arm"><link name="base"/><link name="l1"><inertial><origin xyz="0.1 0 0"/>'
+        '<mass value="1e300"/><inertia ixx="0.01" ixy="0" ixz="0" iyy="0.02" iyz="0" izz="0.02"/></inertial></link>'
+        '<link name="l2"><inertial><origin xyz="0.1 0 0"/><mass value="1.0"/><inertia ixx="0.01" ixy="0" ixz="0" '
+        'iyy="0.02" iyz="0" izz="0.02"/></inertial></link><joint name="j1" type="revolute"><parent link="base"/>'
+        '<child link="l1"/><axis xyz="0 0 1"/><limit lower="-3" upper="3" effort="10" velocity="3"/></joint>'
+        '<joint name="j2" type="revolute"><parent link="l1"/><child link="l2"/><origin xyz="0.3 0 0"/>'
+        '<axis xyz="0 0 1"/><limit lower="-3" upper="3" effort="10" velocity="3"/></joint></robot>'),
+        "act.json": '{"L": [2e-4, 2e-4], "R": [0.5, 0.5], "Ke": [10, 10], "KN": [10, 10], "J": [1.0, 1.0]}'},
+     r"joint 'j1'.*mass 1e\+300 kg is beyond 1e\+09 kg.*unit"),
     ("urdf-fifo", ["verify", "--robot", "fifo.urdf", "--actuators", "act.json"], {"fifo": None,
      "act.json": '{"L": [2e-4, 2e-4], "R": [0.5, 0.5], "Ke": [10, 10], "KN": [10, 10], "J": [1.0, 1.0]}'},
      r"URDF file 'fifo\.urdf' is not a regular file"),

@@ -324,3 +324,25 @@ def test_the_build_folder_of_a_killed_compile_is_removed_from_the_cache(tmp_path
     half.write_bytes(b"\0" * 64)
     again = build_shared([src], name="f", cache_dir=cache)
     assert again.cached and not objects.exists() and not half.exists()
+
+
+def test_sigterm_removes_the_working_directory_and_keeps_the_previous_result(box):
+    """X06: SIGTERM to rled simulate left .out.rled-tmp-* (5.7 MB); now it cleans up like Ctrl-C, exit 143."""
+    import signal
+    import time
+
+    before = snapshot(box)
+    exe = shutil.which("rled", path=os.path.dirname(sys.executable)) or shutil.which("rled")
+    proc = subprocess.Popen([exe, "-v", "simulate", "--robot", "two_link_benchmark", "--laws", "full", "--horizon", "30",
+                             "--no-progress", "--out", "out"], cwd=box, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)  # fmt: skip
+    deadline = time.monotonic() + 300
+    for line in proc.stderr:
+        if "simulating" in line or time.monotonic() > deadline:
+            break
+    time.sleep(0.5)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=300)
+    assert proc.returncode == 143, err
+    assert err.strip().splitlines()[-1].startswith("rled simulate: terminated; nothing was written")
+    assert snapshot(box) == before, "the terminated run left something or changed the previous result"
