@@ -243,3 +243,28 @@ def test_cluster_workers_with_forged_entries_give_the_clean_sweeps_numbers(tmp_p
 
     assert table(tmp_path / "cluster") == table(tmp_path / "serial")
     assert [lib.read_bytes() for lib in libs] == [_library(main_cache / e.name).read_bytes() for e in entries]
+
+
+@pytest.mark.parametrize("field, value", [("entry", "../outside"), ("filename", "../../x.so"), ("entry", "..")])
+def test_a_shipped_library_name_never_leaves_the_workers_cache(tmp_path, monkeypatch, field, value):
+    """Shipped names are names: a bundle naming a path outside the cache is refused, nothing written."""
+    from dataclasses import replace
+
+    from codegen.compiler import build_shared
+    from studies.sweep import evaluate
+
+    src = tmp_path / "f.c"
+    src.write_text("double f(double x);\ndouble f(double x) { return x; }\n")
+    built = build_shared([src], name="f", cache_dir=tmp_path / "main")
+    data = built.library.read_bytes()
+    lib = evaluate.ShippedLibrary(entry=built.library.parent.name, filename=built.library.name, library=data,
+                                  record=(built.library.parent / "rled-build.json").read_bytes(),
+                                  sha256=hashlib.sha256(data).hexdigest())  # fmt: skip
+    worker = tmp_path / "deep" / "worker-cache"
+    worker.mkdir(parents=True)
+    monkeypatch.setenv("RLED_CACHE_DIR", str(worker))
+    monkeypatch.setattr(evaluate, "_INSTALLED", set())
+    before = snapshot(tmp_path)
+    with pytest.raises(RuntimeError, match="is not a plain file name"):
+        evaluate.install_libraries(evaluate.LibraryBundle((replace(lib, **{field: value}),)))
+    assert snapshot(tmp_path) == before

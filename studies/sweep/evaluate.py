@@ -301,6 +301,9 @@ def install_libraries(bundle: LibraryBundle) -> int:
     for lib in bundle.libraries:
         if (str(root), lib.entry) in _INSTALLED:
             continue
+        for part in (lib.entry, lib.filename):  # names, never paths: nothing is written outside the cache
+            if not isinstance(part, str) or part in ("", ".", "..") or "/" in part or "\0" in part:
+                raise RuntimeError(f"shipped library name {part!r} is not a plain file name; run the sweep again")
         record = json.loads(lib.record)
         actual = hashlib.sha256(lib.library).hexdigest()
         if actual != lib.sha256 or record.get("binary_sha256") != lib.sha256:
