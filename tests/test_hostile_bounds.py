@@ -104,6 +104,9 @@ MESSAGES = [
     ("urdf-fifo", ["verify", "--robot", "fifo.urdf", "--actuators", "act.json"], {"fifo": None,
      "act.json": '{"L": [2e-4, 2e-4], "R": [0.5, 0.5], "Ke": [10, 10], "KN": [10, 10], "J": [1.0, 1.0]}'},
      r"URDF file 'fifo\.urdf' is not a regular file"),
+    ("urdf-dev-zero", ["verify", "--robot", "zero.urdf", "--actuators", "act.json"], {"zero.urdf": "/dev/zero",
+     "act.json": '{"L": [2e-4, 2e-4], "R": [0.5, 0.5], "Ke": [10, 10], "KN": [10, 10], "J": [1.0, 1.0]}'},
+     r"URDF file 'zero\.urdf' is not a regular file"),
 ]
 
 
@@ -113,6 +116,8 @@ def test_poor_messages_name_the_cause(tmp_path, case_id, argv, files, pattern):
     for name, content in files.items():
         if name == "fifo":
             os.mkfifo(tmp_path / "fifo.urdf")
+        elif content == "/dev/zero":
+            (tmp_path / name).symlink_to("/dev/zero")
         elif isinstance(content, bytes):
             (tmp_path / name).write_bytes(content)
         else:

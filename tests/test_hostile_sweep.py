@@ -367,3 +367,26 @@ def test_an_overflowing_dimension_value_is_an_invalid_row_without_a_numpy_warnin
     table = pq.read_table(tmp_path / "o" / "results.parquet")
     assert table.column("status").to_pylist() == ["invalid", "ok"]
     assert "J" in table.column("reason").to_pylist()[0]
+
+
+def test_a_local_cluster_sweep_is_quiet_when_another_cluster_holds_the_dashboard_port(tmp_path):
+    """Another Dask cluster (or any server) on 8787 made every LocalCluster sweep print distributed's
+    'Port 8787 is already in use' UserWarning; the cluster's HTTP server now takes a free port."""
+    import socket
+
+    holder = socket.socket()
+    try:
+        holder.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        holder.bind(("127.0.0.1", 8787))
+        holder.listen(1)
+    except OSError:
+        pass  # already held by someone else: the condition of the test holds anyway
+    try:
+        (tmp_path / "s.toml").write_text(TINY.format(seed=5).replace("samples = 4", "samples = 2"))
+        exe = shutil.which("rled", path=os.path.dirname(sys.executable)) or shutil.which("rled")
+        proc = subprocess.run([exe, "sweep", "s.toml", "--out", "o", "--workers", "1", "--no-progress"], cwd=tmp_path,
+                              capture_output=True, text=True, timeout=300)  # fmt: skip
+    finally:
+        holder.close()
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stderr == "", proc.stderr

@@ -164,7 +164,7 @@ def _evaluate(tasks: list[BatchTask], store: SweepStore, workers: int | None, sc
         if scheduler is None:
             with _quiet_worker_processes():
                 cluster = LocalCluster(n_workers=workers or default_workers(), threads_per_worker=1, processes=True,
-                                       dashboard_address=None, scheduler_port=0)
+                                       dashboard_address="127.0.0.1:0", scheduler_port=0)  # no fixed HTTP port to clash on
         try:
             with Client(scheduler if scheduler is not None else cluster, timeout="30s") as client:
                 cluster_s = time.perf_counter() - start
