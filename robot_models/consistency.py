@@ -17,6 +17,9 @@ MAX_MASS = 1e9
 """Largest link mass accepted [kg] (far beyond any manipulator; a larger value is a unit or typing
 error, and its regressor parameters overflow the simulation's divergence bound at t = 0)."""
 
+MAX_INERTIA = 1e9
+"""Largest principal moment accepted [kg m^2], for the same reason as :data:`MAX_MASS`."""
+
 TRIANGLE_RTOL = 1e-9
 """Relative slack (of the trace) for the triangle inequality: a thin rod or disc sits on its edge."""
 
@@ -65,6 +68,10 @@ def _check_inertia(inertia: pin.Inertia, where: str) -> None:
             f"{where}: rotational inertia about the centre of mass must be positive definite, got principal "
             f"moments {moments.tolist()} kg m^2 from {rotational.tolist()}; fix ixx..izz of <inertia>"
         )
+    if moments[-1] > MAX_INERTIA:
+        raise InconsistentRobotError(f"{where}: principal moment {moments[-1]:g} kg m^2 is beyond {MAX_INERTIA:g} kg m^2, "
+                                     "more than any manipulator's link; check ixx..izz of <inertia> and their unit "
+                                     "(kg m^2)")  # fmt: skip
     slack = TRIANGLE_RTOL * float(np.sum(moments))
     if moments[0] + moments[1] < moments[2] - slack:
         raise InconsistentRobotError(

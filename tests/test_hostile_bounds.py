@@ -101,6 +101,16 @@ MESSAGES = [
         '<axis xyz="0 0 1"/><limit lower="-3" upper="3" effort="10" velocity="3"/></joint></robot>'),
         "act.json": '{"L": [2e-4, 2e-4], "R": [0.5, 0.5], "Ke": [10, 10], "KN": [10, 10], "J": [1.0, 1.0]}'},
      r"joint 'j1'.*mass 1e\+300 kg is beyond 1e\+09 kg.*unit"),
+    ("urdf-inertia-1e300", ["verify", "--robot", "wide.urdf", "--actuators", "act.json"], {"wide.urdf": (
+        '<?xml version="1.0"?><robot name="arm"><link name="base"/><link name="l1"><inertial><origin xyz="0.1 0 0"/>'
+        '<mass value="1.0"/><inertia ixx="1e300" ixy="0" ixz="0" iyy="1e300" iyz="0" izz="1e300"/></inertial></link>'
+        '<link name="l2"><inertial><origin xyz="0.1 0 0"/><mass value="1.0"/><inertia ixx="0.01" ixy="0" ixz="0" '
+        'iyy="0.02" iyz="0" izz="0.02"/></inertial></link><joint name="j1" type="revolute"><parent link="base"/>'
+        '<child link="l1"/><axis xyz="0 0 1"/><limit lower="-3" upper="3" effort="10" velocity="3"/></joint>'
+        '<joint name="j2" type="revolute"><parent link="l1"/><child link="l2"/><origin xyz="0.3 0 0"/>'
+        '<axis xyz="0 0 1"/><limit lower="-3" upper="3" effort="10" velocity="3"/></joint></robot>'),
+        "act.json": '{"L": [2e-4, 2e-4], "R": [0.5, 0.5], "Ke": [10, 10], "KN": [10, 10], "J": [1.0, 1.0]}'},
+     r"joint 'j1'.*principal moment 1e\+300 kg m\^2 is beyond 1e\+09"),
     ("urdf-fifo", ["verify", "--robot", "fifo.urdf", "--actuators", "act.json"], {"fifo": None,
      "act.json": '{"L": [2e-4, 2e-4], "R": [0.5, 0.5], "Ke": [10, 10], "KN": [10, 10], "J": [1.0, 1.0]}'},
      r"URDF file 'fifo\.urdf' is not a regular file"),
