@@ -14,13 +14,13 @@ import re
 import shutil
 import signal
 import subprocess
-import sys
 import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
 import pytest
+from support import rled_command
 
 from rled import robot_models
 from rled.controllers import Gains
@@ -241,7 +241,7 @@ CLI_CASES: list[tuple[str, list[str], str]] = [
     (
         "horizon-huge",
         ["reproduce", "--out", "out", "--laws", "full", "--no-halving", "--horizon", "1e300"],
-        r"--log-dt",
+        r"steps, beyond the 1e\+11 .*--dt|--log-dt",
     ),
     ("sampled-zero", [*REP, "--sampled", "0"], r"sample_dt=0\.0 must be a positive"),
     ("epsilon-negative", [*REP, "--epsilon", "-1"], r"Gains\.epsilon must be positive"),
@@ -251,8 +251,7 @@ CLI_CASES: list[tuple[str, list[str], str]] = [
 
 
 def _rled_exe() -> str:
-    exe = shutil.which("rled", path=os.path.dirname(sys.executable)) or shutil.which("rled")
-    assert exe, "the rled console script is not installed next to this Python"
+    exe = rled_command()[0]
     return exe
 
 

@@ -10,21 +10,18 @@ from __future__ import annotations
 
 import json
 import multiprocessing
-import os
-import shutil
 import subprocess
-import sys
 import time
 from pathlib import Path
 
 import pytest
+from support import rled_command
 
 from rled.studies.results.owned_output import MANIFEST_NAME, OutputDirError, owned_output
 
 
 def _rled(*args: str, cwd: Path | None = None, env: dict | None = None) -> subprocess.CompletedProcess:
-    exe = shutil.which("rled", path=os.path.dirname(sys.executable)) or shutil.which("rled")
-    assert exe, "the rled console script is not installed next to this Python"
+    exe = rled_command()[0]
     return subprocess.run([exe, *args], capture_output=True, text=True, timeout=600, cwd=cwd, env=env)
 
 
@@ -103,13 +100,15 @@ def test_rerun_replaces_its_own_files_only(tmp_path):
     assert (out / "notes.txt").read_text() == "my notes\n"
     manifest = json.loads((out / MANIFEST_NAME).read_text())
     assert set(manifest["files"]) == {p.name for p in out.iterdir()} - {MANIFEST_NAME, "notes.txt"}
-    # A result the user edited is theirs now: refused without --force, replaced with it.
+    # A result the user edited is theirs now: refused with or without --force (issue 23, defect 4).
     (out / "metrics.json").write_text('{"edited": true}\n')
     before = snapshot(tmp_path)
+    for extra in ((), ("--force",)):
+        proc = _rled("reproduce", *common, "--laws", "full", *extra)
+        assert proc.returncode == 2 and "metrics.json" in proc.stderr, proc.stderr
+        assert snapshot(tmp_path) == before
+    (out / "metrics.json").unlink()  # moved away by the user: the rerun goes through
     proc = _rled("reproduce", *common, "--laws", "full")
-    assert proc.returncode == 2 and "metrics.json" in proc.stderr, proc.stderr
-    assert snapshot(tmp_path) == before
-    proc = _rled("reproduce", *common, "--laws", "full", "--force")
     assert proc.returncode == 0, proc.stderr
     assert "edited" not in (out / "metrics.json").read_text()
     assert (out / "notes.txt").read_text() == "my notes\n"
@@ -181,7 +180,7 @@ def test_concurrent_runs_into_one_target_one_wins_whole(tmp_path):
 @pytest.mark.slow
 def test_two_cli_runs_into_one_target_one_wins_whole(tmp_path):
     out = tmp_path / "law"
-    exe = shutil.which("rled", path=os.path.dirname(sys.executable)) or shutil.which("rled")
+    exe = rled_command()[0]
     procs = [
         subprocess.Popen(
             [exe, "codegen", "--robot", "two_link_benchmark", "--law", law, "--out", str(out)],

@@ -9,12 +9,11 @@ within float rounding.
 from __future__ import annotations
 
 import json
-import os
 import shutil
 import subprocess
-import sys
 
 import pytest
+from support import rled_command
 
 pytestmark = pytest.mark.skipif(
     shutil.which("arm-none-eabi-gcc") is None, reason="arm-none-eabi-gcc missing: .ci/run installs it"
@@ -24,7 +23,7 @@ pytestmark = pytest.mark.skipif(
 @pytest.mark.slow
 def test_rled_pil_short_run_matches_host_float_and_double(tmp_path, monkeypatch):
     monkeypatch.setenv("RLED_CACHE_DIR", str(tmp_path / "cache"))
-    exe = shutil.which("rled", path=os.path.dirname(sys.executable)) or shutil.which("rled")
+    exe = rled_command()[0]
     out = tmp_path / "pil"
     proc = subprocess.run(
         [

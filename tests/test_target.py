@@ -1,4 +1,4 @@
-"""codegen.target: the Cortex-M cross build, its double-precision audit, and its emulation.
+"""codegen.mcu: the Cortex-M cross build, its double-precision audit, and its emulation.
 
 Oracles: the host C compiler building the same portable C with the host's own libm (basic
 IEEE operations round the same everywhere and the float units compute sine and cosine
@@ -10,14 +10,13 @@ figure; the toolchain's ``nm`` for the double-precision and libm symbols.
 from __future__ import annotations
 
 import json
-import os
 import re
 import shutil
 import subprocess
-import sys
 
 import numpy as np
 import pytest
+from support import rled_command
 
 from rled.codegen.mcu import DoublePrecisionError, Emulator, HostReference, build_elf, emit_firmware
 from rled.codegen.mcu.resources import probe_inputs
@@ -195,7 +194,7 @@ def test_emulated_step_on_nan_returns_the_error_code_and_keeps_the_state(m4f):
 
 @pytest.mark.slow
 def test_cli_codegen_target_writes_report(tmp_path):
-    exe = shutil.which("rled", path=os.path.dirname(sys.executable)) or shutil.which("rled")
+    exe = rled_command()[0]
     out = tmp_path / "m4"
     proc = subprocess.run(
         [

@@ -30,6 +30,9 @@ class Target:
     fpu_float: str | None = None
     """FPU of float images when it differs (the M7's single-precision configuration: its libm
     is then float code throughout, and the image runs on either M7 variant)."""
+    emulated_reals: tuple[str, ...] | None = None
+    """``casadi_real`` types the instruction-level emulator runs, when fewer than ``reals``
+    (Unicorn's Cortex-M7 model faults on the FPv5 double-precision instructions)."""
 
     def machine_flags(self, real: str) -> tuple[str, ...]:
         """-mcpu/-mfpu/-mfloat-abi flags (hard-float ABI: floats travel in FPU registers)."""
@@ -42,6 +45,17 @@ class Target:
             raise ValueError(
                 f"target {self.name} has no hardware {real} (its FPU {self.fpu} runs "
                 f"{', '.join(self.reals)}); use --real {self.reals[0]} or another target"
+            )
+        return real
+
+    def check_emulated(self, real: str) -> str:
+        """``real`` if the emulator runs this target's image in it (after :meth:`check_real`)."""
+        self.check_real(real)
+        if self.emulated_reals is not None and real not in self.emulated_reals:
+            raise ValueError(
+                f"target {self.name} with --real {real}: the emulator's {self.name} model has no {real}-precision "
+                f"FPU (it faults on those instructions), so the image cannot be measured; use --real "
+                f"{self.emulated_reals[0]}, or emit the sources without --target (rled codegen --real {real})"
             )
         return real
 
@@ -58,6 +72,7 @@ TARGETS: dict[str, Target] = {
         clock_hz=216e6,
         double_fpu=True,
         fpu_float="fpv5-sp-d16",
+        emulated_reals=("float",),
     ),
 }
 

@@ -14,12 +14,14 @@ from .common import add_robot_options, echo, load_cli_robot
 def _cmd_pil(args: argparse.Namespace) -> int:
     from ... import robot_models
     from ...codegen.mcu import get_target
+    from ..jobs.bounds import check_pil_size
     from ..jobs.pil import pil, write_pil_outputs
     from ..results.owned_output import check_target, owned_output
     from ..scenario.model import default_scenario
     from ..simulate.run import run_scenario
 
     target = get_target(args.target)
+    check_pil_size(args.horizon, args.sampled, args.max_steps)  # before anything is built or emulated
     out = check_target(args.out, args.force)  # refused before the emulation, not after it
     robot = load_cli_robot(args)  # the robot, resolved once
     scenario = default_scenario(robot).replace(
@@ -28,7 +30,9 @@ def _cmd_pil(args: argparse.Namespace) -> int:
     dyn = robot_models.derive(robot)
     command = f"rled pil --robot {args.robot} --law {args.law} --target {args.target} --sampled {args.sampled:g}"
     with owned_output(out, command, force=args.force) as staging:
-        runs = pil(robot.name, args.law, args.target, scenario, staging / "firmware", dynamics=dyn)
+        runs = pil(
+            robot.name, args.law, args.target, scenario, staging / "firmware", dynamics=dyn, max_steps=args.max_steps
+        )
         double = run_scenario(scenario, dynamics=dyn, progress=False).runs[args.law]
         metrics = write_pil_outputs(staging, scenario, runs, double, dyn, target)
     ins = metrics["instructions_per_step"]
@@ -44,6 +48,8 @@ def _cmd_pil(args: argparse.Namespace) -> int:
 
 def register(sub: argparse._SubParsersAction, handlers: dict) -> None:
     """Add the pil subcommand."""
+    from ..jobs.bounds import DEFAULT_MAX_STEPS
+
     p = sub.add_parser("pil", help="processor-in-the-loop: the emulated firmware against the host plant")
     add_robot_options(p, required=True)
     p.add_argument("--law", choices=law_names(), required=True)
@@ -56,6 +62,13 @@ def register(sub: argparse._SubParsersAction, handlers: dict) -> None:
         help="controller period [s] (default: %(default)s)",
     )
     p.add_argument("--horizon", type=float, default=DEFAULT_HORIZON, help="simulated time [s] (default: %(default)s)")
+    p.add_argument(
+        "--max-steps",
+        type=int,
+        default=DEFAULT_MAX_STEPS,
+        metavar="N",
+        help=f"refuse a run of more emulated controller steps (default {DEFAULT_MAX_STEPS:,})",
+    )
     p.add_argument("--out", default="rled-pil", help="output directory")
     p.add_argument(
         "--force",

@@ -131,7 +131,7 @@ def _imperfections(args: argparse.Namespace):
         encoder_counts=args.encoder_counts,
         current_noise_std=args.current_noise or 0.0,
         noise_seed=args.noise_seed,
-        noise_dt=args.noise_dt or DEFAULT_NOISE_DT,
+        noise_dt=DEFAULT_NOISE_DT if args.noise_dt is None else args.noise_dt,
         delay=args.delay,
     )
 

@@ -20,6 +20,8 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
             scheduler=args.scheduler,
             resume=args.resume,
             progress=False if args.no_progress else None,
+            max_samples=args.max_samples,
+            scheduler_timeout=args.scheduler_timeout,
         )
     except KeyboardInterrupt:
         sys.stderr.write(
@@ -38,6 +40,8 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
 def register(sub: argparse._SubParsersAction, handlers: dict) -> None:
     """Add the sweep subcommand."""
     from ..sweep import PRESETS
+    from ..sweep.plan import DEFAULT_MAX_SAMPLES
+    from ..sweep.scheduler import DEFAULT_SCHEDULER_TIMEOUT
 
     p = sub.add_parser(
         "sweep",
@@ -58,6 +62,20 @@ def register(sub: argparse._SubParsersAction, handlers: dict) -> None:
     )
     p.add_argument(
         "--scheduler", default=None, metavar="ADDRESS", help="use the Dask cluster at ADDRESS (tcp://host:port)"
+    )
+    p.add_argument(
+        "--scheduler-timeout",
+        type=float,
+        default=DEFAULT_SCHEDULER_TIMEOUT,
+        metavar="S",
+        help=f"seconds the --scheduler has to answer (default {DEFAULT_SCHEDULER_TIMEOUT:g})",
+    )
+    p.add_argument(
+        "--max-samples",
+        type=int,
+        default=DEFAULT_MAX_SAMPLES,
+        metavar="N",
+        help=f"refuse a plan of more samples (default {DEFAULT_MAX_SAMPLES:,})",
     )
     p.add_argument("--resume", action="store_true", help="complete an interrupted sweep in --out")
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")

@@ -15,6 +15,7 @@ from ...codegen.compiler import write_atomic
 from ...controllers.parameter_schema import Group, names
 from ...controllers.reference import DEFAULT_HORIZON
 from ...controllers.sampling import WORKSPACE_SAMPLES
+from ..jobs.bounds import DEFAULT_MAX_VERIFY_SAMPLES, check_count
 from .common import add_robot_options, echo, load_cli_robot
 
 if TYPE_CHECKING:
@@ -140,6 +141,13 @@ def register(subparsers: argparse._SubParsersAction, handlers: dict[str, Command
         help="reference horizon in s (default: %(default)s)",
     )
     p.add_argument(
+        "--max-samples",
+        type=int,
+        default=DEFAULT_MAX_VERIFY_SAMPLES,
+        metavar="N",
+        help=f"refuse more --samples (default {DEFAULT_MAX_VERIFY_SAMPLES:,})",
+    )
+    p.add_argument(
         "--certify",
         action="store_true",
         help="prove the bounds over the whole joint box and [0, T] by interval branch-and-bound; each line gains "
@@ -182,8 +190,7 @@ def run(args: argparse.Namespace) -> int:
     from ..jobs.verify import load_gains, verify
     from ..scenario.model import default_scenario
 
-    if args.samples < 1:
-        raise ValueError(f"--samples must be a positive integer, got {args.samples}")
+    check_count("--samples", args.samples, args.max_samples, "--max-samples")
     if not (args.gap > 0 and math.isfinite(args.gap)):
         raise ValueError(f"--gap must be a positive relative gap such as 0.01, got {args.gap}")
     if args.budget < 1:

@@ -28,6 +28,7 @@ from ...controllers import ClosedLoop, build_law, closed_loop
 from ...controllers.modes import Mode
 from ..scenario.model import Scenario
 from ..simulate.run import LawRun
+from .bounds import DEFAULT_MAX_STEPS, check_pil_size
 
 log = logging.getLogger(__name__)
 
@@ -125,8 +126,10 @@ def pil(
     scenario: Scenario,
     out_dir,
     dynamics: robot_models.Dynamics | None = None,
+    max_steps: int = DEFAULT_MAX_STEPS,
 ) -> dict[str, PilRun]:
     """The emulated (``pil``) and host float (``host_float``) loops of ``law_name`` on ``scenario``."""
+    check_pil_size(scenario.horizon, scenario.sample_dt, max_steps)
     dyn = dynamics or robot_models.derive(robot_models.load_robot(robot_name))
     gains = scenario.gains
     law = build_law(law_name, dyn, gains)

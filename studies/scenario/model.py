@@ -99,6 +99,10 @@ if TYPE_CHECKING:
     from ...robot_models import RLEDRobot
 
 
+MAX_STEPS = 1e11
+"""Integration steps one run may take (about a day of compiled simulation at 1 µs a step)."""
+
+
 @dataclass(frozen=True)
 class Scenario:
     """Everything a closed-loop comparison needs; ``paper_scenario()`` is Section IV.
@@ -163,6 +167,17 @@ class Scenario:
             )
         if dt > self.log_dt:
             raise ValueError(f"Scenario.dt={self.dt} exceeds log_dt={self.log_dt}; use a smaller step")
+        if self.log_dt > self.horizon:
+            raise ValueError(
+                f"Scenario.log_dt={self.log_dt:g} s exceeds the horizon {self.horizon:g} s, so nothing "
+                "after the start would be logged; give a log step below the horizon (rled: --log-dt)"
+            )
+        steps = self.horizon / cast(float, self.dt)  # set above
+        if steps > MAX_STEPS:
+            raise ValueError(
+                f"Scenario.dt={self.dt:g} s over the horizon {self.horizon:g} s is {steps:.3g} steps, beyond "
+                f"the {MAX_STEPS:.0e} one run may take; use a larger dt (rled: --dt) or a shorter horizon"
+            )
         if self.mode == Mode.SAMPLED and self.sample_dt is None:
             raise ValueError("Scenario.mode='sampled' needs sample_dt (the controller period in s)")
         if not self.laws:

@@ -25,6 +25,7 @@ import hashlib
 import json
 import logging
 import math
+import os
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -33,7 +34,8 @@ from typing import Any
 import numpy as np
 
 from ... import robot_models
-from ...codegen.compiler import RECORD_NAME, cache_root, verify_cached, write_atomic
+from ...codegen import cache_trust
+from ...codegen.compiler import RECORD_NAME, cache_root, file_sha256, verify_cached, write_atomic
 from ...codegen.schemes import Scheme
 from ...codegen.simulator import SimulationDiverged, SimulationError
 from ...controllers import Reference
@@ -69,7 +71,7 @@ class SweepScenario(Scenario):
             raise ValueError(f"reference scales must be finite with frequency_scale > 0, got {a!r}, {f!r}")
         start = base.function(0.0)[0]
         return Reference.from_expression(
-            f"{base.name}_a{a:g}_f{f:g}".replace(".", "p").replace("-", "m"),
+            f"{base.name}_a{a:g}_f{f:g}".replace(".", "p").replace("-", "m").replace("+", ""),
             lambda t: start + a * (base.function(f * t)[0] - start),
         )
 
@@ -323,15 +325,21 @@ process finds them without a compiler of its own (None: find this machine's comp
 
 
 def install_libraries(bundle: LibraryBundle) -> int:
-    """Put the bundle's libraries into this process's cache (``RLED_CACHE_DIR``) where they are
-    missing or damaged; returns how many were written. A library whose bytes do not hash to the
-    shipped SHA-256 and its record's ``binary_sha256`` is refused (RuntimeError)."""
+    """Put the bundle's libraries into this process's cache (``RLED_CACHE_DIR``) unless the entry
+    there already holds the very same bytes under a record signed by this user; returns how many
+    were written. The shipped bytes are checked first, against the shipped SHA-256, their record's
+    ``binary_sha256`` and the source hash they carry; a damaged one is refused (RuntimeError).
+    Whatever the worker's cache held under the key (another variant, a forged record) is replaced
+    by the shipped bytes, never used in their place."""
     global _SHIPPED_COMPILER
     written = 0
     root = cache_root()
     for lib in bundle.libraries:
         if (str(root), lib.entry) in _INSTALLED:
             continue
+        for part in (lib.entry, lib.filename):  # names, never paths: nothing is written outside the cache
+            if not isinstance(part, str) or part in ("", ".", "..") or "/" in part or "\0" in part:
+                raise RuntimeError(f"shipped library name {part!r} is not a plain file name; run the sweep again")
         record = json.loads(lib.record)
         actual = hashlib.sha256(lib.library).hexdigest()
         if actual != lib.sha256 or record.get("binary_sha256") != lib.sha256:
@@ -340,13 +348,19 @@ def install_libraries(bundle: LibraryBundle) -> int:
                 f"{actual[:16]}..., shipped {lib.sha256[:16]}..., recorded "
                 f"{str(record.get('binary_sha256'))[:16]}...; run the sweep again"
             )
+        if cache_trust.embedded_source_hash(lib.library) != record.get("source_sha256"):
+            raise RuntimeError(
+                f"shipped library {lib.entry}/{lib.filename} does not carry the source hash of its "
+                "record; run the sweep again"
+            )
         target = root / lib.entry / lib.filename
-        if (
-            verify_cached(target, {k: record[k] for k in ("source_sha256", "compiler", "flags", "libraries")})
-            is not None
-        ):
+        expected = {k: record[k] for k in ("name", "source_sha256", "compiler", "flags", "libraries")}
+        if verify_cached(target, expected, root) is not None or file_sha256(target) != lib.sha256:
+            if os.path.lexists(target.parent) and not (target.parent.is_dir() and not target.parent.is_symlink()):
+                target.parent.unlink()
             target.parent.mkdir(parents=True, exist_ok=True)
-            write_atomic(target.parent / RECORD_NAME, lib.record)  # the record first, as build_shared does
+            own = cache_trust.sign(record, root)  # signed with this process's key
+            write_atomic(target.parent / RECORD_NAME, json.dumps(own, indent=2) + "\n")  # the record first
             write_atomic(target, lib.library)
             written += 1
             log.info("installed the shipped library %s into %s", lib.entry, root)
@@ -384,10 +398,11 @@ def evaluate_sample(
     for law in laws:
         sim = simulator(variant_of(base, law, params, boundary_layer, imperfections), params.get("epsilon"))
         try:
-            overrides = _overrides_of(robot, sim.dynamics.n, params)
-            if imperfections:
-                overrides["imperfections"] = imperfections_of(base, params, sample)
-            parameters = sim.parameters(**overrides)
+            with np.errstate(over="ignore", invalid="ignore"):  # an overflowing value is refused by parameters()
+                overrides = _overrides_of(robot, sim.dynamics.n, params)
+                if imperfections:
+                    overrides["imperfections"] = imperfections_of(base, params, sample)
+                parameters = sim.parameters(**overrides)
             result = sim.run(parameters)
         except SimulationDiverged as exc:
             rows.append(_failed("diverged", str(exc).split(";")[0], columns, at=float(exc.t)))

@@ -2,9 +2,13 @@
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import os
+import signal
+import threading
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -23,8 +27,9 @@ from .evaluate import (
     spec_columns,
     sweep_variants,
 )
-from .plan import auto_batch_size, batches, sample_plan
-from .spec import SpecError, SweepSpec
+from .plan import DEFAULT_MAX_SAMPLES, auto_batch_size, batches, check_plan_size, sample_plan
+from .scheduler import DEFAULT_SCHEDULER_TIMEOUT, check_scheduler
+from .spec import SpecError, SweepSpec, check_joints
 from .store import SweepStore, table_schema
 
 log = logging.getLogger(__name__)
@@ -60,6 +65,8 @@ def run_sweep(
     scheduler: str | None = None,
     resume: bool = False,
     progress: bool | None = None,
+    max_samples: int = DEFAULT_MAX_SAMPLES,
+    scheduler_timeout: float = DEFAULT_SCHEDULER_TIMEOUT,
 ) -> SweepOutcome:
     """Evaluate every sample of ``spec`` into ``out`` and write the table, summary, figures and report.
 
@@ -76,8 +83,12 @@ def run_sweep(
         raise ValueError(f"--workers must be 0 (serial) or a positive count, got {workers!r}")
     if scheduler is not None and workers is not None:
         raise ValueError("--scheduler uses the cluster's workers; drop --workers")
-    plan = sample_plan(spec)
     n, columns = spec_columns(spec)
+    check_joints(spec, n, str(spec.base.get("robot", "two_link_benchmark")))  # before the plan is drawn
+    check_plan_size(spec, max_samples)
+    if scheduler is not None:
+        check_scheduler(scheduler, scheduler_timeout)  # a peer that is no Dask scheduler: refused, not waited on
+    plan = sample_plan(spec)
     _check_base(spec)
     params = [d.name for d in spec.dimensions]
     n_workers = 1 if workers == 0 else (workers or default_workers())
@@ -124,6 +135,7 @@ def run_sweep(
             "batches_run_now": len(tasks),
         }
         files = write_outputs(store, spec, n, columns, timing)
+        _refuse_all_invalid(store)
     return SweepOutcome(
         out_dir=store.out,
         samples=len(plan),
@@ -137,6 +149,18 @@ def run_sweep(
         prepare_s=prepare_s,
         worker_setup_s=setup_s,
     )
+
+
+def _refuse_all_invalid(store: SweepStore) -> None:
+    """SpecError when no row is a result: every sample of every law was refused by its scenario
+    (a base no sample can run, e.g. a horizon whose log does not fit in memory). The files are
+    written, and say so; the exit code must too."""
+    table = store.results()
+    status = table.column("status").to_pylist()
+    if status and all(s == "invalid" for s in status):
+        reason = table.column("reason").to_pylist()[0]
+        raise SpecError(f"every sample of every law is invalid, e.g. sample 0: {reason}; fix the spec's [base] or "
+                        f"dimensions (the table of reasons is in {store.out / 'results.parquet'})")  # fmt: skip
 
 
 def _check_base(spec: SweepSpec) -> None:
@@ -184,13 +208,14 @@ def _evaluate(
         start = time.perf_counter()
         cluster = None
         if scheduler is None:
-            cluster = LocalCluster(
-                n_workers=workers or default_workers(),
-                threads_per_worker=1,
-                processes=True,
-                dashboard_address=None,
-                scheduler_port=0,
-            )
+            with _quiet_worker_processes():
+                cluster = LocalCluster(
+                    n_workers=workers or default_workers(),
+                    threads_per_worker=1,
+                    processes=True,
+                    dashboard_address="127.0.0.1:0",
+                    scheduler_port=0,
+                )  # no fixed HTTP port to clash on
         try:
             with Client(scheduler if scheduler is not None else cluster, timeout="30s") as client:
                 cluster_s = time.perf_counter() - start
@@ -207,6 +232,33 @@ def _evaluate(
                     finished(result, by_batch[result.batch])
                     future.release()
                 return cluster_s, setup_s, time.perf_counter() - start
+        except KeyboardInterrupt:
+            if not log.isEnabledFor(logging.INFO):  # the cluster's shutdown warnings are not the user's news
+                logging.getLogger("distributed").setLevel(logging.CRITICAL)
+            raise
         finally:
             if cluster is not None:
                 cluster.close()
+
+
+@contextlib.contextmanager
+def _quiet_worker_processes() -> Iterator[None]:
+    """Start a LocalCluster's worker processes with Ctrl-C ignored (the terminal sends SIGINT to
+    the whole process group: each worker printed a KeyboardInterrupt traceback while this process
+    was already stopping the cluster) and, unless -v, with distributed's logging at ERROR."""
+    env = os.environ.get(_DASK_LOG_ENV)
+    previous = signal.getsignal(signal.SIGINT) if threading.current_thread() is threading.main_thread() else None
+    if previous is not None:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)  # inherited by the spawned workers; Python keeps it
+    if env is None and not log.isEnabledFor(logging.INFO):
+        os.environ[_DASK_LOG_ENV] = "error"
+    try:
+        yield
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGINT, previous)
+        if env is None:
+            os.environ.pop(_DASK_LOG_ENV, None)
+
+
+_DASK_LOG_ENV = "DASK_LOGGING__DISTRIBUTED"

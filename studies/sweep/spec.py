@@ -104,8 +104,27 @@ DEFAULT_LAWS = law_names(paper=True, main_reading=True)
 _REL = re.compile(r"^rel_(" + "|".join(ACTUATOR_FIELDS) + r")(?:_joint([1-9][0-9]*))?$")
 
 
+MAX_RANGE_POINTS = 1_000_000
+"""Points one range dimension may have (built when the spec is read; the plan is bounded apart)."""
+
+
 class SpecError(ValueError):
     """A malformed sweep specification; the message names the key and the fix."""
+
+
+def check_joints(spec: SweepSpec, n: int, robot: str) -> None:
+    """SpecError for a ``rel_<field>_joint<k>`` dimension beyond the robot's ``n`` joints (it would
+    be swept, reported and change nothing) or a ``base.q0_deg`` of another length."""
+    for d in spec.dimensions:
+        m = _REL.match(d.name)
+        if m and m.group(2) and int(m.group(2)) > n:
+            raise SpecError(
+                f"dimensions.{d.name}: {robot} has {n} joints (joint1..joint{n}), so joint {m.group(2)} "
+                f"does not exist; use rel_{m.group(1)}_joint1..{n}, or rel_{m.group(1)} for every joint"
+            )
+    q0 = spec.base.get("q0_deg")
+    if q0 is not None and len(q0) != n:  # type: ignore[arg-type]
+        raise SpecError(f"base.q0_deg has {len(q0)} entries but {robot} has {n} joints; give one angle per joint")  # type: ignore[arg-type]
 
 
 def describe_dimension(name: str) -> str:
@@ -280,12 +299,21 @@ def parse_dimension(name: str, value: object) -> Dimension:
     if ("num" in value) == ("step" in value):
         raise SpecError(f"{key} needs exactly one of num or step")
     if "num" in value:
-        values = np.linspace(start, stop, _count(f"{key}.num", value["num"]))
+        num = _count(f"{key}.num", value["num"])
+        if num > MAX_RANGE_POINTS:
+            raise SpecError(f"{key}.num = {num} exceeds the {MAX_RANGE_POINTS} points a range may have (a sweep has "
+                            "at most --max-samples samples): use a smaller num")  # fmt: skip
+        values = np.linspace(start, stop, num)
     else:
         step = _number(f"{key}.step", value["step"], positive=True)
         if stop < start:
             raise SpecError(f"{key}: stop={stop!r} is below start={start!r}")
-        values = start + step * np.arange(int(math.floor((stop - start) / step + 1e-9)) + 1)
+        count = math.floor((stop - start) / step + 1e-9) + 1
+        if count > MAX_RANGE_POINTS:
+            raise SpecError(f"{key}: {{start = {start!r}, stop = {stop!r}, step = {step!r}}} gives {count:.3g} points; a "
+                            f"range may have at most {MAX_RANGE_POINTS} (a sweep has at most --max-samples samples): "
+                            "use a larger step or num")  # fmt: skip
+        values = start + step * np.arange(count)
     return Dimension(name, "range", tuple(float(v) for v in values))
 
 
@@ -378,4 +406,9 @@ def load_spec(spec: str | Path) -> SweepSpec:
     path = Path(key)
     if not path.is_file():
         raise FileNotFoundError(f"sweep spec {key!r} is neither a preset ({', '.join(PRESETS)}) nor a file")
-    return parse_toml(path.read_text(), name=str(path))
+    try:
+        text = path.read_text(encoding="utf-8")
+    except UnicodeDecodeError as exc:
+        raise SpecError(f"sweep spec {path} is not UTF-8 text (byte {exc.start} is {exc.object[exc.start]:#04x}); "
+                        "give a TOML file") from exc  # fmt: skip
+    return parse_toml(text, name=str(path))
