@@ -123,7 +123,12 @@ MESSAGES = [
         {},
         r"dt=1e-300 s over the horizon 0\.05 s is 5e\+298 steps, beyond the 1e\+11",
     ),
-    ("noise-dt-zero", [*SIM, "--noise-dt", "0", "--current-noise", "0.01"], {}, r"noise_dt must be positive and finite, got 0\.0"),
+    (
+        "noise-dt-zero",
+        [*SIM, "--noise-dt", "0", "--current-noise", "0.01"],
+        {},
+        r"noise_dt must be positive and finite, got 0\.0",
+    ),
     (
         "sweep-binary-spec",
         ["sweep", "bin.toml", "--out", "o", "--workers", "0"],

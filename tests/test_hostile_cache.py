@@ -19,7 +19,7 @@ import subprocess
 from pathlib import Path
 
 import pytest
-from support import rled_command
+from support import rled_command, run_rled
 
 from rled.codegen import cache_trust
 
@@ -216,11 +216,18 @@ def test_cluster_workers_with_forged_entries_give_the_clean_sweeps_numbers(tmp_p
 
     from rled.studies.sweep import parse_toml, run_sweep
 
-    spec = parse_toml('[base]\nhorizon = 0.02\n[sweep]\nmode = "grid"\nbatch_size = 1\nlaws = ["torque_level"]\n'
-                      'metrics = ["rms_error", "max_abs_error"]\n[dimensions]\namplitude_scale = [1.0, 0.5]\n')  # fmt: skip
+    text = (
+        '[base]\nhorizon = 0.02\n[sweep]\nmode = "grid"\nbatch_size = 1\nlaws = ["torque_level"]\n'
+        'metrics = ["rms_error", "max_abs_error"]\n[dimensions]\namplitude_scale = [1.0, 0.5]\n'
+    )
+    spec = parse_toml(text)
     main_cache, worker_cache = tmp_path / "main-cache", tmp_path / "worker-cache"
     monkeypatch.setenv("RLED_CACHE_DIR", str(main_cache))
-    run_sweep(spec, tmp_path / "serial", workers=0, progress=False)
+    # The serial sweep in a fresh process, so that both variants are built into main_cache (this
+    # process may already hold earlier tests' simulators in memory).
+    (tmp_path / "spec.toml").write_text(text)
+    proc = run_rled("sweep", "spec.toml", "--out", "serial", "--workers", "0", "--no-progress", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
     shutil.copytree(main_cache, worker_cache)
     entries = sorted(p for p in worker_cache.iterdir() if p.is_dir() and list(p.glob("lib*parametric*.so")))
     assert len(entries) == 2, entries

@@ -369,8 +369,9 @@ def test_a_sweep_whose_every_row_is_invalid_exits_2(tmp_path):
     assert pq.read_table(tmp_path / "o" / "results.parquet").column("status").to_pylist() == ["invalid", "invalid"]
 
 
-def test_an_overflowing_dimension_value_is_an_invalid_row_without_a_numpy_warning(tmp_path):
-    """S37: rel_J = 1e308 leaked a NumPy RuntimeWarning with its source line."""
+def test_an_overflowing_dimension_value_is_refused_up_front_without_a_numpy_warning(tmp_path):
+    """S37: rel_J = 1e308 leaked a NumPy RuntimeWarning with its source line; the spec's number check
+    (robot_models.numbers) now refuses it before anything runs, naming the value."""
     (tmp_path / "s.toml").write_text('[base]\nhorizon = 0.02\n[sweep]\nmode = "grid"\nlaws = ["full"]\n[dimensions]\n'
                                      'rel_J = [1e308, 0.1]\n')  # fmt: skip
     exe = rled_command()[0]
@@ -382,11 +383,13 @@ def test_an_overflowing_dimension_value_is_an_invalid_row_without_a_numpy_warnin
         timeout=300,
     )  # a warning must reach the real stderr
     err = proc.stderr
-    assert proc.returncode == 0, err
+    assert proc.returncode == 2, err
     assert "RuntimeWarning" not in err and "Warning" not in err, err
-    table = pq.read_table(tmp_path / "o" / "results.parquet")
-    assert table.column("status").to_pylist() == ["invalid", "ok"]
-    assert "J" in table.column("reason").to_pylist()[0]
+    assert err.strip().splitlines() == [
+        "rled sweep: error: s.toml: dimensions.rel_J[0]=1e+308 is beyond 1e+150: squares and products of it "
+        "overflow a double; use a realistic value"
+    ], err
+    assert not (tmp_path / "o").exists()
 
 
 def test_a_local_cluster_sweep_is_quiet_when_another_cluster_holds_the_dashboard_port(tmp_path):
