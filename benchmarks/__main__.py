@@ -35,6 +35,10 @@ CASES = {
     "n_dof": ("8. n-DoF simulators (ur5, panda): build, run and step, exponential against RK4", "case_n_dof"),
     "reproduce": ("9. The whole rled reproduce, warm cache", "case_reproduce"),
     "adaptive": ("10. Boundary-layer law: the adaptive scheme against cvodes, side by side", "case_adaptive"),
+    "work_precision": (
+        "11. Boundary-layer law: work-precision diagram against cvodes, Radau, BDF",
+        "case_work_precision",
+    ),
 }
 
 
@@ -93,6 +97,10 @@ def _targets(results: dict) -> list[dict]:
         from .case_adaptive import targets as adaptive_targets
 
         out += adaptive_targets(results["adaptive"])
+    if results.get("work_precision"):
+        from .case_work_precision import targets as work_precision_targets
+
+        out += work_precision_targets(results["work_precision"])
     if results.get("n_dof"):
         from .case_n_dof import targets as n_dof_targets
 

@@ -235,3 +235,100 @@ def rosenbrock_c_table(method: RosenbrockW = ROS34PW2) -> str:
             f"static const casadi_real rled_ros_e[{s}] = {row(method.e)};",
         ]
     )
+
+
+def error_norm(err: np.ndarray, x: np.ndarray, x_next: np.ndarray, rtol: float, atol: float, norm: str) -> float:
+    """The size of an error estimate as the driver takes it: ``r_j = |err_j| / (atol + rtol*max(|x_j|,
+    |x_next_j|))``, its maximum (``norm="max"``) or root mean square (``"rms"``, cvodes' weighted RMS
+    norm); +Inf when not finite."""
+    r = np.abs(err) / (atol + rtol * np.maximum(np.abs(x), np.abs(x_next)))
+    if not np.all(np.isfinite(r)):
+        return math.inf
+    return float(np.sqrt(np.mean(r * r))) if norm == "rms" else float(r.max())
+
+
+def hermite(
+    tp: float, xp: np.ndarray, fp: np.ndarray, ta: float, xa: np.ndarray, fa: np.ndarray, t: float
+) -> np.ndarray:
+    """The cubic Hermite interpolant at ``t`` of a substep from (tp, xp) to (ta, xa) with the slopes
+    fp, fa at its ends (Hairer, Norsett, Wanner I, II.6): the adaptive scheme's dense output, in the
+    driver's operation order."""
+    h, th = ta - tp, (t - tp) / (ta - tp)
+    d = xa - xp
+    return xp + th * d + th * (th - 1.0) * ((1.0 - 2.0 * th) * d + (th - 1.0) * h * fp + th * h * fa)
+
+
+def adaptive_run(
+    f: Callable[[float, np.ndarray], np.ndarray],
+    t_matrix: Callable[[float, np.ndarray], np.ndarray],
+    x0: np.ndarray,
+    dt: float,
+    steps: int,
+    rtol: float,
+    atol: float,
+    h0: float,
+    *,
+    norm: str = "rms",
+    controller: str = "pi",
+    dense: bool = True,
+    method: RosenbrockW | None = None,
+    t_every: int = 4,
+) -> tuple[np.ndarray, int, int]:
+    """The compiled driver's adaptive loop in NumPy (``templates/sim_driver.c``,
+    ``rled_sim_adaptive``), the reference the tests hold it to: from ``x0`` at t = 0 over ``steps``
+    grid steps of ``dt`` with the first substep ``h0``, T from ``t_matrix(t, x)`` every ``t_every``
+    accepted substeps and after a rejection. Returns (states on the grid, accepted, rejected)."""
+    method = ROS34PW2 if method is None else method
+    safety, grow, shrink = 0.9, 5.0, 0.2
+    x = np.asarray(x0, dtype=float).copy()
+    out = [x.copy()]
+    ta, xa, fa, h = 0.0, x.copy(), None, float(h0)
+    tp = xp = fp = None
+    age, err_prev, accepted, rejected_total = -1, 0.0, 0, 0
+    T = None
+    for k in range(steps):
+        t, tg = k * dt, k * dt + dt
+        if not dense:
+            ta, xa, fa = t, x.copy(), None
+        rejected = False
+        while ta < tg:
+            rem = tg - ta
+            if dense:
+                last = abs(h - rem) <= 1e-9 * h
+                hh = rem if last else h
+            else:
+                last = h >= rem * (1.0 - 1e-12)
+                hh = rem if last else (0.5 * rem if h > 0.5 * rem else h)
+            if rejected or not (0 <= age < t_every):
+                T, age = np.asarray(t_matrix(ta, xa), dtype=float), 0
+            if fa is None:
+                fa = np.asarray(f(ta, xa), dtype=float)
+            xn, e = method.step(f, ta, xa, hh, T)
+            err = error_norm(e, xa, xn, rtol, atol, norm)
+            fac = safety * err ** (-1.0 / 3.0) if err > 0 else grow
+            if err <= 1.0:
+                if controller == "pi" and not rejected and err_prev > 0 and err > 0.1:
+                    fac = safety * err ** (-0.7 / 3.0) * err_prev ** (0.4 / 3.0)
+                fac = min(grow, max(shrink, fac))
+                tp, xp, fp = ta, xa, fa
+                xa, fa, err_prev = xn, None, max(err, 1e-4)
+                ta = tg if last else ta + hh
+                accepted += 1
+                age += 1
+                if rejected:
+                    fac = min(fac, 1.0)
+                h = max(h, hh * fac) if (hh < h and fac >= 1.0) else hh * fac
+                rejected = False
+            else:
+                fac = min(grow, max(shrink, fac))
+                rejected_total += 1
+                h = hh * min(fac, 0.9)
+                rejected = True
+        if ta == tg:
+            x = xa.copy()
+        else:
+            if fa is None:
+                fa = np.asarray(f(ta, xa), dtype=float)
+            x = hermite(tp, xp, fp, ta, xa, fa, tg)
+        out.append(x.copy())
+    return np.array(out), accepted, rejected_total

@@ -132,7 +132,7 @@ log = logging.getLogger(__name__)
 TEMPLATE = Path(__file__).with_name("templates") / "sim_driver.c"
 """The hand-written C driver."""
 
-ABI_VERSION = 3
+ABI_VERSION = 4
 """Must match RLED_SIM_ABI_VERSION in the driver."""
 
 MAX_LOG_BYTES = 2 * 1024**3
@@ -140,6 +140,18 @@ MAX_LOG_BYTES = 2 * 1024**3
 
 RATIO_TOL = 1e-9
 """Relative tolerance for 'integer multiple of dt'."""
+
+ADAPTIVE_OPTIONS: dict[str, object] = {"norm": "max", "controller": "pi", "dense": False}
+"""How the adaptive scheme controls its substeps (the driver's ``tol[4:7]``, see
+``templates/sim_driver.c``): the error estimate's max norm or the weighted RMS norm of cvodes
+("rms"), Gustafsson's PI step controller ("pi") or the elementary one ("elementary"), and substeps
+that land on every grid point (False) or that run across it, the grid points by cubic Hermite
+dense output (True). Measured by the work-precision benchmark
+(``benchmarks/case_work_precision.py``, benchmarks/README.md case 11): the PI controller cuts the
+rejected substeps from ~6 % to ~0.1 % and is the default; the RMS norm and the dense output save
+substeps at loose tolerances but not at equal accuracy (RMS), and the Hermite interpolant of the
+currents is off by up to ~2e-3 relative where the boundary layer's saturation has its kink (its
+check against the quadratic interpolant does not catch it), so both stay off by default."""
 
 DEFAULT_BOUND = 1e6
 """Default divergence bound: a run stops when a state component leaves ``|x_i| <= bound``."""
@@ -472,7 +484,7 @@ class _RunPlan:
     bound: np.ndarray
     coef: np.ndarray
     decay: np.ndarray
-    tol: np.ndarray  # [rtol, atol, max, first substep] of the adaptive scheme; zeros: the fixed step
+    tol: np.ndarray  # [rtol, atol, max, first substep, norm, controller, dense, 0]; zeros: the fixed step
 
 
 def _plan(
@@ -582,7 +594,7 @@ def _tolerances(
                 f"{given} given without rtol; the fixed-step scheme has no tolerance or substep: "
                 "give rtol as well (the adaptive scheme) or drop them"
             )
-        return np.zeros(4)
+        return np.zeros(8)
     atol = rtol if atol is None else atol
     for name, value in (("rtol", rtol), ("atol", atol)):
         if not (_is_real(value) and 0 < value < 1):
@@ -601,7 +613,18 @@ def _tolerances(
     for name, substep in zip(("max_substep", "first_substep"), substeps, strict=False):
         if substep is not None and not (_is_real(substep) and substep > 0):
             raise ValueError(f"{name}={substep!r} must be a positive finite number of seconds (or None)")
-    return np.array([float(rtol), float(atol), *(0.0 if v is None else float(v) for v in substeps)])
+    options = ADAPTIVE_OPTIONS
+    return np.array(
+        [
+            float(rtol),
+            float(atol),
+            *(0.0 if v is None else float(v) for v in substeps),
+            float(options["norm"] == "rms"),
+            float(options["controller"] == "pi"),
+            float(options["dense"]),
+            0.0,
+        ]
+    )
 
 
 @dataclass(frozen=True, eq=False)
@@ -633,7 +656,7 @@ class _Buffers:
             n_logged=np.zeros(1, dtype=np.int64),
             w=np.zeros(max(info["sz_w"], 1)),
             iw=np.zeros(max(info["sz_iw"], 1), dtype=np.int64),
-            adapt=np.array([0.0, 0.0, 0.0, -1.0]),
+            adapt=np.array([0.0, 0.0, 0.0, -1.0, 0.0, 0.0, 0.0, 0.0]),
         )
 
 
@@ -684,7 +707,7 @@ def _outcome(plan: _RunPlan, b: _Buffers, status: int, done: int, wall: float, l
             f"state {b.x.tolist()}; evaluate the problem's {which} there in Python to see why"
         )
     if status == _STATUS_STEP_FAILED:
-        at = t0 + int(b.info[0]) * dt
+        at = float(b.adapt[4])  # the integrator's own time, which may run ahead of the grid
         raise SimulationError(
             f"the adaptive substep fell to {b.adapt[0]:.3g} s near t={at:.9g} s (step {int(b.info[0])}) after "
             f"{int(b.adapt[1])} accepted and {int(b.adapt[2])} rejected substeps, state {b.x.tolist()}: the "

@@ -39,7 +39,7 @@
 #include <math.h>
 #include <string.h>
 
-#define RLED_SIM_ABI_VERSION 3
+#define RLED_SIM_ABI_VERSION 4
 
 /* Status codes returned by rled_sim_run. */
 #define RLED_SIM_OK 0
@@ -79,7 +79,7 @@
 
 /* Scratch reals used by the loop, placed in front of the CasADi work vector. */
 #define RLED_SIM_SCRATCH \
-  (19 * RLED_SIM_NX + RLED_SIM_NS + RLED_SIM_NXC + RLED_SIM_STIFF_N * (RLED_SIM_NX + RLED_SIM_STIFF_N + 1))
+  (23 * RLED_SIM_NX + RLED_SIM_NS + RLED_SIM_NXC + RLED_SIM_STIFF_N * (RLED_SIM_NX + RLED_SIM_STIFF_N + 1))
 /* Scratch integers (the pivots of the stiff block's LU), placed in front of CasADi's. */
 #define RLED_SIM_ISCRATCH RLED_SIM_STIFF_N
 
@@ -94,6 +94,7 @@ typedef struct {
   casadi_real *w;
   casadi_real *k1, *k2, *k3, *k4, *xa, *xt, *xn, *lam, *coef, *s, *dxc;
   casadi_real *ay, *af, *ag, *atry, *aerr, *jac, *lu; /* the adaptive scheme's */
+  casadi_real *ax, *afx, *px, *pfx; /* its own state and slope, and the previous ones (dense output) */
   casadi_int *piv;
   int mem_rhs, mem_hold, mem_plant, mem_controller, mem_outputs, mem_linear, mem_stiff;
 } rled_sim_work;
@@ -334,9 +335,12 @@ static int rled_sim_t_matrix(rled_sim_work *ws, casadi_real t, const casadi_real
   return RLED_SIM_OK;
 }
 
-/* One attempt of ROS34PW2 from (t, x) over h with T already set: ws->atry and ws->aerr.
+/* One attempt of ROS34PW2 from (t, x) over h with T already set: ws->atry and ws->aerr. The
+ * first stage's slope f(t, x) does not depend on h: it is ws->afx when *fx_valid (a rejected
+ * attempt's, or the dense output's), else evaluated here and kept there.
  * Returns 0, 1 if rhs failed, 2 if W is singular. */
-static int rled_sim_ros_attempt(rled_sim_work *ws, casadi_real t, casadi_real h, const casadi_real *x) {
+static int rled_sim_ros_attempt(rled_sim_work *ws, casadi_real t, casadi_real h, const casadi_real *x,
+                                casadi_real *fx_valid) {
   casadi_real *stage[4]; /* k1..k4: ROS34PW2's four stages */
   casadi_real hg = h * rled_ros_gamma, ts;
   casadi_int i, j, l;
@@ -356,7 +360,15 @@ static int rled_sim_ros_attempt(rled_sim_work *ws, casadi_real t, casadi_real h,
       ws->ag[j] = g;
     }
     ts = t + rled_ros_c[i] * h;
-    if (rled_sim_call(rled_sim_f_rhs, ws->mem_rhs, ws, &ts, ws->ay, ws->s, ws->af, 0)) return 1;
+    if (i == 0) {
+      if (!(*fx_valid > 0.0)) {
+        if (rled_sim_call(rled_sim_f_rhs, ws->mem_rhs, ws, &ts, ws->ay, ws->s, ws->afx, 0)) return 1;
+        *fx_valid = 1.0;
+      }
+      memcpy(ws->af, ws->afx, sizeof(casadi_real) * RLED_SIM_NX);
+    } else if (rled_sim_call(rled_sim_f_rhs, ws->mem_rhs, ws, &ts, ws->ay, ws->s, ws->af, 0)) {
+      return 1;
+    }
     if (i > 0) {
       rled_sim_apply_t(ws, ws->ag, ws->xt);
       for (j = 0; j < RLED_SIM_NX; ++j) ws->af[j] = h * (ws->af[j] + ws->xt[j]);
@@ -377,16 +389,42 @@ static int rled_sim_ros_attempt(rled_sim_work *ws, casadi_real t, casadi_real h,
   return 0;
 }
 
-/* max_j |err_j| / (atol + rtol max(|x_j|, |xn_j|)); +Inf when not finite. */
+/* The error estimate's size, r_j = |err_j| / (atol + rtol max(|x_j|, |xn_j|)): max_j r_j
+ * (tol[4] == 0) or the root mean square sqrt(sum_j r_j^2 / NX) (tol[4] == 1, cvodes' weighted
+ * RMS norm); +Inf when not finite. */
 static casadi_real rled_sim_error_norm(const rled_sim_work *ws, const casadi_real *x, const casadi_real *tol) {
   casadi_int j;
-  casadi_real worst = 0.0, scale, r;
+  casadi_real worst = 0.0, sum = 0.0, scale, r;
   for (j = 0; j < RLED_SIM_NX; ++j) {
     scale = tol[1] + tol[0] * fmax(fabs(x[j]), fabs(ws->atry[j]));
     r = fabs(ws->aerr[j]) / scale;
     if (!(r <= worst)) worst = r; /* also catches NaN */
+    sum += r * r;
   }
-  return isfinite(worst) ? worst : INFINITY;
+  if (!isfinite(worst)) return INFINITY;
+  return tol[4] > 0.0 ? sqrt(sum / (casadi_real)RLED_SIM_NX) : worst;
+}
+
+/* Cubic Hermite interpolation at time tg of the last accepted substep, from (tp, px, pfx) to
+ * (ta, ax, afx) (Hairer, Norsett, Wanner I, II.6), into out. Returns 1 when it is not to be
+ * trusted: when it differs from the quadratic through both ends with the end's slope by more
+ * than the tolerance (the error norm of rled_sim_error_norm), as where the slopes at the two ends
+ * disagree (a kink of a saturation, a stiff transient); 0 otherwise. */
+static int rled_sim_dense(const rled_sim_work *ws, casadi_real tp, casadi_real ta, casadi_real tg,
+                          const casadi_real *tol, casadi_real *out) {
+  casadi_int j;
+  casadi_real h = ta - tp, th = (tg - tp) / h, d, quad, r, worst = 0.0, sum = 0.0;
+  for (j = 0; j < RLED_SIM_NX; ++j) {
+    d = ws->ax[j] - ws->px[j];
+    out[j] = ws->px[j] + th * d +
+             th * (th - 1.0) * ((1.0 - 2.0 * th) * d + (th - 1.0) * h * ws->pfx[j] + th * h * ws->afx[j]);
+    quad = ws->px[j] + th * d + th * (th - 1.0) * (h * ws->afx[j] - d);
+    r = fabs(out[j] - quad) / (tol[1] + tol[0] * fmax(fabs(ws->px[j]), fabs(ws->ax[j])));
+    if (!(r <= worst)) worst = r;
+    sum += r * r;
+  }
+  if (!isfinite(worst)) return 1;
+  return (tol[4] > 0.0 ? sqrt(sum / (casadi_real)RLED_SIM_NX) : worst) > 1.0;
 }
 
 /* First substep of a run (Hairer, Norsett, Wanner I, II.4): 0.01 |x| / |f(t, x)| in the
@@ -407,53 +445,95 @@ static int rled_sim_first_substep(rled_sim_work *ws, casadi_real t, const casadi
 }
 
 #define RLED_SIM_T_EVERY 4
-/* Advance x at time t over dt by accepted substeps into ws->xn. adapt: [0] the next substep
- * (0 at a run's start: chosen here), [1] accepted and [2] rejected substeps, [3] accepted
- * substeps since T was last evaluated (-1: never), all carried across calls with T itself (in w).
+/* Advance over the grid step [t, t + dt] into ws->xn. The substeps are the integrator's own: they
+ * land on the grid only when tol[6] == 0 or the state may change at grid points (noise rows);
+ * otherwise they run across it and the grid point is the cubic Hermite interpolant of the
+ * substep that covers it (rled_sim_dense; the slopes at both ends are the substeps' first stages,
+ * so it costs no evaluation). adapt: [0] the next substep (0 at a run's start: chosen here),
+ * [1] accepted and [2] rejected substeps, [3] accepted substeps since T was last evaluated
+ * (-1: never), [4] the integrator's time ta (its state in ws->ax), [5] the previous substep's
+ * start tp (ws->px), [6] 1 when ws->afx = f(ta, ax), [7] the last accepted error norm (0: none,
+ * the PI controller's memory); all carried across calls with T, ax, afx, px and pfx (in w).
  * A W-method keeps its order with a lagged T, so T is evaluated again only every
- * RLED_SIM_T_EVERY accepted substeps and after a rejection (a layer entered since, say). */
+ * RLED_SIM_T_EVERY accepted substeps and after a rejection (a layer entered since, say).
+ * Step size: the elementary controller h*0.9 err^(-1/3) (tol[5] == 0) or Gustafsson's PI
+ * controller h*0.9 err^(-0.7/3) err_prev^(0.4/3) after an accepted substep whose error is near
+ * the tolerance (err > 0.1; far below it the elementary one lets the substep grow) (tol[5] == 1),
+ * within [0.2, 5] h, never growing right after a rejection. */
+static int rled_sim_advance(rled_sim_work *ws, casadi_real tg, int land, const casadi_real *decay,
+                            const casadi_real *tol, casadi_real *adapt, casadi_int *info);
+
 static int rled_sim_adaptive(rled_sim_work *ws, casadi_real t, casadi_real dt, const casadi_real *x,
                              const casadi_real *decay, const casadi_real *tol, casadi_real *adapt,
                              casadi_int *info) {
-  const casadi_real safety = 0.9, grow = 5.0, shrink = 0.2;
-  const casadi_real h_max = tol[2] > 0.0 ? tol[2] : INFINITY;
-  casadi_real tau = 0.0, h = adapt[0], hh, rem, err, fac, tnow;
-  int last, rejected = 0, status;
-  memcpy(ws->xn, x, sizeof(casadi_real) * RLED_SIM_NX);
+  const int land = !(tol[6] > 0.0) || RLED_SIM_NOISE_N > 0;
+  casadi_real h = adapt[0];
+  if (land || !(h > 0.0)) { /* the integrator starts from the grid's state */
+    memcpy(ws->ax, x, sizeof(casadi_real) * RLED_SIM_NX);
+    adapt[4] = t;
+    adapt[6] = 0.0;
+  }
   if (!(h > 0.0)) {
+    adapt[7] = 0.0;
     if (tol[3] > 0.0) {
       h = tol[3];
     } else if (rled_sim_first_substep(ws, t, x, dt, tol, &h)) {
       info[1] = RLED_SIM_FN_RHS;
       return RLED_SIM_EVAL_FAILED;
     }
+    adapt[0] = h;
   }
-  while (tau < dt) {
+  return rled_sim_advance(ws, t + dt, land, decay, tol, adapt, info);
+}
+
+/* Substeps from the integrator's state (adapt[4], ws->ax) until it reaches tg, then ws->xn. */
+static int rled_sim_advance(rled_sim_work *ws, casadi_real tg, int land, const casadi_real *decay,
+                            const casadi_real *tol, casadi_real *adapt, casadi_int *info) {
+  const casadi_real safety = 0.9, grow = 5.0, shrink = 0.2;
+  const casadi_real h_max = tol[2] > 0.0 ? tol[2] : INFINITY;
+  const casadi_real dt = tg - adapt[4];
+  casadi_real h = adapt[0], hh, rem, err, fac, ta;
+  int last, rejected = 0, status;
+  ta = adapt[4];
+  while (ta < tg) {
     h = fmin(h, h_max);
-    rem = dt - tau;
-    last = h >= rem * (1.0 - 1e-12);
-    hh = last ? rem : (h > 0.5 * rem ? 0.5 * rem : h); /* no sliver of a substep before the grid */
-    tnow = t + tau;
-    if (!(hh > 1e-14 * fmax(fabs(tnow), dt))) {
+    rem = tg - ta;
+    if (land) {
+      last = h >= rem * (1.0 - 1e-12);
+      hh = last ? rem : (h > 0.5 * rem ? 0.5 * rem : h); /* no sliver of a substep before the grid */
+    } else {
+      last = fabs(h - rem) <= 1e-9 * h; /* a substep ending on the grid point lands on it */
+      hh = last ? rem : h;
+    }
+    if (!(hh > 1e-14 * fmax(fabs(ta), dt))) {
       adapt[0] = hh;
       return RLED_SIM_STEP_FAILED;
     }
     if (rejected || !(adapt[3] >= 0.0 && adapt[3] < RLED_SIM_T_EVERY)) { /* T is lagged, see above */
-      status = rled_sim_t_matrix(ws, tnow, ws->xn, hh, decay, info);
+      status = rled_sim_t_matrix(ws, ta, ws->ax, hh, decay, info);
       if (status) return status;
       adapt[3] = 0.0;
     }
-    status = rled_sim_ros_attempt(ws, tnow, hh, ws->xn);
+    status = rled_sim_ros_attempt(ws, ta, hh, ws->ax, &adapt[6]);
     if (status == 1) {
       info[1] = RLED_SIM_FN_RHS;
       return RLED_SIM_EVAL_FAILED;
     }
-    err = status ? INFINITY : rled_sim_error_norm(ws, ws->xn, tol);
+    err = status ? INFINITY : rled_sim_error_norm(ws, ws->ax, tol);
     fac = err > 0.0 ? safety * pow(err, -1.0 / 3.0) : grow;
-    fac = fmin(grow, fmax(shrink, fac));
     if (err <= 1.0) {
-      memcpy(ws->xn, ws->atry, sizeof(casadi_real) * RLED_SIM_NX);
-      tau = last ? dt : tau + hh;
+      if (tol[5] > 0.0 && !rejected && adapt[7] > 0.0 && err > 0.1) { /* PI near the tolerance */
+        fac = safety * pow(err, -0.7 / 3.0) * pow(adapt[7], 0.4 / 3.0);
+      }
+      fac = fmin(grow, fmax(shrink, fac));
+      memcpy(ws->px, ws->ax, sizeof(casadi_real) * RLED_SIM_NX);
+      memcpy(ws->pfx, ws->afx, sizeof(casadi_real) * RLED_SIM_NX);
+      memcpy(ws->ax, ws->atry, sizeof(casadi_real) * RLED_SIM_NX);
+      adapt[5] = ta;
+      adapt[6] = 0.0;
+      adapt[7] = fmax(err, 1e-4);
+      ta = last ? tg : ta + hh;
+      adapt[4] = ta;
       adapt[1] += 1.0;
       adapt[3] += 1.0;
       if (rejected) fac = fmin(fac, 1.0);
@@ -461,12 +541,35 @@ static int rled_sim_adaptive(rled_sim_work *ws, casadi_real t, casadi_real dt, c
       h = (hh < h && fac >= 1.0) ? fmax(h, hh * fac) : hh * fac;
       rejected = 0;
     } else {
+      fac = fmin(grow, fmax(shrink, fac));
       adapt[2] += 1.0;
       h = hh * fmin(fac, 0.9);
       rejected = 1;
     }
   }
   adapt[0] = h;
+  if (ta == tg) {
+    memcpy(ws->xn, ws->ax, sizeof(casadi_real) * RLED_SIM_NX);
+    return RLED_SIM_OK;
+  }
+  if (!(adapt[6] > 0.0)) { /* the next substep's first stage, taken now for the interpolant */
+    if (rled_sim_call(rled_sim_f_rhs, ws->mem_rhs, ws, &ta, ws->ax, ws->s, ws->afx, 0)) {
+      info[1] = RLED_SIM_FN_RHS;
+      return RLED_SIM_EVAL_FAILED;
+    }
+    adapt[6] = 1.0;
+  }
+  if (rled_sim_dense(ws, adapt[5], ta, tg, tol, ws->xn)) {
+    /* the interpolant is not to be trusted over this substep (a kink of the right-hand side, say,
+     * where the slopes at its ends disagree): back to its start, and a substep landing on tg */
+    memcpy(ws->ax, ws->px, sizeof(casadi_real) * RLED_SIM_NX);
+    memcpy(ws->afx, ws->pfx, sizeof(casadi_real) * RLED_SIM_NX);
+    adapt[4] = adapt[5];
+    adapt[6] = 1.0;
+    adapt[1] -= 1.0;
+    adapt[2] += 1.0;
+    return rled_sim_advance(ws, tg, 1, decay, tol, adapt, info);
+  }
   return RLED_SIM_OK;
 }
 #endif
@@ -777,11 +880,15 @@ static int rled_sim_loop(rled_sim_work *ws, int mode, casadi_int k0, casadi_int 
  *   log_*        log arrays with log_capacity rows; rows are written at index *n_logged
  *                onwards, after every step k+1 with (k+1) % log_every == 0, plus the state
  *                at k0 first if log_initial
- *   tol[4]       rtol, atol, largest and first substep (<= 0: none, chosen) of the adaptive scheme
- *                (continuous mode); rtol <= 0: the fixed step
- *   adapt[4]     in/out: the adaptive scheme's next substep (0 at a run's start), accepted and
+ *   tol[8]       rtol, atol, largest and first substep (<= 0: none, chosen) of the adaptive scheme
+ *                (continuous mode; rtol <= 0: the fixed step), then its options: the error norm
+ *                (0 max, 1 RMS), the step controller (0 elementary, 1 PI), the substeps (0 land on
+ *                every grid point, 1 cross it, the grid by dense output), one spare
+ *   adapt[8]     in/out: the adaptive scheme's next substep (0 at a run's start), accepted and
  *                rejected substeps, substeps since its W matrix (kept in w) was evaluated (-1 at a
- *                run's start); carried across calls, with w; unused by the fixed step
+ *                run's start), its time, the last substep's start, whether its slope is kept, the
+ *                last error norm (rled_sim_adaptive); carried across calls, with w; unused by the
+ *                fixed step
  *   x_fail[NX]   out: the offending state when RLED_SIM_DIVERGED is returned
  *   info[2]      out: [0] steps completed since the run start (global index of x on return,
  *                or of x_fail on divergence); [1] id of a failing function
@@ -806,12 +913,13 @@ int rled_sim_run(int mode, casadi_int k0, casadi_int n, casadi_int log_every,
   memset(&ws, 0, sizeof ws);
   ws.piv = iw;
   ws.iw = iw + RLED_SIM_ISCRATCH;
-  { /* the scratch, in front of CasADi's work vector: 13 vectors of NX, then the rest */
-    casadi_real **state_sized[13] = {&ws.k1, &ws.k2, &ws.k3, &ws.k4, &ws.xa, &ws.xt, &ws.xn,
-                                     &ws.lam, &ws.ay, &ws.af, &ws.ag, &ws.atry, &ws.aerr};
+  { /* the scratch, in front of CasADi's work vector: 17 vectors of NX, then the rest */
+    casadi_real **state_sized[17] = {&ws.k1, &ws.k2, &ws.k3,  &ws.k4,   &ws.xa,   &ws.xt,
+                                     &ws.xn, &ws.lam, &ws.ay,  &ws.af,   &ws.ag,   &ws.atry,
+                                     &ws.aerr, &ws.ax, &ws.afx, &ws.px, &ws.pfx};
     casadi_real *next = w;
     int j;
-    for (j = 0; j < 13; ++j) {
+    for (j = 0; j < 17; ++j) {
       *state_sized[j] = next;
       next += RLED_SIM_NX;
     }
