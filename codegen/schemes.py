@@ -324,11 +324,43 @@ def adaptive_run(
                 rejected_total += 1
                 h = hh * min(fac, 0.9)
                 rejected = True
-        if ta == tg:
-            x = xa.copy()
-        else:
+        if ta != tg:
             if fa is None:
                 fa = np.asarray(f(ta, xa), dtype=float)
             x = hermite(tp, xp, fp, ta, xa, fa, tg)
+            h_int, th = ta - tp, (tg - tp) / (ta - tp)
+            quad = xp + th * (xa - xp) + th * (th - 1.0) * (h_int * fa - (xa - xp))
+            if error_norm(x - quad, xp, xa, rtol, atol, norm) > 1.0:  # not to be trusted: land on tg
+                ta, xa, fa = tp, xp, fp
+                accepted, rejected_total = accepted - 1, rejected_total + 1
+                rejected = False
+                while ta < tg:  # the driver's landing substeps (rled_sim_advance with land)
+                    rem = tg - ta
+                    last = h >= rem * (1.0 - 1e-12)
+                    hh = rem if last else (0.5 * rem if h > 0.5 * rem else h)
+                    if rejected or not (0 <= age < t_every):
+                        T, age = np.asarray(t_matrix(ta, xa), dtype=float), 0
+                    xn, e = method.step(f, ta, xa, hh, T)
+                    err = error_norm(e, xa, xn, rtol, atol, norm)
+                    fac = safety * err ** (-1.0 / 3.0) if err > 0 else grow
+                    if err <= 1.0:
+                        if controller == "pi" and not rejected and err_prev > 0 and err > 0.1:
+                            fac = safety * err ** (-0.7 / 3.0) * err_prev ** (0.4 / 3.0)
+                        fac = min(grow, max(shrink, fac))
+                        tp, xp, fp = ta, xa, fa
+                        xa, fa, err_prev = xn, None, max(err, 1e-4)
+                        ta = tg if last else ta + hh
+                        accepted, age = accepted + 1, age + 1
+                        if rejected:
+                            fac = min(fac, 1.0)
+                        h = max(h, hh * fac) if (hh < h and fac >= 1.0) else hh * fac
+                        rejected = False
+                    else:
+                        fac = min(grow, max(shrink, fac))
+                        rejected_total += 1
+                        h = hh * min(fac, 0.9)
+                        rejected = True
+        if ta == tg:
+            x = xa.copy()
         out.append(x.copy())
     return np.array(out), accepted, rejected_total

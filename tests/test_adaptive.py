@@ -341,3 +341,43 @@ def test_every_law_with_a_boundary_layer_runs_adaptive(derived_robot, cache, law
     res = sim.run(x0, horizon=0.02, dt=1e-3, rtol=DEFAULT_RTOL)
     ref = radau_reference(loop, x0, 0.02, res.t)
     assert np.rad2deg(np.abs(res.x[:, :2] - ref.y[:2].T).max()) < 2e-3
+
+
+@pytest.mark.parametrize("options", [{}, {"norm": "rms", "dense": True}])
+def test_c_loop_follows_the_numpy_reference_of_its_control(cache, options, monkeypatch):
+    """At a working tolerance (substeps chosen by the error test, rejections, PI control, T lagged,
+    and with the options the dense output across the grid): the C loop's grid states are the NumPy
+    reference's (rled.codegen.schemes.adaptive_run) to round-off."""
+    from rled.codegen import simulator
+    from rled.codegen.schemes import adaptive_run
+
+    chosen = {**simulator.ADAPTIVE_OPTIONS, **options}
+    monkeypatch.setattr(simulator, "ADAPTIVE_OPTIONS", chosen)
+    rhs, x0 = _lagged_pendulum()
+    problem = ClosedLoopProblem(rhs=rhs, stiff=stiff_rows(rhs, range(2, 3)), stiff_row=2)
+    sim = compile_simulator(problem, name="adaptive_lag", cache_dir=cache)
+    dt, steps, h0 = 1e-2, 30, 1e-4
+    res = sim.run(x0, horizon=steps * dt, dt=dt, rtol=1e-5, first_substep=h0)
+    tt, xx = ca.SX.sym("t"), ca.SX.sym("x", 3)
+    jac = ca.Function("lag_jacobian", [tt, xx], [ca.jacobian(rhs(tt, xx), xx)])
+
+    def t_matrix(t, x):
+        T = np.zeros((3, 3))
+        T[2] = np.asarray(jac(t, x))[2]
+        return T
+
+    want, accepted, rejected = adaptive_run(
+        lambda t, y: np.asarray(rhs(t, y)).ravel(),
+        t_matrix,
+        x0,
+        dt,
+        steps,
+        1e-5,
+        1e-5,
+        h0,
+        norm=str(chosen["norm"]),
+        controller=str(chosen["controller"]),
+        dense=bool(chosen["dense"]),
+    )
+    assert (res.substeps, res.rejected) == (accepted, rejected) and accepted > steps
+    np.testing.assert_allclose(res.x, want, rtol=0, atol=1e-11)
