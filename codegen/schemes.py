@@ -233,6 +233,7 @@ def rosenbrock_c_table(method: RosenbrockW = ROS34PW2) -> str:
             f"static const casadi_real rled_ros_c[{s}] = {row(method.c)};",
             f"static const casadi_real rled_ros_b[{s}] = {row(method.b)};",
             f"static const casadi_real rled_ros_e[{s}] = {row(method.e)};",
+            f"static const casadi_real rled_sim_w_reuse = {W_REUSE!r}; /* codegen.schemes.W_REUSE */",
         ]
     )
 
@@ -258,6 +259,13 @@ def hermite(
     return xp + th * d + th * (th - 1.0) * ((1.0 - 2.0 * th) * d + (th - 1.0) * h * fp + th * h * fa)
 
 
+W_REUSE = 0.0
+"""W's LU taken at a substep hf serves the substeps h with |h - hf| <= W_REUSE*hf: the W matrix
+1 - h*gamma*T' with T' = (hf/h)*T (a W-method's order holds for any T'), until T is evaluated again.
+0: a new LU whenever the substep changes. Measured on the boundary-layer law with 0.2: the stiff
+currents' T' off by up to 20 % takes 4-10x more rejected substeps, more than the 2x2 LU saves."""
+
+
 def adaptive_run(
     f: Callable[[float, np.ndarray], np.ndarray],
     t_matrix: Callable[[float, np.ndarray], np.ndarray],
@@ -277,7 +285,8 @@ def adaptive_run(
     """The compiled driver's adaptive loop in NumPy (``templates/sim_driver.c``,
     ``rled_sim_adaptive``), the reference the tests hold it to: from ``x0`` at t = 0 over ``steps``
     grid steps of ``dt`` with the first substep ``h0``, T from ``t_matrix(t, x)`` every ``t_every``
-    accepted substeps and after a rejection. Returns (states on the grid, accepted, rejected)."""
+    accepted substeps and after a rejection, W's LU kept while the substep stays within
+    :data:`W_REUSE` of the one it was taken at. Returns (states on the grid, accepted, rejected)."""
     method = ROS34PW2 if method is None else method
     safety, grow, shrink = 0.9, 5.0, 0.2
     x = np.asarray(x0, dtype=float).copy()
@@ -285,7 +294,7 @@ def adaptive_run(
     ta, xa, fa, h = 0.0, x.copy(), None, float(h0)
     tp = xp = fp = None
     age, err_prev, accepted, rejected_total = -1, 0.0, 0, 0
-    T = None
+    T, h_lu = None, 0.0
     for k in range(steps):
         t, tg = k * dt, k * dt + dt
         if not dense:
@@ -300,10 +309,11 @@ def adaptive_run(
                 last = h >= rem * (1.0 - 1e-12)
                 hh = rem if last else (0.5 * rem if h > 0.5 * rem else h)
             if rejected or not (0 <= age < t_every):
-                T, age = np.asarray(t_matrix(ta, xa), dtype=float), 0
+                T, age, h_lu = np.asarray(t_matrix(ta, xa), dtype=float), 0, 0.0
             if fa is None:
                 fa = np.asarray(f(ta, xa), dtype=float)
-            xn, e = method.step(f, ta, xa, hh, T)
+            h_lu = h_lu if (h_lu > 0 and abs(hh - h_lu) <= W_REUSE * h_lu) else hh
+            xn, e = method.step(f, ta, xa, hh, T * (h_lu / hh))
             err = error_norm(e, xa, xn, rtol, atol, norm)
             fac = safety * err ** (-1.0 / 3.0) if err > 0 else grow
             if err <= 1.0:
@@ -339,8 +349,9 @@ def adaptive_run(
                     last = h >= rem * (1.0 - 1e-12)
                     hh = rem if last else (0.5 * rem if h > 0.5 * rem else h)
                     if rejected or not (0 <= age < t_every):
-                        T, age = np.asarray(t_matrix(ta, xa), dtype=float), 0
-                    xn, e = method.step(f, ta, xa, hh, T)
+                        T, age, h_lu = np.asarray(t_matrix(ta, xa), dtype=float), 0, 0.0
+                    h_lu = h_lu if (h_lu > 0 and abs(hh - h_lu) <= W_REUSE * h_lu) else hh
+                    xn, e = method.step(f, ta, xa, hh, T * (h_lu / hh))
                     err = error_norm(e, xa, xn, rtol, atol, norm)
                     fac = safety * err ** (-1.0 / 3.0) if err > 0 else grow
                     if err <= 1.0:

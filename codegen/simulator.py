@@ -656,7 +656,7 @@ class _Buffers:
             n_logged=np.zeros(1, dtype=np.int64),
             w=np.zeros(max(info["sz_w"], 1)),
             iw=np.zeros(max(info["sz_iw"], 1), dtype=np.int64),
-            adapt=np.array([0.0, 0.0, 0.0, -1.0, 0.0, 0.0, 0.0, 0.0]),
+            adapt=np.array([0.0, 0.0, 0.0, -1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]),
         )
 
 

@@ -340,15 +340,23 @@ static int rled_sim_t_matrix(rled_sim_work *ws, casadi_real t, const casadi_real
  * attempt's, or the dense output's), else evaluated here and kept there.
  * Returns 0, 1 if rhs failed, 2 if W is singular. */
 static int rled_sim_ros_attempt(rled_sim_work *ws, casadi_real t, casadi_real h, const casadi_real *x,
-                                casadi_real *fx_valid) {
+                                casadi_real *fx_valid, casadi_real *h_lu) {
   casadi_real *stage[4]; /* k1..k4: ROS34PW2's four stages */
-  casadi_real hg = h * rled_ros_gamma, ts;
+  casadi_real hf = *h_lu, hg, ts;
   casadi_int i, j, l;
   stage[0] = ws->k1;
   stage[1] = ws->k2;
   stage[2] = ws->k3;
   stage[3] = ws->k4;
-  if (RLED_SIM_STIFF_N > 0 && rled_sim_factor(ws, hg)) return 2;
+  /* W = 1 - h gamma T' with T' = (hf/h) T, a W-method's matrix like any other: the LU taken at
+   * the substep hf serves while h stays within rled_sim_w_reuse of it (and T is unchanged). */
+  if (!(hf > 0.0) || fabs(h - hf) > rled_sim_w_reuse * hf) {
+    hf = h;
+    *h_lu = 0.0;
+    if (RLED_SIM_STIFF_N > 0 && rled_sim_factor(ws, hf * rled_ros_gamma)) return 2;
+    *h_lu = hf;
+  }
+  hg = hf * rled_ros_gamma;
   for (i = 0; i < RLED_ROS_STAGES; ++i) {
     for (j = 0; j < RLED_SIM_NX; ++j) {
       casadi_real y = x[j], g = 0.0;
@@ -371,7 +379,7 @@ static int rled_sim_ros_attempt(rled_sim_work *ws, casadi_real t, casadi_real h,
     }
     if (i > 0) {
       rled_sim_apply_t(ws, ws->ag, ws->xt);
-      for (j = 0; j < RLED_SIM_NX; ++j) ws->af[j] = h * (ws->af[j] + ws->xt[j]);
+      for (j = 0; j < RLED_SIM_NX; ++j) ws->af[j] = h * ws->af[j] + hf * ws->xt[j];
     } else {
       for (j = 0; j < RLED_SIM_NX; ++j) ws->af[j] *= h;
     }
@@ -453,7 +461,9 @@ static int rled_sim_first_substep(rled_sim_work *ws, casadi_real t, const casadi
  * [1] accepted and [2] rejected substeps, [3] accepted substeps since T was last evaluated
  * (-1: never), [4] the integrator's time ta (its state in ws->ax), [5] the previous substep's
  * start tp (ws->px), [6] 1 when ws->afx = f(ta, ax), [7] the last accepted error norm (0: none,
- * the PI controller's memory); all carried across calls with T, ax, afx, px and pfx (in w).
+ * the PI controller's memory), [8] the substep W's LU was taken at (0: none; it serves while
+ * the substep stays within rled_sim_w_reuse of it, see rled_sim_ros_attempt); all carried across
+ * calls with T, its LU, ax, afx, px and pfx (in w).
  * A W-method keeps its order with a lagged T, so T is evaluated again only every
  * RLED_SIM_T_EVERY accepted substeps and after a rejection (a layer entered since, say).
  * Step size: the elementary controller h*0.9 err^(-1/3) (tol[5] == 0) or Gustafsson's PI
@@ -513,8 +523,9 @@ static int rled_sim_advance(rled_sim_work *ws, casadi_real tg, int land, const c
       status = rled_sim_t_matrix(ws, ta, ws->ax, hh, decay, info);
       if (status) return status;
       adapt[3] = 0.0;
+      adapt[8] = 0.0; /* a new T: a new LU */
     }
-    status = rled_sim_ros_attempt(ws, ta, hh, ws->ax, &adapt[6]);
+    status = rled_sim_ros_attempt(ws, ta, hh, ws->ax, &adapt[6], &adapt[8]);
     if (status == 1) {
       info[1] = RLED_SIM_FN_RHS;
       return RLED_SIM_EVAL_FAILED;
@@ -884,11 +895,11 @@ static int rled_sim_loop(rled_sim_work *ws, int mode, casadi_int k0, casadi_int 
  *                (continuous mode; rtol <= 0: the fixed step), then its options: the error norm
  *                (0 max, 1 RMS), the step controller (0 elementary, 1 PI), the substeps (0 land on
  *                every grid point, 1 cross it, the grid by dense output), one spare
- *   adapt[8]     in/out: the adaptive scheme's next substep (0 at a run's start), accepted and
+ *   adapt[10]    in/out: the adaptive scheme's next substep (0 at a run's start), accepted and
  *                rejected substeps, substeps since its W matrix (kept in w) was evaluated (-1 at a
  *                run's start), its time, the last substep's start, whether its slope is kept, the
- *                last error norm (rled_sim_adaptive); carried across calls, with w; unused by the
- *                fixed step
+ *                last error norm, the substep of W's LU (0: none) and a spare (rled_sim_adaptive);
+ *                carried across calls, with w; unused by the fixed step
  *   x_fail[NX]   out: the offending state when RLED_SIM_DIVERGED is returned
  *   info[2]      out: [0] steps completed since the run start (global index of x on return,
  *                or of x_fail on divergence); [1] id of a failing function
