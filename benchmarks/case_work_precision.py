@@ -4,7 +4,8 @@ The two-link benchmark's full law with a boundary layer (epsilon = 50 A), q(0) =
 10 s, output every 1 ms, all on the same closed-loop right-hand side ``loop.rhs``:
 
 * the toolkit's default adaptive scheme (the compiled driver, ``problem_of(loop, "implicit",
-  "adaptive")``) at rtol = atol from 1e-3 to 1e-9;
+  "adaptive")``) at rtol = atol from 1e-3 to 1e-9, and with its options (``ADAPTIVE_OPTIONS``):
+  PI step control, and cvodes' RMS norm with PI control and substeps across the grid;
 * ``casadi.integrator('cvodes')`` built on **SX** symbols of ``loop.rhs`` expanded (the natural
   choice for a small ODE: CasADi's SX virtual machine evaluates the right-hand side and its
   analytic Jacobian), reltol = abstol, the output grid given to the integrator;
@@ -38,10 +39,10 @@ LOG_DT = 1e-3
 LEVELS_DEG = (1e-2, 1e-3, 1e-4, 1e-5, 1e-6)
 GOAL_RATIO = 0.5
 REFERENCE_TOL = 1e-11
-BEFORE = {"norm": "max", "controller": "elementary", "dense": False}
-"""The adaptive scheme's control before this case (``codegen.simulator.ADAPTIVE_OPTIONS``)."""
+PI = {"norm": "max", "controller": "pi", "dense": False}
+"""The default scheme with Gustafsson's PI step controller (``codegen.simulator.ADAPTIVE_OPTIONS``)."""
 LOOSE = {"norm": "rms", "controller": "pi", "dense": True}
-"""The options that save substeps at loose tolerances (not the default, see ADAPTIVE_OPTIONS)."""
+"""cvodes' weighted RMS norm, PI control and substeps across the grid (dense output)."""
 
 
 def _tols(first: float, last: float, per_decade: int) -> list[float]:
@@ -138,8 +139,8 @@ def configurations(ctx: Context, horizon: float, quick: bool) -> tuple[object, n
     per = 1 if quick else 2
     families: dict[str, dict] = {
         "toolkit adaptive": {tol: toolkit(tol) for tol in _tols(1e-3, 1e-9, per)},
-        "toolkit before (max norm, elementary control)": {tol: toolkit(tol, BEFORE) for tol in _tols(1e-3, 1e-8, 1)},
-        "toolkit RMS norm + PI + dense output": {tol: toolkit(tol, LOOSE) for tol in _tols(1e-3, 1e-8, 1)},
+        "toolkit, PI control": {tol: toolkit(tol, PI) for tol in _tols(1e-3, 1e-8, 1)},
+        "toolkit, RMS norm + PI + dense output": {tol: toolkit(tol, LOOSE) for tol in _tols(1e-3, 1e-8, 1)},
         "cvodes SX": {tol: cvodes("SX", tol) for tol in _tols(1e-4, 1e-10, per)},
         "cvodes MX": {tol: cvodes("MX", tol) for tol in _tols(1e-4, 1e-10, 1)},
         "scipy Radau": {tol: scipy("Radau", tol) for tol in ((1e-4, 1e-6) if quick else (1e-4, 1e-6, 1e-8))},
@@ -247,8 +248,8 @@ def _plot(res: dict, path: Path) -> Path:
     fig, ax = plt.subplots(figsize=(7.5, 5.0))
     styles = {
         "toolkit adaptive": ("C3", "o", "-"),
-        "toolkit before (max norm, elementary control)": ("C3", "o", ":"),
-        "toolkit RMS norm + PI + dense output": ("C5", "o", "--"),
+        "toolkit, PI control": ("C3", "o", ":"),
+        "toolkit, RMS norm + PI + dense output": ("C5", "o", "--"),
         "cvodes SX": ("C0", "s", "-"),
         "cvodes MX": ("C0", "s", ":"),
         "scipy Radau": ("C2", "^", "--"),

@@ -141,17 +141,18 @@ MAX_LOG_BYTES = 2 * 1024**3
 RATIO_TOL = 1e-9
 """Relative tolerance for 'integer multiple of dt'."""
 
-ADAPTIVE_OPTIONS: dict[str, object] = {"norm": "max", "controller": "pi", "dense": False}
+ADAPTIVE_OPTIONS: dict[str, object] = {"norm": "max", "controller": "elementary", "dense": False}
 """How the adaptive scheme controls its substeps (the driver's ``tol[4:7]``, see
 ``templates/sim_driver.c``): the error estimate's max norm or the weighted RMS norm of cvodes
-("rms"), Gustafsson's PI step controller ("pi") or the elementary one ("elementary"), and substeps
-that land on every grid point (False) or that run across it, the grid points by cubic Hermite
-dense output (True). Measured by the work-precision benchmark
-(``benchmarks/case_work_precision.py``, benchmarks/README.md case 11): the PI controller cuts the
-rejected substeps from ~6 % to ~0.1 % and is the default; the RMS norm and the dense output save
-substeps at loose tolerances but not at equal accuracy (RMS), and the Hermite interpolant of the
-currents is off by up to ~2e-3 relative where the boundary layer's saturation has its kink (its
-check against the quadratic interpolant does not catch it), so both stay off by default."""
+("rms"), the elementary step controller or Gustafsson's PI controller ("pi"), and substeps that
+land on every grid point (False) or that run across it, the grid points by cubic Hermite dense
+output (True). Measured side by side by the work-precision benchmark
+(``benchmarks/case_work_precision.py``, benchmarks/README.md case 11) on the boundary-layer law:
+at equal accuracy none of the three is cheaper than the default by more than the run-to-run
+spread (PI cuts the rejected substeps from ~6 % to ~2 % but takes more accepted ones; the RMS
+norm and the dense output save substeps at a given tolerance, not at a given accuracy), and the
+Hermite interpolant of the currents is off by up to ~2e-3 relative where the boundary layer's
+saturation has its kink, so the default stays the scheme the accuracy tests were set on."""
 
 DEFAULT_BOUND = 1e6
 """Default divergence bound: a run stops when a state component leaves ``|x_i| <= bound``."""
