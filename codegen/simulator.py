@@ -4,8 +4,9 @@ A :class:`~codegen.sim_problem.ClosedLoopProblem` (CasADi functions) is turned i
 CasADi-generated code for its functions plus the hand-written driver
 ``templates/sim_driver.c`` -- compiled with strict warnings into a shared library (cached by
 content hash, see :mod:`codegen.compiler`) and driven through ctypes with NumPy buffers.
-Python only validates, allocates, and calls the C loop in chunks (about 100 per run) so that
-it can show a progress bar and let Ctrl-C through between chunks; all state is explicit and
+Python only validates, allocates, and calls the C loop in chunks (100 per run with a progress
+bar, else growing to about ``CALL_SECONDS`` each) so that it can show a progress bar and let
+Ctrl-C through between chunks; a run's ``wall_s`` is the time inside those calls. All state is explicit and
 passed back in, so a run split into chunks is bit-identical to a run in one call.
 
 Schemes
@@ -153,6 +154,11 @@ spread (PI cuts the rejected substeps from ~6 % to ~2 % but takes more accepted 
 norm and the dense output save substeps at a given tolerance, not at a given accuracy), and the
 Hermite interpolant of the currents is off by up to ~2e-3 relative where the boundary layer's
 saturation has its kink, so the default stays the scheme the accuracy tests were set on."""
+
+CALL_SECONDS = 0.05
+"""Without a progress bar and without ``chunks``, a run's C calls grow until each takes about this
+long: between two calls the running thread needs the GIL, which figures or checks drawn on other
+threads may hold for milliseconds at a time (``studies.jobs.reproduce`` runs them side by side)."""
 
 DEFAULT_BOUND = 1e6
 """Default divergence bound: a run stops when a state component leaves ``|x_i| <= bound``."""
@@ -352,7 +358,7 @@ class CompiledSimulator:
         sample_dt: float | None = None,
         bound: float | Sequence[float] | np.ndarray = DEFAULT_BOUND,
         progress: bool | None = None,
-        chunks: int = 100,
+        chunks: int | None = None,
         decay: Sequence[float] | np.ndarray | None = None,
         cancel: threading.Event | None = None,
         rtol: float | None = None,
@@ -365,7 +371,9 @@ class CompiledSimulator:
         ``log_dt`` (default ``dt``) sets the log spacing, ``mode`` defaults to continuous when the
         problem has rhs (else sampled), ``sample_dt`` is the controller period of the sampled mode, ``bound`` the
         divergence bound (scalar or per component), ``progress`` shows a tqdm bar (None: only
-        on a terminal), ``chunks`` is the number of C calls the horizon is split into.
+        on a terminal), ``chunks`` is the number of C calls the horizon is split into (None: 100 while a
+        progress bar shows, else calls that grow to about :data:`CALL_SECONDS` each, so that a thread
+        running the loop takes the GIL back a few times per run instead of 100).
         ``decay`` replaces the problem's rates of the exactly integrated linear part for this run
         (e.g. R/L of the run's true motors, ``studies.simulate.parametric_simulator``); the scheme's coefficients are
         computed from it per run, nothing is compiled. ``cancel``: an event checked between chunks;
@@ -413,11 +421,10 @@ class CompiledSimulator:
     def _loop(
         self, plan: _RunPlan, b: _Buffers, progress: bool | None, cancel: threading.Event | None = None
     ) -> tuple[int, int, float]:
-        """Call the C loop in chunks; (status, steps done, wall seconds)."""
+        """Call the C loop in chunks; (status, steps done, wall seconds inside the C calls)."""
         run = self._lib.rled_sim_run
         mode_id = _MODE_IDS[plan.mode]
         status, done = _STATUS_OK, 0
-        start = time.perf_counter()
         with tqdm(
             total=plan.steps,
             desc=self.name,
@@ -426,10 +433,13 @@ class CompiledSimulator:
             leave=False,
             disable=None if progress is None else not progress,
         ) as bar:
+            chunk, grow = plan.chunk, plan.grow_chunks and bar.disable
+            inside = 0.0  # the time in the C calls: the run's own, not its waits for the GIL between them
             while done < plan.steps:
                 if cancel is not None and cancel.is_set():
                     raise SimulationCancelled(f"{self.name}: run cancelled after {done} of {plan.steps} steps")
-                n = min(plan.chunk, plan.steps - done)
+                n = min(chunk, plan.steps - done)
+                called = time.perf_counter()
                 try:
                     status = run(
                         mode_id,
@@ -462,11 +472,15 @@ class CompiledSimulator:
                     if isinstance(exc.__context__, KeyboardInterrupt) or "KeyboardInterrupt" in str(exc):
                         raise KeyboardInterrupt from exc
                     raise
+                seconds = time.perf_counter() - called
+                inside += seconds
                 if status != _STATUS_OK:
                     break
                 done = int(b.info[0])
                 bar.update(n)
-        return status, done, time.perf_counter() - start
+                if grow and seconds < CALL_SECONDS:
+                    chunk = int(min(chunk * 8, max(chunk + 1, chunk * CALL_SECONDS / max(seconds, 1e-6))))
+        return status, done, inside
 
 
 @dataclass(frozen=True, eq=False)
@@ -486,6 +500,7 @@ class _RunPlan:
     coef: np.ndarray
     decay: np.ndarray
     tol: np.ndarray  # [rtol, atol, max, first substep, norm, controller, dense, 0]; zeros: the fixed step
+    grow_chunks: bool = False  # chunks not given: calls grow to about CALL_SECONDS without a progress bar
 
 
 def _plan(
@@ -499,7 +514,7 @@ def _plan(
     mode: str | None,
     sample_dt: float | None,
     bound: float | Sequence[float] | np.ndarray,
-    chunks: int,
+    chunks: int | None,
     decay: Sequence[float] | np.ndarray | None = None,
     rtol: float | None = None,
     atol: float | None = None,
@@ -529,8 +544,10 @@ def _plan(
         if sample_dt is not None:
             raise ValueError(f"sample_dt={sample_dt!r} is only meaningful with mode='sampled'; drop it or switch mode")
         sample_every = 1
+    grow_chunks = chunks is None
+    chunks = 100 if chunks is None else chunks
     if isinstance(chunks, bool) or not isinstance(chunks, (int, np.integer)) or chunks < 1:
-        raise ValueError(f"chunks={chunks!r} must be a positive integer")
+        raise ValueError(f"chunks={chunks!r} must be a positive integer (or None)")
 
     x = np.array(x0, dtype=float)  # a copy: the C loop writes the state in place
     if x.ndim != 1 or x.shape[0] != nx:
@@ -570,6 +587,7 @@ def _plan(
         log_every=log_every,
         sample_every=sample_every,
         chunk=max(1, math.ceil(steps / chunks)),
+        grow_chunks=grow_chunks,
         rows=rows,
         x0=x,
         bound=b,
