@@ -122,6 +122,18 @@ def test_chunks_do_not_change_the_run(cache):
     assert one.substeps > 500  # the test covers many carried substeps (and the dense output's state)
 
 
+def test_calls_grown_by_time_do_not_change_the_run(cache):
+    """Without chunks and a progress bar the C calls grow to about CALL_SECONDS each: the same run
+    as one call, bit for bit, and wall_s is the time inside the calls."""
+    rhs, x0 = _lagged_pendulum()
+    problem = ClosedLoopProblem(rhs=rhs, stiff=stiff_rows(rhs, range(2, 3)), stiff_row=2)
+    sim = compile_simulator(problem, name="adaptive_lag", cache_dir=cache)
+    one = sim.run(x0, horizon=2.0, dt=1e-3, rtol=1e-7, chunks=1)
+    grown = sim.run(x0, horizon=2.0, dt=1e-3, rtol=1e-7, progress=False)
+    assert np.array_equal(one.x, grown.x) and (one.substeps, one.rejected) == (grown.substeps, grown.rejected)
+    assert 0.0 < grown.wall_s
+
+
 def test_refusals_and_a_collapsing_substep(cache):
     rhs, x0 = _lagged_pendulum()
     problem = ClosedLoopProblem(rhs=rhs, stiff=stiff_rows(rhs, range(2, 3)), stiff_row=2)
