@@ -5,7 +5,8 @@ The two-link benchmark's full law with a boundary layer (epsilon = 50 A), q(0) =
 
 * the toolkit's default adaptive scheme (the compiled driver, ``problem_of(loop, "implicit",
   "adaptive")``) at rtol = atol from 1e-3 to 1e-9, and with its options (``ADAPTIVE_OPTIONS``):
-  PI step control, and cvodes' RMS norm with PI control and substeps across the grid;
+  PI step control, and cvodes' RMS norm with PI control and substeps across the grid; and with
+  T = the whole Jacobian (every row in the stiff block, the driver's sparse LU);
 * ``casadi.integrator('cvodes')`` built on **SX** symbols of ``loop.rhs`` expanded (the natural
   choice for a small ODE: CasADi's SX virtual machine evaluates the right-hand side and its
   analytic Jacobian), reltol = abstol, the output grid given to the integrator;
@@ -101,6 +102,19 @@ def _compiled(loop, scheme: str, name: str):
     return compile_simulator(problem_of(loop, "implicit", scheme), name=name)
 
 
+def _full_jacobian(loop):
+    """The adaptive scheme with T = the whole Jacobian of ``loop.rhs`` (every row a stiff row)."""
+    import dataclasses
+
+    from rled.codegen.sim_problem import stiff_rows
+    from rled.codegen.simulator import compile_simulator
+    from rled.studies.simulate.law_simulator import problem_of
+
+    base = problem_of(loop, "implicit", "adaptive")
+    full = stiff_rows(loop.rhs, range(0, loop.nx), name=f"{loop.rhs.name()}_jacobian")
+    return compile_simulator(dataclasses.replace(base, stiff=full, stiff_row=0), name="wp_bl_adaptive_full_t")
+
+
 def configurations(ctx: Context, horizon: float, quick: bool) -> tuple[object, np.ndarray, dict[str, dict]]:
     """(loop, x0, {family: {label: (tolerance or step, call returning the states on the grid)}})."""
     from rled.studies.scenario.model import default_dt
@@ -109,8 +123,12 @@ def configurations(ctx: Context, horizon: float, quick: bool) -> tuple[object, n
     x0 = loop.initial_state(_Q0[2])
     grid = np.arange(0.0, horizon + 1e-12, LOG_DT)
     adaptive = _compiled(loop, "adaptive", "wp_bl_adaptive")
+    full_t = _full_jacobian(loop)
     exponential = _compiled(loop, "exponential", "wp_bl_exponential")
     rk4 = _compiled(loop, "rk4", "wp_bl_rk4")
+
+    def full(rtol: float):
+        return lambda: full_t.run(x0, horizon=horizon, dt=LOG_DT, log_dt=LOG_DT, rtol=rtol, progress=False).x
 
     def toolkit(rtol: float, options: dict | None = None):
         from rled.codegen import simulator
@@ -141,6 +159,7 @@ def configurations(ctx: Context, horizon: float, quick: bool) -> tuple[object, n
         "toolkit adaptive": {tol: toolkit(tol) for tol in _tols(1e-3, 1e-9, per)},
         "toolkit, PI control": {tol: toolkit(tol, PI) for tol in _tols(1e-3, 1e-8, 1)},
         "toolkit, RMS norm + PI + dense output": {tol: toolkit(tol, LOOSE) for tol in _tols(1e-3, 1e-8, 1)},
+        "toolkit, T = full Jacobian": {tol: full(tol) for tol in _tols(1e-3, 1e-8, 1)},
         "cvodes SX": {tol: cvodes("SX", tol) for tol in _tols(1e-4, 1e-10, per)},
         "cvodes MX": {tol: cvodes("MX", tol) for tol in _tols(1e-4, 1e-10, 1)},
         "scipy Radau": {tol: scipy("Radau", tol) for tol in ((1e-4, 1e-6) if quick else (1e-4, 1e-6, 1e-8))},
@@ -250,6 +269,7 @@ def _plot(res: dict, path: Path) -> Path:
         "toolkit adaptive": ("C3", "o", "-"),
         "toolkit, PI control": ("C3", "o", ":"),
         "toolkit, RMS norm + PI + dense output": ("C5", "o", "--"),
+        "toolkit, T = full Jacobian": ("C6", "o", "-."),
         "cvodes SX": ("C0", "s", "-"),
         "cvodes MX": ("C0", "s", ":"),
         "scipy Radau": ("C2", "^", "--"),

@@ -393,3 +393,30 @@ def test_c_loop_follows_the_numpy_reference_of_its_control(cache, options, monke
     )
     assert (res.substeps, res.rejected) == (accepted, rejected) and accepted > steps
     np.testing.assert_allclose(res.x, want, rtol=0, atol=1e-11)
+
+
+def test_full_jacobian_block_follows_the_numpy_reference(cache):
+    """T = the whole Jacobian (a stiff block of every row): the driver's sparse LU, its order of
+    pivots and its replayed elimination give the NumPy reference's steps (numpy.linalg.solve)."""
+    from rled.codegen.schemes import adaptive_run
+
+    rhs, x0 = _lagged_pendulum()
+    problem = ClosedLoopProblem(rhs=rhs, stiff=stiff_rows(rhs, range(0, 3)), stiff_row=0)
+    sim = compile_simulator(problem, name="adaptive_lag_full", cache_dir=cache)
+    dt, steps, h0 = 1e-2, 30, 1e-4
+    res = sim.run(x0, horizon=steps * dt, dt=dt, rtol=1e-6, first_substep=h0)
+    want, accepted, rejected = adaptive_run(
+        lambda t, y: np.asarray(rhs(t, y)).ravel(),
+        lambda t, x: _pendulum_jacobian(x),
+        x0,
+        dt,
+        steps,
+        1e-6,
+        1e-6,
+        h0,
+        norm="max",
+        controller="elementary",
+        dense=False,
+    )
+    assert (res.substeps, res.rejected) == (accepted, rejected) and accepted > steps
+    np.testing.assert_allclose(res.x, want, rtol=0, atol=1e-11)

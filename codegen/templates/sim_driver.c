@@ -79,9 +79,15 @@
 
 /* Scratch reals used by the loop, placed in front of the CasADi work vector. */
 #define RLED_SIM_SCRATCH \
-  (23 * RLED_SIM_NX + RLED_SIM_NS + RLED_SIM_NXC + RLED_SIM_STIFF_N * (RLED_SIM_NX + RLED_SIM_STIFF_N + 1))
-/* Scratch integers (the pivots of the stiff block's LU), placed in front of CasADi's. */
-#define RLED_SIM_ISCRATCH RLED_SIM_STIFF_N
+  (24 * RLED_SIM_NX + RLED_SIM_NS + RLED_SIM_NXC + RLED_SIM_STIFF_N * (RLED_SIM_NX + RLED_SIM_STIFF_N + 1))
+/* Scratch integers: the stiff block's LU (its pivot order, then the nonzero columns of each row
+ * of L, of U and of the Jacobian rows, each list after its count), placed in front of CasADi's. */
+#define RLED_SIM_ISCRATCH \
+  (RLED_SIM_STIFF_N * (5 + 2 * RLED_SIM_STIFF_N + RLED_SIM_NX) + 1 + RLED_SIM_OPS_MAX)
+/* The recorded elimination of the stiff block's LU (rled_sim_factor): per eliminated entry its
+ * place, the pivot's, the number of updates and their (target, source) places. */
+#define RLED_SIM_OPS_MAX \
+  (3 * RLED_SIM_STIFF_N * RLED_SIM_STIFF_N + RLED_SIM_STIFF_N * RLED_SIM_STIFF_N * RLED_SIM_STIFF_N)
 
 typedef int (*rled_sim_fn)(const casadi_real **arg, casadi_real **res, casadi_int *iw,
                            casadi_real *w, int mem);
@@ -95,7 +101,9 @@ typedef struct {
   casadi_real *k1, *k2, *k3, *k4, *xa, *xt, *xn, *lam, *coef, *s, *dxc;
   casadi_real *ay, *af, *ag, *atry, *aerr, *jac, *lu; /* the adaptive scheme's */
   casadi_real *ax, *afx, *px, *pfx; /* its own state and slope, and the previous ones (dense output) */
-  casadi_int *piv;
+  casadi_real *dinv;                 /* 1 / (1 + h gamma lam) on the rows outside the stiff block */
+  casadi_int *piv, *lnz, *unz, *jnz; /* the LU's order; rows' nonzero columns: m counts, then m lists */
+  casadi_int *inv, *ops;              /* the order's inverse; the recorded elimination (ops[0]: length) */
   int mem_rhs, mem_hold, mem_plant, mem_controller, mem_outputs, mem_linear, mem_stiff;
 } rled_sim_work;
 
@@ -219,48 +227,143 @@ static int rled_sim_in_block(casadi_int j) {
   return j >= RLED_SIM_STIFF_ROW && j < RLED_SIM_STIFF_ROW + RLED_SIM_STIFF_N;
 }
 
-/* out = T g: the stiff block's Jacobian rows, -lam elsewhere. */
+/* out = T g: the stiff block's Jacobian rows (their nonzeros, ws->jnz), -lam elsewhere. */
 static void rled_sim_apply_t(const rled_sim_work *ws, const casadi_real *g, casadi_real *out) {
   casadi_int j, c;
+  const casadi_int *list;
   for (j = 0; j < RLED_SIM_NX; ++j) out[j] = -ws->lam[j] * g[j];
   for (j = 0; j < RLED_SIM_STIFF_N; ++j) {
     casadi_real acc = 0.0;
-    for (c = 0; c < RLED_SIM_NX; ++c) acc += ws->jac[j * RLED_SIM_NX + c] * g[c];
+    list = ws->jnz + RLED_SIM_STIFF_N + j * RLED_SIM_NX;
+    for (c = 0; c < ws->jnz[j]; ++c) acc += ws->jac[j * RLED_SIM_NX + list[c]] * g[list[c]];
     out[RLED_SIM_STIFF_ROW + j] = acc;
   }
 }
 
-/* LU with partial pivoting of the stiff block of W = 1 - hg*T into ws->lu; 1 if singular. */
-static int rled_sim_factor(rled_sim_work *ws, casadi_real hg) {
-  casadi_int r, c, k, p, m = RLED_SIM_STIFF_N;
-  casadi_real *a = ws->lu, big, tmp;
+/* The nonzero columns of each of the m rows of a (row stride ld, columns from..to-1 of row j
+ * with from = lo ? 0 : j + 1, to = lo ? j : cols) into nz: m counts, then the lists (stride ld). */
+static void rled_sim_nonzeros(const casadi_real *a, casadi_int m, casadi_int ld, casadi_int cols, int part,
+                              casadi_int *nz) {
+  casadi_int j, c, from, to;
+  for (j = 0; j < m; ++j) {
+    from = part == 1 ? j + 1 : 0;
+    to = part == -1 ? j : cols;
+    nz[j] = 0;
+    for (c = from; c < to; ++c) {
+      if (a[j * ld + c] != 0.0) nz[m + j * ld + nz[j]++] = c;
+    }
+  }
+}
+
+/* LU of the stiff block of W = 1 - hg*T into ws->lu, its rows and columns taken in the order of
+ * the smallest remaining diagonal of at least RLED_SIM_PIVOT_MIN (a symmetric permutation,
+ * ws->piv): the non-stiff rows, near the identity, first and the stiff ones (the currents, whose
+ * diagonal 1 + hg R/L is large) last, on their Schur complement, so that a full T fills in only
+ * a few columns; only the nonzeros are eliminated (ws->lnz, ws->unz). 1 if singular. */
+#define RLED_SIM_PIVOT_MIN 0.25
+static int rled_sim_factor(rled_sim_work *ws, casadi_real hg, casadi_real *pattern) {
+  casadi_int r, c, k, p, q, i, n, m = RLED_SIM_STIFF_N, *row = ws->unz + m; /* row k's nonzeros */
+  casadi_int *op = ws->ops + 1, *list;
+  casadi_real *a = ws->lu, big, tmp, l;
+  if (*pattern > 0.0) { /* the order and the elimination recorded with this T: replay them */
+    memset(a, 0, sizeof(casadi_real) * (size_t)(m * m));
+    for (r = 0; r < m; ++r) {
+      a[r * m + r] = 1.0;
+      list = ws->jnz + m + (ws->piv[r]) * RLED_SIM_NX;
+      for (c = 0; c < ws->jnz[ws->piv[r]]; ++c) {
+        if (rled_sim_in_block(list[c])) {
+          a[r * m + ws->inv[list[c] - RLED_SIM_STIFF_ROW]] -= hg * ws->jac[ws->piv[r] * RLED_SIM_NX + list[c]];
+        }
+      }
+    }
+    for (i = 0; i < ws->ops[0];) {
+      if (!(fabs(a[op[i + 1]]) > 0.0)) return 1;
+      l = a[op[i]] /= a[op[i + 1]];
+      n = op[i + 2];
+      i += 3;
+      for (c = 0; c < n; ++c, i += 2) a[op[i]] -= l * a[op[i + 1]];
+    }
+    for (k = 0; k < m; ++k) {
+      if (!(fabs(a[k * m + k]) > 0.0) || !isfinite(a[k * m + k])) return 1;
+    }
+    return 0;
+  }
   for (r = 0; r < m; ++r) {
     for (c = 0; c < m; ++c) a[r * m + c] = -hg * ws->jac[r * RLED_SIM_NX + RLED_SIM_STIFF_ROW + c];
     a[r * m + r] += 1.0;
+    ws->piv[r] = r;
   }
+  i = 0;
   for (k = 0; k < m; ++k) {
-    p = k;
-    big = fabs(a[k * m + k]);
-    for (r = k + 1; r < m; ++r) {
-      if (fabs(a[r * m + k]) > big) {
-        big = fabs(a[r * m + k]);
-        p = r;
+    p = -1; /* the smallest diagonal of at least RLED_SIM_PIVOT_MIN, else the largest */
+    for (r = k; r < m; ++r) {
+      tmp = fabs(a[r * m + r]);
+      if (tmp >= RLED_SIM_PIVOT_MIN && (p < 0 || tmp < fabs(a[p * m + p]))) p = r;
+    }
+    if (p < 0) {
+      p = k;
+      for (r = k + 1; r < m; ++r) {
+        if (fabs(a[r * m + r]) > fabs(a[p * m + p])) p = r;
       }
     }
+    big = fabs(a[p * m + p]);
     if (!(big > 0.0) || !isfinite(big)) return 1;
-    ws->piv[k] = p;
-    if (p != k) {
+    if (p != k) { /* swap rows and columns k and p */
       for (c = 0; c < m; ++c) {
         tmp = a[k * m + c];
         a[k * m + c] = a[p * m + c];
         a[p * m + c] = tmp;
       }
+      for (r = 0; r < m; ++r) {
+        tmp = a[r * m + k];
+        a[r * m + k] = a[r * m + p];
+        a[r * m + p] = tmp;
+      }
+      q = ws->piv[k];
+      ws->piv[k] = ws->piv[p];
+      ws->piv[p] = q;
+    }
+    q = 0;
+    for (c = k + 1; c < m; ++c) {
+      if (a[k * m + c] != 0.0) row[q++] = c;
     }
     for (r = k + 1; r < m; ++r) {
-      a[r * m + k] /= a[k * m + k];
-      for (c = k + 1; c < m; ++c) a[r * m + c] -= a[r * m + k] * a[k * m + c];
+      if (a[r * m + k] == 0.0) continue;
+      l = a[r * m + k] /= a[k * m + k];
+      for (c = 0; c < q; ++c) a[r * m + row[c]] -= l * a[k * m + row[c]];
     }
   }
+  /* the order found, the same elimination again in it, without swaps, recorded for the replays */
+  for (k = 0; k < m; ++k) ws->inv[ws->piv[k]] = k;
+  for (r = 0; r < m; ++r) {
+    for (c = 0; c < m; ++c) {
+      a[r * m + c] = -hg * ws->jac[ws->piv[r] * RLED_SIM_NX + RLED_SIM_STIFF_ROW + ws->piv[c]];
+    }
+    a[r * m + r] += 1.0;
+  }
+  for (k = 0; k < m; ++k) {
+    q = 0;
+    for (c = k + 1; c < m; ++c) {
+      if (a[k * m + c] != 0.0) row[q++] = c;
+    }
+    for (r = k + 1; r < m; ++r) {
+      if (a[r * m + k] == 0.0) continue;
+      l = a[r * m + k] /= a[k * m + k];
+      op[i++] = r * m + k;
+      op[i++] = k * m + k;
+      op[i++] = q;
+      for (c = 0; c < q; ++c) {
+        a[r * m + row[c]] -= l * a[k * m + row[c]];
+        op[i++] = r * m + row[c];
+        op[i++] = k * m + row[c];
+      }
+    }
+    if (!(fabs(a[k * m + k]) > 0.0) || !isfinite(a[k * m + k])) return 1;
+  }
+  ws->ops[0] = i;
+  rled_sim_nonzeros(a, m, m, m, -1, ws->lnz);
+  rled_sim_nonzeros(a, m, m, m, 1, ws->unz);
+  *pattern = 1.0;
   return 0;
 }
 
@@ -269,29 +372,27 @@ static int rled_sim_factor(rled_sim_work *ws, casadi_real hg) {
 static void rled_sim_solve_w(rled_sim_work *ws, casadi_real hg, const casadi_real *r, casadi_real *k) {
   casadi_int j, c, m = RLED_SIM_STIFF_N;
   casadi_real tmp, *y = ws->lu + m * m; /* the block's right-hand side, after the LU */
-  for (j = 0; j < RLED_SIM_NX; ++j) k[j] = r[j] / (1.0 + hg * ws->lam[j]);
+  (void)hg; /* the diagonal rows' 1 / (1 + hg lam), ws->dinv, are set with the LU */
+  for (j = 0; j < RLED_SIM_NX; ++j) k[j] = r[j] * ws->dinv[j];
   if (m == 0) return;
   for (j = 0; j < m; ++j) {
-    tmp = r[RLED_SIM_STIFF_ROW + j];
-    for (c = 0; c < RLED_SIM_NX; ++c) {
-      if (!rled_sim_in_block(c)) tmp += hg * ws->jac[j * RLED_SIM_NX + c] * k[c];
+    casadi_int row = ws->piv[j], *list = ws->jnz + m + row * RLED_SIM_NX;
+    tmp = r[RLED_SIM_STIFF_ROW + row];
+    for (c = 0; c < ws->jnz[row]; ++c) {
+      if (!rled_sim_in_block(list[c])) tmp += hg * ws->jac[row * RLED_SIM_NX + list[c]] * k[list[c]];
     }
-    y[j] = tmp;
+    y[j] = tmp; /* in the LU's order */
   }
-  for (j = 0; j < m; ++j) { /* forward substitution with the row swaps */
-    casadi_int p = ws->piv[j];
-    if (p != j) {
-      tmp = y[j];
-      y[j] = y[p];
-      y[p] = tmp;
-    }
-    for (c = 0; c < j; ++c) y[j] -= ws->lu[j * m + c] * y[c];
+  for (j = 0; j < m; ++j) { /* forward substitution, the nonzeros of L */
+    const casadi_int *list = ws->lnz + m + j * m;
+    for (c = 0; c < ws->lnz[j]; ++c) y[j] -= ws->lu[j * m + list[c]] * y[list[c]];
   }
-  for (j = m - 1; j >= 0; --j) {
-    for (c = j + 1; c < m; ++c) y[j] -= ws->lu[j * m + c] * y[c];
+  for (j = m - 1; j >= 0; --j) { /* back substitution, the nonzeros of U */
+    const casadi_int *list = ws->unz + m + j * m;
+    for (c = 0; c < ws->unz[j]; ++c) y[j] -= ws->lu[j * m + list[c]] * y[list[c]];
     y[j] /= ws->lu[j * m + j];
   }
-  for (j = 0; j < m; ++j) k[RLED_SIM_STIFF_ROW + j] = y[j];
+  for (j = 0; j < m; ++j) k[RLED_SIM_STIFF_ROW + ws->piv[j]] = y[j];
 }
 
 /* T at (t, x): lam (decay, or linear(t, x, h)) and the stiff block's Jacobian rows. */
@@ -322,6 +423,7 @@ static int rled_sim_t_matrix(rled_sim_work *ws, casadi_real t, const casadi_real
     for (j = 0; j < RLED_SIM_STIFF_N * RLED_SIM_NX; ++j) {
       if (!isfinite(ws->jac[j])) ws->jac[j] = 0.0;
     }
+    rled_sim_nonzeros(ws->jac, RLED_SIM_STIFF_N, RLED_SIM_NX, RLED_SIM_NX, 0, ws->jnz);
   }
 #else
   (void)info;
@@ -353,7 +455,8 @@ static int rled_sim_ros_attempt(rled_sim_work *ws, casadi_real t, casadi_real h,
   if (!(hf > 0.0) || fabs(h - hf) > rled_sim_w_reuse * hf) {
     hf = h;
     *h_lu = 0.0;
-    if (RLED_SIM_STIFF_N > 0 && rled_sim_factor(ws, hf * rled_ros_gamma)) return 2;
+    if (RLED_SIM_STIFF_N > 0 && rled_sim_factor(ws, hf * rled_ros_gamma, h_lu + 1)) return 2;
+    for (j = 0; j < RLED_SIM_NX; ++j) ws->dinv[j] = 1.0 / (1.0 + hf * rled_ros_gamma * ws->lam[j]);
     *h_lu = hf;
   }
   hg = hf * rled_ros_gamma;
@@ -523,7 +626,8 @@ static int rled_sim_advance(rled_sim_work *ws, casadi_real tg, int land, const c
       status = rled_sim_t_matrix(ws, ta, ws->ax, hh, decay, info);
       if (status) return status;
       adapt[3] = 0.0;
-      adapt[8] = 0.0; /* a new T: a new LU */
+      adapt[8] = 0.0; /* a new T: a new LU, and its pattern found again */
+      adapt[9] = 0.0;
     }
     status = rled_sim_ros_attempt(ws, ta, hh, ws->ax, &adapt[6], &adapt[8]);
     if (status == 1) {
@@ -898,7 +1002,8 @@ static int rled_sim_loop(rled_sim_work *ws, int mode, casadi_int k0, casadi_int 
  *   adapt[10]    in/out: the adaptive scheme's next substep (0 at a run's start), accepted and
  *                rejected substeps, substeps since its W matrix (kept in w) was evaluated (-1 at a
  *                run's start), its time, the last substep's start, whether its slope is kept, the
- *                last error norm, the substep of W's LU (0: none) and a spare (rled_sim_adaptive);
+ *                last error norm, the substep of W's LU (0: none) and whether the LU's pattern is
+ *                recorded for the present T (rled_sim_adaptive);
  *                carried across calls, with w; unused by the fixed step
  *   x_fail[NX]   out: the offending state when RLED_SIM_DIVERGED is returned
  *   info[2]      out: [0] steps completed since the run start (global index of x on return,
@@ -923,14 +1028,19 @@ int rled_sim_run(int mode, casadi_int k0, casadi_int n, casadi_int log_every,
   if (tol[0] > 0.0 && !(tol[1] > 0.0)) return RLED_SIM_BAD_CALL;
   memset(&ws, 0, sizeof ws);
   ws.piv = iw;
+  ws.lnz = ws.piv + RLED_SIM_STIFF_N;
+  ws.unz = ws.lnz + RLED_SIM_STIFF_N * (1 + RLED_SIM_STIFF_N);
+  ws.jnz = ws.unz + RLED_SIM_STIFF_N * (1 + RLED_SIM_STIFF_N);
+  ws.inv = ws.jnz + RLED_SIM_STIFF_N * (1 + RLED_SIM_NX);
+  ws.ops = ws.inv + RLED_SIM_STIFF_N;
   ws.iw = iw + RLED_SIM_ISCRATCH;
-  { /* the scratch, in front of CasADi's work vector: 17 vectors of NX, then the rest */
-    casadi_real **state_sized[17] = {&ws.k1, &ws.k2, &ws.k3,  &ws.k4,   &ws.xa,   &ws.xt,
-                                     &ws.xn, &ws.lam, &ws.ay,  &ws.af,   &ws.ag,   &ws.atry,
-                                     &ws.aerr, &ws.ax, &ws.afx, &ws.px, &ws.pfx};
+  { /* the scratch, in front of CasADi's work vector: 18 vectors of NX, then the rest */
+    casadi_real **state_sized[18] = {&ws.k1,   &ws.k2, &ws.k3,  &ws.k4, &ws.xa,  &ws.xt,
+                                     &ws.xn,   &ws.lam, &ws.ay, &ws.af, &ws.ag,  &ws.atry,
+                                     &ws.aerr, &ws.ax, &ws.afx, &ws.px, &ws.pfx, &ws.dinv};
     casadi_real *next = w;
     int j;
-    for (j = 0; j < 17; ++j) {
+    for (j = 0; j < 18; ++j) {
       *state_sized[j] = next;
       next += RLED_SIM_NX;
     }
