@@ -119,7 +119,7 @@ def test_chunks_do_not_change_the_run(cache):
     one = sim.run(x0, horizon=1.0, dt=1e-3, rtol=1e-6, chunks=1)
     many = sim.run(x0, horizon=1.0, dt=1e-3, rtol=1e-6, chunks=37)
     assert np.array_equal(one.x, many.x) and (one.substeps, one.rejected) == (many.substeps, many.rejected)
-    assert one.substeps > 500  # the test covers many carried substeps (and the dense output's state)
+    assert one.substeps > 1000  # the test covers many carried substeps
 
 
 def test_calls_grown_by_time_do_not_change_the_run(cache):
