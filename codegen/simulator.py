@@ -4,8 +4,9 @@ A :class:`~codegen.sim_problem.ClosedLoopProblem` (CasADi functions) is turned i
 CasADi-generated code for its functions plus the hand-written driver
 ``templates/sim_driver.c`` -- compiled with strict warnings into a shared library (cached by
 content hash, see :mod:`codegen.compiler`) and driven through ctypes with NumPy buffers.
-Python only validates, allocates, and calls the C loop in chunks (about 100 per run) so that
-it can show a progress bar and let Ctrl-C through between chunks; all state is explicit and
+Python only validates, allocates, and calls the C loop in chunks (100 per run with a progress
+bar, else growing to about ``CALL_SECONDS`` each) so that it can show a progress bar and let
+Ctrl-C through between chunks; a run's ``wall_s`` is the time inside those calls. All state is explicit and
 passed back in, so a run split into chunks is bit-identical to a run in one call.
 
 Schemes
@@ -133,7 +134,7 @@ log = logging.getLogger(__name__)
 TEMPLATE = Path(__file__).with_name("templates") / "sim_driver.c"
 """The hand-written C driver."""
 
-ABI_VERSION = 3
+ABI_VERSION = 4
 """Must match RLED_SIM_ABI_VERSION in the driver."""
 
 MAX_LOG_BYTES = 2 * 1024**3
@@ -141,6 +142,24 @@ MAX_LOG_BYTES = 2 * 1024**3
 
 RATIO_TOL = 1e-9
 """Relative tolerance for 'integer multiple of dt'."""
+
+ADAPTIVE_OPTIONS: dict[str, object] = {"norm": "max", "controller": "elementary", "dense": False}
+"""How the adaptive scheme controls its substeps (the driver's ``tol[4:7]``, see
+``templates/sim_driver.c``): the error estimate's max norm or the weighted RMS norm of cvodes
+("rms"), the elementary step controller or Gustafsson's PI controller ("pi"), and substeps that
+land on every grid point (False) or that run across it, the grid points by cubic Hermite dense
+output (True). Measured side by side by the work-precision benchmark
+(``benchmarks/case_work_precision.py``, benchmarks/README.md case 11) on the boundary-layer law:
+at equal accuracy none of the three is cheaper than the default by more than the run-to-run
+spread (PI cuts the rejected substeps from ~6 % to ~2 % but takes more accepted ones; the RMS
+norm and the dense output save substeps at a given tolerance, not at a given accuracy), and the
+Hermite interpolant of the currents is off by up to ~2e-3 relative where the boundary layer's
+saturation has its kink, so the default stays the scheme the accuracy tests were set on."""
+
+CALL_SECONDS = 0.05
+"""Without a progress bar and without ``chunks``, a run's C calls grow until each takes about this
+long: between two calls the running thread needs the GIL, which figures or checks drawn on other
+threads may hold for milliseconds at a time (``studies.jobs.reproduce`` runs them side by side)."""
 
 DEFAULT_BOUND = 1e6
 """Default divergence bound: a run stops when a state component leaves ``|x_i| <= bound``."""
@@ -345,7 +364,7 @@ class CompiledSimulator:
         sample_dt: float | None = None,
         bound: float | Sequence[float] | np.ndarray = DEFAULT_BOUND,
         progress: bool | None = None,
-        chunks: int = 100,
+        chunks: int | None = None,
         decay: Sequence[float] | np.ndarray | None = None,
         cancel: threading.Event | None = None,
         rtol: float | None = None,
@@ -358,7 +377,9 @@ class CompiledSimulator:
         ``log_dt`` (default ``dt``) sets the log spacing, ``mode`` defaults to continuous when the
         problem has rhs (else sampled), ``sample_dt`` is the controller period of the sampled mode, ``bound`` the
         divergence bound (scalar or per component), ``progress`` shows a tqdm bar (None: only
-        on a terminal), ``chunks`` is the number of C calls the horizon is split into.
+        on a terminal), ``chunks`` is the number of C calls the horizon is split into (None: 100 while a
+        progress bar shows, else calls that grow to about :data:`CALL_SECONDS` each, so that a thread
+        running the loop takes the GIL back a few times per run instead of 100).
         ``decay`` replaces the problem's rates of the exactly integrated linear part for this run
         (e.g. R/L of the run's true motors, ``studies.simulate.parametric_simulator``); the scheme's coefficients are
         computed from it per run, nothing is compiled. ``cancel``: an event checked between chunks;
@@ -406,11 +427,10 @@ class CompiledSimulator:
     def _loop(
         self, plan: _RunPlan, b: _Buffers, progress: bool | None, cancel: threading.Event | None = None
     ) -> tuple[int, int, float]:
-        """Call the C loop in chunks; (status, steps done, wall seconds)."""
+        """Call the C loop in chunks; (status, steps done, wall seconds inside the C calls)."""
         run = self._lib.rled_sim_run
         mode_id = _MODE_IDS[plan.mode]
         status, done = _STATUS_OK, 0
-        start = time.perf_counter()
         with tqdm(
             total=plan.steps,
             desc=self.name,
@@ -419,10 +439,13 @@ class CompiledSimulator:
             leave=False,
             disable=None if progress is None else not progress,
         ) as bar:
+            chunk, grow = plan.chunk, plan.grow_chunks and bar.disable
+            inside = 0.0  # the time in the C calls: the run's own, not its waits for the GIL between them
             while done < plan.steps:
                 if cancel is not None and cancel.is_set():
                     raise SimulationCancelled(f"{self.name}: run cancelled after {done} of {plan.steps} steps")
-                n = min(plan.chunk, plan.steps - done)
+                n = min(chunk, plan.steps - done)
+                called = time.perf_counter()
                 try:
                     status = run(
                         mode_id,
@@ -455,11 +478,15 @@ class CompiledSimulator:
                     if isinstance(exc.__context__, KeyboardInterrupt) or "KeyboardInterrupt" in str(exc):
                         raise KeyboardInterrupt from exc
                     raise
+                seconds = time.perf_counter() - called
+                inside += seconds
                 if status != _STATUS_OK:
                     break
                 done = int(b.info[0])
                 bar.update(n)
-        return status, done, time.perf_counter() - start
+                if grow and seconds < CALL_SECONDS:
+                    chunk = int(min(chunk * 8, max(chunk + 1, chunk * CALL_SECONDS / max(seconds, 1e-6))))
+        return status, done, inside
 
 
 @dataclass(frozen=True, eq=False)
@@ -478,7 +505,8 @@ class _RunPlan:
     bound: np.ndarray
     coef: np.ndarray
     decay: np.ndarray
-    tol: np.ndarray  # [rtol, atol, max, first substep] of the adaptive scheme; zeros: the fixed step
+    tol: np.ndarray  # [rtol, atol, max, first substep, norm, controller, dense, 0]; zeros: the fixed step
+    grow_chunks: bool = False  # chunks not given: calls grow to about CALL_SECONDS without a progress bar
 
 
 def _plan(
@@ -492,7 +520,7 @@ def _plan(
     mode: str | None,
     sample_dt: float | None,
     bound: float | Sequence[float] | np.ndarray,
-    chunks: int,
+    chunks: int | None,
     decay: Sequence[float] | np.ndarray | None = None,
     rtol: float | None = None,
     atol: float | None = None,
@@ -522,8 +550,10 @@ def _plan(
         if sample_dt is not None:
             raise ValueError(f"sample_dt={sample_dt!r} is only meaningful with mode='sampled'; drop it or switch mode")
         sample_every = 1
+    grow_chunks = chunks is None
+    chunks = 100 if chunks is None else chunks
     if isinstance(chunks, bool) or not isinstance(chunks, (int, np.integer)) or chunks < 1:
-        raise ValueError(f"chunks={chunks!r} must be a positive integer")
+        raise ValueError(f"chunks={chunks!r} must be a positive integer (or None)")
 
     x = np.array(x0, dtype=float)  # a copy: the C loop writes the state in place
     if x.ndim != 1 or x.shape[0] != nx:
@@ -563,6 +593,7 @@ def _plan(
         log_every=log_every,
         sample_every=sample_every,
         chunk=max(1, math.ceil(steps / chunks)),
+        grow_chunks=grow_chunks,
         rows=rows,
         x0=x,
         bound=b,
@@ -588,7 +619,7 @@ def _tolerances(
                 f"{given} given without rtol; the fixed-step scheme has no tolerance or substep: "
                 "give rtol as well (the adaptive scheme) or drop them"
             )
-        return np.zeros(4)
+        return np.zeros(8)
     atol = rtol if atol is None else atol
     for name, value in (("rtol", rtol), ("atol", atol)):
         if not (_is_real(value) and 0 < value < 1):
@@ -607,7 +638,18 @@ def _tolerances(
     for name, substep in zip(("max_substep", "first_substep"), substeps, strict=False):
         if substep is not None and not (_is_real(substep) and substep > 0):
             raise ValueError(f"{name}={substep!r} must be a positive finite number of seconds (or None)")
-    return np.array([float(rtol), float(atol), *(0.0 if v is None else float(v) for v in substeps)])
+    options = ADAPTIVE_OPTIONS
+    return np.array(
+        [
+            float(rtol),
+            float(atol),
+            *(0.0 if v is None else float(v) for v in substeps),
+            float(options["norm"] == "rms"),
+            float(options["controller"] == "pi"),
+            float(bool(options["dense"])),
+            0.0,
+        ]
+    )
 
 
 @dataclass(frozen=True, eq=False)
@@ -639,7 +681,7 @@ class _Buffers:
             n_logged=np.zeros(1, dtype=np.int64),
             w=np.zeros(max(info["sz_w"], 1)),
             iw=np.zeros(max(info["sz_iw"], 1), dtype=np.int64),
-            adapt=np.array([0.0, 0.0, 0.0, -1.0]),
+            adapt=np.array([0.0, 0.0, 0.0, -1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]),
         )
 
 
@@ -690,7 +732,7 @@ def _outcome(plan: _RunPlan, b: _Buffers, status: int, done: int, wall: float, l
             f"state {b.x.tolist()}; evaluate the problem's {which} there in Python to see why"
         )
     if status == _STATUS_STEP_FAILED:
-        at = t0 + int(b.info[0]) * dt
+        at = float(b.adapt[4])  # the integrator's own time, which may run ahead of the grid
         raise SimulationError(
             f"the adaptive substep fell to {b.adapt[0]:.3g} s near t={at:.9g} s (step {int(b.info[0])}) after "
             f"{int(b.adapt[1])} accepted and {int(b.adapt[2])} rejected substeps, state {b.x.tolist()}: the "

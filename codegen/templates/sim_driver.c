@@ -39,7 +39,7 @@
 #include <math.h>
 #include <string.h>
 
-#define RLED_SIM_ABI_VERSION 3
+#define RLED_SIM_ABI_VERSION 4
 
 /* Status codes returned by rled_sim_run. */
 #define RLED_SIM_OK 0
@@ -79,9 +79,15 @@
 
 /* Scratch reals used by the loop, placed in front of the CasADi work vector. */
 #define RLED_SIM_SCRATCH \
-  (19 * RLED_SIM_NX + RLED_SIM_NS + RLED_SIM_NXC + RLED_SIM_STIFF_N * (RLED_SIM_NX + RLED_SIM_STIFF_N + 1))
-/* Scratch integers (the pivots of the stiff block's LU), placed in front of CasADi's. */
-#define RLED_SIM_ISCRATCH RLED_SIM_STIFF_N
+  (24 * RLED_SIM_NX + RLED_SIM_NS + RLED_SIM_NXC + RLED_SIM_STIFF_N * (RLED_SIM_NX + RLED_SIM_STIFF_N + 1))
+/* Scratch integers: the stiff block's LU (its pivot order, then the nonzero columns of each row
+ * of L, of U and of the Jacobian rows, each list after its count), placed in front of CasADi's. */
+#define RLED_SIM_ISCRATCH \
+  (RLED_SIM_STIFF_N * (5 + 2 * RLED_SIM_STIFF_N + RLED_SIM_NX) + 1 + RLED_SIM_OPS_MAX)
+/* The recorded elimination of the stiff block's LU (rled_sim_factor): per eliminated entry its
+ * place, the pivot's, the number of updates and their (target, source) places. */
+#define RLED_SIM_OPS_MAX \
+  (3 * RLED_SIM_STIFF_N * RLED_SIM_STIFF_N + RLED_SIM_STIFF_N * RLED_SIM_STIFF_N * RLED_SIM_STIFF_N)
 
 typedef int (*rled_sim_fn)(const casadi_real **arg, casadi_real **res, casadi_int *iw,
                            casadi_real *w, int mem);
@@ -94,7 +100,10 @@ typedef struct {
   casadi_real *w;
   casadi_real *k1, *k2, *k3, *k4, *xa, *xt, *xn, *lam, *coef, *s, *dxc;
   casadi_real *ay, *af, *ag, *atry, *aerr, *jac, *lu; /* the adaptive scheme's */
-  casadi_int *piv;
+  casadi_real *ax, *afx, *px, *pfx; /* its own state and slope, and the previous ones (dense output) */
+  casadi_real *dinv;                 /* 1 / (1 + h gamma lam) on the rows outside the stiff block */
+  casadi_int *piv, *lnz, *unz, *jnz; /* the LU's order; rows' nonzero columns: m counts, then m lists */
+  casadi_int *inv, *ops;              /* the order's inverse; the recorded elimination (ops[0]: length) */
   int mem_rhs, mem_hold, mem_plant, mem_controller, mem_outputs, mem_linear, mem_stiff;
 } rled_sim_work;
 
@@ -218,48 +227,143 @@ static int rled_sim_in_block(casadi_int j) {
   return j >= RLED_SIM_STIFF_ROW && j < RLED_SIM_STIFF_ROW + RLED_SIM_STIFF_N;
 }
 
-/* out = T g: the stiff block's Jacobian rows, -lam elsewhere. */
+/* out = T g: the stiff block's Jacobian rows (their nonzeros, ws->jnz), -lam elsewhere. */
 static void rled_sim_apply_t(const rled_sim_work *ws, const casadi_real *g, casadi_real *out) {
   casadi_int j, c;
+  const casadi_int *list;
   for (j = 0; j < RLED_SIM_NX; ++j) out[j] = -ws->lam[j] * g[j];
   for (j = 0; j < RLED_SIM_STIFF_N; ++j) {
     casadi_real acc = 0.0;
-    for (c = 0; c < RLED_SIM_NX; ++c) acc += ws->jac[j * RLED_SIM_NX + c] * g[c];
+    list = ws->jnz + RLED_SIM_STIFF_N + j * RLED_SIM_NX;
+    for (c = 0; c < ws->jnz[j]; ++c) acc += ws->jac[j * RLED_SIM_NX + list[c]] * g[list[c]];
     out[RLED_SIM_STIFF_ROW + j] = acc;
   }
 }
 
-/* LU with partial pivoting of the stiff block of W = 1 - hg*T into ws->lu; 1 if singular. */
-static int rled_sim_factor(rled_sim_work *ws, casadi_real hg) {
-  casadi_int r, c, k, p, m = RLED_SIM_STIFF_N;
-  casadi_real *a = ws->lu, big, tmp;
+/* The nonzero columns of each of the m rows of a (row stride ld, columns from..to-1 of row j
+ * with from = lo ? 0 : j + 1, to = lo ? j : cols) into nz: m counts, then the lists (stride ld). */
+static void rled_sim_nonzeros(const casadi_real *a, casadi_int m, casadi_int ld, casadi_int cols, int part,
+                              casadi_int *nz) {
+  casadi_int j, c, from, to;
+  for (j = 0; j < m; ++j) {
+    from = part == 1 ? j + 1 : 0;
+    to = part == -1 ? j : cols;
+    nz[j] = 0;
+    for (c = from; c < to; ++c) {
+      if (a[j * ld + c] != 0.0) nz[m + j * ld + nz[j]++] = c;
+    }
+  }
+}
+
+/* LU of the stiff block of W = 1 - hg*T into ws->lu, its rows and columns taken in the order of
+ * the smallest remaining diagonal of at least RLED_SIM_PIVOT_MIN (a symmetric permutation,
+ * ws->piv): the non-stiff rows, near the identity, first and the stiff ones (the currents, whose
+ * diagonal 1 + hg R/L is large) last, on their Schur complement, so that a full T fills in only
+ * a few columns; only the nonzeros are eliminated (ws->lnz, ws->unz). 1 if singular. */
+#define RLED_SIM_PIVOT_MIN 0.25
+static int rled_sim_factor(rled_sim_work *ws, casadi_real hg, casadi_real *pattern) {
+  casadi_int r, c, k, p, q, i, n, m = RLED_SIM_STIFF_N, *row = ws->unz + m; /* row k's nonzeros */
+  casadi_int *op = ws->ops + 1, *list;
+  casadi_real *a = ws->lu, big, tmp, l;
+  if (*pattern > 0.0) { /* the order and the elimination recorded with this T: replay them */
+    memset(a, 0, sizeof(casadi_real) * (size_t)(m * m));
+    for (r = 0; r < m; ++r) {
+      a[r * m + r] = 1.0;
+      list = ws->jnz + m + (ws->piv[r]) * RLED_SIM_NX;
+      for (c = 0; c < ws->jnz[ws->piv[r]]; ++c) {
+        if (rled_sim_in_block(list[c])) {
+          a[r * m + ws->inv[list[c] - RLED_SIM_STIFF_ROW]] -= hg * ws->jac[ws->piv[r] * RLED_SIM_NX + list[c]];
+        }
+      }
+    }
+    for (i = 0; i < ws->ops[0];) {
+      if (!(fabs(a[op[i + 1]]) > 0.0)) return 1;
+      l = a[op[i]] /= a[op[i + 1]];
+      n = op[i + 2];
+      i += 3;
+      for (c = 0; c < n; ++c, i += 2) a[op[i]] -= l * a[op[i + 1]];
+    }
+    for (k = 0; k < m; ++k) {
+      if (!(fabs(a[k * m + k]) > 0.0) || !isfinite(a[k * m + k])) return 1;
+    }
+    return 0;
+  }
   for (r = 0; r < m; ++r) {
     for (c = 0; c < m; ++c) a[r * m + c] = -hg * ws->jac[r * RLED_SIM_NX + RLED_SIM_STIFF_ROW + c];
     a[r * m + r] += 1.0;
+    ws->piv[r] = r;
   }
+  i = 0;
   for (k = 0; k < m; ++k) {
-    p = k;
-    big = fabs(a[k * m + k]);
-    for (r = k + 1; r < m; ++r) {
-      if (fabs(a[r * m + k]) > big) {
-        big = fabs(a[r * m + k]);
-        p = r;
+    p = -1; /* the smallest diagonal of at least RLED_SIM_PIVOT_MIN, else the largest */
+    for (r = k; r < m; ++r) {
+      tmp = fabs(a[r * m + r]);
+      if (tmp >= RLED_SIM_PIVOT_MIN && (p < 0 || tmp < fabs(a[p * m + p]))) p = r;
+    }
+    if (p < 0) {
+      p = k;
+      for (r = k + 1; r < m; ++r) {
+        if (fabs(a[r * m + r]) > fabs(a[p * m + p])) p = r;
       }
     }
+    big = fabs(a[p * m + p]);
     if (!(big > 0.0) || !isfinite(big)) return 1;
-    ws->piv[k] = p;
-    if (p != k) {
+    if (p != k) { /* swap rows and columns k and p */
       for (c = 0; c < m; ++c) {
         tmp = a[k * m + c];
         a[k * m + c] = a[p * m + c];
         a[p * m + c] = tmp;
       }
+      for (r = 0; r < m; ++r) {
+        tmp = a[r * m + k];
+        a[r * m + k] = a[r * m + p];
+        a[r * m + p] = tmp;
+      }
+      q = ws->piv[k];
+      ws->piv[k] = ws->piv[p];
+      ws->piv[p] = q;
+    }
+    q = 0;
+    for (c = k + 1; c < m; ++c) {
+      if (a[k * m + c] != 0.0) row[q++] = c;
     }
     for (r = k + 1; r < m; ++r) {
-      a[r * m + k] /= a[k * m + k];
-      for (c = k + 1; c < m; ++c) a[r * m + c] -= a[r * m + k] * a[k * m + c];
+      if (a[r * m + k] == 0.0) continue;
+      l = a[r * m + k] /= a[k * m + k];
+      for (c = 0; c < q; ++c) a[r * m + row[c]] -= l * a[k * m + row[c]];
     }
   }
+  /* the order found, the same elimination again in it, without swaps, recorded for the replays */
+  for (k = 0; k < m; ++k) ws->inv[ws->piv[k]] = k;
+  for (r = 0; r < m; ++r) {
+    for (c = 0; c < m; ++c) {
+      a[r * m + c] = -hg * ws->jac[ws->piv[r] * RLED_SIM_NX + RLED_SIM_STIFF_ROW + ws->piv[c]];
+    }
+    a[r * m + r] += 1.0;
+  }
+  for (k = 0; k < m; ++k) {
+    q = 0;
+    for (c = k + 1; c < m; ++c) {
+      if (a[k * m + c] != 0.0) row[q++] = c;
+    }
+    for (r = k + 1; r < m; ++r) {
+      if (a[r * m + k] == 0.0) continue;
+      l = a[r * m + k] /= a[k * m + k];
+      op[i++] = r * m + k;
+      op[i++] = k * m + k;
+      op[i++] = q;
+      for (c = 0; c < q; ++c) {
+        a[r * m + row[c]] -= l * a[k * m + row[c]];
+        op[i++] = r * m + row[c];
+        op[i++] = k * m + row[c];
+      }
+    }
+    if (!(fabs(a[k * m + k]) > 0.0) || !isfinite(a[k * m + k])) return 1;
+  }
+  ws->ops[0] = i;
+  rled_sim_nonzeros(a, m, m, m, -1, ws->lnz);
+  rled_sim_nonzeros(a, m, m, m, 1, ws->unz);
+  *pattern = 1.0;
   return 0;
 }
 
@@ -268,29 +372,27 @@ static int rled_sim_factor(rled_sim_work *ws, casadi_real hg) {
 static void rled_sim_solve_w(rled_sim_work *ws, casadi_real hg, const casadi_real *r, casadi_real *k) {
   casadi_int j, c, m = RLED_SIM_STIFF_N;
   casadi_real tmp, *y = ws->lu + m * m; /* the block's right-hand side, after the LU */
-  for (j = 0; j < RLED_SIM_NX; ++j) k[j] = r[j] / (1.0 + hg * ws->lam[j]);
+  (void)hg; /* the diagonal rows' 1 / (1 + hg lam), ws->dinv, are set with the LU */
+  for (j = 0; j < RLED_SIM_NX; ++j) k[j] = r[j] * ws->dinv[j];
   if (m == 0) return;
   for (j = 0; j < m; ++j) {
-    tmp = r[RLED_SIM_STIFF_ROW + j];
-    for (c = 0; c < RLED_SIM_NX; ++c) {
-      if (!rled_sim_in_block(c)) tmp += hg * ws->jac[j * RLED_SIM_NX + c] * k[c];
+    casadi_int row = ws->piv[j], *list = ws->jnz + m + row * RLED_SIM_NX;
+    tmp = r[RLED_SIM_STIFF_ROW + row];
+    for (c = 0; c < ws->jnz[row]; ++c) {
+      if (!rled_sim_in_block(list[c])) tmp += hg * ws->jac[row * RLED_SIM_NX + list[c]] * k[list[c]];
     }
-    y[j] = tmp;
+    y[j] = tmp; /* in the LU's order */
   }
-  for (j = 0; j < m; ++j) { /* forward substitution with the row swaps */
-    casadi_int p = ws->piv[j];
-    if (p != j) {
-      tmp = y[j];
-      y[j] = y[p];
-      y[p] = tmp;
-    }
-    for (c = 0; c < j; ++c) y[j] -= ws->lu[j * m + c] * y[c];
+  for (j = 0; j < m; ++j) { /* forward substitution, the nonzeros of L */
+    const casadi_int *list = ws->lnz + m + j * m;
+    for (c = 0; c < ws->lnz[j]; ++c) y[j] -= ws->lu[j * m + list[c]] * y[list[c]];
   }
-  for (j = m - 1; j >= 0; --j) {
-    for (c = j + 1; c < m; ++c) y[j] -= ws->lu[j * m + c] * y[c];
+  for (j = m - 1; j >= 0; --j) { /* back substitution, the nonzeros of U */
+    const casadi_int *list = ws->unz + m + j * m;
+    for (c = 0; c < ws->unz[j]; ++c) y[j] -= ws->lu[j * m + list[c]] * y[list[c]];
     y[j] /= ws->lu[j * m + j];
   }
-  for (j = 0; j < m; ++j) k[RLED_SIM_STIFF_ROW + j] = y[j];
+  for (j = 0; j < m; ++j) k[RLED_SIM_STIFF_ROW + ws->piv[j]] = y[j];
 }
 
 /* T at (t, x): lam (decay, or linear(t, x, h)) and the stiff block's Jacobian rows. */
@@ -321,6 +423,7 @@ static int rled_sim_t_matrix(rled_sim_work *ws, casadi_real t, const casadi_real
     for (j = 0; j < RLED_SIM_STIFF_N * RLED_SIM_NX; ++j) {
       if (!isfinite(ws->jac[j])) ws->jac[j] = 0.0;
     }
+    rled_sim_nonzeros(ws->jac, RLED_SIM_STIFF_N, RLED_SIM_NX, RLED_SIM_NX, 0, ws->jnz);
   }
 #else
   (void)info;
@@ -334,17 +437,29 @@ static int rled_sim_t_matrix(rled_sim_work *ws, casadi_real t, const casadi_real
   return RLED_SIM_OK;
 }
 
-/* One attempt of ROS34PW2 from (t, x) over h with T already set: ws->atry and ws->aerr.
+/* One attempt of ROS34PW2 from (t, x) over h with T already set: ws->atry and ws->aerr. The
+ * first stage's slope f(t, x) does not depend on h: it is ws->afx when *fx_valid (a rejected
+ * attempt's, or the dense output's), else evaluated here and kept there.
  * Returns 0, 1 if rhs failed, 2 if W is singular. */
-static int rled_sim_ros_attempt(rled_sim_work *ws, casadi_real t, casadi_real h, const casadi_real *x) {
+static int rled_sim_ros_attempt(rled_sim_work *ws, casadi_real t, casadi_real h, const casadi_real *x,
+                                casadi_real *fx_valid, casadi_real *h_lu) {
   casadi_real *stage[4]; /* k1..k4: ROS34PW2's four stages */
-  casadi_real hg = h * rled_ros_gamma, ts;
+  casadi_real hf = *h_lu, hg, ts;
   casadi_int i, j, l;
   stage[0] = ws->k1;
   stage[1] = ws->k2;
   stage[2] = ws->k3;
   stage[3] = ws->k4;
-  if (RLED_SIM_STIFF_N > 0 && rled_sim_factor(ws, hg)) return 2;
+  /* W = 1 - h gamma T' with T' = (hf/h) T, a W-method's matrix like any other: the LU taken at
+   * the substep hf serves while h stays within rled_sim_w_reuse of it (and T is unchanged). */
+  if (!(hf > 0.0) || fabs(h - hf) > rled_sim_w_reuse * hf) {
+    hf = h;
+    *h_lu = 0.0;
+    if (RLED_SIM_STIFF_N > 0 && rled_sim_factor(ws, hf * rled_ros_gamma, h_lu + 1)) return 2;
+    for (j = 0; j < RLED_SIM_NX; ++j) ws->dinv[j] = 1.0 / (1.0 + hf * rled_ros_gamma * ws->lam[j]);
+    *h_lu = hf;
+  }
+  hg = hf * rled_ros_gamma;
   for (i = 0; i < RLED_ROS_STAGES; ++i) {
     for (j = 0; j < RLED_SIM_NX; ++j) {
       casadi_real y = x[j], g = 0.0;
@@ -356,10 +471,18 @@ static int rled_sim_ros_attempt(rled_sim_work *ws, casadi_real t, casadi_real h,
       ws->ag[j] = g;
     }
     ts = t + rled_ros_c[i] * h;
-    if (rled_sim_call(rled_sim_f_rhs, ws->mem_rhs, ws, &ts, ws->ay, ws->s, ws->af, 0)) return 1;
+    if (i == 0) {
+      if (!(*fx_valid > 0.0)) {
+        if (rled_sim_call(rled_sim_f_rhs, ws->mem_rhs, ws, &ts, ws->ay, ws->s, ws->afx, 0)) return 1;
+        *fx_valid = 1.0;
+      }
+      memcpy(ws->af, ws->afx, sizeof(casadi_real) * RLED_SIM_NX);
+    } else if (rled_sim_call(rled_sim_f_rhs, ws->mem_rhs, ws, &ts, ws->ay, ws->s, ws->af, 0)) {
+      return 1;
+    }
     if (i > 0) {
       rled_sim_apply_t(ws, ws->ag, ws->xt);
-      for (j = 0; j < RLED_SIM_NX; ++j) ws->af[j] = h * (ws->af[j] + ws->xt[j]);
+      for (j = 0; j < RLED_SIM_NX; ++j) ws->af[j] = h * ws->af[j] + hf * ws->xt[j];
     } else {
       for (j = 0; j < RLED_SIM_NX; ++j) ws->af[j] *= h;
     }
@@ -377,16 +500,42 @@ static int rled_sim_ros_attempt(rled_sim_work *ws, casadi_real t, casadi_real h,
   return 0;
 }
 
-/* max_j |err_j| / (atol + rtol max(|x_j|, |xn_j|)); +Inf when not finite. */
+/* The error estimate's size, r_j = |err_j| / (atol + rtol max(|x_j|, |xn_j|)): max_j r_j
+ * (tol[4] == 0) or the root mean square sqrt(sum_j r_j^2 / NX) (tol[4] == 1, cvodes' weighted
+ * RMS norm); +Inf when not finite. */
 static casadi_real rled_sim_error_norm(const rled_sim_work *ws, const casadi_real *x, const casadi_real *tol) {
   casadi_int j;
-  casadi_real worst = 0.0, scale, r;
+  casadi_real worst = 0.0, sum = 0.0, scale, r;
   for (j = 0; j < RLED_SIM_NX; ++j) {
     scale = tol[1] + tol[0] * fmax(fabs(x[j]), fabs(ws->atry[j]));
     r = fabs(ws->aerr[j]) / scale;
     if (!(r <= worst)) worst = r; /* also catches NaN */
+    sum += r * r;
   }
-  return isfinite(worst) ? worst : INFINITY;
+  if (!isfinite(worst)) return INFINITY;
+  return tol[4] > 0.0 ? sqrt(sum / (casadi_real)RLED_SIM_NX) : worst;
+}
+
+/* Cubic Hermite interpolation at time tg of the last accepted substep, from (tp, px, pfx) to
+ * (ta, ax, afx) (Hairer, Norsett, Wanner I, II.6), into out. Returns 1 when it is not to be
+ * trusted: when it differs from the quadratic through both ends with the end's slope by more
+ * than the tolerance (the error norm of rled_sim_error_norm), as where the slopes at the two ends
+ * disagree (a kink of a saturation, a stiff transient); 0 otherwise. */
+static int rled_sim_dense(const rled_sim_work *ws, casadi_real tp, casadi_real ta, casadi_real tg,
+                          const casadi_real *tol, casadi_real *out) {
+  casadi_int j;
+  casadi_real h = ta - tp, th = (tg - tp) / h, d, quad, r, worst = 0.0, sum = 0.0;
+  for (j = 0; j < RLED_SIM_NX; ++j) {
+    d = ws->ax[j] - ws->px[j];
+    out[j] = ws->px[j] + th * d +
+             th * (th - 1.0) * ((1.0 - 2.0 * th) * d + (th - 1.0) * h * ws->pfx[j] + th * h * ws->afx[j]);
+    quad = ws->px[j] + th * d + th * (th - 1.0) * (h * ws->afx[j] - d);
+    r = fabs(out[j] - quad) / (tol[1] + tol[0] * fmax(fabs(ws->px[j]), fabs(ws->ax[j])));
+    if (!(r <= worst)) worst = r;
+    sum += r * r;
+  }
+  if (!isfinite(worst)) return 1;
+  return (tol[4] > 0.0 ? sqrt(sum / (casadi_real)RLED_SIM_NX) : worst) > 1.0;
 }
 
 /* First substep of a run (Hairer, Norsett, Wanner I, II.4): 0.01 |x| / |f(t, x)| in the
@@ -407,53 +556,99 @@ static int rled_sim_first_substep(rled_sim_work *ws, casadi_real t, const casadi
 }
 
 #define RLED_SIM_T_EVERY 4
-/* Advance x at time t over dt by accepted substeps into ws->xn. adapt: [0] the next substep
- * (0 at a run's start: chosen here), [1] accepted and [2] rejected substeps, [3] accepted
- * substeps since T was last evaluated (-1: never), all carried across calls with T itself (in w).
+/* Advance over the grid step [t, t + dt] into ws->xn. The substeps are the integrator's own: they
+ * land on the grid only when tol[6] == 0 or the state may change at grid points (noise rows);
+ * otherwise they run across it and the grid point is the cubic Hermite interpolant of the
+ * substep that covers it (rled_sim_dense; the slopes at both ends are the substeps' first stages,
+ * so it costs no evaluation). adapt: [0] the next substep (0 at a run's start: chosen here),
+ * [1] accepted and [2] rejected substeps, [3] accepted substeps since T was last evaluated
+ * (-1: never), [4] the integrator's time ta (its state in ws->ax), [5] the previous substep's
+ * start tp (ws->px), [6] 1 when ws->afx = f(ta, ax), [7] the last accepted error norm (0: none,
+ * the PI controller's memory), [8] the substep W's LU was taken at (0: none; it serves while
+ * the substep stays within rled_sim_w_reuse of it, see rled_sim_ros_attempt); all carried across
+ * calls with T, its LU, ax, afx, px and pfx (in w).
  * A W-method keeps its order with a lagged T, so T is evaluated again only every
- * RLED_SIM_T_EVERY accepted substeps and after a rejection (a layer entered since, say). */
+ * RLED_SIM_T_EVERY accepted substeps and after a rejection (a layer entered since, say).
+ * Step size: the elementary controller h*0.9 err^(-1/3) (tol[5] == 0) or Gustafsson's PI
+ * controller h*0.9 err^(-0.7/3) err_prev^(0.4/3) after an accepted substep whose error is near
+ * the tolerance (err > 0.1; far below it the elementary one lets the substep grow) (tol[5] == 1),
+ * within [0.2, 5] h, never growing right after a rejection. */
+static int rled_sim_advance(rled_sim_work *ws, casadi_real tg, int land, const casadi_real *decay,
+                            const casadi_real *tol, casadi_real *adapt, casadi_int *info);
+
 static int rled_sim_adaptive(rled_sim_work *ws, casadi_real t, casadi_real dt, const casadi_real *x,
                              const casadi_real *decay, const casadi_real *tol, casadi_real *adapt,
                              casadi_int *info) {
-  const casadi_real safety = 0.9, grow = 5.0, shrink = 0.2;
-  const casadi_real h_max = tol[2] > 0.0 ? tol[2] : INFINITY;
-  casadi_real tau = 0.0, h = adapt[0], hh, rem, err, fac, tnow;
-  int last, rejected = 0, status;
-  memcpy(ws->xn, x, sizeof(casadi_real) * RLED_SIM_NX);
+  const int land = !(tol[6] > 0.0) || RLED_SIM_NOISE_N > 0;
+  casadi_real h = adapt[0];
+  if (land || !(h > 0.0)) { /* the integrator starts from the grid's state */
+    memcpy(ws->ax, x, sizeof(casadi_real) * RLED_SIM_NX);
+    adapt[4] = t;
+    adapt[6] = 0.0;
+  }
   if (!(h > 0.0)) {
+    adapt[7] = 0.0;
     if (tol[3] > 0.0) {
       h = tol[3];
     } else if (rled_sim_first_substep(ws, t, x, dt, tol, &h)) {
       info[1] = RLED_SIM_FN_RHS;
       return RLED_SIM_EVAL_FAILED;
     }
+    adapt[0] = h;
   }
-  while (tau < dt) {
+  return rled_sim_advance(ws, t + dt, land, decay, tol, adapt, info);
+}
+
+/* Substeps from the integrator's state (adapt[4], ws->ax) until it reaches tg, then ws->xn. */
+static int rled_sim_advance(rled_sim_work *ws, casadi_real tg, int land, const casadi_real *decay,
+                            const casadi_real *tol, casadi_real *adapt, casadi_int *info) {
+  const casadi_real safety = 0.9, grow = 5.0, shrink = 0.2;
+  const casadi_real h_max = tol[2] > 0.0 ? tol[2] : INFINITY;
+  const casadi_real dt = tg - adapt[4];
+  casadi_real h = adapt[0], hh, rem, err, fac, ta;
+  int last, rejected = 0, status;
+  ta = adapt[4];
+  while (ta < tg) {
     h = fmin(h, h_max);
-    rem = dt - tau;
-    last = h >= rem * (1.0 - 1e-12);
-    hh = last ? rem : (h > 0.5 * rem ? 0.5 * rem : h); /* no sliver of a substep before the grid */
-    tnow = t + tau;
-    if (!(hh > 1e-14 * fmax(fabs(tnow), dt))) {
+    rem = tg - ta;
+    if (land) {
+      last = h >= rem * (1.0 - 1e-12);
+      hh = last ? rem : (h > 0.5 * rem ? 0.5 * rem : h); /* no sliver of a substep before the grid */
+    } else {
+      last = fabs(h - rem) <= 1e-9 * h; /* a substep ending on the grid point lands on it */
+      hh = last ? rem : h;
+    }
+    if (!(hh > 1e-14 * fmax(fabs(ta), dt))) {
       adapt[0] = hh;
       return RLED_SIM_STEP_FAILED;
     }
     if (rejected || !(adapt[3] >= 0.0 && adapt[3] < RLED_SIM_T_EVERY)) { /* T is lagged, see above */
-      status = rled_sim_t_matrix(ws, tnow, ws->xn, hh, decay, info);
+      status = rled_sim_t_matrix(ws, ta, ws->ax, hh, decay, info);
       if (status) return status;
       adapt[3] = 0.0;
+      adapt[8] = 0.0; /* a new T: a new LU, and its pattern found again */
+      adapt[9] = 0.0;
     }
-    status = rled_sim_ros_attempt(ws, tnow, hh, ws->xn);
+    status = rled_sim_ros_attempt(ws, ta, hh, ws->ax, &adapt[6], &adapt[8]);
     if (status == 1) {
       info[1] = RLED_SIM_FN_RHS;
       return RLED_SIM_EVAL_FAILED;
     }
-    err = status ? INFINITY : rled_sim_error_norm(ws, ws->xn, tol);
+    err = status ? INFINITY : rled_sim_error_norm(ws, ws->ax, tol);
     fac = err > 0.0 ? safety * pow(err, -1.0 / 3.0) : grow;
-    fac = fmin(grow, fmax(shrink, fac));
     if (err <= 1.0) {
-      memcpy(ws->xn, ws->atry, sizeof(casadi_real) * RLED_SIM_NX);
-      tau = last ? dt : tau + hh;
+      if (tol[5] > 0.0 && !rejected && adapt[7] > 0.0 && err > 0.1) { /* PI near the tolerance */
+        fac = safety * pow(err, -0.7 / 3.0) * pow(adapt[7], 0.4 / 3.0);
+      }
+      fac = fmin(grow, fmax(shrink, fac));
+      memcpy(ws->px, ws->ax, sizeof(casadi_real) * RLED_SIM_NX);
+      memcpy(ws->pfx, ws->afx, sizeof(casadi_real) * RLED_SIM_NX);
+      memcpy(ws->ax, ws->atry, sizeof(casadi_real) * RLED_SIM_NX);
+      adapt[5] = ta;
+      adapt[6] = 0.0;
+      adapt[7] = fmax(err, 1e-4);
+      ta = last ? tg : ta + hh;
+      adapt[4] = ta;
       adapt[1] += 1.0;
       adapt[3] += 1.0;
       if (rejected) fac = fmin(fac, 1.0);
@@ -461,12 +656,35 @@ static int rled_sim_adaptive(rled_sim_work *ws, casadi_real t, casadi_real dt, c
       h = (hh < h && fac >= 1.0) ? fmax(h, hh * fac) : hh * fac;
       rejected = 0;
     } else {
+      fac = fmin(grow, fmax(shrink, fac));
       adapt[2] += 1.0;
       h = hh * fmin(fac, 0.9);
       rejected = 1;
     }
   }
   adapt[0] = h;
+  if (ta == tg) {
+    memcpy(ws->xn, ws->ax, sizeof(casadi_real) * RLED_SIM_NX);
+    return RLED_SIM_OK;
+  }
+  if (!(adapt[6] > 0.0)) { /* the next substep's first stage, taken now for the interpolant */
+    if (rled_sim_call(rled_sim_f_rhs, ws->mem_rhs, ws, &ta, ws->ax, ws->s, ws->afx, 0)) {
+      info[1] = RLED_SIM_FN_RHS;
+      return RLED_SIM_EVAL_FAILED;
+    }
+    adapt[6] = 1.0;
+  }
+  if (rled_sim_dense(ws, adapt[5], ta, tg, tol, ws->xn)) {
+    /* the interpolant is not to be trusted over this substep (a kink of the right-hand side, say,
+     * where the slopes at its ends disagree): back to its start, and a substep landing on tg */
+    memcpy(ws->ax, ws->px, sizeof(casadi_real) * RLED_SIM_NX);
+    memcpy(ws->afx, ws->pfx, sizeof(casadi_real) * RLED_SIM_NX);
+    adapt[4] = adapt[5];
+    adapt[6] = 1.0;
+    adapt[1] -= 1.0;
+    adapt[2] += 1.0;
+    return rled_sim_advance(ws, tg, 1, decay, tol, adapt, info);
+  }
   return RLED_SIM_OK;
 }
 #endif
@@ -777,11 +995,16 @@ static int rled_sim_loop(rled_sim_work *ws, int mode, casadi_int k0, casadi_int 
  *   log_*        log arrays with log_capacity rows; rows are written at index *n_logged
  *                onwards, after every step k+1 with (k+1) % log_every == 0, plus the state
  *                at k0 first if log_initial
- *   tol[4]       rtol, atol, largest and first substep (<= 0: none, chosen) of the adaptive scheme
- *                (continuous mode); rtol <= 0: the fixed step
- *   adapt[4]     in/out: the adaptive scheme's next substep (0 at a run's start), accepted and
+ *   tol[8]       rtol, atol, largest and first substep (<= 0: none, chosen) of the adaptive scheme
+ *                (continuous mode; rtol <= 0: the fixed step), then its options: the error norm
+ *                (0 max, 1 RMS), the step controller (0 elementary, 1 PI), the substeps (0 land on
+ *                every grid point, 1 cross it, the grid by dense output), one spare
+ *   adapt[10]    in/out: the adaptive scheme's next substep (0 at a run's start), accepted and
  *                rejected substeps, substeps since its W matrix (kept in w) was evaluated (-1 at a
- *                run's start); carried across calls, with w; unused by the fixed step
+ *                run's start), its time, the last substep's start, whether its slope is kept, the
+ *                last error norm, the substep of W's LU (0: none) and whether the LU's pattern is
+ *                recorded for the present T (rled_sim_adaptive);
+ *                carried across calls, with w; unused by the fixed step
  *   x_fail[NX]   out: the offending state when RLED_SIM_DIVERGED is returned
  *   info[2]      out: [0] steps completed since the run start (global index of x on return,
  *                or of x_fail on divergence); [1] id of a failing function
@@ -805,13 +1028,19 @@ int rled_sim_run(int mode, casadi_int k0, casadi_int n, casadi_int log_every,
   if (tol[0] > 0.0 && !(tol[1] > 0.0)) return RLED_SIM_BAD_CALL;
   memset(&ws, 0, sizeof ws);
   ws.piv = iw;
+  ws.lnz = ws.piv + RLED_SIM_STIFF_N;
+  ws.unz = ws.lnz + RLED_SIM_STIFF_N * (1 + RLED_SIM_STIFF_N);
+  ws.jnz = ws.unz + RLED_SIM_STIFF_N * (1 + RLED_SIM_STIFF_N);
+  ws.inv = ws.jnz + RLED_SIM_STIFF_N * (1 + RLED_SIM_NX);
+  ws.ops = ws.inv + RLED_SIM_STIFF_N;
   ws.iw = iw + RLED_SIM_ISCRATCH;
-  { /* the scratch, in front of CasADi's work vector: 13 vectors of NX, then the rest */
-    casadi_real **state_sized[13] = {&ws.k1, &ws.k2, &ws.k3, &ws.k4, &ws.xa, &ws.xt, &ws.xn,
-                                     &ws.lam, &ws.ay, &ws.af, &ws.ag, &ws.atry, &ws.aerr};
+  { /* the scratch, in front of CasADi's work vector: 18 vectors of NX, then the rest */
+    casadi_real **state_sized[18] = {&ws.k1,   &ws.k2, &ws.k3,  &ws.k4, &ws.xa,  &ws.xt,
+                                     &ws.xn,   &ws.lam, &ws.ay, &ws.af, &ws.ag,  &ws.atry,
+                                     &ws.aerr, &ws.ax, &ws.afx, &ws.px, &ws.pfx, &ws.dinv};
     casadi_real *next = w;
     int j;
-    for (j = 0; j < 13; ++j) {
+    for (j = 0; j < 18; ++j) {
       *state_sized[j] = next;
       next += RLED_SIM_NX;
     }
