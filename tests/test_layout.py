@@ -22,8 +22,9 @@ LAYERS: dict[str, int] = {
     "rled.studies.simulate": 4,
     "rled.studies.results": 5,
     "rled.studies.sweep": 6,
-    "rled.studies.jobs": 7,
-    "rled.studies.cli": 8,
+    "rled.studies.tune": 7,
+    "rled.studies.jobs": 8,
+    "rled.studies.cli": 9,
 }
 """Data flows one way: a module may import its own layer and the layers below it, never above."""
 

@@ -57,6 +57,7 @@ def _load_extra_commands() -> None:
     from . import pil_cmd as cli_pil
     from . import reproduce_cmd as cli_reproduce
     from . import sweep_cmd as cli_sweep
+    from . import tune_cmd as cli_tune
     from . import verify_cmd as cli_verify
 
     for register in (
@@ -65,6 +66,7 @@ def _load_extra_commands() -> None:
         cli_verify.register,
         cli_pil.register,
         cli_sweep.register,
+        cli_tune.register,
     ):
         if register not in _EXTRA_COMMANDS:
             _EXTRA_COMMANDS.append(register)

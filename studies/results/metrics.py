@@ -52,6 +52,7 @@ def law_metrics(run: LawRun, horizon: float) -> dict[str, object]:
         "final_alpha_hat": parts["alpha_hat"][-1].tolist(),
         "final_delta_hat": parts["delta_hat"][-1].tolist() if "delta_hat" in parts else None,
         "max_abs_voltage": float(np.abs(y["u"]).max()),
+        "max_abs_current": float(np.abs(parts["I"]).max()),
         "max_abs_current_error_after_0.05s": float(np.abs(current_error[settled]).max()) if settled.any() else None,
         "steps": int(run.result.steps),
         "dt": float(run.result.dt),

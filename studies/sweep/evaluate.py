@@ -454,12 +454,19 @@ def sweep_variants(spec: SweepSpec, plan: Sequence[Mapping[str, float]]) -> list
 def prepare_libraries(spec: SweepSpec, plan: Sequence[Mapping[str, float]]) -> tuple[LibraryBundle, int]:
     """Build (compile or load) every library of the plan in this process; the bundle to ship and
     how many were compiled now (the others came from the cache)."""
+    bundle, compiled = build_libraries(sweep_variants(spec, plan))
+    log.info("sweep %s: %d libraries ready (%d compiled now)", spec.name, len(bundle.libraries), compiled)
+    return bundle, compiled
+
+
+def build_libraries(variants: Sequence[tuple[Variant, float | None]]) -> tuple[LibraryBundle, int]:
+    """Build (compile or load) the libraries of ``variants`` (with an epsilon to build a
+    boundary-layer one) in this process; the bundle to ship and how many were compiled now."""
     sims, compiled = [], 0
-    for v, epsilon in sweep_variants(spec, plan):
+    for v, epsilon in variants:
         new = v not in _SIMULATORS
         sims.append(simulator(v, epsilon))
         compiled += int(new and not sims[-1].simulator.cached)
-    log.info("sweep %s: %d libraries ready (%d compiled now)", spec.name, len(sims), compiled)
     return LibraryBundle.of(sims), compiled
 
 

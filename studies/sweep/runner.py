@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import os
 import time
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -78,7 +80,7 @@ def run_sweep(
         raise ValueError("--scheduler uses the cluster's workers; drop --workers")
     plan = sample_plan(spec)
     n, columns = spec_columns(spec)
-    _check_base(spec)
+    check_base(spec)
     params = [d.name for d in spec.dimensions]
     n_workers = 1 if workers == 0 else (workers or default_workers())
     size = spec.batch_size or auto_batch_size(len(plan), n_workers)
@@ -139,7 +141,7 @@ def run_sweep(
     )
 
 
-def _check_base(spec: SweepSpec) -> None:
+def check_base(spec: SweepSpec) -> None:
     """Reject a base scenario no sample could run (else every row would be 'invalid')."""
     # One value of each robot-override dimension, so a robot that lacks the override is refused here.
     probe = {d.name: 1.0 for d in spec.dimensions if d.name == "load_mass"}
@@ -164,49 +166,85 @@ def _evaluate(
     start-up, of the workers' set-up (install and load the libraries) and of the evaluation."""
     total = sum(len(t.samples) for t in tasks)
     bar = tqdm(total=total, desc="sweep", unit="sample", disable=None if progress is None else not progress)
-
-    def finished(result: BatchResult, task: BatchTask) -> None:
-        store.write_batch(result.batch, result.rows, result.wall_s)
-        bar.update(len(task.samples))
-
     with bar:
         if not tasks:
             return 0.0, 0.0, 0.0
-        if workers == 0:  # the libraries were built in this process
+        with batch_executor(workers, scheduler, bundle, variants) as executor:
             start = time.perf_counter()
-            for task in tasks:
-                finished(evaluate_batch(task), task)
-            return 0.0, 0.0, time.perf_counter() - start
-        from dask.distributed import Client, LocalCluster, as_completed
+            by_batch = {t.batch: t for t in tasks}
+            for result in executor.map(tasks):
+                store.write_batch(result.batch, result.rows, result.wall_s)
+                bar.update(len(by_batch[result.batch].samples))
+            return executor.cluster_start_s, executor.setup_s, time.perf_counter() - start
 
-        if not log.isEnabledFor(logging.INFO):  # distributed logs every nanny and comm at INFO
-            logging.getLogger("distributed").setLevel(logging.WARNING)
-        start = time.perf_counter()
-        cluster = None
-        if scheduler is None:
-            cluster = LocalCluster(
-                n_workers=workers or default_workers(),
-                threads_per_worker=1,
-                processes=True,
-                dashboard_address=None,
-                scheduler_port=0,
-            )
+
+class BatchExecutor:
+    """Evaluates batch tasks in this process (``client`` None) or on a Dask cluster whose workers
+    hold the shipped libraries; :meth:`map` yields the results as they finish."""
+
+    def __init__(self, client: object | None = None, shipped: object | None = None) -> None:
+        self.client = client
+        self.shipped = shipped
+        self.cluster_start_s = 0.0
+        self.setup_s = 0.0
+
+    def map(self, tasks: Sequence[BatchTask]) -> Iterator[BatchResult]:
+        """Every task's result, in the order they finish (serially: in task order)."""
+        if self.client is None:  # the libraries were built in this process
+            for task in tasks:
+                yield evaluate_batch(task)
+            return
+        from dask.distributed import as_completed
+
+        client = self.client
+        futures = client.map(evaluate_batch, list(tasks), libraries=self.shipped, pure=False)  # type: ignore[attr-defined]
+        pending = set(futures)
         try:
-            with Client(scheduler if scheduler is not None else cluster, timeout="30s") as client:
-                cluster_s = time.perf_counter() - start
-                start = time.perf_counter()
-                # Once to every worker present; a worker that joins later gets it with its first task.
-                [shipped] = client.scatter([bundle], broadcast=True, hash=False)
-                client.run(load_libraries, bundle, variants)
-                setup_s = time.perf_counter() - start
-                start = time.perf_counter()
-                by_batch = {t.batch: t for t in tasks}
-                futures = client.map(evaluate_batch, tasks, libraries=shipped, pure=False)
-                for future in as_completed(futures):
-                    result = future.result()
-                    finished(result, by_batch[result.batch])
-                    future.release()
-                return cluster_s, setup_s, time.perf_counter() - start
-        finally:
-            if cluster is not None:
-                cluster.close()
+            for future in as_completed(futures):
+                pending.discard(future)
+                result = future.result()
+                future.release()
+                yield result
+        finally:  # an interrupted caller leaves no task of its own running on the cluster
+            if pending:
+                client.cancel(list(pending))  # type: ignore[attr-defined]
+
+
+@contextlib.contextmanager
+def batch_executor(
+    workers: int | None, scheduler: str | None, bundle: LibraryBundle, variants: Sequence
+) -> Iterator[BatchExecutor]:
+    """Where batch tasks run: serially in this process (``workers`` 0), on a ``LocalCluster`` of
+    single-threaded worker processes (``workers`` None: one per core) or on the cluster at
+    ``scheduler``. The bundle is sent once to every worker present, which installs it and builds
+    every variant's simulator before the first task (a worker that joins later gets it with its
+    first task); the cluster is closed on exit. ``cluster_start_s`` and ``setup_s`` time the two."""
+    if workers == 0:
+        yield BatchExecutor()
+        return
+    from dask.distributed import Client, LocalCluster
+
+    if not log.isEnabledFor(logging.INFO):  # distributed logs every nanny and comm at INFO
+        logging.getLogger("distributed").setLevel(logging.WARNING)
+    start = time.perf_counter()
+    cluster = None
+    if scheduler is None:
+        cluster = LocalCluster(
+            n_workers=workers or default_workers(),
+            threads_per_worker=1,
+            processes=True,
+            dashboard_address=None,
+            scheduler_port=0,
+        )
+    try:
+        with Client(scheduler if scheduler is not None else cluster, timeout="30s") as client:
+            cluster_s = time.perf_counter() - start
+            start = time.perf_counter()
+            [shipped] = client.scatter([bundle], broadcast=True, hash=False)
+            client.run(load_libraries, bundle, list(variants))
+            executor = BatchExecutor(client, shipped)
+            executor.cluster_start_s, executor.setup_s = cluster_s, time.perf_counter() - start
+            yield executor
+    finally:
+        if cluster is not None:
+            cluster.close()

@@ -93,8 +93,10 @@ METRIC_FAMILIES = (
     "max_abs_current_error",
     "max_abs_applied_voltage",
     "saturated_fraction",
+    "max_abs_current",
 )
-"""What ``[sweep] metrics`` may keep; the error families give one column per window and joint."""
+"""What ``[sweep] metrics`` may keep; the error families give one column per window and joint
+(``max_abs_current``: the peak motor current of any joint [A])."""
 
 DISTRIBUTIONS = ("uniform", "normal", "log-uniform")
 SAMPLING_MODES = ("grid", "monte_carlo")

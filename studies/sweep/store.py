@@ -13,19 +13,27 @@ import fcntl
 import json
 import logging
 import os
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
+from typing import Protocol
 
 import pyarrow as pa
 import pyarrow.parquet as pq
 
 from ...codegen.compiler import write_atomic
-from .spec import SweepSpec
 
 log = logging.getLogger(__name__)
 
 MANIFEST = "sweep.json"
 TOOL = "rled sweep"
+
+
+class StoredSpec(Protocol):
+    """What a store records of its spec: a sweep's :class:`~.spec.SweepSpec` or a tuning's spec."""
+
+    def digest(self) -> str: ...
+
+    def as_dict(self) -> dict[str, object]: ...
 
 
 def table_schema(params: Sequence[str], columns: Sequence[str]) -> pa.Schema:
@@ -43,6 +51,7 @@ class SweepStore:
 
     def __init__(self, out: Path, manifest: dict, schema: pa.Schema) -> None:
         self.out = out
+        self.tool = str(manifest.get("tool", TOOL))
         self.manifest = manifest
         self.schema = schema
         self._lock_fd: int | None = None
@@ -51,27 +60,35 @@ class SweepStore:
     def open(
         cls,
         out: str | Path,
-        spec: SweepSpec,
+        spec: StoredSpec,
         n_samples: int,
         ranges: list[tuple[int, int]],
         schema: pa.Schema,
         resume: bool,
+        *,
+        tool: str = TOOL,
+        manifest_name: str = MANIFEST,
+        extra: Mapping[str, object] | None = None,
     ) -> SweepStore:
-        """Create ``out`` (it must not exist), or reopen it with ``resume`` (same spec and plan)."""
+        """Create ``out`` (it must not exist), or reopen it with ``resume`` (same spec and plan).
+
+        ``spec`` is anything with ``digest()`` and ``as_dict()`` (a sweep's or a tuning's spec);
+        ``tool`` and ``manifest_name`` name the command that owns the directory (``rled tune``
+        keeps its generations in a store of its own), ``extra`` adds entries to the manifest."""
         out = Path(out)
-        manifest_path = out / MANIFEST
+        manifest_path = out / manifest_name
         if resume:
             if not manifest_path.is_file():
                 raise FileNotFoundError(
-                    f"--resume: {out} holds no {MANIFEST}; it is not a sweep directory "
-                    "(drop --resume to start a new sweep there)"
+                    f"--resume: {out} holds no {manifest_name}; it is not a directory of {tool} "
+                    f"(drop --resume to start a new {tool.split()[-1]} there)"
                 )
             try:
                 manifest = json.loads(manifest_path.read_text())
             except (OSError, json.JSONDecodeError) as exc:
                 raise ValueError(f"--resume: {manifest_path} is damaged ({exc}); start a new sweep elsewhere") from exc
             if (
-                manifest.get("tool") != TOOL
+                manifest.get("tool") != tool
                 or manifest.get("digest") != spec.digest()
                 or manifest.get("samples") != n_samples
             ):
@@ -84,15 +101,18 @@ class SweepStore:
         else:
             if out.exists():
                 hint = "pass --resume to complete it" if manifest_path.is_file() else "choose a new directory"
-                raise ValueError(f"{out} already exists; {hint} (a sweep writes only into a directory it creates)")
+                raise ValueError(
+                    f"{out} already exists; {hint} (a {tool.split()[-1]} writes only into a directory it creates)"
+                )
             out.mkdir(parents=True)
             (out / "batches").mkdir()
             manifest = {
-                "tool": TOOL,
+                "tool": tool,
                 "digest": spec.digest(),
                 "samples": n_samples,
                 "batches": [list(r) for r in ranges],
                 "spec": spec.as_dict(),
+                **dict(extra or {}),
             }
             store = cls(out, manifest, schema)
             write_atomic(manifest_path, json.dumps(manifest, indent=2))
@@ -112,7 +132,7 @@ class SweepStore:
         except BlockingIOError as exc:
             os.close(self._lock_fd)
             self._lock_fd = None
-            raise RuntimeError(f"another rled sweep is writing {self.out}; wait for it or use another --out") from exc
+            raise RuntimeError(f"another {self.tool} is writing {self.out}; wait for it or use another --out") from exc
         return self
 
     def __exit__(self, *exc: object) -> None:
