@@ -34,6 +34,13 @@ def _add_run_options(p: argparse.ArgumentParser, default_out: str) -> None:
     p.add_argument("--laws", "--law", nargs="+", choices=law_names(), default=None, help="laws to compare")
     p.add_argument("--epsilon", type=float, default=None, help="boundary-layer width (Remark 4); default: pure sgn")
     p.add_argument(
+        "--gains",
+        default=None,
+        metavar="FILE",
+        help="gains file (JSON/TOML, e.g. rled tune's tuned-gains/<law>.toml; keys left out keep the defaults); "
+        "every law runs with them on its parametric library (--set and --epsilon apply on top)",
+    )
+    p.add_argument(
         "--sampled",
         type=float,
         default=None,
@@ -162,9 +169,19 @@ def _scenario(args: argparse.Namespace, base):
     if args.sampled is not None:
         changes["mode"] = Mode.SAMPLED
         changes["sample_dt"] = args.sampled
+    gains = base.gains
+    if args.gains is not None:
+        from ..jobs.verify import load_gains
+
+        gains = load_gains(args.gains, base=base.gains)
     if args.epsilon is not None:
-        changes["gains"] = base.gains.replace(epsilon=args.epsilon)
+        gains = gains.replace(epsilon=args.epsilon)
+    if gains is not base.gains:
+        changes["gains"] = gains
     parameters = _parameters(args)
+    if args.gains is not None:  # run-time values: a gains file compiles nothing beyond the law's library
+        from_file = {k: v for k, v in gains.as_dict().items() if v is not None}
+        parameters = {**from_file, **parameters}  # --set on top of the file
     if parameters:
         changes["parameters"] = parameters
     imperfections = _imperfections(args)
