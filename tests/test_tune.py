@@ -20,7 +20,7 @@ from rled.studies.sweep import SpecError
 from rled.studies.sweep.store import SweepStore
 from rled.studies.tune import PRESETS, load_tune_spec, parse_tune_toml, run_tune
 from rled.studies.tune.objective import Outcome, statistic
-from rled.studies.tune.runner import history_schema, tune_loop
+from rled.studies.tune.tuning import history_schema, tune_loop
 
 TINY = """
 [base]
@@ -283,7 +283,7 @@ def test_two_workers_and_an_interrupted_resume_give_the_identical_history(serial
     assert _rows(tmp_path / "cluster" / "history.parquet") == expected
     assert _rows(tmp_path / "cluster" / "comparison.parquet") == _rows(serial / "comparison.parquet")
     # Ctrl-C in the second generation: the first is kept, nothing else is written
-    import rled.studies.tune.runner as runner
+    import rled.studies.tune.tuning as runner
 
     real, calls = runner.score, {"n": 0}
 

@@ -14,7 +14,7 @@ def verify_check(spec) -> object:
     from ... import robot_models
     from ..jobs.verify import verify
     from ..scenario.model import default_scenario
-    from ..tune.outputs import tuned_gains
+    from ..tune.gain_sets import tuned_gains
 
     robot = robot_models.load_robot(str(spec.sweep.base.get("robot", "two_link_benchmark")))
     dynamics = robot_models.derive(robot)

@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..results.metrics import window_label, windows
-from .spec import Constraint, Objective, TuneSpec
+from .tuning_spec import Constraint, Objective, TuneSpec
 
 CONSTRAINT_TIER = 1e8
 """Fitness scale of a candidate that breaks a hard constraint (errors in degrees stay far below)."""

@@ -22,7 +22,7 @@ from collections.abc import Mapping, Sequence
 
 import numpy as np
 
-from .spec import GainRange
+from .tuning_spec import GainRange
 
 log = logging.getLogger(__name__)
 

@@ -19,49 +19,17 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from ... import robot_models
-from ...controllers.gains import Gains
 from ..results.figures import law_label, save_figure
 from ..results.owned_output import owned_output
-from ..scenario.model import default_gains
+from .gain_sets import gains_toml, reference_gains, tuned_gains
 from .objective import CONSTRAINT_TIER, sample_errors, statistic
-from .spec import TuneSpec
+from .tuning_spec import TuneSpec
 
 log = logging.getLogger(__name__)
 
 GAINS_DIR = "tuned-gains"
 CHECKPOINTS = (0.25, 0.5, 1.0)
 """Fractions of the budget at which the report ranks the laws by their best tuning objective."""
-
-
-def tuned_gains(spec: TuneSpec, law: str, values: Mapping[str, float]) -> Gains:
-    """The robot's default gains with a law's tuned ``values`` (``Gamma``: every joint alike)."""
-    robot = robot_models.load_robot(str(spec.sweep.base.get("robot", "two_link_benchmark")))
-    gains = default_gains(robot)
-    changes: dict[str, object] = {k: v for k, v in values.items() if k != "Gamma"}
-    if "Gamma" in values:
-        changes["Gamma"] = np.full(robot.n, float(values["Gamma"]))
-    if "epsilon" in spec.sweep.base and "epsilon" not in changes:
-        changes["epsilon"] = float(spec.sweep.base["epsilon"])  # type: ignore[arg-type]
-    return gains.replace(**changes)
-
-
-def _toml_value(value: object) -> str:
-    if isinstance(value, list | tuple):
-        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
-    number = float(value)  # type: ignore[arg-type]
-    if not math.isfinite(number):
-        raise ValueError(f"a gain of {number!r} cannot be written to a gains file")
-    return repr(number)
-
-
-def gains_toml(gains: Gains, header: Sequence[str]) -> str:
-    """A gains file that ``rled verify --gains`` and ``rled simulate --gains`` read (every field)."""
-    lines = [f"# {line}" for line in header]
-    for key, value in gains.as_dict().items():
-        if value is not None:
-            lines.append(f"{key} = {_toml_value(value)}")
-    return "\n".join(lines) + "\n"
 
 
 def _stats(values: np.ndarray) -> dict[str, float | None]:
@@ -358,8 +326,6 @@ def write_outputs(
 ) -> list[Path]:
     """Every result file, committed into ``out`` whole; the paths as they are in ``out``."""
     import cma
-
-    from .runner import reference_gains
 
     curves = convergence(spec, history)
     base = spec.sweep.base

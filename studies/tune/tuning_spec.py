@@ -1,6 +1,6 @@
 """The tuning specification: a sweep's base and uncertainty, the gains to search, the objective.
 
-A spec is a TOML file (read with :mod:`tomllib`) or a preset name (:mod:`.presets`)::
+A spec is a TOML file (read with :mod:`tomllib`) or a preset name (:mod:`.tuning_presets`)::
 
     [base]                       # any of the sweep's BASE_FIELDS (drive limits, sensors, robot, ...)
     horizon = 10.0
@@ -406,8 +406,8 @@ def parse_tune_toml(text: str, name: str = "spec") -> TuneSpec:
 
 
 def load_tune_spec(spec: str | Path) -> TuneSpec:
-    """A preset by name (``presets.PRESETS``) or a TOML file by path."""
-    from .presets import PRESETS
+    """A preset by name (``tuning_presets.PRESETS``) or a TOML file by path."""
+    from .tuning_presets import PRESETS
 
     key = str(spec)
     if key in PRESETS:

@@ -27,9 +27,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 from tqdm import tqdm
 
-from ... import robot_models
 from ..results.owned_output import MANIFEST_NAME, owned_output
-from ..scenario.model import default_gains
 from ..sweep.evaluate import (
     BatchTask,
     LibraryBundle,
@@ -42,9 +40,10 @@ from ..sweep.evaluate import (
 from ..sweep.plan import BATCHES_PER_WORKER, batches, sample_plan
 from ..sweep.runner import BatchExecutor, batch_executor, check_base, default_workers
 from ..sweep.store import SweepStore, table_schema
+from .gain_sets import reference_gains, start_gains
 from .objective import Outcome, score
 from .optimiser import GainSearch, default_popsize
-from .spec import TuneSpec
+from .tuning_spec import TuneSpec
 
 log = logging.getLogger(__name__)
 
@@ -77,27 +76,6 @@ class TuneOutcome:
     libraries: int = 0
     libraries_compiled: int = 0
     files: tuple[Path, ...] = field(default=())
-
-
-def start_gains(spec: TuneSpec) -> dict[str, float]:
-    """The default gains of the spec's robot as tunable scalars (``Gamma``: its first joint's entry,
-    the paper's being the same for every joint); epsilon that of ``[base]`` (else 0.1 A)."""
-    robot = robot_models.load_robot(str(spec.sweep.base.get("robot", "two_link_benchmark")))
-    g = default_gains(robot)
-    epsilon = spec.sweep.base.get("epsilon", g.epsilon if g.epsilon is not None else 0.1)
-    return {
-        "kappa": g.kappa,
-        "gamma": g.gamma,
-        "Gamma": float(g.Gamma[0]),
-        "sigma": g.sigma,
-        "epsilon": float(epsilon),  # type: ignore[arg-type]
-    }
-
-
-def reference_gains(spec: TuneSpec, law: str) -> dict[str, float]:
-    """The law's default (paper) values of the gains it tunes: the comparison's reference row."""
-    start = start_gains(spec)
-    return {g.name: start[g.name] for g in spec.gains[law]}
 
 
 def boundary_layer(spec: TuneSpec, law: str) -> bool:
