@@ -80,7 +80,7 @@ class SweepStore:
         if resume:
             if not manifest_path.is_file():
                 raise FileNotFoundError(
-                    f"--resume: {out} holds no {manifest_name}; it is not a directory of {tool} "
+                    f"--resume: {out} holds no {manifest_name}; it is not a {tool.split()[-1]} directory "
                     f"(drop --resume to start a new {tool.split()[-1]} there)"
                 )
             try:
