@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import argparse
 import sys
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 
 from .common import echo
 
 
-def verify_check(spec) -> object:
+def verify_check(spec) -> Callable[[str, Mapping[str, float]], dict[str, object]]:
     """A check of a law's tuned gains by ``rled verify`` (P, Q and the paper's conditions), for the report."""
     from ... import robot_models
     from ..jobs.verify import verify
@@ -48,7 +48,7 @@ def _cmd_tune(args: argparse.Namespace) -> int:
             scheduler=args.scheduler,
             resume=args.resume,
             progress=False if args.no_progress else None,
-            check=None if args.no_verify else verify_check(spec),  # type: ignore[arg-type]
+            check=None if args.no_verify else verify_check(spec),
             command=command,
         )
     except KeyboardInterrupt:
@@ -66,8 +66,8 @@ def _cmd_tune(args: argparse.Namespace) -> int:
         if best is None:
             echo(f"{law:14s} no feasible candidate")
         else:
-            gains = ", ".join(f"{g.name}={float(best[g.name]):.4g}" for g in spec.gains[law])  # type: ignore[arg-type]
-            echo(f"{law:14s} objective {float(best['objective']):.4g} deg at {gains}")  # type: ignore[arg-type]
+            gains = ", ".join(f"{g.name}={float(best[g.name]):.4g}" for g in spec.gains[law])
+            echo(f"{law:14s} objective {float(best['objective']):.4g} deg at {gains}")
     echo(
         f"wrote {len(outcome.files)} files to {outcome.out_dir} (tuned-gains/, history.parquet, comparison.parquet, report.md)"
     )

@@ -120,7 +120,7 @@ class SweepStore:
 
     @property
     def ranges(self) -> list[tuple[int, int]]:
-        return [tuple(r) for r in self.manifest["batches"]]  # type: ignore[misc]
+        return [tuple(r) for r in self.manifest["batches"]]
 
     def batch_path(self, batch: int) -> Path:
         return self.out / "batches" / f"batch_{batch:05d}.parquet"

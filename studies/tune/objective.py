@@ -19,6 +19,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -68,37 +69,35 @@ def statistic(values: np.ndarray, objective: Objective) -> float:
     return float(values[:k].mean())
 
 
-def sample_errors(rows: Sequence[Mapping[str, object]], objective: Objective, horizon: float, n: int) -> np.ndarray:
+def sample_errors(rows: Sequence[Mapping[str, Any]], objective: Objective, horizon: float, n: int) -> np.ndarray:
     """The worst joint's error of each sample row (NaN where the sample did not finish)."""
     columns = error_columns(objective, horizon, n)
     out = np.full(len(rows), math.nan)
     for i, row in enumerate(rows):
         if row["status"] == "ok":
-            out[i] = max(float(row[c]) for c in columns)  # type: ignore[arg-type]
+            out[i] = max(float(row[c]) for c in columns)
     return out
 
 
-def constraint_value(rows: Sequence[Mapping[str, object]], constraint: Constraint) -> float:
+def constraint_value(rows: Sequence[Mapping[str, Any]], constraint: Constraint) -> float:
     """The constraint metric's worst (largest) value over the finished samples (NaN if none or any NaN)."""
     column = _COLUMN.get(constraint.metric, constraint.metric)
-    values = [float(r[column]) for r in rows if r["status"] == "ok"]  # type: ignore[arg-type]
+    values = [float(r[column]) for r in rows if r["status"] == "ok"]
     if not values or not all(math.isfinite(v) for v in values):
         return math.nan
     return max(values)
 
 
-def score(rows: Sequence[Mapping[str, object]], spec: TuneSpec, n: int) -> Outcome:
+def score(rows: Sequence[Mapping[str, Any]], spec: TuneSpec, n: int) -> Outcome:
     """The outcome of one candidate from its sample rows (``evaluate.evaluate_batch``'s)."""
     horizon = spec.sweep.horizon
     constraints = {c.metric: constraint_value(rows, c) for c in spec.constraints}
     failed = [r for r in rows if r["status"] != "ok"]
     if failed or not rows:
-        lost = sum(
-            1.0 - min(max(float(r["diverged_at_s"]), 0.0), horizon) / horizon  # type: ignore[arg-type]
-            if math.isfinite(float(r["diverged_at_s"]))  # type: ignore[arg-type]
-            else 1.0
-            for r in failed
-        )
+        lost = 0.0  # the fraction of the horizon each failed sample did not survive
+        for r in failed:
+            at = float(r["diverged_at_s"])
+            lost += 1.0 - min(max(at, 0.0), horizon) / horizon if math.isfinite(at) else 1.0
         fitness = DIVERGED_TIER * (1.0 + lost / max(len(rows), 1))
         return Outcome(math.nan, constraints, False, len(failed), fitness)
     objective = statistic(sample_errors(rows, spec.objective, horizon, n), spec.objective)

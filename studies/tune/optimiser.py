@@ -1,6 +1,6 @@
 """The optimiser wiring: CMA-ES (the ``cma`` package) over one law's gains, seeded and replayable.
 
-Why CMA-ES: the objective is a few continuous gains (3-5), is noisy-free but rugged (a statistic
+Why CMA-ES: the objective is a few continuous gains (3-5), is deterministic but rugged (a statistic
 over samples, with tiers for failed samples and broken constraints), costs seconds per
 candidate, and its candidates should come in batches that a Dask cluster evaluates side by side.
 CMA-ES is rank-based (the tiers and penalties need only order the candidates), invariant to a
@@ -8,7 +8,9 @@ monotone rescaling of the objective, needs no gradient, proposes a whole generat
 and with ``cma``'s ``BoundTransform`` keeps every candidate inside the box. Its only random
 input is the ``randn`` it is given: here a ``numpy.random.Generator`` seeded by the spec, so a
 run is a function of the seed and the fitness values, and a resumed run replays its stored
-generations (:meth:`GainSearch.replay`) to reach the same state bit for bit.
+generations (:meth:`GainSearch.replay`) to reach the same state bit for bit. Optuna (TPE or its
+CMA sampler) would serve too, but it is built around trials stored in a database and suggested
+one by one; ``cma`` is one small package on numpy whose ask/tell generations are the cluster's rounds.
 
 The search runs in normalised coordinates: each gain's range mapped onto [0, 1], logarithmically
 where the spec says ``scale = "log"``; ``sigma0`` is a fraction of that unit width.
@@ -68,7 +70,7 @@ class GainSearch:
     def _randn(self, lam: int, n: int) -> np.ndarray:
         return self._rng.standard_normal((lam, n))
 
-    def gains_of(self, x: Sequence[float]) -> dict[str, float]:
+    def gains_of(self, x: Sequence[float] | np.ndarray) -> dict[str, float]:
         """The gain values at normalised coordinates ``x``."""
         return {g.name: g.from_unit(u) for g, u in zip(self.ranges, x, strict=True)}
 

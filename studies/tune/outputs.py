@@ -10,6 +10,7 @@ import logging
 import math
 from collections.abc import Mapping, Sequence
 from pathlib import Path
+from typing import Any
 
 import matplotlib
 
@@ -44,15 +45,15 @@ def _stats(values: np.ndarray) -> dict[str, float | None]:
     }
 
 
-def _column(rows: Sequence[Mapping[str, object]], name: str) -> np.ndarray:
-    return np.array([np.nan if r.get(name) is None else float(r[name]) for r in rows], dtype=float)  # type: ignore[arg-type]
+def _column(rows: Sequence[Mapping[str, Any]], name: str) -> np.ndarray:
+    return np.array([np.nan if r.get(name) is None else float(r[name]) for r in rows], dtype=float)
 
 
 def held_out_summary(spec: TuneSpec, n: int, comparison: pa.Table) -> dict:
     """Per law and gain set on the held-out samples: counts, the objective's statistic, the
     error's distribution, the constraints' worst values; and the tuned laws compared in pairs."""
     rows = comparison.to_pylist()
-    out: dict[str, object] = {"samples": spec.held_out_samples, "seed": spec.held_out_seed, "rows": {}}
+    out: dict[str, Any] = {"samples": spec.held_out_samples, "seed": spec.held_out_seed, "rows": {}}
     errors: dict[tuple[str, str], dict[int, float]] = {}
     for law in spec.laws:
         for gain_set in ("tuned", "paper"):
@@ -60,7 +61,7 @@ def held_out_summary(spec: TuneSpec, n: int, comparison: pa.Table) -> dict:
             if not mine:
                 continue
             e = sample_errors(mine, spec.objective, spec.sweep.horizon, n)
-            errors[(law, gain_set)] = {int(r["sample"]): float(v) for r, v in zip(mine, e, strict=True)}  # type: ignore[arg-type]
+            errors[(law, gain_set)] = {int(r["sample"]): float(v) for r, v in zip(mine, e, strict=True)}
             failed = int(sum(r["status"] != "ok" for r in mine))
             entry = {
                 "samples": len(mine),
@@ -78,29 +79,29 @@ def held_out_summary(spec: TuneSpec, n: int, comparison: pa.Table) -> dict:
                     for c in spec.constraints
                 },
             }
-            out["rows"].setdefault(law, {})[gain_set] = entry  # type: ignore[union-attr]
+            out["rows"].setdefault(law, {})[gain_set] = entry
     pairs = []
     tuned = [law for law in spec.laws if (law, "tuned") in errors]
     for i, a in enumerate(tuned):
         for b in tuned[i + 1 :]:
             ea, eb = errors[(a, "tuned")], errors[(b, "tuned")]
             common = sorted(s for s in ea if s in eb and math.isfinite(ea[s]) and math.isfinite(eb[s]))
-            entry: dict[str, object] = {"a": a, "b": b, "paired_samples": len(common)}
+            pair: dict[str, object] = {"a": a, "b": b, "paired_samples": len(common)}
             if common:
                 xa, xb = np.array([ea[s] for s in common]), np.array([eb[s] for s in common])
-                entry.update(
+                pair.update(
                     {
                         "fraction_a_better": float(np.mean(xa < xb)),
                         "median_ratio_b_over_a": float(np.median(xb / np.maximum(xa, 1e-300))),
                         "median_difference_b_minus_a_deg": float(np.median(xb - xa)),
                     }
                 )
-            pairs.append(entry)
+            pairs.append(pair)
     out["pairs"] = pairs
     ranked = sorted(
         (
             (v["tuned"]["objective"], law)
-            for law, v in out["rows"].items()  # type: ignore[union-attr]
+            for law, v in out["rows"].items()
             if "tuned" in v and v["tuned"]["objective"] is not None
         ),
     )
@@ -319,9 +320,9 @@ def write_outputs(
     n: int,
     history: pa.Table,
     comparison: pa.Table,
-    best: Mapping[str, Mapping[str, object] | None],
-    checks: Mapping[str, Mapping[str, object]],
-    timing: Mapping[str, object],
+    best: Mapping[str, Mapping[str, Any] | None],
+    checks: Mapping[str, Mapping[str, Any]],
+    timing: Mapping[str, Any],
     command: str,
 ) -> list[Path]:
     """Every result file, committed into ``out`` whole; the paths as they are in ``out``."""
@@ -345,12 +346,12 @@ def write_outputs(
             law: None
             if row is None
             else {
-                "gains": {g.name: float(row[g.name]) for g in spec.gains[law]},  # type: ignore[arg-type]
-                "objective": float(row["objective"]),  # type: ignore[arg-type]
-                "fitness": float(row["fitness"]),  # type: ignore[arg-type]
-                "constraints": {c.metric: float(row[c.metric]) for c in spec.constraints},  # type: ignore[arg-type]
-                "generation": int(row["generation"]),  # type: ignore[arg-type]
-                "candidate": int(row["candidate"]),  # type: ignore[arg-type]
+                "gains": {g.name: float(row[g.name]) for g in spec.gains[law]},
+                "objective": float(row["objective"]),
+                "fitness": float(row["fitness"]),
+                "constraints": {c.metric: float(row[c.metric]) for c in spec.constraints},
+                "generation": int(row["generation"]),
+                "candidate": int(row["candidate"]),
             }
             for law, row in best.items()
         },
@@ -371,10 +372,10 @@ def write_outputs(
         for law, row in best.items():
             if row is None:
                 continue
-            values = {g.name: float(row[g.name]) for g in spec.gains[law]}  # type: ignore[arg-type]
+            values = {g.name: float(row[g.name]) for g in spec.gains[law]}
             header = [
                 f"{law} tuned by rled tune {spec.name} (candidate {row['candidate']} of {spec.budget})",
-                f"objective {float(row['objective']):.6g} deg: {spec.objective.describe()}",  # type: ignore[arg-type]
+                f"objective {float(row['objective']):.6g} deg: {spec.objective.describe()}",
                 "rled verify --gains FILE / rled simulate --gains FILE read it",
             ]
             (staging / GAINS_DIR / f"{law}.toml").write_text(gains_toml(tuned_gains(spec, law, values), header))

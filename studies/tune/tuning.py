@@ -22,6 +22,7 @@ import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import pyarrow as pa
 import pyarrow.parquet as pq
@@ -55,7 +56,7 @@ HOLDOUT_INDEX0 = 1_000_000
 """Held-out sample k runs as sample index HOLDOUT_INDEX0 + k: its sensor-noise seed (``[base]
 noise_seed`` + index) differs from every tuning sample's."""
 
-GainCheck = Callable[[str, Mapping[str, float]], Mapping[str, object]]
+GainCheck = Callable[[str, Mapping[str, float]], Mapping[str, Any]]
 """A check of a tuned gain set (law, tuned values) for the report, e.g. ``rled verify``'s conditions."""
 
 
@@ -67,7 +68,7 @@ class TuneOutcome:
     generations_total: int
     generations_run: int
     candidates_run: int
-    best: Mapping[str, Mapping[str, object] | None]
+    best: Mapping[str, Mapping[str, Any] | None]
     cluster_start_s: float = 0.0
     worker_setup_s: float = 0.0
     tune_s: float = 0.0
@@ -227,10 +228,10 @@ def tune_loop(
     return run, candidates
 
 
-def best_candidates(history: pa.Table, spec: TuneSpec) -> dict[str, dict[str, object] | None]:
+def best_candidates(history: pa.Table, spec: TuneSpec) -> dict[str, dict[str, Any] | None]:
     """Per law, the feasible candidate of least fitness (the earliest of equals), or None."""
     rows = history.to_pylist()
-    out: dict[str, dict[str, object] | None] = {}
+    out: dict[str, dict[str, Any] | None] = {}
     for law in spec.laws:
         feasible = [r for r in rows if r["law"] == law and r["feasible"]]
         out[law] = min(feasible, key=lambda r: (r["fitness"], r["candidate"])) if feasible else None
@@ -330,7 +331,7 @@ def run_tune(
         if check is not None:
             for law, row in best.items():
                 if row is not None:
-                    checks[law] = dict(check(law, {g.name: float(row[g.name]) for g in spec.gains[law]}))  # type: ignore[arg-type]
+                    checks[law] = dict(check(law, {g.name: float(row[g.name]) for g in spec.gains[law]}))
         timing = {
             "cluster_start_s": executor.cluster_start_s,
             "worker_setup_s": executor.setup_s,
@@ -373,14 +374,14 @@ def _holdout_complete(out: Path) -> bool:
 
 
 def holdout_rows(
-    spec: TuneSpec, best: Mapping[str, Mapping[str, object] | None]
+    spec: TuneSpec, best: Mapping[str, Mapping[str, Any] | None]
 ) -> list[tuple[str, str, dict[str, float]]]:
     """The comparison's rows: per law, its tuned gains (when a feasible candidate exists), then the paper's."""
     rows = []
     for law in spec.laws:
         row = best[law]
         if row is not None:
-            rows.append((law, "tuned", {g.name: float(row[g.name]) for g in spec.gains[law]}))  # type: ignore[arg-type]
+            rows.append((law, "tuned", {g.name: float(row[g.name]) for g in spec.gains[law]}))
         rows.append((law, "paper", reference_gains(spec, law)))
     return rows
 
@@ -390,7 +391,7 @@ def _held_out(
     out: Path,
     plan: Sequence[Mapping[str, float]],
     columns: Sequence[str],
-    best: Mapping[str, Mapping[str, object] | None],
+    best: Mapping[str, Mapping[str, Any] | None],
     executor: BatchExecutor,
     workers: int | None,
 ) -> pa.Table:
