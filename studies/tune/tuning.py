@@ -429,8 +429,8 @@ def _held_out(
             tasks.append(_task(spec, law, gains, [(HOLDOUT_INDEX0 + i, plan[i]) for i in range(a, b)], k))
         for result in executor.map(tasks):
             law, gain_set, _ = rows[units[result.batch][0]]
-            table = [
-                {**row, "sample": int(row["sample"]) - HOLDOUT_INDEX0, "gain_set": gain_set} for row in result.rows
-            ]
+            table: list[dict[str, Any]] = [{**row, "gain_set": gain_set} for row in result.rows]
+            for row in table:
+                row["sample"] -= HOLDOUT_INDEX0
             store.write_batch(result.batch, table, result.wall_s)
         return store.results()
