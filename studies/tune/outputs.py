@@ -251,7 +251,14 @@ def report_text(summary: Mapping, figure_paths: Sequence[Path], out: Path) -> st
         "",
         "Paper's (default) gains: " + ", ".join(f"{k} = {v:.5g}" for k, v in summary["paper_gains"].items()) + ".",
     ]
-    lines += ["", "## Which law wins under which budget (tuning samples)", ""]
+    lines += [
+        "",
+        "## Which law wins under which budget (tuning samples)",
+        "",
+        "Best feasible fitness (the objective plus any penalty, deg) after the first candidates of each law; "
+        "a curve still falling at the full budget (figures/convergence.png) means the search has not converged.",
+        "",
+    ]
     lines += [
         "| candidates per law | " + " | ".join(spec["laws"]) + " | leader |",
         "|---" * (len(spec["laws"]) + 2) + "|",
