@@ -389,3 +389,30 @@ def test_no_compilation_after_the_first_candidate(tmp_path, monkeypatch):
     assert len(at_task) == 2 * 12 + 2 * 2 * 4 and set(at_task) == {2}, (
         "a library was compiled after the first candidate"
     )
+
+
+def test_reproduce_takes_a_tuned_gains_file(serial_tune, tmp_path):
+    _, out, _ = serial_tune
+    f = out / "tuned-gains" / "torque_level.toml"
+    data = tomllib.loads(f.read_text())
+    proc = run_rled(
+        "reproduce", "--laws", "torque_level", "--horizon", "0.02", "--no-halving", "--gains", str(f),
+        "--set", "sigma=0.5", "--out", str(tmp_path / "r"), "--no-progress",
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    scenario = json.loads((tmp_path / "r" / "metrics.json").read_text())["scenario"]
+    # the file's gains run at run time, --set on top of them
+    assert scenario["parameters"]["kappa"] == data["kappa"] and scenario["parameters"]["Gamma"] == data["Gamma"]
+    assert scenario["parameters"]["sigma"] == 0.5
+
+
+def test_a_sweep_base_on_another_robot_takes_that_robots_study():
+    """The ur5 preset's samples start from the ur5 study's q(0) and reference, not the two-link arm's."""
+    from rled import robot_models
+    from rled.studies.scenario.model import default_scenario
+    from rled.studies.sweep.evaluate import _scenario_fields
+
+    study = default_scenario(robot_models.load_robot("ur5"))
+    fields = _scenario_fields(load_tune_spec("ur5-boundary-layer").sweep.base)
+    assert fields["q0"] == study.q0 and len(fields["q0"]) == 6 and fields["reference"] == study.reference
+    assert "q0" not in _scenario_fields({"horizon": 1.0})  # the paper's arm: the Scenario's own default

@@ -40,7 +40,7 @@ from ...controllers.imperfections import Imperfections
 from ...controllers.reference import DEFAULT_HORIZON
 from ...robot_models import ACTUATOR_FIELDS
 from ..results.metrics import law_metrics, window_label, windows
-from ..scenario.model import Scenario, default_gains
+from ..scenario.model import Scenario, default_gains, default_scenario
 from ..simulate.parametric_simulator import ParametricSimulator
 from ..simulate.run import LawRun
 from .spec import GAIN_DIMENSIONS, IMPERFECTION_BASE, IMPERFECTION_DIMENSIONS, SweepSpec
@@ -193,6 +193,12 @@ def _scenario_fields(base: Mapping[str, object]) -> dict[str, object]:
     fields.setdefault("scheme", Scheme.EXPONENTIAL)
     if "q0_deg" in base:
         fields["q0"] = tuple(float(np.deg2rad(v)) for v in base["q0_deg"])  # type: ignore[union-attr]
+    if "robot" in base and ("q0_deg" not in base or "reference" not in base):
+        # another robot than the paper's arm: its own study's initial state and reference
+        # (``default_scenario``), not the two-link arm's q(0), unless the base sets them
+        study = default_scenario(robot_models.load_robot(str(base["robot"])))
+        fields.setdefault("q0", study.q0)
+        fields.setdefault("reference", study.reference)
     return fields
 
 

@@ -59,12 +59,14 @@ PRESETS: dict[str, str] = {
     "fair-comparison-48V": _fair(48.0, 100.0, 0.3, 2048),
     "ur5-boundary-layer": """
 # The UR5 with the boundary-layer laws (Remark 4): kappa, Gamma, sigma and the layer's width
-# epsilon tuned for a 48 V drive, every true motor parameter within +-20 % (all joints alike).
+# epsilon tuned for a 48 V drive, every true motor parameter within +-20 % (all joints alike), on
+# the adaptive scheme (smooth laws); about 10 s per sample on this machine, so a small budget.
 [base]
 robot = "ur5"
-horizon = 2.0
+horizon = 1.0
 epsilon = 0.05
 voltage_limit = 48.0
+scheme = "adaptive"
 
 [dimensions]
 rel_L = { distribution = "uniform", low = -0.2, high = 0.2 }
@@ -75,10 +77,10 @@ rel_J = { distribution = "uniform", low = -0.2, high = 0.2 }
 
 [tune]
 laws = ["full", "torque_level"]
-budget = 60
-samples = 6
+budget = 40
+samples = 4
 seed = 5
-holdout_samples = 24
+holdout_samples = 16
 
 [objective]
 metric = "max_abs_error"
