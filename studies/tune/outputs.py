@@ -16,6 +16,7 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
+import matplotlib.ticker
 import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
@@ -188,6 +189,7 @@ def figures(spec: TuneSpec, n: int, curves: Mapping, comparison: pa.Table, fig_d
     fig, ax = plt.subplots(figsize=(6.5, 3.8))
     for law, gain_set, v, e in peaks:
         ax.plot(v, e, "o" if gain_set == "tuned" else "x", ms=4, alpha=0.7, label=f"{law_label(law)} ({gain_set})")
+    ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())  # decades only: no overlapping labels
     ax.set_xlabel("peak commanded voltage [V]")
     ax.set_ylabel(f"{spec.objective.metric} [deg], worst joint")
     ax.set_xscale("log")
