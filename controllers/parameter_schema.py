@@ -24,6 +24,16 @@ class Group(StrEnum):
     IMPERFECTION = "imperfection"
 
 
+GROUP_PREFIX: dict[Group, str] = {
+    Group.GAIN: "gains",
+    Group.NOMINAL: "nominal",
+    Group.TRUE: "plant",
+    Group.INERTIAL: "plant",
+    Group.IMPERFECTION: "drive",
+}
+"""The first part of a parameter's structured name (``gains.kappa``, ``plant.R[2]``: FMI units, reports)."""
+
+
 class Size(StrEnum):
     """How many values a parameter has on a robot with n joints and m base parameters per joint."""
 
@@ -48,7 +58,7 @@ class Parameter:
     name: str
     group: Group
     size: Size
-    unit: str
+    unit: str | None
     description: str
     carried: bool = True
     settable: bool = True
@@ -72,49 +82,55 @@ class Parameter:
 _G, _N, _T, _P, _X = Group.GAIN, Group.NOMINAL, Group.TRUE, Group.INERTIAL, Group.IMPERFECTION
 
 PARAMETERS: tuple[Parameter, ...] = (
-    Parameter("kappa", _G, Size.ONE, "1/s", "kappa of the sliding variable z (9)", swept=True),
-    Parameter("gamma", _G, Size.ONE, "1/s", "gamma of the lead filter (7) and of (6)", swept=True),
-    Parameter("Gamma", _G, Size.JOINTS, "A s/rad", "Gamma of the fictitious current (6)", swept=True),
-    Parameter("sigma", _G, Size.ONE, "1", "sigma of the adaptation (8)", swept=True),
-    Parameter("eta", _G, Size.THREE, "1", "eta of the robust gains' adaptation (16)-(18)"),
-    Parameter("delta_hat0", _G, Size.THREE, "1", "delta_hat(0), the robust gains' initial values", carried=False),
+    Parameter("kappa", _G, Size.ONE, None, "kappa of (6), (9)", swept=True),
+    Parameter("gamma", _G, Size.ONE, None, "gamma of (6), (7)", swept=True),
+    Parameter("Gamma", _G, Size.JOINTS, None, "diagonal entry {i} of Gamma in (6)", swept=True),
+    Parameter("sigma", _G, Size.ONE, None, "adaptation gain sigma of (8)", swept=True),
+    Parameter("eta", _G, Size.THREE, None, "adaptation gain eta_{i} of the robust bounds (18)"),
+    Parameter("delta_hat0", _G, Size.THREE, None, "initial robust-bound estimate delta_hat_{i}(0)", carried=False),
     Parameter(
         "epsilon",
         _G,
         Size.ONE,
         "A",
-        "boundary-layer width replacing sgn(I~) (--epsilon)",
+        "boundary-layer width epsilon (Remark 4; rled: --epsilon)",
         settable=False,
         swept=True,
         optional=True,
         boundary_layer=True,
     ),
     Parameter(
-        "alpha_hat0", _G, Size.ESTIMATES, "1", "alpha_hat_ak(0), the initial estimates", carried=False, optional=True
+        "alpha_hat0",
+        _G,
+        Size.ESTIMATES,
+        None,
+        "initial parameter estimate alpha_hat_ak[{i}](0) of (8)",
+        carried=False,
+        optional=True,
     ),
-    Parameter("L0", _N, Size.JOINTS, "H", "nominal armature inductance", motor_field="L"),
-    Parameter("R0", _N, Size.JOINTS, "Ohm", "nominal armature resistance", motor_field="R"),
-    Parameter("Ke0", _N, Size.JOINTS, "V s/rad", "nominal back-EMF constant", motor_field="Ke"),
-    Parameter("L", _T, Size.JOINTS, "H", "true armature inductance", motor_field="L"),
-    Parameter("R", _T, Size.JOINTS, "Ohm", "true armature resistance", motor_field="R"),
-    Parameter("Ke", _T, Size.JOINTS, "V s/rad", "true back-EMF constant", motor_field="Ke"),
-    Parameter("KN", _T, Size.JOINTS, "N m/A", "true torque constant (with the gear ratio)", motor_field="KN"),
-    Parameter("J", _T, Size.JOINTS, "kg m^2", "true rotor inertia at the joint", motor_field="J"),
+    Parameter("L0", _N, Size.JOINTS, "H", "nominal inductance L0 of motor {i}", motor_field="L"),
+    Parameter("R0", _N, Size.JOINTS, "Ohm", "nominal resistance R0 of motor {i}", motor_field="R"),
+    Parameter("Ke0", _N, Size.JOINTS, "V.s/rad", "nominal back-EMF constant Ke0 of motor {i}", motor_field="Ke"),
+    Parameter("L", _T, Size.JOINTS, "H", "true inductance L of motor {i}", motor_field="L"),
+    Parameter("R", _T, Size.JOINTS, "Ohm", "true resistance R of motor {i}", motor_field="R"),
+    Parameter("Ke", _T, Size.JOINTS, "V.s/rad", "true back-EMF constant Ke of motor {i}", motor_field="Ke"),
+    Parameter("KN", _T, Size.JOINTS, "N.m/A", "true torque constant K_N of motor {i}", motor_field="KN"),
+    Parameter("J", _T, Size.JOINTS, "kg.m2", "rotor inertia J of motor {i} (reflected to the joint)", motor_field="J"),
     Parameter(
         "pi",
         _P,
         Size.INERTIAL,
-        "SI",
+        None,
         "standard inertial parameters of every body (load_mass sets them)",
         settable=False,
     ),
-    Parameter("voltage_limit", _X, Size.JOINTS, "V", "drive saturation, 0 = none", settable=False),
-    Parameter("current_limit", _X, Size.JOINTS, "A", "drive current limit, 0 = none", settable=False),
+    Parameter("voltage_limit", _X, Size.JOINTS, "V", "drive saturation of joint {i}, 0 = none", settable=False),
+    Parameter("current_limit", _X, Size.JOINTS, "A", "drive current limit of joint {i}, 0 = none", settable=False),
     Parameter("encoder_step", _X, Size.JOINTS, "rad", "angle quantisation 2 pi / counts, 0 = none", settable=False),
     Parameter("noise_std", _X, Size.JOINTS, "A", "current-sensor noise standard deviation", settable=False),
-    Parameter("noise_seed", _X, Size.ONE, "1", "seed of the noise generator", settable=False),
-    Parameter("noise_every", _X, Size.ONE, "steps", "steps between noise draws (continuous mode)", settable=False),
-    Parameter("delay", _X, Size.ONE, "samples", "one sample of computation delay, 0 or 1", settable=False),
+    Parameter("noise_seed", _X, Size.ONE, None, "seed of the noise generator", settable=False),
+    Parameter("noise_every", _X, Size.ONE, None, "steps between noise draws (continuous mode)", settable=False),
+    Parameter("delay", _X, Size.ONE, None, "one sample of computation delay, 0 or 1", settable=False),
     Parameter("noise", _X, Size.JOINTS, "A", "the current draw of the noise (driver state)", settable=False),
 )
 """The table, in the order of the run-time vector p (gains, nominal motors, true plant, imperfections)."""
@@ -143,4 +159,4 @@ def parameter(name: str) -> Parameter:
         raise ValueError(f"no parameter {name!r}; the parameters are {', '.join(BY_NAME)}") from None
 
 
-__all__ = ["BY_NAME", "PARAMETERS", "Group", "Parameter", "Size", "names", "parameter"]
+__all__ = ["BY_NAME", "GROUP_PREFIX", "PARAMETERS", "Group", "Parameter", "Size", "names", "parameter"]

@@ -2,7 +2,7 @@
 
 The oracle is the rule itself, written out here as a table: a boolean, a string, None, NaN, an
 infinity or an absurd magnitude is refused with the field's name, wherever the number enters
-(gains, motors, parameter sets, imperfections, the sweep spec, the scenario).
+(gains, motors, parameter sets, imperfections, the sweep spec, the scenario, the C API's stub plant).
 """
 
 from __future__ import annotations
@@ -13,6 +13,7 @@ import re
 import numpy as np
 import pytest
 
+from rled.codegen.capi import StubPlant
 from rled.controllers import Gains
 from rled.controllers.imperfections import Imperfections
 from rled.controllers.parametric import ParameterSet
@@ -35,7 +36,7 @@ def _parameter_set(**changes: object) -> ParameterSet:
         "alpha_hat0": np.ones(12),
         **changes,
     }
-    return ParameterSet(**fields)  # type: ignore[arg-type]
+    return ParameterSet(**fields)  # type: ignore[arg-type]  # the wrong type on purpose: the refusal is tested
 
 
 # (label the message starts with, a call that puts the value v where the owner reads a number)
@@ -58,6 +59,8 @@ OWNERS = [
         lambda v: parse_spec({"dimensions": {"load_mass": {"distribution": "uniform", "low": 0.0, "high": v}}}),
     ),
     ("base.horizon", lambda v: parse_spec({"base": {"horizon": v}})),
+    ("StubPlant.R", lambda v: StubPlant(R=(1.0, v))),
+    ("StubPlant.q0", lambda v: StubPlant(q0=v)),
 ]
 
 NONE_MEANS_UNSET = ("Gains.epsilon", "current_limit=")
@@ -100,9 +103,9 @@ def test_the_sweep_refuses_with_its_own_error_type():
 def test_the_scenario_refuses_booleans_strings_and_non_finite_steps():
     for value, pattern in BAD[:7]:
         with pytest.raises(ValueError, match=r"Scenario\.horizon.*" + pattern):
-            Scenario(horizon=value)  # type: ignore[arg-type]
+            Scenario(horizon=value)  # type: ignore[arg-type]  # the wrong type on purpose: the refusal is tested
     with pytest.raises(ValueError, match=r"Scenario\.log_dt must be a number, got '1e-3'"):
-        Scenario(log_dt="1e-3")  # type: ignore[arg-type]
+        Scenario(log_dt="1e-3")  # type: ignore[arg-type]  # the wrong type on purpose: the refusal is tested
 
 
 # (label, call with a whole number v)
@@ -112,6 +115,7 @@ COUNTS = [
     ("sweep.samples", lambda v: parse_spec({"sweep": {"samples": v}})),
     ("sweep.seed", lambda v: parse_spec({"sweep": {"seed": v}})),
     ("base.encoder_counts", lambda v: parse_spec({"base": {"encoder_counts": v}})),
+    ("StubPlant.substeps", lambda v: StubPlant(substeps=v)),
 ]
 
 
