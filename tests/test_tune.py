@@ -226,6 +226,7 @@ def test_cma_finds_a_known_optimum_and_a_resumed_search_replays_it(tmp_path):
 # --- the real thing, tiny --------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_cli_tune_writes_every_file(serial_tune):
     spec_path, out, proc = serial_tune
     spec = load_tune_spec(spec_path)
@@ -273,6 +274,7 @@ def test_cli_tune_writes_every_file(serial_tune):
     assert "evaluated 3 of 3 generations" in proc.stdout
 
 
+@pytest.mark.slow
 def test_two_workers_and_an_interrupted_resume_give_the_identical_history(serial_tune, tmp_path, monkeypatch):
     spec_path, serial, _ = serial_tune
     expected = _rows(serial / "history.parquet")
@@ -311,6 +313,7 @@ def test_two_workers_and_an_interrupted_resume_give_the_identical_history(serial
     assert code == 0 and "evaluated 0 of 3 generations" in stdout and (out / "figures" / "convergence.png").is_file()
 
 
+@pytest.mark.slow
 def test_existing_output_and_mismatched_resume_are_refused(serial_tune, tmp_path):
     spec_path, serial, _ = serial_tune
     before = {p: p.stat().st_mtime_ns for p in serial.rglob("*")}
@@ -323,6 +326,7 @@ def test_existing_output_and_mismatched_resume_are_refused(serial_tune, tmp_path
     assert code == 2 and "not a directory of rled tune" in stderr
 
 
+@pytest.mark.slow
 def test_every_tuned_gains_file_loads_in_simulate_as_the_same_gains_set_one_by_one(serial_tune, tmp_path):
     from rled.studies.jobs.verify import load_gains
 
@@ -359,6 +363,7 @@ def test_every_tuned_gains_file_loads_in_simulate_as_the_same_gains_set_one_by_o
     assert proc.returncode == 2 and "unknown gain key 'kapa'" in proc.stderr and not (tmp_path / "x").exists()
 
 
+@pytest.mark.slow
 def test_no_compilation_after_the_first_candidate(tmp_path, monkeypatch):
     """A cold cache: one library per law, compiled before the first candidate, none after."""
     import rled.codegen.compiler
@@ -391,6 +396,7 @@ def test_no_compilation_after_the_first_candidate(tmp_path, monkeypatch):
     )
 
 
+@pytest.mark.slow
 def test_reproduce_takes_a_tuned_gains_file(serial_tune, tmp_path):
     _, out, _ = serial_tune
     f = out / "tuned-gains" / "torque_level.toml"
