@@ -55,13 +55,16 @@ nav:
       - rled verify: commands/verify.md
       - rled pil: commands/pil.md
       - rled sweep: commands/sweep.md
+      - rled tune: commands/tune.md
   - Sweep spec format: sweep-spec.md
+  - Tuning spec format: tune-spec.md
   - What the toolkit finds about the paper: paper.md
   - Benchmarks: benchmarks.md
   - Notebooks:
       - Reproduction: notebooks/reproduction.ipynb
       - Verification: notebooks/verification.ipynb
       - Sweep: notebooks/sweep.ipynb
+      - Tuning: notebooks/tuning.ipynb
   - API reference:
       - robot_models: api/robot_models.md
       - controllers: api/controllers.md
