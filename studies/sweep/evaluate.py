@@ -43,7 +43,7 @@ from ...controllers.imperfections import Imperfections
 from ...controllers.reference import DEFAULT_HORIZON
 from ...robot_models import ACTUATOR_FIELDS
 from ..results.metrics import law_metrics, window_label, windows
-from ..scenario.model import Scenario, default_gains
+from ..scenario.model import Scenario, default_gains, default_scenario
 from ..simulate.parametric_simulator import ParametricSimulator
 from ..simulate.run import LawRun
 from .spec import GAIN_DIMENSIONS, IMPERFECTION_BASE, IMPERFECTION_DIMENSIONS, SweepSpec
@@ -197,6 +197,12 @@ def _scenario_fields(base: Mapping[str, Any]) -> dict[str, Any]:
     fields.setdefault("scheme", Scheme.EXPONENTIAL)
     if "q0_deg" in base:
         fields["q0"] = tuple(float(np.deg2rad(v)) for v in base["q0_deg"])
+    if "robot" in base and ("q0_deg" not in base or "reference" not in base):
+        # another robot than the paper's arm: its own study's initial state and reference
+        # (``default_scenario``), not the two-link arm's q(0), unless the base sets them
+        study = default_scenario(robot_models.load_robot(str(base["robot"])))
+        fields.setdefault("q0", study.q0)
+        fields.setdefault("reference", study.reference)
     return fields
 
 
@@ -471,12 +477,19 @@ def sweep_variants(spec: SweepSpec, plan: Sequence[Mapping[str, float]]) -> list
 def prepare_libraries(spec: SweepSpec, plan: Sequence[Mapping[str, float]]) -> tuple[LibraryBundle, int]:
     """Build (compile or load) every library of the plan in this process; the bundle to ship and
     how many were compiled now (the others came from the cache)."""
+    bundle, compiled = build_libraries(sweep_variants(spec, plan))
+    log.info("sweep %s: %d libraries ready (%d compiled now)", spec.name, len(bundle.libraries), compiled)
+    return bundle, compiled
+
+
+def build_libraries(variants: Sequence[tuple[Variant, float | None]]) -> tuple[LibraryBundle, int]:
+    """Build (compile or load) the libraries of ``variants`` (with an epsilon to build a
+    boundary-layer one) in this process; the bundle to ship and how many were compiled now."""
     sims, compiled = [], 0
-    for v, epsilon in sweep_variants(spec, plan):
+    for v, epsilon in variants:
         new = v not in _SIMULATORS
         sims.append(simulator(v, epsilon))
         compiled += int(new and not sims[-1].simulator.cached)
-    log.info("sweep %s: %d libraries ready (%d compiled now)", spec.name, len(sims), compiled)
     return LibraryBundle.of(sims), compiled
 
 
