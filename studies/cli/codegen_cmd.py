@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 
 from ...controllers import law_names
-from .common import add_robot_options, echo, load_cli_robot
+from .common import add_gains_option, add_robot_options, echo, gains_of, load_cli_robot
 
 
 def _cmd_codegen(args: argparse.Namespace) -> int:
@@ -32,6 +32,7 @@ def _cmd_codegen(args: argparse.Namespace) -> int:
             )
         return _cmd_target(args)
     from ... import robot_models
+    from ..scenario.model import default_gains
 
     dynamics = robot_models.derive(load_cli_robot(args))  # the robot, resolved once
     r = generate_law(
@@ -39,6 +40,7 @@ def _cmd_codegen(args: argparse.Namespace) -> int:
         args.law,
         args.out,
         real=args.real,
+        gains=gains_of(args, default_gains(dynamics.robot)),
         dynamics=dynamics,
         force=args.force,
         runtime_gains=args.runtime_gains,
@@ -62,6 +64,7 @@ def _cmd_target(args: argparse.Namespace) -> int:
     target = check_target(args.out, args.force)  # refused before the cross build, not after it
     robot = load_cli_robot(args)  # the robot, resolved once
     scenario = default_scenario(robot)
+    scenario = scenario.replace(gains=gains_of(args, scenario.gains))
     if args.horizon is not None:
         scenario = scenario.replace(horizon=args.horizon)
     real = args.real_explicit or "float"
@@ -79,6 +82,7 @@ def register(sub: argparse._SubParsersAction, handlers: dict) -> None:
     """Add the codegen subcommand."""
     p = sub.add_parser("codegen", help="generate embedded C for a control law")
     add_robot_options(p)
+    add_gains_option(p)
     p.add_argument("--law", choices=law_names(), help="which law")
     p.add_argument("--out", help="output directory (with --all: default generated/)")
     p.add_argument(

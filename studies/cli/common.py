@@ -5,6 +5,10 @@ from __future__ import annotations
 import argparse
 import sys
 from collections.abc import Callable
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from ...controllers.gains import Gains
 
 Command = Callable[[argparse.Namespace], int]
 """A subcommand's handler: the parsed arguments in, the exit code out."""
@@ -56,3 +60,23 @@ def load_cli_robot(args: argparse.Namespace):
     from ... import robot_models
 
     return robot_models.load_robot(args.robot, **robot_overrides(args))
+
+
+def add_gains_option(p: argparse.ArgumentParser) -> None:
+    """``--gains FILE``: a gains file (JSON or TOML; keys left out keep the defaults)."""
+    p.add_argument(
+        "--gains",
+        default=None,
+        metavar="FILE",
+        help="gains file (JSON/TOML, e.g. rled tune's tuned-gains/<law>.toml or rled verify --design's); "
+        "keys left out keep the robot's default gains",
+    )
+
+
+def gains_of(args: argparse.Namespace, base: Gains) -> Gains:
+    """``base`` with the values of ``--gains FILE`` (validated; an error names the file and the key)."""
+    if getattr(args, "gains", None) is None:
+        return base
+    from ..jobs.verify import load_gains
+
+    return load_gains(args.gains, base=base)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from .common import add_robot_options, echo, load_cli_robot
+from .common import add_gains_option, add_robot_options, echo, load_cli_robot
 
 
 def _cmd_fmu(args: argparse.Namespace) -> int:
@@ -27,6 +27,7 @@ def _cmd_fmu(args: argparse.Namespace) -> int:
         force=args.force,
         robot=robot,
         reference=args.reference,
+        gains_file=args.gains,
     )
     echo(
         f"wrote {r.path} (FMI {'3.0' if r.fmu.version == '3' else '2.0'} co-simulation, {r.unit} unit of "
@@ -39,6 +40,7 @@ def register(sub: argparse._SubParsersAction, handlers: dict) -> None:
     """Add the fmu subcommand."""
     p = sub.add_parser("fmu", help="write an FMI co-simulation unit (.fmu) of a law or of its closed loop")
     add_robot_options(p)
+    add_gains_option(p)
     p.add_argument("--law", help="which law (rled codegen --help lists them)")
     p.add_argument("--out", help="output directory (owned by rled: created with a manifest)")
     p.add_argument("--fmi", default="3", help="FMI version: 3 (3.0, default) or 2 (2.0)")

@@ -8,7 +8,7 @@ from ...codegen.capi import CONTROL_PERIOD
 from ...controllers import law_names
 from ...controllers.modes import Mode
 from ...controllers.reference import DEFAULT_HORIZON
-from .common import add_robot_options, echo, load_cli_robot
+from .common import add_gains_option, add_robot_options, echo, gains_of, load_cli_robot
 
 
 def _cmd_pil(args: argparse.Namespace) -> int:
@@ -24,8 +24,13 @@ def _cmd_pil(args: argparse.Namespace) -> int:
     check_pil_size(args.horizon, args.sampled, args.max_steps)  # before anything is built or emulated
     out = check_target(args.out, args.force)  # refused before the emulation, not after it
     robot = load_cli_robot(args)  # the robot, resolved once
-    scenario = default_scenario(robot).replace(
-        mode=Mode.SAMPLED, sample_dt=args.sampled, horizon=args.horizon, laws=(args.law,)
+    scenario = default_scenario(robot)
+    scenario = scenario.replace(
+        mode=Mode.SAMPLED,
+        sample_dt=args.sampled,
+        horizon=args.horizon,
+        laws=(args.law,),
+        gains=gains_of(args, scenario.gains),
     )
     dyn = robot_models.derive(robot)
     command = f"rled pil --robot {args.robot} --law {args.law} --target {args.target} --sampled {args.sampled:g}"
@@ -52,6 +57,7 @@ def register(sub: argparse._SubParsersAction, handlers: dict) -> None:
 
     p = sub.add_parser("pil", help="processor-in-the-loop: the emulated firmware against the host plant")
     add_robot_options(p, required=True)
+    add_gains_option(p)
     p.add_argument("--law", choices=law_names(), required=True)
     p.add_argument("--target", choices=["cortex-m4f", "cortex-m7"], default="cortex-m4f")
     p.add_argument(

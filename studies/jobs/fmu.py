@@ -158,11 +158,13 @@ def build_fmu(
     robot: robot_models.RLEDRobot | None = None,
     command: str | None = None,
     reference: str = "inputs",
+    gains_file: str | Path | None = None,
 ) -> FmuResult:
     """Write the FMI ``fmi`` unit (``unit``: "controller" or "closed-loop") of ``law`` on the robot
     into the owned output directory ``out_dir`` (:mod:`studies.outputs`) as ``<id>.fmu``.
     ``reference`` ("inputs" or "builtin"): the controller unit's reference is an input, or the
-    scenario's reference generator evaluated inside the unit.
+    scenario's reference generator evaluated inside the unit. ``gains_file``: a gains file whose
+    values replace the default gains (the unit's tunable parameters start there).
 
     Every input is checked before anything is built; an error names the value and the fix.
     """
@@ -171,6 +173,11 @@ def build_fmu(
     robot = robot or robot_models.load_robot(robot_name)
     dyn = robot_models.derive(robot)
     scenario = fmu_scenario(robot, law, sampled, epsilon, horizon)
+    if gains_file is not None:  # the file's values, then --epsilon on top
+        from .verify import load_gains
+
+        gains = load_gains(gains_file, base=scenario.gains)
+        scenario = scenario.replace(gains=gains if epsilon is None else gains.replace(epsilon=epsilon))
     command = command or (
         f"rled fmu --robot {robot.name} --law {law} --fmi {fmi} --unit {unit} --real {real}"
         + (f" --sampled {sampled!r}" if sampled is not None else "")
