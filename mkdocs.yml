@@ -46,6 +46,7 @@ nav:
   - Home: index.md
   - Getting started: getting-started.md
   - Concepts: concepts.md
+  - User guide: guide.md
   - Commands:
       - rled robots: commands/robots.md
       - rled reproduce: commands/reproduce.md

@@ -2,7 +2,7 @@
 
 * The API reference reads the package as it installs: ``rled`` with the folders pyproject.toml maps
   under it (``package-dir``), laid out as symbolic links in ``.cache/package-view`` (mkdocs.yml's
-  mkdocstrings ``paths``) when the configuration is loaded.
+  mkdocstrings ``paths``) when MkDocs loads this hook.
 
 * A command page's ``<!-- rled-options: NAME -->`` marker becomes the table of that subcommand's
   options, read from the ``rled`` argument parser itself (so the pages cannot drift from the
@@ -67,7 +67,7 @@ def on_page_markdown(markdown: str, page, config, files) -> str:
     return _MARKER.sub(table, markdown)
 
 
-def on_config(config):
+def lay_out_package() -> None:
     """Lay out ``rled`` as it installs under ``VIEW``: its own files and a link per mapped folder."""
     mapping = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]["package-dir"]
     package = VIEW / "rled"
@@ -78,4 +78,8 @@ def on_config(config):
         shutil.copy2(source, package / source.name)  # a copy: a link would resolve back to the checkout
     for name, folder in mapping.items():
         (package / name.removeprefix("rled.")).symlink_to(ROOT / folder)
-    return config
+
+
+# When MkDocs loads this hook, which it does while reading mkdocs.yml: before any plugin's on_config,
+# so the view exists when mkdocstrings resolves its paths (on a clean checkout too).
+lay_out_package()
