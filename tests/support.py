@@ -64,3 +64,25 @@ def rled_modules() -> dict[str, Path]:
                 parts = parts[:-1]
             found[".".join(parts)] = path
     return found
+
+
+def snapshot(root: Path, exclude: str | None = None) -> dict[str, tuple]:
+    """Every entry under ``root`` (not following symlinks): bytes or link target, and mode;
+    entries under ``root/exclude`` are left out. Hostile-input tests compare a snapshot of
+    everything outside the target before and after a run."""
+    out: dict[str, tuple] = {}
+    for dirpath, dirnames, filenames in os.walk(root):
+        for name in dirnames + filenames:
+            p = Path(dirpath) / name
+            rel = p.relative_to(root).as_posix()
+            if exclude is not None and (rel == exclude or rel.startswith(exclude + "/")):
+                continue
+            st = p.lstat()
+            if p.is_symlink():
+                content: object = ("link", os.readlink(p))
+            elif p.is_file():
+                content = p.read_bytes()
+            else:
+                content = None
+            out[rel] = (content, st.st_mode)
+    return out

@@ -11,10 +11,9 @@ import re
 import subprocess
 import time
 from concurrent.futures import ThreadPoolExecutor
-from pathlib import Path
 
 import pytest
-from support import rled_command
+from support import rled_command, snapshot
 
 PIL = ["pil", "--robot", "two_link_benchmark", "--law", "full", "--out", "p"]
 CASES = [
@@ -55,11 +54,6 @@ CASES = [
 def _rled() -> str:
     exe = rled_command()[0]
     return exe
-
-
-def snapshot(root: Path) -> dict[str, tuple]:
-    return {p.relative_to(root).as_posix(): (p.read_bytes() if p.is_file() else None, p.lstat().st_mode)
-            for p in sorted(root.rglob("*"))}  # fmt: skip
 
 
 @pytest.fixture(scope="module")

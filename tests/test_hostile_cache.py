@@ -19,7 +19,7 @@ import subprocess
 from pathlib import Path
 
 import pytest
-from support import rled_command, run_rled
+from support import rled_command, run_rled, snapshot
 
 from rled.codegen import cache_trust
 
@@ -31,17 +31,6 @@ def rled(*args: str, cwd: Path, cache: Path) -> subprocess.CompletedProcess:
     exe = rled_command()[0]
     env = {**os.environ, "RLED_CACHE_DIR": str(cache)}
     return subprocess.run([exe, *args], capture_output=True, text=True, timeout=900, cwd=cwd, env=env)
-
-
-def snapshot(root: Path, exclude: str | None = None) -> dict[str, tuple]:
-    out: dict[str, tuple] = {}
-    for p in sorted(root.rglob("*")):
-        rel = p.relative_to(root).as_posix()
-        if exclude is not None and (rel == exclude or rel.startswith(exclude + "/")):
-            continue
-        content = ("link", os.readlink(p)) if p.is_symlink() else p.read_bytes() if p.is_file() else None
-        out[rel] = (content, p.lstat().st_mode)
-    return out
 
 
 def _metrics(out: Path) -> dict:

@@ -15,7 +15,7 @@ import subprocess
 from pathlib import Path
 
 import pytest
-from support import rled_command
+from support import rled_command, snapshot
 
 pytestmark = pytest.mark.skipif(shutil.which("arm-none-eabi-gcc") is None,
                                 reason="arm-none-eabi-gcc missing: .ci/run installs it")  # fmt: skip
@@ -27,17 +27,6 @@ TARGET = ["codegen", "--robot", "two_link_benchmark", "--law", "torque_level", "
 def rled(*args: str, cwd: Path, env: dict | None = None) -> subprocess.CompletedProcess:
     exe = rled_command()[0]
     return subprocess.run([exe, *args], capture_output=True, text=True, timeout=900, cwd=cwd, env=env)
-
-
-def snapshot(root: Path, exclude: str | None = None) -> dict[str, tuple]:
-    out: dict[str, tuple] = {}
-    for p in sorted(root.rglob("*")):
-        rel = p.relative_to(root).as_posix()
-        if exclude is not None and (rel == exclude or rel.startswith(exclude + "/")):
-            continue
-        content = ("link", os.readlink(p)) if p.is_symlink() else p.read_bytes() if p.is_file() else None
-        out[rel] = (content, p.lstat().st_mode)
-    return out
 
 
 def one_line(proc: subprocess.CompletedProcess) -> str:

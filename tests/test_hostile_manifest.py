@@ -19,7 +19,7 @@ import sys
 from pathlib import Path
 
 import pytest
-from support import rled_command
+from support import rled_command, snapshot
 
 from rled.studies.results.manifest import DIGEST_KEY, MANIFEST_NAME, manifest_digest
 
@@ -32,27 +32,6 @@ REPRODUCE = ["reproduce", "--laws", "full", "--no-halving", "--horizon", "0.01",
 def rled(*args: str, cwd: Path) -> subprocess.CompletedProcess:
     exe = rled_command()[0]
     return subprocess.run([exe, *args], capture_output=True, text=True, timeout=600, cwd=cwd)
-
-
-def snapshot(root: Path, exclude: str | None = None) -> dict[str, tuple]:
-    """Every entry under ``root`` (not following symlinks): bytes or link target, and mode;
-    entries under ``root/exclude`` are left out."""
-    out: dict[str, tuple] = {}
-    for dirpath, dirnames, filenames in os.walk(root):
-        for name in dirnames + filenames:
-            p = Path(dirpath) / name
-            rel = p.relative_to(root).as_posix()
-            if exclude is not None and (rel == exclude or rel.startswith(exclude + "/")):
-                continue
-            st = p.lstat()
-            if p.is_symlink():
-                content: object = ("link", os.readlink(p))
-            elif p.is_file():
-                content = p.read_bytes()
-            else:
-                content = None
-            out[rel] = (content, st.st_mode)
-    return out
 
 
 def one_line(proc: subprocess.CompletedProcess) -> str:

@@ -23,7 +23,7 @@ from pathlib import Path
 import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
-from support import rled_command
+from support import rled_command, snapshot
 
 from rled.studies.cli import main
 
@@ -59,14 +59,6 @@ def one_line(err: str) -> str:
     lines = [ln for ln in err.splitlines() if ln.startswith("rled")]
     assert len(lines) == 1, err
     return lines[0]
-
-
-def snapshot(root: Path) -> dict[str, tuple]:
-    out: dict[str, tuple] = {}
-    for p in sorted(root.rglob("*")):
-        content = ("link", os.readlink(p)) if p.is_symlink() else p.read_bytes() if p.is_file() else None
-        out[p.relative_to(root).as_posix()] = (content, p.lstat().st_mode)
-    return out
 
 
 def rows(path: Path) -> list[dict]:
