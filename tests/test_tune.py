@@ -194,7 +194,14 @@ def _synthetic(candidates):
 def _synthetic_store(spec, out, resume=False):
     total = -(-spec.budget // 8)
     return SweepStore.open(
-        out, spec, spec.samples, [(g, g + 1) for g in range(total)], history_schema(spec), resume, tool="rled tune"
+        out,
+        spec,
+        spec.samples,
+        [(g, g + 1) for g in range(total)],
+        history_schema(spec),
+        resume,
+        tool="rled tune",
+        rows_are_samples=False,  # a batch is a generation, as in tuning.open_state
     )
 
 

@@ -52,11 +52,15 @@ def table_schema(params: Sequence[str], columns: Sequence[str]) -> pa.Schema:
 class SweepStore:
     """The output directory of one sweep (use as a context manager: holds the lock)."""
 
-    def __init__(self, out: Path, manifest: dict, schema: pa.Schema) -> None:
+    def __init__(
+        self, out: Path, manifest: dict, schema: pa.Schema, manifest_name: str = MANIFEST, rows_are_samples: bool = True
+    ) -> None:
         self.out = out
         self.tool = str(manifest.get("tool", TOOL))
         self.manifest = manifest
         self.schema = schema
+        self.manifest_name = manifest_name
+        self.rows_are_samples = rows_are_samples
         self._lock_fd: int | None = None
 
     @classmethod
@@ -72,12 +76,15 @@ class SweepStore:
         tool: str = TOOL,
         manifest_name: str = MANIFEST,
         extra: Mapping[str, object] | None = None,
+        rows_are_samples: bool = True,
     ) -> SweepStore:
         """Create ``out`` (it must not exist), or reopen it with ``resume`` (same spec and plan).
 
         ``spec`` is anything with ``digest()`` and ``as_dict()`` (a sweep's or a tuning's spec);
         ``tool`` and ``manifest_name`` name the command that owns the directory (``rled tune``
-        keeps its generations in a store of its own), ``extra`` adds entries to the manifest."""
+        keeps its generations in a store of its own), ``extra`` adds entries to the manifest.
+        ``rows_are_samples``: each batch ``(a, b)`` holds samples a..b-1 once per law (a sweep), which
+        ``--resume`` checks; a store whose batches are other units (a tuning's generations) skips that."""
         out = Path(out)
         manifest_path = out / manifest_name
         if resume:
@@ -109,7 +116,7 @@ class SweepStore:
                     f"--resume: {manifest_path} was edited (its batch plan is not the one this spec and "
                     "sample count give); start the sweep again in a new --out"
                 )
-            store = cls(out, manifest, schema)
+            store = cls(out, manifest, schema, manifest_name, rows_are_samples)
             store._clear_leftovers()
             (out / "batches").mkdir(exist_ok=True)
         else:
@@ -129,7 +136,7 @@ class SweepStore:
                 "batch_sha256": {},
                 **dict(extra or {}),
             }
-            store = cls(out, manifest, schema)
+            store = cls(out, manifest, schema, manifest_name, rows_are_samples)
             write_atomic(manifest_path, json.dumps(manifest, indent=2))
         return store
 
@@ -202,9 +209,12 @@ class SweepStore:
         ):
             return "was written by another sweep or for another batch"
         try:
-            samples = pq.read_table(path, columns=["sample"]).column("sample").to_pylist()
+            table = pq.read_table(path)  # every page read: a damaged one is found here, not later
         except (OSError, pa.ArrowException) as exc:
             return f"is damaged ({exc})"
+        if not self.rows_are_samples:
+            return None
+        samples = table.column("sample").to_pylist()
         n_laws = len(self.manifest["spec"].get("laws", ())) or 1
         if sorted(samples) != sorted(i for i in range(a, b) for _ in range(n_laws)):
             return f"holds samples {sorted(set(samples))}, not {list(range(a, b))} once per law"
@@ -220,7 +230,7 @@ class SweepStore:
         from ...codegen.compiler import file_sha256
 
         self.manifest.setdefault("batch_sha256", {})[str(batch)] = file_sha256(path)
-        write_atomic(self.out / MANIFEST, lambda p: p.write_text(json.dumps(self.manifest, indent=2)))
+        write_atomic(self.out / self.manifest_name, lambda p: p.write_text(json.dumps(self.manifest, indent=2)))
 
     def _clear_leftovers(self) -> None:
         """Remove the temporary files of sweeps that died while writing here (by pid)."""

@@ -266,6 +266,7 @@ def open_state(spec: TuneSpec, out: Path, generations: int, resume: bool, comman
         tool=TOOL,
         manifest_name=STATE_MANIFEST,
         extra={"cma": cma.__version__},
+        rows_are_samples=False,  # a batch is a generation of candidates
     )
 
 
@@ -412,6 +413,7 @@ def _held_out(
         tool=f"{TOOL} (held-out comparison)",
         manifest_name=STATE_MANIFEST,
         extra={"rows": [[law, gain_set, gains] for law, gain_set, gains in rows]},
+        rows_are_samples=False,  # a batch is one comparison row's chunk of held-out samples
     )
     with store:
         if store.manifest.get("rows") != [[law, gain_set, gains] for law, gain_set, gains in rows]:
