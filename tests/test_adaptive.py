@@ -214,6 +214,7 @@ def test_boundary_layer_agrees_with_radau_at_the_default_tolerance(boundary_laye
     assert res.substeps < 0.05 / 2e-5 / 2, res.substeps  # fewer than half the exponential scheme's steps
 
 
+@pytest.mark.slow
 def test_boundary_layer_error_follows_the_tolerance(boundary_layer):
     """Against RK4 at 5e-6 s over 0.2 s: rtol 1e-4 within 0.005 deg, and 100x tighter is >= 20x closer."""
     loop, x0, adaptive, rk4 = boundary_layer

@@ -65,6 +65,7 @@ def _check_sound(fn: ca.Function, rng, boxes):
             assert np.all(enc.contains(F.numeric(corner))), corner
 
 
+@pytest.mark.slow
 def test_soundness_mass_matrix_ur5(ur5):
     q = ca.SX.sym("q", ur5.n)
     _check_sound(ca.Function("M", [q], [ur5.M(q)]), np.random.default_rng(0), _boxes(np.random.default_rng(1), ur5.n))
@@ -178,6 +179,7 @@ def test_two_link_eigenvalue_range_closed_form(two_link):
     assert S.lambda_max.lower - 1e-12 <= smax.max() <= S.lambda_max.upper
 
 
+@pytest.mark.slow
 def test_positivity_reduction_and_gamma_min(two_link):
     """gamma_min = sqrt(kappa + sup lambda_max(S)) against bisection on NumPy eigenvalues of P, Q."""
     g = Gains.paper()
@@ -226,6 +228,7 @@ def test_cholesky_cross_check_small_boxes(two_link):
 # --- a planted failure that sampling misses ----------------------------------------------------
 
 
+@pytest.mark.slow
 def test_planted_failure_on_a_narrow_box():
     """Link 2's centre of mass moved sideways, so lambda_max(S(q2)) peaks between two grid points of the
     sampled check; gamma chosen so that Q is indefinite only for |q2 - q2*| < 5e-4 (width 1e-3 rad)."""
@@ -283,6 +286,7 @@ def test_budget_exhaustion_is_not_certified():
     assert r.lower <= full.lower  # the partial enclosure is still sound
 
 
+@pytest.mark.slow
 def test_cli_certify_json(tmp_path):
     script = Path(sys.executable).parent / "rled"
     cmd = [str(script)] if script.exists() else [sys.executable, "-m", "studies.cli"]
@@ -338,6 +342,7 @@ def test_admissible_level_closed_form():
     assert C.admissible_level("13", value=1.0, **dict(args, gamma=1.0)).level == 0.0  # no initial state
 
 
+@pytest.mark.slow
 def test_design_writes_a_gains_file_that_verify_accepts(tmp_path):
     script = Path(sys.executable).parent / "rled"
     cmd = [str(script)] if script.exists() else [sys.executable, "-m", "studies.cli"]
@@ -374,6 +379,7 @@ def test_design_writes_a_gains_file_that_verify_accepts(tmp_path):
     assert out.returncode == 0, out.stderr
 
 
+@pytest.mark.slow
 def test_corner_bound_sound_and_second_order(two_link):
     """The corner (second-order) bound of lambda_max(M) over a box holds against dense sampling and
     overestimates quadratically in the width (ratio > 30 per 10x), Weyl's only linearly."""
@@ -393,6 +399,7 @@ def test_corner_bound_sound_and_second_order(two_link):
     assert excess[0] / excess[1] > 30 and weyl[0] / weyl[1] < 20
 
 
+@pytest.mark.slow
 def test_cli_rejects_bad_gap_and_budget():
     script = Path(sys.executable).parent / "rled"
     cmd = [str(script)] if script.exists() else [sys.executable, "-m", "studies.cli"]

@@ -407,6 +407,7 @@ def test_default_gains_start_from_nominal_alpha_ak(two_link):
 # --- closed loop: the TRUE plant driven by the law with NOMINAL motors ------------------------------
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     "robot_name, kind",
     [("two_link_benchmark", "full"), ("two_link_benchmark", "torque_level"), ("ur5", "simplified"), ("panda", "full")],

@@ -97,6 +97,7 @@ def simulated(tmp_path_factory) -> dict[str, dict[str, np.ndarray]]:
     return out
 
 
+@pytest.mark.slow
 def test_units_are_valid_fmi_and_carry_their_sources(units):
     for (unit, fmi), path in units.items():
         assert validate_fmu(str(path)) == [], (unit, fmi)
@@ -143,6 +144,7 @@ def _compare_closed_loop(result, run: dict[str, np.ndarray]) -> None:
         assert err <= REL, f"{name}: largest relative deviation {err:.3g} from rled simulate"
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("fmi", ["3", "2"])
 def test_closed_loop_unit_equals_rled_simulate_sampled(units, simulated, fmi):
     result = fmpy.simulate_fmu(str(units["closed-loop", fmi]), stop_time=1.0, output_interval=TS)
@@ -328,6 +330,7 @@ def test_casadi_daebuilder_does_not_import_co_simulation_units(units, tmp_path):
             casadi.DaeBuilder("unit", str(folder))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     "extra, simulate_extra",
     [
@@ -367,6 +370,7 @@ def test_closed_loop_unit_equals_rled_simulate_continuous(tmp_path, extra, simul
     _compare_closed_loop(result, {k: data[k] for k in ("t", "x", "y")})
 
 
+@pytest.mark.slow
 def test_float_controller_unit_tracks_the_double_law(tmp_path):
     """--real float: the same law in single precision, within float rounding of the double law."""
     assert (
@@ -403,6 +407,7 @@ def test_float_controller_unit_tracks_the_double_law(tmp_path):
         xc = xc + TS * np.array(out["dxc"]).ravel()
 
 
+@pytest.mark.slow
 def test_builtin_reference_controller_is_the_law_on_the_scenario_reference(tmp_path):
     """--reference builtin: the reference generator inside the unit is the scenario's reference."""
     from rled.studies.jobs.fmu import fmu_scenario
@@ -446,6 +451,7 @@ def test_builtin_reference_controller_is_the_law_on_the_scenario_reference(tmp_p
         xc = xc + TS * np.array(out["dxc"]).ravel()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("unit, fmi", [("controller", "3"), ("closed-loop", "2")])
 def test_units_build_from_their_sources(units, tmp_path, unit, fmi):
     """An importer on another platform builds the unit from sources/ (FMI 3: buildDescription.xml,

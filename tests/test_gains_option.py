@@ -36,6 +36,7 @@ def test_codegen_gains_file_equals_the_library_call_with_those_gains(tmp_path, p
     assert cli != paper  # the file's gains are folded in, not the defaults
 
 
+@pytest.mark.slow
 def test_a_bad_gains_file_is_refused_before_any_build(tmp_path, private_cache):
     (tmp_path / "bad.toml").write_text("kapa = 5.0\n")
     for args in (

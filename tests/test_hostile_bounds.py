@@ -73,6 +73,7 @@ def outcomes(tmp_path_factory):
         return dict(zip((c[0] for c in CASES), pool.map(run, CASES)))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("case_id, pattern", [(c[0], c[2]) for c in CASES], ids=[c[0] for c in CASES])
 def test_work_is_bounded_before_it_starts(outcomes, case_id, pattern):
     proc, seconds, unchanged = outcomes[case_id]
@@ -196,6 +197,7 @@ MESSAGES = [
 ]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("case_id, argv, files, pattern", MESSAGES, ids=[c[0] for c in MESSAGES])
 def test_poor_messages_name_the_cause(tmp_path, case_id, argv, files, pattern):
     """Issue 23, defect 10: S22/F25, X10, F29, S27, S13/S35, A22 said something internal or nothing."""

@@ -74,6 +74,7 @@ def _forge(cache: Path, entry: str, data: bytes, sign: bool) -> Path:
     return lib
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("sign", [False, True], ids=["record-edited", "record-signed-with-the-key"])
 def test_another_motor_sets_library_under_the_key_is_refused_and_rebuilt(clean, tmp_path, sign):
     """K11: without the checks the run reports the other motors' numbers with no warning."""
@@ -98,6 +99,7 @@ def test_another_motor_sets_library_under_the_key_is_refused_and_rebuilt(clean, 
     )
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(shutil.which("cc") is None and shutil.which("gcc") is None, reason="no C compiler")
 def test_a_forged_librarys_constructor_never_runs(clean, tmp_path):
     """K17: a library whose constructor writes PWNED, with a consistent record and the right
@@ -127,6 +129,7 @@ def test_a_forged_librarys_constructor_never_runs(clean, tmp_path):
     assert snapshot(work, exclude="out") == before
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("damage", ["record-is-a-directory", "library-is-a-directory", "entry-is-a-file",
                                     "library-is-a-symlink"])  # fmt: skip
 def test_entries_of_the_wrong_kind_are_rebuilt(clean, tmp_path, damage):
@@ -194,6 +197,7 @@ def test_a_worker_replaces_a_forged_entry_by_the_shipped_bytes(tmp_path, monkeyp
     assert evaluate.install_libraries(bundle) == 0  # the entry now holds the shipped bytes: kept
 
 
+@pytest.mark.slow
 def test_cluster_workers_with_forged_entries_give_the_clean_sweeps_numbers(tmp_path, monkeypatch):
     """K19 end to end: the workers' own cache holds, under each variant's key, the other reference
     variant's library, made to pass every check there (marker rewritten, record re-signed). The

@@ -41,6 +41,7 @@ def _user_files(root: Path) -> None:
     (root / "sub").mkdir()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("out", ["tgt", "sub/tgt", "./tgt"])
 def test_codegen_target_with_a_relative_out_builds(tmp_path, out):
     _user_files(tmp_path)
@@ -53,6 +54,7 @@ def test_codegen_target_with_a_relative_out_builds(tmp_path, out):
     assert report["elf"].endswith(".elf") and (tmp_path / target / report["elf"]).is_file()
 
 
+@pytest.mark.slow
 def test_pil_with_its_default_out_runs(tmp_path):
     _user_files(tmp_path)
     before = snapshot(tmp_path)
@@ -75,6 +77,7 @@ def test_m7_double_is_refused_before_building(tmp_path):
     assert snapshot(tmp_path) == before
 
 
+@pytest.mark.slow
 def test_a_broken_cross_nm_is_named_with_the_fix(tmp_path):
     """C11: gcc works, nm fails: one line naming the tool and what to do, exit 2."""
     tools = tmp_path / "tools"

@@ -94,6 +94,7 @@ def _outside_names(root: Path) -> dict[str, object]:
 OUTSIDE = ("../victim.txt", "absolute", "through-a-subdirectory", "other-output", "dot-part", "empty-part")
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("force", [False, True], ids=["plain", "force"])
 @pytest.mark.parametrize("kind", OUTSIDE)
 def test_a_manifest_naming_a_path_outside_the_target_is_refused(box, kind, force):
@@ -117,6 +118,7 @@ def test_every_command_refuses_the_forged_manifest_before_any_work(box, command)
         assert snapshot(box) == before
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("how", ["entry-added", "digest-removed", "file-hash-changed", "truncated-files"])
 def test_an_edited_manifest_is_detected_and_refused(box, how):
     edits = {
@@ -144,6 +146,7 @@ def test_a_manifest_that_is_a_symlink_is_not_followed(box):
     assert snapshot(box) == before
 
 
+@pytest.mark.slow
 def test_a_listed_file_reached_through_a_symlinked_directory_is_kept(box):
     """``sub/user.txt`` is a plain name, but ``out/sub`` links outside: the file is not rled's."""
     (box / "outside").mkdir()
@@ -168,6 +171,7 @@ def test_a_listed_symlink_is_never_removed_nor_its_target(box):
     assert os.readlink(box / "out" / "link.txt") == "../victim.txt"
 
 
+@pytest.mark.slow
 def test_force_keeps_an_earlier_file_the_user_edited(box):
     """Defect 4 (M15/M16): the new run does not write the edited file; it is kept, with or without --force."""
     edited = box / "out" / "two_link_benchmark_full.c"
@@ -194,6 +198,7 @@ def test_force_refuses_to_replace_an_earlier_file_the_user_edited(box):
     assert snapshot(box) == before
 
 
+@pytest.mark.slow
 def test_out_a_symlink_to_a_users_directory_with_force_writes_into_it_and_empties_nothing(box):
     """Defect 3 (M10/M11): the link is resolved once; the user's file and the link stay."""
     (box / "mydata").mkdir()
@@ -211,6 +216,7 @@ def test_out_a_symlink_to_a_users_directory_with_force_writes_into_it_and_emptie
     assert (box / "mydata" / MANIFEST_NAME).is_file() and (box / "mydata" / "Makefile").is_file()
 
 
+@pytest.mark.slow
 def test_out_a_symlink_to_an_earlier_output_replaces_it_in_place(box):
     """Defect 3 (M12): runs/r1 holds an earlier output and the user's notes; out -> runs/r1."""
     (box / "runs").mkdir()
@@ -236,6 +242,7 @@ def test_out_a_dangling_symlink_is_refused(box):
     assert snapshot(box) == before
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("out", [".", "", "..", "./", "out/.."], ids=["dot", "empty", "dotdot", "dot-slash", "up"])
 @pytest.mark.parametrize("command", [CODEGEN[:-1], SIMULATE[:-1]], ids=["codegen", "simulate"])
 def test_out_the_current_directory_is_refused_up_front(tmp_path, out, command):
@@ -255,6 +262,7 @@ def test_out_the_working_directory_by_its_absolute_path_is_refused(box):
     assert snapshot(box) == before
 
 
+@pytest.mark.slow
 def test_a_clean_rerun_still_replaces_its_own_files(box):
     """The oracle: without tampering, a rerun replaces the earlier result and touches nothing else."""
     before = snapshot(box, exclude="out")
@@ -308,6 +316,7 @@ def test_the_build_folder_of_a_killed_compile_is_removed_from_the_cache(tmp_path
     assert again.cached and not objects.exists() and not half.exists()
 
 
+@pytest.mark.slow
 def test_sigterm_removes_the_working_directory_and_keeps_the_previous_result(box):
     """X06: SIGTERM to rled simulate left .out.rled-tmp-* (5.7 MB); now it cleans up like Ctrl-C, exit 143."""
     import signal

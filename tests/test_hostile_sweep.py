@@ -145,6 +145,7 @@ TAMPER = {
 }
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("how", list(TAMPER))
 def test_resume_refuses_a_batch_it_did_not_write_and_names_it(box, how):
     tamper, pattern = TAMPER[how]
@@ -158,6 +159,7 @@ def test_resume_refuses_a_batch_it_did_not_write_and_names_it(box, how):
     assert snapshot(box) == before
 
 
+@pytest.mark.slow
 def test_resume_after_an_unfinished_batch_completes_identically(box, finished):
     """The oracle of the table above: the honest interruption resumes to the same table."""
     _forget_batch(box / "sw", 1)
@@ -186,6 +188,7 @@ def test_resume_with_an_edited_plan_is_refused(box):
     assert snapshot(box) == before
 
 
+@pytest.mark.slow
 def test_resume_removes_the_temporary_batch_of_a_dead_sweep(box, finished):
     """R20: kill -9 leaves batches/.batch_00001.parquet.tmp<pid>; the next run into sw removes it."""
     dead = subprocess.Popen([sys.executable, "-c", "pass"])
@@ -296,6 +299,7 @@ def http_server():
     server.server_close()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("peer", ["silent_server", "http_server"])
 def test_a_scheduler_address_that_is_not_dask_is_refused_in_time(tmp_path, peer, request):
     """D08/D10: formerly still running after 75-120 s."""
@@ -321,6 +325,7 @@ def test_a_scheduler_address_that_is_not_dask_is_refused_in_time(tmp_path, peer,
     assert snapshot(tmp_path) == before
 
 
+@pytest.mark.slow
 def test_ctrl_c_during_a_local_cluster_sweep_prints_one_line(tmp_path):
     """R18: the terminal's SIGINT reaches the whole process group; the Dask workers printed
     KeyboardInterrupt tracebacks and distributed warnings before the one line."""
@@ -346,6 +351,7 @@ def test_ctrl_c_during_a_local_cluster_sweep_prints_one_line(tmp_path):
     assert not list((tmp_path / "l" / "batches").glob(".*tmp*"))
 
 
+@pytest.mark.slow
 def test_a_sweep_whose_every_row_is_invalid_exits_2(tmp_path):
     """S42: formerly exit 0 with every row 'invalid'; the table of reasons is still written."""
     (tmp_path / "s.toml").write_text('[base]\nhorizon = 0.02\nnoise_dt = 1e-300\ncurrent_noise_std = 0.01\n[sweep]\n'
@@ -384,6 +390,7 @@ def test_an_overflowing_dimension_value_is_refused_up_front_without_a_numpy_warn
     assert not (tmp_path / "o").exists()
 
 
+@pytest.mark.slow
 def test_a_local_cluster_sweep_is_quiet_when_another_cluster_holds_the_dashboard_port(tmp_path):
     """Another Dask cluster (or any server) on 8787 made every LocalCluster sweep print distributed's
     'Port 8787 is already in use' UserWarning; the cluster's HTTP server now takes a free port."""

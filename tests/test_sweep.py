@@ -402,6 +402,7 @@ def test_scheduler_started_by_the_test_and_gain_heat_map(tmp_path):
     assert all(r["status"] == "ok" for r in rows)
 
 
+@pytest.mark.slow
 def test_diverging_sample_is_a_result(tmp_path):
     spec = tmp_path / "div.toml"
     # L/R 100 times smaller than the paper's: the explicit RK4 step no longer resolves the current
@@ -423,6 +424,7 @@ def test_diverging_sample_is_a_result(tmp_path):
 # --- hostile cases --------------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_existing_output_and_mismatched_resume_are_refused(serial_sweep, tmp_path):
     spec, serial, _ = serial_sweep
     before = {p: p.stat().st_mtime_ns for p in serial.rglob("*")}

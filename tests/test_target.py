@@ -60,6 +60,7 @@ def same_bits(a: bytes, b: bytes) -> bool:
     return bool(np.all(same | (np.isnan(x) & np.isnan(y))))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("law_name", ["full", "simplified", "torque_level"])
 def test_float_image_builds_clean_without_double_and_fits(law_name, m4f):
     build = m4f[law_name]
@@ -126,6 +127,7 @@ def test_startup_sets_the_hosts_ieee_mode_and_a_flush_to_zero_image_is_refused(m
         Emulator(build_elf(fw))
 
 
+@pytest.mark.slow
 def test_double_is_refused_on_a_float_only_fpu_and_built_on_the_m7(laws, tmp_path):
     with pytest.raises(ValueError, match="no hardware double"):
         emit_firmware(laws("torque_level"), tmp_path / "m4", "cortex-m4f", real="double")
@@ -142,6 +144,7 @@ def test_double_is_refused_on_a_float_only_fpu_and_built_on_the_m7(laws, tmp_pat
         build_elf(fw)  # and no double slips in
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("law_name", ["full", "simplified", "torque_level"])
 def test_emulated_step_equals_host_build_bit_for_bit(law_name, m4f, tmp_path):
     """1,000 random and extreme inputs: u and the state bit for bit with the host build using the

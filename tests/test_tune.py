@@ -205,6 +205,7 @@ def _synthetic_store(spec, out, resume=False):
     )
 
 
+@pytest.mark.slow
 def test_cma_finds_a_known_optimum_and_a_resumed_search_replays_it(tmp_path):
     spec = parse_tune_toml(SYNTHETIC)
     with _synthetic_store(spec, tmp_path / "full") as store:

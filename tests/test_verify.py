@@ -165,6 +165,7 @@ def test_eigenvalue_bounds_against_numpy(report, benchmark):
     assert p.P_positive_definite and p.Q_positive_definite
 
 
+@pytest.mark.slow
 def test_gamma_min_by_bisection(report, benchmark):
     gm = report.gamma_min
     assert gm.binding == "Q"
@@ -284,6 +285,7 @@ REQUIRED_KEYS = (
 )
 
 
+@pytest.mark.slow
 def test_cli_verify_json(tmp_path):
     out = subprocess.run(
         _rled() + ["verify", "--json", "--samples", "181"], capture_output=True, text=True, timeout=120, cwd=tmp_path
