@@ -326,6 +326,33 @@ def test_a_scheduler_address_that_is_not_dask_is_refused_in_time(tmp_path, peer,
 
 
 @pytest.mark.slow
+def test_tune_refuses_a_scheduler_that_is_not_dask_in_time(tmp_path, silent_server):
+    """The same class in rled tune: its --scheduler had no handshake and waited on a silent peer."""
+    import time
+
+    before = snapshot(tmp_path)
+    start = time.monotonic()
+    out, err = io.StringIO(), io.StringIO()
+    here = os.getcwd()
+    os.chdir(tmp_path)
+    try:
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+            code = main(
+                ["tune", "fair-comparison-100V", "--out", "o", "--no-progress", "--scheduler", silent_server,
+                 "--scheduler-timeout", "2"]
+            )  # fmt: skip
+    finally:
+        os.chdir(here)
+    assert code == 2, err.getvalue()
+    assert re.search(
+        rf"--scheduler {re.escape(silent_server)}: no Dask scheduler answered within 2 s .*--scheduler-timeout",
+        one_line(err.getvalue()),
+    )
+    assert time.monotonic() - start < 30
+    assert snapshot(tmp_path) == before
+
+
+@pytest.mark.slow
 def test_ctrl_c_during_a_local_cluster_sweep_prints_one_line(tmp_path):
     """R18: the terminal's SIGINT reaches the whole process group; the Dask workers printed
     KeyboardInterrupt tracebacks and distributed warnings before the one line."""

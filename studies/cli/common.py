@@ -80,3 +80,25 @@ def gains_of(args: argparse.Namespace, base: Gains) -> Gains:
     from ..jobs.verify import load_gains
 
     return load_gains(args.gains, base=base)
+
+
+def add_cluster_options(p: argparse.ArgumentParser) -> None:
+    """``--workers N``, ``--scheduler ADDRESS`` and ``--scheduler-timeout S``: where a study's tasks run."""
+    from ..sweep.scheduler import DEFAULT_SCHEDULER_TIMEOUT
+
+    p.add_argument(
+        "--workers",
+        type=int,
+        default=None,
+        help="local worker processes (default: one per core; 0: serial in this process)",
+    )
+    p.add_argument(
+        "--scheduler", default=None, metavar="ADDRESS", help="use the Dask cluster at ADDRESS (tcp://host:port)"
+    )
+    p.add_argument(
+        "--scheduler-timeout",
+        type=float,
+        default=DEFAULT_SCHEDULER_TIMEOUT,
+        metavar="S",
+        help=f"seconds the --scheduler has to answer (default {DEFAULT_SCHEDULER_TIMEOUT:g})",
+    )

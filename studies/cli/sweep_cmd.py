@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from .common import echo
+from .common import add_cluster_options, echo
 
 
 def _cmd_sweep(args: argparse.Namespace) -> int:
@@ -41,7 +41,6 @@ def register(sub: argparse._SubParsersAction, handlers: dict) -> None:
     """Add the sweep subcommand."""
     from ..sweep import PRESETS
     from ..sweep.plan import DEFAULT_MAX_SAMPLES
-    from ..sweep.scheduler import DEFAULT_SCHEDULER_TIMEOUT
 
     p = sub.add_parser(
         "sweep",
@@ -54,22 +53,7 @@ def register(sub: argparse._SubParsersAction, handlers: dict) -> None:
         "--samples", type=int, default=None, help="number of Monte Carlo samples (a grid: its first N points)"
     )
     p.add_argument("--horizon", type=float, default=None, help="simulated time per sample [s]")
-    p.add_argument(
-        "--workers",
-        type=int,
-        default=None,
-        help="local worker processes (default: one per core; 0: serial in this process)",
-    )
-    p.add_argument(
-        "--scheduler", default=None, metavar="ADDRESS", help="use the Dask cluster at ADDRESS (tcp://host:port)"
-    )
-    p.add_argument(
-        "--scheduler-timeout",
-        type=float,
-        default=DEFAULT_SCHEDULER_TIMEOUT,
-        metavar="S",
-        help=f"seconds the --scheduler has to answer (default {DEFAULT_SCHEDULER_TIMEOUT:g})",
-    )
+    add_cluster_options(p)
     p.add_argument(
         "--max-samples",
         type=int,

@@ -6,7 +6,7 @@ import argparse
 import sys
 from collections.abc import Callable, Mapping
 
-from .common import echo
+from .common import add_cluster_options, echo
 
 
 def verify_check(spec) -> Callable[[str, Mapping[str, float]], dict[str, object]]:
@@ -39,6 +39,10 @@ def _cmd_tune(args: argparse.Namespace) -> int:
     from ..tune import load_tune_spec, run_tune
 
     spec = load_tune_spec(args.spec).replace(budget=args.budget, samples=args.samples, horizon=args.horizon)
+    if args.scheduler is not None:  # a peer that is no Dask scheduler: refused in time, not waited on
+        from ..sweep.scheduler import check_scheduler
+
+        check_scheduler(args.scheduler, args.scheduler_timeout)
     command = f"rled tune {args.spec}"
     try:
         outcome = run_tune(
@@ -88,15 +92,7 @@ def register(sub: argparse._SubParsersAction, handlers: dict) -> None:
     p.add_argument("--budget", type=int, default=None, help="candidates per law")
     p.add_argument("--samples", type=int, default=None, help="uncertainty samples every candidate runs on")
     p.add_argument("--horizon", type=float, default=None, help="simulated time per sample [s]")
-    p.add_argument(
-        "--workers",
-        type=int,
-        default=None,
-        help="local worker processes (default: one per core; 0: serial in this process)",
-    )
-    p.add_argument(
-        "--scheduler", default=None, metavar="ADDRESS", help="use the Dask cluster at ADDRESS (tcp://host:port)"
-    )
+    add_cluster_options(p)
     p.add_argument("--resume", action="store_true", help="complete an interrupted tuning in --out")
     p.add_argument("--no-verify", action="store_true", help="skip rled verify on the tuned gains in the report")
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
