@@ -216,9 +216,9 @@ class SweepSpec:
         if "horizon" in changes:
             horizon = changes.pop("horizon")
             if horizon is not None:
-                changes["base"] = {**self.base, "horizon": _number("--horizon", horizon, positive=True)}
+                changes["base"] = {**self.base, "horizon": spec_number("--horizon", horizon, positive=True)}
         if changes.get("samples") is not None:
-            changes["samples"] = _count("--samples", changes["samples"])
+            changes["samples"] = spec_count("--samples", changes["samples"])
         return dataclasses.replace(self, **{k: v for k, v in changes.items() if v is not None})
 
     def as_dict(self) -> dict[str, object]:
@@ -241,23 +241,25 @@ class SweepSpec:
         return hashlib.sha256(json.dumps(content, sort_keys=True).encode()).hexdigest()[:16]
 
 
-def _number(key: str, value: object, positive: bool = False) -> float:
+def spec_number(key: str, value: object, positive: bool = False) -> float:
     """A finite number (``robot_models.numbers``: booleans and strings refused), SpecError naming ``key``."""
     return real_scalar(key, value, positive=positive, error=SpecError)
 
 
-def _count(key: str, value: object) -> int:
+def spec_count(key: str, value: object) -> int:
     """A positive integer (TOML integers only), SpecError naming ``key``."""
     return whole_number(key, value, minimum=1, integral_floats=False, error=SpecError)
 
 
-def _table(key: str, value: object) -> dict:
+def spec_table(key: str, value: object) -> dict:
+    """``value`` if it is a TOML table, SpecError naming ``[key]`` otherwise."""
     if not isinstance(value, dict):
         raise SpecError(f"[{key}] must be a table, got {value!r}")
     return value
 
 
-def _unknown(key: str, table: Mapping[str, object], allowed: tuple[str, ...] | Mapping[str, object]) -> None:
+def refuse_unknown_keys(key: str, table: Mapping[str, object], allowed: tuple[str, ...] | Mapping[str, object]) -> None:
+    """SpecError naming the first key of ``table`` that ``allowed`` does not list."""
     extra = sorted(set(table) - set(allowed))
     if extra:
         raise SpecError(f"{key}.{extra[0]} is not a known key; valid keys are {', '.join(sorted(allowed))}")
@@ -270,7 +272,7 @@ def parse_dimension(name: str, value: object) -> Dimension:
     if isinstance(value, list):
         if not value:
             raise SpecError(f"{key} is an empty list; give at least one value")
-        return Dimension(name, "list", tuple(_number(f"{key}[{i}]", v) for i, v in enumerate(value)))
+        return Dimension(name, "list", tuple(spec_number(f"{key}[{i}]", v) for i, v in enumerate(value)))
     if not isinstance(value, dict):
         raise SpecError(f"{key} must be a list, a range {{start, stop, num}} or a distribution, got {value!r}")
     if "distribution" in value:
@@ -281,11 +283,11 @@ def parse_dimension(name: str, value: object) -> Dimension:
                 f"{key}.distribution={value['distribution']!r} is unknown; use one of {', '.join(DISTRIBUTIONS)}"
             )
         names = ("mean", "std") if kind == "normal" else ("low", "high")
-        _unknown(key, value, ("distribution", *names))
+        refuse_unknown_keys(key, value, ("distribution", *names))
         missing = [n for n in names if n not in value]
         if missing:
             raise SpecError(f"{key} ({kind}) needs {missing[0]}")
-        a, b = (_number(f"{key}.{n}", value[n]) for n in names)
+        a, b = (spec_number(f"{key}.{n}", value[n]) for n in names)
         if kind == "normal" and b <= 0:
             raise SpecError(f"{key}.std must be positive, got {b!r}")
         if kind != "normal" and not a < b:
@@ -293,21 +295,21 @@ def parse_dimension(name: str, value: object) -> Dimension:
         if kind == "log-uniform" and a <= 0:
             raise SpecError(f"{key}.low must be positive for a log-uniform distribution, got {a!r}")
         return Dimension(name, kind, a=a, b=b)
-    _unknown(key, value, ("start", "stop", "num", "step"))
+    refuse_unknown_keys(key, value, ("start", "stop", "num", "step"))
     for n in ("start", "stop"):
         if n not in value:
             raise SpecError(f"{key} needs {n} (a range is {{start, stop, num}} or {{start, stop, step}})")
-    start, stop = _number(f"{key}.start", value["start"]), _number(f"{key}.stop", value["stop"])
+    start, stop = spec_number(f"{key}.start", value["start"]), spec_number(f"{key}.stop", value["stop"])
     if ("num" in value) == ("step" in value):
         raise SpecError(f"{key} needs exactly one of num or step")
     if "num" in value:
-        num = _count(f"{key}.num", value["num"])
+        num = spec_count(f"{key}.num", value["num"])
         if num > MAX_RANGE_POINTS:
             raise SpecError(f"{key}.num = {num} exceeds the {MAX_RANGE_POINTS} points a range may have (a sweep has "
                             "at most --max-samples samples): use a smaller num")  # fmt: skip
         values = np.linspace(start, stop, num)
     else:
-        step = _number(f"{key}.step", value["step"], positive=True)
+        step = spec_number(f"{key}.step", value["step"], positive=True)
         if stop < start:
             raise SpecError(f"{key}: stop={stop!r} is below start={start!r}")
         count = math.floor((stop - start) / step + 1e-9) + 1
@@ -321,9 +323,9 @@ def parse_dimension(name: str, value: object) -> Dimension:
 
 def parse_spec(data: Mapping[str, object], name: str = "spec", source: str = "") -> SweepSpec:
     """Validate a spec given as nested dicts (what ``tomllib`` returns)."""
-    _unknown("spec", data, ("base", "sweep", "dimensions"))
-    base = dict(_table("base", data.get("base", {})))
-    _unknown("base", base, BASE_FIELDS)
+    refuse_unknown_keys("spec", data, ("base", "sweep", "dimensions"))
+    base = dict(spec_table("base", data.get("base", {})))
+    refuse_unknown_keys("base", base, BASE_FIELDS)
     for key, kind in BASE_FIELDS.items():
         if key not in base:
             continue
@@ -333,19 +335,19 @@ def parse_spec(data: Mapping[str, object], name: str = "spec", source: str = "")
         elif kind is int:
             whole_number(f"base.{key}", base[key], integral_floats=False, error=SpecError)
         elif kind is float:
-            base[key] = _number(f"base.{key}", base[key], positive=True)
+            base[key] = spec_number(f"base.{key}", base[key], positive=True)
         elif kind is list:
             if not isinstance(base[key], list) or not base[key]:
                 raise SpecError(f"base.{key} must be a non-empty list of numbers, got {base[key]!r}")
-            base[key] = [_number(f"base.{key}[{i}]", v) for i, v in enumerate(base[key])]
+            base[key] = [spec_number(f"base.{key}[{i}]", v) for i, v in enumerate(base[key])]
         elif not isinstance(base[key], str):
             raise SpecError(f"base.{key} must be a string, got {base[key]!r}")
-    sweep = _table("sweep", data.get("sweep", {}))
-    _unknown("sweep", sweep, ("mode", "samples", "seed", "laws", "metrics", "batch_size"))
+    sweep = spec_table("sweep", data.get("sweep", {}))
+    refuse_unknown_keys("sweep", sweep, ("mode", "samples", "seed", "laws", "metrics", "batch_size"))
     mode = str(sweep.get("mode", DEFAULT_SAMPLING_MODE)).replace("-", "_")
     if mode not in SAMPLING_MODES:
         raise SpecError(f"sweep.mode={sweep.get('mode')!r} is unknown; use one of {', '.join(SAMPLING_MODES)}")
-    samples = _count("sweep.samples", sweep["samples"]) if "samples" in sweep else None
+    samples = spec_count("sweep.samples", sweep["samples"]) if "samples" in sweep else None
     seed = whole_number("sweep.seed", sweep.get("seed", 0), integral_floats=False, error=SpecError)
     laws = sweep.get("laws", list(DEFAULT_LAWS))
     if not isinstance(laws, list) or not laws:
@@ -361,8 +363,8 @@ def parse_spec(data: Mapping[str, object], name: str = "spec", source: str = "")
     for i, metric in enumerate(metrics):
         if metric not in METRIC_FAMILIES:
             raise SpecError(f"sweep.metrics[{i}]={metric!r} is unknown; valid metrics are {', '.join(METRIC_FAMILIES)}")
-    batch_size = _count("sweep.batch_size", sweep["batch_size"]) if "batch_size" in sweep else None
-    dims = tuple(parse_dimension(k, v) for k, v in _table("dimensions", data.get("dimensions", {})).items())
+    batch_size = spec_count("sweep.batch_size", sweep["batch_size"]) if "batch_size" in sweep else None
+    dims = tuple(parse_dimension(k, v) for k, v in spec_table("dimensions", data.get("dimensions", {})).items())
     if mode == "grid":
         for d in dims:
             if d.is_distribution:

@@ -53,8 +53,17 @@ from pathlib import Path
 from typing import Any
 
 from ...controllers import law_names
-from ...robot_models.numbers import real_scalar, whole_number
-from ..sweep.spec import GAIN_DIMENSIONS, SpecError, SweepSpec, parse_spec
+from ...robot_models.numbers import whole_number
+from ..sweep.spec import (
+    GAIN_DIMENSIONS,
+    SpecError,
+    SweepSpec,
+    parse_spec,
+    refuse_unknown_keys,
+    spec_count,
+    spec_number,
+    spec_table,
+)
 
 ERROR_METRICS = ("rms_error", "max_abs_error")
 """Objective metrics: the worst joint's RMS or peak tracking error over the window [deg]."""
@@ -192,7 +201,7 @@ class TuneSpec:
         if any(v is not None for v in sweep_changes.values()):
             spec = dataclasses.replace(spec, sweep=spec.sweep.replace(**sweep_changes))
         if changes.get("budget") is not None:
-            changes["budget"] = _count("--budget", changes["budget"])
+            changes["budget"] = spec_count("--budget", changes["budget"])
         return dataclasses.replace(spec, **{k: v for k, v in changes.items() if v is not None})
 
     def as_dict(self) -> dict[str, object]:
@@ -221,26 +230,6 @@ class TuneSpec:
         return hashlib.sha256(json.dumps(content, sort_keys=True).encode()).hexdigest()[:16]
 
 
-def _number(key: str, value: object, positive: bool = False) -> float:
-    return real_scalar(key, value, positive=positive, error=SpecError)
-
-
-def _count(key: str, value: object) -> int:
-    return whole_number(key, value, minimum=1, integral_floats=False, error=SpecError)
-
-
-def _table(key: str, value: object) -> dict:
-    if not isinstance(value, dict):
-        raise SpecError(f"[{key}] must be a table, got {value!r}")
-    return value
-
-
-def _unknown(key: str, table: Mapping[str, object], allowed: tuple[str, ...]) -> None:
-    extra = sorted(set(table) - set(allowed))
-    if extra:
-        raise SpecError(f"{key}.{extra[0]} is not a known key; valid keys are {', '.join(sorted(allowed))}")
-
-
 def _choice(key: str, value: object, choices: tuple[str, ...]) -> str:
     if value not in choices:
         raise SpecError(f"{key}={value!r} is not known; use one of {', '.join(choices)}")
@@ -253,17 +242,20 @@ def parse_gain(key: str, name: str, value: object) -> GainRange:
         raise SpecError(f"{key} is not a tunable gain; the tunable gains are {', '.join(TUNABLE_GAINS)}")
     if not isinstance(value, dict):
         raise SpecError(f"{key} must be a table {{low, high, scale}}, got {value!r}")
-    _unknown(key, value, ("low", "high", "scale", "start"))
+    refuse_unknown_keys(key, value, ("low", "high", "scale", "start"))
     for bound in ("low", "high"):
         if bound not in value:
             raise SpecError(f"{key} needs {bound} (a gain's range is {{low, high, scale}})")
-    low, high = _number(f"{key}.low", value["low"], positive=True), _number(f"{key}.high", value["high"], positive=True)
+    low, high = (
+        spec_number(f"{key}.low", value["low"], positive=True),
+        spec_number(f"{key}.high", value["high"], positive=True),
+    )
     if not low < high:
         raise SpecError(f"{key}: low={low!r} is not below high={high!r}, an empty range; give low < high")
     scale = _choice(f"{key}.scale", value.get("scale", "log"), SCALES)
     start = None
     if "start" in value:
-        start = _number(f"{key}.start", value["start"], positive=True)
+        start = spec_number(f"{key}.start", value["start"], positive=True)
         if not low <= start <= high:
             raise SpecError(f"{key}.start={start!r} is outside [{low!r}, {high!r}]; give a start inside the range")
     return GainRange(name, low, high, scale, start)
@@ -276,7 +268,7 @@ def _gain_spaces(table: Mapping[str, object], laws: tuple[str, ...]) -> dict[str
     for law in (k for k in table if k in law_names()):
         if law not in laws:
             raise SpecError(f"[gains.{law}] names a law the spec does not tune; tune.laws is {list(laws)}")
-        entries = _table(f"gains.{law}", table[law])
+        entries = spec_table(f"gains.{law}", table[law])
         own[law] = {k: parse_gain(f"gains.{law}.{k}", k, v) for k, v in entries.items()}
     spaces = {}
     for law in laws:
@@ -291,20 +283,20 @@ def _gain_spaces(table: Mapping[str, object], laws: tuple[str, ...]) -> dict[str
 
 def parse_tune(data: Mapping[str, object], name: str = "spec", source: str = "") -> TuneSpec:
     """Validate a spec given as nested dicts (what ``tomllib`` returns)."""
-    _unknown("spec", data, ("base", "dimensions", "tune", "objective", "constraints", "gains"))
-    tune = _table("tune", data.get("tune", {}))
-    _unknown(
+    refuse_unknown_keys("spec", data, ("base", "dimensions", "tune", "objective", "constraints", "gains"))
+    tune = spec_table("tune", data.get("tune", {}))
+    refuse_unknown_keys(
         "tune", tune, ("laws", "budget", "samples", "seed", "holdout_samples", "holdout_seed", "popsize", "sigma0")
     )
-    objective_table = _table("objective", data.get("objective", {}))
-    _unknown("objective", objective_table, ("metric", "window", "statistic", "alpha"))
+    objective_table = spec_table("objective", data.get("objective", {}))
+    refuse_unknown_keys("objective", objective_table, ("metric", "window", "statistic", "alpha"))
     metric = objective_table.get("metric", "rms_error")
     if metric not in ERROR_METRICS:
         raise SpecError(
             f"objective.metric={metric!r} is not a tracking-error metric of the samples; use one of "
             f"{', '.join(ERROR_METRICS)} (bound {', '.join(CONSTRAINT_METRICS)} under [constraints])"
         )
-    alpha = _number("objective.alpha", objective_table.get("alpha", 0.2), positive=True)
+    alpha = spec_number("objective.alpha", objective_table.get("alpha", 0.2), positive=True)
     if alpha > 1:
         raise SpecError(f"objective.alpha={alpha!r} must be in (0, 1]: the fraction of the worst samples CVaR averages")
     objective = Objective(
@@ -314,7 +306,7 @@ def parse_tune(data: Mapping[str, object], name: str = "spec", source: str = "")
         alpha=alpha,
     )
     constraints = []
-    for key, value in _table("constraints", data.get("constraints", {})).items():
+    for key, value in spec_table("constraints", data.get("constraints", {})).items():
         ckey = f"constraints.{key}"
         if key not in CONSTRAINT_METRICS:
             raise SpecError(
@@ -322,16 +314,16 @@ def parse_tune(data: Mapping[str, object], name: str = "spec", source: str = "")
             )
         if not isinstance(value, dict):
             raise SpecError(f"{ckey} must be a table {{max, mode, weight}}, got {value!r}")
-        _unknown(ckey, value, ("max", "mode", "weight"))
+        refuse_unknown_keys(ckey, value, ("max", "mode", "weight"))
         if "max" not in value:
             raise SpecError(f"{ckey} needs max (the largest value allowed)")
         mode = _choice(f"{ckey}.mode", value.get("mode", "constraint"), CONSTRAINT_MODES)
         constraints.append(
             Constraint(
                 key,
-                _number(f"{ckey}.max", value["max"], positive=True),
+                spec_number(f"{ckey}.max", value["max"], positive=True),
                 mode,
-                _number(f"{ckey}.weight", value.get("weight", 1.0), positive=True),
+                spec_number(f"{ckey}.weight", value.get("weight", 1.0), positive=True),
             )
         )
     laws = tune.get("laws", ["full", "simplified", "torque_level"])
@@ -358,8 +350,8 @@ def parse_tune(data: Mapping[str, object], name: str = "spec", source: str = "")
                 f"dimensions.{d.name} is a gain: the tuning searches gains under [gains]; the dimensions are the "
                 "uncertainty (load, motors, drive, sensors)"
             )
-    spaces = _gain_spaces(_table("gains", data.get("gains", {})), sweep.laws)
-    popsize = _count("tune.popsize", tune["popsize"]) if "popsize" in tune else None
+    spaces = _gain_spaces(spec_table("gains", data.get("gains", {})), sweep.laws)
+    popsize = spec_count("tune.popsize", tune["popsize"]) if "popsize" in tune else None
     if popsize is not None and popsize < 2:
         raise SpecError(f"tune.popsize={popsize} is too small; CMA-ES needs at least 2 candidates per generation")
     holdout_seed = (
@@ -372,7 +364,7 @@ def parse_tune(data: Mapping[str, object], name: str = "spec", source: str = "")
             f"tune.holdout_seed={holdout_seed} equals tune.seed: the comparison would rerun the tuning samples; "
             "give another seed"
         )
-    sigma0 = _number("tune.sigma0", tune.get("sigma0", 0.25), positive=True)
+    sigma0 = spec_number("tune.sigma0", tune.get("sigma0", 0.25), positive=True)
     if sigma0 > 1:
         raise SpecError(
             f"tune.sigma0={sigma0!r} exceeds 1, the width of the normalised gain range; give 0 < sigma0 <= 1"
@@ -383,10 +375,12 @@ def parse_tune(data: Mapping[str, object], name: str = "spec", source: str = "")
         gains=spaces,
         objective=objective,
         constraints=tuple(constraints),
-        budget=_count("tune.budget", tune.get("budget", 100)),
+        budget=spec_count("tune.budget", tune.get("budget", 100)),
         popsize=popsize,
         sigma0=sigma0,
-        holdout_samples=_count("tune.holdout_samples", tune["holdout_samples"]) if "holdout_samples" in tune else None,
+        holdout_samples=spec_count("tune.holdout_samples", tune["holdout_samples"])
+        if "holdout_samples" in tune
+        else None,
         holdout_seed=None if holdout_seed is None else int(holdout_seed),
         source=source,
     )
