@@ -55,6 +55,10 @@ sigma = { low = 0.02, high = 2.0 }
 """
 
 
+CERTIFY_BUDGET = 8
+"""Boxes per enclosure of the report's certified verification in the tiny tuning: far too few for the gap."""
+
+
 def _tune_here(*args: str) -> tuple[int, str, str]:
     """``rled tune`` through the real parser and error boundary, in this process."""
     from rled.studies.cli import main
@@ -77,7 +81,10 @@ def serial_tune(tmp_path_factory):
     spec = root / "tiny.toml"
     spec.write_text(TINY)
     out = root / "serial"
-    proc = run_rled("tune", str(spec), "--out", str(out), "--workers", "0", "--no-progress")
+    proc = run_rled(
+        "tune", str(spec), "--out", str(out), "--workers", "0", "--no-progress",
+        "--certify-budget", str(CERTIFY_BUDGET),
+    )  # fmt: skip
     assert proc.returncode == 0, proc.stderr
     return spec, out, proc
 
@@ -418,6 +425,65 @@ def test_reproduce_takes_a_tuned_gains_file(serial_tune, tmp_path):
     # the file's gains run at run time, --set on top of them
     assert scenario["parameters"]["kappa"] == data["kappa"] and scenario["parameters"]["Gamma"] == data["Gamma"]
     assert scenario["parameters"]["sigma"] == 0.5
+
+
+@pytest.mark.slow
+def test_the_reports_certified_findings_are_what_the_certified_api_returns(serial_tune):
+    """Each tuned gains file, certified again by the function `rled verify --certify` uses: the report says
+    certified exactly where the certificate proves it, and an exhausted budget is never called certified."""
+    from rled import robot_models
+    from rled.studies.jobs.verify import load_gains, verify
+    from rled.studies.scenario.model import default_scenario
+
+    _, out, _ = serial_tune
+    summary = json.loads((out / "summary.json").read_text())
+    report_md = (out / "report.md").read_text()
+    robot = robot_models.load_robot("two_link_benchmark")
+    dyn = robot_models.derive(robot)
+    scenario = default_scenario(robot, horizon=0.05)
+    exhausted = 0
+    for f in sorted((out / "tuned-gains").glob("*.toml")):
+        facts = summary["checks"][f.stem]
+        cert = verify(dyn, gains=load_gains(f), scenario=scenario, certify=True, budget=CERTIFY_BUDGET).certificate
+        assert cert is not None and cert.budget == CERTIFY_BUDGET
+        decisions = {
+            "P > 0 over the joint box": cert.positivity.P_definite,
+            "Q > 0 over the joint box": cert.positivity.Q_definite,
+        }
+        for key, d in decisions.items():
+            text = facts[key]
+            expected = {
+                True: "certified positive definite",
+                False: "certified NOT positive definite",
+                None: "budget ran out",
+            }
+            assert text.startswith(expected[d.holds]), (key, text, d.status)
+            exhausted += d.holds is None
+        for lv in cert.levels:
+            text = facts[f"({lv.equation})"]
+            if not lv.certified:
+                exhausted += 1
+                assert text.startswith("budget ran out") and "not certified" in text, text
+                assert "holds" not in text and "fails" not in text
+            else:
+                assert text.startswith("holds with certified bounds" if lv.inside else "fails with certified bounds")
+            assert f"level {lv.level:.4g}" in text and f"margin {lv.margin:.4g}" in text
+        assert f"{cert.boxes} boxes" in facts["certificate"]
+        assert ("every enclosure reached the gap" in facts["certificate"]) == cert.certified
+        for key, text in facts.items():
+            assert f"  - {key}: " in report_md and (str(text) in report_md or isinstance(text, bool))
+    assert exhausted > 0, "the tiny budget should leave findings undecided (the test would be vacuous)"
+
+
+@pytest.mark.parametrize(
+    "option, value, names",
+    [("--certify-budget", "0", "--certify-budget must be a positive number of boxes"),
+     ("--certify-gap", "-1", "--certify-gap must be a positive relative gap")],
+)  # fmt: skip
+def test_a_bad_certify_option_is_refused_with_one_line(tmp_path, option, value, names):
+    code, _, stderr = _tune_here("fair-comparison-48V", "--out", str(tmp_path / "x"), option, value)
+    assert code == 2 and names in stderr and len(stderr.strip().splitlines()) == 1
+    assert not (tmp_path / "x").exists()
 
 
 def test_a_sweep_base_on_another_robot_takes_that_robots_study():

@@ -102,3 +102,13 @@ def add_cluster_options(p: argparse.ArgumentParser) -> None:
         metavar="S",
         help=f"seconds the --scheduler has to answer (default {DEFAULT_SCHEDULER_TIMEOUT:g})",
     )
+
+
+def check_certify_options(gap: float, budget: int, gap_flag: str = "--gap", budget_flag: str = "--budget") -> None:
+    """Refuse a certified verification's relative gap that is not positive and finite, or a box budget below 1."""
+    import math
+
+    if not (gap > 0 and math.isfinite(gap)):
+        raise ValueError(f"{gap_flag} must be a positive relative gap such as 0.01, got {gap}")
+    if budget < 1:
+        raise ValueError(f"{budget_flag} must be a positive number of boxes, got {budget}")

@@ -6,13 +6,15 @@ import argparse
 import sys
 from collections.abc import Callable, Mapping
 
-from .common import add_cluster_options, echo
+from .common import add_cluster_options, check_certify_options, echo
 
 
-def verify_check(spec) -> Callable[[str, Mapping[str, float]], dict[str, object]]:
-    """A check of a law's tuned gains by ``rled verify`` (P, Q and the paper's conditions), for the report."""
+def verify_check(spec, gap: float, budget: int) -> Callable[[str, Mapping[str, float]], dict[str, object]]:
+    """A check of a law's tuned gains by ``rled verify --certify`` (the same ``studies.jobs.verify.verify``,
+    with the relative ``gap`` and ``budget`` boxes per enclosure): P, Q and (13), (19), (25) certified,
+    or the budget ran out (``certified_findings``), beside the sampled verdicts, for the report."""
     from ... import robot_models
-    from ..jobs.verify import verify
+    from ..jobs.verify import certified_findings, verify
     from ..scenario.model import default_scenario
     from ..tune.gain_sets import tuned_gains
 
@@ -21,15 +23,19 @@ def verify_check(spec) -> Callable[[str, Mapping[str, float]], dict[str, object]
     scenario = default_scenario(robot, horizon=spec.sweep.horizon)
 
     def check(law: str, values: Mapping[str, float]) -> dict[str, object]:
-        report = verify(dynamics, gains=tuned_gains(spec, law, values), scenario=scenario)
+        report = verify(
+            dynamics, gains=tuned_gains(spec, law, values), scenario=scenario, certify=True, gap=gap, budget=budget
+        )
         facts: dict[str, object] = {
-            "P positive definite": bool(report.positivity.P_positive_definite),
-            "Q positive definite": bool(report.positivity.Q_positive_definite),
             f"gamma >= max(1, kappa) = {report.assumption_bound:.4g}": bool(report.assumption_holds),
+            **certified_findings(report),
         }
-        for c in report.conditions:
-            facts[f"({c.equation})"] = "holds" if c.holds else "fails"
-        facts["bounds"] = "sampled over the workspace (rled verify), not certified"
+        sampled = [
+            f"P > 0 {'yes' if report.positivity.P_positive_definite else 'NO'}",
+            f"Q > 0 {'yes' if report.positivity.Q_positive_definite else 'NO'}",
+            *(f"({c.equation}) {'holds' if c.holds else 'fails'}" for c in report.conditions),
+        ]
+        facts["sampled over the workspace"] = ", ".join(sampled)
         return facts
 
     return check
@@ -38,6 +44,7 @@ def verify_check(spec) -> Callable[[str, Mapping[str, float]], dict[str, object]
 def _cmd_tune(args: argparse.Namespace) -> int:
     from ..tune import load_tune_spec, run_tune
 
+    check_certify_options(args.certify_gap, args.certify_budget, "--certify-gap", "--certify-budget")
     spec = load_tune_spec(args.spec).replace(budget=args.budget, samples=args.samples, horizon=args.horizon)
     if args.scheduler is not None:  # a peer that is no Dask scheduler: refused in time, not waited on
         from ..sweep.scheduler import check_scheduler
@@ -52,7 +59,7 @@ def _cmd_tune(args: argparse.Namespace) -> int:
             scheduler=args.scheduler,
             resume=args.resume,
             progress=False if args.no_progress else None,
-            check=None if args.no_verify else verify_check(spec),
+            check=None if args.no_verify else verify_check(spec, args.certify_gap, args.certify_budget),
             command=command,
         )
     except KeyboardInterrupt:
@@ -94,6 +101,23 @@ def register(sub: argparse._SubParsersAction, handlers: dict) -> None:
     p.add_argument("--horizon", type=float, default=None, help="simulated time per sample [s]")
     add_cluster_options(p)
     p.add_argument("--resume", action="store_true", help="complete an interrupted tuning in --out")
-    p.add_argument("--no-verify", action="store_true", help="skip rled verify on the tuned gains in the report")
+    p.add_argument(
+        "--no-verify", action="store_true", help="skip rled verify --certify on the tuned gains in the report"
+    )
+    p.add_argument(
+        "--certify-gap",
+        type=float,
+        default=0.01,
+        metavar="G",
+        help="the report's certified verification: relative gap of each enclosure (default: %(default)s)",
+    )
+    p.add_argument(
+        "--certify-budget",
+        type=int,
+        default=2000,
+        metavar="N",
+        help="the report's certified verification: boxes per enclosure, which bounds its time; a finding whose "
+        "budget runs out is reported as such, never as certified (default: %(default)s)",
+    )
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     handlers["tune"] = _cmd_tune

@@ -16,7 +16,7 @@ from ...controllers.parameter_schema import Group, names
 from ...controllers.reference import DEFAULT_HORIZON
 from ...controllers.sampling import WORKSPACE_SAMPLES
 from ..jobs.bounds import DEFAULT_MAX_VERIFY_SAMPLES, check_count
-from .common import add_robot_options, echo, load_cli_robot
+from .common import add_robot_options, check_certify_options, echo, load_cli_robot
 
 if TYPE_CHECKING:
     from ...controllers.branch_bound import Decision, Extremum
@@ -191,10 +191,7 @@ def run(args: argparse.Namespace) -> int:
     from ..scenario.model import default_scenario
 
     check_count("--samples", args.samples, args.max_samples, "--max-samples")
-    if not (args.gap > 0 and math.isfinite(args.gap)):
-        raise ValueError(f"--gap must be a positive relative gap such as 0.01, got {args.gap}")
-    if args.budget < 1:
-        raise ValueError(f"--budget must be a positive number of boxes, got {args.budget}")
+    check_certify_options(args.gap, args.budget)
     robot = load_cli_robot(args)  # the robot, resolved once
     scenario = default_scenario(robot, horizon=args.horizon)
     gains = load_gains(args.gains, base=scenario.gains) if args.gains else scenario.gains

@@ -330,6 +330,52 @@ def verify(
     )
 
 
+def certified_findings(report: VerificationReport) -> dict[str, str]:
+    """The certificate of ``verify(..., certify=True)`` in words, one entry per finding: P and Q
+    positive definite over the joint box (the decisions of ``controllers.certified.certified_positivity``)
+    and the conditions (13), (19), (25) (``controllers.certified.admissible_level``), then the budget.
+
+    A finding reads "certified" only when the certificate proves it: a decision that spent its
+    budget is "budget ran out", and a condition whose enclosures did not reach the gap is "budget
+    ran out" whatever its sound but wider bounds say. ValueError if ``report`` has no certificate.
+    """
+    cert = report.certificate
+    if cert is None:
+        raise ValueError("certified_findings needs a report of verify(..., certify=True)")
+    pos = cert.positivity
+    out: dict[str, str] = {}
+    for matrix, d in (("P", pos.P_definite), ("Q", pos.Q_definite)):
+        if d.holds is True:
+            words = f"certified positive definite ({d.boxes} box{'' if d.boxes == 1 else 'es'})"
+        elif d.holds is False:
+            at = (
+                ""
+                if d.point is None
+                else " at " + ", ".join(f"{n} = {v:.6g}" for n, v in zip(pos.domain.names, d.point))
+            )
+            words = f"certified NOT positive definite (fails{at})"
+        else:
+            words = f"budget ran out after {d.boxes} boxes: undecided (lower bound {d.lower:.4g})"
+        out[f"{matrix} > 0 over the joint box"] = words
+    short = [e.name for e in cert.enclosures if not e.certified]
+    what = {"13": "L_a(0)", "19": "V(0)", "25": "V(0) of (40)"}
+    for lv in cert.levels:
+        found = f"margin {lv.margin:.4g}, level {lv.level:.4g}, {what.get(lv.equation, 'V(0)')} = {lv.value:.4g}"
+        if not lv.certified:
+            words = f"budget ran out before the gap {cert.gap:g}: not certified (bounds so far: {found})"
+        elif lv.inside:
+            words = f"holds with certified bounds ({found})"
+        else:
+            words = f"fails with certified bounds ({found})"
+        out[f"({lv.equation})"] = words
+    out["certificate"] = (
+        f"gap {cert.gap:g}, budget {cert.budget} boxes per enclosure: "
+        + ("every enclosure reached the gap" if cert.certified else "budget ran out for " + ", ".join(short))
+        + f"; {cert.boxes} boxes in {cert.seconds:.1f} s"
+    )
+    return out
+
+
 def initial_data(dynamics: Dynamics, gains: Gains, scenario: Scenario, zeta2: float) -> gain_design.InitialData:
     """What L_a(0), V(0) need besides kappa, gamma, Gamma, sigma, from the law's own step at t = 0
     (I_d(0) of (6) with w(0) = 0 gives Phi_a alpha_hat(0) = I_d(0) + gamma^2 kappa Gamma q~(0))."""
@@ -433,6 +479,7 @@ __all__ = [
     "GAIN_KEYS",
     "I_D0_SOURCE",
     "VerificationReport",
+    "certified_findings",
     "design_gains",
     "initial_data",
     "load_gains",

@@ -200,6 +200,10 @@ def figures(spec: TuneSpec, n: int, curves: Mapping, comparison: pa.Table, fig_d
     return paths
 
 
+def _plain_fact(value: object) -> str:
+    return ("yes" if value else "NO") if isinstance(value, bool) else str(value)
+
+
 def _f(x: object, fmt: str = ".4g") -> str:
     return "n/a" if x is None else format(x, fmt)
 
@@ -304,9 +308,18 @@ def report_text(summary: Mapping, figure_paths: Sequence[Path], out: Path) -> st
                 f"{p['b']}/{p['a']} {p['median_ratio_b_over_a']:.4g}, median difference {p['median_difference_b_minus_a_deg']:.3g} deg."
             )
     if summary["checks"]:
-        lines += ["", "## `rled verify` on the tuned gains", ""]
+        lines += [
+            "",
+            "## `rled verify --certify` on the tuned gains",
+            "",
+            "The paper's assumption and conditions for each tuned gain set, at the scenario's q(0) and over the "
+            "joint box and [0, horizon]: a finding is certified only where the interval branch-and-bound reached "
+            "its gap within its box budget (`--certify-gap`, `--certify-budget`).",
+            "",
+        ]
         for law, c in summary["checks"].items():
-            lines.append(f"- {law}: " + "; ".join(f"{k}: {v}" for k, v in c.items()))
+            lines.append(f"- **{law}**")
+            lines += [f"  - {k}: {_plain_fact(v)}" for k, v in c.items()]
     lines += ["", "## Figures", ""] + [f"![{p.stem}]({p.relative_to(out)})" for p in figure_paths]
     t = summary["timing"]
     lines += [
