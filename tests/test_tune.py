@@ -486,6 +486,53 @@ def test_a_bad_certify_option_is_refused_with_one_line(tmp_path, option, value, 
     assert not (tmp_path / "x").exists()
 
 
+def _held_out_rows(law: str, gain_set: str, errors, currents, saturated) -> list[dict]:
+    """Comparison rows of one law and gain set: the tiny spec's error columns, both joints alike."""
+    from rled.studies.tune.objective import error_columns
+
+    spec = parse_tune_toml(TINY, name="rows")
+    columns = error_columns(spec.objective, spec.sweep.horizon, 2)
+    return [
+        {"law": law, "gain_set": gain_set, "sample": i, "status": "ok", "diverged_at_s": math.nan,
+         **dict.fromkeys(columns, e), "max_abs_current": a, "saturated_fraction": f, "max_abs_voltage": 50.0}
+        for i, (e, a, f) in enumerate(zip(errors, currents, saturated, strict=True))
+    ]  # fmt: skip
+
+
+@pytest.mark.parametrize("torque_current", [250.0, 150.0])
+def test_the_held_out_winner_is_judged_as_tuned_hard_limits_and_penalties_included(torque_current):
+    """By hand: simplified errs 1 deg (CVaR 0.5 of four equal values) and saturates 60 % on one sample
+    (limit 50 %, weight 1: penalty 0.6/0.5 - 1 = 0.2), so scores 1.2; torque_level errs 0.5 deg but
+    draws 250 A on one sample (hard limit 200 A): infeasible, never the winner; at 150 A it wins."""
+    import pyarrow as pa
+
+    from rled.studies.tune.outputs import held_out_summary
+
+    spec = parse_tune_toml(TINY, name="held-out")
+    four = [150.0] * 4
+    rows = (
+        _held_out_rows("simplified", "tuned", [1.0] * 4, four, [0.1, 0.6, 0.2, 0.0])
+        + _held_out_rows("simplified", "paper", [3.0] * 4, four, [0.0] * 4)
+        + _held_out_rows("torque_level", "tuned", [0.5] * 4, [150.0, 150.0, torque_current, 150.0], [0.0] * 4)
+        + _held_out_rows("torque_level", "paper", [2.0] * 4, four, [0.0] * 4)
+    )
+    held = held_out_summary(spec, 2, pa.Table.from_pylist(rows))
+    simplified, torque = held["rows"]["simplified"]["tuned"], held["rows"]["torque_level"]["tuned"]
+    assert simplified["feasible"] and simplified["objective"] == 1.0
+    assert simplified["score"] == pytest.approx(1.2, rel=1e-12)
+    if torque_current > 200.0:
+        assert not torque["feasible"] and torque["score"] is None and torque["objective"] == 0.5
+        assert held["winner"] == {"law": "simplified", "score": simplified["score"], "objective": 1.0}
+        (bad,) = held["infeasible"]
+        assert bad["law"] == "torque_level" and list(bad["broken"]) == ["max_abs_current"]
+        assert bad["broken"]["max_abs_current"]["worst"] == 250.0
+        assert bad["broken"]["max_abs_current"]["fraction_over"] == 0.25
+    else:
+        assert torque["feasible"] and torque["score"] == 0.5 and held["infeasible"] == []
+        assert held["winner"]["law"] == "torque_level" and held["winner"]["runner_up"] == "simplified"
+        assert held["winner"]["ratio_runner_up_over_winner"] == pytest.approx(1.2 / 0.5, rel=1e-12)
+
+
 def test_a_sweep_base_on_another_robot_takes_that_robots_study():
     """The ur5 preset's samples start from the ur5 study's q(0) and reference, not the two-link arm's."""
     from rled import robot_models

@@ -24,7 +24,7 @@ import pyarrow.parquet as pq
 from ..results.figures import law_label, save_figure
 from ..results.owned_output import owned_output
 from .gain_sets import gains_toml, reference_gains, tuned_gains
-from .objective import CONSTRAINT_TIER, sample_errors, statistic
+from .objective import CONSTRAINT_TIER, sample_errors, score, statistic
 from .tuning_spec import TuneSpec
 
 log = logging.getLogger(__name__)
@@ -52,7 +52,13 @@ def _column(rows: Sequence[Mapping[str, Any]], name: str) -> np.ndarray:
 
 def held_out_summary(spec: TuneSpec, n: int, comparison: pa.Table) -> dict:
     """Per law and gain set on the held-out samples: counts, the objective's statistic, the
-    error's distribution, the constraints' worst values; and the tuned laws compared in pairs."""
+    error's distribution, the constraints' worst values; and the tuned laws compared in pairs.
+
+    Each row is also judged as it was tuned (``objective.score`` over the held-out samples):
+    ``feasible`` (every sample finished, every hard constraint holds on every held-out sample) and
+    ``score`` (the objective plus the penalties, the fitness the search minimised). The winner is
+    the feasible tuned law of least score; a tuned law that breaks a hard limit on samples it was
+    not tuned on is listed under ``infeasible``, never the winner, however small its error."""
     rows = comparison.to_pylist()
     out: dict[str, Any] = {"samples": spec.held_out_samples, "seed": spec.held_out_seed, "rows": {}}
     errors: dict[tuple[str, str], dict[int, float]] = {}
@@ -64,10 +70,13 @@ def held_out_summary(spec: TuneSpec, n: int, comparison: pa.Table) -> dict:
             e = sample_errors(mine, spec.objective, spec.sweep.horizon, n)
             errors[(law, gain_set)] = {int(r["sample"]): float(v) for r, v in zip(mine, e, strict=True)}
             failed = int(sum(r["status"] != "ok" for r in mine))
+            judged = score(mine, spec, n)
             entry = {
                 "samples": len(mine),
                 "failed": failed,
                 "objective": None if failed else statistic(e, spec.objective),
+                "feasible": judged.feasible,
+                "score": judged.fitness if judged.feasible else None,
                 "error_deg": _stats(e),
                 "max_abs_voltage": _stats(_column(mine, "max_abs_voltage")),
                 "constraints": {
@@ -99,15 +108,24 @@ def held_out_summary(spec: TuneSpec, n: int, comparison: pa.Table) -> dict:
                 )
             pairs.append(pair)
     out["pairs"] = pairs
-    ranked = sorted(
-        (
-            (v["tuned"]["objective"], law)
-            for law, v in out["rows"].items()
-            if "tuned" in v and v["tuned"]["objective"] is not None
-        ),
-    )
+    tuned_rows = {law: v["tuned"] for law, v in out["rows"].items() if "tuned" in v}
+    out["infeasible"] = [
+        {
+            "law": law,
+            "failed": r["failed"],
+            "broken": {
+                metric: c
+                for metric, c in r["constraints"].items()
+                if c["mode"] == "constraint" and (c["worst"] is None or c["worst"] > c["max"])
+            },
+            "objective": r["objective"],
+        }
+        for law, r in tuned_rows.items()
+        if not r["feasible"]
+    ]
+    ranked = sorted((r["score"], law) for law, r in tuned_rows.items() if r["feasible"])
     if ranked:
-        winner = {"law": ranked[0][1], "objective": ranked[0][0]}
+        winner = {"law": ranked[0][1], "score": ranked[0][0], "objective": tuned_rows[ranked[0][1]]["objective"]}
         if len(ranked) > 1:
             winner.update(
                 {"runner_up": ranked[1][1], "ratio_runner_up_over_winner": ranked[1][0] / max(ranked[0][0], 1e-300)}
@@ -279,27 +297,49 @@ def report_text(summary: Mapping, figure_paths: Sequence[Path], out: Path) -> st
         "",
         f"## Held-out comparison ({held['samples']} fresh samples, seed {held['seed']})",
         "",
-        "Each row is run on samples it was not tuned on; the objective is the same statistic over them.",
+        "Each row is run on samples it was not tuned on and judged as it was tuned: the objective is the same "
+        "statistic over them, the score adds the penalties (the fitness the search minimised), and a row is "
+        "feasible only if every sample finishes and every hard constraint holds on every held-out sample.",
         "",
-        "| law | gains | samples | failed | objective | mean | median | p90 | worst | peak voltage (median) |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "| law | gains | samples | failed | feasible | score | objective | mean | median | p90 | worst "
+        "| peak voltage (median) |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for law, sets in held["rows"].items():
         for gain_set, r in sets.items():
             e = r["error_deg"]
             lines.append(
-                f"| {law} | {gain_set} | {r['samples']} | {r['failed']} | {_f(r['objective'])} | {_f(e['mean'])} | "
-                f"{_f(e['median'])} | {_f(e['p90'])} | {_f(e['worst'])} | {_f(r['max_abs_voltage']['median'])} |"
+                f"| {law} | {gain_set} | {r['samples']} | {r['failed']} | {_plain_fact(r['feasible'])} | "
+                f"{_f(r['score'])} | {_f(r['objective'])} | {_f(e['mean'])} | {_f(e['median'])} | {_f(e['p90'])} | "
+                f"{_f(e['worst'])} | {_f(r['max_abs_voltage']['median'])} |"
             )
     lines.append("")
     if "winner" in held:
         w = held["winner"]
-        text = f"**Winner on the held-out samples: {w['law']}** (objective {w['objective']:.4g} deg"
+        text = (
+            f"**Winner on the held-out samples: {w['law']}** (score {w['score']:.4g} deg, objective "
+            f"{w['objective']:.4g} deg, every hard limit held"
+        )
         if "runner_up" in w:
-            text += f"; the runner-up {w['runner_up']} is {w['ratio_runner_up_over_winner']:.3g} times worse"
+            text += (
+                f"; the feasible runner-up {w['runner_up']} scores {w['ratio_runner_up_over_winner']:.3g} times worse"
+            )
         lines += [text + f", over {held['samples']} samples, at a budget of {spec['budget']} candidates per law).", ""]
     else:
-        lines += ["No tuned law finished every held-out sample: no winner.", ""]
+        lines += ["No tuned law finished every held-out sample within the hard limits: no winner.", ""]
+    for bad in held["infeasible"]:
+        broken = [
+            f"`{metric}` <= {c['max']:g} (worst {_f(c['worst'])}, over it on {100 * c['fraction_over']:.0f} % of the samples)"
+            for metric, c in bad["broken"].items()
+        ]
+        if bad["failed"]:
+            broken.insert(0, f"{bad['failed']} samples did not finish")
+        lines.append(
+            f"- tuned {bad['law']} is infeasible on the held-out samples: {'; '.join(broken)}; its objective "
+            f"{_f(bad['objective'])} deg does not count."
+        )
+    if held["infeasible"]:
+        lines.append("")
     for p in held["pairs"]:
         if p["paired_samples"]:
             lines.append(
