@@ -238,6 +238,22 @@ def test_cma_finds_a_known_optimum_and_a_resumed_search_replays_it(tmp_path):
         assert store.results().to_pylist() == history
 
 
+def test_every_law_searches_with_the_same_random_stream(tmp_path):
+    """Common random numbers: two laws on the same landscape (the synthetic bowl ignores the law) get
+    the same candidates and fitness, generation by generation, so a gap between tuned laws is the
+    laws', not the optimiser seed's (full and simplified track within 1e-6 deg at equal gains)."""
+    spec = parse_tune_toml(SYNTHETIC.replace('laws = ["full"]', 'laws = ["full", "simplified"]').replace("400", "24"))
+    with _synthetic_store(spec, tmp_path / "crn") as store:
+        tune_loop(spec, store, _synthetic, progress=False)
+        rows = store.results().to_pylist()
+    per_law = {
+        law: [{k: v for k, v in r.items() if k != "law"} for r in rows if r["law"] == law]
+        for law in ("full", "simplified")
+    }
+    assert len(per_law["full"]) == 24 and per_law["full"] == per_law["simplified"]
+    assert len({r["kappa"] for r in per_law["full"]}) == 24  # a search, not one point repeated
+
+
 # --- the real thing, tiny --------------------------------------------------------------------------
 
 

@@ -8,7 +8,9 @@ monotone rescaling of the objective, needs no gradient, proposes a whole generat
 and with ``cma``'s ``BoundTransform`` keeps every candidate inside the box. Its only random
 input is the ``randn`` it is given: here a ``numpy.random.Generator`` seeded by the spec, so a
 run is a function of the seed and the fitness values, and a resumed run replays its stored
-generations (:meth:`GainSearch.replay`) to reach the same state bit for bit. Optuna (TPE or its
+generations (:meth:`GainSearch.replay`) to reach the same state bit for bit. Every law of a tuning
+draws from the same stream (``tuning.SEARCH_STREAM``: common random numbers), so two laws with the
+same landscape make the same search. Optuna (TPE or its
 CMA sampler) would serve too, but it is built around trials stored in a database and suggested
 one by one; ``cma`` is one small package on numpy whose ask/tell generations are the cluster's rounds.
 
@@ -104,8 +106,8 @@ class GainSearch:
             if any(asked[i][k] != float(stored[k]) for k in self.names):
                 raise ValueError(
                     f"--resume: generation {self.generation} candidate {i} differs from the stored one "
-                    f"({asked[i]} now, {dict(stored)} stored): the state was written by another cma or numpy; "
-                    "start a new tuning in another --out"
+                    f"({asked[i]} now, {dict(stored)} stored): the state was written by another cma, numpy or "
+                    "rled tune (before every law shared one random stream); start a new tuning in another --out"
                 )
         if len(candidates) == len(asked):
             self.tell(fitness)

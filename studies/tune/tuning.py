@@ -115,11 +115,21 @@ def popsize(spec: TuneSpec, law: str) -> int:
     return spec.popsize or default_popsize(len(spec.gains[law]))
 
 
+SEARCH_STREAM = 7
+"""The CMA-ES random stream of every law is ``(spec.seed, SEARCH_STREAM)``: the same for every law."""
+
+
 def _searches(spec: TuneSpec) -> dict[str, GainSearch]:
+    """One CMA-ES per law, every one on the same random stream (common random numbers): laws with
+    the same landscape get the same search, so a gap between tuned laws is the laws', not the
+    seeds' (full and simplified, within 1e-6 deg of each other at equal gains, ended 1.8x apart
+    held out when each law had a stream of its own)."""
     start = start_gains(spec)
     return {
-        law: GainSearch(spec.gains[law], start, sigma0=spec.sigma0, popsize=popsize(spec, law), seed=(spec.seed, i, 7))
-        for i, law in enumerate(spec.laws)
+        law: GainSearch(
+            spec.gains[law], start, sigma0=spec.sigma0, popsize=popsize(spec, law), seed=(spec.seed, SEARCH_STREAM)
+        )
+        for law in spec.laws
     }
 
 

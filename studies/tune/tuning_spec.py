@@ -14,7 +14,7 @@ A spec is a TOML file (read with :mod:`tomllib`) or a preset name (:mod:`.tuning
     laws = ["full", "simplified", "torque_level"]
     budget = 200                 # candidates per law (--budget)
     samples = 20                 # uncertainty samples every candidate is run on (--samples)
-    seed = 2026                  # the samples' plan and CMA-ES
+    seed = 2026                  # the samples' plan and CMA-ES (one random stream, shared by every law)
     holdout_samples = 100        # fresh samples of the comparison (default: 2 x samples)
     holdout_seed = 2027          # default: seed + 1
     popsize = 8                  # candidates per CMA-ES generation (default: 4 + 3 ln(d))
