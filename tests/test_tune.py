@@ -238,6 +238,7 @@ def test_cma_finds_a_known_optimum_and_a_resumed_search_replays_it(tmp_path):
         assert store.results().to_pylist() == history
 
 
+@pytest.mark.slow
 def test_every_law_searches_with_the_same_random_stream(tmp_path):
     """Common random numbers: two laws on the same landscape (the synthetic bowl ignores the law) get
     the same candidates and fitness, generation by generation, so a gap between tuned laws is the
