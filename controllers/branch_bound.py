@@ -304,4 +304,172 @@ def decide(
     return Decision(None, worst.bound, boxes, None, None, Box(worst.lo, worst.hi), name)
 
 
-__all__ = ["Box", "Decision", "Extremum", "DEFAULT_BUDGET", "DEFAULT_GAP", "decide", "extremum", "relative_gap"]
+BatchOracle = Callable[
+    [np.ndarray, np.ndarray],
+    tuple[tuple[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]],
+]
+"""(lo, hi) of N boxes -> ((f_lo, f_hi) over each box, (fc_lo, fc_hi) at its midpoint, (g_lo, g_hi) of
+the gradient over it), e.g. ``controllers.interval_batch.ScalarBoxes.evaluate``."""
+
+DEFAULT_BATCH = 256
+
+
+def batch_extremum(
+    sense: str,
+    oracle: BatchOracle,
+    roots: list[tuple[np.ndarray, np.ndarray]],
+    gap: float = DEFAULT_GAP,
+    budget: int = DEFAULT_BUDGET,
+    name: str = "",
+    progress: Callable[[int], None] | None = None,
+    batch: int = DEFAULT_BATCH,
+) -> Extremum:
+    """Certified enclosure of inf or sup of a scalar f over the union of the ``roots`` boxes, evaluating
+    boxes in batches (the module doc's search, with three additions that the gradient enclosure allows):
+
+    - monotonicity: where the gradient enclosure of a coordinate has one sign over a box, the extremum
+      sought lies on the face at that end, so the box is replaced by the face (one dimension fewer);
+    - splitting along the largest smear sup|df/dx_k| (hi_k - lo_k) instead of the widest coordinate;
+    - up to ``batch`` boxes with the worst bounds are split per round, and their children evaluated
+      in one call of ``oracle``.
+
+    A coordinate whose root interval is a point (lo = hi) is never split. The probe of a box is its
+    midpoint's certified value (lower end for a supremum); the outer end is the worst bound over the
+    leaves that could still beat the best probe.
+    """
+    if sense not in ("inf", "sup"):
+        raise ValueError(f"sense must be 'inf' or 'sup', got {sense!r}")
+    if not (gap > 0 and math.isfinite(gap)):
+        raise ValueError(f"gap must be a positive relative gap such as 0.01, got {gap!r}")
+    if budget < 1:
+        raise ValueError(f"budget must be a positive number of boxes, got {budget!r}")
+    if batch < 1:
+        raise ValueError(f"batch must be a positive number of boxes, got {batch!r}")
+    if not roots:
+        raise ValueError("batch_extremum needs at least one root box")
+    checked = [_check_box(a, b) for a, b in roots]
+    sign = 1.0 if sense == "sup" else -1.0  # work on g = sign * f, always a supremum
+
+    def evaluate(lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        (fl, fh), (cl, ch), (gl, gh) = oracle(lo, hi)
+        if sign > 0:
+            return fh, cl, gl, gh
+        return -fl, -ch, -gh, -gl
+
+    scale = np.max([b - a for a, b in checked], axis=0)
+    scale = np.where(scale > 0, scale, 1.0)
+    best, arg = -math.inf, checked[0][0]
+    boxes = 0
+    serial = 0
+    heap: list[tuple[float, int, np.ndarray, np.ndarray, np.ndarray]] = []  # (-bound, serial, lo, hi, smear)
+    points: list[tuple[float, np.ndarray, np.ndarray]] = []  # degenerate leaves (bound, lo, hi)
+    pend_lo = np.array([a for a, _ in checked])
+    pend_hi = np.array([b for _, b in checked])
+    pend_ub = np.full(len(checked), math.inf)
+
+    def outer_end() -> float:
+        cands = [best]
+        if heap:
+            cands.append(-heap[0][0])
+        if points:
+            cands.append(max(p[0] for p in points))
+        if pend_ub.size:
+            cands.append(float(np.max(pend_ub)))
+        return max(cands)
+
+    while True:
+        if pend_lo.shape[0]:
+            room = budget - boxes
+            if room <= 0:
+                break
+            if pend_lo.shape[0] > room:  # evaluate what the budget allows; the rest stays as leaves
+                for a, b, u in zip(pend_lo[room:], pend_hi[room:], pend_ub[room:]):
+                    heapq.heappush(heap, (-float(u), serial, a, b, b - a))
+                    serial += 1
+                pend_lo, pend_hi, pend_ub = pend_lo[:room], pend_hi[:room], pend_ub[:room]
+            ub, probe, gl, gh = evaluate(pend_lo, pend_hi)
+            ub = np.minimum(ub, pend_ub)  # a child's bound is never worse than its parent's
+            boxes += pend_lo.shape[0]
+            if progress is not None:
+                progress(int(pend_lo.shape[0]))
+            k = int(np.argmax(probe))
+            if probe[k] > best:
+                best, arg = float(probe[k]), 0.5 * (pend_lo[k] + pend_hi[k])
+            width = pend_hi - pend_lo
+            up_face = (gl > 0) & (width > 0)
+            down_face = (gh < 0) & (width > 0)
+            next_lo, next_hi, next_ub = [], [], []
+            smear = np.where(np.isfinite(gl) & np.isfinite(gh), np.maximum(np.abs(gl), np.abs(gh)), math.inf) * width
+            for j in range(pend_lo.shape[0]):
+                u = float(ub[j])
+                if not u > best:
+                    continue  # cannot hold a larger value than one already attained
+                a, b = pend_lo[j], pend_hi[j]
+                if up_face[j].any() or down_face[j].any():
+                    a, b = a.copy(), b.copy()
+                    a[up_face[j]] = b[up_face[j]]
+                    b[down_face[j]] = a[down_face[j]]
+                    next_lo.append(a)
+                    next_hi.append(b)
+                    next_ub.append(u)
+                elif not (b > a).any():
+                    points.append((u, a, b))
+                else:
+                    heapq.heappush(heap, (-u, serial, a, b, smear[j]))
+                    serial += 1
+            n_dim = pend_lo.shape[1]
+            pend_lo = np.array(next_lo).reshape(-1, n_dim)
+            pend_hi = np.array(next_hi).reshape(-1, n_dim)
+            pend_ub = np.array(next_ub)
+        g = relative_gap(best, outer_end())
+        if g <= gap or boxes >= budget or not (heap or pend_lo.shape[0]):
+            break
+        room = (budget - boxes - pend_lo.shape[0]) // 2
+        kids_lo, kids_hi, kids_ub = [pend_lo], [pend_hi], [pend_ub]
+        for _ in range(min(batch, max(room, 0))):
+            if not heap:
+                break
+            nu, _, a, b, sm = heapq.heappop(heap)
+            w = b - a
+            cand = np.where(w > 0, sm, -1.0)
+            d = int(np.argmax(cand))
+            if not (np.isfinite(cand[d]) and cand[d] > 0):
+                d = int(np.argmax(np.where(w > 0, w / scale, -1.0)))
+            mid = 0.5 * (a[d] + b[d])
+            left_hi, right_lo = b.copy(), a.copy()
+            left_hi[d] = mid
+            right_lo[d] = mid
+            kids_lo.append(np.array([a, right_lo]))
+            kids_hi.append(np.array([left_hi, b]))
+            kids_ub.append(np.array([-nu, -nu]))
+        pend_lo, pend_hi, pend_ub = np.concatenate(kids_lo), np.concatenate(kids_hi), np.concatenate(kids_ub)
+        if not pend_lo.shape[0]:
+            break
+    leaves = [(-h[0], h[2], h[3]) for h in heap] + points
+    leaves += [(float(u), a, b) for u, a, b in zip(pend_ub, pend_lo, pend_hi)]
+    live = [leaf for leaf in leaves if leaf[0] > best]
+    if live:
+        worst = max(live, key=lambda leaf: leaf[0])
+        outer, wb = worst[0], Box(worst[1], worst[2])
+    else:
+        outer, wb = best, Box(arg, arg)
+    g = relative_gap(best, outer)
+    inner_v, outer_v = sign * best, sign * outer
+    low, up = (inner_v, outer_v) if sense == "sup" else (outer_v, inner_v)
+    result = Extremum(sense, low, up, g, gap, boxes, bool(g <= gap), np.asarray(arg), wb, name)
+    log.info("%s %s: [%.6g, %.6g], gap %.3g after %d boxes (%s)", sense, name, low, up, g, boxes, result.status)
+    return result
+
+
+__all__ = [
+    "Box",
+    "Decision",
+    "Extremum",
+    "DEFAULT_BATCH",
+    "DEFAULT_BUDGET",
+    "DEFAULT_GAP",
+    "batch_extremum",
+    "decide",
+    "extremum",
+    "relative_gap",
+]

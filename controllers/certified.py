@@ -799,6 +799,92 @@ def _compose(
     return ca.Function(name, [x], [expr]), lo, hi
 
 
+BATCHED_BUDGET_FACTOR = 25
+"""``sup_norm`` evaluates its boxes in batches, each box at about 1/25 of the cost of one box of the
+one-at-a-time (arb) enclosures, so it gets this many times the budget."""
+
+
+def _faces(lo: np.ndarray, hi: np.ndarray, groups: Sequence[range]) -> list[tuple[np.ndarray, np.ndarray]]:
+    """The root boxes of directions: for each group of coordinates (one direction in [-1, 1]^d) one face
+    per coordinate k of the group with w_k = 1 (the opposite faces give the same norms); the product
+    over the groups."""
+    roots = [(lo.copy(), hi.copy())]
+    for group in groups:
+        grown = []
+        for a, b in roots:
+            for k in group:
+                a2, b2 = a.copy(), b.copy()
+                a2[k] = b2[k] = 1.0
+                grown.append((a2, b2))
+        roots = grown
+    return roots
+
+
+def _sqrt_extremum(e: bb.Extremum, gap: float, name: str) -> bb.Extremum:
+    """sup sqrt(f) from an enclosure of sup f (ends rounded outward; the gap recomputed)."""
+    lo = lower(_a(max(e.lower, 0.0)).sqrt())
+    hi = upper(_a(max(e.upper, 0.0)).sqrt()) if math.isfinite(e.upper) else math.inf
+    g = bb.relative_gap(lo, hi)
+    return bb.Extremum(e.sense, lo, hi, g, gap, e.boxes, bool(g <= gap), e.argbest, e.worst_box, name)
+
+
+def sup_norm(
+    matrix_of: Callable[[ca.SX, ca.SX, ca.SX, ca.SX], ca.SX],
+    dynamics: Dynamics,
+    reference: Reference,
+    horizon: float,
+    gap: float = bb.DEFAULT_GAP,
+    budget: int = bb.DEFAULT_BUDGET,
+    name: str = "sup ||A||",
+    progress: Progress | None = None,
+    direction: int = 0,
+) -> bb.Extremum:
+    """Certified sup of ||A(q, qd'(t), qd''(t), v)||_2 / ||v|| over the joint box, t in [0, horizon] and
+    (if ``direction`` = d > 0) v in R^d, by branch-and-bound on one scalar.
+
+    The spectral norm is a supremum over unit directions w, ||A||^2 = sup_w ||A w||^2 / ||w||^2, and
+    so is ||A v|| / ||v|| over v, so the quantity is sup f with
+    f(q, t, v, w) = ||A(q, t, v) w||^2 / (||w||^2 ||v||^2), a smooth scalar of the joints A depends
+    on (the others are dropped), t (pinned when A does not depend on it), v and w, each direction
+    ranging over the faces w_k = 1, w_j in [-1, 1] of the cube (w is dropped for a vector A; w has
+    min(rows, cols) entries, using ||A|| = ||A^T||). The scalar is enclosed by the natural extension
+    intersected with the centred form (``controllers.interval_batch``), which avoids the dependency
+    blow-up of an entry-wise matrix enclosure followed by a norm bound. f is searched to the gap
+    2 G - G^2, which gives sqrt(f) the gap G.
+    """
+    from .interval_batch import ScalarBoxes
+
+    n = dynamics.n
+    probe_q = ca.SX.sym("q", n)
+    probe_t = ca.SX.sym("t")
+    _, dq, ddq, _ = reference.function(probe_t)
+    shape = ca.SX(matrix_of(probe_q, dq, ddq, ca.SX.sym("v", direction))).shape
+    transpose = shape[0] < shape[1]
+    width = 0 if min(shape) == 1 else min(shape)
+
+    def scalar(q: ca.SX, dqd: ca.SX, ddqd: ca.SX, u: ca.SX) -> ca.SX:
+        v, w = u[:direction], u[direction:]
+        A = ca.SX(matrix_of(q, dqd, ddqd, v))
+        if transpose:
+            A = A.T
+        value = ca.sumsqr(A @ w) / ca.sumsqr(w) if width else ca.sumsqr(A)
+        return value / ca.sumsqr(v) if direction else value
+
+    fn, lo, hi = _compose(scalar, dynamics, reference, horizon, extra=direction + width, name="sup_norm")
+    x = ca.SX.sym("x", lo.size)
+    t_index = lo.size - direction - width - 1
+    if not ca.depends_on(fn(x), x[t_index]):
+        hi[t_index] = lo[t_index]  # pinned: its interval would only be split for nothing
+    base = t_index + 1
+    groups = [range(base, base + direction)] if direction else []
+    if width:
+        groups.append(range(base + direction, base + direction + width))
+    roots = _faces(lo, hi, groups)
+    g_f = 2 * gap - gap * gap
+    e = bb.batch_extremum("sup", ScalarBoxes(fn).evaluate, roots, g_f, budget * BATCHED_BUDGET_FACTOR, name, progress)
+    return _sqrt_extremum(e, gap, name)
+
+
 def certified_bounds(
     dynamics: Dynamics,
     reference: Reference,
@@ -807,60 +893,44 @@ def certified_bounds(
     budget: int = bb.DEFAULT_BUDGET,
     progress: Progress | None = None,
 ) -> CertifiedBounds:
-    """Certified sup ||qd'||, sup ||B_d||, vartheta, rho, varrho over the joint box x [0, horizon].
+    """Certified sup ||qd'||, sup ||B_d||, vartheta, rho, varrho over the joint box x [0, horizon], each
+    by ``sup_norm`` (one scalar branch-and-bound; ``budget`` * ``BATCHED_BUDGET_FACTOR`` boxes each, and
+    per row for rho, varrho).
 
-    vartheta = sup over q and unit v of ||(D_dot - B)(q, v)||_2; the map is linear in v, so the sup over
-    the unit sphere equals the sup of ||(D_dot - B)(q, v)|| / ||v|| over the faces v_k = 1, v_j in [-1, 1]
-    of the cube (the opposite faces give the same values), one branch-and-bound per face.
+    vartheta = sup over q and v of ||(D_dot - B)(q, v)||_2 / ||v|| (the map is linear in v);
+    rho = max_i sup ||phi_i|| (Phi_a is block diagonal by rows); varrho = max_i sup ||d phi_i / dq||.
     """
     from .certification import coriolis_difference, regressor_rates
 
     if not (math.isfinite(horizon) and horizon > 0):
         raise ValueError(f"horizon must be a positive number of seconds, got {horizon!r}")
-    n = dynamics.n
-    t = ca.SX.sym("t")
-    dqd_t = reference.function(t)[1]
-    fn = ca.Function("norm_dqd", [t], [ca.norm_2(dqd_t)])
-    sup_dqd = _sup_scalar(fn, np.array([0.0]), np.array([float(horizon)]), gap, budget, "sup ||qd'||", progress)
-
+    args = (dynamics, reference, horizon, gap, budget)
+    sup_dqd = sup_norm(lambda q, dqd, ddqd, v: dqd, *args, "sup ||qd'||", progress)
     Bd = coriolis_difference(dynamics)
-    f, lo, hi = _compose(lambda q, dqd, ddqd, u: Bd(q, dqd), dynamics, reference, horizon, name="B_d_t")
-    sup_Bd = _sup_spectral(f, lo, hi, gap, budget, "sup ||B_d||", progress)
-
-    parts = []
-    for k in range(n):
-
-        def theta_expr(q: ca.SX, dqd: ca.SX, ddqd: ca.SX, u: ca.SX, k: int = k) -> ca.SX:
-            entries = [u[j] for j in range(u.shape[0])]
-            v = ca.vertcat(*entries[:k], ca.SX(1.0), *entries[k:])
-            N = dynamics.D_dot(q, v) - dynamics.B(q, v)
-            return N / ca.sqrt(ca.sumsqr(v))
-
-        f, lo, hi = _compose(theta_expr, dynamics, reference, horizon, extra=n - 1, name=f"vartheta_face{k}")
-        # the expression does not depend on t: pin t (its interval would only be split for nothing)
-        hi[len(lo) - n] = lo[len(lo) - n]
-        parts.append(_sup_spectral(f, lo, hi, gap, budget, f"vartheta face v{k + 1} = 1", progress))
-    theta = combine_sup(parts, "vartheta")
-
+    sup_Bd = sup_norm(lambda q, dqd, ddqd, v: Bd(q, dqd), *args, "sup ||B_d||", progress)
+    theta = sup_norm(
+        lambda q, dqd, ddqd, v: dynamics.D_dot(q, v) - dynamics.B(q, v),
+        *args,
+        "vartheta",
+        progress,
+        direction=dynamics.n,
+    )
     reg = dynamics.regressor
     rates = regressor_rates(dynamics)
     m = reg.m
     rho_parts, varrho_parts = [], []
-    for i in range(n):
-        # ||phi_i|| as the spectral norm of a 1 x m matrix: the corner bound avoids the dependency
-        # blow-up of sqrt(sum phi_ij^2) in interval arithmetic
-        f, lo, hi = _compose(
-            lambda q, dqd, ddqd, u, i=i: reg.Phi(q, dqd, ddqd)[i, :], dynamics, reference, horizon, name=f"rho_row{i}"
+    for i in range(dynamics.n):
+        rho_parts.append(
+            sup_norm(lambda q, dqd, ddqd, v, i=i: reg.Phi(q, dqd, ddqd)[i, :], *args, f"||phi_{i + 1}||", progress)
         )
-        rho_parts.append(_sup_spectral(f, lo, hi, gap, budget, f"||phi_{i + 1}||", progress))
-        f, lo, hi = _compose(
-            lambda q, dqd, ddqd, u, i=i: rates(q, dqd, ddqd)[i * m : (i + 1) * m, :],
-            dynamics,
-            reference,
-            horizon,
-            name=f"varrho_row{i}",
+        varrho_parts.append(
+            sup_norm(
+                lambda q, dqd, ddqd, v, i=i: rates(q, dqd, ddqd)[i * m : (i + 1) * m, :],
+                *args,
+                f"||d phi_{i + 1}/dq||",
+                progress,
+            )
         )
-        varrho_parts.append(_sup_spectral(f, lo, hi, gap, budget, f"||d phi_{i + 1}/dq||", progress))
     return CertifiedBounds(
         float(horizon), sup_dqd, sup_Bd, theta, combine_sup(rho_parts, "rho"), combine_sup(varrho_parts, "varrho")
     )

@@ -156,7 +156,13 @@ def register(subparsers: argparse._SubParsersAction, handlers: dict[str, Command
     p.add_argument(
         "--gap", type=float, default=0.01, metavar="G", help="relative gap of each enclosure (default: %(default)s)"
     )
-    p.add_argument("--budget", type=int, default=2000, metavar="N", help="boxes per enclosure (default: %(default)s)")
+    p.add_argument(
+        "--budget",
+        type=int,
+        default=2000,
+        metavar="N",
+        help="boxes per enclosure (default: %(default)s; the batched suprema along the reference get 25 times as many)",
+    )
     p.add_argument(
         "--design",
         action="store_true",
