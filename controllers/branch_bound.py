@@ -311,7 +311,7 @@ BatchOracle = Callable[
 """(lo, hi) of N boxes -> ((f_lo, f_hi) over each box, (fc_lo, fc_hi) at its midpoint, (g_lo, g_hi) of
 the gradient over it), e.g. ``controllers.interval_batch.ScalarBoxes.evaluate``."""
 
-DEFAULT_BATCH = 256
+DEFAULT_BATCH = 2048
 
 
 def batch_extremum(
@@ -323,6 +323,7 @@ def batch_extremum(
     name: str = "",
     progress: Callable[[int], None] | None = None,
     batch: int = DEFAULT_BATCH,
+    floor: float = -math.inf,
 ) -> Extremum:
     """Certified enclosure of inf or sup of a scalar f over the union of the ``roots`` boxes, evaluating
     boxes in batches (the module doc's search, with three additions that the gradient enclosure allows):
@@ -330,9 +331,12 @@ def batch_extremum(
     - monotonicity: where the gradient enclosure of a coordinate has one sign over a box, the extremum
       sought lies on the face at that end, so the box is replaced by the face (one dimension fewer);
     - splitting along the largest smear sup|df/dx_k| (hi_k - lo_k) instead of the widest coordinate;
-    - up to ``batch`` boxes with the worst bounds are split per round, and their children evaluated
-      in one call of ``oracle``.
+    - the ``batch`` boxes with the worst bounds are split per round, and their children evaluated
+      in one call of ``oracle``; the live boxes are kept in arrays, not a heap.
 
+    ``floor`` (for a supremum; a ceiling for an infimum) is a value attained elsewhere, e.g. by another
+    part of a maximum over a union: boxes that cannot beat it are dropped, the gap is measured from
+    max(best probe, floor), and the upper end is at least the floor when the floor was used.
     A coordinate whose root interval is a point (lo = hi) is never split. The probe of a box is its
     midpoint's certified value (lower end for a supremum); the outer end is the worst bound over the
     leaves that could still beat the best probe.
@@ -349,6 +353,7 @@ def batch_extremum(
         raise ValueError("batch_extremum needs at least one root box")
     checked = [_check_box(a, b) for a, b in roots]
     sign = 1.0 if sense == "sup" else -1.0  # work on g = sign * f, always a supremum
+    floor = sign * floor if math.isfinite(floor) else -math.inf
 
     def evaluate(lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         (fl, fh), (cl, ch), (gl, gh) = oracle(lo, hi)
@@ -356,26 +361,17 @@ def batch_extremum(
             return fh, cl, gl, gh
         return -fl, -ch, -gh, -gl
 
+    n = checked[0][0].size
     scale = np.max([b - a for a, b in checked], axis=0)
     scale = np.where(scale > 0, scale, 1.0)
     best, arg = -math.inf, checked[0][0]
     boxes = 0
-    serial = 0
-    heap: list[tuple[float, int, np.ndarray, np.ndarray, np.ndarray]] = []  # (-bound, serial, lo, hi, smear)
-    points: list[tuple[float, np.ndarray, np.ndarray]] = []  # degenerate leaves (bound, lo, hi)
+    live_lo, live_hi = np.empty((0, n)), np.empty((0, n))
+    live_ub, live_sm = np.empty(0), np.empty((0, n))
+    pts_lo, pts_hi, pts_ub = np.empty((0, n)), np.empty((0, n)), np.empty(0)  # degenerate leaves
     pend_lo = np.array([a for a, _ in checked])
     pend_hi = np.array([b for _, b in checked])
     pend_ub = np.full(len(checked), math.inf)
-
-    def outer_end() -> float:
-        cands = [best]
-        if heap:
-            cands.append(-heap[0][0])
-        if points:
-            cands.append(max(p[0] for p in points))
-        if pend_ub.size:
-            cands.append(float(np.max(pend_ub)))
-        return max(cands)
 
     while True:
         if pend_lo.shape[0]:
@@ -383,9 +379,10 @@ def batch_extremum(
             if room <= 0:
                 break
             if pend_lo.shape[0] > room:  # evaluate what the budget allows; the rest stays as leaves
-                for a, b, u in zip(pend_lo[room:], pend_hi[room:], pend_ub[room:]):
-                    heapq.heappush(heap, (-float(u), serial, a, b, b - a))
-                    serial += 1
+                live_lo = np.vstack([live_lo, pend_lo[room:]])
+                live_hi = np.vstack([live_hi, pend_hi[room:]])
+                live_ub = np.concatenate([live_ub, pend_ub[room:]])
+                live_sm = np.vstack([live_sm, pend_hi[room:] - pend_lo[room:]])
                 pend_lo, pend_hi, pend_ub = pend_lo[:room], pend_hi[:room], pend_ub[:room]
             ub, probe, gl, gh = evaluate(pend_lo, pend_hi)
             ub = np.minimum(ub, pend_ub)  # a child's bound is never worse than its parent's
@@ -395,65 +392,78 @@ def batch_extremum(
             k = int(np.argmax(probe))
             if probe[k] > best:
                 best, arg = float(probe[k]), 0.5 * (pend_lo[k] + pend_hi[k])
+            thr = max(best, floor)
             width = pend_hi - pend_lo
+            keep = ub > thr  # the others cannot hold a larger value than one already attained
             up_face = (gl > 0) & (width > 0)
             down_face = (gh < 0) & (width > 0)
-            next_lo, next_hi, next_ub = [], [], []
-            smear = np.where(np.isfinite(gl) & np.isfinite(gh), np.maximum(np.abs(gl), np.abs(gh)), math.inf) * width
-            for j in range(pend_lo.shape[0]):
-                u = float(ub[j])
-                if not u > best:
-                    continue  # cannot hold a larger value than one already attained
-                a, b = pend_lo[j], pend_hi[j]
-                if up_face[j].any() or down_face[j].any():
-                    a, b = a.copy(), b.copy()
-                    a[up_face[j]] = b[up_face[j]]
-                    b[down_face[j]] = a[down_face[j]]
-                    next_lo.append(a)
-                    next_hi.append(b)
-                    next_ub.append(u)
-                elif not (b > a).any():
-                    points.append((u, a, b))
-                else:
-                    heapq.heappush(heap, (-u, serial, a, b, smear[j]))
-                    serial += 1
-            n_dim = pend_lo.shape[1]
-            pend_lo = np.array(next_lo).reshape(-1, n_dim)
-            pend_hi = np.array(next_hi).reshape(-1, n_dim)
-            pend_ub = np.array(next_ub)
-        g = relative_gap(best, outer_end())
-        if g <= gap or boxes >= budget or not (heap or pend_lo.shape[0]):
+            mono = keep & (up_face | down_face).any(axis=1)
+            degenerate = keep & ~mono & ~(width > 0).any(axis=1)
+            rest = keep & ~mono & ~degenerate
+            with np.errstate(invalid="ignore"):
+                mag = np.where(np.isfinite(gl) & np.isfinite(gh), np.maximum(np.abs(gl), np.abs(gh)), math.inf)
+                smear = np.where(width > 0, mag * width, 0.0)
+            live_lo = np.vstack([live_lo, pend_lo[rest]])
+            live_hi = np.vstack([live_hi, pend_hi[rest]])
+            live_ub = np.concatenate([live_ub, ub[rest]])
+            live_sm = np.vstack([live_sm, smear[rest]])
+            pts_lo = np.vstack([pts_lo, pend_lo[degenerate]])
+            pts_hi = np.vstack([pts_hi, pend_hi[degenerate]])
+            pts_ub = np.concatenate([pts_ub, ub[degenerate]])
+            new_lo, new_hi = pend_lo[mono].copy(), pend_hi[mono].copy()
+            u, d = up_face[mono], down_face[mono]
+            new_lo[u] = new_hi[u]  # the sup lies on the upper face
+            new_hi[d] = new_lo[d]  # ... or on the lower one
+            pend_lo, pend_hi, pend_ub = new_lo, new_hi, ub[mono]
+        thr = max(best, floor)
+        alive = live_ub > thr
+        if not alive.all():
+            live_lo, live_hi, live_ub, live_sm = live_lo[alive], live_hi[alive], live_ub[alive], live_sm[alive]
+        outer = max(
+            [thr]
+            + ([float(live_ub.max())] if live_ub.size else [])
+            + ([float(pts_ub.max())] if pts_ub.size else [])
+            + ([float(pend_ub.max())] if pend_ub.size else [])
+        )
+        if relative_gap(thr, outer) <= gap or boxes >= budget or not (live_ub.size or pend_ub.size):
             break
         room = (budget - boxes - pend_lo.shape[0]) // 2
-        kids_lo, kids_hi, kids_ub = [pend_lo], [pend_hi], [pend_ub]
-        for _ in range(min(batch, max(room, 0))):
-            if not heap:
-                break
-            nu, _, a, b, sm = heapq.heappop(heap)
-            w = b - a
-            cand = np.where(w > 0, sm, -1.0)
-            d = int(np.argmax(cand))
-            if not (np.isfinite(cand[d]) and cand[d] > 0):
-                d = int(np.argmax(np.where(w > 0, w / scale, -1.0)))
-            mid = 0.5 * (a[d] + b[d])
-            left_hi, right_lo = b.copy(), a.copy()
-            left_hi[d] = mid
-            right_lo[d] = mid
-            kids_lo.append(np.array([a, right_lo]))
-            kids_hi.append(np.array([left_hi, b]))
-            kids_ub.append(np.array([-nu, -nu]))
-        pend_lo, pend_hi, pend_ub = np.concatenate(kids_lo), np.concatenate(kids_hi), np.concatenate(kids_ub)
-        if not pend_lo.shape[0]:
+        K = min(batch, max(room, 0), live_ub.size)
+        if K <= 0:
+            if pend_lo.shape[0]:
+                continue
             break
-    leaves = [(-h[0], h[2], h[3]) for h in heap] + points
-    leaves += [(float(u), a, b) for u, a, b in zip(pend_ub, pend_lo, pend_hi)]
-    live = [leaf for leaf in leaves if leaf[0] > best]
-    if live:
-        worst = max(live, key=lambda leaf: leaf[0])
-        outer, wb = worst[0], Box(worst[1], worst[2])
+        if K < live_ub.size:
+            take = np.zeros(live_ub.size, dtype=bool)
+            take[np.argpartition(-live_ub, K - 1)[:K]] = True
+        else:
+            take = np.ones(live_ub.size, dtype=bool)
+        a, b, u_, sm = live_lo[take], live_hi[take], live_ub[take], live_sm[take]
+        live_lo, live_hi, live_ub, live_sm = live_lo[~take], live_hi[~take], live_ub[~take], live_sm[~take]
+        w = b - a
+        cand = np.where(w > 0, sm, -1.0)
+        dim = np.argmax(cand, axis=1)
+        rows = np.arange(K)
+        chosen = cand[rows, dim]
+        widest = np.argmax(np.where(w > 0, w / scale, -1.0), axis=1)
+        dim = np.where(np.isfinite(chosen) & (chosen > 0), dim, widest)
+        mid = 0.5 * (a[rows, dim] + b[rows, dim])
+        left_hi, right_lo = b.copy(), a.copy()
+        left_hi[rows, dim] = mid
+        right_lo[rows, dim] = mid
+        pend_lo = np.vstack([pend_lo, a, right_lo])
+        pend_hi = np.vstack([pend_hi, left_hi, b])
+        pend_ub = np.concatenate([pend_ub, u_, u_])
+    leaves_lo = np.vstack([live_lo, pts_lo, pend_lo])
+    leaves_hi = np.vstack([live_hi, pts_hi, pend_hi])
+    leaves_ub = np.concatenate([live_ub, pts_ub, pend_ub])
+    thr = max(best, floor)
+    if leaves_ub.size and leaves_ub.max() > thr:
+        w_ = int(np.argmax(leaves_ub))
+        outer, wb = float(leaves_ub[w_]), Box(leaves_lo[w_], leaves_hi[w_])
     else:
-        outer, wb = best, Box(arg, arg)
-    g = relative_gap(best, outer)
+        outer, wb = thr, Box(arg, arg)
+    g = relative_gap(thr, outer)
     inner_v, outer_v = sign * best, sign * outer
     low, up = (inner_v, outer_v) if sense == "sup" else (outer_v, inner_v)
     result = Extremum(sense, low, up, g, gap, boxes, bool(g <= gap), np.asarray(arg), wb, name)

@@ -820,11 +820,12 @@ def _faces(lo: np.ndarray, hi: np.ndarray, groups: Sequence[range]) -> list[tupl
     return roots
 
 
-def _sqrt_extremum(e: bb.Extremum, gap: float, name: str) -> bb.Extremum:
-    """sup sqrt(f) from an enclosure of sup f (ends rounded outward; the gap recomputed)."""
+def _sqrt_extremum(e: bb.Extremum, gap: float, name: str, floor: float = -math.inf) -> bb.Extremum:
+    """sup sqrt(f) from an enclosure of sup f (ends rounded outward; the gap recomputed from
+    max(lower, floor))."""
     lo = lower(_a(max(e.lower, 0.0)).sqrt())
     hi = upper(_a(max(e.upper, 0.0)).sqrt()) if math.isfinite(e.upper) else math.inf
-    g = bb.relative_gap(lo, hi)
+    g = bb.relative_gap(max(lo, floor), hi)
     return bb.Extremum(e.sense, lo, hi, g, gap, e.boxes, bool(g <= gap), e.argbest, e.worst_box, name)
 
 
@@ -838,6 +839,7 @@ def sup_norm(
     name: str = "sup ||A||",
     progress: Progress | None = None,
     direction: int = 0,
+    floor: float = -math.inf,
 ) -> bb.Extremum:
     """Certified sup of ||A(q, qd'(t), qd''(t), v)||_2 / ||v|| over the joint box, t in [0, horizon] and
     (if ``direction`` = d > 0) v in R^d, by branch-and-bound on one scalar.
@@ -846,11 +848,14 @@ def sup_norm(
     so is ||A v|| / ||v|| over v, so the quantity is sup f with
     f(q, t, v, w) = ||A(q, t, v) w||^2 / (||w||^2 ||v||^2), a smooth scalar of the joints A depends
     on (the others are dropped), t (pinned when A does not depend on it), v and w, each direction
-    ranging over the faces w_k = 1, w_j in [-1, 1] of the cube (w is dropped for a vector A; w has
-    min(rows, cols) entries, using ||A|| = ||A^T||). The scalar is enclosed by the natural extension
+    ranging over the faces w_k = 1, w_j in [-1, 1] of the cube (w has min(rows, cols) entries, using
+    ||A|| = ||A^T||). w is dropped for a vector A (||A||^2 = sum of squares) and for a matrix with two
+    columns (or rows), whose ||A||^2 is the larger eigenvalue (a + c)/2 + sqrt(((a - c)/2)^2 + b^2) of its
+    2 x 2 Gram matrix [[a, b], [b, c]]. The scalar is enclosed by the natural extension
     intersected with the centred form (``controllers.interval_batch``), which avoids the dependency
     blow-up of an entry-wise matrix enclosure followed by a norm bound. f is searched to the gap
-    2 G - G^2, which gives sqrt(f) the gap G.
+    2 G - G^2, which gives sqrt(f) the gap G. ``floor``: a norm attained elsewhere (another row of a
+    maximum over rows, see ``bb.batch_extremum``).
     """
     from .interval_batch import ScalarBoxes
 
@@ -860,14 +865,20 @@ def sup_norm(
     _, dq, ddq, _ = reference.function(probe_t)
     shape = ca.SX(matrix_of(probe_q, dq, ddq, ca.SX.sym("v", direction))).shape
     transpose = shape[0] < shape[1]
-    width = 0 if min(shape) == 1 else min(shape)
+    width = 0 if min(shape) <= 2 else min(shape)
 
     def scalar(q: ca.SX, dqd: ca.SX, ddqd: ca.SX, u: ca.SX) -> ca.SX:
         v, w = u[:direction], u[direction:]
         A = ca.SX(matrix_of(q, dqd, ddqd, v))
         if transpose:
             A = A.T
-        value = ca.sumsqr(A @ w) / ca.sumsqr(w) if width else ca.sumsqr(A)
+        if width:
+            value = ca.sumsqr(A @ w) / ca.sumsqr(w)
+        elif min(shape) == 2:  # lambda_max of the 2 x 2 Gram matrix [[a, b], [b, c]] in closed form
+            a, b, c = ca.sumsqr(A[:, 0]), ca.dot(A[:, 0], A[:, 1]), ca.sumsqr(A[:, 1])
+            value = (a + c) / 2 + ca.sqrt(((a - c) / 2) ** 2 + b**2)
+        else:
+            value = ca.sumsqr(A)
         return value / ca.sumsqr(v) if direction else value
 
     fn, lo, hi = _compose(scalar, dynamics, reference, horizon, extra=direction + width, name="sup_norm")
@@ -881,8 +892,11 @@ def sup_norm(
         groups.append(range(base + direction, base + direction + width))
     roots = _faces(lo, hi, groups)
     g_f = 2 * gap - gap * gap
-    e = bb.batch_extremum("sup", ScalarBoxes(fn).evaluate, roots, g_f, budget * BATCHED_BUDGET_FACTOR, name, progress)
-    return _sqrt_extremum(e, gap, name)
+    f_floor = float(floor) ** 2 if floor > 0 else -math.inf
+    e = bb.batch_extremum(
+        "sup", ScalarBoxes(fn).evaluate, roots, g_f, budget * BATCHED_BUDGET_FACTOR, name, progress, floor=f_floor
+    )
+    return _sqrt_extremum(e, gap, name, floor)
 
 
 def certified_bounds(
@@ -918,10 +932,17 @@ def certified_bounds(
     reg = dynamics.regressor
     rates = regressor_rates(dynamics)
     m = reg.m
-    rho_parts, varrho_parts = [], []
-    for i in range(dynamics.n):
+    rho_parts: list[bb.Extremum] = []
+    varrho_parts: list[bb.Extremum] = []
+    for i in range(dynamics.n):  # each row only has to be shown below the largest norm attained so far
         rho_parts.append(
-            sup_norm(lambda q, dqd, ddqd, v, i=i: reg.Phi(q, dqd, ddqd)[i, :], *args, f"||phi_{i + 1}||", progress)
+            sup_norm(
+                lambda q, dqd, ddqd, v, i=i: reg.Phi(q, dqd, ddqd)[i, :],
+                *args,
+                f"||phi_{i + 1}||",
+                progress,
+                floor=max((p.lower for p in rho_parts), default=-math.inf),
+            )
         )
         varrho_parts.append(
             sup_norm(
@@ -929,6 +950,7 @@ def certified_bounds(
                 *args,
                 f"||d phi_{i + 1}/dq||",
                 progress,
+                floor=max((p.lower for p in varrho_parts), default=-math.inf),
             )
         )
     return CertifiedBounds(

@@ -572,7 +572,7 @@ class ScalarBoxes:
     split direction). ``second_order=False`` drops the Hessian (fewer operations per box).
     """
 
-    def __init__(self, fn: ca.Function, second_order: bool = True) -> None:
+    def __init__(self, fn: ca.Function, second_order: bool = True, affine_all: bool = False) -> None:
         f = _as_sx(fn)
         if f.n_in() != 1 or f.nnz_out(0) != 1:
             raise ValueError(f"ScalarBoxes needs a scalar function of one vector input, {fn.name()!r} is not")
@@ -592,14 +592,16 @@ class ScalarBoxes:
             outs = ca.vertcat(y, g)
         box_fn = ca.Function(f"{self.name}_box", [x], [ca.densify(outs)])
         self._natural = BatchFunction(box_fn)
-        self._affine = AffineBatchFunction(box_fn)
+        self._affine = AffineBatchFunction(box_fn if affine_all else ca.Function(f"{self.name}_val", [x], [y]))
         self.point = BatchFunction(ca.Function(f"{self.name}_pt", [x], [ca.densify(ca.vertcat(y, g))]))
 
     def box(self, lo: np.ndarray, hi: np.ndarray) -> Pair:
         """f, g and H (upper triangle) over the boxes: natural extension intersected with affine arithmetic."""
         nl, nh = self._natural(lo, hi)
         al, ah = self._affine(lo, hi)
-        return np.maximum(nl, al), np.minimum(nh, ah)
+        k = al.shape[1]
+        nl[:, :k], nh[:, :k] = np.maximum(nl[:, :k], al), np.minimum(nh[:, :k], ah)
+        return nl, nh
 
     def evaluate(self, lo: np.ndarray, hi: np.ndarray) -> tuple[Pair, Pair, Pair]:
         """((f_lo, f_hi) over each box, (fc_lo, fc_hi) at its midpoint, (g_lo, g_hi) of the gradient)."""
@@ -623,8 +625,9 @@ class ScalarBoxes:
             r = np.where(zero, 0.0, np.maximum(dh, -dl))  # radii, rounded up
             gc = np.maximum(np.abs(cl[:, 1 : n + 1]), np.abs(ch[:, 1 : n + 1]))
             lin = np.zeros(lo.shape[0])
-            for k in range(n):
-                lin = _up(lin + _up(gc[:, k] * r[:, k]))
+            with np.errstate(invalid="ignore"):  # inf * 0: NaN, which becomes an unbounded bound below
+                for k in range(n):
+                    lin = _up(lin + _up(gc[:, k] * r[:, k]))
             quad_up = np.zeros(lo.shape[0])  # sup of the remainder (>= 0 by construction)
             quad_dn = np.zeros(lo.shape[0])  # -inf of the remainder (>= 0)
             for col, (a, b) in enumerate(zip(*self._iu)):
