@@ -799,8 +799,8 @@ def _compose(
     return ca.Function(name, [x], [expr]), lo, hi
 
 
-BATCHED_BUDGET_FACTOR = 25
-"""``sup_norm`` evaluates its boxes in batches, each box at about 1/25 of the cost of one box of the
+BATCHED_BUDGET_FACTOR = 50
+"""``sup_norm`` evaluates its boxes in batches, each box at a few hundredths of the cost of one box of the
 one-at-a-time (arb) enclosures, so it gets this many times the budget."""
 
 
@@ -854,7 +854,7 @@ def sup_norm(
     2 x 2 Gram matrix [[a, b], [b, c]]. The scalar is enclosed by the natural extension
     intersected with the centred form (``controllers.interval_batch``), which avoids the dependency
     blow-up of an entry-wise matrix enclosure followed by a norm bound. f is searched to the gap
-    2 G - G^2, which gives sqrt(f) the gap G. ``floor``: a norm attained elsewhere (another row of a
+    0.99 (2 G - G^2), which gives sqrt(f) the gap G. ``floor``: a norm attained elsewhere (another row of a
     maximum over rows, see ``bb.batch_extremum``).
     """
     from .interval_batch import ScalarBoxes
@@ -891,7 +891,7 @@ def sup_norm(
     if width:
         groups.append(range(base + direction, base + direction + width))
     roots = _faces(lo, hi, groups)
-    g_f = 2 * gap - gap * gap
+    g_f = 0.99 * (2 * gap - gap * gap)  # 1 - sqrt(lo/hi) <= G iff 1 - lo/hi <= 2G - G^2; 1 % spare for rounding
     f_floor = float(floor) ** 2 if floor > 0 else -math.inf
     e = bb.batch_extremum(
         "sup", ScalarBoxes(fn).evaluate, roots, g_f, budget * BATCHED_BUDGET_FACTOR, name, progress, floor=f_floor

@@ -13,8 +13,10 @@ proof); the gains it returns are then certified by branch-and-bound
 (``controllers.certified.certify``), and only that certificate is reported as the result. The
 suprema along the reference do not depend on the gains and are certified once.
 
-What it does not do: prove that no gains in the box work when the search finds none (a global
-optimiser's failure is not a proof of emptiness).
+What it does not do in general: prove that no gains in the box work when the search finds none (a
+global optimiser's failure is not a proof of emptiness). ``emptiness`` gives the one certified
+argument it has: a necessary condition that fails over the whole gain box (see there); the result
+says "proved" only when that argument holds, and otherwise "none found by the search".
 """
 
 from __future__ import annotations
@@ -25,11 +27,13 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
+from flint import arb
 
 from ..robot_models import Dynamics
 from . import certified as C
 from . import lyapunov as ly
 from .gains import Gains
+from .intervals import lower, upper
 from .reference import Reference
 
 log = logging.getLogger(__name__)
@@ -89,12 +93,58 @@ class InitialData:
 
 
 @dataclass(frozen=True)
+class Emptiness:
+    """Whether the necessary condition of (13), (19), (25) fails for every gain set of the box.
+
+    Each condition needs margin > 0 for some initial state, so at least
+    gamma lambda_q > 3 sup||B_d|| + 2 vartheta sup||qd'|| ((19), (25) add mu >= 0 on the right).
+    ``lhs_upper`` bounds gamma lambda_q = inf_q lambda_min(Q(q)) from above over the whole gain box,
+    ``rhs_lower`` the right side from below; ``proved`` = lhs_upper <= rhs_lower.
+    """
+
+    proved: bool
+    lhs_upper: float
+    rhs_lower: float
+
+    def as_dict(self) -> dict[str, object]:
+        """Plain values for JSON."""
+        return {"proved_none_exist": self.proved, "lhs_upper": self.lhs_upper, "rhs_lower": self.rhs_lower}
+
+
+def emptiness(box: GainBox, bounds: C.CertifiedBounds, KN: np.ndarray, lambda_min_M_upper: float) -> Emptiness:
+    """The certified argument that no gains in ``box`` satisfy (13), (19) or (25) for any initial state.
+
+    gamma lambda_q = inf_q lambda_min(Q(q)) with the recomputed Q of (11)-(12),
+    Q = [[(gamma - kappa/gamma) M, -M, 0], [-M, gamma K, 0], [0, 0, kappa^2 gamma K]], K = K_N Gamma, is at
+    most any Rayleigh quotient: of (u, 0, 0) with u the eigenvector of lambda_min(M(q0)),
+    (gamma - kappa/gamma) lambda_min(M(q0)); of (0, e_j, 0), gamma K_j; of (0, 0, e_j), kappa^2 gamma K_j.
+    Over the box (gamma <= gamma_max, kappa and Gamma within their ranges) each is at most its value at
+    the box's extreme corner, so gamma lambda_q <= min of the three maxima; ``lambda_min_M_upper`` is
+    a certified upper bound of lambda_min(M(q0)) at some q0 (the inner end of its enclosure). The right
+    side is bounded below by the attained (inner) ends of the certified suprema. Ball arithmetic.
+    """
+    a = lambda x: arb(float(x))
+    k_min = a(float(np.min(np.asarray(KN, float)))) * a(box.Gamma[1])
+    g = a(box.gamma_max)
+    lhs = min(
+        (g - a(box.kappa[0]) / g) * a(lambda_min_M_upper),
+        g * k_min,
+        a(box.kappa[1]) ** 2 * g * k_min,
+        key=lambda v: upper(v),
+    )
+    rhs = 3 * a(bounds.sup_norm_B_d.lower) + 2 * a(bounds.vartheta.lower) * a(bounds.sup_norm_dqd.lower)
+    lu, rl = upper(lhs), lower(rhs)
+    return Emptiness(bool(lu <= rl), lu, rl)
+
+
+@dataclass(frozen=True)
 class DesignResult:
     """The gains found, their certificate and the search's surrogate score.
 
     ``found``: every condition's certified margin is positive (the admissible region is non-empty
     for all three); ``certificate.levels`` carry the region (V(0) below the level) and the
-    scenario's own values.
+    scenario's own values. ``empty``: the certified argument of ``emptiness`` over the gain box
+    (``empty.proved`` True only when it proves that no gains in the box work).
     """
 
     gains: Gains
@@ -103,12 +153,22 @@ class DesignResult:
     evaluations: int
     found: bool
     gain_box: GainBox
+    empty: Emptiness
+
+    @property
+    def verdict(self) -> str:
+        """ "found", "proved none exist within the gain box" or "none found by the search"."""
+        if self.found:
+            return "found"
+        return "proved none exist within the gain box" if self.empty.proved else "none found by the search"
 
     def as_dict(self) -> dict[str, object]:
         """Plain values for JSON."""
         return {
             "gains": self.gains.as_dict(),
             "found": self.found,
+            "verdict": self.verdict,
+            "emptiness": self.empty.as_dict(),
             "surrogate_score_log_level_over_V0": self.surrogate_score,
             "evaluations": self.evaluations,
             "gain_box": {
@@ -214,7 +274,8 @@ def design(
     found = all(lv.margin > 0 for lv in cert.levels) and bool(
         cert.positivity.P_definite.holds and cert.positivity.Q_definite.holds
     )
-    return DesignResult(gains, cert, float(-res.fun), evaluations, found, box)
+    empty = emptiness(box, bounds, KN, cert.positivity.M_range.lambda_min.upper)
+    return DesignResult(gains, cert, float(-res.fun), evaluations, found, box, empty)
 
 
-__all__ = ["DesignResult", "GainBox", "InitialData", "design"]
+__all__ = ["DesignResult", "Emptiness", "GainBox", "InitialData", "design", "emptiness"]

@@ -559,7 +559,8 @@ class ScalarBoxes:
     ``evaluate(lo, hi)`` returns, per box X with midpoint c and radii r, the intersection of three
     enclosures of f over X:
 
-    - the natural extension f(X);
+    - the natural extension f(X), intersected with the range of f's affine form (affine arithmetic,
+      ``AffineBatchFunction``);
     - the centred (mean-value) form f(c) + g(X) (X - c);
     - the second-order form f(c) + g(c) (x - c) + 1/2 (x - c)^T H(X) (x - c) (Taylor's theorem with
       the Lagrange remainder), bounded above by f(c) + sum_k |g_k(c)| r_k + 1/2 sum_k max(0, H_kk) r_k^2
@@ -569,10 +570,12 @@ class ScalarBoxes:
       the linear part.
 
     It also returns the enclosure of f at c (the probe) and of g over X (for monotonicity and the
-    split direction). ``second_order=False`` drops the Hessian (fewer operations per box).
+    split direction). The affine form is computed for f only unless ``affine_all`` (then also for g and
+    H); the second-order form only with ``second_order=True``. Off by default: on the two-link arm's
+    suprema the Hessian costs about as much per box as it saves in boxes (benchmarks/README.md).
     """
 
-    def __init__(self, fn: ca.Function, second_order: bool = True, affine_all: bool = False) -> None:
+    def __init__(self, fn: ca.Function, second_order: bool = False, affine_all: bool = False) -> None:
         f = _as_sx(fn)
         if f.n_in() != 1 or f.nnz_out(0) != 1:
             raise ValueError(f"ScalarBoxes needs a scalar function of one vector input, {fn.name()!r} is not")

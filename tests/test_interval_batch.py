@@ -203,3 +203,25 @@ def test_sup_norm_matches_dense_samples(two_link):
     mats = np.asarray(Bd.map(20_000)(qs, dq)).reshape(2, 2, -1, order="F")
     norms = np.linalg.norm(np.moveaxis(mats, 2, 0), 2, axis=(1, 2))
     assert norms.max() <= e.upper and norms.max() >= e.lower * (1 - 0.02)
+
+
+def _ext(lo: float, hi: float) -> bb.Extremum:
+    return bb.Extremum(
+        "sup", lo, hi, bb.relative_gap(lo, hi), 0.01, 1, True, np.zeros(1), bb.Box(np.zeros(1), np.zeros(1))
+    )
+
+
+def test_design_emptiness_proof_only_when_it_holds():
+    """The necessary condition gamma lambda_q > 3 sup||B_d|| + 2 vartheta sup||qd'|| over a gain box:
+    proved empty for a box of small gains, not for the default box; the bound against closed forms."""
+    from rled.controllers import gain_design as gd
+
+    bounds = C.CertifiedBounds(10.0, _ext(1.6, 1.7), _ext(12.4, 12.6), _ext(7.7, 7.8), _ext(14.6, 14.8), _ext(16, 16.2))
+    KN = np.array([10.0, 10.0])
+    small = gd.GainBox(kappa=(0.5, 1.0), gamma_max=3.0, Gamma=(0.01, 0.5), sigma=(1.0, 2.0))
+    e = gd.emptiness(small, bounds, KN, lambda_min_M_upper=7.02)
+    rhs = 3 * 12.4 + 2 * 7.7 * 1.6
+    lhs = min((3.0 - 0.5 / 3.0) * 7.02, 3.0 * 10 * 0.5, 1.0 * 3.0 * 10 * 0.5)
+    assert e.proved and e.rhs_lower <= rhs <= e.rhs_lower * (1 + 1e-12)
+    assert lhs <= e.lhs_upper <= lhs * (1 + 1e-12)
+    assert not gd.emptiness(gd.GainBox(), bounds, KN, 7.02).proved  # the default box is not excluded

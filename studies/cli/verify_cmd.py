@@ -161,7 +161,7 @@ def register(subparsers: argparse._SubParsersAction, handlers: dict[str, Command
         type=int,
         default=2000,
         metavar="N",
-        help="boxes per enclosure (default: %(default)s; the batched suprema along the reference get 25 times as many)",
+        help="boxes per enclosure (default: %(default)s; the batched suprema along the reference get 50 times as many)",
     )
     p.add_argument(
         "--design",
@@ -319,7 +319,14 @@ def _run_design(args: argparse.Namespace, robot: RLEDRobot, scenario: Scenario, 
             f"  ({lv.equation}) margin {_fmt(lv.margin)}, admissible V(0) < {_fmt(lv.level)}; scenario {_fmt(lv.value)}: "
             f"inside {_fmt(lv.inside)} ({'certified' if lv.certified else 'sound, gaps wider than asked'})"
         )
-    echo(f"  region non-empty for all three: {_fmt(result.found)}")
+    echo(f"  region non-empty for all three: {_fmt(result.found)} ({result.verdict})")
+    if not result.found:
+        e = result.empty
+        echo(
+            f"  necessary condition over the gain box: gamma lambda_q <= {e.lhs_upper:.6g} against "
+            f"3 sup||B_d|| + 2 vartheta sup||qd'|| >= {e.rhs_lower:.6g}: "
+            + ("no gains in the box can satisfy (13), (19), (25) (proved)" if e.proved else "does not exclude the box")
+        )
     if args.write_gains:
         echo(f"  gains written to {args.write_gains}")
     return 0

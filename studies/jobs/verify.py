@@ -243,6 +243,7 @@ def verify(
 
     step("bounds along the reference")
     reference = scenario.build_reference(n)
+    background = _BoundsInBackground(dyn, reference, scenario.horizon, gap, budget) if certify else None
     q0 = np.asarray(scenario.q0, dtype=float)
     dq0 = np.zeros(n) if scenario.dq0 is None else np.asarray(scenario.dq0, dtype=float)
     bounds = cert.trajectory_bounds(dyn, reference, scenario.horizon, samples, time_samples, seed=seed)
@@ -300,9 +301,11 @@ def verify(
             gap=gap,
             budget=budget,
             progress=box_progress,
+            bounds=background.result(box_progress) if background is not None else None,
         )
         notes = notes + (
-            "certified: enclosures by interval arithmetic (python-flint arb, outward rounding) and "
+            "certified: enclosures by interval arithmetic with outward rounding (python-flint arb for M, P, Q; "
+            "batched NumPy interval and affine arithmetic for the suprema along the reference) and "
             "branch-and-bound over the joint box and t in [0, T]; a level is a lower bound of the true "
             "admissible L_a(0)/V(0) (lower ends of lambda_p, lambda_q, upper ends of the suprema)",
         )
@@ -328,6 +331,69 @@ def verify(
         notes=notes,
         certificate=certificate,
     )
+
+
+class _BoundsInBackground:
+    """``controllers.certified.certified_bounds`` in a forked child process, on the second core, while
+    the parent samples and certifies the positivity (they do not depend on each other); computed
+    inline where ``fork`` is not available. ``result`` forwards the child's box counts to the progress
+    callback and returns its ``CertifiedBounds`` (or raises its exception)."""
+
+    def __init__(self, dynamics: Dynamics, reference: Any, horizon: float, gap: float, budget: int) -> None:
+        import multiprocessing as mp
+
+        self._args = (dynamics, reference, horizon, gap, budget)
+        self._proc: Any = None
+        if "fork" not in mp.get_all_start_methods():
+            return
+        ctx = mp.get_context("fork")
+        self._recv, send = ctx.Pipe(duplex=False)
+        args = self._args
+
+        def work() -> None:
+            pending = [0]
+
+            def progress(k: int) -> None:
+                pending[0] += k
+                if pending[0] >= 1000:
+                    send.send(("progress", pending[0]))
+                    pending[0] = 0
+
+            try:
+                bounds = certified_mod.certified_bounds(*args, progress=progress)
+                send.send(("progress", pending[0]))
+                send.send(("done", bounds))
+            except BaseException as exc:  # handed to the parent, which raises it
+                send.send(("error", exc))
+            finally:
+                send.close()
+
+        self._proc = ctx.Process(target=work, name="rled-certified-bounds", daemon=True)
+        self._proc.start()
+        send.close()
+
+    def result(self, progress: Callable[[int], None] | None) -> certified_mod.CertifiedBounds:
+        """The bounds (waiting for the child if it still runs)."""
+        if self._proc is None:
+            return certified_mod.certified_bounds(*self._args, progress=progress)
+        try:
+            while True:
+                try:
+                    kind, value = self._recv.recv()
+                except EOFError:
+                    raise RuntimeError(
+                        "certified bounds: the worker process ended without a result (killed?); rerun, "
+                        "or check the memory of the machine"
+                    ) from None
+                if kind == "progress":
+                    if progress is not None and value:
+                        progress(int(value))
+                elif kind == "done":
+                    return value  # type: ignore[no-any-return]
+                else:
+                    raise value
+        finally:
+            self._proc.join(timeout=5)
 
 
 def initial_data(dynamics: Dynamics, gains: Gains, scenario: Scenario, zeta2: float) -> gain_design.InitialData:
