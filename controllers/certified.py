@@ -68,7 +68,7 @@ from flint import arb
 
 from ..robot_models import Dynamics
 from . import branch_bound as bb
-from .intervals import IntervalFunction, lower, upper
+from .intervals import IntervalFunction, UnsupportedOperation, lower, upper
 from .reference import Reference
 
 log = logging.getLogger(__name__)
@@ -738,13 +738,6 @@ def _sup_scalar(
     )
 
 
-def _sup_spectral(
-    fn: ca.Function, lo: np.ndarray, hi: np.ndarray, gap: float, budget: int, name: str, progress: Progress | None
-) -> bb.Extremum:
-    bf = BoxFunction(fn)
-    return bb.extremum("sup", bf.norm_bound, bf.norm_point, lo, hi, gap, budget, name, progress, bf.choose)
-
-
 @dataclass(frozen=True)
 class CertifiedBounds:
     """Certified suprema of (13), (19), (25) over the joint box and t in [0, horizon] (see
@@ -893,8 +886,15 @@ def sup_norm(
     roots = _faces(lo, hi, groups)
     g_f = 0.99 * (2 * gap - gap * gap)  # 1 - sqrt(lo/hi) <= G iff 1 - lo/hi <= 2G - G^2; 1 % spare for rounding
     f_floor = float(floor) ** 2 if floor > 0 else -math.inf
+    try:
+        boxes = ScalarBoxes(fn)
+    except UnsupportedOperation as exc:  # one box at a time in arb, which has more operations
+        log.info("%s: %s; falling back to arb, one box at a time", name, exc)
+        parts = [_sup_scalar(fn, a, b, g_f, budget, name, progress) for a, b in roots]
+        e = combine_sup(parts, name)
+        return _sqrt_extremum(e, gap, name, floor)
     e = bb.batch_extremum(
-        "sup", ScalarBoxes(fn).evaluate, roots, g_f, budget * BATCHED_BUDGET_FACTOR, name, progress, floor=f_floor
+        "sup", boxes.evaluate, roots, g_f, budget * BATCHED_BUDGET_FACTOR, name, progress, floor=f_floor
     )
     return _sqrt_extremum(e, gap, name, floor)
 

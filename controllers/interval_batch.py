@@ -98,6 +98,20 @@ def _fabs(al: np.ndarray, ah: np.ndarray) -> Pair:
     return lo, np.maximum(-al, ah)
 
 
+def _sign(al: np.ndarray, ah: np.ndarray) -> Pair:
+    return np.where(al > 0, 1.0, np.where(ah < 0, -1.0, np.where(al < 0, -1.0, 0.0))), np.where(
+        ah < 0, -1.0, np.where(al > 0, 1.0, np.where(ah > 0, 1.0, 0.0))
+    )
+
+
+def _fmin(al: np.ndarray, ah: np.ndarray, bl: np.ndarray, bh: np.ndarray) -> Pair:
+    return np.minimum(al, bl), np.minimum(ah, bh)
+
+
+def _fmax(al: np.ndarray, ah: np.ndarray, bl: np.ndarray, bh: np.ndarray) -> Pair:
+    return np.maximum(al, bl), np.maximum(ah, bh)
+
+
 def _inv(al: np.ndarray, ah: np.ndarray) -> Pair:
     one = np.ones_like(al)
     return _div(one, one, al, ah)
@@ -156,7 +170,14 @@ def _pow_int(al: np.ndarray, ah: np.ndarray, k: int) -> Pair:
     return _mul(lo, hi, al, ah)
 
 
-_BINARY = {ca.OP_ADD: "ADD", ca.OP_SUB: "SUB", ca.OP_MUL: "MUL", ca.OP_DIV: "DIV"}
+_BINARY = {
+    ca.OP_ADD: "ADD",
+    ca.OP_SUB: "SUB",
+    ca.OP_MUL: "MUL",
+    ca.OP_DIV: "DIV",
+    ca.OP_FMIN: "FMIN",
+    ca.OP_FMAX: "FMAX",
+}
 _UNARY = {
     ca.OP_NEG: "NEG",
     ca.OP_TWICE: "TWICE",
@@ -170,6 +191,7 @@ _UNARY = {
     ca.OP_ATAN: "ATAN",
     ca.OP_INV: "INV",
     ca.OP_FABS: "ABS",
+    ca.OP_SIGN: "SIGN",
 }
 _NAMESPACE: dict[str, object] = {
     "ADD": _add,
@@ -188,6 +210,9 @@ _NAMESPACE: dict[str, object] = {
     "ATAN": _monotone(np.arctan),
     "INV": _inv,
     "ABS": _fabs,
+    "SIGN": _sign,
+    "FMIN": _fmin,
+    "FMAX": _fmax,
     "POWI": _pow_int,
     "np": np,
 }
@@ -452,6 +477,17 @@ def _a_via_interval(op: Callable[[np.ndarray, np.ndarray], Pair]) -> Callable[[F
     return g
 
 
+def _a_via_interval2(
+    op: Callable[[np.ndarray, np.ndarray, np.ndarray, np.ndarray], Pair],
+) -> Callable[[Form, Form], Form]:
+    def g(x: Form, y: Form) -> Form:
+        (xl, xh), (yl, yh) = _range(x), _range(y)
+        il, ih = op(xl, xh, yl, yh)
+        return _from_interval(il, ih, x[1].shape[1])
+
+    return g
+
+
 def _a_pow_int(x: Form, k: int) -> Form:
     if k == 0:
         return np.ones_like(x[0]), np.zeros_like(x[1]), np.zeros_like(x[0])
@@ -481,6 +517,9 @@ _A_NAMESPACE: dict[str, object] = {
     "ATAN": _a_via_interval(_monotone(np.arctan)),
     "INV": _a_inv,
     "ABS": _a_via_interval(_fabs),
+    "SIGN": _a_via_interval(_sign),
+    "FMIN": _a_via_interval2(_fmin),
+    "FMAX": _a_via_interval2(_fmax),
     "POWI": _a_pow_int,
     "RANGE": _range,
     "np": np,
