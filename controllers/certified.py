@@ -823,7 +823,7 @@ def _sqrt_extremum(e: bb.Extremum, gap: float, name: str, floor: float = -math.i
 
 
 def sup_norm(
-    matrix_of: Callable[[ca.SX, ca.SX, ca.SX, ca.SX], ca.SX],
+    matrix_of: Callable[..., ca.SX | ca.DM],
     dynamics: Dynamics,
     reference: Reference,
     horizon: float,

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from typing import Any
 
 import casadi as ca
 import numpy as np
@@ -265,7 +266,7 @@ class BatchFunction:
         lines.append("    return np.where(bad, -np.inf, YL), np.where(bad, np.inf, YH)")
         scope = dict(_NAMESPACE)
         exec(compile("\n".join(lines), f"<batch interval {self.name}>", "exec"), scope)
-        self._f = scope["_f"]
+        self._f: Callable[..., Any] = scope["_f"]  # type: ignore[assignment]
         self.instructions = int(f.n_instructions())
 
     @staticmethod
@@ -290,7 +291,7 @@ class BatchFunction:
                 f"batch interval {self.name}: boxes need shape (N, {self.n_in}) for lo and hi, got {lo.shape}, {hi.shape}"
             )
         with np.errstate(invalid="ignore", over="ignore"):
-            return self._f(lo, hi, lo.shape[0])  # type: ignore[no-any-return]
+            return self._f(lo, hi, lo.shape[0])
 
 
 # ---------------------------------------------------------------------------------------------
@@ -328,8 +329,8 @@ def _from_interval(lo: np.ndarray, hi: np.ndarray, k: int) -> Form:
     return c, np.zeros((lo.shape[0], k)), e
 
 
-def _err(*parts: np.ndarray) -> np.ndarray:
-    total = parts[0]
+def _err(*parts: np.ndarray | float) -> np.ndarray:
+    total = np.asarray(parts[0], dtype=float)
     for p in parts[1:]:
         total = total + p
     return _up(total * (1 + _ROUND))
@@ -578,7 +579,7 @@ class AffineBatchFunction:
         lines.append("    return np.where(bad, -np.inf, YL), np.where(bad, np.inf, YH)")
         scope = dict(_A_NAMESPACE)
         exec(compile("\n".join(lines), f"<affine batch {self.name}>", "exec"), scope)
-        self._f = scope["_f"]
+        self._f: Callable[..., Any] = scope["_f"]  # type: ignore[assignment]
 
     def __call__(self, lo: np.ndarray, hi: np.ndarray) -> Pair:
         """Lower and upper ends of the outputs over the boxes [lo[b], hi[b]] (shapes (N, n_in) -> (N, n_out))."""
@@ -589,7 +590,7 @@ class AffineBatchFunction:
                 f"affine batch {self.name}: boxes need shape (N, {self.n_in}) for lo and hi, got {lo.shape}, {hi.shape}"
             )
         with np.errstate(invalid="ignore", over="ignore"):
-            return self._f(lo, hi, lo.shape[0])  # type: ignore[no-any-return]
+            return self._f(lo, hi, lo.shape[0])
 
 
 class ScalarBoxes:

@@ -389,7 +389,7 @@ class _BoundsInBackground:
                     if progress is not None and value:
                         progress(int(value))
                 elif kind == "done":
-                    return value  # type: ignore[no-any-return]
+                    return value
                 else:
                     raise value
         finally:
