@@ -4,8 +4,9 @@
 each operation is a Python call on one ball (about a microsecond), so a branch-and-bound of ten
 thousand boxes of a few hundred operations costs seconds. Here the SX algorithm is translated once
 into straight-line NumPy code on arrays of lower and upper ends, one entry per box, so one pass
-evaluates a whole batch of boxes (the cost per box falls with the batch size; see
-benchmarks/README.md, "Certified verification").
+evaluates a whole batch of boxes. Measured (``python -m benchmarks.certify_two_link --per-box 4096``,
+benchmarks/README.md, "Certified verification"): on rho's first row, 21 us a box against 260 us for
+``arb`` one box at a time, with enclosures 3 times narrower thanks to the affine forms below.
 
 Rounding: every operation rounds its result outward by one ulp (``np.nextafter``). For +, -, *, /
 and sqrt, which IEEE 754 rounds correctly to nearest, that is rigorous. For sin, cos, exp, log,
