@@ -46,7 +46,8 @@ def measure(robot: str, gap: float, budget: int) -> dict:
         f.balls(c - 0.01, c + 0.01)
     centred_ms = (time.perf_counter() - t0) / reps * 1e3
     t0 = time.perf_counter()
-    r = C.eigen_range(mm, gap=gap, budget=budget)
+    floor = C.inertia_floor(dyn.robot.model)  # min J when every body inertia is proved PSD (D >= 0)
+    r = C.eigen_range(mm, gap=gap, budget=budget, lambda_min_floor=floor)
     seconds = time.perf_counter() - t0
     qs = np.zeros((20000, dyn.n))
     qs[:, list(mm.joints)] = rng.uniform(lo, hi, (20000, lo.size))
@@ -60,6 +61,7 @@ def measure(robot: str, gap: float, budget: int) -> dict:
         "jacobian_instructions": Jfn.n_instructions(),
         "arb_point_eval_ms": natural_ms,
         "arb_box_eval_ms_natural_and_centred": centred_ms,
+        "inertia_floor": floor,
         "lambda_min": r.lambda_min.as_dict(),
         "lambda_max": r.lambda_max.as_dict(),
         "boxes": r.lambda_min.boxes + r.lambda_max.boxes,

@@ -458,6 +458,32 @@ class MassMatrixBoxes:
         return self.function.matrix(x, x)
 
 
+def inertia_floor(model: object) -> float:
+    """A lower bound of lambda_min(M(q)) for every q: min_j J_j (the rotor inertias, ``model.armature``),
+    valid when every body's spatial inertia is positive semidefinite, because then
+    D(q) = sum_i J_i(q)^T I_i J_i(q) >= 0 (the composite-rigid-body form of the mass matrix) and
+    M = D + diag(J). Each body is checked in ball arithmetic: a body of mass 0 by the Cholesky test of
+    its rotational inertia (or none), any other by that of its 6 x 6 spatial inertia. -inf when a body
+    cannot be proved (e.g. a point mass, whose 6 x 6 inertia is singular) - then no floor is used.
+    Likewise lambda_min(K^-1/2 M K^-1/2) >= min_j J_j / K_j."""
+    import pinocchio as pin
+
+    assert isinstance(model, pin.Model)
+    for k in range(1, model.njoints):
+        inertia = model.inertias[k]
+        if inertia.mass == 0:
+            block = np.asarray(inertia.inertia, float)
+            if not np.any(block):
+                continue
+        else:
+            block = np.asarray(inertia.matrix(), float)
+        if not cholesky_positive([[_a(v) for v in row] for row in block]):
+            log.info("inertia floor: body %d's inertia is not proved positive definite; no floor", k)
+            return -math.inf
+    J = np.asarray(model.armature, float)
+    return float(np.min(J)) if J.size and np.all(J >= 0) else -math.inf
+
+
 def generalised(M: ArbMatrix, K: np.ndarray) -> ArbMatrix:
     """S = K^-1/2 M K^-1/2 for diagonal K > 0 (its eigenvalues: those of the pencil (M, K))."""
     n = len(M)
@@ -545,15 +571,18 @@ def eigen_range(
     budget: int = bb.DEFAULT_BUDGET,
     progress: Progress | None = None,
     tag: object = None,
+    lambda_min_floor: float = -math.inf,
 ) -> EigenRange:
     """inf_q lambda_min and sup_q lambda_max of ``transform(M(q))`` over the joint box (``tag`` names
-    the transform in the box caches; it must change whenever the transform does)."""
+    the transform in the box caches; it must change whenever the transform does). ``lambda_min_floor``:
+    a certified lower bound of lambda_min valid on the whole box (e.g. ``inertia_floor``), used as the
+    bound of every box where it is better."""
     dom = mm.domain
     tag = name if tag is None else tag
     bf = mm.function
     lmin = bb.extremum(
         "inf",
-        lambda a, b: bf.eig_bounds(a, b, transform, tag)[0],
+        lambda a, b: max(bf.eig_bounds(a, b, transform, tag)[0], lambda_min_floor),
         lambda x: bf.eig_point(x, transform, tag)[0],
         dom.lo,
         dom.hi,
@@ -643,9 +672,14 @@ def certified_positivity(
     mm = mass or MassMatrixBoxes.build(dynamics)
     K = np.asarray(KN, float) * np.asarray(Gamma, float)
     dom = mm.domain
-    M_range = eigen_range(mm, name="M", gap=gap, budget=budget, progress=progress)
+    floor = inertia_floor(dynamics.robot.model)
+    M_range = eigen_range(mm, name="M", gap=gap, budget=budget, progress=progress, lambda_min_floor=floor)
     S_tag = ("S", K.tobytes())
-    S_range = eigen_range(mm, lambda A: generalised(A, K), "K^-1/2 M K^-1/2", gap, budget, progress, S_tag)
+    J = np.asarray(dynamics.robot.model.armature, float)
+    S_floor = lower(min((_a(j) / _a(k) for j, k in zip(J, K)), key=lower)) if math.isfinite(floor) else -math.inf
+    S_range = eigen_range(
+        mm, lambda A: generalised(A, K), "K^-1/2 M K^-1/2", gap, budget, progress, S_tag, lambda_min_floor=S_floor
+    )
     g, k = _a(gamma), _a(kappa)
     thr_P = g**4 / (g * g + k)
     thr_Q = g * g - k
@@ -1205,6 +1239,7 @@ __all__ = [
     "eigen_range",
     "gamma_thresholds",
     "generalised",
+    "inertia_floor",
     "joint_box",
     "spectral_norm_family",
     "symmetric_centre",
