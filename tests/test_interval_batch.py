@@ -48,9 +48,10 @@ def _check_sound(fn: ca.Function, rng, boxes):
     lo_all = np.array([b[0] for b in boxes])
     hi_all = np.array([b[1] for b in boxes])
     encs = [IB.BatchFunction(f)(lo_all, hi_all), IB.AffineBatchFunction(f)(lo_all, hi_all)]
-    if f.nnz_out(0) == 1:
-        (fl, fh), _, _ = IB.ScalarBoxes(f).evaluate(lo_all, hi_all)
-        encs.append((fl[:, None], fh[:, None]))
+    if f.nnz_out(0) == 1:  # the default forms, and the second-order form with affine g and H
+        for sb in (IB.ScalarBoxes(f), IB.ScalarBoxes(f, second_order=True, affine_all=True)):
+            (fl, fh), _, _ = sb.evaluate(lo_all, hi_all)
+            encs.append((fl[:, None], fh[:, None]))
     mapped = f.map(POINTS)
     for b, (lo, hi) in enumerate(boxes):
         X = lo[:, None] + (hi - lo)[:, None] * rng.uniform(0, 1, (lo.size, POINTS))
