@@ -1,7 +1,7 @@
 """What a robot is: kinematic tree, link inertias, DC motors, and its symbolic dynamics."""
 
 from .actuators import ACTUATOR_FIELDS, Actuators
-from .catalogue import default_arm_actuators, from_urdf, list_robots, load_robot
+from .catalogue import LoadDefinition, default_arm_actuators, from_urdf, list_robots, load_robot, robot_load
 from .consistency import InconsistentRobotError, check_model, check_robot
 from .dynamics import Dynamics, derive
 from .properties import SkewSymmetryReport, check_skew_symmetry, skew_symmetry_exact
@@ -14,6 +14,7 @@ __all__ = [
     "Actuators",
     "Dynamics",
     "InconsistentRobotError",
+    "LoadDefinition",
     "ParameterDefinition",
     "RLEDRobot",
     "Regressor",
@@ -31,5 +32,6 @@ __all__ = [
     "from_urdf",
     "list_robots",
     "load_robot",
+    "robot_load",
     "with_motors",
 ]

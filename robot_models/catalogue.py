@@ -5,7 +5,9 @@ from __future__ import annotations
 import inspect
 import logging
 from collections.abc import Callable, Mapping
+from dataclasses import dataclass
 from pathlib import Path
+from typing import TypeAlias
 
 import casadi as ca
 import numpy as np
@@ -17,6 +19,9 @@ from .robot import ParameterDefinition, RLEDRobot, with_motors
 from .spatial import joint_infos
 
 log = logging.getLogger(__name__)
+
+Scalar: TypeAlias = "float | ca.SX"
+"""A number or a CasADi symbol."""
 
 GRAVITY = 9.81
 
@@ -39,13 +44,68 @@ BENCHMARK_ACTUATORS = dict(L=[8e-5, 8e-5], R=[1.5, 1.5], Ke=[25.05, 21.07], KN=[
 BENCHMARK_NOMINAL_ACTUATORS = dict(L=[5e-5, 5e-5], R=[1.0, 1.0], Ke=[16.53, 14.54], KN=[16.53, 14.54], J=[4.77, 3.58])
 
 
-def _planar_body(mass: float, com: float, inertia_about_joint: float) -> pin.Inertia:
-    """A slender body along its x axis: the given inertia about the joint's z axis."""
+def planar_body_parameters(mass: Scalar, com: float, inertia_about_joint: float) -> list[Scalar]:
+    """The 10 standard parameters (``STANDARD_PARAMETERS`` order, about the joint frame) of a slender
+    body along its joint frame's x axis: centre of mass at ``com``, rotational inertia about the
+    centre of mass diag(1e-3, 1, 1) * (``inertia_about_joint`` - mass*com^2), so that its inertia
+    about the joint's z axis is ``inertia_about_joint``. ``mass`` is a float or a CasADi symbol
+    (the closed-loop FMU's load, :data:`LOADS`); nothing is checked here (:func:`_planar_body` is)."""
     izz_com = inertia_about_joint - mass * com**2
-    if izz_com <= 0:
+    about_joint = izz_com + mass * com**2  # the parallel-axis theorem, in Pinocchio's operation order
+    return [mass, mass * com, 0.0, 0.0, 1e-3 * izz_com, 0.0, about_joint, 0.0, 0.0, about_joint]
+
+
+def _planar_body(mass: float, com: float, inertia_about_joint: float) -> pin.Inertia:
+    """The body of :func:`planar_body_parameters` as a Pinocchio inertia (ValueError unless it is one)."""
+    if inertia_about_joint - mass * com**2 <= 0:
         raise ValueError(f"inertia {inertia_about_joint} about the joint is below m*c^2 = {mass * com**2}")
-    rotational = np.diag([1e-3 * izz_com, izz_com, izz_com])  # about the centre of mass
-    return pin.Inertia(mass, np.array([com, 0.0, 0.0]), rotational)
+    return pin.Inertia.FromDynamicParameters(
+        np.array(planar_body_parameters(mass, com, inertia_about_joint), dtype=float)
+    )
+
+
+@dataclass(frozen=True)
+class LoadDefinition:
+    """A catalogue robot's payload, set by its override ``override`` (a mass in kg): a body rigidly
+    fixed to the body of ``joint`` whose standard parameters are ``parameters(mass)`` (a float or a
+    CasADi symbol), present when the mass is > 0; masses at or above ``limit`` are refused;
+    ``default`` is the catalogue entry's own mass.
+
+    The catalogue builds its Pinocchio model from it (``rled simulate --load-mass``) and the
+    closed-loop FMU evaluates it in C for its ``load_mass`` parameter: one definition of the load."""
+
+    override: str
+    joint: str
+    limit: float
+    default: float
+    parameters: Callable[[Scalar], list[Scalar]]
+
+    def check(self, mass: float) -> None:
+        """ValueError naming the mass and the fix unless it is a finite mass in [0, limit)."""
+        if not (np.isfinite(mass) and 0 <= mass < self.limit):
+            raise ValueError(f"{self.override}={mass!r} kg: give a finite load mass >= 0 and < {self.limit:.6g} kg")
+
+    def standard(self, mass: Scalar) -> list[Scalar]:
+        """The load's 10 standard parameters at ``mass``: ``parameters(mass)``, zeros without a load
+        (mass 0, where the catalogue adds no body); a CasADi ``mass`` gives the switch symbolically."""
+        body = self.parameters(mass)
+        if isinstance(mass, (ca.SX, ca.MX)):
+            return [ca.if_else(mass > 0, b, 0.0) for b in body]
+        return body if mass > 0 else [0.0] * len(body)
+
+
+def _benchmark_load(mass: Scalar) -> list[Scalar]:
+    return planar_body_parameters(mass, BENCHMARK["lcl"], BENCHMARK["Il"])
+
+
+BENCHMARK_LOAD = LoadDefinition(
+    override="load_mass",
+    joint="joint2",
+    limit=BENCHMARK["Il"] / BENCHMARK["lcl"] ** 2,
+    default=BENCHMARK_LOAD_MASS,
+    parameters=_benchmark_load,
+)
+"""The two-link arm's load on link 2: l_cl = 0.20 m, I_l = 7.68 kg m^2 about joint 2 (Section IV)."""
 
 
 def _benchmark_model(load_mass: float) -> pin.Model:
@@ -58,14 +118,10 @@ def _benchmark_model(load_mass: float) -> pin.Model:
     model.appendBodyToJoint(j1, _planar_body(p["m1"], p["lc1"], p["I1"]), pin.SE3.Identity())
     j2 = model.addJoint(j1, pin.JointModelRZ(), pin.SE3(np.eye(3), np.array([p["l1"], 0.0, 0.0])), "joint2")
     model.appendBodyToJoint(j2, _planar_body(p["m2"], p["lc2"], p["I2"]), pin.SE3.Identity())
+    BENCHMARK_LOAD.check(load_mass)
     if load_mass > 0:
-        load_inertia = p["Il"] - load_mass * p["lcl"] ** 2
-        if load_inertia <= 0:
-            raise ValueError(
-                f"load_mass={load_mass} kg puts I_l={p['Il']} kg m^2 below m_l*l_cl^2; use load_mass < "
-                f"{p['Il'] / p['lcl'] ** 2:.1f}"
-            )
-        model.appendBodyToJoint(j2, _planar_body(load_mass, p["lcl"], p["Il"]), pin.SE3.Identity())
+        load = np.array(BENCHMARK_LOAD.standard(load_mass), dtype=float)
+        model.appendBodyToJoint(j2, pin.Inertia.FromDynamicParameters(load), pin.SE3.Identity())
     for joint in (j1, j2):
         model.lowerPositionLimit[joint - 1] = -np.pi
         model.upperPositionLimit[joint - 1] = np.pi
@@ -228,6 +284,15 @@ _CATALOGUE: dict[str, Callable[..., RLEDRobot]] = {
     "ur5": ur5,
     "panda": panda,
 }
+
+
+LOADS: dict[str, LoadDefinition] = {"two_link_benchmark": BENCHMARK_LOAD}
+"""The catalogue robots with a payload override, by name."""
+
+
+def robot_load(name: str | Path) -> LoadDefinition | None:
+    """The payload of catalogue robot ``name`` (:class:`LoadDefinition`), None for a robot without one."""
+    return LOADS.get(str(name))
 
 
 def list_robots() -> list[str]:

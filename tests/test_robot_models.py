@@ -19,6 +19,7 @@ import pytest
 from conftest import CATALOGUE_ROBOTS
 from scipy.linalg import block_diag
 
+from rled import robot_models
 from rled.robot_models import (
     Actuators,
     UnsupportedJointError,
@@ -30,6 +31,7 @@ from rled.robot_models import (
     spatial,
 )
 from rled.robot_models.dynamics import coriolis_from_velocity_product
+from rled.robot_models.spatial import model_standard_parameters
 
 TOL = 1e-9
 G0 = 9.81
@@ -696,3 +698,32 @@ def test_parameter_definition_must_determine_the_dynamics(derived_robot):
     no_zeros = dataclasses.replace(base, assumed_zero=())  # joint*.my enter gravity: must be declared zero
     with pytest.raises(ValueError, match="do not determine the dynamics"):
         derive(dataclasses.replace(robot, parameter_definition=no_zeros))
+
+
+@pytest.mark.parametrize("mass", [0.0, 0.5, 30.0, 40.0, 191.0])
+def test_benchmark_load_is_the_body_pinocchio_adds_to_link_2(mass):
+    """LoadDefinition.standard (float and CasADi) against the load built directly as a Pinocchio
+    inertia (mass at l_cl on the link's x axis, inertia I_l about the joint) and against the
+    model's body 2 with and without the load."""
+    from rled.robot_models.catalogue import BENCHMARK
+
+    load = robot_models.robot_load("two_link_benchmark")
+    assert load is not None and robot_models.robot_load("ur5") is None
+    lcl, il = BENCHMARK["lcl"], BENCHMARK["Il"]
+    izz = il - mass * lcl**2
+    direct = pin.Inertia(mass, np.array([lcl, 0.0, 0.0]), np.diag([1e-3 * izz, izz, izz])).toDynamicParameters()
+    expected = direct if mass > 0 else np.zeros(10)
+    np.testing.assert_allclose(load.standard(mass), expected, rtol=1e-15, atol=1e-15)
+    m = ca.SX.sym("m")
+    symbolic = ca.Function("load", [m], [ca.vertcat(*load.standard(m))])
+    np.testing.assert_allclose(np.array(symbolic(mass)).ravel(), expected, rtol=1e-15, atol=1e-15)
+    with_load = model_standard_parameters(robot_models.load_robot("two_link_benchmark", load_mass=mass).model)
+    without = model_standard_parameters(robot_models.load_robot("two_link_benchmark", load_mass=0.0).model)
+    np.testing.assert_allclose(with_load[10:] - without[10:], expected, rtol=1e-12, atol=1e-12)
+    np.testing.assert_array_equal(with_load[:10], without[:10])
+
+
+@pytest.mark.parametrize("mass", [192.0, 500.0, float("nan")])
+def test_benchmark_load_mass_out_of_range_is_refused(mass):
+    with pytest.raises(ValueError, match="load mass >= 0 and < 192|finite non-negative"):
+        robot_models.load_robot("two_link_benchmark", load_mass=mass)
