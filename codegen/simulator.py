@@ -118,6 +118,9 @@ from .schemes import check_decay, coefficients, rosenbrock_c_table
 from .sim_problem import MODES, ClosedLoopProblem, Mode, reference_step
 
 __all__ = [
+    "ADAPT_LEN",
+    "ADAPT_START",
+    "TOL_LEN",
     "ClosedLoopProblem",
     "CompiledSimulator",
     "SimulationCancelled",
@@ -125,7 +128,9 @@ __all__ = [
     "SimulationError",
     "SimulationResult",
     "compile_simulator",
+    "driver_define",
     "reference_step",
+    "run_options",
     "simulator_sources",
 ]
 
@@ -134,8 +139,28 @@ log = logging.getLogger(__name__)
 TEMPLATE = Path(__file__).with_name("templates") / "sim_driver.c"
 """The hand-written C driver."""
 
-ABI_VERSION = 4
-"""Must match RLED_SIM_ABI_VERSION in the driver."""
+
+def driver_define(name: str) -> int:
+    """The integer ``#define RLED_SIM_<name>`` of the driver (``templates/sim_driver.c``)."""
+    found = re.search(rf"^#define RLED_SIM_{name} (\d+)$", TEMPLATE.read_text(), re.MULTILINE)
+    if found is None:
+        raise LookupError(f"the driver {TEMPLATE} defines no integer RLED_SIM_{name}")
+    return int(found.group(1))
+
+
+ABI_VERSION = driver_define("ABI_VERSION")
+"""The driver's RLED_SIM_ABI_VERSION, which a loaded library must report."""
+
+
+TOL_LEN = driver_define("TOL_LEN")
+"""Length of the driver's run options ``tol`` (RLED_SIM_TOL_LEN): [rtol, atol, largest substep,
+first substep, norm, controller, dense output, 0]."""
+
+ADAPT_LEN = driver_define("ADAPT_LEN")
+"""Length of the adaptive scheme's state ``adapt`` carried across calls (RLED_SIM_ADAPT_LEN)."""
+
+ADAPT_START: tuple[float, ...] = (0.0, 0.0, 0.0, -1.0) + (0.0,) * (ADAPT_LEN - 4)
+"""``adapt`` at a run's start: all zero but its slot 3 (substeps since W was evaluated: -1, never)."""
 
 MAX_LOG_BYTES = 2 * 1024**3
 """Largest log a run may preallocate; beyond it, a larger log_dt is requested."""
@@ -584,7 +609,7 @@ def _plan(
             f"({log_bytes / 1024**3:.3g} GiB); use log_dt >= {suggestion:.6g} (rled: --log-dt) or a shorter horizon"
         )
     decay = np.ascontiguousarray(p.decay if decay is None else check_decay(decay, nx), dtype=float)
-    tol = _tolerances(p, mode, rtol, atol, substeps)
+    tol = run_options(p, mode, rtol, atol, substeps)
     return _RunPlan(
         mode=mode,
         dt=dt,
@@ -603,11 +628,13 @@ def _plan(
     )
 
 
-def _tolerances(
+def run_options(
     p: ClosedLoopProblem, mode: str, rtol: float | None, atol: float | None, substeps: tuple[float | None, float | None]
 ) -> np.ndarray:
-    """[rtol, atol, max substep, first substep] of the adaptive scheme (zeros: the fixed step; 0 for a
-    substep: none, chosen by the driver), or ValueError with the fix."""
+    """The driver's run options ``tol`` (:data:`TOL_LEN` values) of a run of ``p`` in ``mode``:
+    [rtol, atol, max substep, first substep] of the adaptive scheme (0 for a substep: none, chosen
+    by the driver) and its :data:`ADAPTIVE_OPTIONS`; zeros for the fixed step (``rtol`` None).
+    ValueError with the fix when the options do not fit the problem."""
     if rtol is None:
         given = {
             k: v
@@ -619,7 +646,7 @@ def _tolerances(
                 f"{given} given without rtol; the fixed-step scheme has no tolerance or substep: "
                 "give rtol as well (the adaptive scheme) or drop them"
             )
-        return np.zeros(8)
+        return np.zeros(TOL_LEN)
     atol = rtol if atol is None else atol
     for name, value in (("rtol", rtol), ("atol", atol)):
         if not (_is_real(value) and 0 < value < 1):
@@ -639,17 +666,16 @@ def _tolerances(
         if substep is not None and not (_is_real(substep) and substep > 0):
             raise ValueError(f"{name}={substep!r} must be a positive finite number of seconds (or None)")
     options = ADAPTIVE_OPTIONS
-    return np.array(
-        [
-            float(rtol),
-            float(atol),
-            *(0.0 if v is None else float(v) for v in substeps),
-            float(options["norm"] == "rms"),
-            float(options["controller"] == "pi"),
-            float(bool(options["dense"])),
-            0.0,
-        ]
-    )
+    tol = np.zeros(TOL_LEN)
+    tol[:7] = [
+        float(rtol),
+        float(atol),
+        *(0.0 if v is None else float(v) for v in substeps),
+        float(options["norm"] == "rms"),
+        float(options["controller"] == "pi"),
+        float(bool(options["dense"])),
+    ]
+    return tol
 
 
 @dataclass(frozen=True, eq=False)
@@ -681,7 +707,7 @@ class _Buffers:
             n_logged=np.zeros(1, dtype=np.int64),
             w=np.zeros(max(info["sz_w"], 1)),
             iw=np.zeros(max(info["sz_iw"], 1), dtype=np.int64),
-            adapt=np.array([0.0, 0.0, 0.0, -1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]),
+            adapt=np.array(ADAPT_START),
         )
 
 

@@ -152,22 +152,41 @@ def test_closed_loop_unit_equals_rled_simulate_sampled(units, simulated, fmi):
 
 
 def test_closed_loop_parameters_act_as_load_mass_and_set(units, simulated):
+    """plant.load_mass set through FMPy is ``--load-mass``; the body parameters (those of the bodies
+    without the load, Pinocchio's at load_mass=0 by default) act as the true pi; --set R as plant.R."""
     path = str(units["closed-loop", "3"])
     from rled.controllers import Gains
     from rled.controllers.parametric import ParameterSet
     from rled.studies.jobs.fmu import parameter_values
 
+    md = read_model_description(path)
+    start = {v.name: float(v.start) for v in md.modelVariables if v.causality == "parameter"}
+    bare = model_standard_parameters(robot_models.load_robot(ROBOT, load_mass=0.0).model)
+    assert [start[describe_parameter("pi", k + 1)[0]] for k in range(bare.size)] == bare.tolist()
+    assert start["plant.load_mass"] == 40.0  # the catalogue's load
+    loaded = fmpy.simulate_fmu(path, stop_time=1.0, output_interval=TS, start_values={"plant.load_mass": 30.0})
+    _compare_closed_loop(loaded, simulated["load"])
+    assert _worst(_columns(loaded, "q"), simulated["default"]["x"][:, :2]) > 1e-3  # the load changes the run
     robot = robot_models.load_robot(ROBOT, load_mass=30.0)
     pi = model_standard_parameters(robot.model)
-    load = {describe_parameter("pi", k + 1)[0]: float(v) for k, v in enumerate(pi)}
-    assert parameter_values(ParameterSet.of(robot_models.derive(robot), Gains.paper()), (("pi", pi.size),)) == load
+    bodies = {describe_parameter("pi", k + 1)[0]: float(v) for k, v in enumerate(pi)}
+    assert parameter_values(ParameterSet.of(robot_models.derive(robot), Gains.paper()), (("pi", pi.size),)) == bodies
     _compare_closed_loop(
-        fmpy.simulate_fmu(path, stop_time=1.0, output_interval=TS, start_values=load), simulated["load"]
+        fmpy.simulate_fmu(path, stop_time=1.0, output_interval=TS, start_values={**bodies, "plant.load_mass": 0.0}),
+        simulated["load"],
     )
     resistance = {"plant.R[1]": 2.0, "plant.R[2]": 1.8}
     _compare_closed_loop(
         fmpy.simulate_fmu(path, stop_time=1.0, output_interval=TS, start_values=resistance), simulated["R"]
     )
+
+
+@pytest.mark.parametrize("mass", [-1.0, 200.0])
+def test_closed_loop_refuses_a_load_mass_out_of_range(units, mass):
+    with pytest.raises(FMICallException):
+        fmpy.simulate_fmu(
+            str(units["closed-loop", "2"]), stop_time=0.01, output_interval=TS, start_values={"plant.load_mass": mass}
+        )
 
 
 class _Slave:
@@ -470,3 +489,41 @@ def test_units_build_from_their_sources(units, tmp_path, unit, fmi):
     ours = fmpy.simulate_fmu(str(units[unit, fmi]), stop_time=0.05, output_interval=TS)
     theirs = fmpy.simulate_fmu(str(folder), stop_time=0.05, output_interval=TS)
     np.testing.assert_allclose(theirs[name], ours[name], rtol=1e-9, atol=1e-12)
+
+
+def test_closed_loop_core_sizes_the_driver_arrays_from_the_driver():
+    """The driver's tol and adapt lengths are defined once, in the driver (RLED_SIM_TOL_LEN,
+    RLED_SIM_ADAPT_LEN): the driver indexes neither beyond them (its pointer arguments into adapt
+    included), and the closed-loop unit's core takes its sizes and start values from them."""
+    import re
+
+    from rled.codegen import simulator
+
+    driver = simulator.TEMPLATE.read_text()
+    assert f"#define RLED_SIM_TOL_LEN {simulator.TOL_LEN}\n" in driver
+    assert f"#define RLED_SIM_ADAPT_LEN {simulator.ADAPT_LEN}\n" in driver
+
+    def highest(name: str) -> int:
+        return max(int(k) for k in re.findall(rf"\b{name}\[(\d+)\]", driver))
+
+    # rled_sim_ros_attempt(..., &adapt[6], &adapt[8]) reads fx_valid[0] and h_lu[0..1]
+    assert "&adapt[6], &adapt[8]" in driver and "h_lu + 1" in driver and "h_lu + 2" not in driver
+    assert highest("tol") < simulator.TOL_LEN
+    assert max(highest("adapt"), 8 + 1) < simulator.ADAPT_LEN
+    assert len(simulator.ADAPT_START) == simulator.ADAPT_LEN
+    core = (Path(simulator.__file__).parent / "templates" / "fmu_closed_loop_core.c.in").read_text()
+    assert re.findall(r"\b(?:tol|adapt)\[\d+\]", core) == []  # no hand-written size or slot
+    assert "double tol[RLED_FMU_TOL_LEN];" in core and "double adapt[RLED_FMU_ADAPT_LEN];" in core
+
+
+def test_closed_loop_unit_carries_the_driver_sizes(units):
+    from rled.codegen import simulator
+
+    with zipfile.ZipFile(units["closed-loop", "3"]) as z:
+        (name,) = [m for m in z.namelist() if m.endswith("rled_fmu_core.c")]
+        core = z.read(name).decode()
+    assert f"#define RLED_FMU_TOL_LEN {simulator.TOL_LEN} " in core
+    assert f"#define RLED_FMU_ADAPT_LEN {simulator.ADAPT_LEN} " in core
+    assert f"#define RLED_FMU_ABI {simulator.ABI_VERSION} " in core
+    start = ", ".join(repr(v) for v in simulator.ADAPT_START)
+    assert f"rled_fmu_adapt_start[RLED_FMU_ADAPT_LEN] = {{{start}}};" in core

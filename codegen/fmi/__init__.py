@@ -7,7 +7,7 @@
 
 from .description import FMI_VERSIONS, UNITS, UnitInfo, Variable, build_description, model_description
 from .package import FmuFile, FmuSources, fmi_headers, platform_folder, write_fmu
-from .units import ClosedLoopSpec, UnitNames, closed_loop_sources, controller_sources
+from .units import ClosedLoopSpec, LoadParameter, UnitNames, closed_loop_sources, controller_sources
 
 __all__ = [
     "FMI_VERSIONS",
@@ -15,6 +15,7 @@ __all__ = [
     "ClosedLoopSpec",
     "FmuFile",
     "FmuSources",
+    "LoadParameter",
     "UnitInfo",
     "UnitNames",
     "Variable",

@@ -8,8 +8,9 @@
 * :func:`closed_loop_sources`: a :class:`codegen.sim_problem.ClosedLoopProblem` whose run-time
   parameters sit in its state (x = [q, dq, I, p, xc]), integrated inside every step by the
   compiled simulator's own driver (:mod:`codegen.simulator`), so a unit's run is the
-  simulator's run. Parameters: p, p0 and the initial plant state; outputs q, dq, I, u, the
-  tracking error e = q - qd, Id and Itilde.
+  simulator's run. Parameters: p, p0, the initial plant state and, for a robot with a payload,
+  its mass (:class:`LoadParameter`: the initial-state function turns it into the true inertial
+  parameters); outputs q, dq, I, u, the tracking error e = q - qd, Id and Itilde.
 
 Which numbers a parameter name stands for (its description and unit) is the caller's: a
 ``describe(name, index)`` gives (variable name, description, unit) for entry ``index`` (1-based,
@@ -30,6 +31,7 @@ import casadi as ca
 from ...controllers.modes import Mode
 from ..capi import RuntimeParameters, emit_capi, render
 from ..emitter import emit, postprocess
+from ..simulator import ABI_VERSION, ADAPT_LEN, ADAPT_START, TOL_LEN
 from .description import UnitInfo, Variable
 from .package import FmuSources, c_table, content_token, kind_table, start_table
 
@@ -262,10 +264,24 @@ def _reference_code(prefix: str, variables: list[Variable], ref: Any) -> dict[st
 
 
 @dataclass(frozen=True)
+class LoadParameter:
+    """The closed-loop unit's payload mass: a fixed parameter ``name`` [kg] with ``description``,
+    starting at ``default``, refused at initialisation outside [0, ``limit``). The unit passes it to
+    the initial-state function as its last argument (which adds the payload to the body parameters)."""
+
+    name: str
+    description: str
+    default: float
+    limit: float
+
+
+@dataclass(frozen=True)
 class ClosedLoopSpec:
     """What the closed-loop unit needs besides the problem: the layouts and defaults of p and p0,
-    the initial-state function x0(q0, dq0, I0, p, p0), the simulator's C sources and work sizes,
-    and the run's fixed numbers (step, mode, sample period in steps, scheme)."""
+    the initial-state function x0(q0, dq0, I0, p, p0[, load mass]), the simulator's C sources and
+    work sizes, the run's fixed numbers (step, mode, sample period in steps, scheme, the driver's run
+    options ``tol`` as :func:`codegen.simulator.run_options` gives them) and the payload mass
+    parameter (``load``, None for a robot without one)."""
 
     n: int
     layout: tuple[tuple[str, int], ...]
@@ -284,19 +300,32 @@ class ClosedLoopSpec:
     mode: str
     sample_every: int
     exponential: bool
-    rtol: float | None
+    tol: tuple[float, ...]
     bound: float
     step_size: float
     positive: tuple[str, ...] = ("L", "R", "Ke", "KN", "J", "L0", "R0", "Ke0")
+    load: LoadParameter | None = None
 
 
 def closed_loop_sources(spec: ClosedLoopSpec, names: UnitNames, *, describe: Describe) -> FmuSources:
     """The closed-loop unit: the simulator's sources, the initial state and the core."""
     n = spec.n
+    if len(spec.tol) != TOL_LEN:
+        raise ValueError(f"the run options tol have {len(spec.tol)} values; the driver takes {TOL_LEN} (run_options)")
     variables = [_time()]
     variables += _parameters(spec.layout, spec.defaults, "fixed", describe)
     variables += _parameters(spec.initial, spec.defaults, "fixed", describe)
     variables += _vectors(INITIAL_STATE, n, "parameter", "fixed", spec.initial_state)
+    vr_load = len(variables)
+    load = spec.load
+    if load is not None:
+        variables.append(Variable(load.name, "parameter", "fixed", load.description, "kg", float(load.default)))
+    expected = 6 if load is not None else 5
+    if spec.x0.n_in() != expected:
+        raise ValueError(
+            f"the initial-state function {spec.x0.name()} takes {spec.x0.n_in()} inputs; the unit passes {expected} "
+            "(q0, dq0, I0, p, p0 and the load mass when the spec has a load)"
+        )
     vr_out = len(variables)
     variables += _vectors(CLOSED_LOOP_OUTPUTS, n, "output", "continuous")
     sizes = dict(spec.layout)
@@ -338,7 +367,11 @@ def closed_loop_sources(spec: ClosedLoopSpec, names: UnitNames, *, describe: Des
         "MODE": "1" if spec.mode == Mode.SAMPLED else "0",
         "SAMPLE_EVERY": str(spec.sample_every),
         "DECAY": "1" if spec.exponential else "0",
-        "RTOL": repr(float(spec.rtol or 0.0)),
+        "ABI": str(ABI_VERSION),
+        "TOL_LEN": str(TOL_LEN),
+        "ADAPT_LEN": str(ADAPT_LEN),
+        "TOL": ", ".join(repr(float(v)) for v in spec.tol),
+        "ADAPT_START": ", ".join(repr(float(v)) for v in ADAPT_START),
         "BOUND": repr(float(spec.bound)),
         "VR_P": "1",
         "VR_OUT": str(vr_out),
@@ -350,7 +383,10 @@ def closed_loop_sources(spec: ClosedLoopSpec, names: UnitNames, *, describe: Des
         "Y_QD": str(spec.output_offsets["qd"]),
         "X0_W": str(max(1, x0.sz_w())),
         "X0_IW": str(max(1, x0.sz_iw())),
-        "X0_ARG": str(max(5, x0.sz_arg())),
+        "X0_ARG": str(max(expected, x0.sz_arg())),
+        "LOAD": "1" if load is not None else "0",
+        "VR_LOAD": str(vr_load),
+        "LOAD_LIMIT": repr(float(load.limit)) if load is not None else "0.0",
         "X0_RES": str(max(1, x0.sz_res())),
         "START": start_table(tuple(variables)),
         "KIND": kind_table(tuple(variables)),
@@ -374,4 +410,4 @@ def closed_loop_sources(spec: ClosedLoopSpec, names: UnitNames, *, describe: Des
     return FmuSources(info=info, variables=tuple(variables), core=core, extra=extra, real="double")
 
 
-__all__ = ["ClosedLoopSpec", "Describe", "UnitNames", "closed_loop_sources", "controller_sources"]
+__all__ = ["ClosedLoopSpec", "Describe", "LoadParameter", "UnitNames", "closed_loop_sources", "controller_sources"]

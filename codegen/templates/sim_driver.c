@@ -41,6 +41,15 @@
 
 #define RLED_SIM_ABI_VERSION 4
 
+/* Lengths of rled_sim_run's run options tol (rtol, atol, largest and first substep, norm,
+ * controller, dense output, a spare zero) and of the adaptive scheme's state adapt carried across
+ * calls (its slots: see rled_sim_advance; all zero at a run's start but [3] = -1). Callers size
+ * their arrays from these two lines: codegen.simulator reads them from this file and writes them
+ * into every unit that calls the driver (codegen.fmi); tests/test_schemes.py checks that the
+ * driver indexes neither array beyond them. */
+#define RLED_SIM_TOL_LEN 8
+#define RLED_SIM_ADAPT_LEN 10
+
 /* Status codes returned by rled_sim_run. */
 #define RLED_SIM_OK 0
 #define RLED_SIM_DIVERGED 1
@@ -995,11 +1004,11 @@ static int rled_sim_loop(rled_sim_work *ws, int mode, casadi_int k0, casadi_int 
  *   log_*        log arrays with log_capacity rows; rows are written at index *n_logged
  *                onwards, after every step k+1 with (k+1) % log_every == 0, plus the state
  *                at k0 first if log_initial
- *   tol[8]       rtol, atol, largest and first substep (<= 0: none, chosen) of the adaptive scheme
+ *   tol[TOL_LEN] rtol, atol, largest and first substep (<= 0: none, chosen) of the adaptive scheme
  *                (continuous mode; rtol <= 0: the fixed step), then its options: the error norm
  *                (0 max, 1 RMS), the step controller (0 elementary, 1 PI), the substeps (0 land on
  *                every grid point, 1 cross it, the grid by dense output), one spare
- *   adapt[10]    in/out: the adaptive scheme's next substep (0 at a run's start), accepted and
+ *   adapt[ADAPT_LEN] in/out: the adaptive scheme's next substep (0 at a run's start), accepted and
  *                rejected substeps, substeps since its W matrix (kept in w) was evaluated (-1 at a
  *                run's start), its time, the last substep's start, whether its slope is kept, the
  *                last error norm, the substep of W's LU (0: none) and whether the LU's pattern is

@@ -26,18 +26,20 @@ from ...codegen.fmi import (
     ClosedLoopSpec,
     FmuFile,
     FmuSources,
+    LoadParameter,
     UnitNames,
     closed_loop_sources,
     controller_sources,
     write_fmu,
 )
 from ...codegen.schemes import Scheme
-from ...codegen.simulator import simulator_sources
+from ...codegen.simulator import run_options, simulator_sources
 from ...controllers import law_names
 from ...controllers.laws import law_spec
 from ...controllers.modes import Mode
-from ...controllers.parameter_schema import GROUP_PREFIX, parameter
+from ...controllers.parameter_schema import GROUP_PREFIX, Group, parameter
 from ...controllers.parametric import ParameterSet
+from ...robot_models.spatial import model_standard_parameters
 from ..results.owned_output import check_target, owned_output, toolkit_version
 from ..scenario.model import Scenario, adaptive_grid, default_scenario
 from .generate import runtime_gains_law
@@ -239,10 +241,15 @@ def _closed_loop(dyn: robot_models.Dynamics, law: str, scenario: Scenario) -> Fm
     }
     q0, dq0, I0 = ca.SX.sym("q0", n), ca.SX.sym("dq0", n), ca.SX.sym("I0", n)
     p, p0 = ca.SX.sym("p", parametric.layout.size), ca.SX.sym("p0", parametric.initial.size)
+    load, inputs, p_true = _load_parameter(scenario, dyn, parametric.layout.entries, defaults, p)
     qd0 = np.asarray(loop.reference(0.0)[0], dtype=float).reshape(-1)
-    xc0 = loop.law.initial_state_fn(q0, qd0, p, p0)
+    xc0 = loop.law.initial_state_fn(q0, qd0, p_true, p0)
     x0 = ca.Function(
-        "rled_fmu_x0", [q0, dq0, I0, p, p0], [ca.vertcat(q0, dq0, I0, p, xc0)], ["q0", "dq0", "I0", "p", "p0"], ["x0"]
+        "rled_fmu_x0",
+        [q0, dq0, I0, p, p0, *inputs],
+        [ca.vertcat(q0, dq0, I0, p_true, xc0)],
+        ["q0", "dq0", "I0", "p", "p0", *(["load_mass"] if inputs else [])],
+        ["x0"],
     )
     layout = loop.output_layout
     offsets = {name: k * n for k, name in enumerate(layout)}
@@ -281,9 +288,10 @@ def _closed_loop(dyn: robot_models.Dynamics, law: str, scenario: Scenario) -> Fm
         mode=scenario.mode,
         sample_every=sample_every,
         exponential=scenario.scheme != Scheme.RK4,
-        rtol=scenario.run_rtol,
+        tol=tuple(run_options(problem, scenario.mode, scenario.run_rtol, None, (None, None)).tolist()),
         bound=float(scenario.bound),
         step_size=step,
+        load=load,
     )
     mode = f"sampled every {scenario.sample_dt:g} s" if scenario.mode == Mode.SAMPLED else "continuous"
     names = _names(
@@ -295,6 +303,44 @@ def _closed_loop(dyn: robot_models.Dynamics, law: str, scenario: Scenario) -> Fm
         scenario.horizon,
     )
     return closed_loop_sources(spec, names, describe=describe_parameter)
+
+
+def _load_parameter(
+    scenario: Scenario,
+    dyn: robot_models.Dynamics,
+    entries: tuple[tuple[str, int], ...],
+    defaults: dict[str, tuple[float, ...]],
+    p: ca.SX,
+) -> tuple[LoadParameter | None, list[ca.SX], ca.SX]:
+    """The closed-loop unit's payload: its parameter, the initial-state function's extra input (the
+    mass) and the run-time parameters with the payload on its body, p' = p + load(mass) on that
+    body's 10 rows of pi (the catalogue's :class:`robot_models.LoadDefinition`, as ``--load-mass``
+    builds the model). The body parameters then stand for the bodies without the payload, so
+    ``defaults['pi']`` is replaced by the robot's at mass 0. A robot without a payload: (None, [], p)."""
+    load = robot_models.robot_load(scenario.robot)
+    if load is None:
+        return None, [], p
+    overrides = dict(scenario.robot_overrides)
+    mass = float(cast(float, overrides.get(load.override, load.default)))
+    bare = robot_models.load_robot(scenario.robot, **{**overrides, load.override: 0.0})
+    defaults["pi"] = tuple(model_standard_parameters(bare.model))
+    offset = 0
+    for name, size in entries:
+        if name == "pi":
+            break
+        offset += size
+    body = dyn.robot.model.getJointId(load.joint) - 1
+    m = ca.SX.sym("load_mass")
+    added = ca.SX.zeros(p.numel())
+    added[offset + 10 * body : offset + 10 * body + 10] = ca.vertcat(*load.standard(m))
+    parameter = LoadParameter(
+        name=f"{GROUP_PREFIX[Group.TRUE]}.{load.override}",
+        description=f"mass of the payload on the body of {load.joint} (rled simulate --{load.override.replace('_', '-')}); "
+        "the body parameters are those of the bodies without it",
+        default=mass,
+        limit=load.limit,
+    )
+    return parameter, [m], p + added
 
 
 def parameter_values(parameters: ParameterSet, entries: tuple[tuple[str, int], ...]) -> dict[str, float]:
