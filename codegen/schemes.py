@@ -175,6 +175,7 @@ class RosenbrockW:
 
     @property
     def stages(self) -> int:
+        """The number of stages s of the method (the length of its weights b)."""
         return int(self.b.size)
 
     def step(

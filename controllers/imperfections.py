@@ -117,6 +117,7 @@ class Imperfections:
         )
 
     def replace(self, **changes: Any) -> Imperfections:
+        """A copy with ``changes`` (field name -> value), validated like a new one."""
         import dataclasses
 
         return dataclasses.replace(self, **changes)

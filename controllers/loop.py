@@ -123,13 +123,20 @@ class MotorConstants(Protocol):
     """What ``plant_rhs`` reads of the motors: ``Actuators``, or symbols standing in for them."""
 
     @property
-    def L(self) -> object: ...
+    def L(self) -> object:
+        """Inductances L, one per motor [H]."""
+
     @property
-    def R(self) -> object: ...
+    def R(self) -> object:
+        """Resistances R, one per motor [Ohm]."""
+
     @property
-    def Ke(self) -> object: ...
+    def Ke(self) -> object:
+        """Back-EMF constants K_e, one per motor [V s/rad]."""
+
     @property
-    def KN(self) -> object: ...
+    def KN(self) -> object:
+        """Torque constants K_N, one per motor [N m/A]."""
 
 
 def plant_rhs(

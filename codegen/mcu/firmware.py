@@ -101,10 +101,12 @@ class Firmware:
 
     @property
     def real(self) -> str:
+        """The firmware's ``casadi_real`` (``double`` or ``float``), its C API's."""
         return self.capi.real
 
     @property
     def prefix(self) -> str:
+        """The prefix of the firmware's C API symbols."""
         return self.capi.prefix
 
     @property
@@ -119,6 +121,7 @@ class Firmware:
 
     @property
     def cflags(self) -> tuple[str, ...]:
+        """The cross compiler's flags: strict warnings, the code flags and the target's machine flags."""
         return (*STRICT_TARGET_FLAGS, *CODE_FLAGS, *self.target.machine_flags(self.real))
 
 

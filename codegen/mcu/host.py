@@ -111,15 +111,18 @@ class HostReference:
         return np.frombuffer(ctypes.string_at(addr, k * self._rs), dtype=self._dtype).copy()
 
     def rc(self) -> int:
+        """The return code the entry point last wrote into the mailbox."""
         return ctypes.c_int.from_address(self._mailbox + self._off["rc"]).value
 
     def init(self, q0, qd0) -> int:
+        """Run the entry point's init with the initial position ``q0`` and reference ``qd0``; its return code."""
         self._write("q0", q0)
         self._write("qd0", qd0)
         self.lib.rled_target_init()
         return self.rc()
 
     def step(self, q, dq, current, qd, dqd, ddqd, dddqd, dt: float) -> tuple[int, np.ndarray]:
+        """One controller step from the measurements, the reference and ``dt`` [s]: (return code, u)."""
         self._write("meas", np.concatenate([np.ravel(v) for v in (q, dq, current)]))
         self._write("ref", np.concatenate([np.ravel(v) for v in (qd, dqd, ddqd, dddqd)]))
         self._write("dt", [dt])
@@ -133,6 +136,7 @@ class HostReference:
         return ctypes.string_at(self._state, k * self._rs + 4)
 
     def set_reals(self, data: bytes) -> None:
+        """Overwrite the entry point's state with the raw bytes ``data`` (as read from a target)."""
         ctypes.memmove(self._state, data, len(data))
 
     def xc(self) -> np.ndarray:

@@ -66,6 +66,7 @@ def build_manifest(directory: Path, command: str, version: str) -> dict:
 
 
 def write_manifest_file(directory: Path, manifest: dict) -> Path:
+    """Write ``manifest`` as ``directory``'s manifest file (sorted JSON); its path."""
     path = directory / MANIFEST_NAME
     path.write_text(json.dumps(manifest, indent=2, sort_keys=True) + "\n", encoding="utf-8")
     return path

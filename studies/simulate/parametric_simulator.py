@@ -249,6 +249,7 @@ class ParametricLawSimulator(LawSimulator):
     def run(
         self, scenario: Scenario, progress: bool | None = None, cancel: threading.Event | None = None
     ) -> SimulationResult:
+        """Run ``scenario`` on the compiled parametric loop with this law's parameter set."""
         return self.parametric.run(self.parameters, scenario=scenario, progress=progress, cancel=cancel)
 
 

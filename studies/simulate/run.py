@@ -137,6 +137,7 @@ class PendingScenario:
 
     @property
     def dynamics(self) -> robot_models.Dynamics:
+        """The dynamics the scenario's simulators were built on (one robot for all its laws)."""
         return next(iter(self.simulators.values())).dynamics
 
     def add(self, built: LawSimulator) -> None:

@@ -63,6 +63,7 @@ class SweepScenario(Scenario):
     frequency_scale: float = 1.0
 
     def build_reference(self, n: int) -> Reference:
+        """The base reference with the sample's amplitude and frequency scales about its start (ValueError for scales it cannot use)."""
         base = super().build_reference(n)
         a, f = self.amplitude_scale, self.frequency_scale
         if a == 1.0 and f == 1.0:
@@ -308,6 +309,7 @@ class LibraryBundle:
 
     @classmethod
     def of(cls, simulators: Sequence[ParametricSimulator]) -> LibraryBundle:
+        """The compiled libraries of ``simulators`` with their cache records, to ship to the workers."""
         shipped = []
         for sim in simulators:
             path = sim.simulator.library
@@ -442,6 +444,8 @@ class BatchTask:
 
 @dataclass(frozen=True)
 class BatchResult:
+    """The rows of one evaluated batch of a sweep, with the batch's wall time [s]."""
+
     batch: int
     rows: list[dict[str, object]]
     wall_s: float

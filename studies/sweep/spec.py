@@ -171,6 +171,7 @@ class Dimension:
 
     @property
     def is_distribution(self) -> bool:
+        """Whether the dimension is drawn from a distribution (else it lists its values)."""
         return self.kind in DISTRIBUTIONS
 
     def draw(self, rng: np.random.Generator) -> float:
@@ -184,6 +185,7 @@ class Dimension:
         return float(self.values[int(rng.integers(len(self.values)))])
 
     def as_dict(self) -> dict[str, object]:
+        """The dimension as the spec file writes it (a distribution with its two numbers, or its values)."""
         if self.is_distribution:
             keys = ("mean", "std") if self.kind == "normal" else ("low", "high")
             return {"distribution": self.kind, keys[0]: self.a, keys[1]: self.b}
@@ -207,6 +209,7 @@ class SweepSpec:
 
     @property
     def horizon(self) -> float:
+        """The simulated horizon of every sample [s] (the base's, or the default)."""
         return float(self.base.get("horizon", DEFAULT_HORIZON))  # type: ignore[arg-type]  # a number: BASE_FIELDS
 
     def replace(self, **changes: Any) -> SweepSpec:

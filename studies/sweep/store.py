@@ -34,9 +34,11 @@ TOOL = "rled sweep"
 class StoredSpec(Protocol):
     """What a store records of its spec: a sweep's :class:`~.spec.SweepSpec` or a tuning's spec."""
 
-    def digest(self) -> str: ...
+    def digest(self) -> str:
+        """The digest that identifies the spec in the store's manifest."""
 
-    def as_dict(self) -> dict[str, object]: ...
+    def as_dict(self) -> dict[str, object]:
+        """The spec as recorded in the store's manifest."""
 
 
 def table_schema(params: Sequence[str], columns: Sequence[str]) -> pa.Schema:
@@ -142,9 +144,11 @@ class SweepStore:
 
     @property
     def ranges(self) -> list[tuple[int, int]]:
+        """The [first, end) sample range of every batch."""
         return [tuple(r) for r in self.manifest["batches"]]
 
     def batch_path(self, batch: int) -> Path:
+        """The Parquet file of batch ``batch``."""
         return self.out / "batches" / f"batch_{batch:05d}.parquet"
 
     def __enter__(self) -> SweepStore:
@@ -221,6 +225,7 @@ class SweepStore:
         return None
 
     def write_batch(self, batch: int, rows: list[dict], wall_s: float) -> None:
+        """Write batch ``batch``'s rows and wall time atomically and record its digest in the manifest."""
         a, b = self.ranges[batch]
         metadata = {"wall_s": repr(wall_s), "rled_spec_digest": self.manifest["digest"], "rled_batch": str(batch),
                     "rled_samples": json.dumps([a, b])}  # fmt: skip
@@ -240,6 +245,7 @@ class SweepStore:
         remove_dead_temporaries(self.out, r"\.sweep\.json\.tmp(\d+)")
 
     def batch_wall_s(self) -> list[float]:
+        """The recorded wall time of every batch [s] (NaN where a file has none)."""
         walls = []
         for batch in range(len(self.ranges)):
             meta = pq.read_schema(self.batch_path(batch)).metadata or {}

@@ -55,9 +55,11 @@ class SweepTable:
         return np.max(np.vstack(cols), axis=0)
 
     def column(self, name: str) -> np.ndarray:
+        """The column ``name`` as a NumPy array."""
         return self.table.column(name).to_numpy(zero_copy_only=False)
 
     def by_sample(self, law: str, values: np.ndarray) -> dict[int, float]:
+        """Sample index -> value of ``values`` over the rows of ``law``."""
         mask = self.law == law
         return dict(zip(self.sample[mask].tolist(), values[mask].tolist(), strict=False))
 

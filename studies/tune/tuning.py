@@ -85,6 +85,7 @@ def boundary_layer(spec: TuneSpec, law: str) -> bool:
 
 
 def imperfect(spec: TuneSpec) -> bool:
+    """Whether the tuning's sweep has drive or sensor imperfections (then its loops compile them in)."""
     return has_imperfections(spec.sweep.base, [d.name for d in spec.sweep.dimensions])
 
 
@@ -112,6 +113,7 @@ def _generations(spec: TuneSpec) -> dict[str, int]:
 
 
 def popsize(spec: TuneSpec, law: str) -> int:
+    """The CMA-ES population of ``law``: the spec's ``popsize``, or the default for its number of gains."""
     return spec.popsize or default_popsize(len(spec.gains[law]))
 
 

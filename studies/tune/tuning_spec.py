@@ -111,6 +111,7 @@ class GainRange:
         return float(self.low + u * (self.high - self.low))
 
     def as_dict(self) -> dict[str, object]:
+        """The range as the spec file writes it."""
         out: dict[str, object] = {"low": self.low, "high": self.high, "scale": self.scale}
         if self.start is not None:
             out["start"] = self.start
@@ -127,6 +128,7 @@ class Objective:
     alpha: float = 0.2
 
     def describe(self) -> str:
+        """The objective in words (statistic, metric and window), for reports."""
         what = {"rms_error": "RMS", "max_abs_error": "max |error|"}[self.metric]
         where = "the second half of the run" if self.window == "last" else "the whole run"
         stat = {"mean": "mean", "worst": "worst case", "cvar": f"CVaR({self.alpha:g}, the mean of the worst)"}[
@@ -146,6 +148,7 @@ class Constraint:
     weight: float = 1.0
 
     def as_dict(self) -> dict[str, object]:
+        """The constraint as the spec file writes it."""
         return {"max": self.limit, "mode": self.mode, "weight": self.weight}
 
 
@@ -167,22 +170,27 @@ class TuneSpec:
 
     @property
     def laws(self) -> tuple[str, ...]:
+        """The laws tuned: the sweep's."""
         return self.sweep.laws
 
     @property
     def samples(self) -> int:
+        """The number of samples each candidate is scored on (the sweep's)."""
         return int(self.sweep.samples or 0)
 
     @property
     def seed(self) -> int:
+        """The seed of the scored samples (the sweep's)."""
         return self.sweep.seed
 
     @property
     def held_out_samples(self) -> int:
+        """The number of held-out samples of the comparison (default twice the scored ones)."""
         return self.holdout_samples if self.holdout_samples is not None else 2 * self.samples
 
     @property
     def held_out_seed(self) -> int:
+        """The seed of the held-out samples (default the sweep's seed + 1)."""
         return self.holdout_seed if self.holdout_seed is not None else self.seed + 1
 
     def tuned_gains(self) -> list[str]:
