@@ -32,12 +32,16 @@ import io
 import json
 import platform
 import shutil
+import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
 HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE.parent / "tests"))
+from support import closed_loop_deviations, fmu_unit  # noqa: E402  # the suite's comparison of a closed-loop unit
+
 ROBOTS = ("two_link_benchmark", "ur5", "panda")
 TS = 1e-3
 START, END = "<!-- fmu-matrix:start -->", "<!-- fmu-matrix:end -->"
@@ -52,13 +56,6 @@ def _rled(*argv: str) -> None:
         code = main(list(argv))
     if code != 0:
         raise RuntimeError(f"rled {' '.join(argv)} exited {code}: {err.getvalue().strip()[-500:]}")
-
-
-def _worst(actual: np.ndarray, expected: np.ndarray) -> float:
-    """The largest deviation, each column relative to its largest magnitude (1 where it is 0)."""
-    scale = np.max(np.abs(expected), axis=0)
-    scale[scale == 0] = 1.0
-    return float(np.max(np.abs(actual - expected) / scale))
 
 
 def _simulate(robot: str, law: str, out: Path, horizon: float, *extra: str) -> dict[str, np.ndarray]:
@@ -82,21 +79,10 @@ def _simulate(robot: str, law: str, out: Path, horizon: float, *extra: str) -> d
 
 
 def _closed_loop_error(result, run: dict[str, np.ndarray], n: int) -> float:
-    """The unit's q, dq, I, u, e against ``rled simulate``'s (x = [q, dq, I, ...], y = [u, ..., qd, ...])."""
-    if not np.allclose(result["time"], run["t"], rtol=0, atol=1e-12):
-        return float("inf")
-    x, y = run["x"], run["y"]
-    worst = 0.0
-    for name, expected in (
-        ("q", x[:, :n]),
-        ("dq", x[:, n : 2 * n]),
-        ("I", x[:, 2 * n : 3 * n]),
-        ("u", y[:, :n]),
-        ("e", x[:, :n] - y[:, 4 * n : 5 * n]),
-    ):
-        got = np.stack([result[f"{name}[{i + 1}]"] for i in range(n)], axis=1)
-        worst = max(worst, _worst(got, expected))
-    return worst
+    """The unit's q, dq, I, u, e against ``rled simulate``'s (the suite's comparison, tests/support.py);
+    inf when the time grids differ."""
+    deviations = closed_loop_deviations(result, run, n)
+    return float("inf") if deviations.pop("time") > 1e-12 else max(deviations.values())
 
 
 def _inputs(k: int, n: int) -> dict[str, np.ndarray]:
@@ -198,23 +184,8 @@ def run(robots, laws, versions, work: Path, results: Path, horizon: float, steps
                     target = base / f"{unit}-{fmi}"
                     try:
                         start = time.perf_counter()
-                        _rled(
-                            "fmu",
-                            "--robot",
-                            robot,
-                            "--law",
-                            law,
-                            "--sampled",
-                            repr(TS),
-                            "--unit",
-                            unit,
-                            "--fmi",
-                            fmi,
-                            "--out",
-                            str(target),
-                        )
+                        path = fmu_unit(robot, law, unit, fmi, target, "--sampled", repr(TS))
                         row["build_s"] = time.perf_counter() - start
-                        (path,) = target.glob("*.fmu")
                         problems = validate_fmu(str(path))
                         row["validation"] = problems
                         with contextlib.redirect_stdout(io.StringIO()):

@@ -13,6 +13,8 @@ import sys
 from collections.abc import Mapping
 from pathlib import Path
 
+import numpy as np
+
 import rled
 
 
@@ -86,3 +88,48 @@ def snapshot(root: Path, exclude: str | None = None) -> dict[str, tuple]:
                 content = None
             out[rel] = (content, st.st_mode)
     return out
+
+
+def relative_deviation(actual: np.ndarray, expected: np.ndarray) -> float:
+    """The largest deviation of ``actual`` from ``expected``, each column relative to the column's
+    largest magnitude (1 where it is 0)."""
+    scale = np.max(np.abs(expected), axis=0)
+    scale[scale == 0] = 1.0
+    return float(np.max(np.abs(actual - expected) / scale))
+
+
+def closed_loop_deviations(result: Mapping[str, np.ndarray], run: Mapping[str, np.ndarray], n: int) -> dict[str, float]:
+    """A closed-loop FMU's outputs (an FMPy result: ``time``, ``q[1]`` ...) against an
+    ``rled simulate`` time series (``t``; ``x`` = [q, dq, I, ...]; ``y`` = [u, Id, Itilde, ..., qd, ...]):
+    the largest absolute time difference and the :func:`relative_deviation` of q, dq, I, u and e = q - qd."""
+    x, y = run["x"], run["y"]
+    out = {"time": float(np.max(np.abs(np.asarray(result["time"]) - run["t"])))}
+    for name, expected in (
+        ("q", x[:, :n]),
+        ("dq", x[:, n : 2 * n]),
+        ("I", x[:, 2 * n : 3 * n]),
+        ("u", y[:, :n]),
+        ("e", x[:, :n] - y[:, 4 * n : 5 * n]),
+    ):
+        got = np.stack([result[f"{name}[{i + 1}]"] for i in range(n)], axis=1)
+        out[name] = relative_deviation(got, expected)
+    return out
+
+
+def fmu_unit(robot: str, law: str, unit: str, fmi: str, out: Path, *extra: str) -> Path:
+    """``rled fmu --robot ROBOT --law LAW --unit UNIT --fmi FMI --out OUT EXTRA...`` through the real
+    entry point (``rled.studies.cli.main``, in this process); the unit written, or RuntimeError with
+    the command's error line."""
+    import contextlib
+    import io
+
+    from rled.studies.cli import main
+
+    argv = ["fmu", "--robot", robot, "--law", law, "--unit", unit, "--fmi", fmi, "--out", str(out), *extra]
+    err = io.StringIO()
+    with contextlib.redirect_stderr(err):
+        code = main(argv)
+    if code != 0:
+        raise RuntimeError(f"rled {' '.join(argv)} exited {code}: {err.getvalue().strip()[-500:]}")
+    (path,) = Path(out).glob("*.fmu")
+    return path

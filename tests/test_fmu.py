@@ -20,6 +20,7 @@ from fmpy.fmi1 import FMICallException  # noqa: E402
 from fmpy.fmi2 import FMU2Slave  # noqa: E402
 from fmpy.fmi3 import FMU3Slave  # noqa: E402
 from fmpy.validation import validate_fmu  # noqa: E402
+from support import closed_loop_deviations, fmu_unit, relative_deviation  # noqa: E402
 
 from rled import robot_models  # noqa: E402
 from rled.robot_models.spatial import model_standard_parameters  # noqa: E402
@@ -42,27 +43,7 @@ def units(tmp_path_factory) -> dict[tuple[str, str], Path]:
     out = {}
     for unit in ("controller", "closed-loop"):
         for fmi in ("3", "2"):
-            target = root / f"{unit}-{fmi}"
-            assert (
-                _rled(
-                    "fmu",
-                    "--robot",
-                    ROBOT,
-                    "--law",
-                    "full",
-                    "--sampled",
-                    str(TS),
-                    "--unit",
-                    unit,
-                    "--fmi",
-                    fmi,
-                    "--out",
-                    str(target),
-                )
-                == 0
-            )
-            (path,) = target.glob("*.fmu")
-            out[unit, fmi] = path
+            out[unit, fmi] = fmu_unit(ROBOT, "full", unit, fmi, root / f"{unit}-{fmi}", "--sampled", str(TS))
     return out
 
 
@@ -123,24 +104,10 @@ def _columns(result, name: str, n: int = 2) -> np.ndarray:
     return np.stack([result[f"{name}[{i + 1}]"] for i in range(n)], axis=1)
 
 
-def _worst(actual: np.ndarray, expected: np.ndarray) -> float:
-    scale = np.max(np.abs(expected), axis=0)
-    scale[scale == 0] = 1.0
-    return float(np.max(np.abs(actual - expected) / scale))
-
-
-def _compare_closed_loop(result, run: dict[str, np.ndarray]) -> None:
-    np.testing.assert_allclose(result["time"], run["t"], rtol=0, atol=1e-12)
-    n = 2
-    x, y = run["x"], run["y"]
-    for name, expected in (
-        ("q", x[:, :n]),
-        ("dq", x[:, n : 2 * n]),
-        ("I", x[:, 2 * n : 3 * n]),
-        ("u", y[:, :n]),
-        ("e", x[:, :n] - y[:, 4 * n : 5 * n]),
-    ):
-        err = _worst(_columns(result, name), expected)
+def _compare_closed_loop(result, run: dict[str, np.ndarray], n: int = 2) -> None:
+    deviations = closed_loop_deviations(result, run, n)
+    assert deviations.pop("time") <= 1e-12
+    for name, err in deviations.items():
         assert err <= REL, f"{name}: largest relative deviation {err:.3g} from rled simulate"
 
 
@@ -166,7 +133,9 @@ def test_closed_loop_parameters_act_as_load_mass_and_set(units, simulated):
     assert start["plant.load_mass"] == 40.0  # the catalogue's load
     loaded = fmpy.simulate_fmu(path, stop_time=1.0, output_interval=TS, start_values={"plant.load_mass": 30.0})
     _compare_closed_loop(loaded, simulated["load"])
-    assert _worst(_columns(loaded, "q"), simulated["default"]["x"][:, :2]) > 1e-3  # the load changes the run
+    assert (
+        relative_deviation(_columns(loaded, "q"), simulated["default"]["x"][:, :2]) > 1e-3
+    )  # the load changes the run
     robot = robot_models.load_robot(ROBOT, load_mass=30.0)
     pi = model_standard_parameters(robot.model)
     bodies = {describe_parameter("pi", k + 1)[0]: float(v) for k, v in enumerate(pi)}
