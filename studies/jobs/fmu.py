@@ -5,8 +5,9 @@ behind the FMI interface, stepped once per sample period. The closed-loop unit i
 parametric compiled loop (:mod:`studies.parametric`: the same C as ``rled simulate --set``),
 integrated inside every communication step by the simulator's driver; its parameters are the
 run-time numbers of a :class:`controllers.parametric.ParameterSet` (gains, nominal and true
-motors, the true standard inertial parameters pi, which carry a catalogue load such as the
-two-link arm's ``load_mass``) and the initial plant state.
+motors, the true standard inertial parameters pi) and the initial plant state, and for a robot
+with a payload (the two-link arm's load) its mass, ``plant.load_mass``, which the unit adds to its
+body's parameters by the catalogue's definition of the load (:class:`robot_models.LoadDefinition`).
 """
 
 from __future__ import annotations
@@ -241,7 +242,7 @@ def _closed_loop(dyn: robot_models.Dynamics, law: str, scenario: Scenario) -> Fm
     }
     q0, dq0, I0 = ca.SX.sym("q0", n), ca.SX.sym("dq0", n), ca.SX.sym("I0", n)
     p, p0 = ca.SX.sym("p", parametric.layout.size), ca.SX.sym("p0", parametric.initial.size)
-    load, inputs, p_true = _load_parameter(scenario, dyn, parametric.layout.entries, defaults, p)
+    load, inputs, p_true = _load_parameter(scenario, dyn, parametric.layout.slices()["pi"], defaults, p)
     qd0 = np.asarray(loop.reference(0.0)[0], dtype=float).reshape(-1)
     xc0 = loop.law.initial_state_fn(q0, qd0, p_true, p0)
     x0 = ca.Function(
@@ -308,13 +309,13 @@ def _closed_loop(dyn: robot_models.Dynamics, law: str, scenario: Scenario) -> Fm
 def _load_parameter(
     scenario: Scenario,
     dyn: robot_models.Dynamics,
-    entries: tuple[tuple[str, int], ...],
+    pi: slice,
     defaults: dict[str, tuple[float, ...]],
     p: ca.SX,
 ) -> tuple[LoadParameter | None, list[ca.SX], ca.SX]:
     """The closed-loop unit's payload: its parameter, the initial-state function's extra input (the
     mass) and the run-time parameters with the payload on its body, p' = p + load(mass) on that
-    body's 10 rows of pi (the catalogue's :class:`robot_models.LoadDefinition`, as ``--load-mass``
+    body's rows of pi (slice ``pi`` of p; the catalogue's :class:`robot_models.LoadDefinition`, as ``--load-mass``
     builds the model). The body parameters then stand for the bodies without the payload, so
     ``defaults['pi']`` is replaced by the robot's at mass 0. A robot without a payload: (None, [], p)."""
     load = robot_models.robot_load(scenario.robot)
@@ -324,15 +325,11 @@ def _load_parameter(
     mass = float(cast(float, overrides.get(load.override, load.default)))
     bare = robot_models.load_robot(scenario.robot, **{**overrides, load.override: 0.0})
     defaults["pi"] = tuple(model_standard_parameters(bare.model))
-    offset = 0
-    for name, size in entries:
-        if name == "pi":
-            break
-        offset += size
-    body = dyn.robot.model.getJointId(load.joint) - 1
+    size = len(robot_models.STANDARD_PARAMETERS)
+    first = pi.start + size * (dyn.robot.model.getJointId(load.joint) - 1)  # body k of joint k + 1
     m = ca.SX.sym("load_mass")
     added = ca.SX.zeros(p.numel())
-    added[offset + 10 * body : offset + 10 * body + 10] = ca.vertcat(*load.standard(m))
+    added[first : first + size] = ca.vertcat(*load.standard(m))
     parameter = LoadParameter(
         name=f"{GROUP_PREFIX[Group.TRUE]}.{load.override}",
         description=f"mass of the payload on the body of {load.joint} (rled simulate --{load.override.replace('_', '-')}); "
@@ -345,7 +342,8 @@ def _load_parameter(
 
 def parameter_values(parameters: ParameterSet, entries: tuple[tuple[str, int], ...]) -> dict[str, float]:
     """FMU variable name -> value of ``parameters`` for the layout ``entries`` (e.g. to set a
-    closed-loop unit's parameters to those of ``--load-mass``/``--set`` through an FMI client)."""
+    closed-loop unit's parameters to those of ``--set`` through an FMI client). Its inertial
+    parameters pi include a payload: with them, set the unit's ``plant.load_mass`` to 0."""
     values = parameters.values()
     out = {}
     for name, size in entries:
