@@ -4,9 +4,10 @@ The two-link benchmark's full law with a boundary layer (epsilon = 50 A), q(0) =
 10 s, output every 1 ms, all on the same closed-loop right-hand side ``loop.rhs``:
 
 * the toolkit's default adaptive scheme (the compiled driver, ``problem_of(loop, "implicit",
-  "adaptive")``) at rtol = atol from 1e-3 to 1e-9, and with its options (``ADAPTIVE_OPTIONS``):
-  PI step control, and cvodes' RMS norm with PI control and substeps across the grid; and with
-  T = the whole Jacobian (every row in the stiff block, the driver's sparse LU);
+  "adaptive")``: Rodas5P with the whole Jacobian, max norm, PI control, substeps across the grid
+  by its dense output) at rtol = atol from 1e-3 to 1e-10, and with cvodes' RMS norm
+  (``RODAS_OPTIONS``); the previous default ROS34PW2 (``method="ros34pw2"``: the currents'
+  Jacobian rows in its W, max norm, substeps landing on the grid) at 1e-3 ... 1e-8;
 * ``casadi.integrator('cvodes')`` built on **SX** symbols of ``loop.rhs`` expanded (the natural
   choice for a small ODE: CasADi's SX virtual machine evaluates the right-hand side and its
   analytic Jacobian), reltol = abstol, the output grid given to the integrator;
@@ -40,10 +41,8 @@ LOG_DT = 1e-3
 LEVELS_DEG = (1e-2, 1e-3, 1e-4, 1e-5, 1e-6)
 GOAL_RATIO = 0.5
 REFERENCE_TOL = 1e-11
-PI = {"norm": "max", "controller": "pi", "dense": False}
-"""The default scheme with Gustafsson's PI step controller (``codegen.simulator.ADAPTIVE_OPTIONS``)."""
-LOOSE = {"norm": "rms", "controller": "pi", "dense": True}
-"""cvodes' weighted RMS norm, PI control and substeps across the grid (dense output)."""
+RMS = {"norm": "rms"}
+"""Rodas5P with cvodes' weighted RMS norm in place of the max norm (``codegen.simulator.RODAS_OPTIONS``)."""
 
 
 def _tols(first: float, last: float, per_decade: int) -> list[float]:
@@ -95,24 +94,11 @@ def _scipy(loop, method: str, x0: np.ndarray, grid: np.ndarray, tol: float):
     return res.y.T
 
 
-def _compiled(loop, scheme: str, name: str):
+def _compiled(loop, scheme: str, name: str, method: str | None = None):
     from rled.codegen.simulator import compile_simulator
     from rled.studies.simulate.law_simulator import problem_of
 
-    return compile_simulator(problem_of(loop, "implicit", scheme), name=name)
-
-
-def _full_jacobian(loop):
-    """The adaptive scheme with T = the whole Jacobian of ``loop.rhs`` (every row a stiff row)."""
-    import dataclasses
-
-    from rled.codegen.sim_problem import stiff_rows
-    from rled.codegen.simulator import compile_simulator
-    from rled.studies.simulate.law_simulator import problem_of
-
-    base = problem_of(loop, "implicit", "adaptive")
-    full = stiff_rows(loop.rhs, range(0, loop.nx), name=f"{loop.rhs.name()}_jacobian")
-    return compile_simulator(dataclasses.replace(base, stiff=full, stiff_row=0), name="wp_bl_adaptive_full_t")
+    return compile_simulator(problem_of(loop, "implicit", scheme, method=method), name=name)
 
 
 def configurations(ctx: Context, horizon: float, quick: bool) -> tuple[object, np.ndarray, dict[str, dict]]:
@@ -123,24 +109,22 @@ def configurations(ctx: Context, horizon: float, quick: bool) -> tuple[object, n
     x0 = loop.initial_state(_Q0[2])
     grid = np.arange(0.0, horizon + 1e-12, LOG_DT)
     adaptive = _compiled(loop, "adaptive", "wp_bl_adaptive")
-    full_t = _full_jacobian(loop)
+    assert adaptive.problem.method == "rodas5p", adaptive.problem.method
+    previous = _compiled(loop, "adaptive", "wp_bl_adaptive_ros34pw2", method="ros34pw2")
     exponential = _compiled(loop, "exponential", "wp_bl_exponential")
     rk4 = _compiled(loop, "rk4", "wp_bl_rk4")
 
-    def full(rtol: float):
-        return lambda: full_t.run(x0, horizon=horizon, dt=LOG_DT, log_dt=LOG_DT, rtol=rtol, progress=False).x
-
-    def toolkit(rtol: float, options: dict | None = None):
+    def toolkit(rtol: float, options: dict | None = None, sim=adaptive):
         from rled.codegen import simulator
 
         def call():
-            saved = dict(simulator.ADAPTIVE_OPTIONS)
-            simulator.ADAPTIVE_OPTIONS.update(options or {})
+            saved = dict(simulator.RODAS_OPTIONS)
+            simulator.RODAS_OPTIONS.update(options or {})
             try:
-                return adaptive.run(x0, horizon=horizon, dt=LOG_DT, log_dt=LOG_DT, rtol=rtol, progress=False).x
+                return sim.run(x0, horizon=horizon, dt=LOG_DT, log_dt=LOG_DT, rtol=rtol, progress=False).x
             finally:
-                simulator.ADAPTIVE_OPTIONS.clear()
-                simulator.ADAPTIVE_OPTIONS.update(saved)
+                simulator.RODAS_OPTIONS.clear()
+                simulator.RODAS_OPTIONS.update(saved)
 
         return call
 
@@ -156,10 +140,9 @@ def configurations(ctx: Context, horizon: float, quick: bool) -> tuple[object, n
 
     per = 1 if quick else 2
     families: dict[str, dict] = {
-        "toolkit adaptive": {tol: toolkit(tol) for tol in _tols(1e-3, 1e-9, per)},
-        "toolkit, PI control": {tol: toolkit(tol, PI) for tol in _tols(1e-3, 1e-8, 1)},
-        "toolkit, RMS norm + PI + dense output": {tol: toolkit(tol, LOOSE) for tol in _tols(1e-3, 1e-8, 1)},
-        "toolkit, T = full Jacobian": {tol: full(tol) for tol in _tols(1e-3, 1e-8, 1)},
+        "toolkit adaptive": {tol: toolkit(tol) for tol in _tols(1e-3, 1e-10, per)},
+        "toolkit Rodas5P, RMS norm": {tol: toolkit(tol, RMS) for tol in _tols(1e-3, 1e-9, 1)},
+        "toolkit ROS34PW2 (previous default)": {tol: toolkit(tol, sim=previous) for tol in _tols(1e-3, 1e-8, 1)},
         "cvodes SX": {tol: cvodes("SX", tol) for tol in _tols(1e-4, 1e-10, per)},
         "cvodes MX": {tol: cvodes("MX", tol) for tol in _tols(1e-4, 1e-10, 1)},
         "scipy Radau": {tol: scipy("Radau", tol) for tol in ((1e-4, 1e-6) if quick else (1e-4, 1e-6, 1e-8))},
@@ -267,9 +250,8 @@ def _plot(res: dict, path: Path) -> Path:
     fig, ax = plt.subplots(figsize=(7.5, 5.0))
     styles = {
         "toolkit adaptive": ("C3", "o", "-"),
-        "toolkit, PI control": ("C3", "o", ":"),
-        "toolkit, RMS norm + PI + dense output": ("C5", "o", "--"),
-        "toolkit, T = full Jacobian": ("C6", "o", "-."),
+        "toolkit Rodas5P, RMS norm": ("C3", "o", ":"),
+        "toolkit ROS34PW2 (previous default)": ("C5", "o", "--"),
         "cvodes SX": ("C0", "s", "-"),
         "cvodes MX": ("C0", "s", ":"),
         "scipy Radau": ("C2", "^", "--"),

@@ -216,24 +216,190 @@ ROS34PW2 = RosenbrockW(
 """The adaptive scheme's method."""
 
 
-def rosenbrock_c_table(method: RosenbrockW = ROS34PW2) -> str:
-    """The method's table as the C declarations ``templates/sim_driver.c`` reads (exact doubles)."""
+class Rosenbrock:
+    """A classical Rosenbrock method in the transformed form of Hairer and Wanner (II, IV.7, (7.25)),
+    which takes the exact Jacobian ``J = df/dx(t, x)`` and ``f_t = df/dt(t, x)`` at the step's start
+    (its order holds only then, unlike a W-method's). Stage i of a step from (t, x) over h solves
+
+        (1/(h*gamma) - J) U_i = f(t + c_i*h, x + sum_j a_ij U_j) + sum_j (C_ij/h) U_j + d_i*h*f_t,  j < i,
+
+    the step is ``x + sum_i m_i U_i``, the error estimate ``sum_i e_i U_i`` and the dense output at
+    ``t + theta*h`` the polynomial ``(1 - theta) x + theta (x+ + (1 - theta)(K_0 + theta (K_1 + theta
+    K_2)))`` with ``K = H U`` (``dense``). ``templates/sim_driver.c`` runs the adaptive scheme with
+    this table where the problem's ``stiff`` function is the whole Jacobian and f_t."""
+
+    def __init__(
+        self,
+        name: str,
+        order: int,
+        embedded_order: int,
+        gamma: float,
+        a: Sequence[Sequence[float]],
+        C: Sequence[Sequence[float]],
+        c: Sequence[float],
+        d: Sequence[float],
+        m: Sequence[float],
+        e: Sequence[float],
+        H: Sequence[Sequence[float]],
+    ) -> None:
+        self.name, self.order, self.embedded_order, self.gamma = name, order, embedded_order, float(gamma)
+        self.a, self.C, self.H = (np.array(v, dtype=float) for v in (a, C, H))
+        self.c, self.d, self.m, self.e = (np.array(v, dtype=float) for v in (c, d, m, e))
+        s = self.c.size
+        if self.a.shape != (s, s) or self.C.shape != (s, s) or np.any(np.triu(self.a)) or np.any(np.triu(self.C)):
+            raise ValueError(f"{name}: a and C must be strictly lower triangular {s} x {s} tables")
+        if self.H.shape != (3, s) or not self.d.size == self.m.size == self.e.size == s:
+            raise ValueError(f"{name}: d, m, e need {s} entries and H 3 rows of {s}")
+
+    @property
+    def stages(self) -> int:
+        return int(self.c.size)
+
+    def step(
+        self,
+        f: Callable[[float, np.ndarray], np.ndarray],
+        t: float,
+        x: np.ndarray,
+        h: float,
+        J: np.ndarray,
+        f_t: np.ndarray,
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """One step from (t, x) over h with the Jacobian J and f_t at (t, x): (x_next, error estimate,
+        the stages U, shape (stages, n)). NumPy; the reference the tests hold the compiled driver to."""
+        x = np.asarray(x, dtype=float)
+        W = np.eye(x.size) / (h * self.gamma) - np.asarray(J, dtype=float)
+        U = np.zeros((self.stages, x.size))
+        for i in range(self.stages):
+            y = x + self.a[i, :i] @ U[:i]
+            r = np.asarray(f(t + self.c[i] * h, y), dtype=float) + (self.C[i, :i] @ U[:i]) / h
+            U[i] = np.linalg.solve(W, r + self.d[i] * h * np.asarray(f_t, dtype=float))
+        return x + self.m @ U, self.e @ U, U
+
+    def dense(self, x: np.ndarray, x_next: np.ndarray, U: np.ndarray, theta: float) -> np.ndarray:
+        """The step's dense output at ``t + theta*h`` (0 <= theta <= 1) from its stages U."""
+        K = self.H @ U
+        return (1.0 - theta) * x + theta * (x_next + (1.0 - theta) * (K[0] + theta * (K[1] + theta * K[2])))
+
+
+def _rodas5p() -> Rosenbrock:
+    """Rodas5P (Steinebach, "Construction of Rosenbrock-Wanner method Rodas5P and numerical
+    benchmarks within the Julia Differential Equations package", BIT Numer. Math. 63, 2023): order 5,
+    embedded order 4, 8 stages, L-stable and stiffly accurate (the last stages at c = 1 and m the last
+    row of a plus the last stage), dense output of order 4; the coefficients as OrdinaryDiffEq
+    publishes them."""
+    s = 8
+    a, C = np.zeros((s, s)), np.zeros((s, s))
+    a[1, :1] = [3.0]
+    a[2, :2] = [2.849394379747939, 0.45842242204463923]
+    a[3, :3] = [-6.954028509809101, 2.489845061869568, -10.358996098473584]
+    a[4, :4] = [2.8029986275628964, 0.5072464736228206, -0.3988312541770524, -0.04721187230404641]
+    a[5, :5] = [-7.502846399306121, 2.561846144803919, -11.627539656261098, -0.18268767659942256, 0.030198172008377946]
+    a[6, :5], a[6, 5] = a[5, :5], 1.0
+    a[7, :6], a[7, 6] = a[6, :6], 1.0
+    C[1, :1] = [-14.155112264123755]
+    C[2, :2] = [-17.97296035885952, -2.859693295451294]
+    C[3, :3] = [147.12150275711716, -1.41221402718213, 71.68940251302358]
+    C[4, :4] = [165.43517024871676, -0.4592823456491126, 42.90938336958603, -5.961986721573306]
+    C[5, :5] = [24.854864614690072, -3.0009227002832186, 47.4931110020768, 5.5814197821558125, -0.6610691825249471]
+    C[6, :6] = [
+        30.91273214028599, -3.1208243349937974, 77.79954646070892, 34.28646028294783, -19.097331116725623,
+        -28.087943162872662,
+    ]
+    C[7, :7] = [
+        37.80277123390563, -3.2571969029072276, 112.26918849496327, 66.9347231244047, -40.06618937091002,
+        -54.66780262877968, -9.48861652309627,
+    ]
+    gamma = 0.21193756319429014
+    return Rosenbrock(
+        "Rodas5P",
+        5,
+        4,
+        gamma,
+        a,
+        C,
+        c=[0.0, 0.6358126895828704, 0.4095798393397535, 0.9769306725060716, 0.4288403609558664, 1.0, 1.0, 1.0],
+        d=[gamma, -0.42387512638858027, -0.3384627126235924, 1.8046452872882734, 2.325825639765069, 0.0, 0.0, 0.0],
+        m=[*a[7, :7], 1.0],
+        e=[0.0] * 7 + [1.0],
+        H=[
+            [
+                25.948786856663858, -2.5579724845846235, 10.433815404888879, -2.3679251022685204,
+                0.524948541321073, 1.1241088310450404, 0.4272876194431874, -0.17202221070155493,
+            ],
+            [
+                -9.91568850695171, -0.9689944594115154, 3.0438037242978453, -24.495224566215796,
+                20.176138334709044, 15.98066361424651, -6.789040303419874, -6.710236069923372,
+            ],
+            [
+                11.419903575922262, 2.8879645146136994, 72.92137995996029, 80.12511834622643,
+                -52.072871366152654, -59.78993625266729, -0.15582684282751913, 4.883087185713722,
+            ],
+        ],
+    )
+
+
+RODAS5P = _rodas5p()
+"""The adaptive scheme's method where the whole Jacobian is affordable (two-link arm)."""
+
+
+def step_exponents(order_of_estimate: int) -> tuple[float, float, float]:
+    """The step controller's exponents for an error estimate of local order q + 1 (q the embedded
+    order): the elementary 1/(q+1) and Gustafsson's PI 0.7/(q+1), 0.4/(q+1) (Hairer, Wanner II, IV.8)."""
+    q1 = float(order_of_estimate + 1)
+    return 1.0 / q1, 0.7 / q1, 0.4 / q1
+
+
+ADAPTIVE_METHODS: dict[str, RosenbrockW | Rosenbrock] = {"ros34pw2": ROS34PW2, "rodas5p": RODAS5P}
+"""The adaptive scheme's methods by name (``ClosedLoopProblem.method``)."""
+
+
+def _c_row(values: np.ndarray) -> str:
+    return "{" + ", ".join(repr(float(v)) for v in values) + "}"
+
+
+def _c_matrix(values: np.ndarray) -> str:
+    return "{" + ", ".join(_c_row(r) for r in values) + "}"
+
+
+def rosenbrock_c_table(method: RosenbrockW | Rosenbrock = ROS34PW2) -> str:
+    """The method's table as the C declarations ``templates/sim_driver.c`` reads (exact doubles):
+    ``rled_ros_*`` for a W-method, ``rled_rod_*`` for a classical Rosenbrock method, and the step
+    controller's exponents (:func:`step_exponents`) for either."""
     s = method.stages
-
-    def row(values: np.ndarray) -> str:
-        return "{" + ", ".join(repr(float(v)) for v in values) + "}"
-
-    return "\n".join(
-        [
+    real = "static const casadi_real"
+    if isinstance(method, Rosenbrock):
+        q = method.embedded_order
+        lines = [
+            f"/* {method.name}, from codegen.schemes (the Rosenbrock table of the adaptive scheme) */",
+            f"{real} rled_rod_gamma = {method.gamma!r};",
+            f"{real} rled_rod_a[{s}][{s}] = {_c_matrix(method.a)};",
+            f"{real} rled_rod_C[{s}][{s}] = {_c_matrix(method.C)};",
+            f"{real} rled_rod_c[{s}] = {_c_row(method.c)};",
+            f"{real} rled_rod_d[{s}] = {_c_row(method.d)};",
+            f"{real} rled_rod_m[{s}] = {_c_row(method.m)};",
+            f"{real} rled_rod_e[{s}] = {_c_row(method.e)};",
+            f"{real} rled_rod_H[3][{s}] = {_c_matrix(method.H)};",
+        ]
+    else:
+        q = method.order - 1
+        lines = [
             f"/* {method.name}, from codegen.schemes (the Rosenbrock-W table of the adaptive scheme) */",
             f"#define RLED_ROS_STAGES {s}",
-            f"static const casadi_real rled_ros_gamma = {float(method.gamma)!r};",
-            f"static const casadi_real rled_ros_a[{s}][{s}] = {{{', '.join(row(r) for r in method.a)}}};",
-            f"static const casadi_real rled_ros_g[{s}][{s}] = {{{', '.join(row(r) for r in method.g)}}};",
-            f"static const casadi_real rled_ros_c[{s}] = {row(method.c)};",
-            f"static const casadi_real rled_ros_b[{s}] = {row(method.b)};",
-            f"static const casadi_real rled_ros_e[{s}] = {row(method.e)};",
-            f"static const casadi_real rled_sim_w_reuse = {W_REUSE!r}; /* codegen.schemes.W_REUSE */",
+            f"{real} rled_ros_gamma = {float(method.gamma)!r};",
+            f"{real} rled_ros_a[{s}][{s}] = {_c_matrix(method.a)};",
+            f"{real} rled_ros_g[{s}][{s}] = {_c_matrix(method.g)};",
+            f"{real} rled_ros_c[{s}] = {_c_row(method.c)};",
+            f"{real} rled_ros_b[{s}] = {_c_row(method.b)};",
+            f"{real} rled_ros_e[{s}] = {_c_row(method.e)};",
+            f"{real} rled_sim_w_reuse = {W_REUSE!r}; /* codegen.schemes.W_REUSE */",
+        ]
+    elementary, pi_err, pi_prev = step_exponents(q)
+    return "\n".join(
+        [
+            *lines,
+            f"{real} rled_step_exp = {elementary!r}; /* the step controller's exponents, schemes.step_exponents */",
+            f"{real} rled_step_pi_err = {pi_err!r};",
+            f"{real} rled_step_pi_prev = {pi_prev!r};",
         ]
     )
 

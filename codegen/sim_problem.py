@@ -18,7 +18,7 @@ import casadi as ca
 import numpy as np
 
 from ..controllers.modes import Mode
-from .schemes import check_decay, coefficients, exponential_rk4_step
+from .schemes import ADAPTIVE_METHODS, check_decay, coefficients, exponential_rk4_step
 
 _Expr = TypeVar("_Expr", ca.SX, ca.MX)
 
@@ -146,7 +146,11 @@ class ClosedLoopProblem:
     * ``stiff(t[1], x[nx]) -> J[m*nx]`` (continuous mode, optional): the Jacobian rows
       ``stiff_row .. stiff_row + m - 1`` of ``rhs``, one row after the other, which the adaptive
       scheme (``CompiledSimulator.run(rtol=...)``) takes exactly into its W matrix (the motors'
-      currents; :func:`stiff_rows`). Without it the adaptive scheme's W is ``1 + h*gamma*diag(lambda)``.
+      currents; :func:`stiff_rows`). Without it the adaptive scheme's W is ``1 + h*gamma*diag(lambda)``;
+    * ``method``: the adaptive scheme's method, ``"ros34pw2"`` (the Rosenbrock-W method, any ``stiff``
+      block) or ``"rodas5p"`` (the classical Rosenbrock method Rodas5P, whose order needs the exact
+      Jacobian: ``stiff(t[1], x[nx]) -> (J[nx*nx], f_t[nx])``, every row and df/dt,
+      :func:`rosenbrock_jacobian`).
 
     Inputs and outputs are matched by position; their names are free. All must be dense
     vectors without free variables. When both modes are given they must agree on nx.
@@ -162,6 +166,7 @@ class ClosedLoopProblem:
     rows: DriverRows = field(default_factory=DriverRows)
     stiff: ca.Function | None = None
     stiff_row: int = 0
+    method: str = "ros34pw2"
     _sizes: dict[str, int] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
@@ -211,6 +216,11 @@ class ClosedLoopProblem:
             lin.size_in(2, 1, "the third input of linear is the step dt")
             lin.size_out(0, sizes["nx"], "linear returns one rate per state")
         sizes["stiff"] = self._check_stiff(sizes["nx"], self.stiff) if self.stiff is not None else 0
+        if self.method != "ros34pw2" and self.stiff is None:
+            raise ValueError(
+                f"method={self.method!r} needs the exact Jacobian: give stiff=rosenbrock_jacobian(rhs) "
+                "or method='ros34pw2'"
+            )
         if not isinstance(self.rows, DriverRows):
             raise TypeError(f"rows must be a DriverRows, got {type(self.rows).__name__}")
         self.rows.check(sizes["nx"], sizes["nxp"])
@@ -221,6 +231,16 @@ class ClosedLoopProblem:
         """The number of stiff rows of ``stiff`` (the field), after checking it and the block's place."""
         if self.rhs is None:
             raise ValueError("stiff is given without rhs; it belongs to the continuous mode")
+        if self.method not in ADAPTIVE_METHODS:
+            raise ValueError(f"method={self.method!r} must be one of {tuple(ADAPTIVE_METHODS)}")
+        if self.method == "rodas5p":
+            sig = _Signature("stiff", stiff, [(2, 2)], "stiff(t, x) -> (J, f_t), every row of d rhs/d x and d rhs/d t")
+            sig.size_in(1, nx, "stiff takes the whole state x")
+            sig.size_out(0, nx * nx, "method 'rodas5p' takes the whole Jacobian (rosenbrock_jacobian)")
+            sig.size_out(1, nx, "the second output is d rhs/d t (rosenbrock_jacobian)")
+            if self.stiff_row != 0:
+                raise ValueError(f"stiff_row={self.stiff_row!r}: method 'rodas5p' takes every row; give stiff_row=0")
+            return nx
         sig = _Signature("stiff", stiff, [(2, 1)], "stiff(t, x) -> J (the stiff rows of d rhs/d x)")
         sig.size_in(1, nx, "stiff takes the whole state x")
         size = sig.size_out(0)
@@ -345,7 +365,7 @@ class ClosedLoopProblem:
             "controller": (self.controller, [t, ("xp", nxp), ("xc", nxc)], [("u", nu), ("dxc", nxc)]),
             "outputs": (self.outputs, [t, ("x", nx), ("s", ns)], [("y", self.ny)]),
             "linear": (self.linear, [t, ("x", nx), ("dt", 1)], [("lam", nx)]),
-            "stiff": (self.stiff, [t, ("x", nx)], [("J", self.stiff_count * nx)]),
+            "stiff": (self.stiff, [t, ("x", nx)], [("J", self.stiff_count * nx)] + [("f_t", nx)] * (self.method != "ros34pw2")),
         }
         out: dict[str, ca.Function] = {}
         for role, (f, ins, outs) in layout.items():
@@ -354,24 +374,34 @@ class ClosedLoopProblem:
         return out
 
 
-def stiff_rows(rhs: ca.Function, rows: range, name: str = "stiff_rows") -> ca.Function:
+def stiff_rows(rhs: ca.Function, rows: range, name: str = "stiff_rows", with_time: bool = False) -> ca.Function:
     """``stiff(t, x) -> J``: the rows ``rows`` (contiguous) of the Jacobian of ``rhs(t, x)``, one
-    row after the other, for :class:`ClosedLoopProblem`'s ``stiff``."""
+    row after the other, for :class:`ClosedLoopProblem`'s ``stiff`` (with ``with_time``, and their
+    time derivative as a second output)."""
     if rhs.n_in() != 2 or rows.step != 1 or len(rows) == 0:
         raise ValueError(
             f"stiff_rows takes rhs(t, x) -> dx and a contiguous, non-empty range of rows; "
             f"got {_signature(rhs)} and {rows}"
         )
     if rhs.is_a("SXFunction"):
-        return _stiff_rows_graph(ca.SX, rhs, rows, name)
-    return _stiff_rows_graph(ca.MX, rhs, rows, name)
+        return _stiff_rows_graph(ca.SX, rhs, rows, name, with_time)
+    return _stiff_rows_graph(ca.MX, rhs, rows, name, with_time)
 
 
-def _stiff_rows_graph(kind: type[_Expr], rhs: ca.Function, rows: range, name: str) -> ca.Function:
+def rosenbrock_jacobian(rhs: ca.Function, name: str = "rosenbrock_jacobian") -> ca.Function:
+    """``stiff(t, x) -> (J, f_t)``: the whole Jacobian of ``rhs(t, x)`` (row after row) and its time
+    derivative, what :class:`ClosedLoopProblem`'s ``method="rodas5p"`` takes."""
+    return stiff_rows(rhs, range(rhs.numel_in(1)), name=name, with_time=True)
+
+
+def _stiff_rows_graph(kind: type[_Expr], rhs: ca.Function, rows: range, name: str, with_time: bool) -> ca.Function:
     """:func:`stiff_rows` with symbols of ``kind``: ``ca.SX`` for an SX function, else ``ca.MX``."""
     t, x = kind.sym("t"), kind.sym("x", rhs.numel_in(1))
-    jac = ca.jacobian(rhs(t, x)[rows.start : rows.stop], x)
-    return ca.Function(name, [t, x], [ca.vec(ca.densify(jac).T)], ["t", "x"], ["J"])
+    dx = rhs(t, x)[rows.start : rows.stop]
+    jac = ca.vec(ca.densify(ca.jacobian(dx, x)).T)
+    if with_time:
+        return ca.Function(name, [t, x], [jac, ca.densify(ca.jacobian(dx, t))], ["t", "x"], ["J", "f_t"])
+    return ca.Function(name, [t, x], [jac], ["t", "x"], ["J"])
 
 
 def _expanded(role: str, f: ca.Function) -> ca.Function:

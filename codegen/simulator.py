@@ -114,7 +114,7 @@ from tqdm import tqdm
 from .compiler import build_jobs, load_verified
 from .emitter import postprocess
 from .host_build import BuildOptions, build
-from .schemes import check_decay, coefficients, rosenbrock_c_table
+from .schemes import ADAPTIVE_METHODS, Rosenbrock, check_decay, coefficients, rosenbrock_c_table
 from .sim_problem import MODES, ClosedLoopProblem, Mode, reference_step
 
 __all__ = [
@@ -155,6 +155,13 @@ spread (PI cuts the rejected substeps from ~6 % to ~2 % but takes more accepted 
 norm and the dense output save substeps at a given tolerance, not at a given accuracy), and the
 Hermite interpolant of the currents is off by up to ~2e-3 relative where the boundary layer's
 saturation has its kink, so the default stays the scheme the accuracy tests were set on."""
+
+RODAS_OPTIONS: dict[str, object] = {"norm": "max", "controller": "pi", "dense": True}
+"""The same options for the adaptive scheme's method Rodas5P (``ClosedLoopProblem.method``
+"rodas5p"): the max norm, Gustafsson's PI controller and substeps across the grid, the grid points
+by the method's own dense output of order 4 (benchmarks/README.md case 11). With cvodes' RMS norm
+the boundary-layer loop's currents are 0.10 A off Radau at rtol 1e-4 over its first 50 ms (0.015 A
+with the max norm), where the tests hold the adaptive default to 0.1 A."""
 
 CALL_SECONDS = 0.05
 """Without a progress bar and without ``chunks``, a run's C calls grow until each takes about this
@@ -638,7 +645,7 @@ def _tolerances(
     for name, substep in zip(("max_substep", "first_substep"), substeps, strict=False):
         if substep is not None and not (_is_real(substep) and substep > 0):
             raise ValueError(f"{name}={substep!r} must be a positive finite number of seconds (or None)")
-    options = ADAPTIVE_OPTIONS
+    options = RODAS_OPTIONS if p.method == "rodas5p" else ADAPTIVE_OPTIONS
     return np.array(
         [
             float(rtol),
@@ -750,6 +757,7 @@ def _outcome(plan: _RunPlan, b: _Buffers, status: int, done: int, wall: float, l
 def _config_block(problem: ClosedLoopProblem, functions: dict[str, ca.Function]) -> str:
     """``#define`` lines telling the driver the sizes and which functions exist."""
     fs = list(functions.values())
+    method = ADAPTIVE_METHODS[problem.method]
     values = {
         "NX": problem.nx,
         "NS": problem.ns,
@@ -765,6 +773,8 @@ def _config_block(problem: ClosedLoopProblem, functions: dict[str, ca.Function])
         "HAS_STIFF": int("stiff" in functions),
         "STIFF_ROW": problem.stiff_row if problem.stiff is not None else 0,
         "STIFF_N": problem.stiff_count,
+        "RODAS": int(isinstance(method, Rosenbrock)),
+        "ROD_STAGES": method.stages if isinstance(method, Rosenbrock) else 0,
         "SZ_ARG": max([3, *(f.sz_arg() for f in fs)]),
         "SZ_RES": max([2, *(f.sz_res() for f in fs)]),
         "SZ_IW": max([0, *(f.sz_iw() for f in fs)]),
@@ -828,7 +838,7 @@ def _sources(name: str, problem: ClosedLoopProblem, expand: bool) -> dict[str, s
             _config_block(problem, functions),
             _CASADI_TYPES,
             "#if RLED_SIM_HAS_CONTINUOUS",
-            rosenbrock_c_table(),
+            rosenbrock_c_table(ADAPTIVE_METHODS[problem.method]),
             "#endif",
             *(_prototypes(role) for role in functions),
             "",

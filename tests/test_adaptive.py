@@ -216,14 +216,18 @@ def test_boundary_layer_agrees_with_radau_at_the_default_tolerance(boundary_laye
 
 @pytest.mark.slow
 def test_boundary_layer_error_follows_the_tolerance(boundary_layer):
-    """Against RK4 at 5e-6 s over 0.2 s: rtol 1e-4 within 0.005 deg, and 100x tighter is >= 20x closer."""
-    loop, x0, adaptive, rk4 = boundary_layer
+    """Against SciPy's Radau at 1e-10 over 0.2 s: rtol 1e-4 within 0.005 deg, and 100x tighter is >= 20x
+    closer. (RK4 at 5e-6 s, the oracle before Rodas5P, is itself 6.3e-6 deg off Radau here: too
+    coarse for the default method's 1.9e-6 deg at rtol 1e-6.)"""
+    from test_schemes import radau_reference
+
+    loop, x0, adaptive, _ = boundary_layer
     n = loop.n
-    ref = rk4.run(x0, horizon=0.2, dt=5e-6, log_dt=1e-3)
     err = {}
     for rtol in (1e-4, 1e-6):
         res = adaptive.run(x0, horizon=0.2, dt=1e-3, rtol=rtol)
-        err[rtol] = np.rad2deg(np.abs(res.x[:, :n] - ref.x[:, :n]).max())
+        ref = radau_reference(loop, x0, 0.2, res.t)
+        err[rtol] = np.rad2deg(np.abs(res.x[:, :n] - ref.y[:n].T).max())
     assert err[1e-4] < 5e-3 and err[1e-6] < err[1e-4] / 20, err
 
 
@@ -299,11 +303,11 @@ def test_cli_boundary_layer_runs_adaptive_and_checks_by_tolerance(tmp_path):
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["scenario"]["scheme"] == "adaptive" and metrics["scenario"]["rtol"] == 1e-4
     law = metrics["laws"]["full"]
-    assert law["steps"] == 100 and law["substeps"] > 100 and law["rtol"] == 1e-4
+    assert law["steps"] == 100 and law["substeps"] > 0 and law["rtol"] == 1e-4  # Rodas5P crosses the grid
     check = metrics["step_halving"]["laws"]["full"]
     assert (check["rtol"], check["rtol_refined"]) == (1e-4, 1e-5) and check["holds"] is True
     report = (out / "report.md").read_text()
-    assert "ROS34PW2" in report and "rtol 0.0001 vs 1e-05: holds" in report
+    assert "Rodas5P" in report and "ROS34PW2" in report and "rtol 0.0001 vs 1e-05: holds" in report
 
 
 @pytest.mark.parametrize(

@@ -78,8 +78,9 @@
 #define RLED_SIM_INFO_LEN 12
 
 /* Scratch reals used by the loop, placed in front of the CasADi work vector. */
-#define RLED_SIM_SCRATCH \
-  (24 * RLED_SIM_NX + RLED_SIM_NS + RLED_SIM_NXC + RLED_SIM_STIFF_N * (RLED_SIM_NX + RLED_SIM_STIFF_N + 1))
+#define RLED_SIM_SCRATCH                                                                                    \
+  (24 * RLED_SIM_NX + RLED_SIM_NS + RLED_SIM_NXC + RLED_SIM_STIFF_N * (RLED_SIM_NX + RLED_SIM_STIFF_N + 1) + \
+   (RLED_SIM_ROD_STAGES + 1) * RLED_SIM_NX)
 /* Scratch integers: the stiff block's LU (its pivot order, then the nonzero columns of each row
  * of L, of U and of the Jacobian rows, each list after its count), placed in front of CasADi's. */
 #define RLED_SIM_ISCRATCH \
@@ -102,6 +103,7 @@ typedef struct {
   casadi_real *ay, *af, *ag, *atry, *aerr, *jac, *lu; /* the adaptive scheme's */
   casadi_real *ax, *afx, *px, *pfx; /* its own state and slope, and the previous ones (dense output) */
   casadi_real *dinv;                 /* 1 / (1 + h gamma lam) on the rows outside the stiff block */
+  casadi_real *stage, *ft;           /* Rodas5P's stages (RLED_SIM_ROD_STAGES x NX) and df/dt */
   casadi_int *piv, *lnz, *unz, *jnz; /* the LU's order; rows' nonzero columns: m counts, then m lists */
   casadi_int *inv, *ops;              /* the order's inverse; the recorded elimination (ops[0]: length) */
   int mem_rhs, mem_hold, mem_plant, mem_controller, mem_outputs, mem_linear, mem_stiff;
@@ -220,13 +222,16 @@ static int rled_sim_step(rled_sim_fn f, int mem, rled_sim_work *ws, casadi_int n
  * codegen.schemes.ROS34PW2, which also steps the NumPy reference the tests compare with):
  *   (1 - h gamma T) K_i = h f(t + c_i h, x + sum_j a_ij K_j) + h T sum_j g_ij K_j,  j < i
  *   x+ = x + sum_i b_i K_i,  error estimate sum_i e_i K_i  (e = b - b_embedded). */
+#if !RLED_SIM_RODAS
 typedef char rled_ros_stages_fit[RLED_ROS_STAGES <= 4 ? 1 : -1]; /* the stages live in k1..k4 */
+#endif
 
 /* 1 if row j lies in the stiff block. */
 static int rled_sim_in_block(casadi_int j) {
   return j >= RLED_SIM_STIFF_ROW && j < RLED_SIM_STIFF_ROW + RLED_SIM_STIFF_N;
 }
 
+#if !RLED_SIM_RODAS
 /* out = T g: the stiff block's Jacobian rows (their nonzeros, ws->jnz), -lam elsewhere. */
 static void rled_sim_apply_t(const rled_sim_work *ws, const casadi_real *g, casadi_real *out) {
   casadi_int j, c;
@@ -239,6 +244,7 @@ static void rled_sim_apply_t(const rled_sim_work *ws, const casadi_real *g, casa
     out[RLED_SIM_STIFF_ROW + j] = acc;
   }
 }
+#endif
 
 /* The nonzero columns of each of the m rows of a (row stride ld, columns from..to-1 of row j
  * with from = lo ? 0 : j + 1, to = lo ? j : cols) into nz: m counts, then the lists (stride ld). */
@@ -413,7 +419,7 @@ static int rled_sim_t_matrix(rled_sim_work *ws, casadi_real t, const casadi_real
 #if RLED_SIM_HAS_STIFF
   {
     casadi_int j;
-    if (rled_sim_call(rled_sim_f_stiff, ws->mem_stiff, ws, &t, x, 0, ws->jac, 0)) {
+    if (rled_sim_call(rled_sim_f_stiff, ws->mem_stiff, ws, &t, x, 0, ws->jac, RLED_SIM_RODAS ? ws->ft : 0)) {
       info[1] = RLED_SIM_FN_STIFF;
       return RLED_SIM_EVAL_FAILED;
     }
@@ -423,6 +429,11 @@ static int rled_sim_t_matrix(rled_sim_work *ws, casadi_real t, const casadi_real
     for (j = 0; j < RLED_SIM_STIFF_N * RLED_SIM_NX; ++j) {
       if (!isfinite(ws->jac[j])) ws->jac[j] = 0.0;
     }
+#if RLED_SIM_RODAS
+    for (j = 0; j < RLED_SIM_NX; ++j) {
+      if (!isfinite(ws->ft[j])) ws->ft[j] = 0.0;
+    }
+#endif
     rled_sim_nonzeros(ws->jac, RLED_SIM_STIFF_N, RLED_SIM_NX, RLED_SIM_NX, 0, ws->jnz);
   }
 #else
@@ -437,6 +448,76 @@ static int rled_sim_t_matrix(rled_sim_work *ws, casadi_real t, const casadi_real
   return RLED_SIM_OK;
 }
 
+#if RLED_SIM_RODAS
+/* One attempt of Rodas5P (codegen.schemes.RODAS5P, the transformed form of Hairer and Wanner II,
+ * IV.7) from (t, x) over h with J = T (the whole Jacobian) and f_t = ws->ft taken at (t, x):
+ *   (1 - h gamma J) U_i = h gamma (f(t + c_i h, x + sum_j a_ij U_j) + sum_j (C_ij / h) U_j + d_i h f_t),
+ * x+ = x + sum_i m_i U_i and the error estimate sum_i e_i U_i into ws->atry and ws->aerr; the
+ * stages stay in ws->stage for the dense output. The first stage's slope f(t, x) is ws->afx when
+ * *fx_valid (a rejected attempt's), else evaluated here and kept there. W's LU is taken again
+ * whenever h differs from *h_lu (the substep it was taken at, 0: none).
+ * Returns 0, 1 if rhs failed, 2 if W is singular. */
+static int rled_sim_rod_attempt(rled_sim_work *ws, casadi_real t, casadi_real h, const casadi_real *x,
+                                casadi_real *fx_valid, casadi_real *h_lu) {
+  casadi_real hg = h * rled_rod_gamma, ts, *u;
+  casadi_int i, j, l;
+  if (!(*h_lu > 0.0) || h != *h_lu) {
+    *h_lu = 0.0;
+    if (rled_sim_factor(ws, hg, h_lu + 1)) return 2;
+    for (j = 0; j < RLED_SIM_NX; ++j) ws->dinv[j] = 1.0 / (1.0 + hg * ws->lam[j]);
+    *h_lu = h;
+  }
+  for (i = 0; i < RLED_SIM_ROD_STAGES; ++i) {
+    u = ws->stage + i * RLED_SIM_NX;
+    for (j = 0; j < RLED_SIM_NX; ++j) {
+      casadi_real y = x[j], g = 0.0;
+      for (l = 0; l < i; ++l) {
+        y += rled_rod_a[i][l] * ws->stage[l * RLED_SIM_NX + j];
+        g += rled_rod_C[i][l] * ws->stage[l * RLED_SIM_NX + j];
+      }
+      ws->ay[j] = y;
+      ws->ag[j] = g;
+    }
+    ts = t + rled_rod_c[i] * h;
+    if (i == 0) {
+      if (!(*fx_valid > 0.0)) {
+        if (rled_sim_call(rled_sim_f_rhs, ws->mem_rhs, ws, &ts, ws->ay, ws->s, ws->afx, 0)) return 1;
+        *fx_valid = 1.0;
+      }
+      memcpy(ws->af, ws->afx, sizeof(casadi_real) * RLED_SIM_NX);
+    } else if (rled_sim_call(rled_sim_f_rhs, ws->mem_rhs, ws, &ts, ws->ay, ws->s, ws->af, 0)) {
+      return 1;
+    }
+    for (j = 0; j < RLED_SIM_NX; ++j) ws->af[j] = hg * (ws->af[j] + ws->ag[j] / h + rled_rod_d[i] * h * ws->ft[j]);
+    rled_sim_solve_w(ws, hg, ws->af, u);
+  }
+  for (j = 0; j < RLED_SIM_NX; ++j) {
+    casadi_real xn = x[j], e = 0.0;
+    for (i = 0; i < RLED_SIM_ROD_STAGES; ++i) {
+      xn += rled_rod_m[i] * ws->stage[i * RLED_SIM_NX + j];
+      e += rled_rod_e[i] * ws->stage[i * RLED_SIM_NX + j];
+    }
+    ws->atry[j] = xn;
+    ws->aerr[j] = e;
+  }
+  return 0;
+}
+
+/* Rodas5P's dense output at tg of the last accepted substep from (tp, px) to (ta, ax), its stages in
+ * ws->stage: (1 - th) px + th (ax + (1 - th) (K0 + th (K1 + th K2))), K = H U (codegen.schemes). */
+static void rled_sim_rod_dense(const rled_sim_work *ws, casadi_real tp, casadi_real ta, casadi_real tg,
+                               casadi_real *out) {
+  casadi_real th = (tg - tp) / (ta - tp), k[3];
+  casadi_int i, j, r;
+  for (j = 0; j < RLED_SIM_NX; ++j) {
+    for (r = 0; r < 3; ++r) {
+      k[r] = 0.0;
+      for (i = 0; i < RLED_SIM_ROD_STAGES; ++i) k[r] += rled_rod_H[r][i] * ws->stage[i * RLED_SIM_NX + j];
+    }
+    out[j] = (1.0 - th) * ws->px[j] + th * (ws->ax[j] + (1.0 - th) * (k[0] + th * (k[1] + th * k[2])));
+  }
+}
+#else
 /* One attempt of ROS34PW2 from (t, x) over h with T already set: ws->atry and ws->aerr. The
  * first stage's slope f(t, x) does not depend on h: it is ws->afx when *fx_valid (a rejected
  * attempt's, or the dense output's), else evaluated here and kept there.
@@ -499,6 +580,7 @@ static int rled_sim_ros_attempt(rled_sim_work *ws, casadi_real t, casadi_real h,
   }
   return 0;
 }
+#endif
 
 /* The error estimate's size, r_j = |err_j| / (atol + rtol max(|x_j|, |xn_j|)): max_j r_j
  * (tol[4] == 0) or the root mean square sqrt(sum_j r_j^2 / NX) (tol[4] == 1, cvodes' weighted
@@ -516,6 +598,7 @@ static casadi_real rled_sim_error_norm(const rled_sim_work *ws, const casadi_rea
   return tol[4] > 0.0 ? sqrt(sum / (casadi_real)RLED_SIM_NX) : worst;
 }
 
+#if !RLED_SIM_RODAS
 /* Cubic Hermite interpolation at time tg of the last accepted substep, from (tp, px, pfx) to
  * (ta, ax, afx) (Hairer, Norsett, Wanner I, II.6), into out. Returns 1 when it is not to be
  * trusted: when it differs from the quadratic through both ends with the end's slope by more
@@ -537,6 +620,7 @@ static int rled_sim_dense(const rled_sim_work *ws, casadi_real tp, casadi_real t
   if (!isfinite(worst)) return 1;
   return (tol[4] > 0.0 ? sqrt(sum / (casadi_real)RLED_SIM_NX) : worst) > 1.0;
 }
+#endif
 
 /* First substep of a run (Hairer, Norsett, Wanner I, II.4): 0.01 |x| / |f(t, x)| in the
  * tolerance's weighted max norm, 1e-6 s when either is tiny, at most dt. */
@@ -622,23 +706,28 @@ static int rled_sim_advance(rled_sim_work *ws, casadi_real tg, int land, const c
       adapt[0] = hh;
       return RLED_SIM_STEP_FAILED;
     }
-    if (rejected || !(adapt[3] >= 0.0 && adapt[3] < RLED_SIM_T_EVERY)) { /* T is lagged, see above */
+    if (RLED_SIM_RODAS ? !(adapt[3] == 0.0) /* Rodas5P: J at every substep's start, kept across rejections */
+                       : rejected || !(adapt[3] >= 0.0 && adapt[3] < RLED_SIM_T_EVERY)) { /* T is lagged */
       status = rled_sim_t_matrix(ws, ta, ws->ax, hh, decay, info);
       if (status) return status;
       adapt[3] = 0.0;
       adapt[8] = 0.0; /* a new T: a new LU, and its pattern found again */
       adapt[9] = 0.0;
     }
+#if RLED_SIM_RODAS
+    status = rled_sim_rod_attempt(ws, ta, hh, ws->ax, &adapt[6], &adapt[8]);
+#else
     status = rled_sim_ros_attempt(ws, ta, hh, ws->ax, &adapt[6], &adapt[8]);
+#endif
     if (status == 1) {
       info[1] = RLED_SIM_FN_RHS;
       return RLED_SIM_EVAL_FAILED;
     }
     err = status ? INFINITY : rled_sim_error_norm(ws, ws->ax, tol);
-    fac = err > 0.0 ? safety * pow(err, -1.0 / 3.0) : grow;
+    fac = err > 0.0 ? safety * pow(err, -rled_step_exp) : grow;
     if (err <= 1.0) {
       if (tol[5] > 0.0 && !rejected && adapt[7] > 0.0 && err > 0.1) { /* PI near the tolerance */
-        fac = safety * pow(err, -0.7 / 3.0) * pow(adapt[7], 0.4 / 3.0);
+        fac = safety * pow(err, -rled_step_pi_err) * pow(adapt[7], rled_step_pi_prev);
       }
       fac = fmin(grow, fmax(shrink, fac));
       memcpy(ws->px, ws->ax, sizeof(casadi_real) * RLED_SIM_NX);
@@ -667,6 +756,11 @@ static int rled_sim_advance(rled_sim_work *ws, casadi_real tg, int land, const c
     memcpy(ws->xn, ws->ax, sizeof(casadi_real) * RLED_SIM_NX);
     return RLED_SIM_OK;
   }
+#if RLED_SIM_RODAS
+  (void)decay;
+  rled_sim_rod_dense(ws, adapt[5], ta, tg, ws->xn); /* the method's own dense output, of order 4 */
+  return RLED_SIM_OK;
+#else
   if (!(adapt[6] > 0.0)) { /* the next substep's first stage, taken now for the interpolant */
     if (rled_sim_call(rled_sim_f_rhs, ws->mem_rhs, ws, &ta, ws->ax, ws->s, ws->afx, 0)) {
       info[1] = RLED_SIM_FN_RHS;
@@ -686,6 +780,7 @@ static int rled_sim_advance(rled_sim_work *ws, casadi_real tg, int land, const c
     return rled_sim_advance(ws, tg, 1, decay, tol, adapt, info);
   }
   return RLED_SIM_OK;
+#endif
 }
 #endif
 
@@ -1049,6 +1144,8 @@ int rled_sim_run(int mode, casadi_int k0, casadi_int n, casadi_int log_every,
     ws.dxc = ws.s + RLED_SIM_NS;
     ws.jac = ws.dxc + RLED_SIM_NXC;
     ws.lu = ws.jac + RLED_SIM_STIFF_N * RLED_SIM_NX;
+    ws.stage = ws.lu + RLED_SIM_STIFF_N * (RLED_SIM_STIFF_N + 1); /* after the LU and its solve's vector */
+    ws.ft = ws.stage + RLED_SIM_ROD_STAGES * RLED_SIM_NX;
   }
   ws.w = w + RLED_SIM_SCRATCH;
 #if RLED_SIM_HAS_CONTINUOUS

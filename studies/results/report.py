@@ -57,10 +57,12 @@ def _scheme_text(sc: Scenario) -> str:
     """How the scenario was integrated, for the report."""
     if sc.scheme == Scheme.ADAPTIVE:
         return (
-            f"adaptive Rosenbrock-W ROS34PW2 (codegen/templates/sim_driver.c: order 3, embedded error "
-            f"estimate, rtol = atol = {sc.rtol:g}, max norm; in its W the currents' Jacobian rows, or on large "
-            "arms the boundary layer's rates, studies.simulate.law_simulator.current_jacobian_rows), "
-            f"substeps landing on the {sc.dt:g} s grid"
+            f"adaptive Rosenbrock scheme (codegen/templates/sim_driver.c, rtol = atol = {sc.rtol:g}, max norm, "
+            "embedded error estimate): Rodas5P (order 5, the exact Jacobian at every substep, PI step "
+            f"control, substeps across the {sc.dt:g} s grid by its dense output) where the whole Jacobian is "
+            "affordable, else the Rosenbrock-W method ROS34PW2 (order 3; in its W the currents' Jacobian rows, "
+            f"or on large arms the boundary layer's rates; substeps landing on the grid), "
+            "studies.simulate.law_simulator.rosenbrock_method"
         )
     if sc.scheme == Scheme.EXPONENTIAL:
         return "exponential RK4 (codegen.schemes: the motors' R/L, and a boundary layer's slope, integrated exactly)"

@@ -13,7 +13,7 @@ import numpy as np
 
 from ... import robot_models
 from ...codegen.schemes import SCHEMES, Scheme
-from ...codegen.sim_problem import ClosedLoopProblem, DriverRows, stiff_rows
+from ...codegen.sim_problem import ClosedLoopProblem, DriverRows, rosenbrock_jacobian, stiff_rows
 from ...codegen.simulator import CompiledSimulator, SimulationResult
 from ...codegen.sliding import Switching, exponential_switching_hold, implicit_switching_hold, switching_rates
 from ...controllers import ClosedLoop
@@ -37,6 +37,18 @@ step), about 14 on panda, whose W is instead the boundary layer's diagonal rates
 (``codegen.sliding.switching_rates``, about 2.2x more substeps on the two-link benchmark)."""
 
 
+ROSENBROCK_JACOBIAN_COST = 8.0
+"""Largest cost of the whole Jacobian with df/dt (``codegen.sim_problem.rosenbrock_jacobian``), in
+right-hand sides, at which the adaptive scheme takes Rodas5P (order 5, the exact Jacobian at every
+substep): 4.7 on the two-link benchmark. Above it, or on states larger than
+:data:`ROSENBROCK_MAX_STATES`, it takes ROS34PW2, a W-method, whose order holds for any matrix in
+place of the Jacobian (the currents' rows, or the boundary layer's rates)."""
+
+ROSENBROCK_MAX_STATES = 32
+"""Largest state for Rodas5P's whole Jacobian: its LU is taken at every substep (the two-link arm's
+folded loop has 23 states, its parametric loop 67, whose 44 constant parameter rows would enter it)."""
+
+
 def current_jacobian_rows(loop: ClosedLoop, rows: range, stiff_jacobian: bool | None = None) -> ca.Function | None:
     """The adaptive scheme's ``stiff`` function, the currents' Jacobian rows: when they cost at most
     :data:`STIFF_JACOBIAN_COST` right-hand sides (``stiff_jacobian`` None) or when asked (True); None
@@ -56,6 +68,27 @@ def current_jacobian_rows(loop: ClosedLoop, rows: range, stiff_jacobian: bool | 
     return stiff
 
 
+def rosenbrock_method(loop: ClosedLoop, method: str | None = None) -> tuple[str, ca.Function | None]:
+    """The adaptive scheme's method for a smooth loop and, for Rodas5P, its ``stiff`` function (the
+    whole Jacobian and df/dt): ``method`` None picks Rodas5P where it is affordable
+    (:data:`ROSENBROCK_JACOBIAN_COST`, :data:`ROSENBROCK_MAX_STATES`), else ROS34PW2 (no function
+    here: the currents' rows, :func:`current_jacobian_rows`); "rodas5p" or "ros34pw2" forces one."""
+    if method not in (None, "rodas5p", "ros34pw2"):
+        raise ValueError(f"method={method!r} must be None (chosen by cost), 'rodas5p' or 'ros34pw2'")
+    if method == "ros34pw2" or (method is None and loop.nx > ROSENBROCK_MAX_STATES):
+        return "ros34pw2", None
+    full = rosenbrock_jacobian(loop.rhs, name=f"{loop.rhs.name()}_jacobian")
+    cost = full.expand().n_instructions() / max(loop.rhs.expand().n_instructions(), 1)
+    if method is None and cost > ROSENBROCK_JACOBIAN_COST:
+        log.info(
+            "%s: the whole Jacobian costs %.1f right-hand sides; the adaptive scheme takes ROS34PW2",
+            loop.rhs.name(),
+            cost,
+        )
+        return "ros34pw2", None
+    return "rodas5p", full
+
+
 def problem_of(
     loop: ClosedLoop,
     switching: str = Switching.IMPLICIT,
@@ -63,6 +96,7 @@ def problem_of(
     rates: ca.Function | None = None,
     rows: DriverRows | None = None,
     stiff_jacobian: bool | None = None,
+    method: str | None = None,
 ) -> ClosedLoopProblem:
     """The simulator's description of a closed loop.
 
@@ -73,9 +107,11 @@ def problem_of(
     ``"held"`` the plain sgn(I~) at the step start (a discrete sliding mode that chatters).
     ``scheme="exponential"`` integrates the currents' R/L exactly (``codegen.schemes``) and
     takes the step-ahead sign through that step; ``"rk4"`` is classical RK4 with the sign
-    predicted through the RK4 step; ``"adaptive"`` (smooth laws only) adds the currents'
-    Jacobian rows (or, where they would be large, the boundary layer's rates; ``stiff_jacobian``,
-    :func:`current_jacobian_rows`) for the adaptive Rosenbrock-W scheme, which runs take with ``rtol``. ``rates(x) -> lambda`` (a loop with run-time parameters,
+    predicted through the RK4 step; ``"adaptive"`` (smooth laws only) is the adaptive Rosenbrock
+    scheme, which runs take with ``rtol``: Rodas5P with the whole Jacobian where it is affordable
+    (``method``, :func:`rosenbrock_method`), else ROS34PW2 with the currents' Jacobian rows (or,
+    where they would be large, the boundary layer's rates; ``stiff_jacobian``,
+    :func:`current_jacobian_rows`). ``rates(x) -> lambda`` (a loop with run-time parameters,
     ``controllers.parametric``) gives the exponential scheme's R/L from the state, for the
     step-ahead sign and the boundary layer's rates; each run then passes its numbers as ``decay``.
     The step-ahead sign is chosen from ``loop.rhs_for_hold``, the loop without the drive's clamps
@@ -85,6 +121,7 @@ def problem_of(
         raise ValueError(f"scheme must be one of {SCHEMES}, got {scheme!r}")
     decay = current_decay(loop) if scheme != Scheme.RK4 else None
     linear = stiff = None
+    chosen = "ros34pw2"
     current_rows = range(2 * loop.n, 3 * loop.n)
     if scheme == Scheme.ADAPTIVE and loop.law.discontinuous:
         raise ValueError(
@@ -94,7 +131,9 @@ def problem_of(
     if not loop.law.discontinuous:
         rhs, hold, outputs = loop.rhs, None, loop.outputs
         if scheme == Scheme.ADAPTIVE:
-            stiff = current_jacobian_rows(loop, current_rows, stiff_jacobian)
+            chosen, stiff = rosenbrock_method(loop, "ros34pw2" if stiff_jacobian is not None else method)
+            if stiff is None:
+                stiff = current_jacobian_rows(loop, current_rows, stiff_jacobian)
         if decay is not None and loop.law.gains.epsilon is not None and stiff is None:
             linear = switching_rates(
                 loop.rhs_switched,
@@ -127,7 +166,8 @@ def problem_of(
         linear=linear,
         rows=rows or DriverRows(),
         stiff=stiff,
-        stiff_row=current_rows.start,
+        stiff_row=0 if chosen == "rodas5p" else current_rows.start,
+        method=chosen,
     )
 
 
