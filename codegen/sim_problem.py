@@ -365,7 +365,11 @@ class ClosedLoopProblem:
             "controller": (self.controller, [t, ("xp", nxp), ("xc", nxc)], [("u", nu), ("dxc", nxc)]),
             "outputs": (self.outputs, [t, ("x", nx), ("s", ns)], [("y", self.ny)]),
             "linear": (self.linear, [t, ("x", nx), ("dt", 1)], [("lam", nx)]),
-            "stiff": (self.stiff, [t, ("x", nx)], [("J", self.stiff_count * nx)] + [("f_t", nx)] * (self.method != "ros34pw2")),
+            "stiff": (
+                self.stiff,
+                [t, ("x", nx)],
+                [("J", self.stiff_count * nx)] + [("f_t", nx)] * (self.method != "ros34pw2"),
+            ),
         }
         out: dict[str, ca.Function] = {}
         for role, (f, ins, outs) in layout.items():

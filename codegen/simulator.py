@@ -42,14 +42,19 @@ stiff electrical loop must be resolved by dt: RK4 is explicit and is stable for
 practice 1e-5 s.
 
 **Adaptive scheme** (continuous mode, ``run(rtol=...)``, a problem without hold): every step
-``dt`` is covered by substeps of the Rosenbrock-W method ROS34PW2 (:data:`codegen.schemes.ROS34PW2`,
-order 3, an embedded order-2 error estimate, L-stable), each accepted when the estimate is within
-``atol + rtol*|x_i|`` in every component and the next substep chosen from it (carried across
-steps and calls, as is the W matrix, which is evaluated every few substeps: a W-method keeps its
-order with any matrix). Its W is ``1 - h*gamma*T`` with ``T`` the problem's ``stiff`` Jacobian
-rows (the motors' currents, which a boundary layer couples to every state) and ``-diag(lambda)``
-elsewhere, so the stiff electrical loop costs no stability. ``dt`` then only sets the grid the
-substeps land on (logging, divergence checks, a sensor's draws).
+``dt`` is covered by substeps of the problem's ``method``. ``"ros34pw2"``: the Rosenbrock-W method
+ROS34PW2 (:data:`codegen.schemes.ROS34PW2`, order 3, an embedded order-2 error estimate, L-stable),
+each substep accepted when the estimate is within ``atol + rtol*|x_i|`` in every component and the
+next substep chosen from it (carried across steps and calls, as is the W matrix, which is
+evaluated every few substeps: a W-method keeps its order with any matrix). Its W is
+``1 - h*gamma*T`` with ``T`` the problem's ``stiff`` Jacobian rows (the motors' currents, which a
+boundary layer couples to every state) and ``-diag(lambda)`` elsewhere, so the stiff electrical
+loop costs no stability. ``dt`` then only sets the grid the substeps land on (logging, divergence
+checks, a sensor's draws). ``"rodas5p"``: the classical Rosenbrock method Rodas5P
+(:data:`codegen.schemes.RODAS5P`, order 5, embedded order 4, L-stable, stiffly accurate) with the
+whole Jacobian and df/dt taken afresh at every substep (its order needs them exact), Gustafsson's
+PI step control and substeps across the grid, whose points are the method's dense output of order
+4 (:data:`RODAS_OPTIONS`).
 
 **Sampled mode** models a digital controller. The state is ``x = [xp, xc]``. At every sample
 instant ``t_k`` with ``k % sample_every == 0`` (so ``Ts = sample_every*dt``, counted from t0)
@@ -391,7 +396,7 @@ class CompiledSimulator:
         (e.g. R/L of the run's true motors, ``studies.simulate.parametric_simulator``); the scheme's coefficients are
         computed from it per run, nothing is compiled. ``cancel``: an event checked between chunks;
         once set, the run stops with :class:`SimulationCancelled`. ``rtol`` (continuous mode, no
-        hold) selects the adaptive scheme: each step ``dt`` is covered by ROS34PW2 substeps chosen
+        hold) selects the adaptive scheme: each step ``dt`` is covered by substeps (ROS34PW2 or Rodas5P, the problem's ``method``) chosen
         so that the embedded error estimate stays below ``atol + rtol*|x|`` in every component
         (``atol`` defaults to ``rtol``); ``dt`` is then the grid of logging and divergence checks,
         ``max_substep`` caps the substep and ``first_substep`` replaces the estimated first one.

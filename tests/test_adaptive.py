@@ -1,4 +1,4 @@
-"""The adaptive scheme: ROS34PW2 (rled.codegen.schemes) with error control in the compiled driver.
+"""The adaptive scheme: ROS34PW2 and Rodas5P (rled.codegen.schemes) with error control in the compiled driver.
 
 Oracles: the W-method's order 3 by step halving with a matrix T that is not the Jacobian (the
 W-property the driver relies on), the C loop against the NumPy step of the same table, a closed
@@ -432,3 +432,115 @@ def test_full_jacobian_block_follows_the_numpy_reference(cache):
     )
     assert (res.substeps, res.rejected) == (accepted, rejected) and accepted > steps
     np.testing.assert_allclose(res.x, want, rtol=0, atol=1e-11)
+
+
+def _rodas_problem() -> tuple[ClosedLoopProblem, ca.Function, np.ndarray]:
+    """The lagged pendulum for Rodas5P: the whole Jacobian and df/dt in ``stiff``."""
+    from rled.codegen.sim_problem import rosenbrock_jacobian
+
+    rhs, x0 = _lagged_pendulum()
+    return ClosedLoopProblem(rhs=rhs, stiff=rosenbrock_jacobian(rhs), method="rodas5p"), rhs, x0
+
+
+def _pendulum_time_derivative(t: float) -> np.ndarray:
+    """d rhs / d t of the lagged pendulum by hand (its forcing sin(5 t))."""
+    return np.array([0.0, 0.0, 5e3 * np.cos(5 * t)])
+
+
+def _forced_decay(t: float, x: np.ndarray) -> np.ndarray:
+    """A mildly stiff, time-dependent test problem (Prothero-Robinson with a nonlinear coupling)."""
+    return np.array([-50.0 * (x[0] - np.sin(t)) + np.cos(t) + 0.1 * x[1] ** 2, -x[0] * x[1] + np.cos(2 * t)])
+
+
+@pytest.mark.slow
+def test_rodas5p_is_order_five_and_its_dense_output_order_four():
+    """The NumPy step of Rodas5P with the exact J and f_t (by hand): global order 5 by step halving
+    against SciPy's Radau at 1e-13, the dense output at mid-step of local order about 4."""
+    from scipy.integrate import solve_ivp
+
+    from rled.codegen.schemes import RODAS5P
+
+    def jac(t: float, x: np.ndarray) -> np.ndarray:
+        return np.array([[-50.0, 0.2 * x[1]], [-x[1], -x[0]]])
+
+    def f_t(t: float, x: np.ndarray) -> np.ndarray:
+        return np.array([50.0 * np.cos(t) - np.sin(t), -2.0 * np.sin(2 * t)])
+
+    x0, horizon = np.array([0.0, 1.0]), 1.0
+    ref = solve_ivp(
+        _forced_decay, (0.0, horizon), x0, method="Radau", rtol=1e-13, atol=1e-14, jac=jac, dense_output=True
+    )
+    final, middle = [], []
+    for steps in (20, 40, 80, 160):  # 50 h from 2.5 down to 0.3
+        h, x, worst = horizon / steps, x0.copy(), 0.0
+        for i in range(steps):
+            t = i * h
+            xn, _, U = RODAS5P.step(_forced_decay, t, x, h, jac(t, x), f_t(t, x))
+            worst = max(worst, np.abs(RODAS5P.dense(x, xn, U, 0.5) - ref.sol(t + 0.5 * h)).max())
+            x = xn
+        final.append(np.abs(x - ref.sol(horizon)).max())
+        middle.append(worst)
+    orders = np.log2(np.array(final[:-1]) / np.array(final[1:]))
+    dense = np.log2(np.array(middle[:-1]) / np.array(middle[1:]))
+    assert np.all(orders > 4.6) and orders[-1] > 4.85 and np.all(orders < 5.5), (final, orders)
+    assert np.all(dense > 3.0) and dense[-1] > 3.8, (middle, dense)
+
+
+@pytest.mark.slow
+def test_rodas5p_c_loop_takes_the_numpy_steps(cache):
+    """Loose tolerance, substep capped at and started from dt: the C loop's steps are Rodas5P's NumPy
+    steps with J and f_t evaluated at every step's start."""
+    from rled.codegen.schemes import RODAS5P
+
+    problem, rhs, x0 = _rodas_problem()
+    sim = compile_simulator(problem, name="adaptive_lag_rodas", cache_dir=cache)
+    dt = 2e-3
+    res = sim.run(x0, horizon=20 * dt, dt=dt, rtol=0.5, atol=0.5, max_substep=dt, first_substep=dt)
+    assert res.substeps == 20 and res.rejected == 0
+    x, expected = x0.copy(), [x0.copy()]
+    for k in range(20):
+        t = k * dt
+        x, _, _ = RODAS5P.step(_pendulum_numpy, t, x, dt, _pendulum_jacobian(x), _pendulum_time_derivative(t))
+        expected.append(x)
+    np.testing.assert_allclose(res.x, np.array(expected), rtol=0, atol=1e-12)
+
+
+@pytest.mark.slow
+def test_rodas5p_dense_output_chunks_and_tolerance(cache):
+    """Substeps across the grid (fewer than the grid's steps), one call or 37 bit-identical, and the
+    error against Radau at 1e-13 within a small multiple of rtol and shrinking with it."""
+    from scipy.integrate import solve_ivp
+
+    problem, _, x0 = _rodas_problem()
+    sim = compile_simulator(problem, name="adaptive_lag_rodas", cache_dir=cache)
+    one = sim.run(x0, horizon=1.0, dt=1e-3, rtol=1e-6, chunks=1)
+    many = sim.run(x0, horizon=1.0, dt=1e-3, rtol=1e-6, chunks=37)
+    assert np.array_equal(one.x, many.x) and (one.substeps, one.rejected) == (many.substeps, many.rejected)
+    assert 10 < one.substeps < 500, one.substeps
+    ref = solve_ivp(
+        _pendulum_numpy,
+        (0.0, 1.0),
+        x0,
+        method="Radau",
+        t_eval=one.t,
+        rtol=1e-13,
+        atol=1e-14,
+        jac=lambda t, x: _pendulum_jacobian(x),
+    )
+    err = {}
+    for rtol in (1e-5, 1e-7):
+        res = sim.run(x0, horizon=1.0, dt=1e-3, rtol=rtol)
+        err[rtol] = np.abs(res.x - ref.y.T).max()
+        assert err[rtol] < 20 * rtol, err
+    assert err[1e-7] < err[1e-5] / 20, err
+
+
+def test_rodas5p_refusals():
+    """Rodas5P needs the whole Jacobian with df/dt; a bad method name is refused by name."""
+    rhs, _ = _lagged_pendulum()
+    with pytest.raises(ValueError, match="needs the exact Jacobian"):
+        ClosedLoopProblem(rhs=rhs, method="rodas5p")
+    with pytest.raises(ValueError, match=r"stiff\(t, x\) -> \(J, f_t\)"):
+        ClosedLoopProblem(rhs=rhs, stiff=stiff_rows(rhs, range(3)), method="rodas5p")
+    with pytest.raises(ValueError, match="must be one of"):
+        ClosedLoopProblem(rhs=rhs, stiff=stiff_rows(rhs, range(3)), method="rodas4")

@@ -22,7 +22,9 @@
  *               Rosenbrock-W method ROS34PW2 with its embedded error estimate, the substep
  *               chosen by accuracy (rtol = tol[0], atol = tol[1]) and carried across steps and
  *               calls in adapt[0]; the W matrix is exact on the stiff rows (stiff(t, x), the
- *               currents' Jacobian rows) and -diag(lam) elsewhere. No hold: smooth laws only.
+ *               currents' Jacobian rows) and -diag(lam) elsewhere. With RLED_SIM_RODAS the
+ *               method is Rodas5P instead (order 5, stiff(t, x) the whole Jacobian and df/dt, taken
+ *               at every substep's start; the grid by its dense output). No hold: smooth laws only.
  * After every step the new state is checked: any NaN/Inf or |x_i| > bound_i stops the run
  * with RLED_SIM_DIVERGED, x keeps the last good state and x_fail receives the bad one.
  * Optional rows (codegen.sim_problem.DriverRows, -1 when absent): RLED_SIM_NOISE_N rows from

@@ -52,7 +52,7 @@ def _add_run_options(p: argparse.ArgumentParser, default_out: str) -> None:
         choices=SCHEMES,
         default=None,
         help="integration scheme: exponential (the currents' R/L exact; the default for sgn laws and "
-        "the sampled mode), rk4, or adaptive (ROS34PW2 with error control; the default when every law "
+        "the sampled mode), rk4, or adaptive (Rodas5P, or ROS34PW2 on large arms, with error control; the default when every law "
         "is smooth, e.g. with --epsilon, in the continuous mode)",
     )
     p.add_argument(

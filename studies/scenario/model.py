@@ -115,8 +115,8 @@ class Scenario:
     ``robot_overrides`` go to ``robot_models.load_robot``. ``gains`` are the controller's (the
     paper's by default); ``figures`` names the figure set of ``studies.results.figures.FIGURE_SETS``.
     ``scheme`` is "exponential" (the currents' R/L integrated exactly), "rk4" or "adaptive"
-    (ROS34PW2 with error control at tolerance ``rtol``, smooth laws in the continuous mode; ``dt``
-    is then the grid the substeps land on, default ``log_dt``); None takes
+    (Rodas5P, or ROS34PW2 on large arms, with error control at tolerance ``rtol``, smooth laws in
+    the continuous mode; ``dt`` is then the output grid, default ``log_dt``); None takes
     :func:`default_scheme`. ``dt`` None takes :func:`default_dt`. ``parameters``: run-time overrides of the numbers
     (:func:`studies.simulate.parametric_simulator.parameter_set`: ``load_mass``, a gain field, ``L``/``R``/``Ke``/
     ``KN``/``J``, ``L0``/``R0``/``Ke0``); when given, every law runs on its parametric library,
