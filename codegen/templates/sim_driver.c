@@ -86,7 +86,7 @@
 /* Scratch integers: the stiff block's LU (its pivot order, then the nonzero columns of each row
  * of L, of U and of the Jacobian rows, each list after its count), placed in front of CasADi's. */
 #define RLED_SIM_ISCRATCH \
-  (RLED_SIM_STIFF_N * (5 + 2 * RLED_SIM_STIFF_N + RLED_SIM_NX) + 1 + RLED_SIM_OPS_MAX)
+  (RLED_SIM_STIFF_N * (6 + 2 * RLED_SIM_STIFF_N + 2 * RLED_SIM_NX) + 1 + RLED_SIM_OPS_MAX)
 /* The recorded elimination of the stiff block's LU (rled_sim_factor): per eliminated entry its
  * place, the pivot's, the number of updates and their (target, source) places. */
 #define RLED_SIM_OPS_MAX \
@@ -108,6 +108,7 @@ typedef struct {
   casadi_real *stage, *ft;           /* Rodas5P's stages (RLED_SIM_ROD_STAGES x NX) and df/dt */
   casadi_int *piv, *lnz, *unz, *jnz; /* the LU's order; rows' nonzero columns: m counts, then m lists */
   casadi_int *inv, *ops;              /* the order's inverse; the recorded elimination (ops[0]: length) */
+  casadi_int *jnz_rec;                /* the Jacobian rows' nonzeros when the elimination was recorded */
   int mem_rhs, mem_hold, mem_plant, mem_controller, mem_outputs, mem_linear, mem_stiff;
 } rled_sim_work;
 
@@ -369,6 +370,7 @@ static int rled_sim_factor(rled_sim_work *ws, casadi_real hg, casadi_real *patte
     if (!(fabs(a[k * m + k]) > 0.0) || !isfinite(a[k * m + k])) return 1;
   }
   ws->ops[0] = i;
+  memcpy(ws->jnz_rec, ws->jnz, sizeof(casadi_int) * (size_t)(m * (1 + RLED_SIM_NX)));
   rled_sim_nonzeros(a, m, m, m, -1, ws->lnz);
   rled_sim_nonzeros(a, m, m, m, 1, ws->unz);
   *pattern = 1.0;
@@ -386,7 +388,7 @@ static void rled_sim_solve_w(rled_sim_work *ws, casadi_real hg, const casadi_rea
   for (j = 0; j < m; ++j) {
     casadi_int row = ws->piv[j], *list = ws->jnz + m + row * RLED_SIM_NX;
     tmp = r[RLED_SIM_STIFF_ROW + row];
-    for (c = 0; c < ws->jnz[row]; ++c) {
+    for (c = 0; RLED_SIM_STIFF_N < RLED_SIM_NX && c < ws->jnz[row]; ++c) { /* none when the block is every row */
       if (!rled_sim_in_block(list[c])) tmp += hg * ws->jac[row * RLED_SIM_NX + list[c]] * k[list[c]];
     }
     y[j] = tmp; /* in the LU's order */
@@ -405,7 +407,8 @@ static void rled_sim_solve_w(rled_sim_work *ws, casadi_real hg, const casadi_rea
 
 /* T at (t, x): lam (decay, or linear(t, x, h)) and the stiff block's Jacobian rows. */
 static int rled_sim_t_matrix(rled_sim_work *ws, casadi_real t, const casadi_real *x, casadi_real h,
-                             const casadi_real *decay, casadi_int *info) {
+                             const casadi_real *decay, casadi_int *info, int *same) {
+  *same = 0;
   (void)t; /* used only by the functions that exist */
   (void)x;
 #if RLED_SIM_HAS_LINEAR
@@ -437,6 +440,13 @@ static int rled_sim_t_matrix(rled_sim_work *ws, casadi_real t, const casadi_real
     }
 #endif
     rled_sim_nonzeros(ws->jac, RLED_SIM_STIFF_N, RLED_SIM_NX, RLED_SIM_NX, 0, ws->jnz);
+    /* the same nonzeros as when the LU's order and elimination were recorded: they serve this T too */
+    *same = 1;
+    for (j = 0; j < RLED_SIM_STIFF_N && *same; ++j) {
+      casadi_int c, at = RLED_SIM_STIFF_N + j * RLED_SIM_NX;
+      if (ws->jnz[j] != ws->jnz_rec[j]) *same = 0;
+      for (c = 0; c < ws->jnz[j] && *same; ++c) *same = ws->jnz[at + c] == ws->jnz_rec[at + c];
+    }
   }
 #else
   (void)info;
@@ -692,7 +702,7 @@ static int rled_sim_advance(rled_sim_work *ws, casadi_real tg, int land, const c
   const casadi_real h_max = tol[2] > 0.0 ? tol[2] : INFINITY;
   const casadi_real dt = tg - adapt[4];
   casadi_real h = adapt[0], hh, rem, err, fac, ta;
-  int last, rejected = 0, status;
+  int last, rejected = 0, status, same;
   ta = adapt[4];
   while (ta < tg) {
     h = fmin(h, h_max);
@@ -710,11 +720,11 @@ static int rled_sim_advance(rled_sim_work *ws, casadi_real tg, int land, const c
     }
     if (RLED_SIM_RODAS ? !(adapt[3] == 0.0) /* Rodas5P: J at every substep's start, kept across rejections */
                        : rejected || !(adapt[3] >= 0.0 && adapt[3] < RLED_SIM_T_EVERY)) { /* T is lagged */
-      status = rled_sim_t_matrix(ws, ta, ws->ax, hh, decay, info);
+      status = rled_sim_t_matrix(ws, ta, ws->ax, hh, decay, info, &same);
       if (status) return status;
       adapt[3] = 0.0;
-      adapt[8] = 0.0; /* a new T: a new LU, and its pattern found again */
-      adapt[9] = 0.0;
+      adapt[8] = 0.0; /* a new T: a new LU, its pattern found again unless T's nonzeros are the recorded ones */
+      if (!same) adapt[9] = 0.0;
     }
 #if RLED_SIM_RODAS
     status = rled_sim_rod_attempt(ws, ta, hh, ws->ax, &adapt[6], &adapt[8]);
@@ -1130,7 +1140,9 @@ int rled_sim_run(int mode, casadi_int k0, casadi_int n, casadi_int log_every,
   ws.jnz = ws.unz + RLED_SIM_STIFF_N * (1 + RLED_SIM_STIFF_N);
   ws.inv = ws.jnz + RLED_SIM_STIFF_N * (1 + RLED_SIM_NX);
   ws.ops = ws.inv + RLED_SIM_STIFF_N;
+  ws.jnz_rec = ws.ops + 1 + RLED_SIM_OPS_MAX;
   ws.iw = iw + RLED_SIM_ISCRATCH;
+  (void)ws.jnz_rec; /* used only with a stiff block */
   { /* the scratch, in front of CasADi's work vector: 18 vectors of NX, then the rest */
     casadi_real **state_sized[18] = {&ws.k1,   &ws.k2, &ws.k3,  &ws.k4, &ws.xa,  &ws.xt,
                                      &ws.xn,   &ws.lam, &ws.ay, &ws.af, &ws.ag,  &ws.atry,
