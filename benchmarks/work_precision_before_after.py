@@ -4,7 +4,7 @@ interleaved, with cvodes SX as the common yardstick.
 
 ``python -m benchmarks.work_precision_before_after [--ref REV] [--rounds N]`` builds the two
 simulator libraries from the same closed loop (only ``templates/sim_driver.c`` and the Rosenbrock
-table differ; the old driver reads the first four entries of ``tol`` and ``adapt``, which this
+table differ; before: ROS34PW2, main's default; after: this tree's default, Rodas5P; the old driver reads the first four entries of ``tol`` and ``adapt``, which this
 tree's Python passes unchanged), runs both at rtol 1e-3 ... 1e-8 and cvodes SX at 1e-4 ... 1e-10,
 and prints CPU time of the calling thread and max |q - q_ref| against cvodes SX at 1e-11.
 """
@@ -38,10 +38,16 @@ def _old_simulator(loop, ref: str):
     (tmp / "sim_driver.c").write_text(text)
     abi = int(text.split("#define RLED_SIM_ABI_VERSION ")[1].split()[0])
     saved = simulator.TEMPLATE, simulator.ABI_VERSION, simulator.rosenbrock_c_table
-    table = "\n".join(line for line in schemes.rosenbrock_c_table().splitlines() if "rled_sim_w_reuse" not in line)
-    simulator.TEMPLATE, simulator.ABI_VERSION, simulator.rosenbrock_c_table = tmp / "sim_driver.c", abi, lambda: table
+    old_lines = ("rled_sim_w_reuse", "rled_step_")  # what the old driver does not read (-Werror: unused)
+    table = "\n".join(
+        line for line in schemes.rosenbrock_c_table().splitlines() if not any(k in line for k in old_lines)
+    )
+    simulator.TEMPLATE, simulator.ABI_VERSION = tmp / "sim_driver.c", abi
+    simulator.rosenbrock_c_table = lambda method=None: table
     try:
-        return simulator.compile_simulator(problem_of(loop, "implicit", "adaptive"), name="wp_bl_adaptive_before")
+        return simulator.compile_simulator(
+            problem_of(loop, "implicit", "adaptive", method="ros34pw2"), name="wp_bl_adaptive_before"
+        )
     finally:
         simulator.TEMPLATE, simulator.ABI_VERSION, simulator.rosenbrock_c_table = saved
 
@@ -84,8 +90,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"| {key[0]} | {key[1]:g} | {statistics.median(cpu[key]):.4f} | {err[key]:.2e} |")
     for tol in wp._tols(1e-3, 1e-8, 1):
         b, a = statistics.median(cpu[("before", tol)]), statistics.median(cpu[("after", tol)])
-        same = np.isclose(err[("before", tol)], err[("after", tol)], rtol=1e-6)
-        print(f"rtol {tol:g}: after / before CPU {a / b:.3f}; same accuracy: {bool(same)}")
+        eb, ea = err[("before", tol)], err[("after", tol)]
+        print(f"rtol {tol:g}: after / before CPU {a / b:.3f}; error before {eb:.2e}, after {ea:.2e} deg")
     return 0
 
 
