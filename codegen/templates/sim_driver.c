@@ -460,6 +460,34 @@ static int rled_sim_t_matrix(rled_sim_work *ws, casadi_real t, const casadi_real
   return RLED_SIM_OK;
 }
 
+/* Stage i of a Rosenbrock step from (t, x): its argument ws->ay = x + sum_l a_row[l] stage[l] and
+ * ws->ag = sum_l g_row[l] stage[l] over the stages before it, then ws->af = f(ts, ws->ay). The first
+ * stage's slope f(t, x) does not depend on h: it is ws->afx when *fx_valid (a rejected attempt's,
+ * or the dense output's), else evaluated here and kept there. Returns 1 if rhs failed. */
+static int rled_sim_stage_slope(rled_sim_work *ws, casadi_int i, casadi_real *const *stage, const casadi_real *a_row,
+                                const casadi_real *g_row, casadi_real ts, const casadi_real *x,
+                                casadi_real *fx_valid) {
+  casadi_int j, l;
+  for (j = 0; j < RLED_SIM_NX; ++j) {
+    casadi_real y = x[j], g = 0.0;
+    for (l = 0; l < i; ++l) {
+      y += a_row[l] * stage[l][j];
+      g += g_row[l] * stage[l][j];
+    }
+    ws->ay[j] = y;
+    ws->ag[j] = g;
+  }
+  if (i == 0) {
+    if (!(*fx_valid > 0.0)) {
+      if (rled_sim_call(rled_sim_f_rhs, ws->mem_rhs, ws, &ts, ws->ay, ws->s, ws->afx, 0)) return 1;
+      *fx_valid = 1.0;
+    }
+    memcpy(ws->af, ws->afx, sizeof(casadi_real) * RLED_SIM_NX);
+    return 0;
+  }
+  return rled_sim_call(rled_sim_f_rhs, ws->mem_rhs, ws, &ts, ws->ay, ws->s, ws->af, 0) != 0;
+}
+
 #if RLED_SIM_RODAS
 /* One attempt of Rodas5P (codegen.schemes.RODAS5P, the transformed form of Hairer and Wanner II,
  * IV.7) from (t, x) over h with J = T (the whole Jacobian) and f_t = ws->ft taken at (t, x):
@@ -471,8 +499,9 @@ static int rled_sim_t_matrix(rled_sim_work *ws, casadi_real t, const casadi_real
  * Returns 0, 1 if rhs failed, 2 if W is singular. */
 static int rled_sim_rod_attempt(rled_sim_work *ws, casadi_real t, casadi_real h, const casadi_real *x,
                                 casadi_real *fx_valid, casadi_real *h_lu) {
-  casadi_real hg = h * rled_rod_gamma, ts, *u;
-  casadi_int i, j, l;
+  casadi_real hg = h * rled_rod_gamma, *stage[RLED_SIM_ROD_STAGES];
+  casadi_int i, j;
+  for (i = 0; i < RLED_SIM_ROD_STAGES; ++i) stage[i] = ws->stage + i * RLED_SIM_NX;
   if (!(*h_lu > 0.0) || h != *h_lu) {
     *h_lu = 0.0;
     if (rled_sim_factor(ws, hg, h_lu + 1)) return 2;
@@ -480,28 +509,9 @@ static int rled_sim_rod_attempt(rled_sim_work *ws, casadi_real t, casadi_real h,
     *h_lu = h;
   }
   for (i = 0; i < RLED_SIM_ROD_STAGES; ++i) {
-    u = ws->stage + i * RLED_SIM_NX;
-    for (j = 0; j < RLED_SIM_NX; ++j) {
-      casadi_real y = x[j], g = 0.0;
-      for (l = 0; l < i; ++l) {
-        y += rled_rod_a[i][l] * ws->stage[l * RLED_SIM_NX + j];
-        g += rled_rod_C[i][l] * ws->stage[l * RLED_SIM_NX + j];
-      }
-      ws->ay[j] = y;
-      ws->ag[j] = g;
-    }
-    ts = t + rled_rod_c[i] * h;
-    if (i == 0) {
-      if (!(*fx_valid > 0.0)) {
-        if (rled_sim_call(rled_sim_f_rhs, ws->mem_rhs, ws, &ts, ws->ay, ws->s, ws->afx, 0)) return 1;
-        *fx_valid = 1.0;
-      }
-      memcpy(ws->af, ws->afx, sizeof(casadi_real) * RLED_SIM_NX);
-    } else if (rled_sim_call(rled_sim_f_rhs, ws->mem_rhs, ws, &ts, ws->ay, ws->s, ws->af, 0)) {
-      return 1;
-    }
+    if (rled_sim_stage_slope(ws, i, stage, rled_rod_a[i], rled_rod_C[i], t + rled_rod_c[i] * h, x, fx_valid)) return 1;
     for (j = 0; j < RLED_SIM_NX; ++j) ws->af[j] = hg * (ws->af[j] + ws->ag[j] / h + rled_rod_d[i] * h * ws->ft[j]);
-    rled_sim_solve_w(ws, hg, ws->af, u);
+    rled_sim_solve_w(ws, hg, ws->af, stage[i]);
   }
   for (j = 0; j < RLED_SIM_NX; ++j) {
     casadi_real xn = x[j], e = 0.0;
@@ -537,8 +547,8 @@ static void rled_sim_rod_dense(const rled_sim_work *ws, casadi_real tp, casadi_r
 static int rled_sim_ros_attempt(rled_sim_work *ws, casadi_real t, casadi_real h, const casadi_real *x,
                                 casadi_real *fx_valid, casadi_real *h_lu) {
   casadi_real *stage[4]; /* k1..k4: ROS34PW2's four stages */
-  casadi_real hf = *h_lu, hg, ts;
-  casadi_int i, j, l;
+  casadi_real hf = *h_lu, hg;
+  casadi_int i, j;
   stage[0] = ws->k1;
   stage[1] = ws->k2;
   stage[2] = ws->k3;
@@ -554,25 +564,7 @@ static int rled_sim_ros_attempt(rled_sim_work *ws, casadi_real t, casadi_real h,
   }
   hg = hf * rled_ros_gamma;
   for (i = 0; i < RLED_ROS_STAGES; ++i) {
-    for (j = 0; j < RLED_SIM_NX; ++j) {
-      casadi_real y = x[j], g = 0.0;
-      for (l = 0; l < i; ++l) {
-        y += rled_ros_a[i][l] * stage[l][j];
-        g += rled_ros_g[i][l] * stage[l][j];
-      }
-      ws->ay[j] = y;
-      ws->ag[j] = g;
-    }
-    ts = t + rled_ros_c[i] * h;
-    if (i == 0) {
-      if (!(*fx_valid > 0.0)) {
-        if (rled_sim_call(rled_sim_f_rhs, ws->mem_rhs, ws, &ts, ws->ay, ws->s, ws->afx, 0)) return 1;
-        *fx_valid = 1.0;
-      }
-      memcpy(ws->af, ws->afx, sizeof(casadi_real) * RLED_SIM_NX);
-    } else if (rled_sim_call(rled_sim_f_rhs, ws->mem_rhs, ws, &ts, ws->ay, ws->s, ws->af, 0)) {
-      return 1;
-    }
+    if (rled_sim_stage_slope(ws, i, stage, rled_ros_a[i], rled_ros_g[i], t + rled_ros_c[i] * h, x, fx_valid)) return 1;
     if (i > 0) {
       rled_sim_apply_t(ws, ws->ag, ws->xt);
       for (j = 0; j < RLED_SIM_NX; ++j) ws->af[j] = h * ws->af[j] + hf * ws->xt[j];
