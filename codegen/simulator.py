@@ -42,14 +42,19 @@ stiff electrical loop must be resolved by dt: RK4 is explicit and is stable for
 practice 1e-5 s.
 
 **Adaptive scheme** (continuous mode, ``run(rtol=...)``, a problem without hold): every step
-``dt`` is covered by substeps of the Rosenbrock-W method ROS34PW2 (:data:`codegen.schemes.ROS34PW2`,
-order 3, an embedded order-2 error estimate, L-stable), each accepted when the estimate is within
-``atol + rtol*|x_i|`` in every component and the next substep chosen from it (carried across
-steps and calls, as is the W matrix, which is evaluated every few substeps: a W-method keeps its
-order with any matrix). Its W is ``1 - h*gamma*T`` with ``T`` the problem's ``stiff`` Jacobian
-rows (the motors' currents, which a boundary layer couples to every state) and ``-diag(lambda)``
-elsewhere, so the stiff electrical loop costs no stability. ``dt`` then only sets the grid the
-substeps land on (logging, divergence checks, a sensor's draws).
+``dt`` is covered by substeps of the problem's ``method``. ``"ros34pw2"``: the Rosenbrock-W method
+ROS34PW2 (:data:`codegen.schemes.ROS34PW2`, order 3, an embedded order-2 error estimate, L-stable),
+each substep accepted when the estimate is within ``atol + rtol*|x_i|`` in every component and the
+next substep chosen from it (carried across steps and calls, as is the W matrix, which is
+evaluated every few substeps: a W-method keeps its order with any matrix). Its W is
+``1 - h*gamma*T`` with ``T`` the problem's ``stiff`` Jacobian rows (the motors' currents, which a
+boundary layer couples to every state) and ``-diag(lambda)`` elsewhere, so the stiff electrical
+loop costs no stability. ``dt`` then only sets the grid the substeps land on (logging, divergence
+checks, a sensor's draws). ``"rodas5p"``: the classical Rosenbrock method Rodas5P
+(:data:`codegen.schemes.RODAS5P`, order 5, embedded order 4, L-stable, stiffly accurate) with the
+whole Jacobian and df/dt taken afresh at every substep (its order needs them exact), Gustafsson's
+PI step control and substeps across the grid, whose points are the method's dense output of order
+4 (:data:`RODAS_OPTIONS`).
 
 **Sampled mode** models a digital controller. The state is ``x = [xp, xc]``. At every sample
 instant ``t_k`` with ``k % sample_every == 0`` (so ``Ts = sample_every*dt``, counted from t0)
@@ -114,7 +119,7 @@ from tqdm import tqdm
 from .compiler import build_jobs, load_verified
 from .emitter import postprocess
 from .host_build import BuildOptions, build
-from .schemes import check_decay, coefficients, rosenbrock_c_table
+from .schemes import ADAPTIVE_METHODS, Rosenbrock, check_decay, coefficients, rosenbrock_c_table
 from .sim_problem import MODES, ClosedLoopProblem, Mode, reference_step
 
 __all__ = [
@@ -180,6 +185,13 @@ spread (PI cuts the rejected substeps from ~6 % to ~2 % but takes more accepted 
 norm and the dense output save substeps at a given tolerance, not at a given accuracy), and the
 Hermite interpolant of the currents is off by up to ~2e-3 relative where the boundary layer's
 saturation has its kink, so the default stays the scheme the accuracy tests were set on."""
+
+RODAS_OPTIONS: dict[str, object] = {"norm": "max", "controller": "pi", "dense": True}
+"""The same options for the adaptive scheme's method Rodas5P (``ClosedLoopProblem.method``
+"rodas5p"): the max norm, Gustafsson's PI controller and substeps across the grid, the grid points
+by the method's own dense output of order 4 (benchmarks/README.md case 11). With cvodes' RMS norm
+the boundary-layer loop's currents are 0.10 A off Radau at rtol 1e-4 over its first 50 ms (0.015 A
+with the max norm), where the tests hold the adaptive default to 0.1 A."""
 
 CALL_SECONDS = 0.05
 """Without a progress bar and without ``chunks``, a run's C calls grow until each takes about this
@@ -409,7 +421,7 @@ class CompiledSimulator:
         (e.g. R/L of the run's true motors, ``studies.simulate.parametric_simulator``); the scheme's coefficients are
         computed from it per run, nothing is compiled. ``cancel``: an event checked between chunks;
         once set, the run stops with :class:`SimulationCancelled`. ``rtol`` (continuous mode, no
-        hold) selects the adaptive scheme: each step ``dt`` is covered by ROS34PW2 substeps chosen
+        hold) selects the adaptive scheme: each step ``dt`` is covered by substeps (ROS34PW2 or Rodas5P, the problem's ``method``) chosen
         so that the embedded error estimate stays below ``atol + rtol*|x|`` in every component
         (``atol`` defaults to ``rtol``); ``dt`` is then the grid of logging and divergence checks,
         ``max_substep`` caps the substep and ``first_substep`` replaces the estimated first one.
@@ -633,7 +645,7 @@ def run_options(
 ) -> np.ndarray:
     """The driver's run options ``tol`` (:data:`TOL_LEN` values) of a run of ``p`` in ``mode``:
     [rtol, atol, max substep, first substep] of the adaptive scheme (0 for a substep: none, chosen
-    by the driver) and its :data:`ADAPTIVE_OPTIONS`; zeros for the fixed step (``rtol`` None).
+    by the driver) and the options of its method (:data:`ADAPTIVE_OPTIONS`, :data:`RODAS_OPTIONS`); zeros for the fixed step (``rtol`` None).
     ValueError with the fix when the options do not fit the problem."""
     if rtol is None:
         given = {
@@ -665,7 +677,7 @@ def run_options(
     for name, substep in zip(("max_substep", "first_substep"), substeps, strict=False):
         if substep is not None and not (_is_real(substep) and substep > 0):
             raise ValueError(f"{name}={substep!r} must be a positive finite number of seconds (or None)")
-    options = ADAPTIVE_OPTIONS
+    options = RODAS_OPTIONS if p.method == "rodas5p" else ADAPTIVE_OPTIONS
     tol = np.zeros(TOL_LEN)
     tol[:7] = [
         float(rtol),
@@ -776,6 +788,7 @@ def _outcome(plan: _RunPlan, b: _Buffers, status: int, done: int, wall: float, l
 def _config_block(problem: ClosedLoopProblem, functions: dict[str, ca.Function]) -> str:
     """``#define`` lines telling the driver the sizes and which functions exist."""
     fs = list(functions.values())
+    method = ADAPTIVE_METHODS[problem.method]
     values = {
         "NX": problem.nx,
         "NS": problem.ns,
@@ -791,6 +804,8 @@ def _config_block(problem: ClosedLoopProblem, functions: dict[str, ca.Function])
         "HAS_STIFF": int("stiff" in functions),
         "STIFF_ROW": problem.stiff_row if problem.stiff is not None else 0,
         "STIFF_N": problem.stiff_count,
+        "RODAS": int(isinstance(method, Rosenbrock)),
+        "ROD_STAGES": method.stages if isinstance(method, Rosenbrock) else 0,
         "SZ_ARG": max([3, *(f.sz_arg() for f in fs)]),
         "SZ_RES": max([2, *(f.sz_res() for f in fs)]),
         "SZ_IW": max([0, *(f.sz_iw() for f in fs)]),
@@ -854,7 +869,7 @@ def _sources(name: str, problem: ClosedLoopProblem, expand: bool) -> dict[str, s
             _config_block(problem, functions),
             _CASADI_TYPES,
             "#if RLED_SIM_HAS_CONTINUOUS",
-            rosenbrock_c_table(),
+            rosenbrock_c_table(ADAPTIVE_METHODS[problem.method]),
             "#endif",
             *(_prototypes(role) for role in functions),
             "",

@@ -22,7 +22,9 @@
  *               Rosenbrock-W method ROS34PW2 with its embedded error estimate, the substep
  *               chosen by accuracy (rtol = tol[0], atol = tol[1]) and carried across steps and
  *               calls in adapt[0]; the W matrix is exact on the stiff rows (stiff(t, x), the
- *               currents' Jacobian rows) and -diag(lam) elsewhere. No hold: smooth laws only.
+ *               currents' Jacobian rows) and -diag(lam) elsewhere. With RLED_SIM_RODAS the
+ *               method is Rodas5P instead (order 5, stiff(t, x) the whole Jacobian and df/dt, taken
+ *               at every substep's start; the grid by its dense output). No hold: smooth laws only.
  * After every step the new state is checked: any NaN/Inf or |x_i| > bound_i stops the run
  * with RLED_SIM_DIVERGED, x keeps the last good state and x_fail receives the bad one.
  * Optional rows (codegen.sim_problem.DriverRows, -1 when absent): RLED_SIM_NOISE_N rows from
@@ -87,12 +89,13 @@
 #define RLED_SIM_INFO_LEN 12
 
 /* Scratch reals used by the loop, placed in front of the CasADi work vector. */
-#define RLED_SIM_SCRATCH \
-  (24 * RLED_SIM_NX + RLED_SIM_NS + RLED_SIM_NXC + RLED_SIM_STIFF_N * (RLED_SIM_NX + RLED_SIM_STIFF_N + 1))
+#define RLED_SIM_SCRATCH                                                                                    \
+  (24 * RLED_SIM_NX + RLED_SIM_NS + RLED_SIM_NXC + RLED_SIM_STIFF_N * (RLED_SIM_NX + RLED_SIM_STIFF_N + 1) + \
+   (RLED_SIM_ROD_STAGES + 1) * RLED_SIM_NX)
 /* Scratch integers: the stiff block's LU (its pivot order, then the nonzero columns of each row
  * of L, of U and of the Jacobian rows, each list after its count), placed in front of CasADi's. */
 #define RLED_SIM_ISCRATCH \
-  (RLED_SIM_STIFF_N * (5 + 2 * RLED_SIM_STIFF_N + RLED_SIM_NX) + 1 + RLED_SIM_OPS_MAX)
+  (RLED_SIM_STIFF_N * (6 + 2 * RLED_SIM_STIFF_N + 2 * RLED_SIM_NX) + 1 + RLED_SIM_OPS_MAX)
 /* The recorded elimination of the stiff block's LU (rled_sim_factor): per eliminated entry its
  * place, the pivot's, the number of updates and their (target, source) places. */
 #define RLED_SIM_OPS_MAX \
@@ -111,8 +114,10 @@ typedef struct {
   casadi_real *ay, *af, *ag, *atry, *aerr, *jac, *lu; /* the adaptive scheme's */
   casadi_real *ax, *afx, *px, *pfx; /* its own state and slope, and the previous ones (dense output) */
   casadi_real *dinv;                 /* 1 / (1 + h gamma lam) on the rows outside the stiff block */
+  casadi_real *stage, *ft;           /* Rodas5P's stages (RLED_SIM_ROD_STAGES x NX) and df/dt */
   casadi_int *piv, *lnz, *unz, *jnz; /* the LU's order; rows' nonzero columns: m counts, then m lists */
   casadi_int *inv, *ops;              /* the order's inverse; the recorded elimination (ops[0]: length) */
+  casadi_int *jnz_rec;                /* the Jacobian rows' nonzeros when the elimination was recorded */
   int mem_rhs, mem_hold, mem_plant, mem_controller, mem_outputs, mem_linear, mem_stiff;
 } rled_sim_work;
 
@@ -229,13 +234,16 @@ static int rled_sim_step(rled_sim_fn f, int mem, rled_sim_work *ws, casadi_int n
  * codegen.schemes.ROS34PW2, which also steps the NumPy reference the tests compare with):
  *   (1 - h gamma T) K_i = h f(t + c_i h, x + sum_j a_ij K_j) + h T sum_j g_ij K_j,  j < i
  *   x+ = x + sum_i b_i K_i,  error estimate sum_i e_i K_i  (e = b - b_embedded). */
+#if !RLED_SIM_RODAS
 typedef char rled_ros_stages_fit[RLED_ROS_STAGES <= 4 ? 1 : -1]; /* the stages live in k1..k4 */
+#endif
 
 /* 1 if row j lies in the stiff block. */
 static int rled_sim_in_block(casadi_int j) {
   return j >= RLED_SIM_STIFF_ROW && j < RLED_SIM_STIFF_ROW + RLED_SIM_STIFF_N;
 }
 
+#if !RLED_SIM_RODAS
 /* out = T g: the stiff block's Jacobian rows (their nonzeros, ws->jnz), -lam elsewhere. */
 static void rled_sim_apply_t(const rled_sim_work *ws, const casadi_real *g, casadi_real *out) {
   casadi_int j, c;
@@ -248,6 +256,7 @@ static void rled_sim_apply_t(const rled_sim_work *ws, const casadi_real *g, casa
     out[RLED_SIM_STIFF_ROW + j] = acc;
   }
 }
+#endif
 
 /* The nonzero columns of each of the m rows of a (row stride ld, columns from..to-1 of row j
  * with from = lo ? 0 : j + 1, to = lo ? j : cols) into nz: m counts, then the lists (stride ld). */
@@ -370,6 +379,7 @@ static int rled_sim_factor(rled_sim_work *ws, casadi_real hg, casadi_real *patte
     if (!(fabs(a[k * m + k]) > 0.0) || !isfinite(a[k * m + k])) return 1;
   }
   ws->ops[0] = i;
+  memcpy(ws->jnz_rec, ws->jnz, sizeof(casadi_int) * (size_t)(m * (1 + RLED_SIM_NX)));
   rled_sim_nonzeros(a, m, m, m, -1, ws->lnz);
   rled_sim_nonzeros(a, m, m, m, 1, ws->unz);
   *pattern = 1.0;
@@ -387,7 +397,7 @@ static void rled_sim_solve_w(rled_sim_work *ws, casadi_real hg, const casadi_rea
   for (j = 0; j < m; ++j) {
     casadi_int row = ws->piv[j], *list = ws->jnz + m + row * RLED_SIM_NX;
     tmp = r[RLED_SIM_STIFF_ROW + row];
-    for (c = 0; c < ws->jnz[row]; ++c) {
+    for (c = 0; RLED_SIM_STIFF_N < RLED_SIM_NX && c < ws->jnz[row]; ++c) { /* none when the block is every row */
       if (!rled_sim_in_block(list[c])) tmp += hg * ws->jac[row * RLED_SIM_NX + list[c]] * k[list[c]];
     }
     y[j] = tmp; /* in the LU's order */
@@ -406,7 +416,8 @@ static void rled_sim_solve_w(rled_sim_work *ws, casadi_real hg, const casadi_rea
 
 /* T at (t, x): lam (decay, or linear(t, x, h)) and the stiff block's Jacobian rows. */
 static int rled_sim_t_matrix(rled_sim_work *ws, casadi_real t, const casadi_real *x, casadi_real h,
-                             const casadi_real *decay, casadi_int *info) {
+                             const casadi_real *decay, casadi_int *info, int *same) {
+  *same = 0;
   (void)t; /* used only by the functions that exist */
   (void)x;
 #if RLED_SIM_HAS_LINEAR
@@ -422,7 +433,7 @@ static int rled_sim_t_matrix(rled_sim_work *ws, casadi_real t, const casadi_real
 #if RLED_SIM_HAS_STIFF
   {
     casadi_int j;
-    if (rled_sim_call(rled_sim_f_stiff, ws->mem_stiff, ws, &t, x, 0, ws->jac, 0)) {
+    if (rled_sim_call(rled_sim_f_stiff, ws->mem_stiff, ws, &t, x, 0, ws->jac, RLED_SIM_RODAS ? ws->ft : 0)) {
       info[1] = RLED_SIM_FN_STIFF;
       return RLED_SIM_EVAL_FAILED;
     }
@@ -432,7 +443,19 @@ static int rled_sim_t_matrix(rled_sim_work *ws, casadi_real t, const casadi_real
     for (j = 0; j < RLED_SIM_STIFF_N * RLED_SIM_NX; ++j) {
       if (!isfinite(ws->jac[j])) ws->jac[j] = 0.0;
     }
+#if RLED_SIM_RODAS
+    for (j = 0; j < RLED_SIM_NX; ++j) {
+      if (!isfinite(ws->ft[j])) ws->ft[j] = 0.0;
+    }
+#endif
     rled_sim_nonzeros(ws->jac, RLED_SIM_STIFF_N, RLED_SIM_NX, RLED_SIM_NX, 0, ws->jnz);
+    /* the same nonzeros as when the LU's order and elimination were recorded: they serve this T too */
+    *same = 1;
+    for (j = 0; j < RLED_SIM_STIFF_N && *same; ++j) {
+      casadi_int c, at = RLED_SIM_STIFF_N + j * RLED_SIM_NX;
+      if (ws->jnz[j] != ws->jnz_rec[j]) *same = 0;
+      for (c = 0; c < ws->jnz[j] && *same; ++c) *same = ws->jnz[at + c] == ws->jnz_rec[at + c];
+    }
   }
 #else
   (void)info;
@@ -446,6 +469,86 @@ static int rled_sim_t_matrix(rled_sim_work *ws, casadi_real t, const casadi_real
   return RLED_SIM_OK;
 }
 
+/* Stage i of a Rosenbrock step from (t, x): its argument ws->ay = x + sum_l a_row[l] stage[l] and
+ * ws->ag = sum_l g_row[l] stage[l] over the stages before it, then ws->af = f(ts, ws->ay). The first
+ * stage's slope f(t, x) does not depend on h: it is ws->afx when *fx_valid (a rejected attempt's,
+ * or the dense output's), else evaluated here and kept there. Returns 1 if rhs failed. */
+static int rled_sim_stage_slope(rled_sim_work *ws, casadi_int i, casadi_real *const *stage, const casadi_real *a_row,
+                                const casadi_real *g_row, casadi_real ts, const casadi_real *x,
+                                casadi_real *fx_valid) {
+  casadi_int j, l;
+  for (j = 0; j < RLED_SIM_NX; ++j) {
+    casadi_real y = x[j], g = 0.0;
+    for (l = 0; l < i; ++l) {
+      y += a_row[l] * stage[l][j];
+      g += g_row[l] * stage[l][j];
+    }
+    ws->ay[j] = y;
+    ws->ag[j] = g;
+  }
+  if (i == 0) {
+    if (!(*fx_valid > 0.0)) {
+      if (rled_sim_call(rled_sim_f_rhs, ws->mem_rhs, ws, &ts, ws->ay, ws->s, ws->afx, 0)) return 1;
+      *fx_valid = 1.0;
+    }
+    memcpy(ws->af, ws->afx, sizeof(casadi_real) * RLED_SIM_NX);
+    return 0;
+  }
+  return rled_sim_call(rled_sim_f_rhs, ws->mem_rhs, ws, &ts, ws->ay, ws->s, ws->af, 0) != 0;
+}
+
+#if RLED_SIM_RODAS
+/* One attempt of Rodas5P (codegen.schemes.RODAS5P, the transformed form of Hairer and Wanner II,
+ * IV.7) from (t, x) over h with J = T (the whole Jacobian) and f_t = ws->ft taken at (t, x):
+ *   (1 - h gamma J) U_i = h gamma (f(t + c_i h, x + sum_j a_ij U_j) + sum_j (C_ij / h) U_j + d_i h f_t),
+ * x+ = x + sum_i m_i U_i and the error estimate sum_i e_i U_i into ws->atry and ws->aerr; the
+ * stages stay in ws->stage for the dense output. The first stage's slope f(t, x) is ws->afx when
+ * *fx_valid (a rejected attempt's), else evaluated here and kept there. W's LU is taken again
+ * whenever h differs from *h_lu (the substep it was taken at, 0: none).
+ * Returns 0, 1 if rhs failed, 2 if W is singular. */
+static int rled_sim_rod_attempt(rled_sim_work *ws, casadi_real t, casadi_real h, const casadi_real *x,
+                                casadi_real *fx_valid, casadi_real *h_lu) {
+  casadi_real hg = h * rled_rod_gamma, *stage[RLED_SIM_ROD_STAGES];
+  casadi_int i, j;
+  for (i = 0; i < RLED_SIM_ROD_STAGES; ++i) stage[i] = ws->stage + i * RLED_SIM_NX;
+  if (!(*h_lu > 0.0) || h != *h_lu) {
+    *h_lu = 0.0;
+    if (rled_sim_factor(ws, hg, h_lu + 1)) return 2;
+    for (j = 0; j < RLED_SIM_NX; ++j) ws->dinv[j] = 1.0 / (1.0 + hg * ws->lam[j]);
+    *h_lu = h;
+  }
+  for (i = 0; i < RLED_SIM_ROD_STAGES; ++i) {
+    if (rled_sim_stage_slope(ws, i, stage, rled_rod_a[i], rled_rod_C[i], t + rled_rod_c[i] * h, x, fx_valid)) return 1;
+    for (j = 0; j < RLED_SIM_NX; ++j) ws->af[j] = hg * (ws->af[j] + ws->ag[j] / h + rled_rod_d[i] * h * ws->ft[j]);
+    rled_sim_solve_w(ws, hg, ws->af, stage[i]);
+  }
+  for (j = 0; j < RLED_SIM_NX; ++j) {
+    casadi_real xn = x[j], e = 0.0;
+    for (i = 0; i < RLED_SIM_ROD_STAGES; ++i) {
+      xn += rled_rod_m[i] * ws->stage[i * RLED_SIM_NX + j];
+      e += rled_rod_e[i] * ws->stage[i * RLED_SIM_NX + j];
+    }
+    ws->atry[j] = xn;
+    ws->aerr[j] = e;
+  }
+  return 0;
+}
+
+/* Rodas5P's dense output at tg of the last accepted substep from (tp, px) to (ta, ax), its stages in
+ * ws->stage: (1 - th) px + th (ax + (1 - th) (K0 + th (K1 + th K2))), K = H U (codegen.schemes). */
+static void rled_sim_rod_dense(const rled_sim_work *ws, casadi_real tp, casadi_real ta, casadi_real tg,
+                               casadi_real *out) {
+  casadi_real th = (tg - tp) / (ta - tp), k[3];
+  casadi_int i, j, r;
+  for (j = 0; j < RLED_SIM_NX; ++j) {
+    for (r = 0; r < 3; ++r) {
+      k[r] = 0.0;
+      for (i = 0; i < RLED_SIM_ROD_STAGES; ++i) k[r] += rled_rod_H[r][i] * ws->stage[i * RLED_SIM_NX + j];
+    }
+    out[j] = (1.0 - th) * ws->px[j] + th * (ws->ax[j] + (1.0 - th) * (k[0] + th * (k[1] + th * k[2])));
+  }
+}
+#else
 /* One attempt of ROS34PW2 from (t, x) over h with T already set: ws->atry and ws->aerr. The
  * first stage's slope f(t, x) does not depend on h: it is ws->afx when *fx_valid (a rejected
  * attempt's, or the dense output's), else evaluated here and kept there.
@@ -453,8 +556,8 @@ static int rled_sim_t_matrix(rled_sim_work *ws, casadi_real t, const casadi_real
 static int rled_sim_ros_attempt(rled_sim_work *ws, casadi_real t, casadi_real h, const casadi_real *x,
                                 casadi_real *fx_valid, casadi_real *h_lu) {
   casadi_real *stage[4]; /* k1..k4: ROS34PW2's four stages */
-  casadi_real hf = *h_lu, hg, ts;
-  casadi_int i, j, l;
+  casadi_real hf = *h_lu, hg;
+  casadi_int i, j;
   stage[0] = ws->k1;
   stage[1] = ws->k2;
   stage[2] = ws->k3;
@@ -470,25 +573,7 @@ static int rled_sim_ros_attempt(rled_sim_work *ws, casadi_real t, casadi_real h,
   }
   hg = hf * rled_ros_gamma;
   for (i = 0; i < RLED_ROS_STAGES; ++i) {
-    for (j = 0; j < RLED_SIM_NX; ++j) {
-      casadi_real y = x[j], g = 0.0;
-      for (l = 0; l < i; ++l) {
-        y += rled_ros_a[i][l] * stage[l][j];
-        g += rled_ros_g[i][l] * stage[l][j];
-      }
-      ws->ay[j] = y;
-      ws->ag[j] = g;
-    }
-    ts = t + rled_ros_c[i] * h;
-    if (i == 0) {
-      if (!(*fx_valid > 0.0)) {
-        if (rled_sim_call(rled_sim_f_rhs, ws->mem_rhs, ws, &ts, ws->ay, ws->s, ws->afx, 0)) return 1;
-        *fx_valid = 1.0;
-      }
-      memcpy(ws->af, ws->afx, sizeof(casadi_real) * RLED_SIM_NX);
-    } else if (rled_sim_call(rled_sim_f_rhs, ws->mem_rhs, ws, &ts, ws->ay, ws->s, ws->af, 0)) {
-      return 1;
-    }
+    if (rled_sim_stage_slope(ws, i, stage, rled_ros_a[i], rled_ros_g[i], t + rled_ros_c[i] * h, x, fx_valid)) return 1;
     if (i > 0) {
       rled_sim_apply_t(ws, ws->ag, ws->xt);
       for (j = 0; j < RLED_SIM_NX; ++j) ws->af[j] = h * ws->af[j] + hf * ws->xt[j];
@@ -508,6 +593,7 @@ static int rled_sim_ros_attempt(rled_sim_work *ws, casadi_real t, casadi_real h,
   }
   return 0;
 }
+#endif
 
 /* The error estimate's size, r_j = |err_j| / (atol + rtol max(|x_j|, |xn_j|)): max_j r_j
  * (tol[4] == 0) or the root mean square sqrt(sum_j r_j^2 / NX) (tol[4] == 1, cvodes' weighted
@@ -525,6 +611,7 @@ static casadi_real rled_sim_error_norm(const rled_sim_work *ws, const casadi_rea
   return tol[4] > 0.0 ? sqrt(sum / (casadi_real)RLED_SIM_NX) : worst;
 }
 
+#if !RLED_SIM_RODAS
 /* Cubic Hermite interpolation at time tg of the last accepted substep, from (tp, px, pfx) to
  * (ta, ax, afx) (Hairer, Norsett, Wanner I, II.6), into out. Returns 1 when it is not to be
  * trusted: when it differs from the quadratic through both ends with the end's slope by more
@@ -546,6 +633,7 @@ static int rled_sim_dense(const rled_sim_work *ws, casadi_real tp, casadi_real t
   if (!isfinite(worst)) return 1;
   return (tol[4] > 0.0 ? sqrt(sum / (casadi_real)RLED_SIM_NX) : worst) > 1.0;
 }
+#endif
 
 /* First substep of a run (Hairer, Norsett, Wanner I, II.4): 0.01 |x| / |f(t, x)| in the
  * tolerance's weighted max norm, 1e-6 s when either is tiny, at most dt. */
@@ -615,7 +703,7 @@ static int rled_sim_advance(rled_sim_work *ws, casadi_real tg, int land, const c
   const casadi_real h_max = tol[2] > 0.0 ? tol[2] : INFINITY;
   const casadi_real dt = tg - adapt[4];
   casadi_real h = adapt[0], hh, rem, err, fac, ta;
-  int last, rejected = 0, status;
+  int last, rejected = 0, status, same;
   ta = adapt[4];
   while (ta < tg) {
     h = fmin(h, h_max);
@@ -631,23 +719,28 @@ static int rled_sim_advance(rled_sim_work *ws, casadi_real tg, int land, const c
       adapt[0] = hh;
       return RLED_SIM_STEP_FAILED;
     }
-    if (rejected || !(adapt[3] >= 0.0 && adapt[3] < RLED_SIM_T_EVERY)) { /* T is lagged, see above */
-      status = rled_sim_t_matrix(ws, ta, ws->ax, hh, decay, info);
+    if (RLED_SIM_RODAS ? !(adapt[3] == 0.0) /* Rodas5P: J at every substep's start, kept across rejections */
+                       : rejected || !(adapt[3] >= 0.0 && adapt[3] < RLED_SIM_T_EVERY)) { /* T is lagged */
+      status = rled_sim_t_matrix(ws, ta, ws->ax, hh, decay, info, &same);
       if (status) return status;
       adapt[3] = 0.0;
-      adapt[8] = 0.0; /* a new T: a new LU, and its pattern found again */
-      adapt[9] = 0.0;
+      adapt[8] = 0.0; /* a new T: a new LU, its pattern found again unless T's nonzeros are the recorded ones */
+      if (!same) adapt[9] = 0.0;
     }
+#if RLED_SIM_RODAS
+    status = rled_sim_rod_attempt(ws, ta, hh, ws->ax, &adapt[6], &adapt[8]);
+#else
     status = rled_sim_ros_attempt(ws, ta, hh, ws->ax, &adapt[6], &adapt[8]);
+#endif
     if (status == 1) {
       info[1] = RLED_SIM_FN_RHS;
       return RLED_SIM_EVAL_FAILED;
     }
     err = status ? INFINITY : rled_sim_error_norm(ws, ws->ax, tol);
-    fac = err > 0.0 ? safety * pow(err, -1.0 / 3.0) : grow;
+    fac = err > 0.0 ? safety * pow(err, -rled_step_exp) : grow;
     if (err <= 1.0) {
       if (tol[5] > 0.0 && !rejected && adapt[7] > 0.0 && err > 0.1) { /* PI near the tolerance */
-        fac = safety * pow(err, -0.7 / 3.0) * pow(adapt[7], 0.4 / 3.0);
+        fac = safety * pow(err, -rled_step_pi_err) * pow(adapt[7], rled_step_pi_prev);
       }
       fac = fmin(grow, fmax(shrink, fac));
       memcpy(ws->px, ws->ax, sizeof(casadi_real) * RLED_SIM_NX);
@@ -676,6 +769,11 @@ static int rled_sim_advance(rled_sim_work *ws, casadi_real tg, int land, const c
     memcpy(ws->xn, ws->ax, sizeof(casadi_real) * RLED_SIM_NX);
     return RLED_SIM_OK;
   }
+#if RLED_SIM_RODAS
+  (void)decay;
+  rled_sim_rod_dense(ws, adapt[5], ta, tg, ws->xn); /* the method's own dense output, of order 4 */
+  return RLED_SIM_OK;
+#else
   if (!(adapt[6] > 0.0)) { /* the next substep's first stage, taken now for the interpolant */
     if (rled_sim_call(rled_sim_f_rhs, ws->mem_rhs, ws, &ta, ws->ax, ws->s, ws->afx, 0)) {
       info[1] = RLED_SIM_FN_RHS;
@@ -695,6 +793,7 @@ static int rled_sim_advance(rled_sim_work *ws, casadi_real tg, int land, const c
     return rled_sim_advance(ws, tg, 1, decay, tol, adapt, info);
   }
   return RLED_SIM_OK;
+#endif
 }
 #endif
 
@@ -1042,7 +1141,9 @@ int rled_sim_run(int mode, casadi_int k0, casadi_int n, casadi_int log_every,
   ws.jnz = ws.unz + RLED_SIM_STIFF_N * (1 + RLED_SIM_STIFF_N);
   ws.inv = ws.jnz + RLED_SIM_STIFF_N * (1 + RLED_SIM_NX);
   ws.ops = ws.inv + RLED_SIM_STIFF_N;
+  ws.jnz_rec = ws.ops + 1 + RLED_SIM_OPS_MAX;
   ws.iw = iw + RLED_SIM_ISCRATCH;
+  (void)ws.jnz_rec; /* used only with a stiff block */
   { /* the scratch, in front of CasADi's work vector: 18 vectors of NX, then the rest */
     casadi_real **state_sized[18] = {&ws.k1,   &ws.k2, &ws.k3,  &ws.k4, &ws.xa,  &ws.xt,
                                      &ws.xn,   &ws.lam, &ws.ay, &ws.af, &ws.ag,  &ws.atry,
@@ -1058,6 +1159,8 @@ int rled_sim_run(int mode, casadi_int k0, casadi_int n, casadi_int log_every,
     ws.dxc = ws.s + RLED_SIM_NS;
     ws.jac = ws.dxc + RLED_SIM_NXC;
     ws.lu = ws.jac + RLED_SIM_STIFF_N * RLED_SIM_NX;
+    ws.stage = ws.lu + RLED_SIM_STIFF_N * (RLED_SIM_STIFF_N + 1); /* after the LU and its solve's vector */
+    ws.ft = ws.stage + RLED_SIM_ROD_STAGES * RLED_SIM_NX;
   }
   ws.w = w + RLED_SIM_SCRATCH;
 #if RLED_SIM_HAS_CONTINUOUS
