@@ -11,10 +11,52 @@ from rled.robot_models import Dynamics, RLEDRobot, derive, load_robot
 CATALOGUE_ROBOTS = ("two_link_benchmark", "ur5", "panda")
 
 
+MAX_TEST_WORKERS = 4
+"""``-n auto`` (pyproject's addopts) starts at most this many pytest-xdist workers: each imports
+CasADi and Pinocchio and derives the catalogue robots itself, and more than a handful of workers
+only queue on the compiler and the shared compiled-code cache."""
+
+HEAVY_FIRST = (
+    "test_fresh_install.py",
+    "test_tune.py",
+    "test_sweep.py",
+    "test_hostile_inputs.py",
+    "test_verify.py",
+    "test_notebooks.py",
+    "test_hostile_manifest.py",
+    "test_hostile_sweep.py",
+    "test_certified.py",
+    "test_studies.py",
+    "test_parametric.py",
+)
+"""Test modules that take a minute or more, longest first. xdist hands out whole modules
+(``--dist loadfile``) in collection order, so starting the long ones first keeps the last worker
+from finishing alone long after the others."""
+
+
+def pytest_xdist_auto_num_workers(config):
+    """``-n auto``: one worker per CPU this process may run on, at most :data:`MAX_TEST_WORKERS`."""
+    cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    return max(1, min(cpus, MAX_TEST_WORKERS))
+
+
+def _heavy_rank(item) -> int:
+    name = item.path.name
+    return HEAVY_FIRST.index(name) if name in HEAVY_FIRST else len(HEAVY_FIRST)
+
+
 @pytest.hookimpl(trylast=True)  # after -m/-k deselection, so a deselected test starts nothing
 def pytest_collection_modifyitems(session, config, items):
-    """Start the slow fresh-install test in the background as soon as it is selected (see its module)."""
-    if os.environ.get("RLED_SKIP_FRESH_INSTALL") == "1" or config.option.collectonly:
+    """Long modules first (a stable sort: every xdist worker must collect the same order).
+
+    In a single process (``-p no:xdist`` or ``-n 0``) the slow fresh-install test instead starts in
+    the background as soon as it is selected and is waited for last (see its module); under xdist
+    it is one more module that a worker runs while the other workers run the rest.
+    """
+    items.sort(key=_heavy_rank)
+    if hasattr(config, "workerinput") or os.environ.get("RLED_SKIP_FRESH_INSTALL") == "1":
+        return
+    if config.option.collectonly:
         return
     fresh = [item for item in items if item.get_closest_marker("fresh_install")]
     if fresh:

@@ -8,6 +8,7 @@ from __future__ import annotations
 import importlib.util
 import os
 import shutil
+import signal
 import subprocess
 import sys
 from collections.abc import Mapping
@@ -22,6 +23,14 @@ def rled_command() -> list[str]:
     if exe is None:
         raise RuntimeError("the rled console script is not installed next to this Python: pip install -e .")
     return [exe]
+
+
+def ctrl_c_as_in_a_terminal() -> None:
+    """``preexec_fn`` of a child that a test interrupts with SIGINT: Ctrl-C's default action, as a
+    terminal gives it. A shell without job control starts background commands with SIGINT ignored;
+    a Python child inherits that, never raises KeyboardInterrupt, and the test saw a run finish
+    normally instead of its interrupt."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
 def run_rled(

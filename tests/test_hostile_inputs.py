@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from support import rled_command
+from support import ctrl_c_as_in_a_terminal, rled_command
 
 from rled import robot_models
 from rled.controllers import Gains
@@ -316,7 +316,12 @@ def test_ctrl_c_exits_130_and_keeps_the_previous_result(sandbox_template, tmp_pa
     assert first.returncode == 0, first.stderr
     before = _snapshot(sandbox)
     proc = subprocess.Popen(
-        [*args, "-v", "--horizon", "30"], stderr=subprocess.PIPE, stdout=subprocess.PIPE, text=True, cwd=sandbox
+        [*args, "-v", "--horizon", "30"],
+        stderr=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        text=True,
+        cwd=sandbox,
+        preexec_fn=ctrl_c_as_in_a_terminal,
     )
     deadline = time.monotonic() + 300
     for line in proc.stderr:  # wait until the simulation runs, then press Ctrl-C

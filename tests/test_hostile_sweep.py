@@ -23,7 +23,7 @@ from pathlib import Path
 import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
-from support import rled_command, snapshot
+from support import ctrl_c_as_in_a_terminal, rled_command, snapshot
 
 from rled.studies.cli import main
 
@@ -364,7 +364,8 @@ def test_ctrl_c_during_a_local_cluster_sweep_prints_one_line(tmp_path):
                                                                                             "batch_size = 1"))  # fmt: skip
     exe = rled_command()[0]
     proc = subprocess.Popen([exe, "sweep", "long.toml", "--out", "l", "--workers", "2", "--no-progress"], cwd=tmp_path,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)  # fmt: skip
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
+                            preexec_fn=ctrl_c_as_in_a_terminal)  # fmt: skip
     deadline = time.monotonic() + 300
     while time.monotonic() < deadline and not list((tmp_path / "l" / "batches").glob("batch_*.parquet")):
         time.sleep(0.2)

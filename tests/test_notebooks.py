@@ -10,6 +10,11 @@ from nbclient import NotebookClient
 
 NOTEBOOKS = sorted((Path(__file__).resolve().parent.parent / "notebooks").glob("*.ipynb"))
 
+PRINTED: dict[str, list[str]] = {
+    "verification.ipynb": ["Q21: printed '-M/gamma'"],
+}
+"""Text a notebook's outputs must contain (each notebook executes once, here)."""
+
 
 def test_there_are_notebooks():
     assert NOTEBOOKS, "notebooks/ holds no notebook"
@@ -18,7 +23,7 @@ def test_there_are_notebooks():
 @pytest.mark.slow
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=lambda p: p.name)
 def test_notebook_executes(path, tmp_path, monkeypatch):
-    monkeypatch.setenv("RLED_CACHE_DIR", str(tmp_path / "cache"))
+    # The suite's compiled-code cache: the notebooks build the same libraries as the tests.
     monkeypatch.setenv("MPLBACKEND", "Agg")
     nb = nbformat.read(path, as_version=4)
     client = NotebookClient(nb, timeout=300, kernel_name="python3", resources={"metadata": {"path": str(tmp_path)}})
@@ -31,3 +36,6 @@ def test_notebook_executes(path, tmp_path, monkeypatch):
         if out.output_type == "error"
     ]
     assert not errors, errors
+    text = "".join(o.get("text", "") for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", []))
+    for expected in PRINTED.get(path.name, []):
+        assert expected in text, f"{path.name} no longer prints {expected!r}"

@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 import pyarrow.parquet as pq
 import pytest
+from support import ctrl_c_as_in_a_terminal
 from support import rled_command as _rled
 
 from rled.studies.sweep import PRESETS, SpecError, load_spec, parse_toml, run_sweep, sample_plan
@@ -487,6 +488,7 @@ def test_ctrl_c_keeps_finished_batches_and_resume_completes(tmp_path, monkeypatc
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
+        preexec_fn=ctrl_c_as_in_a_terminal,
     )
     first = out / "batches" / "batch_00000.parquet"
     deadline = time.monotonic() + 300

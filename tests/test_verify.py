@@ -5,13 +5,10 @@ from __future__ import annotations
 
 import json
 import subprocess
-from pathlib import Path
 
 import casadi as ca
-import nbformat
 import numpy as np
 import pytest
-from nbclient import NotebookClient
 from support import rled_command as _rled
 
 from rled import robot_models
@@ -21,7 +18,6 @@ from rled.controllers import lyapunov as ly
 from rled.robot_models import exact_algebra as exact
 from rled.studies.jobs.verify import load_gains, verify
 
-ROOT = Path(__file__).resolve().parent.parent
 BENCHMARK = "two_link_benchmark"
 
 
@@ -318,17 +314,3 @@ def test_cli_verify_gains_file(tmp_path):
     gains.write_text("gamma = 0.05\nkappa =\n")
     out = subprocess.run(_rled() + ["verify", "--gains", str(gains)], capture_output=True, text=True, timeout=120)
     assert out.returncode == 2 and "line 2" in out.stderr
-
-
-# --- 6. the notebook ----------------------------------------------------------------------------
-
-
-@pytest.mark.slow
-def test_notebook_executes(tmp_path, monkeypatch):
-    monkeypatch.setenv("MPLBACKEND", "Agg")
-    nb = nbformat.read(ROOT / "notebooks" / "verification.ipynb", as_version=4)
-    NotebookClient(nb, timeout=120, kernel_name="python3", resources={"metadata": {"path": str(tmp_path)}}).execute()
-    errors = [o for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", []) if o.output_type == "error"]
-    assert not errors
-    text = "".join(o.get("text", "") for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", []))
-    assert "Q21: printed '-M/gamma'" in text
