@@ -255,6 +255,7 @@ class Rosenbrock:
 
     @property
     def stages(self) -> int:
+        """The number of stages s of the method (the length of its nodes c)."""
         return int(self.c.size)
 
     def step(

@@ -31,11 +31,15 @@ def _cache_dir(tmp_path_factory, monkeypatch):
 
 
 @pytest.mark.slow
-def test_compiled_simulation_agrees_with_solve_ivp_on_the_boundary_layer_law(derived_robot):
-    """Independent integrator (LSODA, tight tolerances) on the same smooth closed-loop rhs."""
+@pytest.mark.parametrize("rtol, bound", [(None, 1e-4), (1e-7, 1e-6)], ids=["default-rtol", "rtol-1e-7"])
+def test_compiled_simulation_agrees_with_solve_ivp_on_the_boundary_layer_law(derived_robot, rtol, bound):
+    """Independent integrator (LSODA, tight tolerances) on the same smooth closed-loop rhs; the
+    compiled adaptive scheme (Rodas5P here) within its tolerance: the default rtol 1e-4 and 1e-7
+    (its substeps cross the 2e-6 s grid, so the grid no longer bounds the error)."""
     _, dyn = derived_robot("two_link_benchmark")
     gains = controllers.Gains.paper(epsilon=200.0)
-    scenario = paper_scenario(horizon=0.05, dt=2e-6, log_dt=1e-3, laws=("full",), gains=gains)
+    tolerance = {} if rtol is None else {"rtol": rtol}
+    scenario = paper_scenario(horizon=0.05, dt=2e-6, log_dt=1e-3, laws=("full",), gains=gains, **tolerance)
     run = run_scenario(scenario, dynamics=dyn, progress=False).runs["full"]
     loop = run.loop
     x0 = loop.initial_state(np.asarray(scenario.q0))
@@ -52,7 +56,7 @@ def test_compiled_simulation_agrees_with_solve_ivp_on_the_boundary_layer_law(der
     q_c = run.result.x[:, : 2 * dyn.n]  # positions and velocities
     q_ref = sol.y.T[:, : 2 * dyn.n]
     scale = np.abs(q_ref).max(axis=0)
-    assert np.max(np.abs(q_c - q_ref) / scale) < 1e-6
+    assert np.max(np.abs(q_c - q_ref) / scale) < bound
     currents_c, currents_ref = run.result.x[:, 2 * dyn.n : 3 * dyn.n], sol.y.T[:, 2 * dyn.n : 3 * dyn.n]
     assert np.max(np.abs(currents_c - currents_ref)) < 1e-4 * np.abs(currents_ref).max()
 
