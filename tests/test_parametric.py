@@ -234,13 +234,12 @@ def _rled_simulate(out, *args: str, env: dict | None = None):
 
 
 @pytest.mark.slow
-def test_cli_run_time_parameters_go_through_the_one_parametric_library(two_link_dynamics, tmp_path):
+def test_cli_run_time_parameters_go_through_the_one_parametric_library(two_link_dynamics, tmp_path, private_cache):
     """rled simulate --load-mass/--set: the numbers of test_other_parameter_set_matches_its_constant_folded_build
     through the real entry point, against the constant-folded build of those numbers; a second run with
-    other numbers adds nothing to the cache."""
+    other numbers adds nothing to the cache (a cache of the test's own: other test modules fill the
+    suite's cache at the same time on other workers)."""
     import json
-    import os
-    from pathlib import Path
 
     paper = load_robot("two_link_benchmark")
     true, nominal = paper.actuators.scaled(R=1.2), paper.nominal_actuators.scaled(R=0.9)
@@ -271,11 +270,10 @@ def test_cli_run_time_parameters_go_through_the_one_parametric_library(two_link_
     _assert_close(_without_parameters(sim, logged["x"]), folded.x, "state via the CLI")
     _assert_close(logged["y"], folded.y, "outputs via the CLI")
 
-    cache = Path(os.environ.get("RLED_CACHE_DIR") or sim.simulator.library.parent.parent)
-    before = _cache_listing(cache)
+    before = _cache_listing(private_cache)
     proc = _rled_simulate(tmp_path / "b", "--load-mass", "20", "--set", "Gamma=10,12", "--set", "kappa=4")
     assert proc.returncode == 0, proc.stderr
-    assert _cache_listing(cache) == before, "a run with other numbers compiled"
+    assert _cache_listing(private_cache) == before, "a run with other numbers compiled"
     other = np.load(tmp_path / "b" / "timeseries_full.npz")["x"]
     assert np.max(np.abs(other[-1, :2] - logged["x"][-1, :2])) > 1e-6  # the numbers reached the plant
 
