@@ -468,7 +468,8 @@ def inertia_floor(model: object) -> float:
     Likewise lambda_min(K^-1/2 M K^-1/2) >= min_j J_j / K_j."""
     import pinocchio as pin
 
-    assert isinstance(model, pin.Model)
+    if not isinstance(model, pin.Model):
+        raise TypeError(f"inertia_floor needs a pinocchio.Model (a robot's .model), not {type(model).__name__}")
     for k in range(1, model.njoints):
         inertia = model.inertias[k]
         if inertia.mass == 0:

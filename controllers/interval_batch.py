@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from typing import Any
+from typing import Any, cast
 
 import casadi as ca
 import numpy as np
@@ -221,6 +221,87 @@ _NAMESPACE: dict[str, object] = {
 _NAMES = {getattr(ca, k): k for k in dir(ca) if k.startswith("OP_")}
 
 
+def _integer_exponent(f: ca.Function, k: int) -> int | None:
+    """The exponent of a power instruction when it is an integer constant, else None."""
+    dep = f.instruction_input(k)[1]
+    for j in range(k - 1, -1, -1):  # the last instruction that wrote the exponent's work slot
+        out = f.instruction_output(j)
+        if f.instruction_id(j) != ca.OP_OUTPUT and out and out[0] == dep:
+            if f.instruction_id(j) != ca.OP_CONST:
+                return None
+            v = float(f.instruction_constant(j))
+            return int(v) if v.is_integer() and abs(v) <= 64 else None
+    return None
+
+
+class _Spelling:
+    """How one arithmetic writes each kind of instruction as a line of the straight-line code."""
+
+    def __init__(
+        self,
+        slot: Callable[[int], str],
+        input: Callable[[str, int], list[str]],
+        output: Callable[[int, str], str],
+        const: Callable[[str, float], str],
+        binary: Callable[[str, str, str, str], str],
+        unary: Callable[[str, str, str], str],
+        powi: Callable[[str, str, int], str],
+    ) -> None:
+        self.slot, self.input, self.output, self.const = slot, input, output, const
+        self.binary, self.unary, self.powi = binary, unary, powi
+
+
+def _straight_line(f: ca.Function, name: str, kind: str, spell: _Spelling) -> list[str]:
+    """The body of ``_f`` for SX function ``f``: one line per instruction in ``spell``'s arithmetic,
+    then NaN outputs widened to the whole line. UnsupportedOperation for an operation ``kind`` lacks."""
+    lines: list[str] = []
+    for k in range(f.n_instructions()):
+        op = f.instruction_id(k)
+        i, o = f.instruction_input(k), f.instruction_output(k)
+        w = spell.slot(o[0]) if o else ""
+        if op == ca.OP_INPUT:
+            lines += spell.input(w, i[1])
+        elif op == ca.OP_OUTPUT:
+            lines.append(spell.output(o[1], spell.slot(i[0])))
+        elif op == ca.OP_CONST:
+            lines.append(spell.const(w, float(f.instruction_constant(k))))
+        elif op in _BINARY:
+            lines.append(spell.binary(w, _BINARY[op], spell.slot(i[0]), spell.slot(i[1])))
+        elif op in _UNARY:
+            lines.append(spell.unary(w, _UNARY[op], spell.slot(i[0])))
+        elif op == ca.OP_ASSIGN:
+            lines.append(f"    {w} = {spell.slot(i[0])}")
+        elif op in (ca.OP_CONSTPOW, ca.OP_POW) and _integer_exponent(f, k) is not None:
+            lines.append(spell.powi(w, spell.slot(i[0]), cast(int, _integer_exponent(f, k))))
+        else:
+            raise UnsupportedOperation(
+                f"{name!r}: operation {_NAMES.get(op, op)} (instruction {k}) has no {kind} "
+                "extension in controllers.interval_batch; use controllers.intervals (one box at a time)"
+            )
+    lines.append("    bad = np.isnan(YL) | np.isnan(YH)")
+    lines.append("    return np.where(bad, -np.inf, YL), np.where(bad, np.inf, YH)")
+    return lines
+
+
+def _compiled(lines: list[str], label: str, namespace: dict[str, object]) -> Callable[..., Any]:
+    """The function ``_f`` that ``lines`` define, compiled in a copy of ``namespace``."""
+    scope = dict(namespace)
+    exec(compile("\n".join(lines), label, "exec"), scope)
+    return cast(Callable[..., Any], scope["_f"])
+
+
+_INTERVAL_SPELLING = _Spelling(
+    slot=lambda j: f"l{j}, h{j}",
+    input=lambda w, j: [f"    {w} = XL[:, {j}], XH[:, {j}]"],
+    output=lambda j, x: f"    YL[:, {j}], YH[:, {j}] = {x}",
+    const=lambda w, v: f"    {w} = np.full(N, {v!r}), np.full(N, {v!r})",
+    binary=lambda w, op, x, y: f"    {w} = {op}({x}, {y})",
+    unary=lambda w, op, x: f"    {w} = {op}({x})",
+    powi=lambda w, x, n: f"    {w} = POWI({x}, {n})",
+)
+"""Intervals: a work slot is the pair of arrays l<j>, h<j>."""
+
+
 class BatchFunction:
     """Interval extension of a one-input SX function, evaluated on a batch of boxes at once.
 
@@ -238,50 +319,9 @@ class BatchFunction:
         self.n_in = int(f.nnz_in(0))
         self.n_out = int(f.nnz_out(0))
         lines = ["def _f(XL, XH, N):", f"    YL = np.full((N, {self.n_out}), -np.inf)", "    YH = -YL"]
-        for k in range(f.n_instructions()):
-            op = f.instruction_id(k)
-            i, o = f.instruction_input(k), f.instruction_output(k)
-            w = f"l{o[0]}, h{o[0]}" if o else ""
-            if op == ca.OP_INPUT:
-                lines.append(f"    {w} = XL[:, {i[1]}], XH[:, {i[1]}]")
-            elif op == ca.OP_OUTPUT:
-                lines.append(f"    YL[:, {o[1]}], YH[:, {o[1]}] = l{i[0]}, h{i[0]}")
-            elif op == ca.OP_CONST:
-                lines.append(
-                    f"    {w} = np.full(N, {float(f.instruction_constant(k))!r}), np.full(N, {float(f.instruction_constant(k))!r})"
-                )
-            elif op in _BINARY:
-                lines.append(f"    {w} = {_BINARY[op]}(l{i[0]}, h{i[0]}, l{i[1]}, h{i[1]})")
-            elif op in _UNARY:
-                lines.append(f"    {w} = {_UNARY[op]}(l{i[0]}, h{i[0]})")
-            elif op == ca.OP_ASSIGN:
-                lines.append(f"    {w} = l{i[0]}, h{i[0]}")
-            elif op in (ca.OP_CONSTPOW, ca.OP_POW) and self._integer_exponent(f, k) is not None:
-                lines.append(f"    {w} = POWI(l{i[0]}, h{i[0]}, {self._integer_exponent(f, k)})")
-            else:
-                raise UnsupportedOperation(
-                    f"{fn.name()!r}: operation {_NAMES.get(op, op)} (instruction {k}) has no batch interval "
-                    "extension in controllers.interval_batch; use controllers.intervals (one box at a time)"
-                )
-        lines.append("    bad = np.isnan(YL) | np.isnan(YH)")
-        lines.append("    return np.where(bad, -np.inf, YL), np.where(bad, np.inf, YH)")
-        scope = dict(_NAMESPACE)
-        exec(compile("\n".join(lines), f"<batch interval {self.name}>", "exec"), scope)
-        self._f: Callable[..., Any] = scope["_f"]  # type: ignore[assignment]
+        lines += _straight_line(f, fn.name(), "batch interval", _INTERVAL_SPELLING)
+        self._f: Callable[..., Any] = _compiled(lines, f"<batch interval {self.name}>", _NAMESPACE)
         self.instructions = int(f.n_instructions())
-
-    @staticmethod
-    def _integer_exponent(f: ca.Function, k: int) -> int | None:
-        """The exponent of a power instruction when it is an integer constant, else None."""
-        dep = f.instruction_input(k)[1]
-        for j in range(k - 1, -1, -1):  # the last instruction that wrote the exponent's work slot
-            out = f.instruction_output(j)
-            if f.instruction_id(j) != ca.OP_OUTPUT and out and out[0] == dep:
-                if f.instruction_id(j) != ca.OP_CONST:
-                    return None
-                v = float(f.instruction_constant(j))
-                return int(v) if v.is_integer() and abs(v) <= 64 else None
-        return None
 
     def __call__(self, lo: np.ndarray, hi: np.ndarray) -> Pair:
         """Lower and upper ends of the outputs over the boxes [lo[b], hi[b]] (shapes (N, n_in) -> (N, n_out))."""
@@ -528,6 +568,18 @@ _A_NAMESPACE: dict[str, object] = {
 }
 
 
+_AFFINE_SPELLING = _Spelling(
+    slot=lambda j: f"w{j}",
+    input=lambda w, j: [f"    _a = ZA.copy(); _a[:, {j}] = R[:, {j}]", f"    {w} = (C[:, {j}], _a, ZE)"],
+    output=lambda j, x: f"    YL[:, {j}], YH[:, {j}] = RANGE({x})",
+    const=lambda w, v: f"    {w} = (np.full(N, {v!r}), ZA, ZE)",
+    binary=lambda w, op, x, y: f"    {w} = {op}({x}, {y})",
+    unary=lambda w, op, x: f"    {w} = {op}({x})",
+    powi=lambda w, x, n: f"    {w} = POWI({x}, {n})",
+)
+"""Affine forms: a work slot is the form w<j> = (centre, noise coefficients, error)."""
+
+
 class AffineBatchFunction:
     """Like ``BatchFunction`` but in affine arithmetic (one noise symbol per box coordinate): the
     enclosure of each output is the range of its affine form, intersected with nothing else here
@@ -551,36 +603,8 @@ class AffineBatchFunction:
             f"    ZA = np.zeros((N, {self.n_in}))",
             "    ZE = np.zeros(N)",
         ]
-        for k in range(f.n_instructions()):
-            op = f.instruction_id(k)
-            i, o = f.instruction_input(k), f.instruction_output(k)
-            w = f"w{o[0]}" if o else ""
-            if op == ca.OP_INPUT:
-                j = i[1]
-                lines.append(f"    _a = ZA.copy(); _a[:, {j}] = R[:, {j}]")
-                lines.append(f"    {w} = (C[:, {j}], _a, ZE)")
-            elif op == ca.OP_OUTPUT:
-                lines.append(f"    YL[:, {o[1]}], YH[:, {o[1]}] = RANGE(w{i[0]})")
-            elif op == ca.OP_CONST:
-                lines.append(f"    {w} = (np.full(N, {float(f.instruction_constant(k))!r}), ZA, ZE)")
-            elif op in _BINARY:
-                lines.append(f"    {w} = {_BINARY[op]}(w{i[0]}, w{i[1]})")
-            elif op in _UNARY:
-                lines.append(f"    {w} = {_UNARY[op]}(w{i[0]})")
-            elif op == ca.OP_ASSIGN:
-                lines.append(f"    {w} = w{i[0]}")
-            elif op in (ca.OP_CONSTPOW, ca.OP_POW) and BatchFunction._integer_exponent(f, k) is not None:
-                lines.append(f"    {w} = POWI(w{i[0]}, {BatchFunction._integer_exponent(f, k)})")
-            else:
-                raise UnsupportedOperation(
-                    f"{fn.name()!r}: operation {_NAMES.get(op, op)} (instruction {k}) has no affine batch "
-                    "extension in controllers.interval_batch; use controllers.intervals (one box at a time)"
-                )
-        lines.append("    bad = np.isnan(YL) | np.isnan(YH)")
-        lines.append("    return np.where(bad, -np.inf, YL), np.where(bad, np.inf, YH)")
-        scope = dict(_A_NAMESPACE)
-        exec(compile("\n".join(lines), f"<affine batch {self.name}>", "exec"), scope)
-        self._f: Callable[..., Any] = scope["_f"]  # type: ignore[assignment]
+        lines += _straight_line(f, fn.name(), "affine batch", _AFFINE_SPELLING)
+        self._f: Callable[..., Any] = _compiled(lines, f"<affine batch {self.name}>", _A_NAMESPACE)
 
     def __call__(self, lo: np.ndarray, hi: np.ndarray) -> Pair:
         """Lower and upper ends of the outputs over the boxes [lo[b], hi[b]] (shapes (N, n_in) -> (N, n_out))."""
