@@ -495,14 +495,15 @@ def adaptive_run(
     age, err_prev, accepted, rejected_total = -1, 0.0, 0, 0
     T: Any = None  # the W matrix's T, evaluated at the first substep
     h_lu = 0.0
-    for k in range(steps):
-        t, tg = k * dt, k * dt + dt
-        if not dense:
-            ta, xa, fa = t, x.copy(), None
+
+    def advance(tg: float, land: bool) -> None:
+        """Accepted substeps from (ta, xa) to ``tg``: the last one may pass it when the dense output
+        serves (``dense`` and not ``land``), else they land on it (the driver's rled_sim_advance)."""
+        nonlocal ta, xa, fa, h, tp, xp, fp, age, err_prev, accepted, rejected_total, T, h_lu
         rejected = False
         while ta < tg:
             rem = tg - ta
-            if dense:
+            if dense and not land:
                 last = abs(h - rem) <= 1e-9 * h
                 hh = rem if last else h
             else:
@@ -510,7 +511,7 @@ def adaptive_run(
                 hh = rem if last else (0.5 * rem if h > 0.5 * rem else h)
             if rejected or not (0 <= age < t_every):
                 T, age, h_lu = np.asarray(t_matrix(ta, xa), dtype=float), 0, 0.0
-            if fa is None:
+            if fa is None and not land:
                 fa = np.asarray(f(ta, xa), dtype=float)
             h_lu = h_lu if (h_lu > 0 and abs(hh - h_lu) <= W_REUSE * h_lu) else hh
             xn, e = method.step(f, ta, xa, hh, T * (h_lu / hh))
@@ -534,6 +535,12 @@ def adaptive_run(
                 rejected_total += 1
                 h = hh * min(fac, 0.9)
                 rejected = True
+
+    for k in range(steps):
+        t, tg = k * dt, k * dt + dt
+        if not dense:
+            ta, xa, fa = t, x.copy(), None
+        advance(tg, land=False)
         if ta != tg:
             if fa is None:
                 fa = np.asarray(f(ta, xa), dtype=float)
@@ -543,34 +550,7 @@ def adaptive_run(
             if error_norm(x - quad, xp, xa, rtol, atol, norm) > 1.0:  # not to be trusted: land on tg
                 ta, xa, fa = tp, xp, fp
                 accepted, rejected_total = accepted - 1, rejected_total + 1
-                rejected = False
-                while ta < tg:  # the driver's landing substeps (rled_sim_advance with land)
-                    rem = tg - ta
-                    last = h >= rem * (1.0 - 1e-12)
-                    hh = rem if last else (0.5 * rem if h > 0.5 * rem else h)
-                    if rejected or not (0 <= age < t_every):
-                        T, age, h_lu = np.asarray(t_matrix(ta, xa), dtype=float), 0, 0.0
-                    h_lu = h_lu if (h_lu > 0 and abs(hh - h_lu) <= W_REUSE * h_lu) else hh
-                    xn, e = method.step(f, ta, xa, hh, T * (h_lu / hh))
-                    err = error_norm(e, xa, xn, rtol, atol, norm)
-                    fac = safety * err ** (-1.0 / 3.0) if err > 0 else grow
-                    if err <= 1.0:
-                        if controller == "pi" and not rejected and err_prev > 0 and err > 0.1:
-                            fac = safety * err ** (-0.7 / 3.0) * err_prev ** (0.4 / 3.0)
-                        fac = min(grow, max(shrink, fac))
-                        tp, xp, fp = ta, xa, fa
-                        xa, fa, err_prev = xn, None, max(err, 1e-4)
-                        ta = tg if last else ta + hh
-                        accepted, age = accepted + 1, age + 1
-                        if rejected:
-                            fac = min(fac, 1.0)
-                        h = max(h, hh * fac) if (hh < h and fac >= 1.0) else hh * fac
-                        rejected = False
-                    else:
-                        fac = min(grow, max(shrink, fac))
-                        rejected_total += 1
-                        h = hh * min(fac, 0.9)
-                        rejected = True
+                advance(tg, land=True)
         if ta == tg:
             x = xa.copy()
         out.append(x.copy())
