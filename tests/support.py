@@ -6,6 +6,7 @@ Fixtures live in ``conftest.py``; this module holds the plain helpers that tests
 from __future__ import annotations
 
 import importlib.util
+import math
 import os
 import shutil
 import signal
@@ -142,3 +143,16 @@ def fmu_unit(robot: str, law: str, unit: str, fmi: str, out: Path, *extra: str) 
         raise RuntimeError(f"rled {' '.join(argv)} exited {code}: {err.getvalue().strip()[-500:]}")
     (path,) = Path(out).glob("*.fmu")
     return path
+
+
+def random_boxes(rng: np.random.Generator, n: int, widths: tuple[float, ...] = (1e-3, 0.1, 1.0, 3.0)) -> list:
+    """Random boxes of several widths plus boxes straddling 0 and +-pi/2 in every coordinate."""
+    out = []
+    for w in widths:
+        c = rng.uniform(-2.5, 2.5, n)
+        out.append((c - w / 2, c + w / 2))
+    for centre in (0.0, math.pi / 2, -math.pi / 2):
+        for w in (1e-3, 0.3):
+            c = np.full(n, centre) + rng.uniform(-w / 4, w / 4, n)
+            out.append((c - w / 2, c + w / 2))
+    return out

@@ -15,6 +15,7 @@ import mpmath
 import numpy as np
 import pinocchio as pin
 import pytest
+from support import random_boxes
 
 from rled import robot_models
 from rled.controllers import Gains, sampling
@@ -29,26 +30,13 @@ POINTS = 100_000
 
 
 @pytest.fixture(scope="module")
-def two_link():
-    return robot_models.derive(robot_models.load_robot("two_link_benchmark"))
+def two_link(derived_robot):
+    return derived_robot("two_link_benchmark")[1]
 
 
 @pytest.fixture(scope="module")
-def ur5():
-    return robot_models.derive(robot_models.load_robot("ur5"))
-
-
-def _boxes(rng, n, widths=(1e-3, 0.1, 1.0, 3.0)):
-    """Random boxes of several widths plus boxes straddling 0 and +-pi/2 in every coordinate."""
-    out = []
-    for w in widths:
-        c = rng.uniform(-2.5, 2.5, n)
-        out.append((c - w / 2, c + w / 2))
-    for centre in (0.0, math.pi / 2, -math.pi / 2):
-        for w in (1e-3, 0.3):
-            c = np.full(n, centre) + rng.uniform(-w / 4, w / 4, n)
-            out.append((c - w / 2, c + w / 2))
-    return out
+def ur5(derived_robot):
+    return derived_robot("ur5")[1]
 
 
 def _check_sound(fn: ca.Function, rng, boxes):
@@ -68,22 +56,24 @@ def _check_sound(fn: ca.Function, rng, boxes):
 @pytest.mark.slow
 def test_soundness_mass_matrix_ur5(ur5):
     q = ca.SX.sym("q", ur5.n)
-    _check_sound(ca.Function("M", [q], [ur5.M(q)]), np.random.default_rng(0), _boxes(np.random.default_rng(1), ur5.n))
+    _check_sound(
+        ca.Function("M", [q], [ur5.M(q)]), np.random.default_rng(0), random_boxes(np.random.default_rng(1), ur5.n)
+    )
 
 
 def test_soundness_coriolis_regressor_reference(two_link):
     rng = np.random.default_rng(2)
     q, dqd = ca.SX.sym("q", 2), ca.SX.sym("dqd", 2)
     Bd = coriolis_difference(two_link)
-    _check_sound(ca.Function("Bd", [q, dqd], [Bd(q, dqd)]), rng, _boxes(rng, 4))
+    _check_sound(ca.Function("Bd", [q, dqd], [Bd(q, dqd)]), rng, random_boxes(rng, 4))
     v, a = ca.SX.sym("v", 2), ca.SX.sym("a", 2)
     reg = two_link.regressor
-    _check_sound(ca.Function("Phi", [q, v, a], [reg.Phi(q, v, a)]), rng, _boxes(rng, 6))
+    _check_sound(ca.Function("Phi", [q, v, a], [reg.Phi(q, v, a)]), rng, random_boxes(rng, 6))
     j = ca.SX.sym("j", 2)
     _check_sound(
         ca.Function("Phi_dot", [q, v, a, dqd, j], [reg.Phi_dot(q, v, a, dqd, j)]),
         rng,
-        _boxes(rng, 10, (1e-3, 0.1, 0.5)),
+        random_boxes(rng, 10, (1e-3, 0.1, 0.5)),
     )
     t = ca.SX.sym("t")
     ref = paper_reference(2)
@@ -414,6 +404,6 @@ def test_soundness_vartheta_and_rates(two_link):
 
     rng = np.random.default_rng(5)
     q, v, a = ca.SX.sym("q", 2), ca.SX.sym("v", 2), ca.SX.sym("a", 2)
-    _check_sound(ca.Function("DdotB", [q, v], [two_link.D_dot(q, v) - two_link.B(q, v)]), rng, _boxes(rng, 4))
+    _check_sound(ca.Function("DdotB", [q, v], [two_link.D_dot(q, v) - two_link.B(q, v)]), rng, random_boxes(rng, 4))
     rates = regressor_rates(two_link)
-    _check_sound(ca.Function("rates", [q, v, a], [rates(q, v, a)]), rng, _boxes(rng, 6, (1e-3, 0.1, 1.0)))
+    _check_sound(ca.Function("rates", [q, v, a], [rates(q, v, a)]), rng, random_boxes(rng, 6, (1e-3, 0.1, 1.0)))

@@ -15,8 +15,8 @@ from rled.controllers import sampling
 
 
 @pytest.fixture(scope="module")
-def ur5():
-    return robot_models.derive(robot_models.load_robot("ur5"))
+def ur5(derived_robot):
+    return derived_robot("ur5")[1]
 
 
 @pytest.mark.slow

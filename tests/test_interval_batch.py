@@ -9,8 +9,8 @@ import casadi as ca
 import mpmath
 import numpy as np
 import pytest
+from support import random_boxes
 
-from rled import robot_models
 from rled.controllers import branch_bound as bb
 from rled.controllers import certified as C
 from rled.controllers import interval_batch as IB
@@ -21,21 +21,8 @@ POINTS = 20_000
 
 
 @pytest.fixture(scope="module")
-def two_link():
-    return robot_models.derive(robot_models.load_robot("two_link_benchmark"))
-
-
-def _boxes(rng, n, widths=(1e-3, 0.1, 1.0, 3.0)):
-    """Random boxes of several widths plus boxes straddling 0 and +-pi/2 in every coordinate."""
-    out = []
-    for w in widths:
-        c = rng.uniform(-2.5, 2.5, n)
-        out.append((c - w / 2, c + w / 2))
-    for centre in (0.0, math.pi / 2, -math.pi / 2):
-        for w in (1e-3, 0.3):
-            c = np.full(n, centre) + rng.uniform(-w / 4, w / 4, n)
-            out.append((c - w / 2, c + w / 2))
-    return out
+def two_link(derived_robot):
+    return derived_robot("two_link_benchmark")[1]
 
 
 def _check_sound(fn: ca.Function, rng, boxes):
@@ -69,15 +56,15 @@ def test_soundness_batch_coriolis_regressor_rates(two_link):
     q, dqd, v, a = (ca.SX.sym(s, 2) for s in ("q", "dqd", "v", "a"))
     Bd = coriolis_difference(two_link)
     reg = two_link.regressor
-    _check_sound(ca.Function("Bd", [ca.vertcat(q, dqd)], [ca.vec(Bd(q, dqd))]), rng, _boxes(rng, 4))
+    _check_sound(ca.Function("Bd", [ca.vertcat(q, dqd)], [ca.vec(Bd(q, dqd))]), rng, random_boxes(rng, 4))
     N = two_link.D_dot(q, v) - two_link.B(q, v)
-    _check_sound(ca.Function("N", [ca.vertcat(q, v)], [ca.vec(N)]), rng, _boxes(rng, 4))
-    _check_sound(ca.Function("Phi", [q, v, a], [reg.Phi(q, v, a)]), rng, _boxes(rng, 6))
+    _check_sound(ca.Function("N", [ca.vertcat(q, v)], [ca.vec(N)]), rng, random_boxes(rng, 4))
+    _check_sound(ca.Function("Phi", [q, v, a], [reg.Phi(q, v, a)]), rng, random_boxes(rng, 6))
     rates = regressor_rates(two_link)
-    _check_sound(ca.Function("rates", [q, v, a], [rates(q, v, a)]), rng, _boxes(rng, 6, (1e-3, 0.1, 1.0)))
+    _check_sound(ca.Function("rates", [q, v, a], [rates(q, v, a)]), rng, random_boxes(rng, 6, (1e-3, 0.1, 1.0)))
     # a scalar: the squared norm of a regressor row (what sup_norm searches), all three forms
     x = ca.SX.sym("x", 6)
-    _check_sound(ca.Function("n2", [x], [ca.sumsqr(reg.Phi(x[:2], x[2:4], x[4:])[0, :])]), rng, _boxes(rng, 6))
+    _check_sound(ca.Function("n2", [x], [ca.sumsqr(reg.Phi(x[:2], x[2:4], x[4:])[0, :])]), rng, random_boxes(rng, 6))
 
 
 @pytest.mark.slow
@@ -95,7 +82,7 @@ def test_soundness_operations():
         1 / (x[0] ** 2 + 0.5) - 2 * x[1],
     ]
     for e in exprs:
-        _check_sound(ca.Function("e", [x], [e]), rng, _boxes(rng, 2, (1e-3, 0.1, 1.0, 2.0)))
+        _check_sound(ca.Function("e", [x], [e]), rng, random_boxes(rng, 2, (1e-3, 0.1, 1.0, 2.0)))
 
 
 def test_affine_cancels_what_the_natural_extension_cannot():
