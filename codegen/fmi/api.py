@@ -12,6 +12,20 @@ from __future__ import annotations
 import re
 
 _VR = "const fmi3ValueReference valueReferences[], size_t nValueReferences"
+_OTHER_TYPES = (
+    "Float32",
+    "Int8",
+    "UInt8",
+    "Int16",
+    "UInt16",
+    "Int32",
+    "UInt32",
+    "Int64",
+    "UInt64",
+    "Boolean",
+    "String",
+)
+"""The FMI 3 variable types besides Float64, whose getters and setters the units define (and refuse)."""
 _FMI3_UNSUPPORTED: tuple[str, ...] = (
     "fmi3Instance fmi3InstantiateModelExchange(fmi3String instanceName, fmi3String instantiationToken, "
     "fmi3String resourcePath, fmi3Boolean visible, fmi3Boolean loggingOn, fmi3InstanceEnvironment instanceEnvironment, "
@@ -21,39 +35,12 @@ _FMI3_UNSUPPORTED: tuple[str, ...] = (
     "fmi3LogMessageCallback logMessage, fmi3ClockUpdateCallback clockUpdate, "
     "fmi3LockPreemptionCallback lockPreemption, fmi3UnlockPreemptionCallback unlockPreemption)",
     "fmi3Status fmi3EnterEventMode(fmi3Instance instance)",
-    *(
-        f"fmi3Status fmi3Get{t}(fmi3Instance instance, {_VR}, fmi3{t} values[], size_t nValues)"
-        for t in (
-            "Float32",
-            "Int8",
-            "UInt8",
-            "Int16",
-            "UInt16",
-            "Int32",
-            "UInt32",
-            "Int64",
-            "UInt64",
-            "Boolean",
-            "String",
-        )
-    ),
+    *(f"fmi3Status fmi3Get{t}(fmi3Instance instance, {_VR}, fmi3{t} values[], size_t nValues)" for t in _OTHER_TYPES),
     f"fmi3Status fmi3GetBinary(fmi3Instance instance, {_VR}, size_t valueSizes[], fmi3Binary values[], size_t nValues)",
     f"fmi3Status fmi3GetClock(fmi3Instance instance, {_VR}, fmi3Clock values[])",
     *(
         f"fmi3Status fmi3Set{t}(fmi3Instance instance, {_VR}, const fmi3{t} values[], size_t nValues)"
-        for t in (
-            "Float32",
-            "Int8",
-            "UInt8",
-            "Int16",
-            "UInt16",
-            "Int32",
-            "UInt32",
-            "Int64",
-            "UInt64",
-            "Boolean",
-            "String",
-        )
+        for t in _OTHER_TYPES
     ),
     f"fmi3Status fmi3SetBinary(fmi3Instance instance, {_VR}, const size_t valueSizes[], const fmi3Binary values[], "
     "size_t nValues)",
