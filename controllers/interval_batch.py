@@ -235,7 +235,8 @@ def _integer_exponent(f: ca.Function, k: int) -> int | None:
 
 
 class _Spelling:
-    """How one arithmetic writes each kind of instruction as a line of the straight-line code."""
+    """How one arithmetic writes a work slot, an input, an output and a constant in the
+    straight-line code (operations are calls of the same names in either namespace)."""
 
     def __init__(
         self,
@@ -243,12 +244,8 @@ class _Spelling:
         input: Callable[[str, int], list[str]],
         output: Callable[[int, str], str],
         const: Callable[[str, float], str],
-        binary: Callable[[str, str, str, str], str],
-        unary: Callable[[str, str, str], str],
-        powi: Callable[[str, str, int], str],
     ) -> None:
         self.slot, self.input, self.output, self.const = slot, input, output, const
-        self.binary, self.unary, self.powi = binary, unary, powi
 
 
 def _straight_line(f: ca.Function, name: str, kind: str, spell: _Spelling) -> list[str]:
@@ -266,13 +263,13 @@ def _straight_line(f: ca.Function, name: str, kind: str, spell: _Spelling) -> li
         elif op == ca.OP_CONST:
             lines.append(spell.const(w, float(f.instruction_constant(k))))
         elif op in _BINARY:
-            lines.append(spell.binary(w, _BINARY[op], spell.slot(i[0]), spell.slot(i[1])))
+            lines.append(f"    {w} = {_BINARY[op]}({spell.slot(i[0])}, {spell.slot(i[1])})")
         elif op in _UNARY:
-            lines.append(spell.unary(w, _UNARY[op], spell.slot(i[0])))
+            lines.append(f"    {w} = {_UNARY[op]}({spell.slot(i[0])})")
         elif op == ca.OP_ASSIGN:
             lines.append(f"    {w} = {spell.slot(i[0])}")
         elif op in (ca.OP_CONSTPOW, ca.OP_POW) and _integer_exponent(f, k) is not None:
-            lines.append(spell.powi(w, spell.slot(i[0]), cast(int, _integer_exponent(f, k))))
+            lines.append(f"    {w} = POWI({spell.slot(i[0])}, {_integer_exponent(f, k)})")
         else:
             raise UnsupportedOperation(
                 f"{name!r}: operation {_NAMES.get(op, op)} (instruction {k}) has no {kind} "
@@ -295,9 +292,6 @@ _INTERVAL_SPELLING = _Spelling(
     input=lambda w, j: [f"    {w} = XL[:, {j}], XH[:, {j}]"],
     output=lambda j, x: f"    YL[:, {j}], YH[:, {j}] = {x}",
     const=lambda w, v: f"    {w} = np.full(N, {v!r}), np.full(N, {v!r})",
-    binary=lambda w, op, x, y: f"    {w} = {op}({x}, {y})",
-    unary=lambda w, op, x: f"    {w} = {op}({x})",
-    powi=lambda w, x, n: f"    {w} = POWI({x}, {n})",
 )
 """Intervals: a work slot is the pair of arrays l<j>, h<j>."""
 
@@ -573,9 +567,6 @@ _AFFINE_SPELLING = _Spelling(
     input=lambda w, j: [f"    _a = ZA.copy(); _a[:, {j}] = R[:, {j}]", f"    {w} = (C[:, {j}], _a, ZE)"],
     output=lambda j, x: f"    YL[:, {j}], YH[:, {j}] = RANGE({x})",
     const=lambda w, v: f"    {w} = (np.full(N, {v!r}), ZA, ZE)",
-    binary=lambda w, op, x, y: f"    {w} = {op}({x}, {y})",
-    unary=lambda w, op, x: f"    {w} = {op}({x})",
-    powi=lambda w, x, n: f"    {w} = POWI({x}, {n})",
 )
 """Affine forms: a work slot is the form w<j> = (centre, noise coefficients, error)."""
 
