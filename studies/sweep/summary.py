@@ -283,7 +283,8 @@ def figures(t: SweepTable, fig_dir: Path) -> list[Path]:
     return paths
 
 
-def _f(x: object, fmt: str = ".4g") -> str:
+def number_or_na(x: object, fmt: str = ".4g") -> str:
+    """``x`` formatted with ``fmt`` for a report, or "n/a" for a missing value (None)."""
     return "n/a" if x is None else format(x, fmt)
 
 
@@ -311,9 +312,9 @@ def report_text(summary: Mapping, figure_paths: Sequence[Path], out: Path) -> st
     for law, s in summary["laws"].items():
         r, m = s[f"rms_error_deg_{window}_worst_joint"], s[f"max_abs_error_deg_{window}_worst_joint"]
         lines.append(
-            f"| {law} | {s['samples']} | {s['diverged']} | {_f(s.get('fraction_saturated'), '.3g')} | "
-            f"{_f(s.get('saturated_time_fraction', {}).get('median'), '.3g')} | {_f(r['median'])} | "
-            f"{_f(r['p90'])} | {_f(r['max'])} | {_f(m['median'])} | {_f(m['max'])} |"
+            f"| {law} | {s['samples']} | {s['diverged']} | {number_or_na(s.get('fraction_saturated'), '.3g')} | "
+            f"{number_or_na(s.get('saturated_time_fraction', {}).get('median'), '.3g')} | {number_or_na(r['median'])} | "
+            f"{number_or_na(r['p90'])} | {number_or_na(r['max'])} | {number_or_na(m['median'])} | {number_or_na(m['max'])} |"
         )
     lines += ["", "## Does one law beat another, how often, by how much, and where?", ""]
     if not summary["comparisons"]:
@@ -344,8 +345,8 @@ def report_text(summary: Mapping, figure_paths: Sequence[Path], out: Path) -> st
                 "|---|---|---|---|---|",
             ]
             lines += [
-                f"| {b['low']:.4g} | {b['high']:.4g} | {b['samples']} | {_f(b['median_ratio'], '.6g')} | "
-                f"{_f(b['median_difference_deg'], '.3g')} |"
+                f"| {b['low']:.4g} | {b['high']:.4g} | {b['samples']} | {number_or_na(b['median_ratio'], '.6g')} | "
+                f"{number_or_na(b['median_difference_deg'], '.3g')} |"
                 for b in bins
             ]
         lines.append("")
@@ -361,7 +362,7 @@ def report_text(summary: Mapping, figure_paths: Sequence[Path], out: Path) -> st
         ]
         lines += [
             f"| {r['low']:.4g} | {r['high']:.4g} | {r['law']} | {r['samples']} | {r['diverged']} | "
-            f"{_f(r['median_rms_deg'])} | {_f(r['median_max_abs_deg'])} | {_f(r['median_saturated_time'], '.3g')} |"
+            f"{number_or_na(r['median_rms_deg'])} | {number_or_na(r['median_max_abs_deg'])} | {number_or_na(r['median_saturated_time'], '.3g')} |"
             for r in rows
         ]
         lines.append("")

@@ -23,6 +23,7 @@ import pyarrow.parquet as pq
 
 from ..results.figures import law_label, save_figure
 from ..results.owned_output import owned_output
+from ..sweep.summary import number_or_na
 from .gain_sets import gains_toml, reference_gains, tuned_gains
 from .objective import CONSTRAINT_TIER, sample_errors, score, statistic
 from .tuning_spec import TuneSpec
@@ -222,10 +223,6 @@ def _plain_fact(value: object) -> str:
     return ("yes" if value else "NO") if isinstance(value, bool) else str(value)
 
 
-def _f(x: object, fmt: str = ".4g") -> str:
-    return "n/a" if x is None else format(x, fmt)
-
-
 def report_text(summary: Mapping, figure_paths: Sequence[Path], out: Path) -> str:
     """report.md: which law wins under which budget and by how much, with the sample counts."""
     spec = summary["spec"]
@@ -265,10 +262,10 @@ def report_text(summary: Mapping, figure_paths: Sequence[Path], out: Path) -> st
             )
             continue
         gains = " | ".join(
-            _f(best["gains"].get(g), ".5g") if g in best["gains"] else "-" for g in summary["gain_names"]
+            number_or_na(best["gains"].get(g), ".5g") if g in best["gains"] else "-" for g in summary["gain_names"]
         )
         lines.append(
-            f"| {law} | {gains} | {_f(best['objective'])} | {summary['feasible_candidates'][law]} of {spec['budget']} | "
+            f"| {law} | {gains} | {number_or_na(best['objective'])} | {summary['feasible_candidates'][law]} of {spec['budget']} | "
             f"{best['candidate']} (generation {best['generation']}) |"
         )
     lines += [
@@ -290,7 +287,7 @@ def report_text(summary: Mapping, figure_paths: Sequence[Path], out: Path) -> st
     for c in summary["budget_ranking"]:
         lines.append(
             f"| {c['candidates']} | "
-            + " | ".join(_f(c["best"][law]) for law in spec["laws"])
+            + " | ".join(number_or_na(c["best"][law]) for law in spec["laws"])
             + f" | {c['leader'] or 'none'} |"
         )
     lines += [
@@ -310,8 +307,8 @@ def report_text(summary: Mapping, figure_paths: Sequence[Path], out: Path) -> st
             e = r["error_deg"]
             lines.append(
                 f"| {law} | {gain_set} | {r['samples']} | {r['failed']} | {_plain_fact(r['feasible'])} | "
-                f"{_f(r['score'])} | {_f(r['objective'])} | {_f(e['mean'])} | {_f(e['median'])} | {_f(e['p90'])} | "
-                f"{_f(e['worst'])} | {_f(r['max_abs_voltage']['median'])} |"
+                f"{number_or_na(r['score'])} | {number_or_na(r['objective'])} | {number_or_na(e['mean'])} | {number_or_na(e['median'])} | {number_or_na(e['p90'])} | "
+                f"{number_or_na(e['worst'])} | {number_or_na(r['max_abs_voltage']['median'])} |"
             )
     lines.append("")
     if "winner" in held:
@@ -329,14 +326,14 @@ def report_text(summary: Mapping, figure_paths: Sequence[Path], out: Path) -> st
         lines += ["No tuned law finished every held-out sample within the hard limits: no winner.", ""]
     for bad in held["infeasible"]:
         broken = [
-            f"`{metric}` <= {c['max']:g} (worst {_f(c['worst'])}, over it on {100 * c['fraction_over']:.0f} % of the samples)"
+            f"`{metric}` <= {c['max']:g} (worst {number_or_na(c['worst'])}, over it on {100 * c['fraction_over']:.0f} % of the samples)"
             for metric, c in bad["broken"].items()
         ]
         if bad["failed"]:
             broken.insert(0, f"{bad['failed']} samples did not finish")
         lines.append(
             f"- tuned {bad['law']} is infeasible on the held-out samples: {'; '.join(broken)}; its objective "
-            f"{_f(bad['objective'])} deg does not count."
+            f"{number_or_na(bad['objective'])} deg does not count."
         )
     if held["infeasible"]:
         lines.append("")
