@@ -149,6 +149,17 @@ def _check_box(lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return lo, hi
 
 
+def _check_search(sense: str, gap: float, budget: int) -> None:
+    """ValueError naming the bad value unless ``sense`` is "inf"/"sup", ``gap`` a positive finite
+    relative gap and ``budget`` a positive number of boxes (the arguments both searches share)."""
+    if sense not in ("inf", "sup"):
+        raise ValueError(f"sense must be 'inf' or 'sup', got {sense!r}")
+    if not (gap > 0 and math.isfinite(gap)):
+        raise ValueError(f"gap must be a positive relative gap such as 0.01, got {gap!r}")
+    if budget < 1:
+        raise ValueError(f"budget must be a positive number of boxes, got {budget!r}")
+
+
 def extremum(
     sense: str,
     bound: Bound,
@@ -165,12 +176,7 @@ def extremum(
 
     ``choose(lo, hi)`` picks the coordinate to split (default: the widest relative to the root box),
     e.g. by the smear |df/dx_k| (hi_k - lo_k) of an interval Jacobian."""
-    if sense not in ("inf", "sup"):
-        raise ValueError(f"sense must be 'inf' or 'sup', got {sense!r}")
-    if not (gap > 0 and math.isfinite(gap)):
-        raise ValueError(f"gap must be a positive relative gap such as 0.01, got {gap!r}")
-    if budget < 1:
-        raise ValueError(f"budget must be a positive number of boxes, got {budget!r}")
+    _check_search(sense, gap, budget)
     lo, hi = _check_box(lo, hi)
     sign = 1.0 if sense == "inf" else -1.0  # work on g = sign * f, always an infimum
     scale = np.where(hi > lo, hi - lo, 1.0)
@@ -341,12 +347,7 @@ def batch_extremum(
     midpoint's certified value (lower end for a supremum); the outer end is the worst bound over the
     leaves that could still beat the best probe.
     """
-    if sense not in ("inf", "sup"):
-        raise ValueError(f"sense must be 'inf' or 'sup', got {sense!r}")
-    if not (gap > 0 and math.isfinite(gap)):
-        raise ValueError(f"gap must be a positive relative gap such as 0.01, got {gap!r}")
-    if budget < 1:
-        raise ValueError(f"budget must be a positive number of boxes, got {budget!r}")
+    _check_search(sense, gap, budget)
     if batch < 1:
         raise ValueError(f"batch must be a positive number of boxes, got {batch!r}")
     if not roots:

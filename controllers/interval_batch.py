@@ -296,7 +296,27 @@ _INTERVAL_SPELLING = _Spelling(
 """Intervals: a work slot is the pair of arrays l<j>, h<j>."""
 
 
-class BatchFunction:
+class _StraightLineBatch:
+    """What both batch evaluators share: the compiled straight-line code ``_f`` over N boxes."""
+
+    kind = ""
+    name: str
+    n_in: int
+    _f: Callable[..., Any]
+
+    def __call__(self, lo: np.ndarray, hi: np.ndarray) -> Pair:
+        """Lower and upper ends of the outputs over the boxes [lo[b], hi[b]] (shapes (N, n_in) -> (N, n_out))."""
+        lo = np.atleast_2d(np.asarray(lo, dtype=float))
+        hi = np.atleast_2d(np.asarray(hi, dtype=float))
+        if lo.shape != hi.shape or lo.shape[1] != self.n_in:
+            raise ValueError(
+                f"{self.kind} {self.name}: boxes need shape (N, {self.n_in}) for lo and hi, got {lo.shape}, {hi.shape}"
+            )
+        with np.errstate(invalid="ignore", over="ignore"):
+            return self._f(lo, hi, lo.shape[0])
+
+
+class BatchFunction(_StraightLineBatch):
     """Interval extension of a one-input SX function, evaluated on a batch of boxes at once.
 
     ``__call__(lo, hi)`` takes arrays of shape (N, n_in) (N boxes) and returns the lower and upper
@@ -304,6 +324,8 @@ class BatchFunction:
     construction for an operation without an interval extension here (``controllers.intervals``
     handles more, one box at a time).
     """
+
+    kind = "batch interval"
 
     def __init__(self, fn: ca.Function) -> None:
         f = _as_sx(fn)
@@ -313,20 +335,9 @@ class BatchFunction:
         self.n_in = int(f.nnz_in(0))
         self.n_out = int(f.nnz_out(0))
         lines = ["def _f(XL, XH, N):", f"    YL = np.full((N, {self.n_out}), -np.inf)", "    YH = -YL"]
-        lines += _straight_line(f, fn.name(), "batch interval", _INTERVAL_SPELLING)
-        self._f: Callable[..., Any] = _compiled(lines, f"<batch interval {self.name}>", _NAMESPACE)
+        lines += _straight_line(f, fn.name(), self.kind, _INTERVAL_SPELLING)
+        self._f = _compiled(lines, f"<{self.kind} {self.name}>", _NAMESPACE)
         self.instructions = int(f.n_instructions())
-
-    def __call__(self, lo: np.ndarray, hi: np.ndarray) -> Pair:
-        """Lower and upper ends of the outputs over the boxes [lo[b], hi[b]] (shapes (N, n_in) -> (N, n_out))."""
-        lo = np.atleast_2d(np.asarray(lo, dtype=float))
-        hi = np.atleast_2d(np.asarray(hi, dtype=float))
-        if lo.shape != hi.shape or lo.shape[1] != self.n_in:
-            raise ValueError(
-                f"batch interval {self.name}: boxes need shape (N, {self.n_in}) for lo and hi, got {lo.shape}, {hi.shape}"
-            )
-        with np.errstate(invalid="ignore", over="ignore"):
-            return self._f(lo, hi, lo.shape[0])
 
 
 # ---------------------------------------------------------------------------------------------
@@ -571,10 +582,12 @@ _AFFINE_SPELLING = _Spelling(
 """Affine forms: a work slot is the form w<j> = (centre, noise coefficients, error)."""
 
 
-class AffineBatchFunction:
+class AffineBatchFunction(_StraightLineBatch):
     """Like ``BatchFunction`` but in affine arithmetic (one noise symbol per box coordinate): the
     enclosure of each output is the range of its affine form, intersected with nothing else here
     (``ScalarBoxes`` intersects it with the interval forms)."""
+
+    kind = "affine batch"
 
     def __init__(self, fn: ca.Function) -> None:
         f = _as_sx(fn)
@@ -594,19 +607,8 @@ class AffineBatchFunction:
             f"    ZA = np.zeros((N, {self.n_in}))",
             "    ZE = np.zeros(N)",
         ]
-        lines += _straight_line(f, fn.name(), "affine batch", _AFFINE_SPELLING)
-        self._f: Callable[..., Any] = _compiled(lines, f"<affine batch {self.name}>", _A_NAMESPACE)
-
-    def __call__(self, lo: np.ndarray, hi: np.ndarray) -> Pair:
-        """Lower and upper ends of the outputs over the boxes [lo[b], hi[b]] (shapes (N, n_in) -> (N, n_out))."""
-        lo = np.atleast_2d(np.asarray(lo, dtype=float))
-        hi = np.atleast_2d(np.asarray(hi, dtype=float))
-        if lo.shape != hi.shape or lo.shape[1] != self.n_in:
-            raise ValueError(
-                f"affine batch {self.name}: boxes need shape (N, {self.n_in}) for lo and hi, got {lo.shape}, {hi.shape}"
-            )
-        with np.errstate(invalid="ignore", over="ignore"):
-            return self._f(lo, hi, lo.shape[0])
+        lines += _straight_line(f, fn.name(), self.kind, _AFFINE_SPELLING)
+        self._f = _compiled(lines, f"<{self.kind} {self.name}>", _A_NAMESPACE)
 
 
 class ScalarBoxes:
