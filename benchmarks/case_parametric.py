@@ -57,7 +57,7 @@ def run(old: int, new: int, horizon: float, law: str) -> dict[str, object]:
             new_params.append(t1 - t0)
             new_sim.append(result.wall_s)
             if k < old:
-                x = np.delete(result.x, sim.parametric.parameter_slice, axis=1)
+                x = result.x
                 scale = np.maximum(np.max(np.abs(folded.x), axis=0), 1e-300)
                 max_dev = max(max_dev, float(np.max(np.abs(x - folded.x) / scale)))
     steps = result.steps

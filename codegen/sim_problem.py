@@ -37,12 +37,24 @@ def _signature(f: ca.Function) -> str:
 
 
 class _Signature:
-    """Shape checks on one function of the problem; every error names the function and a fix."""
+    """Shape checks on one function of the problem; every error names the function and a fix.
 
-    def __init__(self, role: str, f: ca.Function, forms: Sequence[tuple[int, int]], form: str):
+    ``parameters`` > 0: the function takes the run-time parameters p[parameters] as one more
+    input, last; ``forms`` and the input indices count the inputs before it."""
+
+    def __init__(
+        self, role: str, f: ca.Function, forms: Sequence[tuple[int, int]], form: str, parameters: int = 0
+    ) -> None:
         self.role, self.f = role, f
-        if (f.n_in(), f.n_out()) not in forms:
-            raise ValueError(f"{self._label()} must have the form {form}")
+        self.n_in = f.n_in() - (1 if parameters else 0)
+        if (self.n_in, f.n_out()) not in forms:
+            suffix = f", with the run-time parameters p[{parameters}] as one more input, last" if parameters else ""
+            raise ValueError(f"{self._label()} must have the form {form}{suffix}")
+        if parameters and f.numel_in(self.n_in) != parameters:
+            raise ValueError(
+                f"{self._label()}: its last input {f.name_in(self.n_in)!r} has {f.numel_in(self.n_in)} "
+                f"values; the problem's run-time parameters p have {parameters}"
+            )
         self.size_in(0, 1, "t is a scalar time")
 
     def _label(self) -> str:
@@ -50,7 +62,7 @@ class _Signature:
 
     def _size(self, kind: str, index: int, want: int | None, fix: str) -> int:
         f = self.f
-        if index >= (f.n_in() if kind == "input" else f.n_out()):
+        if index >= (self.n_in if kind == "input" else f.n_out()):
             return 0  # an omitted trailing argument is empty
         sp = f.sparsity_in(index) if kind == "input" else f.sparsity_out(index)
         name = f.name_in(index) if kind == "input" else f.name_out(index)
@@ -80,16 +92,14 @@ class _Signature:
 
 @dataclass(frozen=True)
 class DriverRows:
-    """State rows the compiled driver writes or reads besides integrating them (all rows of
-    constant parameters, dx = 0, inside xp for the sampled mode):
+    """Entries of the run-time parameters p that the compiled driver writes or reads:
 
-    * ``noise``: ``noise_count`` rows from ``noise`` on that receive standard normal numbers,
-      SplitMix64 of (seed, draw index, row) through Box-Muller, with the seed read from row
-      ``seed``: in the continuous mode draw ``k // every`` at step k, ``every`` read from row
-      ``every`` (0: no draws, the rows keep their values); in the sampled mode draw ``k //
-      sample_every`` at every sample instant. The rows hold the draw the next step uses when a
-      log row is written.
-    * ``delay`` (sampled mode): while that row is non-zero, the command the controller computes
+    * ``noise``: ``noise_count`` entries from ``noise`` on that receive standard normal numbers,
+      SplitMix64 of (seed, draw index, entry) through Box-Muller, with the seed read from entry
+      ``seed``: in the continuous mode draw ``k // every`` at step k, ``every`` read from entry
+      ``every`` (0: no draws, the entries keep their values); in the sampled mode draw ``k //
+      sample_every`` at every sample instant;
+    * ``delay`` (sampled mode): while that entry is non-zero, the command the controller computes
       at a sample is applied from the next sample on (0 before the first).
 
     -1 (the default) leaves a feature out of the library.
@@ -101,9 +111,9 @@ class DriverRows:
     every: int = -1
     delay: int = -1
 
-    def check(self, nx: int, nxp: int) -> None:
-        """ValueError unless every row lies in the state (and in xp when the sampled mode has it)."""
-        limit = nxp if nxp else nx
+    def check(self, parameters: int) -> None:
+        """ValueError unless every entry lies in the run-time parameters p[parameters]."""
+        limit = parameters
         rows = {"delay": self.delay}
         if self.noise_count:
             rows.update(
@@ -112,7 +122,8 @@ class DriverRows:
         bad = {k: v for k, v in rows.items() if v != -1 and not 0 <= v < limit}
         if bad or (self.noise_count and min(rows.values()) < 0):
             raise ValueError(
-                f"DriverRows {bad or rows} must be rows of the state {'xp' if nxp else 'x'} (0..{limit - 1})"
+                f"DriverRows {bad or rows} must be entries of the run-time parameters p[{limit}] (0..{limit - 1}); "
+                "give ClosedLoopProblem(parameters=...)"
             )
 
 
@@ -154,6 +165,10 @@ class ClosedLoopProblem:
 
     Inputs and outputs are matched by position; their names are free. All must be dense
     vectors without free variables. When both modes are given they must agree on nx.
+
+    ``parameters`` > 0: every function takes the run's parameters p[parameters] as one more
+    input, last (``controllers.parametric``); ``CompiledSimulator.run(parameters=...)`` gives
+    their values, which the driver passes to every call.
     """
 
     rhs: ca.Function | None = None
@@ -167,9 +182,16 @@ class ClosedLoopProblem:
     stiff: ca.Function | None = None
     stiff_row: int = 0
     method: str = "ros34pw2"
+    parameters: int = 0
     _sizes: dict[str, int] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
+        if (
+            isinstance(self.parameters, bool)
+            or not isinstance(self.parameters, (int, np.integer))
+            or self.parameters < 0
+        ):
+            raise ValueError(f"parameters={self.parameters!r} must be the size of p, a whole number >= 0")
         for role in ("rhs", "hold", "plant", "controller", "outputs", "linear", "stiff"):
             f = getattr(self, role)
             if f is not None and not isinstance(f, ca.Function):
@@ -181,7 +203,7 @@ class ClosedLoopProblem:
                 )
         sizes: dict[str, int] = {"nx": -1, "ns": 0, "nxp": 0, "nxc": 0, "nu": 0, "ny": 0}
         if self.rhs is not None:
-            self._check_continuous(self.rhs, self.hold, sizes)
+            self._check_continuous(self.rhs, self.hold, sizes, self.parameters)
         elif self.hold is not None:
             raise ValueError("hold is given without rhs; hold belongs to the continuous mode")
         if (self.plant is None) != (self.controller is None):
@@ -190,7 +212,7 @@ class ClosedLoopProblem:
                 given, missing = missing, given
             raise ValueError(f"{given} is given without {missing}; the sampled mode needs both")
         if self.plant is not None and self.controller is not None:
-            self._check_sampled(self.plant, self.controller, sizes)
+            self._check_sampled(self.plant, self.controller, sizes, self.parameters)
         if sizes["nx"] < 0:
             raise ValueError(
                 "the problem has no mode: give rhs (continuous mode) or plant and controller (sampled mode)"
@@ -203,15 +225,16 @@ class ClosedLoopProblem:
                 self.outputs,
                 [(2, 1), (3, 1)],
                 "outputs(t, x) -> y, or outputs(t, x, s) -> y with the held s",
+                self.parameters,
             )
             out.size_in(1, sizes["nx"], "outputs takes the whole state x")
-            if self.outputs.n_in() == 3:
+            if out.n_in == 3:
                 out.size_in(2, max(sizes["ns"], 0), "the third input of outputs is the held s of rhs")
             sizes["ny"] = out.size_out(0)
         if self.linear is not None:
             if self.rhs is None:
                 raise ValueError("linear is given without rhs; it belongs to the continuous mode")
-            lin = _Signature("linear", self.linear, [(3, 1)], "linear(t, x, dt) -> lambda")
+            lin = _Signature("linear", self.linear, [(3, 1)], "linear(t, x, dt) -> lambda", self.parameters)
             lin.size_in(1, sizes["nx"], "linear takes the whole state x")
             lin.size_in(2, 1, "the third input of linear is the step dt")
             lin.size_out(0, sizes["nx"], "linear returns one rate per state")
@@ -223,7 +246,7 @@ class ClosedLoopProblem:
             )
         if not isinstance(self.rows, DriverRows):
             raise TypeError(f"rows must be a DriverRows, got {type(self.rows).__name__}")
-        self.rows.check(sizes["nx"], sizes["nxp"])
+        self.rows.check(self.parameters)
         object.__setattr__(self, "_sizes", sizes)
         object.__setattr__(self, "decay", check_decay(self.decay, sizes["nx"]))
 
@@ -234,14 +257,20 @@ class ClosedLoopProblem:
         if self.method not in ADAPTIVE_METHODS:
             raise ValueError(f"method={self.method!r} must be one of {tuple(ADAPTIVE_METHODS)}")
         if self.method == "rodas5p":
-            sig = _Signature("stiff", stiff, [(2, 2)], "stiff(t, x) -> (J, f_t), every row of d rhs/d x and d rhs/d t")
+            sig = _Signature(
+                "stiff",
+                stiff,
+                [(2, 2)],
+                "stiff(t, x) -> (J, f_t), every row of d rhs/d x and d rhs/d t",
+                self.parameters,
+            )
             sig.size_in(1, nx, "stiff takes the whole state x")
             sig.size_out(0, nx * nx, "method 'rodas5p' takes the whole Jacobian (rosenbrock_jacobian)")
             sig.size_out(1, nx, "the second output is d rhs/d t (rosenbrock_jacobian)")
             if self.stiff_row != 0:
                 raise ValueError(f"stiff_row={self.stiff_row!r}: method 'rodas5p' takes every row; give stiff_row=0")
             return nx
-        sig = _Signature("stiff", stiff, [(2, 1)], "stiff(t, x) -> J (the stiff rows of d rhs/d x)")
+        sig = _Signature("stiff", stiff, [(2, 1)], "stiff(t, x) -> J (the stiff rows of d rhs/d x)", self.parameters)
         sig.size_in(1, nx, "stiff takes the whole state x")
         size = sig.size_out(0)
         rows, extra = divmod(size, nx)
@@ -266,8 +295,8 @@ class ClosedLoopProblem:
         return self._sizes["stiff"]
 
     @staticmethod
-    def _check_continuous(f: ca.Function, h: ca.Function | None, sizes: dict[str, int]) -> None:
-        rhs = _Signature("rhs", f, [(3, 1), (2, 1)], "rhs(t, x, s) -> dx, or rhs(t, x) -> dx")
+    def _check_continuous(f: ca.Function, h: ca.Function | None, sizes: dict[str, int], parameters: int) -> None:
+        rhs = _Signature("rhs", f, [(3, 1), (2, 1)], "rhs(t, x, s) -> dx, or rhs(t, x) -> dx", parameters)
         nx, ns = rhs.size_in(1), rhs.size_in(2)
         rhs.size_out(0, nx, "dx must have the size of x")
         if h is None and ns > 0:
@@ -276,16 +305,16 @@ class ClosedLoopProblem:
                 "was given; pass hold(t, x) -> s"
             )
         if h is not None:
-            hold = _Signature("hold", h, [(2, 1), (3, 1)], "hold(t, x) -> s, or hold(t, x, dt) -> s")
+            hold = _Signature("hold", h, [(2, 1), (3, 1)], "hold(t, x) -> s, or hold(t, x, dt) -> s", parameters)
             hold.size_in(1, nx, "hold takes the state x of rhs")
-            if h.n_in() == 3:
+            if hold.n_in == 3:
                 hold.size_in(2, 1, "the third input of hold is the step dt")
             hold.size_out(0, ns, "hold must return the s that rhs takes")
         sizes["nx"], sizes["ns"] = nx, ns
 
     @staticmethod
-    def _check_sampled(p: ca.Function, c: ca.Function, sizes: dict[str, int]) -> None:
-        plant = _Signature("plant", p, [(3, 1)], "plant(t, xp, u) -> dxp")
+    def _check_sampled(p: ca.Function, c: ca.Function, sizes: dict[str, int], parameters: int) -> None:
+        plant = _Signature("plant", p, [(3, 1)], "plant(t, xp, u) -> dxp", parameters)
         nxp, nu = plant.size_in(1), plant.size_in(2)
         plant.size_out(0, nxp, "dxp must have the size of xp")
         if nxp == 0:
@@ -295,6 +324,7 @@ class ClosedLoopProblem:
             c,
             [(3, 2), (2, 1), (2, 2)],
             "controller(t, xp, xc) -> (u, dxc), or controller(t, xp) -> u if static",
+            parameters,
         )
         controller.size_in(1, nxp, "the controller measures the plant state xp")
         nxc = controller.size_in(2)
@@ -352,7 +382,8 @@ class ClosedLoopProblem:
         """The functions in the uniform form the C driver calls, renamed ``rled_sim_f_<role>``.
 
         rhs always takes (t, x, s) (s possibly empty), the controller always returns (u, dxc)
-        and takes (t, xp, xc); outputs are densified so the C side writes every entry. With
+        and takes (t, xp, xc); every function takes three inputs (the last possibly empty) and,
+        with run-time parameters, p[parameters] as a fourth, the same in every call; outputs are densified so the C side writes every entry. With
         ``expand``, MX functions are expanded to SX where CasADi can (faster generated code:
         scalar operations instead of MX's generic vector kernels).
         """
@@ -367,25 +398,29 @@ class ClosedLoopProblem:
             "linear": (self.linear, [t, ("x", nx), ("dt", 1)], [("lam", nx)]),
             "stiff": (
                 self.stiff,
-                [t, ("x", nx)],
+                [t, ("x", nx), ("unused", 0)],
                 [("J", self.stiff_count * nx)] + [("f_t", nx)] * (self.method != "ros34pw2"),
             ),
         }
         out: dict[str, ca.Function] = {}
         for role, (f, ins, outs) in layout.items():
             if f is not None:
-                out[role] = _uniform(role, _expanded(role, f) if expand else f, ins, outs)
+                out[role] = _uniform(role, _expanded(role, f) if expand else f, ins, outs, self.parameters)
         return out
+
+    def arity(self, f: ca.Function) -> int:
+        """The inputs of one of the problem's functions before the run-time parameters p."""
+        return f.n_in() - (1 if self.parameters else 0)
 
 
 def stiff_rows(rhs: ca.Function, rows: range, name: str = "stiff_rows", with_time: bool = False) -> ca.Function:
     """``stiff(t, x) -> J``: the rows ``rows`` (contiguous) of the Jacobian of ``rhs(t, x)``, one
     row after the other, for :class:`ClosedLoopProblem`'s ``stiff`` (with ``with_time``, and their
-    time derivative as a second output)."""
-    if rhs.n_in() != 2 or rows.step != 1 or len(rows) == 0:
+    time derivative as a second output). ``rhs(t, x, p)``, with run-time parameters: ``stiff(t, x, p)``."""
+    if rhs.n_in() not in (2, 3) or rows.step != 1 or len(rows) == 0:
         raise ValueError(
-            f"stiff_rows takes rhs(t, x) -> dx and a contiguous, non-empty range of rows; "
-            f"got {_signature(rhs)} and {rows}"
+            f"stiff_rows takes rhs(t, x) -> dx (or rhs(t, x, p) with run-time parameters) and a "
+            f"contiguous, non-empty range of rows; got {_signature(rhs)} and {rows}"
         )
     if rhs.is_a("SXFunction"):
         return _stiff_rows_graph(ca.SX, rhs, rows, name, with_time)
@@ -394,18 +429,21 @@ def stiff_rows(rhs: ca.Function, rows: range, name: str = "stiff_rows", with_tim
 
 def rosenbrock_jacobian(rhs: ca.Function, name: str = "rosenbrock_jacobian") -> ca.Function:
     """``stiff(t, x) -> (J, f_t)``: the whole Jacobian of ``rhs(t, x)`` (row after row) and its time
-    derivative, what :class:`ClosedLoopProblem`'s ``method="rodas5p"`` takes."""
+    derivative, what :class:`ClosedLoopProblem`'s ``method="rodas5p"`` takes (``rhs(t, x, p)``:
+    ``stiff(t, x, p)``)."""
     return stiff_rows(rhs, range(rhs.numel_in(1)), name=name, with_time=True)
 
 
 def _stiff_rows_graph(kind: type[_Expr], rhs: ca.Function, rows: range, name: str, with_time: bool) -> ca.Function:
     """:func:`stiff_rows` with symbols of ``kind``: ``ca.SX`` for an SX function, else ``ca.MX``."""
     t, x = kind.sym("t"), kind.sym("x", rhs.numel_in(1))
-    dx = rhs(t, x)[rows.start : rows.stop]
+    p = [kind.sym("p", rhs.numel_in(2))] if rhs.n_in() == 3 else []
+    names = ["t", "x", *(["p"] * len(p))]
+    dx = rhs(t, x, *p)[rows.start : rows.stop]
     jac = ca.vec(ca.densify(ca.jacobian(dx, x)).T)
     if with_time:
-        return ca.Function(name, [t, x], [jac, ca.densify(ca.jacobian(dx, t))], ["t", "x"], ["J", "f_t"])
-    return ca.Function(name, [t, x], [jac], ["t", "x"], ["J"])
+        return ca.Function(name, [t, x, *p], [jac, ca.densify(ca.jacobian(dx, t))], names, ["J", "f_t"])
+    return ca.Function(name, [t, x, *p], [jac], names, ["J"])
 
 
 def _expanded(role: str, f: ca.Function) -> ca.Function:
@@ -420,23 +458,37 @@ def _expanded(role: str, f: ca.Function) -> ca.Function:
         return f
 
 
-def _uniform(role: str, f: ca.Function, ins: Sequence[tuple[str, int]], outs: Sequence[tuple[str, int]]) -> ca.Function:
-    """``f`` as ``rled_sim_f_<role>`` with column-vector inputs ``ins`` and dense outputs ``outs``.
+def _uniform(
+    role: str,
+    f: ca.Function,
+    ins: Sequence[tuple[str, int]],
+    outs: Sequence[tuple[str, int]],
+    parameters: int = 0,
+) -> ca.Function:
+    """``f`` as ``rled_sim_f_<role>`` with column-vector inputs ``ins``, then the run-time
+    parameters p[parameters] (``f``'s last input when ``parameters`` > 0), and dense outputs ``outs``.
 
     Extra trailing inputs of ``ins`` that ``f`` lacks are ignored, missing trailing outputs are
     zeros. SX functions stay SX (the expression graph is replayed); MX functions are called.
     """
     if f.is_a("SXFunction"):
-        return _uniform_graph(ca.SX, role, f, ins, outs)
-    return _uniform_graph(ca.MX, role, f, ins, outs)
+        return _uniform_graph(ca.SX, role, f, ins, outs, parameters)
+    return _uniform_graph(ca.MX, role, f, ins, outs, parameters)
 
 
 def _uniform_graph(
-    kind: type[_Expr], role: str, f: ca.Function, ins: Sequence[tuple[str, int]], outs: Sequence[tuple[str, int]]
+    kind: type[_Expr],
+    role: str,
+    f: ca.Function,
+    ins: Sequence[tuple[str, int]],
+    outs: Sequence[tuple[str, int]],
+    parameters: int = 0,
 ) -> ca.Function:
     """:func:`_uniform` with symbols of ``kind``: ``ca.SX`` for an SX function, else ``ca.MX``."""
+    ins = [*ins, *([("p", parameters)] if parameters else [])]  # the driver's fourth argument, else unused
     args = [kind.sym(name, n, 1) for name, n in ins]
-    call_args = [ca.reshape(args[i], f.size_in(i)) for i in range(f.n_in())]
+    base = f.n_in() - (1 if parameters else 0)
+    call_args = [ca.reshape(args[i], f.size_in(i)) for i in range(base)] + [args[-1]] * (parameters > 0)
     results = f.call(call_args)
     res = [ca.densify(ca.vec(r)) for r in results]
     res += [kind.zeros(n, 1) for _, n in outs[len(res) :]]
@@ -452,10 +504,15 @@ def _evaluate(f: ca.Function, *args: np.ndarray | float) -> list[np.ndarray]:
     return [np.asarray(ca.densify(r).full(), dtype=float).ravel(order="F") for r in f.call(dm_args)]
 
 
-def _step(f: ca.Function, t: float, x: np.ndarray, p: np.ndarray, dt: float, decay: np.ndarray) -> np.ndarray:
-    """One step of the simulator's scheme (:mod:`codegen.schemes`) of dx = f(t, x, p), p held."""
+def _step(
+    f: ca.Function, t: float, x: np.ndarray, held: np.ndarray, dt: float, decay: np.ndarray, *extra: np.ndarray
+) -> np.ndarray:
+    """One step of the simulator's scheme (:mod:`codegen.schemes`) of dx = f(t, x, held, *extra),
+    ``held`` held (``extra``: the run-time parameters p, when the function takes them)."""
     coef = coefficients(decay, dt)
-    return exponential_rk4_step(lambda tt, xx, pp: _evaluate(f, tt, xx, pp)[0], t, x, p, dt, list(coef), decay)
+    return exponential_rk4_step(
+        lambda tt, xx, hh: _evaluate(f, tt, xx, hh, *extra)[0], t, x, held, dt, list(coef), decay
+    )
 
 
 def reference_step(
@@ -466,44 +523,52 @@ def reference_step(
     *,
     mode: str = Mode.CONTINUOUS,
     sample_every: int = 1,
+    parameters: Sequence[float] | np.ndarray | None = None,
 ) -> np.ndarray:
     """The simulator's scheme evaluated in Python through CasADi, for testing the C loop.
 
     ``mode="continuous"``: one step of size ``dt`` from ``(t, x)``: ``s = hold(t, x)``, then the
     scheme's step with ``s`` held (RK4 when the problem has no decay). ``mode="sampled"``: one sample period ``Ts = sample_every*dt`` from a sample
     instant ``t``: ``(u, dxc) = controller(t, xp, xc)``, ``xc + Ts*dxc``, and ``sample_every``
-    steps of the plant with ``u`` held. Slow (CasADi's virtual machine per stage); for tests.
+    steps of the plant with ``u`` held. ``parameters``: the run-time parameters p of a problem
+    that takes them. Slow (CasADi's virtual machine per stage); for tests.
     """
     if mode not in problem.modes:
         raise ValueError(f"mode={mode!r} is not available; this problem supports {problem.modes}")
     xv = np.asarray(x, dtype=float).ravel()
     if xv.shape != (problem.nx,):
         raise ValueError(f"x has {xv.size} entries, expected nx = {problem.nx}")
+    pv = np.zeros(0) if parameters is None else np.asarray(parameters, dtype=float).ravel()
+    if pv.size != problem.parameters:
+        raise ValueError(f"parameters has {pv.size} entries, the problem takes {problem.parameters}")
+    extra = [pv] if problem.parameters else []
     if mode == Mode.CONTINUOUS and problem.rhs is not None:
         if problem.hold is None:
             s = np.zeros(0)
         else:
-            s = _evaluate(problem.hold, t, xv, *([dt] if problem.hold.n_in() == 3 else []))[0]
+            s = _evaluate(problem.hold, t, xv, *([dt] if problem.arity(problem.hold) == 3 else []), *extra)[0]
         rhs = (
             problem.rhs
-            if problem.rhs.n_in() == 3
-            else _uniform("rhs", problem.rhs, [("t", 1), ("x", problem.nx), ("s", 0)], [("dx", problem.nx)])
+            if problem.arity(problem.rhs) == 3
+            else _uniform(
+                "rhs", problem.rhs, [("t", 1), ("x", problem.nx), ("s", 0)], [("dx", problem.nx)], problem.parameters
+            )
         )
         decay = cast(np.ndarray, problem.decay)  # an array after __post_init__ (check_decay)
         if problem.linear is not None:
-            decay = _evaluate(problem.linear, t, xv, dt)[0]
-        return _step(rhs, t, xv, s, dt, decay)
+            decay = _evaluate(problem.linear, t, xv, dt, *extra)[0]
+        return _step(rhs, t, xv, s, dt, decay, *extra)
     plant, controller = problem.plant, problem.controller
     if plant is None or controller is None:  # unreachable: mode is in problem.modes
         raise ValueError(f"mode={mode!r} needs plant and controller")
     if not isinstance(sample_every, (int, np.integer)) or sample_every < 1:
         raise ValueError(f"sample_every={sample_every!r} must be a positive integer")
     xp, xc = xv[: problem.nxp], xv[problem.nxp :]
-    c_args: list[np.ndarray | float] = [t, xp, xc] if controller.n_in() == 3 else [t, xp]
-    c_out = _evaluate(controller, *c_args)
+    c_args: list[np.ndarray | float] = [t, xp, xc] if problem.arity(controller) == 3 else [t, xp]
+    c_out = _evaluate(controller, *c_args, *extra)
     u = c_out[0]
     dxc = c_out[1] if len(c_out) > 1 else np.zeros(0)
     xc_next = xc + (float(sample_every) * dt) * dxc
     for j in range(int(sample_every)):
-        xp = _step(plant, t + j * dt, xp, u, dt, cast(np.ndarray, problem.decay)[: problem.nxp])
+        xp = _step(plant, t + j * dt, xp, u, dt, cast(np.ndarray, problem.decay)[: problem.nxp], *extra)
     return np.concatenate([xp, xc_next])

@@ -217,6 +217,7 @@ _INFO_FIELDS = (  # layout of rled_sim_info's output, see RLED_SIM_INFO_* in the
     "int_size",
     "real_size",
     "modes",
+    "np",
 )
 _NAME_RE = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
 
@@ -408,6 +409,7 @@ class CompiledSimulator:
         atol: float | None = None,
         max_substep: float | None = None,
         first_substep: float | None = None,
+        parameters: Sequence[float] | np.ndarray | None = None,
     ) -> SimulationResult:
         """Simulate from ``x0`` at ``t0`` over ``horizon`` seconds with fixed step ``dt``.
 
@@ -425,6 +427,8 @@ class CompiledSimulator:
         so that the embedded error estimate stays below ``atol + rtol*|x|`` in every component
         (``atol`` defaults to ``rtol``); ``dt`` is then the grid of logging and divergence checks,
         ``max_substep`` caps the substep and ``first_substep`` replaces the estimated first one.
+        ``parameters``: the run's values of the problem's run-time parameters p (required when
+        the problem has them, ``ClosedLoopProblem.parameters``), passed to every function call.
         Raises ValueError on bad arguments, :class:`SimulationDiverged` on divergence and
         :class:`SimulationError` when a function fails or the adaptive substep collapses.
         """
@@ -443,6 +447,7 @@ class CompiledSimulator:
             rtol=rtol,
             atol=atol,
             substeps=(max_substep, first_substep),
+            parameters=parameters,
         )
         buffers = _Buffers.allocate(self.problem, plan, self._info)
         log.debug(
@@ -495,6 +500,7 @@ class CompiledSimulator:
                         int(done == 0),
                         b.x,
                         b.u,
+                        b.par,
                         plan.bound,
                         plan.coef,
                         plan.decay,
@@ -543,6 +549,7 @@ class _RunPlan:
     coef: np.ndarray
     decay: np.ndarray
     tol: np.ndarray  # [rtol, atol, max, first substep, norm, controller, dense, 0]; zeros: the fixed step
+    parameters: np.ndarray  # p of the run (the driver writes the sensor noise's entries)
     grow_chunks: bool = False  # chunks not given: calls grow to about CALL_SECONDS without a progress bar
 
 
@@ -562,6 +569,7 @@ def _plan(
     rtol: float | None = None,
     atol: float | None = None,
     substeps: tuple[float | None, float | None] = (None, None),
+    parameters: Sequence[float] | np.ndarray | None = None,
 ) -> _RunPlan:
     """Validate the arguments of :meth:`CompiledSimulator.run`; every error names a fix."""
     nx, ny = p.nx, p.ny
@@ -622,6 +630,7 @@ def _plan(
         )
     decay = np.ascontiguousarray(p.decay if decay is None else check_decay(decay, nx), dtype=float)
     tol = run_options(p, mode, rtol, atol, substeps)
+    values = _parameter_values(p, parameters)
     return _RunPlan(
         mode=mode,
         dt=dt,
@@ -637,7 +646,27 @@ def _plan(
         coef=np.ascontiguousarray(coefficients(decay, dt)).ravel(),
         decay=decay,
         tol=tol,
+        parameters=values,
     )
+
+
+def _parameter_values(p: ClosedLoopProblem, parameters: Sequence[float] | np.ndarray | None) -> np.ndarray:
+    """The run's p, checked against the problem's run-time parameters (a fresh array: the driver
+    writes the sensor noise into it)."""
+    if parameters is None:
+        if p.parameters:
+            raise ValueError(
+                f"this simulator takes {p.parameters} run-time parameters p; give parameters= "
+                "(studies.simulate.parametric_simulator packs them from a ParameterSet)"
+            )
+        return np.zeros(1)
+    values = np.array(parameters, dtype=float).reshape(-1)
+    if values.size != p.parameters:
+        raise ValueError(f"parameters has {values.size} values; this simulator takes {p.parameters}")
+    if not np.all(np.isfinite(values)):
+        bad = np.flatnonzero(~np.isfinite(values)).tolist()
+        raise ValueError(f"parameters has non-finite entries at indices {bad}: {values[bad].tolist()}")
+    return values if values.size else np.zeros(1)
 
 
 def run_options(
@@ -705,6 +734,7 @@ class _Buffers:
     w: np.ndarray
     iw: np.ndarray
     adapt: np.ndarray  # the adaptive scheme: next substep, accepted and rejected counts, substeps since W
+    par: np.ndarray  # the run-time parameters p, carried across calls (the noise entries change)
 
     @classmethod
     def allocate(cls, p: ClosedLoopProblem, plan: _RunPlan, info: dict[str, int]) -> _Buffers:
@@ -720,6 +750,7 @@ class _Buffers:
             w=np.zeros(max(info["sz_w"], 1)),
             iw=np.zeros(max(info["sz_iw"], 1), dtype=np.int64),
             adapt=np.array(ADAPT_START),
+            par=plan.parameters.copy(),
         )
 
 
@@ -796,6 +827,7 @@ def _config_block(problem: ClosedLoopProblem, functions: dict[str, ca.Function])
         "NXC": problem.nxc,
         "NU": problem.nu,
         "NY": problem.ny,
+        "NP": problem.parameters,
         "HAS_CONTINUOUS": int("rhs" in functions),
         "HAS_HOLD": int("hold" in functions),
         "HAS_LINEAR": int("linear" in functions),
@@ -806,7 +838,7 @@ def _config_block(problem: ClosedLoopProblem, functions: dict[str, ca.Function])
         "STIFF_N": problem.stiff_count,
         "RODAS": int(isinstance(method, Rosenbrock)),
         "ROD_STAGES": method.stages if isinstance(method, Rosenbrock) else 0,
-        "SZ_ARG": max([3, *(f.sz_arg() for f in fs)]),
+        "SZ_ARG": max([4, *(f.sz_arg() for f in fs)]),
         "SZ_RES": max([2, *(f.sz_res() for f in fs)]),
         "SZ_IW": max([0, *(f.sz_iw() for f in fs)]),
         "SZ_W": max([0, *(f.sz_w() for f in fs)]),
@@ -945,6 +977,7 @@ def _open(library: Path, problem: ClosedLoopProblem) -> tuple[ctypes.CDLL, dict[
         "nxc": problem.nxc,
         "nu": problem.nu,
         "ny": problem.ny,
+        "np": problem.parameters,
         "int_size": 8,
         "real_size": 8,
     }
@@ -990,7 +1023,8 @@ def _declare(lib: ctypes.CDLL) -> None:
         ctypes.c_int,  # t0, dt, log_initial
         real_array(1),
         real_array(1),
-        const_real,  # x, u, bound
+        real_array(1),
+        const_real,  # x, u, par, bound
         const_real,
         const_real,  # coef, decay
         const_real,

@@ -47,14 +47,25 @@ def _check_surface(rhs: ca.Function, surface: ca.Function) -> tuple[int, int]:
     return nx, ns
 
 
-def _rates(decay: np.ndarray | ca.Function, nx: int, x: ca.SX) -> ca.SX | ca.DM:
-    """The linear part's rates: numbers (folded in), or ``decay(x) -> lambda`` for rates read
-    from the state at run time (parameters carried in x, ``controllers.parametric``)."""
+def _rates(decay: np.ndarray | ca.Function, nx: int, p: list[ca.SX]) -> ca.SX | ca.DM:
+    """The linear part's rates: numbers (folded in), or ``decay(p) -> lambda`` for rates of the
+    run-time parameters ``p`` (``controllers.parametric``)."""
     if isinstance(decay, ca.Function):
-        if decay.n_in() != 1 or decay.numel_in(0) != nx or decay.numel_out(0) != nx:
-            raise ValueError(f"decay function {decay.name()} must map x[{nx}] to lambda[{nx}]")
-        return decay(x)
+        if not p or decay.n_in() != 1 or decay.numel_in(0) != p[0].numel() or decay.numel_out(0) != nx:
+            raise ValueError(
+                f"decay function {decay.name()} must map the run-time parameters p to lambda[{nx}] "
+                "(give the functions' p with parameters=np)"
+            )
+        return decay(p[0])
     return ca.DM(check_decay(decay, nx))
+
+
+def _parameters(parameters: int) -> list[ca.SX]:
+    """The run-time parameter input of a loop's functions (``controllers.parametric``): [p], or
+    nothing for a constant-folded loop (``parameters`` 0)."""
+    if isinstance(parameters, bool) or not isinstance(parameters, (int, np.integer)) or parameters < 0:
+        raise ValueError(f"parameters={parameters!r} must be the size of p, a whole number >= 0")
+    return [ca.SX.sym("p", int(parameters))] if parameters else []
 
 
 def _phi1(z: ca.SX) -> ca.SX:
@@ -64,44 +75,60 @@ def _phi1(z: ca.SX) -> ca.SX:
 
 
 def _step_ahead_sign(
-    name: str, t: ca.SX, x: ca.SX, dt: ca.SX, sigma_now: ca.SX, sigma0: ca.SX, sensitivity: ca.SX
+    name: str,
+    t: ca.SX,
+    x: ca.SX,
+    dt: ca.SX,
+    p: list[ca.SX],
+    sigma_now: ca.SX,
+    sigma0: ca.SX,
+    sensitivity: ca.SX,
 ) -> ca.Function:
-    """``hold(t, x, dt)``: clip(-sigma0/sensitivity, -1, 1), sgn(sigma) where it is unreachable."""
+    """``hold(t, x, dt[, p])``: clip(-sigma0/sensitivity, -1, 1), sgn(sigma) where it is unreachable."""
     tiny = 1e-300
     reachable = ca.fabs(sensitivity) > tiny
     s_eq = -sigma0 / ca.if_else(reachable, sensitivity, 1.0)
     held = ca.if_else(reachable, ca.fmin(ca.fmax(s_eq, -1.0), 1.0), ca.sign(sigma_now))
-    return ca.Function(name, [t, x, dt], [held], ["t", "x", "dt"], ["s"])
+    return ca.Function(name, [t, x, dt, *p], [held], ["t", "x", "dt", *(["p"] * len(p))], ["s"])
 
 
-def rk4_step(rhs: ca.Function, t: ca.SX, x: ca.SX, s: ca.SX, dt: ca.SX) -> ca.SX:
-    """One classical RK4 step of dx = rhs(t, x, s) with s held, as an expression."""
+def rk4_step(rhs: ca.Function, t: ca.SX, x: ca.SX, s: ca.SX, dt: ca.SX, p: list[ca.SX] | None = None) -> ca.SX:
+    """One classical RK4 step of dx = rhs(t, x, s[, p]) with s held, as an expression."""
     zero = ca.DM.zeros(x.shape[0], 1)
     coef = (1.0, 1.0, 0.5 * dt, dt / 6.0, dt / 3.0, dt / 6.0)  # schemes.coefficients at decay 0
-    return exponential_rk4_step(lambda tt, xx, ss: rhs(tt, xx, ss), t, x, s, dt, coef, zero)
+    extra = p or []
+    return exponential_rk4_step(lambda tt, xx, ss: rhs(tt, xx, ss, *extra), t, x, s, dt, coef, zero)
 
 
-def implicit_switching_hold(rhs: ca.Function, surface: ca.Function, name: str = "implicit_hold") -> ca.Function:
+def implicit_switching_hold(
+    rhs: ca.Function, surface: ca.Function, name: str = "implicit_hold", parameters: int = 0
+) -> ca.Function:
     """``hold(t, x, dt) -> s``: the step-ahead sign of ``surface`` for ``rhs(t, x, s)``.
 
     ``rhs(t, x, s) -> dx`` must be affine in ``s`` with the switching term entering as
     ``-rho * s`` (s = sgn(sigma) pushes sigma towards zero); ``surface(t, x) -> sigma`` has the
     size of ``s``. Where the predicted sensitivity vanishes (rho = 0: the term is off), ``s`` is
-    sgn(sigma(t, x)), which then has no effect.
+    sgn(sigma(t, x)), which then has no effect. ``parameters`` > 0: every function (and the
+    hold) takes the run-time parameters p[parameters] as its last input.
     """
     nx, ns = _check_surface(rhs, surface)
     t, dt = ca.SX.sym("t"), ca.SX.sym("dt")
     x, s = ca.SX.sym("x", nx), ca.SX.sym("s", ns)
-    sigma_next = surface(t + dt, rk4_step(rhs, t, x, s, dt))
+    p = _parameters(parameters)
+    sigma_next = surface(t + dt, rk4_step(rhs, t, x, s, dt, p), *p)
     zero = ca.DM.zeros(ns, 1)
     sigma0 = ca.substitute(sigma_next, s, zero)
     sensitivity = ca.substitute(ca.diag(ca.jacobian(sigma_next, s)), s, zero)
-    sigma_now = surface(t, x)
-    return _step_ahead_sign(name, t, x, dt, sigma_now, sigma0, sensitivity)
+    sigma_now = surface(t, x, *p)
+    return _step_ahead_sign(name, t, x, dt, p, sigma_now, sigma0, sensitivity)
 
 
 def exponential_switching_hold(
-    rhs: ca.Function, surface: ca.Function, decay: np.ndarray | ca.Function, name: str = "exponential_hold"
+    rhs: ca.Function,
+    surface: ca.Function,
+    decay: np.ndarray | ca.Function,
+    name: str = "exponential_hold",
+    parameters: int = 0,
 ) -> ca.Function:
     """``hold(t, x, dt) -> s``: the step-ahead sign for the exponential scheme of :mod:`codegen.schemes`.
 
@@ -117,19 +144,21 @@ def exponential_switching_hold(
     Each component is then ``clip(-sigma_i(dt; s=0) / sensitivity_i, -1, 1)``, or
     ``sgn(sigma_i)`` where the sensitivity vanishes (the term is off). The cost is two
     evaluations of ``rhs`` and two directional derivatives of ``surface``: it does not grow
-    with the number of switching components.
+    with the number of switching components. ``parameters`` > 0: every function takes the
+    run-time parameters p last, and ``decay`` may be ``decay(p) -> lambda``.
     """
     nx, ns = _check_surface(rhs, surface)
     t, dt = ca.SX.sym("t"), ca.SX.sym("dt")
     x = ca.SX.sym("x", nx)
-    lam = _rates(decay, nx, x)
+    p = _parameters(parameters)
+    lam = _rates(decay, nx, p)
     phi1 = _phi1(-lam * dt)
     sv = ca.SX.sym("s", ns)
-    dx_of_s = rhs(t, x, sv)
+    dx_of_s = rhs(t, x, sv, *p)
     zero = ca.DM.zeros(ns, 1)
     dx0 = ca.substitute(dx_of_s, sv, zero)
     b = ca.substitute(ca.jtimes(dx_of_s, sv, ca.DM.ones(ns, 1)), sv, zero)  # exact: affine in s
-    sigma_now = surface(t, x)
+    sigma_now = surface(t, x, *p)
     # one forward sweep in (t, x) along [(1, phi1*dx0), (0, phi1*b)]: d sigma/dt along the
     # step at s = 0 and its change per unit s (the time and state directions in one seed
     # give a graph that CSE shrinks by a third against separate t and x derivatives, panda)
@@ -137,7 +166,7 @@ def exponential_switching_hold(
     rate = ca.jtimes(sigma_now, ca.vertcat(t, x), seeds)
     sigma0 = sigma_now + dt * rate[:, 0]
     sensitivity = dt * rate[:, 1]
-    return _step_ahead_sign(name, t, x, dt, sigma_now, sigma0, sensitivity)
+    return _step_ahead_sign(name, t, x, dt, p, sigma_now, sigma0, sensitivity)
 
 
 def switching_rates(
@@ -147,8 +176,9 @@ def switching_rates(
     decay: np.ndarray | ca.Function,
     rows: np.ndarray | list[int],
     name: str = "switching_rates",
+    parameters: int = 0,
 ) -> ca.Function:
-    """``linear(t, x) -> lambda``: ``decay`` plus the stiffness of a smooth switching term.
+    """``linear(t, x, dt) -> lambda``: ``decay`` plus the stiffness of a smooth switching term.
 
     A boundary layer ``s = sat(sigma/epsilon)`` fed back through ``rhs(t, x, s)`` adds to row
     ``rows[i]`` (the state ``s_i`` drives, the current ``I_i``) the rate
@@ -162,6 +192,7 @@ def switching_rates(
     ``sigma = 0``. The structure is the hold's: ``rhs`` affine in ``s``, ``s_i`` and
     ``sigma_i`` depending on the rows through row ``i`` alone with ``d sigma_i/d x_rows[i]
     = 1`` (``I~ = I - I_d``). Negative products (a destabilising feedback) count as 0.
+    ``parameters`` > 0: every function takes the run-time parameters p last (``linear`` too).
     """
     nx, ns = rhs.size1_in(1), rhs.size1_in(2)
     rows = [int(r) for r in rows]
@@ -172,21 +203,22 @@ def switching_rates(
             f"switching inputs of {rhs.name()}"
         )
     t, x, dt = ca.SX.sym("t"), ca.SX.sym("x", nx), ca.SX.sym("dt")
-    lam0 = _rates(decay, nx, x)
+    p = _parameters(parameters)
+    lam0 = _rates(decay, nx, p)
     sv = ca.SX.sym("s", ns)
-    dx_of_s = rhs(t, x, sv)
+    dx_of_s = rhs(t, x, sv, *p)
     b = ca.jtimes(dx_of_s, sv, ca.DM.ones(ns, 1))  # exact: rhs is affine in s
     seed = ca.DM.zeros(nx, 1)
     seed[rows] = 1.0
 
-    tangent = ca.jtimes(switching(t, x), x, seed)  # d s_i / d sigma_i at (t, x)
+    tangent = ca.jtimes(switching(t, x, *p), x, seed)  # d s_i / d sigma_i at (t, x)
 
     def slope(at: ca.SX) -> ca.SX:
         return ca.substitute(tangent, x, at)
 
-    sigma0 = surface(t, x)
+    sigma0 = surface(t, x, *p)
     phi1 = _phi1(-lam0 * dt)
-    s_now = switching(t, x)
+    s_now = switching(t, x, *p)
     dx = ca.substitute(dx_of_s, sv, s_now)
     b = ca.substitute(b, sv, s_now)
     sigma1 = sigma0 + dt * ca.jtimes(sigma0, t, ca.DM.ones(1, 1)) + ca.jtimes(sigma0, x, dt * phi1 * dx)
@@ -199,4 +231,4 @@ def switching_rates(
     extra = ca.fmax(-b[rows] * ca.if_else(touches, ca.fmax(kc, k0), 0.0), 0.0)
     lam = ca.SX(lam0)
     lam[rows] = lam[rows] + extra
-    return ca.Function(name, [t, x, dt], [lam], ["t", "x", "dt"], ["lam"])
+    return ca.Function(name, [t, x, dt, *p], [lam], ["t", "x", "dt", *(["p"] * len(p))], ["lam"])

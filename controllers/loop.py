@@ -31,6 +31,10 @@ class ClosedLoop:
     ``switching(t, x) -> s`` and the switching surface ``surface(t, x) -> I~`` (s = sgn(I~)); for sampled control ``plant(t, xp, u) -> dxp`` (xp = [q, dq, I])
     and ``controller(t, xp, xc) -> (u, dxc)``; ``outputs(t, x) -> y`` with y = [u, Id, I~, dId, qd, dqd],
     and ``outputs_switched(t, x, s)`` the same with the voltage for a given switching vector.
+
+    A loop with run-time parameters (``n_parameters > 0``, ``controllers.parametric``) takes
+    them as one more input of every function, last: ``rhs(t, x, p)``, ``plant(t, xp, u, p)``, ...
+    They are numbers of the run, not state: the compiled driver passes them to every call.
     """
 
     law: ControlLaw
@@ -57,13 +61,13 @@ class ClosedLoop:
 
     @property
     def layout(self) -> StateLayout:
-        """The rows of x = [q, dq, I, p, x_c]."""
-        return StateLayout(self.n, self.n_parameters, self.nx - 3 * self.n - self.n_parameters)
+        """The rows of x = [q, dq, I, x_c]."""
+        return StateLayout(self.n, self.nx - 3 * self.n)
 
     @property
     def n_plant(self) -> int:
-        """Size of the plant state [q, dq, I] (and the run-time parameters p, if any: [q, dq, I, p])."""
-        return 3 * self.n + self.n_parameters
+        """Size of the plant state [q, dq, I]."""
+        return 3 * self.n
 
     def initial_state(
         self,
@@ -76,8 +80,8 @@ class ClosedLoop:
         """x(0) for the given plant state; the controller starts with w(0) = 0.
 
         A loop with run-time parameters (``n_parameters > 0``, ``controllers.parametric``) needs
-        their values, ``parameters`` (they sit in x between I and x_c), and the values only x_c(0)
-        uses, ``initial_parameters`` (alpha_hat(0), delta_hat(0)).
+        their values, ``parameters``, and the values only x_c(0) uses, ``initial_parameters``
+        (alpha_hat(0), delta_hat(0)).
         """
         n = self.n
         q0 = np.asarray(q0, dtype=float).reshape(-1)
@@ -93,7 +97,7 @@ class ClosedLoop:
             raise ValueError(f"this loop takes {self.n_parameters} run-time parameters, got {p.size}")
         p0 = np.asarray(initial_parameters if initial_parameters is not None else [], dtype=float).reshape(-1)
         xc0 = np.asarray(self.law.initial_state_fn(q0, qd0, p, p0), dtype=float).ravel()
-        return np.concatenate([q0, dq0, I0, p, xc0])
+        return np.concatenate([q0, dq0, I0, xc0])
 
     def split(self, x: np.ndarray) -> dict[str, np.ndarray]:
         """Named parts of state rows (works on a single state or a log of states)."""
@@ -171,41 +175,38 @@ def closed_loop(
     """Connect ``law`` to the plant with the robot's TRUE motors (``dynamics.robot.actuators`` unless given).
 
     ``plant(xp[3n], u[n], p[np]) -> dxp[3n]`` (``controllers.parametric``) replaces the plant of
-    fixed numbers by one whose parameters ``p`` are part of the state, x = [q, dq, I, p, xc]
-    with p' = 0, so one compiled loop serves every value; ``law`` must then take the same p
-    as its last input. With such a plant, ``drive(xp[3n], u, p) -> u_applied`` and
-    ``measure(xp[3n], p) -> (q_m, I_m)`` add the drive's clamps and the sensors
-    (``controllers.imperfections``): the plant gets ``u_applied``, the law ``q_m`` and ``I_m``;
-    ``rhs_switched_unlimited`` is the loop without the clamps and y gains
+    fixed numbers by one whose parameters ``p`` are a run-time input, so one compiled loop
+    serves every value: every function of the loop then takes p as its last input, and
+    ``law`` must take the same p as its last input. With such a plant, ``drive(xp[3n], u, p)
+    -> u_applied`` and ``measure(xp[3n], p) -> (q_m, I_m)`` add the drive's clamps and the
+    sensors (``controllers.imperfections``): the plant gets ``u_applied``, the law ``q_m`` and
+    ``I_m``; ``rhs_switched_unlimited`` is the loop without the clamps and y gains
     ``IMPERFECT_OUTPUT_LAYOUT``'s three parts.
     """
     n = dynamics.n
     if law.n != n or reference.n != n:
         raise ValueError(f"law has n={law.n}, reference n={reference.n}, robot n={n}; they must agree")
+    if (drive is not None or measure is not None) and plant is None:
+        raise ValueError("drive and measure need a plant with run-time parameters (controllers.parametric)")
     actuators = actuators or dynamics.robot.actuators
     n_par = 0 if plant is None else int(plant.numel_in(2))
     nxc = law.nxc
     t = ca.SX.sym("t")
-    xp = ca.SX.sym("xp", 3 * n + n_par)
+    xp = ca.SX.sym("xp", 3 * n)
     xc = ca.SX.sym("xc", nxc)
     u_in = ca.SX.sym("u", n)
     s = ca.SX.sym("s", n)
-    rows = StateLayout(n, n_par)
-    q, dq, current = rows.plant_parts(xp)
-    p = [] if plant is None else [xp[rows.parameters]]
-    if (drive is not None or measure is not None) and plant is None:
-        raise ValueError("drive and measure need a plant with run-time parameters (controllers.parametric)")
+    pv = ca.SX.sym("p", n_par)
+    p = [] if plant is None else [pv]
+    q, dq, current = StateLayout(n).plant_parts(xp)
     ref = reference.function(t)
-    q_seen, current_seen = (q, current) if measure is None else measure(xp[rows.plant], p[0])
+    q_seen, current_seen = (q, current) if measure is None else measure(xp, pv)
     args = [q_seen, dq, current_seen, *ref, xc]
     u_sw, dxc_sw, Id, dId, Itilde = law.step_switched(*args, s, *p)
     switch = law.switching(*args, *p)
     x = ca.vertcat(xp, xc)
-    u_applied = u_in if drive is None else drive(xp[rows.plant], u_in, p[0])
-    if plant is None:
-        dxp_of_u = plant_rhs(dynamics, actuators, xp, u_in)
-    else:
-        dxp_of_u = ca.vertcat(plant(xp[rows.plant], u_applied, p[0]), ca.SX.zeros(n_par, 1))
+    u_applied = u_in if drive is None else drive(xp, u_in, pv)
+    dxp_of_u = plant_rhs(dynamics, actuators, xp, u_in) if plant is None else plant(xp, u_applied, pv)
     dx_sw = ca.vertcat(ca.substitute(dxp_of_u, u_in, u_sw), dxc_sw)
     named = {
         "u": u_sw,
@@ -220,37 +221,37 @@ def closed_loop(
     }
     layout = OUTPUT_LAYOUT if drive is None and measure is None else IMPERFECT_OUTPUT_LAYOUT
     y_sw = ca.vertcat(*(named[part] for part in layout))
+    name = f"{dynamics.robot_name}_{law.name}"
+
+    def function(label: str, inputs: list[tuple[str, ca.SX]], outputs: list[tuple[str, ca.SX]]) -> ca.Function:
+        """A loop function; p its last input when the loop has run-time parameters."""
+        inputs = inputs + [("p", pv)] * (plant is not None)
+        return ca.Function(
+            label, [v for _, v in inputs], [v for _, v in outputs], [k for k, _ in inputs], [k for k, _ in outputs]
+        )
+
     unlimited = None
     if drive is not None:
         if plant is None:  # unreachable: checked above
             raise ValueError("drive and measure need a plant with run-time parameters (controllers.parametric)")
-        ideal = ca.vertcat(ca.substitute(plant(xp[rows.plant], u_in, p[0]), u_in, u_sw), ca.SX.zeros(n_par, 1), dxc_sw)
-        unlimited = ca.Function(
-            f"{dynamics.robot_name}_{law.name}_rhs_switched_unlimited", [t, x, s], [ideal], ["t", "x", "s"], ["dx"]
-        )
+        ideal = ca.vertcat(ca.substitute(plant(xp, u_in, pv), u_in, u_sw), dxc_sw)
+        unlimited = function(f"{name}_rhs_switched_unlimited", [("t", t), ("x", x), ("s", s)], [("dx", ideal)])
     # The law as it stands: the switching vector is the law's own sgn(I~) (or boundary layer).
     u, dxc, dx, y = ca.substitute([u_sw, dxc_sw, dx_sw, y_sw], [s], [switch])
-    name = f"{dynamics.robot_name}_{law.name}"
     return ClosedLoop(
         law=law,
         reference=reference,
         actuators=actuators,
         n=n,
-        nx=3 * n + n_par + nxc,
-        rhs=ca.Function(f"{name}_rhs", [t, x], [dx], ["t", "x"], ["dx"]),
-        rhs_switched=ca.Function(f"{name}_rhs_switched", [t, x, s], [dx_sw], ["t", "x", "s"], ["dx"]),
-        switching=ca.Function(f"{name}_switching", [t, x], [switch], ["t", "x"], ["s"]),
-        surface=ca.Function(f"{name}_surface", [t, x], [Itilde], ["t", "x"], ["Itilde"]),
-        plant=ca.Function(
-            f"{dynamics.robot_name}_plant",
-            [t, xp, u_in],
-            [dxp_of_u],
-            ["t", "xp", "u"],
-            ["dxp"],
-        ),
-        controller=ca.Function(f"{name}_controller", [t, xp, xc], [u, dxc], ["t", "xp", "xc"], ["u", "dxc"]),
-        outputs=ca.Function(f"{name}_outputs", [t, x], [y], ["t", "x"], ["y"]),
-        outputs_switched=ca.Function(f"{name}_outputs_switched", [t, x, s], [y_sw], ["t", "x", "s"], ["y"]),
+        nx=3 * n + nxc,
+        rhs=function(f"{name}_rhs", [("t", t), ("x", x)], [("dx", dx)]),
+        rhs_switched=function(f"{name}_rhs_switched", [("t", t), ("x", x), ("s", s)], [("dx", dx_sw)]),
+        switching=function(f"{name}_switching", [("t", t), ("x", x)], [("s", switch)]),
+        surface=function(f"{name}_surface", [("t", t), ("x", x)], [("Itilde", Itilde)]),
+        plant=function(f"{dynamics.robot_name}_plant", [("t", t), ("xp", xp), ("u", u_in)], [("dxp", dxp_of_u)]),
+        controller=function(f"{name}_controller", [("t", t), ("xp", xp), ("xc", xc)], [("u", u), ("dxc", dxc)]),
+        outputs=function(f"{name}_outputs", [("t", t), ("x", x)], [("y", y)]),
+        outputs_switched=function(f"{name}_outputs_switched", [("t", t), ("x", x), ("s", s)], [("y", y_sw)]),
         n_parameters=n_par,
         rhs_switched_unlimited=unlimited,
         output_layout=layout,

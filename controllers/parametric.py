@@ -13,11 +13,12 @@ source. Here the same equations are built once on a symbol vector ``p`` laid out
   algorithm on symbols (``robot_models.dynamics.parametric_forward_dynamics``). A catalogue
   override such as the two-link arm's ``load_mass`` reaches the plant through pi.
 
-The loop carries ``p`` in its state, x = [q, dq, I, p, xc] with p' = 0: every scheme leaves a
-zero-derivative row exactly unchanged, the sampled mode's plant and controller both see it (it
-is part of xp), and the compiled driver needs no new input. delta_hat(0) and alpha_hat_ak(0)
-only set x_c(0): they form a second vector ``p0`` (:func:`initial_layout`) given to the initial
-state and are not carried (for ur5, alpha_hat_ak(0) alone has n*m = 240 entries). :class:`ParameterSet` holds the
+Every function of the loop takes ``p`` as its last input, and the compiled driver passes the
+run's p to every call (``codegen.sim_problem.ClosedLoopProblem.parameters``): the state is
+x = [q, dq, I, xc] as in the constant-folded loop, so the integrator's stages, its Jacobians and
+its error norm see the same state. delta_hat(0) and alpha_hat_ak(0) only set x_c(0): they form a
+second vector ``p0`` (:func:`initial_layout`) given to the initial state and are not passed to
+the driver (for ur5, alpha_hat_ak(0) alone has n*m = 240 entries). :class:`ParameterSet` holds the
 numbers of one run, validated, and :meth:`ParameterSet.vector` packs them.
 """
 
@@ -150,23 +151,19 @@ class _MotorSymbols:
 
 @dataclass(frozen=True, eq=False)
 class ParametricLoop:
-    """A closed loop with run-time parameters: ``loop`` (x = [q, dq, I, p, xc]), the ``layout``
-    of p, the ``initial`` layout of p0 (values only x_c(0) uses) and ``rates(x) -> lambda``,
-    R/L of the true motors read from x (the exponential scheme)."""
+    """A closed loop with run-time parameters: ``loop`` (x = [q, dq, I, xc], every function
+    taking p last), the ``layout`` of p, the ``initial`` layout of p0 (values only x_c(0) uses)
+    and ``rates(p) -> lambda``, R/L of the true motors on the current rows of x (the
+    exponential scheme)."""
 
     loop: ClosedLoop
     layout: ParameterLayout
     initial: ParameterLayout
     rates: ca.Function
 
-    @property
-    def parameter_slice(self) -> slice:
-        """Where p sits in the state x."""
-        return self.loop.layout.parameters
-
-    def state_row(self, name: str) -> int:
-        """The first row of parameter ``name`` in the state x (KeyError if the layout lacks it)."""
-        return self.parameter_slice.start + self.layout.slices()[name].start
+    def index(self, name: str) -> int:
+        """The first entry of parameter ``name`` in p (KeyError if the layout lacks it)."""
+        return self.layout.slices()[name].start
 
 
 def parametric_closed_loop(
@@ -206,12 +203,9 @@ def parametric_closed_loop(
         measure = ca.Function(f"{dynamics.robot_name}_sensors", [xp, pp], [q_m, current_m], ["xp", "p"], ["q_m", "I_m"])
     loop = closed_loop(dynamics, control, reference, plant=plant, drive=drive, measure=measure)
 
-    x = ca.SX.sym("x", loop.nx)
-    at = layout.slices()
     lam = ca.SX.zeros(loop.nx, 1)
-    p = x[loop.layout.parameters]
-    lam[loop.layout.I] = p[at["R"]] / p[at["L"]]
-    rates = ca.Function(f"{loop.rhs.name()}_current_rates", [x], [lam], ["x"], ["lam"])
+    lam[loop.layout.I] = true["R"] / true["L"]
+    rates = ca.Function(f"{loop.rhs.name()}_current_rates", [pp], [lam], ["p"], ["lam"])
     return ParametricLoop(loop=loop, layout=layout, initial=initial, rates=rates)
 
 
@@ -380,7 +374,7 @@ class ParameterSet:
         return layout.pack(values)
 
     def decay(self, nx: int) -> np.ndarray:
-        """R/L of the true motors on the current rows of x = [q, dq, I, p, xc], 0 elsewhere."""
+        """R/L of the true motors on the current rows of x = [q, dq, I, xc], 0 elsewhere."""
         return current_rates(self.actuators, nx)
 
 

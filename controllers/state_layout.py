@@ -1,8 +1,9 @@
-"""The layout of a closed-loop state x = [q, dq, I, (p), x_c], written once.
+"""The layout of a closed-loop state x = [q, dq, I, x_c], written once.
 
 Every place that slices a state, a log of states or a plant state ``xp = [q, dq, I]`` takes its
 rows from a :class:`StateLayout`, so the order of (1)-(2)'s states and the position of the
-run-time parameters and of the controller state are defined here only.
+controller state are defined here only. Run-time parameters are not state: they are an input
+of their own (``controllers.parametric``).
 """
 
 from __future__ import annotations
@@ -15,11 +16,9 @@ import numpy as np
 
 @dataclass(frozen=True)
 class StateLayout:
-    """Rows of x = [q, dq, I, p, x_c] for ``n`` joints, ``n_parameters`` run-time parameter rows
-    (0 for a constant-folded loop) and ``n_controller`` controller-state rows."""
+    """Rows of x = [q, dq, I, x_c] for ``n`` joints and ``n_controller`` controller-state rows."""
 
     n: int
-    n_parameters: int = 0
     n_controller: int = 0
 
     @property
@@ -43,20 +42,14 @@ class StateLayout:
         return slice(0, 3 * self.n)
 
     @property
-    def parameters(self) -> slice:
-        """The run-time parameter rows p (constant over a run)."""
-        return slice(3 * self.n, 3 * self.n + self.n_parameters)
-
-    @property
     def controller(self) -> slice:
         """The controller state x_c (filter, estimates, robust gains)."""
-        start = 3 * self.n + self.n_parameters
-        return slice(start, start + self.n_controller)
+        return slice(3 * self.n, 3 * self.n + self.n_controller)
 
     @property
     def size(self) -> int:
         """Rows of the whole state."""
-        return 3 * self.n + self.n_parameters + self.n_controller
+        return 3 * self.n + self.n_controller
 
     def plant_parts(self, x: Any) -> tuple[Any, Any, Any]:
         """(q, dq, I) of a state (or the last axis of a log of states): NumPy arrays or CasADi columns."""

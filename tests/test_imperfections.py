@@ -42,19 +42,13 @@ def sampled(two_link_dynamics):
     )
 
 
-def _without_levels(plain: ParametricSimulator, imperfect: ParametricSimulator, x: np.ndarray) -> np.ndarray:
-    """The imperfect loop's states without the imperfection parameters (the plain loop's layout)."""
-    start = 3 * plain.loop.n + plain.parametric.layout.size
-    return np.delete(x, np.s_[start : 3 * imperfect.loop.n + imperfect.parametric.layout.size], axis=1)
-
-
 @pytest.mark.slow
 @pytest.mark.parametrize("which", ["continuous", "sampled"])
 def test_all_levels_off_give_the_bits_of_the_loop_without_them(which, request):
     plain, imperfect = request.getfixturevalue(which)
     a, b = plain.run(), imperfect.run()
     assert np.array_equal(a.t, b.t)
-    assert np.array_equal(a.x, _without_levels(plain, imperfect, b.x)), "state differs with every level off"
+    assert np.array_equal(a.x, b.x), "state differs with every level off"
     assert np.array_equal(a.y, b.y[:, : a.y.shape[1]]), "outputs differ with every level off"
     y = imperfect.loop.split_outputs(b.y)
     assert np.array_equal(y["u_applied"], y["u"]) and np.array_equal(y["I_measured"], imperfect.loop.split(b.x)["I"])
@@ -131,21 +125,22 @@ def test_current_noise_has_its_standard_deviation_and_follows_its_seed(continuou
         chunks=7,
         bound=_bound(sim),
         decay=sim.parameters().decay(sim.loop.nx),
+        parameters=sim.parameters(noise_seed=7, **levels).vector(sim.parametric.layout, dt=DT, mode="continuous"),
     )
     assert np.array_equal(chunked.x, result.x)
     other = sim.run(sim.parameters(noise_seed=8, **levels))
     assert not np.array_equal(other.y, result.y)
     held = sim.run(sim.parameters(noise_seed=7, current_noise_std=std, noise_dt=4 * DT))  # one draw per 4 steps
-    row = sim.parametric.state_row("noise")
-    drawn = held.x[:400, row : row + 2]  # the draws the driver writes, held over a step's stages
-    assert np.array_equal(drawn[0::4], drawn[1::4]) and np.array_equal(drawn[0::4], drawn[3::4])
-    assert not np.array_equal(drawn[0::4], drawn[4::4])
+    # the draws the driver writes into p, as the sensor adds them (to round-off of I + std*draw - I)
+    drawn = (sim.loop.split_outputs(held.y)["I_measured"] - sim.loop.split(held.x)["I"])[:400] / std
+    same = {"rtol": 0, "atol": 1e-9}
+    np.testing.assert_allclose(drawn[1::4], drawn[0::4], **same)
+    np.testing.assert_allclose(drawn[3::4], drawn[0::4], **same)
+    assert np.min(np.max(np.abs(drawn[4::4] - drawn[0::4][: drawn[4::4].shape[0]]), axis=1)) > 1e-3
 
 
 def _bound(sim: ParametricSimulator) -> np.ndarray:
-    bound = np.full(sim.loop.nx, 1e6)
-    bound[sim.parametric.parameter_slice] = np.inf
-    return bound
+    return np.full(sim.loop.nx, 1e6)
 
 
 def test_delay_applies_the_previous_samples_command(sampled):
@@ -156,15 +151,18 @@ def test_delay_applies_the_previous_samples_command(sampled):
     problem = sim.simulator.problem
     nxp, dt, every = problem.nxp, 2e-5, 5
     decay = sim.parameters().decay(sim.loop.nx)[:nxp]
+    p = sim.parameters(delay=True).vector(sim.parametric.layout, dt=dt, mode="sampled")
+    p_plain = sim.parameters().vector(sim.parametric.layout, dt=dt, mode="sampled")
 
-    def command(k: int) -> np.ndarray:
-        x = result.x[k]
-        return np.asarray(problem.controller(result.t[k], x[:nxp], x[nxp:])[0]).ravel()
+    def command(k: int, x: np.ndarray = result.x, t: np.ndarray = result.t, p: np.ndarray = p) -> np.ndarray:
+        return np.asarray(problem.controller(t[k], x[k, :nxp], x[k, nxp:], p)[0]).ravel()
 
-    def period(k: int, u: np.ndarray) -> np.ndarray:
-        xp = result.x[k, :nxp]
+    def period(
+        k: int, u: np.ndarray, x: np.ndarray = result.x, t: np.ndarray = result.t, p: np.ndarray = p
+    ) -> np.ndarray:
+        xp = x[k, :nxp]
         for j in range(every):
-            xp = _step(problem.plant, result.t[k] + j * dt, xp, u, dt, decay)
+            xp = _step(problem.plant, t[k] + j * dt, xp, u, dt, decay, p)
         return xp
 
     scale = np.maximum(1.0, np.abs(result.x[:, :nxp]).max(axis=0))
@@ -174,11 +172,8 @@ def test_delay_applies_the_previous_samples_command(sampled):
         assert np.max(np.abs(period(k, command(k)) - result.x[k + 1, :nxp]) / scale) > 1e-6
     # without the delay, the command of sample k itself
     plain = sim.run()
-    x = plain.x[10]
-    u = np.asarray(problem.controller(plain.t[10], x[:nxp], x[nxp:])[0]).ravel()
-    xp = x[:nxp]
-    for j in range(every):
-        xp = _step(problem.plant, plain.t[10] + j * dt, xp, u, dt, decay)
+    u = command(10, plain.x, plain.t, p_plain)
+    xp = period(10, u, plain.x, plain.t, p_plain)
     np.testing.assert_allclose(xp / scale, plain.x[11, :nxp] / scale, rtol=0, atol=1e-10)
 
 

@@ -15,19 +15,20 @@ import pytest
 import rled.codegen.simulator
 from rled.controllers import Gains
 from rled.controllers.parametric import ParameterSet
-from rled.robot_models import load_robot
+from rled.robot_models import derive, load_robot
 from rled.robot_models.dynamics import parametric_forward_dynamics
 from rled.robot_models.spatial import model_standard_parameters
 from rled.studies.scenario.model import paper_scenario
 from rled.studies.simulate.parametric_simulator import ParametricSimulator
-from rled.studies.simulate.run import run_scenario
+from rled.studies.simulate.run import folded_simulators, run_scenario
 
-REL = 1e-9
+REL = 1e-12
 
 
-def _without_parameters(sim: ParametricSimulator, x: np.ndarray) -> np.ndarray:
-    """x = [q, dq, I, p, xc] as the constant-folded layout [q, dq, I, xc]."""
-    return np.delete(x, sim.parametric.parameter_slice, axis=1)
+def _folded_run(scenario, dynamics=None):
+    """``run_scenario`` on the constant-folded loops (every number in the C): the oracle."""
+    dynamics = dynamics or derive(load_robot(scenario.robot, **dict(scenario.robot_overrides)))
+    return run_scenario(scenario, dynamics, simulators=folded_simulators(scenario, dynamics))
 
 
 def _assert_close(actual: np.ndarray, expected: np.ndarray, what: str) -> None:
@@ -41,7 +42,7 @@ def _assert_close(actual: np.ndarray, expected: np.ndarray, what: str) -> None:
 
 def _compare(sim: ParametricSimulator, parametric, folded) -> None:
     np.testing.assert_array_equal(parametric.t, folded.t)
-    _assert_close(_without_parameters(sim, parametric.x), folded.x, "state")
+    _assert_close(parametric.x, folded.x, "state")
     _assert_close(parametric.y, folded.y, "outputs")
 
 
@@ -61,7 +62,7 @@ def test_parametric_matches_constant_folded_for_the_paper(two_link_dynamics, law
     extra = {"mode": "sampled", "sample_dt": 1e-4, "dt": 2e-5} if mode == "sampled" else {}
     scenario = paper_scenario(horizon=0.1, laws=(law,), scheme=scheme, **extra)
     sim = ParametricSimulator.build(scenario, law, two_link_dynamics)
-    folded = run_scenario(scenario, two_link_dynamics).runs[law].result
+    folded = _folded_run(scenario, two_link_dynamics).runs[law].result
     result = sim.run()
     assert result.steps == folded.steps and result.mode == mode
     _compare(sim, result, folded)
@@ -83,7 +84,7 @@ def test_other_parameter_set_matches_its_constant_folded_build(two_link_dynamics
         robot_overrides={"load_mass": 10.0, "actuators": true, "nominal_actuators": nominal},
         gains=base.gains.replace(kappa=6.0),
     )
-    folded = run_scenario(changed).runs["full"].result
+    folded = _folded_run(changed).runs["full"].result
     _compare(sim, result, folded)
     paper_run = sim.run()
     assert np.max(np.abs(paper_run.x_final[:6] - result.x_final[:6])) > 1e-6  # the numbers reached the plant
@@ -96,7 +97,7 @@ def test_boundary_layer_gains_are_run_time_values(two_link_dynamics):
     base = paper_scenario(horizon=0.05, laws=("full",), gains=Gains.paper(epsilon=50.0), scheme="exponential")
     sim = ParametricSimulator.build(base, "full", two_link_dynamics)
     result = sim.run(sim.parameters(epsilon=20.0, sigma=0.3))
-    folded = run_scenario(base.replace(gains=Gains.paper(epsilon=20.0).replace(sigma=0.3)), two_link_dynamics)
+    folded = _folded_run(base.replace(gains=Gains.paper(epsilon=20.0).replace(sigma=0.3)), two_link_dynamics)
     _compare(sim, result, folded.runs["full"].result)
 
 
@@ -199,15 +200,16 @@ def test_parameter_set_type_is_checked(two_link_dynamics):
 
 
 @pytest.mark.slow
-def test_parametric_matches_constant_folded_on_ur5(derived_robot):
-    """n-DoF: ur5's torque-level law (60 inertial parameters at run time), 0.02 s."""
+@pytest.mark.parametrize("name", ["ur5", "panda"])
+def test_parametric_matches_constant_folded_on_ur5_and_panda(derived_robot, name):
+    """n-DoF: the torque-level law (60 and 70 inertial parameters at run time), 0.02 s."""
     from rled.studies.scenario.model import default_scenario
 
-    robot, dynamics = derived_robot("ur5")
+    robot, dynamics = derived_robot(name)
     scenario = default_scenario(robot, horizon=0.02, laws=("torque_level",), scheme="exponential")
     sim = ParametricSimulator.build(scenario, "torque_level", dynamics)
     assert sim.parametric.layout.size > 60
-    _compare(sim, sim.run(), run_scenario(scenario, dynamics).runs["torque_level"].result)
+    _compare(sim, sim.run(), _folded_run(scenario, dynamics).runs["torque_level"].result)
 
 
 def _rled_simulate(out, *args: str, env: dict | None = None):
@@ -265,9 +267,9 @@ def test_cli_run_time_parameters_go_through_the_one_parametric_library(two_link_
         robot_overrides={"load_mass": 10.0, "actuators": true, "nominal_actuators": nominal},
         gains=base.gains.replace(kappa=6.0),
     )
-    folded = run_scenario(changed).runs["full"].result
+    folded = _folded_run(changed).runs["full"].result
     np.testing.assert_array_equal(logged["t"], folded.t)
-    _assert_close(_without_parameters(sim, logged["x"]), folded.x, "state via the CLI")
+    _assert_close(logged["x"], folded.x, "state via the CLI")
     _assert_close(logged["y"], folded.y, "outputs via the CLI")
 
     before = _cache_listing(private_cache)

@@ -5,8 +5,8 @@
   reference (qd and its first three derivatives), outputs u, Id, Itilde; the parameters every
   step reads are tunable, those only the initial state reads are fixed; the sample period is the
   one communication step.
-* :func:`closed_loop_sources`: a :class:`codegen.sim_problem.ClosedLoopProblem` whose run-time
-  parameters sit in its state (x = [q, dq, I, p, xc]), integrated inside every step by the
+* :func:`closed_loop_sources`: a :class:`codegen.sim_problem.ClosedLoopProblem` with run-time
+  parameters (an input of every call, x = [q, dq, I, xc]), integrated inside every step by the
   compiled simulator's own driver (:mod:`codegen.simulator`), so a unit's run is the
   simulator's run. Parameters: p, p0, the initial plant state and, for a robot with a payload,
   its mass (:class:`LoadParameter`: the initial-state function turns it into the true inertial
@@ -321,10 +321,11 @@ def closed_loop_sources(spec: ClosedLoopSpec, names: UnitNames, *, describe: Des
     if load is not None:
         variables.append(Variable(load.name, "parameter", "fixed", load.description, "kg", float(load.default)))
     expected = 6 if load is not None else 5
-    if spec.x0.n_in() != expected:
+    if spec.x0.n_in() != expected or spec.x0.n_out() != 2:
         raise ValueError(
-            f"the initial-state function {spec.x0.name()} takes {spec.x0.n_in()} inputs; the unit passes {expected} "
-            "(q0, dq0, I0, p, p0 and the load mass when the spec has a load)"
+            f"the initial-state function {spec.x0.name()} takes {spec.x0.n_in()} inputs and gives "
+            f"{spec.x0.n_out()} outputs; the unit passes {expected} (q0, dq0, I0, p, p0 and the load "
+            "mass when the spec has a load) and takes 2 (x(0) and the run's p)"
         )
     vr_out = len(variables)
     variables += _vectors(CLOSED_LOOP_OUTPUTS, n, "output", "continuous")
@@ -387,7 +388,7 @@ def closed_loop_sources(spec: ClosedLoopSpec, names: UnitNames, *, describe: Des
         "LOAD": "1" if load is not None else "0",
         "VR_LOAD": str(vr_load),
         "LOAD_LIMIT": repr(float(load.limit)) if load is not None else "0.0",
-        "X0_RES": str(max(1, x0.sz_res())),
+        "X0_RES": str(max(2, x0.sz_res())),
         "START": start_table(tuple(variables)),
         "KIND": kind_table(tuple(variables)),
         "POSITIVE": c_table([str(v) for v in positive] or ["-1"], 16).strip(),

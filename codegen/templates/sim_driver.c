@@ -12,6 +12,9 @@
  * and compiles them with -std=c99 -Wall -Wextra -Werror -pedantic.
  *
  * Schemes (see the Python module docstring for the reasoning):
+ * Every function also takes the run-time parameters p[RLED_SIM_NP] (possibly none) as its fourth
+ * input: the numbers of the run (gains, motors, inertias, imperfection levels), passed by the
+ * caller in par and the same for every call.
  *   continuous: s = hold(t, x, dt) and lam = linear(t, x, dt) (if given) once per step, then one step of exponential RK4
  *               (classical RK4 when the decay rates are zero) on dx = rhs(t, x, s) with s
  *               frozen over the four stages.
@@ -27,10 +30,10 @@
  *               at every substep's start; the grid by its dense output). No hold: smooth laws only.
  * After every step the new state is checked: any NaN/Inf or |x_i| > bound_i stops the run
  * with RLED_SIM_DIVERGED, x keeps the last good state and x_fail receives the bad one.
- * Optional rows (codegen.sim_problem.DriverRows, -1 when absent): RLED_SIM_NOISE_N rows from
- * RLED_SIM_NOISE_ROW receive standard normal draws (continuous: draw k / every at step k;
+ * Optional entries of p (codegen.sim_problem.DriverRows, -1 when absent): RLED_SIM_NOISE_N entries
+ * from RLED_SIM_NOISE_ROW receive standard normal draws (continuous: draw k / every at step k;
  * sampled: draw k / sample_every at each sample instant), and in the sampled mode a non-zero
- * row RLED_SIM_DELAY_ROW applies each command one sample later (u[NU..2NU) holds it meanwhile).
+ * entry RLED_SIM_DELAY_ROW applies each command one sample later (u[NU..2NU) holds it meanwhile).
  *
  * Memory: no allocation here. The caller passes the state, the log arrays (already sized
  * for the rows this call may write) and one work array of rled_sim_info()[RLED_SIM_INFO_SZ_W]
@@ -41,7 +44,7 @@
 #include <math.h>
 #include <string.h>
 
-#define RLED_SIM_ABI_VERSION 4
+#define RLED_SIM_ABI_VERSION 5
 
 /* Lengths of rled_sim_run's run options tol (rtol, atol, largest and first substep, norm,
  * controller, dense output, a spare zero) and of the adaptive scheme's state adapt carried across
@@ -86,7 +89,8 @@
 #define RLED_SIM_INFO_INT_SIZE 9
 #define RLED_SIM_INFO_REAL_SIZE 10
 #define RLED_SIM_INFO_MODES 11
-#define RLED_SIM_INFO_LEN 12
+#define RLED_SIM_INFO_NP 12
+#define RLED_SIM_INFO_LEN 13
 
 /* Scratch reals used by the loop, placed in front of the CasADi work vector. */
 #define RLED_SIM_SCRATCH                                                                                    \
@@ -104,10 +108,11 @@
 typedef int (*rled_sim_fn)(const casadi_real **arg, casadi_real **res, casadi_int *iw,
                            casadi_real *w, int mem);
 
-/* RLED_SIM_SZ_ARG >= 3 and RLED_SIM_SZ_RES >= 2 are guaranteed by the configuration. */
+/* RLED_SIM_SZ_ARG >= 4 and RLED_SIM_SZ_RES >= 2 are guaranteed by the configuration. */
 typedef struct {
   const casadi_real *arg[RLED_SIM_SZ_ARG];
   casadi_real *res[RLED_SIM_SZ_RES];
+  casadi_real *par; /* the run-time parameters p: every call's fourth input */
   casadi_int *iw;
   casadi_real *w;
   casadi_real *k1, *k2, *k3, *k4, *xa, *xt, *xn, *lam, *coef, *s, *dxc;
@@ -121,13 +126,14 @@ typedef struct {
   int mem_rhs, mem_hold, mem_plant, mem_controller, mem_outputs, mem_linear, mem_stiff;
 } rled_sim_work;
 
-/* Evaluate f(a0, a1, a2) -> (r0, r1) with memory slot mem; f ignores arguments it lacks. */
+/* Evaluate f(a0, a1, a2, p) -> (r0, r1) with memory slot mem; f ignores arguments it lacks. */
 static int rled_sim_call(rled_sim_fn f, int mem, rled_sim_work *ws, const casadi_real *a0,
                          const casadi_real *a1, const casadi_real *a2, casadi_real *r0,
                          casadi_real *r1) {
   ws->arg[0] = a0;
   ws->arg[1] = a1;
   ws->arg[2] = a2;
+  ws->arg[3] = ws->par;
   ws->res[0] = r0;
   ws->res[1] = r1;
   return f(ws->arg, ws->res, ws->iw, ws->w, mem);
@@ -817,30 +823,30 @@ static casadi_real rled_sim_normal(uint64_t seed, uint64_t index, casadi_int j) 
   return sqrt(-2.0 * log(u1)) * cos(two_pi * u2);
 }
 
-/* Write draw `index` into the noise rows of x. */
-static void rled_sim_draw(casadi_real *x, casadi_int index) {
+/* Write draw `index` into the noise entries of p. */
+static void rled_sim_draw(casadi_real *p, casadi_int index) {
   casadi_int j;
-  uint64_t seed = (uint64_t)x[RLED_SIM_NOISE_SEED_ROW];
-  for (j = 0; j < RLED_SIM_NOISE_N; ++j) x[RLED_SIM_NOISE_ROW + j] = rled_sim_normal(seed, (uint64_t)index, j);
+  uint64_t seed = (uint64_t)p[RLED_SIM_NOISE_SEED_ROW];
+  for (j = 0; j < RLED_SIM_NOISE_N; ++j) p[RLED_SIM_NOISE_ROW + j] = rled_sim_normal(seed, (uint64_t)index, j);
 }
 
 /* The draw of step k: continuous mode k / every (none when every is 0), sampled mode k /
- * sample_every at a sample instant; -1 when the rows keep their values. */
-static casadi_int rled_sim_draw_index(const casadi_real *x, int mode, casadi_int k, casadi_int sample_every) {
-  casadi_int every = (casadi_int)x[RLED_SIM_NOISE_EVERY_ROW];
+ * sample_every at a sample instant; -1 when the entries keep their values. */
+static casadi_int rled_sim_draw_index(const casadi_real *p, int mode, casadi_int k, casadi_int sample_every) {
+  casadi_int every = (casadi_int)p[RLED_SIM_NOISE_EVERY_ROW];
   if (every < 1) return -1;
   if (mode == RLED_SIM_CONTINUOUS) return k / every;
   return k % sample_every == 0 ? k / sample_every : -1;
 }
 #endif
 
-/* Refresh the noise rows for step k (nothing without noise rows). */
-static void rled_sim_noise(casadi_real *x, int mode, casadi_int k, casadi_int sample_every) {
+/* Refresh the noise entries of p for step k (nothing without them). */
+static void rled_sim_noise(casadi_real *p, int mode, casadi_int k, casadi_int sample_every) {
 #if RLED_SIM_NOISE_N > 0
-  casadi_int index = rled_sim_draw_index(x, mode, k, sample_every);
-  if (index >= 0) rled_sim_draw(x, index);
+  casadi_int index = rled_sim_draw_index(p, mode, k, sample_every);
+  if (index >= 0) rled_sim_draw(p, index);
 #else
-  (void)x;
+  (void)p;
   (void)mode;
   (void)k;
   (void)sample_every;
@@ -896,6 +902,7 @@ void rled_sim_info(casadi_int *out) {
   out[RLED_SIM_INFO_INT_SIZE] = (casadi_int)sizeof(casadi_int);
   out[RLED_SIM_INFO_REAL_SIZE] = (casadi_int)sizeof(casadi_real);
   out[RLED_SIM_INFO_MODES] = RLED_SIM_HAS_CONTINUOUS + 2 * RLED_SIM_HAS_SAMPLED;
+  out[RLED_SIM_INFO_NP] = RLED_SIM_NP;
 }
 
 /* The held vector s at (t, x) for a log row of the continuous mode (what the next step holds),
@@ -940,7 +947,7 @@ static int rled_sim_accept(rled_sim_work *ws, int mode, casadi_int k, casadi_int
   }
   memcpy(x, ws->xn, sizeof(casadi_real) * RLED_SIM_NX);
   info[0] = k + 1;
-  rled_sim_noise(x, mode, k + 1, sample_every); /* a log row shows what the next step uses */
+  rled_sim_noise(ws->par, mode, k + 1, sample_every); /* the draw the next step uses */
   if ((k + 1) % log_every != 0) return RLED_SIM_OK;
   t = t0 + (casadi_real)(k + 1) * dt;
   held = rled_sim_log_hold(ws, mode, t, x, dt, info, &status);
@@ -993,7 +1000,7 @@ static int rled_sim_loop(rled_sim_work *ws, int mode, casadi_int k0, casadi_int 
   int status;
 
   (void)sample_every; /* unused when the library has no sampled mode */
-  rled_sim_noise(x, mode, k0, sample_every);
+  rled_sim_noise(ws->par, mode, k0, sample_every);
   if (log_initial) {
     t = t0 + (casadi_real)k0 * dt;
     held = rled_sim_log_hold(ws, mode, t, x, dt, info, &status);
@@ -1010,7 +1017,7 @@ static int rled_sim_loop(rled_sim_work *ws, int mode, casadi_int k0, casadi_int 
     for (i = 0; i < n; ++i) {
       k = k0 + i;
       t = t0 + (casadi_real)k * dt;
-      rled_sim_noise(x, mode, k, sample_every);
+      rled_sim_noise(ws->par, mode, k, sample_every);
       if (adaptive) {
         status = rled_sim_adaptive(ws, t, dt, x, decay, tol, adapt, info);
         if (status) info[0] = k;
@@ -1040,9 +1047,9 @@ static int rled_sim_loop(rled_sim_work *ws, int mode, casadi_int k0, casadi_int 
       k = k0 + i;
       t = t0 + (casadi_real)k * dt;
       if (k % sample_every == 0) {
-        rled_sim_noise(x, mode, k, sample_every);
+        rled_sim_noise(ws->par, mode, k, sample_every);
 #if RLED_SIM_DELAY_ROW >= 0
-        if (x[RLED_SIM_DELAY_ROW] != 0.0) { /* apply the previous sample's command, keep this one */
+        if (ws->par[RLED_SIM_DELAY_ROW] != 0.0) { /* apply the previous sample's command, keep this one */
           if (rled_sim_call(rled_sim_f_controller, ws->mem_controller, ws, &t, x, xc, ws->k1, ws->dxc)) {
             info[1] = RLED_SIM_FN_CONTROLLER;
             return RLED_SIM_EVAL_FAILED;
@@ -1095,6 +1102,7 @@ static int rled_sim_loop(rled_sim_work *ws, int mode, casadi_int k0, casadi_int 
  *   x[NX]        in: state at step k0; out: state at the last good step
  *   u[2*NU]      in/out: the held control and, with a delay, the command pending for the next
  *                sample (sampled mode; carried across calls)
+ *   par[NP]      in/out: the run-time parameters p (the noise entries receive the draws)
  *   bound[NX]    divergence bound per component (may be +Inf)
  *   coef[6*NX]   the scheme's coefficients for this dt (codegen/schemes.py: E, E2, A, F1, F2, F3)
  *   decay[NX]    the rates of the linear part the scheme integrates exactly (0: plain RK4);
@@ -1122,7 +1130,7 @@ static int rled_sim_loop(rled_sim_work *ws, int mode, casadi_int k0, casadi_int 
  */
 int rled_sim_run(int mode, casadi_int k0, casadi_int n, casadi_int log_every,
                  casadi_int sample_every, casadi_real t0, casadi_real dt, int log_initial,
-                 casadi_real *x, casadi_real *u, const casadi_real *bound,
+                 casadi_real *x, casadi_real *u, casadi_real *par, const casadi_real *bound,
                  const casadi_real *coef, const casadi_real *decay, const casadi_real *tol,
                  casadi_real *adapt, casadi_real *log_t, casadi_real *log_x, casadi_real *log_y,
                  casadi_int log_capacity, casadi_int *n_logged, casadi_real *x_fail,
@@ -1135,6 +1143,7 @@ int rled_sim_run(int mode, casadi_int k0, casadi_int n, casadi_int log_every,
   if (n < 0 || log_every < 1 || sample_every < 1 || !(dt > 0.0)) return RLED_SIM_BAD_CALL;
   if (tol[0] > 0.0 && !(tol[1] > 0.0)) return RLED_SIM_BAD_CALL;
   memset(&ws, 0, sizeof ws);
+  ws.par = par;
   ws.piv = iw;
   ws.lnz = ws.piv + RLED_SIM_STIFF_N;
   ws.unz = ws.lnz + RLED_SIM_STIFF_N * (1 + RLED_SIM_STIFF_N);

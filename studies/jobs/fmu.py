@@ -248,9 +248,9 @@ def _closed_loop(dyn: robot_models.Dynamics, law: str, scenario: Scenario) -> Fm
     x0 = ca.Function(
         "rled_fmu_x0",
         [q0, dq0, I0, p, p0, *inputs],
-        [ca.vertcat(q0, dq0, I0, p_true, xc0)],
+        [ca.vertcat(q0, dq0, I0, xc0), p_true],
         ["q0", "dq0", "I0", "p", "p0", *(["load_mass"] if inputs else [])],
-        ["x0"],
+        ["x0", "p_run"],
     )
     layout = loop.output_layout
     offsets = {name: k * n for k, name in enumerate(layout)}

@@ -46,7 +46,7 @@ place of the Jacobian (the currents' rows, or the boundary layer's rates)."""
 
 ROSENBROCK_MAX_STATES = 32
 """Largest state for Rodas5P's whole Jacobian: its LU is taken at every substep (the two-link arm's
-folded loop has 23 states, its parametric loop 67, whose 44 constant parameter rows would enter it)."""
+loop has 23 states, ur5's 267)."""
 
 
 def current_jacobian_rows(loop: ClosedLoop, rows: range, stiff_jacobian: bool | None = None) -> ca.Function | None:
@@ -112,14 +112,17 @@ def problem_of(
     (``method``, :func:`rosenbrock_method`), else ROS34PW2 with the currents' Jacobian rows (or,
     where they would be large, the boundary layer's rates; ``stiff_jacobian``,
     :func:`current_jacobian_rows`). ``rates(x) -> lambda`` (a loop with run-time parameters,
-    ``controllers.parametric``) gives the exponential scheme's R/L from the state, for the
-    step-ahead sign and the boundary layer's rates; each run then passes its numbers as ``decay``.
+    ``controllers.parametric``) gives the exponential scheme's R/L from the run-time parameters
+    p, for the step-ahead sign and the boundary layer's rates; each run then passes its numbers
+    as ``decay``. Every function of a loop with run-time parameters takes p last, and so does
+    every function of the problem (``ClosedLoopProblem.parameters``).
     The step-ahead sign is chosen from ``loop.rhs_for_hold``, the loop without the drive's clamps
     (``controllers.imperfections``); ``rows`` are the state rows of the sensor noise and the delay.
     """
     if scheme not in SCHEMES:
         raise ValueError(f"scheme must be one of {SCHEMES}, got {scheme!r}")
     decay = current_decay(loop) if scheme != Scheme.RK4 else None
+    parameters = loop.n_parameters
     linear = stiff = None
     chosen = "ros34pw2"
     current_rows = range(2 * loop.n, 3 * loop.n)
@@ -142,15 +145,18 @@ def problem_of(
                 decay if rates is None else rates,
                 list(current_rows),
                 name=f"{loop.rhs.name()}_rates",
+                parameters=parameters,
             )
     elif switching == Switching.IMPLICIT:
         rhs = loop.rhs_switched
         name = f"{loop.rhs.name()}_implicit_hold"
         if decay is None:
-            hold = implicit_switching_hold(loop.rhs_for_hold, loop.surface, name=name)
+            hold = implicit_switching_hold(loop.rhs_for_hold, loop.surface, name=name, parameters=parameters)
         else:
             rates_or_decay = decay if rates is None else rates
-            hold = exponential_switching_hold(loop.rhs_for_hold, loop.surface, rates_or_decay, name=name)
+            hold = exponential_switching_hold(
+                loop.rhs_for_hold, loop.surface, rates_or_decay, name=name, parameters=parameters
+            )
         outputs = loop.outputs_switched
     elif switching == Switching.HELD:
         rhs, hold, outputs = loop.rhs_switched, loop.switching, loop.outputs_switched
@@ -168,6 +174,7 @@ def problem_of(
         stiff=stiff,
         stiff_row=0 if chosen == "rodas5p" else current_rows.start,
         method=chosen,
+        parameters=parameters,
     )
 
 

@@ -158,7 +158,7 @@ class ParametricSimulator:
         rates = parametric.rates if scenario.scheme == Scheme.EXPONENTIAL else None
         rows = None
         if imperfections:
-            at = parametric.state_row
+            at = parametric.index
             rows = DriverRows(
                 noise=at("noise"),
                 noise_count=dynamics.n,
@@ -183,7 +183,7 @@ class ParametricSimulator:
 
     @property
     def loop(self) -> ClosedLoop:
-        """The closed loop, x = [q, dq, I, p, xc] (``loop.split`` names the parts of a result's x)."""
+        """The closed loop, x = [q, dq, I, xc] (``loop.split`` names the parts of a result's x)."""
         return self.parametric.loop
 
     def parameters(self, **overrides: object) -> ParameterSet:
@@ -220,8 +220,6 @@ class ParametricSimulator:
         p = parameters.vector(self.parametric.layout, switches=law_spec(self.law).switches, dt=dt, mode=s.mode)
         p0 = self.parametric.initial.pack(parameters.values())
         x0 = loop.initial_state(np.asarray(s.q0), s.dq0, s.I0, parameters=p, initial_parameters=p0)
-        bound = np.full(loop.nx, float(s.bound))
-        bound[self.parametric.parameter_slice] = np.inf  # constants: never a divergence
         decay = parameters.decay(loop.nx) if s.scheme != Scheme.RK4 else None
         return self.simulator.run(
             x0,
@@ -230,11 +228,12 @@ class ParametricSimulator:
             log_dt=s.log_dt,
             mode=s.mode,
             sample_dt=s.sample_dt,
-            bound=bound,
+            bound=s.bound,
             progress=progress,
             decay=decay,
             cancel=cancel,
             rtol=s.run_rtol,
+            parameters=p,
         )
 
 

@@ -67,10 +67,21 @@ class ScenarioDiverged(SimulationDiverged):
 def build_simulators(scenario: Scenario, dynamics: robot_models.Dynamics) -> dict[str, LawSimulator]:
     """Build and compile (or load from the cache) the closed loop of every law of ``scenario``, once:
     runs of the same scenario at another ``dt``, horizon or log step reuse them (:func:`run_scenario`).
-    With ``scenario.parameters`` or drive and sensor imperfections each law is its parametric
-    library (:mod:`studies.simulate.parametric_simulator`)."""
+    Each law is its library with run-time parameters (:mod:`studies.simulate.parametric_simulator`):
+    the scenario's numbers are inputs of the compiled driver, so other gains, motors or loads
+    compile nothing."""
+    return parametric_simulators(scenario, dynamics)
+
+
+def folded_simulators(scenario: Scenario, dynamics: robot_models.Dynamics) -> dict[str, LawSimulator]:
+    """The constant-folded closed loop of every law of ``scenario`` (every number folded into
+    the C): the firmware's form, kept as the oracle the run-time-parameter libraries are tested
+    against. Needs a scenario without run-time parameters or imperfections."""
     if scenario.parameters or scenario.imperfections.active:
-        return parametric_simulators(scenario, dynamics)
+        raise ValueError(
+            "the constant-folded loop has no run-time parameters or imperfections; "
+            "use build_simulators for a scenario with parameters or imperfections"
+        )
     gains = scenario.gains
     reference = scenario.build_reference(dynamics.n)
     out: dict[str, LawSimulator] = {}
