@@ -262,7 +262,6 @@ def test_cli_run_time_parameters_go_through_the_one_parametric_library(two_link_
     assert metrics["scenario"]["parameters"]["load_mass"] == 10.0 and metrics["scenario"]["parameters"]["kappa"] == 6.0
     logged = np.load(tmp_path / "a" / "timeseries_full.npz")
     base = paper_scenario(horizon=0.1, laws=("full",))
-    sim = ParametricSimulator.build(base, "full", two_link_dynamics)
     changed = base.replace(
         robot_overrides={"load_mass": 10.0, "actuators": true, "nominal_actuators": nominal},
         gains=base.gains.replace(kappa=6.0),
