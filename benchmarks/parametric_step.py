@@ -82,7 +82,9 @@ def measure(robot: str, law: str, horizon: float, rounds: int) -> dict[str, obje
         "substeps_parametric": int(getattr(b, "substeps", 0) or 0),
         "states_parametric": int(problem.nx),
         "method_parametric": str(problem.method) if problem.stiff is not None else "fixed step",
-        "method_folded": str(folded.simulator.problem.method) if folded.simulator.problem.stiff is not None else "fixed step",
+        "method_folded": str(folded.simulator.problem.method)
+        if folded.simulator.problem.stiff is not None
+        else "fixed step",
         "folded_min_s": min(times["folded"]),
         "folded_median_s": statistics.median(times["folded"]),
         "parametric_min_s": min(times["parametric"]),
