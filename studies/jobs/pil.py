@@ -5,8 +5,8 @@ Each sample k at t_k = k Ts: the plant state (q, dq, I) is rounded to the contro
 type and written with the reference at t_k into the image's mailbox, the emulated
 ``<prefix>_step`` returns u (its instructions counted), and the host integrates the plant over
 [t_k, t_k + Ts] with u held, by the compiled simulator's sampled mode (RK4 at the scenario's
-dt: the same plant function and scheme as ``rled simulate --sampled``; the "controller" of that
-run is the hold u' = 0). The same loop with the host build of the same float C in place of the
+dt, on the plant with run-time parameters that every host run integrates,
+``controllers.parametric``; the "controller" of that run is the hold u' = 0). The same loop with the host build of the same float C in place of the
 emulator gives the host's sampled-mode simulation with the float controller.
 """
 
@@ -23,9 +23,11 @@ import numpy as np
 from ... import robot_models
 from ...codegen.mcu import Emulator, HostReference, build_elf, emit_firmware
 from ...codegen.sim_problem import ClosedLoopProblem
-from ...codegen.simulator import SimulationResult, compile_simulator
+from ...codegen.simulator import CompiledSimulator, SimulationResult, compile_simulator
 from ...controllers import ClosedLoop, build_law, closed_loop
+from ...controllers.laws import law_spec
 from ...controllers.modes import Mode
+from ...controllers.parametric import ParameterSet, parametric_closed_loop
 from ..scenario.model import Scenario
 from ..simulate.run import LawRun
 from .bounds import DEFAULT_MAX_STEPS, check_pil_size
@@ -41,16 +43,35 @@ class PilRun:
     instructions: np.ndarray | None
 
 
-def hold_simulator(loop: ClosedLoop, name: str):
-    """The plant with a held voltage: sampled mode, controller (t, xp, u) -> (u, 0)."""
-    n = loop.n
-    t, xp, held = ca.SX.sym("t"), ca.SX.sym("xp", 3 * n), ca.SX.sym("u", n)
-    hold = ca.Function("hold", [t, xp, held], [held, ca.SX.zeros(n)], ["t", "xp", "xc"], ["u", "dxc"])
-    return compile_simulator(ClosedLoopProblem(plant=loop.plant, controller=hold), name=name)
+def hold_simulator(
+    dynamics: robot_models.Dynamics, law_name: str, scenario: Scenario, name: str
+) -> tuple[CompiledSimulator, np.ndarray]:
+    """The plant with a held voltage (sampled mode, controller (t, xp, u, p) -> (u, 0)) on the plant
+    with run-time parameters, and the run's parameters p: the robot's true motors and inertias."""
+    n = dynamics.n
+    boundary_layer = scenario.gains.epsilon is not None
+    parametric = parametric_closed_loop(dynamics, law_name, scenario.build_reference(n), boundary_layer)
+    size = parametric.layout.size
+    t, xp, held, p = ca.SX.sym("t"), ca.SX.sym("xp", 3 * n), ca.SX.sym("u", n), ca.SX.sym("p", size)
+    hold = ca.Function("hold", [t, xp, held, p], [held, ca.SX.zeros(n)], ["t", "xp", "xc", "p"], ["u", "dxc"])
+    problem = ClosedLoopProblem(plant=parametric.loop.plant, controller=hold, parameters=size)
+    values = ParameterSet.of(dynamics, scenario.gains).vector(
+        parametric.layout, switches=law_spec(law_name).switches, mode=Mode.SAMPLED
+    )
+    return compile_simulator(problem, name=name), values
 
 
-def run_loop(controller, loop: ClosedLoop, scenario: Scenario, simulator, real: str, label: str) -> PilRun:
-    """Close ``loop``'s plant with ``controller`` (an Emulator or a HostReference) every sample."""
+def run_loop(
+    controller,
+    loop: ClosedLoop,
+    scenario: Scenario,
+    simulator: CompiledSimulator,
+    real: str,
+    label: str,
+    parameters: np.ndarray | None = None,
+) -> PilRun:
+    """Close ``loop``'s plant with ``controller`` (an Emulator or a HostReference) every sample;
+    ``simulator`` integrates the plant with the held voltage (``parameters``: its run-time p)."""
     if scenario.sample_dt is None:  # float(None) would raise TypeError too
         raise TypeError("the PIL loop runs the sampled mode: the scenario needs sample_dt")
     n, ts = loop.n, float(scenario.sample_dt)
@@ -97,6 +118,7 @@ def run_loop(controller, loop: ClosedLoop, scenario: Scenario, simulator, real: 
             bound=scenario.bound,
             progress=False,
             chunks=1,
+            parameters=parameters,
         )
         xp = res.x_final[rows.plant].copy()
     wall = time.perf_counter() - start
@@ -137,10 +159,10 @@ def pil(
     fw = emit_firmware(law, out_dir, target, real="float")
     emulator = Emulator(build_elf(fw))
     host = HostReference(fw)
-    simulator = hold_simulator(loop, name=f"{dyn.robot_name}_plant_hold_sim")
+    simulator, parameters = hold_simulator(dyn, law_name, scenario, name=f"{dyn.robot_name}_plant_hold_sim")
     return {
-        "pil": run_loop(emulator, loop, scenario, simulator, "float", f"{law_name}_pil"),
-        "host_float": run_loop(host, loop, scenario, simulator, "float", f"{law_name}_host_float"),
+        "pil": run_loop(emulator, loop, scenario, simulator, "float", f"{law_name}_pil", parameters),
+        "host_float": run_loop(host, loop, scenario, simulator, "float", f"{law_name}_host_float", parameters),
     }
 
 

@@ -119,10 +119,10 @@ class Scenario:
     the continuous mode; ``dt`` is then the output grid, default ``log_dt``); None takes
     :func:`default_scheme`. ``dt`` None takes :func:`default_dt`. ``parameters``: run-time overrides of the numbers
     (:func:`studies.simulate.parametric_simulator.parameter_set`: ``load_mass``, a gain field, ``L``/``R``/``Ke``/
-    ``KN``/``J``, ``L0``/``R0``/``Ke0``); when given, every law runs on its parametric library,
-    compiled once per structure whatever the numbers, instead of a constant-folded build.
-    ``imperfections`` (``controllers.imperfections``): drive limits and sensor effects, none by
-    default; with any, the scenario runs on the parametric simulator too.
+    ``KN``/``J``, ``L0``/``R0``/``Ke0``); every law runs on its library with run-time parameters,
+    compiled once per structure whatever the numbers. ``imperfections``
+    (``controllers.imperfections``): drive limits and sensor effects, none by default (a
+    library of its own, their levels run-time values too).
     """
 
     robot: str = "two_link_benchmark"

@@ -117,7 +117,8 @@ def problem_of(
     as ``decay``. Every function of a loop with run-time parameters takes p last, and so does
     every function of the problem (``ClosedLoopProblem.parameters``).
     The step-ahead sign is chosen from ``loop.rhs_for_hold``, the loop without the drive's clamps
-    (``controllers.imperfections``); ``rows`` are the state rows of the sensor noise and the delay.
+    (``controllers.imperfections``); ``rows`` are the entries of p the driver writes (the sensor
+    noise) or reads (its seed and period, the delay).
     """
     if scheme not in SCHEMES:
         raise ValueError(f"scheme must be one of {SCHEMES}, got {scheme!r}")

@@ -6,8 +6,11 @@
 
 One library per (robot structure, law, boundary layer or not, switching, scheme): its C source
 holds no gain, motor or inertial value (``controllers.parametric``), so its cache key is the same
-for every parameter set and no run compiles. The constant-folded loop (``studies.simulate.run``,
-``generated/``) stays the firmware path and the oracle these runs are tested against.
+for every parameter set and no run compiles; the driver passes the run's numbers to every call
+(``codegen.sim_problem.ClosedLoopProblem.parameters``). Every host run takes this path
+(``studies.simulate.run.build_simulators``). The constant-folded loop
+(``studies.simulate.run.folded_simulators``, ``generated/``) stays the firmware's form and the
+oracle these runs are tested against.
 """
 
 from __future__ import annotations
