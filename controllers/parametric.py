@@ -30,7 +30,8 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from ..robot_models import Actuators, Dynamics
+from ..robot_models import STANDARD_PARAMETERS, Actuators, Dynamics
+from ..robot_models.catalogue import load_robot, robot_load
 from ..robot_models.dynamics import parametric_forward_dynamics
 from ..robot_models.numbers import real_vector
 from ..robot_models.spatial import model_standard_parameters
@@ -149,31 +150,77 @@ class _MotorSymbols:
         return int(self.L.numel())
 
 
+def structural_zeros(dynamics: Dynamics) -> tuple[int, ...]:
+    """The standard parameters pi (their indices) that the robot's structure keeps at zero: zero in
+    its model and, for a catalogue robot with a payload (``robot_models.catalogue.robot_load``),
+    also without the payload and with it at half its mass limit (so every ``--load-mass`` keeps
+    them zero). For
+    the planar two-link arm these are the out-of-plane terms (my, mz, Ixy, Ixz, Iyz of each
+    link); for ur5 and panda the entries their URDF inertias leave at zero. Like a joint axis, they
+    are part of the structure a library with run-time parameters is compiled for: its plant
+    folds them in, and :func:`check_structure` refuses a run that sets one."""
+    pi = model_standard_parameters(dynamics.robot.model)
+    zero = pi == 0.0
+    load = robot_load(dynamics.robot.name)
+    if load is not None:  # without the payload and with a heavy one, as --load-mass may set it
+        for mass in (0.0, 0.5 * load.limit):
+            zero &= model_standard_parameters(load_robot(dynamics.robot.name, **{load.override: mass}).model) == 0.0
+    return tuple(int(i) for i in np.flatnonzero(zero))
+
+
+def inertial_names(dynamics: Dynamics, indices: tuple[int, ...] | list[int]) -> list[str]:
+    """``joint.parameter`` names (``STANDARD_PARAMETERS``) of entries of pi, for messages."""
+    joints = list(dynamics.robot.model.names)[1:]
+    return [f"{joints[i // 10]}.{STANDARD_PARAMETERS[i % 10]}" for i in indices]
+
+
 @dataclass(frozen=True, eq=False)
 class ParametricLoop:
     """A closed loop with run-time parameters: ``loop`` (x = [q, dq, I, xc], every function
     taking p last), the ``layout`` of p, the ``initial`` layout of p0 (values only x_c(0) uses)
     and ``rates(p) -> lambda``, R/L of the true motors on the current rows of x (the
-    exponential scheme)."""
+    exponential scheme); ``fixed_zeros``: the entries of pi the plant keeps at zero
+    (:func:`structural_zeros`, empty when every entry is a run-time value)."""
 
     loop: ClosedLoop
     layout: ParameterLayout
     initial: ParameterLayout
     rates: ca.Function
+    fixed_zeros: tuple[int, ...] = ()
 
     def index(self, name: str) -> int:
         """The first entry of parameter ``name`` in p (KeyError if the layout lacks it)."""
         return self.layout.slices()[name].start
 
+    def check_structure(self, parameters: ParameterSet, dynamics: Dynamics) -> None:
+        """ValueError naming the entries and the fix when ``parameters`` sets an entry of pi that
+        this loop keeps at zero (:func:`structural_zeros`)."""
+        pi = parameters.inertial
+        bad = [i for i in self.fixed_zeros if i < pi.size and pi[i] != 0.0]
+        if bad:
+            values = {name: float(pi[i]) for name, i in zip(inertial_names(dynamics, bad), bad, strict=True)}
+            raise ValueError(
+                f"the inertial parameters {values} are non-zero, but this library was compiled for a structure that keeps "
+                "them at zero (the robot model's zeros); build it with every inertial parameter at run time: "
+                "ParametricSimulator.build(..., structure=False)"
+            )
+
 
 def parametric_closed_loop(
-    dynamics: Dynamics, law: str, reference: Reference, boundary_layer: bool, imperfections: bool = False
+    dynamics: Dynamics,
+    law: str,
+    reference: Reference,
+    boundary_layer: bool,
+    imperfections: bool = False,
+    fixed_zeros: tuple[int, ...] = (),
 ) -> ParametricLoop:
     """The registered law ``law`` on ``dynamics``' structure with every number a parameter.
 
     ``boundary_layer`` selects the law's boundary-layer variant (epsilon a parameter) for the
     switching laws; it has no effect on laws without a robust term. ``imperfections`` adds the
     drive's clamps and the sensors of ``controllers.imperfections``, their levels parameters too.
+    ``fixed_zeros``: entries of pi the plant keeps at zero (:func:`structural_zeros`; their
+    entries of p stay in the layout and are not read).
     """
     spec = law_spec(law)
     n, m = dynamics.n, dynamics.regressor.m
@@ -186,12 +233,15 @@ def parametric_closed_loop(
     true = layout.split(pp)
     forward = parametric_forward_dynamics(dynamics.robot)
     motors = _MotorSymbols(L=true["L"], R=true["R"], Ke=true["Ke"], KN=true["KN"], J=true["J"])
+    pi = ca.SX(true["pi"])
+    for i in fixed_zeros:  # folded: the structure's zeros cost nothing in the articulated-body algorithm
+        pi[i] = 0.0
     dxp = plant_rhs(
         dynamics,
         motors,
         xp,
         u,
-        forward=lambda q, dq, tau: forward(q, dq, tau, true["pi"], true["J"]),
+        forward=lambda q, dq, tau: forward(q, dq, tau, pi, true["J"]),
     )
     plant = ca.Function(f"{dynamics.robot_name}_parametric_plant", [xp, u, pp], [dxp], ["xp", "u", "p"], ["dxp"])
     drive = measure = None
@@ -206,7 +256,7 @@ def parametric_closed_loop(
     lam = ca.SX.zeros(loop.nx, 1)
     lam[loop.layout.I] = true["R"] / true["L"]
     rates = ca.Function(f"{loop.rhs.name()}_current_rates", [pp], [lam], ["p"], ["lam"])
-    return ParametricLoop(loop=loop, layout=layout, initial=initial, rates=rates)
+    return ParametricLoop(loop=loop, layout=layout, initial=initial, rates=rates, fixed_zeros=tuple(fixed_zeros))
 
 
 def _law_on(spec, dynamics: Dynamics, layout: ParameterLayout) -> ControlLaw:
@@ -387,6 +437,8 @@ __all__ = [
     "initial_layout",
     "law_parameter_layout",
     "parameter_layout",
+    "inertial_names",
     "parametric_closed_loop",
     "parametric_law",
+    "structural_zeros",
 ]

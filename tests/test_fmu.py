@@ -158,6 +158,18 @@ def test_closed_loop_refuses_a_load_mass_out_of_range(units, mass):
         )
 
 
+def test_closed_loop_refuses_a_non_zero_structural_zero(units):
+    """The unit's plant keeps the planar arm's out-of-plane inertial parameters at zero (its
+    structure, ``controllers.parametric.structural_zeros``): setting one through FMPy is an error,
+    not a value silently ignored."""
+    from rled.controllers.parametric import structural_zeros
+
+    first = structural_zeros(robot_models.derive(robot_models.load_robot(ROBOT)))[0]
+    name = describe_parameter("pi", first + 1)[0]
+    with pytest.raises(FMICallException):
+        fmpy.simulate_fmu(str(units["closed-loop", "3"]), stop_time=0.01, output_interval=TS, start_values={name: 0.01})
+
+
 class _Slave:
     """FMPy's low-level co-simulation API over either version, addressed by variable name."""
 

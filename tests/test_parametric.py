@@ -6,6 +6,7 @@ for the same numbers; the parametric forward dynamics is checked against Pinocch
 
 from __future__ import annotations
 
+import dataclasses
 import importlib
 
 import numpy as np
@@ -294,3 +295,28 @@ def test_cli_rejects_bad_run_time_parameters(tmp_path, args, message):
     assert proc.returncode == 2, proc.stderr
     assert re.search(message, proc.stderr), proc.stderr
     assert "Traceback" not in proc.stderr and not (tmp_path / "out").exists()
+
+
+@pytest.mark.slow
+def test_structural_zeros_are_folded_and_a_run_that_sets_one_is_refused(two_link_dynamics):
+    """The planar arm's out-of-plane inertial parameters are structure: folded into the library,
+    and a parameter set that makes one non-zero is refused with its name and the fix. A library
+    with every inertial parameter at run time (structure=False) gives the same run to 1e-12."""
+    from rled.controllers.parametric import inertial_names, structural_zeros
+
+    fixed = structural_zeros(two_link_dynamics)
+    assert inertial_names(two_link_dynamics, fixed) == [
+        f"joint{j}.{name}" for j in (1, 2) for name in ("my", "mz", "Ixy", "Ixz", "Iyz")
+    ]
+    scenario = paper_scenario(horizon=0.05, laws=("full",))
+    sim = ParametricSimulator.build(scenario, "full", two_link_dynamics)
+    assert sim.parametric.fixed_zeros == fixed
+    full = ParametricSimulator.build(scenario, "full", two_link_dynamics, structure=False)
+    assert full.parametric.fixed_zeros == () and full.simulator.key != sim.simulator.key
+    _compare(sim, sim.run(), full.run())
+    pi = model_standard_parameters(two_link_dynamics.robot.model).copy()
+    pi[fixed[0]] = 0.01
+    tilted = dataclasses.replace(sim.parameters(), inertial=pi)
+    with pytest.raises(ValueError, match=r"joint1\.my.*0\.01.*keeps them at zero.*structure=False"):
+        sim.run(tilted)
+    assert np.max(np.abs(full.run(tilted).x - sim.run().x)) > 0  # the full library takes it

@@ -305,6 +305,7 @@ class ClosedLoopSpec:
     step_size: float
     positive: tuple[str, ...] = ("L", "R", "Ke", "KN", "J", "L0", "R0", "Ke0")
     load: LoadParameter | None = None
+    fixed_zeros: tuple[int, ...] = ()  # entries of pi the compiled plant keeps at zero: must stay 0
 
 
 def closed_loop_sources(spec: ClosedLoopSpec, names: UnitNames, *, describe: Describe) -> FmuSources:
@@ -335,12 +336,13 @@ def closed_loop_sources(spec: ClosedLoopSpec, names: UnitNames, *, describe: Des
         offsets[name] = at
         at += size
     np_, np0 = sum(sizes.values()), sum(size for _, size in spec.initial)
-    positive, masses, vr = [], [], 1
+    positive, masses, zeros, vr = [], [], [], 1
     for name, size in spec.layout:
         if name in spec.positive:
             positive += list(range(vr, vr + size))
         if name == "pi":
             masses += list(range(vr, vr + size, 10))
+            zeros = [vr + i for i in spec.fixed_zeros]
         vr += size
     x0 = spec.x0
     cg = ca.CodeGenerator("rled_fmu_x0", {"casadi_real": "double", "casadi_int": "long long int"})
@@ -393,6 +395,7 @@ def closed_loop_sources(spec: ClosedLoopSpec, names: UnitNames, *, describe: Des
         "KIND": kind_table(tuple(variables)),
         "POSITIVE": c_table([str(v) for v in positive] or ["-1"], 16).strip(),
         "MASSES": c_table([str(v) for v in masses] or ["-1"], 16).strip(),
+        "ZEROS": c_table([str(v) for v in zeros] or ["-1"], 16).strip(),
     }
     core = render("fmu_closed_loop_core.c.in", values)
     extra = {**spec.sources, "rled_fmu_x0.c": x0_source}

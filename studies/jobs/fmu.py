@@ -293,6 +293,7 @@ def _closed_loop(dyn: robot_models.Dynamics, law: str, scenario: Scenario) -> Fm
         bound=float(scenario.bound),
         step_size=step,
         load=load,
+        fixed_zeros=parametric.fixed_zeros,
     )
     mode = f"sampled every {scenario.sample_dt:g} s" if scenario.mode == Mode.SAMPLED else "continuous"
     names = _names(

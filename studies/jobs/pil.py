@@ -27,7 +27,7 @@ from ...codegen.simulator import CompiledSimulator, SimulationResult, compile_si
 from ...controllers import ClosedLoop, build_law, closed_loop
 from ...controllers.laws import law_spec
 from ...controllers.modes import Mode
-from ...controllers.parametric import ParameterSet, parametric_closed_loop
+from ...controllers.parametric import ParameterSet, parametric_closed_loop, structural_zeros
 from ..scenario.model import Scenario
 from ..simulate.run import LawRun
 from .bounds import DEFAULT_MAX_STEPS, check_pil_size
@@ -50,7 +50,9 @@ def hold_simulator(
     with run-time parameters, and the run's parameters p: the robot's true motors and inertias."""
     n = dynamics.n
     boundary_layer = scenario.gains.epsilon is not None
-    parametric = parametric_closed_loop(dynamics, law_name, scenario.build_reference(n), boundary_layer)
+    parametric = parametric_closed_loop(
+        dynamics, law_name, scenario.build_reference(n), boundary_layer, fixed_zeros=structural_zeros(dynamics)
+    )
     size = parametric.layout.size
     t, xp, held, p = ca.SX.sym("t"), ca.SX.sym("xp", 3 * n), ca.SX.sym("u", n), ca.SX.sym("p", size)
     hold = ca.Function("hold", [t, xp, held, p], [held, ca.SX.zeros(n)], ["t", "xp", "xc", "p"], ["u", "dxc"])

@@ -32,7 +32,7 @@ from ...controllers import ClosedLoop, Gains
 from ...controllers.imperfections import Imperfections
 from ...controllers.laws import law_spec
 from ...controllers.parameter_schema import Group, names, parameter
-from ...controllers.parametric import ParameterSet, ParametricLoop, parametric_closed_loop
+from ...controllers.parametric import ParameterSet, ParametricLoop, parametric_closed_loop, structural_zeros
 from ...robot_models import Actuators
 from ..scenario.model import Scenario, adaptive_grid
 from .law_simulator import LawSimulator, build_key, problem_of
@@ -140,13 +140,17 @@ class ParametricSimulator:
         dynamics: robot_models.Dynamics | None = None,
         compiler: str | None = None,
         imperfections: bool | None = None,
+        structure: bool = True,
     ) -> ParametricSimulator:
         """Derive (unless ``dynamics`` is given), build the parametric loop of ``law`` and compile
         it (or load it from the cache). The boundary-layer variant is chosen by
         ``scenario.gains.epsilon``; everything else in the scenario's gains is a run-time value.
         ``compiler``: the compiler path of a library shipped into the cache (``studies.sweep``).
         ``imperfections`` compiles the drive's clamps and the sensors in (their levels run-time
-        values, ``controllers.imperfections``); None: when the scenario has any."""
+        values, ``controllers.imperfections``); None: when the scenario has any. ``structure`` folds
+        in the inertial parameters the robot's structure keeps at zero
+        (``controllers.parametric.structural_zeros``; a run that sets one is refused); False takes
+        every one at run time."""
         start = time.perf_counter()
         if dynamics is None:
             robot = robot_models.load_robot(scenario.robot, **dict(scenario.robot_overrides))
@@ -155,7 +159,12 @@ class ParametricSimulator:
         if imperfections is None:
             imperfections = scenario.imperfections.active
         parametric = parametric_closed_loop(
-            dynamics, law, scenario.build_reference(dynamics.n), boundary_layer, imperfections=imperfections
+            dynamics,
+            law,
+            scenario.build_reference(dynamics.n),
+            boundary_layer,
+            imperfections=imperfections,
+            fixed_zeros=structural_zeros(dynamics) if structure else (),
         )
         loop = parametric.loop
         rates = parametric.rates if scenario.scheme == Scheme.EXPONENTIAL else None
@@ -213,6 +222,7 @@ class ParametricSimulator:
                 f"parameters must be a controllers.parametric.ParameterSet, got {type(parameters).__name__}"
             )
         loop = self.loop
+        self.parametric.check_structure(parameters, self.dynamics)
         if parameters.imperfections.delay and s.mode != Mode.SAMPLED:
             raise ValueError(
                 "a computation delay of one sample needs the sampled mode (Scenario.mode='sampled', rled: --sampled TS)"
