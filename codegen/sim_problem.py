@@ -184,6 +184,7 @@ class ClosedLoopProblem:
     method: str = "ros34pw2"
     parameters: int = 0
     _sizes: dict[str, int] = field(init=False, repr=False, compare=False)
+    _forms: dict[bool, tuple[dict[str, ca.Function], ca.Function | None]] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         if (
@@ -248,6 +249,7 @@ class ClosedLoopProblem:
             raise TypeError(f"rows must be a DriverRows, got {type(self.rows).__name__}")
         self.rows.check(self.parameters)
         object.__setattr__(self, "_sizes", sizes)
+        object.__setattr__(self, "_forms", {})
         object.__setattr__(self, "decay", check_decay(self.decay, sizes["nx"]))
 
     def _check_stiff(self, nx: int, stiff: ca.Function) -> int:
@@ -383,10 +385,35 @@ class ClosedLoopProblem:
 
         rhs always takes (t, x, s) (s possibly empty), the controller always returns (u, dxc)
         and takes (t, xp, xc); every function takes three inputs (the last possibly empty) and,
-        with run-time parameters, p[parameters] as a fourth, the same in every call; outputs are densified so the C side writes every entry. With
-        ``expand``, MX functions are expanded to SX where CasADi can (faster generated code:
-        scalar operations instead of MX's generic vector kernels).
+        with run-time parameters, the driver's parameter vector [p, w] as a fourth, the same in
+        every call: p and w = :meth:`hoisted` (p), the parts of the graphs that depend on p alone,
+        computed once per run instead of at every call (what folding the numbers in would save).
+        Outputs are densified so the C side writes every entry. With ``expand``, MX functions are
+        expanded to SX where CasADi can (faster generated code: scalar operations instead of MX's
+        generic vector kernels).
         """
+        return self._driver_form(expand)[0]
+
+    def hoisted(self, *, expand: bool = True) -> ca.Function | None:
+        """``hoisted(p) -> w``: the purely parametric parts of the driver's functions (CasADi's
+        ``extract_parametric`` over all of them at once, the sensor-noise entries the driver
+        writes excluded), which a run appends to p; None without run-time parameters or when a
+        function stays MX."""
+        return self._driver_form(expand)[1]
+
+    @property
+    def driver_parameters(self) -> int:
+        """Size of the driver's parameter vector [p, w] (p alone without hoisted parts)."""
+        hoisted = self.hoisted()
+        return self.parameters + (0 if hoisted is None else int(hoisted.numel_out(0)))
+
+    def _driver_form(self, expand: bool) -> tuple[dict[str, ca.Function], ca.Function | None]:
+        """(:meth:`c_functions`, :meth:`hoisted`), built once per ``expand``."""
+        if expand not in self._forms:
+            self._forms[expand] = self._build_driver_form(expand)
+        return self._forms[expand]
+
+    def _build_driver_form(self, expand: bool) -> tuple[dict[str, ca.Function], ca.Function | None]:
         nx, ns, nxp, nxc, nu = self.nx, self.ns, self.nxp, self.nxc, self.nu
         t = ("t", 1)
         layout = {  # role: (function, inputs, outputs) of the uniform form
@@ -406,7 +433,9 @@ class ClosedLoopProblem:
         for role, (f, ins, outs) in layout.items():
             if f is not None:
                 out[role] = _uniform(role, _expanded(role, f) if expand else f, ins, outs, self.parameters)
-        return out
+        if not self.parameters or not all(f.is_a("SXFunction") for f in out.values()):
+            return out, None
+        return _hoist(out, self.parameters, self.rows)
 
     def arity(self, f: ca.Function) -> int:
         """The inputs of one of the problem's functions before the run-time parameters p."""
@@ -496,6 +525,44 @@ def _uniform_graph(
     # the right-hand side and its directional derivatives), 8-28 % fewer instructions for panda.
     options = {"cse": True} if f.is_a("SXFunction") else {}
     return ca.Function(f"rled_sim_f_{role}", args, res, [name for name, _ in ins], [name for name, _ in outs], options)
+
+
+def _hoist(
+    functions: dict[str, ca.Function], parameters: int, rows: DriverRows
+) -> tuple[dict[str, ca.Function], ca.Function]:
+    """``functions`` (uniform SX forms, p their fourth input) taking [p, w] instead, and
+    ``hoisted(p) -> w``: every maximal subexpression of their graphs that depends on p alone
+    (``casadi.extract_parametric`` over all the functions at once, so a part they share is
+    computed once), except the entries the driver writes during a run (the sensor noise)."""
+    p = ca.SX.sym("p", parameters)
+    written = set(range(rows.noise, rows.noise + rows.noise_count)) if rows.noise_count else set()
+    constant = ca.vertcat(*(p[i] for i in range(parameters) if i not in written))
+    inputs, results, counts = {}, [], {}
+    for role, f in functions.items():
+        args = [ca.SX.sym(f.name_in(i), f.sparsity_in(i)) for i in range(3)]
+        inputs[role] = args
+        outs = f.call([*args, p])
+        counts[role] = len(outs)
+        results += outs
+    extracted, symbols, parts = ca.extract_parametric(results, constant)
+    w = ca.vertcat(*symbols) if symbols else ca.SX(0, 1)
+    hoisted = ca.Function(
+        "rled_sim_hoisted", [p], [ca.vertcat(*parts) if parts else ca.SX(0, 1)], ["p"], ["w"], {"cse": True}
+    )
+    out, at = {}, 0
+    for role, f in functions.items():
+        mine = extracted[at : at + counts[role]]
+        at += counts[role]
+        names = [f.name_in(i) for i in range(3)] + ["p"]
+        out[role] = ca.Function(
+            f.name(),
+            [*inputs[role], ca.vertcat(p, w)],
+            mine,
+            names,
+            [f.name_out(i) for i in range(f.n_out())],
+            {"cse": True},
+        )
+    return out, hoisted
 
 
 def _evaluate(f: ca.Function, *args: np.ndarray | float) -> list[np.ndarray]:

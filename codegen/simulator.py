@@ -101,6 +101,7 @@ separate threads are safe (ctypes releases the GIL during a call).
 from __future__ import annotations
 
 import ctypes
+import dataclasses
 import logging
 import math
 import re
@@ -379,6 +380,7 @@ class CompiledSimulator:
     cached: bool
     _lib: ctypes.CDLL = field(repr=False)
     _info: dict[str, int] = field(repr=False)
+    _hoisted: ca.Function | None = field(default=None, repr=False)  # p -> w, appended to p per run
 
     @property
     def modes(self) -> tuple[str, ...]:
@@ -449,6 +451,9 @@ class CompiledSimulator:
             substeps=(max_substep, first_substep),
             parameters=parameters,
         )
+        if self._hoisted is not None:  # the parts of the functions that depend on p alone, once per run
+            w = np.asarray(self._hoisted(ca.DM(plan.parameters)).full(), dtype=float).ravel()
+            plan = dataclasses.replace(plan, parameters=np.concatenate([plan.parameters, w]))
         buffers = _Buffers.allocate(self.problem, plan, self._info)
         log.debug(
             "%s: %d steps of %g s in %s mode, %d log rows, chunks of %d",
@@ -827,7 +832,7 @@ def _config_block(problem: ClosedLoopProblem, functions: dict[str, ca.Function])
         "NXC": problem.nxc,
         "NU": problem.nu,
         "NY": problem.ny,
-        "NP": problem.parameters,
+        "NP": next((f.numel_in(3) for f in fs if f.n_in() > 3), 0),  # [p, w]
         "HAS_CONTINUOUS": int("rhs" in functions),
         "HAS_HOLD": int("hold" in functions),
         "HAS_LINEAR": int("linear" in functions),
@@ -951,8 +956,12 @@ def compile_simulator(
         }
         built = build(paths, **options)
         fresh_options: BuildOptions = {**options, "fresh": True}
+        hoisted = problem.hoisted(expand=expand)
+        driver_parameters = problem.parameters + (0 if hoisted is None else int(hoisted.numel_out(0)))
         built, (lib, info) = load_verified(
-            built, lambda library: _open(library, problem), lambda: build(paths, **fresh_options)
+            built,
+            lambda library: _open(library, problem, driver_parameters),
+            lambda: build(paths, **fresh_options),
         )
         for path in paths:
             kept = built.library.with_name(path.name)
@@ -961,12 +970,20 @@ def compile_simulator(
     _declare(lib)
     log.info("simulator %s %s (%s)", name, "from cache" if built.cached else "compiled", built.library)
     return CompiledSimulator(
-        problem=problem, name=name, library=built.library, key=built.key, cached=built.cached, _lib=lib, _info=info
+        problem=problem,
+        name=name,
+        library=built.library,
+        key=built.key,
+        cached=built.cached,
+        _lib=lib,
+        _info=info,
+        _hoisted=hoisted,
     )
 
 
-def _open(library: Path, problem: ClosedLoopProblem) -> tuple[ctypes.CDLL, dict[str, int]]:
-    """Load a simulator library and check that its sizes and ABI are the problem's."""
+def _open(library: Path, problem: ClosedLoopProblem, driver_parameters: int) -> tuple[ctypes.CDLL, dict[str, int]]:
+    """Load a simulator library and check that its sizes and ABI are the problem's
+    (``driver_parameters``: the size of its parameter vector [p, w])."""
     lib = ctypes.CDLL(str(library))
     info = _load_info(lib, library)
     expected = {
@@ -977,7 +994,7 @@ def _open(library: Path, problem: ClosedLoopProblem) -> tuple[ctypes.CDLL, dict[
         "nxc": problem.nxc,
         "nu": problem.nu,
         "ny": problem.ny,
-        "np": problem.parameters,
+        "np": driver_parameters,
         "int_size": 8,
         "real_size": 8,
     }

@@ -364,6 +364,7 @@ def closed_loop_sources(spec: ClosedLoopSpec, names: UnitNames, *, describe: Des
         "NU": str(spec.nu),
         "NP": str(np_),
         "NP0": str(np0),
+        "NPAR": str(max(1, int(x0.numel_out(1)))),
         "SZ_W": str(max(1, spec.sz_w)),
         "SZ_IW": str(max(1, spec.sz_iw)),
         "DT": repr(float(spec.dt)),

@@ -245,10 +245,12 @@ def _closed_loop(dyn: robot_models.Dynamics, law: str, scenario: Scenario) -> Fm
     load, inputs, p_true = _load_parameter(scenario, dyn, parametric.layout.slices()["pi"], defaults, p)
     qd0 = np.asarray(loop.reference(0.0)[0], dtype=float).reshape(-1)
     xc0 = loop.law.initial_state_fn(q0, qd0, p_true, p0)
+    hoisted = sim.simulator.problem.hoisted()
+    p_driver = p_true if hoisted is None else ca.vertcat(p_true, hoisted(p_true))  # the driver's [p, w]
     x0 = ca.Function(
         "rled_fmu_x0",
         [q0, dq0, I0, p, p0, *inputs],
-        [ca.vertcat(q0, dq0, I0, xc0), p_true],
+        [ca.vertcat(q0, dq0, I0, xc0), p_driver],
         ["q0", "dq0", "I0", "p", "p0", *(["load_mass"] if inputs else [])],
         ["x0", "p_run"],
     )
