@@ -12,7 +12,7 @@ from __future__ import annotations
 import logging
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import TypeVar, cast
+from typing import Any, TypeVar, cast
 
 import casadi as ca
 import numpy as np
@@ -466,13 +466,14 @@ def rosenbrock_jacobian(rhs: ca.Function, name: str = "rosenbrock_jacobian") -> 
 def _stiff_rows_graph(kind: type[_Expr], rhs: ca.Function, rows: range, name: str, with_time: bool) -> ca.Function:
     """:func:`stiff_rows` with symbols of ``kind``: ``ca.SX`` for an SX function, else ``ca.MX``."""
     t, x = kind.sym("t"), kind.sym("x", rhs.numel_in(1))
-    p = [kind.sym("p", rhs.numel_in(2))] if rhs.n_in() == 3 else []
+    p: list[Any] = [kind.sym("p", rhs.numel_in(2))] if rhs.n_in() == 3 else []
+    inputs: list[Any] = [t, x, *p]  # the run-time parameters p pass through
     names = ["t", "x", *(["p"] * len(p))]
-    dx = rhs(t, x, *p)[rows.start : rows.stop]
+    dx = rhs(*inputs)[rows.start : rows.stop]
     jac = ca.vec(ca.densify(ca.jacobian(dx, x)).T)
     if with_time:
-        return ca.Function(name, [t, x, *p], [jac, ca.densify(ca.jacobian(dx, t))], names, ["J", "f_t"])
-    return ca.Function(name, [t, x, *p], [jac], names, ["J"])
+        return ca.Function(name, inputs, [jac, ca.densify(ca.jacobian(dx, t))], names, ["J", "f_t"])
+    return ca.Function(name, inputs, [jac], names, ["J"])
 
 
 def _expanded(role: str, f: ca.Function) -> ca.Function:

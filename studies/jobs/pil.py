@@ -112,7 +112,7 @@ def run_loop(
         res = simulator.run(
             np.concatenate([xp, u.astype(float)]),
             horizon=ts,
-            dt=scenario.dt,
+            dt=cast(float, scenario.dt),  # set by Scenario.__post_init__
             t0=t,
             log_dt=ts,
             mode=Mode.SAMPLED,

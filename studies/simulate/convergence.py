@@ -10,7 +10,8 @@ import numpy as np
 
 from ... import robot_models
 from ..scenario.model import Scenario
-from .run import LawSimulator, PendingScenario, build_simulators
+from .law_simulator import ScenarioSimulator
+from .run import PendingScenario, build_simulators
 
 CONVERGENCE_HORIZON = 0.5
 """Simulated time of the order study [s]: it covers the reaching phase of the current loop."""
@@ -46,7 +47,7 @@ class PendingConvergence:
         dynamics: robot_models.Dynamics,
         law: str = "full",
         halvings: int = 3,
-        simulators: dict[str, LawSimulator] | None = None,
+        simulators: dict[str, ScenarioSimulator] | None = None,
         pool: Executor | None = None,
         cancel: threading.Event | None = None,
     ) -> None:
@@ -87,7 +88,7 @@ def convergence_order(
     dynamics: robot_models.Dynamics,
     law: str = "full",
     halvings: int = 3,
-    simulators: dict[str, LawSimulator] | None = None,
+    simulators: dict[str, ScenarioSimulator] | None = None,
 ) -> ConvergenceStudy:
     """Run ``law`` from the scenario's initial state at dt, dt/2, ..., compare q and dq at the horizon.
 

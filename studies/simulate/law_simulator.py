@@ -6,7 +6,7 @@ import json
 import logging
 import threading
 from dataclasses import dataclass
-from typing import cast
+from typing import Protocol, cast
 
 import casadi as ca
 import numpy as np
@@ -179,9 +179,50 @@ def problem_of(
     )
 
 
+class ScenarioSimulator(Protocol):
+    """What runs one law of a scenario (``studies.simulate.run``): the library with run-time
+    parameters (``parametric_simulator.ParametricSimulator``, every host run) or the
+    constant-folded oracle (:class:`LawSimulator`)."""
+
+    @property
+    def law(self) -> str:
+        """The law's registered name."""
+
+    @property
+    def loop(self) -> ClosedLoop:
+        """The closed loop (``loop.split`` names the parts of a result's x)."""
+
+    @property
+    def simulator(self) -> CompiledSimulator:
+        """The compiled library."""
+
+    @property
+    def build_seconds(self) -> float:
+        """Law, closed loop and C build (cached or not)."""
+
+    @property
+    def dynamics(self) -> robot_models.Dynamics:
+        """The derived dynamics the law was built on."""
+
+    @property
+    def key(self) -> str:
+        """What the build depends on (:func:`build_key`)."""
+
+    def run(
+        self,
+        *,
+        scenario: Scenario | None = None,
+        progress: bool | None = None,
+        cancel: threading.Event | None = None,
+    ) -> SimulationResult:
+        """The law over ``scenario`` (its initial state, horizon, step, log, mode)."""
+
+
 @dataclass(frozen=True, eq=False)
 class LawSimulator:
-    """One law of a scenario, built and compiled once: serves runs at any step, horizon or log step."""
+    """One law of a scenario, built and compiled once with every number folded into its C (the
+    firmware's form, the oracle of the run-time-parameter libraries): serves runs at any step,
+    horizon or log step."""
 
     law: str
     loop: ClosedLoop
@@ -191,9 +232,11 @@ class LawSimulator:
     key: str  # what the build depends on, see build_key
 
     def run(
-        self, scenario: Scenario, progress: bool | None = None, cancel: threading.Event | None = None
+        self, scenario: Scenario | None = None, progress: bool | None = None, cancel: threading.Event | None = None
     ) -> SimulationResult:
         """This law over ``scenario`` (its initial state, horizon, step, log, mode)."""
+        if scenario is None:
+            raise TypeError("LawSimulator.run needs the scenario to run (its initial state, horizon, step)")
         x0 = self.loop.initial_state(np.asarray(scenario.q0), scenario.dq0, scenario.I0)
         return self.simulator.run(
             x0,

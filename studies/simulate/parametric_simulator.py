@@ -35,7 +35,7 @@ from ...controllers.parameter_schema import Group, names, parameter
 from ...controllers.parametric import ParameterSet, ParametricLoop, parametric_closed_loop, structural_zeros
 from ...robot_models import Actuators
 from ..scenario.model import Scenario, adaptive_grid
-from .law_simulator import LawSimulator, build_key, problem_of
+from .law_simulator import build_key, problem_of
 
 log = logging.getLogger(__name__)
 
@@ -131,6 +131,8 @@ class ParametricSimulator:
     parametric: ParametricLoop
     simulator: CompiledSimulator
     build_seconds: float
+    key: str = ""  # the scenario fields the build depends on (law_simulator.build_key), when bound
+    bound: ParameterSet | None = None  # the numbers a run takes by default (the scenario's when None)
 
     @classmethod
     def build(
@@ -212,11 +214,12 @@ class ParametricSimulator:
         cancel: threading.Event | None = None,
     ) -> SimulationResult:
         """Simulate the scenario (its initial state, step, log, mode) with ``parameters`` (the
-        scenario's own when None) over ``horizon`` (the scenario's when None). ``scenario``: take
+        bound set, else the scenario's own, when None) over ``horizon`` (the scenario's when None). ``scenario``: take
         the initial state, horizon, step, log and mode from this one instead (the same structure,
         e.g. the build's scenario at dt/2); ``cancel`` as in ``CompiledSimulator.run``."""
         s = self.scenario if scenario is None else scenario
-        parameters = parameters if parameters is not None else self.parameters()
+        if parameters is None:
+            parameters = self.bound if self.bound is not None else self.parameters()
         if not isinstance(parameters, ParameterSet):
             raise TypeError(
                 f"parameters must be a controllers.parametric.ParameterSet, got {type(parameters).__name__}"
@@ -250,37 +253,14 @@ class ParametricSimulator:
         )
 
 
-@dataclass(frozen=True, eq=False)
-class ParametricLawSimulator(LawSimulator):
-    """A law of a scenario with ``parameters`` on its parametric library (``studies.simulate.run`` runs it
-    like a constant-folded one: the same ``run(scenario, ...)``)."""
-
-    parametric: ParametricSimulator
-    parameters: ParameterSet
-
-    def run(
-        self, scenario: Scenario, progress: bool | None = None, cancel: threading.Event | None = None
-    ) -> SimulationResult:
-        """Run ``scenario`` on the compiled parametric loop with this law's parameter set."""
-        return self.parametric.run(self.parameters, scenario=scenario, progress=progress, cancel=cancel)
-
-
-def parametric_simulators(scenario: Scenario, dynamics: robot_models.Dynamics) -> dict[str, LawSimulator]:
-    """Every law of ``scenario`` on its parametric library, with ``scenario.parameters`` applied
-    (validated here: an error names the bad value). Nothing is compiled once a library of the
-    same structure is in the cache, whatever the numbers."""
-    out: dict[str, LawSimulator] = {}
+def parametric_simulators(scenario: Scenario, dynamics: robot_models.Dynamics) -> dict[str, ParametricSimulator]:
+    """Every law of ``scenario`` on its library with run-time parameters, bound to
+    ``scenario.parameters`` (validated here: an error names the bad value). Nothing is compiled
+    once a library of the same structure is in the cache, whatever the numbers."""
+    out: dict[str, ParametricSimulator] = {}
     for name in scenario.laws:
         sim = ParametricSimulator.build(scenario, name, dynamics)
-        parameters = sim.parameters(**dict(scenario.parameters))
-        out[name] = ParametricLawSimulator(
-            law=name,
-            loop=sim.loop,
-            simulator=sim.simulator,
-            build_seconds=sim.build_seconds,
-            dynamics=dynamics,
-            key=build_key(scenario, name),
-            parametric=sim,
-            parameters=parameters,
+        out[name] = dataclasses.replace(
+            sim, key=build_key(scenario, name), bound=sim.parameters(**dict(scenario.parameters))
         )
     return out

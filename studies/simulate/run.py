@@ -14,7 +14,7 @@ from ... import robot_models
 from ...codegen.simulator import SimulationDiverged, SimulationResult, compile_simulator
 from ...controllers import ClosedLoop, build_law, closed_loop
 from ..scenario.model import Scenario
-from .law_simulator import LawSimulator, build_key, problem_of
+from .law_simulator import LawSimulator, ScenarioSimulator, build_key, problem_of
 from .parametric_simulator import parametric_simulators
 
 log = logging.getLogger(__name__)
@@ -64,16 +64,16 @@ class ScenarioDiverged(SimulationDiverged):
         self.partial = partial
 
 
-def build_simulators(scenario: Scenario, dynamics: robot_models.Dynamics) -> dict[str, LawSimulator]:
+def build_simulators(scenario: Scenario, dynamics: robot_models.Dynamics) -> dict[str, ScenarioSimulator]:
     """Build and compile (or load from the cache) the closed loop of every law of ``scenario``, once:
     runs of the same scenario at another ``dt``, horizon or log step reuse them (:func:`run_scenario`).
     Each law is its library with run-time parameters (:mod:`studies.simulate.parametric_simulator`):
     the scenario's numbers are inputs of the compiled driver, so other gains, motors or loads
     compile nothing."""
-    return parametric_simulators(scenario, dynamics)
+    return dict(parametric_simulators(scenario, dynamics))
 
 
-def folded_simulators(scenario: Scenario, dynamics: robot_models.Dynamics) -> dict[str, LawSimulator]:
+def folded_simulators(scenario: Scenario, dynamics: robot_models.Dynamics) -> dict[str, ScenarioSimulator]:
     """The constant-folded closed loop of every law of ``scenario`` (every number folded into
     the C): the firmware's form, kept as the oracle the run-time-parameter libraries are tested
     against. Needs a scenario without run-time parameters or imperfections."""
@@ -84,7 +84,7 @@ def folded_simulators(scenario: Scenario, dynamics: robot_models.Dynamics) -> di
         )
     gains = scenario.gains
     reference = scenario.build_reference(dynamics.n)
-    out: dict[str, LawSimulator] = {}
+    out: dict[str, ScenarioSimulator] = {}
     for name in scenario.laws:
         t_build = time.perf_counter()
         law = build_law(name, dynamics, gains)
@@ -105,7 +105,7 @@ def folded_simulators(scenario: Scenario, dynamics: robot_models.Dynamics) -> di
 
 
 def _simulate(
-    built: LawSimulator, scenario: Scenario, progress: bool | None, cancel: threading.Event | None = None
+    built: ScenarioSimulator, scenario: Scenario, progress: bool | None, cancel: threading.Event | None = None
 ) -> SimulationResult:
     """One law of ``scenario`` on its compiled closed loop."""
     log.info(
@@ -115,7 +115,7 @@ def _simulate(
         scenario.horizon,
         scenario.dt,
     )
-    return built.run(scenario, progress, cancel)
+    return built.run(scenario=scenario, progress=progress, cancel=cancel)
 
 
 class PendingScenario:
@@ -131,14 +131,14 @@ class PendingScenario:
     def __init__(
         self,
         scenario: Scenario,
-        simulators: dict[str, LawSimulator] | None,
+        simulators: dict[str, ScenarioSimulator] | None,
         progress: bool | None = None,
         pool: Executor | None = None,
         cancel: threading.Event | None = None,
     ) -> None:
         """``simulators`` None: none yet, :meth:`add` submits each law as it is built."""
         self.scenario = scenario
-        self.simulators: dict[str, LawSimulator] = {}
+        self.simulators: dict[str, ScenarioSimulator] = {}
         self._progress, self._cancel, self._pool, self._start = progress, cancel, pool, time.perf_counter()
         self._futures: dict[str, Future] = {}
         if simulators is not None:
@@ -151,7 +151,7 @@ class PendingScenario:
         """The dynamics the scenario's simulators were built on (one robot for all its laws)."""
         return next(iter(self.simulators.values())).dynamics
 
-    def add(self, built: LawSimulator) -> None:
+    def add(self, built: ScenarioSimulator) -> None:
         """The compiled closed loop of one of the scenario's laws; submitted at once with a pool."""
         _checked(self.scenario.only(built.law), {built.law: built})
         self.simulators[built.law] = built
@@ -183,7 +183,7 @@ class PendingScenario:
         )
 
 
-def _checked(scenario: Scenario, simulators: dict[str, LawSimulator]) -> dict[str, LawSimulator]:
+def _checked(scenario: Scenario, simulators: dict[str, ScenarioSimulator]) -> dict[str, ScenarioSimulator]:
     """``simulators`` if they hold every law of ``scenario`` as its fields build it; ValueError otherwise."""
     n = next(iter(simulators.values())).dynamics.n if simulators else len(scenario.q0)
     if len(scenario.q0) != n:
@@ -204,7 +204,7 @@ def run_scenario(
     scenario: Scenario,
     dynamics: robot_models.Dynamics | None = None,
     progress: bool | None = None,
-    simulators: dict[str, LawSimulator] | None = None,
+    simulators: dict[str, ScenarioSimulator] | None = None,
 ) -> ScenarioRun:
     """Simulate every law of ``scenario``, one after the other; raises :class:`ScenarioDiverged` (a
     ``RuntimeError``, naming the law, with the completed laws and the partial log) on divergence.
