@@ -239,7 +239,8 @@ class SimulationResult:
     ``t[K]``, ``x[K, nx]`` and ``y[K, ny]`` are the log rows; ``x_final`` is the state at
     ``t_final`` after ``steps`` steps (the last good state if the run diverged). With the
     adaptive scheme (``rtol`` not None) ``substeps`` and ``rejected`` count its accepted and
-    rejected substeps; the fixed step leaves them 0.
+    rejected substeps; the fixed step leaves them 0. ``parameters``: the run-time parameters p the
+    run took (empty without them), e.g. to evaluate the loop's functions along ``x``.
     """
 
     t: np.ndarray
@@ -256,6 +257,7 @@ class SimulationResult:
     rtol: float | None = None
     substeps: int = 0
     rejected: int = 0
+    parameters: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
     @property
     def ns_per_step(self) -> float:
@@ -554,7 +556,8 @@ class _RunPlan:
     coef: np.ndarray
     decay: np.ndarray
     tol: np.ndarray  # [rtol, atol, max, first substep, norm, controller, dense, 0]; zeros: the fixed step
-    parameters: np.ndarray  # p of the run (the driver writes the sensor noise's entries)
+    parameters: np.ndarray  # p of the run, then w (the driver writes the sensor noise's entries)
+    n_parameters: int  # the entries of p (0 without run-time parameters)
     grow_chunks: bool = False  # chunks not given: calls grow to about CALL_SECONDS without a progress bar
 
 
@@ -652,6 +655,7 @@ def _plan(
         decay=decay,
         tol=tol,
         parameters=values,
+        n_parameters=p.parameters,
     )
 
 
@@ -763,6 +767,8 @@ def _outcome(plan: _RunPlan, b: _Buffers, status: int, done: int, wall: float, l
     """Decode the C loop's status: the result, or the exception that says what happened."""
     k = int(b.n_logged[0])
     t0, dt = plan.t0, plan.dt
+    taken = np.array(plan.parameters[: plan.n_parameters])
+    taken.setflags(write=False)
 
     def result(n_steps: int) -> SimulationResult:
         arrays = [np.array(a[:k]) for a in (b.log_t, b.log_x, b.log_y)]
@@ -784,6 +790,7 @@ def _outcome(plan: _RunPlan, b: _Buffers, status: int, done: int, wall: float, l
             rtol=float(plan.tol[0]) if plan.tol[0] > 0 else None,
             substeps=int(b.adapt[1]),
             rejected=int(b.adapt[2]),
+            parameters=taken,
         )
 
     if status == _STATUS_DIVERGED:

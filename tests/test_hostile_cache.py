@@ -24,7 +24,6 @@ from support import rled_command, run_rled, snapshot
 from rled.codegen import cache_trust
 
 SIM = ["simulate", "--robot", "two_link_benchmark", "--laws", "full", "--horizon", "0.02", "--no-progress"]
-OTHER_MOTORS = '{"L": [5e-4, 5e-4], "R": [2.0, 2.0], "Ke": [5, 5], "KN": [20, 20], "J": [0.5, 0.5]}'
 
 
 def rled(*args: str, cwd: Path, cache: Path) -> subprocess.CompletedProcess:
@@ -43,14 +42,15 @@ def _metrics(out: Path) -> dict:
 
 @pytest.fixture(scope="module")
 def clean(tmp_path_factory):
-    """A cache with the default entry and a second motor set's entry, and the clean metrics."""
+    """A cache with the default entry and a twin library's entry, and the clean metrics. Other
+    motors compile nothing (every run takes its numbers at run time), so the twin is the same law
+    under the RK4 scheme: the same interface and sizes, other numerics."""
     root = tmp_path_factory.mktemp("cache-clean")
     cache = root / "cache"
-    (root / "other.json").write_text(OTHER_MOTORS)
     proc = rled(*SIM, "--out", "ref", cwd=root, cache=cache)
     assert proc.returncode == 0, proc.stderr
     entries = {p.name for p in cache.iterdir() if p.is_dir()}
-    proc = rled(*SIM, "--actuators", "other.json", "--out", "other", cwd=root, cache=cache)
+    proc = rled(*SIM, "--scheme", "rk4", "--out", "other", cwd=root, cache=cache)
     assert proc.returncode == 0, proc.stderr
     (other_entry,) = {p.name for p in cache.iterdir() if p.is_dir()} - entries
     (entry,) = [e for e in entries if e.startswith("two_link_benchmark_full_")]
@@ -76,8 +76,8 @@ def _forge(cache: Path, entry: str, data: bytes, sign: bool) -> Path:
 
 @pytest.mark.slow
 @pytest.mark.parametrize("sign", [False, True], ids=["record-edited", "record-signed-with-the-key"])
-def test_another_motor_sets_library_under_the_key_is_refused_and_rebuilt(clean, tmp_path, sign):
-    """K11: without the checks the run reports the other motors' numbers with no warning."""
+def test_another_variants_library_under_the_key_is_refused_and_rebuilt(clean, tmp_path, sign):
+    """K11: without the checks the run reports the other variant's numbers with no warning."""
     root, clean_cache, entry, other_entry = clean
     cache = tmp_path / "cache"
     shutil.copytree(clean_cache, cache)

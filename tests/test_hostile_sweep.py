@@ -440,3 +440,30 @@ def test_a_local_cluster_sweep_is_quiet_when_another_cluster_holds_the_dashboard
         holder.close()
     assert proc.returncode == 0, proc.stderr
     assert proc.stderr == "", proc.stderr
+
+
+def test_the_interrupted_sync_race_of_distributed_is_dropped_and_nothing_else(caplog):
+    """distributed's sync() cancel callback reads ``future`` unbound when Ctrl-C lands inside a
+    blocking call; tornado logs that NameError. rled drops exactly that record, no other error."""
+    import logging
+
+    from rled.studies.sweep import runner
+
+    runner._drop_interrupted_sync_race()
+    runner._drop_interrupted_sync_race()  # installed once
+    logger = logging.getLogger("tornado.application")
+    assert sum(isinstance(f, runner._InterruptedSyncRace) for f in logger.filters) == 1
+
+    def logged(exc: BaseException) -> list[str]:
+        caplog.clear()
+        try:
+            raise exc
+        except BaseException:
+            logger.error("Exception in callback", exc_info=True)
+        return [r.getMessage() for r in caplog.records if r.name == "tornado.application"]
+
+    with caplog.at_level(logging.ERROR, logger="tornado.application"):
+        race = NameError("cannot access free variable 'future' where it is not associated with a value")
+        assert logged(race) == []
+        assert logged(NameError("name 'x' is not defined")) == ["Exception in callback"]
+        assert logged(RuntimeError("'future'")) == ["Exception in callback"]

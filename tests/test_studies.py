@@ -41,10 +41,12 @@ def test_compiled_simulation_agrees_with_solve_ivp_on_the_boundary_layer_law(der
     tolerance = {} if rtol is None else {"rtol": rtol}
     scenario = paper_scenario(horizon=0.05, dt=2e-6, log_dt=1e-3, laws=("full",), gains=gains, **tolerance)
     run = run_scenario(scenario, dynamics=dyn, progress=False).runs["full"]
-    loop = run.loop
-    x0 = loop.initial_state(np.asarray(scenario.q0))
+    loop, p = run.loop, run.result.parameters  # the run's numbers, an input of every function
+    assert p.size == loop.n_parameters > 0
+    x0 = run.result.x[0]
+    np.testing.assert_array_equal(x0[: 2 * dyn.n], np.concatenate([scenario.q0, np.zeros(dyn.n)]))
     sol = solve_ivp(
-        lambda t, x: np.array(loop.rhs(t, x)).ravel(),
+        lambda t, x: np.array(loop.rhs(t, x, p)).ravel(),
         (0.0, scenario.horizon),
         x0,
         method="LSODA",

@@ -250,6 +250,7 @@ def batch_executor(
 
     if not log.isEnabledFor(logging.INFO):  # distributed logs every nanny and comm at INFO
         logging.getLogger("distributed").setLevel(logging.WARNING)
+    _drop_interrupted_sync_race()
     start = time.perf_counter()
     cluster = None
     if scheduler is None:
@@ -277,6 +278,23 @@ def batch_executor(
     finally:
         if cluster is not None:
             cluster.close()
+
+
+class _InterruptedSyncRace(logging.Filter):
+    """Drops the one record distributed's ``sync`` leaves when Ctrl-C lands inside a blocking
+    client call: its cancel callback then reads ``future`` before assignment and tornado logs the
+    NameError (a race inside the library, after the user's interrupt; nothing the user can act on)."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        exc = record.exc_info[1] if record.exc_info else None
+        return not (isinstance(exc, NameError) and "'future'" in str(exc))
+
+
+def _drop_interrupted_sync_race() -> None:
+    """Install :class:`_InterruptedSyncRace` on tornado's application logger (once)."""
+    logger = logging.getLogger("tornado.application")
+    if not any(isinstance(f, _InterruptedSyncRace) for f in logger.filters):
+        logger.addFilter(_InterruptedSyncRace())
 
 
 @contextlib.contextmanager
