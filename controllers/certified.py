@@ -57,6 +57,7 @@ q' = 0, so varrho bounds only the part of Phi_a_dot proportional to q'.
 
 from __future__ import annotations
 
+import functools
 import logging
 import math
 from collections.abc import Callable, Sequence
@@ -68,6 +69,7 @@ from flint import arb
 
 from ..robot_models import Dynamics
 from . import branch_bound as bb
+from .definite import MatrixBoxes, extremal_eigen
 from .intervals import IntervalFunction, UnsupportedOperation, lower, upper
 from .reference import Reference
 
@@ -417,12 +419,20 @@ def joint_box(dynamics: Dynamics) -> tuple[np.ndarray, np.ndarray]:
 
 @dataclass(frozen=True, eq=False)
 class MassMatrixBoxes:
-    """M(q) = D(q) + J as a ``BoxFunction`` of the joints it depends on (the others do not matter)."""
+    """M(q) = D(q) + J as a ``BoxFunction`` of the joints it depends on (the others do not matter);
+    ``source`` is that function of the active joints, ``batch`` its batched enclosures
+    (``controllers.definite``, built on first use)."""
 
     dynamics: Dynamics
     joints: tuple[int, ...]
     function: BoxFunction
     domain: Domain
+    source: ca.Function
+
+    @functools.cached_property
+    def batch(self) -> MatrixBoxes:
+        """M on batches of boxes (natural extension and affine form, NumPy)."""
+        return MatrixBoxes.build(self.source)
 
     @classmethod
     def build(cls, dynamics: Dynamics) -> MassMatrixBoxes:
@@ -440,7 +450,7 @@ class MassMatrixBoxes:
         Ma = ca.substitute(M, q, ca.vertcat(*full)) if joints else M
         fn = ca.Function("M_active", [qa], [Ma])
         names = tuple(f"q{j + 1}" for j in joints)
-        return cls(dynamics, tuple(joints), BoxFunction(fn), Domain(names, lo[joints], hi[joints]))
+        return cls(dynamics, tuple(joints), BoxFunction(fn), Domain(names, lo[joints], hi[joints]), fn)
 
     def full_q(self, x: np.ndarray) -> np.ndarray:
         """A full configuration for active coordinates x (others at 0 clipped into the limits)."""
@@ -566,7 +576,7 @@ class EigenRange:
 
 def eigen_range(
     mm: MassMatrixBoxes,
-    transform: Callable[[ArbMatrix], ArbMatrix] = lambda A: A,
+    transform: Callable[[ArbMatrix], ArbMatrix] | None = None,
     name: str = "M",
     gap: float = bb.DEFAULT_GAP,
     budget: int = bb.DEFAULT_BUDGET,
@@ -574,11 +584,25 @@ def eigen_range(
     tag: object = None,
     lambda_min_floor: float = -math.inf,
 ) -> EigenRange:
-    """inf_q lambda_min and sup_q lambda_max of ``transform(M(q))`` over the joint box (``tag`` names
-    the transform in the box caches; it must change whenever the transform does). ``lambda_min_floor``:
-    a certified lower bound of lambda_min valid on the whole box (e.g. ``inertia_floor``), used as the
-    bound of every box where it is better."""
+    """inf_q lambda_min and sup_q lambda_max of ``transform(M(q))`` over the joint box, ``budget`` boxes
+    for each end. ``lambda_min_floor``: a certified lower bound of lambda_min valid on the whole box
+    (e.g. ``inertia_floor``), used as the bound of every box where it is better.
+
+    Without a transform (M itself) both ends are proved levels on batches of boxes:
+    lambda_min(M(q)) >= t on a box because M(q) - t I > 0 there, lambda_max(M(q)) <= t because
+    t I - M(q) > 0, by interval Cholesky (``controllers.definite.extremal_eigen``). With a transform
+    (ball arithmetic on one box at a time, ``tag`` names the transform in the box caches and must
+    change whenever the transform does) Weyl's bound on the entry-wise enclosure and the
+    second-order corner bound (``BoxFunction.eig_bounds``)."""
     dom = mm.domain
+    if transform is None:
+        lmin = extremal_eigen(
+            mm.batch, "inf", dom.lo, dom.hi, gap, budget, lambda_min_floor, f"lambda_min({name})", progress
+        )
+        lmax = extremal_eigen(
+            mm.batch, "sup", dom.lo, dom.hi, gap, budget, name=f"lambda_max({name})", progress=progress
+        )
+        return EigenRange(name, lmin, lmax)
     tag = name if tag is None else tag
     bf = mm.function
     lmin = bb.extremum(

@@ -1,0 +1,291 @@
+"""Certified eigenvalue range of M(q) by proving candidate bounds: M(q) - t I > 0 (or t I - M(q) > 0)
+for every q of a box, on batches of boxes (interval Cholesky, NumPy).
+
+Why not enclose the eigenvalues
+-------------------------------
+Weyl's inequality turns an entry-wise enclosure of M over a box into an eigenvalue enclosure that is
+as wide as the norm of the entries' radii, a first-order loss in every entry. The smallest eigenvalue
+of ur5's M (about 0.216, the wrist's rotor inertia 0.2 plus its link) moves by about 0.001 over the
+whole joint box, so a 1 % enclosure needs a perturbation bound below 0.002 that Weyl reaches only on
+boxes of a few hundredths of a radian in five coordinates (benchmarks/README.md, "Certified
+verification"). Here a candidate t is *proved*: lambda_min(M(q)) >= t for all q in a box X iff
+M(q) - t I > 0 for all q in X, and that holds if the Cholesky factorisation of the interval matrix
+[M](X) - t I succeeds in interval arithmetic (every pivot an interval > 0; inclusion isotonicity:
+every symmetric matrix in [M](X) - t I then has positive pivots, so is positive definite). The pivots
+are Schur complements, so the weak direction (the wrist) is tested through its own Schur complement
+d - b^T A^-1 b, whose coupling term is small; only its own small entries must be tight, not every
+entry of M to 0.002. Same for lambda_max(M(q)) <= t through t I - M(q). The pivots are taken in a
+fixed order, the largest diagonal margin first, so that the weakest direction is eliminated last.
+
+Each box gets as bound the best level t of a ladder of candidates near the best value found (for the
+infimum the largest t proved, for the supremum the smallest), and the boxes where the level that
+closes the gap is not proved are split (``branch_bound.batch_extremum``). The inner end is the
+Rayleigh quotient v^T M(c) v / v^T v at box midpoints c (v the computed eigenvector), evaluated in
+interval arithmetic, so it is a certified upper bound of lambda_min(M(c)) (lower bound of lambda_max).
+
+The entry-wise enclosure [M](X) is the intersection of the natural interval extension and the range
+of the affine form of M's SX algorithm (``controllers.interval_batch``), with the same rounding.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from . import branch_bound as bb
+from .interval_batch import AffineBatchFunction, BatchFunction, Pair, _add, _div, _down, _mul, _sq, _sqrt, _sub, _up
+
+log = logging.getLogger(__name__)
+
+LADDER = (0.5, 0.9, 1.5, 2.5, 4.0, 7.0, 12.0, 20.0, 35.0, 60.0, 100.0)
+"""Candidate levels per box, as multiples of the target gap away from the reference value."""
+
+
+def cholesky_definite(al: np.ndarray, ah: np.ndarray, order: Sequence[int] | None = None) -> np.ndarray:
+    """True where every symmetric matrix in the interval matrix [al, ah] (shape (..., n, n), only the
+    lower triangle in pivot order is read) is proved positive definite: interval Cholesky with every
+    pivot an interval > 0 (False: not proved, not disproved). ``order``: the pivot order."""
+    n = al.shape[-1]
+    perm = list(range(n)) if order is None else list(order)
+    lo = al[..., perm, :][..., :, perm]
+    hi = ah[..., perm, :][..., :, perm]
+    ok = np.ones(al.shape[:-2], dtype=bool)
+    Ll: list[list[np.ndarray]] = [[] for _ in range(n)]
+    Lh: list[list[np.ndarray]] = [[] for _ in range(n)]
+    for j in range(n):
+        sl, sh = lo[..., j, j], hi[..., j, j]
+        for k in range(j):
+            ql, qh = _sq(Ll[j][k], Lh[j][k])
+            sl, sh = _sub(sl, sh, ql, qh)
+        ok &= sl > 0
+        dl, dh = _sqrt(np.where(sl > 0, sl, 1.0), np.where(sl > 0, sh, 1.0))
+        Ll[j].append(dl)
+        Lh[j].append(dh)
+        for i in range(j + 1, n):
+            tl, th = lo[..., i, j], hi[..., i, j]
+            for k in range(j):
+                pl, ph = _mul(Ll[i][k], Lh[i][k], Ll[j][k], Lh[j][k])
+                tl, th = _sub(tl, th, pl, ph)
+            ql, qh = _div(tl, th, dl, dh)
+            Ll[i].append(ql)
+            Lh[i].append(qh)
+    return ok
+
+
+def _shift(al: np.ndarray, ah: np.ndarray, t: np.ndarray, sign: float) -> Pair:
+    """sign * ([al, ah] - t I) for levels t broadcast over a new axis -2 of the batch: (N, L, n, n)."""
+    n = al.shape[-1]
+    eye = np.eye(n, dtype=bool)
+    bl, bh = al[:, None, :, :], ah[:, None, :, :]
+    tt = t[:, :, None, None] * eye
+    sl, sh = _down(bl - tt), _up(bh - tt)
+    sl = np.where(eye, sl, bl)
+    sh = np.where(eye, sh, bh)
+    sl, sh = np.broadcast_to(sl, tt.shape), np.broadcast_to(sh, tt.shape)
+    return (sl, sh) if sign > 0 else (-sh, -sl)
+
+
+def _gershgorin(al: np.ndarray, ah: np.ndarray) -> Pair:
+    """Certified (lower bound of lambda_min, upper bound of lambda_max) for the interval matrices."""
+    n = al.shape[-1]
+    mag = np.maximum(np.abs(al), np.abs(ah))
+    off = _up(np.sum(np.where(np.eye(n, dtype=bool), 0.0, mag), axis=-1) * (1 + 4 * n * np.finfo(float).eps))
+    return _down(np.diagonal(al, axis1=-2, axis2=-1) - off).min(axis=-1), _up(
+        np.diagonal(ah, axis1=-2, axis2=-1) + off
+    ).max(axis=-1)
+
+
+def rayleigh(al: np.ndarray, ah: np.ndarray, v: np.ndarray) -> Pair:
+    """Enclosure of v^T A v / v^T v for every A in [al, ah] (batched: A (N, n, n), v (N, n)): contains
+    a value >= lambda_min(A) and <= lambda_max(A) for each A, so its upper end bounds lambda_min(A)
+    from above and its lower end bounds lambda_max(A) from below."""
+    n = v.shape[-1]
+    nl = np.zeros(v.shape[0])
+    nh = np.zeros(v.shape[0])
+    ql, qh = np.zeros(v.shape[0]), np.zeros(v.shape[0])
+    for i in range(n):
+        sl, sh = _sq(v[:, i], v[:, i])
+        nl, nh = _add(nl, nh, sl, sh)
+        for j in range(n):
+            vl, vh = _mul(v[:, i], v[:, i], v[:, j], v[:, j])
+            pl, ph = _mul(al[:, i, j], ah[:, i, j], vl, vh)
+            ql, qh = _add(ql, qh, pl, ph)
+    return _div(ql, qh, nl, nh)
+
+
+@dataclass(frozen=True, eq=False)
+class MatrixBoxes:
+    """A symmetric matrix function A(x) (n x n) enclosed entry-wise on batches of boxes of x."""
+
+    n: int
+    natural: BatchFunction
+    affine: AffineBatchFunction
+    point: Callable[[np.ndarray], np.ndarray]
+    jac_norm: BatchFunction
+
+    @classmethod
+    def build(cls, fn: ca.Function) -> MatrixBoxes:
+        """From a CasADi function of one vector input with a square matrix output."""
+        n = int(fn.size1_out(0))
+        x = ca.SX.sym("x", int(fn.nnz_in(0)))
+        A = ca.densify(fn(x))
+        flat = ca.Function(f"{fn.name()}_dense", [x], [ca.vec(A)])
+        jac = ca.Function(f"{fn.name()}_jac", [x], [ca.densify(ca.jacobian(ca.vec(A), x))])
+        num = ca.Function(f"{fn.name()}_num", [x], [A])
+
+        def point(xs: np.ndarray) -> np.ndarray:
+            out = np.asarray(num.map(xs.shape[0])(xs.T).full())  # n x (N n)
+            return out.reshape(n, xs.shape[0], n).transpose(1, 0, 2)
+
+        return cls(n, BatchFunction(flat), AffineBatchFunction(flat), point, BatchFunction(jac))
+
+    def enclose(self, lo: np.ndarray, hi: np.ndarray) -> Pair:
+        """[A](X) for boxes X = [lo, hi], each (N, n, n): natural extension intersected with the affine form."""
+        nl, nh = self.natural(lo, hi)
+        al_, ah_ = self.affine(lo, hi)
+        l_ = np.maximum(nl, al_).reshape(-1, self.n, self.n).transpose(0, 2, 1)  # vec is column-major
+        h_ = np.minimum(nh, ah_).reshape(-1, self.n, self.n).transpose(0, 2, 1)
+        # symmetric: both triangles enclose the same entries
+        l_ = np.maximum(l_, l_.transpose(0, 2, 1))
+        h_ = np.minimum(h_, h_.transpose(0, 2, 1))
+        return l_, h_
+
+    def smear(self, lo: np.ndarray, hi: np.ndarray, X: np.ndarray | None = None) -> np.ndarray:
+        """Per box and coordinate k (N, K): (hi_k - lo_k) times the Frobenius norm of |X| G_k |X|^T, G_k
+        the entry-wise sup |dA/dx_k| over the box and X a congruence (the inverse Cholesky factor of the
+        shifted midpoint matrix), i.e. how much coordinate k can move the tested matrix in its own scale."""
+        gl, gh = self.jac_norm(lo, hi)
+        N, K = lo.shape
+        G = np.maximum(np.abs(gl), np.abs(gh)).reshape(N, self.n, self.n, K)  # vec is column-major
+        G = np.where(np.isfinite(G), G, 1e300).transpose(0, 3, 2, 1)  # (N, K, n, n)
+        if X is not None:
+            Xa = np.abs(X)[:, None]
+            G = Xa @ G @ Xa.transpose(0, 1, 3, 2)
+        return np.sqrt((G * G).sum(axis=(-1, -2))) * (hi - lo)
+
+
+def _inverse_factor(C: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(ok, X) for symmetric matrices C (N, n, n): X = inv(chol(C)) where C is numerically positive
+    definite (ok), the identity elsewhere. Numeric: X is only a preconditioner."""
+    n = C.shape[-1]
+    X = np.broadcast_to(np.eye(n), C.shape).copy()
+    with np.errstate(invalid="ignore"):
+        ev = np.linalg.eigvalsh(np.where(np.isfinite(C), C, 0.0))
+    scale = np.maximum(np.abs(ev).max(axis=-1), np.finfo(float).tiny)
+    ok = (ev[:, 0] > 1e-12 * scale) & np.all(np.isfinite(C), axis=(1, 2))
+    if ok.any():
+        try:
+            X[ok] = np.linalg.inv(np.linalg.cholesky(C[ok]))
+        except np.linalg.LinAlgError:  # a pivot lost to rounding: leave those boxes unconditioned
+            ok[:] = False
+            X = np.broadcast_to(np.eye(n), C.shape).copy()
+    return ok, X
+
+
+def extremal_eigen(
+    mb: MatrixBoxes,
+    sense: str,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    gap: float = bb.DEFAULT_GAP,
+    budget: int = bb.DEFAULT_BUDGET,
+    floor: float = -math.inf,
+    name: str = "",
+    progress: Callable[[int], None] | None = None,
+    samples: int = 4096,
+    seed: int = 0,
+    batch: int = bb.DEFAULT_BATCH,
+) -> bb.Extremum:
+    """Certified inf_x lambda_min(A(x)) (``sense="inf"``) or sup_x lambda_max(A(x)) (``"sup"``) over the
+    box [lo, hi] by proved levels (module doc), searched by ``branch_bound.batch_extremum``.
+
+    The reference value r (levels r (1 -+ gap f), f in ``LADDER``) is the best of ``samples`` random
+    configurations refined by a local optimiser; it is only a guess, every number reported is proved.
+    ``floor``: a certified lower bound of lambda_min valid on the whole box (e.g.
+    ``certified.inertia_floor``), the bound of a box where no level is proved (inf only; otherwise
+    Gershgorin's bound of the interval matrix)."""
+    bb._check_search(sense, gap, budget)
+    lo, hi = bb._check_box(lo, hi)
+    rng = np.random.default_rng(seed)
+    xs = rng.uniform(lo, hi, (samples, lo.size))
+    ev = np.linalg.eigvalsh(mb.point(xs))
+    k = int(np.argmin(ev[:, 0])) if sense == "inf" else int(np.argmax(ev[:, -1]))
+    x_star = _refine(mb, sense, xs[k], lo, hi)
+    ref = float(np.linalg.eigvalsh(mb.point(x_star[None])[0])[0 if sense == "inf" else -1])
+    diag = np.diagonal(np.mean(mb.point(xs[:256]), axis=0))
+    sign = 1.0 if sense == "inf" else -1.0
+    levels = np.array([ref - sign * abs(ref) * gap * f for f in LADDER])
+    order = list(np.argsort(-(sign * (diag - ref))))  # the largest margin first, the weakest pivot last
+    eye = np.eye(mb.n)
+
+    def oracle(a: np.ndarray, b: np.ndarray):  # type: ignore[no-untyped-def]
+        N = a.shape[0]
+        Al, Ah = mb.enclose(a, b)
+        g_lo, g_hi = _gershgorin(Al, Ah)
+        Sl, Sh = _shift(Al, Ah, np.broadcast_to(levels, (N, levels.size)), sign)
+        ok = cholesky_definite(Sl, Sh, order) | congruence_definite(Sl, Sh)
+        c = 0.5 * (a + b)
+        Cl, Ch = mb.enclose(c, c)
+        Cm = 0.5 * (Cl + Ch)
+        _, V = np.linalg.eigh(Cm)
+        rl, rh = rayleigh(Cl, Ch, V[:, :, 0] if sense == "inf" else V[:, :, -1])
+        _, X = _inverse_factor(sign * (Cm - levels[1] * eye))
+        sm = mb.smear(a, b, X)
+        if sense == "inf":
+            proved = np.where(ok, levels[None, :], -np.inf).max(axis=1)
+            return (np.maximum(np.maximum(g_lo, floor), proved), np.full(N, np.inf)), (rl, rh), (-sm, sm)
+        proved = np.where(ok, levels[None, :], np.inf).min(axis=1)
+        return (np.full(N, -np.inf), np.minimum(g_hi, proved)), (rl, rh), (-sm, sm)
+
+    roots = [(lo, hi), (x_star, x_star)]  # the refined point is probed as a degenerate box of its own
+    return bb.batch_extremum(sense, oracle, roots, gap, budget, name, progress, batch)
+
+
+def _refine(mb: MatrixBoxes, sense: str, x0: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """A local improvement of the sampled extremiser (numeric; only its certified value is used)."""
+    from scipy.optimize import minimize
+
+    col = 0 if sense == "inf" else -1
+    s = 1.0 if sense == "inf" else -1.0
+
+    def f(x: np.ndarray) -> float:
+        return s * float(np.linalg.eigvalsh(mb.point(x[None])[0])[col])
+
+    r = minimize(f, x0, method="L-BFGS-B", bounds=list(zip(lo, hi)))
+    return np.clip(r.x, lo, hi) if r.fun <= f(x0) else x0
+
+
+_U = np.finfo(float).eps
+
+
+def congruence_definite(sl: np.ndarray, sh: np.ndarray) -> np.ndarray:
+    """True where every symmetric matrix in [sl, sh] (shape (..., n, n)) is proved positive definite by
+    congruence: S_c = mid, X = inv(chol(S_c)) (numeric, any nonsingular X will do: X S X^T > 0 iff
+    S > 0), then the interval Cholesky of X [S] X^T = [F_c - R, F_c + R], F_c = X S_c X^T and
+    R = |X| rad(S) |X|^T plus a bound of the rounding errors of both products (Higham's gamma_k)."""
+    n = sl.shape[-1]
+    Sc = 0.5 * (sl + sh)
+    Sr = _up(np.maximum(sh - Sc, Sc - sl))
+    shape = Sc.shape[:-2]
+    flat_c = Sc.reshape(-1, n, n)
+    ok = np.zeros(flat_c.shape[0], dtype=bool)
+    ev = np.linalg.eigvalsh(flat_c)
+    good = (ev[:, 0] > 0) & np.all(np.isfinite(Sr.reshape(-1, n, n)), axis=(1, 2))
+    if not good.any():
+        return ok.reshape(shape)
+    X = np.linalg.inv(np.linalg.cholesky(flat_c[good]))
+    R = Sr.reshape(-1, n, n)[good]
+    C = flat_c[good]
+    Fc = X @ C @ X.transpose(0, 2, 1)
+    Xa = np.abs(X)
+    gamma = 2 * (2 * n + 2) * _U / (1 - (2 * n + 2) * _U)
+    Fr = Xa @ R @ Xa.transpose(0, 2, 1) + gamma * (Xa @ (np.abs(C) + R) @ Xa.transpose(0, 2, 1))
+    Fr = _up(Fr * (1 + 4 * n * _U))
+    Fc = 0.5 * (Fc + Fc.transpose(0, 2, 1))  # the exact product is symmetric; the gamma term covers the rest
+    ok[good] = cholesky_definite(_down(Fc - Fr), _up(Fc + Fr))
+    return ok.reshape(shape)
