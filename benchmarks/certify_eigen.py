@@ -5,7 +5,8 @@
 For each robot: the instruction counts of M and of its Jacobian, the cost of one interval evaluation
 on a box with python-flint's arb (natural extension and centred form, the measurement behind the
 choice of library), and the certified inf lambda_min(M) and sup lambda_max(M) over the joint box by
-``controllers.certified.eigen_range`` with the number of boxes, the gap reached and the wall time.
+``controllers.certified.eigen_range`` (proved levels on batches of boxes, ``controllers.definite``) with
+the number of boxes, the gap reached, the wall time and the CPU time of the process and the thread.
 A sampled range (20000 uniform configurations, NumPy) is printed beside it as a sanity check: it
 must lie inside the certified enclosure.
 """
@@ -45,10 +46,11 @@ def measure(robot: str, gap: float, budget: int) -> dict:
     for _ in range(reps):
         f.balls(c - 0.01, c + 0.01)
     centred_ms = (time.perf_counter() - t0) / reps * 1e3
-    t0 = time.perf_counter()
+    t0, c0, p0 = time.perf_counter(), time.thread_time(), time.process_time()
     floor = C.inertia_floor(dyn.robot.model)  # min J when every body inertia is proved PSD (D >= 0)
     r = C.eigen_range(mm, gap=gap, budget=budget, lambda_min_floor=floor)
     seconds = time.perf_counter() - t0
+    thread_s, process_s = time.thread_time() - c0, time.process_time() - p0
     qs = np.zeros((20000, dyn.n))
     qs[:, list(mm.joints)] = rng.uniform(lo, hi, (20000, lo.size))
     ev = np.linalg.eigvalsh(sampling.evaluate_batch(dyn.M, qs))
@@ -65,7 +67,10 @@ def measure(robot: str, gap: float, budget: int) -> dict:
         "lambda_min": r.lambda_min.as_dict(),
         "lambda_max": r.lambda_max.as_dict(),
         "boxes": r.lambda_min.boxes + r.lambda_max.boxes,
+        "budget_per_end": budget,
         "seconds": seconds,
+        "thread_cpu_s": thread_s,
+        "process_cpu_s": process_s,
         "sampled_range": sampled,
         "sampled_inside_certified": bool(inside),
         "certified": r.certified,
@@ -82,7 +87,7 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     rows = [measure(r, args.gap, args.budget) for r in args.robots]
     print(
-        "| robot | M / J instructions | arb eval (point, box) ms | inf lambda_min | sup lambda_max | boxes | s | certified | sampled inside |"
+        "| robot | M / J instructions | arb eval (point, box) ms | inf lambda_min | sup lambda_max | boxes | wall / CPU s | certified | sampled inside |"
     )
     print("|---|---|---|---|---|---|---|---|---|")
     for r in rows:
@@ -92,7 +97,7 @@ def main(argv: list[str] | None = None) -> int:
             f"{r['arb_point_eval_ms']:.2f}, {r['arb_box_eval_ms_natural_and_centred']:.2f} | "
             f"[{lm['lower']:.6g}, {lm['upper']:.6g}] gap {lm['gap']:.2g} ({lm['boxes']}) | "
             f"[{lx['lower']:.6g}, {lx['upper']:.6g}] gap {lx['gap']:.2g} ({lx['boxes']}) | {r['boxes']} | "
-            f"{r['seconds']:.1f} | {r['certified']} | {r['sampled_inside_certified']} |"
+            f"{r['seconds']:.1f} / {r['process_cpu_s']:.1f} | {r['certified']} | {r['sampled_inside_certified']} |"
         )
     if args.json:
         args.json.write_text(json.dumps(rows, indent=2))

@@ -431,8 +431,11 @@ class MassMatrixBoxes:
 
     @functools.cached_property
     def batch(self) -> MatrixBoxes:
-        """M on batches of boxes (natural extension and affine form, NumPy)."""
-        return MatrixBoxes.build(self.source)
+        """M on batches of boxes (natural extension and affine form, NumPy), with D = M - J >= 0 used
+        when ``inertia_floor`` proves every body inertia PSD."""
+        J = np.asarray(self.dynamics.robot.model.armature, float)
+        proved = math.isfinite(inertia_floor(self.dynamics.robot.model))
+        return MatrixBoxes.build(self.source, J if proved else None)
 
     @classmethod
     def build(cls, dynamics: Dynamics) -> MassMatrixBoxes:

@@ -127,10 +127,14 @@ class MatrixBoxes:
     affine: AffineBatchFunction
     point: Callable[[np.ndarray], np.ndarray]
     jac_norm: BatchFunction
+    psd_offset: np.ndarray | None = None
 
     @classmethod
-    def build(cls, fn: ca.Function) -> MatrixBoxes:
-        """From a CasADi function of one vector input with a square matrix output."""
+    def build(cls, fn: ca.Function, psd_offset: np.ndarray | None = None) -> MatrixBoxes:
+        """From a CasADi function of one vector input with a square matrix output. ``psd_offset``: a
+        vector J with A(x) - diag(J) positive semidefinite for every x (for M: the rotor inertias, when
+        every body inertia is proved PSD, ``certified.inertia_floor``); the enclosures then use
+        A_ii >= J_i and |A_ij| <= sqrt((A_ii - J_i)(A_jj - J_j)) (2 x 2 minors of a PSD matrix)."""
         n = int(fn.size1_out(0))
         x = ca.SX.sym("x", int(fn.nnz_in(0)))
         A = ca.densify(fn(x))
@@ -142,17 +146,28 @@ class MatrixBoxes:
             out = np.asarray(num.map(xs.shape[0])(xs.T).full())  # n x (N n)
             return out.reshape(n, xs.shape[0], n).transpose(1, 0, 2)
 
-        return cls(n, BatchFunction(flat), AffineBatchFunction(flat), point, BatchFunction(jac))
+        offset = None if psd_offset is None else np.asarray(psd_offset, float).reshape(n)
+        return cls(n, BatchFunction(flat), AffineBatchFunction(flat), point, BatchFunction(jac), offset)
 
     def enclose(self, lo: np.ndarray, hi: np.ndarray) -> Pair:
-        """[A](X) for boxes X = [lo, hi], each (N, n, n): natural extension intersected with the affine form."""
+        """[A](X) for boxes X = [lo, hi], each (N, n, n): the natural extension intersected with the
+        range of the affine form."""
         nl, nh = self.natural(lo, hi)
         al_, ah_ = self.affine(lo, hi)
-        l_ = np.maximum(nl, al_).reshape(-1, self.n, self.n).transpose(0, 2, 1)  # vec is column-major
-        h_ = np.minimum(nh, ah_).reshape(-1, self.n, self.n).transpose(0, 2, 1)
+        l_, h_ = np.maximum(nl, al_), np.minimum(nh, ah_)
+        l_ = l_.reshape(-1, self.n, self.n).transpose(0, 2, 1)  # vec is column-major
+        h_ = h_.reshape(-1, self.n, self.n).transpose(0, 2, 1)
         # symmetric: both triangles enclose the same entries
         l_ = np.maximum(l_, l_.transpose(0, 2, 1))
         h_ = np.minimum(h_, h_.transpose(0, 2, 1))
+        if self.psd_offset is not None:
+            d = np.arange(self.n)
+            l_[:, d, d] = np.maximum(l_[:, d, d], self.psd_offset)
+            e = np.maximum(_up(h_[:, d, d] - self.psd_offset), 0.0)
+            cap = _up(np.sqrt(_up(e[:, :, None] * e[:, None, :])))
+            off = ~np.eye(self.n, dtype=bool)
+            l_ = np.where(off, np.maximum(l_, -cap), l_)
+            h_ = np.where(off, np.minimum(h_, cap), h_)
         return l_, h_
 
     def smear(self, lo: np.ndarray, hi: np.ndarray, X: np.ndarray | None = None) -> np.ndarray:
@@ -161,8 +176,8 @@ class MatrixBoxes:
         shifted midpoint matrix), i.e. how much coordinate k can move the tested matrix in its own scale."""
         gl, gh = self.jac_norm(lo, hi)
         N, K = lo.shape
-        G = np.maximum(np.abs(gl), np.abs(gh)).reshape(N, self.n, self.n, K)  # vec is column-major
-        G = np.where(np.isfinite(G), G, 1e300).transpose(0, 3, 2, 1)  # (N, K, n, n)
+        G = np.maximum(np.abs(gl), np.abs(gh)).reshape(N, K, self.n, self.n)  # column k: d vec(A) / dx_k
+        G = np.where(np.isfinite(G), G, 1e300)  # (N, K, n, n), symmetric in the last two
         if X is not None:
             Xa = np.abs(X)[:, None]
             G = Xa @ G @ Xa.transpose(0, 1, 3, 2)
@@ -228,7 +243,14 @@ def extremal_eigen(
         Al, Ah = mb.enclose(a, b)
         g_lo, g_hi = _gershgorin(Al, Ah)
         Sl, Sh = _shift(Al, Ah, np.broadcast_to(levels, (N, levels.size)), sign)
-        ok = cholesky_definite(Sl, Sh, order) | congruence_definite(Sl, Sh)
+        ok = cholesky_definite(Sl, Sh, order)
+        # the congruence test only where it can help: the level just beyond the last one Cholesky proved
+        # (levels are ordered from the target outwards, and proving a level proves every later one)
+        first = np.where(ok.any(axis=1), ok.argmax(axis=1), levels.size)
+        rows = np.flatnonzero(first > 0)
+        if rows.size:
+            j = first[rows] - 1
+            ok[rows, j] = congruence_definite(Sl[rows, j], Sh[rows, j])
         c = 0.5 * (a + b)
         Cl, Ch = mb.enclose(c, c)
         Cm = 0.5 * (Cl + Ch)

@@ -109,3 +109,24 @@ def test_ur5_certified_range_contains_random_configurations(derived_robot):
     assert r.lambda_min.lower <= ev[:, 0].min() and ev[:, -1].max() <= r.lambda_max.upper
     # the attained ends are values at points: no sample may beat them by more than the sampling error
     assert r.lambda_min.upper <= ev[:, 0].min() + 1e-6 and r.lambda_max.lower >= ev[:, -1].max() - 1e-6
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["ur5", "panda"])
+def test_batched_mass_matrix_enclosures_contain_point_evaluations(derived_robot, name):
+    """Natural extension, affine form and the PSD clamps (D = M - J >= 0): every sampled M(q) of a box
+    lies in its enclosure, on boxes of several widths, some straddling 0 and +-pi/2."""
+    from support import random_boxes
+
+    dyn = derived_robot(name)[1]
+    mm = C.MassMatrixBoxes.build(dyn)
+    assert mm.batch.psd_offset is not None
+    rng = np.random.default_rng(3)
+    boxes = [b for _ in range(6) for b in random_boxes(rng, mm.domain.lo.size)]
+    lo, hi = np.array([a for a, _ in boxes]), np.array([b for _, b in boxes])
+    Al, Ah = mm.batch.enclose(lo, hi)
+    for k in range(lo.shape[0]):
+        xs = rng.uniform(lo[k], hi[k], (2_000, lo.shape[1]))
+        xs[:8] = np.where(rng.uniform(size=(8, lo.shape[1])) < 0.5, lo[k], hi[k])  # corners
+        Ms = mm.batch.point(xs)
+        assert np.all(Al[k] <= Ms) and np.all(Ms <= Ah[k]), k
