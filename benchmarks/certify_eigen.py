@@ -1,6 +1,6 @@
 """Certified eigenvalue range of M(q) = D(q) + J over the joint box (issue 22's benchmark).
 
-``python -m benchmarks.certify_eigen [--robots ur5 panda] [--gap 0.01] [--budget 20000] [--json FILE]``
+``python -m benchmarks.certify_eigen [--robots ur5 panda] [--gap 0.01] [--budget 20000 [N2]] [--json FILE]``
 
 For each robot: the instruction counts of M and of its Jacobian, the cost of one interval evaluation
 on a box with python-flint's arb (natural extension and centred form, the measurement behind the
@@ -26,8 +26,22 @@ from rled.controllers import certified as C
 from rled.controllers import sampling
 
 
-def measure(robot: str, gap: float, budget: int) -> dict:
-    """One robot's measurements (see the module doc)."""
+def baseline(mm: C.MassMatrixBoxes, floor: float, gap: float, budget: int) -> dict:
+    """The arb search with Weyl and corner bounds on one box at a time (``eigen_range`` with a
+    transform, here the identity), the method before ``controllers.definite``, for the before/now table."""
+    t0, p0 = time.perf_counter(), time.process_time()
+    r = C.eigen_range(mm, lambda A: A, gap=gap, budget=budget, tag="baseline", lambda_min_floor=floor)
+    return {
+        "lambda_min": r.lambda_min.as_dict(),
+        "lambda_max": r.lambda_max.as_dict(),
+        "boxes": r.lambda_min.boxes + r.lambda_max.boxes,
+        "seconds": time.perf_counter() - t0,
+        "process_cpu_s": time.process_time() - p0,
+    }
+
+
+def measure(robot: str, gap: float, budget: int, baseline_budget: int = 0) -> dict:
+    """One robot's measurements (see the module doc); with ``baseline_budget`` also the arb baseline."""
     dyn = robot_models.derive(robot_models.load_robot(robot))
     mm = C.MassMatrixBoxes.build(dyn)
     f = mm.function.f
@@ -56,7 +70,9 @@ def measure(robot: str, gap: float, budget: int) -> dict:
     ev = np.linalg.eigvalsh(sampling.evaluate_batch(dyn.M, qs))
     sampled = (float(ev[:, 0].min()), float(ev[:, -1].max()))
     inside = r.lambda_min.lower <= sampled[0] and sampled[1] <= r.lambda_max.upper
+    base = baseline(mm, floor, gap, baseline_budget) if baseline_budget else None
     return {
+        "baseline_arb": base,
         "robot": robot,
         "active_joints": [j + 1 for j in mm.joints],
         "M_instructions": Mfn.n_instructions(),
@@ -82,10 +98,14 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--robots", nargs="+", default=["ur5", "panda"])
     p.add_argument("--gap", type=float, default=0.01)
-    p.add_argument("--budget", type=int, default=20000)
+    p.add_argument("--budget", type=int, nargs="+", default=[20000], help="boxes per end: one, or one per robot")
+    p.add_argument("--baseline-budget", type=int, default=0, help="also run the arb search with N boxes per end")
     p.add_argument("--json", type=Path)
     args = p.parse_args(argv)
-    rows = [measure(r, args.gap, args.budget) for r in args.robots]
+    if len(args.budget) not in (1, len(args.robots)):
+        p.error(f"--budget takes one value or one per robot ({len(args.robots)}), got {len(args.budget)}")
+    budgets = args.budget * len(args.robots) if len(args.budget) == 1 else args.budget
+    rows = [measure(r, args.gap, b, args.baseline_budget) for r, b in zip(args.robots, budgets)]
     print(
         "| robot | M / J instructions | arb eval (point, box) ms | inf lambda_min | sup lambda_max | boxes | wall / CPU s | certified | sampled inside |"
     )
@@ -99,6 +119,13 @@ def main(argv: list[str] | None = None) -> int:
             f"[{lx['lower']:.6g}, {lx['upper']:.6g}] gap {lx['gap']:.2g} ({lx['boxes']}) | {r['boxes']} | "
             f"{r['seconds']:.1f} / {r['process_cpu_s']:.1f} | {r['certified']} | {r['sampled_inside_certified']} |"
         )
+        if r["baseline_arb"]:
+            b = r["baseline_arb"]
+            print(
+                f"| {r['robot']} (arb baseline) | | | [{b['lambda_min']['lower']:.6g}, {b['lambda_min']['upper']:.6g}] "
+                f"gap {b['lambda_min']['gap']:.2g} | [{b['lambda_max']['lower']:.6g}, {b['lambda_max']['upper']:.6g}] "
+                f"gap {b['lambda_max']['gap']:.2g} | {b['boxes']} | {b['seconds']:.1f} / {b['process_cpu_s']:.1f} | | |"
+            )
     if args.json:
         args.json.write_text(json.dumps(rows, indent=2))
     return 0
