@@ -99,13 +99,21 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--robots", nargs="+", default=["ur5", "panda"])
     p.add_argument("--gap", type=float, default=0.01)
     p.add_argument("--budget", type=int, nargs="+", default=[20000], help="boxes per end: one, or one per robot")
-    p.add_argument("--baseline-budget", type=int, default=0, help="also run the arb search with N boxes per end")
+    p.add_argument(
+        "--baseline-budget",
+        type=int,
+        nargs="+",
+        default=[0],
+        help="also run the arb search: boxes per end (one, or per robot)",
+    )
     p.add_argument("--json", type=Path)
     args = p.parse_args(argv)
-    if len(args.budget) not in (1, len(args.robots)):
-        p.error(f"--budget takes one value or one per robot ({len(args.robots)}), got {len(args.budget)}")
-    budgets = args.budget * len(args.robots) if len(args.budget) == 1 else args.budget
-    rows = [measure(r, args.gap, b, args.baseline_budget) for r, b in zip(args.robots, budgets)]
+    per_robot = []
+    for flag, values in (("--budget", args.budget), ("--baseline-budget", args.baseline_budget)):
+        if len(values) not in (1, len(args.robots)):
+            p.error(f"{flag} takes one value or one per robot ({len(args.robots)}), got {len(values)}")
+        per_robot.append(values * len(args.robots) if len(values) == 1 else values)
+    rows = [measure(r, args.gap, b, bb) for r, b, bb in zip(args.robots, *per_robot)]
     print(
         "| robot | M / J instructions | arb eval (point, box) ms | inf lambda_min | sup lambda_max | boxes | wall / CPU s | certified | sampled inside |"
     )

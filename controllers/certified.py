@@ -701,7 +701,9 @@ def certified_positivity(
     K = np.asarray(KN, float) * np.asarray(Gamma, float)
     dom = mm.domain
     floor = inertia_floor(dynamics.robot.model)
-    M_range = eigen_range(mm, name="M", gap=gap, budget=budget, progress=progress, lambda_min_floor=floor)
+    M_range = eigen_range(  # batched boxes, as the suprema: BATCHED_BUDGET_FACTOR times the arb budget
+        mm, name="M", gap=gap, budget=budget * BATCHED_BUDGET_FACTOR, progress=progress, lambda_min_floor=floor
+    )
     S_tag = ("S", K.tobytes())
     J = np.asarray(dynamics.robot.model.armature, float)
     S_floor = lower(min((_a(j) / _a(k) for j, k in zip(J, K)), key=lower)) if math.isfinite(floor) else -math.inf

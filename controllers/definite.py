@@ -11,20 +11,29 @@ boxes of a few hundredths of a radian in five coordinates (benchmarks/README.md,
 verification"). Here a candidate t is *proved*: lambda_min(M(q)) >= t for all q in a box X iff
 M(q) - t I > 0 for all q in X, and that holds if the Cholesky factorisation of the interval matrix
 [M](X) - t I succeeds in interval arithmetic (every pivot an interval > 0; inclusion isotonicity:
-every symmetric matrix in [M](X) - t I then has positive pivots, so is positive definite). The pivots
-are Schur complements, so the weak direction (the wrist) is tested through its own Schur complement
-d - b^T A^-1 b, whose coupling term is small; only its own small entries must be tight, not every
-entry of M to 0.002. Same for lambda_max(M(q)) <= t through t I - M(q). The pivots are taken in a
-fixed order, the largest diagonal margin first, so that the weakest direction is eliminated last.
+every symmetric matrix in [M](X) - t I then has positive pivots, so is positive definite), or if the
+same succeeds for X_c ([M](X) - t I) X_c^T, X_c = inv(chol(M(c) - t I)) a numeric congruence at the
+midpoint (``congruence_definite``; its two products are bounded with Higham's gamma_k, the one
+floating-point assumption here besides the libm one of ``controllers.interval_batch``). The pivots are
+Schur complements: the weak direction (the wrist) is tested through d - b^T A^-1 b, not through a
+norm of every entry's radius. Same for lambda_max(M(q)) <= t through t I - M(q). The pivots are
+taken in a fixed order, the largest diagonal margin first, so that the weakest is eliminated last.
 
-Each box gets as bound the best level t of a ladder of candidates near the best value found (for the
-infimum the largest t proved, for the supremum the smallest), and the boxes where the level that
-closes the gap is not proved are split (``branch_bound.batch_extremum``). The inner end is the
-Rayleigh quotient v^T M(c) v / v^T v at box midpoints c (v the computed eigenvector), evaluated in
-interval arithmetic, so it is a certified upper bound of lambda_min(M(c)) (lower bound of lambda_max).
+Each box gets as bound the best level t of a ladder of candidates near a reference value (for the
+infimum the largest t proved, for the supremum the smallest; if none, the floor or Gershgorin's
+bound), and the boxes with the worst bounds are split (``branch_bound.batch_extremum``). The inner
+end is the Rayleigh quotient v^T M(c) v / v^T v at box midpoints c (v the computed eigenvector)
+in interval arithmetic, a certified upper bound of lambda_min(M(c)) (lower bound of lambda_max).
 
 The entry-wise enclosure [M](X) is the intersection of the natural interval extension and the range
-of the affine form of M's SX algorithm (``controllers.interval_batch``), with the same rounding.
+of the affine form of M's SX algorithm (``controllers.interval_batch``, the same rounding), and, when
+D = M - J is proved positive semidefinite, of M_ii >= J_i and |M_ij| <= sqrt((M_ii - J_i)(M_jj - J_j)).
+What limits it (benchmarks/README.md, "Certified verification"): that enclosure, not the test. On
+ur5 boxes of 0.5 rad the first pivot M_11 - t (the base joint's inertia, a long expression in the
+other joints) is enclosed in [-0.01, 2.85] where its values lie in [1.31, 1.94]; the pivot order,
+the congruence and the clamps change the fraction of boxes proved only a little, and the infimum
+of lambda_min, flat to 0.001 over the whole box, needs boxes of about 0.25-0.35 rad in all five
+joints.
 """
 
 from __future__ import annotations
@@ -238,7 +247,7 @@ def extremal_eigen(
     order = list(np.argsort(-(sign * (diag - ref))))  # the largest margin first, the weakest pivot last
     eye = np.eye(mb.n)
 
-    def oracle(a: np.ndarray, b: np.ndarray):  # type: ignore[no-untyped-def]
+    def oracle(a: np.ndarray, b: np.ndarray) -> tuple[Pair, Pair, Pair]:
         N = a.shape[0]
         Al, Ah = mb.enclose(a, b)
         g_lo, g_hi = _gershgorin(Al, Ah)
