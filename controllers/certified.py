@@ -14,7 +14,9 @@ min(||R||_F, sqrt(||R||_1 ||R||_inf)). lambda_min(A_c) itself is enclosed by
 [l, x^T A_c x / x^T x]: x the computed eigenvector (Rayleigh quotient in ball arithmetic), l a
 shift for which the Cholesky factorisation of A_c - l I succeeds in ball arithmetic (every pivot
 a ball > 0, which proves positive definiteness). Spectral norms go through the Gram matrix
-A^T A the same way.
+A^T A the same way. The range of M's own eigenvalues (``eigen_range`` without a transform) is
+proved level by level on batches of boxes instead (``controllers.definite``: M(q) - t I > 0 and
+t I - M(q) > 0 by interval Cholesky).
 
 Positivity of P and Q for every q: reduction to generalised eigenvalues
 -----------------------------------------------------------------------
