@@ -305,11 +305,11 @@ def congruence_definite(sl: np.ndarray, sh: np.ndarray) -> np.ndarray:
     shape = Sc.shape[:-2]
     flat_c = Sc.reshape(-1, n, n)
     ok = np.zeros(flat_c.shape[0], dtype=bool)
-    ev = np.linalg.eigvalsh(flat_c)
-    good = (ev[:, 0] > 0) & np.all(np.isfinite(Sr.reshape(-1, n, n)), axis=(1, 2))
+    good, X = _inverse_factor(flat_c)
+    good &= np.all(np.isfinite(Sr.reshape(-1, n, n)), axis=(1, 2))
     if not good.any():
         return ok.reshape(shape)
-    X = np.linalg.inv(np.linalg.cholesky(flat_c[good]))
+    X = X[good]
     R = Sr.reshape(-1, n, n)[good]
     C = flat_c[good]
     Fc = X @ C @ X.transpose(0, 2, 1)
