@@ -8,8 +8,10 @@ closed-loop) the unit is written by the real ``rled`` entry point (``rled.studie
 * validated by FMPy (``fmpy.validation.validate_fmu``: no problem may be reported, and
   ``fmpy.dump`` must read it);
 * the **closed-loop unit** is simulated by ``fmpy.simulate_fmu`` over ``--horizon`` (1 s) and
-  compared with ``rled simulate --sampled TS`` of the same robot and law (the constant-folded loop):
-  the largest deviation of q, dq, I, u and e = q - qd, each column relative to its largest
+  compared with ``rled simulate --sampled TS`` of the same robot and law (the library with run-time
+  parameters every host run takes, also with ``--set R=<its own R>``) and with the constant-folded
+  loop of the same scenario through the API (every number in the C: the independent oracle): the
+  largest deviation of q, dq, I, u and e = q - qd, each column relative to its largest
   magnitude; at FMI 3 also with a parameter set through FMPy against the same number given to
   ``rled simulate``: ``plant.R`` (``--set R=...``, 1.2 x the true resistances) and, on the two-link
   arm, ``plant.load_mass`` (``--load-mass 30``);
@@ -17,7 +19,7 @@ closed-loop) the unit is written by the real ``rled`` entry point (``rled.studie
   varied input sequence against the law's CasADi function evaluated in Python (explicit Euler on
   its controller state, as the unit steps it): the largest relative deviation of u.
 
-The oracles are the toolkit's other paths (the folded simulator, the symbolic law), never the
+The oracles are the toolkit's other paths (the CLI, the folded simulator, the symbolic law), never the
 unit's own earlier output. Rows are appended to ``--results`` (JSON lines) as they finish, so an
 interrupted run keeps what it measured; ``--readme`` writes the table of the results file into
 benchmarks/README.md between its ``fmu-matrix`` markers. Compiled libraries go to RLED_CACHE_DIR
@@ -76,6 +78,25 @@ def _simulate(robot: str, law: str, out: Path, horizon: float, *extra: str) -> d
     )
     data = np.load(out / f"timeseries_{law}.npz")
     return {k: data[k] for k in ("t", "x", "y")}
+
+
+def _folded(robot: str, law: str, horizon: float, cli_out: Path) -> dict[str, np.ndarray]:
+    """The same run on the constant-folded loop (every number in the C), through the API: the
+    independent oracle, now that plain ``rled simulate`` runs the unit's own library. The scenario
+    is rebuilt from the API's defaults and checked against the one the CLI ran (metrics.json)."""
+    from rled import robot_models
+    from rled.studies.scenario.model import default_scenario
+    from rled.studies.simulate.run import folded_simulators, run_scenario
+
+    model = robot_models.load_robot(robot)
+    scenario = default_scenario(model, horizon=horizon, laws=(law,), mode="sampled", sample_dt=TS)
+    ran = json.loads((cli_out / "metrics.json").read_text())["scenario"]
+    mine = json.loads(json.dumps(scenario.as_dict(), default=repr))
+    if {k: ran.get(k) for k in mine} != mine:
+        raise RuntimeError(f"the API's scenario differs from the CLI's: {mine} != {ran}")
+    dynamics = robot_models.derive(model)
+    result = run_scenario(scenario, dynamics, simulators=folded_simulators(scenario, dynamics)).runs[law].result
+    return {"t": result.t, "x": result.x, "y": result.y}
 
 
 def _closed_loop_error(result, run: dict[str, np.ndarray], n: int) -> float:
@@ -179,6 +200,10 @@ def run(robots, laws, versions, work: Path, results: Path, horizon: float, steps
             simulated = _simulate(robot, law, base / "sim", horizon)
             simulate_s = time.perf_counter() - start
             parametric = _simulate(robot, law, base / "sim-parametric", horizon, *_same_numbers(robot))
+            try:
+                folded: dict[str, np.ndarray] | str = _folded(robot, law, horizon, base / "sim")
+            except Exception as exc:  # recorded in the rows, the matrix goes on
+                folded = f"{type(exc).__name__}: {exc}"[:300]
             for fmi in versions:
                 for unit in ("controller", "closed-loop"):
                     row: dict[str, object] = {"robot": robot, "law": law, "fmi": fmi, "unit": unit, "n": n}
@@ -197,6 +222,10 @@ def run(robots, laws, versions, work: Path, results: Path, horizon: float, steps
                             result = fmpy.simulate_fmu(str(path), stop_time=horizon, output_interval=TS)
                             row["max_rel"] = _closed_loop_error(result, simulated, n)
                             row["max_rel_parametric"] = _closed_loop_error(result, parametric, n)
+                            if isinstance(folded, str):
+                                row["folded_error"] = folded
+                            else:
+                                row["max_rel_folded"] = _closed_loop_error(result, folded, n)
                             row["simulate_s"] = simulate_s
                             if fmi == versions[0]:
                                 row["parameters"] = _parameter_checks(path, robot, law, n, base, horizon)
@@ -256,36 +285,37 @@ def _fmt(x: object) -> str:
 def markdown(rows: list[dict]) -> str:
     """The results as a markdown table, one row per unit, and a one-line summary."""
     lines = [
-        "| robot | law | FMI | unit | variables | FMPy validation | max rel. diff | same, parametric loop | "
-        "parameters via FMPy | build [s] |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "| robot | law | FMI | unit | variables | FMPy validation | vs `rled simulate --sampled` | same, `--set` | "
+        "vs constant-folded (API) | parameters via FMPy | build [s] |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
-    passed = folded_ok = 0
+    passed = folded_ok = closed = 0
     for r in rows:
         if "error" in r:
             lines.append(
-                f"| {r['robot']} | {r['law']} | {r['fmi']} | {r['unit']} | — | — | — | — | error: {r['error'][:120]} |"
+                f"| {r['robot']} | {r['law']} | {r['fmi']} | {r['unit']} | — | — | — | — | — | error: {r['error'][:120]} | |"
             )
             continue
         valid = "no problem" if not r["validation"] else "; ".join(map(str, r["validation"]))[:120]
         params = ", ".join(f"{k}: {_fmt(v)}" for k, v in (r.get("parameters") or {}).items()) or "—"
-        checks = [r["max_rel_parametric"]] if "max_rel_parametric" in r else []
+        checks = [r["max_rel"], *([r["max_rel_parametric"]] if "max_rel_parametric" in r else [])]
         checks += list((r.get("parameters") or {}).values())
         ok = not r["validation"] and all(v <= 1e-12 for v in checks)
-        folded = r["max_rel"] <= 1e-12
         passed += ok
-        folded_ok += folded
+        if "max_rel_folded" in r:
+            closed += 1
+            folded_ok += r["max_rel_folded"] <= 1e-12
+        folded = _fmt(r.get("max_rel_folded")) if "folded_error" not in r else f"error: {r['folded_error'][:60]}"
         lines.append(
             f"| {r['robot']} | {r['law']} | {r['fmi']} | {r['unit']} | {r['variables']} | {valid} | "
-            f"{_fmt(r['max_rel'])}{'' if folded else ' (> 1e-12)'} | {_fmt(r.get('max_rel_parametric'))} | "
-            f"{params} | {r['build_s']:.1f} |"
+            f"{_fmt(r['max_rel'])} | {_fmt(r.get('max_rel_parametric'))} | {folded} | {params} | {r['build_s']:.1f} |"
         )
     lines.append("")
     lines.append(
         f"{passed} of {len(rows)} units pass FMPy's validation with no problem and equal their oracle to 1e-12 "
-        "(the law in Python; the parametric loop of `rled simulate --sampled --set`, the same C, with the "
-        f"default numbers and with R and the load set); {folded_ok} of {len(rows)} also equal the "
-        'constant-folded loop of plain `rled simulate --sampled` to 1e-12 ("max rel. diff").'
+        "(the controller units: the law in Python; the closed-loop units: `rled simulate --sampled`, with the "
+        "default numbers, with `--set R=<its own R>`, and with R and the load set through FMPy); "
+        f"{folded_ok} of the {closed} closed-loop units also equal the constant-folded loop to 1e-12."
     )
     return "\n".join(lines)
 

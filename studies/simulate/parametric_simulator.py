@@ -225,7 +225,6 @@ class ParametricSimulator:
                 f"parameters must be a controllers.parametric.ParameterSet, got {type(parameters).__name__}"
             )
         loop = self.loop
-        self.parametric.check_structure(parameters, self.dynamics)
         if parameters.imperfections.delay and s.mode != Mode.SAMPLED:
             raise ValueError(
                 "a computation delay of one sample needs the sampled mode (Scenario.mode='sampled', rled: --sampled TS)"
@@ -235,6 +234,7 @@ class ParametricSimulator:
         dt = adaptive_grid(step, parameters.imperfections, s.mode) if s.scheme == Scheme.ADAPTIVE else step
         p = parameters.vector(self.parametric.layout, switches=law_spec(self.law).switches, dt=dt, mode=s.mode)
         p0 = self.parametric.initial.pack(parameters.values())
+        self.parametric.check_structure(parameters, self.dynamics)  # after the sizes are checked
         x0 = loop.initial_state(np.asarray(s.q0), s.dq0, s.I0, parameters=p, initial_parameters=p0)
         decay = parameters.decay(loop.nx) if s.scheme != Scheme.RK4 else None
         return self.simulator.run(
