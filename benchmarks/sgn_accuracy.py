@@ -36,24 +36,26 @@ from .sgn_reference import loop_reference
 
 log = logging.getLogger(__name__)
 
-R_FACTOR, L_FACTOR = 1.15, 0.85
 TARGET_DEG = 0.005
-PLANTS = ("paper", "perturbed")
+PLANT_FACTORS = {"paper": (1.0, 1.0), "perturbed": (1.15, 0.85)}
+"""The plants: the true motors' (R, L) as multiples of the paper's (the load is the paper's 40 kg)."""
+PLANTS = tuple(PLANT_FACTORS)
+TIMED_LAW = "full"
 
 
 def plant_parameters(plant: str, robot: robot_models.RLEDRobot) -> dict[str, list[float]]:
-    """The scenario's run-time parameters of a plant: none for the paper's, R x 1.15, L x 0.85 otherwise."""
-    if plant == "paper":
+    """The scenario's run-time parameters of a plant: none for the paper's, the scaled R and L otherwise."""
+    r_factor, l_factor = PLANT_FACTORS[plant]
+    if (r_factor, l_factor) == (1.0, 1.0):
         return {}
-    return {"R": (robot.actuators.R * R_FACTOR).tolist(), "L": (robot.actuators.L * L_FACTOR).tolist()}
+    return {"R": (robot.actuators.R * r_factor).tolist(), "L": (robot.actuators.L * l_factor).tolist()}
 
 
 def reference_loop(dyn: robot_models.Dynamics, law: str, plant: str) -> controllers.ClosedLoop:
     """The constant-folded closed loop with the plant's true motors (the reference's right-hand side)."""
-    robot = dyn.robot
-    actuators = robot.actuators
-    if plant != "paper":
-        actuators = actuators.replace(R=actuators.R * R_FACTOR, L=actuators.L * L_FACTOR)
+    r_factor, l_factor = PLANT_FACTORS[plant]
+    actuators = dyn.robot.actuators
+    actuators = actuators.replace(R=actuators.R * r_factor, L=actuators.L * l_factor)
     built = controllers.build_law(law, dyn, paper_scenario().gains)
     return controllers.closed_loop(dyn, built, controllers.paper_reference(dyn.n), actuators=actuators)
 
@@ -102,14 +104,14 @@ def measure(horizon: float, dt: float | None, laws: tuple[str, ...], cache: Path
             row.update(errors(q, q_ref, result.t))
             rows.append(row)
             log.info("%s", row)
-        if "full" in laws:
-            only = scenario.only("full")
+        if TIMED_LAW in laws:
+            only = scenario.only(TIMED_LAW)
             cpu = []
             for _ in range(rounds):
                 start = time.thread_time()
                 run_scenario(only, simulators=simulators)
                 cpu.append(time.thread_time() - start)
-            rows.append({"plant": plant, "law": "full", "cpu_s": statistics.median(cpu), "cpu_all": cpu})
+            rows.append({"plant": plant, "law": TIMED_LAW, "cpu_s": statistics.median(cpu), "cpu_all": cpu})
     return {"machine": machine(), "horizon": horizon, "rows": rows}
 
 
@@ -135,7 +137,9 @@ def report(results: dict) -> str:
     ]
     for r in results["rows"]:
         if "cpu_s" in r:
-            out.append(f"full law, {r['plant']} plant: {r['cpu_s']:.3f} s thread CPU per run (median of {len(r['cpu_all'])})")
+            out.append(
+                f"{r['law']} law, {r['plant']} plant: {r['cpu_s']:.3f} s thread CPU per run (median of {len(r['cpu_all'])})"
+            )
     return "\n".join(out)
 
 

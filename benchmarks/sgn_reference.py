@@ -227,15 +227,15 @@ class ThreeModeReference:
         funcs = []
         for i, m in enumerate(modes):
             if m == SLIDING:
-                up = lambda t, x, i=i: watch(t, x)[ns + i] - 1.0  # noqa: E731
-                down = lambda t, x, i=i: watch(t, x)[ns + i] + 1.0  # noqa: E731
+                up = lambda t, x, i=i: watch(t, x)[ns + i] - 1.0
+                down = lambda t, x, i=i: watch(t, x)[ns + i] + 1.0
                 up.terminal, up.direction = True, 1.0  # type: ignore[attr-defined]
                 down.terminal, down.direction = True, -1.0  # type: ignore[attr-defined]
                 funcs += [up, down]
             else:
-                cross = lambda t, x, i=i: watch(t, x)[i]  # noqa: E731
+                cross = lambda t, x, i=i: watch(t, x)[i]
                 cross.terminal, cross.direction = True, -float(m)  # type: ignore[attr-defined]
-                never = lambda t, x: 1.0  # noqa: E731
+                never = lambda t, x: 1.0
                 never.terminal = True  # type: ignore[attr-defined]
                 funcs += [cross, never]
         return funcs

@@ -9,6 +9,7 @@ in :mod:`codegen.simulator`.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -147,6 +148,11 @@ class ClosedLoopProblem:
       ``stiff_row .. stiff_row + m - 1`` of ``rhs``, one row after the other, which the adaptive
       scheme (``CompiledSimulator.run(rtol=...)``) takes exactly into its W matrix (the motors'
       currents; :func:`stiff_rows`). Without it the adaptive scheme's W is ``1 + h*gamma*diag(lambda)``;
+    * ``split``, ``split_steps`` (continuous mode, fixed step, optional): where the hold's entry
+      ``s[split]`` exceeds 0.5 the driver takes that step as ``split_steps`` substeps of
+      dt/split_steps, each with its own hold (and rates); -1 (the default) never splits
+      (:func:`codegen.sliding.filippov_hold` asks for it where a switching component enters its
+      surface inside the step);
     * ``method``: the adaptive scheme's method, ``"ros34pw2"`` (the Rosenbrock-W method, any ``stiff``
       block) or ``"rodas5p"`` (the classical Rosenbrock method Rodas5P, whose order needs the exact
       Jacobian: ``stiff(t[1], x[nx]) -> (J[nx*nx], f_t[nx])``, every row and df/dt,
@@ -167,6 +173,8 @@ class ClosedLoopProblem:
     stiff: ca.Function | None = None
     stiff_row: int = 0
     method: str = "ros34pw2"
+    split: int = -1
+    split_steps: int = 1
     _sizes: dict[str, int] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
@@ -224,6 +232,16 @@ class ClosedLoopProblem:
         if not isinstance(self.rows, DriverRows):
             raise TypeError(f"rows must be a DriverRows, got {type(self.rows).__name__}")
         self.rows.check(sizes["nx"], sizes["nxp"])
+        if self.split != -1 and not (
+            isinstance(self.split, int)
+            and 0 <= self.split < sizes["ns"]
+            and isinstance(self.split_steps, int)
+            and self.split_steps >= 2
+        ):
+            raise ValueError(
+                f"split={self.split!r} must be -1 or an entry of the held s (0..{sizes['ns'] - 1}) "
+                f"with split_steps >= 2 substeps, got split_steps={self.split_steps!r}"
+            )
         object.__setattr__(self, "_sizes", sizes)
         object.__setattr__(self, "decay", check_decay(self.decay, sizes["nx"]))
 
@@ -490,6 +508,12 @@ def reference_step(
             else _uniform("rhs", problem.rhs, [("t", 1), ("x", problem.nx), ("s", 0)], [("dx", problem.nx)])
         )
         decay = cast(np.ndarray, problem.decay)  # an array after __post_init__ (check_decay)
+        if problem.split >= 0 and s[problem.split] > 0.5:  # the driver's split step: substeps, each held anew
+            h = dt / problem.split_steps
+            split = dataclasses.replace(problem, split=-1, split_steps=1)
+            for j in range(problem.split_steps):
+                xv = reference_step(split, t + j * h, xv, h)
+            return xv
         if problem.linear is not None:
             decay = _evaluate(problem.linear, t, xv, dt)[0]
         return _step(rhs, t, xv, s, dt, decay)

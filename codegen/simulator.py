@@ -815,6 +815,8 @@ def _config_block(problem: ClosedLoopProblem, functions: dict[str, ca.Function])
         "NOISE_SEED_ROW": problem.rows.seed,
         "NOISE_EVERY_ROW": problem.rows.every,
         "DELAY_ROW": problem.rows.delay,
+        "SPLIT": problem.split,
+        "SPLIT_STEPS": problem.split_steps,
     }
     return "\n".join(f"#define RLED_SIM_{k} {v}" for k, v in values.items())
 

@@ -100,6 +100,30 @@ def implicit_switching_hold(rhs: ca.Function, surface: ca.Function, name: str = 
     return _step_ahead_sign(name, t, x, dt, sigma_now, sigma0, sensitivity)
 
 
+def _exponential_prediction(
+    rhs: ca.Function, surface: ca.Function, decay: np.ndarray | ca.Function
+) -> tuple[ca.SX, ca.SX, ca.SX, ca.SX, ca.SX, ca.SX]:
+    """(t, x, dt, sigma(t, x), sigma(dt; s = 0), d sigma(dt)/d s): the prediction of
+    :func:`exponential_switching_hold` (the exponential Euler step, first order in dt)."""
+    nx, ns = _check_surface(rhs, surface)
+    t, dt = ca.SX.sym("t"), ca.SX.sym("dt")
+    x = ca.SX.sym("x", nx)
+    lam = _rates(decay, nx, x)
+    phi1 = _phi1(-lam * dt)
+    sv = ca.SX.sym("s", ns)
+    dx_of_s = rhs(t, x, sv)
+    zero = ca.DM.zeros(ns, 1)
+    dx0 = ca.substitute(dx_of_s, sv, zero)
+    b = ca.substitute(ca.jtimes(dx_of_s, sv, ca.DM.ones(ns, 1)), sv, zero)  # exact: affine in s
+    sigma_now = surface(t, x)
+    # one forward sweep in (t, x) along [(1, phi1*dx0), (0, phi1*b)]: d sigma/dt along the
+    # step at s = 0 and its change per unit s (the time and state directions in one seed
+    # give a graph that CSE shrinks by a third against separate t and x derivatives, panda)
+    seeds = ca.horzcat(ca.vertcat(1.0, phi1 * dx0), ca.vertcat(0.0, phi1 * b))
+    rate = ca.jtimes(sigma_now, ca.vertcat(t, x), seeds)
+    return t, x, dt, sigma_now, sigma_now + dt * rate[:, 0], dt * rate[:, 1]
+
+
 def exponential_switching_hold(
     rhs: ca.Function, surface: ca.Function, decay: np.ndarray | ca.Function, name: str = "exponential_hold"
 ) -> ca.Function:
@@ -119,24 +143,7 @@ def exponential_switching_hold(
     evaluations of ``rhs`` and two directional derivatives of ``surface``: it does not grow
     with the number of switching components.
     """
-    nx, ns = _check_surface(rhs, surface)
-    t, dt = ca.SX.sym("t"), ca.SX.sym("dt")
-    x = ca.SX.sym("x", nx)
-    lam = _rates(decay, nx, x)
-    phi1 = _phi1(-lam * dt)
-    sv = ca.SX.sym("s", ns)
-    dx_of_s = rhs(t, x, sv)
-    zero = ca.DM.zeros(ns, 1)
-    dx0 = ca.substitute(dx_of_s, sv, zero)
-    b = ca.substitute(ca.jtimes(dx_of_s, sv, ca.DM.ones(ns, 1)), sv, zero)  # exact: affine in s
-    sigma_now = surface(t, x)
-    # one forward sweep in (t, x) along [(1, phi1*dx0), (0, phi1*b)]: d sigma/dt along the
-    # step at s = 0 and its change per unit s (the time and state directions in one seed
-    # give a graph that CSE shrinks by a third against separate t and x derivatives, panda)
-    seeds = ca.horzcat(ca.vertcat(1.0, phi1 * dx0), ca.vertcat(0.0, phi1 * b))
-    rate = ca.jtimes(sigma_now, ca.vertcat(t, x), seeds)
-    sigma0 = sigma_now + dt * rate[:, 0]
-    sensitivity = dt * rate[:, 1]
+    t, x, dt, sigma_now, sigma0, sensitivity = _exponential_prediction(rhs, surface, decay)
     return _step_ahead_sign(name, t, x, dt, sigma_now, sigma0, sensitivity)
 
 
@@ -200,3 +207,89 @@ def switching_rates(
     lam = ca.SX(lam0)
     lam[rows] = lam[rows] + extra
     return ca.Function(name, [t, x, dt], [lam], ["t", "x", "dt"], ["lam"])
+
+
+SLIDING_MARGIN = 0.01
+"""A component slides in a step (its switching value is Filippov's equivalent control at every
+stage, :func:`equivalent_switched`) when its step-ahead value is interior and the surface is
+within this fraction of one step's switching authority (|sigma| <= margin * |d sigma(dt)/d s|);
+a component further off with an interior value is entering the surface in this step."""
+
+SPLIT_STEPS = 8
+"""Substeps the driver takes for a step in which a component enters its surface
+(:func:`filippov_hold`'s last entry; ``ClosedLoopProblem.split``)."""
+
+
+def filippov_size(ns: int) -> int:
+    """Entries of :func:`filippov_hold`'s vector for ``ns`` switching components: [s; sliding; split]."""
+    return 2 * ns + 1
+
+
+def filippov_hold(
+    rhs: ca.Function, surface: ca.Function, decay: np.ndarray | ca.Function, name: str = "filippov_hold"
+) -> ca.Function:
+    """``hold(t, x, dt) -> r = [s; sliding; split]`` for :func:`equivalent_switched` (exponential scheme).
+
+    ``s`` is :func:`exponential_switching_hold`'s step-ahead value. ``sliding_i`` is 1 where
+    component i is on its surface (``SLIDING_MARGIN``): the step then takes Filippov's
+    equivalent control at every stage instead of a value held over the step, which a constant
+    cannot follow (the held value leaves I~ off zero by the voltage's drift over the step, of
+    order dt^2: 0.1-0.9 A at 5e-5 s on the paper's arm, issue 21). ``split`` is 1 when a
+    component with an interior step-ahead value is not yet on its surface: it reaches it within
+    the step, whose held value then stands for two modes (sgn, then sliding); the driver takes
+    such a step as ``SPLIT_STEPS`` substeps, each with its own hold.
+    """
+    t, x, dt, sigma_now, sigma0, sensitivity = _exponential_prediction(rhs, surface, decay)
+    s = _step_ahead_sign(name, t, x, dt, sigma_now, sigma0, sensitivity)(t, x, dt)
+    reachable = ca.fabs(sensitivity) > 1e-300
+    free = -sigma0 / ca.if_else(reachable, sensitivity, 1.0)
+    interior = ca.logic_and(reachable, ca.fabs(free) < 1.0)
+    on_surface = ca.fabs(sigma_now) <= SLIDING_MARGIN * ca.fabs(sensitivity)
+    sliding = ca.if_else(ca.logic_and(interior, on_surface), 1.0, 0.0)
+    entering = ca.if_else(ca.logic_and(interior, ca.logic_not(on_surface)), 1.0, 0.0)
+    split = ca.mmax(entering) if entering.numel() else ca.SX(0.0)
+    return ca.Function(name, [t, x, dt], [ca.vertcat(s, sliding, split)], ["t", "x", "dt"], ["r"])
+
+
+def equivalent_switched(
+    f: ca.Function,
+    rhs: ca.Function,
+    surface: ca.Function,
+    decay: np.ndarray | ca.Function,
+    rows: np.ndarray | list[int],
+    name: str | None = None,
+) -> ca.Function:
+    """``f(t, x, s)`` (the loop's ``rhs_switched`` or ``outputs_switched``) as ``f(t, x, r)`` with
+    ``r`` of :func:`filippov_hold`: ``s_i`` is ``r``'s held value, or where ``r`` marks component i
+    sliding, Filippov's equivalent control at (t, x).
+
+    ``d sigma/dt = c + B s`` along ``rhs`` (affine in s; B's diagonal by the structure of
+    :func:`exponential_switching_hold`); the equivalent control is the s that keeps sigma on zero,
+    taken at the state moved onto the surface (rows ``rows[i]``, ``d sigma_i/d x_rows[i] = 1``),
+    where c is larger by ``lambda_i * sigma_i`` (the current's own rate R/L, ``decay``; u and I_d
+    do not depend on I), so ``d sigma_i/dt = -lambda_i sigma_i`` at any stage: the remainder of a
+    step decays at the motor's rate, which the exponential scheme integrates exactly, and on the
+    surface the stages follow the sliding motion itself.
+    """
+    nx, ns = _check_surface(rhs, surface)
+    rows = [int(r) for r in rows]
+    if len(rows) != ns or f.size1_in(2) != ns:
+        raise ValueError(f"rows has {len(rows)} entries and {f.name()} takes s[{f.size1_in(2)}]; {rhs.name()} has {ns}")
+    t, x, sv = ca.SX.sym("t"), ca.SX.sym("x", nx), ca.SX.sym("s", ns)
+    r = ca.SX.sym("r", filippov_size(ns))
+    lam = _rates(decay, nx, x)
+    zero = ca.DM.zeros(ns, 1)
+    dx_of_s = rhs(t, x, sv)
+    dx0 = ca.substitute(dx_of_s, sv, zero)
+    b = ca.substitute(ca.jtimes(dx_of_s, sv, ca.DM.ones(ns, 1)), sv, zero)
+    sigma = surface(t, x)
+    rate = ca.jtimes(sigma, ca.vertcat(t, x), ca.horzcat(ca.vertcat(1.0, dx0), ca.vertcat(0.0, b)))
+    gain = rate[:, 1]
+    has_gain = ca.fabs(gain) > 1e-300
+    s_eq = -(rate[:, 0] + lam[rows] * sigma) / ca.if_else(has_gain, gain, 1.0)
+    s_eq = ca.fmin(ca.fmax(s_eq, -1.0), 1.0)
+    s = ca.if_else(ca.logic_and(r[ns : 2 * ns] > 0.5, has_gain), s_eq, r[:ns])
+    ins = [t, x, r] + [ca.SX.sym(f.name_in(k), f.sparsity_in(k)) for k in range(3, f.n_in())]
+    outs = f.call([t, x, s, *ins[3:]])
+    names = ["t", "x", "r"] + [f.name_in(k) for k in range(3, f.n_in())]
+    return ca.Function(name or f"{f.name()}_filippov", ins, outs, names, [f.name_out(k) for k in range(f.n_out())])

@@ -236,7 +236,7 @@ CLI_CASES: list[tuple[str, list[str], str]] = [
         ["reproduce", "--out", "out", "--horizon", "0.01", "--dt", "0.5"],
         r"dt=0\.5 s exceeds the horizon 0\.01 s",
     ),
-    ("log-dt-not-multiple", [*REP, "--log-dt", "7.5e-5"], r"log_dt=7\.5e-05 is not an integer multiple of dt"),
+    ("log-dt-not-multiple", [*REP, "--log-dt", "1.5e-4"], r"log_dt=0\.00015 is not an integer multiple of dt"),
     ("log-dt-below-dt", ["reproduce", "--out", "out", "--log-dt", "1e-6"], r"exceeds log_dt"),
     (
         "horizon-huge",

@@ -25,7 +25,7 @@ DT = 5e-5
 @pytest.fixture(scope="module")
 def continuous(two_link_dynamics):
     """The full law, continuous mode, logged at every step: without and with the imperfections."""
-    scenario = paper_scenario(horizon=0.1, laws=("full",), log_dt=DT)
+    scenario = paper_scenario(horizon=0.1, laws=("full",), dt=DT, log_dt=DT)
     return (
         ParametricSimulator.build(scenario, "full", two_link_dynamics),
         ParametricSimulator.build(scenario, "full", two_link_dynamics, imperfections=True),

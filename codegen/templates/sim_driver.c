@@ -133,7 +133,7 @@ static int rled_sim_call(rled_sim_fn f, int mem, rled_sim_work *ws, const casadi
   return f(ws->arg, ws->res, ws->iw, ws->w, mem);
 }
 
-#if RLED_SIM_HAS_LINEAR
+#if RLED_SIM_HAS_LINEAR || RLED_SIM_SPLIT >= 0
 /* phi_k(z) = sum_j z^j/(j+k)!, k = 1..3, as codegen/schemes.py computes it: the series below
  * |z| = 1, the recursion phi_k = (phi_{k-1} - 1/(k-1)!)/z above. */
 static casadi_real rled_sim_phi(int k, casadi_real z) {
@@ -950,7 +950,9 @@ static int rled_sim_accept(rled_sim_work *ws, int mode, casadi_int k, casadi_int
 
 #if RLED_SIM_HAS_CONTINUOUS
 /* One fixed step of the continuous mode from (t, x) into ws->xn: the hold and the rates at the
- * step's start, then the exponential RK4 step with them held. */
+ * step's start, then the exponential RK4 step with them held. With RLED_SIM_SPLIT >= 0, a step
+ * whose hold sets s[RLED_SIM_SPLIT] > 0.5 (a switching component enters its surface inside it)
+ * is taken as RLED_SIM_SPLIT_STEPS substeps, each with its own hold and rates. */
 static int rled_sim_fixed_step(rled_sim_work *ws, casadi_real t, casadi_real dt, const casadi_real *x,
                                const casadi_real *coef, const casadi_real *decay, casadi_int *info) {
   const casadi_real *step_coef = coef, *step_decay = decay;
@@ -959,6 +961,35 @@ static int rled_sim_fixed_step(rled_sim_work *ws, casadi_real t, casadi_real dt,
     info[1] = RLED_SIM_FN_HOLD;
     return RLED_SIM_EVAL_FAILED;
   }
+#if RLED_SIM_SPLIT >= 0
+  if (ws->s[RLED_SIM_SPLIT] > 0.5) {
+    casadi_int j;
+    casadi_real h = dt / (casadi_real)RLED_SIM_SPLIT_STEPS, ts;
+    memcpy(ws->ax, x, sizeof(casadi_real) * RLED_SIM_NX); /* ax: the adaptive scheme's, free here */
+    for (j = 0; j < RLED_SIM_SPLIT_STEPS; ++j) {
+      ts = t + (casadi_real)j * h;
+      if (rled_sim_call(rled_sim_f_hold, ws->mem_hold, ws, &ts, ws->ax, &h, ws->s, 0)) {
+        info[1] = RLED_SIM_FN_HOLD;
+        return RLED_SIM_EVAL_FAILED;
+      }
+#if RLED_SIM_HAS_LINEAR
+      if (rled_sim_call(rled_sim_f_linear, ws->mem_linear, ws, &ts, ws->ax, &h, ws->lam, 0)) {
+        info[1] = RLED_SIM_FN_LINEAR;
+        return RLED_SIM_EVAL_FAILED;
+      }
+      step_decay = ws->lam;
+#endif
+      rled_sim_coefficients(step_decay, h, ws->coef);
+      if (rled_sim_step(rled_sim_f_rhs, ws->mem_rhs, ws, RLED_SIM_NX, ts, h, ws->ax, ws->s, ws->coef, step_decay,
+                        ws->xn)) {
+        info[1] = RLED_SIM_FN_RHS;
+        return RLED_SIM_EVAL_FAILED;
+      }
+      memcpy(ws->ax, ws->xn, sizeof(casadi_real) * RLED_SIM_NX);
+    }
+    return RLED_SIM_OK;
+  }
+#endif
 #endif
 #if RLED_SIM_HAS_LINEAR
   if (rled_sim_call(rled_sim_f_linear, ws->mem_linear, ws, &t, x, &dt, ws->lam, 0)) {

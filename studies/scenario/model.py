@@ -21,8 +21,16 @@ from ...robot_models.numbers import real_scalar
 
 NameT = TypeVar("NameT", bound=StrEnum)
 
-DEFAULT_DT = 5e-5
-"""Default step [s] of the default (exponential) scheme for the sgn and torque-level laws."""
+DEFAULT_DT = 1e-4
+"""Default step [s] of the default (exponential) scheme for the sgn and torque-level laws in the
+continuous mode: on the two-link benchmark, every law of ``rled reproduce`` over the whole 10 s
+within 0.0039 deg of its exact reference (the three-mode Filippov solution for the sgn laws,
+Radau at 1e-11 for the torque-level ones), for the paper's plant and for R x 1.15, L x 0.85
+(benchmarks/README.md, "The sgn laws against an exact reference")."""
+
+SAMPLED_DT = 5e-5
+"""Default plant step [s] of the exponential scheme in the sampled mode (the controller's value
+held between samples; the step of before issue 21, not re-checked at DEFAULT_DT)."""
 
 
 ROBOT_DT: dict[str, float] = {"panda": 2e-4, "ur5": 2e-4}
@@ -71,12 +79,12 @@ def adaptive_grid(step: float, imperfections: Imperfections, mode: str) -> float
     return step
 
 
-def default_dt(scheme: str, epsilon: float | None, robot: str | None = None) -> float:
+def default_dt(scheme: str, epsilon: float | None, robot: str | None = None, mode: str = Mode.CONTINUOUS) -> float:
     """The default step of a scheme for a law with (epsilon given) or without a boundary layer.
 
-    Chosen by accuracy on the two-link benchmark (benchmarks/README.md, case scheme_accuracy):
-    exponential, sgn and torque-level laws at 5e-5 s: 10 s window metrics within 0.0016 deg of
-    RK4 at 5e-6 s; boundary layer (epsilon = 50 A) at 2e-5 s: within 0.001 deg of Radau
+    Chosen by accuracy on the two-link benchmark (benchmarks/README.md): exponential, sgn and
+    torque-level laws at 1e-4 s in the continuous mode (:data:`DEFAULT_DT`; 5e-5 s in the sampled
+    mode, :data:`SAMPLED_DT`); boundary layer (epsilon = 50 A) at 2e-5 s: within 0.001 deg of Radau
     (rtol 1e-10) over 0.5 s. RK4 keeps its 1e-5 s, which does not resolve the boundary layer
     (0.16 deg off Radau); rled reproduce --check-step states the check per law.
     """
@@ -88,7 +96,7 @@ def default_dt(scheme: str, epsilon: float | None, robot: str | None = None) -> 
         return DEFAULT_LOG_DT
     if epsilon is not None:
         return 2e-5
-    return ROBOT_DT.get(robot or "", DEFAULT_DT)
+    return ROBOT_DT.get(robot or "", DEFAULT_DT if mode == Mode.CONTINUOUS else SAMPLED_DT)
 
 
 DEFAULT_LOG_DT = 1e-3
@@ -243,7 +251,7 @@ class Scenario:
         epsilon = None if self.gains is None else self.gains.epsilon
         if self.scheme == Scheme.ADAPTIVE:  # the grid the substeps land on: logs, checks, the noise's draws
             return adaptive_grid(self.log_dt, self.imperfections, self.mode)
-        step = default_dt(cast(str, self.scheme), epsilon, self.robot)  # scheme is set by __post_init__
+        step = default_dt(cast(str, self.scheme), epsilon, self.robot, self.mode)  # scheme is set by __post_init__
         period = self.sample_dt
         if self.mode == Mode.SAMPLED and isinstance(period, (int, float)) and np.isfinite(period) and period > 0:
             step = period / max(1, int(np.ceil(period / step * (1 - 1e-12))))

@@ -15,7 +15,15 @@ from ... import robot_models
 from ...codegen.schemes import SCHEMES, Scheme
 from ...codegen.sim_problem import ClosedLoopProblem, DriverRows, rosenbrock_jacobian, stiff_rows
 from ...codegen.simulator import CompiledSimulator, SimulationResult
-from ...codegen.sliding import Switching, exponential_switching_hold, implicit_switching_hold, switching_rates
+from ...codegen.sliding import (
+    SPLIT_STEPS,
+    Switching,
+    equivalent_switched,
+    filippov_hold,
+    filippov_size,
+    implicit_switching_hold,
+    switching_rates,
+)
 from ...controllers import ClosedLoop
 from ...controllers.loop import current_rates
 from ...controllers.reference import ReferenceKind
@@ -122,6 +130,7 @@ def problem_of(
     decay = current_decay(loop) if scheme != Scheme.RK4 else None
     linear = stiff = None
     chosen = "ros34pw2"
+    split, split_steps = -1, 1
     current_rows = range(2 * loop.n, 3 * loop.n)
     if scheme == Scheme.ADAPTIVE and loop.law.discontinuous:
         raise ValueError(
@@ -143,15 +152,17 @@ def problem_of(
                 list(current_rows),
                 name=f"{loop.rhs.name()}_rates",
             )
-    elif switching == Switching.IMPLICIT:
-        rhs = loop.rhs_switched
-        name = f"{loop.rhs.name()}_implicit_hold"
-        if decay is None:
-            hold = implicit_switching_hold(loop.rhs_for_hold, loop.surface, name=name)
-        else:
-            rates_or_decay = decay if rates is None else rates
-            hold = exponential_switching_hold(loop.rhs_for_hold, loop.surface, rates_or_decay, name=name)
-        outputs = loop.outputs_switched
+    elif switching == Switching.IMPLICIT and decay is None:
+        rhs, outputs = loop.rhs_switched, loop.outputs_switched
+        hold = implicit_switching_hold(loop.rhs_for_hold, loop.surface, name=f"{loop.rhs.name()}_implicit_hold")
+    elif switching == Switching.IMPLICIT:  # the exponential scheme: Filippov's sliding motion in the stages
+        rates_or_decay = decay if rates is None else rates
+        hold = filippov_hold(loop.rhs_for_hold, loop.surface, rates_or_decay, name=f"{loop.rhs.name()}_implicit_hold")
+        rhs, outputs = (
+            equivalent_switched(f, loop.rhs_for_hold, loop.surface, rates_or_decay, list(current_rows))
+            for f in (loop.rhs_switched, loop.outputs_switched)
+        )
+        split, split_steps = filippov_size(loop.n) - 1, SPLIT_STEPS
     elif switching == Switching.HELD:
         rhs, hold, outputs = loop.rhs_switched, loop.switching, loop.outputs_switched
     else:
@@ -168,6 +179,8 @@ def problem_of(
         stiff=stiff,
         stiff_row=0 if chosen == "rodas5p" else current_rows.start,
         method=chosen,
+        split=split,
+        split_steps=split_steps,
     )
 
 
