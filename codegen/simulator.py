@@ -34,7 +34,10 @@ surface and hence a first-order-like error there. A hold may also take the step,
 step) and :func:`codegen.sliding.exponential_switching_hold` (through the exponential step,
 its sensitivity from the structure) use that to choose the
 sign that lands on the surface at the end of the step (the implicit discretisation of sgn,
-Filippov's sliding solution without chattering), which is how the toolkit integrates the
+Filippov's sliding solution without chattering); :func:`codegen.sliding.filippov_hold` with
+:func:`codegen.sliding.equivalent_switched` goes further for the exponential scheme (the
+equivalent control at every stage of a step on the surface, a step in which a component reaches
+it split into substeps: ``ClosedLoopProblem.split``), which is how the toolkit integrates the
 paper's discontinuous robust term by default; a boundary layer (``sgn`` replaced by a
 saturation, inside ``rhs`` with ns = 0) restores the smooth case. With classical RK4 the
 stiff electrical loop must be resolved by dt: RK4 is explicit and is stable for

@@ -100,27 +100,35 @@ def implicit_switching_hold(rhs: ca.Function, surface: ca.Function, name: str = 
     return _step_ahead_sign(name, t, x, dt, sigma_now, sigma0, sensitivity)
 
 
-def _exponential_prediction(
-    rhs: ca.Function, surface: ca.Function, decay: np.ndarray | ca.Function
-) -> tuple[ca.SX, ca.SX, ca.SX, ca.SX, ca.SX, ca.SX]:
-    """(t, x, dt, sigma(t, x), sigma(dt; s = 0), d sigma(dt)/d s): the prediction of
-    :func:`exponential_switching_hold` (the exponential Euler step, first order in dt)."""
-    nx, ns = _check_surface(rhs, surface)
-    t, dt = ca.SX.sym("t"), ca.SX.sym("dt")
-    x = ca.SX.sym("x", nx)
-    lam = _rates(decay, nx, x)
-    phi1 = _phi1(-lam * dt)
+def _surface_rates(
+    rhs: ca.Function, surface: ca.Function, t: ca.SX, x: ca.SX, weight: ca.SX | ca.DM
+) -> tuple[ca.SX, ca.SX]:
+    """sigma(t, x) and its rates along ``rhs`` (affine in s): column 0 at s = 0, column 1 per unit
+    s (all components at once: the structure of :func:`exponential_switching_hold`), the state
+    direction weighted row by row by ``weight`` (phi1 for an exponential Euler step, 1 for d/dt)."""
+    ns = rhs.size1_in(2)
     sv = ca.SX.sym("s", ns)
     dx_of_s = rhs(t, x, sv)
     zero = ca.DM.zeros(ns, 1)
     dx0 = ca.substitute(dx_of_s, sv, zero)
     b = ca.substitute(ca.jtimes(dx_of_s, sv, ca.DM.ones(ns, 1)), sv, zero)  # exact: affine in s
-    sigma_now = surface(t, x)
-    # one forward sweep in (t, x) along [(1, phi1*dx0), (0, phi1*b)]: d sigma/dt along the
-    # step at s = 0 and its change per unit s (the time and state directions in one seed
-    # give a graph that CSE shrinks by a third against separate t and x derivatives, panda)
-    seeds = ca.horzcat(ca.vertcat(1.0, phi1 * dx0), ca.vertcat(0.0, phi1 * b))
-    rate = ca.jtimes(sigma_now, ca.vertcat(t, x), seeds)
+    sigma = surface(t, x)
+    # one forward sweep in (t, x) along [(1, w*dx0), (0, w*b)]: d sigma/dt at s = 0 and its change
+    # per unit s (the time and state directions in one seed give a graph that CSE shrinks by a
+    # third against separate t and x derivatives, panda)
+    seeds = ca.horzcat(ca.vertcat(1.0, weight * dx0), ca.vertcat(0.0, weight * b))
+    return sigma, ca.jtimes(sigma, ca.vertcat(t, x), seeds)
+
+
+def _exponential_prediction(
+    rhs: ca.Function, surface: ca.Function, decay: np.ndarray | ca.Function
+) -> tuple[ca.SX, ca.SX, ca.SX, ca.SX, ca.SX, ca.SX]:
+    """(t, x, dt, sigma(t, x), sigma(dt; s = 0), d sigma(dt)/d s): the prediction of
+    :func:`exponential_switching_hold` (the exponential Euler step, first order in dt)."""
+    nx, _ = _check_surface(rhs, surface)
+    t, dt = ca.SX.sym("t"), ca.SX.sym("dt")
+    x = ca.SX.sym("x", nx)
+    sigma_now, rate = _surface_rates(rhs, surface, t, x, _phi1(-_rates(decay, nx, x) * dt))
     return t, x, dt, sigma_now, sigma_now + dt * rate[:, 0], dt * rate[:, 1]
 
 
@@ -275,15 +283,10 @@ def equivalent_switched(
     rows = [int(r) for r in rows]
     if len(rows) != ns or f.size1_in(2) != ns:
         raise ValueError(f"rows has {len(rows)} entries and {f.name()} takes s[{f.size1_in(2)}]; {rhs.name()} has {ns}")
-    t, x, sv = ca.SX.sym("t"), ca.SX.sym("x", nx), ca.SX.sym("s", ns)
+    t, x = ca.SX.sym("t"), ca.SX.sym("x", nx)
     r = ca.SX.sym("r", filippov_size(ns))
     lam = _rates(decay, nx, x)
-    zero = ca.DM.zeros(ns, 1)
-    dx_of_s = rhs(t, x, sv)
-    dx0 = ca.substitute(dx_of_s, sv, zero)
-    b = ca.substitute(ca.jtimes(dx_of_s, sv, ca.DM.ones(ns, 1)), sv, zero)
-    sigma = surface(t, x)
-    rate = ca.jtimes(sigma, ca.vertcat(t, x), ca.horzcat(ca.vertcat(1.0, dx0), ca.vertcat(0.0, b)))
+    sigma, rate = _surface_rates(rhs, surface, t, x, ca.DM.ones(nx, 1))
     gain = rate[:, 1]
     has_gain = ca.fabs(gain) > 1e-300
     s_eq = -(rate[:, 0] + lam[rows] * sigma) / ca.if_else(has_gain, gain, 1.0)

@@ -113,8 +113,10 @@ def problem_of(
     hold their switching vector over each step: ``switching="implicit"`` (default) takes the
     step-ahead sign of ``codegen.sliding`` (Filippov's solution, no numerical chattering),
     ``"held"`` the plain sgn(I~) at the step start (a discrete sliding mode that chatters).
-    ``scheme="exponential"`` integrates the currents' R/L exactly (``codegen.schemes``) and
-    takes the step-ahead sign through that step; ``"rk4"`` is classical RK4 with the sign
+    ``scheme="exponential"`` integrates the currents' R/L exactly (``codegen.schemes``) and,
+    with ``"implicit"``, Filippov's solution in the stages: the equivalent control at every stage
+    of a step on the surface, the step-ahead sign elsewhere, a step in which a joint reaches its
+    surface split into ``SPLIT_STEPS`` substeps (``codegen.sliding.filippov_hold``, issue 21); ``"rk4"`` is classical RK4 with the sign
     predicted through the RK4 step; ``"adaptive"`` (smooth laws only) is the adaptive Rosenbrock
     scheme, which runs take with ``rtol``: Rodas5P with the whole Jacobian where it is affordable
     (``method``, :func:`rosenbrock_method`), else ROS34PW2 with the currents' Jacobian rows (or,
@@ -152,10 +154,10 @@ def problem_of(
                 list(current_rows),
                 name=f"{loop.rhs.name()}_rates",
             )
-    elif switching == Switching.IMPLICIT and decay is None:
+    elif switching == Switching.IMPLICIT and decay is None:  # RK4: the sign predicted through its step
         rhs, outputs = loop.rhs_switched, loop.outputs_switched
         hold = implicit_switching_hold(loop.rhs_for_hold, loop.surface, name=f"{loop.rhs.name()}_implicit_hold")
-    elif switching == Switching.IMPLICIT:  # the exponential scheme: Filippov's sliding motion in the stages
+    elif switching == Switching.IMPLICIT and decay is not None:  # exponential: Filippov's sliding motion in the stages
         rates_or_decay = decay if rates is None else rates
         hold = filippov_hold(loop.rhs_for_hold, loop.surface, rates_or_decay, name=f"{loop.rhs.name()}_implicit_hold")
         rhs, outputs = (
