@@ -18,7 +18,7 @@ with the plant's true motors, run at several steps against the three-mode refere
   ``SPLIT_STEPS`` substeps (``studies.simulate.law_simulator.problem_of``).
 
     python -m benchmarks.sgn_candidates [--horizon 10] [--laws full simplified] [--plants paper perturbed] \
-        [--rounds 3] [--candidates] [--json FILE]
+        [--rounds 3] [--candidates] [--steps 2e-4 1e-4 5e-5 2.5e-5] [--json FILE]
 """
 
 from __future__ import annotations
@@ -68,7 +68,7 @@ def exponential_step_hold(
     return _step_ahead_sign(name, t, x, step, surface(t, x), sigma0, sensitivity)
 
 
-def simulators(dyn, law: str, plant: str, candidates: bool) -> dict:
+def simulators(dyn, law: str, plant: str, candidates: bool, steps: tuple[float, ...] = STEPS) -> dict:
     """The treatments' compiled loops of ``law`` on ``plant`` (``step hold`` only with ``candidates``)."""
     loop = reference_loop(dyn, law, plant)
     decay = current_decay(loop)
@@ -92,26 +92,32 @@ def simulators(dyn, law: str, plant: str, candidates: bool) -> dict:
         "filippov": compile_simulator(problem_of(loop), name=f"sgn_{law}_{plant}_filippov"),
     }
     if candidates:  # one library per step: the prediction's coefficients are numbers
-        for dt in STEPS:
+        for k, dt in enumerate(steps):
             hold = exponential_step_hold(loop.rhs_for_hold, loop.surface, decay, dt, name=f"{law}_{plant}_step_hold")
-            out[f"step hold@{dt:g}"] = compile_simulator(held_with(hold), name=f"sgn_{law}_{plant}_step_hold_{dt:g}")
+            out[f"step hold@{dt:g}"] = compile_simulator(held_with(hold), name=f"sgn_{law}_{plant}_step_hold_{k}")
     return out
 
 
 def measure(
-    horizon: float, laws: tuple[str, ...], plants: tuple[str, ...], cache: Path, rounds: int, candidates: bool
+    horizon: float,
+    laws: tuple[str, ...],
+    plants: tuple[str, ...],
+    cache: Path,
+    rounds: int,
+    candidates: bool,
+    steps: tuple[float, ...] = STEPS,
 ) -> dict:
     dyn = robot_models.derive(robot_models.load_robot("two_link_benchmark"))
     rows = []
     t = np.linspace(0.0, horizon, int(round(horizon / 1e-3)) + 1)
     for plant in plants:
         for law in laws:
-            built = simulators(dyn, law, plant, candidates)
+            built = simulators(dyn, law, plant, candidates, steps)
             loop = built.pop("loop")
             x0 = loop.initial_state(np.deg2rad([-30.0, -70.0]))
             q_ref = reference(dyn, law, plant, t, cache)
             cpu: dict[tuple[str, float], list[float]] = {
-                (label, dt): [] for label in built for dt in STEPS if "@" not in label or label.endswith(f"@{dt:g}")
+                (label, dt): [] for label in built for dt in steps if "@" not in label or label.endswith(f"@{dt:g}")
             }
             results = {}
             for _ in range(rounds):  # interleaved: every treatment and step once per round
@@ -167,11 +173,14 @@ def main() -> None:
     parser.add_argument("--plants", nargs="+", default=list(PLANTS), choices=list(PLANTS))
     parser.add_argument("--rounds", type=int, default=3)
     parser.add_argument("--candidates", action="store_true", help="also the step hold (not taken)")
+    parser.add_argument("--steps", type=float, nargs="+", default=list(STEPS))
     parser.add_argument("--cache", type=Path, default=Path(__file__).parent / ".sgn-reference-cache")
     parser.add_argument("--json", type=Path, default=None)
     args = parser.parse_args()
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s")
-    results = measure(args.horizon, tuple(args.laws), tuple(args.plants), args.cache, args.rounds, args.candidates)
+    results = measure(
+        args.horizon, tuple(args.laws), tuple(args.plants), args.cache, args.rounds, args.candidates, tuple(args.steps)
+    )
     print(report(results))
     if args.json:
         args.json.write_text(json.dumps(results, indent=1))

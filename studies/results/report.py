@@ -186,8 +186,12 @@ def write_report(
             if sc.scheme == Scheme.ADAPTIVE
             else "; the sgn(I~) of the motor-aware laws is "
             + (
-                "the step-ahead (implicit) sign of codegen.sliding, held over each step: Filippov's sliding solution, "
-                "no numerical chattering"
+                "Filippov's sliding solution (codegen.sliding): the step-ahead (implicit) sign off the surface, the "
+                "equivalent control at every stage on it, a step in which a joint reaches its surface split into "
+                "substeps; no numerical chattering"
+                if sc.switching == Switching.IMPLICIT and sc.scheme == Scheme.EXPONENTIAL
+                else "the step-ahead (implicit) sign of codegen.sliding, held over each step: Filippov's sliding "
+                "solution, no numerical chattering"
                 if sc.switching == Switching.IMPLICIT
                 else "evaluated at the start of each step and held (a discrete sliding mode that chatters with O(dt))"
             )
