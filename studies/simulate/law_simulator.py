@@ -15,7 +15,15 @@ from ... import robot_models
 from ...codegen.schemes import SCHEMES, Scheme
 from ...codegen.sim_problem import ClosedLoopProblem, DriverRows, rosenbrock_jacobian, stiff_rows
 from ...codegen.simulator import CompiledSimulator, SimulationResult
-from ...codegen.sliding import Switching, exponential_switching_hold, implicit_switching_hold, switching_rates
+from ...codegen.sliding import (
+    SPLIT_STEPS,
+    Switching,
+    equivalent_switched,
+    filippov_hold,
+    filippov_size,
+    implicit_switching_hold,
+    switching_rates,
+)
 from ...controllers import ClosedLoop
 from ...controllers.loop import current_rates
 from ...controllers.reference import ReferenceKind
@@ -105,8 +113,10 @@ def problem_of(
     hold their switching vector over each step: ``switching="implicit"`` (default) takes the
     step-ahead sign of ``codegen.sliding`` (Filippov's solution, no numerical chattering),
     ``"held"`` the plain sgn(I~) at the step start (a discrete sliding mode that chatters).
-    ``scheme="exponential"`` integrates the currents' R/L exactly (``codegen.schemes``) and
-    takes the step-ahead sign through that step; ``"rk4"`` is classical RK4 with the sign
+    ``scheme="exponential"`` integrates the currents' R/L exactly (``codegen.schemes``) and,
+    with ``"implicit"``, Filippov's solution in the stages: the equivalent control at every stage
+    of a step on the surface, the step-ahead sign elsewhere, a step in which a joint reaches its
+    surface split into ``SPLIT_STEPS`` substeps (``codegen.sliding.filippov_hold``, issue 21); ``"rk4"`` is classical RK4 with the sign
     predicted through the RK4 step; ``"adaptive"`` (smooth laws only) is the adaptive Rosenbrock
     scheme, which runs take with ``rtol``: Rodas5P with the whole Jacobian where it is affordable
     (``method``, :func:`rosenbrock_method`), else ROS34PW2 with the currents' Jacobian rows (or,
@@ -126,6 +136,7 @@ def problem_of(
     parameters = loop.n_parameters
     linear = stiff = None
     chosen = "ros34pw2"
+    split, split_steps = -1, 1
     current_rows = range(2 * loop.n, 3 * loop.n)
     if scheme == Scheme.ADAPTIVE and loop.law.discontinuous:
         raise ValueError(
@@ -148,17 +159,27 @@ def problem_of(
                 name=f"{loop.rhs.name()}_rates",
                 parameters=parameters,
             )
-    elif switching == Switching.IMPLICIT:
-        rhs = loop.rhs_switched
-        name = f"{loop.rhs.name()}_implicit_hold"
-        if decay is None:
-            hold = implicit_switching_hold(loop.rhs_for_hold, loop.surface, name=name, parameters=parameters)
-        else:
-            rates_or_decay = decay if rates is None else rates
-            hold = exponential_switching_hold(
-                loop.rhs_for_hold, loop.surface, rates_or_decay, name=name, parameters=parameters
+    elif switching == Switching.IMPLICIT and decay is None:  # RK4: the sign predicted through its step
+        rhs, outputs = loop.rhs_switched, loop.outputs_switched
+        hold = implicit_switching_hold(
+            loop.rhs_for_hold, loop.surface, name=f"{loop.rhs.name()}_implicit_hold", parameters=parameters
+        )
+    elif switching == Switching.IMPLICIT and decay is not None:  # exponential: Filippov's sliding motion in the stages
+        rates_or_decay = decay if rates is None else rates
+        hold = filippov_hold(
+            loop.rhs_for_hold,
+            loop.surface,
+            rates_or_decay,
+            name=f"{loop.rhs.name()}_implicit_hold",
+            parameters=parameters,
+        )
+        rhs, outputs = (
+            equivalent_switched(
+                f, loop.rhs_for_hold, loop.surface, rates_or_decay, list(current_rows), parameters=parameters
             )
-        outputs = loop.outputs_switched
+            for f in (loop.rhs_switched, loop.outputs_switched)
+        )
+        split, split_steps = filippov_size(loop.n) - 1, SPLIT_STEPS
     elif switching == Switching.HELD:
         rhs, hold, outputs = loop.rhs_switched, loop.switching, loop.outputs_switched
     else:
@@ -176,6 +197,8 @@ def problem_of(
         stiff_row=0 if chosen == "rodas5p" else current_rows.start,
         method=chosen,
         parameters=parameters,
+        split=split,
+        split_steps=split_steps,
     )
 
 
