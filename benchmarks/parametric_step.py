@@ -7,7 +7,7 @@ and the library with run-time parameters (``studies.simulate.parametric_simulato
 host run takes) are built, then run alternately ``--rounds`` times on the same scenario with the
 paper's numbers. Reported per pair: the C loop's own time per run (``SimulationResult.wall_s``,
 the time inside the driver's calls) as min and median over the rounds, their ratio
-parametric / folded, the number of steps and substeps, and the largest deviation of the two
+parametric / folded (of the minima, of the medians, and the median of each round's ratio), the number of steps and substeps, and the largest deviation of the two
 trajectories relative to each state's largest magnitude over the run. Written so that it runs on
 an older checkout too (before the parameters became driver inputs they were state rows; the
 deviation then compares the rows both have), for a before/after table in one session.
@@ -91,6 +91,9 @@ def measure(robot: str, law: str, horizon: float, rounds: int) -> dict[str, obje
         "parametric_median_s": statistics.median(times["parametric"]),
         "ratio_min": min(times["parametric"]) / min(times["folded"]),
         "ratio_median": statistics.median(times["parametric"]) / statistics.median(times["folded"]),
+        "ratio_per_round_median": statistics.median(
+            b / a for a, b in zip(times["folded"], times["parametric"], strict=True)
+        ),
         "max_rel_deviation": deviation,
     }
 
@@ -100,14 +103,15 @@ def report(rows: list[dict[str, object]]) -> str:
         f"machine {platform.processor() or platform.machine()}, {os.cpu_count()} cores",
         "",
         "| robot | law | steps | method folded / parametric | states (parametric) | folded min [s] | "
-        "parametric min [s] | ratio (min) | ratio (median) | max deviation |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "parametric min [s] | ratio (min) | ratio (median) | ratio per round (median) | max deviation |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         lines.append(
             f"| {r['robot']} | {r['law']} | {r['steps']} | {r['method_folded']} / {r['method_parametric']} | "
             f"{r['states_parametric']} | {r['folded_min_s']:.4f} | {r['parametric_min_s']:.4f} | "
-            f"{r['ratio_min']:.3f} | {r['ratio_median']:.3f} | {r['max_rel_deviation']:.2g} |"
+            f"{r['ratio_min']:.3f} | {r['ratio_median']:.3f} | {r.get('ratio_per_round_median', float('nan')):.3f} | "
+            f"{r['max_rel_deviation']:.2g} |"
         )
     return "\n".join(lines)
 
