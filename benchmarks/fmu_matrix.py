@@ -1,6 +1,6 @@
 """Every FMI unit of every catalogue robot and law through ``rled fmu`` and FMPy (not part of the suite).
 
-``python -m benchmarks.fmu_matrix [--robots ...] [--laws ...] [--fmi 3 2] [--work DIR] [--results FILE] [--readme]``
+``python -m benchmarks.fmu_matrix [--robots ...] [--laws ...] [--fmi 3 2] [--units ...] [--work DIR] [--results FILE] [--readme]``
 
 For each robot (two_link_benchmark, ur5, panda), law, FMI version (3, 2) and unit (controller,
 closed-loop) the unit is written by the real ``rled`` entry point (``rled.studies.cli.main``), then
@@ -183,7 +183,9 @@ def _controller_error(path: Path, robot: str, law: str, steps: int) -> float:
     return worst
 
 
-def run(robots, laws, versions, work: Path, results: Path, horizon: float, steps: int) -> None:
+def run(
+    robots, laws, versions, work: Path, results: Path, horizon: float, steps: int, units=("controller", "closed-loop")
+) -> None:
     """Measure every (robot, law, FMI version, unit); append each row to ``results``."""
     import fmpy
     from fmpy.validation import validate_fmu
@@ -205,7 +207,7 @@ def run(robots, laws, versions, work: Path, results: Path, horizon: float, steps
             except Exception as exc:  # recorded in the rows, the matrix goes on
                 folded = f"{type(exc).__name__}: {exc}"[:300]
             for fmi in versions:
-                for unit in ("controller", "closed-loop"):
+                for unit in units:
                     row: dict[str, object] = {"robot": robot, "law": law, "fmi": fmi, "unit": unit, "n": n}
                     target = base / f"{unit}-{fmi}"
                     try:
@@ -337,6 +339,9 @@ def main() -> None:
     parser.add_argument("--robots", nargs="+", default=list(ROBOTS))
     parser.add_argument("--laws", nargs="+", default=list(law_names()))
     parser.add_argument("--fmi", nargs="+", default=["3", "2"])
+    parser.add_argument(
+        "--units", nargs="+", default=["controller", "closed-loop"], choices=["controller", "closed-loop"]
+    )
     parser.add_argument("--horizon", type=float, default=1.0)
     parser.add_argument("--steps", type=int, default=200, help="controller samples stepped through FMPy")
     parser.add_argument("--work", type=Path, default=Path("/tmp/rled-fmu-matrix"))
@@ -351,7 +356,7 @@ def main() -> None:
             json.dumps({"machine": platform.platform(), "python": platform.python_version(), "started": time.time()})
             + "\n"
         )
-    run(args.robots, args.laws, args.fmi, args.work, args.results, args.horizon, args.steps)
+    run(args.robots, args.laws, args.fmi, args.work, args.results, args.horizon, args.steps, tuple(args.units))
 
 
 if __name__ == "__main__":
