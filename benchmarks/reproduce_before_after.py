@@ -21,6 +21,7 @@ import sys
 import tarfile
 import tempfile
 import time
+import tomllib
 from io import BytesIO
 from pathlib import Path
 
@@ -30,11 +31,29 @@ REPO = Path(__file__).resolve().parent.parent
 
 
 def export(ref: str, into: Path) -> Path:
-    """The tree of ``ref`` unpacked under ``into``."""
+    """The tree of ``ref`` unpacked under ``into``, importable from ``PYTHONPATH``: each folder its
+    pyproject's ``package-dir`` maps into ``rled`` linked inside ``rled/``. (Without the links only
+    ``rled/__init__.py`` came from the export: Python found no ``rled.studies`` there and the
+    editable install's finder gave this tree's instead, so both sides ran this tree.)"""
     data = subprocess.run(["git", "archive", ref], cwd=REPO, check=True, capture_output=True).stdout
     with tarfile.open(fileobj=BytesIO(data)) as tar:
         tar.extractall(into, filter="data")
+    mapping = tomllib.loads((into / "pyproject.toml").read_text())["tool"]["setuptools"].get("package-dir", {})
+    for package, folder in mapping.items():
+        parent, _, name = package.rpartition(".")
+        if parent == "rled":
+            (into / "rled" / name).symlink_to(into / folder, target_is_directory=True)
+    if _imported_from(into) != into.resolve():
+        raise RuntimeError(f"the export of {ref} in {into} imports rled.studies from {_imported_from(into)}")
     return into
+
+
+def _imported_from(tree: Path) -> Path:
+    """The tree whose ``rled.studies`` a child started with ``tree`` on ``PYTHONPATH`` imports."""
+    env = {**os.environ, "PYTHONPATH": str(tree)}
+    code = "import rled.studies, pathlib; print(pathlib.Path(rled.studies.__file__).resolve().parent.parent)"
+    out = subprocess.run([sys.executable, "-c", code], cwd=tree, env=env, check=True, capture_output=True, text=True)
+    return Path(out.stdout.strip())
 
 
 def reproduce(tree: Path, out: Path) -> dict:
