@@ -15,7 +15,8 @@ in metrics.json the simulation's own time. Side by side, alternating, on a warm 
   simulation costs through the API).
 
 The like-for-like ratio per law is CLI ``wall_s`` / API ``wall_s`` (medians over the rounds); the
-target is <= 1.2. CLI ``wall_s`` / API call time is printed beside it.
+target is <= 1.2. CLI ``wall_s`` / API call time is printed beside it, and the ratio of the
+minima over the rounds (the least disturbed run of each, on a machine shared with others).
 
     python -m benchmarks.reproduce_vs_api --rounds 3 [--ref REV] --json benchmarks/results-reproduce-vs-api.json
 """
@@ -73,15 +74,18 @@ def summarize(rounds: list[dict], tree: str, laws: list[str]) -> dict:
     """Per law the medians of the CLI of ``tree`` and of the API, and the command's wall times."""
     per_law = {}
     for law in laws:
-        cli_med = statistics.median(r[tree]["laws_wall_s"][law] for r in rounds)
-        api_med = statistics.median(r["api"][law]["wall_s"] for r in rounds)
+        cli = [r[tree]["laws_wall_s"][law] for r in rounds]
+        api = [r["api"][law]["wall_s"] for r in rounds]
         call_med = statistics.median(r["api"][law]["call_s"] for r in rounds)
         per_law[law] = {
-            "cli_wall_s": cli_med,
-            "api_wall_s": api_med,
+            "cli_wall_s": statistics.median(cli),
+            "api_wall_s": statistics.median(api),
             "api_call_s": call_med,
-            "ratio": cli_med / api_med,
-            "ratio_to_call": cli_med / call_med,
+            "ratio": statistics.median(cli) / statistics.median(api),
+            "ratio_to_call": statistics.median(cli) / call_med,
+            "cli_min_wall_s": min(cli),
+            "api_min_wall_s": min(api),
+            "ratio_of_minima": min(cli) / min(api),
         }
     return {
         "laws": per_law,
@@ -93,12 +97,15 @@ def summarize(rounds: list[dict], tree: str, laws: list[str]) -> dict:
 
 def _print(name: str, summary: dict) -> None:
     print(f"\n{name}:\n")
-    print("| law | CLI wall_s | API wall_s | ratio | API call | CLI wall_s / API call |")
-    print("|---|---|---|---|---|---|")
+    print(
+        "| law | CLI wall_s | API wall_s | ratio | API call | CLI wall_s / API call | CLI min | API min | ratio of minima |"
+    )
+    print("|---|---|---|---|---|---|---|---|---|")
     for law, s in summary["laws"].items():
         print(
             f"| {law} | {s['cli_wall_s']:.3f} s | {s['api_wall_s']:.3f} s | {s['ratio']:.2f} "
-            f"| {s['api_call_s']:.3f} s | {s['ratio_to_call']:.2f} |"
+            f"| {s['api_call_s']:.3f} s | {s['ratio_to_call']:.2f} | {s['cli_min_wall_s']:.3f} s "
+            f"| {s['api_min_wall_s']:.3f} s | {s['ratio_of_minima']:.2f} |"
         )
     command = sorted(summary["command_wall_s"])
     print(
