@@ -10,9 +10,9 @@ whole joint box, so a 1 % enclosure needs a perturbation bound below 0.002 that 
 boxes of a few hundredths of a radian in five coordinates (benchmarks/README.md, "Certified
 verification"). Here a candidate t is *proved*: lambda_min(M(q)) >= t for all q in a box X iff
 M(q) - t I > 0 for all q in X, and that holds if the Cholesky factorisation of the interval matrix
-[M](X) - t I succeeds in interval arithmetic (every pivot an interval > 0; inclusion isotonicity:
-every symmetric matrix in [M](X) - t I then has positive pivots, so is positive definite), or if the
-same succeeds for X_c ([M](X) - t I) X_c^T, X_c = inv(chol(M(c) - t I)) a numeric congruence at the
+``[M](X)`` - t I succeeds in interval arithmetic (every pivot an interval > 0; inclusion isotonicity:
+every symmetric matrix in ``[M](X)`` - t I then has positive pivots, so is positive definite), or if the
+same succeeds for X_c (``[M](X)`` - t I) X_c^T, X_c = inv(chol(M(c) - t I)) a numeric congruence at the
 midpoint (``congruence_definite``; its two products are bounded with Higham's gamma_k, the one
 floating-point assumption here besides the libm one of ``controllers.interval_batch``). The pivots are
 Schur complements: the weak direction (the wrist) is tested through d - b^T A^-1 b, not through a
@@ -25,7 +25,7 @@ bound), and the boxes with the worst bounds are split (``branch_bound.batch_extr
 end is the Rayleigh quotient v^T M(c) v / v^T v at box midpoints c (v the computed eigenvector)
 in interval arithmetic, a certified upper bound of lambda_min(M(c)) (lower bound of lambda_max).
 
-The entry-wise enclosure [M](X) is the intersection of the natural interval extension and the range
+The entry-wise enclosure ``[M](X)`` is the intersection of the natural interval extension and the range
 of the affine form of M's SX algorithm (``controllers.interval_batch``, the same rounding), and, when
 D = M - J is proved positive semidefinite, of M_ii >= J_i and |M_ij| <= sqrt((M_ii - J_i)(M_jj - J_j)).
 What limits it (benchmarks/README.md, "Certified verification"): that enclosure, not the test. On
@@ -159,7 +159,7 @@ class MatrixBoxes:
         return cls(n, BatchFunction(flat), AffineBatchFunction(flat), point, BatchFunction(jac), offset)
 
     def enclose(self, lo: np.ndarray, hi: np.ndarray) -> Pair:
-        """[A](X) for boxes X = [lo, hi], each (N, n, n): the natural extension intersected with the
+        """``[A](X)`` for boxes X = [lo, hi], each (N, n, n): the natural extension intersected with the
         range of the affine form."""
         nl, nh = self.natural(lo, hi)
         al_, ah_ = self.affine(lo, hi)

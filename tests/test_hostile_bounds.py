@@ -140,7 +140,7 @@ MESSAGES = [
         "sweep-horizon-1e9",
         ["sweep", "s.toml", "--out", "o", "--workers", "0", "--horizon", "1e9"],
         {"s.toml": TINY},
-        r"\[base\] does not make a scenario: .*horizon 1e\+09 s is 2e\+13 steps",
+        r"\[base\] does not make a scenario: .*dt=0\.0001 s over the horizon 1e\+09 s is 1e\+13 steps",  # the default 1e-4 s
     ),
     (
         "urdf-mass-1e300",
