@@ -419,10 +419,9 @@ class ClosedLoopProblem:
         function stays MX."""
         return self._driver_form(expand)[1]
 
-    @property
-    def driver_parameters(self) -> int:
+    def driver_parameters(self, *, expand: bool = True) -> int:
         """Size of the driver's parameter vector [p, w] (p alone without hoisted parts)."""
-        hoisted = self.hoisted()
+        hoisted = self.hoisted(expand=expand)
         return self.parameters + (0 if hoisted is None else int(hoisted.numel_out(0)))
 
     def _driver_form(self, expand: bool) -> tuple[dict[str, ca.Function], ca.Function | None]:

@@ -968,8 +968,7 @@ def compile_simulator(
         }
         built = build(paths, **options)
         fresh_options: BuildOptions = {**options, "fresh": True}
-        hoisted = problem.hoisted(expand=expand)
-        driver_parameters = problem.parameters + (0 if hoisted is None else int(hoisted.numel_out(0)))
+        driver_parameters = problem.driver_parameters(expand=expand)
         built, (lib, info) = load_verified(
             built,
             lambda library: _open(library, problem, driver_parameters),
@@ -989,7 +988,7 @@ def compile_simulator(
         cached=built.cached,
         _lib=lib,
         _info=info,
-        _hoisted=hoisted,
+        _hoisted=problem.hoisted(expand=expand),
     )
 
 

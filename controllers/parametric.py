@@ -30,10 +30,11 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from ..robot_models import STANDARD_PARAMETERS, Actuators, Dynamics
+from ..robot_models import Actuators, Dynamics
 from ..robot_models.catalogue import load_robot, robot_load
 from ..robot_models.dynamics import parametric_forward_dynamics
 from ..robot_models.numbers import real_vector
+from ..robot_models.regressor import standard_parameter_names
 from ..robot_models.spatial import model_standard_parameters
 from .gains import Gains
 from .imperfections import Imperfections, drive_voltage, layout_entries, measured
@@ -169,9 +170,10 @@ def structural_zeros(dynamics: Dynamics) -> tuple[int, ...]:
 
 
 def inertial_names(dynamics: Dynamics, indices: tuple[int, ...] | list[int]) -> list[str]:
-    """``joint.parameter`` names (``STANDARD_PARAMETERS``) of entries of pi, for messages."""
-    joints = list(dynamics.robot.model.names)[1:]
-    return [f"{joints[i // 10]}.{STANDARD_PARAMETERS[i % 10]}" for i in indices]
+    """``joint.parameter`` names (``robot_models.regressor.standard_parameter_names``) of entries
+    of pi, for messages."""
+    names = standard_parameter_names(tuple(dynamics.robot.model.names)[1:])
+    return [names[i] for i in indices]
 
 
 @dataclass(frozen=True, eq=False)
