@@ -3,9 +3,12 @@
 The two-link benchmark's full law with a boundary layer (epsilon = 50 A), q(0) = (-30, -70) deg,
 10 s, output every 1 ms, all on the same closed-loop right-hand side ``loop.rhs``:
 
-* the toolkit's default adaptive scheme (the compiled driver, ``problem_of(loop, "implicit",
-  "adaptive")``: Rodas5P with the whole Jacobian, max norm, PI control, substeps across the grid
-  by its dense output) at rtol = atol from 1e-3 to 1e-10, and with cvodes' RMS norm
+* the toolkit's default adaptive scheme as every host run takes it: the library with run-time
+  parameters (``studies.simulate.parametric_simulator.ParametricSimulator``, the scenario's numbers
+  passed to the compiled driver; Rodas5P with the whole Jacobian, max norm, PI control, substeps
+  across the grid by its dense output) at rtol = atol from 1e-3 to 1e-10; the same scheme on the
+  constant-folded loop (``problem_of(loop, "implicit", "adaptive")``, the firmware's form), and
+  with cvodes' RMS norm
   (``RODAS_OPTIONS``); the previous default ROS34PW2 (``method="ros34pw2"``: the currents'
   Jacobian rows in its W, max norm, substeps landing on the grid) at 1e-3 ... 1e-8;
 * ``casadi.integrator('cvodes')`` built on **SX** symbols of ``loop.rhs`` expanded (the natural
@@ -101,6 +104,29 @@ def _compiled(loop, scheme: str, name: str, method: str | None = None):
     return compile_simulator(problem_of(loop, "implicit", scheme, method=method), name=name)
 
 
+def _runtime(ctx: Context, horizon: float):
+    """The scenario of this case and its library with run-time parameters (what reproduce, simulate
+    and sweeps run): the same law, epsilon, q(0), output grid and horizon as ``loop``."""
+    from rled.studies.scenario.model import default_scenario
+    from rled.studies.simulate.parametric_simulator import ParametricSimulator
+
+    dyn = ctx.dynamics(ROBOT)
+    base = default_scenario(dyn.robot)
+    scenario = base.replace(
+        laws=("full",),
+        gains=base.gains.replace(epsilon=EPSILON),
+        scheme="adaptive",
+        q0=tuple(float(v) for v in _Q0[2]),
+        horizon=horizon,
+        log_dt=LOG_DT,
+        dt=LOG_DT,
+    )
+    runtime = ParametricSimulator.build(scenario, "full", dyn)
+    assert runtime.simulator.problem.method == "rodas5p", runtime.simulator.problem.method
+    assert runtime.simulator.problem.parameters > 0, "the host library takes its numbers at run time"
+    return scenario, runtime
+
+
 def configurations(ctx: Context, horizon: float, quick: bool) -> tuple[object, np.ndarray, dict[str, dict]]:
     """(loop, x0, {family: {label: (tolerance or step, call returning the states on the grid)}})."""
     from rled.studies.scenario.model import default_dt
@@ -113,6 +139,11 @@ def configurations(ctx: Context, horizon: float, quick: bool) -> tuple[object, n
     previous = _compiled(loop, "adaptive", "wp_bl_adaptive_ros34pw2", method="ros34pw2")
     exponential = _compiled(loop, "exponential", "wp_bl_exponential")
     rk4 = _compiled(loop, "rk4", "wp_bl_rk4")
+    scenario, runtime = _runtime(ctx, horizon)
+    numbers = runtime.parameters()
+
+    def host(rtol: float):
+        return lambda: runtime.run(numbers, scenario=scenario.replace(rtol=rtol)).x
 
     def toolkit(rtol: float, options: dict | None = None, sim=adaptive):
         from rled.codegen import simulator
@@ -140,7 +171,8 @@ def configurations(ctx: Context, horizon: float, quick: bool) -> tuple[object, n
 
     per = 1 if quick else 2
     families: dict[str, dict] = {
-        "toolkit adaptive": {tol: toolkit(tol) for tol in _tols(1e-3, 1e-10, per)},
+        "toolkit adaptive": {tol: host(tol) for tol in _tols(1e-3, 1e-10, per)},
+        "toolkit adaptive, constant-folded": {tol: toolkit(tol) for tol in _tols(1e-3, 1e-10, per)},
         "toolkit Rodas5P, RMS norm": {tol: toolkit(tol, RMS) for tol in _tols(1e-3, 1e-9, 1)},
         "toolkit ROS34PW2 (previous default)": {tol: toolkit(tol, sim=previous) for tol in _tols(1e-3, 1e-8, 1)},
         "cvodes SX": {tol: cvodes("SX", tol) for tol in _tols(1e-4, 1e-10, per)},
@@ -250,6 +282,7 @@ def _plot(res: dict, path: Path) -> Path:
     fig, ax = plt.subplots(figsize=(7.5, 5.0))
     styles = {
         "toolkit adaptive": ("C3", "o", "-"),
+        "toolkit adaptive, constant-folded": ("C6", "o", "--"),
         "toolkit Rodas5P, RMS norm": ("C3", "o", ":"),
         "toolkit ROS34PW2 (previous default)": ("C5", "o", "--"),
         "cvodes SX": ("C0", "s", "-"),

@@ -25,8 +25,8 @@ from pathlib import Path
 import numpy as np
 
 CASES = {  # robot: (horizon [s], laws); the boundary layer is the full law with epsilon
-    "two_link_benchmark": (1.0, ("full", "simplified", "torque_level", "boundary_layer")),
-    "ur5": (0.05, ("full", "torque_level", "boundary_layer")),
+    "two_link_benchmark": (3.0, ("full", "simplified", "torque_level", "boundary_layer")),
+    "ur5": (0.2, ("full", "torque_level", "boundary_layer")),
 }
 EPSILON = 50.0
 
@@ -49,8 +49,21 @@ def _folded(scenario, dynamics):
     return build(scenario, dynamics)
 
 
-def measure(robot: str, law: str, horizon: float, rounds: int) -> dict[str, object]:
-    """One robot and law: the two libraries run alternately ``rounds`` times."""
+def _with_null_checks(scenario, name: str, dynamics):
+    """The run-time library built with CasADi's null checks on the reads of [p, w] kept."""
+    from rled.codegen import simulator
+    from rled.studies.simulate.parametric_simulator import ParametricSimulator
+
+    saved = simulator.parameter_reads
+    simulator.parameter_reads = lambda code: code
+    try:
+        return ParametricSimulator.build(scenario, name, dynamics)
+    finally:
+        simulator.parameter_reads = saved
+
+
+def measure(robot: str, law: str, horizon: float, rounds: int, null_checks: bool = False) -> dict[str, object]:
+    """One robot and law: the two (three with ``null_checks``) libraries run in turn ``rounds`` times."""
     from rled import robot_models
     from rled.studies.simulate.parametric_simulator import ParametricSimulator
 
@@ -58,12 +71,17 @@ def measure(robot: str, law: str, horizon: float, rounds: int) -> dict[str, obje
     dynamics = robot_models.derive(robot_models.load_robot(robot))
     folded = _folded(scenario, dynamics)[name]
     parametric = ParametricSimulator.build(scenario, name, dynamics)
-    times: dict[str, list[float]] = {"folded": [], "parametric": []}
+    checked = _with_null_checks(scenario, name, dynamics) if null_checks else None
+    times: dict[str, list[float]] = {"folded": [], "parametric": [], "null_checks": []}
     for _ in range(rounds):
         a = folded.run(scenario, progress=False)
         b = parametric.run(progress=False)
         times["folded"].append(a.wall_s)
         times["parametric"].append(b.wall_s)
+        if checked is not None:
+            c = checked.run(progress=False)
+            assert np.array_equal(c.x, b.x), "dropping the null checks changed the run"
+            times["null_checks"].append(c.wall_s)
     xb = b.x
     if xb.shape[1] != a.x.shape[1]:  # an older checkout: p sat in the state between I and xc
         n = dynamics.n
@@ -95,6 +113,16 @@ def measure(robot: str, law: str, horizon: float, rounds: int) -> dict[str, obje
             b / a for a, b in zip(times["folded"], times["parametric"], strict=True)
         ),
         "max_rel_deviation": deviation,
+        **(
+            {
+                "null_checks_min_s": min(times["null_checks"]),
+                "null_checks_ratio_per_round_median": statistics.median(
+                    c / a for a, c in zip(times["folded"], times["null_checks"], strict=True)
+                ),
+            }
+            if checked is not None
+            else {}
+        ),
     }
 
 
@@ -112,6 +140,11 @@ def report(rows: list[dict[str, object]]) -> str:
             f"{r['states_parametric']} | {r['folded_min_s']:.4f} | {r['parametric_min_s']:.4f} | "
             f"{r['ratio_min']:.3f} | {r['ratio_median']:.3f} | {r.get('ratio_per_round_median', float('nan')):.3f} | "
             f"{r['max_rel_deviation']:.2g} |"
+            + (
+                f" null checks kept: ratio per round (median) {r['null_checks_ratio_per_round_median']:.3f}"
+                if "null_checks_ratio_per_round_median" in r
+                else ""
+            )
         )
     return "\n".join(lines)
 
@@ -121,12 +154,15 @@ def main() -> None:
     parser.add_argument("--rounds", type=int, default=7)
     parser.add_argument("--robots", nargs="+", default=list(CASES))
     parser.add_argument("--json", type=Path, help="write the rows here")
+    parser.add_argument(
+        "--null-checks", action="store_true", help="also the run-time library with CasADi's null checks"
+    )
     args = parser.parse_args()
     rows = []
     for robot in args.robots:
         horizon, laws = CASES[robot]
         for law in laws:
-            rows.append(measure(robot, law, horizon, args.rounds))
+            rows.append(measure(robot, law, horizon, args.rounds, args.null_checks))
             print(report(rows[-1:]).splitlines()[-1], flush=True)
     print(report(rows))
     if args.json:

@@ -7,9 +7,10 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
+import casadi as ca
 import numpy as np
 
-from ..robot_models.numbers import real_scalar, real_vector
+from ..robot_models.numbers import real_scalar, real_vector, symbolic_instance
 
 # Section IV: alpha_hat_ak(0), paper's alpha_1..alpha_6 for joint 1 then joint 2.
 PAPER_ALPHA_HAT0 = (1.0657, 0.3575, 0.1888, 0.1051, 2.1869, 2.2911, 1.2297, 0.4125, 0.2179, 0.1213, 2.5234, 2.6434)
@@ -37,6 +38,11 @@ def _vector(name: str, value: object, size: int | None, positive: bool) -> np.nd
             f"Gains.{name}", value, size, positive=positive, nonnegative=True, limit=MAX_DESIGN_GAIN, why=_WHY_DESIGN
         )
     return real_vector(f"Gains.{name}", value, size, positive=positive, nonnegative=True)
+
+
+def _numel(value: np.ndarray | ca.SX) -> int:
+    """Entries of a numeric or symbolic (:meth:`Gains.symbolic`) vector gain."""
+    return int(value.numel()) if isinstance(value, ca.SX) else int(value.size)
 
 
 @dataclass(frozen=True, eq=False)
@@ -85,6 +91,15 @@ class Gains:
         )
 
     @classmethod
+    def symbolic(cls, **fields: ca.SX | None) -> Gains:
+        """Gains whose fields are CasADi symbols, e.g. entries of a run-time parameter vector
+        (``controllers.parametric``): (6)-(9) and (15)-(18) read them as they read numbers. Not
+        validated here; the numbers a run passes are (``controllers.parametric.ParameterSet``).
+        ``epsilon`` None: the pure sgn law."""
+        required = tuple(f.name for f in dataclasses.fields(cls) if f.name != "epsilon")
+        return symbolic_instance(cls, fields, required)
+
+    @classmethod
     def default(cls, n: int, epsilon: float | None = None) -> Gains:
         """The paper's scalar gains for an n-joint robot, alpha_hat0 from the nominal model."""
         paper = cls.paper(epsilon)
@@ -96,11 +111,12 @@ class Gains:
 
     def check_sizes(self, n: int, m: int) -> None:
         """Raise if Gamma or alpha_hat0 do not fit a robot with n joints and m base parameters."""
-        if self.Gamma.size != n:
-            raise ValueError(f"Gains.Gamma has {self.Gamma.size} entries but the robot has {n} joints")
-        if self.alpha_hat0 is not None and self.alpha_hat0.size != n * m:
+        size = _numel(self.Gamma)
+        if size != n:
+            raise ValueError(f"Gains.Gamma has {size} entries but the robot has {n} joints")
+        if self.alpha_hat0 is not None and _numel(self.alpha_hat0) != n * m:
             raise ValueError(
-                f"Gains.alpha_hat0 has {self.alpha_hat0.size} entries but alpha_ak has n*m = {n}*{m} = {n * m}"
+                f"Gains.alpha_hat0 has {_numel(self.alpha_hat0)} entries but alpha_ak has n*m = {n}*{m} = {n * m}"
             )
 
     def as_dict(self) -> dict[str, object]:

@@ -117,40 +117,6 @@ def parameter_layout(n: int, m: int, n_inertial: int, epsilon: bool, imperfectio
     return ParameterLayout(law_parameter_layout(n, epsilon).entries + true + extra)
 
 
-@dataclass(frozen=True, eq=False)
-class _GainSymbols:
-    """Stand-in for ``Gains`` with symbols; what ``laws.build`` reads of the gains."""
-
-    kappa: ca.SX
-    gamma: ca.SX
-    Gamma: ca.SX
-    sigma: ca.SX
-    eta: ca.SX
-    delta_hat0: ca.SX
-    epsilon: ca.SX | None
-    alpha_hat0: ca.SX
-
-    def check_sizes(self, n: int, m: int) -> None:
-        """Sizes are fixed by the layout (``parameter_layout``)."""
-        if self.Gamma.numel() != n or self.alpha_hat0.numel() != n * m:
-            raise ValueError(f"parameter layout does not fit n={n}, m={m}")
-
-
-@dataclass(frozen=True, eq=False)
-class _MotorSymbols:
-    """Stand-in for ``Actuators`` with symbols (the fields the loop reads)."""
-
-    L: ca.SX
-    R: ca.SX
-    Ke: ca.SX
-    KN: ca.SX | None = None
-    J: ca.SX | None = None
-
-    @property
-    def n(self) -> int:
-        return int(self.L.numel())
-
-
 def structural_zeros(dynamics: Dynamics) -> tuple[int, ...]:
     """The standard parameters pi (their indices) that the robot's structure keeps at zero: zero in
     its model and, for a catalogue robot with a payload (``robot_models.catalogue.robot_load``),
@@ -234,7 +200,7 @@ def parametric_closed_loop(
     xp, u, pp = ca.SX.sym("xp", 3 * n), ca.SX.sym("u", n), ca.SX.sym("p", layout.size)
     true = layout.split(pp)
     forward = parametric_forward_dynamics(dynamics.robot)
-    motors = _MotorSymbols(L=true["L"], R=true["R"], Ke=true["Ke"], KN=true["KN"], J=true["J"])
+    motors = _motors(true, names(Group.TRUE))
     pi = ca.SX(true["pi"])
     for i in fixed_zeros:  # folded: the structure's zeros cost nothing in the articulated-body algorithm
         pi[i] = 0.0
@@ -261,17 +227,21 @@ def parametric_closed_loop(
     return ParametricLoop(loop=loop, layout=layout, initial=initial, rates=rates, fixed_zeros=tuple(fixed_zeros))
 
 
+def _motors(part: Mapping[str, ca.SX], entries: tuple[str, ...]) -> Actuators:
+    """Symbolic motors from the schema's entries of p (each names its ``Actuators`` field)."""
+    fields = {parameter(name).motor_field: part[name] for name in entries}
+    return Actuators.symbolic(**{field: value for field, value in fields.items() if field is not None})
+
+
 def _law_on(spec, dynamics: Dynamics, layout: ParameterLayout) -> ControlLaw:
     """The law of ``spec`` with its gains and nominal motors read from p (``layout``) and p0
     (:func:`initial_layout`): ``step(..., xc, p)``, ``initial_state_fn(q0, qd0, p, p0)``."""
     initial = initial_layout(dynamics.n, dynamics.regressor.m)
     p, p0 = ca.SX.sym("p", layout.size), ca.SX.sym("p0", initial.size)
     part = {**layout.split(p), **initial.split(p0)}
-    gains = _GainSymbols(
-        **{name: part[name] for name in GAIN_ENTRIES if name != "epsilon"}, epsilon=part.get("epsilon")
-    )
-    nominal = _MotorSymbols(L=part["L0"], R=part["R0"], Ke=part["Ke0"])
-    return build(spec, dynamics, gains, nominal, parameters=p, initial_parameters=p0)  # type: ignore[arg-type]  # symbol stand-ins for Gains, Actuators
+    gains = Gains.symbolic(**{name: part.get(name) for name in GAIN_ENTRIES})
+    nominal = _motors(part, NOMINAL_ENTRIES)
+    return build(spec, dynamics, gains, nominal, parameters=p, initial_parameters=p0)
 
 
 @dataclass(frozen=True, eq=False)

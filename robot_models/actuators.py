@@ -6,9 +6,10 @@ import dataclasses
 from dataclasses import dataclass
 from typing import Any
 
+import casadi as ca
 import numpy as np
 
-from .numbers import real_scalar, real_vector
+from .numbers import real_scalar, real_vector, symbolic_instance
 
 ACTUATOR_FIELDS: tuple[str, ...] = ("L", "R", "Ke", "KN", "J")
 _FIELD_MEANING = {
@@ -52,10 +53,18 @@ class Actuators:
             n = array.size
             object.__setattr__(self, field, array)
 
+    @classmethod
+    def symbolic(cls, **fields: ca.SX) -> Actuators:
+        """Motors whose fields are CasADi symbols, e.g. entries of a run-time parameter vector
+        (``controllers.parametric``): (1)-(2) read them as they read numbers. Not validated here;
+        the numbers a run passes are (``controllers.parametric.ParameterSet``). Fields not given
+        are None: a law's nominal knowledge has only L, R and Ke."""
+        return symbolic_instance(cls, fields, required=("L",))
+
     @property
     def n(self) -> int:
         """Number of joints."""
-        return int(self.L.size)
+        return int(self.L.shape[0])
 
     def replace(self, **changes: Any) -> Actuators:
         """A copy with the given fields replaced (validated again)."""

@@ -11,11 +11,15 @@ This module is in the lowest layer (``robot_models``) so that every package may 
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import numbers
-from typing import TypeGuard
+from collections.abc import Mapping
+from typing import Any, TypeGuard, TypeVar
 
 import numpy as np
+
+_D = TypeVar("_D")
 
 MAX_MAGNITUDE = 1e150
 """Largest magnitude a number may have unless its owner says otherwise: the square or the product
@@ -205,3 +209,22 @@ def whole_number(
 
 
 __all__ = ["MAX_MAGNITUDE", "real_scalar", "real_vector", "whole_number"]
+
+
+def symbolic_instance(cls: type[_D], values: Mapping[str, Any], required: tuple[str, ...]) -> _D:
+    """An instance of the frozen dataclass ``cls`` whose fields hold CasADi symbols (``values``;
+    fields not given are None), bypassing its validation of numbers, which symbols have none of:
+    the numbers a run puts in their place are validated where they are packed. ValueError naming
+    a missing ``required`` or an unknown field."""
+    names = [f.name for f in dataclasses.fields(cls)]  # type: ignore[arg-type]  # cls is a dataclass
+    missing = [k for k in required if values.get(k) is None]
+    unknown = sorted(set(values) - set(names))
+    if missing or unknown:
+        raise ValueError(
+            f"{cls.__name__}.symbolic takes the fields {names} with {list(required)} among them; "
+            f"missing {missing}, unknown {unknown}"
+        )
+    instance = object.__new__(cls)
+    for name in names:
+        object.__setattr__(instance, name, values.get(name))
+    return instance

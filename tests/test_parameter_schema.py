@@ -68,3 +68,22 @@ def test_unknown_names_and_roles_are_refused():
         parameter("kapa")
     with pytest.raises(ValueError, match="no parameter role 'tunable'"):
         names(tunable=True)
+
+
+def test_the_loop_with_run_time_numbers_is_built_on_the_dataclasses_themselves():
+    """No stand-in classes: the run-time loop reads ``Gains`` and ``Actuators`` whose fields are
+    the symbols of p, named by the schema; a missing or unknown field is refused by name."""
+    import casadi as ca
+
+    sym = {name: ca.SX.sym(name, 2) for name in names(Group.GAIN)}
+    gains = Gains.symbolic(**{k: v for k, v in sym.items() if k != "epsilon"})
+    assert isinstance(gains, Gains) and gains.epsilon is None and gains.kappa is sym["kappa"]
+    gains.check_sizes(2, 1)  # Gamma has 2 entries and alpha_hat0 2 = n*m
+    with pytest.raises(ValueError, match="Gamma has 2 entries but the robot has 3"):
+        gains.check_sizes(3, 1)
+    with pytest.raises(ValueError, match=r"missing \[.sigma.\]"):
+        Gains.symbolic(**{k: v for k, v in sym.items() if k not in ("sigma", "epsilon")})
+    motors = Actuators.symbolic(L=ca.SX.sym("L", 3), R=ca.SX.sym("R", 3), Ke=ca.SX.sym("Ke", 3))
+    assert isinstance(motors, Actuators) and motors.n == 3 and motors.KN is None
+    with pytest.raises(ValueError, match=r"Actuators.symbolic takes the fields .*unknown \[.Inductance.\]"):
+        Actuators.symbolic(R=ca.SX.sym("R", 3), Inductance=ca.SX.sym("L", 3))

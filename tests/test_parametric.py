@@ -320,3 +320,19 @@ def test_structural_zeros_are_folded_and_a_run_that_sets_one_is_refused(two_link
     with pytest.raises(ValueError, match=r"joint1\.my.*0\.01.*keeps them at zero.*structure=False"):
         sim.run(tilted)
     assert np.max(np.abs(full.run(tilted).x - sim.run().x)) > 0  # the full library takes it
+
+
+def test_the_parameter_arrays_reads_lose_casadis_null_check(two_link_dynamics):
+    """The driver passes [p, w] in every call, so its reads are plain loads; every other input
+    keeps CasADi's check (the driver passes 0 for inputs and outputs a call does not use)."""
+    from rled.codegen.simulator import parameter_reads, simulator_sources
+
+    code = "a0=arg[3]? arg[3][12] : 0;\n  a1=arg[1]? arg[1][0] : 0;\n  a2=arg[13]? arg[13][1] : 0;"
+    assert parameter_reads(code) == "a0=arg[3][12];\n  a1=arg[1]? arg[1][0] : 0;\n  a2=arg[13]? arg[13][1] : 0;"
+    scenario = paper_scenario(horizon=0.01, laws=("full",))
+    sim = ParametricSimulator.build(scenario, "full", two_link_dynamics)
+    sources = simulator_sources(sim.simulator.problem, name="probe")
+    functions = [text for file, text in sources.items() if file != "probe.c"]
+    assert functions and all("arg[3]?" not in text for text in functions)
+    assert all("arg[1]?" in text for text in functions)  # the state's reads keep theirs
+    assert sum(text.count("arg[3][") for text in functions) > 40
