@@ -1197,9 +1197,14 @@ def levels_for(
     positivity: CertifiedPositivity, bounds: CertifiedBounds, mu: float, mu1: float, values: dict[str, float]
 ) -> tuple[AdmissibleLevel, ...]:
     """The admissible levels of (13), (19), (25) from certified enclosures; ``values`` the scenario's
-    L_a(0) ("13"), V(0) ("19") and V(0) of (40) ("25")."""
+    L_a(0) ("13"), V(0) ("19") and V(0) of (40) ("25"). Each level is a sound bound from the outer
+    ends whatever the gaps; it is called certified when the enclosures it uses reached their gap:
+    lambda_p, lambda_q, sup||B_d||, vartheta and sup||qd'|| for all three, and rho and varrho for
+    (25) only, whose mu_1 takes them (:func:`actuator_mu`; mu of (19) does not)."""
     p, b = positivity, bounds
-    ok = p.lambda_p.certified and p.lambda_q.certified and all(e.certified for _, e in b.items())
+    ok = p.lambda_p.certified and p.lambda_q.certified
+    ok = ok and all(e.certified for e in (b.sup_norm_B_d, b.vartheta, b.sup_norm_dqd))
+    ok_25 = ok and b.rho.certified and b.varrho.certified
     common = dict(
         gamma=p.gamma,
         lambda_q=p.lambda_q.lower,
@@ -1211,7 +1216,7 @@ def levels_for(
     return (
         admissible_level("13", mu=0.0, value=values["13"], certified=ok, **common),
         admissible_level("19", mu=mu, value=values["19"], certified=ok, **common),
-        admissible_level("25", mu=mu1, value=values["25"], certified=ok, **common),
+        admissible_level("25", mu=mu1, value=values["25"], certified=ok_25, **common),
     )
 
 

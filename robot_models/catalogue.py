@@ -269,7 +269,7 @@ def from_urdf(
     joint_infos(model)
     if actuators.n != model.nv:
         raise ValueError(f"{path.name} has {model.nv} joints but {actuators.n} motors were given; give one per joint")
-    model.name = name or path.stem
+    model.name = _urdf_name(path, name)
     return RLEDRobot(
         name=model.name,
         model=with_motors(model, actuators),
@@ -277,6 +277,23 @@ def from_urdf(
         nominal_actuators=nominal_actuators or actuators,
         description=f"URDF {path}",
     )
+
+
+def _urdf_name(path: Path, name: str | None) -> str:
+    """A URDF robot's name: ``name``, else the file's stem, never a catalogue robot's name (the
+    default scenario, the payload and the structure are looked up by name, so a file called
+    ``ur5.urdf`` would get the catalogue ur5's); a stem that is one becomes ``urdf_<stem>``."""
+    if name is not None:
+        if name in _CATALOGUE:
+            raise ValueError(
+                f"name={name!r} is a catalogue robot's name, which a URDF robot cannot take (its scenario, payload and "
+                f"structure are looked up by name); choose another name than {list_robots()}"
+            )
+        return name
+    if path.stem in _CATALOGUE:
+        log.info("URDF %s is named urdf_%s: %r is a catalogue robot", path, path.stem, path.stem)
+        return f"urdf_{path.stem}"
+    return path.stem
 
 
 _CATALOGUE: dict[str, Callable[..., RLEDRobot]] = {

@@ -9,6 +9,7 @@ import math
 import subprocess
 import sys
 from pathlib import Path
+from types import SimpleNamespace
 
 import casadi as ca
 import mpmath
@@ -330,6 +331,36 @@ def test_admissible_level_closed_form():
         rhs = 36 + 100 + 2 * 8 * (1.6 + math.sqrt(2 * V / 6))
         assert (350 > rhs) == holds
     assert C.admissible_level("13", value=1.0, **dict(args, gamma=1.0)).level == 0.0  # no initial state
+
+
+def test_each_condition_is_certified_by_the_enclosures_it_uses():
+    """rho and varrho enter mu_1 of (25) only: when they miss their gap, (13) and (19) stay
+    certified and (25) does not; the levels are the same numbers either way (sound outer ends)."""
+
+    def enclosure(lo: float, hi: float, certified: bool = True, sense: str = "sup") -> bb.Extremum:
+        return bb.Extremum(sense, lo, hi, (hi - lo) / hi, 0.01, 1, certified, np.zeros(1), None)
+
+    bounds = C.CertifiedBounds(
+        horizon=10.0,
+        sup_norm_dqd=enclosure(1.0, 1.005),
+        sup_norm_B_d=enclosure(2.0, 2.01),
+        vartheta=enclosure(3.0, 3.01),
+        rho=enclosure(4.0, 9.0, certified=False),
+        varrho=enclosure(5.0, 5.02),
+    )
+    positivity = SimpleNamespace(  # the fields levels_for reads
+        gamma=50.0, lambda_p=enclosure(0.5, 0.501, sense="inf"), lambda_q=enclosure(40.0, 40.1, sense="inf")
+    )
+    values = {"13": 1.0, "19": 1.0, "25": 1.0}
+    partial = C.levels_for(positivity, bounds, mu=2.0, mu1=3.0, values=values)
+    assert [lv.certified for lv in partial] == [True, True, False]
+    full = C.levels_for(positivity, dataclasses.replace(bounds, rho=enclosure(4.0, 4.01)), 2.0, 3.0, values)
+    assert [lv.certified for lv in full] == [True, True, True]
+    assert [lv.level for lv in full] == [lv.level for lv in partial]
+    missing_b = C.levels_for(
+        positivity, dataclasses.replace(bounds, sup_norm_B_d=enclosure(2.0, 3.0, False)), 2.0, 3.0, values
+    )
+    assert not any(lv.certified for lv in missing_b)
 
 
 @pytest.mark.slow

@@ -670,6 +670,23 @@ def test_urdf_path_errors(tmp_path, small_arm_urdf):
         load_robot(broken, actuators=_motors(1))
 
 
+def test_a_urdf_never_takes_a_catalogue_robots_name(tmp_path, small_arm_urdf):
+    """A file called two_link_benchmark.urdf is not the benchmark: its default scenario, payload and
+    structure (looked up by name) must be its own, so it is named urdf_two_link_benchmark."""
+    from rled.controllers.parametric import structural_zeros
+    from rled.studies.scenario.model import default_scenario
+
+    twin = tmp_path / "two_link_benchmark.urdf"
+    twin.write_bytes(small_arm_urdf.read_bytes())
+    robot = load_robot(twin, actuators=_motors(4))
+    assert robot.name == "urdf_two_link_benchmark" and robot_models.robot_load(robot.name) is None
+    assert len(default_scenario(robot).q0) == 4  # before: the paper's two-joint q(0), refused by its own scenario
+    structural_zeros(robot_models.derive(robot))  # before: the catalogue arm's 20 parameters against this arm's 40
+    with pytest.raises(ValueError, match=r"name='ur5' is a catalogue robot's name.*choose another name"):
+        from_urdf(small_arm_urdf, _motors(4), name="ur5")
+    assert from_urdf(small_arm_urdf, _motors(4), name="my_arm").name == "my_arm"
+
+
 def test_parameter_definition_with_dependent_parameters_is_rejected(derived_robot):
     robot, _ = derived_robot("two_link_benchmark")
     base = robot.parameter_definition
