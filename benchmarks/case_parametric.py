@@ -2,8 +2,10 @@
 
 ``python -m benchmarks.case_parametric [--old N] [--new N] [--horizon S] [--law NAME]``
 
-(a) the constant-folded path (``rled.studies.simulate.run.run_scenario`` with ``robot_overrides={"load_mass": m}``):
-every sample is a new C source, generated and compiled, then simulated; (b) ``rled.studies.parametric``:
+(a) the constant-folded path (``rled.studies.simulate.run.folded_simulators`` of the scenario with
+``robot_overrides={"load_mass": m}``, the robot derived again, then ``run_scenario``; what every run took
+before the numbers became driver inputs): every sample is a new C source, generated and compiled,
+then simulated; (b) ``rled.studies.simulate.parametric_simulator``, what every host run takes now:
 one build, then per sample a ``ParameterSet`` (``sim.parameters(load_mass=m)``) and a run. Both
 in this process on a fresh temporary ``RLED_CACHE_DIR`` (cold), samples interleaved. Reported:
 median (min-max) wall per sample, the part of it that is the simulation (``wall_s`` of the C
@@ -32,7 +34,7 @@ def run(old: int, new: int, horizon: float, law: str) -> dict[str, object]:
     from rled import robot_models
     from rled.studies.scenario.model import paper_scenario
     from rled.studies.simulate.parametric_simulator import ParametricSimulator
-    from rled.studies.simulate.run import run_scenario
+    from rled.studies.simulate.run import folded_simulators, run_scenario
 
     dynamics = robot_models.derive(robot_models.load_robot("two_link_benchmark"))
     scenario = paper_scenario(horizon=horizon, laws=(law,))
@@ -45,7 +47,9 @@ def run(old: int, new: int, horizon: float, law: str) -> dict[str, object]:
     for k, mass in enumerate(masses):
         if k < old:
             t0 = time.perf_counter()
-            folded = run_scenario(scenario.replace(robot_overrides={"load_mass": float(mass)})).runs[law].result
+            sample = scenario.replace(robot_overrides={"load_mass": float(mass)})
+            robot = robot_models.derive(robot_models.load_robot(sample.robot, **dict(sample.robot_overrides)))
+            folded = run_scenario(sample, robot, simulators=folded_simulators(sample, robot)).runs[law].result
             old_wall.append(time.perf_counter() - t0)
             old_sim.append(folded.wall_s)
         if k < new:
