@@ -4,8 +4,8 @@ A :class:`~codegen.sim_problem.ClosedLoopProblem` (CasADi functions) is turned i
 CasADi-generated code for its functions plus the hand-written driver
 ``templates/sim_driver.c`` -- compiled with strict warnings into a shared library (cached by
 content hash, see :mod:`codegen.compiler`) and driven through ctypes with NumPy buffers.
-Python only validates, allocates, and calls the C loop in chunks (100 per run with a progress
-bar, else growing to about ``CALL_SECONDS`` each) so that it can show a progress bar and let
+Python only validates, allocates, and calls the C loop in chunks (a hundredth of the run first,
+then growing to about ``CALL_SECONDS`` each) so that it can show a progress bar and let
 Ctrl-C through between chunks; a run's ``wall_s`` is the time inside those calls. All state is explicit and
 passed back in, so a run split into chunks is bit-identical to a run in one call.
 
@@ -198,9 +198,10 @@ the boundary-layer loop's currents are 0.10 A off Radau at rtol 1e-4 over its fi
 with the max norm), where the tests hold the adaptive default to 0.1 A."""
 
 CALL_SECONDS = 0.05
-"""Without a progress bar and without ``chunks``, a run's C calls grow until each takes about this
-long: between two calls the running thread needs the GIL, which figures or checks drawn on other
-threads may hold for milliseconds at a time (``studies.jobs.reproduce`` runs them side by side)."""
+"""Without ``chunks``, a run's C calls grow until each takes about this long: between two calls
+the running thread needs the GIL, which figures or checks drawn on other threads may hold for
+milliseconds at a time (``studies.jobs.reproduce`` runs them side by side). A progress bar does
+not need finer calls: tqdm redraws at most every 0.1 s."""
 
 DEFAULT_BOUND = 1e6
 """Default divergence bound: a run stops when a state component leaves ``|x_i| <= bound``."""
@@ -423,9 +424,10 @@ class CompiledSimulator:
         ``log_dt`` (default ``dt``) sets the log spacing, ``mode`` defaults to continuous when the
         problem has rhs (else sampled), ``sample_dt`` is the controller period of the sampled mode, ``bound`` the
         divergence bound (scalar or per component), ``progress`` shows a tqdm bar (None: only
-        on a terminal), ``chunks`` is the number of C calls the horizon is split into (None: 100 while a
-        progress bar shows, else calls that grow to about :data:`CALL_SECONDS` each, so that a thread
-        running the loop takes the GIL back a few times per run instead of 100).
+        on a terminal), ``chunks`` is the number of C calls the horizon is split into (None: a hundredth of
+        the run first, then calls that grow to about :data:`CALL_SECONDS` each, with or without a
+        progress bar, so that a thread running the loop takes the GIL back a few times per run
+        instead of 100).
         ``decay`` replaces the problem's rates of the exactly integrated linear part for this run
         (e.g. R/L of the run's true motors, ``studies.simulate.parametric_simulator``); the scheme's coefficients are
         computed from it per run, nothing is compiled. ``cancel``: an event checked between chunks;
@@ -491,7 +493,7 @@ class CompiledSimulator:
             leave=False,
             disable=None if progress is None else not progress,
         ) as bar:
-            chunk, grow = plan.chunk, plan.grow_chunks and bar.disable
+            chunk, grow = plan.chunk, plan.grow_chunks
             inside = 0.0  # the time in the C calls: the run's own, not its waits for the GIL between them
             while done < plan.steps:
                 if cancel is not None and cancel.is_set():
@@ -561,7 +563,7 @@ class _RunPlan:
     tol: np.ndarray  # [rtol, atol, max, first substep, norm, controller, dense, 0]; zeros: the fixed step
     parameters: np.ndarray  # p of the run, then w (the driver writes the sensor noise's entries)
     n_parameters: int  # the entries of p (0 without run-time parameters)
-    grow_chunks: bool = False  # chunks not given: calls grow to about CALL_SECONDS without a progress bar
+    grow_chunks: bool = False  # chunks not given: calls grow to about CALL_SECONDS
 
 
 def _plan(

@@ -374,6 +374,28 @@ def test_progress_bar_goes_to_stderr(cache, capsys):
     assert captured.out == "" and "t_pendulum" in captured.err
 
 
+def test_a_progress_bar_does_not_split_a_run_into_100_calls(cache, capsys):
+    """With a bar the calls grow as without one (tqdm redraws at most every 0.1 s): a short run takes
+    a few calls, not 100, and is the same run bit for bit as one call; the bar still shows."""
+    sim = compile_simulator(pendulum_problem(), name="t_pendulum", cache_dir=cache)
+    calls = []
+    real = sim._lib.rled_sim_run
+
+    def counted(*args):
+        calls.append(args[2])  # the chunk's step count
+        return real(*args)
+
+    sim._lib.rled_sim_run = counted
+    try:
+        shown = sim.run([1.0, 0.0, 0.0], horizon=1.0, dt=1e-4, progress=True)
+    finally:
+        sim._lib.rled_sim_run = real
+    assert "t_pendulum" in capsys.readouterr().err
+    assert sum(calls) == 10_000 and calls[0] == 100 and len(calls) < 20, calls
+    one = sim.run([1.0, 0.0, 0.0], horizon=1.0, dt=1e-4, chunks=1)
+    np.testing.assert_array_equal(one.x, shown.x)
+
+
 def test_concurrent_runs_from_threads(cache):
     from concurrent.futures import ThreadPoolExecutor
 
