@@ -49,17 +49,20 @@ def _folded(scenario, dynamics):
     return build(scenario, dynamics)
 
 
-def _with_null_checks(scenario, name: str, dynamics):
-    """The run-time library built with CasADi's null checks on the reads of [p, w] kept."""
-    from rled.codegen import simulator
+def _without_levers(scenario, name: str, dynamics):
+    """The run-time library as it was before its two code-level levers: CasADi's null checks kept
+    on the reads of [p, w] (``codegen.simulator.parameter_reads``) and the divisions by values of p
+    alone kept (``codegen.sim_problem._reciprocals``), both made the identity while it builds."""
+    from rled.codegen import sim_problem, simulator
     from rled.studies.simulate.parametric_simulator import ParametricSimulator
 
-    saved = simulator.parameter_reads
+    saved = simulator.parameter_reads, sim_problem._reciprocals
     simulator.parameter_reads = lambda code: code
+    sim_problem._reciprocals = lambda expressions, fixed: (expressions, [], [])
     try:
         return ParametricSimulator.build(scenario, name, dynamics)
     finally:
-        simulator.parameter_reads = saved
+        simulator.parameter_reads, sim_problem._reciprocals = saved
 
 
 def measure(robot: str, law: str, horizon: float, rounds: int, null_checks: bool = False) -> dict[str, object]:
@@ -71,7 +74,7 @@ def measure(robot: str, law: str, horizon: float, rounds: int, null_checks: bool
     dynamics = robot_models.derive(robot_models.load_robot(robot))
     folded = _folded(scenario, dynamics)[name]
     parametric = ParametricSimulator.build(scenario, name, dynamics)
-    checked = _with_null_checks(scenario, name, dynamics) if null_checks else None
+    checked = _without_levers(scenario, name, dynamics) if null_checks else None
     times: dict[str, list[float]] = {"folded": [], "parametric": [], "null_checks": []}
     for _ in range(rounds):
         a = folded.run(scenario, progress=False)
@@ -80,7 +83,8 @@ def measure(robot: str, law: str, horizon: float, rounds: int, null_checks: bool
         times["parametric"].append(b.wall_s)
         if checked is not None:
             c = checked.run(progress=False)
-            assert np.array_equal(c.x, b.x), "dropping the null checks changed the run"
+            scale_c = np.maximum(np.max(np.abs(b.x), axis=0), 1e-300)
+            lever_deviation = float(np.max(np.abs(c.x - b.x) / scale_c))  # round-off (adaptive: its decisions)
             times["null_checks"].append(c.wall_s)
     xb = b.x
     if xb.shape[1] != a.x.shape[1]:  # an older checkout: p sat in the state between I and xc
@@ -116,6 +120,7 @@ def measure(robot: str, law: str, horizon: float, rounds: int, null_checks: bool
         **(
             {
                 "null_checks_min_s": min(times["null_checks"]),
+                "null_checks_max_rel_deviation": lever_deviation,
                 "null_checks_ratio_per_round_median": statistics.median(
                     c / a for a, c in zip(times["folded"], times["null_checks"], strict=True)
                 ),
@@ -141,7 +146,8 @@ def report(rows: list[dict[str, object]]) -> str:
             f"{r['ratio_min']:.3f} | {r['ratio_median']:.3f} | {r.get('ratio_per_round_median', float('nan')):.3f} | "
             f"{r['max_rel_deviation']:.2g} |"
             + (
-                f" null checks kept: ratio per round (median) {r['null_checks_ratio_per_round_median']:.3f}"
+                f" without the levers: ratio per round (median) {r['null_checks_ratio_per_round_median']:.3f}"
+                f" (deviation {r['null_checks_max_rel_deviation']:.2g})"
                 if "null_checks_ratio_per_round_median" in r
                 else ""
             )
@@ -155,7 +161,9 @@ def main() -> None:
     parser.add_argument("--robots", nargs="+", default=list(CASES))
     parser.add_argument("--json", type=Path, help="write the rows here")
     parser.add_argument(
-        "--null-checks", action="store_true", help="also the run-time library with CasADi's null checks"
+        "--null-checks",
+        action="store_true",
+        help="also the run-time library without its levers (null checks, divisions)",
     )
     args = parser.parse_args()
     rows = []

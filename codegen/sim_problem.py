@@ -563,6 +563,13 @@ def _hoist(
         counts[role] = len(outs)
         results += outs
     extracted, symbols, parts = ca.extract_parametric(results, constant)
+    fixed_inputs = ca.vertcat(constant, *symbols)
+    extracted, reciprocals, denominators = _reciprocals(extracted, fixed_inputs)
+    if denominators:  # 1/d of p alone: a part of w too
+        known = ca.vertcat(*symbols) if symbols else ca.SX(0, 1)
+        values = ca.vertcat(*parts) if parts else ca.SX(0, 1)
+        symbols = [*symbols, *reciprocals]
+        parts = [*parts, *(1 / d for d in ca.substitute(denominators, [known], [values]))]
     w = ca.vertcat(*symbols) if symbols else ca.SX(0, 1)
     hoisted = ca.Function(
         "rled_sim_hoisted", [p], [ca.vertcat(*parts) if parts else ca.SX(0, 1)], ["p"], ["w"], {"cse": True}
@@ -581,6 +588,55 @@ def _hoist(
             {"cse": True},
         )
     return out, hoisted
+
+
+def _reciprocals(expressions: list[ca.SX], fixed: ca.SX) -> tuple[list[ca.SX], list[ca.SX], list[ca.SX]]:
+    """``expressions`` with every division by a value of ``fixed`` alone (the symbols a run sets
+    once: p's unwritten entries and the hoisted w) by a product with a new symbol r standing for its
+    reciprocal; returns (the expressions, the symbols r, their denominators). x / L becomes x * r,
+    r = 1/L computed once per run (:func:`_hoist`): a multiplication in every call instead of a
+    division, which folding the numbers in does not give either (CasADi keeps x / c, and a C compiler
+    may not turn it into a product without fast-math). The product may differ from the quotient in
+    the last bit."""
+    leaves = ca.symvar(ca.vertcat(*expressions)) if expressions else []
+    is_fixed = [bool(ca.depends_on(fixed, v)) for v in leaves]
+    free = [v for v, f in zip(leaves, is_fixed, strict=True) if not f]
+    sticky = [v for v, f in zip(leaves, is_fixed, strict=True) if f]
+    # one work slot per value (no reuse of slots), so that a slot names one denominator
+    f = ca.Function(
+        "rled_sim_reciprocals", [ca.vertcat(*free), ca.vertcat(*sticky)], expressions, {"live_variables": False}
+    )
+    args = [ca.vertcat(*free), ca.vertcat(*sticky)]
+    work: dict[int, ca.SX] = {}
+    steady: dict[int, bool] = {}  # the work value depends on ``fixed`` and constants alone
+    symbols: list[ca.SX] = []
+    denominators: list[ca.SX] = []
+    reciprocal: dict[int, ca.SX] = {}
+    outs: list[ca.SX] = [ca.SX.zeros(f.sparsity_out(i)) for i in range(f.n_out())]
+    for k in range(f.n_instructions()):
+        op, ins, res = f.instruction_id(k), f.instruction_input(k), f.instruction_output(k)
+        if op == ca.OP_INPUT:
+            work[res[0]], steady[res[0]] = args[ins[0]].nz[ins[1]], ins[0] == 1
+        elif op == ca.OP_OUTPUT:
+            outs[res[0]].nz[res[1]] = work[ins[0]]
+        elif op == ca.OP_CONST:
+            work[res[0]], steady[res[0]] = ca.SX(f.instruction_constant(k)), True
+        elif op == ca.OP_DIV and steady[ins[1]] and not steady[ins[0]]:
+            key = ins[1]
+            if key not in reciprocal:
+                reciprocal[key] = ca.SX.sym(f"rled_r{len(symbols)}")
+                symbols.append(reciprocal[key])
+                denominators.append(work[key])
+            work[res[0]], steady[res[0]] = work[ins[0]] * reciprocal[key], False
+        elif len(ins) == 1:
+            work[res[0]], steady[res[0]] = ca.SX.unary(op, work[ins[0]]), steady[ins[0]]
+        elif len(ins) == 2:
+            work[res[0]] = ca.SX.binary(op, work[ins[0]], work[ins[1]])
+            steady[res[0]] = steady[ins[0]] and steady[ins[1]]
+        else:  # an instruction this replay does not know (a call): keep the divisions
+            log.debug("instruction %d (op %d) not replayed; divisions kept", k, op)
+            return expressions, [], []
+    return outs, symbols, denominators
 
 
 def _evaluate(f: ca.Function, *args: np.ndarray | float) -> list[np.ndarray]:

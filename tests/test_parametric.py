@@ -336,3 +336,32 @@ def test_the_parameter_arrays_reads_lose_casadis_null_check(two_link_dynamics):
     assert functions and all("arg[3]?" not in text for text in functions)
     assert all("arg[1]?" in text for text in functions)  # the state's reads keep theirs
     assert sum(text.count("arg[3][") for text in functions) > 40
+
+
+def test_divisions_by_values_of_p_alone_become_products_with_hoisted_reciprocals():
+    """x / L in every call becomes x * (1/L) with 1/L computed once per run; a division by an entry
+    the driver writes during the run (the sensor noise) stays; the values agree to round-off."""
+    import casadi as ca
+
+    from rled.codegen.sim_problem import DriverRows, _hoist
+
+    t, x, s, p = ca.SX.sym("t"), ca.SX.sym("x", 2), ca.SX.sym("s", 0), ca.SX.sym("p", 3)
+    dx = ca.vertcat(x[0] / p[0] + t, x[1] / p[2], (x[0] + x[1]) / (p[0] * p[1]), p[1] / x[0])
+    f = ca.Function("rled_sim_f_rhs", [t, x, s, p], [dx], ["t", "x", "s", "p"], ["dx"])
+    out, hoisted = _hoist({"rhs": f}, 3, DriverRows(noise=2, noise_count=1))
+    g = out["rhs"]
+
+    def divisions(fn: ca.Function) -> int:
+        return sum(fn.instruction_id(k) == ca.OP_DIV for k in range(fn.n_instructions()))
+
+    assert divisions(f) == 4 and divisions(g) == 2  # x1 / p2 (written) and p1 / x0 (x in the denominator)
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        tt, xx, pp = rng.normal(), rng.normal(size=2), rng.uniform(0.5, 2.0, size=3)
+        w = np.asarray(hoisted(pp)).ravel()
+        expected = np.asarray(f(tt, xx, [], pp)).ravel()
+        got = np.asarray(g(tt, xx, [], np.concatenate([pp, w]))).ravel()
+        np.testing.assert_allclose(got, expected, rtol=1e-14, atol=1e-15)  # a product for a quotient: round-off
+        assert np.any(np.isclose(w, 1.0 / pp[0], rtol=1e-15)) and np.any(
+            np.isclose(w, 1.0 / (pp[0] * pp[1]), rtol=1e-15)
+        )
