@@ -563,8 +563,11 @@ def _hoist(
         counts[role] = len(outs)
         results += outs
     extracted, symbols, parts = ca.extract_parametric(results, constant)
-    fixed_inputs = ca.vertcat(constant, *symbols)
-    extracted, reciprocals, denominators = _reciprocals(extracted, fixed_inputs)
+    reciprocals: list[ca.SX] = []
+    denominators: list[ca.SX] = []
+    size = sum(f.n_instructions() for f in functions.values())
+    if size <= RECIPROCALS_UP_TO:
+        extracted, reciprocals, denominators = _reciprocals(extracted, ca.vertcat(constant, *symbols))
     if denominators:  # 1/d of p alone: a part of w too
         known = ca.vertcat(*symbols) if symbols else ca.SX(0, 1)
         values = ca.vertcat(*parts) if parts else ca.SX(0, 1)
@@ -588,6 +591,16 @@ def _hoist(
             {"cse": True},
         )
     return out, hoisted
+
+
+RECIPROCALS_UP_TO = 20_000
+"""Largest loop (CasADi instructions over the driver's functions) whose divisions by values of p alone
+:func:`_hoist` turns into products (:func:`_reciprocals`). The rewrite replays the graph in Python,
+about 13 us an instruction at every build, cached or not (the library's key is its source): 0.06 s
+for the two-link arm's 2,400 (sgn laws) to 4,000 (boundary layer with Rodas5P's Jacobian), where it
+and :func:`codegen.simulator.parameter_reads` take the run-time step from 1.06-1.08 to 0.99-1.01
+times the folded one's, and 0.4 s for ur5's 29,000, whose step it changes within the machine's
+noise (``benchmarks/parametric_step.py``)."""
 
 
 def _reciprocals(expressions: list[ca.SX], fixed: ca.SX) -> tuple[list[ca.SX], list[ca.SX], list[ca.SX]]:
