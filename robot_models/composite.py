@@ -16,7 +16,7 @@ from typing import cast
 import casadi as ca
 import numpy as np
 
-from .spatial import Expr, JointInfo, force_act, inertia_times, motion_subspace, skew
+from .spatial import Expr, JointInfo, force_act, inertia_times, motion_inv, motion_subspace, skew
 
 
 @dataclass(frozen=True)
@@ -101,14 +101,70 @@ def crba(
     for jt in joints:
         F = inertia_times(comp[jt.index].parameters(), motion_subspace(jt))
         M[jt.idx_v][jt.idx_v] = ca.dot(motion_subspace(jt), F) + float(armature[jt.idx_v])
-        child = jt
-        while child.parent > 0:
-            R, p = transforms[child.index]
-            F = force_act(R, p, F)
-            child = by_index[child.parent]
-            M[child.idx_v][jt.idx_v] = M[jt.idx_v][child.idx_v] = ca.dot(motion_subspace(child), F)
+        for ancestor, F_there in _carried(jt, F, transforms, by_index, 0):
+            M[ancestor.idx_v][jt.idx_v] = M[jt.idx_v][ancestor.idx_v] = ca.dot(motion_subspace(ancestor), F_there)
     zero = ca.SX(1, 1)
     return ca.vertcat(*[ca.horzcat(*[zero if e is None else e for e in row]) for row in M])
+
+
+def _carried(
+    jt: JointInfo, F: Expr, transforms: dict[int, tuple[ca.SX, ca.SX]], by_index: dict[int, JointInfo], stop: int
+) -> list[tuple[JointInfo, Expr]]:
+    """The force F of joint ``jt``'s frame carried to each ancestor up to joint ``stop`` (0: the base):
+    [(ancestor, F in its frame), ...], nearest first."""
+    out: list[tuple[JointInfo, Expr]] = []
+    child = jt
+    while child.parent > 0 and child.index != stop:
+        R, p = transforms[child.index]
+        F = force_act(R, p, F)
+        child = by_index[child.parent]
+        out.append((child, F))
+    return out
+
+
+def ancestors(jt: JointInfo, by_index: dict[int, JointInfo]) -> list[int]:
+    """The joint ids above ``jt``, its parent first."""
+    out: list[int] = []
+    while jt.parent > 0:
+        out.append(jt.parent)
+        jt = by_index[jt.parent]
+    return out
+
+
+def subtree_inertia(
+    joints: Sequence[JointInfo],
+    transforms: dict[int, tuple[ca.SX, ca.SX]],
+    body_parameters: np.ndarray,
+    root: int,
+) -> tuple[ca.SX, list[int]]:
+    """The inertia of joint ``root``'s subtree with its root body set free: (W, L).
+
+    L lists the velocity indices of the joints strictly below ``root``; W is the (6 + |L|) square
+    matrix of the kinetic energy 1/2 y^T W y of the subtree's bodies (``root``'s own body included) in
+    the coordinates y = (V, qd_L), V the twist of ``root``'s body in its own frame (linear part first):
+    W = [[I^c, F_L], [F_L^T, D_LL]], I^c the composite spatial inertia of the subtree in ``root``'s
+    frame, column j of F_L the CRBA force I^c_j S_j carried up to that frame and D_LL the CRBA block.
+    W depends only on q_L. With T(q) = blockdiag(J_root(q), I), J_root the Jacobian of V in the other
+    joints' velocities, D(q) = T^T W T + D_R(q), D_R the inertia of the bodies outside the subtree
+    (which moves only the other joints). Used by ``controllers.articulated``.
+    """
+    by_index = {jt.index: jt for jt in joints}
+    if root not in by_index:
+        raise ValueError(f"root must be a joint id of the model ({sorted(by_index)}), got {root!r}")
+    below = [jt for jt in joints if root in ancestors(jt, by_index)]
+    comp = composites(joints, transforms, body_parameters)
+    eye = np.eye(6)
+    Ic = ca.horzcat(*[inertia_times(comp[root].parameters(), ca.DM(eye[:, k])) for k in range(6)])
+    cols: list[Expr] = []
+    for jt in below:
+        F = inertia_times(comp[jt.index].parameters(), motion_subspace(jt))
+        cols.append(_carried(jt, F, transforms, by_index, root)[-1][1])
+    D = crba(joints, transforms, body_parameters, np.zeros(len(joints)))
+    L = [jt.idx_v for jt in below]
+    if not L:
+        return ca.SX(Ic), L
+    FL = ca.horzcat(*cols)
+    return ca.vertcat(ca.horzcat(Ic, FL), ca.horzcat(FL.T, D[L, L])), L
 
 
 def gravity(
@@ -133,3 +189,28 @@ def gravity(
         wrench = ca.vertcat(c.mass * a, skew(c.first_moment) @ a)
         G[jt.idx_v] = ca.dot(motion_subspace(jt), wrench)
     return ca.vertcat(*cast("list[Expr]", G))  # every joint's entry is set above
+
+
+def root_jacobian(
+    joints: Sequence[JointInfo], transforms: dict[int, tuple[ca.SX, ca.SX]], root: int
+) -> tuple[ca.SX, list[int]]:
+    """(J_root, H): the twist V of joint ``root``'s body in its own frame (linear part first) is
+    V = J_root qd_H, H the velocity indices of every joint not strictly below ``root`` (columns of
+    joints on other branches are zero). Column a is S_a carried down from joint a's frame to ``root``'s.
+    """
+    by_index = {jt.index: jt for jt in joints}
+    if root not in by_index:
+        raise ValueError(f"root must be a joint id of the model ({sorted(by_index)}), got {root!r}")
+    path = [root] + ancestors(by_index[root], by_index)  # root, its parent, ..., the first joint
+    H = [jt for jt in joints if root not in ancestors(jt, by_index)]
+    cols: list[Expr] = []
+    for jt in H:
+        if jt.index not in path:
+            cols.append(ca.SX.zeros(6, 1))
+            continue
+        m: Expr = motion_subspace(jt)
+        for j in reversed(path[: path.index(jt.index)]):  # the joints below jt, down to root
+            R, p = transforms[j]
+            m = motion_inv(R, p, m)
+        cols.append(ca.SX(m))
+    return ca.horzcat(*cols), [jt.idx_v for jt in H]
