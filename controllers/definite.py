@@ -235,15 +235,10 @@ def extremal_eigen(
     Gershgorin's bound of the interval matrix)."""
     bb._check_search(sense, gap, budget)
     lo, hi = bb._check_box(lo, hi)
-    rng = np.random.default_rng(seed)
-    xs = rng.uniform(lo, hi, (samples, lo.size))
-    ev = np.linalg.eigvalsh(mb.point(xs))
-    k = int(np.argmin(ev[:, 0])) if sense == "inf" else int(np.argmax(ev[:, -1]))
-    x_star = _refine(mb, sense, xs[k], lo, hi)
-    ref = float(np.linalg.eigvalsh(mb.point(x_star[None])[0])[0 if sense == "inf" else -1])
+    x_star, ref, xs = reference_point(mb, sense, lo, hi, samples, seed)
     diag = np.diagonal(np.mean(mb.point(xs[:256]), axis=0))
     sign = 1.0 if sense == "inf" else -1.0
-    levels = np.array([ref - sign * abs(ref) * gap * f for f in LADDER])
+    levels = ladder(ref, sense, gap)
     order = list(np.argsort(-(sign * (diag - ref))))  # the largest margin first, the weakest pivot last
     eye = np.eye(mb.n)
 
@@ -252,19 +247,8 @@ def extremal_eigen(
         Al, Ah = mb.enclose(a, b)
         g_lo, g_hi = _gershgorin(Al, Ah)
         Sl, Sh = _shift(Al, Ah, np.broadcast_to(levels, (N, levels.size)), sign)
-        ok = cholesky_definite(Sl, Sh, order)
-        # the congruence test only where it can help: the level just beyond the last one Cholesky proved
-        # (levels are ordered from the target outwards, and proving a level proves every later one)
-        first = np.where(ok.any(axis=1), ok.argmax(axis=1), levels.size)
-        rows = np.flatnonzero(first > 0)
-        if rows.size:
-            j = first[rows] - 1
-            ok[rows, j] = congruence_definite(Sl[rows, j], Sh[rows, j])
-        c = 0.5 * (a + b)
-        Cl, Ch = mb.enclose(c, c)
-        Cm = 0.5 * (Cl + Ch)
-        _, V = np.linalg.eigh(Cm)
-        rl, rh = rayleigh(Cl, Ch, V[:, :, 0] if sense == "inf" else V[:, :, -1])
+        ok = prove_levels(Sl, Sh, order)
+        (rl, rh), Cm = midpoint_rayleigh(mb, sense, 0.5 * (a + b))
         _, X = _inverse_factor(sign * (Cm - levels[1] * eye))
         sm = mb.smear(a, b, X)
         if sense == "inf":
@@ -275,6 +259,51 @@ def extremal_eigen(
 
     roots = [(lo, hi), (x_star, x_star)]  # the refined point is probed as a degenerate box of its own
     return bb.batch_extremum(sense, oracle, roots, gap, budget, name, progress, batch)
+
+
+def ladder(ref: float, sense: str, gap: float) -> np.ndarray:
+    """The candidate levels r (1 -+ gap f), f in ``LADDER``, from the target outwards (below r for an
+    infimum, above for a supremum)."""
+    sign = 1.0 if sense == "inf" else -1.0
+    return np.array([ref - sign * abs(ref) * gap * f for f in LADDER])
+
+
+def reference_point(
+    mb: MatrixBoxes, sense: str, lo: np.ndarray, hi: np.ndarray, samples: int = 4096, seed: int = 0
+) -> tuple[np.ndarray, float, np.ndarray]:
+    """(x*, r, samples): the best of ``samples`` random points of the box for lambda_min (``"inf"``) or
+    lambda_max (``"sup"``) of A, refined by a local optimiser, and its eigenvalue r (numeric: only a
+    guess that places the levels; every number reported is proved)."""
+    rng = np.random.default_rng(seed)
+    xs = rng.uniform(lo, hi, (samples, lo.size))
+    ev = np.linalg.eigvalsh(mb.point(xs))
+    k = int(np.argmin(ev[:, 0])) if sense == "inf" else int(np.argmax(ev[:, -1]))
+    x_star = _refine(mb, sense, xs[k], lo, hi)
+    ref = float(np.linalg.eigvalsh(mb.point(x_star[None])[0])[0 if sense == "inf" else -1])
+    return x_star, ref, xs
+
+
+def prove_levels(Sl: np.ndarray, Sh: np.ndarray, order: Sequence[int] | None = None) -> np.ndarray:
+    """(N, L) booleans: the interval matrices [Sl, Sh] (N, L, n, n) proved positive definite, level by
+    level; levels run from the target outwards (proving one proves every later one), so the congruence
+    test is tried only on the level just before the first one interval Cholesky proves."""
+    ok = cholesky_definite(Sl, Sh, order)
+    first = np.where(ok.any(axis=1), ok.argmax(axis=1), Sl.shape[1])
+    rows = np.flatnonzero(first > 0)
+    if rows.size:
+        j = first[rows] - 1
+        ok[rows, j] = congruence_definite(Sl[rows, j], Sh[rows, j])
+    return ok
+
+
+def midpoint_rayleigh(mb: MatrixBoxes, sense: str, c: np.ndarray) -> tuple[Pair, np.ndarray]:
+    """(enclosures of the Rayleigh quotients, A's midpoint matrices) at the points c (N, K), with the
+    computed eigenvector of the smallest (``"inf"``) or largest eigenvalue: the upper end bounds
+    lambda_min(A(c)) from above, the lower end lambda_max(A(c)) from below (``rayleigh``)."""
+    Cl, Ch = mb.enclose(c, c)
+    Cm = 0.5 * (Cl + Ch)
+    _, V = np.linalg.eigh(Cm)
+    return rayleigh(Cl, Ch, V[:, :, 0] if sense == "inf" else V[:, :, -1]), Cm
 
 
 def _refine(mb: MatrixBoxes, sense: str, x0: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
