@@ -54,7 +54,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from ..robot_models import Dynamics, composite, spatial
+from ..robot_models import RLEDRobot, composite, spatial
 from . import branch_bound as bb
 from .definite import (
     MatrixBoxes,
@@ -91,18 +91,18 @@ class FreedSubtree:
     hi: np.ndarray
 
     @classmethod
-    def build(cls, dynamics: Dynamics, root: int, budget: int = 20_000) -> FreedSubtree:
+    def build(cls, robot: RLEDRobot, root: int, budget: int = 4096) -> FreedSubtree:
         """W(q_L) and the certified s over the joint box (``budget`` boxes for s)."""
-        model = dynamics.robot.model
+        model = robot.model
         joints = spatial.joint_infos(model)
-        q = ca.SX.sym("q", dynamics.n)
+        q = ca.SX.sym("q", robot.n)
         transforms = spatial.joint_transforms(joints, q)
         W, light = composite.subtree_inertia(joints, transforms, spatial.model_standard_parameters(model), root)
         if not light:
             raise ValueError(f"joint {root} has no joints below it; pick a root above the light joints")
         Jr, heavy = composite.root_jacobian(joints, transforms, root)
         J = np.asarray(model.armature, float)
-        lo, hi = dynamics.robot.position_limits()
+        lo, hi = robot.position_limits()
         coords = [i for i in light if ca.depends_on(W, q[i])] or [light[0]]
         x = ca.SX.sym("x", len(coords))
         W_fn = ca.Function("W_free", [x], [ca.substitute(W, q[coords], x)])
@@ -130,7 +130,7 @@ class FreedSubtree:
         (levels, 6 + |L|); p(t) = (a_H - t) / s rounded down (the lemma needs only p <= (a_H - t) / s)."""
         if np.any(levels >= self.a_heavy):
             raise ValueError(f"levels must lie below a_H = {self.a_heavy} (the heavy joints' rotor inertias)")
-        p = np.maximum(_down(_down(self.a_heavy - levels) / _up(np.float64(self.s_bound))), 0.0)
+        p = np.maximum(_down(_down(self.a_heavy - levels) / _up(np.array([self.s_bound]))), 0.0)
         pp = np.repeat(p[:, None], 6, axis=1)
         shift = self.J_light[None, :] - levels[:, None]
         return np.hstack([pp, _down(shift)]), np.hstack([pp, _up(shift)])
@@ -153,10 +153,10 @@ class FreedSubtree:
         return prove_levels(Nl, Nh)
 
 
-def choose_root(dynamics: Dynamics, level: float) -> int | None:
+def choose_root(robot: RLEDRobot, level: float) -> int | None:
     """The deepest joint k whose split leaves every joint outside its strict subtree with a rotor inertia
     above ``level`` (and at least one joint below it); None when there is none."""
-    model = dynamics.robot.model
+    model = robot.model
     joints = spatial.joint_infos(model)
     by_index = {jt.index: jt for jt in joints}
     J = np.asarray(model.armature, float)
@@ -172,7 +172,7 @@ def choose_root(dynamics: Dynamics, level: float) -> int | None:
 
 
 def freed_lambda_min(
-    dynamics: Dynamics,
+    robot: RLEDRobot,
     mb: MatrixBoxes,
     joints: tuple[int, ...],
     lo: np.ndarray,
@@ -197,10 +197,10 @@ def freed_lambda_min(
         return None
     x_star, ref, _ = reference_point(mb, "inf", lo, hi, samples, seed)
     levels = ladder(ref, "inf", gap)
-    root = choose_root(dynamics, float(levels.max()))
+    root = choose_root(robot, float(levels.max()))
     if root is None:
         return None
-    fs = FreedSubtree.build(dynamics, root)
+    fs = FreedSubtree.build(robot, root)
     active = {j: k for k, j in enumerate(joints)}
     to_active = [(c, active[j]) for c, j in enumerate(fs.coords) if j in active]  # M ignores the others
     eye = np.eye(fs.W.n)

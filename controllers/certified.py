@@ -71,6 +71,7 @@ from flint import arb
 
 from ..robot_models import Dynamics
 from . import branch_bound as bb
+from .articulated import freed_lambda_min
 from .definite import MatrixBoxes, extremal_eigen
 from .intervals import IntervalFunction, UnsupportedOperation, lower, upper
 from .reference import Reference
@@ -595,14 +596,22 @@ def eigen_range(
 
     Without a transform (M itself) both ends are proved levels on batches of boxes:
     lambda_min(M(q)) >= t on a box because M(q) - t I > 0 there, lambda_max(M(q)) <= t because
-    t I - M(q) > 0, by interval Cholesky (``controllers.definite.extremal_eigen``). With a transform
+    t I - M(q) > 0, by interval Cholesky (``controllers.definite.extremal_eigen``); the lower end, when
+    the floor is proved and some joints' rotor inertias lie above lambda_min (ur5, panda), through the
+    light joints only (``controllers.articulated.freed_lambda_min``). With a transform
     (ball arithmetic on one box at a time, ``tag`` names the transform in the box caches and must
     change whenever the transform does) Weyl's bound on the entry-wise enclosure and the
     second-order corner bound (``BoxFunction.eig_bounds``)."""
     dom = mm.domain
     if transform is None:
-        lmin = extremal_eigen(
-            mm.batch, "inf", dom.lo, dom.hi, gap, budget, lambda_min_floor, f"lambda_min({name})", progress
+        label = f"lambda_min({name})"
+        freed = freed_lambda_min(
+            mm.dynamics.robot, mm.batch, mm.joints, dom.lo, dom.hi, gap, budget, lambda_min_floor, label, progress
+        )
+        lmin = (
+            freed
+            if freed is not None
+            else extremal_eigen(mm.batch, "inf", dom.lo, dom.hi, gap, budget, lambda_min_floor, label, progress)
         )
         lmax = extremal_eigen(
             mm.batch, "sup", dom.lo, dom.hi, gap, budget, name=f"lambda_max({name})", progress=progress

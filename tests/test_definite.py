@@ -12,6 +12,7 @@ import pytest
 
 from rled.controllers import certified as C
 from rled.controllers import definite as Dn
+from rled.controllers import sampling
 
 
 def _members(lo: np.ndarray, hi: np.ndarray, rng: np.random.Generator, count: int) -> np.ndarray:
@@ -130,3 +131,129 @@ def test_batched_mass_matrix_enclosures_contain_point_evaluations(derived_robot,
         xs[:8] = np.where(rng.uniform(size=(8, lo.shape[1])) < 0.5, lo[k], hi[k])  # corners
         Ms = mm.batch.point(xs)
         assert np.all(Al[k] <= Ms) and np.all(Ms <= Ah[k]), k
+
+
+# ---------------------------------------------------------------------------------------------
+# The articulated floor (controllers.articulated): a subtree set free
+# ---------------------------------------------------------------------------------------------
+
+
+def _pinocchio_split(model, root: int, q: np.ndarray):
+    """W, J_root and D_R of the lemma from Pinocchio: body Jacobians and spatial inertias, body by body."""
+    import pinocchio as pin
+
+    data = model.createData()
+    pin.computeJointJacobians(model, data, q)
+    n = model.nv
+    light = list(range(root, n))  # a serial chain: the joints below root (velocity indices)
+    W = np.zeros((6 + len(light), 6 + len(light)))
+    D_R = np.zeros((n, n))
+    for b in range(1, n + 1):
+        I_b = model.inertias[b].matrix()
+        Jb = pin.getJointJacobian(model, data, b, pin.LOCAL)
+        if b < root:
+            D_R += Jb.T @ I_b @ Jb
+        else:
+            Ad = (data.oMi[b].inverse() * data.oMi[root]).toActionMatrix()
+            T = np.hstack([Ad, Jb[:, light]])
+            W += T.T @ I_b @ T
+    return W, pin.getJointJacobian(model, data, root, pin.LOCAL)[:, :root], D_R
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name,root", [("ur5", 3), ("panda", 4)])
+def test_subtree_inertia_and_root_jacobian_against_pinocchio(derived_robot, name, root):
+    from rled.robot_models import composite, spatial
+
+    dyn = derived_robot(name)[1]
+    model = dyn.robot.model
+    joints = spatial.joint_infos(model)
+    q = ca.SX.sym("q", dyn.n)
+    tr = spatial.joint_transforms(joints, q)
+    W, light = composite.subtree_inertia(joints, tr, spatial.model_standard_parameters(model), root)
+    Jr, heavy = composite.root_jacobian(joints, tr, root)
+    assert light == list(range(root, dyn.n)) and heavy == list(range(root))
+    assert not any(ca.depends_on(W, q[i]) for i in heavy)  # W depends on the light joints only
+    f = ca.Function("f", [q], [W, Jr])
+    rng = np.random.default_rng(4)
+    for _ in range(5):
+        qq = rng.uniform(-3, 3, dyn.n)
+        W_p, J_p, D_R = _pinocchio_split(model, root, qq)
+        W_c, J_c = (np.asarray(v) for v in f(qq))
+        assert np.allclose(W_c, W_p, atol=1e-11) and np.allclose(J_c, J_p, atol=1e-11)
+        T = np.zeros((6 + len(light), dyn.n))
+        T[:6, heavy] = J_c
+        T[6:, light] = np.eye(len(light))
+        D = np.asarray(dyn.D(qq))
+        assert np.allclose(D, T.T @ W_c @ T + D_R, atol=1e-11)  # the lemma's identity
+        assert np.linalg.eigvalsh(D_R)[0] > -1e-12
+
+
+@pytest.mark.slow
+def test_choose_root_picks_the_deepest_split_above_the_level():
+    from rled.controllers import articulated as Ar
+    from rled.robot_models import load_robot
+
+    ur5 = load_robot("ur5")
+    assert Ar.choose_root(ur5, 0.214) == 3
+    assert Ar.choose_root(load_robot("panda"), 0.203) == 4
+    assert Ar.choose_root(ur5, 1.0) is None  # no rotor inertia above the level
+    assert Ar.choose_root(load_robot("two_link_benchmark"), 6.9) is None  # lambda_min(M) above both J
+
+
+@pytest.mark.parametrize("name,root", [("ur5", 3), pytest.param("panda", 4, marks=pytest.mark.slow)])
+def test_freed_subtree_levels_are_sound_and_refuse_above_the_minimum(derived_robot, name, root):
+    """Whenever the lemma proves lambda_min(M) >= t on a box of the light joints, 10^4 sampled M(q) with
+    those light coordinates (and the heavy ones anywhere in the joint box) and the box corners have
+    eigenvalues >= t; a level above a value attained in the box is refused."""
+    from rled.controllers import articulated as Ar
+
+    dyn = derived_robot(name)[1]
+    fs = Ar.FreedSubtree.build(dyn.robot, root)
+    lo_q, hi_q = dyn.robot.position_limits()
+    rng = np.random.default_rng(8)
+    c = np.asarray(fs.coords)
+    proved_some = 0
+    for w in (0.02, 0.1, 0.3, 1.0):
+        centre = rng.uniform(fs.lo, fs.hi)
+        a, b = np.maximum(centre - w / 2, fs.lo), np.minimum(centre + w / 2, fs.hi)
+        qs = rng.uniform(lo_q, hi_q, (10_000, dyn.n))
+        qs[:, c] = rng.uniform(a, b, (10_000, c.size))
+        corners = (rng.uniform(size=(64, c.size)) < 0.5).astype(float)
+        qs[: corners.shape[0], c] = a + corners * (b - a)
+        lam = np.linalg.eigvalsh(sampling.evaluate_batch(dyn.M, qs))[:, 0].min()
+        levels = np.array([lam * (1 - f) for f in (0.05, 0.02, 0.01, 0.005, 0.002)] + [lam + 1e-6, lam * 1.01])
+        ok = fs.proves(a[None], b[None], levels)[0]
+        assert not ok[-2:].any(), (w, lam)  # above the smallest sampled value: must refuse
+        assert np.all(levels[ok] <= lam), (w, levels[ok], lam)
+        proved_some += int(ok.any())
+    assert proved_some >= 2  # the test proves something on the narrow boxes
+
+
+def test_freed_subtree_rejects_levels_at_the_heavy_rotor_inertia():
+    from rled.controllers import articulated as Ar
+    from rled.robot_models import load_robot
+
+    fs = Ar.FreedSubtree.build(load_robot("ur5"), 3)
+    with pytest.raises(ValueError, match="below a_H"):
+        fs.offsets(np.array([0.5, 1.0]))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["ur5", "panda"])
+def test_freed_lambda_min_certified_and_contains_samples(derived_robot, name):
+    """eigen_range's lower end on ur5 and panda: certified to 1 % through the light joints, with 10^5
+    random configurations above its lower end and its attained end a value at a configuration."""
+    dyn = derived_robot(name)[1]
+    mm = C.MassMatrixBoxes.build(dyn)
+    floor = C.inertia_floor(dyn.robot.model)
+    from rled.controllers import articulated as Ar
+
+    r = Ar.freed_lambda_min(dyn.robot, mm.batch, mm.joints, mm.domain.lo, mm.domain.hi, 0.01, 200_000, floor)
+    assert r is not None and r.certified and r.gap <= 0.01
+    rng = np.random.default_rng(12)
+    xs = rng.uniform(mm.domain.lo, mm.domain.hi, (100_000, mm.domain.lo.size))
+    ev = np.linalg.eigvalsh(mm.batch.point(xs))[:, 0]
+    assert r.lower <= ev.min() and r.upper <= ev.min() + 1e-6
+    at = np.linalg.eigvalsh(mm.batch.point(r.argbest[None]))[0, 0]
+    assert at <= r.upper + 1e-12 and r.lower > floor
