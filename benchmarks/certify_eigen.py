@@ -1,12 +1,17 @@
 """Certified eigenvalue range of M(q) = D(q) + J over the joint box (issue 22's benchmark).
 
-``python -m benchmarks.certify_eigen [--robots ur5 panda] [--gap 0.01] [--budget 20000 [N2]] [--json FILE]``
+``python -m benchmarks.certify_eigen [--robots ur5 panda] [--gap 0.01] [--budget 20000 [N2]]
+[--direct-budget N [N2]] [--baseline-budget N [N2]] [--json FILE]``
 
 For each robot: the instruction counts of M and of its Jacobian, the cost of one interval evaluation
 on a box with python-flint's arb (natural extension and centred form, the measurement behind the
 choice of library), and the certified inf lambda_min(M) and sup lambda_max(M) over the joint box by
-``controllers.certified.eigen_range`` (proved levels on batches of boxes, ``controllers.definite``) with
-the number of boxes, the gap reached, the wall time and the CPU time of the process and the thread.
+``controllers.certified.eigen_range`` (the lower end through the light joints with the subtree below
+the heavy ones set free, ``controllers.articulated``; the upper end by proved levels of the full M,
+``controllers.definite``) with the number of boxes, the gap reached, the wall time and the CPU time of
+the process and the thread. ``--direct-budget`` also runs the method before ``controllers.articulated``
+(proved levels of the full M at both ends, ``definite.extremal_eigen``) in the same process, for the
+side-by-side table; ``--baseline-budget`` the arb search before ``controllers.definite``.
 A sampled range (20000 uniform configurations, NumPy) is printed beside it as a sanity check: it
 must lie inside the certified enclosure.
 """
@@ -24,6 +29,8 @@ import numpy as np
 from rled import robot_models
 from rled.controllers import certified as C
 from rled.controllers import sampling
+from rled.controllers.articulated import freed_lambda_min
+from rled.controllers.definite import extremal_eigen
 
 
 def baseline(mm: C.MassMatrixBoxes, floor: float, gap: float, budget: int) -> dict:
@@ -40,8 +47,26 @@ def baseline(mm: C.MassMatrixBoxes, floor: float, gap: float, budget: int) -> di
     }
 
 
-def measure(robot: str, gap: float, budget: int, baseline_budget: int = 0) -> dict:
-    """One robot's measurements (see the module doc); with ``baseline_budget`` also the arb baseline."""
+def direct(mm: C.MassMatrixBoxes, floor: float, gap: float, budget: int) -> dict:
+    """Proved levels of the full M at both ends (``definite.extremal_eigen``), the method before
+    ``controllers.articulated``, with its thread CPU time."""
+    t0, c0 = time.perf_counter(), time.thread_time()
+    dom = mm.domain
+    lmin = extremal_eigen(mm.batch, "inf", dom.lo, dom.hi, gap, budget, floor, "lambda_min(M) direct")
+    lmax = extremal_eigen(mm.batch, "sup", dom.lo, dom.hi, gap, budget, name="lambda_max(M) direct")
+    return {
+        "lambda_min": lmin.as_dict(),
+        "lambda_max": lmax.as_dict(),
+        "boxes": lmin.boxes + lmax.boxes,
+        "seconds": time.perf_counter() - t0,
+        "thread_cpu_s": time.thread_time() - c0,
+        "certified": lmin.certified and lmax.certified,
+    }
+
+
+def measure(robot: str, gap: float, budget: int, baseline_budget: int = 0, direct_budget: int = 0) -> dict:
+    """One robot's measurements (see the module doc); with ``baseline_budget`` also the arb baseline,
+    with ``direct_budget`` also the proved levels of the full M at both ends."""
     dyn = robot_models.derive(robot_models.load_robot(robot))
     mm = C.MassMatrixBoxes.build(dyn)
     f = mm.function.f
@@ -62,7 +87,16 @@ def measure(robot: str, gap: float, budget: int, baseline_budget: int = 0) -> di
     centred_ms = (time.perf_counter() - t0) / reps * 1e3
     t0, c0, p0 = time.perf_counter(), time.thread_time(), time.process_time()
     floor = C.inertia_floor(dyn.robot.model)  # min J when every body inertia is proved PSD (D >= 0)
-    r = C.eigen_range(mm, gap=gap, budget=budget, lambda_min_floor=floor)
+    # eigen_range's two ends, timed apart: the lower end as eigen_range computes it (articulated when a
+    # root joint suits, else the direct levels), the upper end by the direct levels
+    dom = mm.domain
+    lmin = freed_lambda_min(dyn.robot, mm.batch, mm.joints, dom.lo, dom.hi, gap, budget, floor, "lambda_min(M)")
+    method_min = "articulated" if lmin is not None else "direct"
+    if lmin is None:
+        lmin = extremal_eigen(mm.batch, "inf", dom.lo, dom.hi, gap, budget, floor, "lambda_min(M)")
+    lmin_s = time.thread_time() - c0
+    lmax = extremal_eigen(mm.batch, "sup", dom.lo, dom.hi, gap, budget, name="lambda_max(M)")
+    r = C.EigenRange("M", lmin, lmax)
     seconds = time.perf_counter() - t0
     thread_s, process_s = time.thread_time() - c0, time.process_time() - p0
     qs = np.zeros((20000, dyn.n))
@@ -71,8 +105,17 @@ def measure(robot: str, gap: float, budget: int, baseline_budget: int = 0) -> di
     sampled = (float(ev[:, 0].min()), float(ev[:, -1].max()))
     inside = r.lambda_min.lower <= sampled[0] and sampled[1] <= r.lambda_max.upper
     base = baseline(mm, floor, gap, baseline_budget) if baseline_budget else None
+    prev = direct(mm, floor, gap, direct_budget) if direct_budget else None
+    if prev is not None:
+        prev["sampled_inside_certified"] = bool(
+            prev["lambda_min"]["lower"] <= sampled[0] and sampled[1] <= prev["lambda_max"]["upper"]
+        )
     return {
         "baseline_arb": base,
+        "direct_levels": prev,
+        "lambda_min_method": method_min,
+        "lambda_min_thread_cpu_s": lmin_s,
+        "lambda_max_thread_cpu_s": thread_s - lmin_s,
         "robot": robot,
         "active_joints": [j + 1 for j in mm.joints],
         "M_instructions": Mfn.n_instructions(),
@@ -107,33 +150,47 @@ def main(argv: list[str] | None = None) -> int:
         help="also run the arb search: boxes per end (one, or per robot)",
     )
     p.add_argument("--json", type=Path)
+    p.add_argument(
+        "--direct-budget",
+        type=int,
+        nargs="+",
+        default=[0],
+        help="also run the proved levels of the full M at both ends: boxes per end (one, or per robot)",
+    )
     args = p.parse_args(argv)
     per_robot = []
-    for flag, values in (("--budget", args.budget), ("--baseline-budget", args.baseline_budget)):
+    for flag, values in (
+        ("--budget", args.budget),
+        ("--baseline-budget", args.baseline_budget),
+        ("--direct-budget", args.direct_budget),
+    ):
         if len(values) not in (1, len(args.robots)):
             p.error(f"{flag} takes one value or one per robot ({len(args.robots)}), got {len(values)}")
         per_robot.append(values * len(args.robots) if len(values) == 1 else values)
-    rows = [measure(r, args.gap, b, bb) for r, b, bb in zip(args.robots, *per_robot)]
+    rows = [measure(r, args.gap, b, bb, db) for r, b, bb, db in zip(args.robots, *per_robot)]
     print(
-        "| robot | M / J instructions | arb eval (point, box) ms | inf lambda_min | sup lambda_max | boxes | wall / CPU s | certified | sampled inside |"
+        "| robot | method | inf lambda_min | sup lambda_max | boxes | CPU s (lower + upper) | certified | sampled inside |"
     )
-    print("|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|")
     for r in rows:
         lm, lx = r["lambda_min"], r["lambda_max"]
         print(
-            f"| {r['robot']} | {r['M_instructions']} / {r['jacobian_instructions']} | "
-            f"{r['arb_point_eval_ms']:.2f}, {r['arb_box_eval_ms_natural_and_centred']:.2f} | "
+            f"| {r['robot']} | {r['lambda_min_method']} lower, direct upper | "
             f"[{lm['lower']:.6g}, {lm['upper']:.6g}] gap {lm['gap']:.2g} ({lm['boxes']}) | "
             f"[{lx['lower']:.6g}, {lx['upper']:.6g}] gap {lx['gap']:.2g} ({lx['boxes']}) | {r['boxes']} | "
-            f"{r['seconds']:.1f} / {r['process_cpu_s']:.1f} | {r['certified']} | {r['sampled_inside_certified']} |"
+            f"{r['thread_cpu_s']:.1f} ({r['lambda_min_thread_cpu_s']:.1f} + {r['lambda_max_thread_cpu_s']:.1f}) | "
+            f"{r['certified']} | {r['sampled_inside_certified']} |"
         )
-        if r["baseline_arb"]:
-            b = r["baseline_arb"]
-            print(
-                f"| {r['robot']} (arb baseline) | | | [{b['lambda_min']['lower']:.6g}, {b['lambda_min']['upper']:.6g}] "
-                f"gap {b['lambda_min']['gap']:.2g} | [{b['lambda_max']['lower']:.6g}, {b['lambda_max']['upper']:.6g}] "
-                f"gap {b['lambda_max']['gap']:.2g} | {b['boxes']} | {b['seconds']:.1f} / {b['process_cpu_s']:.1f} | | |"
-            )
+        for key, label in (("direct_levels", "direct levels, both ends"), ("baseline_arb", "arb baseline")):
+            b = r[key]
+            if b:
+                cpu = b.get("thread_cpu_s", b.get("process_cpu_s"))
+                print(
+                    f"| {r['robot']} | {label} | [{b['lambda_min']['lower']:.6g}, {b['lambda_min']['upper']:.6g}] "
+                    f"gap {b['lambda_min']['gap']:.2g} | [{b['lambda_max']['lower']:.6g}, "
+                    f"{b['lambda_max']['upper']:.6g}] gap {b['lambda_max']['gap']:.2g} | {b['boxes']} | "
+                    f"{cpu:.1f} | {b.get('certified', '')} | {b.get('sampled_inside_certified', '')} |"
+                )
     if args.json:
         args.json.write_text(json.dumps(rows, indent=2))
     return 0

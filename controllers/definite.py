@@ -296,14 +296,29 @@ def prove_levels(Sl: np.ndarray, Sh: np.ndarray, order: Sequence[int] | None = N
     return ok
 
 
-def midpoint_rayleigh(mb: MatrixBoxes, sense: str, c: np.ndarray) -> tuple[Pair, np.ndarray]:
-    """(enclosures of the Rayleigh quotients, A's midpoint matrices) at the points c (N, K), with the
-    computed eigenvector of the smallest (``"inf"``) or largest eigenvalue: the upper end bounds
-    lambda_min(A(c)) from above, the lower end lambda_max(A(c)) from below (``rayleigh``)."""
-    Cl, Ch = mb.enclose(c, c)
-    Cm = 0.5 * (Cl + Ch)
-    _, V = np.linalg.eigh(Cm)
-    return rayleigh(Cl, Ch, V[:, :, 0] if sense == "inf" else V[:, :, -1]), Cm
+PROBES = 64
+"""Boxes per batch whose midpoints get a certified Rayleigh quotient (the most extreme by their numeric
+eigenvalue); the others' probes are left open, which is sound (a probe only has to be attained)."""
+
+
+def midpoint_rayleigh(mb: MatrixBoxes, sense: str, c: np.ndarray, top: int | None = PROBES) -> tuple[Pair, np.ndarray]:
+    """(enclosures of the Rayleigh quotients, numeric A) at the points c (N, K), with the computed
+    eigenvector of the smallest (``"inf"``) or largest eigenvalue: the upper end bounds lambda_min(A(c))
+    from above, the lower end lambda_max(A(c)) from below (``rayleigh``). Only the ``top`` points with
+    the most extreme numeric eigenvalue are enclosed (all if None); the others get (-inf, inf)."""
+    A = mb.point(c)
+    ev, V = np.linalg.eigh(A)
+    col = 0 if sense == "inf" else -1
+    N = c.shape[0]
+    if top is None or top >= N:
+        rows = np.arange(N)
+    else:
+        key = ev[:, col] if sense == "inf" else -ev[:, col]
+        rows = np.argpartition(np.where(np.isfinite(key), key, np.inf), top - 1)[:top]
+    rl, rh = np.full(N, -np.inf), np.full(N, np.inf)
+    Cl, Ch = mb.enclose(c[rows], c[rows])
+    rl[rows], rh[rows] = rayleigh(Cl, Ch, V[rows, :, col])
+    return (rl, rh), A
 
 
 def _refine(mb: MatrixBoxes, sense: str, x0: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
