@@ -77,7 +77,10 @@ GRAM_GAP = 0.02
 class FreedSubtree:
     """The lemma's pieces for one root joint: W on boxes of the coordinates ``coords`` (velocity indices
     of the light joints it depends on) over [lo, hi], the heavy and light joints with their rotor
-    inertias (a_H = min over the heavy ones) and the proved s >= sup ||J_root||_2^2."""
+    inertias (a_H = min over the heavy ones) and the proved s >= sup ||J_root||_2^2.
+
+    ``proves`` relies on D_R >= 0, i.e. on positive semidefinite spatial inertias of the bodies outside
+    the subtree: ``certified.inertia_floor`` proves that (``freed_lambda_min`` requires its floor)."""
 
     root: int
     heavy: tuple[int, ...]

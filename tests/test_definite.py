@@ -257,3 +257,49 @@ def test_freed_lambda_min_certified_and_contains_samples(derived_robot, name):
     assert r.lower <= ev.min() and r.upper <= ev.min() + 1e-6
     at = np.linalg.eigvalsh(mm.batch.point(r.argbest[None]))[0, 0]
     assert at <= r.upper + 1e-12 and r.lower > floor
+
+
+@pytest.mark.slow
+def test_freed_subtree_lemma_on_random_robots():
+    """ur5's chain with random link inertias and rotor inertias: wherever the lemma proves a level on a
+    box of the light joints, Pinocchio's CRBA at 10^4 configurations (light coordinates in the box, the
+    heavy ones anywhere, box corners included) has lambda_min >= that level; above their minimum it refuses."""
+    import dataclasses
+
+    import pinocchio as pin
+
+    from rled.controllers import articulated as Ar
+    from rled.robot_models import load_robot, with_motors
+
+    base = load_robot("ur5")
+    rng = np.random.default_rng(21)
+    proved_some = 0
+    for trial in range(3):
+        model = pin.Model(base.model)
+        for b in range(1, model.njoints):
+            I = model.inertias[b]
+            if I.mass > 0:
+                lever = np.asarray(I.lever) + rng.normal(0, 0.03, 3)
+                model.inertias[b] = pin.Inertia(I.mass * rng.uniform(0.5, 2.0), lever, np.asarray(I.inertia))
+        J = np.concatenate([rng.uniform(0.3, 1.5, 3), rng.uniform(0.02, 0.3, 3)])
+        acts = base.actuators.replace(J=J)
+        robot = dataclasses.replace(base, model=with_motors(model, acts), actuators=acts)
+        fs = Ar.FreedSubtree.build(robot, 3)
+        data = robot.model.createData()
+        lo_q, hi_q = robot.position_limits()
+        c = np.asarray(fs.coords)
+        for w in (0.05, 0.3, 1.5):
+            centre = rng.uniform(fs.lo, fs.hi)
+            a, b = np.maximum(centre - w / 2, fs.lo), np.minimum(centre + w / 2, fs.hi)
+            qs = rng.uniform(lo_q, hi_q, (10_000, robot.n))
+            qs[:, c] = rng.uniform(a, b, (10_000, c.size))
+            corners = (rng.uniform(size=(64, c.size)) < 0.5).astype(float)
+            qs[:64, c] = a + corners * (b - a)
+            lam = min(np.linalg.eigvalsh(pin.crba(robot.model, data, qq), UPLO="U")[0] for qq in qs)
+            levels = np.array([lam * (1 - f) for f in (0.2, 0.05, 0.01, 0.003)] + [lam + 1e-9, lam * 1.01])
+            levels = levels[levels < fs.a_heavy]
+            ok = fs.proves(a[None], b[None], levels)[0]
+            assert np.all(levels[ok] <= lam), (trial, w, levels[ok], lam)
+            assert not ok[levels > lam].any()
+            proved_some += int(ok.any())
+    assert proved_some >= 3
