@@ -59,15 +59,18 @@ from . import branch_bound as bb
 from .definite import (
     MatrixBoxes,
     _inverse_factor,
+    cholesky_definite,
     extremal_eigen,
     ladder,
     midpoint_rayleigh,
     prove_levels,
     reference_point,
 )
-from .interval_batch import Pair, _down, _up
+from .interval_batch import BatchFunction, Pair, _down, _up
 
 log = logging.getLogger(__name__)
+
+_EPS = float(np.finfo(float).eps)
 
 GRAM_GAP = 0.02
 """Relative gap of the certified sup ||J_k||^2 (a looser s only lowers the penalty p a little)."""
@@ -94,7 +97,7 @@ class FreedSubtree:
     hi: np.ndarray
 
     @classmethod
-    def build(cls, robot: RLEDRobot, root: int, budget: int = 4096) -> FreedSubtree:
+    def build(cls, robot: RLEDRobot, root: int, budget: int = 20_000) -> FreedSubtree:
         """W(q_L) and the certified s over the joint box (``budget`` boxes for s)."""
         model = robot.model
         joints = spatial.joint_infos(model)
@@ -245,3 +248,214 @@ def freed_lambda_min(
         bb.Box(wl, wh),
         name,
     )
+
+
+def _leaf(robot: RLEDRobot) -> spatial.JointInfo | None:
+    """The joint with the highest velocity index among those with a parent joint and no children."""
+    joints = spatial.joint_infos(robot.model)
+    leaves = [jt for jt in joints if jt.parent > 0 and not any(j.parent == jt.index for j in joints)]
+    return max(leaves, key=lambda jt: jt.idx_v) if leaves else None
+
+
+def _sym3(v: np.ndarray) -> np.ndarray:
+    """(..., 6) entries (xx, xy, yy, xz, yz, zz) as (..., 3, 3) symmetric matrices."""
+    i = [[0, 1, 3], [1, 2, 4], [3, 4, 5]]
+    return v[..., i]
+
+
+def _inertia_slack(lo: np.ndarray, hi: np.ndarray, centre: np.ndarray) -> float:
+    """rho with I_o - I_c <= rho I for every I_o in any of the pieces' interval matrices [lo, hi] (P, 6),
+    I_c = ``centre``: the largest eigenvalue of each piece's deviation from I_c plus its radius, proved
+    by interval Cholesky of rho I - [piece - I_c]; the Gershgorin bound of the hull if that fails."""
+    Ic = _sym3(centre)
+    Pl, Ph = _sym3(lo) - Ic, _sym3(hi) - Ic  # the subtraction's rounding is covered by the widening below
+    Pm = 0.5 * (Pl + Ph)
+    r = np.maximum(Ph - Pm, Pm - Pl).sum(axis=-1).max(axis=-1)
+    guess = float(np.max(np.linalg.eigvalsh(Pm)[:, -1] + r))
+    rho = guess * (1 + 1e-9) + 1e-15 + 4 * _EPS * float(np.abs(Ic).max())
+    eye = np.eye(3)
+    slack = 4 * _EPS * (np.abs(Ic) + np.abs(_sym3(lo)) + np.abs(_sym3(hi)) + rho)
+    if np.all(cholesky_definite(_down(rho * eye - Ph - slack), _up(rho * eye - Pl + slack))):
+        return rho
+    hull = np.maximum(np.abs(Pl), np.abs(Ph)).max(axis=0) + slack.max(axis=0)
+    return float(_up(hull.sum(axis=1)).max())
+
+
+FOLD_PIECES = 256
+"""Sub-intervals of the leaf's range over which its carried parameters are enclosed (their hull)."""
+
+
+@dataclass(frozen=True, eq=False)
+class FoldedLeaf:
+    """The fold of ``folded_lambda_max``'s lemma: the leaf joint, eps, the second term
+    J_n + (1 + 1/eps) D_nn (rounded up) and M~ on boxes of the coordinates ``coords`` it depends on."""
+
+    leaf: int
+    eps: float
+    second: float
+    M_folded: MatrixBoxes
+    coords: tuple[int, ...]
+    rho: float
+    dh: float
+
+    @classmethod
+    def build(cls, robot: RLEDRobot, target: float) -> FoldedLeaf | None:
+        """The fold with eps such that the second term is ``target`` (None when the robot has no leaf
+        joint with a parent, or its own inertia J_n + D_nn reaches ``target``, or M~ is constant)."""
+        leaf = _leaf(robot)
+        if leaf is None:
+            return None
+        model = robot.model
+        specs = spatial.joint_infos(model)
+        q = ca.SX.sym("q", robot.n)
+        transforms = spatial.joint_transforms(specs, q)
+        params = spatial.model_standard_parameters(model)
+        J = np.asarray(model.armature, float)
+        k_leaf = next(k for k, jt in enumerate(specs) if jt.index == leaf.index)
+        S = np.asarray(spatial.motion_subspace(leaf)).ravel()
+        I_n = np.asarray(spatial.inertia_matrix(params[10 * k_leaf : 10 * k_leaf + 10]))
+        D_up = float(S @ I_n @ S) * (1 + 64 * _EPS) + 64 * _EPS * float(np.abs(I_n).max())
+        J_n = float(J[leaf.idx_v])
+        if not target > J_n + D_up:
+            return None
+        weight = 1.0 + 1.0 / ((target - J_n) / D_up - 1.0)  # 1 + eps
+        eps = weight - 1.0  # exact (Sterbenz): the same eps in both terms
+        second = float(_up(np.array([J_n + float(_up(_up(1.0 + _up(np.array([1.0 / eps]))) * D_up)[0])]))[0])
+        pf = composite.folded_leaf(specs, transforms, params, leaf.index, weight)
+        t = ca.SX.sym("t", 1)
+        pieces = BatchFunction(ca.Function("folded", [t], [ca.substitute(pf, q[leaf.idx_v], t)]))
+        lo_q, hi_q = robot.position_limits()
+        edges = np.linspace(lo_q[leaf.idx_v], hi_q[leaf.idx_v], FOLD_PIECES + 1)
+        edges[-1] = hi_q[leaf.idx_v]
+        pl, ph = pieces(edges[:-1, None], edges[1:, None])
+        p_lo, p_hi = pl.min(axis=0), ph.max(axis=0)
+        if not (np.all(np.isfinite(p_lo)) and np.all(np.isfinite(p_hi))):
+            return None
+        mid = 0.5 * (p_lo + p_hi)
+        rad = _up(np.maximum(p_hi - mid, mid - p_lo))
+        dh = float(_up(np.sqrt(_up(np.sum(_up(rad[1:4] ** 2))))))
+        rho = _inertia_slack(pl[:, 4:10], ph[:, 4:10], mid[4:10])
+        mu = dh  # kg, for a metre of lever: balances mu |v|^2 against |dh|^2 / mu |omega|^2
+        extra = float(_up(np.array([dh * dh / mu]))[0]) if mu > 0 else 0.0
+        bar = mid.copy()
+        bar[0] = float(_up(_up(p_hi[:1]) + mu)[0])
+        for i in (4, 6, 9):  # the diagonal of I_o
+            bar[i] = float(_up(_up(mid[i : i + 1] + rho) + extra)[0])
+        k_parent = next(k for k, jt in enumerate(specs) if jt.index == leaf.parent)
+        rest = [jt for jt in specs if jt.index != leaf.index]
+        rest_params = np.concatenate(
+            [
+                bar if k == k_parent else params[10 * k : 10 * k + 10]
+                for k, jt in enumerate(specs)
+                if jt.index != leaf.index
+            ]
+        )
+        keep = [jt.idx_v for jt in rest]
+        M_t = composite.crba(rest, transforms, rest_params, J[keep])
+        coords = [i for i in keep if ca.depends_on(M_t, q[i])]
+        if not coords:
+            return None
+        x = ca.SX.sym("x", len(coords))
+        mt = MatrixBoxes.build(ca.Function("M_folded", [x], [ca.substitute(M_t, q[coords], x)]))
+        log.info(
+            "folded joint %d into %d: eps %.3g, second term %.6g, |rad h| %.3g, rho %.3g",
+            leaf.index,
+            leaf.parent,
+            eps,
+            second,
+            dh,
+            rho,
+        )
+        return cls(leaf.idx_v, eps, second, mt, tuple(coords), rho, dh)
+
+
+def folded_lambda_max(
+    robot: RLEDRobot,
+    mb: MatrixBoxes,
+    joints: tuple[int, ...],
+    lo: np.ndarray,
+    hi: np.ndarray,
+    gap: float = bb.DEFAULT_GAP,
+    budget: int = bb.DEFAULT_BUDGET,
+    name: str = "",
+    progress: Callable[[int], None] | None = None,
+    samples: int = 4096,
+    seed: int = 0,
+    batch: int = bb.DEFAULT_BATCH,
+) -> bb.Extremum | None:
+    """Certified sup_q lambda_max(M(q)) over the box [lo, hi] of the active joints ``joints`` with the
+    last leaf joint's body folded into its parent (one coordinate fewer), or None when that does not
+    apply (no leaf, M independent of it, fewer than two coordinates left, or the leaf's own inertia
+    too large).
+
+    Lemma (M = D + J of (1)-(3)). Let n be a leaf joint (no children) with parent body P, I_n >= 0 its
+    body's spatial inertia and v_n = X(q_n) V_P + S_n qd_n its twist. For every eps > 0,
+    v_n^T I_n v_n <= (1 + eps) (X V_P)^T I_n (X V_P) + (1 + 1/eps) D_nn qd_n^2, D_nn = S_n^T I_n S_n
+    ((a + b)^T I (a + b) <= (1 + eps) a^T I a + (1 + 1/eps) b^T I b for I >= 0). The first term is the
+    kinetic energy of body n rigidly attached to P at the angle q_n, with its parameters scaled by
+    1 + eps: P's standard parameters become pi(q_n) = pi_P + (1 + eps) pi_n->P(q_n)
+    (``robot_models.composite.folded_leaf``). Take a single spatial inertia I(pi_bar) >= I(pi(q_n)) for
+    every q_n of its range: from the enclosure [pi] over the range, pi_bar = (m_hi + mu, mid h,
+    mid I_o + (rho + |rad h|^2 / mu) I_3), rho >= ||rad I_o||_2 (Gershgorin), mu = |rad h|; the
+    difference [[(m_bar - m) I, -[dh]x], [[dh]x, I_bar - I_o]] is then >= 0 by its Schur complement. So
+    x^T M(q) x <= x_H^T M~(q_H) x_H + (J_n + (1 + 1/eps) D_nn) qd_n^2, M~ the mass matrix (with rotor
+    inertias) of the robot without joint n whose body P has the parameters pi_bar, a function of the
+    other joints only, and
+
+        lambda_max(M(q)) <= max(sup_{q_H} lambda_max(M~(q_H)), J_n + (1 + 1/eps) D_nn).
+
+    eps is chosen so that the second term is r (1 + gap / 2), r the sampled and refined sup; the first
+    is enclosed by ``definite.extremal_eigen`` on M~'s boxes (one coordinate fewer), with the inner end
+    from M itself: certified Rayleigh quotients of M at the boxes' midpoints completed by the sampled
+    maximiser's q_n. On ur5 and panda the last body turns about its own axis with its centre of mass on
+    or near it, so pi(q_n) barely moves and the fold costs little.
+    """
+    bb._check_search("sup", gap, budget)
+    lo, hi = bb._check_box(lo, hi)
+    leaf = _leaf(robot)
+    if leaf is None or leaf.idx_v not in joints:
+        return None
+    x_star, ref, _ = reference_point(mb, "sup", lo, hi, samples, seed)
+    fold = FoldedLeaf.build(robot, ref * (1 + gap / 2))
+    if fold is None or len(fold.coords) < 2:
+        return None
+    lo_q, hi_q = robot.position_limits()
+    coords = fold.coords
+    active = {j: k for k, j in enumerate(joints)}
+    box_lo = np.array([lo[active[j]] if j in active else lo_q[j] for j in coords])
+    box_hi = np.array([hi[active[j]] if j in active else hi_q[j] for j in coords])
+    to_active = [(c, active[j]) for c, j in enumerate(coords) if j in active]
+
+    def full(points: np.ndarray) -> np.ndarray:
+        """The sampled maximiser with the folded robot's coordinates set to ``points``."""
+        out = np.repeat(x_star[None], points.shape[0], axis=0)
+        for c, k in to_active:
+            out[:, k] = points[:, c]
+        return out
+
+    def probe(c: np.ndarray) -> Pair:
+        return midpoint_rayleigh(mb, "sup", full(c))[0]
+
+    x0 = np.clip(np.array([x_star[active[j]] if j in active else 0.0 for j in coords]), box_lo, box_hi)
+    r = extremal_eigen(
+        fold.M_folded,
+        "sup",
+        box_lo,
+        box_hi,
+        gap,
+        budget,
+        name=name,
+        progress=progress,
+        samples=samples,
+        seed=seed,
+        batch=batch,
+        probe=probe,
+        reference=(x0, ref),
+    )
+    upper = max(r.upper, fold.second)
+    g = bb.relative_gap(r.lower, upper)
+    wl, wh = lo.copy(), hi.copy()
+    for c, k in to_active:
+        wl[k], wh[k] = r.worst_box.lo[c], r.worst_box.hi[c]
+    best = full(np.asarray(r.argbest)[None])[0]
+    return bb.Extremum("sup", r.lower, upper, g, gap, r.boxes, bool(g <= gap), best, bb.Box(wl, wh), name)

@@ -71,7 +71,7 @@ from flint import arb
 
 from ..robot_models import Dynamics
 from . import branch_bound as bb
-from .articulated import freed_lambda_min
+from .articulated import folded_lambda_max, freed_lambda_min
 from .definite import MatrixBoxes, extremal_eigen
 from .intervals import IntervalFunction, UnsupportedOperation, lower, upper
 from .reference import Reference
@@ -598,7 +598,9 @@ def eigen_range(
     lambda_min(M(q)) >= t on a box because M(q) - t I > 0 there, lambda_max(M(q)) <= t because
     t I - M(q) > 0, by interval Cholesky (``controllers.definite.extremal_eigen``); the lower end, when
     the floor is proved and some joints' rotor inertias lie above lambda_min (ur5, panda), through the
-    light joints only (``controllers.articulated.freed_lambda_min``). With a transform
+    light joints only (``controllers.articulated.freed_lambda_min``), and the upper end, when M depends on
+    a leaf joint and at least two others remain, with the leaf's body folded into its parent
+    (``controllers.articulated.folded_lambda_max``: one coordinate fewer). With a transform
     (ball arithmetic on one box at a time, ``tag`` names the transform in the box caches and must
     change whenever the transform does) Weyl's bound on the entry-wise enclosure and the
     second-order corner bound (``BoxFunction.eig_bounds``)."""
@@ -613,8 +615,12 @@ def eigen_range(
             if freed is not None
             else extremal_eigen(mm.batch, "inf", dom.lo, dom.hi, gap, budget, lambda_min_floor, label, progress)
         )
-        lmax = extremal_eigen(
-            mm.batch, "sup", dom.lo, dom.hi, gap, budget, name=f"lambda_max({name})", progress=progress
+        label = f"lambda_max({name})"
+        folded = folded_lambda_max(mm.dynamics.robot, mm.batch, mm.joints, dom.lo, dom.hi, gap, budget, label, progress)
+        lmax = (
+            folded
+            if folded is not None
+            else extremal_eigen(mm.batch, "sup", dom.lo, dom.hi, gap, budget, name=label, progress=progress)
         )
         return EigenRange(name, lmin, lmax)
     tag = name if tag is None else tag

@@ -224,6 +224,8 @@ def extremal_eigen(
     samples: int = 4096,
     seed: int = 0,
     batch: int = bb.DEFAULT_BATCH,
+    probe: Callable[[np.ndarray], Pair] | None = None,
+    reference: tuple[np.ndarray, float] | None = None,
 ) -> bb.Extremum:
     """Certified inf_x lambda_min(A(x)) (``sense="inf"``) or sup_x lambda_max(A(x)) (``"sup"``) over the
     box [lo, hi] by proved levels (module doc), searched by ``branch_bound.batch_extremum``.
@@ -232,10 +234,19 @@ def extremal_eigen(
     configurations refined by a local optimiser; it is only a guess, every number reported is proved.
     ``floor``: a certified lower bound of lambda_min valid on the whole box (e.g.
     ``certified.inertia_floor``), the bound of a box where no level is proved (inf only; otherwise
-    Gershgorin's bound of the interval matrix)."""
+    Gershgorin's bound of the interval matrix).
+
+    When A bounds another matrix function B (``articulated.folded_lambda_max``: lambda_max(B) <=
+    lambda_max(A)), ``probe(c)`` gives B's certified Rayleigh enclosures at points for the boxes'
+    midpoints c (values of B, the inner end) and ``reference`` = (x*, r) B's reference point and value
+    in A's coordinates."""
     bb._check_search(sense, gap, budget)
     lo, hi = bb._check_box(lo, hi)
-    x_star, ref, xs = reference_point(mb, sense, lo, hi, samples, seed)
+    if reference is None:
+        x_star, ref, xs = reference_point(mb, sense, lo, hi, samples, seed)
+    else:
+        x_star, ref = reference
+        xs = np.random.default_rng(seed).uniform(lo, hi, (256, lo.size))
     diag = np.diagonal(np.mean(mb.point(xs[:256]), axis=0))
     sign = 1.0 if sense == "inf" else -1.0
     levels = ladder(ref, sense, gap)
@@ -248,7 +259,11 @@ def extremal_eigen(
         g_lo, g_hi = _gershgorin(Al, Ah)
         Sl, Sh = _shift(Al, Ah, np.broadcast_to(levels, (N, levels.size)), sign)
         ok = prove_levels(Sl, Sh, order)
-        (rl, rh), Cm = midpoint_rayleigh(mb, sense, 0.5 * (a + b))
+        c = 0.5 * (a + b)
+        if probe is None:
+            (rl, rh), Cm = midpoint_rayleigh(mb, sense, c)
+        else:
+            (rl, rh), Cm = probe(c), mb.point(c)
         _, X = _inverse_factor(sign * (Cm - levels[1] * eye))
         sm = mb.smear(a, b, X)
         if sense == "inf":

@@ -58,6 +58,13 @@ def _carry(child: Composite, R: Expr, p: Expr, with_inertia: bool) -> tuple[Expr
     return h, ca.vertcat(*[ca.horzcat(*cast("list[Expr]", row)) for row in out])  # every entry is set above
 
 
+def _body(parameters: np.ndarray, with_inertia: bool = True) -> Composite:
+    """One body's standard parameters [m, h, Ixx, Ixy, Iyy, Ixz, Iyz, Izz] as a ``Composite``."""
+    pi = np.asarray(parameters, dtype=float)
+    Io = np.array([[pi[4], pi[5], pi[7]], [pi[5], pi[6], pi[8]], [pi[7], pi[8], pi[9]]])
+    return Composite(float(pi[0]), ca.SX(ca.DM(pi[1:4])), ca.SX(ca.DM(Io)) if with_inertia else None)
+
+
 def composites(
     joints: Sequence[JointInfo],
     transforms: dict[int, tuple[ca.SX, ca.SX]],
@@ -67,9 +74,7 @@ def composites(
     """The composite body of every joint's subtree, leaves first (numeric parameters)."""
     acc: dict[int, Composite] = {}
     for k, jt in enumerate(joints):
-        pi = np.asarray(body_parameters[10 * k : 10 * k + 10], dtype=float)
-        Io = np.array([[pi[4], pi[5], pi[7]], [pi[5], pi[6], pi[8]], [pi[7], pi[8], pi[9]]])
-        acc[jt.index] = Composite(float(pi[0]), ca.SX(ca.DM(pi[1:4])), ca.SX(ca.DM(Io)) if with_inertia else None)
+        acc[jt.index] = _body(body_parameters[10 * k : 10 * k + 10], with_inertia)
     for jt in reversed(joints):
         if jt.parent > 0:
             child, parent = acc[jt.index], acc[jt.parent]
@@ -214,3 +219,26 @@ def root_jacobian(
             m = motion_inv(R, p, m)
         cols.append(ca.SX(m))
     return ca.horzcat(*cols), [jt.idx_v for jt in H]
+
+
+def folded_leaf(
+    joints: Sequence[JointInfo],
+    transforms: dict[int, tuple[ca.SX, ca.SX]],
+    body_parameters: np.ndarray,
+    leaf: int,
+    weight: float = 1.0,
+) -> ca.SX:
+    """The 10 standard parameters (``Composite.parameters`` order) of the leaf joint's parent body with
+    ``weight`` times the leaf's body rigidly attached at the leaf's angle, in the parent's frame:
+    pi_parent + weight * (the leaf's parameters carried by ``_carry``), linear in them; depends on
+    q_leaf only. ``leaf`` must be a joint without children."""
+    by_index = {jt.index: jt for jt in joints}
+    if leaf not in by_index or any(jt.parent == leaf for jt in joints) or by_index[leaf].parent <= 0:
+        raise ValueError(f"leaf must be the id of a joint with a parent joint and no children, got {leaf!r}")
+    k_leaf = next(k for k, jt in enumerate(joints) if jt.index == leaf)
+    k_parent = next(k for k, jt in enumerate(joints) if jt.index == by_index[leaf].parent)
+    own = _body(body_parameters[10 * k_leaf : 10 * k_leaf + 10])
+    R, p = transforms[leaf]
+    h, I = _carry(own, R, p, True)
+    carried = Composite(own.mass, cast(ca.SX, h), cast(ca.SX, I)).parameters()
+    return ca.DM(body_parameters[10 * k_parent : 10 * k_parent + 10]) + weight * carried

@@ -303,3 +303,72 @@ def test_freed_subtree_lemma_on_random_robots():
             assert not ok[levels > lam].any()
             proved_some += int(ok.any())
     assert proved_some >= 3
+
+
+# ---------------------------------------------------------------------------------------------
+# The folded leaf (controllers.articulated.folded_lambda_max): the upper end with one joint fewer
+# ---------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("name", ["ur5", pytest.param("panda", marks=pytest.mark.slow)])
+def test_folded_leaf_parameters_give_the_heavy_block_exactly(name):
+    """With weight 1 the parent's folded parameters at the leaf's angle make the CRBA of the robot
+    without the leaf equal to M's block of the other joints (Pinocchio's CRBA as the oracle)."""
+    import pinocchio as pin
+
+    from rled.robot_models import composite, load_robot, spatial
+
+    robot = load_robot(name)
+    model, n = robot.model, robot.n
+    joints = spatial.joint_infos(model)
+    q = ca.SX.sym("q", n)
+    tr = spatial.joint_transforms(joints, q)
+    params = spatial.model_standard_parameters(model)
+    folded = ca.Function("pf", [q], [composite.folded_leaf(joints, tr, params, joints[-1].index)])
+    rng = np.random.default_rng(6)
+    data = model.createData()
+    for _ in range(5):
+        qq = rng.uniform(-3, 3, n)
+        p2 = params[: 10 * (n - 1)].copy()
+        p2[10 * (n - 2) :] = np.asarray(folded(qq)).ravel()
+        M_t = ca.Function("Mt", [q], [composite.crba(joints[:-1], tr, p2, np.asarray(model.armature)[:-1])])
+        M = pin.crba(model, data, qq)
+        M = np.triu(M) + np.triu(M, 1).T
+        assert np.allclose(np.asarray(M_t(qq)), M[: n - 1, : n - 1], atol=1e-12)
+    with pytest.raises(ValueError, match="no children"):
+        composite.folded_leaf(joints, tr, params, joints[-2].index)
+
+
+@pytest.mark.parametrize("name", ["ur5", pytest.param("panda", marks=pytest.mark.slow)])
+def test_folded_leaf_bound_holds_pointwise(derived_robot, name):
+    """lambda_max(M(q)) <= max(lambda_max(M~(q_H)), J_n + (1 + 1/eps) D_nn) at 20,000 random q, and the
+    fold is tight: the largest sampled lambda_max(M~) within 0.5 % of the largest lambda_max(M)."""
+    from rled.controllers import articulated as Ar
+
+    dyn = derived_robot(name)[1]
+    lo, hi = dyn.robot.position_limits()
+    rng = np.random.default_rng(9)
+    qs = rng.uniform(lo, hi, (20_000, dyn.n))
+    lam = np.linalg.eigvalsh(sampling.evaluate_batch(dyn.M, qs))[:, -1]
+    fold = Ar.FoldedLeaf.build(dyn.robot, 1.004 * lam.max())
+    assert fold is not None and fold.leaf == dyn.n - 1 and fold.leaf not in fold.coords
+    folded = np.linalg.eigvalsh(fold.M_folded.point(qs[:, list(fold.coords)]))[:, -1]
+    assert np.all(lam <= np.maximum(folded, fold.second) + 1e-12)
+    assert folded.max() <= 1.005 * lam.max()  # the fold costs little at the top (M~ covers every q_n)
+    # a target below the leaf's own inertia J_n + D_nn cannot be met: no fold
+    assert Ar.FoldedLeaf.build(dyn.robot, float(dyn.robot.model.armature[-1])) is None
+
+
+@pytest.mark.slow
+def test_folded_lambda_max_certified_on_ur5_and_contains_samples(derived_robot):
+    dyn = derived_robot("ur5")[1]
+    mm = C.MassMatrixBoxes.build(dyn)
+    from rled.controllers import articulated as Ar
+
+    r = Ar.folded_lambda_max(dyn.robot, mm.batch, mm.joints, mm.domain.lo, mm.domain.hi, 0.01, 400_000)
+    assert r is not None and r.certified and r.gap <= 0.01
+    rng = np.random.default_rng(13)
+    xs = rng.uniform(mm.domain.lo, mm.domain.hi, (100_000, mm.domain.lo.size))
+    ev = np.linalg.eigvalsh(mm.batch.point(xs))[:, -1]
+    assert ev.max() <= r.upper and r.lower >= ev.max() - 1e-6
+    assert np.linalg.eigvalsh(mm.batch.point(r.argbest[None]))[0, -1] >= r.lower - 1e-12
