@@ -7,8 +7,8 @@ For each robot: the instruction counts of M and of its Jacobian, the cost of one
 on a box with python-flint's arb (natural extension and centred form, the measurement behind the
 choice of library), and the certified inf lambda_min(M) and sup lambda_max(M) over the joint box by
 ``controllers.certified.eigen_range`` (the lower end through the light joints with the subtree below
-the heavy ones set free, ``controllers.articulated``; the upper end by proved levels of the full M,
-``controllers.definite``) with the number of boxes, the gap reached, the wall time and the CPU time of
+the heavy ones set free, the upper end with the last body folded into its parent,
+``controllers.articulated``) with the number of boxes, the gap reached, the wall time and the CPU time of
 the process and the thread. ``--direct-budget`` also runs the method before ``controllers.articulated``
 (proved levels of the full M at both ends, ``definite.extremal_eigen``) in the same process, for the
 side-by-side table; ``--baseline-budget`` the arb search before ``controllers.definite``.
@@ -29,7 +29,7 @@ import numpy as np
 from rled import robot_models
 from rled.controllers import certified as C
 from rled.controllers import sampling
-from rled.controllers.articulated import freed_lambda_min
+from rled.controllers.articulated import folded_lambda_max, freed_lambda_min
 from rled.controllers.definite import extremal_eigen
 
 
@@ -87,15 +87,19 @@ def measure(robot: str, gap: float, budget: int, baseline_budget: int = 0, direc
     centred_ms = (time.perf_counter() - t0) / reps * 1e3
     t0, c0, p0 = time.perf_counter(), time.thread_time(), time.process_time()
     floor = C.inertia_floor(dyn.robot.model)  # min J when every body inertia is proved PSD (D >= 0)
-    # eigen_range's two ends, timed apart: the lower end as eigen_range computes it (articulated when a
-    # root joint suits, else the direct levels), the upper end by the direct levels
+    # eigen_range's two ends, timed apart, as eigen_range computes them: the lower end through the
+    # light joints (articulated) when a root joint suits, the upper end with the leaf folded when that
+    # applies, else the direct levels
     dom = mm.domain
     lmin = freed_lambda_min(dyn.robot, mm.batch, mm.joints, dom.lo, dom.hi, gap, budget, floor, "lambda_min(M)")
     method_min = "articulated" if lmin is not None else "direct"
     if lmin is None:
         lmin = extremal_eigen(mm.batch, "inf", dom.lo, dom.hi, gap, budget, floor, "lambda_min(M)")
     lmin_s = time.thread_time() - c0
-    lmax = extremal_eigen(mm.batch, "sup", dom.lo, dom.hi, gap, budget, name="lambda_max(M)")
+    lmax = folded_lambda_max(dyn.robot, mm.batch, mm.joints, dom.lo, dom.hi, gap, budget, "lambda_max(M)")
+    method_max = "folded" if lmax is not None else "direct"
+    if lmax is None:
+        lmax = extremal_eigen(mm.batch, "sup", dom.lo, dom.hi, gap, budget, name="lambda_max(M)")
     r = C.EigenRange("M", lmin, lmax)
     seconds = time.perf_counter() - t0
     thread_s, process_s = time.thread_time() - c0, time.process_time() - p0
@@ -114,6 +118,7 @@ def measure(robot: str, gap: float, budget: int, baseline_budget: int = 0, direc
         "baseline_arb": base,
         "direct_levels": prev,
         "lambda_min_method": method_min,
+        "lambda_max_method": method_max,
         "lambda_min_thread_cpu_s": lmin_s,
         "lambda_max_thread_cpu_s": thread_s - lmin_s,
         "robot": robot,
@@ -175,7 +180,7 @@ def main(argv: list[str] | None = None) -> int:
     for r in rows:
         lm, lx = r["lambda_min"], r["lambda_max"]
         print(
-            f"| {r['robot']} | {r['lambda_min_method']} lower, direct upper | "
+            f"| {r['robot']} | {r['lambda_min_method']} lower, {r['lambda_max_method']} upper | "
             f"[{lm['lower']:.6g}, {lm['upper']:.6g}] gap {lm['gap']:.2g} ({lm['boxes']}) | "
             f"[{lx['lower']:.6g}, {lx['upper']:.6g}] gap {lx['gap']:.2g} ({lx['boxes']}) | {r['boxes']} | "
             f"{r['thread_cpu_s']:.1f} ({r['lambda_min_thread_cpu_s']:.1f} + {r['lambda_max_thread_cpu_s']:.1f}) | "

@@ -339,7 +339,8 @@ def test_folded_leaf_parameters_give_the_heavy_block_exactly(name):
         composite.folded_leaf(joints, tr, params, joints[-2].index)
 
 
-@pytest.mark.parametrize("name", ["ur5", pytest.param("panda", marks=pytest.mark.slow)])
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["ur5", "panda"])
 def test_folded_leaf_bound_holds_pointwise(derived_robot, name):
     """lambda_max(M(q)) <= max(lambda_max(M~(q_H)), J_n + (1 + 1/eps) D_nn) at 20,000 random q, and the
     fold is tight: the largest sampled lambda_max(M~) within 0.5 % of the largest lambda_max(M)."""
