@@ -224,6 +224,8 @@ def extremal_eigen(
     samples: int = 4096,
     seed: int = 0,
     batch: int = bb.DEFAULT_BATCH,
+    probe: Callable[[np.ndarray], Pair] | None = None,
+    reference: tuple[np.ndarray, float] | None = None,
 ) -> bb.Extremum:
     """Certified inf_x lambda_min(A(x)) (``sense="inf"``) or sup_x lambda_max(A(x)) (``"sup"``) over the
     box [lo, hi] by proved levels (module doc), searched by ``branch_bound.batch_extremum``.
@@ -232,18 +234,22 @@ def extremal_eigen(
     configurations refined by a local optimiser; it is only a guess, every number reported is proved.
     ``floor``: a certified lower bound of lambda_min valid on the whole box (e.g.
     ``certified.inertia_floor``), the bound of a box where no level is proved (inf only; otherwise
-    Gershgorin's bound of the interval matrix)."""
+    Gershgorin's bound of the interval matrix).
+
+    When A bounds another matrix function B (``articulated.folded_lambda_max``: lambda_max(B) <=
+    lambda_max(A)), ``probe(c)`` gives B's certified Rayleigh enclosures at points for the boxes'
+    midpoints c (values of B, the inner end) and ``reference`` = (x*, r) B's reference point and value
+    in A's coordinates."""
     bb._check_search(sense, gap, budget)
     lo, hi = bb._check_box(lo, hi)
-    rng = np.random.default_rng(seed)
-    xs = rng.uniform(lo, hi, (samples, lo.size))
-    ev = np.linalg.eigvalsh(mb.point(xs))
-    k = int(np.argmin(ev[:, 0])) if sense == "inf" else int(np.argmax(ev[:, -1]))
-    x_star = _refine(mb, sense, xs[k], lo, hi)
-    ref = float(np.linalg.eigvalsh(mb.point(x_star[None])[0])[0 if sense == "inf" else -1])
+    if reference is None:
+        x_star, ref, xs = reference_point(mb, sense, lo, hi, samples, seed)
+    else:
+        x_star, ref = reference
+        xs = np.random.default_rng(seed).uniform(lo, hi, (256, lo.size))
     diag = np.diagonal(np.mean(mb.point(xs[:256]), axis=0))
     sign = 1.0 if sense == "inf" else -1.0
-    levels = np.array([ref - sign * abs(ref) * gap * f for f in LADDER])
+    levels = ladder(ref, sense, gap)
     order = list(np.argsort(-(sign * (diag - ref))))  # the largest margin first, the weakest pivot last
     eye = np.eye(mb.n)
 
@@ -252,19 +258,12 @@ def extremal_eigen(
         Al, Ah = mb.enclose(a, b)
         g_lo, g_hi = _gershgorin(Al, Ah)
         Sl, Sh = _shift(Al, Ah, np.broadcast_to(levels, (N, levels.size)), sign)
-        ok = cholesky_definite(Sl, Sh, order)
-        # the congruence test only where it can help: the level just beyond the last one Cholesky proved
-        # (levels are ordered from the target outwards, and proving a level proves every later one)
-        first = np.where(ok.any(axis=1), ok.argmax(axis=1), levels.size)
-        rows = np.flatnonzero(first > 0)
-        if rows.size:
-            j = first[rows] - 1
-            ok[rows, j] = congruence_definite(Sl[rows, j], Sh[rows, j])
+        ok = prove_levels(Sl, Sh, order)
         c = 0.5 * (a + b)
-        Cl, Ch = mb.enclose(c, c)
-        Cm = 0.5 * (Cl + Ch)
-        _, V = np.linalg.eigh(Cm)
-        rl, rh = rayleigh(Cl, Ch, V[:, :, 0] if sense == "inf" else V[:, :, -1])
+        if probe is None:
+            (rl, rh), Cm = midpoint_rayleigh(mb, sense, c)
+        else:
+            (rl, rh), Cm = probe(c), mb.point(c)
         _, X = _inverse_factor(sign * (Cm - levels[1] * eye))
         sm = mb.smear(a, b, X)
         if sense == "inf":
@@ -275,6 +274,66 @@ def extremal_eigen(
 
     roots = [(lo, hi), (x_star, x_star)]  # the refined point is probed as a degenerate box of its own
     return bb.batch_extremum(sense, oracle, roots, gap, budget, name, progress, batch)
+
+
+def ladder(ref: float, sense: str, gap: float) -> np.ndarray:
+    """The candidate levels r (1 -+ gap f), f in ``LADDER``, from the target outwards (below r for an
+    infimum, above for a supremum)."""
+    sign = 1.0 if sense == "inf" else -1.0
+    return np.array([ref - sign * abs(ref) * gap * f for f in LADDER])
+
+
+def reference_point(
+    mb: MatrixBoxes, sense: str, lo: np.ndarray, hi: np.ndarray, samples: int = 4096, seed: int = 0
+) -> tuple[np.ndarray, float, np.ndarray]:
+    """(x*, r, samples): the best of ``samples`` random points of the box for lambda_min (``"inf"``) or
+    lambda_max (``"sup"``) of A, refined by a local optimiser, and its eigenvalue r (numeric: only a
+    guess that places the levels; every number reported is proved)."""
+    rng = np.random.default_rng(seed)
+    xs = rng.uniform(lo, hi, (samples, lo.size))
+    ev = np.linalg.eigvalsh(mb.point(xs))
+    k = int(np.argmin(ev[:, 0])) if sense == "inf" else int(np.argmax(ev[:, -1]))
+    x_star = _refine(mb, sense, xs[k], lo, hi)
+    ref = float(np.linalg.eigvalsh(mb.point(x_star[None])[0])[0 if sense == "inf" else -1])
+    return x_star, ref, xs
+
+
+def prove_levels(Sl: np.ndarray, Sh: np.ndarray, order: Sequence[int] | None = None) -> np.ndarray:
+    """(N, L) booleans: the interval matrices [Sl, Sh] (N, L, n, n) proved positive definite, level by
+    level; levels run from the target outwards (proving one proves every later one), so the congruence
+    test is tried only on the level just before the first one interval Cholesky proves."""
+    ok = cholesky_definite(Sl, Sh, order)
+    first = np.where(ok.any(axis=1), ok.argmax(axis=1), Sl.shape[1])
+    rows = np.flatnonzero(first > 0)
+    if rows.size:
+        j = first[rows] - 1
+        ok[rows, j] = congruence_definite(Sl[rows, j], Sh[rows, j])
+    return ok
+
+
+PROBES = 64
+"""Boxes per batch whose midpoints get a certified Rayleigh quotient (the most extreme by their numeric
+eigenvalue); the others' probes are left open, which is sound (a probe only has to be attained)."""
+
+
+def midpoint_rayleigh(mb: MatrixBoxes, sense: str, c: np.ndarray, top: int | None = PROBES) -> tuple[Pair, np.ndarray]:
+    """(enclosures of the Rayleigh quotients, numeric A) at the points c (N, K), with the computed
+    eigenvector of the smallest (``"inf"``) or largest eigenvalue: the upper end bounds lambda_min(A(c))
+    from above, the lower end lambda_max(A(c)) from below (``rayleigh``). Only the ``top`` points with
+    the most extreme numeric eigenvalue are enclosed (all if None); the others get (-inf, inf)."""
+    A = mb.point(c)
+    ev, V = np.linalg.eigh(A)
+    col = 0 if sense == "inf" else -1
+    N = c.shape[0]
+    if top is None or top >= N:
+        rows = np.arange(N)
+    else:
+        key = ev[:, col] if sense == "inf" else -ev[:, col]
+        rows = np.argpartition(np.where(np.isfinite(key), key, np.inf), top - 1)[:top]
+    rl, rh = np.full(N, -np.inf), np.full(N, np.inf)
+    Cl, Ch = mb.enclose(c[rows], c[rows])
+    rl[rows], rh[rows] = rayleigh(Cl, Ch, V[rows, :, col])
+    return (rl, rh), A
 
 
 def _refine(mb: MatrixBoxes, sense: str, x0: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:

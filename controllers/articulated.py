@@ -1,0 +1,461 @@
+"""Certified inf_q lambda_min(M(q)) through a subtree whose root body is set free (the articulated floor).
+
+Why
+---
+lambda_min(M) of ur5 and panda is flat (0.2158-0.2171 and 0.2047-0.2067 over their joint boxes) and
+mostly the wrist's rotor inertia, so a 1 % enclosure needs a proved margin of about 0.002 on every box
+of the whole joint box; with the entry-wise enclosure of M over five or six joints that takes millions
+of boxes (benchmarks/README.md, "Certified verification"). The lemma below reduces the question to a
+matrix that depends on the light (wrist) joints only: three coordinates instead of five or six.
+
+Lemma (M = D(q) + J of (1)-(3), D(q) = sum_b J_b^T I_b J_b >= 0)
+-------------------------------------------------------------------
+Pick a joint k (``root``). Let L be the joints strictly below k, H all the others, V = J_k(q) qd_H the
+twist of body k in its own frame (``robot_models.composite.root_jacobian``; it does not depend on qd_L)
+and W(q_L) the kinetic-energy matrix of the bodies of k's subtree (body k included) in the coordinates
+y = (V, qd_L) (``robot_models.composite.subtree_inertia``). The bodies outside the subtree move with
+qd_H only, so for every x = (x_H, x_L)
+
+    x^T D(q) x = x_H^T D_R(q) x_H + y^T W(q_L) y,    y = (J_k(q) x_H, x_L),   D_R >= 0
+
+(D_R: the bodies outside the subtree, positive semidefinite when their spatial inertias are, which
+``certified.inertia_floor`` proves). Let t < a_H := min_{i in H} J_i, s >= sup_q ||J_k(q)||_2^2 and
+0 <= p <= (a_H - t) / s. Then |V|^2 <= s |x_H|^2, so
+
+    x^T (M(q) - t I) x >= (a_H - t) |x_H|^2 + x_L^T (J_L - t I) x_L + y^T W y
+                       >= y^T N_t(q_L) y,    N_t = W(q_L) + diag(p I_6, J_L - t I).
+
+If N_t(q_L) > 0 then M(q) - t I > 0 for every q_H: for x != 0 either y != 0 (then y^T N_t y > 0) or
+y = 0, i.e. x_L = 0 and x_H != 0 (then the first line is >= (a_H - t) |x_H|^2 > 0). So lambda_min(M(q))
+>= t wherever N_t(q_L) > 0 is proved for the light coordinates of q, whatever the heavy ones: a proved
+level on a box of q_L is a lower bound of lambda_min(M) on that box times the whole heavy box.
+
+Everything is certified: s by ``definite.extremal_eigen`` (sup lambda_max(J_k^T J_k) over the heavy
+joints' box), N_t > 0 by interval Cholesky (``definite.prove_levels``) of the entry-wise enclosure of W
+on batches of boxes of q_L, searched by ``branch_bound.batch_extremum``. The inner end is the Rayleigh
+quotient of M at real configurations (``definite.midpoint_rayleigh``): the sampled minimiser with its
+light coordinates moved to box midpoints. The bound is useful when the heavy joints' rotor inertias
+lie above lambda_min(M) (ur5, panda: 1 against 0.2); ``choose_root`` picks the deepest such k, and
+``freed_lambda_min`` returns None when there is none (the two-link arm), so ``certified.eigen_range``
+keeps ``definite.extremal_eigen`` there.
+
+It is a relaxation (V ranges over all of R^6 instead of the range of J_k, and the heavy joints only
+contribute the penalty p |V|^2), exact enough here: on 20,000 sampled ur5 configurations min
+lambda_min(N_t) = 0.00194 at t = 0.991 r, against the margin lambda_min(M) - t = 0.00194 of M itself.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from ..robot_models import RLEDRobot, composite, spatial
+from . import branch_bound as bb
+from .definite import (
+    MatrixBoxes,
+    _inverse_factor,
+    cholesky_definite,
+    extremal_eigen,
+    ladder,
+    midpoint_rayleigh,
+    prove_levels,
+    reference_point,
+)
+from .interval_batch import BatchFunction, Pair, _down, _up
+
+log = logging.getLogger(__name__)
+
+_EPS = float(np.finfo(float).eps)
+
+GRAM_GAP = 0.02
+"""Relative gap of the certified sup ||J_k||^2 (a looser s only lowers the penalty p a little)."""
+
+
+@dataclass(frozen=True, eq=False)
+class FreedSubtree:
+    """The lemma's pieces for one root joint: W on boxes of the coordinates ``coords`` (velocity indices
+    of the light joints it depends on) over [lo, hi], the heavy and light joints with their rotor
+    inertias (a_H = min over the heavy ones) and the proved s >= sup ||J_root||_2^2.
+
+    ``proves`` relies on D_R >= 0, i.e. on positive semidefinite spatial inertias of the bodies outside
+    the subtree: ``certified.inertia_floor`` proves that (``freed_lambda_min`` requires its floor)."""
+
+    root: int
+    heavy: tuple[int, ...]
+    light: tuple[int, ...]
+    a_heavy: float
+    J_light: np.ndarray
+    s_bound: float
+    W: MatrixBoxes
+    coords: tuple[int, ...]
+    lo: np.ndarray
+    hi: np.ndarray
+
+    @classmethod
+    def build(cls, robot: RLEDRobot, root: int, budget: int = 20_000) -> FreedSubtree:
+        """W(q_L) and the certified s over the joint box (``budget`` boxes for s)."""
+        model = robot.model
+        joints = spatial.joint_infos(model)
+        q = ca.SX.sym("q", robot.n)
+        transforms = spatial.joint_transforms(joints, q)
+        W, light = composite.subtree_inertia(joints, transforms, spatial.model_standard_parameters(model), root)
+        if not light:
+            raise ValueError(f"joint {root} has no joints below it; pick a root above the light joints")
+        Jr, heavy = composite.root_jacobian(joints, transforms, root)
+        J = np.asarray(model.armature, float)
+        lo, hi = robot.position_limits()
+        coords = [i for i in light if ca.depends_on(W, q[i])] or [light[0]]
+        x = ca.SX.sym("x", len(coords))
+        W_fn = ca.Function("W_free", [x], [ca.substitute(W, q[coords], x)])
+        gram = Jr.T @ Jr
+        g_coords = [i for i in heavy if ca.depends_on(gram, q[i])] or [heavy[0]]
+        g = ca.SX.sym("g", len(g_coords))
+        gram_mb = MatrixBoxes.build(ca.Function("root_gram", [g], [ca.substitute(gram, q[g_coords], g)]))
+        s = extremal_eigen(gram_mb, "sup", lo[g_coords], hi[g_coords], GRAM_GAP, budget, name="||J_root||^2")
+        log.info("freed subtree at joint %d: light %s, a_H %.6g, s <= %.6g", root, light, J[heavy].min(), s.upper)
+        return cls(
+            root,
+            tuple(heavy),
+            tuple(light),
+            float(J[heavy].min()),
+            J[light].copy(),
+            float(s.upper),
+            MatrixBoxes.build(W_fn),
+            tuple(coords),
+            lo[coords].copy(),
+            hi[coords].copy(),
+        )
+
+    def offsets(self, levels: np.ndarray) -> Pair:
+        """(lower, upper) ends of the diagonal diag(p(t) I_6, J_L - t) added to W for each level t,
+        (levels, 6 + |L|); p(t) = (a_H - t) / s rounded down (the lemma needs only p <= (a_H - t) / s)."""
+        if np.any(levels >= self.a_heavy):
+            raise ValueError(f"levels must lie below a_H = {self.a_heavy} (the heavy joints' rotor inertias)")
+        p = np.maximum(_down(_down(self.a_heavy - levels) / _up(np.array([self.s_bound]))), 0.0)
+        pp = np.repeat(p[:, None], 6, axis=1)
+        shift = self.J_light[None, :] - levels[:, None]
+        return np.hstack([pp, _down(shift)]), np.hstack([pp, _up(shift)])
+
+    def shifted(self, Wl: np.ndarray, Wh: np.ndarray, levels: np.ndarray) -> Pair:
+        """Enclosures of N_t for the boxes' enclosures [Wl, Wh] (N, m, m) and each level: (N, levels, m, m)."""
+        add_lo, add_hi = self.offsets(levels)
+        d = np.arange(Wl.shape[-1])
+        Nl = np.repeat(Wl[:, None], levels.size, axis=1)
+        Nh = np.repeat(Wh[:, None], levels.size, axis=1)
+        Nl[:, :, d, d] = _down(Nl[:, :, d, d] + add_lo[None])
+        Nh[:, :, d, d] = _up(Nh[:, :, d, d] + add_hi[None])
+        return Nl, Nh
+
+    def proves(self, lo: np.ndarray, hi: np.ndarray, levels: np.ndarray) -> np.ndarray:
+        """(N, levels) booleans: lambda_min(M(q)) >= t proved for every q whose light coordinates lie in
+        the box [lo, hi] of ``coords`` (N, |coords|), whatever the others (the lemma)."""
+        Wl, Wh = self.W.enclose(lo, hi)
+        Nl, Nh = self.shifted(Wl, Wh, np.asarray(levels, float))
+        return prove_levels(Nl, Nh)
+
+
+def choose_root(robot: RLEDRobot, level: float) -> int | None:
+    """The deepest joint k whose split leaves every joint outside its strict subtree with a rotor inertia
+    above ``level`` (and at least one joint below it); None when there is none."""
+    model = robot.model
+    joints = spatial.joint_infos(model)
+    by_index = {jt.index: jt for jt in joints}
+    J = np.asarray(model.armature, float)
+    best: tuple[int, int] | None = None
+    for jt in joints:
+        below = [j for j in joints if jt.index in composite.ancestors(j, by_index)]
+        heavy = [j.idx_v for j in joints if j not in below]
+        if below and J[heavy].min() > level:
+            depth = len(composite.ancestors(jt, by_index))
+            if best is None or depth > best[0]:
+                best = (depth, jt.index)
+    return None if best is None else best[1]
+
+
+def freed_lambda_min(
+    robot: RLEDRobot,
+    mb: MatrixBoxes,
+    joints: tuple[int, ...],
+    lo: np.ndarray,
+    hi: np.ndarray,
+    gap: float = bb.DEFAULT_GAP,
+    budget: int = bb.DEFAULT_BUDGET,
+    floor: float = -math.inf,
+    name: str = "",
+    progress: Callable[[int], None] | None = None,
+    samples: int = 4096,
+    seed: int = 0,
+    batch: int = bb.DEFAULT_BATCH,
+) -> bb.Extremum | None:
+    """Certified inf_q lambda_min(M(q)) over the box [lo, hi] of the active joints ``joints`` (velocity
+    indices; ``mb`` encloses M as a function of them) by the lemma of the module doc, or None when no
+    root joint suits (``choose_root``) or ``floor`` is -inf (D >= 0, so D_R >= 0, is then not proved).
+    ``floor`` is also the bound of a box where no level is proved. The result's ``argbest`` and
+    ``worst_box`` are in the active coordinates."""
+    bb._check_search("inf", gap, budget)
+    lo, hi = bb._check_box(lo, hi)
+    if not math.isfinite(floor):
+        return None
+    x_star, ref, _ = reference_point(mb, "inf", lo, hi, samples, seed)
+    levels = ladder(ref, "inf", gap)
+    root = choose_root(robot, float(levels.max()))
+    if root is None:
+        return None
+    fs = FreedSubtree.build(robot, root)
+    active = {j: k for k, j in enumerate(joints)}
+    to_active = [(c, active[j]) for c, j in enumerate(fs.coords) if j in active]  # M ignores the others
+    eye = np.eye(fs.W.n)
+    mid_add = 0.5 * np.add(*fs.offsets(levels[1:2]))[0]
+
+    def full(points: np.ndarray) -> np.ndarray:
+        """The sampled minimiser with its light coordinates set to ``points`` (N, |coords|)."""
+        out = np.repeat(x_star[None], points.shape[0], axis=0)
+        for c, k in to_active:
+            out[:, k] = points[:, c]
+        return out
+
+    def oracle(a: np.ndarray, b: np.ndarray) -> tuple[Pair, Pair, Pair]:
+        N = a.shape[0]
+        ok = fs.proves(a, b, levels)
+        proved = np.where(ok, levels[None, :], -np.inf).max(axis=1)
+        c = 0.5 * (a + b)
+        (rl, rh), _ = midpoint_rayleigh(mb, "inf", full(c))
+        Wc = 0.5 * np.add(*fs.W.enclose(c, c))
+        _, X = _inverse_factor(Wc + mid_add * eye)
+        sm = fs.W.smear(a, b, X)
+        return (np.maximum(proved, floor), np.full(N, np.inf)), (rl, rh), (-sm, sm)
+
+    x0 = np.array([x_star[active[j]] if j in active else 0.5 * (l_ + h_) for j, l_, h_ in zip(fs.coords, fs.lo, fs.hi)])
+    x0 = np.clip(x0, fs.lo, fs.hi)
+    r = bb.batch_extremum("inf", oracle, [(fs.lo, fs.hi), (x0, x0)], gap, budget, name, progress, batch)
+    wl, wh = lo.copy(), hi.copy()
+    for c, k in to_active:
+        wl[k], wh[k] = r.worst_box.lo[c], r.worst_box.hi[c]
+    return bb.Extremum(
+        "inf",
+        r.lower,
+        r.upper,
+        r.gap,
+        r.target_gap,
+        r.boxes,
+        r.certified,
+        full(np.asarray(r.argbest)[None])[0],
+        bb.Box(wl, wh),
+        name,
+    )
+
+
+def _leaf(robot: RLEDRobot) -> spatial.JointInfo | None:
+    """The joint with the highest velocity index among those with a parent joint and no children."""
+    joints = spatial.joint_infos(robot.model)
+    leaves = [jt for jt in joints if jt.parent > 0 and not any(j.parent == jt.index for j in joints)]
+    return max(leaves, key=lambda jt: jt.idx_v) if leaves else None
+
+
+def _sym3(v: np.ndarray) -> np.ndarray:
+    """(..., 6) entries (xx, xy, yy, xz, yz, zz) as (..., 3, 3) symmetric matrices."""
+    i = [[0, 1, 3], [1, 2, 4], [3, 4, 5]]
+    return v[..., i]
+
+
+def _inertia_slack(lo: np.ndarray, hi: np.ndarray, centre: np.ndarray) -> float:
+    """rho with I_o - I_c <= rho I for every I_o in any of the pieces' interval matrices [lo, hi] (P, 6),
+    I_c = ``centre``: the largest eigenvalue of each piece's deviation from I_c plus its radius, proved
+    by interval Cholesky of rho I - [piece - I_c]; the Gershgorin bound of the hull if that fails."""
+    Ic = _sym3(centre)
+    Pl, Ph = _sym3(lo) - Ic, _sym3(hi) - Ic  # the subtraction's rounding is covered by the widening below
+    Pm = 0.5 * (Pl + Ph)
+    r = np.maximum(Ph - Pm, Pm - Pl).sum(axis=-1).max(axis=-1)
+    guess = float(np.max(np.linalg.eigvalsh(Pm)[:, -1] + r))
+    rho = guess * (1 + 1e-9) + 1e-15 + 4 * _EPS * float(np.abs(Ic).max())
+    eye = np.eye(3)
+    slack = 4 * _EPS * (np.abs(Ic) + np.abs(_sym3(lo)) + np.abs(_sym3(hi)) + rho)
+    if np.all(cholesky_definite(_down(rho * eye - Ph - slack), _up(rho * eye - Pl + slack))):
+        return rho
+    hull = np.maximum(np.abs(Pl), np.abs(Ph)).max(axis=0) + slack.max(axis=0)
+    return float(_up(hull.sum(axis=1)).max())
+
+
+FOLD_PIECES = 256
+"""Sub-intervals of the leaf's range over which its carried parameters are enclosed (their hull)."""
+
+
+@dataclass(frozen=True, eq=False)
+class FoldedLeaf:
+    """The fold of ``folded_lambda_max``'s lemma: the leaf joint, eps, the second term
+    J_n + (1 + 1/eps) D_nn (rounded up) and M~ on boxes of the coordinates ``coords`` it depends on."""
+
+    leaf: int
+    eps: float
+    second: float
+    M_folded: MatrixBoxes
+    coords: tuple[int, ...]
+    rho: float
+    dh: float
+
+    @classmethod
+    def build(cls, robot: RLEDRobot, target: float) -> FoldedLeaf | None:
+        """The fold with eps such that the second term is ``target`` (None when the robot has no leaf
+        joint with a parent, or its own inertia J_n + D_nn reaches ``target``, or M~ is constant)."""
+        leaf = _leaf(robot)
+        if leaf is None:
+            return None
+        model = robot.model
+        specs = spatial.joint_infos(model)
+        q = ca.SX.sym("q", robot.n)
+        transforms = spatial.joint_transforms(specs, q)
+        params = spatial.model_standard_parameters(model)
+        J = np.asarray(model.armature, float)
+        k_leaf = next(k for k, jt in enumerate(specs) if jt.index == leaf.index)
+        S = np.asarray(spatial.motion_subspace(leaf)).ravel()
+        I_n = np.asarray(spatial.inertia_matrix(params[10 * k_leaf : 10 * k_leaf + 10]))
+        D_up = float(S @ I_n @ S) * (1 + 64 * _EPS) + 64 * _EPS * float(np.abs(I_n).max())
+        J_n = float(J[leaf.idx_v])
+        if not target > J_n + D_up:
+            return None
+        weight = 1.0 + 1.0 / ((target - J_n) / D_up - 1.0)  # 1 + eps
+        eps = weight - 1.0  # exact (Sterbenz): the same eps in both terms
+        second = float(_up(np.array([J_n + float(_up(_up(1.0 + _up(np.array([1.0 / eps]))) * D_up)[0])]))[0])
+        pf = composite.folded_leaf(specs, transforms, params, leaf.index, weight)
+        t = ca.SX.sym("t", 1)
+        pieces = BatchFunction(ca.Function("folded", [t], [ca.substitute(pf, q[leaf.idx_v], t)]))
+        lo_q, hi_q = robot.position_limits()
+        edges = np.linspace(lo_q[leaf.idx_v], hi_q[leaf.idx_v], FOLD_PIECES + 1)
+        edges[-1] = hi_q[leaf.idx_v]
+        pl, ph = pieces(edges[:-1, None], edges[1:, None])
+        p_lo, p_hi = pl.min(axis=0), ph.max(axis=0)
+        if not (np.all(np.isfinite(p_lo)) and np.all(np.isfinite(p_hi))):
+            return None
+        mid = 0.5 * (p_lo + p_hi)
+        rad = _up(np.maximum(p_hi - mid, mid - p_lo))
+        dh = float(_up(np.sqrt(_up(np.sum(_up(rad[1:4] ** 2))))))
+        rho = _inertia_slack(pl[:, 4:10], ph[:, 4:10], mid[4:10])
+        mu = dh  # kg, for a metre of lever: balances mu |v|^2 against |dh|^2 / mu |omega|^2
+        extra = float(_up(np.array([dh * dh / mu]))[0]) if mu > 0 else 0.0
+        bar = mid.copy()
+        bar[0] = float(_up(_up(p_hi[:1]) + mu)[0])
+        for i in (4, 6, 9):  # the diagonal of I_o
+            bar[i] = float(_up(_up(mid[i : i + 1] + rho) + extra)[0])
+        k_parent = next(k for k, jt in enumerate(specs) if jt.index == leaf.parent)
+        rest = [jt for jt in specs if jt.index != leaf.index]
+        rest_params = np.concatenate(
+            [
+                bar if k == k_parent else params[10 * k : 10 * k + 10]
+                for k, jt in enumerate(specs)
+                if jt.index != leaf.index
+            ]
+        )
+        keep = [jt.idx_v for jt in rest]
+        M_t = composite.crba(rest, transforms, rest_params, J[keep])
+        coords = [i for i in keep if ca.depends_on(M_t, q[i])]
+        if not coords:
+            return None
+        x = ca.SX.sym("x", len(coords))
+        mt = MatrixBoxes.build(ca.Function("M_folded", [x], [ca.substitute(M_t, q[coords], x)]))
+        log.info(
+            "folded joint %d into %d: eps %.3g, second term %.6g, |rad h| %.3g, rho %.3g",
+            leaf.index,
+            leaf.parent,
+            eps,
+            second,
+            dh,
+            rho,
+        )
+        return cls(leaf.idx_v, eps, second, mt, tuple(coords), rho, dh)
+
+
+def folded_lambda_max(
+    robot: RLEDRobot,
+    mb: MatrixBoxes,
+    joints: tuple[int, ...],
+    lo: np.ndarray,
+    hi: np.ndarray,
+    gap: float = bb.DEFAULT_GAP,
+    budget: int = bb.DEFAULT_BUDGET,
+    name: str = "",
+    progress: Callable[[int], None] | None = None,
+    samples: int = 4096,
+    seed: int = 0,
+    batch: int = bb.DEFAULT_BATCH,
+) -> bb.Extremum | None:
+    """Certified sup_q lambda_max(M(q)) over the box [lo, hi] of the active joints ``joints`` with the
+    last leaf joint's body folded into its parent (one coordinate fewer), or None when that does not
+    apply (no leaf, M independent of it, fewer than two coordinates left, or the leaf's own inertia
+    too large).
+
+    Lemma (M = D + J of (1)-(3)). Let n be a leaf joint (no children) with parent body P, I_n >= 0 its
+    body's spatial inertia and v_n = X(q_n) V_P + S_n qd_n its twist. For every eps > 0,
+    v_n^T I_n v_n <= (1 + eps) (X V_P)^T I_n (X V_P) + (1 + 1/eps) D_nn qd_n^2, D_nn = S_n^T I_n S_n
+    ((a + b)^T I (a + b) <= (1 + eps) a^T I a + (1 + 1/eps) b^T I b for I >= 0). The first term is the
+    kinetic energy of body n rigidly attached to P at the angle q_n, with its parameters scaled by
+    1 + eps: P's standard parameters become pi(q_n) = pi_P + (1 + eps) pi_n->P(q_n)
+    (``robot_models.composite.folded_leaf``). Take a single spatial inertia I(pi_bar) >= I(pi(q_n)) for
+    every q_n of its range: from the enclosure [pi] over the range, pi_bar = (m_hi + mu, mid h,
+    mid I_o + (rho + |rad h|^2 / mu) I_3), rho >= ||rad I_o||_2 (Gershgorin), mu = |rad h|; the
+    difference [[(m_bar - m) I, -[dh]x], [[dh]x, I_bar - I_o]] is then >= 0 by its Schur complement. So
+    x^T M(q) x <= x_H^T M~(q_H) x_H + (J_n + (1 + 1/eps) D_nn) qd_n^2, M~ the mass matrix (with rotor
+    inertias) of the robot without joint n whose body P has the parameters pi_bar, a function of the
+    other joints only, and
+
+        lambda_max(M(q)) <= max(sup_{q_H} lambda_max(M~(q_H)), J_n + (1 + 1/eps) D_nn).
+
+    eps is chosen so that the second term is r (1 + gap / 2), r the sampled and refined sup; the first
+    is enclosed by ``definite.extremal_eigen`` on M~'s boxes (one coordinate fewer), with the inner end
+    from M itself: certified Rayleigh quotients of M at the boxes' midpoints completed by the sampled
+    maximiser's q_n. On ur5 and panda the last body turns about its own axis with its centre of mass on
+    or near it, so pi(q_n) barely moves and the fold costs little.
+    """
+    bb._check_search("sup", gap, budget)
+    lo, hi = bb._check_box(lo, hi)
+    leaf = _leaf(robot)
+    if leaf is None or leaf.idx_v not in joints:
+        return None
+    x_star, ref, _ = reference_point(mb, "sup", lo, hi, samples, seed)
+    fold = FoldedLeaf.build(robot, ref * (1 + gap / 2))
+    if fold is None or len(fold.coords) < 2:
+        return None
+    lo_q, hi_q = robot.position_limits()
+    coords = fold.coords
+    active = {j: k for k, j in enumerate(joints)}
+    box_lo = np.array([lo[active[j]] if j in active else lo_q[j] for j in coords])
+    box_hi = np.array([hi[active[j]] if j in active else hi_q[j] for j in coords])
+    to_active = [(c, active[j]) for c, j in enumerate(coords) if j in active]
+
+    def full(points: np.ndarray) -> np.ndarray:
+        """The sampled maximiser with the folded robot's coordinates set to ``points``."""
+        out = np.repeat(x_star[None], points.shape[0], axis=0)
+        for c, k in to_active:
+            out[:, k] = points[:, c]
+        return out
+
+    def probe(c: np.ndarray) -> Pair:
+        return midpoint_rayleigh(mb, "sup", full(c))[0]
+
+    x0 = np.clip(np.array([x_star[active[j]] if j in active else 0.0 for j in coords]), box_lo, box_hi)
+    r = extremal_eigen(
+        fold.M_folded,
+        "sup",
+        box_lo,
+        box_hi,
+        gap,
+        budget,
+        name=name,
+        progress=progress,
+        samples=samples,
+        seed=seed,
+        batch=batch,
+        probe=probe,
+        reference=(x0, ref),
+    )
+    upper = max(r.upper, fold.second)
+    g = bb.relative_gap(r.lower, upper)
+    wl, wh = lo.copy(), hi.copy()
+    for c, k in to_active:
+        wl[k], wh[k] = r.worst_box.lo[c], r.worst_box.hi[c]
+    best = full(np.asarray(r.argbest)[None])[0]
+    return bb.Extremum("sup", r.lower, upper, g, gap, r.boxes, bool(g <= gap), best, bb.Box(wl, wh), name)
