@@ -63,38 +63,11 @@ def test_core_slots_refuse_no_cores():
         job.CoreSlots(0)
 
 
-def test_the_scenarios_laws_run_one_at_a_time_and_the_checks_side_by_side(monkeypatch):
-    """Each law's wall_s is reported, so the laws' worker runs one at a time; the checks' pool
-    takes every core (here 2 slots)."""
-    monkeypatch.setattr(job.os, "cpu_count", lambda: 2)
-    guard = threading.Lock()
-
-    def most_at_once(submit) -> int:
-        inside = [0, 0]
-
-        def task() -> None:
-            with guard:
-                inside[0] += 1
-                inside[1] = max(inside[1], inside[0])
-            time.sleep(0.02)
-            with guard:
-                inside[0] -= 1
-
-        for future in [submit(task) for _ in range(4)]:
-            future.result(timeout=30)
-        return inside[1]
-
-    with job._side_by_side() as (laws, checks, _writer, _cancel, _slots):
-        assert most_at_once(laws.submit) == 1
-        assert most_at_once(checks.submit) == 2
-
-
 @pytest.mark.slow
 @pytest.mark.parametrize("cores", [1, 2])
 def test_reproduce_runs_no_more_cpu_bound_threads_than_cores(cores, tmp_path, monkeypatch, two_link_dynamics):
     intervals: list[tuple[float, float]] = []
     loops: list[tuple[str, int, float]] = []  # simulator, steps, the seconds its _loop reported
-    spans: list[tuple[int, float, float]] = []  # steps, start, end of every compiled loop
     guard = threading.Lock()
 
     def timed(fn):
@@ -111,11 +84,9 @@ def test_reproduce_runs_no_more_cpu_bound_threads_than_cores(cores, tmp_path, mo
     original_loop = simulator_module.CompiledSimulator._loop
 
     def loop(self, plan, *args, **kwargs):
-        start = time.perf_counter()
         status, done, seconds = timed(original_loop)(self, plan, *args, **kwargs)
         with guard:
             loops.append((self.name, plan.steps, seconds))
-            spans.append((plan.steps, start, time.perf_counter()))
         return status, done, seconds
 
     monkeypatch.setattr(simulator_module.CompiledSimulator, "_loop", loop)
@@ -133,8 +104,6 @@ def test_reproduce_runs_no_more_cpu_bound_threads_than_cores(cores, tmp_path, mo
     assert _max_overlap(intervals) <= cores
     metrics = json.loads((result.out_dir / "metrics.json").read_text())
     steps = round(scenario.horizon / scenario.dt)
-    # the scenario's own runs, whose wall_s metrics.json reports, one at a time (the checks may pair)
-    assert _max_overlap([(a, b) for n, a, b in spans if n == steps]) == 1
     for law, m in metrics["laws"].items():
         (own,) = [s for name, n, s in loops if n == steps and name.startswith(f"two_link_benchmark_{law}_")]
         assert m["wall_s"] == own, f"{law}: metrics.json wall_s {m['wall_s']} is not its loop's {own}"

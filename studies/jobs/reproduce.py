@@ -127,9 +127,9 @@ def _run_and_write(
         )
     simulators = {}
     written: list[Path] = []
-    with _side_by_side() as (laws, pool, writer, cancel, cores):
-        with cores.held():  # the laws run on another core while the next is built
-            main = PendingScenario(scenario, None, progress, laws, cancel)
+    with _side_by_side() as (pool, writer, cancel, cores):
+        with cores.held():  # the laws run on the other cores while the next is built
+            main = PendingScenario(scenario, None, progress, pool, cancel)
             for name in scenario.laws:
                 simulators.update(build_simulators(scenario.only(name), dynamics))
                 main.add(simulators[name])
@@ -246,24 +246,20 @@ class _SlotExecutor(Executor):
 
 
 @contextmanager
-def _side_by_side() -> Iterator[tuple[Executor, Executor, Executor, threading.Event, CoreSlots]]:
-    """One worker for the scenario's laws, one after the other in order (each law's ``wall_s`` is
-    what metrics.json reports, so no two of them share the machine: two compiled loops at once slow
-    each other down on a 2-core VM, ``benchmarks/README.md``, "Each law's simulation inside"), a
-    pool with one worker per core for the checks, one worker for writing files, the
-    :class:`CoreSlots` all of them and the calling thread share, and an event that stops the runs
-    between chunks when the block is left early (an error, a divergence, Ctrl-C), so that leaving
-    does not wait for them."""
+def _side_by_side() -> Iterator[tuple[Executor, Executor, threading.Event, CoreSlots]]:
+    """A thread pool with one worker per core for the runs (the scenario's laws first, in order,
+    then the checks), one worker for writing files, the :class:`CoreSlots` all of them and the
+    calling thread share, and an event that stops the runs between chunks when the block is left
+    early (an error, a divergence, Ctrl-C), so that leaving does not wait for them."""
     cancel = threading.Event()
     cores = max(1, min(SIDE_BY_SIDE, os.cpu_count() or 1))
     slots = CoreSlots(cores)
     pools = (
-        ThreadPoolExecutor(max_workers=1, thread_name_prefix="rled-law"),
-        ThreadPoolExecutor(max_workers=cores, thread_name_prefix="rled-check"),
+        ThreadPoolExecutor(max_workers=cores, thread_name_prefix="rled-run"),
         ThreadPoolExecutor(max_workers=1, thread_name_prefix="rled-write"),
     )
     try:
-        yield slots.executor(pools[0]), slots.executor(pools[1]), slots.executor(pools[2]), cancel, slots
+        yield slots.executor(pools[0]), slots.executor(pools[1]), cancel, slots
     except BaseException:
         cancel.set()
         raise
