@@ -25,8 +25,8 @@ from pathlib import Path
 import numpy as np
 
 CASES = {  # robot: (horizon [s], laws); the boundary layer is the full law with epsilon
-    "two_link_benchmark": (3.0, ("full", "simplified", "torque_level", "boundary_layer")),
-    "ur5": (0.2, ("full", "torque_level", "boundary_layer")),
+    "two_link_benchmark": (10.0, ("full", "simplified", "torque_level", "boundary_layer")),
+    "ur5": (0.5, ("full", "torque_level", "boundary_layer")),
 }
 EPSILON = 50.0
 
