@@ -718,8 +718,8 @@ def certified_positivity(
     K = np.asarray(KN, float) * np.asarray(Gamma, float)
     dom = mm.domain
     floor = inertia_floor(dynamics.robot.model)
-    M_range = eigen_range(  # batched boxes, as the suprema: BATCHED_BUDGET_FACTOR times the arb budget
-        mm, name="M", gap=gap, budget=budget * BATCHED_BUDGET_FACTOR, progress=progress, lambda_min_floor=floor
+    M_range = eigen_range(  # batched boxes: EIGEN_BUDGET_FACTOR times the arb budget
+        mm, name="M", gap=gap, budget=budget * EIGEN_BUDGET_FACTOR, progress=progress, lambda_min_floor=floor
     )
     S_tag = ("S", K.tobytes())
     J = np.asarray(dynamics.robot.model.armature, float)
@@ -876,6 +876,11 @@ def _compose(
 BATCHED_BUDGET_FACTOR = 50
 """``sup_norm`` evaluates its boxes in batches, each box at a few hundredths of the cost of one box of the
 one-at-a-time (arb) enclosures, so it gets this many times the budget."""
+
+EIGEN_BUDGET_FACTOR = 100
+"""The eigenvalue range of M (batched proved levels) gets this many times the budget per end: ur5's upper
+end needs about 184,000 boxes at a 1 % gap (31 s of CPU for both ends), which the default budget of
+``rled verify`` (2,000) then covers (``benchmarks/README.md``, "Certified verification")."""
 
 
 def _faces(lo: np.ndarray, hi: np.ndarray, groups: Sequence[range]) -> list[tuple[np.ndarray, np.ndarray]]:

@@ -161,7 +161,8 @@ def register(subparsers: argparse._SubParsersAction, handlers: dict[str, Command
         type=int,
         default=2000,
         metavar="N",
-        help="boxes per enclosure (default: %(default)s; the batched suprema along the reference get 50 times as many)",
+        help="boxes per enclosure (default: %(default)s; the batched suprema along the reference get 50 times as many, "
+        "the eigenvalue range of M 100 times)",
     )
     p.add_argument(
         "--design",
