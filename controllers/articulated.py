@@ -177,6 +177,30 @@ def choose_root(robot: RLEDRobot, level: float) -> int | None:
     return None if best is None else best[1]
 
 
+@dataclass(frozen=True, eq=False)
+class _Embedding:
+    """A search over some coordinates of the active joints' box: ``point`` (the sampled extremiser)
+    fills the others, ``pairs`` = ((search coordinate, active coordinate), ...) for the searched ones
+    that M depends on."""
+
+    point: np.ndarray
+    pairs: tuple[tuple[int, int], ...]
+
+    def full(self, points: np.ndarray) -> np.ndarray:
+        """Active-joint points (N, |joints|) from search points (N, |coords|)."""
+        out = np.repeat(self.point[None], points.shape[0], axis=0)
+        for c, k in self.pairs:
+            out[:, k] = points[:, c]
+        return out
+
+    def box(self, lo: np.ndarray, hi: np.ndarray, sub: bb.Box) -> bb.Box:
+        """The active box [lo, hi] narrowed to the search box ``sub`` on the searched coordinates."""
+        wl, wh = lo.copy(), hi.copy()
+        for c, k in self.pairs:
+            wl[k], wh[k] = sub.lo[c], sub.hi[c]
+        return bb.Box(wl, wh)
+
+
 def freed_lambda_min(
     robot: RLEDRobot,
     mb: MatrixBoxes,
@@ -212,12 +236,8 @@ def freed_lambda_min(
     eye = np.eye(fs.W.n)
     mid_add = 0.5 * np.add(*fs.offsets(levels[1:2]))[0]
 
-    def full(points: np.ndarray) -> np.ndarray:
-        """The sampled minimiser with its light coordinates set to ``points`` (N, |coords|)."""
-        out = np.repeat(x_star[None], points.shape[0], axis=0)
-        for c, k in to_active:
-            out[:, k] = points[:, c]
-        return out
+    embedding = _Embedding(x_star, tuple(to_active))  # the sampled minimiser, its light coordinates set
+    full = embedding.full
 
     def oracle(a: np.ndarray, b: np.ndarray) -> tuple[Pair, Pair, Pair]:
         N = a.shape[0]
@@ -233,9 +253,6 @@ def freed_lambda_min(
     x0 = np.array([x_star[active[j]] if j in active else 0.5 * (l_ + h_) for j, l_, h_ in zip(fs.coords, fs.lo, fs.hi)])
     x0 = np.clip(x0, fs.lo, fs.hi)
     r = bb.batch_extremum("inf", oracle, [(fs.lo, fs.hi), (x0, x0)], gap, budget, name, progress, batch)
-    wl, wh = lo.copy(), hi.copy()
-    for c, k in to_active:
-        wl[k], wh[k] = r.worst_box.lo[c], r.worst_box.hi[c]
     return bb.Extremum(
         "inf",
         r.lower,
@@ -244,8 +261,8 @@ def freed_lambda_min(
         r.target_gap,
         r.boxes,
         r.certified,
-        full(np.asarray(r.argbest)[None])[0],
-        bb.Box(wl, wh),
+        embedding.full(np.asarray(r.argbest)[None])[0],
+        embedding.box(lo, hi, r.worst_box),
         name,
     )
 
@@ -426,12 +443,8 @@ def folded_lambda_max(
     box_hi = np.array([hi[active[j]] if j in active else hi_q[j] for j in coords])
     to_active = [(c, active[j]) for c, j in enumerate(coords) if j in active]
 
-    def full(points: np.ndarray) -> np.ndarray:
-        """The sampled maximiser with the folded robot's coordinates set to ``points``."""
-        out = np.repeat(x_star[None], points.shape[0], axis=0)
-        for c, k in to_active:
-            out[:, k] = points[:, c]
-        return out
+    embedding = _Embedding(x_star, tuple(to_active))  # the sampled maximiser, the folded robot's coordinates set
+    full = embedding.full
 
     def probe(c: np.ndarray) -> Pair:
         return midpoint_rayleigh(mb, "sup", full(c))[0]
@@ -454,8 +467,7 @@ def folded_lambda_max(
     )
     upper = max(r.upper, fold.second)
     g = bb.relative_gap(r.lower, upper)
-    wl, wh = lo.copy(), hi.copy()
-    for c, k in to_active:
-        wl[k], wh[k] = r.worst_box.lo[c], r.worst_box.hi[c]
     best = full(np.asarray(r.argbest)[None])[0]
-    return bb.Extremum("sup", r.lower, upper, g, gap, r.boxes, bool(g <= gap), best, bb.Box(wl, wh), name)
+    return bb.Extremum(
+        "sup", r.lower, upper, g, gap, r.boxes, bool(g <= gap), best, embedding.box(lo, hi, r.worst_box), name
+    )
