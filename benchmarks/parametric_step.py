@@ -65,8 +65,8 @@ def _without_levers(scenario, name: str, dynamics):
         simulator.parameter_reads, sim_problem._reciprocals = saved
 
 
-def measure(robot: str, law: str, horizon: float, rounds: int, null_checks: bool = False) -> dict[str, object]:
-    """One robot and law: the two (three with ``null_checks``) libraries run in turn ``rounds`` times."""
+def measure(robot: str, law: str, horizon: float, rounds: int, without_levers: bool = False) -> dict[str, object]:
+    """One robot and law: the two (three with ``without_levers``) libraries run in turn ``rounds`` times."""
     from rled import robot_models
     from rled.studies.simulate.parametric_simulator import ParametricSimulator
 
@@ -74,18 +74,18 @@ def measure(robot: str, law: str, horizon: float, rounds: int, null_checks: bool
     dynamics = robot_models.derive(robot_models.load_robot(robot))
     folded = _folded(scenario, dynamics)[name]
     parametric = ParametricSimulator.build(scenario, name, dynamics)
-    checked = _without_levers(scenario, name, dynamics) if null_checks else None
-    times: dict[str, list[float]] = {"folded": [], "parametric": [], "null_checks": []}
+    bare = _without_levers(scenario, name, dynamics) if without_levers else None
+    times: dict[str, list[float]] = {"folded": [], "parametric": [], "without_levers": []}
     for _ in range(rounds):
         a = folded.run(scenario, progress=False)
         b = parametric.run(progress=False)
         times["folded"].append(a.wall_s)
         times["parametric"].append(b.wall_s)
-        if checked is not None:
-            c = checked.run(progress=False)
+        if bare is not None:
+            c = bare.run(progress=False)
             scale_c = np.maximum(np.max(np.abs(b.x), axis=0), 1e-300)
             lever_deviation = float(np.max(np.abs(c.x - b.x) / scale_c))  # round-off (adaptive: its decisions)
-            times["null_checks"].append(c.wall_s)
+            times["without_levers"].append(c.wall_s)
     xb = b.x
     if xb.shape[1] != a.x.shape[1]:  # an older checkout: p sat in the state between I and xc
         n = dynamics.n
@@ -119,13 +119,13 @@ def measure(robot: str, law: str, horizon: float, rounds: int, null_checks: bool
         "max_rel_deviation": deviation,
         **(
             {
-                "null_checks_min_s": min(times["null_checks"]),
-                "null_checks_max_rel_deviation": lever_deviation,
-                "null_checks_ratio_per_round_median": statistics.median(
-                    c / a for a, c in zip(times["folded"], times["null_checks"], strict=True)
+                "without_levers_min_s": min(times["without_levers"]),
+                "without_levers_max_rel_deviation": lever_deviation,
+                "without_levers_ratio_per_round_median": statistics.median(
+                    c / a for a, c in zip(times["folded"], times["without_levers"], strict=True)
                 ),
             }
-            if checked is not None
+            if bare is not None
             else {}
         ),
     }
@@ -146,9 +146,9 @@ def report(rows: list[dict[str, object]]) -> str:
             f"{r['ratio_min']:.3f} | {r['ratio_median']:.3f} | {r.get('ratio_per_round_median', float('nan')):.3f} | "
             f"{r['max_rel_deviation']:.2g} |"
             + (
-                f" without the levers: ratio per round (median) {r['null_checks_ratio_per_round_median']:.3f}"
-                f" (deviation {r['null_checks_max_rel_deviation']:.2g})"
-                if "null_checks_ratio_per_round_median" in r
+                f" without the levers: ratio per round (median) {r['without_levers_ratio_per_round_median']:.3f}"
+                f" (deviation {r['without_levers_max_rel_deviation']:.2g})"
+                if "without_levers_ratio_per_round_median" in r
                 else ""
             )
         )
@@ -161,7 +161,7 @@ def main() -> None:
     parser.add_argument("--robots", nargs="+", default=list(CASES))
     parser.add_argument("--json", type=Path, help="write the rows here")
     parser.add_argument(
-        "--null-checks",
+        "--without-levers",
         action="store_true",
         help="also the run-time library without its levers (null checks, divisions)",
     )
@@ -170,7 +170,7 @@ def main() -> None:
     for robot in args.robots:
         horizon, laws = CASES[robot]
         for law in laws:
-            rows.append(measure(robot, law, horizon, args.rounds, args.null_checks))
+            rows.append(measure(robot, law, horizon, args.rounds, args.without_levers))
             print(report(rows[-1:]).splitlines()[-1], flush=True)
     print(report(rows))
     if args.json:
