@@ -66,7 +66,7 @@ from .definite import (
     prove_levels,
     reference_point,
 )
-from .interval_batch import BatchFunction, Pair, _down, _up
+from .interval_batch import BatchFunction, Pair, _add, _down, _mul, _sub, _up
 
 log = logging.getLogger(__name__)
 
@@ -298,6 +298,27 @@ def _inertia_slack(lo: np.ndarray, hi: np.ndarray, centre: np.ndarray) -> float:
     return float(_up(hull.sum(axis=1)).max())
 
 
+def _dominating(pl: np.ndarray, ph: np.ndarray) -> tuple[np.ndarray, float, float] | None:
+    """(pi_bar, |rad h|, rho): standard parameters whose spatial inertia dominates that of every
+    parameter vector in any of the pieces' enclosures [pl, ph] (P, 10): pi_bar = (m_hi + mu, mid h,
+    mid I_o + (rho + |rad h|^2 / mu) I_3), rho from ``_inertia_slack``, mu = |rad h| (the difference is
+    >= 0 by its Schur complement, ``folded_lambda_max``). None when an enclosure is not finite."""
+    p_lo, p_hi = pl.min(axis=0), ph.max(axis=0)
+    if not (np.all(np.isfinite(p_lo)) and np.all(np.isfinite(p_hi))):
+        return None
+    mid = 0.5 * (p_lo + p_hi)
+    rad = _up(np.maximum(p_hi - mid, mid - p_lo))
+    dh = float(_up(np.sqrt(_up(np.sum(_up(rad[1:4] ** 2))))))
+    rho = _inertia_slack(pl[:, 4:10], ph[:, 4:10], mid[4:10])
+    mu = dh  # kg, for a metre of lever: balances mu |v|^2 against |dh|^2 / mu |omega|^2
+    extra = float(_up(np.array([dh * dh / mu]))[0]) if mu > 0 else 0.0
+    bar = mid.copy()
+    bar[0] = float(_up(_up(p_hi[:1]) + mu)[0])
+    for i in (4, 6, 9):  # the diagonal of I_o
+        bar[i] = float(_up(_up(mid[i : i + 1] + rho) + extra)[0])
+    return bar, dh, rho
+
+
 FOLD_PIECES = 256
 """Sub-intervals of the leaf's range over which its carried parameters are enclosed (their hull)."""
 
@@ -314,6 +335,9 @@ class FoldedLeaf:
     coords: tuple[int, ...]
     rho: float
     dh: float
+    rest: tuple[spatial.JointInfo, ...]
+    rest_params: np.ndarray
+    rest_armature: np.ndarray
 
     @classmethod
     def build(cls, robot: RLEDRobot, target: float) -> FoldedLeaf | None:
@@ -345,19 +369,10 @@ class FoldedLeaf:
         edges = np.linspace(lo_q[leaf.idx_v], hi_q[leaf.idx_v], FOLD_PIECES + 1)
         edges[-1] = hi_q[leaf.idx_v]
         pl, ph = pieces(edges[:-1, None], edges[1:, None])
-        p_lo, p_hi = pl.min(axis=0), ph.max(axis=0)
-        if not (np.all(np.isfinite(p_lo)) and np.all(np.isfinite(p_hi))):
+        dominated = _dominating(pl, ph)
+        if dominated is None:
             return None
-        mid = 0.5 * (p_lo + p_hi)
-        rad = _up(np.maximum(p_hi - mid, mid - p_lo))
-        dh = float(_up(np.sqrt(_up(np.sum(_up(rad[1:4] ** 2))))))
-        rho = _inertia_slack(pl[:, 4:10], ph[:, 4:10], mid[4:10])
-        mu = dh  # kg, for a metre of lever: balances mu |v|^2 against |dh|^2 / mu |omega|^2
-        extra = float(_up(np.array([dh * dh / mu]))[0]) if mu > 0 else 0.0
-        bar = mid.copy()
-        bar[0] = float(_up(_up(p_hi[:1]) + mu)[0])
-        for i in (4, 6, 9):  # the diagonal of I_o
-            bar[i] = float(_up(_up(mid[i : i + 1] + rho) + extra)[0])
+        bar, dh, rho = dominated
         k_parent = next(k for k, jt in enumerate(specs) if jt.index == leaf.parent)
         rest = [jt for jt in specs if jt.index != leaf.index]
         rest_params = np.concatenate(
@@ -383,7 +398,7 @@ class FoldedLeaf:
             dh,
             rho,
         )
-        return cls(leaf.idx_v, eps, second, mt, tuple(coords), rho, dh)
+        return cls(leaf.idx_v, eps, second, mt, tuple(coords), rho, dh, tuple(rest), rest_params, J[keep].copy())
 
 
 def folded_lambda_max(
@@ -437,21 +452,28 @@ def folded_lambda_max(
     if fold is None or len(fold.coords) < 2:
         return None
     lo_q, hi_q = robot.position_limits()
-    coords = fold.coords
+    shoulder = ShoulderRelaxation.build(robot, fold.rest, fold.rest_params, fold.rest_armature)
+    searched, coords = (shoulder.N, shoulder.coords) if shoulder is not None else (fold.M_folded, fold.coords)
     active = {j: k for k, j in enumerate(joints)}
     box_lo = np.array([lo[active[j]] if j in active else lo_q[j] for j in coords])
     box_hi = np.array([hi[active[j]] if j in active else hi_q[j] for j in coords])
     to_active = [(c, active[j]) for c, j in enumerate(coords) if j in active]
 
     embedding = _Embedding(x_star, tuple(to_active))  # the sampled maximiser, the folded robot's coordinates set
-    full = embedding.full
+
+    def full(c: np.ndarray) -> np.ndarray:
+        pts = embedding.full(c)
+        if shoulder is not None and shoulder.shoulder in active:  # the angle at which M reaches N's value
+            k = active[shoulder.shoulder]
+            pts[:, k] = shoulder.shoulder_angle(searched.point(c), lo[k], hi[k])
+        return pts
 
     def probe(c: np.ndarray) -> Pair:
         return midpoint_rayleigh(mb, "sup", full(c))[0]
 
     x0 = np.clip(np.array([x_star[active[j]] if j in active else 0.0 for j in coords]), box_lo, box_hi)
     r = extremal_eigen(
-        fold.M_folded,
+        searched,
         "sup",
         box_lo,
         box_hi,
@@ -465,9 +487,142 @@ def folded_lambda_max(
         probe=probe,
         reference=(x0, ref),
     )
-    upper = max(r.upper, fold.second)
+    upper = max(r.upper if shoulder is None else shoulder.widen(r.upper), fold.second)
     g = bb.relative_gap(r.lower, upper)
     best = full(np.asarray(r.argbest)[None])[0]
     return bb.Extremum(
         "sup", r.lower, upper, g, gap, r.boxes, bool(g <= gap), best, embedding.box(lo, hi, r.worst_box), name
     )
+
+
+SHOULDER_ETA = 1e-9
+"""The weight eta of ``ShoulderRelaxation``'s perturbation bound: the relaxed sup is widened by a
+relative eta plus (1 + 1/eta) sup lambda_max(W) |e|^2, |e| a few ulps."""
+
+
+@dataclass(frozen=True, eq=False)
+class ShoulderRelaxation:
+    """The base joint's rotation about the second joint's axis relaxed away (``shoulder_lambda_max``):
+    N(q_L) on boxes of the coordinates ``coords`` (velocity indices below the second joint), the
+    second joint's velocity index and range, the constant block T_0 = [P1 P2 S2] and the widening
+    (relative ``eta`` and absolute ``extra``) of the bound."""
+
+    N: MatrixBoxes
+    coords: tuple[int, ...]
+    shoulder: int
+    P: np.ndarray
+    eta: float
+    extra: float
+
+    @classmethod
+    def build(
+        cls,
+        robot: RLEDRobot,
+        specs: tuple[spatial.JointInfo, ...] | list[spatial.JointInfo],
+        params: np.ndarray,
+        armature: np.ndarray,
+    ) -> ShoulderRelaxation | None:
+        """For the chain ``specs`` (standard parameters ``params``, rotor inertias ``armature``), or
+        None when the lemma does not apply: the first joint must be revolute with exactly one child,
+        revolute too, whose range covers at least pi and whose rotation carries the first joint's twist
+        around (no component that it leaves fixed)."""
+        specs = list(specs)
+        firsts = [jt for jt in specs if jt.parent == 0]
+        if len(firsts) != 1 or not firsts[0].revolute:
+            return None
+        j1 = firsts[0]
+        kids = [jt for jt in specs if jt.parent == j1.index]
+        if len(kids) != 1 or not kids[0].revolute:
+            return None
+        j2 = kids[0]
+        lo_q, hi_q = robot.position_limits()
+        if not hi_q[j2.idx_v] - lo_q[j2.idx_v] >= math.pi:
+            return None
+        n = len(specs)
+        pos = {jt.idx_v: k for k, jt in enumerate(specs)}
+        q = ca.SX.sym("q", max(jt.idx_v for jt in specs) + 1)
+        transforms = spatial.joint_transforms(specs, q)
+        Jr, H = composite.root_jacobian(specs, transforms, j2.index)
+        if sorted(H) != sorted([j1.idx_v, j2.idx_v]):
+            return None
+        V = Jr[:, H.index(j1.idx_v)]  # the first joint's twist in the second body's frame, a function of q2
+        S2 = np.asarray(spatial.motion_subspace(j2)).ravel()
+        a = S2[3:]
+        V_fn = ca.Function("V1", [q[j2.idx_v]], [V])
+        V0 = np.asarray(V_fn(0.0)).ravel()
+        blk = lambda A: np.block([[A, np.zeros((3, 3))], [np.zeros((3, 3)), A]])
+        P1 = blk(np.eye(3) - np.outer(a, a)) @ V0
+        P2 = blk(np.asarray(spatial.skew(ca.DM(a)))) @ V0
+        t = ca.SX.sym("t")
+        best: tuple[float, np.ndarray] | None = None
+        # V(t) is A cos t + B sin t + C (a rotation about one axis), and so is e(t) = V(t) - cos t P1 -
+        # sin t P2: its coefficients follow from e at 0, pi/2 and pi (enclosed: pi as [math.pi, next]),
+        # and sup |e| <= |A - P1| + |B - P2| + |C|
+        t_lo = np.array([[0.0], [math.pi / 2], [math.pi]])
+        t_hi = np.nextafter(t_lo, np.inf)
+        t_hi[0] = 0.0
+        for sgn in (1.0, -1.0):  # the rotation's sense in this frame convention: the one that matches
+            e = BatchFunction(ca.Function("e", [t], [V_fn(t) - ca.cos(t) * P1 - sgn * ca.sin(t) * P2]))
+            el, eh = e(t_lo, t_hi)
+            (e0l, e0h), (e1l, e1h), (e2l, e2h) = ((el[k], eh[k]) for k in range(3))
+            cl, ch = _mul(*_add(e0l, e0h, e2l, e2h), np.full(6, 0.5), np.full(6, 0.5))  # C
+            al, ah = _mul(*_sub(e0l, e0h, e2l, e2h), np.full(6, 0.5), np.full(6, 0.5))  # A - P1
+            bl, bh = _sub(e1l, e1h, cl, ch)  # B - sgn P2
+            mag = 0.0
+            for lo_, hi_ in ((al, ah), (bl, bh), (cl, ch)):
+                mag = float(
+                    _up(
+                        np.array(
+                            [mag + float(_up(np.sqrt(_up(np.sum(_up(np.maximum(np.abs(lo_), np.abs(hi_)) ** 2))))))]
+                        )
+                    )[0]
+                )
+            if best is None or mag < best[0]:
+                best = (mag, P2 * sgn)
+        assert best is not None
+        err, P2 = best
+        if not (math.isfinite(err) and err <= 1e-9 * max(float(np.linalg.norm(V0)), 1.0)):
+            return None  # the rotation leaves part of the twist fixed (e.g. parallel axes): no relaxation
+        W, L = composite.subtree_inertia(specs, transforms, params, j2.index)
+        k1 = pos[j1.idx_v]
+        I1 = np.asarray(spatial.inertia_matrix(params[10 * k1 : 10 * k1 + 10]))
+        S1 = np.asarray(spatial.motion_subspace(j1)).ravel()
+        c1 = float(S1 @ I1 @ S1) * (1 + 64 * _EPS) + 64 * _EPS * float(np.abs(I1).max())
+        T = np.zeros((6 + len(L), 3 + len(L)))
+        T[:6, 0], T[:6, 1], T[:6, 2] = P1, P2, S2
+        T[6:, 3:] = np.eye(len(L))
+        J = np.asarray(armature, float)
+        offset = np.concatenate([[c1 + J[k1]] * 2, [J[pos[j2.idx_v]]], [J[pos[i]] for i in L]])
+        N = ca.mtimes([ca.DM(T.T), W, ca.DM(T)]) + ca.diag(ca.DM(offset))
+        coords = [i for i in L if ca.depends_on(N, q[i])]
+        if not coords or n < 3:
+            return None
+        x = ca.SX.sym("x", len(coords))
+        w_coords = [i for i in L if ca.depends_on(W, q[i])] or coords
+        xw = ca.SX.sym("xw", len(w_coords))
+        W_fn = BatchFunction(ca.Function("W", [xw], [ca.densify(ca.substitute(ca.vec(W), q[w_coords], xw))]))
+        wl, wh = W_fn(lo_q[w_coords][None], hi_q[w_coords][None])
+        m = W.shape[0]
+        Wabs = np.maximum(np.abs(wl), np.abs(wh)).reshape(m, m)
+        s_W = float(_up(Wabs.sum(axis=1)).max())  # Gershgorin: >= lambda_max(W(q_L)) on the whole box
+        eta = SHOULDER_ETA
+        extra = float(_up(np.array([(1 + 1 / eta) * s_W * err * err]))[0])
+        Nb = MatrixBoxes.build(ca.Function("N_shoulder", [x], [ca.substitute(N, q[coords], x)]))
+        log.info("shoulder relaxation below joint %d: |e| <= %.3g, N on %s", j2.index, err, coords)
+        return cls(Nb, tuple(coords), j2.idx_v, np.column_stack([P1, P2]), eta, extra)
+
+    def widen(self, upper: float) -> float:
+        """An upper bound of sup lambda_max(M) from one of sup lambda_max(N)."""
+        return float(_up(np.array([_up(np.array([upper * (1 + self.eta)]))[0] + self.extra]))[0])
+
+    def shoulder_angle(self, N: np.ndarray, lo: float, hi: float) -> np.ndarray:
+        """The second joint's angles (numeric, clipped into [lo, hi]) at which M's top eigenvalue
+        equals N's: the direction z of N's top eigenvector is x_1 (cos q2, sin q2) for some q2 of a
+        range of at least pi (taking -z if needed)."""
+        _, U = np.linalg.eigh(N)
+        z = U[:, :2, -1]
+        ang = np.arctan2(z[:, 1], z[:, 0])
+        for shift in (0.0, math.pi, -math.pi, 2 * math.pi, -2 * math.pi):
+            cand = ang + shift
+            ang = np.where((ang < lo) | (ang > hi), np.where((cand >= lo) & (cand <= hi), cand, ang), ang)
+        return np.clip(ang, lo, hi)

@@ -72,7 +72,7 @@ from flint import arb
 from ..robot_models import Dynamics
 from . import branch_bound as bb
 from .articulated import folded_lambda_max, freed_lambda_min
-from .definite import MatrixBoxes, extremal_eigen
+from .definite import MatrixBoxes, decide_below, extremal_eigen
 from .intervals import IntervalFunction, UnsupportedOperation, lower, upper
 from .reference import Reference
 
@@ -589,10 +589,15 @@ def eigen_range(
     progress: Progress | None = None,
     tag: object = None,
     lambda_min_floor: float = -math.inf,
+    metric: np.ndarray | None = None,
 ) -> EigenRange:
     """inf_q lambda_min and sup_q lambda_max of ``transform(M(q))`` over the joint box, ``budget`` boxes
     for each end. ``lambda_min_floor``: a certified lower bound of lambda_min valid on the whole box
     (e.g. ``inertia_floor``), used as the bound of every box where it is better.
+
+    With ``metric`` K (diagonal, positive; no transform) the range of the generalised eigenvalues of
+    (M(q), K), i.e. of K^-1/2 M K^-1/2, both ends proved as levels M(q) - t K > 0 and t K - M(q) > 0
+    on batches of boxes (``controllers.definite.extremal_eigen`` on ``MatrixBoxes.pencil``).
 
     Without a transform (M itself) both ends are proved levels on batches of boxes:
     lambda_min(M(q)) >= t on a box because M(q) - t I > 0 there, lambda_max(M(q)) <= t because
@@ -605,6 +610,15 @@ def eigen_range(
     change whenever the transform does) Weyl's bound on the entry-wise enclosure and the
     second-order corner bound (``BoxFunction.eig_bounds``)."""
     dom = mm.domain
+    if metric is not None:
+        if transform is not None:
+            raise ValueError("eigen_range takes a metric or a transform, not both")
+        pencil = mm.batch.pencil(metric)
+        lmin = extremal_eigen(
+            pencil, "inf", dom.lo, dom.hi, gap, budget, lambda_min_floor, f"lambda_min({name})", progress
+        )
+        lmax = extremal_eigen(pencil, "sup", dom.lo, dom.hi, gap, budget, name=f"lambda_max({name})", progress=progress)
+        return EigenRange(name, lmin, lmax)
     if transform is None:
         label = f"lambda_min({name})"
         freed = freed_lambda_min(
@@ -721,30 +735,30 @@ def certified_positivity(
     M_range = eigen_range(  # batched boxes: EIGEN_BUDGET_FACTOR times the arb budget
         mm, name="M", gap=gap, budget=budget * EIGEN_BUDGET_FACTOR, progress=progress, lambda_min_floor=floor
     )
-    S_tag = ("S", K.tobytes())
     J = np.asarray(dynamics.robot.model.armature, float)
     S_floor = lower(min((_a(j) / _a(k) for j, k in zip(J, K)), key=lower)) if math.isfinite(floor) else -math.inf
+    S_budget = budget * EIGEN_BUDGET_FACTOR  # batched boxes, as for M
     S_range = eigen_range(
-        mm, lambda A: generalised(A, K), "K^-1/2 M K^-1/2", gap, budget, progress, S_tag, lambda_min_floor=S_floor
+        mm, name="K^-1/2 M K^-1/2", gap=gap, budget=S_budget, progress=progress, lambda_min_floor=S_floor, metric=K
     )
     g, k = _a(gamma), _a(kappa)
-    thr_P = g**4 / (g * g + k)
-    thr_Q = g * g - k
-
-    bf = mm.function
-    S_of = lambda A: generalised(A, K)
+    pencil = mm.batch.pencil(K)
 
     def decision(threshold: arb, label: str) -> bb.Decision:
-        def bound(a: np.ndarray, b: np.ndarray) -> float:
-            return lower(threshold - _a(bf.eig_bounds(a, b, S_of, S_tag)[1]))
+        # lambda_max(S) < thr for every q; the threshold's ball is crossed at its safe end: its lower
+        # end to prove (every q below it), its upper end to refute (a point at or above it)
+        proof = decide_below(pencil, lower(threshold), dom.lo, dom.hi, budget, label, progress)
+        if proof.holds is not False or lower(threshold) == upper(threshold):
+            return proof
+        refutation = decide_below(pencil, upper(threshold), dom.lo, dom.hi, budget, label, progress)
+        if refutation.holds is False:
+            return refutation
+        return bb.Decision(None, proof.lower, proof.boxes + refutation.boxes, None, None, proof.box, label)
 
-        def probe(x: np.ndarray) -> float:
-            return upper(threshold - _a(bf.eig_point(x, S_of, S_tag)[1]))
+    P_dec = decision(g**4 / (g * g + k), "P > 0: lambda_max(S) < gamma^4/(gamma^2+kappa)")
+    Q_dec = decision(g * g - k, "Q > 0: lambda_max(S) < gamma^2 - kappa")
 
-        return bb.decide(bound, probe, dom.lo, dom.hi, budget, label, progress, bf.choose)
-
-    P_dec = decision(thr_P, "P > 0: lambda_max(S) < gamma^4/(gamma^2+kappa)")
-    Q_dec = decision(thr_Q, "Q > 0: lambda_max(S) < gamma^2 - kappa")
+    bf = mm.function
 
     def fam(builder: Callable[..., ArbMatrix], scale: float, tag: str) -> tuple[bb.Bound, bb.Probe]:
         T = lambda A: builder(A, K, gamma, kappa)

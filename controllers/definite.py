@@ -38,6 +38,7 @@ joints.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 from collections.abc import Callable, Sequence
@@ -86,39 +87,50 @@ def cholesky_definite(al: np.ndarray, ah: np.ndarray, order: Sequence[int] | Non
     return ok
 
 
-def _shift(al: np.ndarray, ah: np.ndarray, t: np.ndarray, sign: float) -> Pair:
-    """sign * ([al, ah] - t I) for levels t broadcast over a new axis -2 of the batch: (N, L, n, n)."""
+def _shift(al: np.ndarray, ah: np.ndarray, t: np.ndarray, sign: float, metric: np.ndarray | None = None) -> Pair:
+    """sign * ([al, ah] - t K) for levels t broadcast over a new axis -2 of the batch: (N, L, n, n);
+    K = diag(``metric``), the identity by default."""
     n = al.shape[-1]
     eye = np.eye(n, dtype=bool)
     bl, bh = al[:, None, :, :], ah[:, None, :, :]
-    tt = t[:, :, None, None] * eye
-    sl, sh = _down(bl - tt), _up(bh - tt)
+    w = np.ones(n) if metric is None else metric
+    tt = t[:, :, None, None] * np.diag(w)
+    sl, sh = _down(bl - _up(tt)), _up(bh - _down(tt))  # t K rounded outward (exact without a metric)
     sl = np.where(eye, sl, bl)
     sh = np.where(eye, sh, bh)
     sl, sh = np.broadcast_to(sl, tt.shape), np.broadcast_to(sh, tt.shape)
     return (sl, sh) if sign > 0 else (-sh, -sl)
 
 
-def _gershgorin(al: np.ndarray, ah: np.ndarray) -> Pair:
-    """Certified (lower bound of lambda_min, upper bound of lambda_max) for the interval matrices."""
+def _gershgorin(al: np.ndarray, ah: np.ndarray, metric: np.ndarray | None = None) -> Pair:
+    """Certified (lower bound of lambda_min, upper bound of lambda_max) for the interval matrices, or
+    of the pencils (A, diag(metric)): lambda(K^-1/2 A K^-1/2) lies in [l / K_i, h / K_j] for the
+    Gershgorin bounds [l, h] of A, divided by the extreme K that is on the safe side for the sign."""
     n = al.shape[-1]
     mag = np.maximum(np.abs(al), np.abs(ah))
     off = _up(np.sum(np.where(np.eye(n, dtype=bool), 0.0, mag), axis=-1) * (1 + 4 * n * np.finfo(float).eps))
-    return _down(np.diagonal(al, axis1=-2, axis2=-1) - off).min(axis=-1), _up(
-        np.diagonal(ah, axis1=-2, axis2=-1) + off
-    ).max(axis=-1)
+    g_lo = _down(np.diagonal(al, axis1=-2, axis2=-1) - off).min(axis=-1)
+    g_hi = _up(np.diagonal(ah, axis1=-2, axis2=-1) + off).max(axis=-1)
+    if metric is None:
+        return g_lo, g_hi
+    k_lo, k_hi = float(metric.min()), float(metric.max())
+    return _down(g_lo / np.where(g_lo >= 0, k_hi, k_lo)), _up(g_hi / np.where(g_hi >= 0, k_lo, k_hi))
 
 
-def rayleigh(al: np.ndarray, ah: np.ndarray, v: np.ndarray) -> Pair:
-    """Enclosure of v^T A v / v^T v for every A in [al, ah] (batched: A (N, n, n), v (N, n)): contains
-    a value >= lambda_min(A) and <= lambda_max(A) for each A, so its upper end bounds lambda_min(A)
-    from above and its lower end bounds lambda_max(A) from below."""
+def rayleigh(al: np.ndarray, ah: np.ndarray, v: np.ndarray, metric: np.ndarray | None = None) -> Pair:
+    """Enclosure of v^T A v / v^T K v for every A in [al, ah] (batched: A (N, n, n), v (N, n); K =
+    diag(``metric``), I by default): contains a value >= lambda_min and <= lambda_max of the pencil
+    (A, K) for each A, so its upper end bounds lambda_min from above and its lower end lambda_max
+    from below."""
     n = v.shape[-1]
     nl = np.zeros(v.shape[0])
     nh = np.zeros(v.shape[0])
     ql, qh = np.zeros(v.shape[0]), np.zeros(v.shape[0])
+    w = np.ones(n) if metric is None else metric
     for i in range(n):
         sl, sh = _sq(v[:, i], v[:, i])
+        if metric is not None:
+            sl, sh = _down(sl * w[i]), _up(sh * w[i])
         nl, nh = _add(nl, nh, sl, sh)
         for j in range(n):
             vl, vh = _mul(v[:, i], v[:, i], v[:, j], v[:, j])
@@ -137,6 +149,35 @@ class MatrixBoxes:
     point: Callable[[np.ndarray], np.ndarray]
     jac_norm: BatchFunction
     psd_offset: np.ndarray | None = None
+    metric: np.ndarray | None = None
+
+    def pencil(self, K: np.ndarray) -> MatrixBoxes:
+        """The same enclosures for the pencil (A(x), diag(K)), K > 0: every eigenvalue below is then a
+        generalised eigenvalue, lambda(K^-1/2 A K^-1/2), proved through A - t K (no rounded K^-1/2)."""
+        K = np.asarray(K, float).reshape(-1)
+        if K.size != self.n or not np.all(np.isfinite(K)) or not np.all(K > 0):
+            raise ValueError(f"the pencil's metric must be {self.n} finite positive numbers, got {K!r}")
+        return dataclasses.replace(self, metric=K.copy())
+
+    @property
+    def weights(self) -> np.ndarray:
+        """The metric's diagonal (ones without a pencil)."""
+        return np.ones(self.n) if self.metric is None else self.metric
+
+    def eigh(self, A: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Numeric eigenvalues (ascending) and K-orthonormal eigenvectors of the pencil (A, K), batched."""
+        if self.metric is None:
+            return np.linalg.eigh(A)
+        r = 1.0 / np.sqrt(self.metric)
+        ev, W = np.linalg.eigh(A * r[:, None] * r[None, :])
+        return ev, W * r[:, None]
+
+    def eigvalsh(self, A: np.ndarray) -> np.ndarray:
+        """Numeric eigenvalues of the pencil (A, K), batched, ascending."""
+        if self.metric is None:
+            return np.linalg.eigvalsh(A)
+        r = 1.0 / np.sqrt(self.metric)
+        return np.linalg.eigvalsh(A * r[:, None] * r[None, :])
 
     @classmethod
     def build(cls, fn: ca.Function, psd_offset: np.ndarray | None = None) -> MatrixBoxes:
@@ -239,7 +280,9 @@ def extremal_eigen(
     When A bounds another matrix function B (``articulated.folded_lambda_max``: lambda_max(B) <=
     lambda_max(A)), ``probe(c)`` gives B's certified Rayleigh enclosures at points for the boxes'
     midpoints c (values of B, the inner end) and ``reference`` = (x*, r) B's reference point and value
-    in A's coordinates."""
+    in A's coordinates.
+
+    With a pencil (``MatrixBoxes.pencil``) every eigenvalue here is one of the pencil (A, K)."""
     bb._check_search(sense, gap, budget)
     lo, hi = bb._check_box(lo, hi)
     if reference is None:
@@ -247,24 +290,21 @@ def extremal_eigen(
     else:
         x_star, ref = reference
         xs = np.random.default_rng(seed).uniform(lo, hi, (256, lo.size))
-    diag = np.diagonal(np.mean(mb.point(xs[:256]), axis=0))
+    diag = np.diagonal(np.mean(mb.point(xs[:256]), axis=0)) / mb.weights
     sign = 1.0 if sense == "inf" else -1.0
     levels = ladder(ref, sense, gap)
     order = list(np.argsort(-(sign * (diag - ref))))  # the largest margin first, the weakest pivot last
-    eye = np.eye(mb.n)
+    metric = np.diag(mb.weights)
 
     def oracle(a: np.ndarray, b: np.ndarray) -> tuple[Pair, Pair, Pair]:
         N = a.shape[0]
-        Al, Ah = mb.enclose(a, b)
-        g_lo, g_hi = _gershgorin(Al, Ah)
-        Sl, Sh = _shift(Al, Ah, np.broadcast_to(levels, (N, levels.size)), sign)
-        ok = prove_levels(Sl, Sh, order)
         c = 0.5 * (a + b)
         if probe is None:
             (rl, rh), Cm = midpoint_rayleigh(mb, sense, c)
         else:
             (rl, rh), Cm = probe(c), mb.point(c)
-        _, X = _inverse_factor(sign * (Cm - levels[1] * eye))
+        ok, (g_lo, g_hi) = proved_levels(mb, a, b, levels, sense, order)
+        _, X = _inverse_factor(sign * (Cm - levels[1] * metric))
         sm = mb.smear(a, b, X)
         if sense == "inf":
             proved = np.where(ok, levels[None, :], -np.inf).max(axis=1)
@@ -274,6 +314,61 @@ def extremal_eigen(
 
     roots = [(lo, hi), (x_star, x_star)]  # the refined point is probed as a degenerate box of its own
     return bb.batch_extremum(sense, oracle, roots, gap, budget, name, progress, batch)
+
+
+def proved_levels(
+    mb: MatrixBoxes,
+    a: np.ndarray,
+    b: np.ndarray,
+    levels: np.ndarray,
+    sense: str,
+    order: Sequence[int] | None,
+) -> tuple[np.ndarray, Pair]:
+    """((N, L) booleans: each level proved on each box, Gershgorin's bounds of the boxes): interval
+    Cholesky of the entry-wise enclosure shifted by t K, and the congruence on the level before the
+    first one proved (``prove_levels``). Levels run from the target outwards (for an infimum below
+    the reference, for a supremum above)."""
+    N = a.shape[0]
+    sign = 1.0 if sense == "inf" else -1.0
+    Al, Ah = mb.enclose(a, b)
+    Sl, Sh = _shift(Al, Ah, np.broadcast_to(levels, (N, levels.size)), sign, mb.metric)
+    return prove_levels(Sl, Sh, order), _gershgorin(Al, Ah, mb.metric)
+
+
+DECISION_MARGINS = (0.1, 1e-2, 1e-3, 1e-5, 1e-8, 1e-12)
+"""Relative distances below the threshold at which ``decide_below`` tries to prove lambda_max."""
+
+
+def decide_below(
+    mb: MatrixBoxes,
+    threshold: float,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    budget: int = bb.DEFAULT_BUDGET,
+    name: str = "",
+    progress: Callable[[int], None] | None = None,
+) -> bb.Decision:
+    """Prove lambda_max(A(x)) < ``threshold`` for every x of the box [lo, hi] (of the pencil, if ``mb``
+    is one) or refute it with a point where a certified Rayleigh quotient reaches it, by
+    ``branch_bound.decide`` on f = threshold - lambda_max: a box's bound is threshold - t for the
+    lowest proved level t = threshold - |threshold| m (m in ``DECISION_MARGINS``, so a proved box has
+    f > 0), Gershgorin's if that is better; a point's, threshold minus the lower end of its Rayleigh quotient."""
+    scale = abs(threshold) if threshold != 0 else 1.0
+    levels = np.array([threshold - scale * m for m in DECISION_MARGINS])  # ascending: outwards for a sup
+
+    def bound(a: np.ndarray, b: np.ndarray) -> float:
+        ok, (_, g_hi) = proved_levels(mb, a[None], b[None], levels, "sup", None)
+        best = float(_down(threshold - g_hi)[0])
+        proved = levels[ok[0]]
+        if proved.size:
+            best = max(best, float(_down(np.array([threshold - proved.min()]))[0]))
+        return best
+
+    def probe(x: np.ndarray) -> float:
+        (rl, _), _ = midpoint_rayleigh(mb, "sup", x[None], top=None)
+        return float(_up(np.array([threshold - rl[0]]))[0])
+
+    return bb.decide(bound, probe, lo, hi, budget, name, progress)
 
 
 def ladder(ref: float, sense: str, gap: float) -> np.ndarray:
@@ -291,10 +386,10 @@ def reference_point(
     guess that places the levels; every number reported is proved)."""
     rng = np.random.default_rng(seed)
     xs = rng.uniform(lo, hi, (samples, lo.size))
-    ev = np.linalg.eigvalsh(mb.point(xs))
+    ev = mb.eigvalsh(mb.point(xs))
     k = int(np.argmin(ev[:, 0])) if sense == "inf" else int(np.argmax(ev[:, -1]))
     x_star = _refine(mb, sense, xs[k], lo, hi)
-    ref = float(np.linalg.eigvalsh(mb.point(x_star[None])[0])[0 if sense == "inf" else -1])
+    ref = float(mb.eigvalsh(mb.point(x_star[None]))[0, 0 if sense == "inf" else -1])
     return x_star, ref, xs
 
 
@@ -322,7 +417,7 @@ def midpoint_rayleigh(mb: MatrixBoxes, sense: str, c: np.ndarray, top: int | Non
     from above, the lower end lambda_max(A(c)) from below (``rayleigh``). Only the ``top`` points with
     the most extreme numeric eigenvalue are enclosed (all if None); the others get (-inf, inf)."""
     A = mb.point(c)
-    ev, V = np.linalg.eigh(A)
+    ev, V = mb.eigh(A)
     col = 0 if sense == "inf" else -1
     N = c.shape[0]
     if top is None or top >= N:
@@ -332,7 +427,7 @@ def midpoint_rayleigh(mb: MatrixBoxes, sense: str, c: np.ndarray, top: int | Non
         rows = np.argpartition(np.where(np.isfinite(key), key, np.inf), top - 1)[:top]
     rl, rh = np.full(N, -np.inf), np.full(N, np.inf)
     Cl, Ch = mb.enclose(c[rows], c[rows])
-    rl[rows], rh[rows] = rayleigh(Cl, Ch, V[rows, :, col])
+    rl[rows], rh[rows] = rayleigh(Cl, Ch, V[rows, :, col], mb.metric)
     return (rl, rh), A
 
 
@@ -344,7 +439,7 @@ def _refine(mb: MatrixBoxes, sense: str, x0: np.ndarray, lo: np.ndarray, hi: np.
     s = 1.0 if sense == "inf" else -1.0
 
     def f(x: np.ndarray) -> float:
-        return s * float(np.linalg.eigvalsh(mb.point(x[None])[0])[col])
+        return s * float(mb.eigvalsh(mb.point(x[None]))[0, col])
 
     r = minimize(f, x0, method="L-BFGS-B", bounds=list(zip(lo, hi)))
     return np.clip(r.x, lo, hi) if r.fun <= f(x0) else x0

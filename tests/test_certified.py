@@ -168,6 +168,13 @@ def test_two_link_eigenvalue_range_closed_form(two_link):
     S = C.eigen_range(mm, lambda A: C.generalised(A, K), "S", 1e-3, 5000, tag=("S", K.tobytes()))
     assert S.lambda_min.lower <= smin.min() <= S.lambda_min.upper + 1e-12
     assert S.lambda_max.lower - 1e-12 <= smax.max() <= S.lambda_max.upper
+    # the same range as the pencil (M, K) on batches of boxes: M - t K > 0, no rounded K^-1/2
+    for gap in (1e-3, 1e-6):
+        P = C.eigen_range(mm, name="S", gap=gap, budget=20_000, metric=K)
+        assert P.certified
+        assert P.lambda_min.lower <= smin.min() <= P.lambda_min.upper + 1e-12
+        assert P.lambda_max.lower - 1e-12 <= smax.max() <= P.lambda_max.upper
+        assert P.lambda_max.gap <= gap and P.lambda_min.gap <= gap
 
 
 @pytest.mark.slow

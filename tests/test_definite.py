@@ -13,6 +13,7 @@ import pytest
 from rled.controllers import certified as C
 from rled.controllers import definite as Dn
 from rled.controllers import sampling
+from rled.robot_models import spatial
 
 
 def _members(lo: np.ndarray, hi: np.ndarray, rng: np.random.Generator, count: int) -> np.ndarray:
@@ -358,6 +359,37 @@ def test_folded_leaf_bound_holds_pointwise(derived_robot, name):
     assert folded.max() <= 1.005 * lam.max()  # the fold costs little at the top (M~ covers every q_n)
     # a target below the leaf's own inertia J_n + D_nn cannot be met: no fold
     assert Ar.FoldedLeaf.build(dyn.robot, float(dyn.robot.model.armature[-1])) is None
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["ur5", "panda"])
+def test_shoulder_relaxation_bounds_the_folded_matrix_and_is_tight(derived_robot, name):
+    """lambda_max(M~(q)) <= widen(lambda_max(N(q_L))) at 20,000 random q of the folded robot (N does not
+    depend on the first two joints), equality up to round-off when the second joint is set to the
+    angle N's top eigenvector names, and no relaxation for the two-link arm (parallel axes)."""
+    from rled.controllers import articulated as Ar
+
+    dyn = derived_robot(name)[1]
+    lo, hi = dyn.robot.position_limits()
+    fold = Ar.FoldedLeaf.build(dyn.robot, 1.01 * 5.8)
+    assert fold is not None
+    sh = Ar.ShoulderRelaxation.build(dyn.robot, fold.rest, fold.rest_params, fold.rest_armature)
+    assert sh is not None and sh.shoulder == 1 and 1 not in sh.coords and 0 not in sh.coords
+    assert sh.extra < 1e-15 and sh.eta <= 1e-9
+    rng = np.random.default_rng(19)
+    qs = rng.uniform(lo, hi, (20_000, dyn.n))
+    top_folded = np.linalg.eigvalsh(fold.M_folded.point(qs[:, list(fold.coords)]))[:, -1]
+    N = sh.N.point(qs[:, list(sh.coords)])
+    top_N = np.linalg.eigvalsh(N)[:, -1]
+    assert np.all(top_folded <= np.array([sh.widen(v) for v in top_N]) + 1e-12)
+    at = qs.copy()
+    at[:, sh.shoulder] = sh.shoulder_angle(N, lo[sh.shoulder], hi[sh.shoulder])
+    again = np.linalg.eigvalsh(fold.M_folded.point(at[:, list(fold.coords)]))[:, -1]
+    assert np.max(np.abs(again - top_N)) < 1e-9 * top_N.max()
+    two = derived_robot("two_link_benchmark")[1]
+    specs = spatial.joint_infos(two.robot.model)
+    params = spatial.model_standard_parameters(two.robot.model)
+    assert Ar.ShoulderRelaxation.build(two.robot, specs, params, np.asarray(two.robot.model.armature)) is None
 
 
 @pytest.mark.slow

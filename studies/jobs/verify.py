@@ -304,9 +304,10 @@ def verify(
             bounds=background.result(box_progress) if background is not None else None,
         )
         notes = notes + (
-            "certified: enclosures by interval arithmetic with outward rounding (python-flint arb for P, Q and "
-            "(M, K_N Gamma); batched NumPy interval and affine arithmetic for M's eigenvalue levels, proved by "
-            "interval Cholesky, and for the suprema along the reference) and "
+            "certified: enclosures by interval arithmetic with outward rounding (python-flint arb for lambda_p "
+            "and lambda_q; batched NumPy interval and affine arithmetic for the eigenvalue levels of M and of "
+            "(M, K_N Gamma), proved by interval Cholesky of M - t I and M - t K_N Gamma, and for the suprema "
+            "along the reference) and "
             "branch-and-bound over the joint box and t in [0, T]; a level is a lower bound of the true "
             "admissible L_a(0)/V(0) (lower ends of lambda_p, lambda_q, upper ends of the suprema)",
         )
