@@ -29,7 +29,7 @@ import numpy as np
 from rled import robot_models
 from rled.controllers import certified as C
 from rled.controllers import sampling
-from rled.controllers.articulated import folded_lambda_max, freed_lambda_min
+from rled.controllers.articulated import FoldedLeaf, ShoulderRelaxation, folded_lambda_max, freed_lambda_min
 from rled.controllers.definite import extremal_eigen
 
 
@@ -44,6 +44,35 @@ def baseline(mm: C.MassMatrixBoxes, floor: float, gap: float, budget: int) -> di
         "boxes": r.lambda_min.boxes + r.lambda_max.boxes,
         "seconds": time.perf_counter() - t0,
         "process_cpu_s": time.process_time() - p0,
+    }
+
+
+def shoulder_applies(dyn: robot_models.Dynamics) -> bool:
+    """Whether folded_lambda_max searches the shoulder relaxation N (``articulated.ShoulderRelaxation``)."""
+    fold = FoldedLeaf.build(dyn.robot, 100.0)  # any target above the leaf's own inertia
+    if fold is None:
+        return False
+    return ShoulderRelaxation.build(dyn.robot, fold.rest, fold.rest_params, fold.rest_armature) is not None
+
+
+def generalised(mm: C.MassMatrixBoxes, floor: float, gap: float, budget: int) -> dict:
+    """The range of the generalised eigenvalues of (M, K_N Gamma) with the paper's Gamma, as
+    ``certified_positivity`` computes it (the pencil through the same lemmas), with its thread CPU time."""
+    from rled.controllers.gains import Gains
+
+    dyn = mm.dynamics
+    K = np.asarray(dyn.robot.actuators.KN, float) * float(Gains.paper().Gamma[0])  # Gamma = 15 I
+    J = np.asarray(dyn.robot.model.armature, float)
+    S_floor = float(np.min(J / K)) * (1 - 1e-12) if np.isfinite(floor) else -np.inf
+    c0 = time.thread_time()
+    r = C.eigen_range(mm, name="S", gap=gap, budget=budget, lambda_min_floor=S_floor, metric=K)
+    return {
+        "K_N_Gamma": K.tolist(),
+        "lambda_min": r.lambda_min.as_dict(),
+        "lambda_max": r.lambda_max.as_dict(),
+        "boxes": r.lambda_min.boxes + r.lambda_max.boxes,
+        "thread_cpu_s": time.thread_time() - c0,
+        "certified": r.certified,
     }
 
 
@@ -98,6 +127,8 @@ def measure(robot: str, gap: float, budget: int, baseline_budget: int = 0, direc
     lmin_s = time.thread_time() - c0
     lmax = folded_lambda_max(dyn.robot, mm.batch, mm.joints, dom.lo, dom.hi, gap, budget, "lambda_max(M)")
     method_max = "folded" if lmax is not None else "direct"
+    if lmax is not None and shoulder_applies(dyn):
+        method_max = "folded + shoulder"
     if lmax is None:
         lmax = extremal_eigen(mm.batch, "sup", dom.lo, dom.hi, gap, budget, name="lambda_max(M)")
     r = C.EigenRange("M", lmin, lmax)
@@ -108,6 +139,7 @@ def measure(robot: str, gap: float, budget: int, baseline_budget: int = 0, direc
     ev = np.linalg.eigvalsh(sampling.evaluate_batch(dyn.M, qs))
     sampled = (float(ev[:, 0].min()), float(ev[:, -1].max()))
     inside = r.lambda_min.lower <= sampled[0] and sampled[1] <= r.lambda_max.upper
+    pencil = generalised(mm, floor, gap, budget)
     base = baseline(mm, floor, gap, baseline_budget) if baseline_budget else None
     prev = direct(mm, floor, gap, direct_budget) if direct_budget else None
     if prev is not None:
@@ -115,6 +147,7 @@ def measure(robot: str, gap: float, budget: int, baseline_budget: int = 0, direc
             prev["lambda_min"]["lower"] <= sampled[0] and sampled[1] <= prev["lambda_max"]["upper"]
         )
     return {
+        "generalised_M_KN_Gamma": pencil,
         "baseline_arb": base,
         "direct_levels": prev,
         "lambda_min_method": method_min,
@@ -186,7 +219,11 @@ def main(argv: list[str] | None = None) -> int:
             f"{r['thread_cpu_s']:.1f} ({r['lambda_min_thread_cpu_s']:.1f} + {r['lambda_max_thread_cpu_s']:.1f}) | "
             f"{r['certified']} | {r['sampled_inside_certified']} |"
         )
-        for key, label in (("direct_levels", "direct levels, both ends"), ("baseline_arb", "arb baseline")):
+        for key, label in (
+            ("generalised_M_KN_Gamma", "pencil (M, K_N Gamma), same lemmas"),
+            ("direct_levels", "direct levels, both ends"),
+            ("baseline_arb", "arb baseline"),
+        ):
             b = r[key]
             if b:
                 cpu = b.get("thread_cpu_s", b.get("process_cpu_s"))

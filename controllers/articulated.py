@@ -88,17 +88,27 @@ class FreedSubtree:
     root: int
     heavy: tuple[int, ...]
     light: tuple[int, ...]
-    a_heavy: float
+    J_heavy: np.ndarray
     J_light: np.ndarray
     s_bound: float
     W: MatrixBoxes
     coords: tuple[int, ...]
     lo: np.ndarray
     hi: np.ndarray
+    K_heavy: np.ndarray
+    K_light: np.ndarray
+
+    @property
+    def a_heavy(self) -> float:
+        """The levels' cap: J_i - t K_i > 0 for every heavy joint iff t < min J_i / K_i (min J_i
+        without a metric)."""
+        return float(np.min(self.J_heavy / self.K_heavy))
 
     @classmethod
-    def build(cls, robot: RLEDRobot, root: int, budget: int = 20_000) -> FreedSubtree:
-        """W(q_L) and the certified s over the joint box (``budget`` boxes for s)."""
+    def build(cls, robot: RLEDRobot, root: int, budget: int = 20_000, metric: np.ndarray | None = None) -> FreedSubtree:
+        """W(q_L) and the certified s over the joint box (``budget`` boxes for s). ``metric``: the
+        diagonal K of a pencil (M, K) (one entry per joint), whose eigenvalues the levels then are:
+        the lemma holds with J - t I replaced by J - t K."""
         model = robot.model
         joints = spatial.joint_infos(model)
         q = ca.SX.sym("q", robot.n)
@@ -118,28 +128,35 @@ class FreedSubtree:
         gram_mb = MatrixBoxes.build(ca.Function("root_gram", [g], [ca.substitute(gram, q[g_coords], g)]))
         s = extremal_eigen(gram_mb, "sup", lo[g_coords], hi[g_coords], GRAM_GAP, budget, name="||J_root||^2")
         log.info("freed subtree at joint %d: light %s, a_H %.6g, s <= %.6g", root, light, J[heavy].min(), s.upper)
+        K = np.ones(robot.n) if metric is None else np.asarray(metric, float)
         return cls(
             root,
             tuple(heavy),
             tuple(light),
-            float(J[heavy].min()),
+            J[heavy].copy(),
             J[light].copy(),
             float(s.upper),
             MatrixBoxes.build(W_fn),
             tuple(coords),
             lo[coords].copy(),
             hi[coords].copy(),
+            K[heavy].copy(),
+            K[light].copy(),
         )
 
     def offsets(self, levels: np.ndarray) -> Pair:
-        """(lower, upper) ends of the diagonal diag(p(t) I_6, J_L - t) added to W for each level t,
-        (levels, 6 + |L|); p(t) = (a_H - t) / s rounded down (the lemma needs only p <= (a_H - t) / s)."""
+        """(lower, upper) ends of the diagonal diag(p(t) I_6, J_L - t K_L) added to W for each level t,
+        (levels, 6 + |L|); p(t) = a_H(t) / s rounded down, a_H(t) = min_H (J_i - t K_i) (the lemma needs
+        only p <= a_H(t) / s; K = I without a metric)."""
         if np.any(levels >= self.a_heavy):
             raise ValueError(f"levels must lie below a_H = {self.a_heavy} (the heavy joints' rotor inertias)")
-        p = np.maximum(_down(_down(self.a_heavy - levels) / _up(np.array([self.s_bound]))), 0.0)
+        t = np.asarray(levels, float)[:, None]
+        a_H = _down(self.J_heavy[None, :] - _up(t * self.K_heavy[None, :])).min(axis=1)
+        p = np.maximum(_down(a_H / _up(np.array([self.s_bound]))), 0.0)
         pp = np.repeat(p[:, None], 6, axis=1)
-        shift = self.J_light[None, :] - levels[:, None]
-        return np.hstack([pp, _down(shift)]), np.hstack([pp, _up(shift)])
+        lo_ = _down(self.J_light[None, :] - _up(t * self.K_light[None, :]))
+        hi_ = _up(self.J_light[None, :] - _down(t * self.K_light[None, :]))
+        return np.hstack([pp, lo_]), np.hstack([pp, hi_])
 
     def shifted(self, Wl: np.ndarray, Wh: np.ndarray, levels: np.ndarray) -> Pair:
         """Enclosures of N_t for the boxes' enclosures [Wl, Wh] (N, m, m) and each level: (N, levels, m, m)."""
@@ -159,13 +176,16 @@ class FreedSubtree:
         return prove_levels(Nl, Nh)
 
 
-def choose_root(robot: RLEDRobot, level: float) -> int | None:
+def choose_root(robot: RLEDRobot, level: float, metric: np.ndarray | None = None) -> int | None:
     """The deepest joint k whose split leaves every joint outside its strict subtree with a rotor inertia
-    above ``level`` (and at least one joint below it); None when there is none."""
+    above ``level`` (J_i > level K_i with a pencil's ``metric`` K; and at least one joint below it);
+    None when there is none."""
     model = robot.model
     joints = spatial.joint_infos(model)
     by_index = {jt.index: jt for jt in joints}
     J = np.asarray(model.armature, float)
+    if metric is not None:
+        J = J / np.asarray(metric, float)  # J_i > t K_i iff J_i / K_i > t (K > 0)
     best: tuple[int, int] | None = None
     for jt in joints:
         below = [j for j in joints if jt.index in composite.ancestors(j, by_index)]
@@ -227,10 +247,10 @@ def freed_lambda_min(
         return None
     x_star, ref, _ = reference_point(mb, "inf", lo, hi, samples, seed)
     levels = ladder(ref, "inf", gap)
-    root = choose_root(robot, float(levels.max()))
+    root = choose_root(robot, float(levels.max()), mb.metric)
     if root is None:
         return None
-    fs = FreedSubtree.build(robot, root)
+    fs = FreedSubtree.build(robot, root, metric=mb.metric)
     active = {j: k for k, j in enumerate(joints)}
     to_active = [(c, active[j]) for c, j in enumerate(fs.coords) if j in active]  # M ignores the others
     eye = np.eye(fs.W.n)
@@ -448,12 +468,20 @@ def folded_lambda_max(
     if leaf is None or leaf.idx_v not in joints:
         return None
     x_star, ref, _ = reference_point(mb, "sup", lo, hi, samples, seed)
-    fold = FoldedLeaf.build(robot, ref * (1 + gap / 2))
+    K = mb.weights  # a pencil (M, K): the lemma's terms in units of K
+    K_n = float(K[leaf.idx_v])
+    fold = FoldedLeaf.build(robot, ref * (1 + gap / 2) * K_n)
     if fold is None or len(fold.coords) < 2:
         return None
+    second = float(_up(np.array([fold.second / K_n]))[0])
     lo_q, hi_q = robot.position_limits()
     shoulder = ShoulderRelaxation.build(robot, fold.rest, fold.rest_params, fold.rest_armature)
-    searched, coords = (shoulder.N, shoulder.coords) if shoulder is not None else (fold.M_folded, fold.coords)
+    if shoulder is not None:
+        searched, coords, rows = shoulder.N, shoulder.coords, shoulder.rows
+    else:
+        searched, coords, rows = fold.M_folded, fold.coords, tuple(jt.idx_v for jt in fold.rest)
+    if mb.metric is not None:
+        searched = searched.pencil(K[list(rows)])
     active = {j: k for k, j in enumerate(joints)}
     box_lo = np.array([lo[active[j]] if j in active else lo_q[j] for j in coords])
     box_hi = np.array([hi[active[j]] if j in active else hi_q[j] for j in coords])
@@ -465,7 +493,8 @@ def folded_lambda_max(
         pts = embedding.full(c)
         if shoulder is not None and shoulder.shoulder in active:  # the angle at which M reaches N's value
             k = active[shoulder.shoulder]
-            pts[:, k] = shoulder.shoulder_angle(searched.point(c), lo[k], hi[k])
+            z = searched.eigh(searched.point(c))[1][:, :2, -1]
+            pts[:, k] = shoulder.shoulder_angle(z, lo[k], hi[k])
         return pts
 
     def probe(c: np.ndarray) -> Pair:
@@ -487,7 +516,7 @@ def folded_lambda_max(
         probe=probe,
         reference=(x0, ref),
     )
-    upper = max(r.upper if shoulder is None else shoulder.widen(r.upper), fold.second)
+    upper = max(r.upper if shoulder is None else shoulder.widen(r.upper, float(K.min())), second)
     g = bb.relative_gap(r.lower, upper)
     best = full(np.asarray(r.argbest)[None])[0]
     return bb.Extremum(
@@ -502,10 +531,33 @@ relative eta plus (1 + 1/eta) sup lambda_max(W) |e|^2, |e| a few ulps."""
 
 @dataclass(frozen=True, eq=False)
 class ShoulderRelaxation:
-    """The base joint's rotation about the second joint's axis relaxed away (``shoulder_lambda_max``):
-    N(q_L) on boxes of the coordinates ``coords`` (velocity indices below the second joint), the
-    second joint's velocity index and range, the constant block T_0 = [P1 P2 S2] and the widening
-    (relative ``eta`` and absolute ``extra``) of the bound."""
+    """sup over the second joint of lambda_max(M) as one eigenvalue problem without it.
+
+    Lemma (a chain whose first joint j1 has a single child j2, both revolute; D = sum_b J_b^T I_b J_b,
+    I_b >= 0). In j2's body frame the twist of j1 is V(q2) = blockdiag(R, R)(q2) V0, R the rotation
+    about j2's axis a (through that frame's origin), so V(q2) = C + cos q2 P1 + sin q2 P2 with
+    P1 = blockdiag(I - a a^T) V0, P2 = blockdiag([a]x) V0 and C = blockdiag(a a^T) V0, the part the
+    rotation leaves fixed. When C = 0 (the shoulder axes cross at right angles, or j2's axis meets
+    j1's with an offset along it: ur5 and panda), body j2 moves with V2 = P1 z_1 + P2 z_2 + S2 qd_2,
+    z = qd_1 (cos q2, sin q2), |z| = |qd_1|, and the rest of the robot is the subtree of j2, whose
+    kinetic energy y^T W(q_L) y, y = (V2, qd_L), does not depend on q1 or q2 (``subtree_inertia``).
+    With body j1's own c1 qd_1^2 (c1 = S1^T I_1 S1) and the rotor inertias,
+
+        x^T M(q) x = xi^T N(q_L) xi,  xi = (z, qd_2, qd_L), |xi| = |x|,
+        N = T^T W T + diag(c1 + J_1, c1 + J_1, J_2, J_L),  T = blockdiag([P1 P2 S2], I),
+
+    so lambda_max(M(q)) <= lambda_max(N(q_L)) for every q2, with equality at the q2 whose (cos, sin)
+    is the direction of z in N's top eigenvector when j2's range covers at least pi (z or -z is then
+    reached): the search loses the first two joints at no cost. (With a pencil (M, K) the same holds
+    for (N, K_N), K_N = K at ``rows``, since x^T K x = xi^T K_N xi.) Rounding: P1 and P2 are doubles
+    and C is not exactly 0; e(q2) = V(q2) - cos q2 P1 - sin q2 P2 is again of the form
+    A cos q2 + B sin q2 + C, enclosed from e at 0, pi/2 and pi, so |e| <= |A| + |B| + |C| (a few ulps).
+    Then for any eta > 0, y^T W y <= (1 + eta) y0^T W y0 + (1 + 1/eta) s_W |e|^2 qd_1^2 (W >= 0, s_W
+    a Gershgorin bound of lambda_max(W) over the box), hence lambda_max(M) <= (1 + eta)
+    lambda_max(N) + (1 + 1/eta) s_W |e|^2 (``widen``). Fields: N on boxes of ``coords`` (velocity
+    indices below j2 it depends on), j2's velocity index, [P1 P2], eta and the absolute widening, and
+    the joint of each row of N.
+    """
 
     N: MatrixBoxes
     coords: tuple[int, ...]
@@ -513,6 +565,7 @@ class ShoulderRelaxation:
     P: np.ndarray
     eta: float
     extra: float
+    rows: tuple[int, ...]
 
     @classmethod
     def build(
@@ -609,18 +662,19 @@ class ShoulderRelaxation:
         extra = float(_up(np.array([(1 + 1 / eta) * s_W * err * err]))[0])
         Nb = MatrixBoxes.build(ca.Function("N_shoulder", [x], [ca.substitute(N, q[coords], x)]))
         log.info("shoulder relaxation below joint %d: |e| <= %.3g, N on %s", j2.index, err, coords)
-        return cls(Nb, tuple(coords), j2.idx_v, np.column_stack([P1, P2]), eta, extra)
+        rows = (j1.idx_v, j1.idx_v, j2.idx_v, *L)
+        return cls(Nb, tuple(coords), j2.idx_v, np.column_stack([P1, P2]), eta, extra, rows)
 
-    def widen(self, upper: float) -> float:
-        """An upper bound of sup lambda_max(M) from one of sup lambda_max(N)."""
-        return float(_up(np.array([_up(np.array([upper * (1 + self.eta)]))[0] + self.extra]))[0])
+    def widen(self, upper: float, metric_min: float = 1.0) -> float:
+        """An upper bound of sup lambda_max(M) from one of sup lambda_max(N) (of the pencils (M, K) and
+        (N, K_N), K_N = K at ``rows``, when ``metric_min`` = min K: x^T K x = xi^T K_N xi)."""
+        extra = float(_up(np.array([self.extra / metric_min]))[0])
+        return float(_up(np.array([_up(np.array([upper * (1 + self.eta)]))[0] + extra]))[0])
 
-    def shoulder_angle(self, N: np.ndarray, lo: float, hi: float) -> np.ndarray:
+    def shoulder_angle(self, z: np.ndarray, lo: float, hi: float) -> np.ndarray:
         """The second joint's angles (numeric, clipped into [lo, hi]) at which M's top eigenvalue
-        equals N's: the direction z of N's top eigenvector is x_1 (cos q2, sin q2) for some q2 of a
-        range of at least pi (taking -z if needed)."""
-        _, U = np.linalg.eigh(N)
-        z = U[:, :2, -1]
+        equals N's: the first two components z (N, 2) of N's top eigenvector are x_1 (cos q2, sin q2)
+        for some q2 of a range of at least pi (taking -z if needed)."""
         ang = np.arctan2(z[:, 1], z[:, 0])
         for shift in (0.0, math.pi, -math.pi, 2 * math.pi, -2 * math.pi):
             cand = ang + shift

@@ -610,31 +610,29 @@ def eigen_range(
     change whenever the transform does) Weyl's bound on the entry-wise enclosure and the
     second-order corner bound (``BoxFunction.eig_bounds``)."""
     dom = mm.domain
-    if metric is not None:
-        if transform is not None:
-            raise ValueError("eigen_range takes a metric or a transform, not both")
-        pencil = mm.batch.pencil(metric)
-        lmin = extremal_eigen(
-            pencil, "inf", dom.lo, dom.hi, gap, budget, lambda_min_floor, f"lambda_min({name})", progress
-        )
-        lmax = extremal_eigen(pencil, "sup", dom.lo, dom.hi, gap, budget, name=f"lambda_max({name})", progress=progress)
-        return EigenRange(name, lmin, lmax)
+    if metric is not None and transform is not None:
+        raise ValueError("eigen_range takes a metric or a transform, not both")
     if transform is None:
+        mb = mm.batch if metric is None else mm.batch.pencil(metric)
+        robot = mm.dynamics.robot
         label = f"lambda_min({name})"
-        freed = freed_lambda_min(
-            mm.dynamics.robot, mm.batch, mm.joints, dom.lo, dom.hi, gap, budget, lambda_min_floor, label, progress
-        )
+        freed = freed_lambda_min(robot, mb, mm.joints, dom.lo, dom.hi, gap, budget, lambda_min_floor, label, progress)
         lmin = (
             freed
             if freed is not None
-            else extremal_eigen(mm.batch, "inf", dom.lo, dom.hi, gap, budget, lambda_min_floor, label, progress)
+            else extremal_eigen(mb, "inf", dom.lo, dom.hi, gap, budget, lambda_min_floor, label, progress)
         )
         label = f"lambda_max({name})"
-        folded = folded_lambda_max(mm.dynamics.robot, mm.batch, mm.joints, dom.lo, dom.hi, gap, budget, label, progress)
+        # the fold's lemma needs PSD body inertias, which a finite floor proves (inertia_floor)
+        folded = (
+            folded_lambda_max(robot, mb, mm.joints, dom.lo, dom.hi, gap, budget, label, progress)
+            if math.isfinite(lambda_min_floor)
+            else None
+        )
         lmax = (
             folded
             if folded is not None
-            else extremal_eigen(mm.batch, "sup", dom.lo, dom.hi, gap, budget, name=label, progress=progress)
+            else extremal_eigen(mb, "sup", dom.lo, dom.hi, gap, budget, name=label, progress=progress)
         )
         return EigenRange(name, lmin, lmax)
     tag = name if tag is None else tag
@@ -744,9 +742,19 @@ def certified_positivity(
     g, k = _a(gamma), _a(kappa)
     pencil = mm.batch.pencil(K)
 
+    smax = S_range.lambda_max
+
     def decision(threshold: arb, label: str) -> bb.Decision:
         # lambda_max(S) < thr for every q; the threshold's ball is crossed at its safe end: its lower
-        # end to prove (every q below it), its upper end to refute (a point at or above it)
+        # end to prove (every q below it), its upper end to refute (a point at or above it). The
+        # certified range decides unless the threshold lies inside its enclosure.
+        if smax.upper < lower(threshold):
+            return bb.Decision(True, lower(threshold - _a(smax.upper)), smax.boxes, None, None, None, label)
+        if smax.lower >= upper(threshold):
+            at = np.asarray(smax.argbest, float)
+            value = upper(threshold - _a(smax.lower))
+            bound = lower(threshold - _a(smax.upper))  # inf over the box of thr - lambda_max(S)
+            return bb.Decision(False, bound, smax.boxes, at, value, bb.Box(at, at), label)
         proof = decide_below(pencil, lower(threshold), dom.lo, dom.hi, budget, label, progress)
         if proof.holds is not False or lower(threshold) == upper(threshold):
             return proof

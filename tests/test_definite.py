@@ -202,15 +202,30 @@ def test_choose_root_picks_the_deepest_split_above_the_level():
     assert Ar.choose_root(load_robot("two_link_benchmark"), 6.9) is None  # lambda_min(M) above both J
 
 
-@pytest.mark.parametrize("name,root", [("ur5", 3), pytest.param("panda", 4, marks=pytest.mark.slow)])
-def test_freed_subtree_levels_are_sound_and_refuse_above_the_minimum(derived_robot, name, root):
-    """Whenever the lemma proves lambda_min(M) >= t on a box of the light joints, 10^4 sampled M(q) with
-    those light coordinates (and the heavy ones anywhere in the joint box) and the box corners have
-    eigenvalues >= t; a level above a value attained in the box is refused."""
+def _pencil_eigvalsh(M: np.ndarray, K: np.ndarray | None) -> np.ndarray:
+    """Eigenvalues of K^-1/2 M K^-1/2 (of M without K), batched: the oracle for the pencil (M, K)."""
+    if K is None:
+        return np.linalg.eigvalsh(M)
+    r = 1.0 / np.sqrt(K)
+    return np.linalg.eigvalsh(M * r[:, None] * r[None, :])
+
+
+_PENCIL = np.array([30.0, 30.0, 30.0, 12.0, 12.0, 12.0])  # K_N Gamma of ur5's catalogue drives, Gamma = 3
+
+
+@pytest.mark.parametrize(
+    "name,root,metric",
+    [("ur5", 3, None), ("ur5", 3, _PENCIL), pytest.param("panda", 4, None, marks=pytest.mark.slow)],
+)
+def test_freed_subtree_levels_are_sound_and_refuse_above_the_minimum(derived_robot, name, root, metric):
+    """Whenever the lemma proves lambda_min(M) >= t (of the pencil (M, K) with a metric) on a box of
+    the light joints, 10^4 sampled M(q) with those light coordinates (and the heavy ones anywhere in
+    the joint box) and the box corners have eigenvalues >= t; a level above a value attained in the
+    box is refused."""
     from rled.controllers import articulated as Ar
 
     dyn = derived_robot(name)[1]
-    fs = Ar.FreedSubtree.build(dyn.robot, root)
+    fs = Ar.FreedSubtree.build(dyn.robot, root, metric=metric)
     lo_q, hi_q = dyn.robot.position_limits()
     rng = np.random.default_rng(8)
     c = np.asarray(fs.coords)
@@ -222,7 +237,7 @@ def test_freed_subtree_levels_are_sound_and_refuse_above_the_minimum(derived_rob
         qs[:, c] = rng.uniform(a, b, (10_000, c.size))
         corners = (rng.uniform(size=(64, c.size)) < 0.5).astype(float)
         qs[: corners.shape[0], c] = a + corners * (b - a)
-        lam = np.linalg.eigvalsh(sampling.evaluate_batch(dyn.M, qs))[:, 0].min()
+        lam = _pencil_eigvalsh(sampling.evaluate_batch(dyn.M, qs), metric)[:, 0].min()
         levels = np.array([lam * (1 - f) for f in (0.05, 0.02, 0.01, 0.005, 0.002)] + [lam + 1e-6, lam * 1.01])
         ok = fs.proves(a[None], b[None], levels)[0]
         assert not ok[-2:].any(), (w, lam)  # above the smallest sampled value: must refuse
@@ -383,13 +398,35 @@ def test_shoulder_relaxation_bounds_the_folded_matrix_and_is_tight(derived_robot
     top_N = np.linalg.eigvalsh(N)[:, -1]
     assert np.all(top_folded <= np.array([sh.widen(v) for v in top_N]) + 1e-12)
     at = qs.copy()
-    at[:, sh.shoulder] = sh.shoulder_angle(N, lo[sh.shoulder], hi[sh.shoulder])
+    at[:, sh.shoulder] = sh.shoulder_angle(np.linalg.eigh(N)[1][:, :2, -1], lo[sh.shoulder], hi[sh.shoulder])
     again = np.linalg.eigvalsh(fold.M_folded.point(at[:, list(fold.coords)]))[:, -1]
     assert np.max(np.abs(again - top_N)) < 1e-9 * top_N.max()
     two = derived_robot("two_link_benchmark")[1]
     specs = spatial.joint_infos(two.robot.model)
     params = spatial.model_standard_parameters(two.robot.model)
     assert Ar.ShoulderRelaxation.build(two.robot, specs, params, np.asarray(two.robot.model.armature)) is None
+
+
+@pytest.mark.slow
+def test_generalised_eigenvalue_range_of_ur5_is_certified_and_contains_samples(derived_robot):
+    """eigen_range with a metric (the pencil (M, K_N Gamma)) on ur5: both ends certified to 1 % through
+    the freed subtree, the fold and the shoulder relaxation, with 10^5 random configurations' values
+    of K^-1/2 M K^-1/2 inside and both attained ends values at configurations."""
+    dyn = derived_robot("ur5")[1]
+    mm = C.MassMatrixBoxes.build(dyn)
+    floor = C.inertia_floor(dyn.robot.model)
+    J = np.asarray(dyn.robot.model.armature, float)
+    r = C.eigen_range(mm, name="S", gap=0.01, budget=200_000, lambda_min_floor=floor / _PENCIL.max(), metric=_PENCIL)
+    assert r.certified and r.lambda_min.gap <= 0.01 and r.lambda_max.gap <= 0.01
+    rng = np.random.default_rng(17)
+    xs = rng.uniform(mm.domain.lo, mm.domain.hi, (100_000, mm.domain.lo.size))
+    ev = _pencil_eigvalsh(mm.batch.point(xs), _PENCIL)
+    assert r.lambda_min.lower <= ev[:, 0].min() and ev[:, -1].max() <= r.lambda_max.upper
+    assert r.lambda_min.upper <= ev[:, 0].min() + 1e-7 and r.lambda_max.lower >= ev[:, -1].max() - 1e-6
+    for end, col in ((r.lambda_min, 0), (r.lambda_max, -1)):
+        at = _pencil_eigvalsh(mm.batch.point(end.argbest[None]), _PENCIL)[0, col]
+        assert end.lower - 1e-12 <= at <= end.upper + 1e-12
+    assert r.lambda_min.lower >= np.min(J / _PENCIL) - 1e-15
 
 
 @pytest.mark.slow
