@@ -476,7 +476,12 @@ def folded_lambda_max(
     second = float(_up(np.array([fold.second / K_n]))[0])
     lo_q, hi_q = robot.position_limits()
     shoulder = ShoulderRelaxation.build(robot, fold.rest, fold.rest_params, fold.rest_armature)
-    if shoulder is not None:
+    roll = RollRelaxation.build(robot, shoulder) if shoulder is not None else None
+    if roll is not None and K[roll.rows[0]] != K[shoulder.shoulder]:  # type: ignore[union-attr]
+        roll = None  # a pencil whose first two joints' K differ: the rotated zeta mixes them
+    if roll is not None:
+        searched, coords, rows = roll.N, roll.coords, roll.rows
+    elif shoulder is not None:
         searched, coords, rows = shoulder.N, shoulder.coords, shoulder.rows
     else:
         searched, coords, rows = fold.M_folded, fold.coords, tuple(jt.idx_v for jt in fold.rest)
@@ -493,7 +498,12 @@ def folded_lambda_max(
         pts = embedding.full(c)
         if shoulder is not None and shoulder.shoulder in active:  # the angle at which M reaches N's value
             k = active[shoulder.shoulder]
-            z = searched.eigh(searched.point(c))[1][:, :2, -1]
+            top = searched.eigh(searched.point(c))[1][:, :, -1]
+            if roll is None:
+                z = top[:, :2]
+            else:  # zeta = O(q3) xi at the roll angle the point has
+                q3 = pts[:, active[roll.roll]] if roll.roll in active else np.zeros(pts.shape[0])
+                z = roll.shoulder_z(top[:, :3], q3)
             pts[:, k] = shoulder.shoulder_angle(z, lo[k], hi[k])
         return pts
 
@@ -516,12 +526,34 @@ def folded_lambda_max(
         probe=probe,
         reference=(x0, ref),
     )
-    upper = max(r.upper if shoulder is None else shoulder.widen(r.upper, float(K.min())), second)
+    relaxed = r.upper if roll is None else roll.widen(r.upper, float(K.min()))
+    upper = max(relaxed if shoulder is None else shoulder.widen(relaxed, float(K.min())), second)
     g = bb.relative_gap(r.lower, upper)
     best = full(np.asarray(r.argbest)[None])[0]
     return bb.Extremum(
         "sup", r.lower, upper, g, gap, r.boxes, bool(g <= gap), best, embedding.box(lo, hi, r.worst_box), name
     )
+
+
+def _trig_form_bound(e: ca.Function) -> float:
+    """sup_t ||e(t)||_F for a function of one angle of the form e(t) = A cos t + B sin t + C (any
+    matrix built linearly from a rotation about one axis by t, as joint transforms are): the
+    coefficients follow from e at 0, pi/2 and pi (enclosed, pi as [math.pi, next double]), and
+    ||e(t)|| <= ||A|| + ||B|| + ||C||."""
+    t_lo = np.array([[0.0], [math.pi / 2], [math.pi]])
+    t_hi = np.nextafter(t_lo, np.inf)
+    t_hi[0] = 0.0
+    el, eh = BatchFunction(e)(t_lo, t_hi)
+    (e0l, e0h), (e1l, e1h), (e2l, e2h) = ((el[k], eh[k]) for k in range(3))
+    half = np.full(el.shape[1], 0.5)
+    cl, ch = _mul(*_add(e0l, e0h, e2l, e2h), half, half)  # C
+    al, ah = _mul(*_sub(e0l, e0h, e2l, e2h), half, half)  # A
+    bl, bh = _sub(e1l, e1h, cl, ch)  # B
+    total = 0.0
+    for lo_, hi_ in ((al, ah), (bl, bh), (cl, ch)):
+        norm = float(_up(np.sqrt(_up(np.sum(_up(np.maximum(np.abs(lo_), np.abs(hi_)) ** 2))))))
+        total = float(_up(np.array([total + norm]))[0])
+    return total
 
 
 SHOULDER_ETA = 1e-9
@@ -566,6 +598,10 @@ class ShoulderRelaxation:
     eta: float
     extra: float
     rows: tuple[int, ...]
+    specs: tuple[spatial.JointInfo, ...]
+    params: np.ndarray
+    armature: np.ndarray
+    weights: np.ndarray
 
     @classmethod
     def build(
@@ -608,28 +644,8 @@ class ShoulderRelaxation:
         P2 = blk(np.asarray(spatial.skew(ca.DM(a)))) @ V0
         t = ca.SX.sym("t")
         best: tuple[float, np.ndarray] | None = None
-        # V(t) is A cos t + B sin t + C (a rotation about one axis), and so is e(t) = V(t) - cos t P1 -
-        # sin t P2: its coefficients follow from e at 0, pi/2 and pi (enclosed: pi as [math.pi, next]),
-        # and sup |e| <= |A - P1| + |B - P2| + |C|
-        t_lo = np.array([[0.0], [math.pi / 2], [math.pi]])
-        t_hi = np.nextafter(t_lo, np.inf)
-        t_hi[0] = 0.0
         for sgn in (1.0, -1.0):  # the rotation's sense in this frame convention: the one that matches
-            e = BatchFunction(ca.Function("e", [t], [V_fn(t) - ca.cos(t) * P1 - sgn * ca.sin(t) * P2]))
-            el, eh = e(t_lo, t_hi)
-            (e0l, e0h), (e1l, e1h), (e2l, e2h) = ((el[k], eh[k]) for k in range(3))
-            cl, ch = _mul(*_add(e0l, e0h, e2l, e2h), np.full(6, 0.5), np.full(6, 0.5))  # C
-            al, ah = _mul(*_sub(e0l, e0h, e2l, e2h), np.full(6, 0.5), np.full(6, 0.5))  # A - P1
-            bl, bh = _sub(e1l, e1h, cl, ch)  # B - sgn P2
-            mag = 0.0
-            for lo_, hi_ in ((al, ah), (bl, bh), (cl, ch)):
-                mag = float(
-                    _up(
-                        np.array(
-                            [mag + float(_up(np.sqrt(_up(np.sum(_up(np.maximum(np.abs(lo_), np.abs(hi_)) ** 2))))))]
-                        )
-                    )[0]
-                )
+            mag = _trig_form_bound(ca.Function("e", [t], [V_fn(t) - ca.cos(t) * P1 - sgn * ca.sin(t) * P2]))
             if best is None or mag < best[0]:
                 best = (mag, P2 * sgn)
         assert best is not None
@@ -663,7 +679,8 @@ class ShoulderRelaxation:
         Nb = MatrixBoxes.build(ca.Function("N_shoulder", [x], [ca.substitute(N, q[coords], x)]))
         log.info("shoulder relaxation below joint %d: |e| <= %.3g, N on %s", j2.index, err, coords)
         rows = (j1.idx_v, j1.idx_v, j2.idx_v, *L)
-        return cls(Nb, tuple(coords), j2.idx_v, np.column_stack([P1, P2]), eta, extra, rows)
+        P = np.column_stack([P1, P2])
+        return cls(Nb, tuple(coords), j2.idx_v, P, eta, extra, rows, tuple(specs), params, J.copy(), offset[:3].copy())
 
     def widen(self, upper: float, metric_min: float = 1.0) -> float:
         """An upper bound of sup lambda_max(M) from one of sup lambda_max(N) (of the pencils (M, K) and
@@ -680,3 +697,143 @@ class ShoulderRelaxation:
             cand = ang + shift
             ang = np.where((ang < lo) | (ang > hi), np.where((cand >= lo) & (cand <= hi), cand, ang), ang)
         return np.clip(ang, lo, hi)
+
+
+ROLL_ETA = 1e-9
+"""The weight eta of ``RollRelaxation``'s perturbation bound (as ``SHOULDER_ETA``)."""
+
+
+def _gram_defect(lo: np.ndarray, hi: np.ndarray) -> float:
+    """sup ||X^T X - I||_F over the interval matrix [lo, hi] (k x k), in interval arithmetic."""
+    k = lo.shape[1]
+    total = 0.0
+    for i in range(k):
+        for j in range(k):
+            sl, sh = np.zeros(1), np.zeros(1)
+            for r in range(lo.shape[0]):
+                pl, ph = _mul(lo[r : r + 1, i], hi[r : r + 1, i], lo[r : r + 1, j], hi[r : r + 1, j])
+                sl, sh = _add(sl, sh, pl, ph)
+            d = float(i == j)
+            mag = max(abs(float(sl[0]) - d), abs(float(sh[0]) - d))
+            total = float(_up(np.array([total + float(_up(np.array([mag * mag]))[0])]))[0])
+    return float(_up(np.sqrt(np.array([total])))[0])
+
+
+@dataclass(frozen=True, eq=False)
+class RollRelaxation:
+    """After the shoulder relaxation, the third joint's rotation relaxed away when it turns about an
+    axis through the point body 2 rotates about (an upper-arm roll: panda).
+
+    Lemma. In ``ShoulderRelaxation``'s coordinates xi = (z, qd_2) body j2 moves with V2 = T0 xi,
+    T0 = [P1 P2 S2]; when T0's twists are the rotations about one point (T0's linear part is
+    -[c]x of its angular part A_2, as for panda, whose first two axes cross) and the third joint j3
+    turns about an axis through that point, V3 = X(q3) V2 = B(q3) xi with B(q3) = B0 O(q3),
+    O(q3) = A0^T A(q3), A the angular part of B and A0 = A(0) (a rotation about an axis through the
+    point maps the rotations about it to themselves). With zeta = O(q3) xi, the kinetic energy of
+    j3's subtree is y3^T W3(q_L') y3, y3 = (B0 zeta + S3 qd_3, qd_L'), independent of q3, and the
+    rest is xi^T Omega xi, Omega = diag(c1 + J_1, c1 + J_1, J_2) + T0^T I_2 T0 (body j2 and the first
+    two rotor inertias), <= lambda_max(Omega) |xi|^2. So for every q3
+
+        xi_full^T N xi_full <= psi^T N3(q_L') psi,  psi = (zeta, qd_3, qd_L'),
+        N3 = diag(w I_3, J_3, J_L') + T3^T W3 T3,  T3 = blockdiag([B0 S3], I),  w >= lambda_max(Omega),
+
+    and |psi| = |xi_full| when O is orthogonal: lambda_max(N) <= lambda_max(N3), which loses q3 at the
+    cost of w - Omega only (panda: lambda(Omega) in [1.010, 1.038]). Rounding, as in
+    ``ShoulderRelaxation``: O is orthogonal up to delta = delta_2 + (1 + delta_2) delta_1 (delta_1 =
+    ||A0 A0^T - I||, delta_2 = ||A(0)^T A(0) - I||, both in interval arithmetic; the joint's own
+    rotation is exactly orthogonal because its axis is a coordinate axis), w is taken >= lambda_max(Omega)
+    / (1 - delta), and e(q3) = B(q3) - B0 O(q3) (a trig form, ``_trig_form_bound``) enters with
+    eta as there: lambda_max(N) <= (1 + eta)(1 + delta) lambda_max(N3) + (1 + 1/eta) s_W3 |e|^2.
+    With a pencil the first three rows of N3 carry K_1, which needs K_1 = K_2 (``rows``).
+    """
+
+    N: MatrixBoxes
+    coords: tuple[int, ...]
+    roll: int
+    rows: tuple[int, ...]
+    factor: float
+    extra: float
+    B: ca.Function
+    A0: np.ndarray
+
+    @classmethod
+    def build(cls, robot: RLEDRobot, shoulder: ShoulderRelaxation) -> RollRelaxation | None:
+        """The relaxation below ``shoulder``'s chain, or None where the lemma does not apply."""
+        specs = list(shoulder.specs)
+        params, J = shoulder.params, shoulder.armature
+        pos = {jt.idx_v: k for k, jt in enumerate(specs)}
+        by_v = {jt.idx_v: jt for jt in specs}
+        j2 = by_v[shoulder.shoulder]
+        kids = [jt for jt in specs if jt.parent == j2.index]
+        if len(kids) != 1 or not kids[0].revolute:
+            return None
+        j3 = kids[0]
+        a3 = np.asarray(j3.axis, float)
+        if not (np.count_nonzero(a3) == 1 and float(np.abs(a3).max()) == 1.0):
+            return None  # the exact orthogonality of the joint's rotation needs a coordinate axis
+        q = ca.SX.sym("q", max(jt.idx_v for jt in specs) + 1)
+        transforms = spatial.joint_transforms(specs, q)
+        R3, p3 = transforms[j3.index]
+        S2 = np.asarray(spatial.motion_subspace(j2)).ravel()
+        T0 = np.column_stack([shoulder.P, S2])
+        t = ca.SX.sym("t")
+        Bq = ca.horzcat(*[spatial.motion_inv(R3, p3, ca.DM(T0[:, k])) for k in range(3)])
+        B_t = ca.Function("B_roll", [t], [ca.substitute(Bq, q[j3.idx_v], t)])
+        B0 = np.asarray(B_t(0.0))
+        A0 = B0[3:]
+        al, ah = BatchFunction(ca.Function("A_roll", [t], [ca.vec(B_t(t)[3:, :])]))(np.zeros((1, 1)), np.zeros((1, 1)))
+        delta_2 = _gram_defect(al.reshape(3, 3).T, ah.reshape(3, 3).T)  # vec is column-major
+        delta_1 = _gram_defect(A0.T.copy(), A0.T.copy())  # ||A0 A0^T - I||
+        delta = float(_up(np.array([delta_2 + (1 + delta_2) * delta_1]))[0])
+        if not delta < 1e-9:
+            return None
+        err = _trig_form_bound(
+            ca.Function("e_roll", [t], [B_t(t) - ca.mtimes([ca.DM(B0), ca.DM(A0.T), B_t(t)[3:, :]])])
+        )
+        if not (math.isfinite(err) and err <= 1e-9 * max(float(np.abs(B0).max()), 1.0)):
+            return None  # the rotation does not keep the upstream twists (its axis misses their point)
+        k2 = pos[j2.idx_v]
+        I2 = np.asarray(spatial.inertia_matrix(params[10 * k2 : 10 * k2 + 10]))
+        Omega = np.diag(shoulder.weights) + T0.T @ I2 @ T0
+        margin = 1e-12 * (float(np.abs(Omega).sum()) + 1.0)  # covers the products' and eigvalsh's rounding
+        w = float(
+            _up(np.array([(float(np.linalg.eigvalsh(Omega)[-1]) + margin) / _down(np.array([1.0 - delta]))[0]]))[0]
+        )
+        W3, L3 = composite.subtree_inertia(specs, transforms, params, j3.index)
+        T3 = np.zeros((6 + len(L3), 4 + len(L3)))
+        T3[:6, :3] = B0
+        T3[:6, 3] = np.asarray(spatial.motion_subspace(j3)).ravel()
+        T3[6:, 4:] = np.eye(len(L3))
+        offset = np.concatenate([[w] * 3, [J[pos[j3.idx_v]]], [J[pos[i]] for i in L3]])
+        N3 = ca.mtimes([ca.DM(T3.T), W3, ca.DM(T3)]) + ca.diag(ca.DM(offset))
+        coords = [i for i in L3 if ca.depends_on(N3, q[i])]
+        if not coords:
+            return None
+        lo_q, hi_q = robot.position_limits()
+        w_coords = [i for i in L3 if ca.depends_on(W3, q[i])] or coords
+        xw = ca.SX.sym("xw", len(w_coords))
+        W_fn = BatchFunction(ca.Function("W3", [xw], [ca.densify(ca.substitute(ca.vec(W3), q[w_coords], xw))]))
+        wl, wh = W_fn(lo_q[w_coords][None], hi_q[w_coords][None])
+        m = W3.shape[0]
+        s_W = float(_up(np.maximum(np.abs(wl), np.abs(wh)).reshape(m, m).sum(axis=1)).max())
+        factor = float(_up(np.array([(1 + ROLL_ETA) * float(_up(np.array([1 + delta]))[0])]))[0])
+        extra = float(_up(np.array([(1 + 1 / ROLL_ETA) * s_W * err * err]))[0])
+        x = ca.SX.sym("x", len(coords))
+        Nb = MatrixBoxes.build(ca.Function("N_roll", [x], [ca.substitute(N3, q[coords], x)]))
+        j1 = shoulder.rows[0]
+        log.info(
+            "roll relaxation below joint %d: delta %.3g, |e| <= %.3g, w %.6g, N3 on %s", j3.index, delta, err, w, coords
+        )
+        return cls(Nb, tuple(coords), j3.idx_v, (j1, j1, j1, j3.idx_v, *L3), factor, extra, B_t, A0.copy())
+
+    def widen(self, upper: float, metric_min: float = 1.0) -> float:
+        """An upper bound of sup lambda_max(N) (the shoulder's) from one of sup lambda_max(N3)."""
+        extra = float(_up(np.array([self.extra / metric_min]))[0])
+        return float(_up(np.array([float(_up(np.array([upper * self.factor]))[0]) + extra]))[0])
+
+    def shoulder_z(self, zeta: np.ndarray, q3: np.ndarray) -> np.ndarray:
+        """The shoulder's z (N, 2) for N3's zeta (N, 3) at the roll angles q3 (numeric): xi = O^T zeta."""
+        A = np.stack([np.asarray(self.B(float(v)))[3:] for v in q3])
+        O = np.einsum("ij,njk->nik", self.A0.T, A)
+        xi = np.einsum("nji,nj->ni", O, zeta)
+        return xi[:, :2]

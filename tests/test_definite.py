@@ -408,6 +408,33 @@ def test_shoulder_relaxation_bounds_the_folded_matrix_and_is_tight(derived_robot
 
 
 @pytest.mark.slow
+def test_roll_relaxation_bounds_the_shoulders_matrix_and_is_tight_on_panda(derived_robot):
+    """Panda's upper-arm roll: lambda_max(N(q)) <= widen(lambda_max(N3(q_L'))) at 20,000 random q (N3
+    does not depend on q3), with the sup of N3 within 0.6 % of the sampled sup of M; ur5's elbow
+    (parallel to its shoulder axis) gets no roll relaxation."""
+    from rled.controllers import articulated as Ar
+
+    dyn = derived_robot("panda")[1]
+    lo, hi = dyn.robot.position_limits()
+    fold = Ar.FoldedLeaf.build(dyn.robot, 5.7)
+    sh = Ar.ShoulderRelaxation.build(dyn.robot, fold.rest, fold.rest_params, fold.rest_armature)
+    roll = Ar.RollRelaxation.build(dyn.robot, sh)
+    assert roll is not None and roll.roll == 2 and 2 not in roll.coords and roll.extra < 1e-15
+    assert 1.0 <= roll.factor < 1 + 1e-8
+    rng = np.random.default_rng(23)
+    qs = rng.uniform(lo, hi, (20_000, dyn.n))
+    top_N = np.linalg.eigvalsh(sh.N.point(qs[:, list(sh.coords)]))[:, -1]
+    top_N3 = np.linalg.eigvalsh(roll.N.point(qs[:, list(roll.coords)]))[:, -1]
+    assert np.all(top_N <= np.array([roll.widen(v) for v in top_N3]) + 1e-12)
+    top_M = np.linalg.eigvalsh(sampling.evaluate_batch(dyn.M, qs))[:, -1]
+    assert top_M.max() <= top_N3.max() <= 1.006 * top_M.max()
+    ur5 = derived_robot("ur5")[1]
+    f5 = Ar.FoldedLeaf.build(ur5.robot, 5.8)
+    s5 = Ar.ShoulderRelaxation.build(ur5.robot, f5.rest, f5.rest_params, f5.rest_armature)
+    assert Ar.RollRelaxation.build(ur5.robot, s5) is None
+
+
+@pytest.mark.slow
 def test_generalised_eigenvalue_range_of_ur5_is_certified_and_contains_samples(derived_robot):
     """eigen_range with a metric (the pencil (M, K_N Gamma)) on ur5: both ends certified to 1 % through
     the freed subtree, the fold and the shoulder relaxation, with 10^5 random configurations' values
@@ -430,12 +457,15 @@ def test_generalised_eigenvalue_range_of_ur5_is_certified_and_contains_samples(d
 
 
 @pytest.mark.slow
-def test_folded_lambda_max_certified_on_ur5_and_contains_samples(derived_robot):
-    dyn = derived_robot("ur5")[1]
+@pytest.mark.parametrize("name", ["ur5", "panda"])
+def test_folded_lambda_max_certified_and_contains_samples(derived_robot, name):
+    """The upper end through the fold and the shoulder (and on panda the upper-arm roll): certified
+    to 1 %, with 10^5 random configurations below it and its attained end a value at a configuration."""
+    dyn = derived_robot(name)[1]
     mm = C.MassMatrixBoxes.build(dyn)
     from rled.controllers import articulated as Ar
 
-    r = Ar.folded_lambda_max(dyn.robot, mm.batch, mm.joints, mm.domain.lo, mm.domain.hi, 0.01, 400_000)
+    r = Ar.folded_lambda_max(dyn.robot, mm.batch, mm.joints, mm.domain.lo, mm.domain.hi, 0.01, 200_000)
     assert r is not None and r.certified and r.gap <= 0.01
     rng = np.random.default_rng(13)
     xs = rng.uniform(mm.domain.lo, mm.domain.hi, (100_000, mm.domain.lo.size))
