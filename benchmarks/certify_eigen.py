@@ -6,12 +6,15 @@
 For each robot: the instruction counts of M and of its Jacobian, the cost of one interval evaluation
 on a box with python-flint's arb (natural extension and centred form, the measurement behind the
 choice of library), and the certified inf lambda_min(M) and sup lambda_max(M) over the joint box by
-``controllers.certified.eigen_range`` (the lower end through the light joints with the subtree below
-the heavy ones set free, the upper end with the last body folded into its parent,
-``controllers.articulated``) with the number of boxes, the gap reached, the wall time and the CPU time of
-the process and the thread. ``--direct-budget`` also runs the method before ``controllers.articulated``
-(proved levels of the full M at both ends, ``definite.extremal_eigen``) in the same process, for the
-side-by-side table; ``--baseline-budget`` the arb search before ``controllers.definite``.
+``controllers.certified.eigen_range`` (``controllers.articulated``: the lower end through the light
+joints with the subtree below the heavy ones set free; the upper end with the last body folded into
+its parent and the base joint's rotation about the shoulder, and on panda the upper-arm roll,
+relaxed away), then the same for the generalised eigenvalues of (M, K_N Gamma) with the paper's
+Gamma = 15 I (the pencil ``certified_positivity`` uses), with the number of boxes, the gap reached,
+the wall time and the CPU time of the process and the thread. ``--direct-budget`` also runs the
+method before ``controllers.articulated`` (proved levels of the full M at both ends,
+``definite.extremal_eigen``) in the same process, for the side-by-side table; ``--baseline-budget``
+the arb search before ``controllers.definite``.
 A sampled range (20000 uniform configurations, NumPy) is printed beside it as a sanity check: it
 must lie inside the certified enclosure.
 """
@@ -29,7 +32,13 @@ import numpy as np
 from rled import robot_models
 from rled.controllers import certified as C
 from rled.controllers import sampling
-from rled.controllers.articulated import FoldedLeaf, ShoulderRelaxation, folded_lambda_max, freed_lambda_min
+from rled.controllers.articulated import (
+    FoldedLeaf,
+    RollRelaxation,
+    ShoulderRelaxation,
+    folded_lambda_max,
+    freed_lambda_min,
+)
 from rled.controllers.definite import extremal_eigen
 
 
@@ -47,12 +56,16 @@ def baseline(mm: C.MassMatrixBoxes, floor: float, gap: float, budget: int) -> di
     }
 
 
-def shoulder_applies(dyn: robot_models.Dynamics) -> bool:
-    """Whether folded_lambda_max searches the shoulder relaxation N (``articulated.ShoulderRelaxation``)."""
+def relaxations(dyn: robot_models.Dynamics) -> str:
+    """Which relaxations folded_lambda_max applies after the fold (``articulated.ShoulderRelaxation``,
+    ``articulated.RollRelaxation``), for the method column."""
     fold = FoldedLeaf.build(dyn.robot, 100.0)  # any target above the leaf's own inertia
-    if fold is None:
-        return False
-    return ShoulderRelaxation.build(dyn.robot, fold.rest, fold.rest_params, fold.rest_armature) is not None
+    shoulder = (
+        None if fold is None else ShoulderRelaxation.build(dyn.robot, fold.rest, fold.rest_params, fold.rest_armature)
+    )
+    if shoulder is None:
+        return ""
+    return " + shoulder + roll" if RollRelaxation.build(dyn.robot, shoulder) is not None else " + shoulder"
 
 
 def generalised(mm: C.MassMatrixBoxes, floor: float, gap: float, budget: int) -> dict:
@@ -127,8 +140,8 @@ def measure(robot: str, gap: float, budget: int, baseline_budget: int = 0, direc
     lmin_s = time.thread_time() - c0
     lmax = folded_lambda_max(dyn.robot, mm.batch, mm.joints, dom.lo, dom.hi, gap, budget, "lambda_max(M)")
     method_max = "folded" if lmax is not None else "direct"
-    if lmax is not None and shoulder_applies(dyn):
-        method_max = "folded + shoulder"
+    if lmax is not None:
+        method_max += relaxations(dyn)
     if lmax is None:
         lmax = extremal_eigen(mm.batch, "sup", dom.lo, dom.hi, gap, budget, name="lambda_max(M)")
     r = C.EigenRange("M", lmin, lmax)

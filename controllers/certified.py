@@ -14,9 +14,11 @@ min(||R||_F, sqrt(||R||_1 ||R||_inf)). lambda_min(A_c) itself is enclosed by
 [l, x^T A_c x / x^T x]: x the computed eigenvector (Rayleigh quotient in ball arithmetic), l a
 shift for which the Cholesky factorisation of A_c - l I succeeds in ball arithmetic (every pivot
 a ball > 0, which proves positive definiteness). Spectral norms go through the Gram matrix
-A^T A the same way. The range of M's own eigenvalues (``eigen_range`` without a transform) is
-proved level by level on batches of boxes instead (``controllers.definite``: M(q) - t I > 0 and
-t I - M(q) > 0 by interval Cholesky).
+A^T A the same way (lambda_p and lambda_q). The range of M's own eigenvalues and of the
+generalised ones of (M, K_N Gamma) (``eigen_range`` without a transform, with or without a metric)
+is proved level by level on batches of boxes instead (``controllers.definite``: M(q) - t K > 0 and
+t K - M(q) > 0 by interval Cholesky, K = I or K_N Gamma), through the robot's structure where it
+applies (``controllers.articulated``).
 
 Positivity of P and Q for every q: reduction to generalised eigenvalues
 -----------------------------------------------------------------------
@@ -900,9 +902,10 @@ BATCHED_BUDGET_FACTOR = 50
 one-at-a-time (arb) enclosures, so it gets this many times the budget."""
 
 EIGEN_BUDGET_FACTOR = 100
-"""The eigenvalue range of M (batched proved levels) gets this many times the budget per end: ur5's upper
-end needs about 184,000 boxes at a 1 % gap (31 s of CPU for both ends), which the default budget of
-``rled verify`` (2,000) then covers (``benchmarks/README.md``, "Certified verification")."""
+"""The eigenvalue ranges of M and of (M, K_N Gamma) (batched proved levels) get this many times the budget
+per end: at the default budget of ``rled verify`` (2,000) that is 200,000 boxes per end, enough for
+ur5 and panda at a 1 % gap (at most about 60,000 per end, ``benchmarks/README.md``, "Certified
+verification")."""
 
 
 def _faces(lo: np.ndarray, hi: np.ndarray, groups: Sequence[range]) -> list[tuple[np.ndarray, np.ndarray]]:

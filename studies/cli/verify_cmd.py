@@ -162,7 +162,7 @@ def register(subparsers: argparse._SubParsersAction, handlers: dict[str, Command
         default=2000,
         metavar="N",
         help="boxes per enclosure (default: %(default)s; the batched suprema along the reference get 50 times as many, "
-        "the eigenvalue range of M 100 times)",
+        "the eigenvalue ranges of M and of (M, K_N Gamma) 100 times)",
     )
     p.add_argument(
         "--design",
