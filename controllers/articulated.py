@@ -461,6 +461,12 @@ def folded_lambda_max(
     from M itself: certified Rayleigh quotients of M at the boxes' midpoints completed by the sampled
     maximiser's q_n. On ur5 and panda the last body turns about its own axis with its centre of mass on
     or near it, so pi(q_n) barely moves and the fold costs little.
+
+    M~ is then searched through ``ShoulderRelaxation`` (no first two joints) and, where it applies,
+    ``RollRelaxation`` (no third joint either), whose bounds ``widen`` turns back into M~'s; their
+    probes set the shoulder angle their top eigenvector names. With a pencil (``mb.pencil(K)``) every
+    term is in units of K: the second one is (J_n + (1 + 1/eps) D_nn) / K_n and the searched matrix is
+    the pencil with K at its rows.
     """
     bb._check_search("sup", gap, budget)
     lo, hi = bb._check_box(lo, hi)
@@ -477,7 +483,7 @@ def folded_lambda_max(
     lo_q, hi_q = robot.position_limits()
     shoulder = ShoulderRelaxation.build(robot, fold.rest, fold.rest_params, fold.rest_armature)
     roll = RollRelaxation.build(robot, shoulder) if shoulder is not None else None
-    if roll is not None and K[roll.rows[0]] != K[shoulder.shoulder]:  # type: ignore[union-attr]
+    if roll is not None and shoulder is not None and K[roll.rows[0]] != K[shoulder.shoulder]:
         roll = None  # a pencil whose first two joints' K differ: the rotated zeta mixes them
     if roll is not None:
         searched, coords, rows = roll.N, roll.coords, roll.rows
