@@ -475,11 +475,12 @@ def test_ctrl_c_keeps_finished_batches_and_resume_completes(tmp_path, monkeypatc
 
     spec = tmp_path / "interrupt.toml"
     # A 3 s horizon: the batches run on libraries compiled before the first one, so they must be
-    # long enough (a fraction of a second each) for Ctrl-C to land mid-sweep.
+    # long enough (a fraction of a second each) for Ctrl-C to land mid-sweep; twelve of them, since a
+    # Ctrl-C can be swallowed (below) and all six of an earlier version once finished first.
     spec.write_text(
         TINY.replace("seed = 11", "seed = 9101")
         .replace('"simplified", ', "")
-        .replace("samples = 3", "samples = 6")
+        .replace("samples = 3", "samples = 12")
         .replace("horizon = 0.02", "horizon = 3.0")
     )
     out = tmp_path / "out"
@@ -505,10 +506,10 @@ def test_ctrl_c_keeps_finished_batches_and_resume_completes(tmp_path, monkeypatc
     # 130 from rled's handler; -SIGINT if a repeated Ctrl-C lands while it shuts down after its message.
     assert proc.returncode in (130, -signal.SIGINT), (proc.returncode, stderr)
     assert "--resume" in stderr and not (out / "results.parquet").exists()
-    assert 1 <= len(kept) < 6 and all(name.endswith(".parquet") and not name.startswith(".") for name in kept)
+    assert 1 <= len(kept) < 12 and all(name.endswith(".parquet") and not name.startswith(".") for name in kept)
     before = _rows(first)
     code, stdout, stderr = _sweep_here(str(spec), "--out", str(out), "--workers", "0", "--resume")
     assert code == 0, stderr
-    assert f"evaluated {6 - len(kept)} of 6 batches" in stdout
+    assert f"evaluated {12 - len(kept)} of 12 batches" in stdout
     rows = _rows(out / "results.parquet")
-    assert [r["sample"] for r in rows] == list(range(6)) and rows[:1] == before
+    assert [r["sample"] for r in rows] == list(range(12)) and rows[:1] == before
