@@ -68,15 +68,14 @@ def relaxations(dyn: robot_models.Dynamics) -> str:
     return " + shoulder + roll" if RollRelaxation.build(dyn.robot, shoulder) is not None else " + shoulder"
 
 
-def generalised(mm: C.MassMatrixBoxes, floor: float, gap: float, budget: int) -> dict:
+def generalised(mm: C.MassMatrixBoxes, gap: float, budget: int) -> dict:
     """The range of the generalised eigenvalues of (M, K_N Gamma) with the paper's Gamma, as
     ``certified_positivity`` computes it (the pencil through the same lemmas), with its thread CPU time."""
     from rled.controllers.gains import Gains
 
     dyn = mm.dynamics
     K = np.asarray(dyn.robot.actuators.KN, float) * float(Gains.paper().Gamma[0])  # Gamma = 15 I
-    J = np.asarray(dyn.robot.model.armature, float)
-    S_floor = float(np.min(J / K)) * (1 - 1e-12) if np.isfinite(floor) else -np.inf
+    S_floor = C.pencil_floor(dyn.robot.model, K)
     c0 = time.thread_time()
     r = C.eigen_range(mm, name="S", gap=gap, budget=budget, lambda_min_floor=S_floor, metric=K)
     return {
@@ -152,7 +151,7 @@ def measure(robot: str, gap: float, budget: int, baseline_budget: int = 0, direc
     ev = np.linalg.eigvalsh(sampling.evaluate_batch(dyn.M, qs))
     sampled = (float(ev[:, 0].min()), float(ev[:, -1].max()))
     inside = r.lambda_min.lower <= sampled[0] and sampled[1] <= r.lambda_max.upper
-    pencil = generalised(mm, floor, gap, budget)
+    pencil = generalised(mm, gap, budget)
     base = baseline(mm, floor, gap, baseline_budget) if baseline_budget else None
     prev = direct(mm, floor, gap, direct_budget) if direct_budget else None
     if prev is not None:

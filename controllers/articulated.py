@@ -562,6 +562,44 @@ def _trig_form_bound(e: ca.Function) -> float:
     return total
 
 
+def _relaxed_form(
+    W: ca.SX,
+    T: np.ndarray,
+    offset: np.ndarray,
+    q: ca.SX,
+    below: list[int],
+    lo_q: np.ndarray,
+    hi_q: np.ndarray,
+    err: float,
+    eta: float,
+    name: str,
+) -> tuple[MatrixBoxes, list[int], float] | None:
+    """What ``ShoulderRelaxation`` and ``RollRelaxation`` search: (N on boxes of the coordinates it
+    depends on, those velocity indices, (1 + 1/eta) s_W err^2) for N = T^T W T + diag(offset), s_W
+    Gershgorin's bound of lambda_max(W) over the whole box of the joints ``below``; None when N is
+    constant."""
+    N = ca.mtimes([ca.DM(T.T), W, ca.DM(T)]) + ca.diag(ca.DM(offset))
+    coords = [i for i in below if ca.depends_on(N, q[i])]
+    if not coords:
+        return None
+    w_coords = [i for i in below if ca.depends_on(W, q[i])] or coords
+    xw = ca.SX.sym("xw", len(w_coords))
+    W_fn = BatchFunction(ca.Function(f"{name}_W", [xw], [ca.densify(ca.substitute(ca.vec(W), q[w_coords], xw))]))
+    wl, wh = W_fn(lo_q[w_coords][None], hi_q[w_coords][None])
+    m = W.shape[0]
+    s_W = float(_up(np.maximum(np.abs(wl), np.abs(wh)).reshape(m, m).sum(axis=1)).max())  # >= lambda_max(W)
+    extra = float(_up(np.array([(1 + 1 / eta) * s_W * err * err]))[0])
+    x = ca.SX.sym("x", len(coords))
+    return MatrixBoxes.build(ca.Function(name, [x], [ca.substitute(N, q[coords], x)])), coords, extra
+
+
+def _widened(upper: float, factor: float, extra: float, metric_min: float) -> float:
+    """factor * upper + extra / metric_min rounded up: a relaxation's sup back to the matrix it bounds
+    (of the pencils, with metric_min = min K)."""
+    e = float(_up(np.array([extra / metric_min]))[0])
+    return float(_up(np.array([float(_up(np.array([upper * factor]))[0]) + e]))[0])
+
+
 SHOULDER_ETA = 1e-9
 """The weight eta of ``ShoulderRelaxation``'s perturbation bound: the relaxed sup is widened by a
 relative eta plus (1 + 1/eta) sup lambda_max(W) |e|^2, |e| a few ulps."""
@@ -649,13 +687,15 @@ class ShoulderRelaxation:
         P1 = blk(np.eye(3) - np.outer(a, a)) @ V0
         P2 = blk(np.asarray(spatial.skew(ca.DM(a)))) @ V0
         t = ca.SX.sym("t")
-        best: tuple[float, np.ndarray] | None = None
-        for sgn in (1.0, -1.0):  # the rotation's sense in this frame convention: the one that matches
-            mag = _trig_form_bound(ca.Function("e", [t], [V_fn(t) - ca.cos(t) * P1 - sgn * ca.sin(t) * P2]))
-            if best is None or mag < best[0]:
-                best = (mag, P2 * sgn)
-        assert best is not None
-        err, P2 = best
+        # the rotation's sense in this frame convention: the one whose trig form matches
+        err, sgn = min(
+            (
+                (_trig_form_bound(ca.Function("e", [t], [V_fn(t) - ca.cos(t) * P1 - sg * ca.sin(t) * P2])), sg)
+                for sg in (1.0, -1.0)
+            ),
+            key=lambda pair: pair[0],  # the first on a tie
+        )
+        P2 = P2 * sgn
         if not (math.isfinite(err) and err <= 1e-9 * max(float(np.linalg.norm(V0)), 1.0)):
             return None  # the rotation leaves part of the twist fixed (e.g. parallel axes): no relaxation
         W, L = composite.subtree_inertia(specs, transforms, params, j2.index)
@@ -668,21 +708,11 @@ class ShoulderRelaxation:
         T[6:, 3:] = np.eye(len(L))
         J = np.asarray(armature, float)
         offset = np.concatenate([[c1 + J[k1]] * 2, [J[pos[j2.idx_v]]], [J[pos[i]] for i in L]])
-        N = ca.mtimes([ca.DM(T.T), W, ca.DM(T)]) + ca.diag(ca.DM(offset))
-        coords = [i for i in L if ca.depends_on(N, q[i])]
-        if not coords or n < 3:
-            return None
-        x = ca.SX.sym("x", len(coords))
-        w_coords = [i for i in L if ca.depends_on(W, q[i])] or coords
-        xw = ca.SX.sym("xw", len(w_coords))
-        W_fn = BatchFunction(ca.Function("W", [xw], [ca.densify(ca.substitute(ca.vec(W), q[w_coords], xw))]))
-        wl, wh = W_fn(lo_q[w_coords][None], hi_q[w_coords][None])
-        m = W.shape[0]
-        Wabs = np.maximum(np.abs(wl), np.abs(wh)).reshape(m, m)
-        s_W = float(_up(Wabs.sum(axis=1)).max())  # Gershgorin: >= lambda_max(W(q_L)) on the whole box
         eta = SHOULDER_ETA
-        extra = float(_up(np.array([(1 + 1 / eta) * s_W * err * err]))[0])
-        Nb = MatrixBoxes.build(ca.Function("N_shoulder", [x], [ca.substitute(N, q[coords], x)]))
+        relaxed = _relaxed_form(W, T, offset, q, L, lo_q, hi_q, err, eta, "N_shoulder")
+        if relaxed is None or n < 3:
+            return None
+        Nb, coords, extra = relaxed
         log.info("shoulder relaxation below joint %d: |e| <= %.3g, N on %s", j2.index, err, coords)
         rows = (j1.idx_v, j1.idx_v, j2.idx_v, *L)
         P = np.column_stack([P1, P2])
@@ -691,8 +721,7 @@ class ShoulderRelaxation:
     def widen(self, upper: float, metric_min: float = 1.0) -> float:
         """An upper bound of sup lambda_max(M) from one of sup lambda_max(N) (of the pencils (M, K) and
         (N, K_N), K_N = K at ``rows``, when ``metric_min`` = min K: x^T K x = xi^T K_N xi)."""
-        extra = float(_up(np.array([self.extra / metric_min]))[0])
-        return float(_up(np.array([_up(np.array([upper * (1 + self.eta)]))[0] + extra]))[0])
+        return _widened(upper, 1 + self.eta, self.extra, metric_min)
 
     def shoulder_angle(self, z: np.ndarray, lo: float, hi: float) -> np.ndarray:
         """The second joint's angles (numeric, clipped into [lo, hi]) at which M's top eigenvalue
@@ -811,21 +840,12 @@ class RollRelaxation:
         T3[:6, 3] = np.asarray(spatial.motion_subspace(j3)).ravel()
         T3[6:, 4:] = np.eye(len(L3))
         offset = np.concatenate([[w] * 3, [J[pos[j3.idx_v]]], [J[pos[i]] for i in L3]])
-        N3 = ca.mtimes([ca.DM(T3.T), W3, ca.DM(T3)]) + ca.diag(ca.DM(offset))
-        coords = [i for i in L3 if ca.depends_on(N3, q[i])]
-        if not coords:
-            return None
         lo_q, hi_q = robot.position_limits()
-        w_coords = [i for i in L3 if ca.depends_on(W3, q[i])] or coords
-        xw = ca.SX.sym("xw", len(w_coords))
-        W_fn = BatchFunction(ca.Function("W3", [xw], [ca.densify(ca.substitute(ca.vec(W3), q[w_coords], xw))]))
-        wl, wh = W_fn(lo_q[w_coords][None], hi_q[w_coords][None])
-        m = W3.shape[0]
-        s_W = float(_up(np.maximum(np.abs(wl), np.abs(wh)).reshape(m, m).sum(axis=1)).max())
+        relaxed = _relaxed_form(W3, T3, offset, q, L3, lo_q, hi_q, err, ROLL_ETA, "N_roll")
+        if relaxed is None:
+            return None
+        Nb, coords, extra = relaxed
         factor = float(_up(np.array([(1 + ROLL_ETA) * float(_up(np.array([1 + delta]))[0])]))[0])
-        extra = float(_up(np.array([(1 + 1 / ROLL_ETA) * s_W * err * err]))[0])
-        x = ca.SX.sym("x", len(coords))
-        Nb = MatrixBoxes.build(ca.Function("N_roll", [x], [ca.substitute(N3, q[coords], x)]))
         j1 = shoulder.rows[0]
         log.info(
             "roll relaxation below joint %d: delta %.3g, |e| <= %.3g, w %.6g, N3 on %s", j3.index, delta, err, w, coords
@@ -834,12 +854,12 @@ class RollRelaxation:
 
     def widen(self, upper: float, metric_min: float = 1.0) -> float:
         """An upper bound of sup lambda_max(N) (the shoulder's) from one of sup lambda_max(N3)."""
-        extra = float(_up(np.array([self.extra / metric_min]))[0])
-        return float(_up(np.array([float(_up(np.array([upper * self.factor]))[0]) + extra]))[0])
+        return _widened(upper, self.factor, self.extra, metric_min)
 
     def shoulder_z(self, zeta: np.ndarray, q3: np.ndarray) -> np.ndarray:
         """The shoulder's z (N, 2) for N3's zeta (N, 3) at the roll angles q3 (numeric): xi = O^T zeta."""
-        A = np.stack([np.asarray(self.B(float(v)))[3:] for v in q3])
+        B = np.asarray(self.B.map(q3.size)(np.asarray(q3, float)[None]))  # 6 x 3N, the batch in one call
+        A = B.reshape(6, q3.size, 3).transpose(1, 0, 2)[:, 3:]
         O = np.einsum("ij,njk->nik", self.A0.T, A)
         xi = np.einsum("nji,nj->ni", O, zeta)
         return xi[:, :2]

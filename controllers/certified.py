@@ -503,6 +503,17 @@ def inertia_floor(model: object) -> float:
     return float(np.min(J)) if J.size and np.all(J >= 0) else -math.inf
 
 
+def pencil_floor(model: object, K: np.ndarray) -> float:
+    """A lower bound of lambda_min of the pencil (M(q), diag(K)) for every q: min_j J_j / K_j rounded
+    down (ball arithmetic) where ``inertia_floor`` proves D >= 0, -inf otherwise."""
+    import pinocchio as pin
+
+    if not math.isfinite(inertia_floor(model)) or not isinstance(model, pin.Model):  # it raises for a non-Model
+        return -math.inf
+    J = np.asarray(model.armature, dtype=float)
+    return lower(min((_a(j) / _a(k) for j, k in zip(J, np.asarray(K, float))), key=lower))
+
+
 def generalised(M: ArbMatrix, K: np.ndarray) -> ArbMatrix:
     """S = K^-1/2 M K^-1/2 for diagonal K > 0 (its eigenvalues: those of the pencil (M, K))."""
     n = len(M)
@@ -735,8 +746,7 @@ def certified_positivity(
     M_range = eigen_range(  # batched boxes: EIGEN_BUDGET_FACTOR times the arb budget
         mm, name="M", gap=gap, budget=budget * EIGEN_BUDGET_FACTOR, progress=progress, lambda_min_floor=floor
     )
-    J = np.asarray(dynamics.robot.model.armature, float)
-    S_floor = lower(min((_a(j) / _a(k) for j, k in zip(J, K)), key=lower)) if math.isfinite(floor) else -math.inf
+    S_floor = pencil_floor(dynamics.robot.model, K)
     S_budget = budget * EIGEN_BUDGET_FACTOR  # batched boxes, as for M
     S_range = eigen_range(
         mm, name="K^-1/2 M K^-1/2", gap=gap, budget=S_budget, progress=progress, lambda_min_floor=S_floor, metric=K

@@ -166,18 +166,19 @@ class MatrixBoxes:
 
     def eigh(self, A: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Numeric eigenvalues (ascending) and K-orthonormal eigenvectors of the pencil (A, K), batched."""
-        if self.metric is None:
-            return np.linalg.eigh(A)
-        r = 1.0 / np.sqrt(self.metric)
-        ev, W = np.linalg.eigh(A * r[:, None] * r[None, :])
-        return ev, W * r[:, None]
+        ev, W = np.linalg.eigh(self._scaled(A))
+        return ev, W if self.metric is None else W * (1.0 / np.sqrt(self.metric))[:, None]
 
     def eigvalsh(self, A: np.ndarray) -> np.ndarray:
         """Numeric eigenvalues of the pencil (A, K), batched, ascending."""
+        return np.linalg.eigvalsh(self._scaled(A))
+
+    def _scaled(self, A: np.ndarray) -> np.ndarray:
+        """K^-1/2 A K^-1/2 (numeric; A itself without a metric)."""
         if self.metric is None:
-            return np.linalg.eigvalsh(A)
+            return A
         r = 1.0 / np.sqrt(self.metric)
-        return np.linalg.eigvalsh(A * r[:, None] * r[None, :])
+        return A * r[:, None] * r[None, :]
 
     @classmethod
     def build(cls, fn: ca.Function, psd_offset: np.ndarray | None = None) -> MatrixBoxes:
